@@ -1,0 +1,5 @@
+import sys
+
+from flatdesign.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``flatdesign`` CLI, one module each (auto-discovered)."""

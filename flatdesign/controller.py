@@ -1,0 +1,182 @@
+"""The sampled two-loop controller (article, Fig. 12) as one CasADi function.
+
+One controller step, at sample ``k``, from the measured pose and the reference:
+
+1. **Outer loop** (linear, per axis, discretized): ``a = p_d'' + G[p - p_d]``,
+   realized as ``a = p_d'' + Cd xi + Dd e + k_v e'`` with ``xi+ = Ad xi + Bd e``.
+   The velocity error ``e' = u n(theta) - p_d'`` comes from the prolongation
+   state ``u`` and the measured heading, so ``G`` may be improper by one.
+   A disturbance ``n`` is added to ``a`` here, as in Fig. 12.
+2. **Zero-speed guard**: ``rho`` divides by ``u``; it is evaluated at
+   ``u_g = sign(u) max(|u|, u_min)`` (the design direction's sign at ``u = 0``).
+3. **Inner loop** (nonlinear): ``(a_t, omega) = rho(theta, u_g, a)``, then wheel
+   speeds of model B from ``(u, omega)``. Both come from the derivation.
+4. **Saturation**: if a wheel exceeds the limit, both wheels are scaled by the
+   same factor ``k < 1``, which keeps the curvature ``omega / v``.
+5. **Anti-windup**: the speed state follows the speed actually applied,
+   ``u+ = k u + Ts a_t``, and the outer-loop state is frozen while saturated
+   (conditional integration).
+
+Because the whole step is a CasADi function of the derived ``rho``, the
+simulator runs exactly what :mod:`flatdesign.c_export` writes to C.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from flatdesign import inner_loop
+from flatdesign.errors import ParameterError, ParameterTypeError, describe
+
+
+def _positive(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterTypeError(f"{name}: expected a number, got {describe(value)}")
+    if not (np.isfinite(value) and value > 0):
+        raise ParameterError(f"{name}: expected a positive finite number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything a controller step needs; SI units, validated on creation.
+
+    Parameters
+    ----------
+    wheel_radius, track_width : float
+        Model-B parameters the controller assumes (m).
+    wheel_speed_max : float
+        Wheel angular-speed limit (rad/s).
+    outer : DiscreteOuterLoop
+        Discretized outer loop (:func:`flatdesign.outer_loop.discretize`),
+        with ``Ad, Bd, Cd, Dd, k_velocity, Ts``.
+    u_min : float
+        Zero-speed guard (m/s): ``rho`` never divides by less than this.
+    direction : int
+        +1 forward, -1 reverse: the guard's sign when ``u`` is exactly 0.
+    """
+
+    wheel_radius: float
+    track_width: float
+    wheel_speed_max: float
+    outer: object
+    u_min: float = 0.02
+    direction: int = 1
+
+    def __post_init__(self):
+        for name in ("wheel_radius", "track_width", "wheel_speed_max", "u_min"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.direction not in (1, -1):
+            raise ParameterError(f"direction: expected +1 or -1, got {self.direction!r}")
+        for field in ("Ad", "Bd", "Cd", "Dd", "k_velocity", "Ts"):
+            if not hasattr(self.outer, field):
+                raise ParameterTypeError(f"outer: expected a DiscreteOuterLoop with {field}, got {describe(self.outer)}")
+        _positive("outer.Ts", self.outer.Ts)
+
+    @property
+    def sample_time(self) -> float:
+        return float(self.outer.Ts)
+
+    @property
+    def outer_order(self) -> int:
+        return int(np.asarray(self.outer.Ad).shape[0])
+
+    @property
+    def state_size(self) -> int:
+        """Controller state: ``[u, xi_x (n), xi_y (n)]``."""
+        return 1 + 2 * self.outer_order
+
+    @cached_property
+    def step_function(self) -> ca.Function:
+        return controller_step_function(self)
+
+    def initial_state(self, initial_speed: float = 0.0) -> np.ndarray:
+        if not np.isfinite(initial_speed):
+            raise ParameterError(f"initial_speed: expected a finite speed in m/s, got {initial_speed!r}")
+        state = np.zeros(self.state_size)
+        state[0] = initial_speed
+        return state
+
+
+def controller_step_function(config: ControllerConfig) -> ca.Function:
+    """Build ``fd_controller_step(state, pose, ref, disturbance) -> (state_next, wheels, flags, accel)``.
+
+    ``flags = [saturated, singular]`` as 0/1; ``accel`` is the commanded ``a``.
+    """
+    n = config.outer_order
+    Ad = ca.DM(np.asarray(config.outer.Ad, dtype=float).reshape(n, n))
+    Bd = ca.DM(np.asarray(config.outer.Bd, dtype=float).reshape(n, 1))
+    Cd = ca.DM(np.asarray(config.outer.Cd, dtype=float).reshape(1, n))
+    Dd = float(np.asarray(config.outer.Dd, dtype=float).reshape(-1)[0])
+    kv = float(config.outer.k_velocity)
+    Ts = config.sample_time
+    params = ca.DM([config.wheel_radius, config.track_width])
+
+    state = ca.SX.sym("state", config.state_size)
+    pose = ca.SX.sym("pose", 3)
+    ref = ca.SX.sym("ref", 6)
+    dist = ca.SX.sym("disturbance", 2)
+    u = state[0]
+    theta = pose[2]
+    heading = ca.vertcat(ca.cos(theta), ca.sin(theta))
+    e = pose[0:2] - ref[0:2]
+    e_dot = u * heading - ref[2:4]
+
+    accel, xi_next = [], []
+    for axis in range(2):
+        xi = state[1 + axis * n: 1 + (axis + 1) * n]
+        out = Dd * e[axis] + kv * e_dot[axis]
+        if n:
+            out += ca.mtimes(Cd, xi)
+            xi_next.append(ca.mtimes(Ad, xi) + Bd * e[axis])
+        accel.append(ref[4 + axis] + out + dist[axis])
+    a = ca.vertcat(*accel)
+
+    u_min, sgn = config.u_min, float(config.direction)
+    # Both branches of if_else are evaluated: each one is finite by construction.
+    u_guarded = ca.if_else(u > 0, ca.fmax(u, u_min), ca.if_else(u < 0, ca.fmin(u, -u_min), sgn * u_min))
+    singular = ca.fabs(u) < u_min
+
+    a_t, omega = inner_loop.feedback_function()(theta, u_guarded, a)
+    wheels_cmd = inner_loop.wheel_speed_function()(u, omega, params)
+    peak = ca.fmax(ca.fabs(wheels_cmd[0]), ca.fabs(wheels_cmd[1]))
+    w_max = config.wheel_speed_max
+    scale = w_max / ca.fmax(peak, w_max)  # 1 when within the limit; never divides by zero
+    saturated = peak > w_max
+    wheels = scale * wheels_cmd
+
+    u_next = scale * u + Ts * a_t
+    parts = [u_next]
+    for xi_n, axis in zip(xi_next, range(2)):
+        xi = state[1 + axis * n: 1 + (axis + 1) * n]
+        parts.append(ca.if_else(saturated, xi, xi_n))
+    state_next = ca.vertcat(*parts)
+    flags = ca.vertcat(saturated, singular)
+    return ca.Function("fd_controller_step", [state, pose, ref, dist], [state_next, wheels, flags, a],
+                       ["state", "pose", "ref", "disturbance"], ["state_next", "wheels", "flags", "accel"])
+
+
+class SampledController:
+    """Python runtime of the controller: the CasADi step plus its state.
+
+    Any object with ``reset(initial_speed)`` and
+    ``step(pose, ref, disturbance) -> (wheels, flags)`` can stand in for it in
+    the simulator (the compiled C controller does).
+    """
+
+    def __init__(self, config: ControllerConfig):
+        self.config = config
+        self._step = config.step_function
+        self.state = config.initial_state(0.0)
+
+    def reset(self, initial_speed: float = 0.0) -> None:
+        self.state = self.config.initial_state(initial_speed)
+
+    def step(self, pose, ref, disturbance=(0.0, 0.0)):
+        state_next, wheels, flags, _ = self._step(self.state, pose, ref, disturbance)
+        self.state = np.array(state_next).reshape(-1)
+        return np.array(wheels).reshape(-1), np.array(flags).reshape(-1).astype(bool)

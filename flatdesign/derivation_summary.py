@@ -1,0 +1,103 @@
+"""A serializable summary of a derivation, its proofs and the article checks.
+
+Used by ``flatdesign derive`` and by the reports; numbers-free, all strings
+and booleans, so it is stable to print and to diff.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+
+from flatdesign import article, ddwmr, inner_loop, proofs
+from flatdesign.derivation import Derivation
+
+
+def _s(expr) -> str:
+    return sp.sstr(expr)
+
+
+def casadi_consistency(samples: int = 64, seed: int = 0) -> bool:
+    """Numeric sanity check (not a proof): CasADi rho equals SymPy-lambdified rho."""
+    D = ddwmr.derivation()
+    args = (ddwmr.theta, ddwmr.u, *D.command)
+    ref = sp.lambdify(args, [D.feedback[ddwmr.a_t], D.feedback[ddwmr.omega]], "math")
+    rho = inner_loop.feedback_function()
+    rng = np.random.default_rng(seed)
+    for _ in range(samples):
+        th = rng.uniform(-np.pi, np.pi)
+        u = rng.choice([-1, 1]) * rng.uniform(0.01, 3.0)
+        a = rng.uniform(-5, 5, 2)
+        got = [float(v) for v in rho(th, u, a)]
+        want = ref(th, u, *a)
+        if not np.allclose(got, want, rtol=1e-12, atol=1e-14):
+            return False
+    return True
+
+
+def derivation_summary(D: Derivation | None = None) -> dict:
+    """Everything ``flatdesign derive --json`` prints."""
+    D = D or ddwmr.derivation()
+    results = proofs.verify(D)
+    checks = article.checks(D)
+    system = D.prolonged
+    summary = {
+        "plant": D.plant.name,
+        "prolonged_system": {
+            "state": [_s(s) for s in system.state],
+            "inputs": [_s(w) for w in system.inputs],
+            "dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(system.state, system.dynamics)},
+        },
+        "actuated_dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(D.plant.state, D.actuated_dynamics)},
+        "relative_degrees": list(D.relative_degrees),
+        "decoupling_matrix": _s(D.decoupling_matrix.tolist()),
+        "decoupling_determinant": _s(D.determinant),
+        "singular_where": [f"{_s(f)} = 0" for f in D.singular_set],
+        "feedback_rho": {_s(k): _s(v) for k, v in D.feedback.items()},
+        "wheel_speeds": {_s(k): _s(v) for k, v in D.actuator_inverse.items()},
+        "flat_maps": {
+            c.name: {
+                "domain": ", ".join(f"{_s(s)} {'>' if sign > 0 else '<'} 0" for s, sign in c.signs.items()),
+                **{_s(k): _s(v) for k, v in c.state.items() if k not in D.plant.flat_output},
+                **{_s(k): _s(v) for k, v in c.inputs.items()},
+                **{_s(k): _s(v) for k, v in c.actuators.items()},
+            } for c in D.charts
+        },
+        "jacobians": {k: _s(v.tolist()) for k, v in D.jacobians.items()},
+        "proofs": {k: p.to_dict() for k, p in results.items()},
+        "article_checks": [c.to_dict() for c in checks],
+    }
+    verified = {k: p.holds for k, p in results.items()}
+    verified["casadi_matches_sympy"] = casadi_consistency()
+    summary["verified"] = verified
+    return summary
+
+
+def derivation_text(summary: dict) -> str:
+    """Human-readable rendering of :func:`derivation_summary`."""
+    lines = [f"plant: {summary['plant']}"]
+    ps = summary["prolonged_system"]
+    lines.append(f"prolonged system Q: state {tuple(ps['state'])}, input {tuple(ps['inputs'])}")
+    lines += [f"  {k} = {v}" for k, v in ps["dynamics"].items()]
+    lines.append("model B (wheel speeds):")
+    lines += [f"  {k} = {v}" for k, v in summary["actuated_dynamics"].items()]
+    lines.append(f"relative degrees {tuple(summary['relative_degrees'])}; det M = "
+                 f"{summary['decoupling_determinant']}, singular where {', '.join(summary['singular_where'])}")
+    lines.append("linearizing feedback rho (p'' = a):")
+    lines += [f"  {k} = {v}" for k, v in summary["feedback_rho"].items()]
+    lines.append("wheel speeds:")
+    lines += [f"  {k} = {v}" for k, v in summary["wheel_speeds"].items()]
+    for chart, maps in summary["flat_maps"].items():
+        lines.append(f"flat maps, {chart} chart ({maps['domain']}):")
+        lines += [f"  {k} = {v}" for k, v in maps.items() if k != "domain"]
+    lines.append("proofs:")
+    for name, proof in summary["proofs"].items():
+        lines.append(f"  [{'PROVED' if proof['holds'] else 'NOT PROVED'}] {name}: {proof['statement']}")
+    lines.append("article checks (the proof wins where they disagree):")
+    for c in summary["article_checks"]:
+        where = f"holds on {', '.join(c['holds_on']) or 'none'}"
+        if c["fails_on"]:
+            where += f", fails on {', '.join(c['fails_on'])}"
+        lines.append(f"  {c['equation']}: {where}. {c['note']}")
+    lines.append("verified: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in summary["verified"].items()))
+    return "\n".join(lines)
