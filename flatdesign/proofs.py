@@ -136,22 +136,35 @@ def condition2(D: Derivation) -> Proof:
         {f"chart_{k}": v for k, v in per_chart.items()})
 
 
-def _trajectory_jet(D: Derivation):
-    """Symbols for an arbitrary trajectory of the original plant at one instant.
+def _trajectory_symbols(D: Derivation):
+    """Jet of an arbitrary trajectory of the original plant at one instant.
 
-    Returns the substitution that expresses the flat-output jet through the
-    plant's state, inputs and the input derivatives the prolongations need.
+    Returns ``values`` (each prolonged state and input -> the plant quantity it
+    stands for: ``u -> v``, ``a_t -> v'``, ...) and ``derivs`` (original input
+    -> its derivative symbols, as many as its chain of prolongations needs).
     """
     plant = D.plant
-    input_derivs = {}
-    for pro in plant.prolongations:
-        if pro.input in plant.inputs:
-            input_derivs[pro.input] = [sp.Symbol(f"{pro.input.name}_dot", real=True)]
-    # total derivative along the plant, treating input derivatives as jet coordinates
+    values, derivs = {}, {}
+    for u0 in plant.inputs:
+        current, order, ders = u0, 0, []
+        for pro in plant.prolongations:
+            if pro.input == current:
+                values[pro.state] = u0 if order == 0 else ders[order - 1]
+                ders.append(sp.Symbol(f"{u0.name}_dot{order + 1}", real=True))
+                current, order = pro.derivative, order + 1
+        values[current] = u0 if order == 0 else ders[order - 1]
+        derivs[u0] = ders
+    return values, derivs
+
+
+def _flat_jet_along_plant(D: Derivation, derivs):
+    """The flat output's derivatives along the plant, as functions of its jet."""
+    plant = D.plant
+
     def total(expr):
         out = sum(sp.diff(expr, s) * f for s, f in zip(plant.state, plant.dynamics))
-        for uin, ders in input_derivs.items():
-            chain = [uin] + ders
+        for u0, ders in derivs.items():
+            chain = [u0] + ders
             for lo, hi in zip(chain, chain[1:]):
                 out += sp.diff(expr, lo) * hi
         return sp.expand(out)
@@ -162,48 +175,45 @@ def _trajectory_jet(D: Derivation):
         for k in range(r + 1):
             jet_values[jet_symbol(c, k)] = expr
             expr = total(expr)
-    return jet_values, input_derivs
+    return jet_values
 
 
 def flat_output_roundtrip(D: Derivation) -> Proof:
     plant, system = D.plant, D.prolonged
     angles = set(plant.angles)
     phi = dict(zip(D.coordinate_jet, D.flat_coordinates))
-    jet_values, input_derivs = _trajectory_jet(D)
+    values, derivs = _trajectory_symbols(D)
+    jet_values = _flat_jet_along_plant(D, derivs)
     per_chart, ok = {}, True
     for chart in D.charts:
         subs = chart_substitution(chart)
-        # plant-level signs: a prolonged state's sign is its carried input's sign
+        # the chart's sign on a prolonged state is the sign of the plant quantity it carries
         plant_subs = {}
         for s, sign in chart.signs.items():
-            carried = system.carries.get(s)
-            if carried is not None:
-                plant_subs[carried] = sign * _positive(carried.name)
+            carried = values.get(s, s)
+            plant_subs[carried] = sign * _positive(carried.name)
         # (a) right inverse: Phi(X(xi)) = xi for every jet point of the chart
         right = all(is_identically_zero(expr.subs(chart.state) - sym) for sym, expr in phi.items())
         # (b) left inverse: X(Phi(x)) = x on the chart's domain
         left = all(_same(s, chart.state[s].subs(phi).subs(subs), s.subs(subs), angles) for s in system.state)
-        # (c) an arbitrary trajectory of model A, seen through its flat output
+        # (c) an arbitrary trajectory of the plant (model A), seen through its flat output
         traj = {k: v.subs(plant_subs) for k, v in jet_values.items()}
-        state_ok = all(
-            _same(s, chart.state[s].subs(traj), _trajectory_value(s, system, plant_subs), angles)
-            for s in system.state)
-        inputs_ok = all(
-            is_identically_zero(chart.plant_inputs[uin].subs(traj) - uin.subs(plant_subs))
-            for uin in plant.inputs)
-        derivs_ok = True
-        for pro in plant.prolongations:
-            if pro.input in input_derivs:
-                derivs_ok &= is_identically_zero(
-                    chart.inputs[pro.derivative].subs(traj) - input_derivs[pro.input][0])
+
+        def actual(sym):
+            return sp.sympify(values.get(sym, sym)).subs(plant_subs)
+
+        state_ok = all(_same(s, chart.state[s].subs(traj), actual(s), angles) for s in system.state)
+        inputs_ok = all(is_identically_zero(chart.inputs[w].subs(traj) - actual(w)) for w in system.inputs)
+        plant_inputs_ok = all(is_identically_zero(chart.plant_inputs[u0].subs(traj) - actual(u0))
+                              for u0 in plant.inputs)
         model_b_ok = True
         if D.actuator_inverse:
             wheel_values = {k: chart.actuators[k].subs(traj) for k in plant.actuators.inputs}
             for f_b, f_a in zip(D.actuated_dynamics, plant.dynamics):
                 model_b_ok &= is_identically_zero(f_b.subs(wheel_values).subs(plant_subs) - f_a.subs(plant_subs))
-        chart_ok = right and left and state_ok and inputs_ok and derivs_ok and model_b_ok
+        chart_ok = right and left and state_ok and inputs_ok and plant_inputs_ok and model_b_ok
         per_chart[chart.name] = {"right_inverse": right, "left_inverse": left, "model_a_state": state_ok,
-                                 "model_a_inputs": inputs_ok, "input_derivatives": derivs_ok,
+                                 "prolonged_inputs": inputs_ok, "model_a_inputs": plant_inputs_ok,
                                  "model_b": model_b_ok}
         ok &= chart_ok
     return Proof(
@@ -212,13 +222,6 @@ def flat_output_roundtrip(D: Derivation) -> Proof:
         "state, inputs and actuator inputs of any trajectory of model A from its flat output; the "
         "rebuilt actuator inputs drive model B along the same trajectory",
         {f"chart_{k}": v for k, v in per_chart.items()})
-
-
-def _trajectory_value(s, system, plant_subs):
-    carried = system.carries.get(s)
-    if carried is not None:
-        return carried.subs(plant_subs)
-    return s
 
 
 def verify(D: Derivation) -> dict:

@@ -1,0 +1,18 @@
+"""Shared fixtures: canonical plants and their derivations (derived once per session)."""
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+
+
+@pytest.fixture(scope="session")
+def ddwmr_derivation():
+    from flatdesign import ddwmr
+    return ddwmr.derivation()
+
+
+@pytest.fixture(scope="session")
+def dynamic_derivation():
+    from flatdesign import ddwmr_dynamic
+    return ddwmr_dynamic.derivation()

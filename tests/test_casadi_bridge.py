@@ -1,0 +1,99 @@
+"""CasADi functions compiled from SymPy equal the SymPy expressions (property test)."""
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from flatdesign import ddwmr, inner_loop
+from flatdesign.casadi_bridge import make_function, sympy_to_casadi
+from flatdesign.plant import jet_symbol
+
+RTOL = 1e-12
+ATOL = 1e-13  # absolute floor for outputs that cancel to ~0
+
+angles = st.floats(-math.pi, math.pi)
+speeds = st.floats(0.01, 3.0).flatmap(lambda s: st.sampled_from([s, -s]))
+accels = st.floats(-10.0, 10.0)
+lengths = st.floats(0.01, 0.5)
+
+
+def _lambdified(exprs, symbols):
+    return sp.lambdify(symbols, exprs, "math")
+
+
+@settings(max_examples=200, deadline=None)
+@given(theta=angles, u=speeds, ax=accels, ay=accels)
+def test_rho_matches_sympy(theta, u, ax, ay):
+    D = ddwmr.derivation()
+    ref = _lambdified([D.feedback[ddwmr.a_t], D.feedback[ddwmr.omega]], [ddwmr.theta, ddwmr.u, *D.command])
+    got = [float(x) for x in inner_loop.feedback_function()(theta, u, [ax, ay])]
+    assert_allclose(got, ref(theta, u, ax, ay), rtol=RTOL, atol=ATOL)
+
+
+@settings(max_examples=200, deadline=None)
+@given(theta=angles, u=speeds, ax=accels, ay=accels)
+def test_rho_jacobian_matches_sympy(theta, u, ax, ay):
+    D = ddwmr.derivation()
+    J = D.jacobians["feedback_wrt_command"]
+    ref = _lambdified([J[0, 0], J[1, 0], J[0, 1], J[1, 1]], [ddwmr.theta, ddwmr.u, *D.command])
+    _, d_a = inner_loop.feedback_jacobian_function()(theta, u, [ax, ay])
+    assert_allclose(np.array(d_a).ravel(), ref(theta, u, ax, ay), rtol=RTOL, atol=ATOL)
+
+
+@settings(max_examples=200, deadline=None)
+@given(vx=accels, vy=accels, ax=accels, ay=accels, r=lengths, d=lengths, chart=st.sampled_from(["forward", "reverse"]))
+def test_flat_maps_match_sympy(vx, vy, ax, ay, r, d, chart):
+    if vx * vx + vy * vy < 1e-6:
+        return  # the zero-speed convention is tested separately
+    D = ddwmr.derivation()
+    c = next(c for c in D.charts if c.name == chart)
+    jet = [jet_symbol(ddwmr.p_x, 1), jet_symbol(ddwmr.p_y, 1), jet_symbol(ddwmr.p_x, 2), jet_symbol(ddwmr.p_y, 2)]
+    exprs = [c.state[ddwmr.theta], c.state[ddwmr.u], c.inputs[ddwmr.a_t], c.inputs[ddwmr.omega],
+             c.actuators[ddwmr.w_R], c.actuators[ddwmr.w_L]]
+    ref = _lambdified(exprs, [*jet, ddwmr.r, ddwmr.d])(vx, vy, ax, ay, r, d)
+    out = inner_loop.flat_map_function(chart)([vx, vy], [ax, ay], [r, d])
+    got = np.concatenate([np.array(o).ravel() for o in out])
+    assert_allclose(got, ref, rtol=RTOL, atol=ATOL * max(1.0, float(np.max(np.abs(ref)))))
+
+
+@settings(max_examples=100, deadline=None)
+@given(v=accels, om=accels, r=lengths, d=lengths)
+def test_wheel_map_roundtrip(v, om, r, d):
+    wheels = inner_loop.wheel_speed_function()(v, om, [r, d])
+    v2, om2 = inner_loop.body_rates_function()(wheels, [r, d])
+    assert_allclose([float(v2), float(om2)], [v, om], rtol=RTOL, atol=1e-12)
+
+
+def test_functions_have_names_and_named_io():
+    f = inner_loop.feedback_function()
+    assert f.name() == "fd_rho"
+    assert f.name_in() == ["theta", "u", "a"]
+    assert f.name_out() == ["a_t", "omega"]
+    for fn in (inner_loop.wheel_speed_function(), inner_loop.model_b_function(),
+               inner_loop.flat_map_function("reverse"), inner_loop.feedback_jacobian_function()):
+        assert fn.name().startswith("fd_")
+        assert all(fn.name_in()) and all(fn.name_out())
+
+
+@pytest.mark.parametrize("expr_fn, point", [
+    (lambda x, y: sp.Piecewise((x / y, y > 0), (0, True)), (1.0, 2.0)),
+    (lambda x, y: sp.Max(x, y) - sp.Min(x, y) + sp.Abs(x) ** 3, (-1.5, 0.5)),
+    (lambda x, y: sp.atan2(y, x) + sp.sqrt(x**2 + y**2) ** 3 + sp.Abs(x) ** sp.Rational(3, 2), (0.3, -0.7)),
+    (lambda x, y: sp.exp(x) * sp.log(y) + sp.tanh(x) / y**2 + sp.pi, (0.3, 1.7)),
+])
+def test_translation_of_supported_nodes(expr_fn, point):
+    x, y = sp.symbols("x y", real=True)
+    expr = expr_fn(x, y)
+    f = make_function("f", [("x", [x]), ("y", [y])], [("out", [expr])])
+    assert_allclose(float(f(*point)), float(expr.subs({x: point[0], y: point[1]})), rtol=RTOL)
+
+
+def test_unsupported_node_raises():
+    x = sp.Symbol("x")
+    with pytest.raises(NotImplementedError, match="gamma"):
+        sympy_to_casadi(sp.gamma(x), {x: 1.0})
