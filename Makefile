@@ -16,10 +16,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 report: $(STAMP)
-	$(BIN)/python -m flatdesign.report --out reports
+	FLATDESIGN_HEADLESS=1 $(BIN)/python -m flatdesign.report --out reports
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q
+	FLATDESIGN_HEADLESS=1 $(BIN)/python -m pytest -n 2 -q tests notebooks --nbmake
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

@@ -101,3 +101,43 @@ def derivation_text(summary: dict) -> str:
         lines.append(f"  {c['equation']}: {where}. {c['note']}")
     lines.append("verified: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in summary["verified"].items()))
     return "\n".join(lines)
+
+
+def latex_equations(D: Derivation | None = None) -> list[tuple[str, str]]:
+    """``(label, LaTeX)`` pairs of the models, the feedback and the flat maps, for notebooks."""
+    D = D or ddwmr.derivation()
+    names = {s: sp.latex(s) for s in D.prolonged.state + D.prolonged.inputs}
+    accents = {1: r"\dot", 2: r"\ddot", 3: r"\dddot"}
+    jet_names = {}
+    for chart in D.charts:
+        for sym in chart.jet:
+            base, _, order = sym.name.rpartition("_d")
+            if base and order.isdigit() and int(order) in accents:
+                head, _, sub = base.partition("_")
+                jet_names[sym] = accents[int(order)] + "{" + head + "}" + (f"_{{{sub}}}" if sub else "")
+
+    def tex(expr):
+        return sp.latex(expr, symbol_names=jet_names)
+
+    def eqs(pairs):
+        return r"\begin{aligned}" + r"\\ ".join(
+            f"{tex(lhs)} &= {tex(rhs)}" for lhs, rhs in pairs) + r"\end{aligned}"
+
+    dot = {s: sp.Symbol(r"\dot{" + names.get(s, sp.latex(s)) + "}") for s in D.prolonged.state}
+    out = [
+        ("Model A (unicycle)", eqs((dot[s], f) for s, f in zip(D.plant.state, D.plant.dynamics))),
+        ("Model B (wheel speeds, right-handed)",
+         eqs((dot[s], f) for s, f in zip(D.plant.state, D.actuated_dynamics))),
+        ("System Q (Class I prolongation of the speed)",
+         eqs((dot[s], f) for s, f in zip(D.prolonged.state, D.prolonged.dynamics))),
+        ("Decoupling matrix M(x), with p'' = M(x) w + b(x)",
+         rf"M = {sp.latex(D.decoupling_matrix)},\quad \det M = {sp.latex(D.determinant)}"),
+        ("Linearizing feedback rho (p'' = a)", eqs(D.feedback.items())),
+        ("Wheel speeds", eqs(D.actuator_inverse.items())),
+    ]
+    for chart in D.charts:
+        pairs = [(k, v) for k, v in chart.state.items() if k not in D.plant.flat_output]
+        pairs += list(chart.inputs.items()) + list(chart.actuators.items())
+        domain = ", ".join(f"{sp.latex(s)} {'>' if sign > 0 else '<'} 0" for s, sign in chart.signs.items())
+        out.append((f"Flat maps, {chart.name} chart (${domain}$)", eqs(pairs)))
+    return out

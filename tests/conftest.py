@@ -1,5 +1,7 @@
 """Shared fixtures: canonical plants and their derivations (derived once per session)."""
 
+import os
+
 import matplotlib
 import pytest
 
@@ -16,3 +18,6 @@ def ddwmr_derivation():
 def dynamic_derivation():
     from flatdesign import ddwmr_dynamic
     return ddwmr_dynamic.derivation()
+
+# Notebooks executed by nbmake inherit this: the interactive notebook falls back to static plots.
+os.environ.setdefault("FLATDESIGN_HEADLESS", "1")
