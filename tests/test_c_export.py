@@ -1,0 +1,290 @@
+"""C export (issue 5): files, warning-free builds, API contract, and agreement
+of the compiled C with the CasADi functions it is generated from."""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import json
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from flatdesign import inner_loop
+from flatdesign.c_export import export_c, generate_c
+from flatdesign.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController, build_shared
+from flatdesign.cli import main as cli_main
+from flatdesign.design import load_design
+from flatdesign.errors import ExportError
+
+HERE = Path(__file__).resolve().parent
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion",
+          "-Wfloat-conversion"]
+COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
+
+pytestmark = pytest.mark.skipif(not shutil.which("cc") and not COMPILERS, reason="no C compiler")
+
+
+def _pid_design():
+    base = load_design("default")
+    ctl = dataclasses.replace(base.controller, type="pid", kp=2.0, ki=0.5, kd=3.0)
+    return dataclasses.replace(base, controller=ctl, name="pid")
+
+
+@pytest.fixture(scope="session")
+def designs():
+    return {"pd": load_design("default"), "pid": _pid_design()}
+
+
+@pytest.fixture(scope="session")
+def exports(tmp_path_factory, designs):
+    """One export per (outer loop, precision), shared by the module."""
+    root = tmp_path_factory.mktemp("c_export")
+    out = {}
+    for name, design in designs.items():
+        for use_float in (False, True):
+            key = (name, use_float)
+            out[key] = root / f"{name}_{'float' if use_float else 'double'}"
+            export_c(design, out[key], use_float=use_float)
+    return out
+
+
+@pytest.fixture(scope="session")
+def c_pid(exports):
+    return CController(exports[("pid", False)])
+
+
+# --------------------------------------------------------------------------- files and CLI
+
+def test_export_writes_the_documented_files(exports):
+    d = exports[("pd", False)]
+    for rel in ("flatdesign_controller.h", "flatdesign_controller.c", "fd_controller_gen.c",
+                "fd_controller_gen.h", "Makefile", "example/main.c", "example/Makefile",
+                "flatdesign_export.json"):
+        assert (d / rel).is_file(), rel
+    manifest = json.loads((d / "flatdesign_export.json").read_text())
+    assert manifest["generator"] == "flatdesign" and manifest["float"] is False
+
+
+def test_header_constants_match_the_design(exports, designs):
+    header = (exports[("pid", True)] / "flatdesign_controller.h").read_text()
+    cfg = designs["pid"].controller_config()
+    macros = dict(re.findall(r"#define (FD_\w+)\s+(\S+)", header))
+    assert float(macros["FD_SAMPLE_TIME"].rstrip("f")) == cfg.sample_time
+    assert float(macros["FD_WHEEL_RADIUS"].rstrip("f")) == cfg.wheel_radius
+    assert float(macros["FD_TRACK_WIDTH"].rstrip("f")) == cfg.track_width
+    assert float(macros["FD_WHEEL_SPEED_MAX"].rstrip("f")) == cfg.wheel_speed_max
+    assert macros["FD_STATE_SIZE"] == "3" and macros["FD_OUTER_ORDER"] == "1"
+    assert (macros["FD_OK"], macros["FD_SATURATED"], macros["FD_SINGULAR"], macros["FD_BAD_INPUT"]) \
+        == ("0", "1", "2", "(-1)")
+    assert "typedef float fd_real;" in header
+    assert "int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2]);" \
+        in header
+
+
+def test_float_export_is_single_precision_throughout(exports):
+    gen = (exports[("pid", True)] / "fd_controller_gen.c").read_text()
+    code = re.sub(r"/\*.*?\*/", "", gen, flags=re.S)
+    assert "double" not in code
+    assert re.search(r"\bsinf\(", code) and not re.search(r"(?<![\w.])(sin|cos|fmax|fabs)\(", code)
+    # every floating literal carries the f suffix
+    assert not re.search(r"(?<![\w.])\d+\.\d*(?:e[+-]?\d+)?(?![\w.f])", code)
+
+
+def test_refuses_to_overwrite_foreign_directories(tmp_path, designs):
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(ExportError, match="refusing to overwrite"):
+        export_c(designs["pd"], foreign)
+    assert (foreign / "notes.txt").read_text() == "mine"
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ExportError, match="not a directory"):
+        export_c(designs["pd"], tmp_path / "file")
+    with pytest.raises(ExportError):
+        export_c(42, tmp_path / "new")
+
+
+def test_re_export_over_a_previous_export(tmp_path, designs):
+    out = tmp_path / "ctrl"
+    export_c(designs["pd"], out)
+    (out / "fd_controller_gen.o").write_bytes(b"stale")
+    paths = export_c(designs["pid"], out, use_float=True)
+    assert not (out / "fd_controller_gen.o").exists()
+    assert all(p.is_file() for p in paths)
+    assert json.loads((out / "flatdesign_export.json").read_text())["float"] is True
+
+
+def test_cli_export_c(tmp_path, capsys):
+    assert cli_main(["export-c", "--out", str(tmp_path / "a"), "--float"]) == 0
+    assert (tmp_path / "a" / "flatdesign_controller.h").is_file()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "x").write_text("x")
+    assert cli_main(["export-c", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "refusing to overwrite" in err[0]
+    assert cli_main(["export-c", "--out", str(tmp_path / "c"), "--design", "no-such-design"]) == 2
+
+
+# --------------------------------------------------------------------------- builds
+
+@pytest.mark.parametrize("compiler", COMPILERS)
+@pytest.mark.parametrize("variant", [("pd", False), ("pd", True), ("pid", False), ("pid", True)])
+def test_warning_free_build(exports, tmp_path, compiler, variant):
+    d = exports[variant]
+    for src in [*sorted(d.glob("*.c")), d / "example" / "main.c"]:
+        cmd = [compiler, *STRICT, "-O2", f"-I{d}", "-c", str(src), "-o", str(tmp_path / (src.stem + ".o"))]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0 and not proc.stderr, f"{' '.join(cmd)}\n{proc.stderr}"
+
+
+def test_no_mutable_globals(exports, tmp_path):
+    if not shutil.which("nm"):
+        pytest.skip("nm not available")
+    d = exports[("pid", False)]
+    objs = []
+    for src in sorted(d.glob("*.c")):
+        obj = tmp_path / (src.stem + ".o")
+        subprocess.run(["cc", "-std=c99", "-O2", "-fno-common", "-c", str(src), "-o", str(obj)], check=True)
+        objs.append(str(obj))
+    symbols = subprocess.run(["nm", *objs], capture_output=True, text=True, check=True).stdout
+    # D/d data, B/b bss, C common, G/g/S/s small data: all writable storage.
+    writable = [line for line in symbols.splitlines() if re.match(r"^\S*\s+[DdBbCGgSs]\s", line)]
+    assert not writable, writable
+    assert not re.search(r"\b(malloc|calloc|realloc|free)\b", symbols)
+
+
+def test_makefile_builds_the_static_library_and_example(exports, tmp_path):
+    if not shutil.which("make"):
+        pytest.skip("make not available")
+    d = tmp_path / "copy"
+    shutil.copytree(exports[("pd", True)], d)
+    subprocess.run(["make", "-s", "-C", str(d), "example"], check=True, capture_output=True)
+    assert (d / "libflatdesign_controller.a").is_file()
+    run = subprocess.run([str(d / "example" / "fd_example"), "60"], capture_output=True, text=True, timeout=30)
+    assert run.returncode == 0, run.stderr
+    final = float(re.search(r"final error (\S+) m", run.stdout).group(1))
+    assert final < 1e-3
+    # the documented one-line build also works
+    exe = tmp_path / "one_line"
+    subprocess.run(f"cc -std=c99 -O2 -I{d} {d}/example/main.c {d}/flatdesign_controller.c "
+                   f"{d}/fd_controller_gen.c -lm -o {exe}", shell=True, check=True)
+
+
+# --------------------------------------------------------------------------- agreement with CasADi
+
+def _relative_agreement(c_values, py_values, rtol=1e-12):
+    c_values, py_values = np.asarray(c_values), np.asarray(py_values)
+    scale = np.maximum(np.abs(py_values), 1e-300)
+    return np.max(np.abs(c_values - py_values) / scale)
+
+
+def _rho_points(rng, n):
+    theta = rng.uniform(-math.pi, math.pi, n)
+    u = rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-2, 1, n)
+    a = rng.normal(0, 1, (n, 2)) * 10.0 ** rng.uniform(-3, 3, (n, 1))
+    # edge cases: theta at and next to +-pi, 0; |u| tiny (rho itself divides
+    # by u: it is only ever called with |u| >= u_min); huge accelerations
+    eps = np.finfo(float).eps
+    edge_theta = np.array([math.pi, -math.pi, np.nextafter(math.pi, 0), np.nextafter(-math.pi, 0),
+                           0.0, 1e-300, math.pi / 2, -math.pi / 2])
+    edge_u = np.array([0.02, -0.02, 0.02 * (1 + eps), 1e-6, -1e-6, 1e3])
+    tt, uu = np.meshgrid(edge_theta, edge_u)
+    m = tt.size
+    edge_a = np.tile([[1e6, -1e6]], (m, 1))
+    return (np.r_[theta, tt.ravel()], np.r_[u, uu.ravel()], np.r_[a, edge_a])
+
+
+def test_compiled_rho_matches_casadi(tmp_path_factory):
+    build = tmp_path_factory.mktemp("rho_c")
+    rho = inner_loop.feedback_function()
+    generate_c([ca.Function("fdtest_rho", rho.sx_in(), rho(*rho.sx_in()))], "fd_test_gen", build)
+    shutil.copyfile(HERE / "c" / "rho_batch.c", build / "rho_batch.c")
+    lib = ctypes.CDLL(str(build_shared([build / "fd_test_gen.c", build / "rho_batch.c"], [build],
+                                       name="libfdtest")))
+    rng = np.random.default_rng(5)
+    theta, u, a = _rho_points(rng, 12000)
+    n = theta.size
+    a_t, omega = np.zeros(n), np.zeros(n)
+    dbl = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+    lib.fdtest_rho_many.argtypes = [ctypes.c_int, dbl, dbl, dbl, dbl, dbl]
+    lib.fdtest_rho_many(n, theta, u, np.ascontiguousarray(a), a_t, omega)
+    ref_at, ref_om = rho.map(n)(theta[None, :], u[None, :], a.T)
+    assert _relative_agreement(a_t, np.array(ref_at).ravel()) <= 1e-12
+    assert _relative_agreement(omega, np.array(ref_om).ravel()) <= 1e-12
+
+
+def _step_points(rng, n, cfg):
+    x = np.zeros((n, cfg.state_size))
+    x[:, 0] = rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-4, 0.5, n)
+    x[: n // 10, 0] = rng.uniform(-0.03, 0.03, n // 10)   # around and inside the guard
+    x[n // 10: n // 10 + 3, 0] = [0.0, cfg.u_min, -cfg.u_min]
+    x[:, 1:] = rng.normal(0, 0.5, (n, cfg.state_size - 1))
+    pose = np.column_stack([rng.normal(0, 2, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+    pose[:50, 2] = np.repeat([math.pi, -math.pi], 25)
+    ref = rng.normal(0, 1, (n, 6)) * 10.0 ** rng.uniform(-2, 2, (n, 1))  # large accelerations too
+    dist = rng.normal(0, 0.1, (n, 2))
+    return x, pose, ref, dist
+
+
+def test_compiled_step_matches_casadi(c_pid, designs):
+    cfg = designs["pid"].controller_config()
+    x, pose, ref, dist = _step_points(np.random.default_rng(6), 10000, cfg)
+    x_next, wheels, codes = c_pid.step_many(x, pose, ref, dist)
+    n = x.shape[0]
+    res = cfg.step_function.map(n)(x.T, pose.T, ref.T, dist.T)
+    py_x, py_w, py_flags = (np.array(r).T for r in res[:3])
+    assert _relative_agreement(x_next, py_x) <= 1e-12
+    assert _relative_agreement(wheels, py_w) <= 1e-12
+    assert np.array_equal(codes, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR)
+    # the sample covers every branch: guard, saturation, both, neither
+    assert {0, 1, 2, 3} <= set(codes.tolist())
+
+
+# --------------------------------------------------------------------------- API contract
+
+def _nominal(design):
+    ref = design.reference.evaluate([0.0])[0]
+    return np.array(design.initial.pose), ref
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_bad_input_leaves_state_unchanged(c_pid, designs, bad):
+    pose, ref = _nominal(designs["pid"])
+    c_pid.reset(0.1)
+    c_pid.step(pose, ref)  # non-trivial state
+    good_state = c_pid.state_bytes()
+    for slot in range(9):
+        p, r = pose.copy(), ref.copy()
+        (p if slot < 3 else r)[slot if slot < 3 else slot - 3] = bad
+        wheels, code = c_pid.step_plain(p, r)
+        assert code == FD_BAD_INPUT and np.array_equal(wheels, [0.0, 0.0])
+        assert c_pid.state_bytes() == good_state
+    wheels, flags = c_pid.step([0.0, 0.0, 0.0], ref, (bad, 0.0))
+    assert c_pid.status == FD_BAD_INPUT and c_pid.state_bytes() == good_state
+    # the next valid call works and equals a call from the same state
+    x_before = c_pid.state
+    wheels, code = c_pid.step_plain(pose, ref)
+    _, w_ref, _ = c_pid.step_many(x_before[None, :], pose, ref)
+    assert code >= 0 and np.array_equal(wheels, w_ref[0])
+
+
+def test_saturated_and_singular_together_give_3(c_pid):
+    c_pid.reset(0.0)  # from rest: the guard is active
+    _, code = c_pid.step_plain([5.0, 5.0, 0.0], [0, 0, 0, 0, 0, 0])
+    assert code == FD_SATURATED | FD_SINGULAR == 3
+    c_pid.reset(-0.1)  # reverse, within the limit: guard inactive
+    _, code = c_pid.step_plain([0.0, 0.0, 0.0], [0, 0, -0.1, 0, 0, 0])
+    assert code == 0
+
+
+def test_init_from_rest_and_reverse(c_pid):
+    for speed in (0.0, -0.3, 0.3):
+        c_pid.reset(speed)
+        assert np.array_equal(c_pid.state, [speed, 0.0, 0.0])
