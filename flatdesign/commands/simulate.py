@@ -1,0 +1,43 @@
+"""``flatdesign simulate``: closed-loop simulation of a design, metrics and figures."""
+
+import json
+import math
+
+NAME = "simulate"
+HELP = "Simulate a design (file or built-in name) in closed loop and print its tracking metrics."
+
+
+def add_arguments(parser):
+    parser.add_argument("--design", default="default", help="TOML file path or built-in name (default, paper)")
+    parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    parser.add_argument("--plot", metavar="DIR", help="write Figs. 15-17 as PNG files into DIR")
+
+
+def _clean(value):
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def run(args) -> int:
+    from flatdesign.design import load_design
+    from flatdesign.metrics import simulation_metrics
+    from flatdesign.simulator import simulate
+
+    design = load_design(args.design)
+    result = simulate(design)
+    metrics = simulation_metrics(result)
+    cert = design.controller.certificate
+    out = {"design": design.name, **{k: _clean(v) for k, v in metrics.items()},
+           "criterion1": cert.criterion1, "criterion2": cert.criterion2,
+           "criterion2_min": _clean(cert.criterion2_min)}
+    if args.plot:
+        from flatdesign.simulation_figures import write_figures
+        out["figures"] = [str(p) for p in write_figures(result, design, args.plot)]
+    if args.json:
+        print(json.dumps(out))
+    else:
+        width = max(len(k) for k in out)
+        for key, value in out.items():
+            print(f"{key:<{width}}  {value}")
+        if not cert.criterion2:
+            print(f"note: this outer loop does NOT meet Criterion 2 ({cert.criterion2_reason})")
+    return 0

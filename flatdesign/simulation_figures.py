@@ -1,0 +1,111 @@
+"""The article's simulation figures: numbers (``*_data``) apart from drawing (``*_plot``).
+
+``trajectory_data`` / ``trajectory_plot``: reference and robot path (Fig. 15);
+``rates_data`` / ``rates_plot``: angular velocity ``Omega(t)`` and heading
+``theta(t)`` (Fig. 16); ``errors_data`` / ``errors_plot``: ``e_x, e_y, |e|``
+(Fig. 17). The ``*_plot`` functions import matplotlib lazily with the Agg
+backend, so importing this module never needs a display.
+
+Examples
+--------
+>>> import dataclasses
+>>> from flatdesign.design import load_design
+>>> from flatdesign.simulator import simulate
+>>> res = simulate(dataclasses.replace(load_design("default"), duration=1.0))
+>>> sorted(errors_data(res))
+['abs', 't', 'x', 'y']
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from flatdesign import inner_loop
+
+__all__ = ["trajectory_data", "rates_data", "errors_data", "trajectory_plot", "rates_plot", "errors_plot",
+           "write_figures"]
+
+
+def trajectory_data(result) -> dict:
+    """Reference ``(x_d, y_d)`` and robot ``(x, y)`` paths (m)."""
+    return {"x_ref": result.ref[:, 0], "y_ref": result.ref[:, 1], "x": result.pose[:, 0], "y": result.pose[:, 1]}
+
+
+def rates_data(result, wheel_radius, track_width) -> dict:
+    """``Omega(t)`` (rad/s) from the applied wheel speeds (model B) and unwrapped ``theta(t)`` (rad)."""
+    f = inner_loop.body_rates_function().map(result.t.size)
+    _, omega = f(result.wheels.T, np.tile([[wheel_radius], [track_width]], (1, result.t.size)))
+    return {"t": result.t, "omega": np.array(omega).reshape(-1), "theta": np.unwrap(result.pose[:, 2])}
+
+
+def errors_data(result) -> dict:
+    """``e_x, e_y, |e|`` (m) over time."""
+    return {"t": result.t, "x": result.error[:, 0], "y": result.error[:, 1], "abs": result.error_norm}
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def trajectory_plot(data, path=None):
+    """Fig. 15: desired and actual trajectory."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(data["x_ref"], data["y_ref"], "--", label="reference $z_d$")
+    ax.plot(data["x"], data["y"], label="robot $z$")
+    ax.plot(data["x"][0], data["y"][0], "o", label="start")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend()
+    return _finish(fig, path)
+
+
+def rates_plot(data, path=None):
+    """Fig. 16: angular velocity and heading."""
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(6, 5))
+    a1.plot(data["t"], data["omega"])
+    a1.set_ylabel(r"$\Omega$ (rad/s)")
+    a2.plot(data["t"], data["theta"])
+    a2.set_ylabel(r"$\theta$ (rad)")
+    a2.set_xlabel("t (s)")
+    return _finish(fig, path)
+
+
+def errors_plot(data, path=None):
+    """Fig. 17: position errors."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(data["t"], data["x"], label="$e_x$")
+    ax.plot(data["t"], data["y"], label="$e_y$")
+    ax.plot(data["t"], data["abs"], label="$|e|$")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("error (m)")
+    ax.legend()
+    return _finish(fig, path)
+
+
+def _finish(fig, path):
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        import matplotlib.pyplot as plt
+        plt.close(fig)
+    return fig
+
+
+def write_figures(result, design, directory) -> list:
+    """Write Figs. 15-17 as PNG files into ``directory``; return their paths."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "fig15_trajectory.png", out / "fig16_rates.png", out / "fig17_errors.png"]
+    trajectory_plot(trajectory_data(result), paths[0])
+    rates_plot(rates_data(result, design.robot.wheel_radius, design.robot.track_width), paths[1])
+    errors_plot(errors_data(result), paths[2])
+    return paths

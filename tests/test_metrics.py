@@ -1,0 +1,54 @@
+"""Metrics on hand-made signals with known answers."""
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from flatdesign.errors import ParameterError
+from flatdesign.metrics import METRIC_NAMES, tracking_metrics
+
+TOL = 1e-12
+
+
+def test_known_case():
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    e = np.array([[0.3, -0.4], [0.0, 0.02], [0.0, 0.005], [0.003, 0.004], [0.0, 0.0]])
+    w = np.array([[1.0, -2.0], [3.0, 0.0], [0.0, 0.0], [1.0, 1.0], [9.0, 9.0]])
+    m = tracking_metrics(t, e, w, [True, False, False, True, False], wheel_speed_limit=3.0)
+    assert set(m) == set(METRIC_NAMES)
+    assert_allclose(m["max_error_m"], 0.5, atol=TOL)
+    assert_allclose(m["max_error_x_m"], 0.3, atol=TOL)
+    assert_allclose(m["max_error_y_m"], 0.4, atol=TOL)
+    assert m["settling_time_s"] == 1.0 and m["settled"]
+    assert_allclose(m["steady_state_mean_error_m"], (0.005 + 0.005 + 0.0) / 3, atol=TOL)
+    assert_allclose(m["iae_m_s"], 0.5 * (0.5 + 0.02) + 0.5 * (0.02 + 0.005) + 0.5 * (0.005 + 0.005)
+                    + 0.5 * 0.005, atol=TOL)
+    # last sample's wheels are not held over any interval
+    assert_allclose(m["wheel_energy_rad2_s"], 5.0 + 9.0 + 0.0 + 2.0, atol=TOL)
+    assert m["max_wheel_speed_rad_s"] == 9.0 and not m["wheel_limit_respected"]
+    assert m["saturated_fraction"] == 0.4
+
+
+def test_never_above_tolerance():
+    t = np.linspace(0, 1, 11)
+    m = tracking_metrics(t, np.full((11, 2), 0.001))
+    assert m["settling_time_s"] == 0.0
+    assert_allclose(m["steady_state_mean_error_m"], np.hypot(0.001, 0.001), atol=TOL)
+
+
+def test_never_settles():
+    t = np.linspace(0, 10, 11)
+    m = tracking_metrics(t, np.column_stack([np.linspace(0, 1, 11), np.zeros(11)]))
+    assert m["settling_time_s"] == 10.0 and not m["settled"]
+    assert np.isnan(m["steady_state_mean_error_m"])
+
+
+def test_rounding_at_limit_is_respected():
+    m = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.670000000000001, 0.0], [0.0, 0.0]], None, 6.67)
+    assert m["wheel_limit_respected"]
+
+
+@pytest.mark.parametrize("t, e", [([0.0, 1.0], np.zeros((3, 2))), ([1.0, 0.0], np.zeros((2, 2)))])
+def test_bad_shapes(t, e):
+    with pytest.raises(ParameterError):
+        tracking_metrics(t, e)
