@@ -62,6 +62,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import inner_loop
+from flatdesign.controller import outer_loop_command, saturate
 from flatdesign.errors import ParameterError, describe
 from flatdesign.simulator import CasadiStepController, simulate
 
@@ -90,10 +91,7 @@ def _nominal(design):
 
 
 def _saturate(v, omega, params, w_max):
-    wheels = inner_loop.wheel_speed_function()(v, omega, params)
-    peak = ca.fmax(ca.fabs(wheels[0]), ca.fabs(wheels[1]))
-    scale = w_max / ca.fmax(peak, w_max)
-    return scale * wheels, scale, peak > w_max
+    return saturate(inner_loop.wheel_speed_function()(v, omega, params), w_max)
 
 
 def _symbols(n_state):
@@ -118,7 +116,6 @@ def _robot_frame_errors(pose, ref, theta_r):
 
 def _feedforward(design):
     config = design.controller_config()
-    outer = config.outer
     n = config.outer_order
     params = ca.DM(design.robot.params)
     state, pose, ref, dist = _symbols(config.state_size)
@@ -126,15 +123,7 @@ def _feedforward(design):
     theta_r, v_r, _ = _reference_flat(design, ref, params)
     e = pose[0:2] - ref[0:2]
     e_dot = u * ca.vertcat(ca.cos(th), ca.sin(th)) - ref[2:4]
-    a, xi_next = [], []
-    for axis in range(2):
-        xi = state[1 + axis * n: 1 + (axis + 1) * n]
-        out = float(outer.Dd[0, 0]) * e[axis] + outer.k_velocity * e_dot[axis]
-        if n:
-            out += ca.mtimes(ca.DM(outer.Cd), xi)
-            xi_next.append(ca.mtimes(ca.DM(outer.Ad), xi) + ca.DM(outer.Bd) * e[axis])
-        a.append(ref[4 + axis] + out + dist[axis])
-    a = ca.vertcat(*a)
+    a, xi_next = outer_loop_command(config, state, e, e_dot, ref, dist)
     # Feedforward linearization: rho on the reference (theta_r, v_r), not on the robot's (theta, u).
     v_guard = ca.if_else(ca.fabs(v_r) < config.u_min, config.direction * config.u_min, v_r)
     a_t, omega = inner_loop.feedback_function()(theta_r, v_guard, a)

@@ -102,17 +102,44 @@ class ControllerConfig:
         return state
 
 
+def outer_loop_command(config: ControllerConfig, state, e, e_dot, ref, dist):
+    """Per axis ``a = p_d'' + Cd xi + Dd e + k_v e' + n`` and ``xi+ = Ad xi + Bd e`` (CasADi SX)."""
+    n = config.outer_order
+    outer = config.outer
+    Ad = ca.DM(np.asarray(outer.Ad, dtype=float).reshape(n, n))
+    Bd = ca.DM(np.asarray(outer.Bd, dtype=float).reshape(n, 1))
+    Cd = ca.DM(np.asarray(outer.Cd, dtype=float).reshape(1, n))
+    Dd = float(np.asarray(outer.Dd, dtype=float).reshape(-1)[0])
+    kv = float(outer.k_velocity)
+    accel, xi_next = [], []
+    for axis in range(2):
+        xi = state[1 + axis * n: 1 + (axis + 1) * n]
+        out = Dd * e[axis] + kv * e_dot[axis]
+        if n:
+            out += ca.mtimes(Cd, xi)
+            xi_next.append(ca.mtimes(Ad, xi) + Bd * e[axis])
+        accel.append(ref[4 + axis] + out + dist[axis])
+    return ca.vertcat(*accel), xi_next
+
+
+def saturate(wheels_cmd, w_max: float):
+    """Scale both wheels by one factor so the faster one meets ``w_max`` (keeps the curvature).
+
+    Returns ``(wheels, scale, saturated)`` as CasADi SX; ``scale = 1`` within the limit.
+    """
+    peak = ca.fmax(ca.fabs(wheels_cmd[0]), ca.fabs(wheels_cmd[1]))
+    scale = w_max / ca.fmax(peak, w_max)  # never divides by zero
+    # scale * peak can round one ulp above the limit; the clamp makes the limit exact.
+    wheels = ca.fmin(ca.fmax(scale * wheels_cmd, -w_max), w_max)
+    return wheels, scale, peak > w_max
+
+
 def controller_step_function(config: ControllerConfig) -> ca.Function:
     """Build ``fd_controller_step(state, pose, ref, disturbance) -> (state_next, wheels, flags, accel)``.
 
     ``flags = [saturated, singular]`` as 0/1; ``accel`` is the commanded ``a``.
     """
     n = config.outer_order
-    Ad = ca.DM(np.asarray(config.outer.Ad, dtype=float).reshape(n, n))
-    Bd = ca.DM(np.asarray(config.outer.Bd, dtype=float).reshape(n, 1))
-    Cd = ca.DM(np.asarray(config.outer.Cd, dtype=float).reshape(1, n))
-    Dd = float(np.asarray(config.outer.Dd, dtype=float).reshape(-1)[0])
-    kv = float(config.outer.k_velocity)
     Ts = config.sample_time
     params = ca.DM([config.wheel_radius, config.track_width])
 
@@ -126,15 +153,7 @@ def controller_step_function(config: ControllerConfig) -> ca.Function:
     e = pose[0:2] - ref[0:2]
     e_dot = u * heading - ref[2:4]
 
-    accel, xi_next = [], []
-    for axis in range(2):
-        xi = state[1 + axis * n: 1 + (axis + 1) * n]
-        out = Dd * e[axis] + kv * e_dot[axis]
-        if n:
-            out += ca.mtimes(Cd, xi)
-            xi_next.append(ca.mtimes(Ad, xi) + Bd * e[axis])
-        accel.append(ref[4 + axis] + out + dist[axis])
-    a = ca.vertcat(*accel)
+    a, xi_next = outer_loop_command(config, state, e, e_dot, ref, dist)
 
     u_min, sgn = config.u_min, float(config.direction)
     # Both branches of if_else are evaluated: each one is finite by construction.
@@ -143,17 +162,12 @@ def controller_step_function(config: ControllerConfig) -> ca.Function:
 
     a_t, omega = inner_loop.feedback_function()(theta, u_guarded, a)
     wheels_cmd = inner_loop.wheel_speed_function()(u, omega, params)
-    peak = ca.fmax(ca.fabs(wheels_cmd[0]), ca.fabs(wheels_cmd[1]))
-    w_max = config.wheel_speed_max
-    scale = w_max / ca.fmax(peak, w_max)  # 1 when within the limit; never divides by zero
-    saturated = peak > w_max
-    wheels = scale * wheels_cmd
+    wheels, scale, saturated = saturate(wheels_cmd, config.wheel_speed_max)
 
     u_next = scale * u + Ts * a_t
     parts = [u_next]
-    for xi_n, axis in zip(xi_next, range(2)):
-        xi = state[1 + axis * n: 1 + (axis + 1) * n]
-        parts.append(ca.if_else(saturated, xi, xi_n))
+    for axis, xi_n in enumerate(xi_next):
+        parts.append(ca.if_else(saturated, state[1 + axis * n: 1 + (axis + 1) * n], xi_n))
     state_next = ca.vertcat(*parts)
     flags = ca.vertcat(saturated, singular)
     return ca.Function("fd_controller_step", [state, pose, ref, dist], [state_next, wheels, flags, a],

@@ -17,8 +17,8 @@ and ``|e|`` the Euclidean norm:
     (all samples if never above ``tol``); NaN if there are none.
 ``max_wheel_speed_rad_s``
     ``max_k max(|w_R|, |w_L|)``; ``wheel_speed_limit_rad_s`` the limit.
-    ``wheel_limit_respected`` allows a relative ``1e-12`` rounding excess
-    (scaling a wheel to the limit ``w * (w_max / w)`` may round one ulp up).
+    ``wheel_limit_respected`` is ``max_wheel_speed_rad_s <= limit``, exactly
+    (the controller clamps after scaling, so rounding never exceeds the limit).
 ``saturated_fraction``
     Fraction of samples at which the controller reported saturation.
 ``iae_m_s``
@@ -100,7 +100,7 @@ def tracking_metrics(t, error, wheels=None, saturated=None, wheel_speed_limit=np
         out["wheel_energy_rad2_s"] = float("nan")
     limit = float(wheel_speed_limit)
     out["wheel_speed_limit_rad_s"] = limit
-    out["wheel_limit_respected"] = bool(peak <= limit * (1.0 + 1e-12)) if wheels is not None else True
+    out["wheel_limit_respected"] = bool(peak <= limit) if wheels is not None else True
     if saturated is not None:
         s = np.asarray(saturated, dtype=bool).reshape(-1)
         if s.size != t.size:

@@ -43,9 +43,11 @@ def test_never_settles():
     assert np.isnan(m["steady_state_mean_error_m"])
 
 
-def test_rounding_at_limit_is_respected():
-    m = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.670000000000001, 0.0], [0.0, 0.0]], None, 6.67)
-    assert m["wheel_limit_respected"]
+def test_limit_is_exact():
+    # The controller clamps after scaling, so even one ulp above the limit is a violation.
+    over = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.670000000000001, 0.0], [0.0, 0.0]], None, 6.67)
+    at = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.67, -6.67], [0.0, 0.0]], None, 6.67)
+    assert not over["wheel_limit_respected"] and at["wheel_limit_respected"]
 
 
 @pytest.mark.parametrize("t, e", [([0.0, 1.0], np.zeros((3, 2))), ([1.0, 0.0], np.zeros((2, 2)))])
