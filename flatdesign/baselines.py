@@ -66,7 +66,7 @@ from flatdesign.controller import outer_loop_command, saturate
 from flatdesign.errors import ParameterError, describe
 from flatdesign.simulator import CasadiStepController, simulate
 
-__all__ = ["BASELINES", "METHODS", "make_baseline", "baseline_comparison_data", "baseline_comparison_plot"]
+__all__ = ["BASELINES", "METHODS", "make_baseline", "baseline_comparison_data"]
 
 BASELINES = ("feedforward", "kanayama", "samson")
 METHODS = ("plant_linearization",) + BASELINES
@@ -218,30 +218,3 @@ def baseline_comparison_data(design, offsets=(0.25, 1.0), bearings=(0.0, math.pi
                                  "heading_error_rad": float(heading), "finite": finite,
                                  "final_error_m": float(res.error_norm[-1]) if finite else float("nan"), **m})
     return rows
-
-
-def baseline_comparison_plot(rows, path=None):
-    """Bar chart of settling time per method and start (matplotlib, Agg); saves to ``path`` if given.
-
-    Returns the :class:`matplotlib.figure.Figure`.
-    """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    methods = list(dict.fromkeys(r["method"] for r in rows))
-    starts = list(dict.fromkeys((r["offset_m"], r["bearing_rad"], r["heading_error_rad"]) for r in rows))
-    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(starts) + 3), 4))
-    width = 0.8 / len(methods)
-    for i, method in enumerate(methods):
-        vals = {(r["offset_m"], r["bearing_rad"], r["heading_error_rad"]):
-                (r["settling_time_s"] if r["settled"] else np.nan) for r in rows if r["method"] == method}
-        ax.bar(np.arange(len(starts)) + i * width, [vals.get(s, np.nan) for s in starts], width, label=method)
-    ax.set_xticks(np.arange(len(starts)) + 0.4 - width / 2)
-    ax.set_xticklabels([f"{o:g} m\n{b:.2f}\n{h:.2f}" for o, b, h in starts], fontsize=7)
-    ax.set_ylabel("settling time to 0.01 m (s); missing = not settled")
-    ax.set_xlabel("initial offset / bearing (rad) / heading error (rad)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig

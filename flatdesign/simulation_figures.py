@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from flatdesign import inner_loop
+from flatdesign.figures import new_figure, save
 
 __all__ = ["trajectory_data", "rates_data", "errors_data", "trajectory_plot", "rates_plot", "errors_plot",
            "write_figures"]
@@ -45,19 +46,12 @@ def errors_data(result) -> dict:
     return {"t": result.t, "x": result.error[:, 0], "y": result.error[:, 1], "abs": result.error_norm}
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def trajectory_plot(data, path=None):
     """Fig. 15: desired and actual trajectory."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 5))
-    ax.plot(data["x_ref"], data["y_ref"], "--", label="reference $z_d$")
-    ax.plot(data["x"], data["y"], label="robot $z$")
+    fig, ax = new_figure(figsize=(5, 5))
+    ax.plot(data["x"], data["y"], color="C1", linewidth=1.5, label="robot $z$")
+    # drawn last and dashed so the reference stays visible where the robot tracks it
+    ax.plot(data["x_ref"], data["y_ref"], "--", color="C0", linewidth=1.2, label="reference $z_d$", zorder=3)
     ax.plot(data["x"][0], data["y"][0], "o", label="start")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
@@ -68,8 +62,7 @@ def trajectory_plot(data, path=None):
 
 def rates_plot(data, path=None):
     """Fig. 16: angular velocity and heading."""
-    plt = _pyplot()
-    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(6, 5))
+    fig, (a1, a2) = new_figure(2, 1, sharex=True, figsize=(6, 5))
     a1.plot(data["t"], data["omega"])
     a1.set_ylabel(r"$\Omega$ (rad/s)")
     a2.plot(data["t"], data["theta"])
@@ -80,8 +73,7 @@ def rates_plot(data, path=None):
 
 def errors_plot(data, path=None):
     """Fig. 17: position errors."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = new_figure(figsize=(6, 4))
     ax.plot(data["t"], data["x"], label="$e_x$")
     ax.plot(data["t"], data["y"], label="$e_y$")
     ax.plot(data["t"], data["abs"], label="$|e|$")
@@ -92,12 +84,7 @@ def errors_plot(data, path=None):
 
 
 def _finish(fig, path):
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        import matplotlib.pyplot as plt
-        plt.close(fig)
-    return fig
+    return save(fig, path)
 
 
 def write_figures(result, design, directory) -> list:
@@ -109,3 +96,24 @@ def write_figures(result, design, directory) -> list:
     rates_plot(rates_data(result, design.robot.wheel_radius, design.robot.track_width), paths[1])
     errors_plot(errors_data(result), paths[2])
     return paths
+
+
+def baseline_comparison_plot(rows, path=None):
+    """Bar chart of settling time per method and start (matplotlib, Agg); saves to ``path`` if given.
+
+    Returns the :class:`matplotlib.figure.Figure`.
+    """
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    starts = list(dict.fromkeys((r["offset_m"], r["bearing_rad"], r["heading_error_rad"]) for r in rows))
+    fig, ax = new_figure(figsize=(max(6, 0.5 * len(starts) + 3), 4))
+    width = 0.8 / len(methods)
+    for i, method in enumerate(methods):
+        vals = {(r["offset_m"], r["bearing_rad"], r["heading_error_rad"]):
+                (r["settling_time_s"] if r["settled"] else np.nan) for r in rows if r["method"] == method}
+        ax.bar(np.arange(len(starts)) + i * width, [vals.get(s, np.nan) for s in starts], width, label=method)
+    ax.set_xticks(np.arange(len(starts)) + 0.4 - width / 2)
+    ax.set_xticklabels([f"{o:g} m\n{b:.2f}\n{h:.2f}" for o, b, h in starts], fontsize=7)
+    ax.set_ylabel("settling time to 0.01 m (s); missing = not settled")
+    ax.set_xlabel("initial offset / bearing (rad) / heading error (rad)")
+    ax.legend(fontsize=8)
+    return save(fig, path)

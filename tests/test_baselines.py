@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from flatdesign.baselines import BASELINES, baseline_comparison_data, baseline_comparison_plot, make_baseline
+from flatdesign.baselines import BASELINES, baseline_comparison_data, make_baseline
+from flatdesign.simulation_figures import baseline_comparison_plot
 from flatdesign.design import load_design
 from flatdesign.errors import ParameterError
 from flatdesign.simulator import simulate

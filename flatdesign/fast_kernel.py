@@ -1,0 +1,348 @@
+"""Compiled closed-loop simulation kernel for Monte Carlo sweeps.
+
+One closed-loop sample is a single CasADi SX function composed from the
+derived pieces (no formula is written here): the controller step of
+:func:`flatdesign.controller.controller_step_function` on the *measured* pose
+``pose + noise``, then ``substeps`` fixed RK4 steps of model B
+(:func:`flatdesign.inner_loop.model_b_function`) with the wheel speeds held
+(zero-order hold) and the *plant's* ``(r, d)`` as an input, so the plant may
+differ from the controller's model.
+
+CasADi writes that function as C; a small hand-written C loop runs it over
+all samples of one simulation. The pair is compiled with ``gcc -O2`` into a
+shared library cached by the SHA-256 of its source, and called via ctypes,
+which releases the GIL: threads run simulations on all cores in parallel.
+
+Cache directory: ``$FLATDESIGN_CACHE_DIR``, else ``~/.cache/flatdesign``,
+else a temporary directory when the home cache is not writable. Concurrent
+compiles are safe: each compiler writes a private temporary file and renames
+it atomically into place (the content is identical, so the last rename wins
+harmlessly).
+
+Examples
+--------
+>>> import numpy as np, types
+>>> from flatdesign.controller import ControllerConfig
+>>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
+...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
+>>> kernel = FastKernel(ControllerConfig(0.033, 0.16, 6.67, outer))
+>>> ref = np.zeros((100, 6)); ref[:, 2] = 0.1; ref[:, 0] = 0.1 * 0.01 * np.arange(100)
+>>> out = kernel.run(ref, [0.0, 0.0, 0.0], [0.033, 0.16], initial_speed=0.1)
+>>> out.poses.shape, bool(abs(out.poses[-1, 0] - 0.1) < 1e-9)
+((101, 3), True)
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from flatdesign import inner_loop
+from flatdesign.errors import ParameterError, ParameterTypeError, describe
+
+__all__ = ["FastKernel", "KernelOutput", "KernelBuildError", "cache_dir", "closed_loop_step_function",
+           "compile_library"]
+
+CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99")
+_FUNC = "fd_closed_loop_step"
+_LOCK = threading.Lock()
+_LIBS: dict = {}
+
+
+class KernelBuildError(RuntimeError):
+    """The C compiler is missing or failed (not a user-input error)."""
+
+
+def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
+    """One sample of the closed loop as a CasADi function.
+
+    ``fd_closed_loop_step(state, pose, ref, noise, disturbance, plant) ->
+    (state_next, pose_next, wheels, flags)`` where ``pose`` is the true pose
+    at ``t_k``, ``noise`` (3) is added to it before the controller sees it,
+    ``disturbance`` (2) is the acceleration disturbance of Fig. 12 and
+    ``plant = [r, d]`` are the plant's true parameters.
+
+    Parameters
+    ----------
+    config : flatdesign.controller.ControllerConfig
+    substeps : int
+        RK4 steps per sample period (each of length ``Ts / substeps``); 4 is
+        the accurate simulator's default.
+
+    Examples
+    --------
+    >>> import numpy as np, types
+    >>> from flatdesign.controller import ControllerConfig
+    >>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
+    ...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
+    >>> f = closed_loop_step_function(ControllerConfig(0.033, 0.16, 6.67, outer))
+    >>> f.name_out()
+    ['state_next', 'pose_next', 'wheels', 'flags']
+    """
+    from flatdesign.simulator import plant_step_function
+    substeps = _positive_int("substeps", substeps)
+    step = config.step_function
+    # The accurate simulator's own RK4 function: the same arithmetic, not a copy.
+    rk4 = plant_step_function(config.sample_time, substeps)
+    state = ca.SX.sym("state", config.state_size)
+    pose = ca.SX.sym("pose", 3)
+    ref = ca.SX.sym("ref", 6)
+    noise = ca.SX.sym("noise", 3)
+    dist = ca.SX.sym("disturbance", 2)
+    plant = ca.SX.sym("plant", 2)
+    state_next, wheels, flags, _ = step(state, pose + noise, ref, dist)
+    x = rk4(pose, wheels, plant)
+    # Common-subexpression elimination only shares identical nodes: same
+    # operations, same rounding, fewer sin/cos calls in the generated C.
+    outs = ca.cse([state_next, x, wheels, flags])
+    return ca.Function(_FUNC, [state, pose, ref, noise, dist, plant], outs,
+                       ["state", "pose", "ref", "noise", "disturbance", "plant"],
+                       ["state_next", "pose_next", "wheels", "flags"])
+
+
+# The time loop is deliberately tiny: everything model-specific is in the
+# generated function, so this C never needs to change with the derivation.
+_LOOP_C = r"""
+#include <string.h>
+#include <math.h>
+
+/* Runs K samples. ref: K x 6, noise: K x 3 or NULL, dist: K x 2 or NULL,
+   plant: 2, state: NS (in: initial, out: final), poses: (K+1) x 3 with
+   row 0 set by the caller, wheels: K x 2 or NULL, flags: K x 2 or NULL.
+   Returns 0, or k+1 when the pose became non-finite at sample k (the run
+   stops there; later rows are left untouched). */
+int fd_run(long K, const double* ref, const double* noise, const double* dist,
+           const double* plant, double* state, double* poses, double* wheels, double* flags) {
+  const casadi_real* arg[FD_SZ_ARG + 1];
+  casadi_real* res[FD_SZ_RES + 1];
+  casadi_int iw[FD_SZ_IW + 1];
+  casadi_real w[FD_SZ_W + 1];
+  double state_next[FD_NS + 1], wtmp[2], ftmp[2];
+  static const double zeros[3] = {0.0, 0.0, 0.0};
+  long k;
+  for (k = 0; k < K; ++k) {
+    double* p1 = poses + 3 * (k + 1);
+    arg[0] = state; arg[1] = poses + 3 * k; arg[2] = ref + 6 * k;
+    arg[3] = noise ? noise + 3 * k : zeros; arg[4] = dist ? dist + 2 * k : zeros; arg[5] = plant;
+    res[0] = state_next; res[1] = p1;
+    res[2] = wheels ? wheels + 2 * k : wtmp; res[3] = flags ? flags + 2 * k : ftmp;
+    if (FD_FUNC(arg, res, iw, w, 0)) return (int)(k + 1);
+    memcpy(state, state_next, sizeof(double) * FD_NS);
+    if (!(isfinite(p1[0]) && isfinite(p1[1]) && isfinite(p1[2]))) return (int)(k + 1);
+  }
+  return 0;
+}
+"""
+
+
+def kernel_source(config, substeps: int = 4) -> str:
+    """C source of the closed-loop kernel (generated step + time loop).
+
+    Examples
+    --------
+    >>> import numpy as np, types
+    >>> from flatdesign.controller import ControllerConfig
+    >>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
+    ...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
+    >>> "fd_run" in kernel_source(ControllerConfig(0.033, 0.16, 6.67, outer))
+    True
+    """
+    f = closed_loop_step_function(config, substeps)
+    gen = ca.CodeGenerator("fd_kernel.c", {"with_header": False, "casadi_real": "double",
+                                           "casadi_int": "long long int"})
+    gen.add(f)
+    body = gen.dump()
+    defines = (f"#define FD_SZ_ARG {f.sz_arg()}\n#define FD_SZ_RES {f.sz_res()}\n"
+               f"#define FD_SZ_IW {f.sz_iw()}\n#define FD_SZ_W {f.sz_w()}\n"
+               f"#define FD_NS {config.state_size}\n#define FD_FUNC {_FUNC}\n")
+    return body + "\n" + defines + _LOOP_C
+
+
+def cache_dir() -> Path:
+    """Directory for compiled kernels (created if needed).
+
+    Examples
+    --------
+    >>> cache_dir().is_dir()
+    True
+    """
+    candidates = []
+    if os.environ.get("FLATDESIGN_CACHE_DIR"):
+        candidates.append(Path(os.environ["FLATDESIGN_CACHE_DIR"]))
+    candidates.append(Path.home() / ".cache" / "flatdesign")
+    candidates.append(Path(tempfile.gettempdir()) / f"flatdesign-{os.getuid() if hasattr(os, 'getuid') else 0}")
+    for path in candidates:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            if os.access(path, os.W_OK):
+                return path
+        except OSError:
+            continue
+    raise KernelBuildError(f"no writable cache directory among {[str(p) for p in candidates]}")
+
+
+def compile_library(source: str, compiler: str = "gcc") -> Path:
+    """Compile ``source`` into a shared library cached by content hash; return its path.
+
+    Examples
+    --------
+    >>> p = compile_library("int fd_answer(void) { return 42; }")
+    >>> import ctypes; ctypes.CDLL(str(p)).fd_answer()
+    42
+    """
+    digest = hashlib.sha256((source + "\0" + " ".join(CFLAGS)).encode()).hexdigest()[:24]
+    directory = cache_dir()
+    target = directory / f"fd_kernel_{digest}.so"
+    if target.exists():
+        return target
+    fd, tmp_c = tempfile.mkstemp(suffix=".c", prefix=".fd_kernel_", dir=directory)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(source)
+    tmp_so = tmp_c[:-2] + ".so"
+    try:
+        proc = subprocess.run([compiler, *CFLAGS, "-o", tmp_so, tmp_c, "-lm"],
+                              capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise KernelBuildError(f"{compiler} failed ({proc.returncode}): {proc.stderr.strip()[:2000]}")
+        os.replace(tmp_so, target)  # atomic: readers see either no file or a complete one
+    except FileNotFoundError as exc:
+        raise KernelBuildError(f"C compiler {compiler!r} not found: {exc}") from exc
+    finally:
+        for path in (tmp_c, tmp_so):
+            try:
+                os.unlink(path)
+            except FileNotFoundError:
+                pass
+    return target
+
+
+@dataclass(frozen=True, eq=False)
+class KernelOutput:
+    """One kernel run: ``poses`` (K+1, 3) at ``t_k``, ``wheels`` and ``flags`` (K, 2).
+
+    ``failed_at`` is the sample index where the pose became non-finite (rows
+    after it are NaN), or ``None``.
+    """
+
+    poses: np.ndarray
+    wheels: np.ndarray
+    flags: np.ndarray
+    final_state: np.ndarray
+    failed_at: int | None
+
+
+def _positive_int(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterTypeError(f"{name}: expected a positive integer, got {describe(value)}")
+    if value < 1:
+        raise ParameterError(f"{name}: expected a positive integer, got {value!r}")
+    return int(value)
+
+
+def _rows(name, value, width, K, optional=False):
+    if value is None and optional:
+        return None
+    arr = np.ascontiguousarray(value, dtype=float)
+    if arr.shape != (K, width):
+        raise ParameterError(f"{name}: expected shape ({K}, {width}), got {arr.shape}")
+    return arr
+
+
+_DP = ctypes.POINTER(ctypes.c_double)
+
+
+def _ptr(arr):
+    return None if arr is None else arr.ctypes.data_as(_DP)
+
+
+class FastKernel:
+    """Compiled closed loop for one controller configuration.
+
+    Parameters
+    ----------
+    config : flatdesign.controller.ControllerConfig
+        Controller (its gains are compiled in as constants).
+    substeps : int
+        RK4 steps of model B per sample period (simulator default 4).
+
+    Examples
+    --------
+    >>> import numpy as np, types
+    >>> from flatdesign.controller import ControllerConfig
+    >>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
+    ...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
+    >>> FastKernel(ControllerConfig(0.033, 0.16, 6.67, outer), substeps=2).substeps
+    2
+    """
+
+    def __init__(self, config, substeps: int = 4):
+        self.config = config
+        self.substeps = _positive_int("substeps", substeps)
+        source = kernel_source(config, self.substeps)
+        with _LOCK:
+            path = compile_library(source)
+            lib = _LIBS.get(path)
+            if lib is None:
+                lib = ctypes.CDLL(str(path))
+                lib.fd_run.restype = ctypes.c_int
+                lib.fd_run.argtypes = [ctypes.c_long] + [_DP] * 8
+                _LIBS[path] = lib
+        self.library_path = path
+        self._run = lib.fd_run
+
+    @property
+    def sample_time(self) -> float:
+        return self.config.sample_time
+
+    def run(self, ref, pose0, plant, initial_speed=0.0, noise=None, disturbance=None,
+            initial_state=None, record_inputs=True) -> KernelOutput:
+        """Simulate ``K = len(ref)`` samples; thread-safe, releases the GIL.
+
+        Parameters
+        ----------
+        ref : array (K, 6)
+            ``[p_d, p_d', p_d'']`` at ``t_k = k Ts``.
+        pose0 : array (3,)
+            True initial pose ``(x, y, theta)``.
+        plant : array (2,)
+            The plant's true ``(r, d)``.
+        initial_speed : float
+            Initial prolongation state ``u``.
+        noise, disturbance : array (K, 3), (K, 2) or None
+            Measurement noise on the pose and acceleration disturbance, per sample.
+        initial_state : array or None
+            Full controller state; overrides ``initial_speed``.
+        record_inputs : bool
+            Return wheel speeds and flags (else they are not stored).
+        """
+        ref = np.ascontiguousarray(ref, dtype=float)
+        if ref.ndim != 2 or ref.shape[1] != 6:
+            raise ParameterError(f"ref: expected shape (K, 6), got {ref.shape}")
+        K = ref.shape[0]
+        noise = _rows("noise", noise, 3, K, optional=True)
+        disturbance = _rows("disturbance", disturbance, 2, K, optional=True)
+        plant = np.ascontiguousarray(plant, dtype=float).reshape(-1)
+        if plant.shape != (2,) or not np.all(np.isfinite(plant)) or np.any(plant <= 0):
+            raise ParameterError(f"plant: expected positive finite (r, d), got {plant!r}")
+        state = (self.config.initial_state(float(initial_speed)) if initial_state is None
+                 else np.array(initial_state, dtype=float).reshape(-1))
+        if state.shape != (self.config.state_size,):
+            raise ParameterError(f"initial_state: expected {self.config.state_size} values, got {state.shape}")
+        state = np.ascontiguousarray(state)
+        poses = np.full((K + 1, 3), np.nan)
+        poses[0] = np.asarray(pose0, dtype=float).reshape(3)
+        wheels = np.full((K, 2), np.nan) if record_inputs else None
+        flags = np.zeros((K, 2)) if record_inputs else None
+        code = self._run(K, _ptr(ref), _ptr(noise), _ptr(disturbance), _ptr(plant), _ptr(state),
+                         _ptr(poses), _ptr(wheels), _ptr(flags))
+        failed_at = int(code) - 1 if code else None
+        return KernelOutput(poses, wheels, flags, state, failed_at)

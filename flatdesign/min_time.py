@@ -1,0 +1,338 @@
+"""Minimum-time bound: how fast could ANY controller catch the reference?
+
+Optimal control problem on model B (:func:`flatdesign.inner_loop.model_b_function`,
+the derived dynamics, with the design's ``r, d``): wheel speeds are the
+controls, piecewise constant on a uniform grid and bounded by the wheel-speed
+limit; the final time ``T`` is free (time is scaled, ``t = T tau``). At ``T``
+the robot must be on the moving reference: position ``p(T) = p_d(T)``,
+heading direction ``(cos theta, sin theta) = s p_d'(T) / |p_d'(T)|`` and
+signed speed ``v = s |p_d'(T)|`` (``s`` = the design's driving direction).
+
+Direct multiple shooting, RK4 substeps per interval, solved by IPOPT through
+CasADi Opti. Two details make the result a true lower bound:
+
+* In model B the speed is an input, so it can jump; the speed condition is
+  carried by one final hold interval of free length ``h_end`` in ``[0, Ts]``
+  (the controller's sample time). A uniform grid alone would force the last
+  grid interval to crawl at the reference speed and overestimate ``T*`` by
+  a factor ``N / (N - 1)`` on a straight catch-up.
+* ``p_d(T)`` of an arbitrary reference is not a CasADi expression; it is
+  replaced by its second-order Taylor expansion around the previous estimate
+  ``T0`` and the problem is re-solved (warm-started) until ``T`` stops moving,
+  at which point the terminal conditions hold exactly.
+
+The initial guess comes from the closed-loop simulation of the design (the
+fast kernel): its trajectory and wheel speeds up to the time it first comes
+within ``tol`` of the reference.
+
+Examples
+--------
+>>> from flatdesign.design import load_design
+>>> res = minimum_time(load_design("default"), intervals=40)  # doctest: +SKIP
+>>> res.min_time_s > 0  # doctest: +SKIP
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from flatdesign import inner_loop
+from flatdesign.errors import ParameterError, ParameterTypeError, describe
+
+__all__ = ["MinTimeResult", "MinTimeData", "minimum_time", "bound_summary", "min_time_data", "min_time_plot"]
+
+
+@dataclass(frozen=True, eq=False)
+class MinTimeResult:
+    """Optimal catch-up: ``t`` (N+2,), ``poses`` (N+2, 3), ``wheels`` (N+1, 2) per interval.
+
+    The last interval is the free-length hold (``hold_time_s``).
+    """
+
+    min_time_s: float
+    t: np.ndarray
+    poses: np.ndarray
+    wheels: np.ndarray
+    hold_time_s: float
+    iterations: int
+    terminal_residual: float
+    solver_status: str
+
+
+def _positive_int(name, value, minimum=1):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterTypeError(f"{name}: expected an integer >= {minimum}, got {describe(value)}")
+    if value < minimum:
+        raise ParameterError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _shooting_map(r, d, substeps):
+    """``F(x, w, h)``: ``substeps`` RK4 steps of model B over ``h`` with wheels ``w`` held."""
+    model_b = inner_loop.model_b_function()
+    x, w, h = ca.SX.sym("x", 3), ca.SX.sym("w", 2), ca.SX.sym("h")
+    p = ca.DM([r, d])
+    dt = h / substeps
+    y = x
+    for _ in range(substeps):
+        k1 = model_b(y, w, p)
+        k2 = model_b(y + dt / 2 * k1, w, p)
+        k3 = model_b(y + dt / 2 * k2, w, p)
+        k4 = model_b(y + dt * k3, w, p)
+        y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("fd_shoot", [x, w, h], [y])
+
+
+def _closed_loop_guess(design, tol):
+    """Nominal closed loop (no noise, exact plant) from the fast kernel: (t, poses, wheels, t_hit)."""
+    from flatdesign.fast_kernel import FastKernel
+    config = design.controller_config()
+    t = design.sample_times()
+    ref = design.reference.evaluate(t)
+    out = FastKernel(config).run(ref, design.initial.pose, design.robot.params, design.initial.speed)
+    poses = out.poses[:t.size]  # the simulator's convention: row k at t_k, wheels held on [t_k, t_k+1)
+    err = np.hypot(*(poses[:, :2] - ref[:, :2]).T)
+    inside = np.flatnonzero(err <= tol)
+    t_hit = float(t[inside[0]]) if inside.size else float(t[-1])
+    return t, poses, out.wheels, max(t_hit, 10 * config.sample_time)
+
+
+def _resample_guess(t, poses, wheels, T, N):
+    tk = np.linspace(0.0, T, N + 1)
+    X = np.vstack([np.interp(tk, t, poses[:, i]) for i in range(3)])
+    mid = 0.5 * (tk[:-1] + tk[1:])
+    W = np.vstack([np.interp(mid, t, wheels[:, i]) for i in range(2)])
+    return X, W
+
+
+def _reference_taylor(reference, T0, T):
+    """Second-order expansion of ``p_d`` (first-order of ``p_d'``) around ``T0``, as CasADi expressions."""
+    row = reference.evaluate([T0])[0]
+    dt = T - T0
+    p = ca.vertcat(*[row[i] + row[2 + i] * dt + 0.5 * row[4 + i] * dt**2 for i in range(2)])
+    v = ca.vertcat(*[row[2 + i] + row[4 + i] * dt for i in range(2)])
+    return p, v
+
+
+def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = 0.01, max_iter: int = 20,
+                 guess=None, verbose: bool = False) -> MinTimeResult:
+    """Least time ``T*`` to bring the design's robot onto its moving reference.
+
+    Parameters
+    ----------
+    design : flatdesign.design.Design
+        Robot, reference, initial pose and sample time (the hold interval bound).
+    intervals : int
+        Piecewise-constant control intervals on the scaled grid.
+    substeps : int
+        RK4 steps per interval.
+    tol : float
+        Error (m) at which the closed-loop guess is cut.
+    max_iter : int
+        Taylor re-expansions of the reference at most.
+    guess : tuple or None
+        ``(T, X (3, N+1), W (2, N))`` to override the closed-loop guess.
+
+    Returns
+    -------
+    MinTimeResult
+
+    Examples
+    --------
+    >>> from flatdesign.design import load_design
+    >>> minimum_time(load_design("default"), intervals=30).min_time_s < 20  # doctest: +SKIP
+    True
+    """
+    N = _positive_int("intervals", intervals, 2)
+    M = _positive_int("substeps", substeps)
+    r, d = design.robot.wheel_radius, design.robot.track_width
+    w_max = design.robot.wheel_speed_max
+    Ts = design.controller.sample_time
+    s = float(design.direction)
+    F = _shooting_map(r, d, M).map(N)
+    F1 = _shooting_map(r, d, M)
+
+    if guess is None:
+        t, poses, wheels, T_guess = _closed_loop_guess(design, tol)
+        X0, W0 = _resample_guess(t, poses, wheels, T_guess, N)
+    else:
+        T_guess, X0, W0 = guess
+        X0, W0 = np.asarray(X0, float).reshape(3, N + 1), np.asarray(W0, float).reshape(2, N)
+    W0 = np.clip(W0, -w_max, w_max)
+
+    T0 = float(T_guess)
+    X_init, W_init, h_init = X0, W0, 0.0
+    We_init = W0[:, -1]
+    status, it = "not run", 0
+    for it in range(1, max_iter + 1):
+        opti = ca.Opti()
+        T = opti.variable()
+        h_end = opti.variable()
+        X = opti.variable(3, N + 1)
+        W = opti.variable(2, N)
+        We = opti.variable(2)
+        opti.minimize(T)
+        h = (T - h_end) / N
+        opti.subject_to(X[:, 0] == ca.DM(list(design.initial.pose)))
+        opti.subject_to(X[:, 1:] == F(X[:, :-1], W, ca.repmat(h, 1, N)))
+        x_end = F1(X[:, N], We, h_end)
+        p_ref, v_ref = _reference_taylor(design.reference, T0, T)
+        speed_ref = ca.norm_2(v_ref)
+        opti.subject_to(x_end[0:2] == p_ref)
+        # (cos, sin) parallel to s p_d': one equation (cross product) plus a sign.
+        # Two equations would be dependent (LICQ fails) since both sides are unit vectors.
+        c, sn = ca.cos(x_end[2]), ca.sin(x_end[2])
+        opti.subject_to(c * v_ref[1] - sn * v_ref[0] == 0)
+        opti.subject_to(s * (c * v_ref[0] + sn * v_ref[1]) >= 0)
+        opti.subject_to(r / 2 * (We[0] + We[1]) == s * speed_ref)
+        opti.subject_to(opti.bounded(-w_max, ca.vec(W), w_max))
+        opti.subject_to(opti.bounded(-w_max, We, w_max))
+        opti.subject_to(opti.bounded(0.0, h_end, Ts))
+        opti.subject_to(T >= h_end + 1e-6)
+        opti.set_initial(T, T0)
+        opti.set_initial(X, X_init)
+        opti.set_initial(W, W_init)
+        opti.set_initial(We, We_init)
+        opti.set_initial(h_end, h_init)
+        opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.max_iter": 3000, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-10}
+        opti.solver("ipopt", opts)
+        try:
+            sol = opti.solve()
+        except RuntimeError:
+            sol = opti.debug
+            status = str(opti.stats().get("return_status", "failed"))
+            if it == 1:
+                raise
+            break
+        status = str(opti.stats().get("return_status", "ok"))
+        T_new = float(sol.value(T))
+        X_init, W_init = np.array(sol.value(X)), np.array(sol.value(W)).reshape(2, N)
+        We_init, h_init = np.array(sol.value(We)).reshape(2), float(sol.value(h_end))
+        converged = abs(T_new - T0) <= 1e-9 * max(1.0, T_new)
+        T0 = T_new
+        if converged:
+            break
+
+    h_val = float(h_init)
+    grid = np.r_[np.linspace(0.0, T0 - h_val, N + 1), T0]
+    x_end = np.array(F1(X_init[:, N], We_init, h_val)).reshape(3)
+    poses = np.vstack([X_init.T, x_end])
+    wheels = np.vstack([W_init.T, We_init])
+    row = design.reference.evaluate([T0])[0]
+    v = row[2:4]
+    speed = math.hypot(*v)
+    v_end = r / 2 * (We_init[0] + We_init[1])
+    residual = max(float(np.max(np.abs(x_end[:2] - row[:2]))),
+                   abs(math.cos(x_end[2]) - s * v[0] / speed), abs(math.sin(x_end[2]) - s * v[1] / speed),
+                   abs(v_end - s * speed))
+    return MinTimeResult(T0, grid, poses, wheels, h_val, it, residual, status)
+
+
+def _design_settling(design):
+    """Settling time of the design's own controller (accurate simulator + metrics)."""
+    from flatdesign.metrics import simulation_metrics
+    from flatdesign.simulator import simulate
+    return simulation_metrics(simulate(design))
+
+
+def bound_summary(design, intervals: int = 60, **kwargs) -> dict:
+    """JSON-ready summary: ``min_time_s``, ``settling_time_s``, ``settling_ratio`` and solver facts.
+
+    Examples
+    --------
+    >>> from flatdesign.design import load_design
+    >>> sorted(bound_summary(load_design("default"), intervals=30))[:3]  # doctest: +SKIP
+    ['design', 'hold_time_s', 'intervals']
+    """
+    res = minimum_time(design, intervals=intervals, **kwargs)
+    metrics = _design_settling(design)
+    settling = float(metrics["settling_time_s"])
+    return {
+        "design": design.name,
+        "min_time_s": res.min_time_s,
+        "settling_time_s": settling,
+        "settling_ratio": settling / res.min_time_s if res.min_time_s > 0 else math.inf,
+        "max_error_m": float(metrics["max_error_m"]),
+        "intervals": intervals,
+        "hold_time_s": res.hold_time_s,
+        "terminal_residual": res.terminal_residual,
+        "taylor_iterations": res.iterations,
+        "solver_status": res.solver_status,
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class MinTimeData:
+    """Numbers behind :func:`min_time_plot`: optimal vs closed-loop paths and errors."""
+
+    min_time_s: float
+    settling_time_s: float
+    optimal_t: np.ndarray
+    optimal_poses: np.ndarray
+    optimal_wheels: np.ndarray
+    closed_loop_t: np.ndarray
+    closed_loop_poses: np.ndarray
+    closed_loop_wheels: np.ndarray
+    reference: np.ndarray  # (K, 6) on closed_loop_t
+    wheel_speed_max: float
+
+
+def min_time_data(design, intervals: int = 60, horizon: float | None = None, result=None) -> MinTimeData:
+    """Optimal trajectory and the controller's, over ``horizon`` s (default ``1.5 max(T*, settling)``).
+
+    Examples
+    --------
+    >>> from flatdesign.design import load_design
+    >>> data = min_time_data(load_design("default"), intervals=30)  # doctest: +SKIP
+    >>> data.optimal_poses.shape[1]  # doctest: +SKIP
+    3
+    """
+    res = result if result is not None else minimum_time(design, intervals=intervals)
+    t, poses, wheels, _ = _closed_loop_guess(design, 0.01)
+    ref = design.reference.evaluate(t)
+    err = np.hypot(*(poses[:, :2] - ref[:, :2]).T)
+    above = np.flatnonzero(err > 0.01)
+    settling = float(t[above[-1]]) if above.size else 0.0
+    horizon = horizon if horizon is not None else 1.5 * max(res.min_time_s, settling)
+    keep = t <= horizon
+    return MinTimeData(res.min_time_s, settling, res.t, res.poses, res.wheels, t[keep], poses[keep],
+                       wheels[keep], ref[keep], design.robot.wheel_speed_max)
+
+
+def min_time_plot(data: MinTimeData):
+    """Figure: paths in the plane, distance to the reference and wheel speeds, optimal vs controller."""
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    ax = axes[0]
+    ax.plot(data.reference[:, 0], data.reference[:, 1], "k:", label="reference")
+    ax.plot(data.closed_loop_poses[:, 0], data.closed_loop_poses[:, 1], label="controller")
+    ax.plot(data.optimal_poses[:, 0], data.optimal_poses[:, 1], "o-", ms=2, label=f"time-optimal (T*={data.min_time_s:.2f} s)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    err = np.hypot(*(data.closed_loop_poses[:, :2] - data.reference[:, :2]).T)
+    ax.semilogy(data.closed_loop_t, np.maximum(err, 1e-6), label="controller |e|")
+    ax.axvline(data.min_time_s, color="C1", label="T*")
+    ax.axvline(data.settling_time_s, color="C0", ls="--", label="settling (0.01 m)")
+    ax.axhline(0.01, color="gray", lw=0.5)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|p - p_d| (m)")
+    ax.legend(fontsize=8)
+    ax = axes[2]
+    ax.step(data.optimal_t[:-1], data.optimal_wheels, where="post")
+    ax.plot(data.closed_loop_t, data.closed_loop_wheels, lw=0.8, alpha=0.6)
+    ax.axhline(data.wheel_speed_max, color="k", lw=0.5)
+    ax.axhline(-data.wheel_speed_max, color="k", lw=0.5)
+    ax.set_xlim(0, data.closed_loop_t[-1])
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("wheel speed (rad/s)")
+    fig.tight_layout()
+    return fig
