@@ -46,7 +46,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from flatdesign import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
 __all__ = ["FastKernel", "KernelOutput", "KernelBuildError", "cache_dir", "closed_loop_step_function",

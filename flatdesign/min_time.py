@@ -43,6 +43,7 @@ import numpy as np
 
 from flatdesign import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.figures import new_figure
 
 __all__ = ["MinTimeResult", "MinTimeData", "minimum_time", "bound_summary", "min_time_data", "min_time_plot"]
 
@@ -307,8 +308,7 @@ def min_time_data(design, intervals: int = 60, horizon: float | None = None, res
 
 def min_time_plot(data: MinTimeData):
     """Figure: paths in the plane, distance to the reference and wheel speeds, optimal vs controller."""
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axes = new_figure(1, 3, figsize=(13, 4))
     ax = axes[0]
     ax.plot(data.reference[:, 0], data.reference[:, 1], "k:", label="reference")
     ax.plot(data.closed_loop_poses[:, 0], data.closed_loop_poses[:, 1], label="controller")
@@ -334,5 +334,4 @@ def min_time_plot(data: MinTimeData):
     ax.set_xlim(0, data.closed_loop_t[-1])
     ax.set_xlabel("t (s)")
     ax.set_ylabel("wheel speed (rad/s)")
-    fig.tight_layout()
     return fig

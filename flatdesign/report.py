@@ -29,6 +29,11 @@ KERNEL = "python3"
 CELL_TIMEOUT_S = 600
 
 
+def notebooks() -> list[Path]:
+    """The notebooks ``make report`` renders, in order (``NN_name.ipynb``)."""
+    return sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
+
+
 def render_notebook(path: Path, out_dir: Path) -> Path:
     """Execute ``path`` headless with an explicit kernel and timeout; write self-contained HTML."""
     import nbformat
@@ -59,16 +64,58 @@ def _derivation(out_dir: Path) -> dict:
     return summary
 
 
+def _designs(out_dir: Path) -> dict:
+    """Certify and simulate each built-in design; write ``designs.json`` and Figs. 15-17 per design."""
+    from flatdesign.report_tables import run_builtin_designs
+    from flatdesign.simulation_figures import write_figures
+
+    designs = {}
+    for name, run in run_builtin_designs().items():
+        paths = write_figures(run.result, run.design, out_dir / "figures" / name)
+        designs[name] = dict(run.summary(), figures=[p.name for p in paths])
+        c, m = run.certificate, run.metrics
+        print(f"      {name}: criterion 1 {'holds' if c.criterion1 else 'FAILS'}, criterion 2 "
+              f"{'holds' if c.criterion2 else 'FAILS'} (min {c.criterion2_min:.4g}); max |e| "
+              f"{m['max_error_m']:.3f} m, settling {m['settling_time_s']:.2f} s", flush=True)
+    (out_dir / "designs.json").write_text(json.dumps(designs, indent=2, allow_nan=False) + "\n")
+    return designs
+
+
+def _export_c(out_dir: Path) -> Path:
+    """Export the ``default`` design's controller to ``c_export/`` and build it with strict flags."""
+    from flatdesign.c_export import export_c
+    from flatdesign.design import load_design
+    from flatdesign.sil_figures import build_export
+
+    target = out_dir / "c_export"
+    design = load_design("default")
+    export_c(design, target, design_name=design.name)
+    log = build_export(target)
+    (target / "build.log").write_text(log)
+    print("      " + log.strip().splitlines()[-1], flush=True)
+    return target
+
+
+def _fmt(value, spec):
+    return "n/a" if value is None else format(value, spec)
+
+
 def _index(out_dir: Path, summary: dict, designs: dict, pages: list[Path]) -> Path:
     rows = []
     for name, info in designs.items():
         m, c = info["metrics"], info["certificate"]
         rows.append(
             f"<tr><td>{html.escape(name)}</td><td>{'yes' if c['criterion1'] else 'no'}</td>"
-            f"<td>{'yes' if c['criterion2'] else 'no'} (min {c['criterion2_min']:.3f})</td>"
-            f"<td>{m['max_error_m']:.3f}</td><td>{m['settling_time_s']:.2f}</td>"
-            f"<td>{m['steady_state_mean_error_m']:.2e}</td><td>{m['max_wheel_speed_rad_s']:.2f} / "
-            f"{m['wheel_speed_limit_rad_s']:.2f}</td></tr>")
+            f"<td>{'yes' if c['criterion2'] else 'no'} (min {_fmt(c['criterion2_min'], '.3f')})</td>"
+            f"<td>{_fmt(m['max_error_m'], '.3f')}</td><td>{_fmt(m['settling_time_s'], '.2f')}"
+            f"{'' if m['settled'] else ' (not settled)'}</td>"
+            f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
+            f"<td>{_fmt(m['max_wheel_speed_rad_s'], '.2f')} / {_fmt(m['wheel_speed_limit_rad_s'], '.2f')}</td></tr>")
+    rows.append("<tr><td><i>article (reported)</i></td><td></td><td></td><td>0.28</td><td>~120</td>"
+                "<td>&lt; 0.01</td><td></td></tr>")
+    reasons = "".join(
+        f"<li><b>{html.escape(n)}</b>: {html.escape(i['certificate']['criterion1_reason'])}; "
+        f"{html.escape(i['certificate']['criterion2_reason'])}</li>" for n, i in designs.items())
     proofs = "".join(f"<li>{html.escape(k)}: {'proved' if v else 'NOT proved'}</li>"
                      for k, v in summary["verified"].items())
     links = "".join(f'<li><a href="{p.name}">{html.escape(p.stem)}</a></li>' for p in pages)
@@ -82,8 +129,8 @@ td,th{{border:1px solid #999;padding:4px 8px}}figure{{display:inline-block;margi
 <h2>Symbolic proofs</h2><ul>{proofs}</ul>
 <h2>Designs</h2><table><tr><th>design</th><th>criterion 1</th><th>criterion 2</th><th>max |e| (m)</th>
 <th>settling (s)</th><th>steady-state mean |e| (m)</th><th>max wheel speed / limit (rad/s)</th></tr>
-{''.join(rows)}</table>
-<h2>Notebooks</h2><ul>{links}</ul><h2>Key figures</h2>{figures}
+{''.join(rows)}</table><ul>{reasons}</ul>
+<h2>Notebooks</h2><ul>{links or '<li>(not rendered: --skip-notebooks)</li>'}</ul><h2>Key figures</h2>{figures}
 <p>Details: <a href="derivation.txt">derivation.txt</a>, <a href="designs.json">designs.json</a>,
 <a href="c_export/">c_export/</a>.</p></body></html>"""
     target = out_dir / "index.html"
@@ -109,9 +156,14 @@ def main(argv=None) -> int:
     pages = []
     if not args.skip_notebooks:
         print("[4/5] executing notebooks ...", flush=True)
-        for nb in sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb")):
-            print(f"      {nb.name}", flush=True)
-            pages.append(render_notebook(nb, out_dir))
+        for nb in notebooks():
+            t0 = time.perf_counter()
+            try:
+                pages.append(render_notebook(nb, out_dir))
+            except Exception:
+                print(f"report: notebook {nb.name} failed", file=sys.stderr, flush=True)
+                raise
+            print(f"      {nb.name} ({time.perf_counter() - t0:.1f} s)", flush=True)
     print("[5/5] writing index.html ...", flush=True)
     index = _index(out_dir, summary, designs, pages)
     print(f"report: {index} ({time.perf_counter() - start:.1f} s)")

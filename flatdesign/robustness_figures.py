@@ -26,6 +26,7 @@ import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.metrics import tracking_metrics
+from flatdesign.figures import new_figure
 
 __all__ = ["SensitivityData", "EnvelopeData", "sensitivity_data", "sensitivity_plot", "error_envelope_data",
            "error_envelope_plot"]
@@ -100,8 +101,7 @@ def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float
 
 def sensitivity_plot(data: SensitivityData):
     """Two maps over (r, d) mismatch: steady-state error and settling time; unsettled cells hatched."""
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = new_figure(1, 2, figsize=(11, 4.2))
     extent = [(data.d_factor[0] - 1) * 100, (data.d_factor[-1] - 1) * 100,
               (data.r_factor[0] - 1) * 100, (data.r_factor[-1] - 1) * 100]
     for ax, values, title, unit in ((axes[0], data.steady_state_error_m * 1e3, "steady-state mean |e|", "mm"),
@@ -117,7 +117,6 @@ def sensitivity_plot(data: SensitivityData):
         ax.set_xlabel("track width d error (%)")
         ax.set_ylabel("wheel radius r error (%)")
         ax.set_title(title)
-    fig.tight_layout()
     return fig
 
 
@@ -165,8 +164,7 @@ def error_envelope_data(design, runs: int = 200, seed: int = 0, spec=None, strid
 
 def error_envelope_plot(data: EnvelopeData, t_max: float | None = None):
     """|e(t)| band (median, 95 %, max) and the region of the plane the runs cover."""
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = new_figure(1, 2, figsize=(11, 4.2))
     ax = axes[0]
     keep = data.t <= (t_max if t_max is not None else data.t[-1])
     ax.fill_between(data.t[keep], 0, data.max[keep], color="C0", alpha=0.15, label="max")
@@ -187,5 +185,4 @@ def error_envelope_plot(data: EnvelopeData, t_max: float | None = None):
     ax.set_ylabel("y (m)")
     ax.set_title("region covered by the runs")
     ax.legend(fontsize=8)
-    fig.tight_layout()
     return fig
