@@ -7,7 +7,9 @@ All controllers share the simulator's interface (``reset``/``step``, see
 :func:`flatdesign.inner_loop.wheel_speed_function`) and the saturation rule
 (both wheels scaled by the same factor). Gains are matched to the design's
 PD loop ``G = -(kp + kd s)``: ``wn = sqrt(kp)``, ``zeta = kd / (2 wn)``, so
-all four have the same linearized error dynamics near the reference.
+all four have the same linearized error dynamics near the reference (any
+other loop, such as the default PID, is matched by its decay rate with
+``zeta = 1``; the feedforward baseline uses the design's own outer loop).
 
 1. ``feedforward`` -- exact feedforward linearization (Hagenmeyer and
    Delaleau): ``a = p_d'' + Cd xi + Dd e + k_v e'`` as in the proposed
@@ -73,12 +75,24 @@ METHODS = ("plant_linearization",) + BASELINES
 
 
 def _pd_gains(design):
+    """``(wn, zeta)`` of the design's loop, for gain matching.
+
+    A PD loop gives its own; any other stable loop is matched by the critically
+    damped pair with the same decay rate (``wn`` = decay rate, ``zeta = 1``), so
+    for the default PID loop ``(s + 3)^3`` the baselines get ``(s + 3)^2``.
+    """
     ctl = design.controller
-    if ctl.type != "pd" or ctl.kp <= 0 or ctl.kd <= 0:
-        raise ParameterError(f"controller: the baselines match gains to a PD loop with kp, kd > 0, "
-                             f"got type {ctl.type!r} kp={ctl.kp} kd={ctl.kd}")
-    wn = math.sqrt(ctl.kp)
-    return wn, ctl.kd / (2.0 * wn)
+    if ctl.type == "pd":
+        if ctl.kp <= 0 or ctl.kd <= 0:
+            raise ParameterError(f"controller: the baselines match gains to a PD loop with kp, kd > 0, "
+                                 f"got kp={ctl.kp} kd={ctl.kd}")
+        wn = math.sqrt(ctl.kp)
+        return wn, ctl.kd / (2.0 * wn)
+    cert = ctl.certificate
+    if not cert.criterion1:
+        raise ParameterError(f"controller: the baselines need a stable outer loop to match, got "
+                             f"{cert.criterion1_reason}")
+    return float(cert.decay_rate), 1.0
 
 
 def _nominal(design):

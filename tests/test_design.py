@@ -46,8 +46,8 @@ def _with(tmp_path, old, new):
 @pytest.mark.parametrize("old, new, key", [
     ("radius = 1.5 ", "radius = -1.0 ", "reference.radius: expected a positive number in m, got -1.0"),
     ("sample_time = 0.01", "sample_time = 0.0", "controller.sample_time"),
-    ("kp = 9.0", "kp = nan", "controller.kp"),
-    ("kp = 9.0", 'kp = "nine"', "controller.kp"),
+    ("kp = 27.0", "kp = nan", "controller.kp"),
+    ("kp = 27.0", 'kp = "nine"', "controller.kp"),
     ("radius = 1.5 ", "radiuss = 1.5 ", "reference.radiuss: unknown key"),
     ("[robot]", "[robot]\ncolour = 1", "robot.colour: unknown key"),
     ('name = "default"', 'name = "default"\nbogus = 1', "bogus: unknown key"),
@@ -86,6 +86,7 @@ def test_replace_is_validated():
     ('type = "polynomial"\nnum = [-6.0, -9.0]\nden = [1.0]', [-6.0, -9.0]),
 ])
 def test_controller_types(tmp_path, ctl, expected_num):
-    p = _with(tmp_path, 'type = "pd"\nkp = 9.0                    # 1/s^2\nkd = 6.0                    # 1/s', ctl)
+    p = _with(tmp_path, 'type = "pid"\nkp = 27.0                   # 1/s^2\nki = 27.0                   # 1/s^3\n'
+                        'kd = 9.0                    # 1/s', ctl)
     G = load_design(p).controller.transfer_function
     assert G.num[0][0].tolist() == pytest.approx(expected_num)

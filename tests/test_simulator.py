@@ -66,7 +66,7 @@ def _linear_prediction(design, t):
     return np.column_stack(out)
 
 
-@pytest.mark.parametrize("ctl", [dict(kp=2.0, kd=3.0), dict(type="pid", kp=3.0, ki=0.5, kd=3.0)])
+@pytest.mark.parametrize("ctl", [dict(type="pd", kp=2.0, kd=3.0, ki=0.0), dict(type="pid", kp=3.0, ki=0.5, kd=3.0)])
 def test_continuous_error_is_linear_prediction(default, ctl):
     # Unsaturated regime: start close to the reference with a slow-enough loop.
     d = short(default, 20.0, controller=dataclasses.replace(default.controller, **ctl),
@@ -77,7 +77,7 @@ def test_continuous_error_is_linear_prediction(default, ctl):
 
 
 def test_continuous_step_disturbance_forced_response(default):
-    d = short(default, 10.0, controller=dataclasses.replace(default.controller, kp=2.0, kd=3.0),
+    d = short(default, 10.0, controller=dataclasses.replace(default.controller, type="pd", kp=2.0, kd=3.0, ki=0.0),
               initial=dataclasses.replace(default.initial, pose=(1.5, 0.0, math.pi / 2), speed=0.15))
     n = np.array([0.01, -0.02])
     res = simulate_continuous(d, disturbance=lambda t: n)
