@@ -149,9 +149,8 @@ def controller_step_function(config: ControllerConfig) -> ca.Function:
     dist = ca.SX.sym("disturbance", 2)
     u = state[0]
     theta = pose[2]
-    heading = ca.vertcat(ca.cos(theta), ca.sin(theta))
     e = pose[0:2] - ref[0:2]
-    e_dot = u * heading - ref[2:4]
+    e_dot = inner_loop.flat_velocity_function()(theta, u) - ref[2:4]
 
     a, xi_next = outer_loop_command(config, state, e, e_dot, ref, dist)
 
@@ -164,7 +163,10 @@ def controller_step_function(config: ControllerConfig) -> ca.Function:
     wheels_cmd = inner_loop.wheel_speed_function()(u, omega, params)
     wheels, scale, saturated = saturate(wheels_cmd, config.wheel_speed_max)
 
-    u_next = scale * u + Ts * a_t
+    # Anti-windup: u follows the applied speed; it can never exceed the rim speed r w_max,
+    # so a wild input (e.g. p_d'' = 1e308) cannot leave u far off for the next samples.
+    v_max = config.wheel_radius * config.wheel_speed_max
+    u_next = ca.fmin(ca.fmax(scale * u + Ts * a_t, -v_max), v_max)
     parts = [u_next]
     for axis, xi_n in enumerate(xi_next):
         parts.append(ca.if_else(saturated, state[1 + axis * n: 1 + (axis + 1) * n], xi_n))

@@ -66,6 +66,16 @@ def feedback_function() -> ca.Function:
 
 
 @lru_cache(maxsize=None)
+def flat_velocity_function() -> ca.Function:
+    """``(theta, u) -> p'``: the flat output's velocity, a flat coordinate of system Q."""
+    D = _derivation()
+    coords = dict(zip(D.coordinate_jet, D.flat_coordinates))
+    p_dot = [coords[jet_symbol(ddwmr.p_x, 1)], coords[jet_symbol(ddwmr.p_y, 1)]]
+    return make_function("fd_flat_velocity", [("theta", [ddwmr.theta]), ("u", [ddwmr.u])],
+                         [("p_dot", p_dot)])
+
+
+@lru_cache(maxsize=None)
 def wheel_speed_function() -> ca.Function:
     """Inverse actuator map of model B: ``(v, omega, [r, d]) -> [w_R, w_L]`` (rad/s)."""
     D = _derivation()
