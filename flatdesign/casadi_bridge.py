@@ -17,6 +17,8 @@ from typing import Sequence
 import casadi as ca
 import sympy as sp
 
+from flatdesign.errors import PlantTypeError
+
 _UNARY = {
     sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,
     sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan, sp.sinh: ca.sinh, sp.cosh: ca.cosh,
@@ -133,6 +135,9 @@ def sympy_to_casadi(expr, mapping: dict):
                 return ca_fn(conv(node.args[0]))
         raise NotImplementedError(f"no CasADi translation for SymPy node {type(node).__name__}: {node}")
 
+    if isinstance(expr, str):
+        # Never sympify text: that would execute it.
+        raise PlantTypeError(f"expr: expected a SymPy expression or a number, got the string {expr!r}")
     return conv(sp.sympify(expr))
 
 

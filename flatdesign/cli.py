@@ -51,7 +51,9 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
-        parser.print_help(sys.stderr)
+        names = ", ".join(m.NAME for m in _command_modules())
+        print(f"flatdesign: error: a command is required, one of: {names} (see flatdesign --help)",
+              file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
         return int(args._run(args))

@@ -63,6 +63,11 @@ def derivation_summary(D: Derivation | None = None) -> dict:
                 **{_s(k): _s(v) for k, v in c.actuators.items()},
             } for c in D.charts
         },
+        "zero_speed_convention": (
+            "the flat maps are singular where the flat velocity vanishes; there flatdesign follows "
+            "the article's T(0, a) = 0 and Omega(0, a) = 0 (eqs. 30, 34): a_t = omega = 0 and the "
+            "wheels stop (inner_loop.flat_map_function). The controller instead guards rho by "
+            "|u| >= u_min (controller.py)."),
         "jacobians": {k: _s(v.tolist()) for k, v in D.jacobians.items()},
         "proofs": {k: p.to_dict() for k, p in results.items()},
         "article_checks": [c.to_dict() for c in checks],
@@ -90,6 +95,7 @@ def derivation_text(summary: dict) -> str:
     for chart, maps in summary["flat_maps"].items():
         lines.append(f"flat maps, {chart} chart ({maps['domain']}):")
         lines += [f"  {k} = {v}" for k, v in maps.items() if k != "domain"]
+    lines.append(f"zero speed: {summary['zero_speed_convention']}")
     lines.append("proofs:")
     for name, proof in summary["proofs"].items():
         lines.append(f"  [{'PROVED' if proof['holds'] else 'NOT PROVED'}] {name}: {proof['statement']}")

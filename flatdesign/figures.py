@@ -1,20 +1,39 @@
 """One way to make a figure, shared by every ``*_plot`` function.
 
-Figures are bare :class:`matplotlib.figure.Figure` objects with an Agg canvas,
-never pyplot: plotting works headless, never switches the user's backend (the
-notebooks keep their inline backend) and leaves no global state behind.
-Notebooks show them with ``display(fig)``.
+Figures are :class:`DisplayFigure` objects with an Agg canvas, never pyplot:
+plotting works headless, never switches the user's backend and leaves no
+global state behind. IPython shows a ``DisplayFigure`` as a PNG through its
+``_repr_png_``, so ``display(fig)`` works in every notebook, inline backend or not.
 """
 
 from __future__ import annotations
 
+import io
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+
+class DisplayFigure(Figure):
+    """A matplotlib Figure that IPython renders as PNG without pyplot."""
+
+    def _repr_png_(self):
+        buf = io.BytesIO()
+        self.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+        return buf.getvalue()
+
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6.4, 4.2), **subplot_kw):
-    """Return ``(fig, axes)`` like ``pyplot.subplots`` but without pyplot."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    """Return ``(fig, axes)`` like ``pyplot.subplots`` but without pyplot.
 
-    fig = Figure(figsize=figsize, layout="constrained")
+    Examples
+    --------
+    >>> fig, ax = new_figure()
+    >>> _ = ax.plot([0, 1], [0, 1])
+    >>> fig._repr_png_()[:4] == b"\\x89PNG"
+    True
+    """
+    fig = DisplayFigure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, **subplot_kw)
     return fig, axes

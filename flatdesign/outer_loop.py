@@ -77,9 +77,19 @@ def _coefficients(name, coeffs):
     return out[nonzero[0]:] if nonzero.size else np.zeros(1)
 
 
+# Normalized coefficients beyond this overflow when squared in Criterion 2's polynomial.
+MAX_NORMALIZED_COEFFICIENT = 1e150
+
+
 def _check_degrees(num, den):
     if not np.any(den):
         raise TransferFunctionError("G denominator must not be the zero polynomial")
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        scaled = np.concatenate([num, den]) / den[0]
+    if not np.all(np.isfinite(scaled)) or np.max(np.abs(scaled)) > MAX_NORMALIZED_COEFFICIENT:
+        raise TransferFunctionError(
+            f"G coefficients divided by the leading denominator coefficient must stay within "
+            f"+-{MAX_NORMALIZED_COEFFICIENT:g}, got a largest ratio of {np.max(np.abs(scaled)):.3g}")
     if np.any(num) and len(num) - 1 > len(den):
         raise TransferFunctionError(
             f"G may be improper by at most one degree (its s-term uses the velocity error), "

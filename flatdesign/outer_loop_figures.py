@@ -17,6 +17,7 @@ import numpy as np
 
 from flatdesign.certification import certify
 from flatdesign.errors import ParameterError
+from flatdesign.figures import new_figure
 from flatdesign.outer_loop import error_system, outer_loop_polynomials, real_scalar
 
 __all__ = [
@@ -181,9 +182,5 @@ def error_response_plot(data):
 
 
 def _figure():
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.add_subplot()
+    fig, ax = new_figure(figsize=(6.4, 4.2))
+    return fig, ax

@@ -141,6 +141,14 @@ class FlatChart:
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
             raise PlantTypeError(f"FlatChart.name: expected a non-empty string, got {describe(self.name)}")
+        for field_name in ("signs", "state"):
+            if not isinstance(getattr(self, field_name), Mapping):
+                raise PlantTypeError(f"FlatChart {self.name!r}.{field_name}: expected a mapping, "
+                                     f"got {describe(getattr(self, field_name))}")
+        state = {}
+        for key, expr in self.state.items():
+            (state[key],) = _expressions((expr,), f"FlatChart {self.name!r}.state[{key}]")
+        object.__setattr__(self, "state", state)
         for key, sign in self.signs.items():
             if not isinstance(key, sp.Symbol) or sign not in (1, -1):
                 raise PlantDescriptionError(

@@ -19,7 +19,6 @@ import argparse
 import html
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path

@@ -64,6 +64,7 @@ def test_text_verdict_reports_cancellation(capsys):
     (["--num", "1", "--den", "x"], "--den expects numbers"),
     (["--num", "1", "0", "0", "--den", "1"], "second derivative"),
     (["--num", "1", "--den", "0"], "zero polynomial"),
+    (["--num", "1e308", "1e308", "--den", "1e-308"], "leading denominator coefficient"),
     (["--num", "1"], "--num needs --den"),
     (["--pd", "1", "1", "--den", "1"], "--den is only valid together with --num"),
     (["--tf", "__import__('os').system('true')"], "function calls are not allowed"),

@@ -1,6 +1,5 @@
 """Monte Carlo sweeps: fast kernel == accurate simulator, statistics, seeds, chunks, CLI."""
 
-import dataclasses
 import json
 import subprocess
 import sys

@@ -70,3 +70,17 @@ def test_ddwmr_description_is_valid():
     plant = ddwmr.plant()
     assert plant.flat_output == (ddwmr.p_x, ddwmr.p_y)
     assert [c.name for c in plant.charts] == ["forward", "reverse"]
+
+
+def test_chart_strings_are_never_sympified():
+    # A string would be parsed (and run) by SymPy's .subs; it must be refused up front.
+    with pytest.raises(PlantTypeError, match="the string"):
+        FlatChart("c", signs={u: 1}, state={u: "__import__('os').system('echo PWNED')"})
+    with pytest.raises(PlantTypeError, match="expected a mapping"):
+        FlatChart("c", signs=[1], state={})
+
+
+def test_bridge_refuses_strings():
+    from flatdesign.casadi_bridge import sympy_to_casadi
+    with pytest.raises(PlantTypeError, match="string"):
+        sympy_to_casadi("x + 1", {})

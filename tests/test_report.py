@@ -1,0 +1,123 @@
+"""``python -m flatdesign.report``: the non-notebook steps end to end, and loud notebook failures.
+
+The notebooks themselves are executed by ``make test`` through nbmake
+(``pytest notebooks --nbmake``), so here they are only linked, not run; the
+failure path is checked on tiny throw-away notebooks.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import nbformat
+import pytest
+from nbclient.exceptions import CellExecutionError
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+from flatdesign import report
+from flatdesign.design import BUILTIN_DESIGNS
+
+
+def _notebook(path, *sources):
+    nb = new_notebook(cells=[new_markdown_cell("# test")] + [new_code_cell(s) for s in sources],
+                      metadata={"kernelspec": {"display_name": "Python 3", "language": "python",
+                                               "name": "python3"}})
+    nbformat.write(nb, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def skip_notebooks_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    assert report.main(["--out", str(out), "--skip-notebooks"]) == 0
+    return out
+
+
+def test_designs_json_has_verdicts_and_metrics(skip_notebooks_report):
+    designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    assert set(designs) == set(BUILTIN_DESIGNS)
+    for name, info in designs.items():
+        for key in ("criterion1", "criterion2", "criterion2_min", "criterion1_reason", "criterion2_reason"):
+            assert key in info["certificate"], (name, key)
+        for key in ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "max_wheel_speed_rad_s",
+                    "wheel_speed_limit_rad_s"):
+            assert isinstance(info["metrics"][key], float), (name, key)
+        assert info["figures"] == ["fig15_trajectory.png", "fig16_rates.png", "fig17_errors.png"]
+        for fig in info["figures"]:
+            assert (skip_notebooks_report / "figures" / name / fig).stat().st_size > 1000
+    # the article's reported transient is reproduced by `paper`, which fails Criterion 2
+    assert designs["paper"]["certificate"]["criterion1"] and not designs["paper"]["certificate"]["criterion2"]
+    assert designs["default"]["certificate"]["criterion2"]
+    assert designs["default"]["metrics"]["wheel_limit_respected"]
+
+
+def test_c_export_is_built_with_strict_flags(skip_notebooks_report):
+    export = skip_notebooks_report / "c_export"
+    assert (export / "libflatdesign_controller.a").is_file()
+    assert (export / "example" / "fd_example").is_file()
+    log = (export / "build.log").read_text()
+    assert "-Werror" in log and "-pedantic" in log and "-std=c99" in log
+    assert "warning" not in log
+
+
+def test_index_summarizes_designs_and_links_notebooks(skip_notebooks_report):
+    index = (skip_notebooks_report / "index.html").read_text()
+    for name in BUILTIN_DESIGNS:
+        assert f"<td>{name}</td>" in index
+    assert "criterion 2" in index and "article (reported)" in index
+    # with notebooks: the index links every notebook's page
+    summary = json.loads((skip_notebooks_report / "derivation.json").read_text())
+    designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    pages = [skip_notebooks_report / (nb.stem + ".html") for nb in report.notebooks()]
+    assert len(pages) >= 5
+    index = report._index(skip_notebooks_report, summary, designs, pages).read_text()
+    for page in pages:
+        assert f'href="{page.name}"' in index
+
+
+def test_render_notebook_embeds_figures(tmp_path):
+    nb = _notebook(tmp_path / "ok.ipynb",
+                   "import matplotlib.pyplot as plt\nplt.plot([0, 1], [1, 0])\nplt.show()")
+    page = report.render_notebook(nb, tmp_path)
+    assert page.name == "ok.html"
+    assert "data:image/png;base64" in page.read_text()
+
+
+def test_render_notebook_raises_on_a_failing_cell(tmp_path):
+    nb = _notebook(tmp_path / "bad.ipynb", "x = 1", "raise ValueError('boom from a cell')", "y = 2")
+    with pytest.raises(CellExecutionError, match="boom from a cell"):
+        report.render_notebook(nb, tmp_path)
+    assert not (tmp_path / "bad.html").exists()
+
+
+def test_main_fails_when_a_notebook_fails(tmp_path, monkeypatch, skip_notebooks_report):
+    nb_dir = tmp_path / "notebooks"
+    nb_dir.mkdir()
+    _notebook(nb_dir / "01_fine.ipynb", "1 + 1")
+    _notebook(nb_dir / "02_broken.ipynb", "1 / 0")
+    monkeypatch.setattr(report, "NOTEBOOK_DIR", nb_dir)
+    # the slow steps are checked above; reuse their outputs
+    summary = json.loads((skip_notebooks_report / "derivation.json").read_text())
+    designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    monkeypatch.setattr(report, "_derivation", lambda out: summary)
+    monkeypatch.setattr(report, "_designs", lambda out: designs)
+    monkeypatch.setattr(report, "_export_c", lambda out: out)
+    out = tmp_path / "out"
+    with pytest.raises(CellExecutionError, match="ZeroDivisionError"):
+        report.main(["--out", str(out)])
+    assert (out / "01_fine.html").is_file()
+    assert not (out / "index.html").exists()
+
+
+@pytest.mark.skipif(not shutil.which("cc"), reason="no C compiler")
+def test_strict_build_fails_on_a_warning(tmp_path):
+    from flatdesign.c_export import export_c
+    from flatdesign.errors import ExportError
+    from flatdesign.sil_figures import build_export
+
+    export_c("default", tmp_path / "c")
+    src = tmp_path / "c" / "flatdesign_controller.c"
+    src.write_text(src.read_text() + "\nstatic int fd_unused_for_test(void) { int x; return 0; }\n")
+    with pytest.raises(ExportError, match="C build failed"):
+        build_export(tmp_path / "c", example=False)
