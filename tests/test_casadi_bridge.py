@@ -14,7 +14,18 @@ from flatdesign.casadi_bridge import make_function, sympy_to_casadi
 from flatdesign.plant import jet_symbol
 
 RTOL = 1e-12
-ATOL = 1e-13  # absolute floor for outputs that cancel to ~0
+
+
+def assert_relative(got, want, scale):
+    """|got - want| <= RTOL * max(|want|, scale), elementwise.
+
+    ``scale`` is the magnitude of the terms each output sums (e.g. ``|a| / |u|``
+    for omega): where the terms cancel, the value is near zero and a bare
+    relative test would demand more digits than double precision holds.
+    """
+    got, want = np.asarray(got, float), np.asarray(want, float)
+    bound = RTOL * np.maximum(np.abs(want), scale)
+    assert np.all(np.abs(got - want) <= bound), (got, want, bound)
 
 angles = st.floats(-math.pi, math.pi)
 speeds = st.floats(0.01, 3.0).flatmap(lambda s: st.sampled_from([s, -s]))
@@ -32,7 +43,8 @@ def test_rho_matches_sympy(theta, u, ax, ay):
     D = ddwmr.derivation()
     ref = _lambdified([D.feedback[ddwmr.a_t], D.feedback[ddwmr.omega]], [ddwmr.theta, ddwmr.u, *D.command])
     got = [float(x) for x in inner_loop.feedback_function()(theta, u, [ax, ay])]
-    assert_allclose(got, ref(theta, u, ax, ay), rtol=RTOL, atol=ATOL)
+    terms = abs(ax) + abs(ay)
+    assert_relative(got, ref(theta, u, ax, ay), np.array([terms, terms / abs(u)]))
 
 
 @settings(max_examples=200, deadline=None)
@@ -42,7 +54,8 @@ def test_rho_jacobian_matches_sympy(theta, u, ax, ay):
     J = D.jacobians["feedback_wrt_command"]
     ref = _lambdified([J[0, 0], J[1, 0], J[0, 1], J[1, 1]], [ddwmr.theta, ddwmr.u, *D.command])
     _, d_a = inner_loop.feedback_jacobian_function()(theta, u, [ax, ay])
-    assert_allclose(np.array(d_a).ravel(), ref(theta, u, ax, ay), rtol=RTOL, atol=ATOL)
+    # entries are +-cos, +-sin (over u): the scale of a unit trigonometric term
+    assert_relative(np.array(d_a).ravel(), ref(theta, u, ax, ay), np.array([1.0, 1 / abs(u), 1.0, 1 / abs(u)]))
 
 
 @settings(max_examples=200, deadline=None)
@@ -58,7 +71,11 @@ def test_flat_maps_match_sympy(vx, vy, ax, ay, r, d, chart):
     ref = _lambdified(exprs, [*jet, ddwmr.r, ddwmr.d])(vx, vy, ax, ay, r, d)
     out = inner_loop.flat_map_function(chart)([vx, vy], [ax, ay], [r, d])
     got = np.concatenate([np.array(o).ravel() for o in out])
-    assert_allclose(got, ref, rtol=RTOL, atol=ATOL * max(1.0, float(np.max(np.abs(ref)))))
+    speed = math.hypot(vx, vy)
+    acc = abs(ax) + abs(ay)
+    # term scales: theta ~ pi, u ~ |p'|, a_t ~ |p''|, omega ~ |p''|/|p'|, wheels ~ (|p'| + d|p''|/|p'|)/r
+    wheel = (speed + d * acc / speed) / r
+    assert_relative(got, ref, np.array([math.pi, speed, acc, acc / speed, wheel, wheel]))
 
 
 @settings(max_examples=100, deadline=None)
