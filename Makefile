@@ -19,7 +19,7 @@ report: $(STAMP)
 	FLATDESIGN_HEADLESS=1 $(BIN)/python -m flatdesign.report --out reports
 
 test: $(STAMP)
-	FLATDESIGN_HEADLESS=1 $(BIN)/python -m pytest -n 2 -q tests notebooks --nbmake
+	FLATDESIGN_HEADLESS=1 $(BIN)/python -m pytest -n 2 -q tests notebooks flatdesign --nbmake --doctest-modules
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

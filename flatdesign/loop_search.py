@@ -146,12 +146,8 @@ def predict_tracking(G, reference, p0, v0, t, r, d, direction=1, wheel_speed_fn=
     >>> def line(t):
     ...     t = np.asarray(t, dtype=float)[..., None]
     ...     return np.hstack([t, 0 * t]), np.hstack([1 + 0 * t, 0 * t]), np.zeros(t.shape[:-1] + (2,))
-    >>> def speeds(p_dot, p_ddot, r, d, direction=1):
-    ...     u = np.hypot(p_dot[:, 0], p_dot[:, 1])
-    ...     om = (p_dot[:, 0] * p_ddot[:, 1] - p_dot[:, 1] * p_ddot[:, 0]) / u**2
-    ...     return np.column_stack([(u + om * d / 2) / r, (u - om * d / 2) / r])
     >>> pred = predict_tracking(pd_from_natural_frequency(1.0, 1.0), line, [0, 0], [1, 0],
-    ...                         np.linspace(0, 5, 51), 0.05, 0.3, wheel_speed_fn=speeds)
+    ...                         np.linspace(0, 5, 51), 0.05, 0.3)
     >>> round(pred.peak_wheel_speed, 6)        # no initial error: 1 m/s / 0.05 m
     20.0
     """
@@ -245,12 +241,7 @@ def fastest_loop(kind, wheel_speed_limit, reference, r, d, margin=1.2, *, p0, v0
     >>> def line(t):
     ...     t = np.asarray(t, dtype=float)[..., None]
     ...     return np.hstack([t, 0 * t]), np.hstack([1 + 0 * t, 0 * t]), np.zeros(t.shape[:-1] + (2,))
-    >>> def speeds(p_dot, p_ddot, r, d, direction=1):
-    ...     u = np.hypot(p_dot[:, 0], p_dot[:, 1])
-    ...     om = (p_dot[:, 0] * p_ddot[:, 1] - p_dot[:, 1] * p_ddot[:, 0]) / u**2
-    ...     return np.column_stack([(u + om * d / 2) / r, (u - om * d / 2) / r])
-    >>> best = fastest_loop("pd", 30.0, line, 0.05, 0.3, p0=[0, 0.2], v0=[1, 0], t_final=10.0,
-    ...                     wheel_speed_fn=speeds)
+    >>> best = fastest_loop("pd", 30.0, line, 0.05, 0.3, p0=[0, 0.2], v0=[1, 0], t_final=10.0)
     >>> best.peak_wheel_speed <= 30.0, best.certificate.criterion2_min >= 1.2
     (True, True)
     """

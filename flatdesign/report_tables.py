@@ -1,4 +1,4 @@
-"""Runs and tables shared by ``python -m flatdesign.report`` and the notebooks 03-05.
+r"""Runs and tables shared by ``python -m flatdesign.report`` and the notebooks 03-05.
 
 Everything a notebook needs beyond calling a ``*_data`` / ``*_plot`` pair
 lives here, so the notebooks hold no algorithm and the report and the
