@@ -136,7 +136,7 @@ def _feedforward(design):
     u, th = state[0], pose[2]
     theta_r, v_r, _ = _reference_flat(design, ref, params)
     e = pose[0:2] - ref[0:2]
-    e_dot = u * ca.vertcat(ca.cos(th), ca.sin(th)) - ref[2:4]
+    e_dot = inner_loop.flat_velocity_function()(th, u) - ref[2:4]
     a, xi_next = outer_loop_command(config, state, e, e_dot, ref, dist)
     # Feedforward linearization: rho on the reference (theta_r, v_r), not on the robot's (theta, u).
     v_guard = ca.if_else(ca.fabs(v_r) < config.u_min, config.direction * config.u_min, v_r)

@@ -27,8 +27,12 @@ a valid design or a clear error. Designs are written as TOML::
     [measurement_noise]                 # optional: std = [m, m, rad], seed
 
 :func:`load_design` reads a file path or a built-in name (``default``,
-``paper``); unknown keys, wrong types and non-physical values raise
-:class:`~flatdesign.errors.DesignFileError` naming the key.
+``paper``); unknown keys, missing gains of the chosen controller type, wrong
+types and non-physical values raise :class:`~flatdesign.errors.DesignFileError`
+naming the key. The loader also rejects an outer loop whose *sampled* error
+dynamics are unstable at its ``sample_time`` (spectral radius of
+:func:`flatdesign.outer_loop.sampled_error_matrix` >= 1), naming
+``controller.sample_time``. A run is capped at :data:`MAX_SAMPLES` samples.
 
 Examples
 --------
@@ -61,6 +65,7 @@ __all__ = ["Robot", "OuterLoopSpec", "InitialState", "Disturbance", "Measurement
 BUILTIN_DESIGNS = ("default", "paper")
 CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial")
 DISTURBANCE_TYPES = ("none", "constant", "step", "gaussian")
+MAX_SAMPLES = 10**7  # samples per run: 300 s at 100 Hz is 3e4; 1e7 float arrays stay well under 1 GB
 
 
 def _vector(name, value, n, unit, nonnegative=False):
@@ -161,6 +166,15 @@ class OuterLoopSpec:
         """The :class:`~flatdesign.outer_loop.DiscreteOuterLoop` the controller runs."""
         from flatdesign import outer_loop
         return outer_loop.discretize(self.transfer_function, self.sample_time, self.discretization)
+
+    @cached_property
+    def sampled_stability(self):
+        """``(spectral_radius, stable)`` of the sampled error dynamics at ``sample_time``.
+
+        See :func:`flatdesign.outer_loop.sampled_error_stability`.
+        """
+        from flatdesign import outer_loop
+        return outer_loop.sampled_error_stability(self.transfer_function, self.sample_time, self.discretization)
 
     @cached_property
     def certificate(self):
@@ -271,6 +285,12 @@ class Design:
         if self.duration < self.controller.sample_time:
             raise ParameterError(f"duration: expected at least one sample time ({self.controller.sample_time} s), "
                                  f"got {self.duration}")
+        samples = self.duration / self.controller.sample_time
+        if not samples < MAX_SAMPLES - 0.5:  # n_samples = round(samples) + 1 <= MAX_SAMPLES
+            raise ParameterError(f"duration: expected at most {MAX_SAMPLES} samples "
+                                 f"(duration <= {(MAX_SAMPLES - 1) * self.controller.sample_time:g} s "
+                                 f"at sample_time = {self.controller.sample_time} s), got {self.duration} s "
+                                 f"({samples:.3g} samples)")
 
     @property
     def direction(self) -> int:
@@ -301,7 +321,8 @@ _REFERENCE_KEYS = {"circle": {"radius", "center", "speed", "direction", "phase"}
                    "lemniscate": {"size", "period", "center", "phase"},
                    "line": {"start", "heading", "speed"}}
 _CONTROLLER_COMMON = {"type", "sample_time", "discretization", "u_min", "direction"}
-_CONTROLLER_KEYS = {"pd": {"kp", "kd"}, "pid": {"kp", "ki", "kd"}, "tf": {"expr"}, "polynomial": {"num", "den"}}
+_CONTROLLER_GAINS = {"pd": ("kp", "kd"), "pid": ("kp", "ki", "kd"), "tf": ("expr",), "polynomial": ("num", "den")}
+_CONTROLLER_KEYS = {kind: set(keys) for kind, keys in _CONTROLLER_GAINS.items()}  # all required
 _DISTURBANCE_KEYS = {"none": set(), "constant": {"value"}, "step": {"value", "time"},
                      "gaussian": {"std", "seed", "bandwidth_hz"}}
 
@@ -354,7 +375,16 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         kind, ref_t = _typed(_table(data, "reference"), "reference", _REFERENCE_KEYS)
         reference = {"circle": Circle, "lemniscate": Lemniscate, "line": Line}[kind](**ref_t)
         kind, ctl_t = _typed(_table(data, "controller"), "controller", _CONTROLLER_KEYS)
+        for key in _CONTROLLER_GAINS[kind]:
+            if key not in ctl_t:  # a missing gain must not silently become 0
+                raise DesignFileError(f"controller.{key}: missing key (type {kind!r} needs "
+                                      f"{', '.join(_CONTROLLER_GAINS[kind])})")
         controller = OuterLoopSpec(type=kind, **ctl_t)
+        rho, stable = controller.sampled_stability
+        if not stable:
+            raise DesignFileError(f"controller.sample_time: the sampled error dynamics are unstable at "
+                                  f"{controller.sample_time} s ({controller.discretization}): spectral radius "
+                                  f"{rho:.6g} >= 1; reduce the sample time or the gains")
         init_t = _table(data, "initial")
         _check_keys(init_t, {"pose", "speed"}, "initial")
         if "pose" not in init_t:

@@ -49,3 +49,7 @@ def describe(value):
     if len(text) > 60:
         text = text[:57] + "..."
     return f"{text} ({type(value).__name__})"
+
+
+class OutputPathError(FlatdesignError, ValueError):
+    """An output path (e.g. a figure directory) cannot be created or written."""

@@ -18,15 +18,17 @@ Examples
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
 from flatdesign import inner_loop
+from flatdesign.errors import OutputPathError
 from flatdesign.figures import new_figure, save
 
 __all__ = ["trajectory_data", "rates_data", "errors_data", "trajectory_plot", "rates_plot", "errors_plot",
-           "write_figures"]
+           "write_figures", "prepare_output_directory"]
 
 
 def trajectory_data(result) -> dict:
@@ -87,14 +89,42 @@ def _finish(fig, path):
     return save(fig, path)
 
 
-def write_figures(result, design, directory) -> list:
-    """Write Figs. 15-17 as PNG files into ``directory``; return their paths."""
+def prepare_output_directory(directory) -> Path:
+    """Create ``directory`` (with parents) and check it is writable; return it as a Path.
+
+    Call it before a long computation so a bad path fails at once. An
+    :class:`OSError` becomes :class:`~flatdesign.errors.OutputPathError`.
+
+    Examples
+    --------
+    >>> prepare_output_directory("/etc/passwd/x")  # doctest: +IGNORE_EXCEPTION_DETAIL
+    Traceback (most recent call last):
+    flatdesign.errors.OutputPathError: plot directory '/etc/passwd/x': cannot create it: ...
+    """
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputPathError(f"plot directory {str(out)!r}: cannot create it: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise OutputPathError(f"plot directory {str(out)!r}: not writable")
+    return out
+
+
+def write_figures(result, design, directory) -> list:
+    """Write Figs. 15-17 as PNG files into ``directory``; return their paths.
+
+    A directory that cannot be created or written raises
+    :class:`~flatdesign.errors.OutputPathError`.
+    """
+    out = prepare_output_directory(directory)
     paths = [out / "fig15_trajectory.png", out / "fig16_rates.png", out / "fig17_errors.png"]
-    trajectory_plot(trajectory_data(result), paths[0])
-    rates_plot(rates_data(result, design.robot.wheel_radius, design.robot.track_width), paths[1])
-    errors_plot(errors_data(result), paths[2])
+    try:
+        trajectory_plot(trajectory_data(result), paths[0])
+        rates_plot(rates_data(result, design.robot.wheel_radius, design.robot.track_width), paths[1])
+        errors_plot(errors_data(result), paths[2])
+    except OSError as exc:
+        raise OutputPathError(f"plot directory {str(out)!r}: cannot write a figure: {exc.strerror or exc}") from None
     return paths
 
 

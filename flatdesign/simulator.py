@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import inner_loop
-from flatdesign.controller import SampledController
+from flatdesign.controller import SampledController, outer_loop_command
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
 __all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous",
@@ -155,7 +155,8 @@ def _closed_loop_function(step, state_size, sample_time, substeps):
     state_next, wheels, flags, accel = step(state, pose + noise, ref, dist)
     pose_next = rk4(pose, wheels, params)
     out = ca.vertcat(wheels, flags, accel, state[0])
-    return ca.Function("fd_closed_loop", [z, ref, dist, noise, params], [ca.vertcat(pose_next, state_next), out])
+    return ca.Function("fd_closed_loop", [z, ref, dist, noise, params], [ca.vertcat(pose_next, state_next), out],
+                       ["z", "ref", "disturbance", "noise", "params"], ["z_next", "out"])
 
 
 def _plant_params(design, plant_params):
@@ -267,6 +268,29 @@ def _simulate_fast(design, step, initial_state, t, ref, dist, meas, pose0, param
 
 # --------------------------------------------------------------------------- continuous-time ideal loop
 
+@dataclass(frozen=True, eq=False)
+class _ContinuousOuterLoop:
+    """The continuous realization ``(A, B, C, D)`` of ``G_p`` under the names
+    :func:`~flatdesign.controller.outer_loop_command` reads.
+
+    That function evaluates ``a = p_d'' + C xi + D e + k_v e' + n`` and
+    ``A xi + B e``; with the continuous matrices the first is the outer-loop
+    law of the ideal loop and the second is ``xi'`` (instead of ``xi+``), so
+    the law is written once, in :mod:`flatdesign.controller`.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Cd: np.ndarray
+    Dd: np.ndarray
+    k_velocity: float
+    outer_order: int
+
+    @property
+    def outer(self):  # outer_loop_command takes a config with ``outer`` and ``outer_order``
+        return self
+
+
 def _continuous_rhs(design):
     import control
 
@@ -274,26 +298,23 @@ def _continuous_rhs(design):
     G_p, kv = split_improper(design.controller.transfer_function)
     real = control.ss(G_p)
     n = real.nstates
-    Ap, Bp = np.asarray(real.A).reshape(n, n), np.asarray(real.B).reshape(n, 1)
-    Cp, Dp = np.asarray(real.C).reshape(1, n), float(np.asarray(real.D).reshape(()))
+    loop = _ContinuousOuterLoop(np.asarray(real.A, dtype=float).reshape(n, n),
+                                np.asarray(real.B, dtype=float).reshape(n, 1),
+                                np.asarray(real.C, dtype=float).reshape(1, n),
+                                np.asarray(real.D, dtype=float).reshape(1, 1), float(kv), n)
     x = ca.SX.sym("x", 4 + 2 * n)
     ref, dist, params = ca.SX.sym("ref", 6), ca.SX.sym("dist", 2), ca.SX.sym("params", 2)
     th, u = x[2], x[3]
     e = x[0:2] - ref[0:2]
-    e_dot = u * ca.vertcat(ca.cos(th), ca.sin(th)) - ref[2:4]
-    a, xi_dot = [], []
-    for axis in range(2):
-        xi = x[4 + axis * n: 4 + (axis + 1) * n]
-        out = Dp * e[axis] + kv * e_dot[axis]
-        if n:
-            out += ca.mtimes(ca.DM(Cp), xi)
-            xi_dot.append(ca.mtimes(ca.DM(Ap), xi) + ca.DM(Bp) * e[axis])
-        a.append(ref[4 + axis] + out + dist[axis])
-    a_t, omega = inner_loop.feedback_function()(th, u, ca.vertcat(*a))
+    e_dot = inner_loop.flat_velocity_function()(th, u) - ref[2:4]
+    # controller-state layout [u, xi_x, xi_y] = x[3:]
+    a, xi_dot = outer_loop_command(loop, x[3:], e, e_dot, ref, dist)
+    a_t, omega = inner_loop.feedback_function()(th, u, a)
     wheels = inner_loop.wheel_speed_function()(u, omega, params)
     pose_dot = inner_loop.model_b_function()(x[0:3], wheels, params)
     xdot = ca.vertcat(pose_dot, a_t, *xi_dot)
-    return ca.Function("fd_continuous_loop", [x, ref, dist, params], [xdot, wheels, ca.vertcat(*a)]), n
+    return ca.Function("fd_continuous_loop", [x, ref, dist, params], [xdot, wheels, a],
+                       ["x", "ref", "disturbance", "params"], ["x_dot", "wheels", "accel"]), n
 
 
 def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 1e-11,

@@ -1,4 +1,4 @@
-"""``flatdesign simulate``: JSON keys, default targets, bad designs."""
+"""``flatdesign simulate``: JSON keys, default targets, notes on failed criteria, bad designs and paths."""
 
 import json
 
@@ -32,3 +32,90 @@ def test_bad_design_exit_2_one_line(tmp_path, capsys):
     assert main(["simulate", "--design", str(p)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "robot.wheel_radius" in err
+
+
+DEFAULT_TOML = (__import__("importlib.resources").resources.files("flatdesign") / "designs" / "default.toml").read_text()
+DEFAULT_GAINS = ('type = "pid"\nkp = 27.0                   # 1/s^2\nki = 27.0                   # 1/s^3\n'
+                 'kd = 9.0                    # 1/s')
+
+
+def _design(tmp_path, *replacements):
+    text = DEFAULT_TOML
+    for old, new in replacements:
+        assert old in text
+        text = text.replace(old, new, 1)
+    p = tmp_path / "design.toml"
+    p.write_text(text)
+    return str(p)
+
+
+def _one_line_error(capsys, *keys):
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "Traceback" not in cap.err
+    for key in keys:
+        assert key in cap.err
+    return cap.err
+
+
+def test_bad_plot_directory_fails_before_simulating(tmp_path, capsys, monkeypatch):
+    import flatdesign.simulator
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated although the plot directory is unusable")
+
+    monkeypatch.setattr(flatdesign.simulator, "simulate", boom)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    for bad in (str(blocker / "x"), "/etc/passwd/x"):
+        assert main(["simulate", "--plot", bad]) == 2
+        _one_line_error(capsys, "plot directory", bad)
+
+
+def test_json_has_sampled_radius_and_no_notes(tmp_path, capsys):
+    assert main(["simulate", "--json", "--design", _design(tmp_path, ("duration = 300.0", "duration = 5.0"))]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert 0 < out["sampled_spectral_radius"] < 1
+    assert out["notes"] == []
+
+
+# G = -(3 s + 2)(s - 1)/(s - 1): the minimal realization the controller runs is the PD loop -(2 + 3 s)
+# (stable when sampled), but the cancellation at s = 1 hides an unstable mode, so Criterion 1 fails.
+CANCELLING = 'type = "polynomial"\nnum = [-3.0, 1.0, 2.0]\nden = [1.0, -1.0]'
+
+
+def test_text_notes_criterion1(tmp_path, capsys):
+    path = _design(tmp_path, (DEFAULT_GAINS, CANCELLING), ("duration = 300.0", "duration = 5.0"))
+    assert main(["simulate", "--design", path]) == 0
+    out = capsys.readouterr().out
+    assert "note: this outer loop does NOT meet Criterion 1 (G has a pole/zero cancellation" in out
+    assert "sampled_spectral_radius" in out
+
+
+def test_json_notes_criterion1(tmp_path, capsys):
+    path = _design(tmp_path, (DEFAULT_GAINS, CANCELLING), ("duration = 300.0", "duration = 5.0"))
+    assert main(["simulate", "--json", "--design", path]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["criterion1"] is False
+    assert any("Criterion 1" in note for note in out["notes"])
+    assert out["sampled_spectral_radius"] < 1
+
+
+def test_json_paper_notes_criterion2(capsys):
+    assert main(["simulate", "--json", "--design", "paper"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["criterion2"] is False and any("Criterion 2" in note for note in out["notes"])
+
+
+def test_unstable_sample_time_exit_2(tmp_path, capsys):
+    assert main(["simulate", "--design", _design(tmp_path, ("sample_time = 0.01", "sample_time = 0.5"))]) == 2
+    _one_line_error(capsys, "controller.sample_time", "spectral radius")
+
+
+def test_huge_duration_exit_2(tmp_path, capsys):
+    assert main(["simulate", "--design", _design(tmp_path, ("duration = 300.0", "duration = 1e9"))]) == 2
+    _one_line_error(capsys, "duration", "10000000")
+
+
+def test_empty_controller_exit_2(tmp_path, capsys):
+    assert main(["simulate", "--design", _design(tmp_path, (DEFAULT_GAINS, ""))]) == 2
+    _one_line_error(capsys, "controller.kp: missing key")

@@ -62,3 +62,49 @@ def test_config_validation(config, kwargs, error):
     fields.update(kwargs)
     with pytest.raises(error):
         ControllerConfig(**fields)
+
+
+ANTIWINDUP_RTOL = 1e-12
+
+
+def _expected_speed_update(cfg, state, pose, accel):
+    """``scale``, the scaled wheels and ``clip(scale u + Ts a_t, +-r w_max)`` recomputed from the step's ``a``."""
+    from flatdesign import inner_loop
+    u, theta = float(state[0]), float(pose[2])
+    assert abs(u) >= cfg.u_min  # no zero-speed guard in this test: rho is evaluated at u itself
+    params = [cfg.wheel_radius, cfg.track_width]
+    a_t, omega = inner_loop.feedback_function()(theta, u, accel)
+    cmd = np.array(inner_loop.wheel_speed_function()(u, omega, params)).ravel()
+    scale = min(1.0, cfg.wheel_speed_max / np.max(np.abs(cmd)))
+    v_max = cfg.wheel_radius * cfg.wheel_speed_max
+    return scale, scale * cmd, float(np.clip(scale * u + cfg.sample_time * float(a_t), -v_max, v_max))
+
+
+def test_anti_windup_freezes_integrator_and_follows_applied_speed():
+    from flatdesign.controller import controller_step_function
+    from flatdesign.outer_loop import pid_loop
+    cfg = ControllerConfig(0.033, 0.16, 6.67, discretize(pid_loop(27.0, 27.0, 9.0), 0.01))
+    assert cfg.outer_order == 1
+    step = controller_step_function(cfg)
+    state = np.array([0.1, 0.03, -0.02])  # u, xi_x, xi_y
+    ref = [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
+    # Far from the reference: the wheels saturate.
+    pose = [1.7, -0.2, np.pi / 2]
+    state_next, wheels, flags, accel = (np.array(v).ravel() for v in step(state, pose, ref, [0.0, 0.0]))
+    assert flags[0] == 1
+    scale, wheels_expected, u_expected = _expected_speed_update(cfg, state, pose, accel)
+    assert scale < 1
+    assert_allclose(wheels, wheels_expected, rtol=ANTIWINDUP_RTOL)
+    assert state_next[0] == pytest.approx(u_expected, rel=ANTIWINDUP_RTOL)
+    assert np.array_equal(state_next[1:], state[1:])  # integrator frozen exactly
+    # Close to the reference: no saturation, the integrator runs (xi+ = Ad xi + Bd e) and u+ = u + Ts a_t.
+    pose = [1.5, 0.001, np.pi / 2]
+    state = np.array([0.15, 0.03, -0.02])
+    state_next, wheels, flags, accel = (np.array(v).ravel() for v in step(state, pose, ref, [0.0, 0.0]))
+    assert flags[0] == 0
+    scale, _, u_expected = _expected_speed_update(cfg, state, pose, accel)
+    assert scale == 1.0
+    assert state_next[0] == pytest.approx(u_expected, rel=ANTIWINDUP_RTOL)
+    e = np.array(pose[:2]) - np.array(ref[:2])
+    Ad, Bd = cfg.outer.Ad[0, 0], cfg.outer.Bd[0, 0]
+    assert_allclose(state_next[1:], Ad * state[1:] + Bd * e, rtol=ANTIWINDUP_RTOL)

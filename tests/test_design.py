@@ -90,3 +90,50 @@ def test_controller_types(tmp_path, ctl, expected_num):
                         'kd = 9.0                    # 1/s', ctl)
     G = load_design(p).controller.transfer_function
     assert G.num[0][0].tolist() == pytest.approx(expected_num)
+
+
+DEFAULT_GAINS = ('type = "pid"\nkp = 27.0                   # 1/s^2\nki = 27.0                   # 1/s^3\n'
+                 'kd = 9.0                    # 1/s')
+
+
+def test_duration_is_capped():
+    from flatdesign.design import MAX_SAMPLES
+    d = load_design("default")
+    with pytest.raises(ParameterError, match=rf"duration: expected at most {MAX_SAMPLES} samples"):
+        dataclasses.replace(d, duration=1e9)
+    longest = (MAX_SAMPLES - 1) * d.controller.sample_time
+    assert dataclasses.replace(d, duration=longest).n_samples == MAX_SAMPLES  # no array is allocated here
+
+
+def test_huge_duration_in_file_names_duration(tmp_path):
+    with pytest.raises(DesignFileError, match=r"duration: expected at most 10000000 samples"):
+        load_design(_with(tmp_path, "duration = 300.0", "duration = 1e9"))
+
+
+@pytest.mark.parametrize("ctl, key", [
+    ("", "controller.kp"),                                   # empty table: type pd, no gains
+    ('type = "pd"\nkp = 2.0', "controller.kd"),
+    ('type = "pid"\nkp = 3.0\nkd = 3.0', "controller.ki"),
+    ('type = "tf"', "controller.expr"),
+    ('type = "polynomial"\nnum = [-6.0, -9.0]', "controller.den"),
+])
+def test_missing_gain_names_key(tmp_path, ctl, key):
+    with pytest.raises(DesignFileError, match=rf"{key}: missing key"):
+        load_design(_with(tmp_path, DEFAULT_GAINS, ctl))
+
+
+def test_empty_controller_table_is_rejected():
+    from flatdesign.design import design_from_dict
+    data = {"duration": 1.0, "robot": {"wheel_radius": 0.033, "track_width": 0.16, "wheel_speed_max": 6.67},
+            "reference": {}, "controller": {}, "initial": {"pose": [1.7, -0.2, 0.0]}}
+    with pytest.raises(DesignFileError, match=r"controller\.kp: missing key"):
+        design_from_dict(data)
+
+
+def test_unstable_sampled_dynamics_rejected(tmp_path):
+    # The default PID (triple pole at -3 rad/s) is stable sampled at 10 Hz, unstable at 2 Hz.
+    d = load_design("default")
+    assert d.controller.sampled_stability.stable
+    assert load_design(_with(tmp_path, "sample_time = 0.01", "sample_time = 0.1")).controller.sampled_stability.stable
+    with pytest.raises(DesignFileError, match=r"controller\.sample_time: .*unstable.*spectral radius 5\.68"):
+        load_design(_with(tmp_path, "sample_time = 0.01", "sample_time = 0.5"))

@@ -1,4 +1,5 @@
-"""Simulator: RK4 plant, eq. 43 in continuous time, singular starts, reverse, lemniscate, saturation."""
+"""Simulator: RK4 plant, eq. 43 in continuous time, the sampled-data prediction, singular starts, reverse,
+lemniscate, saturation, shared outer-loop law and named CasADi functions."""
 
 import dataclasses
 import math
@@ -10,12 +11,13 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from flatdesign import inner_loop
-from flatdesign.controller import SampledController
+from flatdesign.controller import SampledController, controller_step_function
 from flatdesign.design import Disturbance, load_design
 from flatdesign.metrics import simulation_metrics
-from flatdesign.outer_loop import error_system
+from flatdesign.outer_loop import error_system, sampled_error_matrix
 from flatdesign.references import Circle, FunctionReference, Lemniscate
-from flatdesign.simulator import plant_step_function, simulate, simulate_continuous
+from flatdesign.simulator import (_closed_loop_function, _continuous_rhs, plant_step_function, simulate,
+                                  simulate_continuous)
 
 RK4_TOL = 1e-9          # m / rad over one sample
 LINEAR_TOL = 1e-6       # m, brief: eq. 43 to 1e-6 m
@@ -145,3 +147,82 @@ def test_model_mismatch_changes_path(default):
     d = short(default, 10.0)
     a, b = simulate(d), simulate(d, plant_params=[0.035, 0.16])
     assert np.max(np.abs(a.pose - b.pose)) > 1e-3
+
+
+# --------------------------------------------------------------------------- sampled loop vs sampled-data prediction
+
+def _sampled_prediction(design, n):
+    """Linear sampled-data prediction: ``x_{k+1} = M x_k`` per axis, ``x = [e, e', xi]``, ``xi_0 = 0``."""
+    M = sampled_error_matrix(design.controller.transfer_function, design.controller.sample_time,
+                             design.controller.discretization)
+    ref0 = design.reference.evaluate([0.0])[0]
+    th0, u0 = design.initial.pose[2], design.initial.speed
+    e0 = np.array(design.initial.pose[:2]) - ref0[:2]
+    ed0 = u0 * np.array([math.cos(th0), math.sin(th0)]) - ref0[2:4]
+    out = np.empty((n, 2))
+    for axis in range(2):
+        x = np.zeros(M.shape[0])
+        x[0], x[1] = e0[axis], ed0[axis]
+        for k in range(n):
+            out[k, axis] = x[0]
+            x = M @ x
+    return out
+
+
+def _near_start(design, Ts, ctl):
+    return short(design, 20.0, controller=dataclasses.replace(design.controller, sample_time=Ts, **ctl),
+                 initial=dataclasses.replace(design.initial, pose=(1.55, -0.03, math.pi / 2 + 0.1), speed=0.14))
+
+
+@pytest.mark.parametrize("ctl", [dict(type="pd", kp=2.0, kd=3.0, ki=0.0), dict(type="pid", kp=3.0, ki=0.5, kd=3.0)])
+def test_sampled_error_is_sampled_data_prediction(default, ctl):
+    # The sampled-data model (outer_loop.sampled_error_matrix) holds the commanded acceleration a_k over a
+    # sample (ZOH double integrator). The real loop holds the wheel speeds, i.e. the speed u_k and the rate
+    # omega_k: the robot drives an arc, and its speed jumps to u_k + Ts a_t at the next sample. Both give the
+    # same velocity at t_{k+1} to O(Ts^2), but the arc misses the tangential part of the held acceleration in
+    # the position, (Ts^2 / 2) a_t per sample. Summed over the run that is at most (Ts / 2) sum_k Ts |a_t,k|
+    # = (Ts / 2) TV(u) (total variation of the speed state), an O(Ts) bound, which the stable error dynamics
+    # do not amplify here (observed: 0.5 of the bound for PD and PID, Ts = 5-50 ms).
+    deviations = {}
+    for Ts in (0.01, 0.02):
+        d = _near_start(default, Ts, ctl)
+        res = simulate(d)
+        assert not res.flags.any(), "test must stay unsaturated and away from u = 0"
+        dev = np.max(np.abs(res.error - _sampled_prediction(d, res.t.size)))
+        bound = 0.5 * Ts * np.sum(np.abs(np.diff(res.u)))
+        assert dev <= bound, (Ts, dev, bound)
+        deviations[Ts] = dev
+    # ... and the deviation is the first-order sampling effect: it halves with the sample time.
+    assert 1.8 <= deviations[0.02] / deviations[0.01] <= 2.2
+
+
+# --------------------------------------------------------------------------- shared laws, named functions
+
+def test_continuous_loop_uses_the_controllers_outer_law(default):
+    # PD: G_p = -kp (no state) in both loops, so the continuous loop's command a must equal the
+    # sampled controller's for the same pose, speed and reference (one law, in controller.py).
+    d = short(default, 1.0, controller=dataclasses.replace(default.controller, type="pd", kp=2.0, kd=3.0, ki=0.0))
+    f, n = _continuous_rhs(d)
+    assert n == 0
+    step = controller_step_function(d.controller_config())
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        pose = [*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]
+        u = rng.uniform(0.05, 0.2)
+        ref = rng.uniform(-1, 1, 6)
+        dist = rng.uniform(-0.1, 0.1, 2)
+        _, _, a_cont = f([*pose, u], ref, dist, d.robot.params)
+        *_, a_samp = step([u], pose, ref, dist)
+        assert_allclose(np.array(a_cont).ravel(), np.array(a_samp).ravel(), rtol=1e-14, atol=1e-14)
+
+
+def test_loop_functions_have_named_inputs_and_outputs(default):
+    config = default.controller_config()
+    F = _closed_loop_function(config.step_function, config.state_size, config.sample_time, 4)
+    assert F.name() == "fd_closed_loop"
+    assert F.name_in() == ["z", "ref", "disturbance", "noise", "params"]
+    assert F.name_out() == ["z_next", "out"]
+    f, _ = _continuous_rhs(default)
+    assert f.name() == "fd_continuous_loop"
+    assert f.name_in() == ["x", "ref", "disturbance", "params"]
+    assert f.name_out() == ["x_dot", "wheels", "accel"]

@@ -17,27 +17,43 @@ def _clean(value):
     return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
+def _notes(cert):
+    """One line per certification criterion the outer loop fails."""
+    notes = []
+    if not cert.criterion1:
+        notes.append(f"this outer loop does NOT meet Criterion 1 ({cert.criterion1_reason})")
+    if not cert.criterion2:
+        notes.append(f"this outer loop does NOT meet Criterion 2 ({cert.criterion2_reason})")
+    return notes
+
+
 def run(args) -> int:
     from flatdesign.design import load_design
     from flatdesign.metrics import simulation_metrics
     from flatdesign.simulator import simulate
 
     design = load_design(args.design)
+    plot_dir = None
+    if args.plot:  # fail on a bad directory before the (long) simulation
+        from flatdesign.simulation_figures import prepare_output_directory
+        plot_dir = prepare_output_directory(args.plot)
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate
+    notes = _notes(cert)
     out = {"design": design.name, **{k: _clean(v) for k, v in metrics.items()},
            "criterion1": cert.criterion1, "criterion2": cert.criterion2,
-           "criterion2_min": _clean(cert.criterion2_min)}
-    if args.plot:
+           "criterion2_min": _clean(cert.criterion2_min),
+           "sampled_spectral_radius": _clean(design.controller.sampled_stability.spectral_radius)}
+    if plot_dir is not None:
         from flatdesign.simulation_figures import write_figures
-        out["figures"] = [str(p) for p in write_figures(result, design, args.plot)]
+        out["figures"] = [str(p) for p in write_figures(result, design, plot_dir)]
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps({**out, "notes": notes}))
     else:
         width = max(len(k) for k in out)
         for key, value in out.items():
             print(f"{key:<{width}}  {value}")
-        if not cert.criterion2:
-            print(f"note: this outer loop does NOT meet Criterion 2 ({cert.criterion2_reason})")
+        for note in notes:
+            print(f"note: {note}")
     return 0
