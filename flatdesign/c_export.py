@@ -29,6 +29,7 @@ Examples
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -126,30 +127,28 @@ def _silence_unused_parameters(text: str) -> str:
     return _FUNC_DEF.sub(add_casts, text)
 
 
-def generate_c(functions, basename: str, directory, use_float: bool = False,
-               prefix: str | None = None):
-    """Generate ``basename.c`` and ``basename.h`` from CasADi functions.
+def _write_file(path: Path, text: str, what: str = "out_dir (--out)") -> None:
+    """Write ``text`` to ``path`` atomically (temporary file + rename).
 
-    Parameters
-    ----------
-    functions : sequence of casadi.Function
-        Functions to generate; their names become the C symbols.
-    basename : str
-        File stem (a C identifier).
-    directory : path-like
-        Existing directory receiving the two files.
-    use_float : bool
-        Single-precision code (``casadi_real = float`` plus float literals/calls).
-    prefix : str, optional
-        Prefix of CasADi's internal helper symbols (default ``basename + "_"``),
-        so several generated files can be linked together.
-
-    Returns
-    -------
-    tuple of Path
-        ``(c_file, h_file)``.
+    A failed write leaves either the old file or none, never a truncated one;
+    ``OSError`` becomes a one-line :class:`ExportError` naming the path.
     """
-    directory = Path(directory)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        reason = exc.strerror or type(exc).__name__
+        raise ExportError(f"{what}: cannot write {path}: {reason}") from exc
+
+
+def _generate_c_text(functions, basename: str, use_float: bool = False,
+                     prefix: str | None = None) -> tuple[str, str]:
+    """Text of ``basename.c`` and ``basename.h`` (see :func:`generate_c`)."""
     opts = {"with_header": True, "casadi_real": "float" if use_float else "double",
             "casadi_int": "int", "main": False, "mex": False, "with_mem": False,
             "prefix": prefix or f"{basename}_"}
@@ -178,9 +177,42 @@ def generate_c(functions, basename: str, directory, use_float: bool = False,
         c_text, h_text = _floatify(c_text), _floatify(h_text)
         if re.search(r"\b(double)\b", c_text.split("*/", 1)[-1]):
             raise ExportError("float export: generated code still mentions double")
+    return c_text, h_text
+
+
+def generate_c(functions, basename: str, directory, use_float: bool = False,
+               prefix: str | None = None):
+    """Generate ``basename.c`` and ``basename.h`` from CasADi functions.
+
+    Parameters
+    ----------
+    functions : sequence of casadi.Function
+        Functions to generate; their names become the C symbols.
+    basename : str
+        File stem (a C identifier).
+    directory : path-like
+        Existing directory receiving the two files.
+    use_float : bool
+        Single-precision code (``casadi_real = float`` plus float literals/calls).
+    prefix : str, optional
+        Prefix of CasADi's internal helper symbols (default ``basename + "_"``),
+        so several generated files can be linked together.
+
+    Returns
+    -------
+    tuple of Path
+        ``(c_file, h_file)``.
+
+    Raises
+    ------
+    ExportError
+        If a file cannot be written (each file is written atomically).
+    """
+    directory = Path(directory)
+    c_text, h_text = _generate_c_text(functions, basename, use_float, prefix)
     c_path, h_path = directory / f"{basename}.c", directory / f"{basename}.h"
-    c_path.write_text(c_text)
-    h_path.write_text(h_text)
+    _write_file(c_path, c_text, "directory")
+    _write_file(h_path, h_text, "directory")
     return c_path, h_path
 
 
@@ -204,35 +236,74 @@ def _substitutions(config: ControllerConfig, use_float: bool, design_name: str) 
     }
 
 
-def _prepare_out_dir(out_dir: Path) -> None:
-    """Refuse to clobber anything that is not a previous flatdesign export."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ExportError(f"out_dir: {out_dir} exists and is not a directory")
-    if not out_dir.exists():
-        try:
-            out_dir.mkdir(parents=True)
-        except OSError as exc:
-            raise ExportError(f"out_dir: cannot create {out_dir}: {exc.strerror}") from exc
-        return
-    if not any(out_dir.iterdir()):
-        return
-    manifest = out_dir / MANIFEST
+_OUT = "out_dir (--out)"
+# Written by the example/library Makefiles, removed on re-export.
+_BUILD_PRODUCTS = ("example/fd_example", "libflatdesign_controller.a")
+
+
+def _read_manifest(out_dir: Path):
+    """The ``files`` list of a previous flatdesign export in ``out_dir``, else None."""
     try:
-        previous = json.loads(manifest.read_text())
+        previous = json.loads((out_dir / MANIFEST).read_text())
         files = previous["files"] if previous.get("generator") == "flatdesign" else None
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         files = None
-    if not isinstance(files, list):
-        raise ExportError(f"out_dir: {out_dir} is not empty and is not a previous flatdesign "
-                          "export; refusing to overwrite it (choose an empty or new directory)")
-    # Remove only what the previous export wrote, and only inside out_dir.
-    root = out_dir.resolve()
-    for rel in files + ["example/fd_example", "libflatdesign_controller.a"]:
-        target = (out_dir / str(rel)).resolve()
-        if root in target.parents and target.is_file():
-            target.unlink()
-    for obj in out_dir.glob("*.o"):
-        obj.unlink()
+    return files if isinstance(files, list) else None
+
+
+def _prepare_out_dir(out_dir: Path, targets) -> None:
+    """Make ``out_dir`` ready for ``targets`` (relative paths); refuse to clobber anything else.
+
+    Every check runs before anything is removed, so a refused export leaves a
+    previous export exactly as it was.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ExportError(f"{_OUT}: {out_dir} exists and is not a directory")
+    if out_dir.exists():
+        try:
+            # Empty sub-directories (an export that failed before its first
+            # file) hold nothing to clobber.
+            empty = not any(not q.is_dir() for q in out_dir.rglob("*"))
+        except OSError as exc:
+            raise ExportError(f"{_OUT}: cannot read {out_dir}: {exc.strerror}") from exc
+        files = [] if empty else _read_manifest(out_dir)
+        if files is None:
+            raise ExportError(f"{_OUT}: {out_dir} is not empty and is not a previous flatdesign "
+                              "export; refusing to overwrite it (choose an empty or new directory)")
+    else:
+        files = []
+    for rel in targets:
+        path = out_dir / rel
+        for parent in reversed(path.relative_to(out_dir).parents):
+            folder = out_dir / parent
+            if folder != out_dir and folder.exists() and not folder.is_dir():
+                raise ExportError(f"{_OUT}: {folder} exists and is not a directory; remove it "
+                                  "or choose another directory")
+        if path.exists() and not path.is_file():
+            raise ExportError(f"{_OUT}: {path} exists and is not a regular file; remove it "
+                              "or choose another directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        # Remove only what the previous export wrote (and its build products or
+        # temporary files of an interrupted export), and only inside out_dir.
+        root = out_dir.resolve()
+        stale = [out_dir / str(rel) for rel in [*files, *_BUILD_PRODUCTS]]
+        stale += [*out_dir.glob("*.o"), *out_dir.glob(".*.tmp"), *out_dir.glob("example/.*.tmp")]
+        for target in stale:
+            target = target.resolve()
+            if root in target.parents and target.is_file():
+                target.unlink()
+        for rel in targets:
+            (out_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        where = f" {exc.filename}" if exc.filename else f" {out_dir}"
+        raise ExportError(f"{_OUT}: cannot prepare{where}: {exc.strerror or type(exc).__name__}") from exc
+
+
+def _manifest_text(design_name: str, use_float: bool, files, complete: bool) -> str:
+    manifest = {"generator": "flatdesign", "version": __version__, "design": str(design_name),
+                "float": use_float, "casadi": ca.__version__, "complete": complete, "files": files}
+    return json.dumps(manifest, indent=2) + "\n"
 
 
 def export_c(design_or_config, out_dir, use_float: bool = False, design_name: str | None = None):
@@ -258,7 +329,11 @@ def export_c(design_or_config, out_dir, use_float: bool = False, design_name: st
     Raises
     ------
     ExportError
-        If ``out_dir`` cannot be used.
+        If ``out_dir`` cannot be used or a file cannot be written. All code is
+        generated before ``out_dir`` is touched; the manifest is written first
+        (``"complete": false``) and rewritten last (``true``), and every file is
+        written atomically, so an export that fails half-way is still
+        recognized, and cleaned up, by the next export into the same directory.
     """
     if not isinstance(use_float, bool):
         raise ExportError(f"use_float: expected True or False, got {use_float!r}")
@@ -267,8 +342,6 @@ def export_c(design_or_config, out_dir, use_float: bool = False, design_name: st
         design_name = (str(design_or_config) if isinstance(design_or_config, (str, Path))
                        else getattr(design_or_config, "name", "custom"))
     out_dir = Path(out_dir)
-    _prepare_out_dir(out_dir)
-    (out_dir / "example").mkdir(exist_ok=True)
 
     step = controller_step_function(config)
     # Renamed so the generated symbols (fdgen_step, fdgen_step_work, ...) stay
@@ -278,23 +351,29 @@ def export_c(design_or_config, out_dir, use_float: bool = False, design_name: st
     sx_in = step.sx_in()
     named = ca.Function(GENERATED_FUNCTION, sx_in, ca.cse(step(*sx_in)), step.name_in(),
                         step.name_out())
-    generated = generate_c([named], GENERATED_BASENAME, out_dir, use_float, prefix="fdgen_")
+    gen_c, gen_h = _generate_c_text([named], GENERATED_BASENAME, use_float, prefix="fdgen_")
 
     subs = _substitutions(config, use_float, str(design_name))
-    written = []
+    contents = {}
     for template, target in (("flatdesign_controller.h", "flatdesign_controller.h"),
                              ("flatdesign_controller.c", "flatdesign_controller.c"),
+                             (None, f"{GENERATED_BASENAME}.c"), (None, f"{GENERATED_BASENAME}.h"),
                              ("Makefile", "Makefile"),
                              ("example_main.c", "example/main.c"),
                              ("example_Makefile", "example/Makefile")):
-        path = out_dir / target
-        path.write_text(_template(template).substitute(subs))
-        written.append(path)
-    written[2:2] = list(generated)
-    files = [str(p.relative_to(out_dir)) for p in written]
-    manifest = {"generator": "flatdesign", "version": __version__, "design": str(design_name),
-                "float": use_float, "casadi": ca.__version__, "files": files}
-    (out_dir / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+        if template is None:
+            contents[target] = gen_c if target.endswith(".c") else gen_h
+        else:
+            contents[target] = _template(template).substitute(subs)
+    files = list(contents)
+
+    _prepare_out_dir(out_dir, [*files, MANIFEST])
+    _write_file(out_dir / MANIFEST, _manifest_text(design_name, use_float, files, False))
+    written = []
+    for rel, text in contents.items():
+        _write_file(out_dir / rel, text)
+        written.append(out_dir / rel)
+    _write_file(out_dir / MANIFEST, _manifest_text(design_name, use_float, files, True))
     return written + [out_dir / MANIFEST]
 
 

@@ -153,6 +153,9 @@ class CController:
         export_dir, tmp = _export_dir_of(source, use_float)
         try:
             manifest = json.loads((export_dir / MANIFEST).read_text())
+            if manifest.get("complete", True) is not True:
+                raise ExportError(f"source: {export_dir} is an incomplete export (an export-c "
+                                  "run failed half-way); export it again")
             self.use_float = bool(manifest.get("float", False))
             shim = Path(tempfile.mkdtemp(prefix="flatdesign-shim-"))
             try:
@@ -187,6 +190,11 @@ class CController:
         self._ref = np.zeros(6, self.dtype)
         self._dist = np.zeros(2, self.dtype)
         self._wheel = np.zeros(2, self.dtype)
+        # Pointers cached once: ctypes' data_as costs microseconds per call,
+        # which dominates a per-sample loop over a whole 300 s scenario.
+        self._state_p = ctypes.cast(self._state, ctypes.c_void_p)
+        self._pose_p, self._ref_p, self._dist_p, self._wheel_p = (
+            self._ptr(a) for a in (self._pose, self._ref, self._dist, self._wheel))
         self.status = FD_OK
         self.reset(0.0)
 
@@ -224,20 +232,18 @@ class CController:
         self._pose[:] = pose
         self._ref[:] = ref
         self._dist[:] = disturbance
-        code = self._lib.fd_step_disturbed(self._state, self._ptr(self._pose), self._ptr(self._ref),
-                                           self._ptr(self._dist), self._ptr(self._wheel))
+        code = self._lib.fd_step_disturbed(self._state_p, self._pose_p, self._ref_p,
+                                           self._dist_p, self._wheel_p)
         self.status = code
-        flags = np.zeros(2, dtype=bool)
-        if code >= 0:
-            flags[:] = [bool(code & FD_SATURATED), bool(code & FD_SINGULAR)]
+        flags = np.array([code >= 0 and bool(code & FD_SATURATED),
+                          code >= 0 and bool(code & FD_SINGULAR)])
         return self._wheel.astype(float), flags
 
     def step_plain(self, pose, ref):
         """``fd_step`` (no disturbance input); returns ``(wheels, code)``."""
         self._pose[:] = pose
         self._ref[:] = ref
-        code = self._lib.fd_step(self._state, self._ptr(self._pose), self._ptr(self._ref),
-                                 self._ptr(self._wheel))
+        code = self._lib.fd_step(self._state_p, self._pose_p, self._ref_p, self._wheel_p)
         self.status = code
         return self._wheel.astype(float), code
 

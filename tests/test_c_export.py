@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import errno
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -31,15 +33,17 @@ COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
 pytestmark = pytest.mark.skipif(not shutil.which("cc") and not COMPILERS, reason="no C compiler")
 
 
-def _pid_design():
+def _pd_design():
+    """An explicit PD outer loop: the built-in ``default`` is a PID since its redesign."""
     base = load_design("default")
-    ctl = dataclasses.replace(base.controller, type="pid", kp=2.0, ki=0.5, kd=3.0)
-    return dataclasses.replace(base, controller=ctl, name="pid")
+    ctl = dataclasses.replace(base.controller, type="pd", kp=9.0, kd=6.0, ki=0.0)
+    return dataclasses.replace(base, controller=ctl, name="pd")
 
 
 @pytest.fixture(scope="session")
 def designs():
-    return {"pd": load_design("default"), "pid": _pid_design()}
+    # pd: FD_OUTER_ORDER 0 (no xi member); pid: the built-in default, FD_OUTER_ORDER 1
+    return {"pd": _pd_design(), "pid": load_design("default")}
 
 
 @pytest.fixture(scope="session")
@@ -58,6 +62,27 @@ def exports(tmp_path_factory, designs):
 @pytest.fixture(scope="session")
 def c_pid(exports):
     return CController(exports[("pid", False)])
+
+
+@pytest.fixture(scope="session")
+def c_pd(exports):
+    return CController(exports[("pd", False)])
+
+
+def test_fixtures_cover_both_outer_loop_orders(designs, exports):
+    assert designs["pd"].controller_config().outer_order == 0
+    assert designs["pid"].controller_config().outer_order == 1
+    for (name, use_float), d in exports.items():
+        header = (d / "flatdesign_controller.h").read_text()
+        order = "0" if name == "pd" else "1"
+        assert re.search(rf"#define FD_OUTER_ORDER\s+{order}\b", header), (name, use_float)
+        assert ("fd_real xi[2]" in header) == (name == "pid")
+
+
+def test_header_documents_theta_wrapping_for_float(exports):
+    header = (exports[("pd", True)] / "flatdesign_controller.h").read_text()
+    comment = header.split("#ifndef", 1)[0]
+    assert "--float" in comment and "(-pi, pi]" in comment and "wrap" in comment
 
 
 # --------------------------------------------------------------------------- files and CLI
@@ -130,6 +155,87 @@ def test_cli_export_c(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "refusing to overwrite" in err[0]
     assert cli_main(["export-c", "--out", str(tmp_path / "c"), "--design", "no-such-design"]) == 2
+
+
+def _one_line_error(capsys):
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in captured.err, captured.err
+    return err[0]
+
+
+def _assert_complete_export(out):
+    manifest = json.loads((out / "flatdesign_export.json").read_text())
+    assert manifest["complete"] is True
+    for rel in manifest["files"]:
+        assert (out / rel).is_file() and (out / rel).stat().st_size > 0, rel
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_cli_export_over_an_export_whose_example_is_a_file(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    assert cli_main(["export-c", "--out", str(out), "--design", "default"]) == 0
+    shutil.rmtree(out / "example")
+    (out / "example").write_text("not a directory")
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    capsys.readouterr()
+    assert cli_main(["export-c", "--out", str(out)]) == 2
+    line = _one_line_error(capsys)
+    assert "--out" in line and str(out / "example") in line and "not a directory" in line
+    # refused before anything was removed: the previous export is untouched
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    (out / "example").unlink()
+    assert cli_main(["export-c", "--out", str(out)]) == 0
+    _assert_complete_export(out)
+
+
+def test_cli_export_where_a_target_file_is_a_directory(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    assert cli_main(["export-c", "--out", str(out)]) == 0
+    (out / "Makefile").unlink()
+    (out / "Makefile").mkdir()
+    capsys.readouterr()
+    assert cli_main(["export-c", "--out", str(out)]) == 2
+    line = _one_line_error(capsys)
+    assert "--out" in line and str(out / "Makefile") in line
+    (out / "Makefile").rmdir()
+    assert cli_main(["export-c", "--out", str(out)]) == 0
+    _assert_complete_export(out)
+
+
+@pytest.mark.parametrize("fail_at", ["flatdesign_export.json", "fd_controller_gen.c", "example/Makefile"])
+def test_write_failure_half_way_is_one_line_and_re_export_recovers(tmp_path, capsys, monkeypatch,
+                                                                    fail_at):
+    out = tmp_path / "ctrl"
+    real_replace = os.replace
+    calls = {"n": 0}
+
+    def failing_replace(src, dst):
+        if Path(dst) == out / fail_at and calls["n"] == 0:
+            calls["n"] += 1
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", failing_replace)
+    assert cli_main(["export-c", "--out", str(out), "--float"]) == 2
+    line = _one_line_error(capsys)
+    assert "--out" in line and str(out / fail_at) in line and os.strerror(errno.ENOSPC) in line
+    assert not list(out.rglob(".*.tmp")), "temporary file left behind"
+    if (out / "flatdesign_export.json").exists():   # a partial export is marked as such ...
+        assert json.loads((out / "flatdesign_export.json").read_text())["complete"] is False
+        with pytest.raises(ExportError, match="incomplete export"):
+            CController(out)
+    # ... and the next export into the same directory completes it
+    assert cli_main(["export-c", "--out", str(out)]) == 0
+    _assert_complete_export(out)
+    assert json.loads((out / "flatdesign_export.json").read_text())["float"] is False
+
+
+def test_generate_c_write_error_is_an_export_error(tmp_path):
+    x = ca.SX.sym("x")
+    f = ca.Function("fdtest_sq", [x], [x ** 2])
+    with pytest.raises(ExportError, match="cannot write"):
+        generate_c([f], "fd_test_gen", tmp_path / "missing")
 
 
 # --------------------------------------------------------------------------- builds
@@ -230,13 +336,24 @@ def _step_points(rng, n, cfg):
     pose[:50, 2] = np.repeat([math.pi, -math.pi], 25)
     ref = rng.normal(0, 1, (n, 6)) * 10.0 ** rng.uniform(-2, 2, (n, 1))  # large accelerations too
     dist = rng.normal(0, 0.1, (n, 2))
+    # inside the guard but within the wheel limit (stiff gains saturate the
+    # random points above): on the path, at the speed the state says
+    m = slice(n - 20, n)
+    x[m, 0] = rng.uniform(-0.019, 0.019, 20)
+    x[m, 1:] = 0.0
+    ref[m, 0:2] = pose[m, 0:2]
+    ref[m, 2:4] = x[m, 0:1] * np.column_stack([np.cos(pose[m, 2]), np.sin(pose[m, 2])])
+    ref[m, 4:6] = 0.0
+    dist[m] = 0.0
     return x, pose, ref, dist
 
 
-def test_compiled_step_matches_casadi(c_pid, designs):
-    cfg = designs["pid"].controller_config()
+@pytest.mark.parametrize("name", ["pd", "pid"])
+def test_compiled_step_matches_casadi(c_pd, c_pid, designs, name):
+    cfg = designs[name].controller_config()
+    ctrl = {"pd": c_pd, "pid": c_pid}[name]
     x, pose, ref, dist = _step_points(np.random.default_rng(6), 10000, cfg)
-    x_next, wheels, codes = c_pid.step_many(x, pose, ref, dist)
+    x_next, wheels, codes = ctrl.step_many(x, pose, ref, dist)
     n = x.shape[0]
     res = cfg.step_function.map(n)(x.T, pose.T, ref.T, dist.T)
     py_x, py_w, py_flags = (np.array(r).T for r in res[:3])
@@ -288,3 +405,113 @@ def test_init_from_rest_and_reverse(c_pid):
     for speed in (0.0, -0.3, 0.3):
         c_pid.reset(speed)
         assert np.array_equal(c_pid.state, [speed, 0.0, 0.0])
+
+
+# --------------------------------------------------------------------------- huge finite inputs
+
+def _wild(pose, ref, kind):
+    pose, ref = np.array(pose, float), np.array(ref, float)
+    if kind == "ref":
+        ref[4] = 1e308          # p_dx'' finite but absurd
+    else:
+        pose[:] = 1e308
+    return pose, ref
+
+
+def _normal_inputs(design, n=60):
+    """A short stretch of a closed-loop run: the inputs a controller normally sees."""
+    from flatdesign.simulator import simulate
+    run = simulate(dataclasses.replace(design, duration=(n + 500) * design.controller.sample_time))
+    dist = design.disturbance.samples(run.t, design.controller.sample_time)
+    k = slice(500, 500 + n)
+    return run.pose[k], run.ref[k], dist[k], run.u[500]
+
+
+@pytest.mark.parametrize("kind", ["ref", "pose"])
+@pytest.mark.parametrize("name", ["pd", "pid"])
+@pytest.mark.parametrize("runtime", ["python", "c"])
+def test_huge_finite_input_is_forgotten_at_once(designs, c_pd, c_pid, name, kind, runtime):
+    """One sample with p_d'' = 1e308 (or pose = 1e308) is not FD_BAD_INPUT (it is finite).
+
+    Before the u clamp it left u ~ 1e306, which took hundreds of samples to decay.
+    Now the step saturates, the speed state lands exactly on the rim speed
+    +-r w_max, the outer-loop state is frozen (conditional integration), and
+    the following normal samples give exactly the wheels of a fresh controller
+    started in that state (for PD: plain ``reset(+-r w_max)``).
+    """
+    from flatdesign.controller import SampledController
+
+    design = designs[name]
+    cfg = design.controller_config()
+    v_max = cfg.wheel_radius * cfg.wheel_speed_max
+    pose, ref, dist, u0 = _normal_inputs(design)
+
+    def make():
+        if runtime == "python":
+            return SampledController(cfg)
+        ctrl = CController.__new__(CController)  # a second handle on the cached library
+        ctrl.__dict__.update({"pd": c_pd, "pid": c_pid}[name].__dict__)
+        ctrl._state = ctypes.create_string_buffer(ctrl._lib.fdrt_state_size())
+        ctrl._state_p = ctypes.cast(ctrl._state, ctypes.c_void_p)
+        return ctrl
+
+    hit = make()
+    hit.reset(u0)
+    for k in range(10):
+        hit.step(pose[k], ref[k], dist[k])
+    xi_before = np.array(hit.state)[1:]
+    wheels, flags = hit.step(*_wild(pose[10], ref[10], kind), dist[10])
+    state = np.array(hit.state)
+    assert np.all(np.isfinite(wheels)) and np.max(np.abs(wheels)) <= cfg.wheel_speed_max
+    assert flags[0], "a 1e308 command must saturate"
+    assert np.all(np.isfinite(state)) and abs(state[0]) == v_max
+    assert np.array_equal(state[1:], xi_before)
+
+    fresh = make()
+    fresh.reset(state[0])
+    if cfg.outer_order:
+        fresh.state = state
+    assert np.array_equal(np.array(fresh.state), state)
+    for k in range(11, len(pose)):
+        w_hit, f_hit = hit.step(pose[k], ref[k], dist[k])
+        w_fresh, f_fresh = fresh.step(pose[k], ref[k], dist[k])
+        assert np.all(np.isfinite(w_hit)) and np.array_equal(w_hit, w_fresh), k
+        assert np.array_equal(f_hit, f_fresh)
+    assert np.all(np.abs(np.array(hit.state)) < 10)
+
+
+@pytest.mark.parametrize("kind", ["ref", "pose"])
+@pytest.mark.parametrize("name", ["pd", "pid"])
+def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, kind):
+    """In closed loop the excursion after one 1e308 sample is a few cm and decays:
+    the trajectory rejoins the undisturbed one to 1e-9 m within 15 s."""
+    from flatdesign.simulator import simulate
+
+    design = dataclasses.replace(designs[name], duration=30.0)
+    ctrl = {"pd": c_pd, "pid": c_pid}[name]
+    k0 = 1000
+
+    class OneWildSample:
+        def __init__(self):
+            self.k = 0
+
+        def reset(self, speed):
+            ctrl.reset(speed)
+            self.k = 0
+
+        @property
+        def state(self):
+            return ctrl.state
+
+        def step(self, pose, ref, dist):
+            if self.k == k0:
+                pose, ref = _wild(pose, ref, kind)
+            self.k += 1
+            return ctrl.step(pose, ref, dist)
+
+    nominal = simulate(design)
+    hit = simulate(design, controller=OneWildSample())
+    assert np.all(np.isfinite(hit.wheels)) and np.all(np.isfinite(hit.pose))
+    deviation = np.max(np.abs(hit.pose[:, :2] - nominal.pose[:, :2]), axis=1)
+    assert deviation[:k0 + 1].max() <= 1e-9 and 1e-4 < deviation.max() < 0.1
+    assert deviation[k0 + 1500:].max() <= 1e-9

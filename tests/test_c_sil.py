@@ -1,6 +1,8 @@
 """Software in the loop (issue 5): the compiled C controller in the simulator.
 
-* the double build reproduces the Python/CasADi closed loop to 1e-9 m;
+* the double build reproduces the Python/CasADi closed loop to 1e-9 m, for a
+  PD (FD_OUTER_ORDER 0) and a PID (FD_OUTER_ORDER 1) outer loop, and over the
+  built-in design's full duration (300 s, 30001 samples);
 * the float build tracks the double build within FLOAT_TOLERANCE;
 * a sanitizer build replays the same controller inputs cleanly and returns
   the same wheel speeds, and checks the bad-input and reentrancy contracts.
@@ -45,23 +47,37 @@ def _with(design, duration, **changes):
     return dataclasses.replace(design, duration=duration, **changes)
 
 
+def pd_controller(base):
+    """An explicit PD outer loop (the built-in ``default`` is a PID since its redesign)."""
+    return dataclasses.replace(base.controller, type="pd", kp=9.0, kd=6.0, ki=0.0)
+
+
 def _scenarios():
-    base = load_design("default")
+    base = load_design("default")          # built-in: PID, kp=27, ki=27, kd=9
     ctl = base.controller
-    pid = dataclasses.replace(ctl, type="pid", kp=2.0, ki=0.5, kd=3.0)
-    reverse_ctl = dataclasses.replace(ctl, direction=-1)
+    pd = pd_controller(base)
+    slow_pid = dataclasses.replace(ctl, type="pid", kp=2.0, ki=0.5, kd=3.0)
+    reverse_initial = dataclasses.replace(base.initial, speed=-0.1, pose=(1.7, -0.2, -math.pi / 2))
     return {
         "forward": _with(base, 40.0),
-        "forward_pid": _with(base, 40.0, controller=pid),
+        "forward_pd": _with(base, 40.0, controller=pd),
+        "slow_pid": _with(base, 40.0, controller=slow_pid),
+        # the whole scenario of the built-in design (its own duration, 300 s)
+        "full_duration": base,
+        "full_duration_pd": dataclasses.replace(base, controller=pd),
         # driving backwards: the robot faces against the path, u < 0
-        "reverse": _with(base, 40.0, controller=reverse_ctl,
-                         initial=dataclasses.replace(base.initial, speed=-0.1,
-                                                     pose=(1.7, -0.2, -math.pi / 2))),
+        "reverse": _with(base, 40.0, controller=dataclasses.replace(ctl, direction=-1),
+                         initial=reverse_initial),
+        "reverse_pd": _with(base, 40.0, controller=dataclasses.replace(pd, direction=-1),
+                            initial=reverse_initial),
         "from_rest": _with(base, 30.0, initial=dataclasses.replace(base.initial, speed=0.0)),
         # far off the path with stiff gains: both wheels hit the limit first
-        "saturating_start": _with(base, 30.0, controller=dataclasses.replace(pid, kp=8.0, kd=6.0),
+        "saturating_start": _with(base, 30.0, controller=dataclasses.replace(slow_pid, kp=8.0, kd=6.0),
                                   initial=dataclasses.replace(base.initial, pose=(2.2, -0.8, 0.0),
                                                               speed=0.0)),
+        "saturating_start_pd": _with(base, 30.0, controller=pd,
+                                     initial=dataclasses.replace(base.initial, pose=(2.2, -0.8, 0.0),
+                                                                 speed=0.0)),
         "lemniscate": _with(base, 60.0, reference=Lemniscate(size=1.0, period=40.0),
                             initial=dataclasses.replace(base.initial, pose=(0.1, -0.1, 0.5), speed=0.1)),
     }
@@ -70,9 +86,25 @@ def _scenarios():
 SCENARIOS = _scenarios()
 
 
+class _LazyRuns(dict):
+    """Python (fast mapaccum path) runs, simulated on first use by each worker."""
+
+    def __missing__(self, name):
+        self[name] = simulate(SCENARIOS[name])
+        return self[name]
+
+
 @pytest.fixture(scope="module")
 def python_runs():
-    return {name: simulate(design) for name, design in SCENARIOS.items()}
+    return _LazyRuns()
+
+
+def test_scenarios_cover_pd_and_pid_and_the_full_duration():
+    orders = {name: d.controller_config().outer_order for name, d in SCENARIOS.items()}
+    assert orders["forward_pd"] == orders["full_duration_pd"] == orders["reverse_pd"] == 0
+    assert orders["forward"] == orders["full_duration"] == orders["reverse"] == 1
+    assert SCENARIOS["full_duration"].duration == load_design("default").duration == 300.0
+    assert SCENARIOS["full_duration"].sample_times().size == 30001
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -87,11 +119,13 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
         assert py.flags[:, 0].any() and py.flags[:, 1].any() and not py.flags[-1000:, 0].any()
     if name == "from_rest":
         assert py.flags[0, 1]  # starts inside the zero-speed guard
-    if name == "reverse":
+    if name.startswith("reverse"):
         assert np.all(py.u[1:] < 0)
+    if name.startswith("full_duration"):
+        assert py.t[-1] == pytest.approx(300.0) and np.max(np.abs(py.error[-1000:])) < 1e-3
 
 
-@pytest.mark.parametrize("name", ["forward_pid", "saturating_start", "lemniscate"])
+@pytest.mark.parametrize("name", ["forward", "forward_pd", "saturating_start", "lemniscate"])
 def test_float_build_tracks_double_build(name, python_runs):
     design = SCENARIOS[name]
     single = simulate(design, controller=CController(design, use_float=True))
@@ -125,20 +159,49 @@ def sanitized_replay(tmp_path_factory):
     return build
 
 
-@pytest.mark.parametrize("name", ["forward_pid", "reverse", "from_rest", "saturating_start", "lemniscate"])
+def _replay(binary, initial_speed, rows):
+    lines = [f"{len(rows)} {initial_speed!r}"]
+    lines += [" ".join(f"{v:.17g}" for v in row) for row in rows]
+    env = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=0", "UBSAN_OPTIONS": "print_stacktrace=1"}
+    proc = subprocess.run([str(binary)], input="\n".join(lines) + "\n",
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr[-2000:]
+    out = np.loadtxt(proc.stdout.splitlines(), ndmin=2)
+    assert out.shape == (len(rows), 3)
+    return out
+
+
+@pytest.mark.parametrize("name", ["forward_pd", "reverse", "reverse_pd", "from_rest", "saturating_start",
+                                  "saturating_start_pd", "lemniscate", "full_duration"])
 def test_sanitizer_replay_is_clean(name, python_runs, sanitized_replay):
     design = SCENARIOS[name]
     py = python_runs[name]
     dist = design.disturbance.samples(py.t, design.controller.sample_time)
-    rows = np.column_stack([py.pose, py.ref, dist])
-    lines = [f"{len(rows)} {design.initial.speed!r}"]
-    lines += [" ".join(f"{v:.17g}" for v in row) for row in rows]
-    env = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=0", "UBSAN_OPTIONS": "print_stacktrace=1"}
-    proc = subprocess.run([str(sanitized_replay(name))], input="\n".join(lines) + "\n",
-                          capture_output=True, text=True, timeout=60, env=env)
-    assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr[-2000:]
-    out = np.loadtxt(proc.stdout.splitlines(), ndmin=2)
-    assert out.shape == (len(rows), 3)
+    out = _replay(sanitized_replay(name), design.initial.speed, np.column_stack([py.pose, py.ref, dist]))
     assert np.max(np.abs(out[:, :2] - py.wheels)) <= 1e-12 * design.robot.wheel_speed_max
     codes = py.flags[:, 0] * FD_SATURATED + py.flags[:, 1] * FD_SINGULAR
     assert np.array_equal(out[:, 2].astype(int), codes)
+
+
+@pytest.mark.parametrize("name", ["forward_pd", "forward"])
+def test_sanitizer_replay_of_huge_finite_inputs(name, python_runs, sanitized_replay):
+    """p_d'' = 1e308 and pose = 1e308 (finite, so not FD_BAD_INPUT): no UB, no NaN,
+    and the C step gives the CasADi step's wheels on and after those samples."""
+    design = SCENARIOS[name]
+    py = python_runs[name]
+    dist = design.disturbance.samples(py.t, design.controller.sample_time)
+    rows = np.column_stack([py.pose, py.ref, dist])
+    rows[1000, 7] = 1e308          # ref[4] = p_dx''
+    rows[2000, 0:3] = 1e308        # pose
+    rows[2500, 8] = -1e308         # ref[5] = p_dy''
+    out = _replay(sanitized_replay(name), design.initial.speed, rows)
+    assert np.all(np.isfinite(out))
+    assert np.max(np.abs(out[:, :2])) <= design.robot.wheel_speed_max
+    cfg = design.controller_config()
+    n = len(rows)
+    run = cfg.step_function.mapaccum("replay", n)
+    _, wheels, flags, _ = (np.array(r).T for r in run(cfg.initial_state(design.initial.speed),
+                                                        rows[:, 0:3].T, rows[:, 3:9].T, rows[:, 9:11].T))
+    assert np.max(np.abs(out[:, :2] - wheels)) <= 1e-12 * design.robot.wheel_speed_max
+    assert np.array_equal(out[:, 2].astype(int), flags[:, 0] * FD_SATURATED + flags[:, 1] * FD_SINGULAR)
+    assert np.all(out[[1000, 2000, 2500], 2].astype(int) & FD_SATURATED)

@@ -7,6 +7,13 @@
  *
  * C99, no dynamic memory, no mutable globals: every call only touches the
  * fd_state it is given, so independent controllers may run in parallel.
+ *
+ * Single precision (export-c --float, FD_REAL_IS_FLOAT == 1): wrap the
+ * measured heading theta into (-pi, pi] before every fd_step call. The law is
+ * 2*pi-periodic in theta, but a float heading accumulated without wrapping
+ * loses resolution as it grows (float spacing is 2.4e-7 rad at |theta| = 3,
+ * 6.1e-5 rad at |theta| = 1000) and sinf/cosf of a large argument amplify it.
+ * In double precision wrapping is harmless but not required.
  */
 #ifndef FLATDESIGN_CONTROLLER_H
 #define FLATDESIGN_CONTROLLER_H
