@@ -13,9 +13,12 @@ before it is timed. It implements the same law as
 ``flatdesign.controller.controller_step_function``: outer loop (PD, or PID
 with one integrator state per axis and conditional integration), zero-speed
 guard, rho, wheel speeds, common scaling to the limit with the exact clamp,
-and the speed state clamped to +-r w_max. ``fd_step`` also does what a
-shipped controller must (NaN/Inf checks, state copy, return codes), the
-baseline does not, so the ratio is an upper bound on the generated-code
+the speed state clamped to +-r w_max, and the overflow check (``|a_x|, |a_y|,
+|a_t|, |omega|``, both wheel commands < ``OVERFLOW_LIMIT`` = 1e30, else wheels
+0, state unchanged, bad input). Both are also checked to reject the same
+wild inputs (p_d'' = 1e308, pose = 1e308; not timed). ``fd_step`` also does
+what a shipped controller must (NaN/Inf checks, state copy, return codes),
+the baseline does not, so the ratio is an upper bound on the generated-code
 overhead. Target: ratio <= 1.5 for both designs. Code size from ``size``.
 """
 
@@ -36,6 +39,7 @@ sys.path.insert(0, str(HERE.parent))
 from _harness import report  # noqa: E402
 
 from flatdesign.c_export import export_c  # noqa: E402
+from flatdesign.controller import OVERFLOW_LIMIT  # noqa: E402
 from flatdesign.design import load_design  # noqa: E402
 
 BUILD = HERE / "_build" / "c_step"
@@ -64,6 +68,13 @@ int hand_step(hand_state *s, const double pose[3], const double ref[6], double w
         const double a_t = ax * c + ay * sn, omega = (ay * c - ax * sn) / ug;
         const double wr = (u + 0.5 * HAND_D * omega) / HAND_R, wl = (u - 0.5 * HAND_D * omega) / HAND_R;
         const double peak = fmax(fabs(wr), fabs(wl));
+        /* overflow (or NaN) is bad input: wheels 0, state unchanged */
+        if (!(fabs(ax) < HAND_BIG && fabs(ay) < HAND_BIG && fabs(a_t) < HAND_BIG
+              && fabs(omega) < HAND_BIG && fabs(wr) < HAND_BIG && fabs(wl) < HAND_BIG)) {
+            wheel[0] = 0.0;
+            wheel[1] = 0.0;
+            return -1;
+        }
         const int sat = peak > HAND_WMAX;
         const double k = sat ? HAND_WMAX / peak : 1.0;
         const double un = k * u + HAND_TS * a_t;
@@ -109,7 +120,7 @@ int main(void) {
     static fd_state s0[N];
     static hand_state h0[N];
     double t_fd[REPS], t_hand[REPS], diff = 0.0, sink = 0.0;
-    int i, r, k, n_sat = 0, n_guard = 0, code_mismatch = 0;
+    int i, r, k, n_sat = 0, n_guard = 0, code_mismatch = 0, n_bad = 0;
     srand(5);
     for (i = 0; i < N; ++i) {
         double ph = 6.283185307179586 * i / N, speed;
@@ -139,6 +150,21 @@ int main(void) {
         code_mismatch += c1 != c2;
         n_sat += c1 & FD_SATURATED; n_guard += (c1 & FD_SINGULAR) != 0;
     }
+    for (i = 0; i < N; i += 32) { /* wild inputs (not timed): both reject them, state unchanged */
+        fd_state s = s0[i]; hand_state h = h0[i]; double w1[2] = {1, 1}, w2[2] = {1, 1}, p[3], q[6];
+        int c1, c2, j;
+        for (j = 0; j < 3; ++j) p[j] = (i % 64 == 0) ? 1e308 : pose[i][j];
+        for (j = 0; j < 6; ++j) q[j] = ref[i][j];
+        if (i % 64 != 0) q[4 + (i / 64) % 2] = (i % 256 < 128) ? 1e308 : -1e308;
+        c1 = fd_step(&s, p, q, w1); c2 = hand_step(&h, p, q, w2);
+        code_mismatch += c1 != FD_BAD_INPUT || c2 != -1 || w1[0] != 0.0 || w1[1] != 0.0
+                         || w2[0] != 0.0 || w2[1] != 0.0 || s.u != s0[i].u || h.u != h0[i].u;
+#if FD_OUTER_ORDER > 0
+        code_mismatch += s.xi[0][0] != s0[i].xi[0][0] || s.xi[1][0] != s0[i].xi[1][0]
+                         || h.xi[0] != h0[i].xi[0] || h.xi[1] != h0[i].xi[1];
+#endif
+        n_bad += c1 == FD_BAD_INPUT;
+    }
     for (r = 0; r < REPS; ++r) {
         double t0;
         fd_state s; hand_state h; double w[2];
@@ -154,8 +180,8 @@ int main(void) {
         t_hand[r] = (now_ns() - t0) / ((double)LOOPS * N);
     }
     qsort(t_fd, REPS, sizeof t_fd[0], cmp); qsort(t_hand, REPS, sizeof t_hand[0], cmp);
-    printf("%.3f %.3f %.3g %d %d %d %g\n", t_fd[REPS / 2], t_hand[REPS / 2], diff, code_mismatch,
-           n_sat, n_guard, sink);
+    printf("%.3f %.3f %.3g %d %d %d %d %g\n", t_fd[REPS / 2], t_hand[REPS / 2], diff, code_mismatch,
+           n_sat, n_guard, n_bad, sink);
     return 0;
 }
 """
@@ -183,7 +209,7 @@ def _bench(name: str, design) -> dict:
     consts = {"HAND_N": n, "HAND_DD": float(np.asarray(loop.Dd).reshape(-1)[0]),
               "HAND_KV": float(loop.k_velocity), "HAND_UMIN": cfg.u_min,
               "HAND_DIR": float(cfg.direction), "HAND_D": cfg.track_width,
-              "HAND_R": cfg.wheel_radius, "HAND_WMAX": cfg.wheel_speed_max,
+              "HAND_R": cfg.wheel_radius, "HAND_WMAX": cfg.wheel_speed_max, "HAND_BIG": OVERFLOW_LIMIT,
               "HAND_VMAX": cfg.wheel_radius * cfg.wheel_speed_max, "HAND_TS": cfg.sample_time,
               "HAND_AD": float(np.asarray(loop.Ad).reshape(-1)[0]) if n else 0.0,
               "HAND_BD": float(np.asarray(loop.Bd).reshape(-1)[0]) if n else 0.0,
@@ -201,7 +227,7 @@ def _bench(name: str, design) -> dict:
     subprocess.run(["cc", *map(str, objs.values()), "-lm", "-o", str(exe)], check=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
     ns_fd, ns_hand, diff = (float(v) for v in out[:3])
-    mismatch, n_sat, n_guard = (int(v) for v in out[3:6])
+    mismatch, n_sat, n_guard, n_bad = (int(v) for v in out[3:7])
     return {
         "fd_step_ns": round(ns_fd, 2),
         "hand_written_ns": round(ns_hand, 2),
@@ -210,6 +236,7 @@ def _bench(name: str, design) -> dict:
         "code_mismatches": mismatch,
         "inputs_saturated_of_1024": n_sat,
         "inputs_in_guard_of_1024": n_guard,
+        "wild_inputs_rejected_of_32": n_bad,
         "size_fd_controller_gen_o_bytes": _size(objs["fd_controller_gen"]),
         "size_flatdesign_controller_o_bytes": _size(objs["flatdesign_controller"]),
         "size_hand_written_o_bytes": _size(objs["hand"]),
@@ -226,6 +253,7 @@ def main() -> int:
         res = _bench(name, design)
         figures.update({f"{name}_{k}": v for k, v in res.items()})
         ok &= res["max_diff_wheels_and_state"] <= 1e-12 and res["code_mismatches"] == 0
+        ok &= res["wild_inputs_rejected_of_32"] == 32
         ok &= bool(re.match(r"^\d", str(res["ratio"]))) and res["ratio"] <= TARGET_RATIO
     report("c_step", figures)
     return 0 if ok else 1

@@ -46,7 +46,7 @@ def baseline_run(design, sample, spec):
     Ts = config.sample_time
     for k in range(t.size):
         poses[k] = x
-        state_next, wheels, _, _ = step(state, x + noise[k], ref[k], dist[k])
+        state_next, wheels, _, _, _ = step(state, x + noise[k], ref[k], dist[k])
         state = np.array(state_next).reshape(-1)
         w = np.array(wheels).reshape(-1)
         sol = solve_ivp(lambda _t, y: np.array(f(y, w, plant)).reshape(-1), (0.0, Ts), x,

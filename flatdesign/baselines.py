@@ -5,7 +5,9 @@ All controllers share the simulator's interface (``reset``/``step``, see
 (reference heading ``theta_r``, speed ``v_r`` and rate ``omega_r`` from
 :func:`flatdesign.inner_loop.flat_map_function`; wheel speeds from
 :func:`flatdesign.inner_loop.wheel_speed_function`) and the saturation rule
-(both wheels scaled by the same factor). Gains are matched to the design's
+(both wheels scaled by the same factor), and the controller's five-output
+step interface with its bad-input rule (:func:`flatdesign.controller.overflow_guard`:
+an overflowing step keeps the state and stops the wheels). Gains are matched to the design's
 PD loop ``G = -(kp + kd s)``: ``wn = sqrt(kp)``, ``zeta = kd / (2 wn)``, so
 all four have the same linearized error dynamics near the reference (any
 other loop, such as the default PID, is matched by its decay rate with
@@ -64,7 +66,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import inner_loop
-from flatdesign.controller import outer_loop_command, saturate
+from flatdesign.controller import STEP_OUTPUTS, moderate, outer_loop_command, overflow_guard, saturate
 from flatdesign.errors import ParameterError, describe
 from flatdesign.simulator import CasadiStepController, simulate
 
@@ -105,7 +107,17 @@ def _nominal(design):
 
 
 def _saturate(v, omega, params, w_max):
-    return saturate(inner_loop.wheel_speed_function()(v, omega, params), w_max)
+    """``(wheels, scale, saturated, wheels_cmd)``."""
+    cmd = inner_loop.wheel_speed_function()(v, omega, params)
+    return (*saturate(cmd, w_max), cmd)
+
+
+def _step(name, state, pose, ref, dist, state_next, wheels, flags, accel, checked):
+    """The step function with the controller's five outputs and bad-input rule."""
+    valid = moderate(checked)
+    state_next, wheels, flags = overflow_guard(valid, state, state_next, wheels, flags)
+    return ca.Function(name, [state, pose, ref, dist], [state_next, wheels, flags, accel, valid],
+                       ["state", "pose", "ref", "disturbance"], list(STEP_OUTPUTS))
 
 
 def _symbols(n_state):
@@ -141,13 +153,12 @@ def _feedforward(design):
     # Feedforward linearization: rho on the reference (theta_r, v_r), not on the robot's (theta, u).
     v_guard = ca.if_else(ca.fabs(v_r) < config.u_min, config.direction * config.u_min, v_r)
     a_t, omega = inner_loop.feedback_function()(theta_r, v_guard, a)
-    wheels, scale, saturated = _saturate(u, omega, params, config.wheel_speed_max)
+    wheels, scale, saturated, cmd = _saturate(u, omega, params, config.wheel_speed_max)
     parts = [scale * u + config.sample_time * a_t]
     for axis, xn in enumerate(xi_next):
         parts.append(ca.if_else(saturated, state[1 + axis * n: 1 + (axis + 1) * n], xn))
-    f = ca.Function("fd_feedforward_step", [state, pose, ref, dist],
-                    [ca.vertcat(*parts), wheels, ca.vertcat(saturated, ca.fabs(u) < config.u_min), a],
-                    ["state", "pose", "ref", "disturbance"], ["state_next", "wheels", "flags", "accel"])
+    f = _step("fd_feedforward_step", state, pose, ref, dist, ca.vertcat(*parts), wheels,
+              ca.vertcat(saturated, ca.fabs(u) < config.u_min), a, [a, a_t, omega, cmd])
     return CasadiStepController(f, config.state_size)
 
 
@@ -170,11 +181,10 @@ def _unicycle_law(design, law):
         sinc = ca.if_else(small, 1 - eth**2 / 6, ca.sin(eth_safe) / eth_safe)
         v = v_r * ca.cos(eth) + k1 * ex
         omega = omega_r + b * v_r * sinc * ey + k1 * eth
-    wheels, scale, saturated = _saturate(v, omega, params, design.robot.wheel_speed_max)
+    wheels, scale, saturated, cmd = _saturate(v, omega, params, design.robot.wheel_speed_max)
     nan2 = ca.DM([np.nan, np.nan])
-    f = ca.Function(f"fd_{law}_step", [state, pose, ref, dist],
-                    [scale * v, wheels, ca.vertcat(saturated, 0), nan2],
-                    ["state", "pose", "ref", "disturbance"], ["state_next", "wheels", "flags", "accel"])
+    f = _step(f"fd_{law}_step", state, pose, ref, dist, scale * v, wheels, ca.vertcat(saturated, 0),
+              nan2, [v, omega, cmd])
     return CasadiStepController(f, 1)
 
 

@@ -3,7 +3,8 @@
 The control law is never written by hand: :func:`generate_c` runs CasADi's
 code generator on :func:`flatdesign.controller.controller_step_function`
 with the design's constants baked in, and a small wrapper from
-``flatdesign/c_templates`` adds the state struct, the NaN/Inf checks and the
+``flatdesign/c_templates`` adds the state struct, the NaN/Inf checks (an overflow
+inside the step, the generated ``valid`` output, is bad input too) and the
 return codes. The export directory holds::
 
     flatdesign_controller.h   public API (fd_init, fd_step, FD_* constants)
@@ -343,7 +344,9 @@ def export_c(design_or_config, out_dir, use_float: bool = False, design_name: st
                        else getattr(design_or_config, "name", "custom"))
     out_dir = Path(out_dir)
 
-    step = controller_step_function(config)
+    # The wrapper applies the bad-input rule itself (valid < 0.5: FD_BAD_INPUT, nothing
+    # written), so the generated step skips the selections it would never read.
+    step = controller_step_function(config, select_invalid=False)
     # Renamed so the generated symbols (fdgen_step, fdgen_step_work, ...) stay
     # out of the public fd_ namespace. ca.cse merges the repeated sin/cos of
     # the heading (outer loop and rho each build their own): same operations

@@ -147,6 +147,9 @@ class CController:
     status : int
         Return code of the last ``fd_step`` (``FD_OK``, a mask of
         ``FD_SATURATED | FD_SINGULAR``, or ``FD_BAD_INPUT``).
+    last_valid : bool
+        ``status != FD_BAD_INPUT`` (the name of
+        :attr:`flatdesign.controller.SampledController.last_valid`).
     """
 
     def __init__(self, source, use_float: bool = False, cc: str | None = None, cflags=None):
@@ -197,6 +200,11 @@ class CController:
             self._ptr(a) for a in (self._pose, self._ref, self._dist, self._wheel))
         self.status = FD_OK
         self.reset(0.0)
+
+    @property
+    def last_valid(self) -> bool:
+        """False after a call rejected with ``FD_BAD_INPUT`` (NaN/Inf or overflow)."""
+        return self.status != FD_BAD_INPUT
 
     def _read_state_size(self) -> int:
         return int(self._lib.fdrt_state_len())

@@ -98,7 +98,9 @@ def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
     noise = ca.SX.sym("noise", 3)
     dist = ca.SX.sym("disturbance", 2)
     plant = ca.SX.sym("plant", 2)
-    state_next, wheels, flags, _ = step(state, pose + noise, ref, dist)
+    # An invalid (overflowing) step already gives state_next = state and zero wheels/flags:
+    # the robot coasts one sample with stopped wheels, as with the C controller.
+    state_next, wheels, flags, _, _ = step(state, pose + noise, ref, dist)
     x = rk4(pose, wheels, plant)
     # Common-subexpression elimination only shares identical nodes: same
     # operations, same rounding, fewer sin/cos calls in the generated C.

@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import inner_loop
-from flatdesign.controller import SampledController, outer_loop_command
+from flatdesign.controller import SampledController, outer_loop_command, step_function_outputs
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
 __all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous",
@@ -119,17 +119,22 @@ def _fast_parts(controller):
 
 
 class CasadiStepController:
-    """A controller given by a CasADi step ``(state, pose, ref, disturbance) -> (state_next, wheels, flags, accel)``.
+    """A controller given by a CasADi step ``(state, pose, ref, disturbance) -> (state_next, wheels, flags, accel, valid)``.
 
     Implements the simulator's object interface and lets :func:`simulate`
-    run it with ``mapaccum``. ``state[0]`` is the applied speed ``u``.
+    run it with ``mapaccum``. ``state[0]`` is the applied speed ``u``. The
+    step must have the five outputs of every flatdesign step function (see
+    :mod:`flatdesign.controller`); on an invalid step (``valid`` 0) ``step``
+    returns zero wheels and flags, keeps the state and sets ``last_valid``
+    to False, like :class:`~flatdesign.controller.SampledController`.
     """
 
     def __init__(self, step_function: ca.Function, state_size: int):
-        self.step_function = step_function
+        self.step_function = step_function_outputs(step_function)
         self.state_size = int(state_size)
         self.state = np.zeros(self.state_size)
         self.last_accel = np.full(2, np.nan)
+        self.last_valid = True
 
     def initial_state(self, initial_speed=0.0):
         state = np.zeros(self.state_size)
@@ -138,11 +143,15 @@ class CasadiStepController:
 
     def reset(self, initial_speed=0.0):
         self.state = self.initial_state(initial_speed)
+        self.last_valid = True
 
     def step(self, pose, ref, disturbance=(0.0, 0.0)):
-        state_next, wheels, flags, accel = self.step_function(self.state, pose, ref, disturbance)
-        self.state = np.array(state_next).reshape(-1)
+        state_next, wheels, flags, accel, valid = self.step_function(self.state, pose, ref, disturbance)
         self.last_accel = np.array(accel).reshape(-1)
+        self.last_valid = float(valid) > 0.5
+        if not self.last_valid:
+            return np.zeros(2), np.zeros(2, dtype=bool)
+        self.state = np.array(state_next).reshape(-1)
         return np.array(wheels).reshape(-1), np.array(flags).reshape(-1).astype(bool)
 
 
@@ -152,7 +161,8 @@ def _closed_loop_function(step, state_size, sample_time, substeps):
     z = ca.MX.sym("z", 3 + state_size)
     ref, dist, noise, params = ca.MX.sym("ref", 6), ca.MX.sym("dist", 2), ca.MX.sym("noise", 3), ca.MX.sym("p", 2)
     pose, state = z[0:3], z[3:]
-    state_next, wheels, flags, accel = step(state, pose + noise, ref, dist)
+    # On an invalid step the function itself gives state_next = state, wheels = flags = 0.
+    state_next, wheels, flags, accel, _valid = step(state, pose + noise, ref, dist)
     pose_next = rk4(pose, wheels, params)
     out = ca.vertcat(wheels, flags, accel, state[0])
     return ca.Function("fd_closed_loop", [z, ref, dist, noise, params], [ca.vertcat(pose_next, state_next), out],

@@ -67,3 +67,26 @@ def test_feedforward_command_is_the_controllers(default):
         a_ff = np.array(ff.step_function(state, pose, ref, dist)[3]).ravel()
         a_ours = np.array(ours(state, pose, ref, dist)[3]).ravel()
         np.testing.assert_allclose(a_ff, a_ours, rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_baselines_follow_the_step_interface_and_bad_input_rule(default, name):
+    """Same five outputs as the controller's step; an overflowing sample stops the wheels
+    and keeps the state (fast mapaccum path and per-sample loop alike)."""
+    import dataclasses
+    from flatdesign.controller import STEP_OUTPUTS
+    ctrl = make_baseline(name, default)
+    assert ctrl.step_function.name_out() == list(STEP_OUTPUTS)
+    ctrl.reset(0.15)
+    before = ctrl.state.copy()
+    wheels, flags = ctrl.step([1e308, 1e308, 1.5], [1.5, 0, 0, 0.15, -0.015, 0], [0, 0])
+    assert not ctrl.last_valid and np.array_equal(wheels, [0.0, 0.0]) and not flags.any()
+    assert np.array_equal(ctrl.state, before)
+    d = dataclasses.replace(default, duration=5.0)
+    dist = d.disturbance.samples(d.sample_times(), d.controller.sample_time).copy()
+    dist[100, 1] = 1e308  # only the feedforward baseline reads the disturbance
+    fast = simulate(d, ctrl, disturbance=dist)
+    slow = simulate(d, ctrl, disturbance=dist, fast=False)
+    assert np.array_equal(fast.wheels, slow.wheels) and np.array_equal(fast.pose, slow.pose)
+    if name == "feedforward":
+        assert np.array_equal(fast.wheels[100], [0.0, 0.0])

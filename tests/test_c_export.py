@@ -413,6 +413,8 @@ def _wild(pose, ref, kind):
     pose, ref = np.array(pose, float), np.array(ref, float)
     if kind == "ref":
         ref[4] = 1e308          # p_dx'' finite but absurd
+    elif kind == "ref_y":
+        ref[5] = -1e308         # p_dy''
     else:
         pose[:] = 1e308
     return pose, ref
@@ -427,73 +429,95 @@ def _normal_inputs(design, n=60):
     return run.pose[k], run.ref[k], dist[k], run.u[500]
 
 
+def _controller(runtime, cfg, c_lib):
+    from flatdesign.controller import SampledController
+    if runtime == "python":
+        return SampledController(cfg)
+    ctrl = CController.__new__(CController)  # a second handle on the cached library
+    ctrl.__dict__.update(c_lib.__dict__)
+    ctrl._state = ctypes.create_string_buffer(ctrl._lib.fdrt_state_size())
+    ctrl._state_p = ctypes.cast(ctrl._state, ctypes.c_void_p)
+    return ctrl
+
+
+def _state_of(ctrl):
+    """Exact state: the C struct's bytes, or the Python array's bytes."""
+    return ctrl.state_bytes() if isinstance(ctrl, CController) else np.asarray(ctrl.state).tobytes()
+
+
+@pytest.mark.parametrize("kind", ["ref", "ref_y", "pose"])
+@pytest.mark.parametrize("name", ["pd", "pid"])
+@pytest.mark.parametrize("runtime", ["python", "c"])
+def test_huge_finite_input_is_bad_input(designs, c_pd, c_pid, name, kind, runtime):
+    """One sample with p_d'' = +-1e308 (or pose = 1e308) overflows inside the step, so it is
+    bad input although finite: FD_BAD_INPUT in C, ``last_valid`` False in Python, wheels
+    (0, 0), flags clear, state exactly unchanged. The following normal samples then give
+    exactly what a twin controller that never saw the wild sample gives.
+
+    (Before the overflow check the clamps turned the NaN into bounded garbage, e.g. both
+    wheels at -w_max, full reverse, in answer to a huge forward request.)
+    """
+    design = designs[name]
+    cfg = design.controller_config()
+    c_lib = {"pd": c_pd, "pid": c_pid}[name]
+    pose, ref, dist, u0 = _normal_inputs(design)
+    hit, twin = _controller(runtime, cfg, c_lib), _controller(runtime, cfg, c_lib)
+    for ctrl in (hit, twin):
+        ctrl.reset(u0)
+        for k in range(10):
+            ctrl.step(pose[k], ref[k], dist[k])
+    before = _state_of(hit)
+    assert before == _state_of(twin)
+    wheels, flags = hit.step(*_wild(pose[10], ref[10], kind), dist[10])
+    assert not hit.last_valid
+    if runtime == "c":
+        assert hit.status == FD_BAD_INPUT
+    assert np.array_equal(wheels, [0.0, 0.0]) and not np.any(flags)
+    assert _state_of(hit) == before
+    # the twin skips sample 10 altogether
+    for k in range(11, len(pose)):
+        w_hit, f_hit = hit.step(pose[k], ref[k], dist[k])
+        w_twin, f_twin = twin.step(pose[k], ref[k], dist[k])
+        assert hit.last_valid and np.all(np.isfinite(w_hit))
+        assert np.array_equal(w_hit, w_twin) and np.array_equal(f_hit, f_twin), k
+        assert _state_of(hit) == _state_of(twin), k
+
+
+def test_huge_finite_input_python_and_c_agree(designs, c_pid):
+    """Same verdict and the same numbers in both runtimes around the wild sample."""
+    design = designs["pid"]
+    cfg = design.controller_config()
+    pose, ref, dist, u0 = _normal_inputs(design, n=30)
+    py, c = _controller("python", cfg, c_pid), _controller("c", cfg, c_pid)
+    for ctrl in (py, c):
+        ctrl.reset(u0)
+    for k in range(len(pose)):
+        p, r = _wild(pose[k], ref[k], "ref") if k == 10 else (pose[k], ref[k])
+        w_py, f_py = py.step(p, r, dist[k])
+        w_c, f_c = c.step(p, r, dist[k])
+        assert py.last_valid == c.last_valid == (k != 10)
+        assert np.max(np.abs(w_py - w_c)) <= 1e-12 * cfg.wheel_speed_max
+        assert np.array_equal(f_py, f_c)
+
+
 @pytest.mark.parametrize("kind", ["ref", "pose"])
 @pytest.mark.parametrize("name", ["pd", "pid"])
 @pytest.mark.parametrize("runtime", ["python", "c"])
-def test_huge_finite_input_is_forgotten_at_once(designs, c_pd, c_pid, name, kind, runtime):
-    """One sample with p_d'' = 1e308 (or pose = 1e308) is not FD_BAD_INPUT (it is finite).
-
-    Before the u clamp it left u ~ 1e306, which took hundreds of samples to decay.
-    Now the step saturates, the speed state lands exactly on the rim speed
-    +-r w_max, the outer-loop state is frozen (conditional integration), and
-    the following normal samples give exactly the wheels of a fresh controller
-    started in that state (for PD: plain ``reset(+-r w_max)``).
-    """
-    from flatdesign.controller import SampledController
-
-    design = designs[name]
-    cfg = design.controller_config()
-    v_max = cfg.wheel_radius * cfg.wheel_speed_max
-    pose, ref, dist, u0 = _normal_inputs(design)
-
-    def make():
-        if runtime == "python":
-            return SampledController(cfg)
-        ctrl = CController.__new__(CController)  # a second handle on the cached library
-        ctrl.__dict__.update({"pd": c_pd, "pid": c_pid}[name].__dict__)
-        ctrl._state = ctypes.create_string_buffer(ctrl._lib.fdrt_state_size())
-        ctrl._state_p = ctypes.cast(ctrl._state, ctypes.c_void_p)
-        return ctrl
-
-    hit = make()
-    hit.reset(u0)
-    for k in range(10):
-        hit.step(pose[k], ref[k], dist[k])
-    xi_before = np.array(hit.state)[1:]
-    wheels, flags = hit.step(*_wild(pose[10], ref[10], kind), dist[10])
-    state = np.array(hit.state)
-    assert np.all(np.isfinite(wheels)) and np.max(np.abs(wheels)) <= cfg.wheel_speed_max
-    assert flags[0], "a 1e308 command must saturate"
-    assert np.all(np.isfinite(state)) and abs(state[0]) == v_max
-    assert np.array_equal(state[1:], xi_before)
-
-    fresh = make()
-    fresh.reset(state[0])
-    if cfg.outer_order:
-        fresh.state = state
-    assert np.array_equal(np.array(fresh.state), state)
-    for k in range(11, len(pose)):
-        w_hit, f_hit = hit.step(pose[k], ref[k], dist[k])
-        w_fresh, f_fresh = fresh.step(pose[k], ref[k], dist[k])
-        assert np.all(np.isfinite(w_hit)) and np.array_equal(w_hit, w_fresh), k
-        assert np.array_equal(f_hit, f_fresh)
-    assert np.all(np.abs(np.array(hit.state)) < 10)
-
-
-@pytest.mark.parametrize("kind", ["ref", "pose"])
-@pytest.mark.parametrize("name", ["pd", "pid"])
-def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, kind):
-    """In closed loop the excursion after one 1e308 sample is a few cm and decays:
-    the trajectory rejoins the undisturbed one to 1e-9 m within 15 s."""
+def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, kind, runtime):
+    """In closed loop one 1e308 sample is rejected: the robot coasts one sample with stopped
+    wheels (it stands still, model B), the controller keeps its state, and the trajectory
+    rejoins the undisturbed one to 1e-9 m within 15 s; Python and C alike."""
     from flatdesign.simulator import simulate
 
     design = dataclasses.replace(designs[name], duration=30.0)
-    ctrl = {"pd": c_pd, "pid": c_pid}[name]
+    cfg = design.controller_config()
+    ctrl = _controller(runtime, cfg, {"pd": c_pd, "pid": c_pid}[name])
     k0 = 1000
 
     class OneWildSample:
         def __init__(self):
             self.k = 0
+            self.valid = []
 
         def reset(self, speed):
             ctrl.reset(speed)
@@ -507,11 +531,18 @@ def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, k
             if self.k == k0:
                 pose, ref = _wild(pose, ref, kind)
             self.k += 1
-            return ctrl.step(pose, ref, dist)
+            out = ctrl.step(pose, ref, dist)
+            self.valid.append(ctrl.last_valid)
+            return out
 
     nominal = simulate(design)
-    hit = simulate(design, controller=OneWildSample())
+    wrapper = OneWildSample()
+    hit = simulate(design, controller=wrapper)
+    assert [k for k, v in enumerate(wrapper.valid) if not v] == [k0]
+    assert np.array_equal(hit.wheels[k0], [0.0, 0.0]) and not hit.flags[k0].any()
+    assert np.array_equal(hit.pose[k0 + 1], hit.pose[k0])  # stopped wheels: it stands still
+    assert hit.u[k0 + 1] == hit.u[k0]                      # state unchanged
     assert np.all(np.isfinite(hit.wheels)) and np.all(np.isfinite(hit.pose))
     deviation = np.max(np.abs(hit.pose[:, :2] - nominal.pose[:, :2]), axis=1)
-    assert deviation[:k0 + 1].max() <= 1e-9 and 1e-4 < deviation.max() < 0.1
+    assert deviation[:k0 + 1].max() <= 1e-9 and 1e-4 < deviation.max() < 0.02
     assert deviation[k0 + 1500:].max() <= 1e-9

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from flatdesign.c_export import export_c
-from flatdesign.c_runtime import FD_SATURATED, FD_SINGULAR, CController
+from flatdesign.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
 from flatdesign.design import load_design
 from flatdesign.references import Lemniscate
 from flatdesign.simulator import simulate
@@ -185,23 +185,41 @@ def test_sanitizer_replay_is_clean(name, python_runs, sanitized_replay):
 
 @pytest.mark.parametrize("name", ["forward_pd", "forward"])
 def test_sanitizer_replay_of_huge_finite_inputs(name, python_runs, sanitized_replay):
-    """p_d'' = 1e308 and pose = 1e308 (finite, so not FD_BAD_INPUT): no UB, no NaN,
-    and the C step gives the CasADi step's wheels on and after those samples."""
+    """p_d'' = +-1e308 and pose = 1e308 overflow inside the step: FD_BAD_INPUT with wheels
+    (0, 0), no UB (no division by zero either), and the state is left unchanged, so every
+    other sample gives exactly what a replay without the wild samples gives, in C under
+    the sanitizer and in the CasADi step alike."""
     design = SCENARIOS[name]
     py = python_runs[name]
     dist = design.disturbance.samples(py.t, design.controller.sample_time)
-    rows = np.column_stack([py.pose, py.ref, dist])
-    rows[1000, 7] = 1e308          # ref[4] = p_dx''
-    rows[2000, 0:3] = 1e308        # pose
-    rows[2500, 8] = -1e308         # ref[5] = p_dy''
-    out = _replay(sanitized_replay(name), design.initial.speed, rows)
+    clean = np.column_stack([py.pose, py.ref, dist])
+    wild_at = [1000, 2000, 2500]
+    rows = np.insert(clean, wild_at, clean[wild_at], axis=0)  # extra rows, shifted by the earlier inserts
+    wild = np.array(wild_at) + np.arange(len(wild_at))
+    rows[wild[0], 7] = 1e308          # ref[4] = p_dx''
+    rows[wild[1], 0:3] = 1e308        # pose
+    rows[wild[2], 8] = -1e308         # ref[5] = p_dy''
+    keep = np.ones(len(rows), bool)
+    keep[wild] = False
+    binary = sanitized_replay(name)
+    out = _replay(binary, design.initial.speed, rows)
+    out_clean = _replay(binary, design.initial.speed, clean)
     assert np.all(np.isfinite(out))
-    assert np.max(np.abs(out[:, :2])) <= design.robot.wheel_speed_max
+    assert np.array_equal(out[wild, 2].astype(int), [FD_BAD_INPUT] * 3)
+    assert np.array_equal(out[wild, :2], np.zeros((3, 2)))
+    assert np.array_equal(out[keep], out_clean)  # bit for bit: the wild samples left no trace
     cfg = design.controller_config()
-    n = len(rows)
-    run = cfg.step_function.mapaccum("replay", n)
-    _, wheels, flags, _ = (np.array(r).T for r in run(cfg.initial_state(design.initial.speed),
-                                                        rows[:, 0:3].T, rows[:, 3:9].T, rows[:, 9:11].T))
+
+    def casadi_replay(r):
+        run = cfg.step_function.mapaccum("replay", len(r))
+        res = run(cfg.initial_state(design.initial.speed), r[:, 0:3].T, r[:, 3:9].T, r[:, 9:11].T)
+        _, wheels, flags, _, valid = (np.array(v).T for v in res)
+        codes = np.where(valid[:, 0] > 0.5, flags[:, 0] * FD_SATURATED + flags[:, 1] * FD_SINGULAR,
+                         FD_BAD_INPUT)
+        return wheels, codes
+
+    wheels, codes = casadi_replay(rows)
+    wheels_clean, _ = casadi_replay(clean)
+    assert np.array_equal(wheels[keep], wheels_clean) and np.array_equal(wheels[wild], np.zeros((3, 2)))
     assert np.max(np.abs(out[:, :2] - wheels)) <= 1e-12 * design.robot.wheel_speed_max
-    assert np.array_equal(out[:, 2].astype(int), flags[:, 0] * FD_SATURATED + flags[:, 1] * FD_SINGULAR)
-    assert np.all(out[[1000, 2000, 2500], 2].astype(int) & FD_SATURATED)
+    assert np.array_equal(out[:, 2].astype(int), codes)

@@ -90,7 +90,8 @@ def test_anti_windup_freezes_integrator_and_follows_applied_speed():
     ref = [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
     # Far from the reference: the wheels saturate.
     pose = [1.7, -0.2, np.pi / 2]
-    state_next, wheels, flags, accel = (np.array(v).ravel() for v in step(state, pose, ref, [0.0, 0.0]))
+    state_next, wheels, flags, accel, valid = (np.array(v).ravel() for v in step(state, pose, ref, [0.0, 0.0]))
+    assert valid[0] == 1
     assert flags[0] == 1
     scale, wheels_expected, u_expected = _expected_speed_update(cfg, state, pose, accel)
     assert scale < 1
@@ -100,7 +101,8 @@ def test_anti_windup_freezes_integrator_and_follows_applied_speed():
     # Close to the reference: no saturation, the integrator runs (xi+ = Ad xi + Bd e) and u+ = u + Ts a_t.
     pose = [1.5, 0.001, np.pi / 2]
     state = np.array([0.15, 0.03, -0.02])
-    state_next, wheels, flags, accel = (np.array(v).ravel() for v in step(state, pose, ref, [0.0, 0.0]))
+    state_next, wheels, flags, accel, valid = (np.array(v).ravel() for v in step(state, pose, ref, [0.0, 0.0]))
+    assert valid[0] == 1
     assert flags[0] == 0
     scale, _, u_expected = _expected_speed_update(cfg, state, pose, accel)
     assert scale == 1.0
@@ -108,3 +110,74 @@ def test_anti_windup_freezes_integrator_and_follows_applied_speed():
     e = np.array(pose[:2]) - np.array(ref[:2])
     Ad, Bd = cfg.outer.Ad[0, 0], cfg.outer.Bd[0, 0]
     assert_allclose(state_next[1:], Ad * state[1:] + Bd * e, rtol=ANTIWINDUP_RTOL)
+
+
+# --------------------------------------------------------------------------- bad input (Python contract)
+
+def _wild_inputs(pose, ref):
+    """Finite but absurd samples, and NaN/Inf ones: each must be rejected as bad input."""
+    cases = []
+    for i in range(3):
+        if i == 2:
+            continue  # a heading of 1e308 is a legal angle (sin/cos are finite): not an overflow
+        for big in (1e308, -1e308):
+            p = list(pose); p[i] = big; cases.append((p, ref, (0.0, 0.0)))
+    p = [1e308, 1e308, 1e308]; cases.append((p, ref, (0.0, 0.0)))
+    for i in range(6):
+        for big in (1e308, -1e308, np.nan, np.inf):
+            r = list(ref); r[i] = big; cases.append((pose, r, (0.0, 0.0)))
+    for big in (1e308, np.nan, -np.inf):
+        cases.append((pose, ref, (big, 0.0)))
+        cases.append((pose, ref, (0.0, big)))
+    cases.append(([np.nan, 0.0, 0.0], ref, (0.0, 0.0)))
+    return cases
+
+
+@pytest.mark.parametrize("outer", ["pd", "pid"])
+def test_overflow_is_bad_input_and_is_forgotten(outer):
+    """Python mirrors FD_BAD_INPUT: an overflowing (or NaN/Inf) sample gives wheels (0, 0),
+    flags False, last_valid False and leaves the state exactly unchanged, so the next
+    samples equal those of a twin controller that never saw the bad one."""
+    from flatdesign.controller import OVERFLOW_LIMIT, STEP_OUTPUTS
+    from flatdesign.outer_loop import pid_loop
+    loop = pd_loop(9.0, 6.0) if outer == "pd" else pid_loop(27.0, 27.0, 9.0)
+    cfg = ControllerConfig(0.033, 0.16, 6.67, discretize(loop, 0.01))
+    assert cfg.step_function.name_out() == list(STEP_OUTPUTS) and OVERFLOW_LIMIT == 1e30
+    pose, ref = [1.52, -0.01, np.pi / 2 + 0.02], [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
+    for bad_pose, bad_ref, bad_dist in _wild_inputs(pose, ref):
+        hit, twin = SampledController(cfg), SampledController(cfg)
+        for c in (hit, twin):
+            c.reset(0.12)
+            for _ in range(5):
+                c.step(pose, ref)
+        assert hit.last_valid
+        before = hit.state.copy()
+        wheels, flags = hit.step(bad_pose, bad_ref, bad_dist)
+        assert not hit.last_valid, (bad_pose, bad_ref, bad_dist)
+        assert np.array_equal(wheels, [0.0, 0.0]) and not flags.any()
+        assert np.array_equal(hit.state, before) and np.array_equal(hit.state, twin.state)
+        for k in range(5):
+            p = [pose[0] + 0.01 * k, pose[1], pose[2]]
+            w_hit, f_hit = hit.step(p, ref)
+            w_twin, f_twin = twin.step(p, ref)
+            assert hit.last_valid and np.array_equal(w_hit, w_twin) and np.array_equal(f_hit, f_twin)
+            assert np.array_equal(hit.state, twin.state)
+
+
+def test_large_but_moderate_input_is_still_valid(config):
+    """1e20 m/s^2 is absurd but does not overflow: a valid, saturated step, as before."""
+    ctrl = SampledController(config)
+    ctrl.reset(0.1)
+    wheels, flags = ctrl.step([1.5, 0.0, np.pi / 2], [1.5, 0.0, 0.0, 0.15, 1e20, 0.0])
+    assert ctrl.last_valid and flags[0]
+    assert np.isclose(np.max(np.abs(wheels)), 6.67, rtol=1e-15)
+    assert abs(ctrl.state[0]) <= 0.033 * 6.67
+
+
+def test_step_function_reports_valid_and_selects(config):
+    step = config.step_function
+    state = np.array([0.1])
+    out = [np.array(v).ravel() for v in step(state, [1e308, 0.0, 0.0], [0.0] * 6, [0.0, 0.0])]
+    state_next, wheels, flags, _, valid = out
+    assert valid[0] == 0 and np.array_equal(state_next, state)
+    assert np.array_equal(wheels, [0.0, 0.0]) and np.array_equal(flags, [0.0, 0.0])

@@ -193,3 +193,24 @@ def test_robustness_figures(design):
     assert np.all(env.median <= env.p95 + 1e-12) and np.all(env.p95 <= env.max + 1e-12)
     rf.sensitivity_plot(sens)
     rf.error_envelope_plot(env)
+
+
+def test_kernel_applies_the_bad_input_rule_like_the_simulator(design):
+    """An overflowing sample (a finite 1e308 m/s^2 disturbance) in the compiled kernel: wheels 0,
+    flags clear, state unchanged, and the same trajectory as the accurate simulator."""
+    import dataclasses
+
+    from flatdesign.simulator import simulate
+    d = dataclasses.replace(design, duration=5.0)
+    t = d.sample_times()
+    dist = d.disturbance.samples(t, d.controller.sample_time).copy()
+    dist[200, 0] = 1e308
+    noise = d.noise.samples(t.size)
+    res = simulate(d, disturbance=dist, noise=noise)
+    kernel = fast_kernel.FastKernel(d.controller_config())
+    out = kernel.run(d.reference.evaluate(t), d.initial.pose, d.robot.params, d.initial.speed, noise, dist)
+    assert out.failed_at is None
+    assert np.array_equal(out.wheels[200], [0.0, 0.0]) and not out.flags[200].any()
+    assert np.max(np.abs(out.poses[:-1] - res.pose)) <= 1e-9
+    assert np.max(np.abs(out.wheels - res.wheels)) <= 1e-9
+    assert np.array_equal(out.flags > 0.5, res.flags)

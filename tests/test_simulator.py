@@ -212,7 +212,7 @@ def test_continuous_loop_uses_the_controllers_outer_law(default):
         ref = rng.uniform(-1, 1, 6)
         dist = rng.uniform(-0.1, 0.1, 2)
         _, _, a_cont = f([*pose, u], ref, dist, d.robot.params)
-        *_, a_samp = step([u], pose, ref, dist)
+        _, _, _, a_samp, _ = step([u], pose, ref, dist)
         assert_allclose(np.array(a_cont).ravel(), np.array(a_samp).ravel(), rtol=1e-14, atol=1e-14)
 
 
@@ -226,3 +226,52 @@ def test_loop_functions_have_named_inputs_and_outputs(default):
     assert f.name() == "fd_continuous_loop"
     assert f.name_in() == ["x", "ref", "disturbance", "params"]
     assert f.name_out() == ["x_dot", "wheels", "accel"]
+
+
+# --------------------------------------------------------------------------- bad input in the fast path
+
+def _wild_disturbance(design, k0):
+    """The design's disturbance with one finite but overflowing sample (1e308 m/s^2) at k0."""
+    t = design.sample_times()
+    dist = design.disturbance.samples(t, design.controller.sample_time).copy()
+    dist[k0, 0] = 1e308
+    return dist
+
+
+def test_fast_path_rejects_an_overflowing_sample_like_the_python_loop(default):
+    """The mapaccum closed loop applies the same bad-input rule as SampledController.step:
+    wheels 0 and flags clear on the wild sample, state unchanged, same trajectory."""
+    d = short(default, 12.0)
+    k0 = 300
+    dist = _wild_disturbance(d, k0)
+    fast = simulate(d, disturbance=dist)
+    slow = simulate(d, disturbance=dist, fast=False)
+    nominal = simulate(d)
+    assert np.array_equal(fast.wheels[k0], [0.0, 0.0]) and not fast.flags[k0].any()
+    assert np.array_equal(fast.pose[k0 + 1], fast.pose[k0]) and fast.u[k0 + 1] == fast.u[k0]
+    assert np.max(np.abs(fast.pose - slow.pose)) <= PATH_EQUAL_TOL
+    assert np.max(np.abs(fast.wheels - slow.wheels)) <= PATH_EQUAL_TOL
+    assert np.array_equal(fast.flags, slow.flags)
+    assert np.array_equal(fast.pose[:k0 + 1], nominal.pose[:k0 + 1])
+    assert np.all(np.isfinite(fast.pose)) and np.max(np.abs(fast.error[-100:])) < 1e-2
+
+
+def _first_outputs(step, n_out):
+    """``step`` cut down to its first ``n_out`` outputs (the old four-output interface)."""
+    import casadi as ca
+    sx = step.sx_in()
+    return ca.Function("old_step", sx, step(*sx)[:n_out], step.name_in(), step.name_out()[:n_out])
+
+
+def test_casadi_step_controller_requires_the_five_outputs(default):
+    from flatdesign.errors import ParameterTypeError
+    from flatdesign.simulator import CasadiStepController
+    step = default.controller_config().step_function
+    size = step.size1_in(0)
+    with pytest.raises(ParameterTypeError, match="valid"):
+        CasadiStepController(_first_outputs(step, 4), size)
+    ctrl = CasadiStepController(step, size)
+    ctrl.reset(0.1)
+    wheels, flags = ctrl.step([1e308, 0.0, 0.0], [0.0] * 6)
+    assert not ctrl.last_valid and np.array_equal(wheels, [0.0, 0.0]) and not flags.any()
+    assert np.array_equal(ctrl.state, ctrl.initial_state(0.1))

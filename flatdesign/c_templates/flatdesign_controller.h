@@ -37,7 +37,8 @@ extern "C" {
 #define FD_OK 0
 #define FD_SATURATED 1      /* wheel speeds were scaled down to the limit */
 #define FD_SINGULAR 2       /* the zero-speed guard was active */
-#define FD_BAD_INPUT (-1)   /* NaN or Inf (or NULL) in pose or ref */
+#define FD_BAD_INPUT (-1)   /* NaN or Inf (or NULL) in pose or ref, or a command
+                             * that overflows (|a| >= 1e30, e.g. p_d'' = 1e308) */
 
 #define FD_REAL_IS_FLOAT $is_float
 typedef $real_name fd_real;     /* float with --float */
@@ -59,7 +60,11 @@ void fd_init(fd_state *s, fd_real initial_speed);
  * (p_dx, p_dy, p_dx', p_dy', p_dx'', p_dy'') at this sample; wheel receives
  * (w_R, w_L) in rad/s with theta' = r (w_R - w_L) / d.
  * Returns FD_OK, a mask of FD_SATURATED | FD_SINGULAR, or FD_BAD_INPUT; on
- * FD_BAD_INPUT the wheels are set to (0, 0) and the state is left unchanged. */
+ * FD_BAD_INPUT the wheels are set to (0, 0) and the state is left unchanged,
+ * so the next valid sample continues as if the bad one had never been given.
+ * FD_BAD_INPUT means NaN or Inf in an input, or a finite input so large that
+ * the command overflows: |a_x|, |a_y|, |a_t|, |omega| or a commanded wheel
+ * speed reaches 1e30 (e.g. p_d'' = 1e308 or a pose of 1e308). */
 int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2]);
 
 /* fd_step with the additive acceleration disturbance n = (n_x, n_y) of the

@@ -4,7 +4,8 @@
  *         inputs the controller saw in a Python closed-loop simulation.
  * stdout: n lines "w_R w_L code".
  * It also checks, in C, the bad-input contract (every NaN/Inf position in
- * pose, ref and disturbance) and reentrancy (two interleaved states), and
+ * pose, ref and disturbance, and +-1e308 at every position but the heading,
+ * which overflows the command) and reentrancy (two interleaved states), and
  * exits non-zero on any violation. Built with
  *   -fsanitize=address,undefined,float-divide-by-zero -fno-sanitize-recover=all
  * so any undefined behaviour or division by zero aborts the run. */
@@ -17,10 +18,12 @@
 
 static int check_bad_inputs(const fd_state *s0, const double *pose, const double *ref)
 {
-    const double bad[3] = {NAN, INFINITY, -INFINITY};
+    /* +-1e308 is finite but overflows the command; a heading of 1e308 is a
+     * legal angle (finite sin/cos), so slot 2 only gets NaN and Inf. */
+    const double bad[5] = {NAN, INFINITY, -INFINITY, 1e308, -1e308};
     int slot, b, i;
     for (slot = 0; slot < 11; ++slot) {
-        for (b = 0; b < 3; ++b) {
+        for (b = 0; b < (slot == 2 ? 3 : 5); ++b) {
             fd_state s = *s0;
             fd_real p[3], r[6], d[2] = {0.0, 0.0}, w[2] = {1.0, 1.0};
             int code;
