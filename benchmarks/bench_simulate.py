@@ -53,7 +53,8 @@ def main():
             figures[f"{name}.{key}"] = round(m[key], 6)
         figures[f"{name}.criterion1"] = cert.criterion1
         figures[f"{name}.criterion2"] = cert.criterion2
-        figures[f"{name}.gains"] = f"kp={d.controller.kp} kd={d.controller.kd}"
+        figures[f"{name}.gains"] = (f"{d.controller.type} kp={d.controller.kp} kd={d.controller.kd}"
+                                    + (f" ki={d.controller.ki}" if d.controller.type == "pid" else ""))
     for key, value in ARTICLE.items():
         figures[f"article.{key}"] = value
     for key, value in TARGETS.items():
