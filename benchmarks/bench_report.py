@@ -51,7 +51,7 @@ def time_report(runs: int) -> tuple[float, float]:
         def env(tag):
             # cold compiled-code caches, as on a fresh clone (c_runtime and fast_kernel caches)
             cache = f"{tmp}/cache-{tag}"
-            return dict(os.environ, FLATDESIGN_HEADLESS="1", FLATDESIGN_CACHE=cache, FLATDESIGN_CACHE_DIR=cache)
+            return dict(os.environ, FLATDESIGN_HEADLESS="1", FLATDESIGN_CACHE_DIR=cache)
         for i in range(runs):  # interleaved, each into a fresh directory
             full.append(wall([sys.executable, "-m", "flatdesign.report", "--out", f"{tmp}/full{i}"],
                              env=env(f"full{i}"), cwd=ROOT))
@@ -89,7 +89,7 @@ def update_readme(figures: dict) -> None:
         "Candidate: `python -m flatdesign.report --out <tmp>` (derive and prove, certify and simulate both",
         "built-in designs, export and build the C controller with `-Werror`, execute and render the five",
         "notebooks); baseline side by side: the same with `--skip-notebooks`. Compiled-code caches are",
-        "cold in every run (fresh `FLATDESIGN_CACHE` / `FLATDESIGN_CACHE_DIR`), as on a fresh clone. "
+        "cold in every run (fresh `FLATDESIGN_CACHE_DIR`), as on a fresh clone. "
         f"Medians of {figures['runs']} interleaved run(s), CPython {sys.version.split()[0]}, {os.cpu_count()} cores:",
         "",
         "| step | wall time (s) |",

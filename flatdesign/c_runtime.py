@@ -1,9 +1,8 @@
 """Compile an exported C controller and run it from Python (software in the loop).
 
-:func:`build_shared` compiles C sources into a shared library with the system
-compiler and caches it by a hash of the sources, the compiler and the flags,
-so a test session compiles each variant once (parallel workers share the
-cache: the library is written to a temporary name and renamed atomically).
+:func:`build_shared` compiles C sources into a shared library through the
+package's one compile cache (:mod:`flatdesign.compile_cache`), so a test
+session compiles each variant once and parallel workers share the result.
 
 :class:`CController` loads an export with :mod:`ctypes` and offers the same
 ``reset(initial_speed)`` / ``step(pose, ref, disturbance) -> (wheels, flags)``
@@ -26,18 +25,16 @@ Examples
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import json
-import os
 import shutil
-import subprocess
 import tempfile
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from flatdesign import compile_cache
 from flatdesign.c_export import MANIFEST, copy_runtime_template, export_c
+from flatdesign.compile_cache import cache_dir, find_compiler  # noqa: F401 (re-exported)
 from flatdesign.errors import ExportError, ParameterError
 
 __all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT",
@@ -49,73 +46,10 @@ FD_OK, FD_SATURATED, FD_SINGULAR, FD_BAD_INPUT = 0, 1, 2, -1
 DEFAULT_CFLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off")
 
 
-def find_compiler(cc: str | None = None) -> str:
-    """Path of the C compiler: ``cc`` argument, ``$CC`` or ``cc``."""
-    name = cc or os.environ.get("CC") or "cc"
-    path = shutil.which(name)
-    if path is None:
-        raise ExportError(f"cc: no C compiler {name!r} found on PATH (set CC or install gcc/clang)")
-    return path
-
-
-@lru_cache(maxsize=None)
-def _compiler_identity(path: str) -> str:
-    try:
-        out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
-        return path + "\n" + out.stdout
-    except (OSError, subprocess.SubprocessError):
-        return path
-
-
-def cache_dir() -> Path:
-    """Cache of compiled libraries: ``$FLATDESIGN_CACHE`` or a per-user temp dir."""
-    root = os.environ.get("FLATDESIGN_CACHE")
-    path = Path(root) if root else Path(tempfile.gettempdir()) / f"flatdesign-c-{os.getuid()}"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
 def build_shared(sources, include_dirs=(), cflags=DEFAULT_CFLAGS, cc: str | None = None,
                  ldflags=("-lm",), name: str = "libfd") -> Path:
-    """Compile ``sources`` into a cached shared library and return its path.
-
-    Parameters
-    ----------
-    sources : sequence of path-like
-        C files compiled together.
-    include_dirs : sequence of path-like
-        ``-I`` directories; their ``*.h`` files are part of the cache key.
-    cflags, ldflags : sequence of str
-        Compiler and linker flags (``-shared`` is added).
-    cc : str, optional
-        Compiler; default :func:`find_compiler`.
-    name : str
-        Stem of the library file.
-
-    Raises
-    ------
-    ExportError
-        If the compiler is missing or fails (its diagnostics are in the message).
-    """
-    compiler = find_compiler(cc)
-    sources = [Path(s).resolve() for s in sources]
-    include_dirs = [Path(d).resolve() for d in include_dirs]
-    digest = hashlib.sha256(_compiler_identity(compiler).encode())
-    digest.update("\0".join([*cflags, *ldflags]).encode())
-    headers = sorted({h for d in include_dirs for h in d.glob("*.h")})
-    for path in [*sources, *headers]:
-        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    target = cache_dir() / f"{name}-{digest.hexdigest()[:20]}.so"
-    if target.exists():
-        return target
-    tmp = target.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [compiler, *cflags, "-shared", *[f"-I{d}" for d in include_dirs],
-           *map(str, sources), "-o", str(tmp), *ldflags]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise ExportError(f"cc failed ({' '.join(cmd)}): {proc.stderr.strip()[:2000]}")
-    os.replace(tmp, target)
-    return target
+    """:func:`flatdesign.compile_cache.build_shared` with this runtime's default flags."""
+    return compile_cache.build_shared(sources, include_dirs, cflags, cc, ldflags, name)
 
 
 def _export_dir_of(source, use_float: bool) -> tuple[Path, tempfile.TemporaryDirectory | None]:

@@ -53,3 +53,7 @@ def describe(value):
 
 class OutputPathError(FlatdesignError, ValueError):
     """An output path (e.g. a figure directory) cannot be created or written."""
+
+
+class CompilerError(ExportError):
+    """No usable C compiler, or it rejected generated code (message names ``CC``)."""

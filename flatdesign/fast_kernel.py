@@ -9,15 +9,10 @@ derived pieces (no formula is written here): the controller step of
 differ from the controller's model.
 
 CasADi writes that function as C; a small hand-written C loop runs it over
-all samples of one simulation. The pair is compiled with ``gcc -O2`` into a
-shared library cached by the SHA-256 of its source, and called via ctypes,
+all samples of one simulation. The pair is compiled with ``-O2`` through the
+package's compile cache (:mod:`flatdesign.compile_cache`: keyed by content,
+``$FLATDESIGN_CACHE_DIR``, safe under concurrent builds) and called via ctypes,
 which releases the GIL: threads run simulations on all cores in parallel.
-
-Cache directory: ``$FLATDESIGN_CACHE_DIR``, else ``~/.cache/flatdesign``,
-else a temporary directory when the home cache is not writable. Concurrent
-compiles are safe: each compiler writes a private temporary file and renames
-it atomically into place (the content is identical, so the last rename wins
-harmlessly).
 
 Examples
 --------
@@ -35,10 +30,6 @@ Examples
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
-import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,19 +37,16 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from flatdesign.compile_cache import build_shared_from_source
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
-__all__ = ["FastKernel", "KernelOutput", "KernelBuildError", "cache_dir", "closed_loop_step_function",
+__all__ = ["FastKernel", "KernelOutput", "closed_loop_step_function",
            "compile_library"]
 
-CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99")
+CFLAGS = ("-O2", "-fPIC", "-std=c99")
 _FUNC = "fd_closed_loop_step"
 _LOCK = threading.Lock()
 _LIBS: dict = {}
-
-
-class KernelBuildError(RuntimeError):
-    """The C compiler is missing or failed (not a user-input error)."""
 
 
 def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
@@ -168,31 +156,8 @@ def kernel_source(config, substeps: int = 4) -> str:
     return body + "\n" + defines + _LOOP_C
 
 
-def cache_dir() -> Path:
-    """Directory for compiled kernels (created if needed).
-
-    Examples
-    --------
-    >>> cache_dir().is_dir()
-    True
-    """
-    candidates = []
-    if os.environ.get("FLATDESIGN_CACHE_DIR"):
-        candidates.append(Path(os.environ["FLATDESIGN_CACHE_DIR"]))
-    candidates.append(Path.home() / ".cache" / "flatdesign")
-    candidates.append(Path(tempfile.gettempdir()) / f"flatdesign-{os.getuid() if hasattr(os, 'getuid') else 0}")
-    for path in candidates:
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-            if os.access(path, os.W_OK):
-                return path
-        except OSError:
-            continue
-    raise KernelBuildError(f"no writable cache directory among {[str(p) for p in candidates]}")
-
-
-def compile_library(source: str, compiler: str = "gcc") -> Path:
-    """Compile ``source`` into a shared library cached by content hash; return its path.
+def compile_library(source: str, compiler: str | None = None) -> Path:
+    """Compile ``source`` into a shared library through the package's compile cache.
 
     Examples
     --------
@@ -200,30 +165,7 @@ def compile_library(source: str, compiler: str = "gcc") -> Path:
     >>> import ctypes; ctypes.CDLL(str(p)).fd_answer()
     42
     """
-    digest = hashlib.sha256((source + "\0" + " ".join(CFLAGS)).encode()).hexdigest()[:24]
-    directory = cache_dir()
-    target = directory / f"fd_kernel_{digest}.so"
-    if target.exists():
-        return target
-    fd, tmp_c = tempfile.mkstemp(suffix=".c", prefix=".fd_kernel_", dir=directory)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(source)
-    tmp_so = tmp_c[:-2] + ".so"
-    try:
-        proc = subprocess.run([compiler, *CFLAGS, "-o", tmp_so, tmp_c, "-lm"],
-                              capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise KernelBuildError(f"{compiler} failed ({proc.returncode}): {proc.stderr.strip()[:2000]}")
-        os.replace(tmp_so, target)  # atomic: readers see either no file or a complete one
-    except FileNotFoundError as exc:
-        raise KernelBuildError(f"C compiler {compiler!r} not found: {exc}") from exc
-    finally:
-        for path in (tmp_c, tmp_so):
-            try:
-                os.unlink(path)
-            except FileNotFoundError:
-                pass
-    return target
+    return build_shared_from_source(source, "fd_kernel", cflags=CFLAGS, cc=compiler)
 
 
 @dataclass(frozen=True, eq=False)

@@ -119,3 +119,4 @@ def test_huge_duration_exit_2(tmp_path, capsys):
 def test_empty_controller_exit_2(tmp_path, capsys):
     assert main(["simulate", "--design", _design(tmp_path, (DEFAULT_GAINS, ""))]) == 2
     _one_line_error(capsys, "controller.kp: missing key")
+

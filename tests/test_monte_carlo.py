@@ -166,7 +166,8 @@ def test_compile_cache_is_content_addressed_and_thread_safe(tmp_path, monkeypatc
     for th in threads:
         th.join()
     assert len(set(paths)) == 1 and paths[0].parent == tmp_path
-    assert [p.name for p in tmp_path.iterdir()] == [paths[0].name]  # no temporary files left
+    # the source and its library, and no temporary files left behind
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".c", ".so"]
     import ctypes
     assert ctypes.CDLL(str(paths[0])).fd_seven() == 7
 
@@ -214,3 +215,13 @@ def test_kernel_applies_the_bad_input_rule_like_the_simulator(design):
     assert np.max(np.abs(out.poses[:-1] - res.pose)) <= 1e-9
     assert np.max(np.abs(out.wheels - res.wheels)) <= 1e-9
     assert np.array_equal(out.flags > 0.5, res.flags)
+
+
+def test_missing_compiler_is_one_line_exit_2(monkeypatch, capsys):
+    # The sweep compiles its kernel: a missing compiler is reported, not a traceback.
+    from flatdesign.cli import main as cli_main
+    monkeypatch.setenv("CC", "no-such-compiler-xyz")
+    monkeypatch.setenv("FLATDESIGN_CACHE_DIR", str(__import__("tempfile").mkdtemp()))
+    assert cli_main(["sweep", "--runs", "2", "--duration", "1", "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "CC" in err[0]
