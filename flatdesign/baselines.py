@@ -35,17 +35,20 @@ other loop, such as the default PID, is matched by its decay rate with
 
 Findings on the default circle (default grid of :func:`baseline_comparison_data`:
 60 s runs, offsets 0.25 and 1 m outward/inward, heading errors 0, pi/2, pi;
-gains wn = 3 rad/s, zeta = 1 for all): plant linearization settles from
-every start (3.1-3.6 s from 0.25 m, 7.9-12 s from 1 m, limited by the
-wheel-speed limit). The feedforward-linearization baseline with the *same*
-gains degrades even close by (0.25 m outward: max error 0.7-0.85 m, settling
-17-20 s) and does not converge at all within 60 s from 0.25 m inward or from
-1 m (errors 0.5-3 m, wheels saturated throughout): the article's claim holds
-for this comparison. Kanayama and Samson, however, converge from every start
-as well, with settling times within about +-30% of plant linearization
-(faster in some cases, slower with large heading errors): plant
-linearization is not uniquely robust, its advantage over these classical
-nonlinear laws is the linear, SISO design of the outer loop.
+the default PID loop ``(s + 3)^3`` for plant and feedforward linearization,
+the matched ``wn = 3 rad/s, zeta = 1`` for Kanayama and Samson):
+
+* plant linearization settles from all 12 starts: 3.1-3.9 s from 0.25 m,
+  8.4-12.1 s from 1 m (limited by the wheel-speed limit);
+* feedforward linearization with the same outer loop settles from only 3 of
+  12: 17.7-20.5 s from 0.25 m outward, and not within 60 s from 0.25 m inward
+  or from 1 m (max errors 2-4 m, wheels saturated throughout). The article's
+  claim holds for this comparison;
+* Kanayama (3.0-6.1 s and 8.8-13.6 s) and Samson (2.7-5.9 s and 7.5-14.2 s)
+  also settle from every start, faster in some cases and slower with large
+  heading errors. Plant linearization is not uniquely robust against these
+  classical nonlinear laws; its advantage is the linear, SISO outer-loop
+  design, certified exactly, and the freedom to put any linear loop there.
 
 Examples
 --------
