@@ -51,9 +51,9 @@ def build_export(export_dir, cflags=STRICT_CFLAGS, cc: str | None = None, exampl
     :class:`~flatdesign.errors.ExportError` if a command fails or prints a warning
     (``-Werror``).
     """
-    from flatdesign.c_runtime import find_compiler
+    from flatdesign.compile_cache import find_compiler
 
-    export_dir = Path(export_dir)
+    export_dir = Path(export_dir).resolve()  # commands run with cwd=export_dir
     compiler = find_compiler(cc)
     flags = " ".join(cflags)
     log = []

@@ -8,6 +8,7 @@ failure path is checked on tiny throw-away notebooks.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import nbformat
@@ -29,9 +30,15 @@ def _notebook(path, *sources):
 
 @pytest.fixture(scope="module")
 def skip_notebooks_report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report")
-    assert report.main(["--out", str(out), "--skip-notebooks"]) == 0
-    return out
+    # A relative --out, as `make report` passes it: every step must cope with that.
+    base = tmp_path_factory.mktemp("report")
+    cwd = os.getcwd()
+    os.chdir(base)
+    try:
+        assert report.main(["--out", "reports", "--skip-notebooks"]) == 0
+    finally:
+        os.chdir(cwd)
+    return base / "reports"
 
 
 def test_designs_json_has_verdicts_and_metrics(skip_notebooks_report):
