@@ -147,3 +147,12 @@ def latex_equations(D: Derivation | None = None) -> list[tuple[str, str]]:
         domain = ", ".join(f"{sp.latex(s)} {'>' if sign > 0 else '<'} 0" for s, sign in chart.signs.items())
         out.append((f"Flat maps, {chart.name} chart (${domain}$)", eqs(pairs)))
     return out
+
+
+def article_checks_markdown(summary: dict) -> str:
+    """The article checks of :func:`derivation_summary` as a Markdown table."""
+    rows = ["| equation | holds on | fails on | note |", "|---|---|---|---|"]
+    for c in summary["article_checks"]:
+        rows.append(f"| {c['equation']} | {', '.join(c['holds_on']) or '-'} | "
+                    f"{', '.join(c['fails_on']) or '-'} | {c['note']} |")
+    return "\n".join(rows)

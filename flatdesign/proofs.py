@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from flatdesign.derivation import Derivation
+from flatdesign.errors import PlantTypeError
 from flatdesign.plant import jet_symbol
 
 
@@ -46,6 +47,9 @@ class Proof:
 
 def is_identically_zero(expr) -> bool:
     """True when SymPy reduces ``expr`` to exactly zero."""
+    if isinstance(expr, str):
+        # Never sympify text: that would execute it.
+        raise PlantTypeError(f"expr: expected a SymPy expression or a number, got the string {expr!r}")
     expr = sp.sympify(expr)
     if expr == 0:
         return True

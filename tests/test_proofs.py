@@ -73,3 +73,9 @@ def test_article_checks_name_the_slips(ddwmr_derivation):
     assert checks["angular_velocity"].fails_on == ()
     assert "right wheel" in checks["wheel_labels"].note
     assert checks["open_loop_solution"].fails_on == ("all",)
+
+
+def test_is_identically_zero_refuses_text():
+    from flatdesign.errors import PlantTypeError
+    with pytest.raises(PlantTypeError, match="string"):
+        proofs.is_identically_zero("__import__('os')")
