@@ -1,14 +1,13 @@
-"""How long ``make report`` takes: ``python -m flatdesign.report`` with and without the notebooks.
+"""How long ``make report`` takes, from a fresh clone and in the working tree.
 
 Target: the whole ``make report`` from a fresh clone, set-up included, under
-5 minutes on the 2-core machine. The candidate is the full command (derive,
-certify, simulate, export and build C, execute and render the five notebooks);
-the baseline, side by side, is the same command with ``--skip-notebooks``, so
-the difference is what executing the notebooks costs.
-
-``--with-setup`` also times the set-up ``make`` does on a fresh clone
-(``python3 -m venv`` + ``pip install -e '.[notebooks,dev]'``, into a
-temporary directory that is removed afterwards; needs the package index).
+5 minutes on the 2-core machine. The headline figure is exactly that: ``git
+clone`` of the committed HEAD into a temporary directory, then ``make report``
+there (venv, pip install, derive, certify, simulate, export and build C,
+execute and render the five notebooks), with cold compiled-code caches.
+Side by side, in this working tree's venv: the report command alone, and the
+same with ``--skip-notebooks`` (the baseline), so the differences show what
+set-up and notebook execution cost.
 
 The script prints the figures, stores them in ``results/report.json`` and
 updates its own section of ``benchmarks/README.md`` (between the
@@ -60,51 +59,50 @@ def time_report(runs: int) -> tuple[float, float]:
     return statistics.median(full), statistics.median(skip)
 
 
-def time_setup() -> float:
-    with tempfile.TemporaryDirectory(prefix="flatdesign-bench-venv-") as tmp:
-        venv = Path(tmp) / "v"
-        py = venv / "bin" / "python"
+def time_fresh_clone() -> float:
+    """``git clone`` of HEAD plus ``make report`` in it, as a new user would run it."""
+    with tempfile.TemporaryDirectory(prefix="flatdesign-bench-clone-") as tmp:
+        clone = Path(tmp) / "clone"
+        env = dict(os.environ, FLATDESIGN_CACHE_DIR=f"{tmp}/cache")
+        env.pop("VIRTUAL_ENV", None)
         start = time.perf_counter()
-        wall(["python3", "-m", "venv", str(venv)])
-        wall([str(py), "-m", "pip", "install", "--quiet", "--upgrade", "pip"])
-        wall([str(py), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[notebooks,dev]"])
-        return time.perf_counter() - start
-
-
-def _previous_setup() -> str | None:
-    text = README.read_text() if README.exists() else ""
-    m = re.search(r"\| set-up: .*? \| ([0-9.]+) \|", text)
-    return m.group(1) if m else None
+        wall(["git", "clone", "--quiet", str(ROOT), str(clone)])
+        wall(["make", "report"], cwd=clone, env=env)
+        elapsed = time.perf_counter() - start
+        if not (clone / "reports" / "index.html").is_file():
+            raise SystemExit("make report in the fresh clone wrote no reports/index.html")
+        return elapsed
 
 
 def update_readme(figures: dict) -> None:
-    setup = figures.get("setup_s")
-    setup_text = f"{setup:.1f}" if setup is not None else _previous_setup()
-    total = figures["report_full_median_s"] + (float(setup_text) if setup_text else 0.0)
     lines = [
         START,
         "## report — `make report` end to end (`bench_report.py`)",
         "",
         "Target: `make report` from a fresh clone, set-up included, in < 5 minutes on the 2-core machine.",
-        "Candidate: `python -m flatdesign.report --out <tmp>` (derive and prove, certify and simulate both",
-        "built-in designs, export and build the C controller with `-Werror`, execute and render the five",
-        "notebooks); baseline side by side: the same with `--skip-notebooks`. Compiled-code caches are",
-        "cold in every run (fresh `FLATDESIGN_CACHE_DIR`), as on a fresh clone. "
+        "Headline: `git clone` of HEAD into a temporary directory and `make report` there (venv, pip",
+        "install from the package index or pip's cache, derive and prove, certify and simulate both",
+        "designs, export and build the C controller with `-Werror`, execute and render the five",
+        "notebooks), cold compiled-code caches. Side by side in the working tree's venv: the report",
+        "command alone and, as the baseline, with `--skip-notebooks`. "
         f"Medians of {figures['runs']} interleaved run(s), CPython {sys.version.split()[0]}, {os.cpu_count()} cores:",
         "",
         "| step | wall time (s) |",
         "|---|---|",
-        f"| `python -m flatdesign.report` (full) | {figures['report_full_median_s']:.1f} |",
+    ]
+    if "fresh_clone_make_report_s" in figures:
+        lines.append(f"| **fresh clone + `make report`** (set-up included) | **{figures['fresh_clone_make_report_s']:.1f}** |")
+    lines += [
+        f"| `python -m flatdesign.report` (full, existing venv) | {figures['report_full_median_s']:.1f} |",
         f"| `python -m flatdesign.report --skip-notebooks` (baseline) | {figures['report_skip_notebooks_median_s']:.1f} |",
         f"| notebooks alone (difference) | {figures['notebooks_cost_s']:.1f} |",
     ]
-    if setup_text:
-        lines.append(f"| set-up: `python3 -m venv` + `pip install -e '.[notebooks,dev]'` | {setup_text} |")
-        lines += ["", f"Fresh clone estimate (set-up + full report): {total:.0f} s "
-                  f"({'meets' if total < TARGET_S else 'MISSES'} the {TARGET_S:.0f} s target). "
-                  "Set-up depends on the network and pip's cache; measure it with `--with-setup`."]
+    if "fresh_clone_make_report_s" in figures:
+        total = figures["fresh_clone_make_report_s"]
+        lines += ["", f"The fresh-clone run {'meets' if total < TARGET_S else 'MISSES'} the {TARGET_S:.0f} s "
+                  "target. Set-up time depends on the network and pip's cache."]
     else:
-        lines += ["", "Set-up not measured (run with `--with-setup`)."]
+        lines += ["", "Fresh clone not measured (`--no-clone`)."]
     lines.append(END)
     section = "\n".join(lines) + "\n"
     text = README.read_text() if README.exists() else "# Benchmarks\n"
@@ -118,17 +116,16 @@ def update_readme(figures: dict) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=2, help="interleaved runs of each command (default 2)")
-    parser.add_argument("--with-setup", action="store_true", help="also time venv creation + pip install")
+    parser.add_argument("--no-clone", action="store_true", help="skip the fresh-clone `make report` run")
     parser.add_argument("--no-readme", action="store_true", help="do not update benchmarks/README.md")
     args = parser.parse_args(argv)
     full, skip = time_report(args.runs)
     figures = {"runs": args.runs, "report_full_median_s": round(full, 2),
                "report_skip_notebooks_median_s": round(skip, 2), "notebooks_cost_s": round(full - skip, 2),
                "ratio_full_to_skip_notebooks": round(full / skip, 2), "target_s": TARGET_S}
-    if args.with_setup and shutil.which("python3"):
-        figures["setup_s"] = round(time_setup(), 1)
-        figures["fresh_clone_estimate_s"] = round(figures["setup_s"] + full, 1)
-        figures["meets_target"] = figures["fresh_clone_estimate_s"] < TARGET_S
+    if not args.no_clone and shutil.which("git") and shutil.which("make"):
+        figures["fresh_clone_make_report_s"] = round(time_fresh_clone(), 1)
+        figures["meets_target"] = figures["fresh_clone_make_report_s"] < TARGET_S
     report("report", figures)
     if not args.no_readme:
         update_readme(figures)
