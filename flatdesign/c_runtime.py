@@ -43,7 +43,7 @@ __all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT"
 FD_OK, FD_SATURATED, FD_SINGULAR, FD_BAD_INPUT = 0, 1, 2, -1
 # -ffp-contract=off: no fused multiply-add, so the compiled step performs the
 # same roundings as CasADi's virtual machine on every architecture.
-DEFAULT_CFLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off")
+DEFAULT_CFLAGS = compile_cache.MATCHING_CFLAGS
 
 
 def build_shared(sources, include_dirs=(), cflags=DEFAULT_CFLAGS, cc: str | None = None,

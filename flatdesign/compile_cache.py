@@ -24,6 +24,11 @@ from pathlib import Path
 from flatdesign.errors import CompilerError
 
 CACHE_ENV = "FLATDESIGN_CACHE_DIR"
+#: Flags of every library whose arithmetic must match CasADi's virtual machine
+#: (the exported controller's runtime and the Monte Carlo kernel).
+#: ``-ffp-contract=off``: no fused multiply-add, so the compiled code performs
+#: the same roundings as CasADi on every architecture.
+MATCHING_CFLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off")
 
 
 def cache_dir() -> Path:
@@ -67,7 +72,7 @@ def _compiler_identity(path: str) -> str:
         return path
 
 
-def build_shared(sources, include_dirs=(), cflags=("-std=c99", "-O2", "-fPIC"), cc: str | None = None,
+def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | None = None,
                  ldflags=("-lm",), name: str = "libfd") -> Path:
     """Compile ``sources`` together into a cached shared library and return its path.
 
@@ -115,7 +120,7 @@ def build_shared(sources, include_dirs=(), cflags=("-std=c99", "-O2", "-fPIC"), 
     return target
 
 
-def build_shared_from_source(source: str, name: str, cflags=("-std=c99", "-O2", "-fPIC"),
+def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
                              cc: str | None = None) -> Path:
     """:func:`build_shared` of one C translation unit given as text.
 

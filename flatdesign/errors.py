@@ -57,3 +57,7 @@ class OutputPathError(FlatdesignError, ValueError):
 
 class CompilerError(ExportError):
     """No usable C compiler, or it rejected generated code (message names ``CC``)."""
+
+
+class OptimizationError(FlatdesignError, ValueError):
+    """An optimal-control problem has no solution for this input (infeasible, or the solver failed)."""

@@ -9,7 +9,8 @@ derived pieces (no formula is written here): the controller step of
 differ from the controller's model.
 
 CasADi writes that function as C; a small hand-written C loop runs it over
-all samples of one simulation. The pair is compiled with ``-O2`` through the
+all samples of one simulation. The pair is compiled with the C runtime's flags
+(:data:`flatdesign.compile_cache.MATCHING_CFLAGS`: ``-O2 -ffp-contract=off``) through the
 package's compile cache (:mod:`flatdesign.compile_cache`: keyed by content,
 ``$FLATDESIGN_CACHE_DIR``, safe under concurrent builds) and called via ctypes,
 which releases the GIL: threads run simulations on all cores in parallel.
@@ -37,13 +38,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from flatdesign.compile_cache import build_shared_from_source
-from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source
+from flatdesign.errors import ParameterError
+from flatdesign.validation import check_int
 
 __all__ = ["FastKernel", "KernelOutput", "closed_loop_step_function",
            "compile_library"]
 
-CFLAGS = ("-O2", "-fPIC", "-std=c99")
+#: The C runtime's flags (``-ffp-contract=off``: the same roundings as CasADi, hence as the simulator).
+CFLAGS = MATCHING_CFLAGS
 _FUNC = "fd_closed_loop_step"
 _LOCK = threading.Lock()
 _LIBS: dict = {}
@@ -76,7 +79,7 @@ def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
     ['state_next', 'pose_next', 'wheels', 'flags']
     """
     from flatdesign.simulator import plant_step_function
-    substeps = _positive_int("substeps", substeps)
+    substeps = check_int("substeps", substeps)
     step = config.step_function
     # The accurate simulator's own RK4 function: the same arithmetic, not a copy.
     rk4 = plant_step_function(config.sample_time, substeps)
@@ -183,14 +186,6 @@ class KernelOutput:
     failed_at: int | None
 
 
-def _positive_int(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ParameterTypeError(f"{name}: expected a positive integer, got {describe(value)}")
-    if value < 1:
-        raise ParameterError(f"{name}: expected a positive integer, got {value!r}")
-    return int(value)
-
-
 def _rows(name, value, width, K, optional=False):
     if value is None and optional:
         return None
@@ -229,7 +224,7 @@ class FastKernel:
 
     def __init__(self, config, substeps: int = 4):
         self.config = config
-        self.substeps = _positive_int("substeps", substeps)
+        self.substeps = check_int("substeps", substeps)
         source = kernel_source(config, self.substeps)
         with _LOCK:
             path = compile_library(source)

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 import math
 import os
 import sys
@@ -48,13 +47,19 @@ import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.metrics import METRIC_NAMES, tracking_metrics
+from flatdesign.report_tables import json_ready
+from flatdesign.validation import check_int
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
-           "design_fingerprint"]
+           "design_fingerprint", "RECORD_KEYS"]
 
-#: Metrics summarized by median and 95th percentile (the booleans are counted instead).
-STAT_METRICS = tuple(m for m in METRIC_NAMES if m not in ("settled", "wheel_limit_respected"))
+#: Metrics summarized by median and 95th percentile (the booleans are counted instead; the
+#: wheel-speed limit is the design's constant, not a statistic).
+STAT_METRICS = tuple(m for m in METRIC_NAMES if m not in ("settled", "wheel_limit_respected",
+                                                          "wheel_speed_limit_rad_s"))
+#: Keys every per-run record of a chunk file must have (what :func:`summarize` reads).
+RECORD_KEYS = ("index",) + STAT_METRICS + ("settled", "wheel_limit_respected")
 _SEED_MAX = 2**63 - 1
 
 
@@ -62,16 +67,9 @@ def _real(name, value, unit, nonnegative=True):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ParameterTypeError(f"{name}: expected a number in {unit}, got {describe(value)}")
     if not math.isfinite(value) or (nonnegative and value < 0):
-        raise ParameterError(f"{name}: expected a finite non-negative number in {unit}, got {value!r}")
+        kind = "finite non-negative" if nonnegative else "finite"
+        raise ParameterError(f"{name}: expected a {kind} number in {unit}, got {value!r}")
     return float(value)
-
-
-def _count(name, value, minimum):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ParameterTypeError(f"{name}: expected an integer >= {minimum}, got {describe(value)}")
-    if value < minimum:
-        raise ParameterError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -121,13 +119,31 @@ class SweepSpec:
 
 @dataclass(frozen=True)
 class RunSample:
-    """The random draws of one run (everything needed to rebuild it)."""
+    """The random draws of one run (everything needed to rebuild it).
+
+    ``index`` >= 0; ``pose0`` three finite numbers ``(x, y, theta)``;
+    ``plant`` the plant's positive ``(r, d)`` in m; seeds integers in
+    ``[0, 2**63 - 1]``.
+    """
 
     index: int
     pose0: tuple
     plant: tuple
     noise_seed: int
     disturbance_seed: int
+
+    def __post_init__(self):
+        object.__setattr__(self, "index", check_int("sample.index", self.index, 0))
+        for key, n, unit, positive in (("pose0", 3, "(m, m, rad)", False), ("plant", 2, "m", True)):
+            vals = getattr(self, key)
+            if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__") or len(vals) != n:
+                raise ParameterTypeError(f"sample.{key}: expected {n} numbers in {unit}, got {describe(vals)}")
+            vals = tuple(_real(f"sample.{key}[{i}]", v, unit, nonnegative=False) for i, v in enumerate(vals))
+            if positive and min(vals) <= 0:
+                raise ParameterError(f"sample.{key}: expected positive lengths in {unit}, got {vals}")
+            object.__setattr__(self, key, vals)
+        for key in ("noise_seed", "disturbance_seed"):
+            object.__setattr__(self, key, check_int(f"sample.{key}", getattr(self, key), 0, _SEED_MAX))
 
 
 def run_seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
@@ -141,8 +157,8 @@ def run_seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
     >>> bool((a == b).all())
     True
     """
-    seed = _count("seed", seed, 0)
-    index = _count("index", index, 0)
+    seed = check_int("seed", seed, 0)
+    index = check_int("index", index, 0)
     return np.random.SeedSequence(seed, spawn_key=(index,))
 
 
@@ -167,7 +183,7 @@ def sample_run(design, seed: int, index: int, spec: SweepSpec | None = None) -> 
     plant = (design.robot.wheel_radius * (1 + m * (2 * u[3] - 1)),
              design.robot.track_width * (1 + m * (2 * u[4] - 1)))
     noise_seed, dist_seed = (int(v) for v in rng.integers(0, _SEED_MAX, size=2))
-    return RunSample(int(index), tuple(float(v) for v in pose0), tuple(float(v) for v in plant), noise_seed, dist_seed)
+    return RunSample(int(index), pose0, plant, noise_seed, dist_seed)
 
 
 def _base_design(design, spec):
@@ -250,7 +266,7 @@ def chunk_indices(runs: int, chunk) -> range:
     >>> list(chunk_indices(10, (2, 3)))
     [3, 4, 5]
     """
-    runs = _count("runs", runs, 1)
+    runs = check_int("runs", runs, 1)
     if chunk is None:
         return range(runs)
     i, n = chunk
@@ -310,24 +326,23 @@ class SweepResult:
     traces: list | None = None
 
     def summary(self) -> dict:
-        """Statistics of these records (see :func:`summarize`) plus sweep identity."""
-        out = summarize(self.records)
+        """Statistics of these records (see :func:`summarize`) plus sweep identity.
+
+        A chunk may hold no run (more chunks than runs): its statistics are then empty.
+        """
+        out = summarize(self.records, allow_empty=self.chunk is not None)
         out.update({"wall_time_s": self.wall_time_s, "seed": self.seed, "design": self.design_name,
                     "fingerprint": self.fingerprint, "runs_total": self.runs_total,
                     "chunk": list(self.chunk) if self.chunk else None})
         return out
 
     def to_dict(self, include_records: bool = True) -> dict:
-        """JSON-ready dict; chunk files carry the records so they can be merged."""
+        """JSON-ready dict (non-finite numbers -> ``None``); chunk files carry the records so they can be merged."""
         out = self.summary()
         out["spec"] = dataclasses.asdict(self.spec)
         if include_records:
-            out["records"] = [_json_record(r) for r in self.records]
-        return out
-
-
-def _json_record(record):
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
+            out["records"] = list(self.records)
+        return json_ready(out)
 
 
 def _stat(values, q):
@@ -336,12 +351,14 @@ def _stat(values, q):
     return float(np.percentile(arr, q)) if arr.size else None
 
 
-def summarize(records) -> dict:
+def summarize(records, allow_empty: bool = False) -> dict:
     """Median and 95th percentile of each metric in :data:`STAT_METRICS` over ``records``.
 
     Non-finite values (e.g. the steady-state error of a run that never
     settled) are left out of a metric's statistics; ``failed_to_settle``
-    counts runs whose last sample is still outside the tolerance.
+    counts runs whose last sample is still outside the tolerance. No
+    records is an error unless ``allow_empty`` (an empty chunk): then every
+    statistic is ``None`` and every count 0.
 
     Examples
     --------
@@ -352,7 +369,7 @@ def summarize(records) -> dict:
     ({'median': 2.0, 'p95': 3.8}, 2)
     """
     records = list(records)
-    if not records:
+    if not records and not allow_empty:
         raise ParameterError("records: expected at least one run, got none")
     metrics = {m: {"median": _stat([r[m] for r in records], 50), "p95": _stat([r[m] for r in records], 95)}
                for m in STAT_METRICS}
@@ -395,41 +412,109 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     spec = spec or SweepSpec()
     if not isinstance(spec, SweepSpec):
         raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
-    seed = _count("seed", seed, 0)
-    runs = _count("runs", runs, 1)
+    seed = check_int("seed", seed, 0)
+    runs = check_int("runs", runs, 1)
     if chunk is not None:
         chunk = parse_chunk(chunk) if isinstance(chunk, str) else tuple(chunk)
+        if len(chunk) != 2:
+            raise ParameterError(f"chunk: expected (i, n) with 1 <= i <= n, got {chunk!r}")
         parse_chunk(f"{chunk[0]}/{chunk[1]}")
-    todo = list(indices) if indices is not None else list(chunk_indices(runs, chunk))
+    if indices is not None:
+        todo = [check_int(f"indices[{i}]", k, 0, runs - 1) for i, k in enumerate(indices)]
+    else:
+        todo = list(chunk_indices(runs, chunk))  # may be empty: more chunks than runs
     if keep_stride is not None:
-        keep_stride = _count("keep_stride", keep_stride, 1)
-    workers = _count("workers", workers, 1) if workers is not None else (os.cpu_count() or 1)
+        keep_stride = check_int("keep_stride", keep_stride, 1)
+    workers = check_int("workers", workers, 1) if workers is not None else (os.cpu_count() or 1)
+    substeps = check_int("substeps", substeps)
     start = time.perf_counter()
-    runner = _Runner(design, spec, substeps)
-    if progress is None:
-        progress = sys.stderr.isatty()
-    from tqdm import tqdm
+    base = _base_design(design, spec)
     results = []
-    with ThreadPoolExecutor(max_workers=workers) as pool, \
-            tqdm(total=len(todo), disable=not progress, desc="sweep", unit="run") as bar:
-        for item in pool.map(lambda k: runner.run(seed, k, keep_stride), todo):
-            results.append(item)
-            bar.update(1)
+    if todo:  # an empty chunk compiles nothing
+        runner = _Runner(design, spec, substeps)
+        if progress is None:
+            progress = sys.stderr.isatty()
+        from tqdm import tqdm
+        with ThreadPoolExecutor(max_workers=workers) as pool, \
+                tqdm(total=len(todo), disable=not progress, desc="sweep", unit="run") as bar:
+            for item in pool.map(lambda k: runner.run(seed, k, keep_stride), todo):
+                results.append(item)
+                bar.update(1)
     wall = time.perf_counter() - start
     records = [r for r, _ in results]
     traces = [tr for _, tr in results] if keep_stride else None
-    trace_t = runner.t[::keep_stride] if keep_stride else None
-    return SweepResult(design.name, design_fingerprint(runner.design, spec), seed, runs, chunk, records, wall,
+    trace_t = base.sample_times()[::keep_stride] if keep_stride else None
+    return SweepResult(design.name, design_fingerprint(base, spec), seed, runs, chunk, records, wall,
                        spec, trace_t, traces)
 
 
-def merge_chunks(chunks) -> dict:
+def _json_kind(value) -> str:
+    """How a JSON value reads in a message: 'a list', 'a string', ... (no quoting of the value)."""
+    if value is None:
+        return "null"
+    for types, text in ((bool, "a boolean"), (dict, "an object"), (list, "a list"), (str, "a string"),
+                        ((int, float), "a number")):
+        if isinstance(value, types):
+            return text
+    return f"a {type(value).__name__}"
+
+
+def _check_chunk(chunk, name) -> list:
+    """Validate one chunk (a :meth:`SweepResult.to_dict`, e.g. read from a file) and return its records."""
+    where = f"merge: {name}"
+    if not isinstance(chunk, dict):
+        raise ParameterError(f"{where}: expected a chunk file written by 'sweep --chunk' (a JSON object), "
+                             f"got {_json_kind(chunk)}")
+    for key, kind, ok in (("fingerprint", "a string", lambda v: isinstance(v, str)),
+                          ("seed", "an integer >= 0", lambda v: _is_int(v) and v >= 0),
+                          ("runs_total", "an integer >= 1", lambda v: _is_int(v) and v >= 1)):
+        if key not in chunk:
+            raise ParameterError(f"{where}: expected a {key} entry (a chunk file written by 'sweep --chunk'), "
+                                 "got none")
+        if not ok(chunk[key]):
+            raise ParameterError(f"{where}: {key}: expected {kind}, got {_json_kind(chunk[key])}")
+    records = chunk.get("records")
+    if not isinstance(records, list):
+        raise ParameterError(f"{where}: records: expected a list of per-run records (write chunks with --chunk), "
+                             f"got {'none' if 'records' not in chunk else _json_kind(records)}")
+    total = chunk["runs_total"]
+    for pos, rec in enumerate(records):
+        if not isinstance(rec, dict):
+            raise ParameterError(f"{where}: records[{pos}]: expected a run record (an object), got {_json_kind(rec)}")
+        index = rec.get("index")
+        if not _is_int(index):
+            raise ParameterError(f"{where}: records[{pos}].index: expected an integer run index, "
+                                 f"got {'none' if 'index' not in rec else _json_kind(index)}")
+        if not 0 <= index < total:
+            raise ParameterError(f"{where}: records[{pos}].index: expected a run index in 0..{total - 1}, got {index}")
+        missing = [k for k in RECORD_KEYS if k not in rec]
+        if missing:
+            raise ParameterError(f"{where}: record of run {index}: expected the metrics {', '.join(RECORD_KEYS[1:])}, "
+                                 f"got none for {', '.join(missing)}")
+        for k in STAT_METRICS:
+            v = rec[k]
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise ParameterError(f"{where}: record of run {index}: {k}: expected a number or null, "
+                                     f"got {_json_kind(v)}")
+        for k in ("settled", "wheel_limit_respected"):
+            if not isinstance(rec[k], bool):
+                raise ParameterError(f"{where}: record of run {index}: {k}: expected a boolean, "
+                                     f"got {_json_kind(rec[k])}")
+    return records
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def merge_chunks(chunks, names=None) -> dict:
     """Merge chunk results (``SweepResult`` or their :meth:`~SweepResult.to_dict`) into one summary.
 
     Chunks must share design fingerprint, seed and ``runs_total`` and cover
-    every run index exactly once; the statistics then equal those of the full
-    sweep, and ``wall_time_s`` is the sum over chunks (compute time, not
-    elapsed time).
+    every run index exactly once (a chunk may be empty); the statistics then
+    equal those of the full sweep, and ``wall_time_s`` is the sum over chunks
+    (compute time, not elapsed time). ``names`` (e.g. the file names) label
+    the chunks in error messages; default ``chunk 1``, ``chunk 2``, ...
 
     Examples
     --------
@@ -442,27 +527,36 @@ def merge_chunks(chunks) -> dict:
     dicts = [c.to_dict() if isinstance(c, SweepResult) else c for c in chunks]
     if not dicts:
         raise ParameterError("chunks: expected at least one chunk result, got none")
+    names = [f"chunk {i + 1}" for i in range(len(dicts))] if names is None else [str(n) for n in names]
+    if len(names) != len(dicts):
+        raise ParameterError(f"names: expected one name per chunk ({len(dicts)}), got {len(names)}")
+    per_chunk = [_check_chunk(d, n) for d, n in zip(dicts, names)]
     for key in ("fingerprint", "seed", "runs_total"):
-        values = {json.dumps(d.get(key)) for d in dicts}
-        if len(values) != 1:
-            raise ParameterError(f"chunks: expected one {key} across chunks, got {sorted(values)}")
-        if None in (d.get(key) for d in dicts):
-            raise ParameterError(f"chunks: a chunk has no {key} (not a sweep chunk file?)")
-    records = []
-    for d in dicts:
-        if "records" not in d:
-            raise ParameterError("chunks: expected per-run records in every chunk (write chunks with --chunk)")
-        records.extend({k: (float("nan") if v is None else v) for k, v in r.items()} for r in d["records"])
-    records.sort(key=lambda r: r["index"])
-    seen = [r["index"] for r in records]
+        first = dicts[0][key]
+        for d, n in zip(dicts[1:], names[1:]):
+            if d[key] != first:
+                raise ParameterError(f"merge: expected one {key} across chunks, got {first} in {names[0]} "
+                                     f"and {d[key]} in {n}")
     total = dicts[0]["runs_total"]
-    if seen != list(range(total)):
-        missing = sorted(set(range(total)) - set(seen))[:10]
-        dup = len(seen) - len(set(seen))
-        raise ParameterError(f"chunks: expected runs 0..{total - 1} exactly once, got {len(seen)} runs "
-                             f"({dup} duplicated, missing e.g. {missing})")
+    owner = {}
+    records = []
+    for recs, n in zip(per_chunk, names):
+        for r in recs:
+            if r["index"] in owner:
+                raise ParameterError(f"merge: expected every run exactly once, got run {r['index']} in both "
+                                     f"{owner[r['index']]} and {n}")
+            owner[r["index"]] = n
+            records.append({k: (float("nan") if v is None else v) for k, v in r.items()})
+    if len(owner) != total:
+        missing = sorted(set(range(total)) - set(owner))
+        shown = ", ".join(map(str, missing[:10])) + (", ..." if len(missing) > 10 else "")
+        raise ParameterError(f"merge: expected runs 0..{total - 1} exactly once, got {len(owner)} runs "
+                             f"(missing {len(missing)}: {shown}; is a chunk file missing?)")
+    records.sort(key=lambda r: r["index"])
+    wall = sum(float(d["wall_time_s"]) for d in dicts
+               if isinstance(d.get("wall_time_s"), (int, float)) and not isinstance(d.get("wall_time_s"), bool))
     out = summarize(records)
-    out.update({"wall_time_s": float(sum(d.get("wall_time_s") or 0.0 for d in dicts)), "seed": dicts[0]["seed"],
+    out.update({"wall_time_s": wall, "seed": dicts[0]["seed"],
                 "design": dicts[0].get("design"), "fingerprint": dicts[0]["fingerprint"], "runs_total": total,
                 "chunk": None, "merged_chunks": len(dicts)})
     return out

@@ -265,10 +265,21 @@ def monte_carlo_markdown(summary: dict) -> str:
 
 
 def min_time_markdown(data) -> str:
-    """The minimum-time bound of :class:`flatdesign.min_time.MinTimeData` against the controller."""
-    ratio = data.settling_time_s / data.min_time_s if data.min_time_s > 0 else math.inf
-    return _table(["quantity", "value"], [
-        ["time-optimal catch-up T* (any controller, wheel limit respected)", f"{data.min_time_s:.3f} s"],
-        ["this controller's settling time (\\|e\\| <= 0.01 m)", f"{data.settling_time_s:.3f} s"],
-        ["ratio settling / T*", f"{ratio:.2f}"],
-    ])
+    """The minimum-time benchmark against the controller.
+
+    ``data`` is a :class:`flatdesign.min_time.MinTimeData` or a
+    :func:`flatdesign.min_time.bound_summary` dict; the ratio is the
+    summary's own ``settling_ratio`` (computed in one place).
+    """
+    from flatdesign.metrics import SETTLING_TOLERANCE_M
+    summary = data if isinstance(data, dict) else data.summary
+    rows = [
+        [f"time-optimal catch-up T* ({summary['intervals']} piecewise-constant intervals, wheel limit respected)",
+         f"{summary['min_time_s']:.3f} s"],
+        [f"this controller's settling time (\\|e\\| <= {SETTLING_TOLERANCE_M:g} m)",
+         f"{summary['settling_time_s']:.3f} s"],
+        ["ratio settling / T*", _num(summary["settling_ratio"], "{:.2f}")],
+    ]
+    if not summary.get("converged", True):
+        rows.append(["optimizer converged", f"**no** ({summary.get('solver_status')})"])
+    return _table(["quantity", "value"], rows)

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.errors import ParameterError
 from flatdesign.metrics import tracking_metrics
 from flatdesign.figures import new_figure
+from flatdesign.validation import check_int
 
 __all__ = ["SensitivityData", "EnvelopeData", "sensitivity_data", "sensitivity_plot", "error_envelope_data",
            "error_envelope_plot"]
@@ -75,8 +76,7 @@ def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float
     import dataclasses
 
     from flatdesign.fast_kernel import FastKernel
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ParameterTypeError(f"n: expected a positive integer, got {describe(n)}")
+    n = check_int("n", n)
     if not (np.isfinite(mismatch) and 0 <= mismatch < 1):
         raise ParameterError(f"mismatch: expected a fraction in [0, 1), got {mismatch!r}")
     if duration is not None:

@@ -79,22 +79,34 @@ class SimulationResult:
 
 
 @lru_cache(maxsize=None)
-def plant_step_function(sample_time: float, substeps: int = 4) -> ca.Function:
+def plant_step_function(sample_time: float | None, substeps: int = 4) -> ca.Function:
     """``fd_plant_rk4(pose, wheels, [r, d]) -> pose_next``: RK4 on model B, wheels held.
+
+    ``substeps`` RK4 steps of length ``sample_time / substeps``. With
+    ``sample_time=None`` the same integrator is returned with the step
+    length as an input instead (for a free final time, e.g.
+    :mod:`flatdesign.min_time`): ``fd_plant_rk4_variable(pose, wheels, [r, d],
+    period) -> pose_next``, ``period`` being the whole held interval.
 
     Examples
     --------
     >>> f = plant_step_function(0.01)
     >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16])).ravel()]
     [0.0033, 0.0, 0.0]
+    >>> g = plant_step_function(None)
+    >>> g.name_in(), bool(np.array_equal(np.array(g([0, 0, 0.3], [10.0, 9.0], [0.033, 0.16], 0.01)),
+    ...                                      np.array(f([0, 0, 0.3], [10.0, 9.0], [0.033, 0.16]))))
+    (['pose', 'wheels', 'params', 'period'], True)
     """
-    if not (sample_time > 0 and np.isfinite(sample_time)):
+    variable = sample_time is None
+    if not variable and not (sample_time > 0 and np.isfinite(sample_time)):
         raise ParameterError(f"sample_time: expected a positive number in s, got {sample_time!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ParameterTypeError(f"substeps: expected a positive integer, got {describe(substeps)}")
     f = inner_loop.model_b_function()
     pose, wheels, params = ca.SX.sym("pose", 3), ca.SX.sym("wheels", 2), ca.SX.sym("params", 2)
-    h = sample_time / substeps
+    period = ca.SX.sym("period") if variable else None
+    h = (period if variable else sample_time) / substeps
     x = pose
     for _ in range(substeps):
         k1 = f(x, wheels, params)
@@ -102,6 +114,9 @@ def plant_step_function(sample_time: float, substeps: int = 4) -> ca.Function:
         k3 = f(x + 0.5 * h * k2, wheels, params)
         k4 = f(x + h * k3, wheels, params)
         x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    if variable:
+        return ca.Function("fd_plant_rk4_variable", [pose, wheels, params, period], [x],
+                           ["pose", "wheels", "params", "period"], ["pose_next"])
     return ca.Function("fd_plant_rk4", [pose, wheels, params], [x], ["pose", "wheels", "params"], ["pose_next"])
 
 

@@ -10,7 +10,7 @@ import pytest
 from flatdesign import min_time
 from flatdesign.cli import main
 from flatdesign.design import load_design
-from flatdesign.errors import ParameterError
+from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.references import Line
 
 
@@ -39,19 +39,130 @@ def test_straight_line_catch_up_has_the_analytic_time(design, gap, v_ref):
 
 def test_default_design_bound(design):
     summary = min_time.bound_summary(design, intervals=40)
-    assert summary["solver_status"] == "Solve_Succeeded"
-    assert 0 < summary["min_time_s"] < summary["settling_time_s"]  # a bound: no controller beats it
+    assert summary["solver_status"] == "Solve_Succeeded" and summary["converged"] is True
+    assert 0 < summary["min_time_s"] < summary["settling_time_s"]  # the controller is slower than the optimum
+    assert 0 <= summary["hold_time_s"] <= design.controller.sample_time
     assert summary["settling_ratio"] == pytest.approx(summary["settling_time_s"] / summary["min_time_s"])
     assert summary["terminal_residual"] < 1e-6
     data = min_time.min_time_data(design, intervals=20)
     assert data.optimal_poses.shape == (22, 3) and data.optimal_wheels.shape == (21, 2)
     assert np.allclose(data.optimal_poses[0], design.initial.pose)
     min_time.min_time_plot(data)
+    # one settling definition (metrics.tracking_metrics) and one ratio (bound_summary's)
+    assert data.settling_time_s == summary["settling_time_s"] == data.summary["settling_time_s"]
+    from flatdesign.report_tables import min_time_markdown
+    table = min_time_markdown(data)
+    assert f"{data.summary['settling_ratio']:.2f}" in table and "20 piecewise-constant intervals" in table
+    assert f"{summary['settling_ratio']:.2f}" in min_time_markdown(summary)
 
 
-def test_bound_cli_json(tmp_path, capsys):
-    toml = tmp_path / "line.toml"
-    toml.write_text("""duration = 30.0
+def test_bound_reaches_the_issue_goal(design):
+    """The issue's goal: with the CLI's default grid, the default design settles within 1.5 T*."""
+    summary = min_time.bound_summary(design)  # 60 intervals, as `flatdesign bound`
+    assert summary["converged"] and summary["intervals"] == 60
+    assert summary["settling_ratio"] <= 1.5
+
+
+def test_refining_the_grid_lowers_t_star(design):
+    """T* is an upper bound on the continuous minimum: N -> 2N nests the controls, so it can only go down."""
+    coarse = min_time.minimum_time(design, intervals=20)
+    fine = min_time.minimum_time(design, intervals=40)
+    assert coarse.converged and fine.converged
+    # measured: 3.97068 s (N = 20) -> 3.96614 s (N = 40) -> 3.96577 s (N = 80)
+    assert fine.min_time_s <= coarse.min_time_s + 1e-9
+    assert coarse.min_time_s - fine.min_time_s < 0.005 * fine.min_time_s
+
+
+def test_shooting_reuses_the_simulator_rk4(design):
+    from flatdesign.simulator import plant_step_function
+    r, d = design.robot.params
+    shoot = min_time._shooting_map(r, d, 4)
+    assert shoot.name() == "fd_shoot" and shoot.name_in() == ["pose", "wheels", "h"]
+    assert shoot.name_out() == ["pose_next"]
+    fixed = plant_step_function(0.01, 4)
+    args = ([0.1, -0.2, 0.3], [5.0, 6.0])
+    assert np.array_equal(np.array(shoot(*args, 0.01)), np.array(fixed(*args, [r, d])))  # bit for bit
+    import inspect
+    assert "model_b_function()(" not in inspect.getsource(min_time) and " k4 " not in inspect.getsource(min_time)
+    assert "r / 2" not in inspect.getsource(min_time)  # the speed comes from inner_loop.body_rates_function
+
+
+def test_unfinished_taylor_loop_is_flagged(design, monkeypatch, capsys):
+    res = min_time.minimum_time(design, intervals=20, max_iter=1)  # curved reference: one expansion is not exact
+    assert res.converged is False and res.iterations == 1 and res.terminal_residual > 1e-8
+    real = min_time.minimum_time
+    monkeypatch.setattr(min_time, "minimum_time", lambda *a, **k: real(*a, **dict(k, max_iter=1)))
+    assert main(["bound", "--intervals", "20", "--json"]) == 1  # printed, but not a success
+    out = json.loads(capsys.readouterr().out)
+    assert out["converged"] is False
+
+
+def _failing_solve(monkeypatch, fail_on):
+    """Make IPOPT stop after one iteration on the ``fail_on``-th solve (a genuine solver failure)."""
+    import casadi as ca
+    real = ca.Opti.solve
+    calls = []
+
+    def solve(self):
+        calls.append(1)
+        if len(calls) == fail_on:
+            self.solver("ipopt", {"ipopt.max_iter": 1, "ipopt.print_level": 0, "print_time": False,
+                                  "ipopt.sb": "yes"})
+        return real(self)
+    monkeypatch.setattr(ca.Opti, "solve", solve)
+
+
+def test_ipopt_failure_on_the_first_solve_is_one_line(monkeypatch, capsys):
+    _failing_solve(monkeypatch, 1)
+    assert main(["bound", "--intervals", "20"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "IPOPT" in err[0] and "Traceback" not in err[0]
+    _failing_solve(monkeypatch, 1)
+    with pytest.raises(OptimizationError, match="design"):
+        min_time.minimum_time(load_design("default"), intervals=20)
+
+
+def test_ipopt_failure_after_the_first_solve_is_not_converged(design, monkeypatch):
+    first = min_time.minimum_time(design, intervals=20, max_iter=1)
+    _failing_solve(monkeypatch, 2)
+    res = min_time.minimum_time(design, intervals=20)
+    assert res.converged is False and res.solver_status != "Solve_Succeeded"
+    assert res.min_time_s == first.min_time_s  # the last finished iterate, flagged
+
+
+def test_unreachable_reference_is_rejected_up_front(design, capsys, tmp_path):
+    v_max = design.robot.wheel_radius * design.robot.wheel_speed_max
+    fast = _line_design(design, 0.5, 1.2 * v_max)
+    with pytest.raises(ParameterError, match=r"^reference\.speed: expected below r\*w_max = 0\.22011 m/s .* got 0\.264"):
+        min_time.minimum_time(fast)
+    toml = tmp_path / "fast.toml"
+    toml.write_text(_LINE_TOML.replace("speed = 0.1\n[controller]", "speed = 0.3\n[controller]"))
+    assert main(["bound", "--design", str(toml), "--intervals", "20"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "reference.speed" in err[0] and "0.3" in err[0]
+
+
+def test_huge_intervals_are_rejected_at_once(capsys):
+    import time
+    start = time.perf_counter()
+    assert main(["bound", "--intervals", "100000000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "intervals" in err[0] and str(min_time.MAX_INTERVALS) in err[0]
+    assert time.perf_counter() - start < 5
+
+
+def test_bound_json_is_strict(monkeypatch, capsys):
+    fake = {"design": "x", "min_time_s": 0.0, "settling_time_s": 1.0, "settling_ratio": math.inf,
+            "max_error_m": float("nan"), "intervals": 2, "hold_time_s": 0.0, "terminal_residual": 0.0,
+            "taylor_iterations": 1, "solver_status": "Solve_Succeeded", "converged": True}
+    monkeypatch.setattr(min_time, "bound_summary", lambda *a, **k: dict(fake))
+    assert main(["bound", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "Infinity" not in out and "NaN" not in out
+    assert json.loads(out)["settling_ratio"] is None
+
+
+_LINE_TOML = """duration = 30.0
 [robot]
 wheel_radius = 0.033
 track_width = 0.16
@@ -68,9 +179,15 @@ kd = 3.0
 [initial]
 pose = [0.0, 0.0, 0.0]
 speed = 0.1
-""")
+"""
+
+
+def test_bound_cli_json(tmp_path, capsys):
+    toml = tmp_path / "line.toml"
+    toml.write_text(_LINE_TOML)
     assert main(["bound", "--design", str(toml), "--intervals", "20", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert out["converged"] is True
     assert out["min_time_s"] == pytest.approx(0.4 / (0.033 * 6.67 - 0.1), rel=1e-6)
     assert {"min_time_s", "settling_time_s", "settling_ratio"} <= set(out)
 
@@ -78,4 +195,8 @@ speed = 0.1
 def test_bad_arguments(design):
     with pytest.raises(ParameterError, match="intervals"):
         min_time.minimum_time(design, intervals=1)
+    with pytest.raises(ParameterError, match="intervals"):
+        min_time.minimum_time(design, intervals=min_time.MAX_INTERVALS + 1)
+    with pytest.raises(ParameterError, match="max_iter"):
+        min_time.minimum_time(design, max_iter=0)
     assert main(["bound", "--design", "/no/such/file.toml"]) == 2

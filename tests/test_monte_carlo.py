@@ -12,7 +12,7 @@ from flatdesign import fast_kernel
 from flatdesign import monte_carlo as mc
 from flatdesign.cli import main
 from flatdesign.design import load_design
-from flatdesign.errors import ParameterError
+from flatdesign.errors import ParameterError, ParameterTypeError
 from flatdesign.metrics import simulation_metrics
 
 SPEC = mc.SweepSpec(duration=20.0)
@@ -187,8 +187,12 @@ def test_robustness_figures(design):
     from flatdesign import robustness_figures as rf
     sens = rf.sensitivity_data(design, mismatch=0.1, n=3, duration=40.0)
     assert sens.steady_state_error_m.shape == (3, 3)
-    assert sens.steady_state_error_m[1, 1] < 1e-3  # no mismatch: essentially exact tracking
-    assert sens.steady_state_error_m[2, 1] > sens.steady_state_error_m[1, 1]  # r error -> offset
+    # No mismatch: the "steady-state" mean is over the samples after settling (4.6 s), so on a
+    # 40 s run it is dominated by the tail of the exponential decay below 0.01 m: 1.42e-4 m
+    # (deterministic: no noise; it falls to 5e-5 m on 100 s). 2e-4 m leaves room for rounding
+    # only, and is 3x below the +10 % r mismatch's 6.4e-4 m, so an offset would not pass.
+    assert sens.steady_state_error_m[1, 1] < 2e-4
+    assert sens.steady_state_error_m[2, 1] > 3 * sens.steady_state_error_m[1, 1]  # r error -> offset
     env = rf.error_envelope_data(design, runs=4, spec=mc.SweepSpec(duration=10.0), stride=20)
     assert env.paths.shape == (4, env.t.size, 2)
     assert np.all(env.median <= env.p95 + 1e-12) and np.all(env.p95 <= env.max + 1e-12)
@@ -217,11 +221,156 @@ def test_kernel_applies_the_bad_input_rule_like_the_simulator(design):
     assert np.array_equal(out.flags > 0.5, res.flags)
 
 
-def test_missing_compiler_is_one_line_exit_2(monkeypatch, capsys):
+def test_missing_compiler_is_one_line_exit_2(monkeypatch, capsys, tmp_path):
     # The sweep compiles its kernel: a missing compiler is reported, not a traceback.
     from flatdesign.cli import main as cli_main
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
-    monkeypatch.setenv("FLATDESIGN_CACHE_DIR", str(__import__("tempfile").mkdtemp()))
+    monkeypatch.setenv("FLATDESIGN_CACHE_DIR", str(tmp_path))
     assert cli_main(["sweep", "--runs", "2", "--duration", "1", "--json"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "CC" in err[0]
+
+
+def _one_line_exit_2(argv, capsys):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def chunk_file(tmp_path_factory):
+    """A real chunk file (2 runs of 3, short) to corrupt."""
+    path = tmp_path_factory.mktemp("chunks") / "good.json"
+    res = mc.sweep(load_design("default"), runs=3, seed=0, spec=mc.SweepSpec(duration=2.0), chunk=(2, 2),
+                   progress=False)
+    path.write_text(json.dumps(res.to_dict(), allow_nan=False))
+    return path
+
+
+def _corrupt(chunk):
+    good = json.loads(chunk.read_text())
+    no_index = json.loads(chunk.read_text())
+    del no_index["records"][0]["index"]
+    no_metric = json.loads(chunk.read_text())
+    del no_metric["records"][1]["max_error_m"]
+    str_index = json.loads(chunk.read_text())
+    str_index["records"][0]["index"] = "1"
+    return {"list": [1, 2], "string": "str", "no-records": {k: v for k, v in good.items() if k != "records"},
+            "records-not-list": dict(good, records={"a": 1}), "record-not-object": dict(good, records=[3]),
+            "no-index": no_index, "string-index": str_index, "no-metric": no_metric,
+            "index-out-of-range": dict(good, runs_total=1)}
+
+
+@pytest.mark.parametrize("case", ["list", "string", "no-records", "records-not-list", "record-not-object",
+                                  "no-index", "string-index", "no-metric", "index-out-of-range"])
+def test_merge_rejects_valid_json_that_is_not_a_chunk(case, chunk_file, tmp_path, capsys):
+    path = tmp_path / f"{case}.json"
+    path.write_text(json.dumps(_corrupt(chunk_file)[case]))
+    line = _one_line_exit_2(["sweep", "--merge", str(path)], capsys)
+    assert str(path) in line and "merge" in line
+    assert '"' not in line  # readable: no JSON-quoted values
+    with pytest.raises(ParameterError, match="chunk 1"):
+        mc.merge_chunks([_corrupt(chunk_file)[case]])  # Python callers get the same check, named by position
+
+
+def test_merge_mismatch_messages_name_the_files(chunk_file, tmp_path, capsys):
+    other = tmp_path / "other-seed.json"
+    other.write_text(json.dumps(dict(json.loads(chunk_file.read_text()), seed=99)))
+    line = _one_line_exit_2(["sweep", "--merge", str(chunk_file), str(other)], capsys)
+    assert "seed" in line and f"0 in {chunk_file}" in line and f"99 in {other}" in line and '"' not in line
+    line = _one_line_exit_2(["sweep", "--merge", str(chunk_file), str(chunk_file)], capsys)
+    assert "exactly once" in line and str(chunk_file) in line
+
+
+def test_empty_chunks_are_valid_and_merge(design, tmp_path, capsys):
+    """A scheduler may start more chunks than runs: 3 runs in 5 chunks."""
+    files = []
+    for i in range(1, 6):
+        path = tmp_path / f"part{i}.json"
+        assert main(["sweep", "--runs", "3", "--duration", "2", "--chunk", f"{i}/5", "--output", str(path)]) == 0
+        files.append(str(path))
+    capsys.readouterr()
+    sizes = [len(json.loads(open(f).read())["records"]) for f in files]
+    assert sum(sizes) == 3 and 0 in sizes
+    empty = json.loads(open(files[sizes.index(0)]).read())
+    assert empty["runs"] == 0 and empty["metrics"]["max_error_m"] == {"median": None, "p95": None}
+    assert main(["sweep", "--merge", *files, "--json"]) == 0
+    merged = json.loads(capsys.readouterr().out)
+    full = mc.sweep(design, runs=3, seed=0, spec=mc.SweepSpec(duration=2.0), progress=False).summary()
+    assert merged["runs"] == 3 and merged["metrics"] == json.loads(json.dumps(full["metrics"]).replace("NaN", "null"))
+    assert mc.sweep(design, runs=3, seed=0, chunk=(1, 5), progress=False).records == []
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["sweep", "--runs", "3", "--replay", "3"], "replay"),
+    (["sweep", "--replay", "1000"], "0..999"),
+    (["sweep", "--replay", "-1"], "replay"),
+    (["sweep", "--replay", "1", "--chunk", "1/2"], "--chunk"),
+    (["sweep", "--merge", "x.json", "--seed", "3"], "--seed"),
+    (["sweep", "--merge", "x.json", "--design", "default"], "--design"),
+    (["sweep", "--merge", "x.json", "--runs", "10"], "--runs"),
+])
+def test_cli_contradictory_flags_exit_2(argv, needle, capsys):
+    assert needle in _one_line_exit_2(argv, capsys)
+
+
+def test_cli_unwritable_output_is_checked_before_the_sweep(monkeypatch, tmp_path, capsys):
+    def boom(*a, **k):
+        raise AssertionError("the sweep ran before --output was checked")
+    monkeypatch.setattr(mc, "sweep", boom)
+    monkeypatch.setattr(mc, "replay", boom)
+    bad = str(tmp_path / "no-such-dir" / "out.json")
+    for argv in (["sweep", "--runs", "3", "--output", bad], ["sweep", "--replay", "0", "--output", bad],
+                 ["sweep", "--runs", "3", "--output", str(tmp_path)]):
+        assert "output" in _one_line_exit_2(argv, capsys)
+    assert not (tmp_path / "no-such-dir").exists()
+
+
+def test_json_output_is_strict_json_and_limit_is_not_a_statistic(design):
+    res = mc.sweep(design, runs=2, seed=0, spec=mc.SweepSpec(duration=2.0), chunk=(1, 1), progress=False)
+    assert any(not np.isfinite(r["steady_state_mean_error_m"]) for r in res.records)  # NaN present...
+    text = json.dumps(res.to_dict(), allow_nan=False)  # ...and written as null
+    assert "NaN" not in text
+    assert "wheel_speed_limit_rad_s" not in res.summary()["metrics"]
+    assert "wheel_speed_limit_rad_s" not in mc.STAT_METRICS
+    assert not hasattr(mc, "_json_record")
+    from flatdesign.commands import sweep as sweep_cmd
+    assert not hasattr(sweep_cmd, "_clean")
+
+
+def test_run_sample_validates_its_fields(design):
+    good = mc.sample_run(design, 0, 0)
+    assert mc.RunSample(good.index, list(good.pose0), list(good.plant), good.noise_seed,
+                        good.disturbance_seed) == good
+    for field, value, exc in (("index", -1, ParameterError), ("index", 1.0, ParameterTypeError),
+                              ("pose0", (0.0, 0.0), ParameterTypeError), ("pose0", (0.0, float("nan"), 0.0), ParameterError),
+                              ("plant", (0.033, 0.0), ParameterError), ("plant", "ab", ParameterTypeError),
+                              ("noise_seed", -5, ParameterError), ("disturbance_seed", 2**64, ParameterError),
+                              ("noise_seed", None, ParameterTypeError)):
+        with pytest.raises(exc, match=f"sample.{field}"):
+            mc.RunSample(**dict(vars(good), **{field: value}))
+
+
+def test_one_positive_integer_validator():
+    from flatdesign import min_time
+    from flatdesign import robustness_figures as rf
+    from flatdesign.validation import check_int
+    d = load_design("default")
+    calls = [lambda v: mc.sweep(d, runs=v), lambda v: fast_kernel.FastKernel(d.controller_config(), v),
+             lambda v: rf.sensitivity_data(d, n=v), lambda v: min_time.minimum_time(d, substeps=v)]
+    names = ["runs", "substeps", "n", "substeps"]
+    for call, name in zip(calls, names):
+        with pytest.raises(ParameterError, match=f"^{name}: expected an integer (>= 1|in \\[1, \\d+\\]), got 0$"):
+            call(0)  # a value error, not a type error
+        with pytest.raises(ParameterTypeError, match=f"^{name}: expected an integer"):
+            call(1.5)
+    assert check_int("k", np.int64(3)) == 3
+
+
+def test_kernel_and_c_runtime_share_the_matching_flags():
+    from flatdesign import c_runtime, compile_cache
+    assert fast_kernel.CFLAGS == c_runtime.DEFAULT_CFLAGS == compile_cache.MATCHING_CFLAGS
+    assert "-ffp-contract=off" in compile_cache.MATCHING_CFLAGS

@@ -1,29 +1,42 @@
-"""``flatdesign bound``: minimum time in which any controller could catch the reference."""
+"""``flatdesign bound``: least time in which the robot can catch the reference, vs the design's settling time.
+
+``T*`` is computed with wheel speeds piecewise constant on ``--intervals``
+intervals: an upper bound on the continuous-time minimum that tends to it as
+the grid is refined (see :mod:`flatdesign.min_time`).
+
+Exit status: 0 when the optimizer converged, 1 when it returned an
+unconverged estimate (the summary is still printed, with ``converged``
+false), 2 on bad input or an infeasible problem (one line on stderr).
+"""
 
 from __future__ import annotations
 
 import json
 
 NAME = "bound"
-HELP = ("Minimum-time bound (CasADi Opti + IPOPT on model B, wheel speeds bounded) to reach the moving "
+HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on model B, wheel speeds bounded) to reach the moving "
         "reference, compared with the design's settling time.")
 
 
 def add_arguments(parser):
+    from flatdesign.min_time import MAX_INTERVALS
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
-    parser.add_argument("--intervals", type=int, default=60, help="piecewise-constant control intervals (default 60)")
+    parser.add_argument("--intervals", type=int, default=60,
+                        help=f"piecewise-constant control intervals, 2..{MAX_INTERVALS} (default 60)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def run(args) -> int:
     from flatdesign.design import load_design
     from flatdesign.min_time import bound_summary
+    from flatdesign.report_tables import json_ready
     summary = bound_summary(load_design(args.design), intervals=args.intervals)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(json_ready(summary), indent=2, allow_nan=False))
     else:
         print(f"minimum time T* = {summary['min_time_s']:.4f} s ({summary['design']}, "
-              f"{summary['intervals']} intervals, solver: {summary['solver_status']})\n"
+              f"{summary['intervals']} intervals, solver: {summary['solver_status']}, "
+              f"converged: {'yes' if summary['converged'] else 'NO'})\n"
               f"settling time   = {summary['settling_time_s']:.4f} s\n"
               f"settling ratio  = {summary['settling_ratio']:.3f}")
-    return 0 if summary["solver_status"] == "Solve_Succeeded" else 1
+    return 0 if summary["converged"] else 1

@@ -4,62 +4,90 @@ Examples
 --------
 ``flatdesign sweep --runs 1000 --json`` (one machine);
 ``flatdesign sweep --runs 1000 --chunk 3/8 --output part3.json`` then
-``flatdesign sweep --merge part*.json --json`` (a cluster);
+``flatdesign sweep --merge part*.json --json`` (a cluster; a scheduler may
+start more chunks than runs: the extra chunks write valid, empty chunk files);
 ``flatdesign sweep --replay 17 --json`` (run 17 again, accurate simulator).
+
+Flag combinations: ``--merge`` takes design, seed and runs from the chunk
+files, so it rejects ``--design``, ``--seed``, ``--runs``, ``--duration``,
+``--workers``, ``--chunk`` and ``--replay``; ``--replay`` rejects ``--chunk``
+and ``--workers`` and needs ``K < --runs``. ``--output`` is checked for
+writability before anything runs.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 from flatdesign.errors import ParameterError
+from flatdesign.validation import check_int
 
 NAME = "sweep"
 HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and disturbance; "
         "median and 95th percentile of the tracking metrics.")
 
+_DEFAULTS = {"design": "default", "runs": 1000, "seed": 0}
+
 
 def add_arguments(parser):
-    parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
-    parser.add_argument("--runs", type=int, default=1000, help="runs in the full sweep (default 1000)")
-    parser.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    # Defaults are None so that a flag given explicitly can be told from one left out.
+    parser.add_argument("--design", default=None, help="design file or built-in name (default: default)")
+    parser.add_argument("--runs", type=int, default=None, help="runs in the full sweep (default 1000)")
+    parser.add_argument("--seed", type=int, default=None, help="master seed (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: design's)")
     parser.add_argument("--chunk", default=None, metavar="i/n",
                         help="run only slice i of n (1-based); prints/writes per-run records for --merge")
-    parser.add_argument("--merge", nargs="+", default=None, metavar="FILE", help="merge chunk result files")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="FILE",
+                        help="merge chunk result files (design, seed and runs come from the files)")
     parser.add_argument("--replay", type=int, default=None, metavar="K",
-                        help="re-run run K with the accurate simulator and print its metrics")
+                        help="re-run run K (0 <= K < runs) with the accurate simulator and print its metrics")
     parser.add_argument("--workers", type=int, default=None, help="threads (default: all CPUs)")
     parser.add_argument("--output", default=None, metavar="FILE", help="also write the JSON result to FILE")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _clean(obj):
-    """JSON has no NaN: non-finite floats become null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def _load_chunk(path):
+    """JSON of one chunk file; its structure is checked by :func:`flatdesign.monte_carlo.merge_chunks`."""
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
-        raise ParameterError(f"merge: cannot read chunk file {str(path)!r}: {exc.strerror}") from None
+        raise ParameterError(f"merge: {path}: cannot read the chunk file ({exc.strerror})") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ParameterError(f"merge: expected a JSON chunk file from 'sweep --chunk', got {str(path)!r} ({exc})") \
-            from None
+        raise ParameterError(f"merge: {path}: expected a JSON chunk file from 'sweep --chunk', got invalid JSON "
+                             f"({exc})") from None
+
+
+def _check_output(path):
+    """Fail before a long sweep, not after it, if ``--output`` cannot be written."""
+    p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"output: expected a file path, got the directory {path}")
+    existed = p.exists()
+    try:
+        with open(p, "a", encoding="utf-8"):
+            pass
+    except OSError as exc:
+        raise ParameterError(f"output: cannot write {path} ({exc.strerror})") from None
+    if not existed:
+        p.unlink()
+
+
+_WHY = {"merge": "design, seed, runs and duration come from the chunk files",
+        "replay": "a replay is one run of the accurate simulator"}
+
+
+def _reject(args, flags, context):
+    given = [name for name in flags if getattr(args, name) is not None]
+    if given:
+        raise ParameterError(f"{context}: expected no {'/'.join('--' + g for g in given)} with --{context} "
+                             f"({_WHY[context]}), got "
+                             + " ".join(f"--{g} {getattr(args, g)}" for g in given))
 
 
 def _text(summary):
     lines = [f"sweep of {summary.get('design')}: {summary['runs']} runs, seed {summary.get('seed')}, "
-             f"wall time {summary.get('wall_time_s', 0.0):.2f} s",
+             f"wall time {summary.get('wall_time_s') or 0.0:.2f} s",
              f"  failed to settle: {summary['failed_to_settle']}   diverged: {summary['diverged']}   "
              f"wheel-limit violations: {summary['wheel_limit_violations']}",
              f"  {'metric':<28}{'median':>14}{'p95':>14}"]
@@ -70,38 +98,49 @@ def _text(summary):
 
 
 def _emit(args, payload, text):
-    payload = _clean(payload)
+    from flatdesign.report_tables import json_ready
+    payload = json_ready(payload)
     if args.output:
         try:
-            Path(args.output).write_text(json.dumps(payload, indent=1) + "\n", encoding="utf-8")
+            Path(args.output).write_text(json.dumps(payload, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         except OSError as exc:
-            raise ParameterError(f"output: cannot write {args.output!r}: {exc.strerror}") from None
-    print(json.dumps(payload, indent=2) if args.json or text is None else text)
+            raise ParameterError(f"output: cannot write {args.output} ({exc.strerror})") from None
+    print(json.dumps(payload, indent=2, allow_nan=False) if args.json or text is None else text)
 
 
 def run(args) -> int:
     from flatdesign import monte_carlo as mc
     if args.merge:
-        if args.chunk or args.replay is not None:
-            raise ParameterError("merge: expected no --chunk or --replay with --merge, got both")
-        summary = mc.merge_chunks([_load_chunk(p) for p in args.merge])
+        _reject(args, ("design", "seed", "runs", "duration", "workers", "chunk", "replay"), "merge")
+        if args.output:
+            _check_output(args.output)
+        summary = mc.merge_chunks([_load_chunk(p) for p in args.merge], names=args.merge)
         _emit(args, summary, _text(summary))
         return 0
+    if args.replay is not None:
+        _reject(args, ("chunk", "workers"), "replay")
+    design_name, runs, seed = (_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k)
+                               for k in ("design", "runs", "seed"))
+    runs = check_int("runs", runs)
+    seed = check_int("seed", seed, 0)
+    chunk = mc.parse_chunk(args.chunk) if args.chunk else None
+    if args.replay is not None and not 0 <= args.replay < runs:
+        raise ParameterError(f"replay: expected a run index in 0..{runs - 1} (the sweep has --runs {runs}), "
+                             f"got {args.replay}")
+    if args.output:
+        _check_output(args.output)
     from flatdesign.design import load_design
-    design = load_design(args.design)
+    design = load_design(design_name)
     spec = mc.SweepSpec(duration=args.duration)
     if args.replay is not None:
         from flatdesign.metrics import simulation_metrics
-        if not 0 <= args.replay:
-            raise ParameterError(f"replay: expected a run index >= 0, got {args.replay}")
-        sample, result = mc.replay(design, args.seed, args.replay, spec)
-        payload = {"index": sample.index, "seed": args.seed, "pose0": list(sample.pose0),
+        sample, result = mc.replay(design, seed, args.replay, spec)
+        payload = {"index": sample.index, "seed": seed, "pose0": list(sample.pose0),
                    "plant": {"r": sample.plant[0], "d": sample.plant[1]}, "noise_seed": sample.noise_seed,
                    "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result)}
         _emit(args, payload, None)
         return 0
-    chunk = mc.parse_chunk(args.chunk) if args.chunk else None
-    result = mc.sweep(design, runs=args.runs, seed=args.seed, spec=spec, chunk=chunk, workers=args.workers)
+    result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=args.workers)
     if chunk:
         _emit(args, result.to_dict(include_records=True), None)
     else:
