@@ -17,11 +17,10 @@ which releases the GIL: threads run simulations on all cores in parallel.
 
 Examples
 --------
->>> import numpy as np, types
+>>> import numpy as np
 >>> from flatdesign.controller import ControllerConfig
->>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
-...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
->>> kernel = FastKernel(ControllerConfig(0.033, 0.16, 6.67, outer))
+>>> from flatdesign.outer_loop import discretize, pd_loop
+>>> kernel = FastKernel(ControllerConfig(0.033, 0.16, 6.67, discretize(pd_loop(1.0, 2.0), 0.01)))
 >>> ref = np.zeros((100, 6)); ref[:, 2] = 0.1; ref[:, 0] = 0.1 * 0.01 * np.arange(100)
 >>> out = kernel.run(ref, [0.0, 0.0, 0.0], [0.033, 0.16], initial_speed=0.1)
 >>> out.poses.shape, bool(abs(out.poses[-1, 0] - 0.1) < 1e-9)
@@ -70,11 +69,9 @@ def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
 
     Examples
     --------
-    >>> import numpy as np, types
     >>> from flatdesign.controller import ControllerConfig
-    >>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
-    ...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
-    >>> f = closed_loop_step_function(ControllerConfig(0.033, 0.16, 6.67, outer))
+    >>> from flatdesign.outer_loop import discretize, pd_loop
+    >>> f = closed_loop_step_function(ControllerConfig(0.033, 0.16, 6.67, discretize(pd_loop(1.0, 2.0), 0.01)))
     >>> f.name_out()
     ['state_next', 'pose_next', 'wheels', 'flags']
     """
