@@ -115,8 +115,12 @@ def _index(out_dir: Path, summary: dict, designs: dict, pages: list[Path]) -> Pa
     reasons = "".join(
         f"<li><b>{html.escape(n)}</b>: {html.escape(i['certificate']['criterion1_reason'])}; "
         f"{html.escape(i['certificate']['criterion2_reason'])}</li>" for n, i in designs.items())
-    proofs = "".join(f"<li>{html.escape(k)}: {'proved' if v else 'NOT proved'}</li>"
-                     for k, v in summary["verified"].items())
+    # Only the entries of summary["proofs"] are symbolic proofs; the rest are numeric checks.
+    symbolic = set(summary["proofs"])
+    proofs = "".join(
+        f"<li>{html.escape(k)}: "
+        f"{('proved symbolically' if v else 'NOT proved') if k in symbolic else ('checked numerically' if v else 'check FAILED')}"
+        f"</li>" for k, v in summary["verified"].items())
     links = "".join(f'<li><a href="{p.name}">{html.escape(p.stem)}</a></li>' for p in pages)
     figures = "".join(
         f'<figure><img src="figures/{html.escape(n)}/{f}" width="420"><figcaption>{html.escape(n)}: {f}</figcaption></figure>'
@@ -125,7 +129,7 @@ def _index(out_dir: Path, summary: dict, designs: dict, pages: list[Path]) -> Pa
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #999;padding:4px 8px}}figure{{display:inline-block;margin:4px}}</style></head><body>
 <h1>flatdesign design report</h1><p>Generated {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>
-<h2>Symbolic proofs</h2><ul>{proofs}</ul>
+<h2>Proofs and checks</h2><ul>{proofs}</ul>
 <h2>Designs</h2><table><tr><th>design</th><th>criterion 1</th><th>criterion 2</th><th>max |e| (m)</th>
 <th>settling (s)</th><th>steady-state mean |e| (m)</th><th>max wheel speed / limit (rad/s)</th></tr>
 {''.join(rows)}</table><ul>{reasons}</ul>

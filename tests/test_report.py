@@ -73,6 +73,9 @@ def test_index_summarizes_designs_and_links_notebooks(skip_notebooks_report):
     for name in BUILTIN_DESIGNS:
         assert f"<td>{name}</td>" in index
     assert "criterion 2" in index and "article (reported)" in index
+    # symbolic proofs and numeric checks are labelled as what they are
+    assert "condition1: proved symbolically" in index
+    assert "casadi_matches_sympy: checked numerically" in index
     # with notebooks: the index links every notebook's page
     summary = json.loads((skip_notebooks_report / "derivation.json").read_text())
     designs = json.loads((skip_notebooks_report / "designs.json").read_text())
