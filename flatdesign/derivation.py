@@ -114,7 +114,7 @@ def _relative_degree_chain(component, system: ProlongedSystem):
 
 
 def _singular_factors(det, state):
-    numer, denom = sp.fraction(sp.factor(det))
+    numer, _ = sp.fraction(sp.factor(det))  # the denominator never vanishes
     factors = []
     for factor, _ in sp.factor_list(numer)[1]:
         if factor.free_symbols & set(state):

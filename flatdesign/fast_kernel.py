@@ -138,11 +138,9 @@ def kernel_source(config, substeps: int = 4) -> str:
 
     Examples
     --------
-    >>> import numpy as np, types
     >>> from flatdesign.controller import ControllerConfig
-    >>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
-    ...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
-    >>> "fd_run" in kernel_source(ControllerConfig(0.033, 0.16, 6.67, outer))
+    >>> from flatdesign.outer_loop import discretize, pd_loop
+    >>> "fd_run" in kernel_source(ControllerConfig(0.033, 0.16, 6.67, discretize(pd_loop(1.0, 2.0), 0.01)))
     True
     """
     f = closed_loop_step_function(config, substeps)
@@ -211,11 +209,9 @@ class FastKernel:
 
     Examples
     --------
-    >>> import numpy as np, types
     >>> from flatdesign.controller import ControllerConfig
-    >>> outer = types.SimpleNamespace(Ad=np.zeros((0, 0)), Bd=np.zeros((0, 1)), Cd=np.zeros((1, 0)),
-    ...                               Dd=np.array([[-1.0]]), k_velocity=-2.0, Ts=0.01, method="zoh")
-    >>> FastKernel(ControllerConfig(0.033, 0.16, 6.67, outer), substeps=2).substeps
+    >>> from flatdesign.outer_loop import discretize, pd_loop
+    >>> FastKernel(ControllerConfig(0.033, 0.16, 6.67, discretize(pd_loop(1.0, 2.0), 0.01)), substeps=2).substeps
     2
     """
 
