@@ -10,7 +10,7 @@ figures are medians over repetitions.
 The hand-written step is a BENCHMARK-ONLY BASELINE: it lives in this file, is
 never shipped, and is checked to give the same wheel speeds as ``fd_step``
 before it is timed. It implements the same law as
-``flatdesign.controller.controller_step_function``: outer loop (PD, or PID
+``flatdesign.control.controller.controller_step_function``: outer loop (PD, or PID
 with one integrator state per axis and conditional integration), zero-speed
 guard, rho, wheel speeds, common scaling to the limit with the exact clamp,
 the speed state clamped to +-r w_max, and the overflow check (``|a_x|, |a_y|,
@@ -38,9 +38,9 @@ sys.path.insert(0, str(HERE.parent))
 
 from _harness import report  # noqa: E402
 
-from flatdesign.c_export import export_c  # noqa: E402
-from flatdesign.controller import OVERFLOW_LIMIT  # noqa: E402
-from flatdesign.design import load_design  # noqa: E402
+from flatdesign.export.c_export import export_c  # noqa: E402
+from flatdesign.control.controller import OVERFLOW_LIMIT  # noqa: E402
+from flatdesign.simulation.design import load_design  # noqa: E402
 
 BUILD = HERE / "_build" / "c_step"
 CFLAGS = ["-std=c99", "-O2"]

@@ -19,8 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _harness import compare, report  # noqa: E402
 
-from flatdesign.certification import certify  # noqa: E402
-from flatdesign.outer_loop import (make_outer_loop, pd_from_natural_frequency,  # noqa: E402
+from flatdesign.control.certification import certify  # noqa: E402
+from flatdesign.control.outer_loop import (make_outer_loop, pd_from_natural_frequency,  # noqa: E402
                                    pid_from_natural_frequency)
 
 TARGET_S = 0.100

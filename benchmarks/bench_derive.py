@@ -24,7 +24,7 @@ def wall(cmd):
 
 def main():
     derive = [sys.executable, "-m", "flatdesign", "derive", "--json"]
-    imports = [sys.executable, "-c", "import flatdesign.derivation_summary, flatdesign.cli"]
+    imports = [sys.executable, "-c", "import flatdesign.symbolic.summary, flatdesign.cli"]
     d_times, i_times = [], []
     for _ in range(RUNS):
         d_times.append(wall(derive))

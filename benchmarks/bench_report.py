@@ -93,8 +93,8 @@ def update_readme(figures: dict) -> None:
     if "fresh_clone_make_report_s" in figures:
         lines.append(f"| **fresh clone + `make report`** (set-up included) | **{figures['fresh_clone_make_report_s']:.1f}** |")
     lines += [
-        f"| `python -m flatdesign.report` (full, existing venv) | {figures['report_full_median_s']:.1f} |",
-        f"| `python -m flatdesign.report --skip-notebooks` (baseline) | {figures['report_skip_notebooks_median_s']:.1f} |",
+        f"| `python -m flatdesign.report.build` (full, existing venv) | {figures['report_full_median_s']:.1f} |",
+        f"| `python -m flatdesign.report.build --skip-notebooks` (baseline) | {figures['report_skip_notebooks_median_s']:.1f} |",
         f"| notebooks alone (difference) | {figures['notebooks_cost_s']:.1f} |",
     ]
     if "fresh_clone_make_report_s" in figures:

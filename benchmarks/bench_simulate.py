@@ -1,6 +1,6 @@
 """Closed-loop simulation: default and paper metrics vs the article and the targets, and wall time.
 
-Candidate: :func:`flatdesign.simulator.simulate` (one CasADi mapaccum of
+Candidate: :func:`flatdesign.simulation.simulator.simulate` (one CasADi mapaccum of
 controller step + RK4 plant). Baseline: a plain loop calling the same
 controller step per sample and integrating model B with ``solve_ivp``
 between samples (wheels held), measured in the same run.
@@ -16,11 +16,11 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import compare, report  # noqa: E402
 
-from flatdesign import inner_loop  # noqa: E402
-from flatdesign.controller import SampledController  # noqa: E402
-from flatdesign.design import load_design  # noqa: E402
-from flatdesign.metrics import simulation_metrics  # noqa: E402
-from flatdesign.simulator import simulate  # noqa: E402
+from flatdesign.control import inner_loop# noqa: E402
+from flatdesign.control.controller import SampledController  # noqa: E402
+from flatdesign.simulation.design import load_design  # noqa: E402
+from flatdesign.simulation.metrics import simulation_metrics  # noqa: E402
+from flatdesign.simulation.simulator import simulate  # noqa: E402
 
 ARTICLE = {"max_error_m": 0.28, "max_error_x_m": 0.22, "max_error_y_m": 0.25, "settling_time_s": 120.0,
            "steady_state_mean_error_m": "< 0.01"}

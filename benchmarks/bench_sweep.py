@@ -21,9 +21,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from _harness import compare, report
-from flatdesign import inner_loop
-from flatdesign import monte_carlo as mc
-from flatdesign.design import load_design
+from flatdesign.control import inner_loop
+from flatdesign.simulation import monte_carlo as mc
+from flatdesign.simulation.design import load_design
 
 DURATION = 200.0
 RUNS = 1000

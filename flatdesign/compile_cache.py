@@ -1,7 +1,7 @@
 """Compile C into shared libraries, cached by content hash: one cache for the whole package.
 
-Used by the C runtime of the exported controller (:mod:`flatdesign.c_runtime`)
-and by the Monte Carlo kernel (:mod:`flatdesign.fast_kernel`). The cache key
+Used by the C runtime of the exported controller (:mod:`flatdesign.export.c_runtime`)
+and by the Monte Carlo kernel (:mod:`flatdesign.simulation.fast_kernel`). The cache key
 covers the sources, the headers of the include directories, the flags and the
 compiler's identity, so a stale library is never reused. A library is written
 under a temporary name and renamed atomically, so concurrent builds (pytest-xdist

@@ -10,13 +10,13 @@ matplotlib.use("Agg")
 
 @pytest.fixture(scope="session")
 def ddwmr_derivation():
-    from flatdesign import ddwmr
+    from flatdesign.plants import ddwmr
     return ddwmr.derivation()
 
 
 @pytest.fixture(scope="session")
 def dynamic_derivation():
-    from flatdesign import ddwmr_dynamic
+    from flatdesign.plants import ddwmr_dynamic
     return ddwmr_dynamic.derivation()
 
 # Notebooks executed by nbmake inherit this: the interactive notebook falls back to static plots.

@@ -18,11 +18,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from flatdesign import inner_loop
-from flatdesign.c_export import export_c, generate_c
-from flatdesign.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController, build_shared
+from flatdesign.control import inner_loop
+from flatdesign.export.c_export import export_c, generate_c
+from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController, build_shared
 from flatdesign.cli import main as cli_main
-from flatdesign.design import load_design
+from flatdesign.simulation.design import load_design
 from flatdesign.errors import ExportError
 
 HERE = Path(__file__).resolve().parent
@@ -422,7 +422,7 @@ def _wild(pose, ref, kind):
 
 def _normal_inputs(design, n=60):
     """A short stretch of a closed-loop run: the inputs a controller normally sees."""
-    from flatdesign.simulator import simulate
+    from flatdesign.simulation.simulator import simulate
     run = simulate(dataclasses.replace(design, duration=(n + 500) * design.controller.sample_time))
     dist = design.disturbance.samples(run.t, design.controller.sample_time)
     k = slice(500, 500 + n)
@@ -430,7 +430,7 @@ def _normal_inputs(design, n=60):
 
 
 def _controller(runtime, cfg, c_lib):
-    from flatdesign.controller import SampledController
+    from flatdesign.control.controller import SampledController
     if runtime == "python":
         return SampledController(cfg)
     ctrl = CController.__new__(CController)  # a second handle on the cached library
@@ -507,7 +507,7 @@ def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, k
     """In closed loop one 1e308 sample is rejected: the robot coasts one sample with stopped
     wheels (it stands still, model B), the controller keeps its state, and the trajectory
     rejoins the undisturbed one to 1e-9 m within 15 s; Python and C alike."""
-    from flatdesign.simulator import simulate
+    from flatdesign.simulation.simulator import simulate
 
     design = dataclasses.replace(designs[name], duration=30.0)
     cfg = design.controller_config()

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flatdesign.c_export import export_c
-from flatdesign.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
-from flatdesign.design import load_design
-from flatdesign.references import Lemniscate
-from flatdesign.simulator import simulate
+from flatdesign.export.c_export import export_c
+from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
+from flatdesign.simulation.design import load_design
+from flatdesign.simulation.references import Lemniscate
+from flatdesign.simulation.simulator import simulate
 
 HERE = Path(__file__).resolve().parent
 SIL_TOLERANCE = 1e-9      # m

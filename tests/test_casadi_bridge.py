@@ -9,9 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from flatdesign import ddwmr, inner_loop
-from flatdesign.casadi_bridge import make_function, sympy_to_casadi
-from flatdesign.plant import jet_symbol
+from flatdesign.control import inner_loop
+from flatdesign.plants import ddwmr
+from flatdesign.symbolic.casadi_bridge import make_function, sympy_to_casadi
+from flatdesign.symbolic.plant import jet_symbol
 
 RTOL = 1e-12
 

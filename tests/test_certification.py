@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from flatdesign.certification import Certificate, certify, criterion2_polynomials, is_hurwitz
+from flatdesign.control.certification import Certificate, certify, criterion2_polynomials, is_hurwitz
 from flatdesign.errors import FlatdesignError, ParameterError, ParameterTypeError, TransferFunctionError
-from flatdesign.outer_loop import (make_outer_loop, pd_from_natural_frequency, pd_loop,
+from flatdesign.control.outer_loop import (make_outer_loop, pd_from_natural_frequency, pd_loop,
                                    pid_from_natural_frequency)
 
 MIN_RTOL = 1e-6  # promised accuracy of criterion2_min

@@ -3,7 +3,7 @@
 import json
 
 from flatdesign.cli import main
-from flatdesign.metrics import METRIC_NAMES
+from flatdesign.simulation.metrics import METRIC_NAMES
 
 
 def test_json_default_meets_targets(capsys):
@@ -58,12 +58,12 @@ def _one_line_error(capsys, *keys):
 
 
 def test_bad_plot_directory_fails_before_simulating(tmp_path, capsys, monkeypatch):
-    import flatdesign.simulator
+    import flatdesign.simulation.simulator
 
     def boom(*args, **kwargs):
         raise AssertionError("simulated although the plot directory is unusable")
 
-    monkeypatch.setattr(flatdesign.simulator, "simulate", boom)
+    monkeypatch.setattr(flatdesign.simulation.simulator, "simulate", boom)
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     for bad in (str(blocker / "x"), "/etc/passwd/x"):

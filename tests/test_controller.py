@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from flatdesign.controller import ControllerConfig, SampledController
+from flatdesign.control.controller import ControllerConfig, SampledController
 from flatdesign.errors import ParameterError, ParameterTypeError
-from flatdesign.outer_loop import discretize, pd_loop
+from flatdesign.control.outer_loop import discretize, pd_loop
 
 CURVATURE_RTOL = 1e-12
 
@@ -69,7 +69,7 @@ ANTIWINDUP_RTOL = 1e-12
 
 def _expected_speed_update(cfg, state, pose, accel):
     """``scale``, the scaled wheels and ``clip(scale u + Ts a_t, +-r w_max)`` recomputed from the step's ``a``."""
-    from flatdesign import inner_loop
+    from flatdesign.control import inner_loop
     u, theta = float(state[0]), float(pose[2])
     assert abs(u) >= cfg.u_min  # no zero-speed guard in this test: rho is evaluated at u itself
     params = [cfg.wheel_radius, cfg.track_width]
@@ -81,8 +81,8 @@ def _expected_speed_update(cfg, state, pose, accel):
 
 
 def test_anti_windup_freezes_integrator_and_follows_applied_speed():
-    from flatdesign.controller import controller_step_function
-    from flatdesign.outer_loop import pid_loop
+    from flatdesign.control.controller import controller_step_function
+    from flatdesign.control.outer_loop import pid_loop
     cfg = ControllerConfig(0.033, 0.16, 6.67, discretize(pid_loop(27.0, 27.0, 9.0), 0.01))
     assert cfg.outer_order == 1
     step = controller_step_function(cfg)
@@ -138,8 +138,8 @@ def test_overflow_is_bad_input_and_is_forgotten(outer):
     """Python mirrors FD_BAD_INPUT: an overflowing (or NaN/Inf) sample gives wheels (0, 0),
     flags False, last_valid False and leaves the state exactly unchanged, so the next
     samples equal those of a twin controller that never saw the bad one."""
-    from flatdesign.controller import OVERFLOW_LIMIT, STEP_OUTPUTS
-    from flatdesign.outer_loop import pid_loop
+    from flatdesign.control.controller import OVERFLOW_LIMIT, STEP_OUTPUTS
+    from flatdesign.control.outer_loop import pid_loop
     loop = pd_loop(9.0, 6.0) if outer == "pd" else pid_loop(27.0, 27.0, 9.0)
     cfg = ControllerConfig(0.033, 0.16, 6.67, discretize(loop, 0.01))
     assert cfg.step_function.name_out() == list(STEP_OUTPUTS) and OVERFLOW_LIMIT == 1e30

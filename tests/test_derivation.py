@@ -6,9 +6,10 @@ import sympy as sp
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from flatdesign import ddwmr, inner_loop
-from flatdesign.plant import jet_symbol
-from flatdesign.proofs import is_identically_zero
+from flatdesign.control import inner_loop
+from flatdesign.plants import ddwmr
+from flatdesign.symbolic.plant import jet_symbol
+from flatdesign.symbolic.proofs import is_identically_zero
 
 ODE_RTOL = 1e-11
 MAP_RTOL = 1e-7  # flat maps evaluated on an ODE solution: limited by the solver's accuracy

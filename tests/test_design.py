@@ -5,10 +5,10 @@ import math
 
 import pytest
 
-from flatdesign.controller import ControllerConfig
-from flatdesign.design import Design, load_design
+from flatdesign.control.controller import ControllerConfig
+from flatdesign.simulation.design import Design, load_design
 from flatdesign.errors import DesignFileError, ParameterError
-from flatdesign.references import Circle
+from flatdesign.simulation.references import Circle
 
 DEFAULT_TOML = (__import__("importlib.resources").resources.files("flatdesign") / "designs" / "default.toml").read_text()
 
@@ -97,7 +97,7 @@ DEFAULT_GAINS = ('type = "pid"\nkp = 27.0                   # 1/s^2\nki = 27.0  
 
 
 def test_duration_is_capped():
-    from flatdesign.design import MAX_SAMPLES
+    from flatdesign.simulation.design import MAX_SAMPLES
     d = load_design("default")
     with pytest.raises(ParameterError, match=rf"duration: expected at most {MAX_SAMPLES} samples"):
         dataclasses.replace(d, duration=1e9)
@@ -123,7 +123,7 @@ def test_missing_gain_names_key(tmp_path, ctl, key):
 
 
 def test_empty_controller_table_is_rejected():
-    from flatdesign.design import design_from_dict
+    from flatdesign.simulation.design import design_from_dict
     data = {"duration": 1.0, "robot": {"wheel_radius": 0.033, "track_width": 0.16, "wheel_speed_max": 6.67},
             "reference": {}, "controller": {}, "initial": {"pose": [1.7, -0.2, 0.0]}}
     with pytest.raises(DesignFileError, match=r"controller\.kp: missing key"):

@@ -5,7 +5,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from flatdesign.errors import ParameterError
-from flatdesign.metrics import METRIC_NAMES, tracking_metrics
+from flatdesign.simulation.metrics import METRIC_NAMES, tracking_metrics
 
 TOL = 1e-12
 

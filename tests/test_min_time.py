@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from flatdesign import min_time
+from flatdesign.simulation import min_time
 from flatdesign.cli import main
-from flatdesign.design import load_design
+from flatdesign.simulation.design import load_design
 from flatdesign.errors import OptimizationError, ParameterError
-from flatdesign.references import Line
+from flatdesign.simulation.references import Line
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,7 @@ def test_default_design_bound(design):
     min_time.min_time_plot(data)
     # one settling definition (metrics.tracking_metrics) and one ratio (bound_summary's)
     assert data.settling_time_s == summary["settling_time_s"] == data.summary["settling_time_s"]
-    from flatdesign.report_tables import min_time_markdown
+    from flatdesign.report.tables import min_time_markdown
     table = min_time_markdown(data)
     assert f"{data.summary['settling_ratio']:.2f}" in table and "20 piecewise-constant intervals" in table
     assert f"{summary['settling_ratio']:.2f}" in min_time_markdown(summary)
@@ -74,7 +74,7 @@ def test_refining_the_grid_lowers_t_star(design):
 
 
 def test_shooting_reuses_the_simulator_rk4(design):
-    from flatdesign.simulator import plant_step_function
+    from flatdesign.simulation.simulator import plant_step_function
     r, d = design.robot.params
     shoot = min_time._shooting_map(r, d, 4)
     assert shoot.name() == "fd_shoot" and shoot.name_in() == ["pose", "wheels", "h"]

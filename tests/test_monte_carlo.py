@@ -8,12 +8,12 @@ import threading
 import numpy as np
 import pytest
 
-from flatdesign import fast_kernel
-from flatdesign import monte_carlo as mc
+from flatdesign.simulation import fast_kernel
+from flatdesign.simulation import monte_carlo as mc
 from flatdesign.cli import main
-from flatdesign.design import load_design
+from flatdesign.simulation.design import load_design
 from flatdesign.errors import ParameterError, ParameterTypeError
-from flatdesign.metrics import simulation_metrics
+from flatdesign.simulation.metrics import simulation_metrics
 
 SPEC = mc.SweepSpec(duration=20.0)
 
@@ -184,7 +184,7 @@ def test_kernel_input_validation(design):
 
 
 def test_robustness_figures(design):
-    from flatdesign import robustness_figures as rf
+    from flatdesign.report import robustness_figures as rf
     sens = rf.sensitivity_data(design, mismatch=0.1, n=3, duration=40.0)
     assert sens.steady_state_error_m.shape == (3, 3)
     # No mismatch: the "steady-state" mean is over the samples after settling (4.6 s), so on a
@@ -205,7 +205,7 @@ def test_kernel_applies_the_bad_input_rule_like_the_simulator(design):
     flags clear, state unchanged, and the same trajectory as the accurate simulator."""
     import dataclasses
 
-    from flatdesign.simulator import simulate
+    from flatdesign.simulation.simulator import simulate
     d = dataclasses.replace(design, duration=5.0)
     t = d.sample_times()
     dist = d.disturbance.samples(t, d.controller.sample_time).copy()
@@ -355,8 +355,8 @@ def test_run_sample_validates_its_fields(design):
 
 
 def test_one_positive_integer_validator():
-    from flatdesign import min_time
-    from flatdesign import robustness_figures as rf
+    from flatdesign.simulation import min_time
+    from flatdesign.report import robustness_figures as rf
     from flatdesign.validation import check_int
     d = load_design("default")
     calls = [lambda v: mc.sweep(d, runs=v), lambda v: fast_kernel.FastKernel(d.controller_config(), v),
@@ -371,6 +371,7 @@ def test_one_positive_integer_validator():
 
 
 def test_kernel_and_c_runtime_share_the_matching_flags():
-    from flatdesign import c_runtime, compile_cache
+    from flatdesign import compile_cache
+    from flatdesign.export import c_runtime
     assert fast_kernel.CFLAGS == c_runtime.DEFAULT_CFLAGS == compile_cache.MATCHING_CFLAGS
     assert "-ffp-contract=off" in compile_cache.MATCHING_CFLAGS

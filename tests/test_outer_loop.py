@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from flatdesign.certification import certify
+from flatdesign.control.certification import certify
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError
-from flatdesign.loop_search import fastest_loop, predict_tracking
-from flatdesign.outer_loop import (DiscreteOuterLoop, discretize, error_system, make_outer_loop,
+from flatdesign.control.loop_search import fastest_loop, predict_tracking
+from flatdesign.control.outer_loop import (DiscreteOuterLoop, discretize, error_system, make_outer_loop,
                                    pd_from_natural_frequency, pd_loop, pid_from_natural_frequency,
                                    pid_loop, sampled_error_matrix, sampled_error_stability,
                                    split_improper)
@@ -212,7 +212,7 @@ def test_predict_tracking_on_reference_gives_reference_wheel_speeds():
 
 
 def test_default_wheel_speed_fn_is_imported_lazily(monkeypatch):
-    fake = types.ModuleType("flatdesign.inner_loop")
+    fake = types.ModuleType("flatdesign.control.inner_loop")
     calls = []
 
     def fn(p_dot, p_ddot, r, d, direction=1):
@@ -220,7 +220,7 @@ def test_default_wheel_speed_fn_is_imported_lazily(monkeypatch):
         return standin_wheel_speeds(p_dot, p_ddot, r, d, direction)
 
     fake.wheel_speeds_from_flat_output = fn
-    monkeypatch.setitem(sys.modules, "flatdesign.inner_loop", fake)
+    monkeypatch.setitem(sys.modules, "flatdesign.control.inner_loop", fake)
     p, v, _ = circle(0.0)
     predict_tracking(pd_loop(1.0, 2.0), circle, p, v, np.linspace(0, 1, 11), 0.05, 0.3, direction=-1)
     assert calls == [-1]
@@ -273,7 +273,7 @@ def test_fastest_loop_validates(kwargs, match):
 def test_figure_data_and_plots():
     from matplotlib.figure import Figure
 
-    from flatdesign.outer_loop_figures import (criterion2_data, criterion2_plot, error_response_data,
+    from flatdesign.report.outer_loop_figures import (criterion2_data, criterion2_plot, error_response_data,
                                                error_response_plot, pole_map_data, pole_map_plot)
 
     G = pid_from_natural_frequency(2.0, 0.7)

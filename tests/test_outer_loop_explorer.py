@@ -5,7 +5,7 @@ from pathlib import Path
 import nbformat
 from nbclient import NotebookClient
 
-from flatdesign.outer_loop_explorer import OuterLoopExplorer
+from flatdesign.report.outer_loop_explorer import OuterLoopExplorer
 
 NOTEBOOK = Path(__file__).resolve().parent.parent / "notebooks" / "02_outer_loop_design.ipynb"
 

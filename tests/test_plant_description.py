@@ -3,10 +3,10 @@
 import pytest
 import sympy as sp
 
-from flatdesign import ddwmr
-from flatdesign.derivation import derive
+from flatdesign.plants import ddwmr
+from flatdesign.symbolic.derivation import derive
 from flatdesign.errors import PlantDescriptionError, PlantTypeError
-from flatdesign.plant import FlatChart, FlatPlant, Prolongation
+from flatdesign.symbolic.plant import FlatChart, FlatPlant, Prolongation
 
 x, y, th = sp.symbols("x y theta", real=True)
 v, om, u, a = sp.symbols("v omega u a", real=True)
@@ -81,6 +81,6 @@ def test_chart_strings_are_never_sympified():
 
 
 def test_bridge_refuses_strings():
-    from flatdesign.casadi_bridge import sympy_to_casadi
+    from flatdesign.symbolic.casadi_bridge import sympy_to_casadi
     with pytest.raises(PlantTypeError, match="string"):
         sympy_to_casadi("x + 1", {})

@@ -5,7 +5,9 @@ import dataclasses
 import pytest
 import sympy as sp
 
-from flatdesign import article, ddwmr, proofs
+from flatdesign.plants import ddwmr
+from flatdesign.plants import ddwmr_article as article
+from flatdesign.symbolic import proofs
 
 PROOFS = ("condition1", "condition2", "flat_output_roundtrip")
 

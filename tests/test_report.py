@@ -16,8 +16,8 @@ import pytest
 from nbclient.exceptions import CellExecutionError
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
-from flatdesign import report
-from flatdesign.design import BUILTIN_DESIGNS
+from flatdesign.report import build as report
+from flatdesign.simulation.design import BUILTIN_DESIGNS
 
 
 def _notebook(path, *sources):
@@ -122,9 +122,9 @@ def test_main_fails_when_a_notebook_fails(tmp_path, monkeypatch, skip_notebooks_
 
 @pytest.mark.skipif(not shutil.which("cc"), reason="no C compiler")
 def test_strict_build_fails_on_a_warning(tmp_path):
-    from flatdesign.c_export import export_c
+    from flatdesign.export.c_export import export_c
     from flatdesign.errors import ExportError
-    from flatdesign.sil_figures import build_export
+    from flatdesign.report.sil_figures import build_export
 
     export_c("default", tmp_path / "c")
     src = tmp_path / "c" / "flatdesign_controller.c"

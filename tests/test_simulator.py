@@ -10,13 +10,13 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from flatdesign import inner_loop
-from flatdesign.controller import SampledController, controller_step_function
-from flatdesign.design import Disturbance, load_design
-from flatdesign.metrics import simulation_metrics
-from flatdesign.outer_loop import error_system, sampled_error_matrix
-from flatdesign.references import Circle, FunctionReference, Lemniscate
-from flatdesign.simulator import (_closed_loop_function, _continuous_rhs, plant_step_function, simulate,
+from flatdesign.control import inner_loop
+from flatdesign.control.controller import SampledController, controller_step_function
+from flatdesign.simulation.design import Disturbance, load_design
+from flatdesign.simulation.metrics import simulation_metrics
+from flatdesign.control.outer_loop import error_system, sampled_error_matrix
+from flatdesign.simulation.references import Circle, FunctionReference, Lemniscate
+from flatdesign.simulation.simulator import (_closed_loop_function, _continuous_rhs, plant_step_function, simulate,
                                   simulate_continuous)
 
 RK4_TOL = 1e-9          # m / rad over one sample
@@ -265,7 +265,7 @@ def _first_outputs(step, n_out):
 
 def test_casadi_step_controller_requires_the_five_outputs(default):
     from flatdesign.errors import ParameterTypeError
-    from flatdesign.simulator import CasadiStepController
+    from flatdesign.simulation.simulator import CasadiStepController
     step = default.controller_config().step_function
     size = step.size1_in(0)
     with pytest.raises(ParameterTypeError, match="valid"):

@@ -2,9 +2,9 @@
 
 import pytest
 
-from flatdesign.design import load_design
-from flatdesign.metrics import simulation_metrics
-from flatdesign.simulator import simulate
+from flatdesign.simulation.design import load_design
+from flatdesign.simulation.metrics import simulation_metrics
+from flatdesign.simulation.simulator import simulate
 
 ARTICLE_MAX_ERROR_M = 0.28
 ARTICLE_SETTLING_S = 120.0

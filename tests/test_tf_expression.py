@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-import flatdesign.tf_expression as tfx
+import flatdesign.control.tf_expression as tfx
 from flatdesign.errors import ExpressionParseError, ParameterTypeError, TransferFunctionError
-from flatdesign.tf_expression import parse_polynomials, parse_transfer_function
+from flatdesign.control.tf_expression import parse_polynomials, parse_transfer_function
 
 FAST_S = 0.1  # hostile input must be rejected well within this
 

@@ -2,7 +2,7 @@
 
 ``T*`` is computed with wheel speeds piecewise constant on ``--intervals``
 intervals: an upper bound on the continuous-time minimum that tends to it as
-the grid is refined (see :mod:`flatdesign.min_time`).
+the grid is refined (see :mod:`flatdesign.simulation.min_time`).
 
 Exit status: 0 when the optimizer converged, 1 when it returned an
 unconverged estimate (the summary is still printed, with ``converged``
@@ -19,7 +19,7 @@ HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on model B, wheel speeds bo
 
 
 def add_arguments(parser):
-    from flatdesign.min_time import MAX_INTERVALS
+    from flatdesign.simulation.min_time import MAX_INTERVALS
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
     parser.add_argument("--intervals", type=int, default=60,
                         help=f"piecewise-constant control intervals, 2..{MAX_INTERVALS} (default 60)")
@@ -27,9 +27,9 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    from flatdesign.design import load_design
-    from flatdesign.min_time import bound_summary
-    from flatdesign.report_tables import json_ready
+    from flatdesign.simulation.design import load_design
+    from flatdesign.simulation.min_time import bound_summary
+    from flatdesign.report.tables import json_ready
     summary = bound_summary(load_design(args.design), intervals=args.intervals)
     if args.json:
         print(json.dumps(json_ready(summary), indent=2, allow_nan=False))

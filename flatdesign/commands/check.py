@@ -12,10 +12,10 @@ from __future__ import annotations
 import json
 import math
 
-from flatdesign.certification import certify
+from flatdesign.control.certification import certify
 from flatdesign.errors import ParameterError
-from flatdesign.outer_loop import make_outer_loop, pd_loop, pid_loop
-from flatdesign.tf_expression import parse_transfer_function
+from flatdesign.control.outer_loop import make_outer_loop, pd_loop, pid_loop
+from flatdesign.control.tf_expression import parse_transfer_function
 
 NAME = "check"
 HELP = "certify an outer loop G (Criterion 1: stability, Criterion 2: |G(iw)+w^2| > 1)"

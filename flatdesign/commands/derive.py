@@ -2,7 +2,7 @@
 
 import json
 
-from flatdesign.derivation_summary import derivation_summary, derivation_text
+from flatdesign.symbolic.summary import derivation_summary, derivation_text
 
 NAME = "derive"
 HELP = "Derive the DDWMR flat maps and linearizing feedback, and prove the equivalence conditions."

@@ -15,8 +15,8 @@ def add_arguments(parser):
 
 def run(args) -> int:
     # Imported here so `flatdesign --help` does not load CasADi and SymPy.
-    from flatdesign.c_export import export_c
-    from flatdesign.design import load_design
+    from flatdesign.export.c_export import export_c
+    from flatdesign.simulation.design import load_design
 
     design = load_design(args.design)
     paths = export_c(design, args.out, use_float=args.use_float, design_name=design.name)

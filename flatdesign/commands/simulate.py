@@ -28,14 +28,14 @@ def _notes(cert):
 
 
 def run(args) -> int:
-    from flatdesign.design import load_design
-    from flatdesign.metrics import simulation_metrics
-    from flatdesign.simulator import simulate
+    from flatdesign.simulation.design import load_design
+    from flatdesign.simulation.metrics import simulation_metrics
+    from flatdesign.simulation.simulator import simulate
 
     design = load_design(args.design)
     plot_dir = None
     if args.plot:  # fail on a bad directory before the (long) simulation
-        from flatdesign.simulation_figures import prepare_output_directory
+        from flatdesign.report.simulation_figures import prepare_output_directory
         plot_dir = prepare_output_directory(args.plot)
     result = simulate(design)
     metrics = simulation_metrics(result)
@@ -46,7 +46,7 @@ def run(args) -> int:
            "criterion2_min": _clean(cert.criterion2_min),
            "sampled_spectral_radius": _clean(design.controller.sampled_stability.spectral_radius)}
     if plot_dir is not None:
-        from flatdesign.simulation_figures import write_figures
+        from flatdesign.report.simulation_figures import write_figures
         out["figures"] = [str(p) for p in write_figures(result, design, plot_dir)]
     if args.json:
         print(json.dumps({**out, "notes": notes}))

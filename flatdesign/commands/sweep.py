@@ -48,7 +48,7 @@ def add_arguments(parser):
 
 
 def _load_chunk(path):
-    """JSON of one chunk file; its structure is checked by :func:`flatdesign.monte_carlo.merge_chunks`."""
+    """JSON of one chunk file; its structure is checked by :func:`flatdesign.simulation.monte_carlo.merge_chunks`."""
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
@@ -98,7 +98,7 @@ def _text(summary):
 
 
 def _emit(args, payload, text):
-    from flatdesign.report_tables import json_ready
+    from flatdesign.report.tables import json_ready
     payload = json_ready(payload)
     if args.output:
         try:
@@ -109,7 +109,7 @@ def _emit(args, payload, text):
 
 
 def run(args) -> int:
-    from flatdesign import monte_carlo as mc
+    from flatdesign.simulation import monte_carlo as mc
     if args.merge:
         _reject(args, ("design", "seed", "runs", "duration", "workers", "chunk", "replay"), "merge")
         if args.output:
@@ -129,11 +129,11 @@ def run(args) -> int:
                              f"got {args.replay}")
     if args.output:
         _check_output(args.output)
-    from flatdesign.design import load_design
+    from flatdesign.simulation.design import load_design
     design = load_design(design_name)
     spec = mc.SweepSpec(duration=args.duration)
     if args.replay is not None:
-        from flatdesign.metrics import simulation_metrics
+        from flatdesign.simulation.metrics import simulation_metrics
         sample, result = mc.replay(design, seed, args.replay, spec)
         payload = {"index": sample.index, "seed": seed, "pose0": list(sample.pose0),
                    "plant": {"r": sample.plant[0], "d": sample.plant[1]}, "noise_seed": sample.noise_seed,

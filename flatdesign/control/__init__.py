@@ -1,0 +1,1 @@
+"""Stage 5: the two-loop controller (inner loop from the derivation, linear outer loop, certification)."""

@@ -1,0 +1,1 @@
+"""Stage 7: the C export of the controller and its host runtime."""

@@ -1,0 +1,1 @@
+"""The plants: each one a symbolic description plus its numeric data (parameters, limits, charts)."""

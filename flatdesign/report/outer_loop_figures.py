@@ -1,0 +1,186 @@
+"""Figures for an outer loop ``G``: Criterion 2 margin, pole map, error response.
+
+``*_data`` functions compute numbers only (dataclasses of numpy arrays);
+``*_plot`` functions draw them and return a :class:`matplotlib.figure.Figure`.
+Plots build a bare ``Figure`` with an Agg canvas instead of using pyplot, so
+they work headless, never switch the user's backend and leak no global state;
+matplotlib is imported only when a plot is requested.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from flatdesign.control.certification import certify
+from flatdesign.errors import ParameterError
+from flatdesign.report.figures import new_figure
+from flatdesign.control.outer_loop import error_system, outer_loop_polynomials, real_scalar
+
+__all__ = [
+    "Criterion2Data", "ErrorResponseData", "PoleMapData",
+    "criterion2_data", "criterion2_plot", "error_response_data", "error_response_plot",
+    "pole_map_data", "pole_map_plot",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class Criterion2Data:
+    """``|G(iw) + w^2|`` sampled on ``omega`` plus the exact worst point."""
+
+    omega: np.ndarray
+    magnitude: np.ndarray
+    worst_omega: float
+    worst_value: float
+    criterion2: bool
+
+
+@dataclass(frozen=True, eq=False)
+class PoleMapData:
+    """Closed-loop poles of ``s^2 - G`` and the poles and zeros of ``G``."""
+
+    closed_loop_poles: np.ndarray
+    g_poles: np.ndarray
+    g_zeros: np.ndarray
+    decay_rate: float
+
+
+@dataclass(frozen=True, eq=False)
+class ErrorResponseData:
+    """Error response of ``e'' = G e`` to an initial offset."""
+
+    t: np.ndarray
+    e: np.ndarray
+    e_dot: np.ndarray
+
+
+def _frequency_scale(num, den, poles):
+    mags = [abs(z) for z in np.concatenate([np.roots(num) if len(num) > 1 else [],
+                                           np.roots(den) if len(den) > 1 else [], poles])]
+    mags = [m for m in mags if m > 0 and math.isfinite(m)]
+    return (min(mags), max(mags)) if mags else (1.0, 1.0)
+
+
+def criterion2_data(G, n=2000):
+    """Sample ``|G(iw) + w^2|`` on a log grid that contains the exact worst point.
+
+    Examples
+    --------
+    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> data = criterion2_data(pd_loop(1.25, 1.0), n=200)
+    >>> round(data.worst_value, 6), bool(data.magnitude.min() >= 1.0 - 1e-12)
+    (1.0, True)
+    """
+    num, den = outer_loop_polynomials(G)
+    cert = certify(G)
+    lo, hi = _frequency_scale(num, den, np.array(cert.closed_loop_poles))
+    w0 = cert.criterion2_omega
+    grid = np.geomspace(lo / 100.0, hi * 100.0, int(n))
+    extra = [w0] if w0 > 0 else []
+    if w0 > 0:  # a narrow dip needs its own fine samples to show
+        extra += list(w0 * (1.0 + np.linspace(-1e-3, 1e-3, 41)))
+    omega = np.unique(np.concatenate([grid, extra]))
+    s = 1j * omega
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mag = np.abs(np.polyval(num, s) / np.polyval(den, s) + omega**2)
+    return Criterion2Data(omega, mag, w0, cert.criterion2_min, cert.criterion2)
+
+
+def criterion2_plot(data):
+    """Log-log plot of ``|G(iw) + w^2|`` with the unit line and the worst point."""
+    fig, ax = _figure()
+    ax.loglog(data.omega, data.magnitude, label=r"$|G(i\omega) + \omega^2|$")
+    ax.axhline(1.0, color="k", linestyle="--", linewidth=1, label="Criterion 2 bound (1)")
+    if data.worst_omega > 0 and math.isfinite(data.worst_value):
+        ax.plot([data.worst_omega], [data.worst_value], "o", color="C3",
+                label=f"worst {data.worst_value:.4g} at {data.worst_omega:.4g} rad/s")
+    ax.set_xlabel(r"$\omega$ (rad/s)")
+    ax.set_ylabel("magnitude")
+    ax.set_title("Criterion 2 " + ("holds" if data.criterion2 else "fails"))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    return fig
+
+
+def pole_map_data(G):
+    """Closed-loop poles (roots of ``s^2 D - N``) and the poles/zeros of ``G``.
+
+    Examples
+    --------
+    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> pole_map_data(pd_loop(1.0, 2.0)).decay_rate
+    1.0
+    """
+    num, den = outer_loop_polynomials(G)
+    cert = certify(G)
+    zeros = np.roots(num) if len(num) > 1 else np.zeros(0, dtype=complex)
+    poles = np.roots(den) if len(den) > 1 else np.zeros(0, dtype=complex)
+    return PoleMapData(np.array(cert.closed_loop_poles), poles, zeros, cert.decay_rate)
+
+
+def pole_map_plot(data):
+    """Pole map: closed-loop poles (x), poles (+) and zeros (o) of ``G``."""
+    fig, ax = _figure()
+    cl = data.closed_loop_poles
+    ax.plot(cl.real, cl.imag, "x", color="C0", markersize=9, label="closed-loop poles")
+    if data.g_poles.size:
+        ax.plot(data.g_poles.real, data.g_poles.imag, "+", color="C1", markersize=9, label="poles of G")
+    if data.g_zeros.size:
+        ax.plot(data.g_zeros.real, data.g_zeros.imag, "o", mfc="none", color="C2", label="zeros of G")
+    ax.axvline(0.0, color="k", linewidth=1)
+    ax.axvspan(0.0, max(1.0, float(np.max(np.abs(cl.real), initial=1.0))), color="C3", alpha=0.08)
+    ax.set_xlabel("Re(s)")
+    ax.set_ylabel("Im(s)")
+    ax.set_title(f"Error dynamics poles (decay rate {data.decay_rate:.4g} 1/s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    return fig
+
+
+def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500):
+    """Error ``e(t)`` of ``e'' = G e`` from ``e(0) = e0``, ``e'(0) = e_dot0``.
+
+    ``t_final`` defaults to eight time constants ``8 / decay_rate`` (10 s if
+    the loop is not stable).
+
+    Examples
+    --------
+    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> data = error_response_data(pd_loop(1.0, 2.0), e0=1.0, n=101)
+    >>> float(data.e[0]), float(data.t[-1])
+    (1.0, 8.0)
+    """
+    e0, e_dot0 = real_scalar("e0", e0), real_scalar("e_dot0", e_dot0)
+    if t_final is None:
+        decay = certify(G).decay_rate
+        t_final = 8.0 / decay if decay > 0 and math.isfinite(decay) else 10.0
+    t_final = real_scalar("t_final", t_final, positive=True)
+    if int(n) < 2:
+        raise ParameterError(f"n must be >= 2, got {n!r}")
+    sys = error_system(G)
+    x0 = np.zeros(sys.nstates)
+    x0[:2] = e0, e_dot0
+    t = np.linspace(0.0, t_final, int(n))
+    resp = control.initial_response(sys, t, initial_state=x0)
+    return ErrorResponseData(t, np.asarray(resp.outputs[0]), np.asarray(resp.outputs[1]))
+
+
+def error_response_plot(data):
+    """Plot ``e(t)`` and ``e'(t)``."""
+    fig, ax = _figure()
+    ax.plot(data.t, data.e, label="e (m)")
+    ax.plot(data.t, data.e_dot, label="de/dt (m/s)", linestyle="--")
+    ax.axhline(0.0, color="k", linewidth=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_title("Error response to an initial offset")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    return fig
+
+
+def _figure():
+    fig, ax = new_figure(figsize=(6.4, 4.2))
+    return fig, ax

@@ -1,0 +1,285 @@
+r"""Runs and tables shared by ``python -m flatdesign.report`` and the notebooks 03-05.
+
+Everything a notebook needs beyond calling a ``*_data`` / ``*_plot`` pair
+lives here, so the notebooks hold no algorithm and the report and the
+notebooks show the same numbers:
+
+* :func:`run_builtin_designs` -- certify and simulate each built-in design
+  (:class:`DesignRun`: design, simulation result, metrics, certificate);
+* :func:`metrics_markdown` -- the tracking metrics of several runs side by
+  side, next to the values the article reports (:data:`ARTICLE_REPORTED`);
+* :func:`criteria_markdown` -- the Criterion 1/2 verdicts and their reasons;
+* :func:`baseline_markdown`, :func:`sensitivity_markdown`,
+  :func:`monte_carlo_markdown`, :func:`min_time_markdown` -- summaries of the
+  robustness studies of notebook 04;
+* :func:`json_ready` -- NaN/inf to ``None`` so the JSON files are valid JSON.
+
+Examples
+--------
+>>> runs = run_builtin_designs(("default",), duration=2.0)
+>>> runs["default"].certificate.ok
+True
+>>> "| max \\|e\\| |" in metrics_markdown(runs)
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs", "json_ready",
+           "metrics_markdown", "criteria_markdown", "baseline_markdown", "sensitivity_markdown",
+           "monte_carlo_markdown", "min_time_markdown"]
+
+#: What the article reports for its circle experiment (Sec. 3, Figs. 15-17).
+ARTICLE_REPORTED = {
+    "max_error_m": "0.28",
+    "max_error_x_m": "~0.22",
+    "max_error_y_m": "~0.25",
+    "settling_time_s": "~120",
+    "steady_state_mean_error_m": "< 0.01",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class DesignRun:
+    """One certified and simulated design."""
+
+    name: str
+    design: object
+    result: object
+    metrics: dict
+    certificate: object
+
+    def summary(self) -> dict:
+        """JSON-ready ``{"description", "certificate", "metrics"}``."""
+        return json_ready({"description": self.design.description,
+                           "certificate": self.certificate.to_dict(),
+                           "metrics": dict(self.metrics)})
+
+
+def run_design(design, name: str | None = None, duration: float | None = None) -> DesignRun:
+    """Certify ``design``'s outer loop and simulate it (accurate simulator, no mismatch)."""
+    import dataclasses
+
+    from flatdesign.simulation.design import load_design
+    from flatdesign.simulation.metrics import simulation_metrics
+    from flatdesign.simulation.simulator import simulate
+
+    design = load_design(design)
+    if duration is not None:
+        design = dataclasses.replace(design, duration=float(duration))
+    result = simulate(design)
+    return DesignRun(name or design.name, design, result, simulation_metrics(result),
+                     design.controller.certificate)
+
+
+def run_builtin_designs(names=None, duration: float | None = None) -> dict:
+    """``{name: DesignRun}`` for the built-in designs (default: all of them, ``default`` first)."""
+    from flatdesign.simulation.design import BUILTIN_DESIGNS
+    return {n: run_design(n, n, duration) for n in (names or BUILTIN_DESIGNS)}
+
+
+def json_ready(value):
+    """Replace non-finite floats by ``None`` (recursively) so ``json.dumps`` writes valid JSON."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _poly(coeffs) -> str:
+    n = len(coeffs) - 1
+    terms = []
+    for i, c in enumerate(coeffs):
+        if c == 0:
+            continue
+        p = n - i
+        mag = f"{abs(c):.4g}"
+        body = mag if p == 0 else (("" if mag == "1" else mag + " ") + ("s" if p == 1 else f"s^{p}"))
+        terms.append(("- " if c < 0 else "+ ") + body)
+    text = " ".join(terms) or "0"
+    return text[2:] if text.startswith("+ ") else "-" + text[2:]
+
+
+def loop_description(design) -> str:
+    """One line: the outer loop's type, ``G(s) = num / den`` and the closed-loop error poles.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> from flatdesign.simulation.design import load_design
+    >>> d = load_design("paper")
+    >>> loop_description(dataclasses.replace(d, controller=dataclasses.replace(d.controller, kp=4.0, kd=4.0)))
+    'pd: G(s) = (-4 s - 4) / (1); error poles -2, -2'
+    """
+    c = design.controller.certificate
+    poles = ", ".join(f"{p.real:.4g}" if abs(p.imag) < 1e-4 * max(1.0, abs(p)) else f"{p.real:.4g}{p.imag:+.4g}j"
+                      for p in c.closed_loop_poles)
+    return f"{design.controller.type}: G(s) = ({_poly(c.num)}) / ({_poly(c.den)}); error poles {poles}"
+
+
+def _num(value, fmt="{:.3g}"):
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    return fmt.format(value)
+
+
+def _table(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+_METRIC_ROWS = (
+    ("max \\|e\\|", "m", "max_error_m", "{:.3f}"),
+    ("max \\|e_x\\|", "m", "max_error_x_m", "{:.3f}"),
+    ("max \\|e_y\\|", "m", "max_error_y_m", "{:.3f}"),
+    ("settling time (\\|e\\| <= 0.01 m)", "s", "settling_time_s", "{:.2f}"),
+    ("settled at the end", "", "settled", None),
+    ("steady-state mean \\|e\\|", "m", "steady_state_mean_error_m", "{:.2e}"),
+    ("max wheel speed", "rad/s", "max_wheel_speed_rad_s", "{:.2f}"),
+    ("wheel-speed limit", "rad/s", "wheel_speed_limit_rad_s", "{:.2f}"),
+    ("saturated samples", "%", "saturated_fraction", None),
+    ("IAE = integral \\|e\\| dt", "m s", "iae_m_s", "{:.3f}"),
+)
+
+
+def metrics_markdown(runs: dict, article: bool = True) -> str:
+    """Markdown table: one row per metric, one column per run, plus the article's reported values."""
+    header = ["metric", "unit"] + (["article (reported)"] if article else []) + [f"`{n}`" for n in runs]
+    rows = []
+    for label, unit, key, fmt in _METRIC_ROWS:
+        cells = [label, unit] + ([ARTICLE_REPORTED.get(key, "")] if article else [])
+        for run in runs.values():
+            value = run.metrics[key]
+            if key == "saturated_fraction":
+                cells.append(_num(100 * value, "{:.2f}"))
+            else:
+                cells.append(_num(value, fmt or "{}"))
+        rows.append(cells)
+    for label, key in (("Criterion 1 (stable error dynamics)", "criterion1"),
+                       ("Criterion 2 (min \\|G(iw) + w^2\\| > 1)", "criterion2")):
+        cells = [label, ""] + (["(not checked)"] if article else [])
+        for run in runs.values():
+            c = run.certificate
+            cells.append(("**holds**" if getattr(c, key) else "**fails**")
+                         + (f" (min {c.criterion2_min:.4g})" if key == "criterion2" else ""))
+        rows.append(cells)
+    return _table(header, rows)
+
+
+def criteria_markdown(runs: dict) -> str:
+    """One bullet per run: both verdicts with the certifier's reasons."""
+    lines = []
+    for name, run in runs.items():
+        c = run.certificate
+        verdict = "meets both criteria" if c.ok else (
+            "meets Criterion 1 but **not Criterion 2**" if c.criterion1 else "fails Criterion 1")
+        lines.append(f"* `{name}` {verdict}.\n  Criterion 1: {c.criterion1_reason}\n"
+                     f"  Criterion 2: {c.criterion2_reason}")
+    return "\n".join(lines)
+
+
+def _start_label(row) -> str:
+    return (f"{row['offset_m']:g} m at {math.degrees(row['bearing_rad']):.0f} deg, "
+            f"heading {math.degrees(row['heading_error_rad']):+.0f} deg")
+
+
+def baseline_markdown(rows) -> str:
+    """Two tables from :func:`flatdesign.plants.ddwmr_baselines.baseline_comparison_data` rows.
+
+    First the per-method summary (starts settled, median and worst settling
+    time, worst max error and final error), then the settling time of every
+    start (``not settled`` when the last sample is above the tolerance).
+    """
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    summary = []
+    for m in methods:
+        mine = [r for r in rows if r["method"] == m]
+        settled = [r["settling_time_s"] for r in mine if r["settled"]]
+        summary.append([f"`{m}`", f"{len(settled)} / {len(mine)}",
+                        _num(float(np.median(settled)) if settled else None, "{:.2f}"),
+                        _num(max(settled) if settled else None, "{:.2f}"),
+                        _num(max(r["max_error_m"] for r in mine), "{:.3f}"),
+                        _num(max(r["final_error_m"] for r in mine), "{:.2e}")])
+    first = _table(["method", "settled", "median settling (s)", "worst settling (s)", "worst max \\|e\\| (m)",
+                    "worst final \\|e\\| (m)"], summary)
+    starts = list(dict.fromkeys(_start_label(r) for r in rows))
+    cell = {(r["method"], _start_label(r)): (f"{r['settling_time_s']:.2f}" if r["settled"] else "not settled")
+            for r in rows}
+    second = _table(["start"] + [f"`{m}`" for m in methods],
+                    [[s] + [cell.get((m, s), "") for m in methods] for s in starts])
+    return first + "\n\nSettling time (s) per start:\n\n" + second
+
+
+def sensitivity_markdown(data) -> str:
+    """Summary of :class:`flatdesign.report.robustness_figures.SensitivityData`: worst cells over the grid."""
+    sse = np.where(data.settled, data.steady_state_error_m, np.nan)
+    lines = [f"Grid: {data.r_factor.size} x {data.d_factor.size} plant (r, d) values, "
+             f"r and d within {100 * (data.r_factor[0] - 1):+.0f} % .. {100 * (data.r_factor[-1] - 1):+.0f} % "
+             f"of the controller's; {data.duration_s:g} s per run.", ""]
+    n_settled = int(data.settled.sum())
+    lines.append(f"* settled at the end: {n_settled} of {data.settled.size} runs")
+    if np.isfinite(sse).any():
+        i, j = np.unravel_index(np.nanargmax(sse), sse.shape)
+        lines.append(f"* worst steady-state mean |e|: {sse[i, j] * 1e3:.2f} mm at r {100 * (data.r_factor[i] - 1):+.0f} %,"
+                     f" d {100 * (data.d_factor[j] - 1):+.0f} %")
+        c = tuple(s // 2 for s in sse.shape)
+        lines.append(f"* nominal plant (centre cell): {sse[c] * 1e3:.3f} mm, settling {data.settling_time_s[c]:.2f} s")
+    settle = np.where(data.settled, data.settling_time_s, np.nan)
+    if np.isfinite(settle).any():
+        lines.append(f"* settling time over the grid: {np.nanmin(settle):.2f} .. {np.nanmax(settle):.2f} s")
+    lines.append(f"* max |e| over the grid: {np.max(data.max_error_m):.3f} m")
+    return "\n".join(lines)
+
+
+_MC_ROWS = (("max \\|e\\|", "m", "max_error_m", "{:.3f}"),
+            ("settling time", "s", "settling_time_s", "{:.2f}"),
+            ("steady-state mean \\|e\\|", "m", "steady_state_mean_error_m", "{:.2e}"),
+            ("max wheel speed", "rad/s", "max_wheel_speed_rad_s", "{:.2f}"),
+            ("saturated fraction", "", "saturated_fraction", "{:.3f}"),
+            ("IAE", "m s", "iae_m_s", "{:.3f}"))
+
+
+def monte_carlo_markdown(summary: dict) -> str:
+    """Table of a :meth:`flatdesign.simulation.monte_carlo.SweepResult.summary`: median and 95th percentile."""
+    rows = [[label, unit, _num(summary["metrics"][k]["median"], fmt), _num(summary["metrics"][k]["p95"], fmt)]
+            for label, unit, k, fmt in _MC_ROWS]
+    head = (f"{summary['runs']} runs (seed {summary['seed']}), {summary['wall_time_s']:.2f} s wall: "
+            f"{summary['failed_to_settle']} not settled at the end, {summary['diverged']} diverged, "
+            f"{summary['wheel_limit_violations']} wheel-limit violations.\n\n")
+    return head + _table(["metric", "unit", "median", "95th percentile"], rows)
+
+
+def min_time_markdown(data) -> str:
+    """The minimum-time benchmark against the controller.
+
+    ``data`` is a :class:`flatdesign.simulation.min_time.MinTimeData` or a
+    :func:`flatdesign.simulation.min_time.bound_summary` dict; the ratio is the
+    summary's own ``settling_ratio`` (computed in one place).
+    """
+    from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
+    summary = data if isinstance(data, dict) else data.summary
+    rows = [
+        [f"time-optimal catch-up T* ({summary['intervals']} piecewise-constant intervals, wheel limit respected)",
+         f"{summary['min_time_s']:.3f} s"],
+        [f"this controller's settling time (\\|e\\| <= {SETTLING_TOLERANCE_M:g} m)",
+         f"{summary['settling_time_s']:.3f} s"],
+        ["ratio settling / T*", _num(summary["settling_ratio"], "{:.2f}")],
+    ]
+    if not summary.get("converged", True):
+        rows.append(["optimizer converged", f"**no** ({summary.get('solver_status')})"])
+    return _table(["quantity", "value"], rows)

@@ -1,0 +1,256 @@
+"""The symbolic derivation pipeline: prolongation, static linearizing feedback, flat maps.
+
+Given a :class:`~flatdesign.symbolic.plant.FlatPlant`, :func:`derive`
+
+1. applies the Class I prolongations, giving the prolonged system ``Q``;
+2. differentiates each flat-output component along ``Q`` until an input
+   appears (its relative degree) and checks that the degrees add up to the
+   state dimension, i.e. that ``Q`` is static-feedback linearizable with no
+   zero dynamics;
+3. solves ``y^(r) = M(x) w + b(x) = a`` for the inputs, giving the linearizing
+   feedback ``rho(x, a) = M(x)^-1 (a - b(x))``, so that ``y^(r) = a`` exactly;
+4. composes ``rho`` with the inverse of the actuator model (e.g. wheel speeds);
+5. on every chart (branch of the domain) expresses state, inputs and actuator
+   inputs through the flat output and its derivatives (the flat maps);
+6. differentiates all of it symbolically (Jacobians).
+
+Everything is SymPy; :mod:`flatdesign.symbolic.casadi_bridge` compiles it for numbers
+and C, and :mod:`flatdesign.symbolic.proofs` proves the equivalence conditions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import sympy as sp
+
+from flatdesign.errors import PlantDescriptionError
+from flatdesign.symbolic.plant import FlatPlant, jet_symbol
+
+
+@dataclass(frozen=True)
+class ProlongedSystem:
+    """The plant after its Class I prolongations: ``x' = f(x, w)``."""
+
+    state: tuple
+    inputs: tuple
+    dynamics: tuple
+    # prolonged state -> the original input it carries (e.g. u -> v)
+    carries: dict
+
+
+@dataclass(frozen=True)
+class ChartMaps:
+    """Flat maps on one chart: everything as functions of the flat-output jet."""
+
+    name: str
+    signs: dict
+    jet: tuple                 # flat output and its derivatives, in order
+    state: dict                # prolonged state symbol -> expr(jet)
+    inputs: dict               # prolonged input symbol -> expr(jet)
+    plant_inputs: dict         # original input symbol -> expr(jet)
+    actuators: dict            # actuator input symbol -> expr(jet)
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """Result of :func:`derive`. All fields are SymPy objects."""
+
+    plant: FlatPlant
+    prolonged: ProlongedSystem
+    relative_degrees: tuple
+    flat_coordinates: tuple    # Phi(x): (y_1, y_1', ..., y_2, y_2', ...)
+    coordinate_jet: tuple      # the jet symbols Phi maps onto, same order
+    command: tuple             # a: the commanded highest derivatives y^(r)
+    decoupling_matrix: sp.Matrix
+    drift: sp.Matrix
+    determinant: sp.Expr
+    singular_set: tuple        # factors of det M whose zeros are singular
+    feedback: dict             # prolonged input -> expr(x, a)   (rho)
+    actuator_inverse: dict     # actuator input -> expr(plant inputs)
+    actuator_feedback: dict    # actuator input -> expr(x, a)
+    actuated_dynamics: tuple   # the plant's f with inputs written through the actuators (model B)
+    charts: tuple              # ChartMaps per branch
+    jacobians: dict            # name -> sp.Matrix
+
+    @property
+    def parameters(self):
+        return self.plant.parameters
+
+
+def lie_derivative(expr, state, dynamics):
+    """Time derivative of ``expr(x)`` along ``x' = f``."""
+    return sp.expand(sum(sp.diff(expr, x) * f for x, f in zip(state, dynamics)))
+
+
+def prolong(plant: FlatPlant) -> ProlongedSystem:
+    """Apply the plant's Class I prolongations in order."""
+    state = list(plant.state)
+    inputs = list(plant.inputs)
+    dynamics = list(plant.dynamics)
+    carries = {}
+    for pro in plant.prolongations:
+        dynamics = [f.subs(pro.input, pro.state) for f in dynamics]
+        inputs[inputs.index(pro.input)] = pro.derivative
+        state.append(pro.state)
+        dynamics.append(pro.derivative)
+        carries[pro.state] = pro.input
+    return ProlongedSystem(tuple(state), tuple(inputs), tuple(dynamics), carries)
+
+
+def _relative_degree_chain(component, system: ProlongedSystem):
+    chain = [component]
+    n = len(system.state)
+    while True:
+        nxt = lie_derivative(chain[-1], system.state, system.dynamics)
+        if nxt.free_symbols & set(system.inputs):
+            return chain, nxt
+        if len(chain) >= n:
+            raise PlantDescriptionError(
+                f"flat output component {component}: no input appears in its first {n} derivatives; "
+                f"it is not a flat output of the prolonged system")
+        chain.append(nxt)
+
+
+def _singular_factors(det, state):
+    numer, _ = sp.fraction(sp.factor(det))  # the denominator never vanishes
+    factors = []
+    for factor, _ in sp.factor_list(numer)[1]:
+        if factor.free_symbols & set(state):
+            factors.append(factor)
+    return tuple(factors)
+
+
+def _simplify(expr):
+    return sp.simplify(sp.trigsimp(expr))
+
+
+def derive(plant: FlatPlant, command_names=None) -> Derivation:
+    """Run the whole pipeline on ``plant``.
+
+    Parameters
+    ----------
+    plant : FlatPlant
+    command_names : sequence of str, optional
+        Names of the commanded highest flat-output derivatives (default
+        ``nu_<component>``). The DDWMR uses ``a_x, a_y``.
+
+    Raises
+    ------
+    flatdesign.errors.PlantDescriptionError
+        If the prolonged system is not static-feedback linearizable with this
+        flat output, or a chart does not cover every state.
+    """
+    system = prolong(plant)
+    chains, tops = [], []
+    for component in plant.flat_output:
+        chain, top = _relative_degree_chain(component, system)
+        chains.append(chain)
+        tops.append(top)
+    degrees = tuple(len(c) for c in chains)
+    if sum(degrees) != len(system.state):
+        raise PlantDescriptionError(
+            f"relative degrees {degrees} of the flat output sum to {sum(degrees)}, but the prolonged "
+            f"system has {len(system.state)} states: add or change a prolongation")
+
+    if command_names is None:
+        command_names = [f"nu_{c}" for c in plant.flat_output]
+    if len(command_names) != len(plant.flat_output):
+        raise PlantDescriptionError(
+            f"command_names: expected {len(plant.flat_output)} names, got {len(command_names)}")
+    command = tuple(sp.Symbol(n, real=True) for n in command_names)
+
+    top = sp.Matrix(tops)
+    w = sp.Matrix(system.inputs)
+    M = top.jacobian(w)
+    if any(sp.simplify(sp.diff(e, wi)) != 0 for e in M for wi in system.inputs):
+        raise PlantDescriptionError("the flat output's highest derivatives are not affine in the inputs")
+    b = top.subs({wi: 0 for wi in system.inputs})
+    det = sp.simplify(M.det())
+    if det == 0:
+        raise PlantDescriptionError("the decoupling matrix is singular everywhere: the output is not flat")
+    rho_vec = (M.inv() * (sp.Matrix(command) - b)).applyfunc(_simplify)
+    feedback = dict(zip(system.inputs, rho_vec))
+
+    coordinates, coordinate_jet = [], []
+    for component, chain in zip(plant.flat_output, chains):
+        for k, expr in enumerate(chain):
+            coordinates.append(expr)
+            coordinate_jet.append(jet_symbol(component, k))
+
+    actuator_inverse, actuator_feedback, actuated = {}, {}, ()
+    if plant.actuators is not None:
+        act = plant.actuators
+        actuated = tuple(sp.simplify(f.subs(act.plant_inputs)) for f in plant.dynamics)
+        equations = [sp.Eq(u, act.plant_inputs[u]) for u in plant.inputs]
+        solutions = sp.solve(equations, list(act.inputs), dict=True)
+        if len(solutions) != 1:
+            raise PlantDescriptionError(
+                f"Actuators: expected one solution for the actuator inputs, got {len(solutions)}")
+        actuator_inverse = {k: sp.simplify(v) for k, v in solutions[0].items()}
+        plant_input_values = _plant_inputs_in_prolonged_terms(plant, system, feedback)
+        actuator_feedback = {k: _simplify(v.subs(plant_input_values)) for k, v in actuator_inverse.items()}
+
+    charts = tuple(_chart_maps(plant, system, chart, degrees, feedback, command, actuator_inverse)
+                   for chart in plant.charts)
+
+    x = sp.Matrix(system.state)
+    a = sp.Matrix(command)
+    jac = {
+        "feedback_wrt_state": rho_vec.jacobian(x),
+        "feedback_wrt_command": rho_vec.jacobian(a),
+    }
+    if actuator_feedback:
+        wheels = sp.Matrix([actuator_feedback[k] for k in plant.actuators.inputs])
+        jac["actuators_wrt_state"] = wheels.jacobian(x).applyfunc(_simplify)
+        jac["actuators_wrt_command"] = wheels.jacobian(a).applyfunc(_simplify)
+    for chart in charts:
+        jet = sp.Matrix(chart.jet)
+        jac[f"{chart.name}_state_wrt_jet"] = sp.Matrix([chart.state[s] for s in system.state]).jacobian(jet)
+        jac[f"{chart.name}_inputs_wrt_jet"] = sp.Matrix([chart.inputs[s] for s in system.inputs]).jacobian(jet)
+
+    return Derivation(
+        plant=plant, prolonged=system, relative_degrees=degrees,
+        flat_coordinates=tuple(coordinates), coordinate_jet=tuple(coordinate_jet),
+        command=command, decoupling_matrix=M, drift=b, determinant=det,
+        singular_set=_singular_factors(det, system.state),
+        feedback=feedback, actuator_inverse=actuator_inverse, actuator_feedback=actuator_feedback,
+        actuated_dynamics=actuated,
+        charts=charts, jacobians=jac)
+
+
+def _plant_inputs_in_prolonged_terms(plant, system, feedback):
+    """Original inputs as functions of (prolonged state, command)."""
+    values = {}
+    for u in plant.inputs:
+        carrier = next((s for s, v in system.carries.items() if v == u), None)
+        values[u] = carrier if carrier is not None else feedback[u]
+    return values
+
+
+def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inverse):
+    jet = []
+    for component, r in zip(plant.flat_output, degrees):
+        jet.extend(jet_symbol(component, k) for k in range(r + 1))
+    state = {}
+    for s in system.state:
+        if s in plant.flat_output:
+            state[s] = s
+        elif s in chart.state:
+            state[s] = chart.state[s]
+        else:
+            raise PlantDescriptionError(f"FlatChart {chart.name!r}: no expression for state {s}")
+    top = {c: jet_symbol(c, r) for c, r in zip(plant.flat_output, degrees)}
+    command_values = {a: top[c] for a, c in zip(command, plant.flat_output)}
+    inputs = {w: sp.simplify(expr.subs(state).subs(command_values)) for w, expr in feedback.items()}
+    originals = _plant_inputs_in_prolonged_terms(plant, system, feedback)
+    plant_inputs = {u: sp.simplify(sp.sympify(v).subs(state).subs(command_values)) for u, v in originals.items()}
+    actuators = {k: sp.simplify(v.subs(plant_inputs)) for k, v in actuator_inverse.items()}
+    return ChartMaps(chart.name, dict(chart.signs), tuple(jet), state, inputs, plant_inputs, actuators)
+
+
+@lru_cache(maxsize=None)
+def derive_cached(plant_factory, command_names=None) -> Derivation:
+    """:func:`derive` of ``plant_factory()``, computed once per process."""
+    return derive(plant_factory(), command_names)
