@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import sympy as sp
 
-from flatdesign.symbolic.derivation import Derivation, derive_cached
-from flatdesign.symbolic.plant import Actuators, FlatChart, FlatPlant, Prolongation, jet_symbol
+from flatdesign.symbolic.derivation import Derivation
+from flatdesign.symbolic.plant import (Actuators, FlatChart, FlatPlant, InitialValue, PlantModel, PlantParameter,
+                                      Prolongation, SingularityGuard, jet_symbol)
 
 # Symbols are module constants so that every consumer refers to the same objects.
 p_x, p_y = sp.symbols("p_x p_y", real=True)
@@ -34,6 +35,7 @@ u = sp.Symbol("u", real=True)
 a_t = sp.Symbol("a_t", real=True)
 w_R, w_L = sp.symbols("w_R w_L", real=True)
 r, d = sp.symbols("r d", positive=True)
+w_max = sp.Symbol("w_max", positive=True)
 
 COMMAND_NAMES = ("a_x", "a_y")
 
@@ -48,7 +50,7 @@ def plant() -> FlatPlant:
         inputs=(v, omega),
         dynamics=(v * sp.cos(theta), v * sp.sin(theta), omega),
         flat_output=(p_x, p_y),
-        parameters=(r, d),
+        parameters=(r, d, w_max),
         prolongations=(Prolongation(input=v, state=u, derivative=a_t),),
         actuators=Actuators(
             inputs=(w_R, w_L),
@@ -62,9 +64,40 @@ def plant() -> FlatPlant:
             FlatChart("reverse", signs={u: -1}, state={u: -speed, theta: sp.atan2(-pyd, -pxd)}),
         ),
         angles=(theta,),
+        actuator_limits={w_R: w_max, w_L: w_max},
+        # One factor for both wheels keeps the curvature omega / v of the command.
+        saturation="scale",
+        # rho divides by u (det M = u): keep |u| >= 2 cm/s.
+        guard=SingularityGuard(u, 0.02, "m/s"),
     )
+
+
+def _article_checks(derivation):
+    from flatdesign.plants import ddwmr_article
+    return ddwmr_article.checks(derivation)
+
+
+MODEL = PlantModel(
+    name="ddwmr",
+    description="differential-drive wheeled mobile robot, kinematic (wheel speeds in, axle midpoint out)",
+    flat_plant=plant,
+    parameters=(
+        PlantParameter("wheel_radius", r, "m", (0.005, 1.0), "a wheel of a mobile robot, 5 mm to 1 m"),
+        PlantParameter("track_width", d, "m", (0.02, 5.0), "the distance between the wheels, 2 cm to 5 m"),
+        PlantParameter("wheel_speed_max", w_max, "rad/s", (0.01, 1000.0),
+                       "a wheel-speed limit of 0.01 to 1000 rad/s (about 0.002 to 10^4 rpm)", kind="limit"),
+    ),
+    initial=(
+        InitialValue("pose", (p_x, p_y, theta), "m, m, rad", required=True),
+        InitialValue("speed", (u,), "m/s"),
+    ),
+    command_names=COMMAND_NAMES,
+    hooks={"article_checks": _article_checks,
+           # Designs written before plants had names: [robot] holds the DDWMR's parameters.
+           "legacy_tables": {"robot": ("wheel_radius", "track_width", "wheel_speed_max")}},
+)
 
 
 def derivation() -> Derivation:
     """The DDWMR derivation, computed once per process."""
-    return derive_cached(plant, COMMAND_NAMES)
+    return MODEL.derivation()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from flatdesign.symbolic.derivation import Derivation, derive_cached
+from flatdesign.symbolic.derivation import Derivation, derive
 from flatdesign.symbolic.plant import FlatChart, FlatPlant, Prolongation, jet_symbol
 
 p_x, p_y = sp.symbols("p_x p_y", real=True)
@@ -50,5 +50,10 @@ def plant() -> FlatPlant:
     )
 
 
+_DERIVATION = []
+
+
 def derivation() -> Derivation:
-    return derive_cached(plant, COMMAND_NAMES)
+    if not _DERIVATION:
+        _DERIVATION.append(derive(plant(), COMMAND_NAMES))
+    return _DERIVATION[0]

@@ -254,3 +254,16 @@ def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inver
 def derive_cached(plant_factory, command_names=None) -> Derivation:
     """:func:`derive` of ``plant_factory()``, computed once per process."""
     return derive(plant_factory(), command_names)
+
+
+_MODEL_DERIVATIONS: dict = {}
+
+
+def derive_model(model) -> Derivation:
+    """:func:`derive` of a :class:`~flatdesign.symbolic.plant.PlantModel`'s plant, once per model and process."""
+    key = id(model)
+    cached = _MODEL_DERIVATIONS.get(key)
+    if cached is None or cached[0] is not model:
+        cached = (model, derive(model.plant, model.command_names))
+        _MODEL_DERIVATIONS[key] = cached
+    return cached[1]

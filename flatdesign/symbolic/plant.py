@@ -9,7 +9,15 @@ plant by prolongation plus static feedback, and nothing numeric:
 * optionally the actuator model (the inputs as functions of actuator inputs,
   e.g. the unicycle speeds as functions of the wheel speeds),
 * the charts that invert the flat coordinates, one per branch of the domain
-  (e.g. forward and reverse driving), which the pipeline *proves* correct.
+  (e.g. forward and reverse driving), which the pipeline *proves* correct;
+* the actuator limits and how the controller saturates (what the control
+  stage needs), and the singularity guard (which quantity the linearizing
+  feedback divides by, and the floor the controller keeps it above).
+
+:class:`PlantModel` wraps a :class:`FlatPlant` with its numeric interface:
+the TOML names, units and plausible ranges of its parameters and limits, and
+the keys that set its initial state. Each plant of :mod:`flatdesign.plants`
+is one such model in one file.
 
 The DDWMR in :mod:`flatdesign.plants.ddwmr` is the first instance; any other plant
 that becomes static-feedback linearizable after prolongation plugs in the same
@@ -18,8 +26,10 @@ way (the dynamic DDWMR, a car-like robot with two prolongations, ...).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Mapping
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable, Mapping
 
 import sympy as sp
 
@@ -132,11 +142,17 @@ class FlatChart:
         The states that are not themselves flat-output components, as
         functions of the flat output and its derivatives (jet symbols
         ``<name>_d1``, ``<name>_d2``, ... as made by :func:`jet_symbol`).
+    intervals : mapping symbol -> (lo, hi), optional
+        Further domain assumptions: the symbol (a state of the prolonged
+        system or an actuator input) lies in the open interval ``(lo, hi)``,
+        e.g. a steering angle in ``(-pi/2, pi/2)``. Bounds are SymPy numbers
+        (``-sp.pi / 2``) or ``sp.oo``.
     """
 
     name: str
     signs: Mapping[sp.Symbol, int]
     state: Mapping[sp.Symbol, sp.Expr]
+    intervals: Mapping[sp.Symbol, tuple] = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -156,6 +172,58 @@ class FlatChart:
         for key in self.state:
             if not isinstance(key, sp.Symbol):
                 raise PlantDescriptionError(f"FlatChart {self.name!r}.state: keys must be symbols, got {describe(key)}")
+        intervals = {} if self.intervals is None else self.intervals
+        if not isinstance(intervals, Mapping):
+            raise PlantTypeError(f"FlatChart {self.name!r}.intervals: expected a mapping symbol -> (lo, hi), "
+                                 f"got {describe(intervals)}")
+        checked = {}
+        for key, bounds in intervals.items():
+            if not isinstance(key, sp.Symbol):
+                raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals: keys must be symbols, got {describe(key)}")
+            try:
+                lo, hi = (sp.sympify(b) if isinstance(b, (int, float)) else b for b in bounds)
+            except (TypeError, ValueError):
+                raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals[{key}]: expected (lo, hi), "
+                                            f"got {describe(bounds)}") from None
+            if not (isinstance(lo, sp.Expr) and isinstance(hi, sp.Expr) and lo.is_number and hi.is_number
+                    and bool(lo < hi)):
+                raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals[{key}]: expected numbers lo < hi, "
+                                            f"got {describe(bounds)}")
+            checked[key] = (lo, hi)
+        object.__setattr__(self, "intervals", checked)
+
+
+SATURATION_RULES = ("scale", "clip")
+
+
+@dataclass(frozen=True)
+class SingularityGuard:
+    """Where the linearizing feedback is singular, and how the controller keeps away from it.
+
+    Parameters
+    ----------
+    quantity : sympy.Symbol
+        A state of the prolonged system that ``det M`` vanishes with (the
+        DDWMR's speed ``u``): the controller evaluates ``rho`` at
+        ``sign(q) max(|q|, floor)`` instead of ``q``.
+    floor : float
+        Default floor of ``|q|`` in the quantity's unit (a design may set its own).
+    unit : str
+        Unit of ``quantity`` and ``floor``, for messages and docs.
+    """
+
+    quantity: sp.Symbol
+    floor: float
+    unit: str = ""
+
+    def __post_init__(self):
+        if not isinstance(self.quantity, sp.Symbol):
+            raise PlantTypeError(f"SingularityGuard.quantity: expected a SymPy symbol, got {describe(self.quantity)}")
+        if isinstance(self.floor, bool) or not isinstance(self.floor, (int, float)) \
+                or not (math.isfinite(self.floor) and self.floor > 0):
+            raise PlantDescriptionError(f"SingularityGuard.floor: expected a positive finite number, "
+                                        f"got {describe(self.floor)}")
+        object.__setattr__(self, "floor", float(self.floor))
 
 
 def jet_symbol(flat_component: sp.Symbol, order: int) -> sp.Symbol:
@@ -191,6 +259,20 @@ class FlatPlant:
         Branches of the inverse flat coordinate map, proved by the pipeline.
     angles : sequence of sympy.Symbol
         States living on the circle: compared through cos and sin in proofs.
+    actuator_limits : mapping symbol -> expression, optional
+        ``|actuator| <= limit`` for each actuator input (the inputs of
+        ``actuators``, or the plant inputs when there is no actuator model);
+        a limit is a positive expression in ``parameters`` (e.g. the symbol
+        ``w_max``). The controller, the simulator and the minimum-time bound
+        need them; the derivation and the proofs do not.
+    saturation : {"scale", "clip"}
+        How the controller keeps the actuators within their limits:
+        ``"scale"`` multiplies the whole actuator vector by one factor (for
+        the DDWMR it keeps the curvature), ``"clip"`` clips each actuator on
+        its own.
+    guard : SingularityGuard or None
+        The quantity the linearizing feedback divides by (a factor of
+        ``det M``) and the floor the controller keeps its magnitude above.
     """
 
     name: str
@@ -203,7 +285,9 @@ class FlatPlant:
     actuators: Actuators | None = None
     charts: tuple = ()
     angles: tuple = ()
-    notes: tuple = field(default_factory=tuple)
+    actuator_limits: Mapping = None
+    saturation: str = "scale"
+    guard: "SingularityGuard | None" = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -285,6 +369,215 @@ class FlatPlant:
                 raise PlantDescriptionError(
                     f"FlatChart {chart.name!r}.signs names {sorted(map(str, unknown))}, which are not states "
                     f"of the prolonged system")
+            act = self.actuators.inputs if self.actuators is not None else inputs
+            unknown = set(chart.intervals) - set(current_states) - set(act)
+            if unknown:
+                raise PlantDescriptionError(
+                    f"FlatChart {chart.name!r}.intervals names {sorted(map(str, unknown))}, which are neither "
+                    f"states of the prolonged system nor actuator inputs")
         for angle in self.angles:
             if angle not in state:
                 raise PlantDescriptionError(f"FlatPlant.angles: {angle} is not a state")
+        actuator_inputs = self.actuators.inputs if self.actuators is not None else inputs
+        limits = {} if self.actuator_limits is None else self.actuator_limits
+        if not isinstance(limits, Mapping):
+            raise PlantTypeError(f"FlatPlant.actuator_limits: expected a mapping actuator -> limit, "
+                                 f"got {describe(limits)}")
+        checked = {}
+        for key, expr in limits.items():
+            if key not in actuator_inputs:
+                raise PlantDescriptionError(f"FlatPlant.actuator_limits: {key} is not an actuator input "
+                                            f"(actuator inputs are {actuator_inputs})")
+            (expr,) = _expressions((expr,), f"FlatPlant.actuator_limits[{key}]")
+            stray = expr.free_symbols - set(params)
+            if stray:
+                raise PlantDescriptionError(f"FlatPlant.actuator_limits[{key}] = {expr} uses "
+                                            f"{sorted(map(str, stray))}, which are not parameters")
+            checked[key] = expr
+        if checked and set(checked) != set(actuator_inputs):
+            raise PlantDescriptionError(f"FlatPlant.actuator_limits: expected a limit for every actuator input "
+                                        f"{actuator_inputs}, got {tuple(checked)}")
+        object.__setattr__(self, "actuator_limits", checked)
+        if self.saturation not in SATURATION_RULES:
+            raise PlantDescriptionError(f"FlatPlant.saturation: expected one of {SATURATION_RULES}, "
+                                        f"got {describe(self.saturation)}")
+        if self.guard is not None:
+            if not isinstance(self.guard, SingularityGuard):
+                raise PlantTypeError(f"FlatPlant.guard: expected a SingularityGuard, got {describe(self.guard)}")
+            if self.guard.quantity not in current_states:
+                raise PlantDescriptionError(f"FlatPlant.guard.quantity: {self.guard.quantity} is not a state of "
+                                            f"the prolonged system {tuple(current_states)}")
+
+    @property
+    def actuator_inputs(self) -> tuple:
+        """The actuator inputs: those of ``actuators``, or the plant inputs when there is no actuator model."""
+        return self.actuators.inputs if self.actuators is not None else self.inputs
+
+
+# --------------------------------------------------------------------------- numeric interface
+
+PARAMETER_KINDS = ("physical", "limit")
+
+
+@dataclass(frozen=True)
+class PlantParameter:
+    """One numeric parameter of a plant as design files name it.
+
+    Parameters
+    ----------
+    key : str
+        TOML key in the design's ``[plant]`` table, e.g. ``"wheel_radius"``.
+    symbol : sympy.Symbol
+        The parameter in :attr:`FlatPlant.parameters`.
+    unit : str
+        SI unit, e.g. ``"m"``.
+    plausible : (float, float)
+        Inclusive range of physically meaningful values; a design outside it
+        is rejected with ``reason``.
+    reason : str
+        Why the range is what it is (shown in the error).
+    kind : {"physical", "limit"}
+        ``"physical"`` parameters may differ between controller and plant
+        (sweeps draw their mismatch); ``"limit"`` parameters are actuator limits.
+    """
+
+    key: str
+    symbol: sp.Symbol
+    unit: str
+    plausible: tuple
+    reason: str
+    kind: str = "physical"
+
+    def __post_init__(self):
+        if not isinstance(self.key, str) or not self.key.isidentifier():
+            raise PlantTypeError(f"PlantParameter.key: expected an identifier, got {describe(self.key)}")
+        if not isinstance(self.symbol, sp.Symbol):
+            raise PlantTypeError(f"PlantParameter {self.key}.symbol: expected a SymPy symbol, got {describe(self.symbol)}")
+        lo, hi = self.plausible
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+            raise PlantDescriptionError(f"PlantParameter {self.key}.plausible: expected 0 < lo < hi, got {self.plausible}")
+        if self.kind not in PARAMETER_KINDS:
+            raise PlantDescriptionError(f"PlantParameter {self.key}.kind: expected one of {PARAMETER_KINDS}, "
+                                        f"got {describe(self.kind)}")
+        object.__setattr__(self, "plausible", (float(lo), float(hi)))
+
+
+@dataclass(frozen=True)
+class InitialValue:
+    """A key of the design's ``[initial]`` table and the prolonged-system states it sets.
+
+    Parameters
+    ----------
+    key : str
+        TOML key, e.g. ``"pose"`` or ``"speed"``.
+    symbols : sequence of sympy.Symbol
+        States of the prolonged system (plant states or prolongation states), in order.
+    unit : str
+        Units, e.g. ``"m, m, rad"``.
+    required : bool
+        A design must give it; otherwise the states start at 0.
+    """
+
+    key: str
+    symbols: tuple
+    unit: str
+    required: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.key, str) or not self.key.isidentifier():
+            raise PlantTypeError(f"InitialValue.key: expected an identifier, got {describe(self.key)}")
+        object.__setattr__(self, "symbols", _symbols(self.symbols, f"InitialValue {self.key}.symbols"))
+
+
+@dataclass(frozen=True, eq=False)
+class PlantModel:
+    """A plant as the whole pipeline uses it: its :class:`FlatPlant` plus the numeric interface.
+
+    Parameters
+    ----------
+    name : str
+        Name in design files (``[plant] model = "..."``) and on the CLI.
+    description : str
+        One line for listings and reports.
+    flat_plant : callable
+        ``() -> FlatPlant``; called once per process (:attr:`plant`).
+    parameters : sequence of PlantParameter
+        One per symbol of ``FlatPlant.parameters``, physical ones and limits.
+    initial : sequence of InitialValue
+        The keys of the ``[initial]`` table.
+    command_names : sequence of str, optional
+        Names of the commanded highest flat-output derivatives (``a_x, a_y``).
+    hooks : mapping, optional
+        Optional plant-specific extras the generic stages look for by name:
+        ``"article_checks"`` (``derivation -> tuple of checks``, for
+        ``derive``), ``"analytic_min_time"`` (``design -> dict``, for
+        ``bound``), ``"legacy_tables"`` (``{table: (keys...)}`` of older
+        design files).
+    """
+
+    name: str
+    description: str
+    flat_plant: Callable
+    parameters: tuple
+    initial: tuple
+    command_names: tuple | None = None
+    hooks: Mapping = None
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise PlantTypeError(f"PlantModel.name: expected an identifier, got {describe(self.name)}")
+        if not callable(self.flat_plant):
+            raise PlantTypeError(f"PlantModel.flat_plant: expected a callable returning a FlatPlant, "
+                                 f"got {describe(self.flat_plant)}")
+        params = tuple(self.parameters)
+        for item in params:
+            if not isinstance(item, PlantParameter):
+                raise PlantTypeError(f"PlantModel {self.name}.parameters: expected PlantParameter items, "
+                                     f"got {describe(item)}")
+        initial = tuple(self.initial)
+        for item in initial:
+            if not isinstance(item, InitialValue):
+                raise PlantTypeError(f"PlantModel {self.name}.initial: expected InitialValue items, got {describe(item)}")
+        object.__setattr__(self, "parameters", params)
+        object.__setattr__(self, "initial", initial)
+        object.__setattr__(self, "hooks", dict(self.hooks or {}))
+        if self.command_names is not None:
+            object.__setattr__(self, "command_names", tuple(self.command_names))
+
+    @cached_property
+    def plant(self) -> FlatPlant:
+        """The symbolic description (built once), checked against the numeric interface."""
+        plant = self.flat_plant()
+        if not isinstance(plant, FlatPlant):
+            raise PlantTypeError(f"PlantModel {self.name}.flat_plant(): expected a FlatPlant, got {describe(plant)}")
+        declared = [p.symbol for p in self.parameters]
+        if set(declared) != set(plant.parameters) or len(declared) != len(plant.parameters):
+            raise PlantDescriptionError(
+                f"PlantModel {self.name}.parameters: expected one PlantParameter per FlatPlant parameter "
+                f"{tuple(map(str, plant.parameters))}, got {tuple(map(str, declared))}")
+        states = set(plant.state) | {pro.state for pro in plant.prolongations}
+        for item in self.initial:
+            stray = set(item.symbols) - states
+            if stray:
+                raise PlantDescriptionError(f"PlantModel {self.name}.initial[{item.key!r}]: "
+                                            f"{sorted(map(str, stray))} are not states of the prolonged system")
+        return plant
+
+    @property
+    def parameter_keys(self) -> tuple:
+        """TOML keys of the parameters, in the order of :attr:`FlatPlant.parameters`."""
+        order = {p.symbol: p for p in self.parameters}
+        return tuple(order[s].key for s in self.plant.parameters)
+
+    def parameter(self, key: str) -> PlantParameter:
+        """The :class:`PlantParameter` with TOML key ``key``."""
+        for p in self.parameters:
+            if p.key == key:
+                return p
+        raise PlantDescriptionError(f"plant {self.name}: no parameter {key!r} "
+                                    f"(parameters: {', '.join(p.key for p in self.parameters)})")
+
+    def derivation(self):
+        """:func:`flatdesign.symbolic.derivation.derive` of :attr:`plant`, computed once per process."""
+        from flatdesign.symbolic.derivation import derive_model
+        return derive_model(self)
