@@ -1,10 +1,10 @@
-"""Small argument validators shared by the numerical modules.
+"""Argument validators: the one place that says what a valid number, vector or name is.
 
-One definition of "an integer in a range", so every function reports a bad
-count the same way: a wrong *type* (``bool``, ``float``, ``str``...) raises
+Every validator names the argument (``name``, usually the design-file key
+path such as ``reference.radius``), what was expected and what was got. A
+wrong *type* (``bool``, ``str`` where a number belongs) raises
 :class:`~flatdesign.errors.ParameterTypeError`, a wrong *value* raises
-:class:`~flatdesign.errors.ParameterError`; both messages name the argument,
-what was expected and what was received.
+:class:`~flatdesign.errors.ParameterError`.
 
 Examples
 --------
@@ -18,15 +18,31 @@ flatdesign.errors.ParameterError: runs: expected an integer >= 1, got 0
 Traceback (most recent call last):
 ...
 flatdesign.errors.ParameterError: intervals: expected an integer in [2, 2000], got 5000
+>>> check_real("reference.radius", -1.0, "m", positive=True)
+Traceback (most recent call last):
+...
+flatdesign.errors.ParameterError: reference.radius: expected a positive number in m, got -1.0
+>>> check_real("controller.sample_time", 1e300, "s", within=(1e-5, 10.0), reason="a digital controller's period")
+Traceback (most recent call last):
+...
+flatdesign.errors.ParameterError: controller.sample_time: expected a number in [1e-05, 10] s (a digital controller's period), got 1e+300
 """
 
 from __future__ import annotations
+
+import math
+import re
 
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
-__all__ = ["check_int"]
+__all__ = ["check_int", "check_real", "check_vector", "check_name", "check_text", "NAME_PATTERN"]
+
+#: Names that may reach file names and generated C comments: letters, digits, ``_ . -``, at most 64.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+#: Longest free text (a design's description) accepted.
+MAX_TEXT = 500
 
 
 def check_int(name: str, value, minimum: int = 1, maximum: int | None = None) -> int:
@@ -37,3 +53,88 @@ def check_int(name: str, value, minimum: int = 1, maximum: int | None = None) ->
     if value < minimum or (maximum is not None and value > maximum):
         raise ParameterError(f"{name}: expected {expected}, got {int(value)}")
     return int(value)
+
+
+def _fmt(x) -> str:
+    return f"{x:g}"
+
+
+def check_real(name: str, value, unit: str = "", *, positive: bool = False, nonnegative: bool = False,
+               within: tuple | None = None, reason: str = "") -> float:
+    """``value`` as a finite ``float``, optionally positive, non-negative or within a closed range.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name for the message.
+    value : int or float
+        The value to check (``bool`` is refused).
+    unit : str
+        Its SI unit, for the message.
+    positive, nonnegative : bool
+        Require ``> 0`` or ``>= 0``.
+    within : (lo, hi), optional
+        Require ``lo <= value <= hi``: a plausibility range.
+    reason : str
+        Why the range is what it is (shown in the message).
+
+    Returns
+    -------
+    float
+    """
+    in_unit = f" in {unit}" if unit else ""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterTypeError(f"{name}: expected a number{in_unit}, got {describe(value)}")
+    try:
+        out = float(value)
+    except OverflowError:  # a huge Python int
+        raise ParameterError(f"{name}: expected a finite number{in_unit}, got an integer of "
+                             f"{len(str(abs(int(value))))} digits") from None
+    if not math.isfinite(out):
+        raise ParameterError(f"{name}: expected a finite number{in_unit}, got {value!r}")
+    if positive and not out > 0:
+        raise ParameterError(f"{name}: expected a positive number{in_unit}, got {value!r}")
+    if nonnegative and not out >= 0:
+        raise ParameterError(f"{name}: expected a non-negative number{in_unit}, got {value!r}")
+    if within is not None:
+        lo, hi = within
+        if not lo <= out <= hi:
+            why = f" ({reason})" if reason else ""
+            raise ParameterError(f"{name}: expected a number in [{_fmt(lo)}, {_fmt(hi)}]{' ' + unit if unit else ''}"
+                                 f"{why}, got {out:g}")
+    return out
+
+
+def check_vector(name: str, value, n: int | None, unit: str = "", **kwargs) -> tuple:
+    """A sequence of ``n`` numbers (any length if ``n`` is None), each checked by :func:`check_real`."""
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__"):
+        what = "numbers" if n is None else f"{n} numbers"
+        raise ParameterTypeError(f"{name}: expected a list of {what}{' in ' + unit if unit else ''}, "
+                                 f"got {describe(value)}")
+    items = list(value)
+    if n is not None and len(items) != n:
+        raise ParameterError(f"{name}: expected a list of {n} numbers{' in ' + unit if unit else ''}, "
+                             f"got {len(items)}")
+    return tuple(check_real(f"{name}[{i}]", v, unit, **kwargs) for i, v in enumerate(items))
+
+
+def check_name(name: str, value) -> str:
+    """A name that may reach file names and generated code: :data:`NAME_PATTERN`."""
+    if not isinstance(value, str):
+        raise ParameterTypeError(f"{name}: expected a string, got {describe(value)}")
+    if not NAME_PATTERN.fullmatch(value):
+        raise ParameterError(f"{name}: expected 1 to 64 letters, digits, '_', '.' or '-', starting with a letter "
+                             f"or digit, got {describe(value)}")
+    return value
+
+
+def check_text(name: str, value, max_length: int = MAX_TEXT) -> str:
+    """Free text (one paragraph): printable characters only, at most ``max_length``."""
+    if not isinstance(value, str):
+        raise ParameterTypeError(f"{name}: expected a string, got {describe(value)}")
+    if len(value) > max_length:
+        raise ParameterError(f"{name}: expected at most {max_length} characters, got {len(value)}")
+    bad = next((c for c in value if not c.isprintable()), None)
+    if bad is not None:
+        raise ParameterError(f"{name}: expected printable text on one line, got the character {bad!r}")
+    return value

@@ -318,7 +318,7 @@ class Certificate:
         }
 
 
-def certify(G):
+def certify(G, order=2):
     """Certify an outer loop ``G`` against Criteria 1 and 2 exactly.
 
     Parameters

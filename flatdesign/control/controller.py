@@ -1,41 +1,52 @@
-"""The sampled two-loop controller (article, Fig. 12) as one CasADi function.
+"""The sampled two-loop controller (article, Fig. 12) of any flat plant, as one CasADi function.
 
-One controller step, at sample ``k``, from the measured pose and the reference:
+One controller step at sample ``k``, from the measured plant state ``x`` and
+the reference jet ``y_d, ..., y_d^(r)`` (the plant's relative degree ``r``,
+the same on each of its ``m`` flat-output channels):
 
-1. **Outer loop** (linear, per axis, discretized): ``a = p_d'' + G[p - p_d]``,
-   realized as ``a = p_d'' + Cd xi + Dd e + k_v e'`` with ``xi+ = Ad xi + Bd e``.
-   The velocity error ``e' = u n(theta) - p_d'`` comes from the prolongation
-   state ``u`` and the measured heading, so ``G`` may be improper by one.
-   A disturbance ``n`` is added to ``a`` here, as in Fig. 12.
-2. **Zero-speed guard**: ``rho`` divides by ``u``; it is evaluated at
-   ``u_g = sign(u) max(|u|, u_min)`` (the design direction's sign at ``u = 0``).
-3. **Inner loop** (nonlinear): ``(a_t, omega) = rho(theta, u_g, a)``, then wheel
-   speeds of model B from ``(u, omega)``. Both come from the derivation.
-4. **Saturation**: if a wheel exceeds the limit, both wheels are scaled by the
-   same factor ``k < 1``, which keeps the curvature ``omega / v``.
-5. **Anti-windup**: the speed state follows the speed actually applied,
-   ``u+ = k u + Ts a_t``, and the outer-loop state is frozen while saturated
-   (conditional integration).
-6. **Overflow check**: a huge but finite input (``p_d'' = 1e308``, a pose of
-   ``1e308``) overflows inside the step to Inf/NaN, which the clamps of steps 4
-   and 5 would turn into bounded garbage (full reverse in answer to a huge
-   forward request). So the step is *valid* only if ``|a_x|, |a_y|, |a_t|,
-   |omega|`` and both commanded wheel speeds are below :data:`OVERFLOW_LIMIT`
-   (``1e30``; NaN compares false, so it is invalid too). An invalid step is
-   bad input, exactly like NaN/Inf in C (``FD_BAD_INPUT``): the state is left
-   unchanged, the wheels are ``(0, 0)`` and the flags ``[0, 0]``, so the next
-   normal sample continues as if the bad one had never been seen.
+1. **Outer loop** (linear, per channel, discretized):
+   ``v = y_d^(r) + Cd xi + Dd e + k_1 e' + ... + k_{r-1} e^(r-1) + n`` with
+   ``xi+ = Ad xi + Bd e`` (:class:`~flatdesign.control.outer_loop.DiscreteOuterLoop`).
+   The error derivatives ``e^(j) = y^(j) - y_d^(j)`` come from the flat
+   coordinates of the measured state and the prolongation states (for the
+   DDWMR ``y' = u n(theta)``), so ``G`` may be improper by up to ``r - 1``
+   degrees. A disturbance ``n`` is added to the command here, as in Fig. 12.
+2. **Singularity guard**: ``rho`` divides by the plant's guarded quantity
+   ``q`` (:class:`~flatdesign.symbolic.plant.SingularityGuard`, the DDWMR's
+   speed ``u``); it is evaluated at ``sign(q) max(|q|, floor)`` (the design
+   direction's sign at ``q = 0``).
+3. **Inner loop** (nonlinear): ``w = rho(x, zeta, v)``, the plant inputs
+   (a prolongation state, or a ``w`` entry) and the actuator commands from
+   the inverse actuator model. All from the derivation.
+4. **Saturation** within the actuator limits, by the plant's rule:
+   ``"scale"`` multiplies every actuator by one factor ``k < 1`` (for the
+   DDWMR it keeps the curvature), ``"clip"`` clips each on its own.
+5. **Anti-windup**: a prolongation state that carries a plant input follows
+   the input actually applied, ``zeta+ = u_applied + Ts zeta'``, bounded by
+   what the actuators can deliver (the DDWMR's rim speed ``r w_max``); the
+   outer-loop state is frozen while saturated (conditional integration) and
+   its contribution ``|Cd xi|`` is bounded by :attr:`ControllerConfig.integral_limit`.
+6. **Bad input**: the step is *valid* only if every input and the
+   intermediates ``v``, ``w`` and the actuator commands are below
+   :data:`OVERFLOW_LIMIT` (``1e30``) in magnitude (NaN compares false), and
+   the measured flat output moved no more since the last accepted sample than
+   the plant can (:attr:`ControllerConfig.jump_limit`). An invalid step
+   leaves the state unchanged (only the counter of samples since the last
+   accepted measurement advances, so that a measurement that stays away is
+   accepted once the plant could have got there), the actuators are 0 and
+   the flags 0, so the next normal sample continues as if the bad one had
+   never been seen.
 
 Interface rule: every CasADi *step function* in flatdesign (this one, the
-baselines of :mod:`flatdesign.plants.ddwmr_baselines`, anything given to
-:class:`flatdesign.simulation.simulator.CasadiStepController`) has the same five outputs
-``(state_next, wheels, flags, accel, valid)``, in that order and with those
-names, and every consumer (Python runtime, simulator fast path, Monte Carlo
-kernel, C export) unpacks all five; :class:`~flatdesign.simulation.simulator.CasadiStepController`
-refuses any other outputs. :func:`overflow_guard` applies the rule above to
+DDWMR baselines, anything given to
+:class:`flatdesign.simulation.simulator.CasadiStepController`) has the inputs
+``(state, plant_state, ref, disturbance)`` and the five outputs
+``(state_next, actuators, flags, command, valid)``, in that order and with
+those names; ``flags = [saturated, singular, implausible]``, ``state[0:n_zeta]``
+the prolongation states. :func:`overflow_guard` applies the rule above to
 any step. The C export generates the step with ``select_invalid=False`` and
-its wrapper applies the rule (``valid < 0.5``: ``FD_BAD_INPUT``, wheels 0,
-state not written), which is what :class:`SampledController` does as well.
+its wrapper applies the rule (``valid < 0.5``: ``FD_BAD_INPUT``), which is
+what :class:`SampledController` does as well.
 
 Because the whole step is a CasADi function of the derived ``rho``, the
 simulator runs exactly what :mod:`flatdesign.export.c_export` writes to C.
@@ -43,31 +54,50 @@ simulator runs exactly what :mod:`flatdesign.export.c_export` writes to C.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
-from flatdesign.control import inner_loop
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.symbolic.plant import PlantModel
 
-#: An intermediate of the step (``a``, ``a_t``, ``omega``, wheel command) at or
+#: An intermediate of the step (command, ``w``, actuator command) or an input at or
 #: above this magnitude makes the step invalid (bad input). Far above any
 #: physical value, far below the float/double overflow (3.4e38 / 1.8e308), and
 #: exact enough as a ``float`` literal for ``export-c --float``.
 OVERFLOW_LIMIT = 1e30
 
-#: Output names of every step function (see the module docstring).
-STEP_OUTPUTS = ("state_next", "wheels", "flags", "accel", "valid")
+#: Input and output names of every step function (see the module docstring).
+STEP_INPUTS = ("state", "plant_state", "ref", "disturbance")
+STEP_OUTPUTS = ("state_next", "actuators", "flags", "command", "valid")
+#: Entries of the ``flags`` output.
+FLAG_NAMES = ("saturated", "singular", "implausible")
+
+#: Initial value of the counter of samples since the last accepted measurement:
+#: "no measurement yet", so that the first one is always accepted.
+AGE_NEVER = 1e12
+#: Default margin of the plausibility check (m): measurement noise and model mismatch.
+DEFAULT_JUMP_MARGIN = 0.05
 
 
-def _positive(name, value):
+def _number(name, value, positive=True):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ParameterTypeError(f"{name}: expected a number, got {describe(value)}")
-    if not (np.isfinite(value) and value > 0):
-        raise ParameterError(f"{name}: expected a positive finite number, got {value!r}")
+    if not (math.isfinite(value) and (value > 0 or not positive)):
+        raise ParameterError(f"{name}: expected a {'positive ' if positive else ''}finite number, got {value!r}")
     return float(value)
+
+
+def derivative_gains(outer) -> tuple:
+    """``(k_1, ..., k_{r-1})`` of a discrete outer loop (gains on ``e', ..., e^(r-1)``)."""
+    gains = getattr(outer, "k_derivatives", None)
+    if gains is None:  # a loop of order 2 written before k_derivatives existed
+        gains = (outer.k_velocity,)
+    return tuple(float(k) for k in gains)
 
 
 @dataclass(frozen=True)
@@ -76,91 +106,209 @@ class ControllerConfig:
 
     Parameters
     ----------
-    wheel_radius, track_width : float
-        Model-B parameters the controller assumes (m).
-    wheel_speed_max : float
-        Wheel angular-speed limit (rad/s).
+    model : PlantModel
+        The plant (its derivation gives the inner loop).
+    params : sequence of float
+        The controller's values of ``FlatPlant.parameters`` (physical
+        parameters and actuator limits), in that order.
     outer : DiscreteOuterLoop
-        Discretized outer loop (:func:`flatdesign.control.outer_loop.discretize`),
-        with ``Ad, Bd, Cd, Dd, k_velocity, Ts``.
-    u_min : float
-        Zero-speed guard (m/s): ``rho`` never divides by less than this.
+        The discretized outer loop, the same on every channel; its order must
+        be the plant's relative degree.
+    guard_floor : float, optional
+        Floor of the guarded quantity (default: the plant's).
     direction : int
-        +1 forward, -1 reverse: the guard's sign when ``u`` is exactly 0.
+        +1 or -1: the guard's sign when the guarded quantity is exactly 0.
+    flat_speed_bound : float
+        Largest speed of the flat output (e.g. m/s) the plant can reach: with
+        ``jump_margin`` it makes the plausibility check,
+        ``|y - y_last| <= flat_speed_bound Ts (age + 1) + jump_margin``.
+    jump_margin : float
+        Margin (flat-output units) for noise and mismatch in that check.
+    integral_limit : float or None
+        Bound on the outer-loop state's contribution ``|Cd xi|`` to the
+        command, per channel (``None``: unbounded).
     """
 
-    wheel_radius: float
-    track_width: float
-    wheel_speed_max: float
+    model: PlantModel
+    params: tuple
     outer: object
-    u_min: float = 0.02
+    guard_floor: float | None = None
     direction: int = 1
+    flat_speed_bound: float = math.inf
+    jump_margin: float = DEFAULT_JUMP_MARGIN
+    integral_limit: float | None = None
+    inner: object = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        for name in ("wheel_radius", "track_width", "wheel_speed_max", "u_min"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name)))
-        if self.direction not in (1, -1):
+        if not isinstance(self.model, PlantModel):
+            raise ParameterTypeError(f"model: expected a PlantModel, got {describe(self.model)}")
+        inner = inner_loop(self.model)
+        object.__setattr__(self, "inner", inner)
+        params = inner.parameter_vector(self.params)
+        for key, value in zip(self.model.parameter_keys, params):
+            _number(f"params.{key}", float(value))
+        object.__setattr__(self, "params", tuple(float(v) for v in params))
+        guard = self.model.plant.guard
+        floor = self.guard_floor if self.guard_floor is not None else (guard.floor if guard else None)
+        object.__setattr__(self, "guard_floor", None if floor is None else _number("guard_floor", floor))
+        if self.direction not in (1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"direction: expected +1 or -1, got {self.direction!r}")
-        for field in ("Ad", "Bd", "Cd", "Dd", "k_velocity", "Ts"):
-            if not hasattr(self.outer, field):
-                raise ParameterTypeError(f"outer: expected a DiscreteOuterLoop with {field}, got {describe(self.outer)}")
-        _positive("outer.Ts", self.outer.Ts)
+        for name in ("Ad", "Bd", "Cd", "Dd", "Ts"):
+            if not hasattr(self.outer, name):
+                raise ParameterTypeError(f"outer: expected a DiscreteOuterLoop with {name}, got {describe(self.outer)}")
+        _number("outer.Ts", self.outer.Ts)
+        order = len(derivative_gains(self.outer)) + 1
+        if order != inner.order:
+            raise ParameterError(f"outer: expected an outer loop of order {inner.order} (the relative degree of "
+                                 f"plant {self.model.name}), got one of order {order}")
+        object.__setattr__(self, "flat_speed_bound", _number("flat_speed_bound", self.flat_speed_bound)
+                           if math.isfinite(self.flat_speed_bound) else math.inf)
+        object.__setattr__(self, "jump_margin", _number("jump_margin", self.jump_margin))
+        if self.integral_limit is not None:
+            object.__setattr__(self, "integral_limit", _number("integral_limit", self.integral_limit))
+        inner.limits(np.array(self.params))  # the plant must declare its limits
+
+    # ------------------------------------------------------------------ sizes and layout
 
     @property
     def sample_time(self) -> float:
         return float(self.outer.Ts)
 
     @property
+    def order(self) -> int:
+        return self.inner.order
+
+    @property
     def outer_order(self) -> int:
+        """Outer-loop states per channel."""
         return int(np.asarray(self.outer.Ad).shape[0])
 
     @property
+    def n_prolongation(self) -> int:
+        return len(self.inner.prolongation_states)
+
+    @property
     def state_size(self) -> int:
-        """Controller state: ``[u, xi_x (n), xi_y (n)]``."""
-        return 1 + 2 * self.outer_order
+        """Controller state: ``[zeta (n_zeta), xi (m x n_outer), y_last (m), age]``."""
+        m = self.inner.flat_dimension
+        return self.n_prolongation + m * self.outer_order + m + 1
+
+    @property
+    def state_layout(self) -> dict:
+        """``{"zeta", "xi", "y_last", "age"}`` -> ``slice`` of the state vector."""
+        nz, m, n = self.n_prolongation, self.inner.flat_dimension, self.outer_order
+        return {"zeta": slice(0, nz), "xi": slice(nz, nz + m * n), "y_last": slice(nz + m * n, nz + m * n + m),
+                "age": slice(nz + m * n + m, nz + m * n + m + 1)}
+
+    @cached_property
+    def limits(self) -> np.ndarray:
+        """Actuator limits (``|act_i| <= limits_i``)."""
+        return self.inner.limits(np.array(self.params))
+
+    @cached_property
+    def carried_bounds(self) -> dict:
+        """Prolongation state -> bound of the plant input it carries (the anti-windup clamp)."""
+        return self.inner.carried_input_bounds(np.array(self.params))
 
     @cached_property
     def step_function(self) -> ca.Function:
         return controller_step_function(self)
 
-    def initial_state(self, initial_speed: float = 0.0) -> np.ndarray:
-        if not np.isfinite(initial_speed):
-            raise ParameterError(f"initial_speed: expected a finite speed in m/s, got {initial_speed!r}")
+    def initial_state(self, prolongation=None) -> np.ndarray:
+        """State at rest: ``zeta`` given (clamped to what the actuators can deliver), ``xi = 0``, no measurement yet.
+
+        ``prolongation`` is the vector of prolongation states, or one number
+        for a plant with a single one (the DDWMR's initial speed).
+        """
+        zeta = np.zeros(self.n_prolongation)
+        if prolongation is not None:
+            values = np.atleast_1d(np.asarray(prolongation, dtype=float)).reshape(-1)
+            if values.shape != zeta.shape:
+                raise ParameterError(f"prolongation: expected {zeta.size} values "
+                                     f"({', '.join(self.inner.prolongation_names)}), got {values.size}")
+            if not np.all(np.isfinite(values)):
+                raise ParameterError(f"prolongation: expected finite values, got {values.tolist()}")
+            zeta = values
+        zeta = self.clamp_prolongation(zeta)
         state = np.zeros(self.state_size)
-        state[0] = initial_speed
+        state[self.state_layout["zeta"]] = zeta
+        state[self.state_layout["age"]] = AGE_NEVER
         return state
 
+    def clamp_prolongation(self, zeta) -> np.ndarray:
+        """Clamp the states that carry a plant input to what the actuators can deliver."""
+        out = np.array(zeta, dtype=float)
+        for i, s in enumerate(self.inner.prolongation_states):
+            bound = self.carried_bounds.get(s)
+            if bound is not None:
+                out[i] = min(max(out[i], -bound), bound)
+        return out
 
-def outer_loop_command(config: ControllerConfig, state, e, e_dot, ref, dist):
-    """Per axis ``a = p_d'' + Cd xi + Dd e + k_v e' + n`` and ``xi+ = Ad xi + Bd e`` (CasADi SX)."""
-    n = config.outer_order
-    outer = config.outer
+
+# --------------------------------------------------------------------------- building blocks
+
+def outer_loop_command(outer, xi, e_jet, top, dist, m: int, order: int):
+    """Per channel ``v = y_d^(r) + Cd xi + Dd e + sum_j k_j e^(j) + n`` and ``Ad xi + Bd e`` (CasADi).
+
+    ``xi`` is a list of ``m`` state vectors, ``e_jet`` the errors
+    derivative-major (``e_jet[j m + i] = e_i^(j)``), ``top`` the reference's
+    ``y_d^(r)`` (``m``), ``dist`` the disturbance (``m``). With continuous
+    matrices the second output is ``xi'`` instead of ``xi+``, so the law is
+    written once for the sampled controller and the ideal continuous loop.
+    """
+    n = int(np.asarray(outer.Ad).shape[0])
     Ad = ca.DM(np.asarray(outer.Ad, dtype=float).reshape(n, n))
     Bd = ca.DM(np.asarray(outer.Bd, dtype=float).reshape(n, 1))
     Cd = ca.DM(np.asarray(outer.Cd, dtype=float).reshape(1, n))
     Dd = float(np.asarray(outer.Dd, dtype=float).reshape(-1)[0])
-    kv = float(outer.k_velocity)
-    accel, xi_next = [], []
-    for axis in range(2):
-        xi = state[1 + axis * n: 1 + (axis + 1) * n]
-        out = Dd * e[axis] + kv * e_dot[axis]
+    gains = derivative_gains(outer)
+    command, xi_next = [], []
+    for i in range(m):
+        out = Dd * e_jet[i]
+        for j, k in enumerate(gains[:order - 1], start=1):
+            out += k * e_jet[j * m + i]
         if n:
-            out += ca.mtimes(Cd, xi)
-            xi_next.append(ca.mtimes(Ad, xi) + Bd * e[axis])
-        accel.append(ref[4 + axis] + out + dist[axis])
-    return ca.vertcat(*accel), xi_next
+            out += ca.mtimes(Cd, xi[i])
+            xi_next.append(ca.mtimes(Ad, xi[i]) + Bd * e_jet[i])
+        command.append(top[i] + out + dist[i])
+    return ca.vertcat(*command), xi_next
 
 
-def saturate(wheels_cmd, w_max: float):
-    """Scale both wheels by one factor so the faster one meets ``w_max`` (keeps the curvature).
+def saturate(commands, limits, rule: str = "scale"):
+    """Bring actuator ``commands`` within ``|act_i| <= limits_i``; returns ``(actuators, scale, saturated)`` (SX).
 
-    Returns ``(wheels, scale, saturated)`` as CasADi SX; ``scale = 1`` within the limit.
+    ``"scale"``: one factor ``scale <= 1`` for all (``scale = 1`` within the
+    limits), so the direction of the actuator vector is kept; ``"clip"``:
+    each clipped on its own (``scale`` is then 1). A final clamp makes the
+    limit exact, since ``scale * command`` can round one ulp above it.
     """
-    peak = ca.fmax(ca.fabs(wheels_cmd[0]), ca.fabs(wheels_cmd[1]))
-    scale = w_max / ca.fmax(peak, w_max)  # never divides by zero
-    # scale * peak can round one ulp above the limit; the clamp makes the limit exact.
-    wheels = ca.fmin(ca.fmax(scale * wheels_cmd, -w_max), w_max)
-    return wheels, scale, peak > w_max
+    cmds = ca.vertsplit(ca.vec(commands))
+    lims = [float(v) for v in np.asarray(limits, dtype=float).reshape(-1)]
+    if rule == "scale":
+        if all(v == lims[0] for v in lims):
+            # Equal limits: w_max / max(peak, w_max), no division per actuator.
+            peak = ca.fabs(cmds[0])
+            for c in cmds[1:]:
+                peak = ca.fmax(peak, ca.fabs(c))
+            scale = lims[0] / ca.fmax(peak, lims[0])  # never divides by zero
+            saturated = peak > lims[0]
+        else:
+            ratio = ca.fabs(cmds[0]) / lims[0]
+            for c, lim in zip(cmds[1:], lims[1:]):
+                ratio = ca.fmax(ratio, ca.fabs(c) / lim)
+            scale = 1.0 / ca.fmax(ratio, 1.0)
+            saturated = ratio > 1.0
+        applied = [ca.fmin(ca.fmax(scale * c, -lim), lim) for c, lim in zip(cmds, lims)]
+    elif rule == "clip":
+        scale = ca.SX(1.0)
+        applied = [ca.fmin(ca.fmax(c, -lim), lim) for c, lim in zip(cmds, lims)]
+        saturated = ca.fabs(cmds[0]) > lims[0]
+        for c, lim in zip(cmds[1:], lims[1:]):
+            saturated = ca.logic_or(saturated, ca.fabs(c) > lim)
+        saturated = ca.if_else(saturated, 1.0, 0.0)
+    else:
+        raise ParameterError(f"rule: expected 'scale' or 'clip', got {describe(rule)}")
+    return ca.vertcat(*applied), scale, saturated
 
 
 def moderate(values) -> ca.SX:
@@ -178,8 +326,8 @@ def moderate(values) -> ca.SX:
     return valid
 
 
-def overflow_guard(valid, state, state_next, wheels, flags):
-    """Apply the bad-input rule: if not ``valid``, keep ``state`` and give zero wheels and flags.
+def overflow_guard(valid, state, state_next, actuators, flags):
+    """Apply the bad-input rule: if not ``valid``, keep ``state`` and give zero actuators and flags.
 
     CasADi's SX ``if_else`` evaluates both branches as ``(c ? x : 0) + (c ? 0 : y)``:
     the rejected branch contributes an exact 0 whatever it holds (NaN included),
@@ -187,117 +335,178 @@ def overflow_guard(valid, state, state_next, wheels, flags):
     the runtimes therefore keep their own state copy on invalid steps).
     """
     zeros = lambda x: ca.DM.zeros(x.shape)  # noqa: E731 - local shorthand
-    return (ca.if_else(valid, state_next, state), ca.if_else(valid, wheels, zeros(wheels)),
+    return (ca.if_else(valid, state_next, state), ca.if_else(valid, actuators, zeros(actuators)),
             ca.if_else(valid, flags, zeros(flags)))
 
 
 def step_function_outputs(step: ca.Function, what: str = "step_function") -> ca.Function:
-    """Check that ``step`` follows the five-output interface; return it."""
+    """Check that ``step`` follows the step-function interface; return it."""
     if not isinstance(step, ca.Function):
         raise ParameterTypeError(f"{what}: expected a casadi.Function, got {describe(step)}")
     if tuple(step.name_out()) != STEP_OUTPUTS:
-        raise ParameterTypeError(f"{what}: expected the outputs {list(STEP_OUTPUTS)}, "
-                                 f"got {step.name_out()}")
+        raise ParameterTypeError(f"{what}: expected the outputs {list(STEP_OUTPUTS)}, got {step.name_out()}")
     return step
 
 
+def _guarded(value, floor, sign):
+    """``sign(q) max(|q|, floor)``, the design direction's sign at ``q = 0`` (both branches stay finite)."""
+    return ca.if_else(value > 0, ca.fmax(value, floor),
+                      ca.if_else(value < 0, ca.fmin(value, -floor), sign * floor))
+
+
 def controller_step_function(config: ControllerConfig, select_invalid: bool = True) -> ca.Function:
-    """Build ``fd_controller_step(state, pose, ref, disturbance) -> (state_next, wheels, flags, accel, valid)``.
+    """Build ``fd_controller_step(state, plant_state, ref, disturbance) -> (state_next, actuators, flags, command, valid)``.
 
-    ``flags = [saturated, singular]`` as 0/1; ``accel`` is the commanded ``a``
-    as computed (huge or NaN when ``valid`` is 0); ``valid`` is 1, or 0 when an
-    intermediate overflowed (see the module docstring: then ``state_next =
-    state``, ``wheels = 0``, ``flags = 0``).
-
-    ``select_invalid=False`` leaves out those three selections (the outputs
-    are then meaningless when ``valid`` is 0; identical otherwise). Only for
-    a caller that applies the rule itself, as the C wrapper does: on
-    ``valid < 0.5`` it returns ``FD_BAD_INPUT`` without reading them, and a
-    select per output would cost the exported step ~15 % of its time.
+    ``select_invalid=False`` leaves out the selections of the bad-input rule
+    on the actuators and flags (they are then meaningless when ``valid`` is
+    0; identical otherwise). Only for a caller that applies the rule itself,
+    as the C wrapper does: a select per output would cost the exported step
+    ~15 % of its time. ``state_next`` is always selected (it carries the
+    counter of the plausibility check).
     """
-    n = config.outer_order
+    loop = config.inner
+    m, r = loop.flat_dimension, loop.order
+    n_x, n_z, n_o = len(loop.plant_states), config.n_prolongation, config.outer_order
     Ts = config.sample_time
-    params = ca.DM([config.wheel_radius, config.track_width])
+    params = ca.DM(list(config.params))
+    layout = config.state_layout
 
     state = ca.SX.sym("state", config.state_size)
-    pose = ca.SX.sym("pose", 3)
-    ref = ca.SX.sym("ref", 6)
-    dist = ca.SX.sym("disturbance", 2)
-    u = state[0]
-    theta = pose[2]
-    e = pose[0:2] - ref[0:2]
-    e_dot = inner_loop.flat_velocity_function()(theta, u) - ref[2:4]
+    x = ca.SX.sym("plant_state", n_x)
+    ref = ca.SX.sym("ref", loop.reference_size)
+    dist = ca.SX.sym("disturbance", m)
+    zeta = state[layout["zeta"]]
+    xi = [state[layout["xi"].start + i * n_o: layout["xi"].start + (i + 1) * n_o] for i in range(m)]
+    y_last, age = state[layout["y_last"]], state[layout["age"].start]
 
-    a, xi_next = outer_loop_command(config, state, e, e_dot, ref, dist)
+    # 1. Outer loop on the flat coordinates of the measured state.
+    e_jet = loop.flat_coordinates(x, zeta, params) - ref[0:m * r]
+    command, xi_next = outer_loop_command(config.outer, xi, e_jet, ref[m * r:], dist, m, r)
 
-    u_min, sgn = config.u_min, float(config.direction)
-    # Both branches of if_else are evaluated: each one is finite by construction.
-    u_guarded = ca.if_else(u > 0, ca.fmax(u, u_min), ca.if_else(u < 0, ca.fmin(u, -u_min), sgn * u_min))
-    singular = ca.fabs(u) < u_min
+    # 2. Guard the quantity rho divides by; flag the samples where it acts.
+    x_g, zeta_g, singular = x, zeta, ca.SX(0)
+    guard = loop.plant.guard
+    if guard is not None and config.guard_floor is not None:
+        floor, sign = config.guard_floor, float(config.direction)
+        if guard.quantity in loop.plant_states:
+            k = loop.plant_states.index(guard.quantity)
+            q = x[k]
+            x_g = ca.vertcat(*[_guarded(q, floor, sign) if j == k else x[j] for j in range(n_x)])
+        else:
+            k = loop.prolongation_states.index(guard.quantity)
+            q = zeta[k]
+            zeta_g = ca.vertcat(*[_guarded(q, floor, sign) if j == k else zeta[j] for j in range(n_z)])
+        singular = ca.fabs(q) < floor
 
-    a_t, omega = inner_loop.feedback_function()(theta, u_guarded, a)
-    wheels_cmd = inner_loop.wheel_speed_function()(u, omega, params)
-    wheels, scale, saturated = saturate(wheels_cmd, config.wheel_speed_max)
+    # 3. Inner loop; the plant inputs use the actual (unguarded) prolongation states.
+    w = loop.feedback(x_g, zeta_g, command, params)
+    u = loop.plant_input_function(zeta, w)
+    act_cmd = loop.actuator_commands(u, params)
 
-    # Anti-windup: u follows the applied speed; it can never exceed the rim speed r w_max,
-    # so a wild input (e.g. p_d'' = 1e308) cannot leave u far off for the next samples.
-    v_max = config.wheel_radius * config.wheel_speed_max
-    u_next = ca.fmin(ca.fmax(scale * u + Ts * a_t, -v_max), v_max)
+    # 4. Saturation.
+    act, _, saturated = saturate(act_cmd, config.limits, loop.plant.saturation)
 
-    # Overflow is bad input: keep the state, stop the wheels (module docstring, step 6).
-    # No division uses the rejected values: u_guarded keeps rho's divisor away from 0
-    # and saturate divides by fmax(peak, w_max) >= w_max (or by NaN/Inf, never by 0).
-    valid = moderate([a, a_t, omega, wheels_cmd])
-    # overflow_guard(valid, ...) of the plain step, with one select per state entry:
-    # xi integrates only when valid and not saturated (conditional integration).
-    integrate = valid * (1 - saturated) if select_invalid else 1 - saturated
-    parts = [ca.if_else(valid, u_next, u) if select_invalid else u_next]
-    for axis, xi_n in enumerate(xi_next):
-        parts.append(ca.if_else(integrate, xi_n, state[1 + axis * n: 1 + (axis + 1) * n]))
-    state_next = ca.vertcat(*parts)
-    flags = ca.vertcat(saturated, singular)
+    # 5. Anti-windup: a carried input follows the applied one, within what the actuators deliver.
+    u_applied = loop.actuator_map(act, params)
+    zeta_dot = loop.prolongation_rates(x, zeta, w)
+    index = {s: j for j, s in enumerate(loop.plant_inputs)}
+    parts = []
+    for i, s in enumerate(loop.prolongation_states):
+        carried = loop.carried_inputs.get(s)
+        if carried is None:
+            parts.append(zeta[i] + Ts * zeta_dot[i])
+        else:
+            bound = config.carried_bounds[s]
+            parts.append(ca.fmin(ca.fmax(u_applied[index[carried]] + Ts * zeta_dot[i], -bound), bound))
+    zeta_next = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+
+    # 6. Validity: finite, moderate inputs and intermediates, and a plausible measurement.
+    y = ca.vertcat(*[x[loop.plant_states.index(c)] for c in loop.flat_output])
+    finite = moderate([state, x, ref, dist, command, w, act_cmd])
+    allowed = (config.flat_speed_bound * Ts * (age + 1) + config.jump_margin
+               if math.isfinite(config.flat_speed_bound) else None)
+    plausible = ca.SX(1) if allowed is None else ca.norm_2(y - y_last) <= allowed
+    valid = finite * plausible
+    integrate = valid * (1 - saturated)
+    xi_parts = []
+    for i in range(m):
+        nxt = xi_next[i] if n_o else None
+        if n_o and config.integral_limit is not None:
+            nxt = _bounded_contribution(nxt, config.outer, config.integral_limit)
+        if n_o:
+            xi_parts.append(ca.if_else(integrate, nxt, xi[i]))
+    # An implausible but finite measurement only advances the counter (capped: it never overflows).
+    age_next = ca.if_else(valid, 0.0, ca.if_else(finite, ca.fmin(age + 1, AGE_NEVER), age))
+    state_next = ca.vertcat(ca.if_else(valid, zeta_next, zeta), *xi_parts,
+                            ca.if_else(valid, y, y_last), age_next)
+    flags = ca.vertcat(saturated, singular, finite * (1 - plausible))
     if select_invalid:
-        wheels = ca.if_else(valid, wheels, ca.DM.zeros(2))
-        flags = ca.if_else(valid, flags, ca.DM.zeros(2))
-    return ca.Function("fd_controller_step", [state, pose, ref, dist], [state_next, wheels, flags, a, valid],
-                       ["state", "pose", "ref", "disturbance"], list(STEP_OUTPUTS))
+        act = ca.if_else(valid, act, ca.DM.zeros(act.shape))
+        flags = ca.vertcat(ca.if_else(valid, flags[0:2], ca.DM.zeros(2)), flags[2])
+    return ca.Function("fd_controller_step", [state, x, ref, dist], [state_next, act, flags, command, valid],
+                       list(STEP_INPUTS), list(STEP_OUTPUTS))
+
+
+def _bounded_contribution(xi, outer, limit):
+    """Clamp each outer-loop state so that ``|Cd xi| <= limit`` (a box on ``xi``, exact in C with fmin/fmax)."""
+    C = np.asarray(outer.Cd, dtype=float).reshape(-1)
+    active = [abs(c) > 0 for c in C]
+    share = limit / max(1, sum(active))
+    parts = []
+    for i, c in enumerate(C):
+        if active[i]:
+            bound = share / abs(c)
+            parts.append(ca.fmin(ca.fmax(xi[i], -bound), bound))
+        else:
+            parts.append(xi[i])
+    return ca.vertcat(*parts)
 
 
 class SampledController:
     """Python runtime of the controller: the CasADi step plus its state.
 
-    Any object with ``reset(initial_speed)`` and
-    ``step(pose, ref, disturbance) -> (wheels, flags)`` can stand in for it in
-    the simulator (the compiled C controller does).
+    Any object with ``reset(prolongation)`` and
+    ``step(plant_state, ref, disturbance) -> (actuators, flags)`` can stand in
+    for it in the simulator (the compiled C controller does).
 
     Bad input follows the C contract (``FD_BAD_INPUT``): if the step is not
-    valid (NaN/Inf anywhere in the inputs, or an overflow, see the module
-    docstring), ``step`` returns wheels ``(0, 0)`` and flags ``[False, False]``,
-    leaves :attr:`state` unchanged and sets :attr:`last_valid` to False.
+    valid (NaN/Inf anywhere, an overflow, or an implausible jump of the
+    measurement, see the module docstring), ``step`` returns zero actuators
+    and flags ``[False, False]``, leaves :attr:`state` unchanged except for the
+    plausibility counter and sets :attr:`last_valid` to False.
 
     Attributes
     ----------
     state : ndarray
-        ``[u, xi_x, xi_y]``.
+        See :attr:`ControllerConfig.state_layout`.
     last_valid : bool
         False after a step rejected as bad input (``FD_BAD_INPUT`` in C).
+    last_command : ndarray
+        The command ``v`` of the last step (NaN-free only when valid).
     """
 
     def __init__(self, config: ControllerConfig):
         self.config = config
         self._step = config.step_function
-        self.state = config.initial_state(0.0)
+        self.state = config.initial_state()
+        self.last_valid = True
+        self.last_command = np.full(config.inner.flat_dimension, np.nan)
+
+    def reset(self, prolongation=None) -> None:
+        self.state = self.config.initial_state(prolongation)
         self.last_valid = True
 
-    def reset(self, initial_speed: float = 0.0) -> None:
-        self.state = self.config.initial_state(initial_speed)
-        self.last_valid = True
-
-    def step(self, pose, ref, disturbance=(0.0, 0.0)):
-        state_next, wheels, flags, _, valid = self._step(self.state, pose, ref, disturbance)
+    def step(self, plant_state, ref, disturbance=None):
+        m = self.config.inner.flat_dimension
+        disturbance = np.zeros(m) if disturbance is None else disturbance
+        state_next, act, flags, command, valid = self._step(self.state, plant_state, ref, disturbance)
         self.last_valid = float(valid) > 0.5
+        self.last_command = np.array(command).reshape(-1)
+        state_next = np.array(state_next).reshape(-1)
         if not self.last_valid:
-            # the step already selects state/0/0; not copying makes "unchanged" exact (-0.0 too)
-            return np.zeros(2), np.zeros(2, dtype=bool)
-        self.state = np.array(state_next).reshape(-1)
-        return np.array(wheels).reshape(-1), np.array(flags).reshape(-1).astype(bool)
+            # Only the plausibility counter moves; not copying the rest keeps it exact (-0.0 too).
+            age = self.config.state_layout["age"]
+            self.state[age] = state_next[age]
+            return np.zeros(len(self.config.limits)), np.zeros(2, dtype=bool)
+        self.state = state_next
+        return np.array(act).reshape(-1), np.array(flags).reshape(-1)[:2].astype(bool)

@@ -1,193 +1,297 @@
-"""The DDWMR inner loop as named CasADi functions, compiled from the derivation.
+"""The inner loop of any flat plant as named CasADi functions, compiled from its derivation.
 
 The inner loop is the nonlinear half of the two-loop controller (article,
-Figs. 8-11): the prolongation state ``u`` (speed, ``u' = a_t``) and the static
-feedback ``rho`` mapping a commanded planar acceleration ``a`` to
-``(a_t, omega)``, then to the wheel speeds of model B.
+Figs. 8-11): the prolongation states ``zeta`` (for the DDWMR the speed ``u``,
+``u' = a_t``) and the static feedback ``rho`` that maps the commanded highest
+flat-output derivatives ``v = y^(r)`` to the inputs of the prolonged system,
+then to the plant inputs and to the actuators.
 
-Every function here is built by :mod:`flatdesign.symbolic.casadi_bridge` from the SymPy
-expressions of :func:`flatdesign.plants.ddwmr.derivation`; none is written by hand.
-Parameters ``(r, d)`` are a function input, so one compiled function serves
-every robot.
+:class:`InnerLoop` builds, once per plant model, every function the numeric
+stages need, each by :mod:`flatdesign.symbolic.casadi_bridge` from the SymPy
+expressions of the derivation (none is written by hand). Vectors are ordered
+as the plant description orders them:
+
+``x``
+    the plant state (what the controller measures), ``FlatPlant.state``;
+``zeta``
+    the prolongation states, in the order of ``FlatPlant.prolongations``;
+``params``
+    ``FlatPlant.parameters`` (physical parameters and actuator limits);
+``w``
+    the inputs of the prolonged system, ``Derivation.prolonged.inputs``;
+``u``
+    the plant inputs, ``FlatPlant.inputs``;
+``act``
+    the actuator inputs, ``FlatPlant.actuator_inputs`` (the plant inputs
+    when the plant has no actuator model);
+``y_jet``
+    flat-output derivatives, derivative-major: entry ``j m + i`` is
+    ``y_i^(j)`` (``m`` components), the layout of the controller's ``ref``.
 
 Examples
 --------
->>> from flatdesign.control import inner_loop
->>> rho = inner_loop.feedback_function()
->>> a_t, omega = rho(0.0, 0.5, [0.1, 0.2])
->>> round(float(a_t), 12), round(float(omega), 12)
-(0.1, 0.4)
+>>> from flatdesign import plants
+>>> loop = InnerLoop(plants.get("ddwmr"))
+>>> loop.order, loop.flat_dimension, loop.actuator_names
+(2, 2, ('w_R', 'w_L'))
+>>> w = loop.feedback([0.0, 0.0, 0.0], [0.5], [0.1, 0.2], [0.033, 0.16, 6.67])
+>>> [round(float(v), 12) for v in w]        # (a_t, omega) = rho(theta = 0, u = 0.5, a)
+[0.1, 0.4]
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
+import itertools
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
-import sympy as sp
 
-from flatdesign.plants import ddwmr
+from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.symbolic.casadi_bridge import make_function
-from flatdesign.errors import ParameterError
-from flatdesign.symbolic.plant import jet_symbol
+from flatdesign.symbolic.plant import PlantModel, jet_symbol
 
-CHARTS = ("forward", "reverse")
-PARAMS = (ddwmr.r, ddwmr.d)
+__all__ = ["InnerLoop", "inner_loop"]
 
-
-def _derivation():
-    return ddwmr.derivation()
+_CACHE: dict = {}
 
 
-def _chart(name):
-    if name not in CHARTS:
-        raise ParameterError(f"chart: expected one of {CHARTS}, got {name!r}")
-    return next(c for c in _derivation().charts if c.name == name)
+def inner_loop(model: PlantModel) -> "InnerLoop":
+    """The :class:`InnerLoop` of ``model``, built once per model and process."""
+    cached = _CACHE.get(id(model))
+    if cached is None or cached.model is not model:
+        cached = InnerLoop(model)
+        _CACHE[id(model)] = cached
+    return cached
 
 
-def direction_chart(direction) -> str:
-    """Chart name for a driving direction: +1 forward, -1 reverse."""
-    if direction in (1, 1.0):
-        return "forward"
-    if direction in (-1, -1.0):
-        return "reverse"
-    raise ParameterError(f"direction: expected +1 (forward) or -1 (reverse), got {direction!r}")
+class InnerLoop:
+    """Named CasADi functions of one plant's derivation (see the module docstring for the vectors).
 
+    Parameters
+    ----------
+    model : flatdesign.symbolic.plant.PlantModel
 
-@lru_cache(maxsize=None)
-def feedback_function() -> ca.Function:
-    """``rho``: ``(theta, u, a) -> (a_t, omega)`` with ``p'' = a`` exactly for u != 0."""
-    D = _derivation()
-    return make_function(
-        "fd_rho",
-        [("theta", [ddwmr.theta]), ("u", [ddwmr.u]), ("a", list(D.command))],
-        [("a_t", [D.feedback[ddwmr.a_t]]), ("omega", [D.feedback[ddwmr.omega]])])
-
-
-@lru_cache(maxsize=None)
-def flat_velocity_function() -> ca.Function:
-    """``(theta, u) -> p'``: the flat output's velocity, a flat coordinate of system Q."""
-    D = _derivation()
-    coords = dict(zip(D.coordinate_jet, D.flat_coordinates))
-    p_dot = [coords[jet_symbol(ddwmr.p_x, 1)], coords[jet_symbol(ddwmr.p_y, 1)]]
-    return make_function("fd_flat_velocity", [("theta", [ddwmr.theta]), ("u", [ddwmr.u])],
-                         [("p_dot", p_dot)])
-
-
-@lru_cache(maxsize=None)
-def wheel_speed_function() -> ca.Function:
-    """Inverse actuator map of model B: ``(v, omega, [r, d]) -> [w_R, w_L]`` (rad/s)."""
-    D = _derivation()
-    return make_function(
-        "fd_wheel_speeds",
-        [("v", [ddwmr.v]), ("omega", [ddwmr.omega]), ("params", list(PARAMS))],
-        [("wheels", [D.actuator_inverse[ddwmr.w_R], D.actuator_inverse[ddwmr.w_L]])])
-
-
-@lru_cache(maxsize=None)
-def body_rates_function() -> ca.Function:
-    """Model B's actuator map: ``([w_R, w_L], [r, d]) -> (v, omega)``."""
-    plant = ddwmr.plant()
-    act = plant.actuators
-    return make_function(
-        "fd_body_rates",
-        [("wheels", [ddwmr.w_R, ddwmr.w_L]), ("params", list(PARAMS))],
-        [("v", [act.plant_inputs[ddwmr.v]]), ("omega", [act.plant_inputs[ddwmr.omega]])])
-
-
-@lru_cache(maxsize=None)
-def model_b_function() -> ca.Function:
-    """Model B's dynamics: ``(pose, wheels, [r, d]) -> pose'``."""
-    D = _derivation()
-    return make_function(
-        "fd_model_b",
-        [("pose", [ddwmr.p_x, ddwmr.p_y, ddwmr.theta]), ("wheels", [ddwmr.w_R, ddwmr.w_L]),
-         ("params", list(PARAMS))],
-        [("pose_dot", list(D.actuated_dynamics))])
-
-
-@lru_cache(maxsize=None)
-def feedback_jacobian_function() -> ca.Function:
-    """Jacobians of ``rho`` with respect to ``(theta, u)`` and ``a``, from the symbolic ones."""
-    D = _derivation()
-    J_x = D.jacobians["feedback_wrt_state"]
-    J_a = D.jacobians["feedback_wrt_command"]
-    order = list(D.prolonged.state)
-    cols = [order.index(ddwmr.theta), order.index(ddwmr.u)]
-    return make_function(
-        "fd_rho_jacobian",
-        [("theta", [ddwmr.theta]), ("u", [ddwmr.u]), ("a", list(D.command))],
-        [("d_rho_d_theta_u", [J_x[i, j] for j in cols for i in range(2)]),
-         ("d_rho_d_a", [J_a[i, j] for j in range(2) for i in range(2)])])
-
-
-def _jet_symbols():
-    return ([jet_symbol(ddwmr.p_x, 1), jet_symbol(ddwmr.p_y, 1)],
-            [jet_symbol(ddwmr.p_x, 2), jet_symbol(ddwmr.p_y, 2)])
-
-
-@lru_cache(maxsize=None)
-def flat_map_function(chart: str = "forward") -> ca.Function:
-    """Flat maps on a chart: ``(p', p'', [r, d]) -> (theta, u, a_t, omega, wheels)``.
-
-    At zero flat velocity the article's conventions apply (eqs. 30 and 34):
-    ``T = 0`` and ``Omega = 0``, hence ``a_t = omega = 0`` and the wheels stop.
+    Raises
+    ------
+    flatdesign.errors.PlantDescriptionError
+        If the flat-output components have different relative degrees (one
+        outer loop ``G`` of order ``r`` serves every channel).
     """
-    c = _chart(chart)
-    d1, d2 = _jet_symbols()
-    moving = sp.Gt(d1[0] ** 2 + d1[1] ** 2, 0)
 
-    def convention(expr):
-        return sp.Piecewise((expr, moving), (0, True))
+    def __init__(self, model: PlantModel):
+        if not isinstance(model, PlantModel):
+            raise PlantDescriptionError(f"model: expected a PlantModel, got {describe(model)}")
+        self.model = model
+        self.derivation = D = model.derivation()
+        self.plant = plant = D.plant
+        degrees = set(D.relative_degrees)
+        if len(degrees) != 1:
+            raise PlantDescriptionError(
+                f"plant {model.name}: the controller needs equal relative degrees on every flat-output "
+                f"channel (one outer loop G of order r per channel), got {D.relative_degrees}")
+        #: Relative degree ``r`` of every channel: the outer loop's order.
+        self.order = degrees.pop()
+        self.flat_output = tuple(plant.flat_output)
+        self.flat_dimension = len(self.flat_output)
+        self.plant_states = tuple(plant.state)
+        self.prolongation_states = tuple(pro.state for pro in plant.prolongations)
+        self.parameters = tuple(plant.parameters)
+        self.prolonged_inputs = tuple(D.prolonged.inputs)
+        self.plant_inputs = tuple(plant.inputs)
+        self.actuators = tuple(plant.actuator_inputs)
 
-    outputs = [
-        ("theta", [c.state[ddwmr.theta]]),
-        ("u", [c.state[ddwmr.u]]),
-        ("a_t", [convention(c.inputs[ddwmr.a_t])]),
-        ("omega", [convention(c.inputs[ddwmr.omega])]),
-        ("wheels", [convention(c.actuators[ddwmr.w_R]), convention(c.actuators[ddwmr.w_L])]),
-    ]
-    return make_function(f"fd_flat_map_{chart}",
-                         [("p_dot", d1), ("p_ddot", d2), ("params", list(PARAMS))], outputs)
+    # ------------------------------------------------------------------ names and sizes
 
+    @property
+    def state_names(self) -> tuple:
+        """Names of the plant state components (what the controller measures)."""
+        return tuple(s.name for s in self.plant_states)
 
-def _as_rows(name, value, width):
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 1:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != width:
-        raise ParameterError(f"{name}: expected shape (N, {width}) or ({width},), got {np.shape(value)}")
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name}: expected finite values, got NaN or inf")
-    return arr
+    @property
+    def prolongation_names(self) -> tuple:
+        return tuple(s.name for s in self.prolongation_states)
 
+    @property
+    def actuator_names(self) -> tuple:
+        return tuple(s.name for s in self.actuators)
 
-def flat_map(p_dot, p_ddot, r, d, direction=1) -> dict:
-    """Vectorized flat maps: returns arrays ``theta, u, a_t, omega`` (N,) and ``wheels`` (N, 2)."""
-    pd1 = _as_rows("p_dot", p_dot, 2)
-    pd2 = _as_rows("p_ddot", p_ddot, 2)
-    if pd1.shape != pd2.shape:
-        raise ParameterError(f"p_ddot: expected the shape of p_dot {pd1.shape}, got {pd2.shape}")
-    for name, value in (("r", r), ("d", d)):
-        if not (np.isfinite(value) and value > 0):
-            raise ParameterError(f"{name}: expected a positive finite length in m, got {value!r}")
-    n = pd1.shape[0]
-    f = flat_map_function(direction_chart(direction)).map(n)
-    out = f(pd1.T, pd2.T, np.tile([[r], [d]], (1, n)))
-    names = f.name_out()
-    res = {k: np.array(v).T for k, v in zip(names, out)}
-    return {k: (v[:, 0] if v.shape[1] == 1 else v) for k, v in res.items()}
+    @property
+    def flat_output_names(self) -> tuple:
+        return tuple(s.name for s in self.flat_output)
 
+    @property
+    def reference_size(self) -> int:
+        """Length of the controller's ``ref`` input: ``(r + 1) m``."""
+        return (self.order + 1) * self.flat_dimension
 
-def wheel_speeds_from_flat_output(p_dot, p_ddot, r, d, direction=1) -> np.ndarray:
-    """Wheel speeds ``(N, 2)`` (columns w_R, w_L, rad/s) that realize a flat trajectory.
+    def _inputs(self, *names):
+        table = {"x": self.plant_states, "zeta": self.prolongation_states, "params": self.parameters,
+                 "w": self.prolonged_inputs, "u": self.plant_inputs, "act": self.actuators,
+                 "command": tuple(self.derivation.command)}
+        return [(n, table[n]) for n in names]
 
-    Examples
-    --------
-    >>> import numpy as np
-    >>> w = wheel_speeds_from_flat_output([0.2, 0.0], [0.0, 0.0], r=0.033, d=0.16)
-    >>> np.allclose(w, 0.2 / 0.033)
-    True
-    """
-    return flat_map(p_dot, p_ddot, r, d, direction)["wheels"]
+    def _jet_symbols(self, top: int):
+        """Flat-output jet symbols ``y_i^(j)``, ``j = 0..top``, derivative-major."""
+        return [jet_symbol(c, j) for j in range(top + 1) for c in self.flat_output]
+
+    # ------------------------------------------------------------------ functions
+
+    @cached_property
+    def flat_coordinates(self) -> ca.Function:
+        """``(x, zeta, params) -> y_jet``: ``y, y', ..., y^(r-1)`` of the prolonged state (the flat coordinates)."""
+        D = self.derivation
+        coords = dict(zip(D.coordinate_jet, D.flat_coordinates))
+        exprs = [coords[s] for s in self._jet_symbols(self.order - 1)]
+        return make_function("fd_flat_coordinates", self._inputs("x", "zeta", "params"), [("y_jet", exprs)])
+
+    @cached_property
+    def feedback(self) -> ca.Function:
+        """``rho``: ``(x, zeta, command, params) -> w`` with ``y^(r) = command`` exactly where ``det M != 0``."""
+        D = self.derivation
+        return make_function("fd_rho", self._inputs("x", "zeta", "command", "params"),
+                             [("w", [D.feedback[s] for s in self.prolonged_inputs])])
+
+    @cached_property
+    def prolongation_rates(self) -> ca.Function:
+        """``(x, zeta, w) -> zeta'``: the dynamics of the prolongation states (a ``w`` entry or the next state)."""
+        system = self.derivation.prolonged
+        rates = dict(zip(system.state, system.dynamics))
+        return make_function("fd_prolongation_rates", self._inputs("x", "zeta", "w"),
+                             [("zeta_dot", [rates[s] for s in self.prolongation_states])])
+
+    @cached_property
+    def carried_inputs(self) -> dict:
+        """Prolongation state -> the plant input it carries (the DDWMR's ``u`` carries ``v``)."""
+        return dict(self.derivation.prolonged.carries)
+
+    @cached_property
+    def plant_input_function(self) -> ca.Function:
+        """``(zeta, w) -> u``: a carried plant input is its prolongation state, any other one a ``w`` entry."""
+        carrier = {v: s for s, v in self.carried_inputs.items()}
+        exprs = [carrier.get(u, u) for u in self.plant_inputs]
+        return make_function("fd_plant_inputs", self._inputs("zeta", "w"), [("u", exprs)])
+
+    @cached_property
+    def actuator_commands(self) -> ca.Function:
+        """``(u, params) -> act``: the inverse of the actuator model (identity without one)."""
+        D = self.derivation
+        exprs = ([D.actuator_inverse[a] for a in self.actuators] if D.actuator_inverse else list(self.plant_inputs))
+        return make_function("fd_actuator_commands", self._inputs("u", "params"), [("act", exprs)])
+
+    @cached_property
+    def actuator_map(self) -> ca.Function:
+        """``(act, params) -> u``: the actuator model (identity without one)."""
+        act = self.plant.actuators
+        exprs = [act.plant_inputs[u] for u in self.plant_inputs] if act is not None else list(self.actuators)
+        return make_function("fd_actuator_map", self._inputs("act", "params"), [("u", exprs)])
+
+    @cached_property
+    def actuated_dynamics(self) -> ca.Function:
+        """``(x, act, params) -> x'``: the plant driven by its actuators (the DDWMR's model B)."""
+        D = self.derivation
+        exprs = list(D.actuated_dynamics) if D.actuated_dynamics else list(self.plant.dynamics)
+        return make_function("fd_actuated_dynamics", self._inputs("x", "act", "params"), [("x_dot", exprs)])
+
+    @cached_property
+    def limit_function(self) -> ca.Function:
+        """``params -> limits``: ``|act_i| <= limits_i``."""
+        limits = self.plant.actuator_limits
+        if not limits:
+            raise PlantDescriptionError(
+                f"plant {self.model.name}: the description has no actuator limits (FlatPlant.actuator_limits); "
+                "the controller, the simulator and the bound need one limit per actuator input")
+        return make_function("fd_actuator_limits", self._inputs("params"),
+                             [("limits", [limits[a] for a in self.actuators])])
+
+    def feedforward_function(self, chart: str) -> ca.Function:
+        """Flat maps on ``chart``: ``(y_jet, params) -> (x, zeta, w, u, act)`` from ``y, ..., y^(r)``.
+
+        The feedforward along a reference: every quantity of the plant from
+        the flat output's derivatives alone. Where the chart is singular
+        (e.g. zero flat velocity) the values are not finite.
+        """
+        return self._feedforward_functions[self.chart_name(chart)]
+
+    @cached_property
+    def chart_names(self) -> tuple:
+        return tuple(c.name for c in self.derivation.charts)
+
+    def chart_name(self, chart) -> str:
+        if chart not in self.chart_names:
+            raise ParameterError(f"chart: expected one of {self.chart_names}, got {describe(chart)}")
+        return chart
+
+    def chart_for_direction(self, direction: int) -> str:
+        """The chart whose sign assumption on the guarded quantity matches ``direction`` (+1 or -1)."""
+        guard = self.plant.guard
+        for chart in self.derivation.charts:
+            if guard is not None and chart.signs.get(guard.quantity) == direction:
+                return chart.name
+        if len(self.chart_names) == 1:
+            return self.chart_names[0]
+        raise ParameterError(f"direction: no chart of plant {self.model.name} has the sign {direction!r} "
+                             f"on its guarded quantity (charts: {self.chart_names})")
+
+    @cached_property
+    def _feedforward_functions(self) -> dict:
+        out = {}
+        jet = [("y_jet", self._jet_symbols(self.order)), ("params", self.parameters)]
+        for c in self.derivation.charts:
+            D = self.derivation
+            outputs = [("x", [c.state[s] for s in self.plant_states]),
+                       ("zeta", [c.state[s] for s in self.prolongation_states]),
+                       ("w", [c.inputs[s] for s in self.prolonged_inputs]),
+                       ("u", [c.plant_inputs[s] for s in self.plant_inputs]),
+                       ("act", [c.actuators[a] for a in self.actuators] if D.actuator_inverse
+                        else [c.plant_inputs[s] for s in self.plant_inputs])]
+            out[c.name] = make_function(f"fd_feedforward_{c.name}", jet, outputs)
+        return out
+
+    # ------------------------------------------------------------------ numbers
+
+    def parameter_vector(self, values) -> np.ndarray:
+        """``FlatPlant.parameters`` as a float vector from a mapping TOML key -> value (or a sequence)."""
+        if isinstance(values, dict):
+            keys = self.model.parameter_keys
+            missing = [k for k in keys if k not in values]
+            if missing:
+                raise ParameterError(f"params: expected a value for {', '.join(missing)} (plant {self.model.name})")
+            return np.array([float(values[k]) for k in keys])
+        arr = np.asarray(values, dtype=float).reshape(-1)
+        if arr.shape != (len(self.parameters),):
+            raise ParameterError(f"params: expected {len(self.parameters)} values "
+                                 f"({', '.join(self.model.parameter_keys)}), got shape {arr.shape}")
+        return arr
+
+    def limits(self, params) -> np.ndarray:
+        """Actuator limits ``(n_act,)`` for a parameter vector."""
+        return np.array(self.limit_function(self.parameter_vector(params))).reshape(-1)
+
+    def carried_input_bounds(self, params) -> dict:
+        """Prolongation state -> the largest ``|u_j|`` of the plant input it carries within the actuator limits.
+
+        The maximum of ``|actuator_map_j|`` over the corners of the box of
+        actuator limits: exact for the linear actuator models of the built-in
+        plants (and for any map monotone in each actuator).
+        """
+        p = self.parameter_vector(params)
+        lim = self.limits(p)
+        index = {u: j for j, u in enumerate(self.plant_inputs)}
+        corners = np.array(list(itertools.product(*[(-x, x) for x in lim])))
+        values = np.abs(np.array(self.actuator_map.map(len(corners))(corners.T, np.tile(p[:, None], len(corners)))))
+        return {s: float(values[index[u]].max()) for s, u in self.carried_inputs.items()}
+
+    def feedforward(self, y_jet, params, chart) -> dict:
+        """Vectorized flat maps: ``y_jet (N, (r+1) m)`` -> ``{"x", "zeta", "w", "u", "act"}``, each ``(N, k)``."""
+        jet = np.asarray(y_jet, dtype=float)
+        if jet.ndim == 1:
+            jet = jet[None, :]
+        if jet.ndim != 2 or jet.shape[1] != self.reference_size:
+            raise ParameterError(f"y_jet: expected shape (N, {self.reference_size}), got {np.shape(y_jet)}")
+        n = jet.shape[0]
+        p = self.parameter_vector(params)
+        f = self.feedforward_function(chart).map(n)
+        with np.errstate(all="ignore"):
+            out = f(jet.T, np.tile(p[:, None], (1, n)))
+        return {name: np.array(v).T.reshape(n, -1) for name, v in zip(f.name_out(), out)}

@@ -98,7 +98,7 @@ def _check_degrees(num, den):
         )
 
 
-def make_outer_loop(num, den):
+def make_outer_loop(num, den, order=2):
     """Build and validate ``G = num/den``, coefficients highest power first.
 
     Parameters
@@ -122,7 +122,7 @@ def make_outer_loop(num, den):
     return control.tf(num, den)
 
 
-def outer_loop_polynomials(G):
+def outer_loop_polynomials(G, order=2):
     """Validated ``(num, den)`` float arrays of ``G`` (highest power first).
 
     Raises :class:`~flatdesign.errors.TransferFunctionError` when ``G`` is
@@ -314,7 +314,7 @@ def _check_sampling(Ts, method):
     return Ts
 
 
-def discretize(G, Ts, method="zoh"):
+def discretize(G, Ts, method="zoh", order=2):
     """Discretize the proper part of ``G`` at sample time ``Ts``.
 
     Parameters
@@ -411,7 +411,7 @@ class SampledStability(NamedTuple):
     stable: bool
 
 
-def sampled_error_stability(G, Ts, method="zoh"):
+def sampled_error_stability(G, Ts, method="zoh", order=2):
     """Check that the sampled error dynamics are stable at ``Ts``.
 
     Returns
@@ -428,3 +428,16 @@ def sampled_error_stability(G, Ts, method="zoh"):
     """
     rho = float(np.max(np.abs(np.linalg.eigvals(sampled_error_matrix(G, Ts, method)))))
     return SampledStability(rho, bool(rho < 1.0))
+
+
+def chain_loop(gains, ki=0.0):
+    """Temporary (order 2 only): ``G = -(k_0 + k_1 s) - ki/s``."""
+    k0, k1 = gains
+    return pid_loop(k0, ki, k1) if ki else pd_loop(k0, k1)
+
+
+def pole_placement_loop(order, lam, integral=False):
+    """Temporary (order 2 only): error poles all at ``-lam``."""
+    if integral:
+        return pid_from_natural_frequency(lam, 1.0, 1.0)
+    return pd_from_natural_frequency(lam, 1.0)

@@ -1,113 +1,163 @@
-"""Simulation designs: robot, reference, outer loop, initial state, disturbances.
+"""Designs: plant and its parameters, reference, outer loop, initial state, disturbances.
 
 A design is a tree of frozen dataclasses, each validated in ``__post_init__``
 (a bad value raises :class:`~flatdesign.errors.ParameterError` naming its key
 path, e.g. ``reference.radius``), so ``dataclasses.replace`` on any node gives
-a valid design or a clear error. Designs are written as TOML::
+a valid design or a clear error. Designs are written as TOML; every key is
+shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
 
-    name = "example"
-    duration = 300.0                    # s
-    [robot]
-    wheel_radius = 0.033                # m
-    track_width = 0.160                 # m
-    wheel_speed_max = 6.67              # rad/s
+    name = "example"                     # letters, digits, _ . - (it names files and reaches C comments)
+    duration = 300.0                     # s
+    [plant]
+    model = "ddwmr"                      # ddwmr | ddwmr_dynamic | car (flatdesign.plants)
+    wheel_radius = 0.033                 # the plant's parameters and actuator limits, by name
+    track_width = 0.160
+    wheel_speed_max = 6.67
     [reference]
-    type = "circle"                     # circle | lemniscate | line
-    radius = 1.5                        # m; also center, speed, direction, phase
+    type = "circle"                      # circle | lemniscate | line (flatdesign.simulation.references)
+    radius = 1.5
     [controller]
-    type = "pd"                         # pd (kp, kd) | pid (kp, ki, kd) | tf (expr) | polynomial (num, den)
-    kp = 2.0
-    kd = 3.0
-    sample_time = 0.01                  # s
-    discretization = "zoh"              # zoh | tustin
+    type = "pid"                         # pd | pid | tf | polynomial | chain | poles
+    kp = 27.0
+    ki = 27.0
+    kd = 9.0
+    sample_time = 0.01                   # s
     [initial]
-    pose = [1.7, -0.2, 1.5707963]       # m, m, rad
-    speed = 0.1                         # m/s, negative = reverse
-    [disturbance]                       # optional: none | constant | step | gaussian
-    [measurement_noise]                 # optional: std = [m, m, rad], seed
+    pose = [1.7, -0.2, 1.5707963]        # the plant's initial keys (flatdesign.plants.<model>)
+    speed = 0.1
+    [disturbance]                        # optional: none | constant | step | gaussian, per flat-output channel
+    [measurement_noise]                  # optional: std per plant state component, seed
 
-:func:`load_design` reads a file path or a built-in name (``default``,
-``paper``); unknown keys, missing gains of the chosen controller type, wrong
-types and non-physical values raise :class:`~flatdesign.errors.DesignFileError`
-naming the key. The loader also rejects an outer loop whose *sampled* error
-dynamics are unstable at its ``sample_time`` (spectral radius of
-:func:`flatdesign.control.outer_loop.sampled_error_matrix` >= 1), naming
-``controller.sample_time``. A run is capped at :data:`MAX_SAMPLES` samples.
+A design without a ``[plant]`` table but with ``[robot]`` (wheel radius,
+track width, wheel-speed limit) is the kinematic DDWMR, as designs were
+written before plants had names.
+
+:func:`load_design` reads a file path or a built-in name; unknown keys,
+missing gains, wrong types and non-physical values raise
+:class:`~flatdesign.errors.DesignFileError` naming the key. The loader also
+rejects an outer loop whose *sampled* error dynamics are unstable at its
+``sample_time``, naming ``controller.sample_time``. A run's memory is bounded
+(:data:`MAX_RUN_BYTES`); a longer ``duration`` is refused before anything runs.
 
 Examples
 --------
 >>> d = load_design("default")
->>> d.robot.wheel_radius, d.controller.sample_time
-(0.033, 0.01)
+>>> d.plant.wheel_radius, d.controller.sample_time, d.model.name
+(0.033, 0.01, 'ddwmr')
 >>> import dataclasses
->>> d2 = dataclasses.replace(d, initial=dataclasses.replace(d.initial, speed=0.0))
+>>> d2 = dataclasses.replace(d, initial=d.initial.replace(speed=0.0))
 >>> d2.initial.speed
 0.0
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from flatdesign import plants
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
-from flatdesign.simulation.references import Circle, Lemniscate, Line, Reference, _finite
+from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
+from flatdesign.simulation.references import Reference, reference_from_table
+from flatdesign.symbolic.plant import PlantModel
+from flatdesign.validation import check_name, check_real, check_text, check_vector
 
-__all__ = ["Robot", "OuterLoopSpec", "InitialState", "Disturbance", "MeasurementNoise", "Design",
-           "load_design", "design_from_dict", "BUILTIN_DESIGNS"]
+__all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "MeasurementNoise", "Design",
+           "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes"]
 
+#: Built-in designs in ``flatdesign/designs/<name>.toml``.
 BUILTIN_DESIGNS = ("default", "paper")
-CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial")
-DISTURBANCE_TYPES = ("none", "constant", "step", "gaussian")
-MAX_SAMPLES = 10**7  # samples per run: 300 s at 100 Hz is 3e4; 1e7 float arrays stay well under 1 GB
+CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
+#: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
+MAX_RUN_BYTES = 2**30
+#: Sample time range: a digital controller between 100 kHz and 0.1 Hz.
+SAMPLE_TIME_RANGE = ((1e-5, 10.0), "a digital controller runs between 100 kHz and 0.1 Hz")
+#: Multiple of the reference's peak flat-output speed used as the plausibility check's speed
+#: bound when the plant declares none (``hooks["flat_speed_bound"]``).
+SPEED_BOUND_FACTOR = 3.0
 
 
-def _vector(name, value, n, unit, nonnegative=False):
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
-        raise ParameterTypeError(f"{name}: expected a list of {n} numbers in {unit}, got {describe(value)}")
-    return tuple(_finite(f"{name}[{i}]", v, unit, nonnegative=nonnegative) for i, v in enumerate(value))
-
-
-def _seed(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ParameterTypeError(f"{name}: expected a non-negative integer, got {describe(value)}")
-    return int(value)
-
+# --------------------------------------------------------------------------- plant parameters
 
 @dataclass(frozen=True)
-class Robot:
-    """Model-B parameters: wheel radius ``r`` (m), track width ``d`` (m), wheel-speed limit (rad/s)."""
+class PlantParameters:
+    """The plant model and the values of its parameters (TOML key -> value), each within its plausible range.
 
-    wheel_radius: float
-    track_width: float
-    wheel_speed_max: float
+    Attribute access by key: ``design.plant.wheel_radius``.
+    """
+
+    model: PlantModel
+    values: dict
 
     def __post_init__(self):
-        for key, unit in (("wheel_radius", "m"), ("track_width", "m"), ("wheel_speed_max", "rad/s")):
-            object.__setattr__(self, key, _finite(f"robot.{key}", getattr(self, key), unit, positive=True))
+        model = plants.get(self.model)
+        object.__setattr__(self, "model", model)
+        if not isinstance(self.values, dict):
+            raise ParameterTypeError(f"plant: expected a table of parameters, got {describe(self.values)}")
+        keys = [p.key for p in model.parameters]
+        for key in self.values:
+            if key not in keys:
+                close = difflib.get_close_matches(key, keys, n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise DesignFileError(f"plant.{key}: unknown parameter of plant {model.name!r} "
+                                      f"(parameters: {', '.join(keys)}){hint}")
+        checked = {}
+        for p in model.parameters:
+            if p.key not in self.values:
+                raise DesignFileError(f"plant.{p.key}: missing key (plant {model.name!r} needs {', '.join(keys)})")
+            checked[p.key] = check_real(f"plant.{p.key}", self.values[p.key], p.unit, positive=True,
+                                        within=p.plausible, reason=p.reason)
+        object.__setattr__(self, "values", checked)
+
+    def __getattr__(self, key):
+        values = self.__dict__.get("values")
+        if values is not None and key in values:
+            return values[key]
+        raise AttributeError(key)
 
     @property
-    def params(self):
-        """``[r, d]`` as the CasADi functions take them."""
-        return [self.wheel_radius, self.track_width]
+    def vector(self) -> np.ndarray:
+        """The values in the order of ``FlatPlant.parameters`` (what the CasADi functions take)."""
+        return np.array([self.values[k] for k in self.model.parameter_keys])
 
+    @property
+    def physical_keys(self) -> tuple:
+        """Keys of the physical parameters (not the actuator limits): those a sweep may mismatch."""
+        return tuple(p.key for p in self.model.parameters if p.kind == "physical")
+
+    def replace(self, **values) -> "PlantParameters":
+        """A copy with some values changed."""
+        return PlantParameters(self.model, {**self.values, **values})
+
+
+# --------------------------------------------------------------------------- outer loop
 
 @dataclass(frozen=True)
 class OuterLoopSpec:
-    """Outer loop ``G`` (per axis, ``a = p_d'' + G[p - p_d]``) and its sampling.
+    """Outer loop ``G`` (per channel, ``v = y_d^(r) + G[y - y_d]``) and its sampling.
 
     ``type`` selects the parameters used: ``pd`` -> ``G = -(kp + kd s)``;
     ``pid`` -> ``G = -(kp + ki/s + kd s)``; ``tf`` -> ``expr`` parsed by
     :func:`flatdesign.control.tf_expression.parse_transfer_function`;
-    ``polynomial`` -> ``num``/``den`` (highest power first).
-    ``direction`` (+1/-1) is the zero-speed guard's sign; ``None`` takes the
-    sign of the initial speed.
+    ``polynomial`` -> ``num``/``den`` (highest power first); ``chain`` ->
+    ``gains = [k_0, ..., k_{r-1}]`` and optional ``ki``: ``G = -(k_0 + k_1 s +
+    ... + k_{r-1} s^{r-1}) - ki/s``; ``poles`` -> every error pole at
+    ``-pole`` (``integral = true`` adds an integrator and one more pole).
+    ``order`` is the plant's relative degree ``r`` (set by the design).
+    ``guard_floor`` (legacy name ``u_min``) overrides the plant's singularity
+    guard floor; ``direction`` (+1/-1) is the guard's sign at zero (``None``:
+    the sign of the initial guarded quantity). ``max_measurement_jump`` is the
+    margin of the plausibility check (m), ``speed_bound`` its flat-output
+    speed bound for plants that declare none, ``integral_limit`` the bound on
+    the outer-loop state's share of the command (default: derived, see
+    :meth:`Design.integral_limit`).
     """
 
     type: str = "pd"
@@ -117,29 +167,45 @@ class OuterLoopSpec:
     expr: str = ""
     num: tuple = ()
     den: tuple = ()
+    gains: tuple = ()
+    pole: float = 1.0
+    integral: bool = False
     sample_time: float = 0.01
     discretization: str = "zoh"
-    u_min: float = 0.02
+    guard_floor: float | None = None
     direction: int | None = None
+    max_measurement_jump: float | None = None
+    speed_bound: float | None = None
+    integral_limit: float | None = None
+    order: int = 2
 
     def __post_init__(self):
         if self.type not in CONTROLLER_TYPES:
             raise ParameterError(f"controller.type: expected one of {CONTROLLER_TYPES}, got {self.type!r}")
         for key in ("kp", "kd", "ki"):
-            object.__setattr__(self, key, _finite(f"controller.{key}", getattr(self, key)))
-        for key in ("num", "den"):
-            vals = getattr(self, key)
-            if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__"):
-                raise ParameterTypeError(f"controller.{key}: expected a list of numbers, got {describe(vals)}")
-            object.__setattr__(self, key, tuple(_finite(f"controller.{key}[{i}]", v) for i, v in enumerate(vals)))
+            object.__setattr__(self, key, check_real(f"controller.{key}", getattr(self, key)))
+        for key in ("num", "den", "gains"):
+            object.__setattr__(self, key, check_vector(f"controller.{key}", getattr(self, key), None))
+        object.__setattr__(self, "pole", check_real("controller.pole", self.pole, "1/s", positive=True,
+                                                    within=(1e-6, 1e6), reason="an error pole between 1e-6 and "
+                                                                               "1e6 rad/s"))
+        if not isinstance(self.integral, bool):
+            raise ParameterTypeError(f"controller.integral: expected true or false, got {describe(self.integral)}")
         if not isinstance(self.expr, str):
             raise ParameterTypeError(f"controller.expr: expected a string, got {describe(self.expr)}")
-        object.__setattr__(self, "sample_time", _finite("controller.sample_time", self.sample_time, "s", positive=True))
-        object.__setattr__(self, "u_min", _finite("controller.u_min", self.u_min, "m/s", positive=True))
+        object.__setattr__(self, "sample_time", check_real("controller.sample_time", self.sample_time, "s",
+                                                           within=SAMPLE_TIME_RANGE[0], reason=SAMPLE_TIME_RANGE[1]))
+        for key, unit in (("guard_floor", ""), ("max_measurement_jump", "m"), ("speed_bound", "m/s"),
+                          ("integral_limit", "")):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, check_real(f"controller.{key}", getattr(self, key), unit,
+                                                         positive=True))
         if self.discretization not in ("zoh", "tustin"):
             raise ParameterError(f"controller.discretization: expected 'zoh' or 'tustin', got {self.discretization!r}")
         if self.direction not in (None, 1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"controller.direction: expected 1 or -1, got {self.direction!r}")
+        if isinstance(self.order, bool) or self.order not in range(1, 7):
+            raise ParameterError(f"controller.order: expected the plant's relative degree 1..6, got {self.order!r}")
         try:
             self.transfer_function  # build once: a bad G fails here, naming the key
         except FlatdesignError as exc:
@@ -149,155 +215,238 @@ class OuterLoopSpec:
     def transfer_function(self):
         """``G`` as a :class:`control.TransferFunction`."""
         from flatdesign.control import outer_loop, tf_expression
+        order = self.order
         if self.type == "pd":
-            return outer_loop.pd_loop(self.kp, self.kd)
-        if self.type == "pid":
-            return outer_loop.pid_loop(self.kp, self.ki, self.kd)
-        if self.type == "tf":
+            G = outer_loop.pd_loop(self.kp, self.kd)
+        elif self.type == "pid":
+            G = outer_loop.pid_loop(self.kp, self.ki, self.kd)
+        elif self.type == "tf":
             if not self.expr:
                 raise ParameterError("controller.expr: expected a transfer function in s, got ''")
-            return tf_expression.parse_transfer_function(self.expr)
-        if not self.num or not self.den:
-            raise ParameterError("controller.num/den: expected two non-empty coefficient lists")
-        return outer_loop.make_outer_loop(list(self.num), list(self.den))
+            G = tf_expression.parse_transfer_function(self.expr)
+        elif self.type == "chain":
+            if len(self.gains) != order:
+                raise ParameterError(f"controller.gains: expected {order} gains k_0..k_{order - 1} (the plant's "
+                                     f"relative degree is {order}), got {len(self.gains)}")
+            G = outer_loop.chain_loop(list(self.gains), ki=self.ki)
+        elif self.type == "poles":
+            G = outer_loop.pole_placement_loop(order, self.pole, integral=self.integral)
+        else:
+            if not self.num or not self.den:
+                raise ParameterError("controller.num/den: expected two non-empty coefficient lists")
+            G = outer_loop.make_outer_loop(list(self.num), list(self.den), order=order)
+        outer_loop.outer_loop_polynomials(G, order=order)  # improper by at most order - 1
+        return G
 
     @cached_property
     def discrete(self):
         """The :class:`~flatdesign.control.outer_loop.DiscreteOuterLoop` the controller runs."""
         from flatdesign.control import outer_loop
-        return outer_loop.discretize(self.transfer_function, self.sample_time, self.discretization)
+        return outer_loop.discretize(self.transfer_function, self.sample_time, self.discretization, order=self.order)
 
     @cached_property
     def sampled_stability(self):
-        """``(spectral_radius, stable)`` of the sampled error dynamics at ``sample_time``.
-
-        See :func:`flatdesign.control.outer_loop.sampled_error_stability`.
-        """
+        """``(spectral_radius, stable)`` of the sampled error dynamics at ``sample_time``."""
         from flatdesign.control import outer_loop
-        return outer_loop.sampled_error_stability(self.transfer_function, self.sample_time, self.discretization)
+        return outer_loop.sampled_error_stability(self.transfer_function, self.sample_time, self.discretization,
+                                                  order=self.order)
 
     @cached_property
     def certificate(self):
-        """Criteria 1 and 2 for ``G`` (:func:`flatdesign.control.certification.certify`)."""
+        """Criteria 1 and 2 for ``G`` at the plant's order (:func:`flatdesign.control.certification.certify`)."""
         from flatdesign.control import certification
-        return certification.certify(self.transfer_function)
+        return certification.certify(self.transfer_function, order=self.order)
 
+
+# --------------------------------------------------------------------------- initial state
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial pose ``(x, y, theta)`` (m, m, rad) and controller speed ``u(0)`` (m/s)."""
+    """The initial values of the prolonged system: the plant's ``[initial]`` keys (``pose``, ``speed``, ...).
 
-    pose: tuple
-    speed: float = 0.0
-
-    def __post_init__(self):
-        x, y, th = _vector("initial.pose", self.pose, 3, "m, m, rad")
-        object.__setattr__(self, "pose", (x, y, th))
-        object.__setattr__(self, "speed", _finite("initial.speed", self.speed, "m/s"))
-
-
-@dataclass(frozen=True)
-class Disturbance:
-    """Disturbance ``n(t)`` added to the acceleration command (Fig. 12), m/s^2 per axis.
-
-    ``none``; ``constant`` (``value``); ``step`` (``value`` from ``time`` on);
-    ``gaussian``: independent samples with standard deviation ``std`` held
-    over each sample period, optionally low-pass filtered (2nd-order
-    Butterworth, ``bandwidth_hz``) and rescaled to keep ``std``; ``seed``.
+    Attribute access by key (``design.initial.pose``; a single value comes
+    back as a number). States no key sets start at 0.
     """
 
-    type: str = "none"
-    value: tuple = (0.0, 0.0)
-    time: float = 0.0
-    std: tuple = (0.0, 0.0)
-    seed: int = 0
-    bandwidth_hz: float | None = None
+    model: PlantModel
+    values: dict
 
     def __post_init__(self):
-        if self.type not in DISTURBANCE_TYPES:
-            raise ParameterError(f"disturbance.type: expected one of {DISTURBANCE_TYPES}, got {self.type!r}")
-        object.__setattr__(self, "value", _vector("disturbance.value", self.value, 2, "m/s^2"))
-        std = (self.std, self.std) if isinstance(self.std, (int, float)) and not isinstance(self.std, bool) else self.std
-        object.__setattr__(self, "std", _vector("disturbance.std", std, 2, "m/s^2", nonnegative=True))
-        object.__setattr__(self, "time", _finite("disturbance.time", self.time, "s", nonnegative=True))
-        object.__setattr__(self, "seed", _seed("disturbance.seed", self.seed))
-        if self.bandwidth_hz is not None:
-            object.__setattr__(self, "bandwidth_hz",
-                               _finite("disturbance.bandwidth_hz", self.bandwidth_hz, "Hz", positive=True))
+        model = plants.get(self.model)
+        object.__setattr__(self, "model", model)
+        if not isinstance(self.values, dict):
+            raise ParameterTypeError(f"initial: expected a table, got {describe(self.values)}")
+        spec = {item.key: item for item in model.initial}
+        for key in self.values:
+            if key not in spec:
+                raise DesignFileError(f"initial.{key}: unknown key of plant {model.name!r} "
+                                      f"(allowed: {', '.join(spec)})")
+        checked = {}
+        for key, item in spec.items():
+            if key not in self.values:
+                if item.required:
+                    raise DesignFileError(f"initial.{key}: missing key ({len(item.symbols)} numbers in {item.unit})")
+                continue
+            value = self.values[key]
+            if len(item.symbols) == 1 and not hasattr(value, "__len__"):
+                value = (value,)
+            checked[key] = check_vector(f"initial.{key}", value, len(item.symbols), item.unit,
+                                        within=(-1e7, 1e7), reason="an initial value within 10^7 SI units")
+        object.__setattr__(self, "values", checked)
 
-    def samples(self, t, Ts):
-        """Disturbance at sample times ``t`` (held over each period), shape ``(N, 2)``."""
-        t = np.asarray(t, dtype=float)
-        if self.type == "none":
-            return np.zeros((t.size, 2))
-        if self.type == "constant":
-            return np.tile(self.value, (t.size, 1))
-        if self.type == "step":
-            return np.outer(t >= self.time, self.value).astype(float)
-        rng = np.random.default_rng(self.seed)
-        white = rng.standard_normal((t.size, 2))
-        if self.bandwidth_hz is not None and self.bandwidth_hz < 0.5 / Ts:
-            from scipy import signal
-            sos = signal.butter(2, self.bandwidth_hz, fs=1.0 / Ts, output="sos")
-            impulse = signal.sosfilt(sos, np.r_[1.0, np.zeros(4095)])
-            # rescale so the stationary standard deviation stays `std`
-            white = signal.sosfilt(sos, white, axis=0) / math.sqrt(float(np.sum(impulse**2)))
-        return white * np.asarray(self.std)
+    def __getattr__(self, key):
+        values = self.__dict__.get("values")
+        if values is not None:
+            model = self.__dict__.get("model")
+            spec = {item.key: item for item in model.initial} if model is not None else {}
+            if key in spec:
+                value = values.get(key, (0.0,) * len(spec[key].symbols))
+                return value[0] if len(value) == 1 else value
+        raise AttributeError(key)
+
+    def replace(self, **values) -> "InitialState":
+        """A copy with some keys changed (``initial.replace(speed=0.0)``)."""
+        return InitialState(self.model, {**self.values, **values})
+
+    def _vector(self, symbols) -> np.ndarray:
+        out = dict.fromkeys(symbols, 0.0)
+        for item in self.model.initial:
+            for s, v in zip(item.symbols, self.values.get(item.key, ())):
+                if s in out:
+                    out[s] = v
+        return np.array([out[s] for s in symbols], dtype=float)
+
+    def plant_state(self) -> np.ndarray:
+        """Initial plant state ``x(0)`` in ``FlatPlant.state`` order."""
+        return self._vector(self.model.plant.state)
+
+    def prolongation(self) -> np.ndarray:
+        """Initial prolongation states ``zeta(0)`` in ``FlatPlant.prolongations`` order."""
+        return self._vector(tuple(p.state for p in self.model.plant.prolongations))
+
+    def notes(self) -> list:
+        """Unit-sanity notes: an angle above ``2 pi`` in magnitude is likely degrees."""
+        out = []
+        angles = set(self.model.plant.angles)
+        for item in self.model.initial:
+            for s, v in zip(item.symbols, self.values.get(item.key, ())):
+                if s in angles and abs(v) > 2 * math.pi:
+                    out.append(f"initial.{item.key}: the angle {s.name} = {v:g} rad is more than 2 pi; "
+                               f"did you mean degrees ({math.radians(v):.6g} rad)?")
+        return out
 
 
-@dataclass(frozen=True)
-class MeasurementNoise:
-    """Gaussian noise added to the measured pose: ``std = (m, m, rad)``, ``seed``."""
+# --------------------------------------------------------------------------- the design
 
-    std: tuple = (0.0, 0.0, 0.0)
-    seed: int = 1
+def run_bytes(model: PlantModel, n_samples: int, reference_size: int) -> int:
+    """Memory (bytes) a simulated run of ``n_samples`` needs: every recorded and input signal, float64.
 
-    def __post_init__(self):
-        object.__setattr__(self, "std", _vector("measurement_noise.std", self.std, 3, "m, m, rad", nonnegative=True))
-        object.__setattr__(self, "seed", _seed("measurement_noise.seed", self.seed))
-
-    def samples(self, n):
-        if not any(self.std):
-            return np.zeros((n, 3))
-        return np.random.default_rng(self.seed).standard_normal((n, 3)) * np.asarray(self.std)
+    Counted per sample: plant state, reference, actuators, flags, command,
+    prolongation states, error, noise and disturbance, each recorded once and
+    held about three times over (inputs, CasADi's horizon buffers, results).
+    """
+    plant = model.plant
+    n_x, m = len(plant.state), len(plant.flat_output)
+    per_sample = (2 * n_x + reference_size + 2 * len(plant.actuator_inputs) + 3 + 3 * m
+                  + len(plant.prolongations) + 8)
+    return int(n_samples * per_sample * 8 * 3)
 
 
 @dataclass(frozen=True)
 class Design:
     """One closed-loop scenario; see the module docstring for the TOML layout."""
 
-    robot: Robot
+    plant: PlantParameters
     reference: Reference
     controller: OuterLoopSpec
     initial: InitialState
     duration: float = 300.0
-    disturbance: Disturbance = field(default_factory=Disturbance)
-    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+    disturbance: Disturbance | None = None
+    noise: MeasurementNoise | None = None
     name: str = "custom"
     description: str = ""
 
     def __post_init__(self):
-        for key, cls in (("robot", Robot), ("reference", Reference), ("controller", OuterLoopSpec),
-                         ("initial", InitialState), ("disturbance", Disturbance), ("noise", MeasurementNoise)):
+        for key, cls in (("plant", PlantParameters), ("reference", Reference), ("controller", OuterLoopSpec),
+                         ("initial", InitialState)):
             if not isinstance(getattr(self, key), cls):
                 raise ParameterTypeError(f"{key}: expected a {cls.__name__}, got {describe(getattr(self, key))}")
-        object.__setattr__(self, "duration", _finite("duration", self.duration, "s", positive=True))
-        if self.duration < self.controller.sample_time:
-            raise ParameterError(f"duration: expected at least one sample time ({self.controller.sample_time} s), "
-                                 f"got {self.duration}")
-        samples = self.duration / self.controller.sample_time
-        if not samples < MAX_SAMPLES - 0.5:  # n_samples = round(samples) + 1 <= MAX_SAMPLES
-            raise ParameterError(f"duration: expected at most {MAX_SAMPLES} samples "
-                                 f"(duration <= {(MAX_SAMPLES - 1) * self.controller.sample_time:g} s "
-                                 f"at sample_time = {self.controller.sample_time} s), got {self.duration} s "
-                                 f"({samples:.3g} samples)")
+        model = self.plant.model
+        if self.initial.model is not model:
+            raise ParameterError(f"initial: expected the initial state of plant {model.name!r}, "
+                                 f"got one of {self.initial.model.name!r}")
+        D = model.derivation()
+        m, r = len(model.plant.flat_output), D.relative_degrees[0]
+        if self.controller.order != r:
+            raise ParameterError(f"controller: expected an outer loop of order {r} (plant {model.name!r} has "
+                                 f"relative degree {r}), got order {self.controller.order}")
+        if self.reference.dimension != m:
+            raise ParameterError(f"reference: expected a path of {m} flat-output components (plant "
+                                 f"{model.name!r}), got {self.reference.dimension}")
+        disturbance = self.disturbance if self.disturbance is not None else Disturbance(channels=m)
+        noise = self.noise if self.noise is not None else MeasurementNoise(states=len(model.plant.state))
+        if not isinstance(disturbance, Disturbance) or disturbance.channels != m:
+            raise ParameterError(f"disturbance: expected a Disturbance on {m} channels, got {describe(disturbance)}")
+        if not isinstance(noise, MeasurementNoise) or len(noise.std) != len(model.plant.state):
+            raise ParameterError(f"measurement_noise.std: expected {len(model.plant.state)} values (one per plant "
+                                 f"state {', '.join(s.name for s in model.plant.state)}), got {describe(noise)}")
+        object.__setattr__(self, "disturbance", disturbance)
+        object.__setattr__(self, "noise", noise)
+        object.__setattr__(self, "name", check_name("name", self.name))
+        object.__setattr__(self, "description", check_text("description", self.description))
+        Ts = self.controller.sample_time
+        object.__setattr__(self, "duration", check_real("duration", self.duration, "s", positive=True))
+        if self.duration < Ts:
+            raise ParameterError(f"duration: expected at least one sample time ({Ts} s), got {self.duration}")
+        samples = self.duration / Ts
+        need = run_bytes(model, int(min(samples, 1e15)) + 1, (r + 1) * m)
+        if need > MAX_RUN_BYTES:
+            longest = (MAX_RUN_BYTES / run_bytes(model, 1, (r + 1) * m) - 1) * Ts
+            raise ParameterError(f"duration: expected a run that fits in {MAX_RUN_BYTES / 2**30:g} GiB "
+                                 f"(duration <= {longest:.6g} s at sample_time = {Ts} s), got {self.duration:g} s "
+                                 f"({samples:.3g} samples, about {need / 2**30:.3g} GiB)")
+        zeta0 = self.initial.prolongation()
+        bounds = self.controller_bounds()
+        for s, v in zip((p.state for p in model.plant.prolongations), zeta0):
+            if s in bounds and abs(v) > bounds[s] * (1 + 1e-12):
+                raise ParameterError(f"initial: {s.name} = {v:g} is beyond what the actuators can deliver "
+                                     f"(|{s.name}| <= {bounds[s]:.6g}); start within the limits")
+
+    # ------------------------------------------------------------------ derived views
+
+    @property
+    def model(self) -> PlantModel:
+        return self.plant.model
+
+    @property
+    def robot(self) -> PlantParameters:
+        """The plant's parameters (the name older code and designs use)."""
+        return self.plant
+
+    @property
+    def inner(self):
+        from flatdesign.control.inner_loop import inner_loop
+        return inner_loop(self.model)
+
+    @property
+    def order(self) -> int:
+        return self.controller.order
+
+    def controller_bounds(self) -> dict:
+        """Prolongation state -> bound of the plant input it carries (what the actuators can deliver)."""
+        return self.inner.carried_input_bounds(self.plant.vector)
 
     @property
     def direction(self) -> int:
-        """Driving direction: the controller's ``direction`` or the sign of the initial speed."""
+        """Driving direction: the controller's ``direction`` or the sign of the initial guarded quantity."""
         if self.controller.direction is not None:
             return self.controller.direction
-        return -1 if self.initial.speed < 0 else 1
+        guard = self.model.plant.guard
+        if guard is None:
+            return 1
+        value = dict(zip(self.model.plant.state, self.initial.plant_state()))
+        value.update(zip((p.state for p in self.model.plant.prolongations), self.initial.prolongation()))
+        return -1 if value.get(guard.quantity, 0.0) < 0 else 1
 
     @property
     def n_samples(self) -> int:
@@ -306,23 +455,55 @@ class Design:
     def sample_times(self) -> np.ndarray:
         return np.arange(self.n_samples) * self.controller.sample_time
 
+    def reference_vector(self, t=None) -> np.ndarray:
+        """The controller's ``ref`` input at ``t`` (default: every sample), ``(N, (r + 1) m)``."""
+        return self.reference.vector(self.sample_times() if t is None else t, self.order)
+
+    @cached_property
+    def flat_speed_bound(self) -> float:
+        """Speed bound of the plausibility check: the plant's, the design's, or a multiple of the reference's."""
+        hook = self.model.hooks.get("flat_speed_bound")
+        if hook is not None:
+            return float(hook(self.plant.values))
+        if self.controller.speed_bound is not None:
+            return self.controller.speed_bound
+        jet = self.reference.jet(self.sample_times()[:: max(1, self.n_samples // 2000)], 1)
+        return SPEED_BOUND_FACTOR * float(np.max(np.linalg.norm(jet[:, 1, :], axis=1)))
+
+    @cached_property
+    def jump_margin(self) -> float:
+        """Margin of the plausibility check: ``controller.max_measurement_jump`` or the controller's default."""
+        from flatdesign.control.controller import DEFAULT_JUMP_MARGIN
+        return self.controller.max_measurement_jump or DEFAULT_JUMP_MARGIN
+
     def controller_config(self):
         """:class:`~flatdesign.control.controller.ControllerConfig` of this design."""
         from flatdesign.control.controller import ControllerConfig
-        return ControllerConfig(self.robot.wheel_radius, self.robot.track_width, self.robot.wheel_speed_max,
-                                self.controller.discrete, u_min=self.controller.u_min, direction=self.direction)
+        return ControllerConfig(self.model, tuple(self.plant.vector), self.controller.discrete,
+                                guard_floor=self.controller.guard_floor, direction=self.direction,
+                                flat_speed_bound=self.flat_speed_bound, jump_margin=self.jump_margin,
+                                integral_limit=self.controller.integral_limit)
+
+    def notes(self) -> list:
+        """Unit-sanity notes (not errors): likely degrees, heading noise above 0.5 rad."""
+        out = list(self.initial.notes())
+        angles = set(self.model.plant.angles)
+        for s, std in zip(self.model.plant.state, self.noise.std):
+            if s in angles and std > 0.5:
+                out.append(f"measurement_noise.std: {std:g} rad on {s.name} is more than 0.5 rad; "
+                           f"did you mean degrees ({math.radians(std):.6g} rad)?")
+        return out
 
 
 # --------------------------------------------------------------------------- TOML loading
 
-_TOP = {"name", "description", "duration", "robot", "reference", "controller", "initial",
+_TOP = {"name", "description", "duration", "plant", "robot", "reference", "controller", "initial",
         "disturbance", "measurement_noise"}
-_REFERENCE_KEYS = {"circle": {"radius", "center", "speed", "direction", "phase"},
-                   "lemniscate": {"size", "period", "center", "phase"},
-                   "line": {"start", "heading", "speed"}}
-_CONTROLLER_COMMON = {"type", "sample_time", "discretization", "u_min", "direction"}
-_CONTROLLER_GAINS = {"pd": ("kp", "kd"), "pid": ("kp", "ki", "kd"), "tf": ("expr",), "polynomial": ("num", "den")}
-_CONTROLLER_KEYS = {kind: set(keys) for kind, keys in _CONTROLLER_GAINS.items()}  # all required
+_CONTROLLER_COMMON = {"type", "sample_time", "discretization", "guard_floor", "u_min", "direction",
+                      "max_measurement_jump", "speed_bound", "integral_limit"}
+_CONTROLLER_GAINS = {"pd": ("kp", "kd"), "pid": ("kp", "ki", "kd"), "tf": ("expr",), "polynomial": ("num", "den"),
+                     "chain": ("gains",), "poles": ("pole",)}
+_CONTROLLER_OPTIONAL = {"chain": ("ki",), "poles": ("integral",)}
 _DISTURBANCE_KEYS = {"none": set(), "constant": {"value"}, "step": {"value", "time"},
                      "gaussian": {"std", "seed", "bandwidth_hz"}}
 
@@ -341,16 +522,63 @@ def _table(data, key, required=True):
 def _check_keys(table, allowed, where):
     for key in table:
         if key not in allowed:
-            raise DesignFileError(f"{where}.{key}: unknown key (allowed: {', '.join(sorted(allowed))})"
-                                  if where else f"{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+            close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise DesignFileError(f"{where + '.' if where else ''}{key}: unknown key "
+                                  f"(allowed: {', '.join(sorted(allowed))}){hint}")
 
 
-def _typed(table, where, types):
-    kind = table.get("type", next(iter(types)))
-    if kind not in types:
-        raise DesignFileError(f"{where}.type: expected one of {tuple(types)}, got {describe(kind)}")
-    _check_keys(table, types[kind] | {"type"} | (_CONTROLLER_COMMON if where == "controller" else set()), where)
-    return kind, {k: v for k, v in table.items() if k != "type"}
+def _plant(data) -> PlantParameters:
+    if "plant" in data:
+        table = dict(_table(data, "plant"))
+        if "robot" in data:
+            raise DesignFileError("robot: expected either [plant] or the older [robot] table, got both")
+        name = table.pop("model", None)
+        if name is None:
+            raise DesignFileError(f"plant.model: missing key (one of {', '.join(plants.names())})")
+        try:
+            model = plants.get(name)
+        except FlatdesignError as exc:
+            raise DesignFileError(f"plant.model: {exc}".replace("plant.model: plant: ", "plant.model: ")) from None
+        return PlantParameters(model, table)
+    if "robot" in data:
+        model = plants.get("ddwmr")
+        table = _table(data, "robot")
+        legacy = model.hooks.get("legacy_tables", {}).get("robot", ())
+        _check_keys(table, set(legacy), "robot")
+        for key in legacy:
+            if key not in table:
+                raise DesignFileError(f"robot.{key}: missing key")
+        try:
+            return PlantParameters(model, dict(table))
+        except DesignFileError as exc:
+            raise DesignFileError(str(exc).replace("plant.", "robot.", 1)) from None
+    raise DesignFileError(f"plant: missing table [plant] (with model = one of {', '.join(plants.names())})")
+
+
+def _controller(data, order) -> OuterLoopSpec:
+    table = dict(_table(data, "controller"))
+    kind = table.get("type", "pd")
+    if kind not in CONTROLLER_TYPES:
+        raise DesignFileError(f"controller.type: expected one of {CONTROLLER_TYPES}, got {describe(kind)}")
+    allowed = set(_CONTROLLER_GAINS[kind]) | set(_CONTROLLER_OPTIONAL.get(kind, ())) | _CONTROLLER_COMMON
+    _check_keys(table, allowed, "controller")
+    for key in _CONTROLLER_GAINS[kind]:
+        if key not in table:  # a missing gain must not silently become 0
+            raise DesignFileError(f"controller.{key}: missing key (type {kind!r} needs "
+                                  f"{', '.join(_CONTROLLER_GAINS[kind])})")
+    if "u_min" in table:
+        if "guard_floor" in table:
+            raise DesignFileError("controller.u_min: expected either guard_floor or its older name u_min, got both")
+        table["guard_floor"] = table.pop("u_min")
+    table.pop("type", None)
+    controller = OuterLoopSpec(type=kind, order=order, **table)
+    rho, stable = controller.sampled_stability
+    if not stable:
+        raise DesignFileError(f"controller.sample_time: the sampled error dynamics are unstable at "
+                              f"{controller.sample_time} s ({controller.discretization}): spectral radius "
+                              f"{rho:.6g} >= 1; reduce the sample time or the gains")
+    return controller
 
 
 def design_from_dict(data: dict, source: str = "<dict>") -> Design:
@@ -366,44 +594,27 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         raise DesignFileError(f"design: expected a TOML table, got {describe(data)}")
     try:
         _check_keys(data, _TOP, "")
-        robot_t = _table(data, "robot")
-        _check_keys(robot_t, {"wheel_radius", "track_width", "wheel_speed_max"}, "robot")
-        for key in ("wheel_radius", "track_width", "wheel_speed_max"):
-            if key not in robot_t:
-                raise DesignFileError(f"robot.{key}: missing key")
-        robot = Robot(**robot_t)
-        kind, ref_t = _typed(_table(data, "reference"), "reference", _REFERENCE_KEYS)
-        reference = {"circle": Circle, "lemniscate": Lemniscate, "line": Line}[kind](**ref_t)
-        kind, ctl_t = _typed(_table(data, "controller"), "controller", _CONTROLLER_KEYS)
-        for key in _CONTROLLER_GAINS[kind]:
-            if key not in ctl_t:  # a missing gain must not silently become 0
-                raise DesignFileError(f"controller.{key}: missing key (type {kind!r} needs "
-                                      f"{', '.join(_CONTROLLER_GAINS[kind])})")
-        controller = OuterLoopSpec(type=kind, **ctl_t)
-        rho, stable = controller.sampled_stability
-        if not stable:
-            raise DesignFileError(f"controller.sample_time: the sampled error dynamics are unstable at "
-                                  f"{controller.sample_time} s ({controller.discretization}): spectral radius "
-                                  f"{rho:.6g} >= 1; reduce the sample time or the gains")
-        init_t = _table(data, "initial")
-        _check_keys(init_t, {"pose", "speed"}, "initial")
-        if "pose" not in init_t:
-            raise DesignFileError("initial.pose: missing key")
-        initial = InitialState(**init_t)
-        kind, dist_t = _typed(_table(data, "disturbance", required=False) or {"type": "none"}, "disturbance",
-                              _DISTURBANCE_KEYS)
-        disturbance = Disturbance(type=kind, **dist_t)
+        plant = _plant(data)
+        model = plant.model
+        D = model.derivation()
+        order, m = D.relative_degrees[0], len(model.plant.flat_output)
+        reference = reference_from_table(_table(data, "reference"))
+        controller = _controller(data, order)
+        initial = InitialState(model, dict(_table(data, "initial")))
+        dist_t = dict(_table(data, "disturbance", required=False) or {"type": "none"})
+        kind = dist_t.pop("type", "none")
+        if kind not in DISTURBANCE_TYPES:
+            raise DesignFileError(f"disturbance.type: expected one of {DISTURBANCE_TYPES}, got {describe(kind)}")
+        _check_keys(dist_t, _DISTURBANCE_KEYS[kind], "disturbance")
+        disturbance = Disturbance(type=kind, channels=m, **dist_t)
         noise_t = _table(data, "measurement_noise", required=False)
         _check_keys(noise_t, {"std", "seed"}, "measurement_noise")
-        noise = MeasurementNoise(**noise_t)
+        noise = MeasurementNoise(states=len(model.plant.state), **noise_t)
         name = data.get("name", Path(source).stem)
         description = data.get("description", "")
-        for key, value in (("name", name), ("description", description)):
-            if not isinstance(value, str):
-                raise DesignFileError(f"{key}: expected a string, got {describe(value)}")
         if "duration" not in data:
             raise DesignFileError("duration: missing key")
-        return Design(robot, reference, controller, initial, data["duration"], disturbance, noise, name, description)
+        return Design(plant, reference, controller, initial, data["duration"], disturbance, noise, name, description)
     except DesignFileError:
         raise
     except FlatdesignError as exc:  # a dataclass validator; its message names the key
@@ -412,8 +623,13 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         raise DesignFileError(f"design {source}: {exc}") from None
 
 
+def builtin_design_text(name: str) -> str:
+    """TOML text of the built-in design ``name``."""
+    return resources.files("flatdesign").joinpath("designs", f"{name}.toml").read_text()
+
+
 def load_design(name_or_path) -> Design:
-    """Load a design from a TOML file path or a built-in name (``default``, ``paper``).
+    """Load a design from a TOML file path or a built-in name (:data:`BUILTIN_DESIGNS`).
 
     Examples
     --------
@@ -426,7 +642,7 @@ def load_design(name_or_path) -> Design:
         raise DesignFileError(f"design: expected a file path or a built-in name, got {describe(name_or_path)}")
     path = Path(name_or_path)
     if str(name_or_path) in BUILTIN_DESIGNS and not path.is_file():
-        text = resources.files("flatdesign").joinpath("designs", f"{name_or_path}.toml").read_text()
+        text = builtin_design_text(str(name_or_path))
         source = f"{name_or_path}.toml"
     elif path.is_file():
         try:
@@ -435,8 +651,10 @@ def load_design(name_or_path) -> Design:
             raise DesignFileError(f"design: cannot read {str(path)!r}: {exc}") from None
         source = str(path)
     else:
+        close = difflib.get_close_matches(str(name_or_path), BUILTIN_DESIGNS, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
         raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, "
-                              f"got {str(name_or_path)!r} (no such file)")
+                              f"got {str(name_or_path)!r} (no such file){hint}")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

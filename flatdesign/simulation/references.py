@@ -1,10 +1,12 @@
-"""Reference trajectories of the flat output ``p_d(t)`` and their derivatives.
+"""Reference trajectories of the flat output ``y_d(t)`` and their derivatives.
 
-Every reference evaluates, on a time grid, the six numbers the controller
-step needs per sample: ``(p_dx, p_dy, p_dx', p_dy', p_dx'', p_dy'')``
-(:meth:`Reference.evaluate`, shape ``(N, 6)``). The derivatives are exact
-(closed form), never finite differences, because the controller's
-feedforward ``p_d''`` enters the linear error dynamics directly.
+Every reference evaluates, on a time grid, the jet the controller step needs
+per sample: ``y_d, y_d', ..., y_d^(r)`` for a plant of relative degree ``r``
+(:meth:`Reference.jet`, shape ``(N, r + 1, dim)``; :meth:`Reference.vector`
+flattens it derivative by derivative, the controller's ``ref`` layout, e.g.
+``(p_dx, p_dy, p_dx', p_dy', p_dx'', p_dy'')`` for the DDWMR). The
+derivatives are exact (closed form), never finite differences, because the
+feedforward ``y_d^(r)`` enters the linear error dynamics directly.
 
 Examples
 --------
@@ -22,9 +24,17 @@ from typing import Callable
 
 import numpy as np
 
-from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.errors import DesignFileError, ParameterError, ParameterTypeError, describe
+from flatdesign.validation import check_real
 
-__all__ = ["Reference", "Circle", "Lemniscate", "Line", "FunctionReference"]
+__all__ = ["Reference", "Circle", "Lemniscate", "Line", "FunctionReference", "REFERENCE_TYPES", "reference_from_table"]
+
+#: Plausible ranges of reference quantities, with their reasons (design validation).
+SPEED_RANGE = ((1e-6, 100.0), "a wheeled robot between 1 um/s and 100 m/s")
+LENGTH_RANGE = ((1e-3, 1e5), "a path between 1 mm and 100 km across")
+PERIOD_RANGE = ((1e-2, 1e7), "a period between 10 ms and about 4 months")
+COORDINATE_RANGE = ((-1e7, 1e7), "coordinates within 10^4 km")
+
 
 
 def _times(t):
@@ -34,20 +44,6 @@ def _times(t):
     return arr
 
 
-def _finite(name, value, unit="", positive=False, nonnegative=False):
-    """Validate a real number; messages read ``name: expected a positive number in m, got -1.0``."""
-    in_unit = f" in {unit}" if unit else ""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ParameterTypeError(f"{name}: expected a number{in_unit}, got {describe(value)}")
-    if not math.isfinite(value):
-        raise ParameterError(f"{name}: expected a finite number{in_unit}, got {value!r}")
-    if positive and not value > 0:
-        raise ParameterError(f"{name}: expected a positive number{in_unit}, got {value!r}")
-    if nonnegative and not value >= 0:
-        raise ParameterError(f"{name}: expected a non-negative number{in_unit}, got {value!r}")
-    return float(value)
-
-
 def _point(name, value):
     try:
         arr = np.asarray(value, dtype=float).reshape(2)
@@ -55,19 +51,67 @@ def _point(name, value):
         raise ParameterTypeError(f"{name}: expected two numbers [x, y] in m, got {describe(value)}") from None
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name}: expected finite coordinates, got {value!r}")
+    for i in range(2):
+        check_real(f"{name}[{i}]", float(arr[i]), "m", within=COORDINATE_RANGE[0], reason=COORDINATE_RANGE[1])
     return (float(arr[0]), float(arr[1]))
 
 
-class Reference:
-    """Base class: subclasses implement :meth:`evaluate`."""
+def _length(name, value):
+    return check_real(name, value, "m", positive=True, within=LENGTH_RANGE[0], reason=LENGTH_RANGE[1])
 
-    def evaluate(self, t) -> np.ndarray:  # pragma: no cover - abstract
+
+def _speed(name, value):
+    return check_real(name, value, "m/s", positive=True, within=SPEED_RANGE[0], reason=SPEED_RANGE[1])
+
+
+def _angle(name, value):
+    return check_real(name, value, "rad", within=(-1e3, 1e3), reason="an angle beyond 1000 rad is a unit slip")
+
+
+#: Highest derivative order a reference evaluates (relative degree + margin for feedforward derivatives).
+MAX_ORDER = 8
+
+
+class Reference:
+    """Base class: subclasses implement :meth:`jet` (and set :attr:`dimension` if not planar)."""
+
+    #: Number of flat-output components the reference describes.
+    dimension = 2
+
+    def jet(self, t, order: int = 2) -> np.ndarray:  # pragma: no cover - abstract
+        """``y_d^(k)(t_i)`` for ``k = 0..order``: array ``(N, order + 1, dimension)``."""
         raise NotImplementedError
 
-    def __call__(self, t):
-        """``t -> (p, p', p'')`` (each ``(N, 2)``), the :mod:`flatdesign.control.loop_search` convention."""
-        out = self.evaluate(t)
-        return out[:, 0:2], out[:, 2:4], out[:, 4:6]
+    def vector(self, t, order: int = 2) -> np.ndarray:
+        """The controller's ``ref`` input per sample: :meth:`jet` flattened derivative-major, ``(N, (order+1) dim)``."""
+        out = self.jet(t, order)
+        return out.reshape(out.shape[0], -1)
+
+    def evaluate(self, t) -> np.ndarray:
+        """``(p, p', p'')`` per sample, ``(N, 3 dimension)``: :meth:`vector` of order 2."""
+        return self.vector(t, 2)
+
+
+def _order(order):
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order <= MAX_ORDER:
+        raise ParameterError(f"order: expected an integer derivative order in [0, {MAX_ORDER}], got {describe(order)}")
+    return int(order)
+
+
+def _sin_shift(arg, k):
+    """``sin(arg + k pi / 2)``, the k-th derivative of ``sin`` at ``arg``, with the shift taken exactly."""
+    return (np.sin(arg), np.cos(arg), -np.sin(arg), -np.cos(arg))[k % 4]
+
+
+def _harmonic_jet(t, order, terms):
+    """Jet of components ``c + a sin(w t + phase + q pi/2)`` given as ``(c, a, w, phase, q)`` per component."""
+    t = _times(t)
+    out = np.empty((t.size, order + 1, len(terms)))
+    for i, (c, a, w, phase, q) in enumerate(terms):
+        arg = w * t + phase
+        for k in range(order + 1):
+            out[:, k, i] = a * w**k * _sin_shift(arg, k + q) + (c if k == 0 else 0.0)
+    return out
 
 
 @dataclass(frozen=True)
@@ -85,22 +129,20 @@ class Circle(Reference):
     phase: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "radius", _finite("reference.radius", self.radius, "m", positive=True))
-        object.__setattr__(self, "speed", _finite("reference.speed", self.speed, "m/s", positive=True))
-        object.__setattr__(self, "phase", _finite("reference.phase", self.phase, "rad"))
+        object.__setattr__(self, "radius", _length("reference.radius", self.radius))
+        object.__setattr__(self, "speed", _speed("reference.speed", self.speed))
+        object.__setattr__(self, "phase", _angle("reference.phase", self.phase))
         object.__setattr__(self, "center", _point("reference.center", self.center))
         if self.direction not in ("ccw", "cw"):
             raise ParameterError(f"reference.direction: expected 'ccw' or 'cw', got {self.direction!r}")
 
-    def evaluate(self, t):
-        t = _times(t)
+    def jet(self, t, order=2):
+        order = _order(order)
         s = 1.0 if self.direction == "ccw" else -1.0
         w = s * self.speed / self.radius
-        phi = self.phase + w * t
-        c, sn = np.cos(phi), np.sin(phi)
         R = self.radius
-        return np.column_stack([self.center[0] + R * c, self.center[1] + R * sn,
-                                -R * w * sn, R * w * c, -R * w * w * c, -R * w * w * sn])
+        # x = c_x + R cos(phi) = c_x + R sin(phi + pi/2), y = c_y + R sin(phi), phi = phase + w t
+        return _harmonic_jet(t, order, ((self.center[0], R, w, self.phase, 1), (self.center[1], R, w, self.phase, 0)))
 
 
 @dataclass(frozen=True)
@@ -117,20 +159,19 @@ class Lemniscate(Reference):
     phase: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "size", _finite("reference.size", self.size, "m", positive=True))
-        object.__setattr__(self, "period", _finite("reference.period", self.period, "s", positive=True))
-        object.__setattr__(self, "phase", _finite("reference.phase", self.phase, "rad"))
+        object.__setattr__(self, "size", _length("reference.size", self.size))
+        object.__setattr__(self, "period", check_real("reference.period", self.period, "s", positive=True,
+                                                      within=PERIOD_RANGE[0], reason=PERIOD_RANGE[1]))
+        object.__setattr__(self, "phase", _angle("reference.phase", self.phase))
         object.__setattr__(self, "center", _point("reference.center", self.center))
 
-    def evaluate(self, t):
-        t = _times(t)
+    def jet(self, t, order=2):
+        order = _order(order)
         w = 2.0 * math.pi / self.period
-        phi = self.phase + w * t
         a = self.size
-        s1, c1, s2, c2 = np.sin(phi), np.cos(phi), np.sin(2 * phi), np.cos(2 * phi)
-        # y = a sin(phi) cos(phi) = (a/2) sin(2 phi)
-        return np.column_stack([self.center[0] + a * s1, self.center[1] + 0.5 * a * s2,
-                                a * w * c1, a * w * c2, -a * w * w * s1, -2.0 * a * w * w * s2])
+        # x = c_x + a sin(phi), y = c_y + a sin(phi) cos(phi) = c_y + (a/2) sin(2 phi)
+        return _harmonic_jet(t, order, ((self.center[0], a, w, self.phase, 0),
+                                        (self.center[1], 0.5 * a, 2.0 * w, 2.0 * self.phase, 0)))
 
 
 @dataclass(frozen=True)
@@ -143,22 +184,27 @@ class Line(Reference):
 
     def __post_init__(self):
         object.__setattr__(self, "start", _point("reference.start", self.start))
-        object.__setattr__(self, "heading", _finite("reference.heading", self.heading, "rad"))
-        object.__setattr__(self, "speed", _finite("reference.speed", self.speed, "m/s", positive=True))
+        object.__setattr__(self, "heading", _angle("reference.heading", self.heading))
+        object.__setattr__(self, "speed", _speed("reference.speed", self.speed))
 
-    def evaluate(self, t):
+    def jet(self, t, order=2):
+        order = _order(order)
         t = _times(t)
         vx, vy = self.speed * math.cos(self.heading), self.speed * math.sin(self.heading)
-        z = np.zeros_like(t)
-        return np.column_stack([self.start[0] + vx * t, self.start[1] + vy * t, z + vx, z + vy, z, z])
+        out = np.zeros((t.size, order + 1, 2))
+        out[:, 0, 0], out[:, 0, 1] = self.start[0] + vx * t, self.start[1] + vy * t
+        if order >= 1:
+            out[:, 1, 0], out[:, 1, 1] = vx, vy
+        return out
 
 
 @dataclass(frozen=True)
 class FunctionReference(Reference):
-    """Any callable ``t -> (p, p', p'')`` (Python API only; not in TOML).
+    """Any callable ``t -> (y, y', ..., y^(k))`` (Python API only; not in TOML).
 
-    The callable is called once per time with a float and must return three
-    pairs; it may also accept an array and return ``(N, 2)`` arrays.
+    The callable is called once per time with a float and returns at least
+    ``order + 1`` vectors of ``dimension`` numbers: the value and its
+    derivatives (the highest order a plant needs is its relative degree).
 
     Examples
     --------
@@ -168,24 +214,59 @@ class FunctionReference(Reference):
     """
 
     func: Callable = field(compare=False)
+    dimension: int = 2
 
     def __post_init__(self):
         if not callable(self.func):
-            raise ParameterTypeError(f"reference: expected a callable t -> (p, p', p''), got {describe(self.func)}")
+            raise ParameterTypeError(f"reference: expected a callable t -> (y, y', ...), got {describe(self.func)}")
+        if isinstance(self.dimension, bool) or not isinstance(self.dimension, int) or self.dimension < 1:
+            raise ParameterError(f"reference.dimension: expected a positive integer, got {describe(self.dimension)}")
 
-    def evaluate(self, t):
+    def jet(self, t, order=2):
+        order = _order(order)
         t = _times(t)
-        rows = []
-        for ti in t:
+        out = np.empty((t.size, order + 1, self.dimension))
+        for i, ti in enumerate(t):
             try:
-                parts = [np.asarray(x, dtype=float).reshape(2) for x in self.func(float(ti))]
+                parts = [np.asarray(x, dtype=float).reshape(self.dimension) for x in self.func(float(ti))]
             except (TypeError, ValueError) as exc:
-                raise ParameterError(f"reference: the callable must return (p, p', p'') as three pairs, "
-                                     f"failed at t={ti}: {exc}") from None
-            if len(parts) != 3:
-                raise ParameterError(f"reference: expected three pairs (p, p', p''), got {len(parts)}")
-            rows.append(np.concatenate(parts))
-        out = np.array(rows).reshape(len(t), 6)
+                raise ParameterError(f"reference: the callable must return (y, y', ...) as vectors of "
+                                     f"{self.dimension} numbers, failed at t={ti}: {exc}") from None
+            if len(parts) < order + 1:
+                raise ParameterError(f"reference: expected at least {order + 1} vectors (derivatives up to "
+                                     f"order {order}), got {len(parts)}")
+            out[i] = parts[:order + 1]
         if not np.all(np.isfinite(out)):
             raise ParameterError("reference: the callable returned NaN or inf")
         return out
+
+
+#: Reference types of design files: ``[reference] type = "..."`` -> class; its keys are the class's fields.
+REFERENCE_TYPES = {"circle": Circle, "lemniscate": Lemniscate, "line": Line}
+
+
+def reference_keys(kind: str) -> tuple:
+    """The keys of ``[reference]`` for ``type = kind`` (its dataclass fields)."""
+    import dataclasses
+    return tuple(f.name for f in dataclasses.fields(REFERENCE_TYPES[kind]))
+
+
+def reference_from_table(table: dict, where: str = "reference") -> Reference:
+    """Build a reference from a design file's ``[reference]`` table (``type`` plus the type's keys).
+
+    Examples
+    --------
+    >>> reference_from_table({"type": "line", "speed": 0.2}).speed
+    0.2
+    """
+    if not isinstance(table, dict):
+        raise DesignFileError(f"{where}: expected a table, got {describe(table)}")
+    kind = table.get("type", "circle")
+    if kind not in REFERENCE_TYPES:
+        raise DesignFileError(f"{where}.type: expected one of {tuple(REFERENCE_TYPES)}, got {describe(kind)}")
+    allowed = set(reference_keys(kind))
+    for key in table:
+        if key != "type" and key not in allowed:
+            raise DesignFileError(f"{where}.{key}: unknown key for type {kind!r} "
+                                  f"(allowed: {', '.join(sorted(allowed | {'type'}))})")
+    return REFERENCE_TYPES[kind](**{k: v for k, v in table.items() if k != "type"})
