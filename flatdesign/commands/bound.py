@@ -14,8 +14,8 @@ from __future__ import annotations
 import json
 
 NAME = "bound"
-HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on model B, wheel speeds bounded) to reach the moving "
-        "reference, compared with the design's settling time.")
+HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actuators within their limits) to "
+        "reach the moving reference, compared with the design's settling time.")
 
 
 def add_arguments(parser):
@@ -34,9 +34,13 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(json_ready(summary), indent=2, allow_nan=False))
     else:
+        analytic = summary["analytic"]
+        check = (f"analytic minimum {analytic['min_time_s']:.6f} s ({'matched' if analytic['matches'] else 'NOT matched'})"
+                 if analytic and analytic["exact"] else summary["analytic_note"])
         print(f"minimum time T* = {summary['min_time_s']:.4f} s ({summary['design']}, "
-              f"{summary['intervals']} intervals, solver: {summary['solver_status']}, "
+              f"{summary['intervals']} intervals, best start: {summary['start']}, solver: {summary['solver_status']}, "
               f"converged: {'yes' if summary['converged'] else 'NO'})\n"
+              f"                  {check}\n"
               f"settling time   = {summary['settling_time_s']:.4f} s\n"
               f"settling ratio  = {summary['settling_ratio']:.3f}")
     return 0 if summary["converged"] else 1

@@ -1,4 +1,4 @@
-"""``flatdesign simulate``: closed-loop simulation of a design, metrics and figures."""
+"""``flatdesign simulate``: closed-loop simulation of a design, metrics, notes and figures."""
 
 import json
 import math
@@ -6,25 +6,37 @@ import math
 NAME = "simulate"
 HELP = "Simulate a design (file or built-in name) in closed loop and print its tracking metrics."
 
+#: A nominal run saturated more than this fraction of the time gets a note.
+SATURATION_NOTE_FRACTION = 0.5
+
 
 def add_arguments(parser):
-    parser.add_argument("--design", default="default", help="TOML file path or built-in name (default, paper)")
+    parser.add_argument("--design", default="default", help="TOML file path or built-in name (default, paper, ...)")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument("--plot", metavar="DIR", help="write Figs. 15-17 as PNG files into DIR")
 
 
 def _clean(value):
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
     return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
-def _notes(cert):
-    """One line per certification criterion the outer loop fails."""
-    notes = []
+def notes(design, metrics, cert) -> list:
+    """One line per thing the user should know: failed criteria, saturation, not settled, unit slips."""
+    out = []
     if not cert.criterion1:
-        notes.append(f"this outer loop does NOT meet Criterion 1 ({cert.criterion1_reason})")
+        out.append(f"this outer loop does NOT meet Criterion 1 ({cert.criterion1_reason})")
     if not cert.criterion2:
-        notes.append(f"this outer loop does NOT meet Criterion 2 ({cert.criterion2_reason})")
-    return notes
+        out.append(f"this outer loop does NOT meet Criterion 2 ({cert.criterion2_reason})")
+    if not metrics["settled"]:
+        out.append(f"the nominal run does NOT settle within {design.duration:g} s (final |e| above 0.01 m); "
+                   "the criteria are linear and say nothing about the actuator limits")
+    if metrics["saturated_fraction"] > SATURATION_NOTE_FRACTION:
+        out.append(f"the actuators are saturated {100 * metrics['saturated_fraction']:.1f} % of the time: "
+                   "the loop is mostly outside its linear design")
+    out.extend(design.notes())
+    return out
 
 
 def run(args) -> int:
@@ -40,20 +52,26 @@ def run(args) -> int:
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate
-    notes = _notes(cert)
-    out = {"design": design.name, **{k: _clean(v) for k, v in metrics.items()},
+    out = {"design": design.name, "plant": design.model.name, **{k: _clean(v) for k, v in metrics.items()},
+           "actuator_names": list(result.names["actuators"]),
            "criterion1": cert.criterion1, "criterion2": cert.criterion2,
            "criterion2_min": _clean(cert.criterion2_min),
-           "sampled_spectral_radius": _clean(design.controller.sampled_stability.spectral_radius)}
+           "sampled_spectral_radius": _clean(design.controller.sampled_stability.spectral_radius),
+           "rejected_samples": int(result.rejected.sum())}
     if plot_dir is not None:
         from flatdesign.report.simulation_figures import write_figures
         out["figures"] = [str(p) for p in write_figures(result, design, plot_dir)]
+    lines = notes(design, metrics, cert)
     if args.json:
-        print(json.dumps({**out, "notes": notes}))
+        print(json.dumps({**out, "notes": lines}, allow_nan=False))
     else:
         width = max(len(k) for k in out)
         for key, value in out.items():
+            if isinstance(value, float):
+                value = f"{value:.6g}"
+            elif isinstance(value, list):
+                value = ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value)
             print(f"{key:<{width}}  {value}")
-        for note in notes:
+        for note in lines:
             print(f"note: {note}")
     return 0

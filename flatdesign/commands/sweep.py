@@ -89,7 +89,7 @@ def _text(summary):
     lines = [f"sweep of {summary.get('design')}: {summary['runs']} runs, seed {summary.get('seed')}, "
              f"wall time {summary.get('wall_time_s') or 0.0:.2f} s",
              f"  failed to settle: {summary['failed_to_settle']}   diverged: {summary['diverged']}   "
-             f"wheel-limit violations: {summary['wheel_limit_violations']}",
+             f"actuator-limit violations: {summary['actuator_limit_violations']}",
              f"  {'metric':<28}{'median':>14}{'p95':>14}"]
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")
@@ -135,8 +135,8 @@ def run(args) -> int:
     if args.replay is not None:
         from flatdesign.simulation.metrics import simulation_metrics
         sample, result = mc.replay(design, seed, args.replay, spec)
-        payload = {"index": sample.index, "seed": seed, "pose0": list(sample.pose0),
-                   "plant": {"r": sample.plant[0], "d": sample.plant[1]}, "noise_seed": sample.noise_seed,
+        payload = {"index": sample.index, "seed": seed, "initial_state": list(sample.initial_state),
+                   "plant": dict(sample.plant), "noise_seed": sample.noise_seed,
                    "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result)}
         _emit(args, payload, None)
         return 0

@@ -35,7 +35,7 @@ Examples
 >>> loop.order, loop.flat_dimension, loop.actuator_names
 (2, 2, ('w_R', 'w_L'))
 >>> w = loop.feedback([0.0, 0.0, 0.0], [0.5], [0.1, 0.2], [0.033, 0.16, 6.67])
->>> [round(float(v), 12) for v in w]        # (a_t, omega) = rho(theta = 0, u = 0.5, a)
+>>> np.round(np.array(w).ravel(), 12).tolist()        # (a_t, omega) = rho(theta = 0, u = 0.5, a)
 [0.1, 0.4]
 """
 

@@ -219,7 +219,7 @@ def pid_from_natural_frequency(wn, zeta, alpha=1.0):
     return pid_loop((1.0 + 2.0 * zeta * alpha) * wn**2, alpha * wn**3, (2.0 * zeta + alpha) * wn)
 
 
-def split_improper(G):
+def split_improper(G, order=None):
     """Split ``G = G_p(s) + k_velocity * s`` with ``G_p`` proper.
 
     Returns
@@ -237,12 +237,12 @@ def split_improper(G):
     """
     num, den = outer_loop_polynomials(G)
     if len(num) - 1 <= len(den) - 1 or not np.any(num):
-        return control.tf(num, den), 0.0
+        return control.tf(num, den), (0.0 if order is None else (0.0,) * (order - 1))
     k_velocity = num[0] / den[0]
     # num - k s den: the leading term cancels by construction, so drop it
     # rather than keep a rounding residue that would make G_p improper.
     num_p = (num - k_velocity * np.append(den, 0.0))[1:]
-    return control.tf(num_p, den), float(k_velocity)
+    return control.tf(num_p, den), (float(k_velocity) if order is None else (float(k_velocity),))
 
 
 @dataclass(frozen=True, eq=False)

@@ -226,14 +226,18 @@ def _substitutions(config: ControllerConfig, use_float: bool, design_name: str) 
     xi_member = (f"    fd_real xi[2][{n}]; /* outer-loop state per axis: xi[0] x, xi[1] y */\n"
                  if n else "")
     lit = lambda v: _c_literal(v, use_float)  # noqa: E731 - local shorthand
+    values = dict(zip(config.model.parameter_keys, config.params))
+    (u_max,) = config.carried_bounds.values()
     return {
         "version": __version__, "design_name": design_name.replace("*/", "* /"),
         "real_name": "float" if use_float else "double", "is_float": int(use_float),
         "real_literal": "(x##f)" if use_float else "(x)",
-        "sample_time": lit(config.sample_time), "wheel_radius": lit(config.wheel_radius),
-        "track_width": lit(config.track_width), "wheel_speed_max": lit(config.wheel_speed_max),
-        "u_min": lit(config.u_min), "direction": str(int(config.direction)),
+        "sample_time": lit(config.sample_time), "wheel_radius": lit(values["wheel_radius"]),
+        "track_width": lit(values["track_width"]), "wheel_speed_max": lit(values["wheel_speed_max"]),
+        "u_min": lit(config.guard_floor), "direction": str(int(config.direction)), "u_max": lit(u_max),
         "outer_order": str(n), "state_size": str(config.state_size), "xi_member": xi_member,
+        "age_never": lit(1e12), "age_index": str(config.state_layout["age"].start),
+        "y_index": str(config.state_layout["y_last"].start),
     }
 
 

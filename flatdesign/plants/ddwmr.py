@@ -21,6 +21,9 @@ driving ``u < 0`` (mu-, eq. 22).
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import sympy as sp
 
 from flatdesign.symbolic.derivation import Derivation
@@ -72,6 +75,82 @@ def plant() -> FlatPlant:
     )
 
 
+def _angle_between(a, b):
+    """Distance of two headings on the circle, in [0, pi]."""
+    return abs(math.remainder(a - b, 2 * math.pi))
+
+
+def analytic_min_time(design):
+    """The DDWMR's minimum catch-up time when a spin-straight-spin path attains the effort bound.
+
+    The wheel limit is ``|v|/V + |omega|/Omega <= 1`` with ``V = r w_max`` and
+    ``Omega = 2 r w_max / d``, so reaching ``p_d(T)`` with the reference's
+    heading needs ``T >= D(T)/V + |theta_d(T) - theta_0|/Omega`` (``D``: the
+    distance, the heading difference taken on the circle): a lower bound
+    ``T_lb``. Spinning to the bearing of the target (or its opposite,
+    driving backwards), driving straight at full speed and spinning to
+    ``theta_d(T)`` takes ``D/V + (|beta - theta_0| + |theta_d - beta|)/Omega``,
+    achievable (then waiting), giving ``T_ach``. Where the bearing lies
+    between the two headings they coincide and ``T* = T_lb = T_ach`` exactly.
+    The speed at ``T`` is no constraint: the wheels can jump.
+
+    Returns ``{"min_time_s", "lower_bound_s", "exact", "note", "path"}``
+    (``path``: ``[(wheels, duration), ...]``, a start for the optimizer) or
+    ``None`` when the reference is never reached within the design's duration.
+    """
+    v = design.plant.values
+    r, d, w_max = v["wheel_radius"], v["track_width"], v["wheel_speed_max"]
+    V, Om = r * w_max, 2 * r * w_max / d
+    x0, y0, th0 = design.initial.plant_state()
+    s = design.direction
+
+    def parts(T):
+        jet = design.reference.jet([T], 1)[0]
+        (px, py), (vx, vy) = jet[0], jet[1]
+        th_T = math.atan2(s * vy, s * vx)
+        D = math.hypot(px - x0, py - y0)
+        lower = D / V + _angle_between(th_T, th0) / Om
+        if D == 0.0:
+            return lower, lower, th_T, th_T, 1.0
+        beta = math.atan2(py - y0, px - x0)
+        options = [(_angle_between(b, th0) + _angle_between(th_T, b), b, sign)
+                   for b, sign in ((beta, 1.0), (beta + math.pi, -1.0))]
+        turn, b, sign = min(options)
+        return lower, D / V + turn / Om, th_T, b, sign
+
+    def first_catch(which):
+        grid = np.linspace(0.0, design.duration, 4001)
+        vals = [parts(T)[which] - T for T in grid]
+        k = next((i for i, g in enumerate(vals) if g <= 0), None)
+        if k is None:
+            return None
+        if k == 0:
+            return 0.0
+        lo, hi = grid[k - 1], grid[k]
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if parts(mid)[which] - mid <= 0 else (mid, hi)
+            if hi - lo < 1e-13:
+                break
+        return hi
+
+    T_lb, T_ach = first_catch(0), first_catch(1)
+    if T_ach is None:
+        return None
+    exact = T_lb is not None and abs(T_ach - T_lb) <= 1e-9
+    _, ach, th_T, beta, sign = parts(T_ach)
+    spin = lambda a, b: (np.array([w_max, -w_max]) * math.copysign(1.0, math.remainder(b - a, 2 * math.pi)),  # noqa: E731
+                         _angle_between(b, a) / Om)
+    D = math.hypot(*(design.reference.jet([T_ach], 0)[0][0] - (x0, y0)))
+    path = [spin(th0, beta), (np.array([w_max, w_max]) * sign, D / V), spin(beta, th_T),
+            (np.zeros(2), max(T_ach - ach, 0.0))]
+    note = ("spin-straight-spin attains the effort bound |v|/V + |omega|/Omega <= 1: T* is exact" if exact else
+            "the bearing is not between the two headings: T* lies between the effort bound and the "
+            "spin-straight-spin time")
+    return {"min_time_s": float(T_ach), "lower_bound_s": float(T_lb if T_lb is not None else T_ach),
+            "exact": bool(exact), "note": note, "path": path}
+
+
 def _article_checks(derivation):
     from flatdesign.plants import ddwmr_article
     return ddwmr_article.checks(derivation)
@@ -93,6 +172,9 @@ MODEL = PlantModel(
     ),
     command_names=COMMAND_NAMES,
     hooks={"article_checks": _article_checks,
+           "analytic_min_time": analytic_min_time,
+           # |p'| = |u| <= r w_max: the plausibility check's speed bound.
+           "flat_speed_bound": lambda values: values["wheel_radius"] * values["wheel_speed_max"],
            # Designs written before plants had names: [robot] holds the DDWMR's parameters.
            "legacy_tables": {"robot": ("wheel_radius", "track_width", "wheel_speed_max")}},
 )

@@ -2,9 +2,9 @@
 
 All controllers share the simulator's interface (``reset``/``step``, see
 :class:`flatdesign.simulation.simulator.CasadiStepController`), the derived maps
-(reference heading ``theta_r``, speed ``v_r`` and rate ``omega_r`` from
-:func:`flatdesign.control.inner_loop.flat_map_function`; wheel speeds from
-:func:`flatdesign.control.inner_loop.wheel_speed_function`) and the saturation rule
+of the DDWMR's :class:`~flatdesign.control.inner_loop.InnerLoop` (reference
+heading ``theta_r``, speed ``v_r`` and rate ``omega_r`` from its feedforward
+flat maps; wheel speeds from its inverse actuator model) and the saturation rule
 (both wheels scaled by the same factor), and the controller's five-output
 step interface with its bad-input rule (:func:`flatdesign.control.controller.overflow_guard`:
 an overflowing step keeps the state and stops the wheels). Gains are matched to the design's
@@ -68,8 +68,9 @@ import math
 import casadi as ca
 import numpy as np
 
-from flatdesign.control import inner_loop
-from flatdesign.control.controller import STEP_OUTPUTS, moderate, outer_loop_command, overflow_guard, saturate
+from flatdesign.control.inner_loop import inner_loop
+from flatdesign.control.controller import (STEP_INPUTS, STEP_OUTPUTS, moderate, outer_loop_command,
+                                           overflow_guard, saturate)
 from flatdesign.errors import ParameterError, describe
 from flatdesign.simulation.simulator import CasadiStepController, simulate
 
@@ -100,38 +101,51 @@ def _pd_gains(design):
     return float(cert.decay_rate), 1.0
 
 
+def _loop(design):
+    return inner_loop(design.model)
+
+
+def _feedforward_at(design, ref_row):
+    """The DDWMR's flat maps at one reference sample (numbers): ``theta_r, v_r, omega_r``."""
+    loop = _loop(design)
+    ff = loop.feedforward(ref_row, design.plant.vector, loop.chart_for_direction(design.direction))
+    return float(ff["x"][0, 2]), float(ff["zeta"][0, 0]), float(ff["u"][0, 1])
+
+
 def _nominal(design):
-    ref = design.reference.evaluate([0.0])[0]
-    flat = inner_loop.flat_map(ref[2:4], ref[4:6], *design.robot.params, design.direction)
-    v0 = abs(float(flat["u"][0]))
-    if v0 <= 0:
+    _, v_r, omega_r = _feedforward_at(design, design.reference_vector([0.0])[0])
+    v0 = abs(v_r)
+    if not v0 > 0:
         raise ParameterError("reference: the baselines need a moving reference at t = 0, got zero speed")
-    return v0, float(flat["omega"][0])
+    return v0, omega_r
 
 
-def _saturate(v, omega, params, w_max):
+def _saturate(v, omega, design):
     """``(wheels, scale, saturated, wheels_cmd)``."""
-    cmd = inner_loop.wheel_speed_function()(v, omega, params)
-    return (*saturate(cmd, w_max), cmd)
+    loop = _loop(design)
+    params = ca.DM(design.plant.vector)
+    cmd = loop.actuator_commands(ca.vertcat(v, omega), params)
+    return (*saturate(cmd, loop.limits(design.plant.vector), "scale"), cmd)
 
 
 def _step(name, state, pose, ref, dist, state_next, wheels, flags, accel, checked):
     """The step function with the controller's five outputs and bad-input rule."""
-    valid = moderate(checked)
+    valid = moderate([pose, ref, dist, *checked])
+    flags = ca.vertcat(flags, 0)  # [saturated, singular, implausible]: no plausibility check here
     state_next, wheels, flags = overflow_guard(valid, state, state_next, wheels, flags)
     return ca.Function(name, [state, pose, ref, dist], [state_next, wheels, flags, accel, valid],
-                       ["state", "pose", "ref", "disturbance"], list(STEP_OUTPUTS))
+                       list(STEP_INPUTS), list(STEP_OUTPUTS))
 
 
 def _symbols(n_state):
-    return (ca.SX.sym("state", n_state), ca.SX.sym("pose", 3), ca.SX.sym("ref", 6),
+    return (ca.SX.sym("state", n_state), ca.SX.sym("plant_state", 3), ca.SX.sym("ref", 6),
             ca.SX.sym("disturbance", 2))
 
 
 def _reference_flat(design, ref, params):
-    chart = inner_loop.direction_chart(design.direction)
-    theta_r, v_r, _, omega_r, _ = inner_loop.flat_map_function(chart)(ref[2:4], ref[4:6], params)
-    return theta_r, v_r, omega_r
+    loop = _loop(design)
+    x_r, zeta_r, _, u_r, _ = loop.feedforward_function(loop.chart_for_direction(design.direction))(ref, params)
+    return x_r[2], zeta_r[0], u_r[1]
 
 
 def _robot_frame_errors(pose, ref, theta_r):
@@ -145,30 +159,32 @@ def _robot_frame_errors(pose, ref, theta_r):
 
 def _feedforward(design):
     config = design.controller_config()
+    loop = _loop(design)
     n = config.outer_order
-    params = ca.DM(design.robot.params)
-    state, pose, ref, dist = _symbols(config.state_size)
-    u, th = state[0], pose[2]
+    params = ca.DM(design.plant.vector)
+    state, pose, ref, dist = _symbols(1 + 2 * n)  # [u, xi_x, xi_y]
+    u = state[0]
     theta_r, v_r, _ = _reference_flat(design, ref, params)
-    e = pose[0:2] - ref[0:2]
-    e_dot = inner_loop.flat_velocity_function()(th, u) - ref[2:4]
-    a, xi_next = outer_loop_command(config, state, e, e_dot, ref, dist)
+    e_jet = loop.flat_coordinates(pose, u, params) - ref[0:4]
+    xi = [state[1 + i * n: 1 + (i + 1) * n] for i in range(2)]
+    a, xi_next = outer_loop_command(config.outer, xi, e_jet, ref[4:6], dist, 2, 2)
     # Feedforward linearization: rho on the reference (theta_r, v_r), not on the robot's (theta, u).
-    v_guard = ca.if_else(ca.fabs(v_r) < config.u_min, config.direction * config.u_min, v_r)
-    a_t, omega = inner_loop.feedback_function()(theta_r, v_guard, a)
-    wheels, scale, saturated, cmd = _saturate(u, omega, params, config.wheel_speed_max)
+    floor = config.guard_floor
+    v_guard = ca.if_else(ca.fabs(v_r) < floor, config.direction * floor, v_r)
+    a_t, omega = ca.vertsplit(loop.feedback(ca.vertcat(pose[0], pose[1], theta_r), v_guard, a, params))
+    wheels, scale, saturated, cmd = _saturate(u, omega, design)
     parts = [scale * u + config.sample_time * a_t]
     for axis, xn in enumerate(xi_next):
-        parts.append(ca.if_else(saturated, state[1 + axis * n: 1 + (axis + 1) * n], xn))
+        parts.append(ca.if_else(saturated, xi[axis], xn))
     f = _step("fd_feedforward_step", state, pose, ref, dist, ca.vertcat(*parts), wheels,
-              ca.vertcat(saturated, ca.fabs(u) < config.u_min), a, [a, a_t, omega, cmd])
-    return CasadiStepController(f, config.state_size)
+              ca.vertcat(saturated, ca.fabs(u) < floor), a, [a, a_t, omega, cmd])
+    return CasadiStepController(f, 1 + 2 * n, 1)
 
 
 def _unicycle_law(design, law):
     wn, zeta = _pd_gains(design)
     v0, omega0 = _nominal(design)
-    params = ca.DM(design.robot.params)
+    params = ca.DM(design.plant.vector)
     state, pose, ref, dist = _symbols(1)
     theta_r, v_r, omega_r = _reference_flat(design, ref, params)
     ex, ey, eth = _robot_frame_errors(pose, ref, theta_r)
@@ -184,11 +200,11 @@ def _unicycle_law(design, law):
         sinc = ca.if_else(small, 1 - eth**2 / 6, ca.sin(eth_safe) / eth_safe)
         v = v_r * ca.cos(eth) + k1 * ex
         omega = omega_r + b * v_r * sinc * ey + k1 * eth
-    wheels, scale, saturated, cmd = _saturate(v, omega, params, design.robot.wheel_speed_max)
+    wheels, scale, saturated, cmd = _saturate(v, omega, design)
     nan2 = ca.DM([np.nan, np.nan])
     f = _step(f"fd_{law}_step", state, pose, ref, dist, scale * v, wheels, ca.vertcat(saturated, 0),
               nan2, [v, omega, cmd])
-    return CasadiStepController(f, 1)
+    return CasadiStepController(f, 1, 1)
 
 
 def make_baseline(name: str, design):
@@ -225,11 +241,11 @@ def baseline_comparison_data(design, offsets=(0.25, 1.0), bearings=(0.0, math.pi
     ('kanayama', True)
     """
     from flatdesign.simulation.metrics import simulation_metrics
-    ref0 = design.reference.evaluate([0.0])[0]
+    ref0 = design.reference_vector([0.0])[0]
     v0, _ = _nominal(design)
-    theta0 = float(inner_loop.flat_map(ref0[2:4], ref0[4:6], *design.robot.params, design.direction)["theta"][0])
+    theta0, _, _ = _feedforward_at(design, ref0)
     base = dataclasses.replace(design, duration=float(duration),
-                               initial=dataclasses.replace(design.initial, speed=design.direction * v0))
+                               initial=design.initial.replace(speed=design.direction * v0))
     controllers = {m: (None if m == "plant_linearization" else make_baseline(m, base)) for m in methods}
     rows = []
     for method in methods:

@@ -109,7 +109,7 @@ def _index(out_dir: Path, summary: dict, designs: dict, pages: list[Path]) -> Pa
             f"<td>{_fmt(m['max_error_m'], '.3f')}</td><td>{_fmt(m['settling_time_s'], '.2f')}"
             f"{'' if m['settled'] else ' (not settled)'}</td>"
             f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
-            f"<td>{_fmt(m['max_wheel_speed_rad_s'], '.2f')} / {_fmt(m['wheel_speed_limit_rad_s'], '.2f')}</td></tr>")
+            f"<td>{_fmt(m['max_actuator_fraction'], '.3f')}</td></tr>")
     rows.append("<tr><td><i>article (reported)</i></td><td></td><td></td><td>0.28</td><td>~120</td>"
                 "<td>&lt; 0.01</td><td></td></tr>")
     reasons = "".join(
@@ -131,7 +131,7 @@ td,th{{border:1px solid #999;padding:4px 8px}}figure{{display:inline-block;margi
 <h1>flatdesign design report</h1><p>Generated {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>
 <h2>Proofs and checks</h2><ul>{proofs}</ul>
 <h2>Designs</h2><table><tr><th>design</th><th>criterion 1</th><th>criterion 2</th><th>max |e| (m)</th>
-<th>settling (s)</th><th>steady-state mean |e| (m)</th><th>max wheel speed / limit (rad/s)</th></tr>
+<th>settling (s)</th><th>steady-state mean |e| (m)</th><th>peak actuator / limit</th></tr>
 {''.join(rows)}</table><ul>{reasons}</ul>
 <h2>Notebooks</h2><ul>{links or '<li>(not rendered: --skip-notebooks)</li>'}</ul><h2>Key figures</h2>{figures}
 <p>Details: <a href="derivation.txt">derivation.txt</a>, <a href="designs.json">designs.json</a>,

@@ -1,10 +1,12 @@
-"""The article's simulation figures: numbers (``*_data``) apart from drawing (``*_plot``).
+"""The article's simulation figures, for any planar plant: numbers (``*_data``) apart from drawing (``*_plot``).
 
-``trajectory_data`` / ``trajectory_plot``: reference and robot path (Fig. 15);
-``rates_data`` / ``rates_plot``: angular velocity ``Omega(t)`` and heading
-``theta(t)`` (Fig. 16); ``errors_data`` / ``errors_plot``: ``e_x, e_y, |e|``
-(Fig. 17). The ``*_plot`` functions import matplotlib lazily with the Agg
-backend, so importing this module never needs a display.
+``trajectory_data`` / ``trajectory_plot``: reference and path of the first
+two flat-output components (Fig. 15); ``rates_data`` / ``rates_plot``: each
+angle of the plant state (the heading ``theta(t)``) and its rate
+(``Omega(t)``) from the actuated dynamics (Fig. 16); ``errors_data`` /
+``errors_plot``: the flat-output errors and ``|e|`` (Fig. 17). Figures are
+drawn without pyplot (:mod:`flatdesign.report.figures`), so importing this
+module never needs a display.
 
 Examples
 --------
@@ -23,8 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flatdesign.control import inner_loop
-from flatdesign.errors import OutputPathError
+from flatdesign.errors import OutputPathError, ParameterError
 from flatdesign.report.figures import new_figure, save
 
 __all__ = ["trajectory_data", "rates_data", "errors_data", "trajectory_plot", "rates_plot", "errors_plot",
@@ -32,19 +33,31 @@ __all__ = ["trajectory_data", "rates_data", "errors_data", "trajectory_plot", "r
 
 
 def trajectory_data(result) -> dict:
-    """Reference ``(x_d, y_d)`` and robot ``(x, y)`` paths (m)."""
-    return {"x_ref": result.ref[:, 0], "y_ref": result.ref[:, 1], "x": result.pose[:, 0], "y": result.pose[:, 1]}
+    """Reference ``(x_d, y_d)`` and plant ``(x, y)`` paths (m): the first two flat-output components."""
+    y = result.error + result.ref[:, :result.error.shape[1]]
+    return {"x_ref": result.ref[:, 0], "y_ref": result.ref[:, 1], "x": y[:, 0], "y": y[:, 1]}
 
 
-def rates_data(result, wheel_radius, track_width) -> dict:
-    """``Omega(t)`` (rad/s) from the applied wheel speeds (model B) and unwrapped ``theta(t)`` (rad)."""
-    f = inner_loop.body_rates_function().map(result.t.size)
-    _, omega = f(result.wheels.T, np.tile([[wheel_radius], [track_width]], (1, result.t.size)))
-    return {"t": result.t, "omega": np.array(omega).reshape(-1), "theta": np.unwrap(result.pose[:, 2])}
+def rates_data(result, design) -> dict:
+    """The plant's first angle state ``theta(t)`` (rad, unwrapped) and its rate ``Omega(t)`` (rad/s).
+
+    The rate comes from the actuated dynamics at the applied actuators (the
+    DDWMR's model B), not from differentiating the samples.
+    """
+    loop = design.inner
+    angles = [loop.plant_states.index(s) for s in loop.plant.angles]
+    if not angles:
+        raise ParameterError(f"design: plant {design.model.name!r} has no angle state to plot")
+    k = angles[0]
+    n = result.t.size
+    f = loop.actuated_dynamics.map(n)
+    x_dot = np.array(f(result.state.T, result.actuators.T, np.tile(design.plant.vector[:, None], (1, n))))
+    return {"t": result.t, "omega": x_dot[k], "theta": np.unwrap(result.state[:, k]),
+            "name": loop.plant_states[k].name}
 
 
 def errors_data(result) -> dict:
-    """``e_x, e_y, |e|`` (m) over time."""
+    """Flat-output errors ``e_x, e_y`` and ``|e|`` (m) over time."""
     return {"t": result.t, "x": result.error[:, 0], "y": result.error[:, 1], "abs": result.error_norm}
 
 
@@ -121,7 +134,7 @@ def write_figures(result, design, directory) -> list:
     paths = [out / "fig15_trajectory.png", out / "fig16_rates.png", out / "fig17_errors.png"]
     try:
         trajectory_plot(trajectory_data(result), paths[0])
-        rates_plot(rates_data(result, design.robot.wheel_radius, design.robot.track_width), paths[1])
+        rates_plot(rates_data(result, design), paths[1])
         errors_plot(errors_data(result), paths[2])
     except OSError as exc:
         raise OutputPathError(f"plot directory {str(out)!r}: cannot write a figure: {exc.strerror or exc}") from None

@@ -37,8 +37,7 @@ __all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "r
 #: What the article reports for its circle experiment (Sec. 3, Figs. 15-17).
 ARTICLE_REPORTED = {
     "max_error_m": "0.28",
-    "max_error_x_m": "~0.22",
-    "max_error_y_m": "~0.25",
+    "max_error_per_channel_m": "~0.22, ~0.25",
     "settling_time_s": "~120",
     "steady_state_mean_error_m": "< 0.01",
 }
@@ -130,6 +129,8 @@ def loop_description(design) -> str:
 
 
 def _num(value, fmt="{:.3g}"):
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_num(v, fmt) for v in value)
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
     if isinstance(value, (bool, np.bool_)):
@@ -145,13 +146,13 @@ def _table(header, rows) -> str:
 
 _METRIC_ROWS = (
     ("max \\|e\\|", "m", "max_error_m", "{:.3f}"),
-    ("max \\|e_x\\|", "m", "max_error_x_m", "{:.3f}"),
-    ("max \\|e_y\\|", "m", "max_error_y_m", "{:.3f}"),
+    ("max per channel", "m", "max_error_per_channel_m", "{:.3f}"),
     ("settling time (\\|e\\| <= 0.01 m)", "s", "settling_time_s", "{:.2f}"),
     ("settled at the end", "", "settled", None),
     ("steady-state mean \\|e\\|", "m", "steady_state_mean_error_m", "{:.2e}"),
-    ("max wheel speed", "rad/s", "max_wheel_speed_rad_s", "{:.2f}"),
-    ("wheel-speed limit", "rad/s", "wheel_speed_limit_rad_s", "{:.2f}"),
+    ("peak actuator commands", "", "peak_actuators", "{:.3g}"),
+    ("actuator limits", "", "actuator_limits", "{:.3g}"),
+    ("peak actuator / limit", "", "max_actuator_fraction", "{:.3f}"),
     ("saturated samples", "%", "saturated_fraction", None),
     ("IAE = integral \\|e\\| dt", "m s", "iae_m_s", "{:.3f}"),
 )
@@ -228,15 +229,16 @@ def baseline_markdown(rows) -> str:
 def sensitivity_markdown(data) -> str:
     """Summary of :class:`flatdesign.report.robustness_figures.SensitivityData`: worst cells over the grid."""
     sse = np.where(data.settled, data.steady_state_error_m, np.nan)
-    lines = [f"Grid: {data.r_factor.size} x {data.d_factor.size} plant (r, d) values, "
-             f"r and d within {100 * (data.r_factor[0] - 1):+.0f} % .. {100 * (data.r_factor[-1] - 1):+.0f} % "
+    a, b = data.parameters
+    lines = [f"Grid: {data.factor_a.size} x {data.factor_b.size} plant ({a}, {b}) values, "
+             f"both within {100 * (data.factor_a[0] - 1):+.0f} % .. {100 * (data.factor_a[-1] - 1):+.0f} % "
              f"of the controller's; {data.duration_s:g} s per run.", ""]
     n_settled = int(data.settled.sum())
     lines.append(f"* settled at the end: {n_settled} of {data.settled.size} runs")
     if np.isfinite(sse).any():
         i, j = np.unravel_index(np.nanargmax(sse), sse.shape)
-        lines.append(f"* worst steady-state mean |e|: {sse[i, j] * 1e3:.2f} mm at r {100 * (data.r_factor[i] - 1):+.0f} %,"
-                     f" d {100 * (data.d_factor[j] - 1):+.0f} %")
+        lines.append(f"* worst steady-state mean |e|: {sse[i, j] * 1e3:.2f} mm at {a} {100 * (data.factor_a[i] - 1):+.0f} %,"
+                     f" {b} {100 * (data.factor_b[j] - 1):+.0f} %")
         c = tuple(s // 2 for s in sse.shape)
         lines.append(f"* nominal plant (centre cell): {sse[c] * 1e3:.3f} mm, settling {data.settling_time_s[c]:.2f} s")
     settle = np.where(data.settled, data.settling_time_s, np.nan)
@@ -249,7 +251,7 @@ def sensitivity_markdown(data) -> str:
 _MC_ROWS = (("max \\|e\\|", "m", "max_error_m", "{:.3f}"),
             ("settling time", "s", "settling_time_s", "{:.2f}"),
             ("steady-state mean \\|e\\|", "m", "steady_state_mean_error_m", "{:.2e}"),
-            ("max wheel speed", "rad/s", "max_wheel_speed_rad_s", "{:.2f}"),
+            ("peak actuator / limit", "", "max_actuator_fraction", "{:.3f}"),
             ("saturated fraction", "", "saturated_fraction", "{:.3f}"),
             ("IAE", "m s", "iae_m_s", "{:.3f}"))
 
@@ -260,7 +262,7 @@ def monte_carlo_markdown(summary: dict) -> str:
             for label, unit, k, fmt in _MC_ROWS]
     head = (f"{summary['runs']} runs (seed {summary['seed']}), {summary['wall_time_s']:.2f} s wall: "
             f"{summary['failed_to_settle']} not settled at the end, {summary['diverged']} diverged, "
-            f"{summary['wheel_limit_violations']} wheel-limit violations.\n\n")
+            f"{summary['actuator_limit_violations']} actuator-limit violations.\n\n")
     return head + _table(["metric", "unit", "median", "95th percentile"], rows)
 
 
@@ -274,7 +276,7 @@ def min_time_markdown(data) -> str:
     from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
     summary = data if isinstance(data, dict) else data.summary
     rows = [
-        [f"time-optimal catch-up T* ({summary['intervals']} piecewise-constant intervals, wheel limit respected)",
+        [f"time-optimal catch-up T* ({summary['intervals']} piecewise-constant intervals, actuator limits respected)",
          f"{summary['min_time_s']:.3f} s"],
         [f"this controller's settling time (\\|e\\| <= {SETTLING_TOLERANCE_M:g} m)",
          f"{summary['settling_time_s']:.3f} s"],
@@ -282,4 +284,12 @@ def min_time_markdown(data) -> str:
     ]
     if not summary.get("converged", True):
         rows.append(["optimizer converged", f"**no** ({summary.get('solver_status')})"])
+    analytic = summary.get("analytic")
+    if analytic:
+        rows.append(["analytic minimum (spin-straight-spin, exact)" if analytic["exact"]
+                     else "analytic bounds (lower, achievable)",
+                     f"{analytic['min_time_s']:.6f} s" if analytic["exact"]
+                     else f"{analytic['lower_bound_s']:.4f} .. {analytic['min_time_s']:.4f} s"])
+    elif summary.get("analytic_note"):
+        rows.append(["analytic minimum", summary["analytic_note"]])
     return _table(["quantity", "value"], rows)

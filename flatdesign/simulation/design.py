@@ -308,6 +308,16 @@ class InitialState:
         """A copy with some keys changed (``initial.replace(speed=0.0)``)."""
         return InitialState(self.model, {**self.values, **values})
 
+    def with_plant_state(self, x) -> "InitialState":
+        """A copy whose plant-state entries are ``x`` (``FlatPlant.state`` order); prolongation states kept."""
+        state = dict(zip(self.model.plant.state, (float(v) for v in x)))
+        values = dict(self.values)
+        for item in self.model.initial:
+            if any(s in state for s in item.symbols):
+                old = dict(zip(item.symbols, self.values.get(item.key, (0.0,) * len(item.symbols))))
+                values[item.key] = tuple(state.get(s, old[s]) for s in item.symbols)
+        return InitialState(self.model, values)
+
     def _vector(self, symbols) -> np.ndarray:
         out = dict.fromkeys(symbols, 0.0)
         for item in self.model.initial:

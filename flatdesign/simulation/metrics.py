@@ -1,11 +1,12 @@
 """Tracking metrics of one simulation -- the single definition used everywhere.
 
-With ``e(t) = p(t) - p_d(t)`` sampled at ``t_0 = 0 < t_1 < ... < t_{N-1}``
-and ``|e|`` the Euclidean norm:
+With ``e(t) = y(t) - y_d(t)`` the flat-output error sampled at
+``t_0 = 0 < t_1 < ... < t_{N-1}`` and ``|e|`` its Euclidean norm (in the flat
+output's unit: m for the planar robots):
 
 ``max_error_m``
-    ``max_k |e(t_k)|``; ``max_error_x_m`` / ``max_error_y_m``: ``max_k |e_x|``,
-    ``max_k |e_y|`` (the article's ``e_x^max``, ``e_y^max``, ``|e|^max``).
+    ``max_k |e(t_k)|``; ``max_error_per_channel_m``: ``max_k |e_i|`` per
+    component (the article's ``e_x^max``, ``e_y^max``, ``|e|^max``).
 ``settling_time_s``
     The last sample time with ``|e| > tol`` (``tol = 0.01`` m); 0 if
     ``|e| <= tol`` at every sample. If the error never settles it equals the
@@ -15,16 +16,17 @@ and ``|e|`` the Euclidean norm:
 ``steady_state_mean_error_m``
     Mean of ``|e(t_k)|`` over the samples strictly after the settling time
     (all samples if never above ``tol``); NaN if there are none.
-``max_wheel_speed_rad_s``
-    ``max_k max(|w_R|, |w_L|)``; ``wheel_speed_limit_rad_s`` the limit.
-    ``wheel_limit_respected`` is ``max_wheel_speed_rad_s <= limit``, exactly
-    (the controller clamps after scaling, so rounding never exceeds the limit).
+``peak_actuators``, ``actuator_limits``, ``max_actuator_fraction``
+    ``max_k |act_i|`` per actuator, the limits, and ``max_k max_i
+    |act_i| / limit_i``; ``actuator_limit_respected`` is ``|act_i| <=
+    limit_i`` at every sample, exactly (the controller clamps after scaling,
+    so rounding never exceeds a limit).
 ``saturated_fraction``
     Fraction of samples at which the controller reported saturation.
 ``iae_m_s``
-    ``integral |e| dt`` and ``wheel_energy_rad2_s``: ``integral (w_R^2 + w_L^2) dt``,
-    both by the trapezoidal rule on the samples for ``|e|`` and by the exact
-    rectangle rule for the wheel speeds (they are held over each sample).
+    ``integral |e| dt`` by the trapezoidal rule; ``actuator_energy``:
+    ``integral sum_i act_i^2 dt`` by the exact rectangle rule (the
+    actuators are held over each sample).
 
 Examples
 --------
@@ -42,65 +44,79 @@ import numpy as np
 
 from flatdesign.errors import ParameterError
 
-__all__ = ["METRIC_NAMES", "SETTLING_TOLERANCE_M", "tracking_metrics", "simulation_metrics"]
+__all__ = ["METRIC_NAMES", "SCALAR_METRICS", "SETTLING_TOLERANCE_M", "tracking_metrics", "simulation_metrics"]
 
 SETTLING_TOLERANCE_M = 0.01
-METRIC_NAMES = ("max_error_m", "max_error_x_m", "max_error_y_m", "settling_time_s", "settled",
-                "steady_state_mean_error_m", "max_wheel_speed_rad_s", "wheel_speed_limit_rad_s",
-                "wheel_limit_respected", "saturated_fraction", "iae_m_s", "wheel_energy_rad2_s")
+METRIC_NAMES = ("max_error_m", "max_error_per_channel_m", "settling_time_s", "settled", "steady_state_mean_error_m",
+                "peak_actuators", "actuator_limits", "max_actuator_fraction", "actuator_limit_respected",
+                "saturated_fraction", "iae_m_s", "actuator_energy")
+#: The metrics that are one number per run (what sweep statistics summarize).
+SCALAR_METRICS = ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "max_actuator_fraction",
+                  "saturated_fraction", "iae_m_s", "actuator_energy")
 
 
-def tracking_metrics(t, error, wheels=None, saturated=None, wheel_speed_limit=np.inf,
+def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=None,
                      tol=SETTLING_TOLERANCE_M) -> dict:
     """Metrics (see the module docstring) from sampled arrays.
 
     Parameters
     ----------
     t : (N,) increasing sample times (s)
-    error : (N, 2) position error ``p - p_d`` (m)
-    wheels : (N, 2), optional, wheel speeds held on ``[t_k, t_{k+1})`` (rad/s)
+    error : (N, m) flat-output error ``y - y_d``
+    actuators : (N, n_act), optional, actuator commands held on ``[t_k, t_{k+1})``
     saturated : (N,) bool, optional
-    wheel_speed_limit : float
-    tol : float, settling tolerance (m)
+    actuator_limits : (n_act,), optional
+    tol : float, settling tolerance
 
     Returns
     -------
-    dict with the keys :data:`METRIC_NAMES` (floats and bools)
+    dict with the keys :data:`METRIC_NAMES` (floats, bools and lists of floats)
     """
     t = np.asarray(t, dtype=float)
     e = np.asarray(error, dtype=float)
-    if t.ndim != 1 or t.size < 1 or e.shape != (t.size, 2):
-        raise ParameterError(f"error: expected shape ({t.size}, 2) matching t, got {e.shape}")
+    if t.ndim != 1 or t.size < 1 or e.ndim != 2 or e.shape[0] != t.size:
+        raise ParameterError(f"error: expected shape ({t.size}, m) matching t, got {e.shape}")
     if t.size > 1 and not np.all(np.diff(t) > 0):
         raise ParameterError("t: expected strictly increasing sample times")
-    norm = np.hypot(e[:, 0], e[:, 1])
+    norm = np.sqrt(np.sum(e * e, axis=1)) if e.shape[1] != 2 else np.hypot(e[:, 0], e[:, 1])
     above = np.flatnonzero(norm > tol)
     settle_idx = above[-1] if above.size else -1
     after = norm[settle_idx + 1:]
     out = {
         "max_error_m": float(norm.max()),
-        "max_error_x_m": float(np.abs(e[:, 0]).max()),
-        "max_error_y_m": float(np.abs(e[:, 1]).max()),
+        "max_error_per_channel_m": [float(v) for v in np.abs(e).max(axis=0)],
         "settling_time_s": float(t[settle_idx]) if above.size else 0.0,
         "settled": bool(norm[-1] <= tol),
         "steady_state_mean_error_m": float(after.mean()) if after.size else float("nan"),
         "iae_m_s": float(np.trapezoid(norm, t)) if t.size > 1 else 0.0,
     }
     dt = np.diff(t)
-    if wheels is not None:
-        w = np.asarray(wheels, dtype=float)
-        if w.shape != (t.size, 2):
-            raise ParameterError(f"wheels: expected shape ({t.size}, 2), got {w.shape}")
-        peak = float(np.abs(w).max())
-        out["max_wheel_speed_rad_s"] = peak
-        out["wheel_energy_rad2_s"] = float(np.sum((w[:-1] ** 2).sum(axis=1) * dt))
+    if actuators is not None:
+        a = np.asarray(actuators, dtype=float)
+        if a.ndim != 2 or a.shape[0] != t.size:
+            raise ParameterError(f"actuators: expected shape ({t.size}, n_act), got {a.shape}")
+        peaks = np.abs(a).max(axis=0)
+        out["peak_actuators"] = [float(v) for v in peaks]
+        out["actuator_energy"] = float(np.sum((a[:-1] ** 2).sum(axis=1) * dt))
     else:
-        peak = float("nan")
-        out["max_wheel_speed_rad_s"] = peak
-        out["wheel_energy_rad2_s"] = float("nan")
-    limit = float(wheel_speed_limit)
-    out["wheel_speed_limit_rad_s"] = limit
-    out["wheel_limit_respected"] = bool(peak <= limit) if wheels is not None else True
+        peaks = None
+        out["peak_actuators"] = None
+        out["actuator_energy"] = float("nan")
+    if actuator_limits is not None:
+        lim = np.asarray(actuator_limits, dtype=float).reshape(-1)
+        out["actuator_limits"] = [float(v) for v in lim]
+        if peaks is not None:
+            if lim.shape != peaks.shape:
+                raise ParameterError(f"actuator_limits: expected {peaks.size} limits, got {lim.size}")
+            out["max_actuator_fraction"] = float(np.max(peaks / lim))
+            out["actuator_limit_respected"] = bool(np.all(peaks <= lim))
+        else:
+            out["max_actuator_fraction"] = float("nan")
+            out["actuator_limit_respected"] = True
+    else:
+        out["actuator_limits"] = None
+        out["max_actuator_fraction"] = float("nan")
+        out["actuator_limit_respected"] = True
     if saturated is not None:
         s = np.asarray(saturated, dtype=bool).reshape(-1)
         if s.size != t.size:
@@ -120,8 +136,8 @@ def simulation_metrics(result, tol=SETTLING_TOLERANCE_M) -> dict:
     >>> from flatdesign.simulation.design import load_design
     >>> from flatdesign.simulation.simulator import simulate
     >>> m = simulation_metrics(simulate(dataclasses.replace(load_design("default"), duration=1.0)))
-    >>> m["wheel_limit_respected"]
+    >>> m["actuator_limit_respected"]
     True
     """
-    return tracking_metrics(result.t, result.error, result.wheels, result.flags[:, 0],
-                            result.wheel_speed_limit, tol)
+    return tracking_metrics(result.t, result.error, result.actuators, result.flags[:, 0],
+                            result.actuator_limits, tol)

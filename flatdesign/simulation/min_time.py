@@ -1,47 +1,38 @@
-"""Minimum-time benchmark: how fast can the robot catch the reference at all?
+"""Minimum-time benchmark: how fast can the plant catch the reference at all, within its actuator limits?
 
-Optimal control problem on model B (:func:`flatdesign.control.inner_loop.model_b_function`,
-the derived dynamics, with the design's ``r, d``): wheel speeds are the
-controls, piecewise constant on a uniform grid and bounded by the wheel-speed
-limit; the final time ``T`` is free (time is scaled, ``t = T tau``). At ``T``
-the robot must be on the moving reference: position ``p(T) = p_d(T)``,
-heading direction ``(cos theta, sin theta) = s p_d'(T) / |p_d'(T)|`` and
-signed speed ``v = s |p_d'(T)|`` (``s`` = the design's driving direction).
+Optimal control problem on the plant driven by its actuators (the derived
+actuated dynamics, with the design's parameters): the actuators are the
+controls, piecewise constant on ``N`` intervals of free length and bounded
+by their limits; the final time ``T`` is their total. At ``T`` the plant must
+be *on* the moving reference: its state equals the flat map of the
+reference's jet at ``T`` (angles compared through sine and cosine), and each
+plant input that a prolongation carries (the DDWMR's speed, the dynamic
+model's force) equals its reference value, through one final hold interval
+of free length ``h_end`` in ``[0, Ts]`` (the controller's sample time): the
+actuators can jump, so that condition needs an interval of its own.
 
 Direct multiple shooting, RK4 substeps per interval (the simulator's own
-integrator, :func:`flatdesign.simulation.simulator.plant_step_function` with a variable
-step), solved by IPOPT through CasADi Opti.
+integrator, :func:`flatdesign.simulation.simulator.plant_step_function` with a
+variable step), solved by IPOPT through CasADi Opti. Since the reference at
+the unknown ``T`` is not a CasADi expression, its jet is replaced by a
+second-order Taylor expansion around the previous estimate ``T0`` and the
+problem is re-solved (warm-started) until ``T`` stops moving or the terminal
+conditions hold for the true reference to 1e-10.
 
-What ``T*`` is, honestly: the least catch-up time over wheel speeds that
-are piecewise constant on ``N`` uniform intervals (plus the hold), found by a
-local solver. Every such control is admissible in continuous time, so ``T*``
-is an *upper* bound on the continuous-time minimum (up to the RK4 integration
-error), not a lower bound; refining the grid (``N`` -> ``2N`` nests the
-control sets) can only lower its global optimum, and it tends to the continuous minimum as
-``N`` grows (on a straight catch-up, where full speed is optimal, it is exact
-for any ``N``). It is therefore a benchmark of how fast catching up *can* be
-done, close to the true limit for a generous ``N``, rather than a proven
-limit no controller can beat. Two details keep the discretization gap small
-and the terminal conditions exact:
+What ``T*`` is, honestly: the least catch-up time over actuator commands
+that are piecewise constant on ``N`` intervals of free length, found by a
+local solver from several starting points. Every such control is admissible
+in continuous time, so ``T*`` is an *upper* bound on the continuous-time
+minimum (up to the RK4 error); refining ``N`` can only lower its global
+optimum. The starts do not depend on the design's gains: the closed loop of
+the design's own controller, the closed loops of gain-independent pole
+placements, and, where the plant knows one (``hooks["analytic_min_time"]``,
+the DDWMR's spin-straight-spin path), the analytic solution, whose time the
+result must then match. The best converged start wins.
 
-* In model B the speed is an input, so it can jump; the speed condition is
-  carried by one final hold interval of free length ``h_end`` in ``[0, Ts]``
-  (the controller's sample time). A uniform grid alone would force the last
-  grid interval to crawl at the reference speed and overestimate ``T*`` by
-  a factor ``N / (N - 1)`` on a straight catch-up.
-* ``p_d(T)`` of an arbitrary reference is not a CasADi expression; it is
-  replaced by its second-order Taylor expansion around the previous estimate
-  ``T0`` and the problem is re-solved (warm-started) until ``T`` stops moving
-  or the terminal conditions hold for the true reference to 1e-10.
-
-The initial guess comes from the closed-loop simulation of the design (the
-fast kernel): its trajectory and wheel speeds up to the time it first comes
-within ``tol`` of the reference.
-
-If IPOPT finds no solution at all (infeasible problem) an
+If IPOPT finds no solution from any start an
 :class:`~flatdesign.errors.OptimizationError` is raised; a result whose
-re-expansion loop did not finish, or whose last solve failed, has
-``converged`` False.
+re-expansion loop did not finish has ``converged`` False.
 
 Examples
 --------
@@ -53,128 +44,315 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from flatdesign.control import inner_loop
 from flatdesign.errors import OptimizationError, ParameterError
-from flatdesign.report.figures import new_figure
 from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
 from flatdesign.validation import check_int
 
-__all__ = ["MinTimeResult", "MinTimeData", "MAX_INTERVALS", "minimum_time", "bound_summary", "min_time_data",
-           "min_time_plot"]
+__all__ = ["MinTimeResult", "MinTimeData", "MAX_INTERVALS", "minimum_time", "bound_summary", "min_time_data"]
 
 #: Upper limit of ``intervals`` (the NLP grows linearly; beyond this IPOPT takes minutes to hours).
 MAX_INTERVALS = 2000
 #: Upper limit of ``substeps`` (RK4 steps per interval).
 MAX_SUBSTEPS = 100
-#: Terminal-condition violation (m, 1, m/s) below which the Taylor re-expansion has converged.
+#: Terminal-condition violation below which the Taylor re-expansion has converged.
 _RESIDUAL_TOL = 1e-10
+#: Error poles (rad/s) of the gain-independent pole-placement starts.
+SEED_POLES = (1.0, 3.0)
+#: A converged T* this close to a proved lower bound is the global minimum: the other starts are skipped.
+LOWER_BOUND_RTOL = 1e-7
 
 
 @dataclass(frozen=True, eq=False)
 class MinTimeResult:
-    """Optimal catch-up: ``t`` (N+2,), ``poses`` (N+2, 3), ``wheels`` (N+1, 2) per interval.
+    """Optimal catch-up: ``t`` (N+2,), ``states`` (N+2, n_x), ``actuators`` (N+1, n_act) per interval.
 
     The last interval is the free-length hold (``hold_time_s``, in ``[0, Ts]``).
     ``converged`` is True only when the last IPOPT solve succeeded and the
     Taylor re-expansion loop finished (``T`` stopped moving, or the terminal
     conditions already hold for the true reference to 1e-10); otherwise
     ``min_time_s`` is the last estimate and must not be used as a bound.
+    ``start`` names the starting point that won; ``starts`` lists every
+    start's ``(name, T, converged)``.
     """
 
     min_time_s: float
     t: np.ndarray
-    poses: np.ndarray
-    wheels: np.ndarray
+    states: np.ndarray
+    actuators: np.ndarray
     hold_time_s: float
     iterations: int
     terminal_residual: float
     solver_status: str
     converged: bool
+    start: str = ""
+    starts: tuple = ()
+
+    @property
+    def poses(self) -> np.ndarray:
+        """The DDWMR's name for :attr:`states`."""
+        return self.states
+
+    @property
+    def wheels(self) -> np.ndarray:
+        """The DDWMR's name for :attr:`actuators`."""
+        return self.actuators
 
 
-def _shooting_map(r, d, substeps):
-    """``fd_shoot(pose, wheels, h) -> pose_next``: the simulator's RK4 over ``h``, wheels held, plant ``(r, d)``."""
-    from flatdesign.simulation.simulator import plant_step_function
-    rk4 = plant_step_function(None, substeps)
-    x, w, h = ca.SX.sym("pose", 3), ca.SX.sym("wheels", 2), ca.SX.sym("h")
-    y = rk4(x, w, ca.DM([r, d]), h)
-    return ca.Function("fd_shoot", [x, w, h], [y], ["pose", "wheels", "h"], ["pose_next"])
+class _Problem:
+    """Everything the OCP needs from a design, computed once."""
 
+    def __init__(self, design, substeps):
+        from flatdesign.simulation.simulator import plant_step_function
+        self.design = design
+        self.loop = loop = design.inner
+        self.params = design.plant.vector
+        self.limits = loop.limits(self.params)
+        self.Ts = design.controller.sample_time
+        rk4 = plant_step_function(design.model, None, substeps)
+        x, a, h = ca.SX.sym("x", len(loop.plant_states)), ca.SX.sym("act", len(loop.actuators)), ca.SX.sym("h")
+        self.shoot = ca.Function("fd_shoot", [x, a, h], [rk4(x, a, ca.DM(self.params), h)],
+                                 ["x", "act", "h"], ["x_next"])
+        self.chart = loop.chart_for_direction(design.direction)
+        self.feedforward = loop.feedforward_function(self.chart)
+        self.angles = [i for i, s in enumerate(loop.plant_states) if s in set(loop.plant.angles)]
+        index = {u: j for j, u in enumerate(loop.plant_inputs)}
+        self.carried = [(i, index[u]) for i, s in enumerate(loop.prolongation_states)
+                        if (u := loop.carried_inputs.get(s)) is not None]
+        self.order = loop.order
+        self.m = loop.flat_dimension
 
-def _speed(wheels, r, d):
-    """Model B's speed ``v`` of wheel speeds ``wheels`` (CasADi or numbers), from the derived actuator map."""
-    v, _ = inner_loop.body_rates_function()(wheels, ca.vertcat(r, d))
-    return v
+    def reference_jet(self, T0, T):
+        """Second-order Taylor expansion of ``y_d, ..., y_d^(r)`` at ``T`` around ``T0`` (CasADi in ``T``)."""
+        jet = self.design.reference.jet([T0], self.order + 2)[0]
+        dt = T - T0
+        rows = [jet[j] + jet[j + 1] * dt + 0.5 * jet[j + 2] * dt**2 for j in range(self.order + 1)]
+        return ca.vertcat(*[rows[j][i] for j in range(self.order + 1) for i in range(self.m)])
+
+    def terminal(self, x_end, act_end, jet):
+        """Terminal equalities and inequalities: state on the reference, carried inputs matched."""
+        X, Z, _, _, _ = self.feedforward(jet, ca.DM(self.params))
+        eqs, ineqs = [], []
+        for i in range(len(self.loop.plant_states)):
+            if i in self.angles:
+                # on the circle: sin of the difference vanishes, cos is positive (one equation: LICQ holds)
+                eqs.append(ca.sin(x_end[i] - X[i]))
+                ineqs.append(ca.cos(x_end[i] - X[i]))
+            else:
+                eqs.append(x_end[i] - X[i])
+        u_end = self.loop.actuator_map(act_end, ca.DM(self.params))
+        for i, j in self.carried:
+            eqs.append(u_end[j] - Z[i])
+        return ca.vertcat(*eqs), ca.vertcat(*ineqs) if ineqs else None
+
+    def residual(self, x_last, act_end, h_end, T):
+        """``(state at T, max violation of the terminal conditions for the true reference at T)``."""
+        x_end = np.array(self.shoot(x_last, act_end, h_end)).reshape(-1)
+        jet = self.design.reference_vector([T])[0]
+        eqs, ineqs = self.terminal(ca.DM(x_end), ca.DM(act_end), ca.DM(jet))
+        viol = float(np.max(np.abs(np.array(eqs)))) if eqs.numel() else 0.0
+        if ineqs is not None:
+            viol = max(viol, float(np.max(np.maximum(0.0, -np.array(ineqs)))))
+        return x_end, viol
 
 
 def _check_reachable(design):
-    """The terminal speed condition needs ``|p_d'(T)| <= r w_max`` for some ``T``: reject hopeless references."""
-    r, w_max = design.robot.wheel_radius, design.robot.wheel_speed_max
-    v_max = r * w_max
-    ref = design.reference.evaluate(design.sample_times())
-    slowest = float(np.min(np.hypot(ref[:, 2], ref[:, 3])))
-    if not slowest < v_max:
-        raise ParameterError(f"reference.speed: expected below r*w_max = {v_max:.6g} m/s (wheel_radius {r:g} m "
-                             f"x wheel_speed_max {w_max:g} rad/s) somewhere on the horizon, got {slowest:.6g} m/s "
-                             f"or more: no controller can catch this reference")
+    """Each carried plant input must be reachable at the reference somewhere on the horizon."""
+    loop = design.inner
+    bounds = loop.carried_input_bounds(design.plant.vector)
+    chart = loop.chart_for_direction(design.direction)
+    t = design.sample_times()[:: max(1, design.n_samples // 4000)]
+    ff = loop.feedforward(design.reference_vector(t), design.plant.vector, chart)
+    for i, s in enumerate(loop.prolongation_states):
+        if s not in bounds:
+            continue
+        need = np.abs(ff["zeta"][:, i])
+        need = need[np.isfinite(need)]
+        slowest = float(need.min()) if need.size else math.inf
+        if not slowest <= bounds[s]:
+            raise ParameterError(
+                f"reference: expected |{s.name}| <= {bounds[s]:.6g} (what the actuators deliver) somewhere on the "
+                f"horizon, got {slowest:.6g} or more: no controller can catch this reference")
 
 
-def _closed_loop_guess(design, tol):
-    """Nominal closed loop (no noise, exact plant) from the fast kernel: (t, poses, wheels, t_hit)."""
+def _closed_loop_run(design, controller_spec=None):
+    """Nominal closed loop from the fast kernel: ``(t, states, actuators)`` of the design or a variant."""
     from flatdesign.simulation.fast_kernel import FastKernel
-    config = design.controller_config()
+    if controller_spec is not None:
+        design = dataclasses.replace(design, controller=controller_spec)
     t = design.sample_times()
-    ref = design.reference.evaluate(t)
-    out = FastKernel(config).run(ref, design.initial.pose, design.robot.params, design.initial.speed)
-    poses = out.poses[:t.size]  # the simulator's convention: row k at t_k, wheels held on [t_k, t_k+1)
-    err = np.hypot(*(poses[:, :2] - ref[:, :2]).T)
-    inside = np.flatnonzero(err <= tol)
-    t_hit = float(t[inside[0]]) if inside.size else float(t[-1])
-    return t, poses, out.wheels, max(t_hit, 10 * config.sample_time)
+    out = FastKernel(design.controller_config()).run(design.reference_vector(t), design.initial.plant_state(),
+                                                     design.plant.vector, design.initial.prolongation())
+    return t, out.states[:t.size], out.actuators
 
 
-def _resample_guess(t, poses, wheels, T, N):
+def _cut_at_catch(design, t, states, actuators, tol):
+    """Cut a run where it first comes within ``tol`` of the reference: ``(T, X, A)``."""
+    loop = design.inner
+    flat = [loop.plant_states.index(c) for c in loop.flat_output]
+    err = np.linalg.norm(states[:, flat] - design.reference_vector(t)[:, :loop.flat_dimension], axis=1)
+    finite = np.all(np.isfinite(states), axis=1)
+    inside = np.flatnonzero((err <= tol) & finite)
+    k = int(inside[0]) if inside.size else int(np.flatnonzero(finite)[-1])
+    k = max(k, 10)
+    return float(t[k]), states[: k + 1], actuators[: k + 1]
+
+
+def _resample(t, states, actuators, N):
+    """``N`` equal intervals over ``[0, t[-1]]``: ``(X (n_x, N+1), A (n_a, N), h (N,))``."""
+    T = float(t[-1])
     tk = np.linspace(0.0, T, N + 1)
-    X = np.vstack([np.interp(tk, t, poses[:, i]) for i in range(3)])
+    X = np.vstack([np.interp(tk, t, states[:, i]) for i in range(states.shape[1])])
     mid = 0.5 * (tk[:-1] + tk[1:])
-    W = np.vstack([np.interp(mid, t, wheels[:, i]) for i in range(2)])
-    return X, W
+    A = np.vstack([np.interp(mid, t, actuators[:, i]) for i in range(actuators.shape[1])])
+    return X, A, np.full(N, T / N)
 
 
-def _reference_taylor(reference, T0, T):
-    """Second-order expansion of ``p_d`` (first-order of ``p_d'``) around ``T0``, as CasADi expressions."""
-    row = reference.evaluate([T0])[0]
-    dt = T - T0
-    p = ca.vertcat(*[row[i] + row[2 + i] * dt + 0.5 * row[4 + i] * dt**2 for i in range(2)])
-    v = ca.vertcat(*[row[2 + i] + row[4 + i] * dt for i in range(2)])
-    return p, v
+def _starts(design, problem, N, tol, guess, analytic):
+    """The starting points, lazily: ``(name, (X, A, h, A_end, h_end))``; gain-independent ones included.
+
+    The analytic path comes first: when it reaches the proved lower bound the
+    other starts (each a closed-loop run, some compiled anew) are skipped.
+    """
+    if guess is not None:
+        T, X, A = guess
+        X = np.asarray(X, float).reshape(len(problem.loop.plant_states), N + 1)
+        A = np.asarray(A, float).reshape(len(problem.loop.actuators), N)
+        yield "given", (X, A, np.full(N, float(T) / N), A[:, -1], 0.0)
+        return
+    if analytic is not None and analytic.get("path") is not None:
+        yield "analytic path", _path_start(problem, analytic["path"], N)
+    runs = [("design's closed loop", None)]
+    for lam in SEED_POLES:
+        try:
+            spec = dataclasses.replace(design.controller, type="poles", pole=lam, integral=False)
+        except ParameterError:
+            continue
+        runs.append((f"pole placement at -{lam:g}", spec))
+    for name, spec in runs:
+        try:
+            t, states, actuators = _closed_loop_run(design, spec)
+        except (ParameterError, ValueError):
+            continue
+        T, S, A = _cut_at_catch(design, t, states, actuators, tol)
+        X, Ak, h = _resample(t[: S.shape[0]], S, A, N)
+        yield name, (X, Ak, h, Ak[:, -1], 0.0)
+
+
+def _path_start(problem, path, N):
+    """A start from a piecewise-constant path ``[(actuators, duration), ...]`` spread over ``N`` intervals."""
+    x = problem.design.initial.plant_state()
+    segments = [(np.asarray(a, float), float(h)) for a, h in path if h > 0]
+    n_a = len(problem.loop.actuators)
+    A, H = np.zeros((n_a, N)), np.zeros(N)
+    # each segment gets a share of the intervals (at least one), the rest hold still with zero length
+    counts = [max(1, int(N * h / sum(hh for _, hh in segments))) for _, h in segments]
+    while sum(counts) > N:
+        counts[int(np.argmax(counts))] -= 1
+    k = 0
+    for (a, h), c in zip(segments, counts):
+        A[:, k:k + c] = a[:, None]
+        H[k:k + c] = h / c
+        k += c
+    X = np.zeros((len(x), N + 1))
+    X[:, 0] = x
+    for i in range(N):
+        X[:, i + 1] = np.array(problem.shoot(X[:, i], A[:, i], H[i])).reshape(-1)
+    return X, A, H, A[:, max(k - 1, 0)], 0.0
+
+
+def _solve_from(problem, start, N, max_iter, verbose):
+    """Taylor re-expansion loop from one start; returns a MinTimeResult (unconverged ones flagged)."""
+    design = problem.design
+    loop = problem.loop
+    n_x, n_a = len(loop.plant_states), len(loop.actuators)
+    X_init, A_init, h_init, Ae_init, he_init = start
+    T0 = float(np.sum(h_init) + he_init)
+    lim = ca.DM(problem.limits)
+    status, it, converged = "not run", 0, False
+    solved = False
+    for it in range(1, max_iter + 1):
+        opti = ca.Opti()
+        X = opti.variable(n_x, N + 1)
+        A = opti.variable(n_a, N)
+        h = opti.variable(N)
+        Ae = opti.variable(n_a)
+        h_end = opti.variable()
+        T = ca.sum1(h) + h_end
+        opti.minimize(T)
+        opti.subject_to(X[:, 0] == ca.DM(design.initial.plant_state()))
+        for k in range(N):
+            opti.subject_to(X[:, k + 1] == problem.shoot(X[:, k], A[:, k], h[k]))
+        x_end = problem.shoot(X[:, N], Ae, h_end)
+        eqs, ineqs = problem.terminal(x_end, Ae, problem.reference_jet(T0, T))
+        opti.subject_to(eqs == 0)
+        if ineqs is not None:
+            opti.subject_to(ineqs >= 0)
+        opti.subject_to(opti.bounded(-ca.repmat(lim, 1, N), A, ca.repmat(lim, 1, N)))
+        opti.subject_to(opti.bounded(-lim, Ae, lim))
+        opti.subject_to(opti.bounded(0.0, h, 10.0 * max(T0, problem.Ts)))
+        opti.subject_to(opti.bounded(0.0, h_end, problem.Ts))
+        opti.set_initial(X, X_init)
+        opti.set_initial(A, np.clip(A_init, -problem.limits[:, None], problem.limits[:, None]))
+        opti.set_initial(h, np.maximum(h_init, 1e-6))
+        opti.set_initial(Ae, np.clip(Ae_init, -problem.limits, problem.limits))
+        opti.set_initial(h_end, he_init)
+        opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.max_iter": 3000, "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11}
+        opti.solver("ipopt", opts)
+        try:
+            sol = opti.solve()
+        except RuntimeError:
+            status = _return_status(opti, "failed")
+            converged = False
+            break
+        solved = True
+        status = _return_status(opti, "ok")
+        X_init, A_init = np.array(sol.value(X)).reshape(n_x, N + 1), np.array(sol.value(A)).reshape(n_a, N)
+        h_init = np.maximum(np.array(sol.value(h)).reshape(N), 0.0)
+        Ae_init, he_init = np.array(sol.value(Ae)).reshape(n_a), float(np.clip(sol.value(h_end), 0.0, problem.Ts))
+        T_new = float(np.sum(h_init) + he_init)
+        # Done when T stops moving, or when the Taylor model is already exact enough at the
+        # solution: the terminal conditions hold for the true reference.
+        moved = abs(T_new - T0) > 1e-9 * max(1.0, T_new)
+        T0 = T_new
+        _, residual = problem.residual(X_init[:, N], Ae_init, he_init, T0)
+        converged = status == "Solve_Succeeded" and (not moved or residual <= _RESIDUAL_TOL)
+        if converged:
+            break
+    if not solved:
+        return None, status
+    grid = np.r_[0.0, np.cumsum(h_init), T0]
+    x_end, residual = problem.residual(X_init[:, N], Ae_init, he_init, T0)
+    states = np.vstack([X_init.T, x_end])
+    actuators = np.vstack([A_init.T, Ae_init])
+    return MinTimeResult(T0, grid, states, actuators, he_init, it, residual, status, bool(converged)), status
 
 
 def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SETTLING_TOLERANCE_M,
-                 max_iter: int = 20,
-                 guess=None, verbose: bool = False) -> MinTimeResult:
-    """Least time ``T*`` to bring the design's robot onto its moving reference.
+                 max_iter: int = 20, guess=None, verbose: bool = False) -> MinTimeResult:
+    """Least time ``T*`` to bring the design's plant onto its moving reference within the actuator limits.
 
     Parameters
     ----------
     design : flatdesign.simulation.design.Design
-        Robot, reference, initial pose and sample time (the hold interval bound).
+        Plant, reference, initial state and sample time (the hold interval bound).
     intervals : int
-        Piecewise-constant control intervals on the scaled grid.
+        Piecewise-constant control intervals (of free length).
     substeps : int
         RK4 steps per interval.
     tol : float
-        Error (m) at which the closed-loop guess is cut.
+        Error (m) at which the closed-loop starts are cut.
     max_iter : int
-        Taylor re-expansions of the reference at most.
+        Taylor re-expansions of the reference at most, per start.
     guess : tuple or None
-        ``(T, X (3, N+1), W (2, N))`` to override the closed-loop guess.
+        ``(T, X (n_x, N+1), A (n_act, N))``: one start of your own instead of the built-in ones.
 
     Returns
     -------
@@ -190,89 +368,27 @@ def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SE
     M = check_int("substeps", substeps, 1, MAX_SUBSTEPS)
     max_iter = check_int("max_iter", max_iter)
     _check_reachable(design)
-    r, d = design.robot.wheel_radius, design.robot.track_width
-    w_max = design.robot.wheel_speed_max
-    Ts = design.controller.sample_time
-    s = float(design.direction)
-    F = _shooting_map(r, d, M).map(N)
-    F1 = _shooting_map(r, d, M)
-
-    if guess is None:
-        t, poses, wheels, T_guess = _closed_loop_guess(design, tol)
-        X0, W0 = _resample_guess(t, poses, wheels, T_guess, N)
-    else:
-        T_guess, X0, W0 = guess
-        X0, W0 = np.asarray(X0, float).reshape(3, N + 1), np.asarray(W0, float).reshape(2, N)
-    W0 = np.clip(W0, -w_max, w_max)
-
-    T0 = float(T_guess)
-    X_init, W_init, h_init = X0, W0, 0.0
-    We_init = W0[:, -1]
-    status, it, converged = "not run", 0, False
-    for it in range(1, max_iter + 1):
-        opti = ca.Opti()
-        T = opti.variable()
-        h_end = opti.variable()
-        X = opti.variable(3, N + 1)
-        W = opti.variable(2, N)
-        We = opti.variable(2)
-        opti.minimize(T)
-        h = (T - h_end) / N
-        opti.subject_to(X[:, 0] == ca.DM(list(design.initial.pose)))
-        opti.subject_to(X[:, 1:] == F(X[:, :-1], W, ca.repmat(h, 1, N)))
-        x_end = F1(X[:, N], We, h_end)
-        p_ref, v_ref = _reference_taylor(design.reference, T0, T)
-        speed_ref = ca.norm_2(v_ref)
-        opti.subject_to(x_end[0:2] == p_ref)
-        # (cos, sin) parallel to s p_d': one equation (cross product) plus a sign.
-        # Two equations would be dependent (LICQ fails) since both sides are unit vectors.
-        c, sn = ca.cos(x_end[2]), ca.sin(x_end[2])
-        opti.subject_to(c * v_ref[1] - sn * v_ref[0] == 0)
-        opti.subject_to(s * (c * v_ref[0] + sn * v_ref[1]) >= 0)
-        opti.subject_to(_speed(We, r, d) == s * speed_ref)
-        opti.subject_to(opti.bounded(-w_max, ca.vec(W), w_max))
-        opti.subject_to(opti.bounded(-w_max, We, w_max))
-        opti.subject_to(opti.bounded(0.0, h_end, Ts))
-        opti.subject_to(T >= h_end + 1e-6)
-        opti.set_initial(T, T0)
-        opti.set_initial(X, X_init)
-        opti.set_initial(W, W_init)
-        opti.set_initial(We, We_init)
-        opti.set_initial(h_end, h_init)
-        opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.max_iter": 3000, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-10}
-        opti.solver("ipopt", opts)
-        try:
-            sol = opti.solve()
-        except RuntimeError:
-            status = _return_status(opti, "failed")
-            if it == 1:
-                raise OptimizationError(
-                    f"design: expected a feasible minimum-time problem, got no solution from IPOPT ({status}) "
-                    f"with {N} intervals") from None
-            converged = False  # keep the last solved iterate, flagged
-            break
-        status = _return_status(opti, "ok")
-        T_new = float(sol.value(T))
-        X_init, W_init = np.array(sol.value(X)), np.array(sol.value(W)).reshape(2, N)
-        We_init, h_init = np.array(sol.value(We)).reshape(2), float(sol.value(h_end))
-        # Done when T stops moving, or when the Taylor model is already exact enough at the
-        # solution: the terminal conditions hold for the true reference (this also ends a
-        # warm start bouncing between two nearby local optima, both feasible).
-        moved = abs(T_new - T0) > 1e-9 * max(1.0, T_new)
-        T0 = T_new
-        h_val = float(np.clip(h_init, 0.0, Ts))  # IPOPT honours bounds only up to its tolerance
-        x_end, residual = _terminal_residual(design, F1, X_init[:, N], We_init, h_val, T0)
-        converged = status == "Solve_Succeeded" and (not moved or residual <= _RESIDUAL_TOL)
-        if converged:
-            break
-
-    h_val = float(np.clip(h_init, 0.0, Ts))
-    grid = np.r_[np.linspace(0.0, T0 - h_val, N + 1), T0]
-    x_end, residual = _terminal_residual(design, F1, X_init[:, N], We_init, h_val, T0)
-    poses = np.vstack([X_init.T, x_end])
-    wheels = np.vstack([W_init.T, We_init])
-    return MinTimeResult(T0, grid, poses, wheels, h_val, it, residual, status, bool(converged))
+    problem = _Problem(design, M)
+    hook = design.model.hooks.get("analytic_min_time")
+    analytic = hook(design) if hook is not None and guess is None else None
+    lower = analytic["lower_bound_s"] if analytic is not None else None
+    best, tried, statuses = None, [], []
+    for name, start in _starts(design, problem, N, tol, guess, analytic):
+        if best is not None and best.converged and lower is not None \
+                and best.min_time_s <= lower * (1 + LOWER_BOUND_RTOL):
+            break  # at the proved lower bound: the global minimum
+        result, status = _solve_from(problem, start, N, max_iter, verbose)
+        statuses.append(f"{name}: {status}")
+        if result is None:
+            continue
+        tried.append((name, result.min_time_s, result.converged))
+        better = best is None or (result.converged, -result.min_time_s) > (best.converged, -best.min_time_s)
+        if better:
+            best = dataclasses.replace(result, start=name)
+    if best is None:
+        raise OptimizationError(f"design: expected a feasible minimum-time problem, got no solution from IPOPT "
+                                f"with {N} intervals ({'; '.join(statuses)})")
+    return dataclasses.replace(best, starts=tuple(tried))
 
 
 def _return_status(opti, default):
@@ -282,20 +398,6 @@ def _return_status(opti, default):
         return default
 
 
-def _terminal_residual(design, F1, x_last, We, h, T):
-    """``(pose at T, max violation of the terminal conditions for the true reference at T)``."""
-    r, d, s = design.robot.wheel_radius, design.robot.track_width, float(design.direction)
-    x_end = np.array(F1(x_last, We, h)).reshape(3)
-    row = design.reference.evaluate([T])[0]
-    v = row[2:4]
-    speed = math.hypot(*v)
-    v_end = float(_speed(ca.DM(We), r, d))
-    residual = max(float(np.max(np.abs(x_end[:2] - row[:2]))),
-                   abs(math.cos(x_end[2]) - s * v[0] / speed), abs(math.sin(x_end[2]) - s * v[1] / speed),
-                   abs(v_end - s * speed))
-    return x_end, residual
-
-
 def _design_metrics(design):
     """Tracking metrics of the design's own controller (accurate simulator + :mod:`flatdesign.simulation.metrics`)."""
     from flatdesign.simulation.metrics import simulation_metrics
@@ -303,43 +405,61 @@ def _design_metrics(design):
     return simulation_metrics(simulate(design))
 
 
-def bound_summary(design, intervals: int = 60, result: MinTimeResult | None = None, **kwargs) -> dict:
-    """Summary: ``min_time_s``, ``settling_time_s``, ``settling_ratio``, ``converged`` and solver facts.
+def bound_summary(design, intervals: int = 60, result: MinTimeResult | None = None, metrics: dict | None = None,
+                  **kwargs) -> dict:
+    """Summary: ``min_time_s``, ``settling_time_s``, ``settling_ratio``, ``converged``, the analytic check.
 
     ``settling_ratio`` is the design's settling time (``|e| <=``
-    :data:`~flatdesign.simulation.metrics.SETTLING_TOLERANCE_M`) over ``T*``, the one
-    place it is computed. ``result`` reuses a :func:`minimum_time` result
-    (then ``intervals`` and ``kwargs`` are not used). Values may be ``inf``:
-    pass the dict through :func:`flatdesign.report.tables.json_ready` before
-    writing JSON.
+    :data:`~flatdesign.simulation.metrics.SETTLING_TOLERANCE_M`) over ``T*``,
+    the one place it is computed. ``analytic`` holds the plant's analytic
+    minimum time where one applies (``{"min_time_s", "lower_bound_s",
+    "exact", "matches"}``: ``matches`` when ``T*`` agrees with it to 1e-4 s),
+    else ``None`` with ``analytic_note`` saying why. ``result`` and
+    ``metrics`` reuse earlier computations. Values may be ``inf``: pass the
+    dict through :func:`flatdesign.jsonio.json_ready` before writing JSON.
 
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design
     >>> sorted(bound_summary(load_design("default"), intervals=30))[:3]  # doctest: +SKIP
-    ['converged', 'design', 'hold_time_s']
+    ['analytic', 'analytic_note', 'converged']
     """
     res = result if result is not None else minimum_time(design, intervals=intervals, **kwargs)
-    metrics = _design_metrics(design)
+    metrics = metrics if metrics is not None else _design_metrics(design)
     settling = float(metrics["settling_time_s"])
+    hook = design.model.hooks.get("analytic_min_time")
+    analytic, note = None, f"plant {design.model.name!r} knows no analytic minimum time"
+    if hook is not None:
+        found = hook(design)
+        if found is None:
+            note = "no analytic minimum time applies to this scenario"
+        else:
+            analytic = {k: found[k] for k in ("min_time_s", "lower_bound_s", "exact")}
+            analytic["matches"] = bool(abs(res.min_time_s - found["min_time_s"]) <= 1e-4)
+            note = found.get("note", "")
     return {
         "design": design.name,
+        "plant": design.model.name,
         "min_time_s": res.min_time_s,
         "settling_time_s": settling,
         "settling_ratio": settling / res.min_time_s if res.min_time_s > 0 else math.inf,
         "max_error_m": float(metrics["max_error_m"]),
-        "intervals": int(res.wheels.shape[0] - 1),
+        "intervals": int(res.actuators.shape[0] - 1),
         "hold_time_s": res.hold_time_s,
         "terminal_residual": res.terminal_residual,
         "taylor_iterations": res.iterations,
         "solver_status": res.solver_status,
         "converged": res.converged,
+        "start": res.start,
+        "starts": [{"start": n, "min_time_s": t, "converged": c} for n, t, c in res.starts],
+        "analytic": analytic,
+        "analytic_note": note,
     }
 
 
 @dataclass(frozen=True, eq=False)
 class MinTimeData:
-    """Numbers behind :func:`min_time_plot`: optimal vs closed-loop paths and errors.
+    """Numbers behind :func:`flatdesign.report.min_time_figures.min_time_plot`: optimal vs closed-loop runs.
 
     ``summary`` is the :func:`bound_summary` of the same result (settling
     time and ratio come from there).
@@ -348,15 +468,25 @@ class MinTimeData:
     min_time_s: float
     settling_time_s: float
     optimal_t: np.ndarray
-    optimal_poses: np.ndarray
-    optimal_wheels: np.ndarray
+    optimal_states: np.ndarray
+    optimal_actuators: np.ndarray
     closed_loop_t: np.ndarray
-    closed_loop_poses: np.ndarray
-    closed_loop_wheels: np.ndarray
-    reference: np.ndarray  # (K, 6) on closed_loop_t
-    wheel_speed_max: float
+    closed_loop_states: np.ndarray
+    closed_loop_actuators: np.ndarray
+    reference: np.ndarray  # (K, m) on closed_loop_t
+    flat_indices: tuple
+    actuator_limits: np.ndarray
+    actuator_names: tuple
     summary: dict
     settling_tolerance_m: float = SETTLING_TOLERANCE_M
+
+    @property
+    def optimal_poses(self):
+        return self.optimal_states
+
+    @property
+    def optimal_wheels(self):
+        return self.optimal_actuators
 
 
 def min_time_data(design, intervals: int = 60, horizon: float | None = None, result=None) -> MinTimeData:
@@ -366,46 +496,18 @@ def min_time_data(design, intervals: int = 60, horizon: float | None = None, res
     --------
     >>> from flatdesign.simulation.design import load_design
     >>> data = min_time_data(load_design("default"), intervals=30)  # doctest: +SKIP
-    >>> data.optimal_poses.shape[1]  # doctest: +SKIP
+    >>> data.optimal_states.shape[1]  # doctest: +SKIP
     3
     """
     res = result if result is not None else minimum_time(design, intervals=intervals)
     summary = bound_summary(design, result=res)
     settling = summary["settling_time_s"]
-    t, poses, wheels, _ = _closed_loop_guess(design, SETTLING_TOLERANCE_M)
-    ref = design.reference.evaluate(t)
+    t, states, actuators = _closed_loop_run(design)
+    loop = design.inner
+    ref = design.reference_vector(t)[:, :loop.flat_dimension]
     horizon = horizon if horizon is not None else 1.5 * max(res.min_time_s, settling)
     keep = t <= horizon
-    return MinTimeData(res.min_time_s, settling, res.t, res.poses, res.wheels, t[keep], poses[keep],
-                       wheels[keep], ref[keep], design.robot.wheel_speed_max, summary)
-
-
-def min_time_plot(data: MinTimeData):
-    """Figure: paths in the plane, distance to the reference and wheel speeds, optimal vs controller."""
-    fig, axes = new_figure(1, 3, figsize=(13, 4))
-    ax = axes[0]
-    ax.plot(data.reference[:, 0], data.reference[:, 1], "k:", label="reference")
-    ax.plot(data.closed_loop_poses[:, 0], data.closed_loop_poses[:, 1], label="controller")
-    ax.plot(data.optimal_poses[:, 0], data.optimal_poses[:, 1], "o-", ms=2, label=f"time-optimal (T*={data.min_time_s:.2f} s)")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(fontsize=8)
-    ax = axes[1]
-    err = np.hypot(*(data.closed_loop_poses[:, :2] - data.reference[:, :2]).T)
-    ax.semilogy(data.closed_loop_t, np.maximum(err, 1e-6), label="controller |e|")
-    ax.axvline(data.min_time_s, color="C1", label="T*")
-    ax.axvline(data.settling_time_s, color="C0", ls="--", label=f"settling ({data.settling_tolerance_m:g} m)")
-    ax.axhline(data.settling_tolerance_m, color="gray", lw=0.5)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("|p - p_d| (m)")
-    ax.legend(fontsize=8)
-    ax = axes[2]
-    ax.step(data.optimal_t[:-1], data.optimal_wheels, where="post")
-    ax.plot(data.closed_loop_t, data.closed_loop_wheels, lw=0.8, alpha=0.6)
-    ax.axhline(data.wheel_speed_max, color="k", lw=0.5)
-    ax.axhline(-data.wheel_speed_max, color="k", lw=0.5)
-    ax.set_xlim(0, data.closed_loop_t[-1])
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("wheel speed (rad/s)")
-    return fig
+    flat = tuple(loop.plant_states.index(c) for c in loop.flat_output)
+    return MinTimeData(res.min_time_s, settling, res.t, res.states, res.actuators, t[keep], states[keep],
+                       actuators[keep], ref[keep], flat, loop.limits(design.plant.vector), loop.actuator_names,
+                       summary)

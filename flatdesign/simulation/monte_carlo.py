@@ -6,13 +6,14 @@ Each run ``k`` of a sweep with master ``seed`` draws, from its own generator
 chunking):
 
 * an initial position offset uniform in the disc of radius
-  ``position_offset_m`` (0.3 m) and a heading offset uniform in
-  ``+-heading_offset_rad`` (0.5 rad) from the design's initial pose;
-* the plant's ``r`` and ``d``, each uniform within ``+-parameter_mismatch``
-  (10 %) of the controller's values;
-* seeds for the measurement noise and the acceleration disturbance
-  (Fig. 12). Their models are the design's own when it has them (only the
-  seed changes), else Gaussian with :class:`SweepSpec`'s standard deviations.
+  ``position_offset_m`` (0.3 m) on the first two flat-output components, and
+  a heading offset uniform in ``+-heading_offset_rad`` (0.5 rad) on every
+  angle of the plant state, from the design's initial state;
+* each physical plant parameter (the DDWMR's ``r`` and ``d``) uniform within
+  ``+-parameter_mismatch`` (10 %) of the controller's value;
+* seeds for the measurement noise and the command disturbance (Fig. 12).
+  Their models are the design's own when it has them (only the seed
+  changes), else Gaussian with :class:`SweepSpec`'s standard deviations.
 
 Run ``k`` is therefore a :class:`~flatdesign.simulation.design.Design` of its own
 (:func:`run_design`), which the accurate simulator replays exactly
@@ -46,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
-from flatdesign.simulation.metrics import METRIC_NAMES, tracking_metrics
+from flatdesign.simulation.metrics import SCALAR_METRICS, tracking_metrics
 from flatdesign.report.tables import json_ready
 from flatdesign.validation import check_int
 
@@ -54,13 +55,15 @@ __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_se
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
            "design_fingerprint", "RECORD_KEYS"]
 
-#: Metrics summarized by median and 95th percentile (the booleans are counted instead; the
-#: wheel-speed limit is the design's constant, not a statistic).
-STAT_METRICS = tuple(m for m in METRIC_NAMES if m not in ("settled", "wheel_limit_respected",
-                                                          "wheel_speed_limit_rad_s"))
+#: Metrics summarized by median and 95th percentile (the booleans are counted instead).
+STAT_METRICS = SCALAR_METRICS
 #: Keys every per-run record of a chunk file must have (what :func:`summarize` reads).
-RECORD_KEYS = ("index",) + STAT_METRICS + ("settled", "wheel_limit_respected")
+RECORD_KEYS = ("index",) + STAT_METRICS + ("settled", "actuator_limit_respected")
 _SEED_MAX = 2**63 - 1
+#: Default measurement noise of a sweep when the design has none: on the flat-output
+#: components (m) and on the angles (rad); other states are measured exactly.
+DEFAULT_POSITION_NOISE_M = 0.002
+DEFAULT_ANGLE_NOISE_RAD = 0.005
 
 
 def _real(name, value, unit, nonnegative=True):
@@ -85,10 +88,12 @@ class SweepSpec:
     parameter_mismatch : float
         Relative half-width of the plant's ``r`` and ``d`` around the
         controller's (0.1 = +-10 %); must be < 1.
-    noise_std : tuple
-        Measurement noise ``(m, m, rad)`` used when the design has none.
-    disturbance_std : tuple
-        Acceleration disturbance ``(m/s^2, m/s^2)`` used when the design has none.
+    noise_std : tuple or None
+        Measurement noise per plant state used when the design has none
+        (default ``None``: :data:`DEFAULT_POSITION_NOISE_M` on the flat-output
+        components, :data:`DEFAULT_ANGLE_NOISE_RAD` on the angles).
+    disturbance_std : float or tuple
+        Command disturbance per channel used when the design has none.
     duration : float or None
         Simulated time per run (s); ``None`` keeps the design's.
     """
@@ -96,8 +101,8 @@ class SweepSpec:
     position_offset_m: float = 0.3
     heading_offset_rad: float = 0.5
     parameter_mismatch: float = 0.1
-    noise_std: tuple = (0.002, 0.002, 0.005)
-    disturbance_std: tuple = (0.02, 0.02)
+    noise_std: tuple | None = None
+    disturbance_std: float | tuple = 0.02
     duration: float | None = None
 
     def __post_init__(self):
@@ -105,10 +110,15 @@ class SweepSpec:
             object.__setattr__(self, key, _real(f"spec.{key}", getattr(self, key), unit))
         if self.parameter_mismatch >= 1:
             raise ParameterError(f"spec.parameter_mismatch: expected a fraction < 1, got {self.parameter_mismatch!r}")
-        for key, n in (("noise_std", 3), ("disturbance_std", 2)):
+        for key in ("noise_std", "disturbance_std"):
             vals = getattr(self, key)
-            if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__") or len(vals) != n:
-                raise ParameterTypeError(f"spec.{key}: expected {n} numbers, got {describe(vals)}")
+            if vals is None:
+                continue
+            if isinstance(vals, (int, float)) and not isinstance(vals, bool):
+                object.__setattr__(self, key, _real(f"spec.{key}", vals, "SI"))
+                continue
+            if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__"):
+                raise ParameterTypeError(f"spec.{key}: expected numbers, got {describe(vals)}")
             object.__setattr__(self, key, tuple(_real(f"spec.{key}[{i}]", v, "SI") for i, v in enumerate(vals)))
         if self.duration is not None:
             d = _real("spec.duration", self.duration, "s")
@@ -121,29 +131,41 @@ class SweepSpec:
 class RunSample:
     """The random draws of one run (everything needed to rebuild it).
 
-    ``index`` >= 0; ``pose0`` three finite numbers ``(x, y, theta)``;
-    ``plant`` the plant's positive ``(r, d)`` in m; seeds integers in
-    ``[0, 2**63 - 1]``.
+    ``index`` >= 0; ``initial_state`` the plant's initial state (finite
+    numbers); ``plant`` the plant's physical parameters (TOML key -> positive
+    value); seeds integers in ``[0, 2**63 - 1]``.
     """
 
     index: int
-    pose0: tuple
-    plant: tuple
+    initial_state: tuple
+    plant: dict
     noise_seed: int
     disturbance_seed: int
 
     def __post_init__(self):
         object.__setattr__(self, "index", check_int("sample.index", self.index, 0))
-        for key, n, unit, positive in (("pose0", 3, "(m, m, rad)", False), ("plant", 2, "m", True)):
-            vals = getattr(self, key)
-            if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__") or len(vals) != n:
-                raise ParameterTypeError(f"sample.{key}: expected {n} numbers in {unit}, got {describe(vals)}")
-            vals = tuple(_real(f"sample.{key}[{i}]", v, unit, nonnegative=False) for i, v in enumerate(vals))
-            if positive and min(vals) <= 0:
-                raise ParameterError(f"sample.{key}: expected positive lengths in {unit}, got {vals}")
-            object.__setattr__(self, key, vals)
+        vals = self.initial_state
+        if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__"):
+            raise ParameterTypeError(f"sample.initial_state: expected numbers, got {describe(vals)}")
+        object.__setattr__(self, "initial_state", tuple(_real(f"sample.initial_state[{i}]", v, "SI", nonnegative=False)
+                                                        for i, v in enumerate(vals)))
+        if not isinstance(self.plant, dict):
+            raise ParameterTypeError(f"sample.plant: expected a table of parameters, got {describe(self.plant)}")
+        plant = {k: _real(f"sample.plant.{k}", v, "SI") for k, v in self.plant.items()}
+        if any(v <= 0 for v in plant.values()):
+            raise ParameterError(f"sample.plant: expected positive parameters, got {plant}")
+        object.__setattr__(self, "plant", plant)
         for key in ("noise_seed", "disturbance_seed"):
             object.__setattr__(self, key, check_int(f"sample.{key}", getattr(self, key), 0, _SEED_MAX))
+
+    @property
+    def pose0(self) -> tuple:
+        """The DDWMR's name for :attr:`initial_state`."""
+        return self.initial_state
+
+    def __hash__(self):
+        return hash((self.index, self.initial_state, tuple(sorted(self.plant.items())), self.noise_seed,
+                     self.disturbance_seed))
 
 
 def run_seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
@@ -173,23 +195,39 @@ def sample_run(design, seed: int, index: int, spec: SweepSpec | None = None) -> 
     True
     """
     spec = spec or SweepSpec()
+    plant = design.model.plant
     rng = np.random.default_rng(run_seed_sequence(seed, index))
-    u = rng.random(5)
+    angles = [i for i, s in enumerate(plant.state) if s in set(plant.angles)]
+    physical = design.plant.physical_keys
+    u = rng.random(2 + len(angles) + len(physical))
+    x = np.array(design.initial.plant_state(), dtype=float)
+    flat = [plant.state.index(c) for c in plant.flat_output]
     rho = spec.position_offset_m * math.sqrt(u[0])  # sqrt: uniform over the disc's area
     phi = 2.0 * math.pi * u[1]
-    x, y, th = design.initial.pose
-    pose0 = (x + rho * math.cos(phi), y + rho * math.sin(phi), th + spec.heading_offset_rad * (2 * u[2] - 1))
+    x[flat[0]] += rho * math.cos(phi)
+    if len(flat) > 1:
+        x[flat[1]] += rho * math.sin(phi)
+    for j, i in enumerate(angles):
+        x[i] += spec.heading_offset_rad * (2 * u[2 + j] - 1)
     m = spec.parameter_mismatch
-    plant = (design.robot.wheel_radius * (1 + m * (2 * u[3] - 1)),
-             design.robot.track_width * (1 + m * (2 * u[4] - 1)))
+    values = {k: design.plant.values[k] * (1 + m * (2 * u[2 + len(angles) + j] - 1)) for j, k in enumerate(physical)}
     noise_seed, dist_seed = (int(v) for v in rng.integers(0, _SEED_MAX, size=2))
-    return RunSample(int(index), pose0, plant, noise_seed, dist_seed)
+    return RunSample(int(index), tuple(float(v) for v in x), values, noise_seed, dist_seed)
 
 
 def _base_design(design, spec):
     if spec.duration is None:
         return design
     return dataclasses.replace(design, duration=spec.duration)
+
+
+def _noise_std(design, spec):
+    if spec.noise_std is not None:
+        return spec.noise_std
+    plant = design.model.plant
+    angles, flat = set(plant.angles), set(plant.flat_output)
+    return tuple(DEFAULT_POSITION_NOISE_M if s in flat else DEFAULT_ANGLE_NOISE_RAD if s in angles else 0.0
+                 for s in plant.state)
 
 
 def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
@@ -202,18 +240,19 @@ def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
     >>> run_design(d, sample_run(d, 0, 0)).noise.std
     (0.002, 0.002, 0.005)
     """
-    from flatdesign.simulation.design import Disturbance, MeasurementNoise
+    from flatdesign.simulation.noise import Disturbance, MeasurementNoise
     spec = spec or SweepSpec()
     design = _base_design(design, spec)
-    noise_std = design.noise.std if any(design.noise.std) else spec.noise_std
-    noise = MeasurementNoise(std=noise_std, seed=sample.noise_seed)
+    noise_std = design.noise.std if any(design.noise.std) else _noise_std(design, spec)
+    noise = MeasurementNoise(std=noise_std, seed=sample.noise_seed, states=len(design.noise.std))
     dist = design.disturbance
     if dist.type == "none":
-        dist = Disturbance(type="gaussian", std=spec.disturbance_std, seed=sample.disturbance_seed)
+        dist = Disturbance(type="gaussian", std=spec.disturbance_std, seed=sample.disturbance_seed,
+                           channels=dist.channels)
     elif dist.type == "gaussian":
         dist = dataclasses.replace(dist, seed=sample.disturbance_seed)
     # constant and step disturbances are deterministic: kept as designed
-    initial = dataclasses.replace(design.initial, pose=sample.pose0)
+    initial = design.initial.with_plant_state(sample.initial_state)
     return dataclasses.replace(design, initial=initial, noise=noise, disturbance=dist)
 
 
@@ -225,7 +264,7 @@ def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
     >>> import dataclasses
     >>> from flatdesign.simulation.design import load_design
     >>> sample, res = replay(load_design("default"), 0, 2, SweepSpec(duration=1.0))
-    >>> res.pose.shape
+    >>> res.state.shape
     (101, 3)
     """
     from flatdesign.simulation.simulator import simulate
@@ -281,8 +320,10 @@ class _Runner:
         self.design = _base_design(design, spec)
         self.spec = spec
         self.t = self.design.sample_times()
-        self.ref = self.design.reference.evaluate(self.t)
+        self.ref = self.design.reference_vector(self.t)
         self.kernel = FastKernel(self.design.controller_config(), substeps)
+        self.flat = [self.design.model.plant.state.index(c) for c in self.design.model.plant.flat_output]
+        self.limits = self.design.inner.limits(self.design.plant.vector)
 
     def run(self, seed, index, keep_stride=None):
         sample = sample_run(self.design, seed, index, self.spec)
@@ -291,18 +332,18 @@ class _Runner:
         # The simulator's own noise generators, so a replay sees the same samples.
         noise = d.noise.samples(n)
         dist = d.disturbance.samples(self.t, d.controller.sample_time)
-        out = self.kernel.run(self.ref, sample.pose0, sample.plant, d.initial.speed, noise, dist)
-        error = out.poses[:n, :2] - self.ref[:, :2]
-        metrics = tracking_metrics(self.t, error, out.wheels, out.flags[:, 0] > 0.5,
-                                   d.robot.wheel_speed_max)
-        record = {"index": sample.index, "x0": sample.pose0[0], "y0": sample.pose0[1], "theta0": sample.pose0[2],
-                  "r": sample.plant[0], "d": sample.plant[1], "noise_seed": sample.noise_seed,
-                  "disturbance_seed": sample.disturbance_seed, "diverged": out.failed_at is not None}
+        plant = d.plant.replace(**sample.plant).vector
+        out = self.kernel.run(self.ref, sample.initial_state, plant, d.initial.prolongation(), noise, dist)
+        error = out.states[:n][:, self.flat] - self.ref[:, :len(self.flat)]
+        metrics = tracking_metrics(self.t, error, out.actuators, out.flags[:, 0] > 0.5, self.limits)
+        record = {"index": sample.index, "initial_state": list(sample.initial_state), "plant": dict(sample.plant),
+                  "noise_seed": sample.noise_seed, "disturbance_seed": sample.disturbance_seed,
+                  "diverged": out.failed_at is not None}
         record.update(metrics)
         trace = None
         if keep_stride:
-            trace = (np.hypot(error[::keep_stride, 0], error[::keep_stride, 1]).astype(np.float32),
-                     out.poses[:n:keep_stride, :2].astype(np.float32))
+            trace = (np.linalg.norm(error[::keep_stride], axis=1).astype(np.float32),
+                     out.states[:n:keep_stride][:, self.flat[:2]].astype(np.float32))
         return record, trace
 
 
@@ -363,7 +404,7 @@ def summarize(records, allow_empty: bool = False) -> dict:
     Examples
     --------
     >>> recs = [dict({m: float(i) for m in STAT_METRICS}, settled=i < 3, diverged=False,
-    ...              wheel_limit_respected=True, index=i) for i in range(5)]
+    ...              actuator_limit_respected=True, index=i) for i in range(5)]
     >>> s = summarize(recs)
     >>> s["metrics"]["max_error_m"], s["failed_to_settle"]
     ({'median': 2.0, 'p95': 3.8}, 2)
@@ -376,7 +417,7 @@ def summarize(records, allow_empty: bool = False) -> dict:
     return {"runs": len(records), "metrics": metrics,
             "failed_to_settle": sum(1 for r in records if not r["settled"]),
             "diverged": sum(1 for r in records if r.get("diverged")),
-            "wheel_limit_violations": sum(1 for r in records if not r["wheel_limit_respected"])}
+            "actuator_limit_violations": sum(1 for r in records if not r["actuator_limit_respected"])}
 
 
 def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None, chunk=None,
@@ -496,7 +537,7 @@ def _check_chunk(chunk, name) -> list:
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
                 raise ParameterError(f"{where}: record of run {index}: {k}: expected a number or null, "
                                      f"got {_json_kind(v)}")
-        for k in ("settled", "wheel_limit_respected"):
+        for k in ("settled", "actuator_limit_respected"):
             if not isinstance(rec[k], bool):
                 raise ParameterError(f"{where}: record of run {index}: {k}: expected a boolean, "
                                      f"got {_json_kind(rec[k])}")

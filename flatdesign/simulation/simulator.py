@@ -1,24 +1,27 @@
-"""Closed-loop simulation of the sampled two-loop controller on model B.
+"""Closed-loop simulation of the sampled two-loop controller on any plant driven by its actuators.
 
 Two modes:
 
 * :func:`simulate` -- the real thing: a sampled controller (default
-  :class:`~flatdesign.control.controller.SampledController` of the design, or any
-  object with ``reset(initial_speed)`` and ``step(pose, ref, disturbance) ->
-  (wheels, flags)``, e.g. the compiled C controller) drives model B. The
-  wheel speeds are held over each sample (ZOH) and model B is integrated
-  with a fixed-step RK4 (``substeps`` per sample) built in CasADi from
-  :func:`flatdesign.control.inner_loop.model_b_function`. The plant may use other
-  ``(r, d)`` than the controller (model mismatch). Measurement noise is added
-  to the pose the controller sees; the disturbance goes to its disturbance
-  input (added to ``a``, Fig. 12). For the default controller the whole
-  horizon runs as one CasADi ``mapaccum`` of (controller step + RK4), which
-  is the same arithmetic as the object path, only without a Python loop.
+  :class:`~flatdesign.control.controller.SampledController` of the design, or
+  any object with ``reset(prolongation)`` and ``step(plant_state, ref,
+  disturbance) -> (actuators, flags)``, e.g. the compiled C controller)
+  drives the plant's actuated dynamics (the DDWMR's model B). The actuator
+  commands are held over each sample (ZOH) and the plant is integrated with a
+  fixed-step RK4 (``substeps`` per sample) built in CasADi from
+  :attr:`flatdesign.control.inner_loop.InnerLoop.actuated_dynamics`. The
+  plant may use other parameters than the controller (model mismatch).
+  Measurement noise is added to the state the controller sees; the
+  disturbance goes to its disturbance input (added to the command, Fig. 12).
+  For a controller whose step is a CasADi function the whole horizon runs as
+  one CasADi ``mapaccum`` of (controller step + RK4): the same arithmetic as
+  the object path, only without a Python loop.
 * :func:`simulate_continuous` -- the ideal continuous-time loop: ``rho``, the
-  outer loop (``G_p`` realized with :func:`control.ss`, plus
-  ``k_velocity * e'``) and model B integrated together by ``solve_ivp`` with
-  tight tolerances, no sampling and no saturation (it is only flagged). Its
-  position error is the linear prediction of eq. 43, ``e'' = G e + n``.
+  outer loop (``G_p`` realized with :func:`control.ss`, plus the derivative
+  gains on the measured error derivatives) and the plant integrated together
+  by ``solve_ivp`` with tight tolerances, no sampling and no saturation (it
+  is only flagged). Its flat-output error is the linear prediction of
+  eq. 43, ``e^(r) = G e + n``.
 
 Examples
 --------
@@ -26,24 +29,23 @@ Examples
 >>> import dataclasses
 >>> d = dataclasses.replace(load_design("default"), duration=2.0)
 >>> res = simulate(d)
->>> res.pose.shape, res.wheels.shape
+>>> res.state.shape, res.actuators.shape
 ((201, 3), (201, 2))
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from flatdesign.control import inner_loop
 from flatdesign.control.controller import SampledController, outer_loop_command, step_function_outputs
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.validation import check_int
 
-__all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous",
-           "plant_step_function", "fit_pd_gains"]
+__all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,152 +55,199 @@ class SimulationResult:
     Attributes
     ----------
     t : (N,) s
-    pose : (N, 3) true pose ``x, y, theta`` at ``t[k]``
-    ref : (N, 6) ``p_d, p_d', p_d''``
-    wheels : (N, 2) wheel speeds ``w_R, w_L`` applied on ``[t[k], t[k+1])`` (rad/s)
+    state : (N, n_x) true plant state at ``t[k]`` (the DDWMR's pose ``x, y, theta``)
+    ref : (N, (r + 1) m) reference jet ``y_d, ..., y_d^(r)`` (derivative-major)
+    actuators : (N, n_act) actuator commands applied on ``[t[k], t[k+1])``
     flags : (N, 2) bool ``[saturated, singular]`` reported by the controller
-    accel : (N, 2) commanded ``a`` (NaN when the controller does not expose it)
-    u : (N,) controller speed state before the step (NaN when not exposed)
-    error : (N, 2) ``p - p_d``
-    wheel_speed_limit : float (rad/s)
+    command : (N, m) commanded ``v = y^(r)`` (NaN when the controller does not expose it)
+    prolongation : (N, n_zeta) controller prolongation states before the step (NaN when not exposed)
+    error : (N, m) flat-output error ``y - y_d``
+    actuator_limits : (n_act,) the limits
+    rejected : (N,) bool, samples the controller rejected as bad input
+    names : dict of the state, actuator and flat-output names
     """
 
     t: np.ndarray
-    pose: np.ndarray
+    state: np.ndarray
     ref: np.ndarray
-    wheels: np.ndarray
+    actuators: np.ndarray
     flags: np.ndarray
-    accel: np.ndarray
-    u: np.ndarray
+    command: np.ndarray
+    prolongation: np.ndarray
     error: np.ndarray
-    wheel_speed_limit: float = np.inf
+    actuator_limits: np.ndarray
+    rejected: np.ndarray
+    names: dict
 
     @property
     def error_norm(self) -> np.ndarray:
-        return np.hypot(self.error[:, 0], self.error[:, 1])
+        return np.linalg.norm(self.error, axis=1)
+
+    # The DDWMR's names for the same signals.
+    @property
+    def pose(self) -> np.ndarray:
+        return self.state
+
+    @property
+    def wheels(self) -> np.ndarray:
+        return self.actuators
+
+    @property
+    def accel(self) -> np.ndarray:
+        return self.command
+
+    @property
+    def u(self) -> np.ndarray:
+        """The first prolongation state (the DDWMR's speed ``u``)."""
+        return self.prolongation[:, 0]
+
+    @property
+    def wheel_speed_limit(self) -> float:
+        return float(np.max(self.actuator_limits))
 
 
-@lru_cache(maxsize=None)
-def plant_step_function(sample_time: float | None, substeps: int = 4) -> ca.Function:
-    """``fd_plant_rk4(pose, wheels, [r, d]) -> pose_next``: RK4 on model B, wheels held.
+_RK4: dict = {}
+
+
+def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> ca.Function:
+    """``fd_plant_rk4(x, act, params) -> x_next``: RK4 on the actuated plant, actuators held.
 
     ``substeps`` RK4 steps of length ``sample_time / substeps``. With
     ``sample_time=None`` the same integrator is returned with the step
     length as an input instead (for a free final time, e.g.
-    :mod:`flatdesign.simulation.min_time`): ``fd_plant_rk4_variable(pose, wheels, [r, d],
-    period) -> pose_next``, ``period`` being the whole held interval.
+    :mod:`flatdesign.simulation.min_time`): ``fd_plant_rk4_variable(x, act,
+    params, period) -> x_next``, ``period`` being the whole held interval.
+    Built once per (model, sample time, substeps).
 
     Examples
     --------
-    >>> f = plant_step_function(0.01)
-    >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16])).ravel()]
+    >>> from flatdesign import plants
+    >>> f = plant_step_function(plants.get("ddwmr"), 0.01)
+    >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16, 6.67])).ravel()]
     [0.0033, 0.0, 0.0]
-    >>> g = plant_step_function(None)
-    >>> g.name_in(), bool(np.array_equal(np.array(g([0, 0, 0.3], [10.0, 9.0], [0.033, 0.16], 0.01)),
-    ...                                      np.array(f([0, 0, 0.3], [10.0, 9.0], [0.033, 0.16]))))
-    (['pose', 'wheels', 'params', 'period'], True)
     """
     variable = sample_time is None
     if not variable and not (sample_time > 0 and np.isfinite(sample_time)):
         raise ParameterError(f"sample_time: expected a positive number in s, got {sample_time!r}")
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-        raise ParameterTypeError(f"substeps: expected a positive integer, got {describe(substeps)}")
-    f = inner_loop.model_b_function()
-    pose, wheels, params = ca.SX.sym("pose", 3), ca.SX.sym("wheels", 2), ca.SX.sym("params", 2)
+    substeps = check_int("substeps", substeps)
+    key = (id(model), sample_time, substeps)
+    cached = _RK4.get(key)
+    if cached is not None and cached[0] is model:
+        return cached[1]
+    loop = inner_loop(model)
+    f = loop.actuated_dynamics
+    x = ca.SX.sym("x", len(loop.plant_states))
+    act = ca.SX.sym("act", len(loop.actuators))
+    params = ca.SX.sym("params", len(loop.parameters))
     period = ca.SX.sym("period") if variable else None
     h = (period if variable else sample_time) / substeps
-    x = pose
+    z = x
     for _ in range(substeps):
-        k1 = f(x, wheels, params)
-        k2 = f(x + 0.5 * h * k1, wheels, params)
-        k3 = f(x + 0.5 * h * k2, wheels, params)
-        k4 = f(x + h * k3, wheels, params)
-        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        k1 = f(z, act, params)
+        k2 = f(z + 0.5 * h * k1, act, params)
+        k3 = f(z + 0.5 * h * k2, act, params)
+        k4 = f(z + h * k3, act, params)
+        z = z + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
     if variable:
-        return ca.Function("fd_plant_rk4_variable", [pose, wheels, params, period], [x],
-                           ["pose", "wheels", "params", "period"], ["pose_next"])
-    return ca.Function("fd_plant_rk4", [pose, wheels, params], [x], ["pose", "wheels", "params"], ["pose_next"])
-
-
-def _fast_parts(controller):
-    """``(step_function, initial_state)`` of a controller whose step is a CasADi function, else None.
-
-    The default controller and the baselines qualify; any other object (e.g.
-    the compiled C controller) runs through its ``step`` method in a loop.
-    """
-    if type(controller) is SampledController:
-        return controller.config.step_function, controller.config.initial_state
-    if isinstance(controller, CasadiStepController):
-        return controller.step_function, controller.initial_state
-    return None
+        out = ca.Function("fd_plant_rk4_variable", [x, act, params, period], [z],
+                          ["x", "act", "params", "period"], ["x_next"])
+    else:
+        out = ca.Function("fd_plant_rk4", [x, act, params], [z], ["x", "act", "params"], ["x_next"])
+    _RK4[key] = (model, out)
+    return out
 
 
 class CasadiStepController:
-    """A controller given by a CasADi step ``(state, pose, ref, disturbance) -> (state_next, wheels, flags, accel, valid)``.
+    """A controller given by a CasADi step ``(state, plant_state, ref, disturbance) -> (state_next, actuators, flags, command, valid)``.
 
     Implements the simulator's object interface and lets :func:`simulate`
-    run it with ``mapaccum``. ``state[0]`` is the applied speed ``u``. The
-    step must have the five outputs of every flatdesign step function (see
-    :mod:`flatdesign.control.controller`); on an invalid step (``valid`` 0) ``step``
-    returns zero wheels and flags, keeps the state and sets ``last_valid``
-    to False, like :class:`~flatdesign.control.controller.SampledController`.
+    run it with ``mapaccum``. ``state[0:n_prolongation]`` are its
+    prolongation states (what ``reset`` sets). The step must have the five
+    outputs of every flatdesign step function (see
+    :mod:`flatdesign.control.controller`); on an invalid step (``valid`` 0)
+    ``step`` returns zero actuators and flags, keeps the state and sets
+    ``last_valid`` to False, like
+    :class:`~flatdesign.control.controller.SampledController`.
     """
 
-    def __init__(self, step_function: ca.Function, state_size: int):
+    def __init__(self, step_function: ca.Function, state_size: int, n_prolongation: int = 1):
         self.step_function = step_function_outputs(step_function)
-        self.state_size = int(state_size)
+        self.state_size = check_int("state_size", state_size, 0)
+        self.n_prolongation = check_int("n_prolongation", n_prolongation, 0, self.state_size)
         self.state = np.zeros(self.state_size)
-        self.last_accel = np.full(2, np.nan)
+        self.last_command = np.full(step_function.size1_out(3), np.nan)
         self.last_valid = True
 
-    def initial_state(self, initial_speed=0.0):
+    def initial_state(self, prolongation=None):
         state = np.zeros(self.state_size)
-        state[0] = initial_speed
+        if prolongation is not None:
+            state[:self.n_prolongation] = np.atleast_1d(np.asarray(prolongation, dtype=float))[:self.n_prolongation]
         return state
 
-    def reset(self, initial_speed=0.0):
-        self.state = self.initial_state(initial_speed)
+    def reset(self, prolongation=None):
+        self.state = self.initial_state(prolongation)
         self.last_valid = True
 
-    def step(self, pose, ref, disturbance=(0.0, 0.0)):
-        state_next, wheels, flags, accel, valid = self.step_function(self.state, pose, ref, disturbance)
-        self.last_accel = np.array(accel).reshape(-1)
+    def step(self, plant_state, ref, disturbance=None):
+        m = self.step_function.size1_in(3)
+        disturbance = np.zeros(m) if disturbance is None else disturbance
+        state_next, act, flags, command, valid = self.step_function(self.state, plant_state, ref, disturbance)
+        self.last_command = np.array(command).reshape(-1)
         self.last_valid = float(valid) > 0.5
         if not self.last_valid:
-            return np.zeros(2), np.zeros(2, dtype=bool)
+            return np.zeros(self.step_function.size1_out(1)), np.zeros(2, dtype=bool)
         self.state = np.array(state_next).reshape(-1)
-        return np.array(wheels).reshape(-1), np.array(flags).reshape(-1).astype(bool)
+        return np.array(act).reshape(-1), np.array(flags).reshape(-1)[:2].astype(bool)
 
 
-def _closed_loop_function(step, state_size, sample_time, substeps):
+def _fast_parts(controller):
+    """``(step_function, initial_state, n_prolongation)`` of a controller whose step is a CasADi function, else None.
+
+    The default controller and :class:`CasadiStepController` (the baselines)
+    qualify; any other object (e.g. the compiled C controller) runs through
+    its ``step`` method in a loop.
+    """
+    if type(controller) is SampledController:
+        cfg = controller.config
+        return cfg.step_function, cfg.initial_state, cfg.n_prolongation
+    if isinstance(controller, CasadiStepController):
+        return controller.step_function, controller.initial_state, controller.n_prolongation
+    return None
+
+
+def _closed_loop_function(model, step, state_size, n_prolongation, sample_time, substeps):
     """One sample of (controller step + plant RK4) as a CasADi function for ``mapaccum``."""
-    rk4 = plant_step_function(sample_time, substeps)
-    z = ca.MX.sym("z", 3 + state_size)
-    ref, dist, noise, params = ca.MX.sym("ref", 6), ca.MX.sym("dist", 2), ca.MX.sym("noise", 3), ca.MX.sym("p", 2)
-    pose, state = z[0:3], z[3:]
-    # On an invalid step the function itself gives state_next = state, wheels = flags = 0.
-    state_next, wheels, flags, accel, _valid = step(state, pose + noise, ref, dist)
-    pose_next = rk4(pose, wheels, params)
-    out = ca.vertcat(wheels, flags, accel, state[0])
-    return ca.Function("fd_closed_loop", [z, ref, dist, noise, params], [ca.vertcat(pose_next, state_next), out],
+    loop = inner_loop(model)
+    n_x, m, n_a = len(loop.plant_states), loop.flat_dimension, len(loop.actuators)
+    rk4 = plant_step_function(model, sample_time, substeps)
+    z = ca.MX.sym("z", n_x + state_size)
+    ref, dist = ca.MX.sym("ref", loop.reference_size), ca.MX.sym("disturbance", m)
+    noise, params = ca.MX.sym("noise", n_x), ca.MX.sym("params", len(loop.parameters))
+    x, state = z[0:n_x], z[n_x:]
+    # On an invalid step the function itself gives state_next = state, actuators = flags = 0.
+    state_next, act, flags, command, valid = step(state, x + noise, ref, dist)
+    x_next = rk4(x, act, params)
+    out = ca.vertcat(act, flags[0:2], command, state[0:n_prolongation], 1 - valid)
+    return ca.Function("fd_closed_loop", [z, ref, dist, noise, params], [ca.vertcat(x_next, state_next), out],
                        ["z", "ref", "disturbance", "noise", "params"], ["z_next", "out"])
 
 
 def _plant_params(design, plant_params):
+    """The plant's parameter vector: the design's, or ``plant_params`` (a dict of TOML keys or a full vector)."""
+    loop = design.inner
     if plant_params is None:
-        return np.array(design.robot.params, dtype=float)
+        return design.plant.vector
+    if isinstance(plant_params, dict):
+        return design.plant.replace(**plant_params).vector
     arr = np.asarray(plant_params, dtype=float).reshape(-1)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ParameterError(f"plant_params: expected [r, d], two positive lengths in m, got {plant_params!r}")
+    keys = design.model.parameter_keys
+    if arr.shape == (len(design.plant.physical_keys),) and arr.size != len(keys):
+        # the physical parameters only (the DDWMR's (r, d)); limits are the design's
+        return design.plant.replace(**dict(zip(design.plant.physical_keys, arr))).vector
+    if arr.shape != (len(loop.parameters),) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ParameterError(f"plant_params: expected positive values of {', '.join(keys)} (or of the physical "
+                             f"{', '.join(design.plant.physical_keys)}), got {plant_params!r}")
     return arr
-
-
-def _inputs(design, t, disturbance, noise):
-    ref = design.reference.evaluate(t)
-    dist = design.disturbance.samples(t, design.controller.sample_time) if disturbance is None \
-        else _array("disturbance", disturbance, (t.size, 2))
-    meas = design.noise.samples(t.size) if noise is None else _array("noise", noise, (t.size, 3))
-    return ref, dist, meas
 
 
 def _array(name, value, shape):
@@ -208,87 +257,128 @@ def _array(name, value, shape):
     return arr
 
 
+def _inputs(design, t, disturbance, noise):
+    loop = design.inner
+    ref = design.reference_vector(t)
+    dist = design.disturbance.samples(t, design.controller.sample_time) if disturbance is None \
+        else _array("disturbance", disturbance, (t.size, loop.flat_dimension))
+    meas = design.noise.samples(t.size) if noise is None else _array("noise", noise, (t.size, len(loop.plant_states)))
+    return ref, dist, meas
+
+
+def _names(loop):
+    return {"state": loop.state_names, "actuators": loop.actuator_names, "flat_output": loop.flat_output_names,
+            "prolongation": loop.prolongation_names}
+
+
 def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
-             disturbance=None, noise=None, initial_pose=None, fast: bool = True) -> SimulationResult:
-    """Simulate ``design`` with a sampled controller on model B.
+             disturbance=None, noise=None, initial_state=None, initial_pose=None, fast: bool = True
+             ) -> SimulationResult:
+    """Simulate ``design`` with a sampled controller on the plant driven by its actuators.
 
     Parameters
     ----------
-    design : Design
+    design : Design, str or Path
+        A design, or a built-in name or TOML path (:func:`~flatdesign.simulation.design.load_design`).
     controller : object, optional
-        ``reset(initial_speed)`` and ``step(pose, ref, disturbance) ->
-        (wheels, flags)``. Default: the design's
+        ``reset(prolongation)`` and ``step(plant_state, ref, disturbance) ->
+        (actuators, flags)``. Default: the design's
         :class:`~flatdesign.control.controller.SampledController` (fast path).
-        If it has a ``state`` array, ``state[0]`` is reported as ``u``.
-    plant_params : (r, d), optional
-        Plant wheel radius and track width; default the design's (no mismatch).
+        If it has a ``state`` array, its first entries are reported as the
+        prolongation states.
+    plant_params : dict or sequence, optional
+        The plant's parameters (model mismatch): a dict of TOML keys, the
+        full vector, or the physical parameters only; default the design's.
     substeps : int
         RK4 steps per sample.
-    disturbance : (N, 2) array, optional
-        Overrides the design's disturbance samples (m/s^2).
-    noise : (N, 3) array, optional
+    disturbance : (N, m) array, optional
+        Overrides the design's disturbance samples.
+    noise : (N, n_x) array, optional
         Overrides the design's measurement-noise samples.
-    initial_pose : (3,), optional
-        Overrides ``design.initial.pose``.
+    initial_state : (n_x,), optional
+        Overrides the design's initial plant state (``initial_pose``: the same, older name).
     fast : bool
-        Run controllers whose step is a CasADi function (the default one,
-        :class:`CasadiStepController`) as one ``mapaccum``; ``False`` forces
-        the per-sample Python loop over ``controller.step`` (same numbers).
+        Run controllers whose step is a CasADi function as one ``mapaccum``;
+        ``False`` forces the per-sample Python loop (same numbers).
 
     Returns
     -------
     SimulationResult
     """
+    from flatdesign.simulation.design import load_design
+    design = load_design(design)
+    loop = design.inner
     t = design.sample_times()
     Ts = design.controller.sample_time
     params = _plant_params(design, plant_params)
     ref, dist, meas = _inputs(design, t, disturbance, noise)
-    pose0 = np.asarray(design.initial.pose if initial_pose is None else initial_pose, dtype=float).reshape(3)
+    given = initial_state if initial_state is not None else initial_pose
+    x0 = design.initial.plant_state() if given is None else _array("initial_state", given, (len(loop.plant_states),))
+    zeta0 = design.initial.prolongation()
+    limits = loop.limits(design.plant.vector)
     if controller is None:
         controller = SampledController(design.controller_config())
     parts = _fast_parts(controller) if fast else None
+    m, r = loop.flat_dimension, loop.order
     if parts is not None:
-        return _simulate_fast(design, *parts, t, ref, dist, meas, pose0, params, substeps)
+        step, initial, n_z = parts
+        state0 = np.asarray(initial(zeta0 if n_z else None), dtype=float).reshape(-1)
+        F = _closed_loop_function(design.model, step, state0.size, n_z, Ts, substeps)
+        run = F.mapaccum("fd_closed_loop_horizon", t.size)
+        Z, OUT = run(np.concatenate([x0, state0]), ref.T, dist.T, meas.T, np.tile(params[:, None], (1, t.size)))
+        Z, OUT = np.array(Z), np.array(OUT)
+        n_x, n_a = len(x0), len(loop.actuators)
+        state = np.vstack([x0, Z[0:n_x, :-1].T])
+        k = 0
+        act = OUT[k:k + n_a].T
+        k += n_a
+        flags = OUT[k:k + 2].T.astype(bool)
+        k += 2
+        command = OUT[k:k + m].T
+        k += m
+        prolongation = OUT[k:k + n_z].T
+        k += n_z
+        rejected = OUT[k].astype(bool)
+        prolongation = np.pad(prolongation, ((0, 0), (0, len(loop.prolongation_states) - n_z)),
+                              constant_values=np.nan)
+    else:
+        state, act, flags, command, prolongation, rejected = _simulate_loop(
+            design, controller, t, ref, dist, meas, x0, zeta0, params, substeps)
+    error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
+    return SimulationResult(t, state, ref, act, flags, command, prolongation, error, limits, rejected, _names(loop))
+
+
+def _simulate_loop(design, controller, t, ref, dist, meas, x0, zeta0, params, substeps):
+    loop = design.inner
     for attr in ("reset", "step"):
         if not callable(getattr(controller, attr, None)):
             raise ParameterTypeError(f"controller: expected an object with reset() and step(), "
                                      f"got {describe(controller)}")
-    rk4 = plant_step_function(Ts, substeps)
-    n = t.size
-    pose = np.empty((n, 3))
-    wheels = np.empty((n, 2))
+    rk4 = plant_step_function(design.model, design.controller.sample_time, substeps)
+    n, n_x, n_a, m, n_z = t.size, len(x0), len(loop.actuators), loop.flat_dimension, len(zeta0)
+    state = np.empty((n, n_x))
+    act = np.empty((n, n_a))
     flags = np.zeros((n, 2), dtype=bool)
-    accel = np.full((n, 2), np.nan)
-    u = np.full(n, np.nan)
-    controller.reset(design.initial.speed)
-    x = pose0
+    command = np.full((n, m), np.nan)
+    prolongation = np.full((n, n_z), np.nan)
+    rejected = np.zeros(n, dtype=bool)
+    controller.reset(zeta0 if n_z > 1 else (float(zeta0[0]) if n_z else None))
+    x = x0
     has_state = hasattr(controller, "state")
     for k in range(n):
-        pose[k] = x
-        if has_state:
-            u[k] = float(np.asarray(controller.state).reshape(-1)[0])
-        w, f = controller.step(x + meas[k], ref[k], dist[k])
-        wheels[k] = np.asarray(w, dtype=float).reshape(2)
+        state[k] = x
+        if has_state and n_z:
+            prolongation[k] = np.asarray(controller.state, dtype=float).reshape(-1)[:n_z]
+        a, f = controller.step(x + meas[k], ref[k], dist[k])
+        act[k] = np.asarray(a, dtype=float).reshape(n_a)
         flags[k] = np.asarray(f).reshape(-1)[:2].astype(bool)
-        if hasattr(controller, "last_accel"):
-            accel[k] = controller.last_accel
-        x = np.array(rk4(x, wheels[k], params)).reshape(3)
-    return SimulationResult(t, pose, ref, wheels, flags, accel, u, pose[:, :2] - ref[:, :2],
-                            design.robot.wheel_speed_max)
-
-
-def _simulate_fast(design, step, initial_state, t, ref, dist, meas, pose0, params, substeps):
-    n = t.size
-    state0 = np.asarray(initial_state(design.initial.speed), dtype=float).reshape(-1)
-    F = _closed_loop_function(step, state0.size, design.controller.sample_time, substeps)
-    run = F.mapaccum("fd_closed_loop_horizon", n)
-    z0 = np.concatenate([pose0, state0])
-    Z, OUT = run(z0, ref.T, dist.T, meas.T, np.tile(params[:, None], (1, n)))
-    Z, OUT = np.array(Z), np.array(OUT)
-    pose = np.vstack([pose0, Z[0:3, :-1].T])
-    wheels, flags, accel, u = OUT[0:2].T, OUT[2:4].T.astype(bool), OUT[4:6].T, OUT[6]
-    return SimulationResult(t, pose, ref, wheels, flags, accel, u, pose[:, :2] - ref[:, :2],
-                            design.robot.wheel_speed_max)
+        rejected[k] = not getattr(controller, "last_valid", True)
+        for attr in ("last_command", "last_accel"):
+            if hasattr(controller, attr):
+                command[k] = getattr(controller, attr)
+                break
+        x = np.array(rk4(x, act[k], params)).reshape(n_x)
+    return state, act, flags, command, prolongation, rejected
 
 
 # --------------------------------------------------------------------------- continuous-time ideal loop
@@ -298,71 +388,70 @@ class _ContinuousOuterLoop:
     """The continuous realization ``(A, B, C, D)`` of ``G_p`` under the names
     :func:`~flatdesign.control.controller.outer_loop_command` reads.
 
-    That function evaluates ``a = p_d'' + C xi + D e + k_v e' + n`` and
-    ``A xi + B e``; with the continuous matrices the first is the outer-loop
-    law of the ideal loop and the second is ``xi'`` (instead of ``xi+``), so
-    the law is written once, in :mod:`flatdesign.control.controller`.
+    That function evaluates ``v = y_d^(r) + C xi + D e + sum_j k_j e^(j) + n``
+    and ``A xi + B e``; with the continuous matrices the first is the
+    outer-loop law of the ideal loop and the second is ``xi'`` (instead of
+    ``xi+``), so the law is written once, in :mod:`flatdesign.control.controller`.
     """
 
     Ad: np.ndarray
     Bd: np.ndarray
     Cd: np.ndarray
     Dd: np.ndarray
-    k_velocity: float
-    outer_order: int
-
-    @property
-    def outer(self):  # outer_loop_command takes a config with ``outer`` and ``outer_order``
-        return self
+    k_derivatives: tuple
 
 
 def _continuous_rhs(design):
     import control
 
     from flatdesign.control.outer_loop import split_improper
-    G_p, kv = split_improper(design.controller.transfer_function)
+    loop = design.inner
+    m, r = loop.flat_dimension, loop.order
+    G_p, gains = split_improper(design.controller.transfer_function, order=r)
     real = control.ss(G_p)
     n = real.nstates
-    loop = _ContinuousOuterLoop(np.asarray(real.A, dtype=float).reshape(n, n),
-                                np.asarray(real.B, dtype=float).reshape(n, 1),
-                                np.asarray(real.C, dtype=float).reshape(1, n),
-                                np.asarray(real.D, dtype=float).reshape(1, 1), float(kv), n)
-    x = ca.SX.sym("x", 4 + 2 * n)
-    ref, dist, params = ca.SX.sym("ref", 6), ca.SX.sym("dist", 2), ca.SX.sym("params", 2)
-    th, u = x[2], x[3]
-    e = x[0:2] - ref[0:2]
-    e_dot = inner_loop.flat_velocity_function()(th, u) - ref[2:4]
-    # controller-state layout [u, xi_x, xi_y] = x[3:]
-    a, xi_dot = outer_loop_command(loop, x[3:], e, e_dot, ref, dist)
-    a_t, omega = inner_loop.feedback_function()(th, u, a)
-    wheels = inner_loop.wheel_speed_function()(u, omega, params)
-    pose_dot = inner_loop.model_b_function()(x[0:3], wheels, params)
-    xdot = ca.vertcat(pose_dot, a_t, *xi_dot)
-    return ca.Function("fd_continuous_loop", [x, ref, dist, params], [xdot, wheels, a],
-                       ["x", "ref", "disturbance", "params"], ["x_dot", "wheels", "accel"]), n
+    outer = _ContinuousOuterLoop(np.asarray(real.A, dtype=float).reshape(n, n),
+                                 np.asarray(real.B, dtype=float).reshape(n, 1),
+                                 np.asarray(real.C, dtype=float).reshape(1, n),
+                                 np.asarray(real.D, dtype=float).reshape(1, 1), tuple(float(g) for g in gains))
+    n_x, n_z = len(loop.plant_states), len(loop.prolongation_states)
+    X = ca.SX.sym("X", n_x + n_z + m * n)
+    ref, dist = ca.SX.sym("ref", loop.reference_size), ca.SX.sym("disturbance", m)
+    params = ca.SX.sym("params", len(loop.parameters))
+    x, zeta = X[0:n_x], X[n_x:n_x + n_z]
+    xi = [X[n_x + n_z + i * n: n_x + n_z + (i + 1) * n] for i in range(m)]
+    e_jet = loop.flat_coordinates(x, zeta, params) - ref[0:m * r]
+    command, xi_dot = outer_loop_command(outer, xi, e_jet, ref[m * r:], dist, m, r)
+    w = loop.feedback(x, zeta, command, params)
+    act = loop.actuator_commands(loop.plant_input_function(zeta, w), params)
+    x_dot = loop.actuated_dynamics(x, act, params)
+    X_dot = ca.vertcat(x_dot, loop.prolongation_rates(x, zeta, w), *xi_dot)
+    return ca.Function("fd_continuous_loop", [X, ref, dist, params], [X_dot, act, command],
+                       ["X", "ref", "disturbance", "params"], ["X_dot", "actuators", "command"]), n
 
 
 def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 1e-11,
                         atol: float = 1e-12) -> SimulationResult:
-    """Ideal continuous-time two-loop controller on model B (no sampling, no saturation).
+    """Ideal continuous-time two-loop controller on the plant (no sampling, no saturation).
 
     Parameters
     ----------
     design : Design
-        Robot, reference, ``G``, initial state; the sample time is ignored
+        Plant, reference, ``G``, initial state; the sample time is ignored
         except as the default output grid.
     t_eval : (N,) array, optional
         Output times; default ``design.sample_times()``.
     disturbance : callable, optional
-        ``t -> (n_x, n_y)`` added to ``a`` (m/s^2); default none.
+        ``t -> n`` (``m`` values) added to the command; default none.
     rtol, atol : float
         :func:`scipy.integrate.solve_ivp` (DOP853) tolerances.
 
     Returns
     -------
     SimulationResult
-        ``flags[:, 0]`` marks samples where the wheel speeds *would* exceed
-        the limit (nothing is clipped); ``flags[:, 1]`` marks ``|u| < u_min``.
+        ``flags[:, 0]`` marks samples where the actuators *would* exceed
+        their limits (nothing is clipped); ``flags[:, 1]`` marks the guarded
+        quantity below its floor.
 
     Examples
     --------
@@ -373,80 +462,40 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     (101, 2)
     """
     from scipy.integrate import solve_ivp
+    loop = design.inner
+    m, r = loop.flat_dimension, loop.order
     f, n = _continuous_rhs(design)
-    params = np.array(design.robot.params)
-    ref_fn = design.reference.evaluate
-    dist_fn = (lambda _t: (0.0, 0.0)) if disturbance is None else disturbance
+    params = design.plant.vector
+    dist_fn = (lambda _t: np.zeros(m)) if disturbance is None else disturbance
     if not callable(dist_fn):
-        raise ParameterTypeError(f"disturbance: expected a callable t -> (n_x, n_y), got {describe(disturbance)}")
+        raise ParameterTypeError(f"disturbance: expected a callable t -> n, got {describe(disturbance)}")
     t = design.sample_times() if t_eval is None else np.asarray(t_eval, dtype=float)
-    x0 = np.zeros(4 + 2 * n)
-    x0[0:3] = design.initial.pose
-    x0[3] = design.initial.speed
-    if abs(x0[3]) < design.controller.u_min:
-        raise ParameterError(f"initial.speed: the ideal continuous loop divides by u; expected "
-                             f"|speed| >= u_min = {design.controller.u_min} m/s, got {x0[3]!r}")
+    x0, zeta0 = design.initial.plant_state(), design.initial.prolongation()
+    n_x, n_z = x0.size, zeta0.size
+    X0 = np.concatenate([x0, zeta0, np.zeros(m * n)])
+    guard = loop.plant.guard
+    floor = design.controller.guard_floor or (guard.floor if guard else None)
+    values = dict(zip(loop.plant_states + loop.prolongation_states, X0))
+    if guard is not None and abs(values[guard.quantity]) < floor:
+        raise ParameterError(f"initial: the ideal continuous loop divides by {guard.quantity.name}; expected "
+                             f"|{guard.quantity.name}| >= {floor:g} {guard.unit}, got {values[guard.quantity]!r}")
 
-    def rhs(ti, x):
-        return np.array(f(x, ref_fn([ti])[0], dist_fn(ti), params)[0]).reshape(-1)
+    def rhs(ti, X):
+        return np.array(f(X, design.reference_vector([ti])[0], dist_fn(ti), params)[0]).reshape(-1)
 
-    sol = solve_ivp(rhs, (t[0], t[-1]), x0, method="DOP853", t_eval=t, rtol=rtol, atol=atol)
+    sol = solve_ivp(rhs, (t[0], t[-1]), X0, method="DOP853", t_eval=t, rtol=rtol, atol=atol)
     if not sol.success:
         raise ParameterError(f"design: the continuous simulation failed: {sol.message}")
     X = sol.y.T
-    ref = ref_fn(t)
-    dist = np.array([dist_fn(ti) for ti in t], dtype=float).reshape(t.size, 2)
-    fm = f.map(t.size)
-    _, W, A = fm(X.T, ref.T, dist.T, np.tile(params[:, None], (1, t.size)))
-    wheels, accel = np.array(W).T, np.array(A).T
-    flags = np.column_stack([np.max(np.abs(wheels), axis=1) > design.robot.wheel_speed_max,
-                             np.abs(X[:, 3]) < design.controller.u_min])
-    return SimulationResult(t, X[:, 0:3], ref, wheels, flags, accel, X[:, 3], X[:, 0:2] - ref[:, 0:2],
-                            design.robot.wheel_speed_max)
-
-
-# --------------------------------------------------------------------------- fitting gains to reported figures
-
-def fit_pd_gains(design, targets: dict, x0=(0.05, 2.0), maxiter: int = 80, weights=None):
-    """Fit PD gains ``(kp, kd)`` so the simulated metrics match reported figures.
-
-    Minimizes ``sum w_k ((m_k - target_k) / target_k)^2`` over ``log kp, log kd``
-    with Nelder-Mead (deterministic, so the fit is reproducible), each
-    evaluation a full :func:`simulate` run of ``design`` with a PD loop.
-    Used to fit the gains the article leaves out (``paper`` design).
-
-    Parameters
-    ----------
-    design : Design
-    targets : dict
-        Metric name (see :mod:`flatdesign.simulation.metrics`) -> reported value.
-    x0 : (kp, kd)
-        Starting gains.
-    weights : dict, optional
-        Metric name -> weight ``w_k`` (default 1).
-    maxiter : int
-
-    Returns
-    -------
-    (kp, kd, metrics) : tuple
-    """
-    import dataclasses
-
-    from scipy.optimize import minimize
-
-    from flatdesign.simulation.metrics import simulation_metrics
-
-    def run(z):
-        kp, kd = np.exp(z)
-        ctl = dataclasses.replace(design.controller, type="pd", kp=float(kp), kd=float(kd))
-        return simulation_metrics(simulate(dataclasses.replace(design, controller=ctl)))
-
-    def cost(z):
-        m = run(z)
-        w = weights or {}
-        return sum(w.get(k, 1.0) * ((m[k] - v) / v) ** 2 for k, v in targets.items())
-
-    sol = minimize(cost, np.log(np.asarray(x0, dtype=float)), method="Nelder-Mead",
-                   options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-6})
-    kp, kd = (float(v) for v in np.exp(sol.x))
-    return kp, kd, run(sol.x)
+    ref = design.reference_vector(t)
+    dist = np.array([dist_fn(ti) for ti in t], dtype=float).reshape(t.size, m)
+    _, A, C = f.map(t.size)(X.T, ref.T, dist.T, np.tile(params[:, None], (1, t.size)))
+    act, command = np.array(A).T, np.array(C).T
+    limits = loop.limits(params)
+    q_index = (loop.plant_states + loop.prolongation_states).index(guard.quantity) if guard else None
+    singular = np.abs(X[:, q_index]) < floor if guard else np.zeros(t.size, dtype=bool)
+    flags = np.column_stack([np.any(np.abs(act) > limits, axis=1), singular])
+    state = X[:, 0:n_x]
+    error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
+    return SimulationResult(t, state, ref, act, flags, command, X[:, n_x:n_x + n_z], error, limits,
+                            np.zeros(t.size, dtype=bool), _names(loop))

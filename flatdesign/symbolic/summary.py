@@ -25,13 +25,13 @@ def casadi_consistency(samples: int = 64, seed: int = 0) -> bool:
     D = ddwmr.derivation()
     args = (ddwmr.theta, ddwmr.u, *D.command)
     ref = sp.lambdify(args, [D.feedback[ddwmr.a_t], D.feedback[ddwmr.omega]], "math")
-    rho = inner_loop.feedback_function()
+    rho = inner_loop.inner_loop(ddwmr.MODEL).feedback
     rng = np.random.default_rng(seed)
     for _ in range(samples):
         th = rng.uniform(-np.pi, np.pi)
         u = rng.choice([-1, 1]) * rng.uniform(0.01, 3.0)
         a = rng.uniform(-5, 5, 2)
-        got = [float(v) for v in rho(th, u, a)]
+        got = np.array(rho([0.0, 0.0, th], [u], a, [0.033, 0.16, 6.67])).ravel().tolist()
         want = ref(th, u, *a)
         if not np.allclose(got, want, rtol=1e-12, atol=1e-14):
             return False

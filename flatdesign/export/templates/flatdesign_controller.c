@@ -41,6 +41,14 @@ void fd_init(fd_state *s, fd_real initial_speed)
         return;
     }
     s->u = isfinite(initial_speed) ? initial_speed : FD_REAL_C(0.0);
+    if (s->u > FD_U_MAX) {
+        s->u = FD_U_MAX;
+    } else if (s->u < -FD_U_MAX) {
+        s->u = -FD_U_MAX;
+    }
+    s->y_last[0] = FD_REAL_C(0.0);
+    s->y_last[1] = FD_REAL_C(0.0);
+    s->age = $age_never; /* no measurement yet: the first one is always accepted */
 #if FD_OUTER_ORDER > 0
     for (i = 0; i < FD_OUTER_ORDER; ++i) {
         s->xi[0][i] = FD_REAL_C(0.0);
@@ -53,7 +61,7 @@ int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
                       const fd_real disturbance[2], fd_real wheel[2])
 {
     /* Everything lives on the stack: reentrant, no heap, no globals. */
-    fd_real x[FD_STATE_SIZE], x_next[FD_STATE_SIZE], w_out[2], flags[2], accel[2], valid[1];
+    fd_real x[FD_STATE_SIZE], x_next[FD_STATE_SIZE], w_out[2], flags[3], accel[2], valid[1];
     const fd_real *arg[FD_SZ_ARG];
     fd_real *res[FD_SZ_RES];
     casadi_int iw[FD_SZ_IW];
@@ -71,7 +79,7 @@ int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
         return FD_BAD_INPUT;
     }
 
-    /* State layout of the generated step: [u, xi_x, xi_y]. */
+    /* State layout of the generated step: [u, xi_x, xi_y, y_last, age]. */
     x[0] = s->u;
 #if FD_OUTER_ORDER > 0
     for (i = 0; i < FD_OUTER_ORDER; ++i) {
@@ -79,6 +87,9 @@ int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
         x[1 + FD_OUTER_ORDER + i] = s->xi[1][i];
     }
 #endif
+    x[$y_index] = s->y_last[0];
+    x[$y_index + 1] = s->y_last[1];
+    x[$age_index] = s->age;
     for (i = 0; i < FD_SZ_ARG; ++i) {
         arg[i] = NULL;
     }
@@ -96,7 +107,15 @@ int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
     res[4] = valid;
     /* valid < 0.5: a finite input overflowed inside the step (|a| >= 1e30,
      * e.g. p_d'' = 1e308); bad input, like NaN: the state is not written. */
-    if (fdgen_step(arg, res, iw, w, 0) != 0 || !(valid[0] > FD_REAL_C(0.5))) {
+    if (fdgen_step(arg, res, iw, w, 0) != 0) {
+        wheel[0] = FD_REAL_C(0.0);
+        wheel[1] = FD_REAL_C(0.0);
+        return FD_BAD_INPUT;
+    }
+    if (!(valid[0] > FD_REAL_C(0.5))) {
+        if (flags[2] > FD_REAL_C(0.5)) {
+            s->age = x_next[$age_index]; /* an outlier: only the counter moves */
+        }
         wheel[0] = FD_REAL_C(0.0);
         wheel[1] = FD_REAL_C(0.0);
         return FD_BAD_INPUT;
@@ -109,6 +128,9 @@ int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
         s->xi[1][i] = x_next[1 + FD_OUTER_ORDER + i];
     }
 #endif
+    s->y_last[0] = x_next[$y_index];
+    s->y_last[1] = x_next[$y_index + 1];
+    s->age = x_next[$age_index];
     wheel[0] = w_out[0];
     wheel[1] = w_out[1];
     code = FD_OK;

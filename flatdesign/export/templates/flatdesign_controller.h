@@ -28,17 +28,19 @@ extern "C" {
 #define FD_TRACK_WIDTH      $track_width /* m */
 #define FD_WHEEL_SPEED_MAX  $wheel_speed_max /* rad/s */
 #define FD_U_MIN            $u_min /* m/s, zero-speed guard of the inner loop */
+#define FD_U_MAX            $u_max /* m/s, rim speed r * w_max: |u| never exceeds it */
 #define FD_DIRECTION        $direction /* +1 forward, -1 reverse: guard sign at u = 0 */
 #define FD_OUTER_ORDER      $outer_order /* outer-loop states per axis */
-#define FD_STATE_SIZE       $state_size /* 1 + 2 * FD_OUTER_ORDER */
+#define FD_STATE_SIZE       $state_size /* 1 + 2 * FD_OUTER_ORDER + 3 */
 
 /* Return codes of fd_step. FD_SATURATED and FD_SINGULAR are bits of a mask:
  * both active gives FD_SATURATED | FD_SINGULAR == 3. */
 #define FD_OK 0
 #define FD_SATURATED 1      /* wheel speeds were scaled down to the limit */
 #define FD_SINGULAR 2       /* the zero-speed guard was active */
-#define FD_BAD_INPUT (-1)   /* NaN or Inf (or NULL) in pose or ref, or a command
-                             * that overflows (|a| >= 1e30, e.g. p_d'' = 1e308) */
+#define FD_BAD_INPUT (-1)   /* NaN or Inf (or NULL) in pose or ref, a command that
+                             * overflows (|a| >= 1e30, e.g. p_d'' = 1e308), or a
+                             * position jump the robot cannot make in one sample */
 
 #define FD_REAL_IS_FLOAT $is_float
 typedef $real_name fd_real;     /* float with --float */
@@ -49,11 +51,14 @@ typedef $real_name fd_real;     /* float with --float */
  * Set it with fd_init, then only fd_step should change it. */
 typedef struct {
     fd_real u;      /* prolongation state: speed along the heading (m/s) */
-$xi_member} fd_state;
+$xi_member    fd_real y_last[2]; /* last accepted measured position (m) */
+    fd_real age;       /* samples since it was accepted (plausibility check) */
+} fd_state;
 
 /* Reset the controller. initial_speed (m/s) is the robot's current speed:
  * 0 starts from rest, a negative value drives in reverse. A NaN or Inf
- * initial_speed is treated as 0. */
+ * initial_speed is treated as 0, and one beyond the rim speed FD_U_MAX is
+ * clamped to it, so the controller always recovers. */
 void fd_init(fd_state *s, fd_real initial_speed);
 
 /* One sample. pose = measured (x, y, theta) in m, m, rad; ref = desired
@@ -64,7 +69,10 @@ void fd_init(fd_state *s, fd_real initial_speed);
  * so the next valid sample continues as if the bad one had never been given.
  * FD_BAD_INPUT means NaN or Inf in an input, or a finite input so large that
  * the command overflows: |a_x|, |a_y|, |a_t|, |omega| or a commanded wheel
- * speed reaches 1e30 (e.g. p_d'' = 1e308 or a pose of 1e308). */
+ * speed reaches 1e30 (e.g. p_d'' = 1e308 or a pose of 1e308), or a measured
+ * position that jumped further since the last accepted one than the robot can
+ * move (an outlier). On an outlier only the counter s->age advances, so that a
+ * position that stays there is accepted once the robot could have got there. */
 int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2]);
 
 /* fd_step with the additive acceleration disturbance n = (n_x, n_y) of the

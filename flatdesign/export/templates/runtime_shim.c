@@ -20,7 +20,7 @@ int fdrt_real_size(void) { return (int)sizeof(fd_real); }
 
 int fdrt_state_len(void) { return FD_STATE_SIZE; }
 
-/* Flat view [u, xi_x, xi_y], the layout of the generated step. */
+/* Flat view [u, xi_x, xi_y, y_last, age], the layout of the generated step. */
 void fdrt_state_get(const fd_state *s, fd_real x[FD_STATE_SIZE])
 {
     x[0] = s->u;
@@ -28,6 +28,9 @@ void fdrt_state_get(const fd_state *s, fd_real x[FD_STATE_SIZE])
     memcpy(x + 1, s->xi[0], sizeof s->xi[0]);
     memcpy(x + 1 + FD_OUTER_ORDER, s->xi[1], sizeof s->xi[1]);
 #endif
+    x[1 + 2 * FD_OUTER_ORDER] = s->y_last[0];
+    x[2 + 2 * FD_OUTER_ORDER] = s->y_last[1];
+    x[3 + 2 * FD_OUTER_ORDER] = s->age;
 }
 
 void fdrt_state_set(fd_state *s, const fd_real x[FD_STATE_SIZE])
@@ -37,6 +40,9 @@ void fdrt_state_set(fd_state *s, const fd_real x[FD_STATE_SIZE])
     memcpy(s->xi[0], x + 1, sizeof s->xi[0]);
     memcpy(s->xi[1], x + 1 + FD_OUTER_ORDER, sizeof s->xi[1]);
 #endif
+    s->y_last[0] = x[1 + 2 * FD_OUTER_ORDER];
+    s->y_last[1] = x[2 + 2 * FD_OUTER_ORDER];
+    s->age = x[3 + 2 * FD_OUTER_ORDER];
 }
 
 /* n independent steps from given states (row-major arrays): one ctypes call
