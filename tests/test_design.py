@@ -23,7 +23,8 @@ def test_builtin_designs_load(name):
 
 def test_default_matches_brief():
     d = load_design("default")
-    assert (d.robot.wheel_radius, d.robot.track_width, d.robot.wheel_speed_max) == (0.033, 0.16, 6.67)
+    assert d.model.name == "ddwmr"
+    assert (d.plant.wheel_radius, d.plant.track_width, d.plant.wheel_speed_max) == (0.033, 0.16, 6.67)
     assert d.initial.pose == (1.7, -0.2, math.pi / 2) and d.initial.speed == 0.1
     assert d.controller.sample_time == 0.01 and d.duration == 300.0
     assert d.controller.certificate.ok
@@ -49,12 +50,18 @@ def _with(tmp_path, old, new):
     ("kp = 27.0", "kp = nan", "controller.kp"),
     ("kp = 27.0", 'kp = "nine"', "controller.kp"),
     ("radius = 1.5 ", "radiuss = 1.5 ", "reference.radiuss: unknown key"),
-    ("[robot]", "[robot]\ncolour = 1", "robot.colour: unknown key"),
+    ("[plant]", "[plant]\ncolour = 1", "plant.colour: unknown parameter of plant 'ddwmr'"),
+    ('model = "ddwmr"', 'model = "ddwmr_dynamc"', "did you mean 'ddwmr_dynamic'"),
+    ("wheel_radius = 0.033", "wheel_radius = 5e-324", "plant.wheel_radius: expected a number in [0.005, 1] m"),
+    ("track_width = 0.160", "track_width = 1e300", "plant.track_width"),
     ('name = "default"', 'name = "default"\nbogus = 1', "bogus: unknown key"),
     ('type = "circle"', 'type = "spiral"', "reference.type"),
-    ("speed = 0.1 ", "speed = [0.1] ", "initial.speed"),
+    ("speed = 0.1 ", "speed = [0.1, 2] ", "initial.speed"),
+    ("speed = 0.15", "speed = 1e300", "reference.speed: expected a number in"),
+    ('name = "default"', 'name = "a\\\\\\nb"', "name: expected 1 to 64 letters"),
+    ("sample_time = 0.01", "sample_time = 1e300", "controller.sample_time: expected a number in"),
     ("pose = [1.7, -0.2, 1.5707963267948966]", "pose = [1.7, -0.2]", "initial.pose"),
-    ("wheel_speed_max = 6.67", "wheel_speed_max = 0", "robot.wheel_speed_max"),
+    ("wheel_speed_max = 6.67", "wheel_speed_max = 0", "plant.wheel_speed_max"),
     ('type = "none"', 'type = "gaussian"\nstd = [-1.0, 0.0]', "disturbance.std[0]"),
     ("duration = 300.0", "duration = -3.0", "duration"),
 ])
@@ -74,10 +81,25 @@ def test_invalid_toml_and_missing_file(tmp_path):
 
 def test_replace_is_validated():
     d = load_design("default")
-    d2 = dataclasses.replace(d, initial=dataclasses.replace(d.initial, pose=(0.0, 0.0, 0.0)))
+    d2 = dataclasses.replace(d, initial=d.initial.replace(pose=(0.0, 0.0, 0.0)))
     assert d2.initial.pose == (0.0, 0.0, 0.0)
     with pytest.raises(ParameterError, match="initial.speed"):
-        dataclasses.replace(d.initial, speed=float("nan"))
+        d.initial.replace(speed=float("nan"))
+
+
+def test_the_older_robot_table_is_the_ddwmr():
+    """paper.toml keeps the [robot] table of designs written before plants had names."""
+    from flatdesign.simulation.design import builtin_design_text
+    assert "\n[robot]" in builtin_design_text("paper") and "\n[plant]" not in builtin_design_text("paper")
+    d = load_design("paper")
+    assert d.model.name == "ddwmr" and d.plant.wheel_speed_max == 6.67
+
+
+def test_unit_slips_give_notes():
+    d = load_design("default")
+    notes = dataclasses.replace(d, initial=d.initial.replace(pose=(1.7, -0.2, 90.0))).notes()
+    assert len(notes) == 1 and "did you mean degrees" in notes[0] and "1.5708 rad" in notes[0]
+    assert d.notes() == []
 
 
 @pytest.mark.parametrize("ctl, expected_num", [
@@ -96,17 +118,21 @@ DEFAULT_GAINS = ('type = "pid"\nkp = 27.0                   # 1/s^2\nki = 27.0  
                  'kd = 9.0                    # 1/s')
 
 
-def test_duration_is_capped():
-    from flatdesign.simulation.design import MAX_SAMPLES
+def test_duration_is_capped_by_the_memory_bound():
+    from flatdesign.simulation.design import MAX_RUN_BYTES, run_bytes
     d = load_design("default")
-    with pytest.raises(ParameterError, match=rf"duration: expected at most {MAX_SAMPLES} samples"):
+    with pytest.raises(ParameterError, match=r"duration: expected a run that fits in 1 GiB"):
         dataclasses.replace(d, duration=1e9)
-    longest = (MAX_SAMPLES - 1) * d.controller.sample_time
-    assert dataclasses.replace(d, duration=longest).n_samples == MAX_SAMPLES  # no array is allocated here
+    per_sample = run_bytes(d.model, 1, 6)
+    longest = (MAX_RUN_BYTES // per_sample - 1) * d.controller.sample_time
+    ok = dataclasses.replace(d, duration=longest)  # no array is allocated here
+    assert run_bytes(d.model, ok.n_samples, 6) <= MAX_RUN_BYTES
+    with pytest.raises(ParameterError, match="duration"):
+        dataclasses.replace(d, duration=longest * 1.01)
 
 
 def test_huge_duration_in_file_names_duration(tmp_path):
-    with pytest.raises(DesignFileError, match=r"duration: expected at most 10000000 samples"):
+    with pytest.raises(DesignFileError, match=r"duration: expected a run that fits in 1 GiB"):
         load_design(_with(tmp_path, "duration = 300.0", "duration = 1e9"))
 
 

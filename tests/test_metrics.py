@@ -14,19 +14,27 @@ def test_known_case():
     t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
     e = np.array([[0.3, -0.4], [0.0, 0.02], [0.0, 0.005], [0.003, 0.004], [0.0, 0.0]])
     w = np.array([[1.0, -2.0], [3.0, 0.0], [0.0, 0.0], [1.0, 1.0], [9.0, 9.0]])
-    m = tracking_metrics(t, e, w, [True, False, False, True, False], wheel_speed_limit=3.0)
+    m = tracking_metrics(t, e, w, [True, False, False, True, False], actuator_limits=[3.0, 3.0])
     assert set(m) == set(METRIC_NAMES)
     assert_allclose(m["max_error_m"], 0.5, atol=TOL)
-    assert_allclose(m["max_error_x_m"], 0.3, atol=TOL)
-    assert_allclose(m["max_error_y_m"], 0.4, atol=TOL)
+    assert_allclose(m["max_error_per_channel_m"], [0.3, 0.4], atol=TOL)
     assert m["settling_time_s"] == 1.0 and m["settled"]
     assert_allclose(m["steady_state_mean_error_m"], (0.005 + 0.005 + 0.0) / 3, atol=TOL)
     assert_allclose(m["iae_m_s"], 0.5 * (0.5 + 0.02) + 0.5 * (0.02 + 0.005) + 0.5 * (0.005 + 0.005)
                     + 0.5 * 0.005, atol=TOL)
     # last sample's wheels are not held over any interval
-    assert_allclose(m["wheel_energy_rad2_s"], 5.0 + 9.0 + 0.0 + 2.0, atol=TOL)
-    assert m["max_wheel_speed_rad_s"] == 9.0 and not m["wheel_limit_respected"]
+    assert_allclose(m["actuator_energy"], 5.0 + 9.0 + 0.0 + 2.0, atol=TOL)
+    assert m["peak_actuators"] == [9.0, 9.0] and not m["actuator_limit_respected"]
+    assert m["max_actuator_fraction"] == 3.0
     assert m["saturated_fraction"] == 0.4
+
+
+def test_per_actuator_limits_and_three_channels():
+    t = np.arange(3.0)
+    e = np.array([[0.0, 0.0, 0.02], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    m = tracking_metrics(t, e, [[1.0, 0.5], [2.0, -0.4], [0.0, 0.0]], None, [2.0, 0.5])
+    assert m["max_error_m"] == 0.02 and m["settling_time_s"] == 0.0
+    assert m["max_actuator_fraction"] == 1.0 and m["actuator_limit_respected"]
 
 
 def test_never_above_tolerance():
@@ -45,9 +53,9 @@ def test_never_settles():
 
 def test_limit_is_exact():
     # The controller clamps after scaling, so even one ulp above the limit is a violation.
-    over = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.670000000000001, 0.0], [0.0, 0.0]], None, 6.67)
-    at = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.67, -6.67], [0.0, 0.0]], None, 6.67)
-    assert not over["wheel_limit_respected"] and at["wheel_limit_respected"]
+    over = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.670000000000001, 0.0], [0.0, 0.0]], None, [6.67] * 2)
+    at = tracking_metrics([0.0, 1.0], np.zeros((2, 2)), [[6.67, -6.67], [0.0, 0.0]], None, [6.67] * 2)
+    assert not over["actuator_limit_respected"] and at["actuator_limit_respected"]
 
 
 @pytest.mark.parametrize("t, e", [([0.0, 1.0], np.zeros((3, 2))), ([1.0, 0.0], np.zeros((2, 2)))])

@@ -23,37 +23,66 @@ def _line_design(design, gap, v_ref, heading=0.3):
     """Robot on the line, facing along it, ``gap`` m behind a reference moving at ``v_ref``."""
     start = (gap * math.cos(heading), gap * math.sin(heading))
     return dataclasses.replace(design, reference=Line(start=start, heading=heading, speed=v_ref),
-                               initial=dataclasses.replace(design.initial, pose=(0.0, 0.0, heading)))
+                               initial=design.initial.replace(pose=(0.0, 0.0, heading)))
+
+
+ANALYTIC_TOL_S = 1e-4  # the issue's requirement: T* matches the analytic minimum to 1e-4 s
 
 
 @pytest.mark.parametrize("gap, v_ref", [(0.5, 0.1), (0.3, 0.05)])
 def test_straight_line_catch_up_has_the_analytic_time(design, gap, v_ref):
     """Full speed until caught up: ``T* = gap / (v_max - v_ref)``, ``v_max = r w_max``."""
-    v_max = design.robot.wheel_radius * design.robot.wheel_speed_max
+    v_max = design.plant.wheel_radius * design.plant.wheel_speed_max
     res = min_time.minimum_time(_line_design(design, gap, v_ref), intervals=20)
     assert res.solver_status == "Solve_Succeeded"
     assert res.min_time_s == pytest.approx(gap / (v_max - v_ref), rel=1e-6)
     assert res.terminal_residual < 1e-8
-    assert np.all(np.abs(res.wheels) <= design.robot.wheel_speed_max * (1 + 1e-8))
+    assert np.all(np.abs(res.wheels) <= design.plant.wheel_speed_max * (1 + 1e-8))
 
 
-def test_default_design_bound(design):
+def test_default_design_bound_matches_the_analytic_minimum(design):
     summary = min_time.bound_summary(design, intervals=40)
     assert summary["solver_status"] == "Solve_Succeeded" and summary["converged"] is True
+    analytic = summary["analytic"]
+    assert analytic["exact"] and analytic["matches"]
+    assert summary["min_time_s"] == pytest.approx(analytic["min_time_s"], abs=ANALYTIC_TOL_S)
+    assert analytic["min_time_s"] == pytest.approx(3.9657, abs=5e-5)  # the issue's value
     assert 0 < summary["min_time_s"] < summary["settling_time_s"]  # the controller is slower than the optimum
     assert 0 <= summary["hold_time_s"] <= design.controller.sample_time
     assert summary["settling_ratio"] == pytest.approx(summary["settling_time_s"] / summary["min_time_s"])
     assert summary["terminal_residual"] < 1e-6
+
+
+def test_bound_does_not_depend_on_the_gains():
+    """The issue's repro: the slow `paper` loop seeded IPOPT into a local minimum (21.46 s). T* is a
+    property of the robot, its limits, its start and the reference: the same as `default`'s."""
+    paper = min_time.bound_summary(load_design("paper"), intervals=40)
+    assert paper["converged"] and paper["analytic"]["matches"]
+    assert paper["min_time_s"] == pytest.approx(3.9657, abs=ANALYTIC_TOL_S)
+
+
+def test_every_start_is_gain_independent_but_the_first(design, monkeypatch):
+    """Without the analytic path, the pole-placement starts (independent of the gains) still reach T*."""
+    from flatdesign.plants import ddwmr
+    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")
+    res = min_time.minimum_time(load_design("paper"), intervals=40)
+    names = [name for name, _, _ in res.starts]
+    assert names[0] == "design's closed loop" and any("pole placement" in n for n in names)
+    assert res.converged and res.min_time_s == pytest.approx(3.9657, abs=1e-3)
+
+
+def test_min_time_data_and_plot(design):
     data = min_time.min_time_data(design, intervals=20)
+    summary = data.summary
     assert data.optimal_poses.shape == (22, 3) and data.optimal_wheels.shape == (21, 2)
     assert np.allclose(data.optimal_poses[0], design.initial.pose)
-    min_time.min_time_plot(data)
+    from flatdesign.report.min_time_figures import min_time_plot
+    min_time_plot(data)
     # one settling definition (metrics.tracking_metrics) and one ratio (bound_summary's)
-    assert data.settling_time_s == summary["settling_time_s"] == data.summary["settling_time_s"]
     from flatdesign.report.tables import min_time_markdown
     table = min_time_markdown(data)
-    assert f"{data.summary['settling_ratio']:.2f}" in table and "20 piecewise-constant intervals" in table
-    assert f"{summary['settling_ratio']:.2f}" in min_time_markdown(summary)
+    assert f"{summary['settling_ratio']:.2f}" in table and "20 piecewise-constant intervals" in table
+    assert "analytic minimum" in table
 
 
 def test_bound_reaches_the_issue_goal(design):
@@ -63,31 +92,34 @@ def test_bound_reaches_the_issue_goal(design):
     assert summary["settling_ratio"] <= 1.5
 
 
-def test_refining_the_grid_lowers_t_star(design):
-    """T* is an upper bound on the continuous minimum: N -> 2N nests the controls, so it can only go down."""
-    coarse = min_time.minimum_time(design, intervals=20)
-    fine = min_time.minimum_time(design, intervals=40)
-    assert coarse.converged and fine.converged
-    # measured: 3.97068 s (N = 20) -> 3.96614 s (N = 40) -> 3.96577 s (N = 80)
-    assert fine.min_time_s <= coarse.min_time_s + 1e-9
-    assert coarse.min_time_s - fine.min_time_s < 0.005 * fine.min_time_s
+def test_no_start_beats_the_proved_lower_bound(design, monkeypatch):
+    """Every converged start is feasible, so none may end below the effort bound of the DDWMR;
+    with the analytic path as a start, every grid reaches that global minimum (N -> 2N nests)."""
+    from flatdesign.plants import ddwmr
+    lower = ddwmr.analytic_min_time(design)["lower_bound_s"]
+    on_grid = [min_time.minimum_time(design, intervals=n).min_time_s for n in (10, 20)]
+    assert on_grid[1] <= on_grid[0] + 1e-9 and on_grid[0] == pytest.approx(lower, abs=1e-8)
+    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")
+    res = min_time.minimum_time(design, intervals=10)
+    for name, T, converged in res.starts:
+        if converged:
+            assert T >= lower - 1e-8, name
 
 
 def test_shooting_reuses_the_simulator_rk4(design):
     from flatdesign.simulation.simulator import plant_step_function
-    r, d = design.robot.params
-    shoot = min_time._shooting_map(r, d, 4)
-    assert shoot.name() == "fd_shoot" and shoot.name_in() == ["pose", "wheels", "h"]
-    assert shoot.name_out() == ["pose_next"]
-    fixed = plant_step_function(0.01, 4)
+    problem = min_time._Problem(design, 4)
+    shoot = problem.shoot
+    assert shoot.name() == "fd_shoot" and shoot.name_in() == ["x", "act", "h"]
+    assert shoot.name_out() == ["x_next"]
+    fixed = plant_step_function(design.model, 0.01, 4)
     args = ([0.1, -0.2, 0.3], [5.0, 6.0])
-    assert np.array_equal(np.array(shoot(*args, 0.01)), np.array(fixed(*args, [r, d])))  # bit for bit
-    import inspect
-    assert "model_b_function()(" not in inspect.getsource(min_time) and " k4 " not in inspect.getsource(min_time)
-    assert "r / 2" not in inspect.getsource(min_time)  # the speed comes from inner_loop.body_rates_function
+    assert np.array_equal(np.array(shoot(*args, 0.01)), np.array(fixed(*args, design.plant.vector)))  # bit for bit
 
 
 def test_unfinished_taylor_loop_is_flagged(design, monkeypatch, capsys):
+    from flatdesign.plants import ddwmr
+    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")  # its start sits at T* already
     res = min_time.minimum_time(design, intervals=20, max_iter=1)  # curved reference: one expansion is not exact
     assert res.converged is False and res.iterations == 1 and res.terminal_residual > 1e-8
     real = min_time.minimum_time
@@ -98,48 +130,49 @@ def test_unfinished_taylor_loop_is_flagged(design, monkeypatch, capsys):
 
 
 def _failing_solve(monkeypatch, fail_on):
-    """Make IPOPT stop after one iteration on the ``fail_on``-th solve (a genuine solver failure)."""
+    """Make IPOPT stop after one iteration on the solves numbered in ``fail_on`` (a genuine solver failure)."""
     import casadi as ca
     real = ca.Opti.solve
     calls = []
 
     def solve(self):
         calls.append(1)
-        if len(calls) == fail_on:
+        if len(calls) in fail_on:
             self.solver("ipopt", {"ipopt.max_iter": 1, "ipopt.print_level": 0, "print_time": False,
                                   "ipopt.sb": "yes"})
         return real(self)
     monkeypatch.setattr(ca.Opti, "solve", solve)
 
 
-def test_ipopt_failure_on_the_first_solve_is_one_line(monkeypatch, capsys):
-    _failing_solve(monkeypatch, 1)
+def test_ipopt_failure_is_one_line(monkeypatch, capsys):
+    _failing_solve(monkeypatch, range(1, 1000))  # every start fails
     assert main(["bound", "--intervals", "20"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "IPOPT" in err[0] and "Traceback" not in err[0]
-    _failing_solve(monkeypatch, 1)
+    _failing_solve(monkeypatch, range(1, 1000))
     with pytest.raises(OptimizationError, match="design"):
         min_time.minimum_time(load_design("default"), intervals=20)
 
 
-def test_ipopt_failure_after_the_first_solve_is_not_converged(design, monkeypatch):
-    first = min_time.minimum_time(design, intervals=20, max_iter=1)
-    _failing_solve(monkeypatch, 2)
+def test_a_failing_start_is_flagged_and_another_wins(design, monkeypatch):
+    from flatdesign.plants import ddwmr
+    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")
+    _failing_solve(monkeypatch, (2,))  # the first start's second expansion fails
     res = min_time.minimum_time(design, intervals=20)
-    assert res.converged is False and res.solver_status != "Solve_Succeeded"
-    assert res.min_time_s == first.min_time_s  # the last finished iterate, flagged
+    assert res.starts[0][2] is False  # flagged
+    assert res.converged and res.start != res.starts[0][0]
 
 
 def test_unreachable_reference_is_rejected_up_front(design, capsys, tmp_path):
-    v_max = design.robot.wheel_radius * design.robot.wheel_speed_max
+    v_max = design.plant.wheel_radius * design.plant.wheel_speed_max
     fast = _line_design(design, 0.5, 1.2 * v_max)
-    with pytest.raises(ParameterError, match=r"^reference\.speed: expected below r\*w_max = 0\.22011 m/s .* got 0\.264"):
+    with pytest.raises(ParameterError, match=r"^reference: expected \|u\| <= 0\.22011 .* got 0\.264"):
         min_time.minimum_time(fast)
     toml = tmp_path / "fast.toml"
     toml.write_text(_LINE_TOML.replace("speed = 0.1\n[controller]", "speed = 0.3\n[controller]"))
     assert main(["bound", "--design", str(toml), "--intervals", "20"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "reference.speed" in err[0] and "0.3" in err[0]
+    assert len(err) == 1 and "reference" in err[0] and "0.3" in err[0]
 
 
 def test_huge_intervals_are_rejected_at_once(capsys):

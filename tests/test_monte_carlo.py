@@ -29,9 +29,10 @@ def test_kernel_matches_accurate_simulator(design):
     for k in (0, 1, 2):
         sample, res = mc.replay(design, 11, k, SPEC)
         d = mc.run_design(design, sample, SPEC)
-        out = runner.kernel.run(runner.ref, sample.pose0, sample.plant, d.initial.speed,
-                                d.noise.samples(runner.t.size), d.disturbance.samples(runner.t, 0.01))
-        assert sample.plant != tuple(design.robot.params)  # a mismatched plant really is simulated
+        out = runner.kernel.run(runner.ref, sample.initial_state, d.plant.replace(**sample.plant).vector,
+                                d.initial.prolongation(), d.noise.samples(runner.t.size),
+                                d.disturbance.samples(runner.t, 0.01))
+        assert sample.plant != {k: design.plant.values[k] for k in sample.plant}  # a mismatched plant
         assert np.max(np.abs(out.poses[:-1] - res.pose)) <= 1e-9
         assert np.max(np.abs(out.wheels - res.wheels)) <= 1e-9
         assert np.array_equal(out.flags > 0.5, res.flags)
@@ -53,7 +54,7 @@ def test_sweep_statistics_equal_accurate_simulator_statistics(design):
 
 def test_summarize_known_case():
     recs = [dict({m: float(i) for m in mc.STAT_METRICS}, settled=i != 2, diverged=False,
-                 wheel_limit_respected=True, index=i) for i in range(11)]
+                 actuator_limit_respected=True, index=i) for i in range(11)]
     recs[0]["steady_state_mean_error_m"] = float("nan")  # left out of that metric only
     s = mc.summarize(recs)
     assert s["metrics"]["max_error_m"] == {"median": 5.0, "p95": 9.5}
@@ -69,11 +70,15 @@ def test_seeds_deterministic_and_independent_of_sweep_size(design):
     a = np.random.default_rng(mc.run_seed_sequence(9, 2)).random(3)
     b = np.random.default_rng(np.random.SeedSequence(9).spawn(5)[2]).random(3)
     assert np.array_equal(a, b)
-    s = mc.sample_run(design, 0, 1)
     x, y, th = design.initial.pose
-    assert np.hypot(s.pose0[0] - x, s.pose0[1] - y) <= 0.3 and abs(s.pose0[2] - th) <= 0.5
-    assert abs(s.plant[0] / design.robot.wheel_radius - 1) <= 0.1
-    assert abs(s.plant[1] / design.robot.track_width - 1) <= 0.1
+    samples = [mc.sample_run(design, 0, k) for k in range(200)]
+    offsets = np.array([[s.pose0[0] - x, s.pose0[1] - y, s.pose0[2] - th] for s in samples])
+    factors = np.array([[s.plant["wheel_radius"] / 0.033, s.plant["track_width"] / 0.16] for s in samples]) - 1
+    assert np.all(np.hypot(offsets[:, 0], offsets[:, 1]) <= 0.3) and np.all(np.abs(offsets[:, 2]) <= 0.5)
+    assert np.all(np.abs(factors) <= 0.1) and set(samples[0].plant) == {"wheel_radius", "track_width"}
+    # the draws fill their ranges (a sampler stuck at the nominal values would pass the bounds above)
+    assert np.max(np.hypot(offsets[:, 0], offsets[:, 1])) > 0.27 and np.max(np.abs(offsets[:, 2])) > 0.45
+    assert np.min(factors) < -0.09 and np.max(factors) > 0.09
     r1 = mc.sweep(design, runs=4, seed=5, spec=SPEC, workers=1, progress=False)
     r2 = mc.sweep(design, runs=4, seed=5, spec=SPEC, workers=2, progress=False)
     assert json.dumps(r1.records) == json.dumps(r2.records)  # NaN-aware, exact
@@ -87,7 +92,7 @@ def test_chunks_merge_to_the_full_sweep(design):
     assert [len(p["records"]) for p in parts] == [1, 2, 2]
     merged = mc.merge_chunks(parts[::-1])
     expect = full.summary()
-    for key in ("runs", "metrics", "failed_to_settle", "diverged", "wheel_limit_violations", "seed"):
+    for key in ("runs", "metrics", "failed_to_settle", "diverged", "actuator_limit_violations", "seed"):
         assert merged[key] == expect[key], key
     with pytest.raises(ParameterError, match="exactly once"):
         mc.merge_chunks(parts[:2])
@@ -176,16 +181,19 @@ def test_kernel_input_validation(design):
     kernel = fast_kernel.FastKernel(design.controller_config())
     ref = np.zeros((10, 6))
     with pytest.raises(ParameterError, match="ref"):
-        kernel.run(np.zeros((10, 5)), [0, 0, 0], [0.033, 0.16])
+        kernel.run(np.zeros((10, 5)), [0, 0, 0], [0.033, 0.16, 6.67])
     with pytest.raises(ParameterError, match="noise"):
-        kernel.run(ref, [0, 0, 0], [0.033, 0.16], noise=np.zeros((9, 3)))
+        kernel.run(ref, [0, 0, 0], [0.033, 0.16, 6.67], noise=np.zeros((9, 3)))
     with pytest.raises(ParameterError, match="plant"):
-        kernel.run(ref, [0, 0, 0], [0.033, -1.0])
+        kernel.run(ref, [0, 0, 0], [0.033, -1.0, 6.67])
+    with pytest.raises(ParameterError, match="plant"):
+        kernel.run(ref, [0, 0, 0], [0.033, 0.16])
 
 
 def test_robustness_figures(design):
     from flatdesign.report import robustness_figures as rf
-    sens = rf.sensitivity_data(design, mismatch=0.1, n=3, duration=40.0)
+    from flatdesign.simulation import robustness
+    sens = robustness.sensitivity_data(design, mismatch=0.1, n=3, duration=40.0)
     assert sens.steady_state_error_m.shape == (3, 3)
     # No mismatch: the "steady-state" mean is over the samples after settling (4.6 s), so on a
     # 40 s run it is dominated by the tail of the exponential decay below 0.01 m: 1.42e-4 m
@@ -193,9 +201,15 @@ def test_robustness_figures(design):
     # only, and is 3x below the +10 % r mismatch's 6.4e-4 m, so an offset would not pass.
     assert sens.steady_state_error_m[1, 1] < 2e-4
     assert sens.steady_state_error_m[2, 1] > 3 * sens.steady_state_error_m[1, 1]  # r error -> offset
-    env = rf.error_envelope_data(design, runs=4, spec=mc.SweepSpec(duration=10.0), stride=20)
+    res = mc.sweep(design, runs=4, seed=0, spec=mc.SweepSpec(duration=10.0), keep_stride=20, progress=False)
+    env = robustness.error_envelope_data(design, result=res)
     assert env.paths.shape == (4, env.t.size, 2)
-    assert np.all(env.median <= env.p95 + 1e-12) and np.all(env.p95 <= env.max + 1e-12)
+    # the envelope is the percentiles of the runs' own traces (not a statistic that holds by construction)
+    norms = np.vstack([tr[0] for tr in res.traces]).astype(float)
+    assert np.array_equal(env.max, norms.max(axis=0)) and np.array_equal(env.median, np.median(norms, axis=0))
+    # every trace is the run's own error: sampled every 20th step, it never exceeds the run's max |e|
+    for trace, record in zip(res.traces, res.records):
+        assert 0 < trace[0].max() <= record["max_error_m"] * (1 + 1e-6)
     rf.sensitivity_plot(sens)
     rf.error_envelope_plot(env)
 
@@ -213,7 +227,8 @@ def test_kernel_applies_the_bad_input_rule_like_the_simulator(design):
     noise = d.noise.samples(t.size)
     res = simulate(d, disturbance=dist, noise=noise)
     kernel = fast_kernel.FastKernel(d.controller_config())
-    out = kernel.run(d.reference.evaluate(t), d.initial.pose, d.robot.params, d.initial.speed, noise, dist)
+    out = kernel.run(d.reference_vector(t), d.initial.plant_state(), d.plant.vector, d.initial.prolongation(),
+                     noise, dist)
     assert out.failed_at is None
     assert np.array_equal(out.wheels[200], [0.0, 0.0]) and not out.flags[200].any()
     assert np.max(np.abs(out.poses[:-1] - res.pose)) <= 1e-9
@@ -334,20 +349,17 @@ def test_json_output_is_strict_json_and_limit_is_not_a_statistic(design):
     assert any(not np.isfinite(r["steady_state_mean_error_m"]) for r in res.records)  # NaN present...
     text = json.dumps(res.to_dict(), allow_nan=False)  # ...and written as null
     assert "NaN" not in text
-    assert "wheel_speed_limit_rad_s" not in res.summary()["metrics"]
-    assert "wheel_speed_limit_rad_s" not in mc.STAT_METRICS
-    assert not hasattr(mc, "_json_record")
-    from flatdesign.commands import sweep as sweep_cmd
-    assert not hasattr(sweep_cmd, "_clean")
+    assert "actuator_limits" not in res.summary()["metrics"] and "actuator_limits" not in mc.STAT_METRICS
 
 
 def test_run_sample_validates_its_fields(design):
     good = mc.sample_run(design, 0, 0)
-    assert mc.RunSample(good.index, list(good.pose0), list(good.plant), good.noise_seed,
+    assert mc.RunSample(good.index, list(good.initial_state), dict(good.plant), good.noise_seed,
                         good.disturbance_seed) == good
     for field, value, exc in (("index", -1, ParameterError), ("index", 1.0, ParameterTypeError),
-                              ("pose0", (0.0, 0.0), ParameterTypeError), ("pose0", (0.0, float("nan"), 0.0), ParameterError),
-                              ("plant", (0.033, 0.0), ParameterError), ("plant", "ab", ParameterTypeError),
+                              ("initial_state", "ab", ParameterTypeError),
+                              ("initial_state", (0.0, float("nan"), 0.0), ParameterError),
+                              ("plant", {"wheel_radius": 0.0}, ParameterError), ("plant", "ab", ParameterTypeError),
                               ("noise_seed", -5, ParameterError), ("disturbance_seed", 2**64, ParameterError),
                               ("noise_seed", None, ParameterTypeError)):
         with pytest.raises(exc, match=f"sample.{field}"):
@@ -356,7 +368,7 @@ def test_run_sample_validates_its_fields(design):
 
 def test_one_positive_integer_validator():
     from flatdesign.simulation import min_time
-    from flatdesign.report import robustness_figures as rf
+    from flatdesign.simulation import robustness as rf
     from flatdesign.validation import check_int
     d = load_design("default")
     calls = [lambda v: mc.sweep(d, runs=v), lambda v: fast_kernel.FastKernel(d.controller_config(), v),

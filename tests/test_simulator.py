@@ -10,9 +10,11 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from flatdesign.control import inner_loop
 from flatdesign.control.controller import SampledController, controller_step_function
-from flatdesign.simulation.design import Disturbance, load_design
+from flatdesign.control.inner_loop import inner_loop
+from flatdesign.plants import ddwmr
+from flatdesign.simulation.design import load_design
+from flatdesign.simulation.noise import Disturbance, MeasurementNoise
 from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.control.outer_loop import error_system, sampled_error_matrix
 from flatdesign.simulation.references import Circle, FunctionReference, Lemniscate
@@ -35,13 +37,13 @@ def short(design, duration, **changes):
 
 @pytest.mark.parametrize("wheels", [(5.0, 5.0), (6.0, -2.0), (-3.0, 4.0)])
 def test_rk4_matches_solve_ivp(wheels):
-    params = [0.033, 0.16]
-    f = inner_loop.model_b_function()
+    params = [0.033, 0.16, 6.67]
+    f = inner_loop(ddwmr.MODEL).actuated_dynamics
     x0 = np.array([0.3, -0.1, 0.7])
     Ts = 0.05
     ref = solve_ivp(lambda t, x: np.array(f(x, wheels, params)).reshape(-1), (0, Ts), x0,
                     rtol=1e-10, atol=1e-12, method="DOP853").y[:, -1]
-    got = np.array(plant_step_function(Ts, 4)(x0, wheels, params)).reshape(-1)
+    got = np.array(plant_step_function(ddwmr.MODEL, Ts, 4)(x0, wheels, params)).reshape(-1)
     assert_allclose(got, ref, atol=RK4_TOL)
 
 
@@ -72,7 +74,7 @@ def _linear_prediction(design, t):
 def test_continuous_error_is_linear_prediction(default, ctl):
     # Unsaturated regime: start close to the reference with a slow-enough loop.
     d = short(default, 20.0, controller=dataclasses.replace(default.controller, **ctl),
-              initial=dataclasses.replace(default.initial, pose=(1.55, -0.03, math.pi / 2 + 0.1), speed=0.14))
+              initial=default.initial.replace(pose=(1.55, -0.03, math.pi / 2 + 0.1), speed=0.14))
     res = simulate_continuous(d)
     assert not res.flags.any(), "test must stay unsaturated and away from u = 0"
     assert_allclose(res.error, _linear_prediction(d, res.t), atol=LINEAR_TOL)
@@ -80,7 +82,7 @@ def test_continuous_error_is_linear_prediction(default, ctl):
 
 def test_continuous_step_disturbance_forced_response(default):
     d = short(default, 10.0, controller=dataclasses.replace(default.controller, type="pd", kp=2.0, kd=3.0, ki=0.0),
-              initial=dataclasses.replace(default.initial, pose=(1.5, 0.0, math.pi / 2), speed=0.15))
+              initial=default.initial.replace(pose=(1.5, 0.0, math.pi / 2), speed=0.15))
     n = np.array([0.01, -0.02])
     res = simulate_continuous(d, disturbance=lambda t: n)
     sys = error_system(d.controller.transfer_function)
@@ -96,33 +98,33 @@ def test_continuous_step_disturbance_forced_response(default):
 @pytest.mark.parametrize("pose, speed", [((1.7, -0.2, math.pi / 2), 0.0), ((1.5, 0.0, math.pi / 2), 0.0),
                                          ((1.5, 0.0, -math.pi / 2), 0.0)])
 def test_from_rest_no_nan_and_converges(default, pose, speed):
-    d = short(default, 60.0, initial=dataclasses.replace(default.initial, pose=pose, speed=speed))
+    d = short(default, 60.0, initial=default.initial.replace(pose=pose, speed=speed))
     res = simulate(d)
     assert np.all(np.isfinite(res.pose)) and np.all(np.isfinite(res.wheels))
     m = simulation_metrics(res)
-    assert m["settled"] and m["wheel_limit_respected"]
+    assert m["settled"] and m["actuator_limit_respected"]
 
 
 def test_reverse_driving_converges(default):
     # the circle driven backwards: robot heading opposite to the path tangent, u < 0
     d = short(default, 60.0, controller=dataclasses.replace(default.controller, direction=-1),
-              initial=dataclasses.replace(default.initial, pose=(1.7, -0.2, -math.pi / 2), speed=-0.1))
+              initial=default.initial.replace(pose=(1.7, -0.2, -math.pi / 2), speed=-0.1))
     res = simulate(d)
     m = simulation_metrics(res)
-    assert m["settled"] and m["wheel_limit_respected"]
+    assert m["settled"] and m["actuator_limit_respected"]
     assert np.all(res.u[-100:] < 0)
 
 
 def test_lemniscate_tracking(default):
     d = short(default, 120.0, reference=Lemniscate(size=1.0, period=60.0),
-              initial=dataclasses.replace(default.initial, pose=(0.1, -0.1, 0.8), speed=0.05))
+              initial=default.initial.replace(pose=(0.1, -0.1, 0.8), speed=0.05))
     m = simulation_metrics(simulate(d))
-    assert m["settled"] and m["steady_state_mean_error_m"] < 1e-3 and m["wheel_limit_respected"]
+    assert m["settled"] and m["steady_state_mean_error_m"] < 1e-3 and m["actuator_limit_respected"]
 
 
 def test_callable_reference_equals_circle(default):
     circle = Circle(radius=1.5, speed=0.15)
-    func = FunctionReference(lambda t: tuple(circle.evaluate([t])[0].reshape(3, 2)))
+    func = FunctionReference(lambda t: tuple(circle.jet([t], 2)[0]))
     a = simulate(short(default, 3.0))
     b = simulate(short(default, 3.0, reference=func))
     assert_allclose(a.pose, b.pose, atol=PATH_EQUAL_TOL)
@@ -130,17 +132,24 @@ def test_callable_reference_equals_circle(default):
 
 @pytest.mark.parametrize("limit", [3.0, 6.67])
 def test_saturation_never_exceeded(default, limit):
-    d = short(default, 30.0, robot=dataclasses.replace(default.robot, wheel_speed_max=limit))
+    d = short(default, 30.0, plant=default.plant.replace(wheel_speed_max=limit),
+              initial=default.initial.replace(speed=min(0.1, 0.9 * 0.033 * limit)))  # within the rim speed
     res = simulate(d)
     assert np.max(np.abs(res.wheels)) <= limit * (1 + 1e-12)
     assert res.flags[:, 0].any()
 
 
-def test_disturbance_and_noise_reach_controller(default):
-    d = short(default, 30.0, disturbance=Disturbance(type="gaussian", std=0.05, seed=3, bandwidth_hz=2.0))
-    clean, noisy = simulate(short(default, 30.0)), simulate(d)
-    assert np.max(np.abs(noisy.pose - clean.pose)) > 1e-4
-    assert np.all(np.isfinite(noisy.pose))
+@pytest.mark.parametrize("what", ["disturbance", "noise"])
+def test_disturbance_and_noise_reach_controller(default, what):
+    change = ({"disturbance": Disturbance(type="gaussian", std=0.05, seed=3, bandwidth_hz=2.0)} if what == "disturbance"
+              else {"noise": MeasurementNoise(std=(0.002, 0.002, 0.005), seed=4)})
+    d = short(default, 30.0, **change)
+    clean, perturbed = simulate(short(default, 30.0)), simulate(d)
+    assert np.max(np.abs(perturbed.pose - clean.pose)) > 1e-4
+    assert np.all(np.isfinite(perturbed.pose))
+    # the noise is on the measurement only: the true pose is integrated from the plant, never noisy itself
+    steps = np.abs(np.diff(perturbed.pose[:, :2], axis=0)).max()
+    assert steps <= 0.033 * 6.67 * 0.01 * (1 + 1e-9)
 
 
 def test_model_mismatch_changes_path(default):
@@ -171,7 +180,7 @@ def _sampled_prediction(design, n):
 
 def _near_start(design, Ts, ctl):
     return short(design, 20.0, controller=dataclasses.replace(design.controller, sample_time=Ts, **ctl),
-                 initial=dataclasses.replace(design.initial, pose=(1.55, -0.03, math.pi / 2 + 0.1), speed=0.14))
+                 initial=design.initial.replace(pose=(1.55, -0.03, math.pi / 2 + 0.1), speed=0.14))
 
 
 @pytest.mark.parametrize("ctl", [dict(type="pd", kp=2.0, kd=3.0, ki=0.0), dict(type="pid", kp=3.0, ki=0.5, kd=3.0)])
@@ -204,28 +213,32 @@ def test_continuous_loop_uses_the_controllers_outer_law(default):
     d = short(default, 1.0, controller=dataclasses.replace(default.controller, type="pd", kp=2.0, kd=3.0, ki=0.0))
     f, n = _continuous_rhs(d)
     assert n == 0
-    step = controller_step_function(d.controller_config())
+    config = d.controller_config()
+    step = controller_step_function(config)
     rng = np.random.default_rng(0)
     for _ in range(20):
         pose = [*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]
         u = rng.uniform(0.05, 0.2)
         ref = rng.uniform(-1, 1, 6)
         dist = rng.uniform(-0.1, 0.1, 2)
-        _, _, a_cont = f([*pose, u], ref, dist, d.robot.params)
-        _, _, _, a_samp, _ = step([u], pose, ref, dist)
+        _, _, a_cont = f([*pose, u], ref, dist, d.plant.vector)
+        _, _, _, a_samp, _ = step(config.initial_state(u), pose, ref, dist)
         assert_allclose(np.array(a_cont).ravel(), np.array(a_samp).ravel(), rtol=1e-14, atol=1e-14)
+        # and the velocity term is there: a different speed gives a different command
+        _, _, _, a_other, _ = step(config.initial_state(u + 0.05), pose, ref, dist)
+        assert np.max(np.abs(np.array(a_other) - np.array(a_samp))) > 1e-3
 
 
 def test_loop_functions_have_named_inputs_and_outputs(default):
     config = default.controller_config()
-    F = _closed_loop_function(config.step_function, config.state_size, config.sample_time, 4)
+    F = _closed_loop_function(default.model, config.step_function, config.state_size, 1, config.sample_time, 4)
     assert F.name() == "fd_closed_loop"
     assert F.name_in() == ["z", "ref", "disturbance", "noise", "params"]
     assert F.name_out() == ["z_next", "out"]
     f, _ = _continuous_rhs(default)
     assert f.name() == "fd_continuous_loop"
-    assert f.name_in() == ["x", "ref", "disturbance", "params"]
-    assert f.name_out() == ["x_dot", "wheels", "accel"]
+    assert f.name_in() == ["X", "ref", "disturbance", "params"]
+    assert f.name_out() == ["X_dot", "actuators", "command"]
 
 
 # --------------------------------------------------------------------------- bad input in the fast path
@@ -275,3 +288,22 @@ def test_casadi_step_controller_requires_the_five_outputs(default):
     wheels, flags = ctrl.step([1e308, 0.0, 0.0], [0.0] * 6)
     assert not ctrl.last_valid and np.array_equal(wheels, [0.0, 0.0]) and not flags.any()
     assert np.array_equal(ctrl.state, ctrl.initial_state(0.1))
+
+
+def test_simulate_accepts_a_name_or_a_path(default, tmp_path):
+    """simulate("file.toml") works like the rest of the API (it raised AttributeError)."""
+    from importlib import resources
+    path = tmp_path / "mine.toml"
+    path.write_text((resources.files("flatdesign") / "designs" / "default.toml").read_text().replace(
+        "duration = 300.0", "duration = 2.0"))
+    by_path, by_design = simulate(str(path)), simulate(short(default, 2.0))
+    assert np.array_equal(by_path.pose, by_design.pose)
+    assert simulate("paper").pose.shape == (30001, 3)
+
+
+def test_initial_speed_beyond_the_rim_speed_is_rejected(default):
+    from flatdesign.errors import ParameterError
+    with pytest.raises(ParameterError, match="initial: u = -1 is beyond what the actuators can deliver"):
+        dataclasses.replace(default, initial=default.initial.replace(speed=-1.0))
+    with pytest.raises(ParameterError, match="initial.speed"):
+        default.initial.replace(speed=-1e29)

@@ -462,6 +462,64 @@ def _bounded_contribution(xi, outer, limit):
     return ca.vertcat(*parts)
 
 
+def command_authority(config: ControllerConfig, ref_jet, directions: int = 8, iterations: int = 40) -> float:
+    """The largest change of the command the plant can realize around a reference (the integral limit's default).
+
+    At each sample of ``ref_jet`` (``(N, (r+1) m)``, the reference jet) the
+    plant is put on the reference (the feedforward flat maps of the chart of
+    the controller's direction) and the command is moved by ``alpha d`` from
+    its feedforward value along ``directions`` unit directions ``d``; the
+    largest ``alpha`` for which the actuators stay within their limits and
+    the prolongation states that carry plant inputs stay within what the
+    actuators deliver one sample later is found by bisection. Returns the
+    maximum over samples and directions: integrating the outer-loop state
+    beyond it can only wind up. Samples where the flat maps are singular are
+    skipped; ``inf`` if none is regular.
+    """
+    loop = config.inner
+    m, r = loop.flat_dimension, loop.order
+    jet = np.atleast_2d(np.asarray(ref_jet, dtype=float))
+    ff = loop.feedforward(jet, np.array(config.params), loop.chart_for_direction(config.direction))
+    regular = np.all(np.isfinite(np.hstack([ff["x"], ff["zeta"], ff["act"]])), axis=1)
+    if not regular.any():
+        return math.inf
+    x, zeta, top = ff["x"][regular], ff["zeta"][regular], jet[regular][:, m * r:]
+    if m == 1:
+        dirs = np.array([[1.0], [-1.0]])
+    else:
+        angles = np.linspace(0.0, 2 * math.pi, directions, endpoint=False)
+        dirs = np.zeros((directions, m))
+        dirs[:, 0], dirs[:, 1] = np.cos(angles), np.sin(angles)
+    n = x.shape[0] * dirs.shape[0]
+    X, Z = np.repeat(x, len(dirs), axis=0), np.repeat(zeta, len(dirs), axis=0)
+    V0, Dv = np.repeat(top, len(dirs), axis=0), np.tile(dirs, (x.shape[0], 1))
+    params = np.tile(np.array(config.params)[:, None], (1, n))
+    bounds = np.array([config.carried_bounds.get(s, np.inf) for s in loop.prolongation_states])[:, None]
+    limits = config.limits[:, None]
+    feedback, inputs, commands, rates = (f.map(n) for f in (loop.feedback, loop.plant_input_function,
+                                                             loop.actuator_commands, loop.prolongation_rates))
+    Ts = config.sample_time
+
+    def feasible(alpha):
+        with np.errstate(all="ignore"):
+            w = feedback(X.T, Z.T, (V0 + alpha[:, None] * Dv).T, params)
+            act = np.array(commands(inputs(Z.T, w), params))
+            zeta_next = Z.T + Ts * np.array(rates(X.T, Z.T, w))
+        ok = np.all(np.abs(act) <= limits, axis=0)
+        if len(bounds):
+            ok &= np.all(np.abs(zeta_next) <= bounds * (1 + 1e-12), axis=0)
+        return ok
+
+    lo, hi = np.zeros(n), np.full(n, 1e6)
+    feasible0 = feasible(lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        ok = feasible(mid)
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    lo = np.where(feasible0, lo, 0.0)
+    return float(lo.max())
+
+
 class SampledController:
     """Python runtime of the controller: the CasADi step plus its state.
 

@@ -50,6 +50,7 @@ import numpy as np
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
+from flatdesign.validation import check_real
 
 __all__ = ["InnerLoop", "inner_loop"]
 
@@ -258,7 +259,13 @@ class InnerLoop:
             if missing:
                 raise ParameterError(f"params: expected a value for {', '.join(missing)} (plant {self.model.name})")
             return np.array([float(values[k]) for k in keys])
-        arr = np.asarray(values, dtype=float).reshape(-1)
+        if isinstance(values, np.ndarray) and values.dtype.kind == "f":
+            arr = values.reshape(-1)
+        else:
+            if isinstance(values, (str, bytes)) or not hasattr(values, "__len__"):
+                raise ParameterError(f"params: expected {len(self.parameters)} numbers "
+                                     f"({', '.join(self.model.parameter_keys)}), got {describe(values)}")
+            arr = np.array([check_real(f"params[{i}]", v) for i, v in enumerate(values)])
         if arr.shape != (len(self.parameters),):
             raise ParameterError(f"params: expected {len(self.parameters)} values "
                                  f"({', '.join(self.model.parameter_keys)}), got shape {arr.shape}")

@@ -183,3 +183,21 @@ MODEL = PlantModel(
 def derivation() -> Derivation:
     """The DDWMR derivation, computed once per process."""
     return MODEL.derivation()
+
+
+def controller_config(wheel_radius, track_width, wheel_speed_max, outer, u_min=None, direction=1, **kwargs):
+    """A :class:`~flatdesign.control.controller.ControllerConfig` of the DDWMR from its three numbers.
+
+    ``u_min`` is the zero-speed guard's floor (default the plant's, 0.02 m/s);
+    the plausibility check's speed bound is the rim speed ``r w_max``.
+
+    Examples
+    --------
+    >>> from flatdesign.control.outer_loop import discretize, pd_loop
+    >>> controller_config(0.033, 0.16, 6.67, discretize(pd_loop(9.0, 6.0), 0.01)).state_size
+    4
+    """
+    from flatdesign.control.controller import ControllerConfig
+    kwargs.setdefault("flat_speed_bound", wheel_radius * wheel_speed_max)
+    return ControllerConfig(MODEL, (wheel_radius, track_width, wheel_speed_max), outer, guard_floor=u_min,
+                            direction=direction, **kwargs)

@@ -486,13 +486,32 @@ class Design:
         from flatdesign.control.controller import DEFAULT_JUMP_MARGIN
         return self.controller.max_measurement_jump or DEFAULT_JUMP_MARGIN
 
-    def controller_config(self):
-        """:class:`~flatdesign.control.controller.ControllerConfig` of this design."""
+    @cached_property
+    def integral_limit(self) -> float | None:
+        """Bound on the outer-loop state's share of the command: the design's, or the command authority.
+
+        The default is :func:`~flatdesign.control.controller.command_authority`
+        along the design's reference (16 samples): the largest command change
+        the actuators can realize around it; integrating beyond that can only
+        wind up. ``None`` where it is unbounded (e.g. no regular sample).
+        """
+        if self.controller.integral_limit is not None:
+            return self.controller.integral_limit
+        from flatdesign.control.controller import command_authority
+        t = np.linspace(0.0, self.duration, 16)
+        limit = command_authority(self._controller_config(None), self.reference_vector(t))
+        return limit if math.isfinite(limit) and limit > 0 else None
+
+    def _controller_config(self, integral_limit):
         from flatdesign.control.controller import ControllerConfig
         return ControllerConfig(self.model, tuple(self.plant.vector), self.controller.discrete,
                                 guard_floor=self.controller.guard_floor, direction=self.direction,
                                 flat_speed_bound=self.flat_speed_bound, jump_margin=self.jump_margin,
-                                integral_limit=self.controller.integral_limit)
+                                integral_limit=integral_limit)
+
+    def controller_config(self):
+        """:class:`~flatdesign.control.controller.ControllerConfig` of this design."""
+        return self._controller_config(self.integral_limit)
 
     def notes(self) -> list:
         """Unit-sanity notes (not errors): likely degrees, heading noise above 0.5 rad."""
