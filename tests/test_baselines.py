@@ -57,15 +57,18 @@ def test_feedforward_command_is_the_controllers(default):
     # Same outer loop, same flat velocity p' = u n(theta) (inner_loop.flat_velocity_function): the
     # feedforward baseline commands the same a as plant linearization; only rho's arguments differ.
     ff = make_baseline("feedforward", default)
-    ours = default.controller_config().step_function
+    config = default.controller_config()
+    ours = config.step_function
     rng = np.random.default_rng(1)
     for _ in range(20):
         state = [rng.uniform(0.05, 0.2), *rng.uniform(-0.1, 0.1, ff.state_size - 1)]
         pose = [*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]
         ref = [*rng.uniform(-2, 2, 2), *rng.uniform(0.1, 0.2, 2), *rng.uniform(-0.1, 0.1, 2)]
         dist = rng.uniform(-0.1, 0.1, 2)
+        our_state = config.initial_state(state[0])
+        our_state[config.state_layout["xi"]] = state[1:]  # [u, xi_x, xi_y] in both, plus our plausibility check
         a_ff = np.array(ff.step_function(state, pose, ref, dist)[3]).ravel()
-        a_ours = np.array(ours(state, pose, ref, dist)[3]).ravel()
+        a_ours = np.array(ours(our_state, pose, ref, dist)[3]).ravel()
         np.testing.assert_allclose(a_ff, a_ours, rtol=1e-14, atol=1e-14)
 
 

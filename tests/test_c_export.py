@@ -18,7 +18,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from flatdesign.control import inner_loop
+from flatdesign.control.controller import AGE_NEVER
+from flatdesign.control.inner_loop import inner_loop
+from flatdesign.plants import ddwmr
 from flatdesign.export.c_export import export_c, generate_c
 from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController, build_shared
 from flatdesign.cli import main as cli_main
@@ -102,10 +104,12 @@ def test_header_constants_match_the_design(exports, designs):
     cfg = designs["pid"].controller_config()
     macros = dict(re.findall(r"#define (FD_\w+)\s+(\S+)", header))
     assert float(macros["FD_SAMPLE_TIME"].rstrip("f")) == cfg.sample_time
-    assert float(macros["FD_WHEEL_RADIUS"].rstrip("f")) == cfg.wheel_radius
-    assert float(macros["FD_TRACK_WIDTH"].rstrip("f")) == cfg.track_width
-    assert float(macros["FD_WHEEL_SPEED_MAX"].rstrip("f")) == cfg.wheel_speed_max
-    assert macros["FD_STATE_SIZE"] == "3" and macros["FD_OUTER_ORDER"] == "1"
+    r, d, w_max = cfg.params
+    assert float(macros["FD_WHEEL_RADIUS"].rstrip("f")) == r
+    assert float(macros["FD_TRACK_WIDTH"].rstrip("f")) == d
+    assert float(macros["FD_WHEEL_SPEED_MAX"].rstrip("f")) == w_max
+    assert float(macros["FD_U_MAX"].rstrip("f")) == pytest.approx(r * w_max, rel=1e-7)
+    assert macros["FD_STATE_SIZE"] == "6" and macros["FD_OUTER_ORDER"] == "1"
     assert (macros["FD_OK"], macros["FD_SATURATED"], macros["FD_SINGULAR"], macros["FD_BAD_INPUT"]) \
         == ("0", "1", "2", "(-1)")
     assert "typedef float fd_real;" in header
@@ -309,8 +313,12 @@ def _rho_points(rng, n):
 
 def test_compiled_rho_matches_casadi(tmp_path_factory):
     build = tmp_path_factory.mktemp("rho_c")
-    rho = inner_loop.feedback_function()
-    generate_c([ca.Function("fdtest_rho", rho.sx_in(), rho(*rho.sx_in()))], "fd_test_gen", build)
+    loop = inner_loop(ddwmr.MODEL)
+    th, u_, a_ = ca.SX.sym("theta"), ca.SX.sym("u"), ca.SX.sym("a", 2)
+    # rho depends on the heading and the speed only: (theta, u, a) -> (a_t, omega)
+    w = loop.feedback(ca.vertcat(0, 0, th), u_, a_, ca.DM([0.033, 0.16, 6.67]))
+    rho = ca.Function("fdtest_rho", [th, u_, a_], [w[0], w[1]], ["theta", "u", "a"], ["a_t", "omega"])
+    generate_c([rho], "fd_test_gen", build)
     shutil.copyfile(HERE / "c" / "rho_batch.c", build / "rho_batch.c")
     lib = ctypes.CDLL(str(build_shared([build / "fd_test_gen.c", build / "rho_batch.c"], [build],
                                        name="libfdtest")))
@@ -327,12 +335,20 @@ def test_compiled_rho_matches_casadi(tmp_path_factory):
 
 
 def _step_points(rng, n, cfg):
+    layout = cfg.state_layout
     x = np.zeros((n, cfg.state_size))
     x[:, 0] = rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-4, 0.5, n)
     x[: n // 10, 0] = rng.uniform(-0.03, 0.03, n // 10)   # around and inside the guard
-    x[n // 10: n // 10 + 3, 0] = [0.0, cfg.u_min, -cfg.u_min]
-    x[:, 1:] = rng.normal(0, 0.5, (n, cfg.state_size - 1))
+    x[n // 10: n // 10 + 3, 0] = [0.0, cfg.guard_floor, -cfg.guard_floor]
+    x[:, layout["xi"]] = rng.normal(0, 0.5, (n, layout["xi"].stop - layout["xi"].start))
     pose = np.column_stack([rng.normal(0, 2, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+    # the plausibility check: most points have no measurement yet, a fifth a recent one
+    # near (accepted) or far (an outlier) from the measured position
+    x[:, layout["age"]] = AGE_NEVER
+    recent = slice(n // 5, 2 * n // 5)
+    x[recent, layout["age"]] = rng.integers(0, 3, n // 5)[:, None]
+    x[recent, layout["y_last"]] = pose[recent, 0:2] + rng.normal(0, 0.03, (n // 5, 2)) * 10.0 ** rng.uniform(
+        -1, 1.5, (n // 5, 1))
     pose[:50, 2] = np.repeat([math.pi, -math.pi], 25)
     ref = rng.normal(0, 1, (n, 6)) * 10.0 ** rng.uniform(-2, 2, (n, 1))  # large accelerations too
     dist = rng.normal(0, 0.1, (n, 2))
@@ -340,7 +356,7 @@ def _step_points(rng, n, cfg):
     # random points above): on the path, at the speed the state says
     m = slice(n - 20, n)
     x[m, 0] = rng.uniform(-0.019, 0.019, 20)
-    x[m, 1:] = 0.0
+    x[m, layout["xi"]] = 0.0
     ref[m, 0:2] = pose[m, 0:2]
     ref[m, 2:4] = x[m, 0:1] * np.column_stack([np.cos(pose[m, 2]), np.sin(pose[m, 2])])
     ref[m, 4:6] = 0.0
@@ -356,12 +372,16 @@ def test_compiled_step_matches_casadi(c_pd, c_pid, designs, name):
     x_next, wheels, codes = ctrl.step_many(x, pose, ref, dist)
     n = x.shape[0]
     res = cfg.step_function.map(n)(x.T, pose.T, ref.T, dist.T)
-    py_x, py_w, py_flags = (np.array(r).T for r in res[:3])
+    py_x, py_w, py_flags, _, py_valid = (np.array(r).T for r in res)
+    valid = py_valid[:, 0] > 0.5
     assert _relative_agreement(x_next, py_x) <= 1e-12
-    assert _relative_agreement(wheels, py_w) <= 1e-12
-    assert np.array_equal(codes, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR)
-    # the sample covers every branch: guard, saturation, both, neither
-    assert {0, 1, 2, 3} <= set(codes.tolist())
+    assert _relative_agreement(wheels[valid], py_w[valid]) <= 1e-12
+    expected = np.where(valid, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR, FD_BAD_INPUT)
+    assert np.array_equal(codes, expected)
+    assert np.all(wheels[~valid] == 0.0)
+    # the sample covers every branch: guard, saturation, both, neither, and outliers
+    assert {-1, 0, 1, 2, 3} <= set(codes.tolist())
+    assert np.any(py_flags[:, 2] > 0.5)
 
 
 # --------------------------------------------------------------------------- API contract
@@ -402,9 +422,20 @@ def test_saturated_and_singular_together_give_3(c_pid):
 
 
 def test_init_from_rest_and_reverse(c_pid):
-    for speed in (0.0, -0.3, 0.3):
+    for speed in (0.0, -0.2, 0.2):
         c_pid.reset(speed)
-        assert np.array_equal(c_pid.state, [speed, 0.0, 0.0])
+        assert np.array_equal(c_pid.state, [speed, 0.0, 0.0, 0.0, 0.0, AGE_NEVER])
+
+
+@pytest.mark.parametrize("speed", [3.3e28, -1e29, 0.3, float("inf")])
+def test_init_clamps_to_the_rim_speed_so_the_controller_recovers(c_pid, speed):
+    """fd_init with an absurd speed used to leave every later fd_step at FD_BAD_INPUT."""
+    import ctypes
+    c_pid._lib.fd_init(c_pid._state, ctypes.c_double(speed))
+    u = c_pid.state[0]
+    assert abs(u) <= 0.033 * 6.67 and (u == 0.0 if not math.isfinite(speed) else abs(u) == pytest.approx(0.22011))
+    _, code = c_pid.step_plain([1.5, 0.0, math.pi / 2], [1.5, 0, 0, 0.15, -0.015, 0])
+    assert code >= 0
 
 
 # --------------------------------------------------------------------------- huge finite inputs
@@ -496,7 +527,7 @@ def test_huge_finite_input_python_and_c_agree(designs, c_pid):
         w_py, f_py = py.step(p, r, dist[k])
         w_c, f_c = c.step(p, r, dist[k])
         assert py.last_valid == c.last_valid == (k != 10)
-        assert np.max(np.abs(w_py - w_c)) <= 1e-12 * cfg.wheel_speed_max
+        assert np.max(np.abs(w_py - w_c)) <= 1e-12 * max(cfg.limits)
         assert np.array_equal(f_py, f_c)
 
 

@@ -57,7 +57,7 @@ def _scenarios():
     ctl = base.controller
     pd = pd_controller(base)
     slow_pid = dataclasses.replace(ctl, type="pid", kp=2.0, ki=0.5, kd=3.0)
-    reverse_initial = dataclasses.replace(base.initial, speed=-0.1, pose=(1.7, -0.2, -math.pi / 2))
+    reverse_initial = base.initial.replace(speed=-0.1, pose=(1.7, -0.2, -math.pi / 2))
     return {
         "forward": _with(base, 40.0),
         "forward_pd": _with(base, 40.0, controller=pd),
@@ -70,16 +70,16 @@ def _scenarios():
                          initial=reverse_initial),
         "reverse_pd": _with(base, 40.0, controller=dataclasses.replace(pd, direction=-1),
                             initial=reverse_initial),
-        "from_rest": _with(base, 30.0, initial=dataclasses.replace(base.initial, speed=0.0)),
+        "from_rest": _with(base, 30.0, initial=base.initial.replace(speed=0.0)),
         # far off the path with stiff gains: both wheels hit the limit first
         "saturating_start": _with(base, 30.0, controller=dataclasses.replace(slow_pid, kp=8.0, kd=6.0),
-                                  initial=dataclasses.replace(base.initial, pose=(2.2, -0.8, 0.0),
+                                  initial=base.initial.replace(pose=(2.2, -0.8, 0.0),
                                                               speed=0.0)),
         "saturating_start_pd": _with(base, 30.0, controller=pd,
-                                     initial=dataclasses.replace(base.initial, pose=(2.2, -0.8, 0.0),
+                                     initial=base.initial.replace(pose=(2.2, -0.8, 0.0),
                                                                  speed=0.0)),
         "lemniscate": _with(base, 60.0, reference=Lemniscate(size=1.0, period=40.0),
-                            initial=dataclasses.replace(base.initial, pose=(0.1, -0.1, 0.5), speed=0.1)),
+                            initial=base.initial.replace(pose=(0.1, -0.1, 0.5), speed=0.1)),
     }
 
 

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from flatdesign.control import inner_loop
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.plants import ddwmr
 from flatdesign.symbolic.casadi_bridge import make_function, sympy_to_casadi
 from flatdesign.symbolic.plant import jet_symbol
@@ -38,12 +38,16 @@ def _lambdified(exprs, symbols):
     return sp.lambdify(symbols, exprs, "math")
 
 
+LOOP = inner_loop(ddwmr.MODEL)
+PARAMS = [0.033, 0.16, 6.67]
+
+
 @settings(max_examples=200, deadline=None)
 @given(theta=angles, u=speeds, ax=accels, ay=accels)
 def test_rho_matches_sympy(theta, u, ax, ay):
     D = ddwmr.derivation()
     ref = _lambdified([D.feedback[ddwmr.a_t], D.feedback[ddwmr.omega]], [ddwmr.theta, ddwmr.u, *D.command])
-    got = [float(x) for x in inner_loop.feedback_function()(theta, u, [ax, ay])]
+    got = np.array(LOOP.feedback([0.0, 0.0, theta], [u], [ax, ay], PARAMS)).ravel()
     terms = abs(ax) + abs(ay)
     assert_relative(got, ref(theta, u, ax, ay), np.array([terms, terms / abs(u)]))
 
@@ -54,7 +58,7 @@ def test_rho_jacobian_matches_sympy(theta, u, ax, ay):
     D = ddwmr.derivation()
     J = D.jacobians["feedback_wrt_command"]
     ref = _lambdified([J[0, 0], J[1, 0], J[0, 1], J[1, 1]], [ddwmr.theta, ddwmr.u, *D.command])
-    _, d_a = inner_loop.feedback_jacobian_function()(theta, u, [ax, ay])
+    _, d_a = LOOP.feedback_jacobian([0.0, 0.0, theta], [u], [ax, ay], PARAMS)
     # entries are +-cos, +-sin (over u): the scale of a unit trigonometric term
     assert_relative(np.array(d_a).ravel(), ref(theta, u, ax, ay), np.array([1.0, 1 / abs(u), 1.0, 1 / abs(u)]))
 
@@ -70,8 +74,8 @@ def test_flat_maps_match_sympy(vx, vy, ax, ay, r, d, chart):
     exprs = [c.state[ddwmr.theta], c.state[ddwmr.u], c.inputs[ddwmr.a_t], c.inputs[ddwmr.omega],
              c.actuators[ddwmr.w_R], c.actuators[ddwmr.w_L]]
     ref = _lambdified(exprs, [*jet, ddwmr.r, ddwmr.d])(vx, vy, ax, ay, r, d)
-    out = inner_loop.flat_map_function(chart)([vx, vy], [ax, ay], [r, d])
-    got = np.concatenate([np.array(o).ravel() for o in out])
+    x, zeta, w, _, act = LOOP.feedforward_function(chart)([0.0, 0.0, vx, vy, ax, ay], [r, d, 6.67])
+    got = np.concatenate([np.array(o).ravel() for o in (x[2], zeta, w, act)])
     speed = math.hypot(vx, vy)
     acc = abs(ax) + abs(ay)
     # term scales: theta ~ pi, u ~ |p'|, a_t ~ |p''|, omega ~ |p''|/|p'|, wheels ~ (|p'| + d|p''|/|p'|)/r
@@ -82,18 +86,18 @@ def test_flat_maps_match_sympy(vx, vy, ax, ay, r, d, chart):
 @settings(max_examples=100, deadline=None)
 @given(v=accels, om=accels, r=lengths, d=lengths)
 def test_wheel_map_roundtrip(v, om, r, d):
-    wheels = inner_loop.wheel_speed_function()(v, om, [r, d])
-    v2, om2 = inner_loop.body_rates_function()(wheels, [r, d])
-    assert_allclose([float(v2), float(om2)], [v, om], rtol=RTOL, atol=1e-12)
+    wheels = LOOP.actuator_commands([v, om], [r, d, 6.67])
+    back = np.array(LOOP.actuator_map(wheels, [r, d, 6.67])).ravel()
+    assert_allclose(back, [v, om], rtol=RTOL, atol=1e-12)
 
 
 def test_functions_have_names_and_named_io():
-    f = inner_loop.feedback_function()
+    f = LOOP.feedback
     assert f.name() == "fd_rho"
-    assert f.name_in() == ["theta", "u", "a"]
-    assert f.name_out() == ["a_t", "omega"]
-    for fn in (inner_loop.wheel_speed_function(), inner_loop.model_b_function(),
-               inner_loop.flat_map_function("reverse"), inner_loop.feedback_jacobian_function()):
+    assert f.name_in() == ["x", "zeta", "command", "params"]
+    assert f.name_out() == ["w"]
+    for fn in (LOOP.actuator_commands, LOOP.actuated_dynamics, LOOP.feedforward_function("reverse"),
+               LOOP.feedback_jacobian, LOOP.flat_coordinates, LOOP.actuator_map, LOOP.plant_input_function):
         assert fn.name().startswith("fd_")
         assert all(fn.name_in()) and all(fn.name_out())
 

@@ -11,7 +11,7 @@ def test_json_default_meets_targets(capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(METRIC_NAMES) | {"criterion1", "criterion2", "design"} <= set(out)
     assert out["max_error_m"] <= 0.31 and out["settling_time_s"] <= 10
-    assert out["steady_state_mean_error_m"] <= 1e-4 and out["wheel_limit_respected"]
+    assert out["steady_state_mean_error_m"] <= 1e-4 and out["actuator_limit_respected"]
     assert out["criterion1"] and out["criterion2"]
 
 
@@ -72,10 +72,23 @@ def test_bad_plot_directory_fails_before_simulating(tmp_path, capsys, monkeypatc
 
 
 def test_json_has_sampled_radius_and_no_notes(tmp_path, capsys):
-    assert main(["simulate", "--json", "--design", _design(tmp_path, ("duration = 300.0", "duration = 5.0"))]) == 0
+    assert main(["simulate", "--json", "--design", _design(tmp_path, ("duration = 300.0", "duration = 30.0"))]) == 0
     out = json.loads(capsys.readouterr().out)
     assert 0 < out["sampled_spectral_radius"] < 1
     assert out["notes"] == []
+
+
+def test_saturation_is_never_silent(tmp_path, capsys):
+    """A certified loop can still diverge under saturation: G = -(108 s + 81)/(s^2 + 12 s + 54), error
+    poles (s + 3)^4, passes both criteria but saturates almost always on the default circle."""
+    path = _design(tmp_path, (DEFAULT_GAINS, 'type = "polynomial"\nnum = [-108.0, -81.0]\nden = [1.0, 12.0, 54.0]'),
+                   ("duration = 300.0", "duration = 60.0"))
+    assert main(["simulate", "--json", "--design", path]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["criterion1"] and out["criterion2"]
+    assert out["saturated_fraction"] > 0.9 and not out["settled"]
+    assert any("does NOT settle" in n for n in out["notes"])
+    assert any("saturated" in n for n in out["notes"])
 
 
 # G = -(3 s + 2)(s - 1)/(s - 1): the minimal realization the controller runs is the PD loop -(2 + 3 s)
@@ -113,7 +126,7 @@ def test_unstable_sample_time_exit_2(tmp_path, capsys):
 
 def test_huge_duration_exit_2(tmp_path, capsys):
     assert main(["simulate", "--design", _design(tmp_path, ("duration = 300.0", "duration = 1e9"))]) == 2
-    _one_line_error(capsys, "duration", "10000000")
+    _one_line_error(capsys, "duration", "fits in 1 GiB")
 
 
 def test_empty_controller_exit_2(tmp_path, capsys):

@@ -6,7 +6,6 @@ import sympy as sp
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from flatdesign.control import inner_loop
 from flatdesign.plants import ddwmr
 from flatdesign.symbolic.plant import jet_symbol
 from flatdesign.symbolic.proofs import is_identically_zero
@@ -71,7 +70,7 @@ def test_flat_maps_rebuild_a_simulated_trajectory(direction):
     p_dot = np.stack([v_of_t(ts) * np.cos(theta), v_of_t(ts) * np.sin(theta)], axis=1)
     p_ddot = np.stack([vdot(ts) * np.cos(theta) - v_of_t(ts) * om_of_t(ts) * np.sin(theta),
                        vdot(ts) * np.sin(theta) + v_of_t(ts) * om_of_t(ts) * np.cos(theta)], axis=1)
-    maps = inner_loop.flat_map(p_dot, p_ddot, r=0.033, d=0.16, direction=direction)
+    maps = ddwmr.flat_map(p_dot, p_ddot, r=0.033, d=0.16, direction=direction)
     assert_allclose(np.cos(maps["theta"]), np.cos(theta), atol=MAP_RTOL)
     assert_allclose(np.sin(maps["theta"]), np.sin(theta), atol=MAP_RTOL)
     assert_allclose(maps["u"], v_of_t(ts), rtol=MAP_RTOL)
@@ -83,7 +82,7 @@ def test_flat_maps_rebuild_a_simulated_trajectory(direction):
 
 
 def test_zero_speed_conventions():
-    maps = inner_loop.flat_map([0.0, 0.0], [1.0, 2.0], r=0.033, d=0.16)
+    maps = ddwmr.flat_map([0.0, 0.0], [1.0, 2.0], r=0.033, d=0.16)
     assert maps["a_t"][0] == 0.0 and maps["omega"][0] == 0.0
     assert np.all(maps["wheels"] == 0.0)
     assert np.all(np.isfinite(maps["theta"]))

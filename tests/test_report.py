@@ -47,8 +47,7 @@ def test_designs_json_has_verdicts_and_metrics(skip_notebooks_report):
     for name, info in designs.items():
         for key in ("criterion1", "criterion2", "criterion2_min", "criterion1_reason", "criterion2_reason"):
             assert key in info["certificate"], (name, key)
-        for key in ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "max_wheel_speed_rad_s",
-                    "wheel_speed_limit_rad_s"):
+        for key in ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "max_actuator_fraction"):
             assert isinstance(info["metrics"][key], float), (name, key)
         assert info["figures"] == ["fig15_trajectory.png", "fig16_rates.png", "fig17_errors.png"]
         for fig in info["figures"]:
@@ -56,7 +55,7 @@ def test_designs_json_has_verdicts_and_metrics(skip_notebooks_report):
     # the article's reported transient is reproduced by `paper`, which fails Criterion 2
     assert designs["paper"]["certificate"]["criterion1"] and not designs["paper"]["certificate"]["criterion2"]
     assert designs["default"]["certificate"]["criterion2"]
-    assert designs["default"]["metrics"]["wheel_limit_respected"]
+    assert designs["default"]["metrics"]["actuator_limit_respected"]
 
 
 def test_c_export_is_built_with_strict_flags(skip_notebooks_report):

@@ -21,7 +21,7 @@ def test_default_targets(metrics):
     assert m["max_error_m"] <= 0.31
     assert m["settling_time_s"] <= 10.0
     assert m["steady_state_mean_error_m"] <= 1e-4
-    assert m["wheel_limit_respected"]
+    assert m["actuator_limit_respected"]
 
 
 def test_paper_reproduces_article(metrics):

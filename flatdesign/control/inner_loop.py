@@ -154,6 +154,19 @@ class InnerLoop:
                              [("w", [D.feedback[s] for s in self.prolonged_inputs])])
 
     @cached_property
+    def feedback_jacobian(self) -> ca.Function:
+        """``(x, zeta, command, params) -> (d_rho_d_state, d_rho_d_command)``, from the symbolic Jacobians.
+
+        Column-major: entry ``i + n_w j`` is ``d w_i / d (state or command)_j``,
+        the state being the prolonged one (``x`` then ``zeta``).
+        """
+        D = self.derivation
+        J_x, J_a = D.jacobians["feedback_wrt_state"], D.jacobians["feedback_wrt_command"]
+        return make_function("fd_rho_jacobian", self._inputs("x", "zeta", "command", "params"),
+                             [("d_rho_d_state", [J_x[i, j] for j in range(J_x.cols) for i in range(J_x.rows)]),
+                              ("d_rho_d_command", [J_a[i, j] for j in range(J_a.cols) for i in range(J_a.rows)])])
+
+    @cached_property
     def prolongation_rates(self) -> ca.Function:
         """``(x, zeta, w) -> zeta'``: the dynamics of the prolongation states (a ``w`` entry or the next state)."""
         system = self.derivation.prolonged

@@ -201,3 +201,24 @@ def controller_config(wheel_radius, track_width, wheel_speed_max, outer, u_min=N
     kwargs.setdefault("flat_speed_bound", wheel_radius * wheel_speed_max)
     return ControllerConfig(MODEL, (wheel_radius, track_width, wheel_speed_max), outer, guard_floor=u_min,
                             direction=direction, **kwargs)
+
+
+def flat_map(p_dot, p_ddot, r, d, direction=1) -> dict:
+    """The flat maps with the article's zero-speed convention: ``theta, u, a_t, omega`` (N,), ``wheels`` (N, 2).
+
+    Where the flat velocity vanishes the maps are singular; the article sets
+    ``T(0, a) = 0`` and ``Omega(0, a) = 0`` there (its eqs. 30 and 34): then
+    ``a_t = omega = 0`` and the wheels stop. The generic feedforward
+    (:meth:`flatdesign.control.inner_loop.InnerLoop.feedforward`) reports such
+    points as not finite instead, so that feasibility checks can flag them.
+    """
+    from flatdesign.control.inner_loop import inner_loop
+    loop = inner_loop(MODEL)
+    p_dot, p_ddot = np.atleast_2d(np.asarray(p_dot, float)), np.atleast_2d(np.asarray(p_ddot, float))
+    jet = np.hstack([np.zeros_like(p_dot), p_dot, p_ddot])
+    chart = "forward" if direction == 1 else "reverse"
+    ff = loop.feedforward(jet, [r, d, 1.0], chart)
+    moving = np.hypot(p_dot[:, 0], p_dot[:, 1]) > 0
+    out = {"theta": ff["x"][:, 2], "u": ff["zeta"][:, 0], "a_t": np.where(moving, ff["w"][:, 0], 0.0),
+           "omega": np.where(moving, ff["w"][:, 1], 0.0), "wheels": np.where(moving[:, None], ff["act"], 0.0)}
+    return out

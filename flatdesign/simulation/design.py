@@ -580,7 +580,7 @@ def _plant(data) -> PlantParameters:
                 raise DesignFileError(f"robot.{key}: missing key")
         try:
             return PlantParameters(model, dict(table))
-        except DesignFileError as exc:
+        except FlatdesignError as exc:  # name the table the file has
             raise DesignFileError(str(exc).replace("plant.", "robot.", 1)) from None
     raise DesignFileError(f"plant: missing table [plant] (with model = one of {', '.join(plants.names())})")
 
