@@ -12,6 +12,8 @@ return codes. The export directory holds::
     fd_controller_gen.c/.h    CasADi-generated step (internal)
     Makefile                  builds libflatdesign_controller.a
     example/main.c, Makefile  closed-loop circle-tracking demo
+    pil/                      processor in the loop on an emulated Cortex-M4F
+                              (make pil; flatdesign.export.pil)
     flatdesign_export.json    manifest: marks the directory as an export
 
 ``--float`` (``use_float=True``) makes the generated code single precision
@@ -218,7 +220,7 @@ def generate_c(functions, basename: str, directory, use_float: bool = False,
 
 
 def _template(name: str) -> Template:
-    return Template(resources.files("flatdesign").joinpath("export", "templates", name).read_text())
+    return Template(resources.files("flatdesign").joinpath("export", "templates", *name.split("/")).read_text())
 
 
 def _substitutions(config: ControllerConfig, use_float: bool, design_name: str) -> dict:
@@ -363,7 +365,12 @@ def export_c(design_or_config, out_dir, use_float: bool = False, design_name: st
                              (None, f"{GENERATED_BASENAME}.c"), (None, f"{GENERATED_BASENAME}.h"),
                              ("Makefile", "Makefile"),
                              ("example_main.c", "example/main.c"),
-                             ("example_Makefile", "example/Makefile")):
+                             ("example_Makefile", "example/Makefile"),
+                             # processor in the loop (flatdesign.export.pil)
+                             ("pil/Makefile", "pil/Makefile"), ("pil/startup.S", "pil/startup.S"),
+                             ("pil/mps2_an386.ld", "pil/mps2_an386.ld"),
+                             ("pil/footprint.c", "pil/footprint.c"),
+                             ("pil/stack_probe.c", "pil/stack_probe.c")):
         if template is None:
             contents[target] = gen_c if target.endswith(".c") else gen_h
         else:
