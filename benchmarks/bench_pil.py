@@ -96,6 +96,22 @@ def perturbed_radius_detected(export_dir: Path, host: pil.ExampleOutput, toleran
     return not cmp.within_tolerance, cmp.max_length_difference_m
 
 
+def qemu_cpu_variants(export_dir: Path, tools) -> dict:
+    """CPU s of the QEMU run printing only the summary, and also with 1 RK4 substep, not 10."""
+    work = export_dir.parent / f"{export_dir.name}_speed"
+    shutil.rmtree(work, ignore_errors=True)
+    shutil.copytree(export_dir, work, symlinks=True)
+    out = {}
+    pil.build(work, tools, print_every=0)
+    out["summary_only"] = round(timed(lambda: pil.run_qemu(work, tools))[1], 3)
+    main = work / "example" / "main.c"
+    main.write_text(main.read_text().replace("#define SUBSTEPS 10 ", "#define SUBSTEPS 1 "))
+    pil.build(work, tools, print_every=0)
+    out["summary_only_one_substep"] = round(timed(lambda: pil.run_qemu(work, tools))[1], 3)
+    shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
 def libm_agreement(pil_dir: Path, tools) -> dict:
     """Fraction of arguments where newlib (QEMU) and the host libm differ, and by how many ulps."""
     work = BUILD / "libm"
@@ -170,6 +186,7 @@ def measure(mutations: bool = True) -> dict:
                 per_design[f"{precision} {opt}"] = row
                 if opt == "-O2":
                     hosts[precision] = result.host
+                    row["qemu_cpu_variants_s"] = qemu_cpu_variants(out, tools)
                     if mutations:
                         row["mutations"] = {}
                         for rel in MUTATIONS:
@@ -258,7 +275,7 @@ def update_readme(figures: dict) -> None:
                   "does not amplify roundings beyond it. QEMU and host perform the same float operations in the "
                   "same order (no contraction, no excess precision); they differ only where libm does:"]
         libm = figures["libm"]
-        lines += ["  " + ", ".join(f"`{k}` on {100 * v['differ_fraction']:.1f} % of 20000 arguments in "
+        lines += [", ".join(f"`{k}` on {100 * v['differ_fraction']:.1f} % of 20000 arguments in "
                                    f"[-3.5, 3.5] (at most {v['max_ulps']:g} ulp)" for k, v in libm.items()) + "."]
         if "mutations" in fl:
             parts = []
@@ -269,10 +286,15 @@ def update_readme(figures: dict) -> None:
                     for rel, v in mut.items()))
             lines += ["", "Sensitivity: wheel-radius constant of the ARM build alone perturbed by a relative "
                       "error (max difference): " + "; ".join(parts) + "."]
+        fv, dv = fl["qemu_cpu_variants_s"], db["qemu_cpu_variants_s"]
         lines += ["", f"Speed: one 60 s run costs {fl['qemu_cpu_s']:.2f} CPU s in QEMU (float; double "
                   f"{db['qemu_cpu_s']:.2f} s) against {fl['host_cpu_s']:.3f} s (double {db['host_cpu_s']:.3f} s) "
-                  "for the host build of the same program; most of it is the example's double-precision RK4 "
-                  "plant, emulated in software on this single-precision FPU."]
+                  "for the host build of the same program. Printing only the summary: "
+                  f"{fv['summary_only']:.2f} s (double {dv['summary_only']:.2f} s); that and 1 RK4 substep "
+                  f"per sample instead of the example's 10: {fv['summary_only_one_substep']:.2f} s (double "
+                  f"{dv['summary_only_one_substep']:.2f} s). So the example's double-precision plant, in "
+                  "software floating point on this single-precision FPU, and the %.17g printing cost most "
+                  "of the time, not the controller."]
     lines.append(END)
     section = "\n".join(lines) + "\n"
     text = README.read_text() if README.exists() else "# Benchmarks\n"

@@ -31,7 +31,10 @@ column whose unit is ``m``, at every printed sample):
   ``sinf``/``cosf`` differ from glibc's by one unit in the last place on about one
   argument in ten. The float controller reads the pose rounded to float, so it
   cannot tell positions apart closer than that half spacing; the bound asks the
-  two runs to agree to the resolution of the controller's own input.
+  two runs to agree to the resolution of the controller's own input. Measured on the
+  ``default`` design (benchmarks/bench_pil.py): QEMU against host 1.1e-8 m, host float
+  against host double 5.6e-8 m (every rounding of the float build: the loop does not
+  amplify roundings beyond the pose's resolution).
 
 Examples
 --------

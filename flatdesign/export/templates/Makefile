@@ -4,7 +4,8 @@
 #   make pil        processor in the loop: the library and the example cross-compiled
 #                   for a Cortex-M4F (arm-none-eabi-gcc, newlib) and run for 60
 #                   simulated seconds in qemu-system-arm -M mps2-an386, output by
-#                   semihosting; exits with the program's status (see pil/Makefile)
+#                   semihosting; QEMU exits with the program's status, so make pil
+#                   fails when the program does (see pil/Makefile)
 #   make pil-host   the same program built for this host, to compare with make pil
 CC = cc
 AR = ar
