@@ -159,11 +159,13 @@ def test_float_build_meets_the_flash_and_stack_budget(runs):
 
 
 @needs_pil
-@pytest.mark.xfail(strict=True, reason="newlib's sinf/cosf reduce |theta| > 201 rad with __kernel_rem_pio2f "
-                   "(416 B frame): 712 B in all; see benchmarks/README.md")
 def test_float_stack_budget_holds_for_any_heading(runs):
+    """The step reduces every angle to [-pi, pi) before sinf/cosf, so newlib's large-argument reduction
+    (__kernel_rem_pio2f, a 416 B frame, reached for |theta| > 201 rad) never runs: a heading of 1e7 rad
+    needs the stack of a wrapped one. The static bound still counts that path (it cannot know the
+    argument's range); without it the chain meets the budget, and the measurement agrees."""
     _, result = runs("float")
-    assert result.stack.bytes <= pil.STACK_BUDGET_FLOAT_B
+    assert result.stack_measured["large_heading"] <= result.stack_wrapped_heading.bytes <= pil.STACK_BUDGET_FLOAT_B
 
 
 @needs_pil
@@ -186,9 +188,9 @@ def test_stack_analysis_agrees_with_gcc_and_with_the_target(runs, precision):
     # painted-stack measurement in QEMU: never above the static bound, which is tight
     assert set(measured) == {*WRAPPED_CASES, "large_heading"}
     assert max(measured[c] for c in WRAPPED_CASES) <= wrapped.bytes
-    assert wrapped.bytes < measured["large_heading"] <= static.bytes
-    assert measured["large_heading"] >= 0.95 * static.bytes
-    assert any(name in pil.LARGE_ARGUMENT_REDUCTION for name, _, _ in static.chain)
+    # a huge heading is reduced inside the step: it takes the wrapped heading's stack
+    assert measured["large_heading"] <= wrapped.bytes <= static.bytes
+    assert max(measured.values()) >= 0.9 * wrapped.bytes  # the bound is tight
 
 
 # --------------------------------------------------------------------------- protocol and bad input

@@ -348,6 +348,12 @@ def step_function_outputs(step: ca.Function, what: str = "step_function") -> ca.
     return step
 
 
+def _wrapped(angle):
+    """``angle`` reduced to ``[-pi, pi)``: ``angle - 2 pi floor((angle + pi) / (2 pi))`` (unchanged in range)."""
+    turns = ca.floor((angle + math.pi) / (2 * math.pi))
+    return angle - (2 * math.pi) * turns
+
+
 def _guarded(value, floor, sign):
     """``sign(q) max(|q|, floor)``, the design direction's sign at ``q = 0`` (both branches stay finite)."""
     return ca.if_else(value > 0, ca.fmax(value, floor),
@@ -372,12 +378,18 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
     layout = config.state_layout
 
     state = ca.SX.sym("state", config.state_size)
-    x = ca.SX.sym("plant_state", n_x)
+    x_raw = ca.SX.sym("plant_state", n_x)
     ref = ca.SX.sym("ref", loop.reference_size)
     dist = ca.SX.sym("disturbance", m)
     zeta = state[layout["zeta"]]
     xi = [state[layout["xi"].start + i * n_o: layout["xi"].start + (i + 1) * n_o] for i in range(m)]
     y_last, age = state[layout["y_last"]], state[layout["age"].start]
+
+    # Angles enter only through sin and cos: reduce them to [-pi, pi) first, so that a heading that
+    # grew without bound stays exact in float and libm never needs its large-argument reduction
+    # (newlib's takes 416 B of stack on a Cortex-M4). Exact for angles already in range.
+    angles = set(loop.plant.angles)
+    x = ca.vertcat(*[_wrapped(x_raw[i]) if s in angles else x_raw[i] for i, s in enumerate(loop.plant_states)])
 
     # 1. Outer loop on the flat coordinates of the measured state.
     e_jet = loop.flat_coordinates(x, zeta, params) - ref[0:m * r]
@@ -422,7 +434,7 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
 
     # 6. Validity: finite, moderate inputs and intermediates, and a plausible measurement.
     y = ca.vertcat(*[x[loop.plant_states.index(c)] for c in loop.flat_output])
-    finite = moderate([state, x, ref, dist, command, w, act_cmd])
+    finite = moderate([state, x_raw, ref, dist, command, w, act_cmd])
     allowed = (config.flat_speed_bound * Ts * (age + 1) + config.jump_margin
                if math.isfinite(config.flat_speed_bound) else None)
     plausible = ca.SX(1) if allowed is None else ca.norm_2(y - y_last) <= allowed
@@ -443,7 +455,7 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
     if select_invalid:
         act = ca.if_else(valid, act, ca.DM.zeros(act.shape))
         flags = ca.vertcat(ca.if_else(valid, flags[0:2], ca.DM.zeros(2)), flags[2])
-    return ca.Function("fd_controller_step", [state, x, ref, dist], [state_next, act, flags, command, valid],
+    return ca.Function("fd_controller_step", [state, x_raw, ref, dist], [state_next, act, flags, command, valid],
                        list(STEP_INPUTS), list(STEP_OUTPUTS))
 
 

@@ -8,12 +8,12 @@
  * C99, no dynamic memory, no mutable globals: every call only touches the
  * fd_state it is given, so independent controllers may run in parallel.
  *
- * Single precision (export-c --float, FD_REAL_IS_FLOAT == 1): wrap the
- * measured heading theta into (-pi, pi] before every fd_step call. The law is
- * 2*pi-periodic in theta, but a float heading accumulated without wrapping
- * loses resolution as it grows (float spacing is 2.4e-7 rad at |theta| = 3,
- * 6.1e-5 rad at |theta| = 1000) and sinf/cosf of a large argument amplify it.
- * In double precision wrapping is harmless but not required.
+ * Headings: the step reduces theta to [-pi, pi) itself before any sine or
+ * cosine, so any finite heading works (and libm never runs its large-argument
+ * reduction, which costs a Cortex-M4 416 bytes of stack). In single precision
+ * (export-c --float, FD_REAL_IS_FLOAT == 1) still keep theta wrapped: a float
+ * heading accumulated without wrapping has lost resolution before the call
+ * (float spacing is 2.4e-7 rad at |theta| = 3, 6.1e-5 rad at |theta| = 1000).
  */
 #ifndef FLATDESIGN_CONTROLLER_H
 #define FLATDESIGN_CONTROLLER_H
