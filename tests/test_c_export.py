@@ -84,7 +84,22 @@ def test_fixtures_cover_both_outer_loop_orders(designs, exports):
 def test_header_documents_theta_wrapping_for_float(exports):
     header = (exports[("pd", True)] / "flatdesign_controller.h").read_text()
     comment = header.split("#ifndef", 1)[0]
-    assert "--float" in comment and "(-pi, pi]" in comment and "wrap" in comment
+    assert "--float" in comment and "[-pi, pi)" in comment and "wrapped" in comment
+
+
+@pytest.mark.parametrize("turns", [0, 1, 1000, -1000, 10**6])
+def test_any_finite_heading_gives_the_wrapped_headings_command(c_pd, turns):
+    """The step reduces theta itself: a heading k full turns away gives the same wheels (to rounding)."""
+    ref = [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
+    theta = math.pi / 2 + 0.1
+    wheels = []
+    for th in (theta, theta + 2 * math.pi * turns):
+        c_pd.reset(0.12)
+        w, code = c_pd.step_plain([1.52, -0.01, th], ref)
+        assert code >= 0
+        wheels.append(w)
+    tol = 1e-12 * max(1, abs(turns)) * 2 * math.pi * 6.67  # the rounding of theta + 2 pi k itself
+    assert np.max(np.abs(wheels[0] - wheels[1])) <= tol
 
 
 # --------------------------------------------------------------------------- files and CLI
