@@ -91,6 +91,16 @@ class Reference:
         """``(p, p', p'')`` per sample, ``(N, 3 dimension)``: :meth:`vector` of order 2."""
         return self.vector(t, 2)
 
+    def casadi_jet(self, t, order: int = 2):
+        """The jet at a CasADi scalar ``t`` (SX), flattened like :meth:`vector`: ``((order+1) dim, 1)``.
+
+        The one definition the C export's reference generator is generated
+        from; it must agree with :meth:`jet` to rounding. A reference that
+        cannot be written as a CasADi expression raises
+        :class:`~flatdesign.errors.ParameterError` (it then cannot be exported).
+        """
+        raise ParameterError(f"reference: {type(self).__name__} has no CasADi form; it cannot be exported to C")
+
 
 def _order(order):
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order <= MAX_ORDER:
@@ -101,6 +111,18 @@ def _order(order):
 def _sin_shift(arg, k):
     """``sin(arg + k pi / 2)``, the k-th derivative of ``sin`` at ``arg``, with the shift taken exactly."""
     return (np.sin(arg), np.cos(arg), -np.sin(arg), -np.cos(arg))[k % 4]
+
+
+def _harmonic_casadi(t, order, terms):
+    """:func:`_harmonic_jet` at a CasADi scalar ``t``, flattened derivative-major."""
+    import casadi as ca
+    out = []
+    for k in range(order + 1):
+        for c, a, w, phase, q in terms:
+            arg = w * t + phase
+            shift = (ca.sin(arg), ca.cos(arg), -ca.sin(arg), -ca.cos(arg))[(k + q) % 4]
+            out.append(a * w**k * shift + (c if k == 0 else 0.0))
+    return ca.vertcat(*out)
 
 
 def _harmonic_jet(t, order, terms):
@@ -137,12 +159,17 @@ class Circle(Reference):
             raise ParameterError(f"reference.direction: expected 'ccw' or 'cw', got {self.direction!r}")
 
     def jet(self, t, order=2):
-        order = _order(order)
+        return _harmonic_jet(t, _order(order), self._terms())
+
+    def _terms(self):
         s = 1.0 if self.direction == "ccw" else -1.0
         w = s * self.speed / self.radius
         R = self.radius
         # x = c_x + R cos(phi) = c_x + R sin(phi + pi/2), y = c_y + R sin(phi), phi = phase + w t
-        return _harmonic_jet(t, order, ((self.center[0], R, w, self.phase, 1), (self.center[1], R, w, self.phase, 0)))
+        return ((self.center[0], R, w, self.phase, 1), (self.center[1], R, w, self.phase, 0))
+
+    def casadi_jet(self, t, order=2):
+        return _harmonic_casadi(t, _order(order), self._terms())
 
 
 @dataclass(frozen=True)
@@ -166,12 +193,16 @@ class Lemniscate(Reference):
         object.__setattr__(self, "center", _point("reference.center", self.center))
 
     def jet(self, t, order=2):
-        order = _order(order)
+        return _harmonic_jet(t, _order(order), self._terms())
+
+    def _terms(self):
         w = 2.0 * math.pi / self.period
         a = self.size
         # x = c_x + a sin(phi), y = c_y + a sin(phi) cos(phi) = c_y + (a/2) sin(2 phi)
-        return _harmonic_jet(t, order, ((self.center[0], a, w, self.phase, 0),
-                                        (self.center[1], 0.5 * a, 2.0 * w, 2.0 * self.phase, 0)))
+        return ((self.center[0], a, w, self.phase, 0), (self.center[1], 0.5 * a, 2.0 * w, 2.0 * self.phase, 0))
+
+    def casadi_jet(self, t, order=2):
+        return _harmonic_casadi(t, _order(order), self._terms())
 
 
 @dataclass(frozen=True)
@@ -196,6 +227,13 @@ class Line(Reference):
         if order >= 1:
             out[:, 1, 0], out[:, 1, 1] = vx, vy
         return out
+
+    def casadi_jet(self, t, order=2):
+        import casadi as ca
+        order = _order(order)
+        vx, vy = self.speed * math.cos(self.heading), self.speed * math.sin(self.heading)
+        rows = [self.start[0] + vx * t, self.start[1] + vy * t] + ([vx, vy] if order >= 1 else [])
+        return ca.vertcat(*rows, *([0.0] * (2 * (order + 1) - len(rows))))
 
 
 @dataclass(frozen=True)
