@@ -2,14 +2,17 @@
 
 The notebooks themselves are executed by ``make test`` through nbmake
 (``pytest notebooks --nbmake``), so here they are only linked, not run; the
-failure path is checked on tiny throw-away notebooks.
+failure path is checked on tiny throw-away notebooks. The whole command, notebooks and
+browser check included, runs once in ``tests/test_report_browser.py``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+from pathlib import Path
 
 import nbformat
 import pytest
@@ -18,6 +21,8 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 from flatdesign.report import build as report
 from flatdesign.simulation.design import BUILTIN_DESIGNS
+
+COMMITTED_README = Path(__file__).resolve().parent.parent / "reports" / "README.md"
 
 
 def _notebook(path, *sources):
@@ -35,7 +40,8 @@ def skip_notebooks_report(tmp_path_factory):
     cwd = os.getcwd()
     os.chdir(base)
     try:
-        assert report.main(["--out", "reports", "--skip-notebooks"]) == 0
+        # the browser check is tested with the whole report in tests/test_report_browser.py
+        assert report.main(["--out", "reports", "--skip-notebooks", "--no-browser-check"]) == 0
     finally:
         os.chdir(cwd)
     return base / "reports"
@@ -86,12 +92,57 @@ def test_index_summarizes_designs_and_links_notebooks(skip_notebooks_report):
         assert f'href="{page.name}"' in index
 
 
-def test_render_notebook_embeds_figures(tmp_path):
+def test_render_notebook_embeds_figures_and_loads_nothing_from_the_network(tmp_path):
     nb = _notebook(tmp_path / "ok.ipynb",
                    "import matplotlib.pyplot as plt\nplt.plot([0, 1], [1, 0])\nplt.show()")
     page = report.render_notebook(nb, tmp_path)
     assert page.name == "ok.html"
-    assert "data:image/png;base64" in page.read_text()
+    text = page.read_text()
+    assert "data:image/png;base64" in text
+    # MathJax through a relative URL, beside the page; no other script (nbconvert's default is a CDN)
+    assert report.MATHJAX_URL.startswith("mathjax/MathJax.js?")
+    assert re.findall(r'<script[^>]*\ssrc="([^"]*)"', text) == [report.MATHJAX_URL]
+    assert "https://" not in "".join(re.findall(r"<(?:script|link)[^>]*>", text))
+
+
+def test_copy_mathjax_replaces_an_older_copy(tmp_path):
+    stale = tmp_path / "mathjax" / "stale.js"
+    stale.parent.mkdir()
+    stale.write_text("old")
+    target = report.copy_mathjax(tmp_path)
+    assert not stale.exists()
+    assert (target / "MathJax.js").is_file() and (target / "config" / "TeX-AMS-MML_HTMLorMML-full.js").is_file()
+    assert "STIX-Web" in (target / report.MATHJAX_LOCAL_CONFIG).read_text()
+    assert not (target / "jax" / "output" / "SVG").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mathjax"]  # no staging directory left
+
+
+def test_committed_readme_is_what_the_report_writes(skip_notebooks_report):
+    written = (skip_notebooks_report / "README.md").read_text()
+    assert written == COMMITTED_README.read_text(), (
+        "reports/README.md differs from what `make report` writes: run `make report` and commit it")
+    for name in ("index.html", "derivation.json", "derivation.txt", "designs.json", "c_export/", "mathjax/",
+                 "screenshots/<page>.png", "browser_check.json", "README.md"):
+        assert f"`{name}" in written, name
+    for nb in report.notebooks():
+        assert f"`{nb.stem}.html`" in written
+    # every file this run wrote is described
+    for entry in skip_notebooks_report.iterdir():
+        assert f"`{entry.name}{'/' if entry.is_dir() else '`'}" in written, entry.name
+
+
+def test_main_says_in_one_line_that_it_skipped_the_browser_check(tmp_path, monkeypatch, capsys,
+                                                                   skip_notebooks_report):
+    summary = json.loads((skip_notebooks_report / "derivation.json").read_text())
+    designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    monkeypatch.setattr(report, "_derivation", lambda out: summary)
+    monkeypatch.setattr(report, "_designs", lambda out: designs)
+    monkeypatch.setattr(report, "_export_c", lambda out: out)
+    missing = tmp_path / "no-chromium"
+    assert report.main(["--out", str(tmp_path / "out"), "--skip-notebooks", "--chromium", str(missing)]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "browser check" in line]
+    assert lines == [f"      browser check skipped: no Chromium at {missing}"]
+    assert not (tmp_path / "out" / "screenshots").exists()
 
 
 def test_render_notebook_raises_on_a_failing_cell(tmp_path):

@@ -10,7 +10,11 @@ Outputs in ``reports/`` (kept out of git):
 * ``figures/<design>/``: the article's Figs. 15-17 for each design;
 * ``c_export/``: the exported C controller of the ``default`` design, built;
 * ``NN_name.html``: each notebook executed headless, figures embedded;
-* ``index.html``: links and the key figures.
+* ``mathjax/``: the MathJax those pages load through a relative URL, so ``reports/`` reads offline;
+* ``index.html``: links and the key figures;
+* ``screenshots/`` and ``browser_check.json``: every page as headless Chromium showed it offline
+  (skipped, with one line, where Chromium or Playwright is missing);
+* ``README.md``: what each of these files is.
 """
 
 from __future__ import annotations
@@ -19,13 +23,100 @@ import argparse
 import html
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[2] / "notebooks"
 KERNEL = "python3"
 CELL_TIMEOUT_S = 600
+
+# MathJax 2.7 (the version nbconvert's lab template configures) from the jupyter-server-mathjax
+# package, copied beside the pages and loaded through a relative URL: reports/ reads offline and
+# can be moved. That package ships the HTML-CSS output with STIX-Web fonts only (no CommonHTML, no
+# TeX fonts), hence the local configuration file below; the SVG output is left out and the menu
+# entry that would switch to it is hidden.
+MATHJAX_DIR = "mathjax"
+MATHJAX_LOCAL_CONFIG = "config/local/flatdesign.js"
+MATHJAX_URL = f"{MATHJAX_DIR}/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe,local/flatdesign"
+MATHJAX_SKIPPED = ("jax/output/SVG",)
+# MathJax's blank fallback face points at url('about:blank'), which never loads as a font and,
+# from a file:// page, logs a CORS error; local() of a font nobody has fails the same way, silently.
+MATHJAX_LOCAL_JS = """\
+MathJax.Hub.Config({
+  "HTML-CSS": {
+    availableFonts: [], preferredFont: null, webFont: "STIX-Web", imageFont: null,
+    styles: {"@font-face": {"font-family": "MathJax_Blank", src: "local('MathJax_Blank')"}}
+  },
+  MathMenu: {showRenderer: false}
+});
+MathJax.Ajax.loadComplete("[MathJax]/config/local/flatdesign.js");
+"""
+# The lab template without require.js, which it loads from a CDN for widget and legacy JS outputs;
+# the reports have neither (widget state is not stored: a page has no kernel to drive it).
+OFFLINE_TEMPLATE = "flatdesign_offline.html.j2"
+OFFLINE_TEMPLATE_SOURCE = """\
+{%- extends 'index.html.j2' -%}
+{%- block html_head_js_requirejs -%}{%- endblock html_head_js_requirejs -%}
+"""
+
+
+def _write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (a new file beside it, then rename), mode 0666 less the umask."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def mathjax_source() -> Path:
+    """The MathJax 2 tree shipped by ``jupyter-server-mathjax`` (a dependency of the notebooks extra)."""
+    try:
+        from jupyter_server_mathjax.app import STATIC_ASSETS_PATH
+    except ImportError as exc:
+        raise SystemExit("report: jupyter-server-mathjax is not installed (pip install -e '.[notebooks]'): "
+                         "the pages need its MathJax to show equations offline") from exc
+    return Path(STATIC_ASSETS_PATH)
+
+
+def copy_mathjax(out_dir: Path) -> Path:
+    """Copy MathJax into ``out_dir/mathjax`` (replacing an older copy) with the local configuration."""
+    source = mathjax_source()
+    target = out_dir / MATHJAX_DIR
+    staging = Path(tempfile.mkdtemp(prefix=".mathjax.", dir=out_dir))
+    try:
+        skipped = {source / s for s in MATHJAX_SKIPPED}
+        shutil.copytree(source, staging / MATHJAX_DIR,
+                        ignore=lambda d, names: [n for n in names if Path(d) / n in skipped])
+        config = staging / MATHJAX_DIR / MATHJAX_LOCAL_CONFIG
+        config.parent.mkdir(parents=True, exist_ok=True)
+        config.write_text(MATHJAX_LOCAL_JS, encoding="utf-8")
+        if target.exists():
+            shutil.rmtree(target)
+        (staging / MATHJAX_DIR).rename(target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+def html_exporter():
+    """nbconvert's lab-template exporter, pointed at the local MathJax and free of CDN scripts."""
+    from jinja2 import DictLoader
+    from nbconvert import HTMLExporter
+
+    exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL,
+                            extra_loaders=[DictLoader({OFFLINE_TEMPLATE: OFFLINE_TEMPLATE_SOURCE})])
+    exporter.template_file = OFFLINE_TEMPLATE
+    exporter.embed_images = True
+    return exporter
 
 
 def notebooks() -> list[Path]:
@@ -34,22 +125,24 @@ def notebooks() -> list[Path]:
 
 
 def render_notebook(path: Path, out_dir: Path) -> Path:
-    """Execute ``path`` headless with an explicit kernel and timeout; write self-contained HTML."""
+    """Execute ``path`` headless with an explicit kernel and timeout; write self-contained HTML.
+
+    The page loads MathJax from ``mathjax/`` beside it (see :func:`copy_mathjax`) and nothing from
+    the network. Widget state is dropped before the export: a page has no kernel to drive widgets,
+    so each shows its static fallback (text/html) instead.
+    """
     import nbformat
     from nbclient import NotebookClient
-    from nbconvert import HTMLExporter
 
     nb = nbformat.read(path, as_version=4)
     os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
     client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=KERNEL,
                             resources={"metadata": {"path": str(path.parent)}})
     client.execute()  # raises CellExecutionError on any cell error
-    exporter = HTMLExporter(template_name="lab")
-    exporter.embed_images = True
-    body, _ = exporter.from_notebook_node(nb)
-    target = out_dir / (path.stem + ".html")
-    target.write_text(body, encoding="utf-8")
-    return target
+    # (nbclient's store_widget_state=False breaks on Output widgets, so the state is removed here.)
+    nb.metadata.pop("widgets", None)
+    body, _ = html_exporter().from_notebook_node(nb)
+    return _write_text(out_dir / (path.stem + ".html"), body)
 
 
 def _derivation(out_dir: Path) -> dict:
@@ -135,30 +228,151 @@ td,th{{border:1px solid #999;padding:4px 8px}}figure{{display:inline-block;margi
 {''.join(rows)}</table><ul>{reasons}</ul>
 <h2>Notebooks</h2><ul>{links or '<li>(not rendered: --skip-notebooks)</li>'}</ul><h2>Key figures</h2>{figures}
 <p>Details: <a href="derivation.txt">derivation.txt</a>, <a href="designs.json">designs.json</a>,
-<a href="c_export/">c_export/</a>.</p></body></html>"""
-    target = out_dir / "index.html"
-    target.write_text(page, encoding="utf-8")
-    return target
+<a href="c_export/">c_export/</a>; what each file is: <a href="README.md">README.md</a>.</p></body></html>"""
+    return _write_text(out_dir / "index.html", page)
+
+
+FIGURE_DESCRIPTIONS = {
+    "fig15_trajectory.png": "reference and robot path in the plane (the article's Fig. 15)",
+    "fig16_rates.png": "angular velocity and heading over time (the article's Fig. 16)",
+    "fig17_errors.png": "tracking errors e_x, e_y and |e| over time (the article's Fig. 17)",
+}
+
+
+def _notebook_title(path: Path) -> str:
+    """The first Markdown heading of a notebook, without its number (``01 — Derivation: ...`` -> ``Derivation: ...``)."""
+    import nbformat
+
+    for cell in nbformat.read(path, as_version=4).cells:
+        if cell.cell_type == "markdown":
+            for line in cell.source.splitlines():
+                if line.startswith("#"):
+                    title = line.lstrip("#").strip()
+                    number, _, rest = title.partition(" — ")
+                    return rest if number.isdigit() and rest else title
+    return path.stem
+
+
+def _md_cell(text: str) -> str:
+    """``text`` for a Markdown table cell (a bare ``|`` would end the cell)."""
+    return text.replace("|", "\\|")
+
+
+def readme_text(designs: dict, notebook_paths=None) -> str:
+    """``reports/README.md``: what each file of the report is.
+
+    It depends only on the notebooks and the designs, never on the run (no times, no
+    ``--skip-notebooks``), so the committed ``reports/README.md`` is exactly what ``make report``
+    writes; ``tests/test_report.py`` checks that.
+    """
+    notebook_paths = notebooks() if notebook_paths is None else list(notebook_paths)
+    rows = [("`index.html`", "start page: the proofs and numeric checks, the criteria verdicts and tracking "
+             "metrics of each design, links to the notebook pages, the key figures")]
+    rows += [(f"`{nb.stem}.html`", f"notebook `notebooks/{nb.name}` executed headless, figures embedded: "
+              f"{_notebook_title(nb)}") for nb in notebook_paths]
+    rows += [
+        (f"`{MATHJAX_DIR}/`", "MathJax 2.7 from the `jupyter-server-mathjax` package (Apache-2.0, "
+         f"`{MATHJAX_DIR}/LICENSE`), which the notebook pages load through a relative URL; "
+         f"`{MATHJAX_DIR}/{MATHJAX_LOCAL_CONFIG}` is flatdesign's configuration of it"),
+        ("`derivation.json`, `derivation.txt`", "the symbolic derivation (plant models, flat maps, "
+         "linearizing feedback) and the verdict of every proof and numeric check"),
+        ("`designs.json`", "per built-in design: the Criterion 1 and 2 verdicts with their reasons, and "
+         "the tracking metrics of its closed-loop simulation"),
+    ]
+    for name, info in designs.items():
+        for fig in info["figures"]:
+            rows.append((f"`figures/{name}/{fig}`",
+                         f"design `{name}`: {FIGURE_DESCRIPTIONS.get(fig, 'figure')}"))
+    rows += [
+        ("`c_export/`", "the `default` design's controller exported to C and built by its Makefile with "
+         "`-std=c99 -O2 -Wall -Wextra -Werror -pedantic`, example included; `c_export/build.log` is the "
+         "build and example-run log"),
+        ("`screenshots/<page>.png`", "each page above as headless Chromium showed it with the network cut "
+         "off"),
+        ("`browser_check.json`", "that check per page: console errors, requests that tried to leave the "
+         "machine, equations typeset, raw TeX left visible, images not shown"),
+        ("`README.md`", "this file"),
+    ]
+    table = "\n".join(f"| {f} | {_md_cell(d)} |" for f, d in rows)
+    return f"""# reports
+
+Generated by `make report` (`python -m flatdesign.report --out reports`), this file included. Only this
+file is in git (`.gitignore`); `make report` rewrites it with the same text, and
+`tests/test_report.py` checks that the committed copy is what the command writes.
+
+Open `index.html`. The pages load nothing from the network (MathJax is in `{MATHJAX_DIR}/`, figures are
+embedded or in `figures/`, links are relative): the directory reads offline and can be moved or
+archived as a whole.
+
+| file | what it is |
+|---|---|
+{table}
+
+How it is made:
+
+1. derive the inner loop and prove the equivalence conditions;
+2. certify and simulate each built-in design;
+3. export the `default` design's controller to C and build it with strict flags;
+4. copy MathJax, execute every notebook in `notebooks/` headless with nbclient (kernel `python3`, inline
+   matplotlib backend, {CELL_TIMEOUT_S} s cell timeout) and render it with nbconvert's lab template;
+5. write `index.html` and this file;
+6. open every page in headless Chromium (`/usr/bin/chromium`, driven by Playwright) with every
+   non-file request aborted, check it and save its screenshot; where Chromium or Playwright is
+   missing this step is skipped with one line, and `screenshots/` and `browser_check.json` are not
+   written.
+
+Any cell error, failed proof, compiler warning or browser-check problem fails the command (nonzero
+exit status). `--skip-notebooks` leaves out step 4 and the notebook pages; `--no-browser-check`
+leaves out step 6.
+"""
+
+
+def _browser_check(out_dir: Path, executable) -> list | None:
+    """Step 6: every page in headless Chromium, offline; ``None`` (one line printed) if unavailable."""
+    from flatdesign.report import browser_check
+
+    reason = browser_check.unavailable_reason(executable)
+    if reason is not None:
+        print(f"      browser check skipped: {reason}", flush=True)
+        return None
+    shots = out_dir / "screenshots"
+    if shots.exists():
+        shutil.rmtree(shots)  # no screenshot of a page this run did not write
+    checks = browser_check.check_reports(out_dir, shots, executable)
+    browser_check.write_results(checks, out_dir / "browser_check.json")
+    for c in checks:
+        print(f"      {c.page}: {'ok' if c.ok else 'PROBLEMS'} ({c.math_elements} equations, {c.images} images)",
+              flush=True)
+    bad = [f"{c.page}: {p}" for c in checks for p in c.problems]
+    if bad:
+        raise SystemExit("report: the browser check found problems:\n  " + "\n  ".join(bad))
+    return checks
 
 
 def main(argv=None) -> int:
+    from flatdesign.report.browser_check import CHROMIUM
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="reports", help="output directory (default: reports)")
     parser.add_argument("--skip-notebooks", action="store_true", help="only derive, certify, simulate, export")
+    parser.add_argument("--no-browser-check", action="store_true",
+                        help="do not open the pages in headless Chromium")
+    parser.add_argument("--chromium", default=str(CHROMIUM), help=f"Chromium binary (default: {CHROMIUM})")
     args = parser.parse_args(argv)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
 
-    print("[1/5] deriving and proving ...", flush=True)
+    print("[1/6] deriving and proving ...", flush=True)
     summary = _derivation(out_dir)
-    print("[2/5] certifying and simulating the built-in designs ...", flush=True)
+    print("[2/6] certifying and simulating the built-in designs ...", flush=True)
     designs = _designs(out_dir)
-    print("[3/5] exporting and building the C controller ...", flush=True)
+    print("[3/6] exporting and building the C controller ...", flush=True)
     _export_c(out_dir)
     pages = []
     if not args.skip_notebooks:
-        print("[4/5] executing notebooks ...", flush=True)
+        print("[4/6] copying MathJax, executing notebooks ...", flush=True)
+        copy_mathjax(out_dir)
         for nb in notebooks():
             t0 = time.perf_counter()
             try:
@@ -167,8 +381,12 @@ def main(argv=None) -> int:
                 print(f"report: notebook {nb.name} failed", file=sys.stderr, flush=True)
                 raise
             print(f"      {nb.name} ({time.perf_counter() - t0:.1f} s)", flush=True)
-    print("[5/5] writing index.html ...", flush=True)
+    print("[5/6] writing index.html and README.md ...", flush=True)
     index = _index(out_dir, summary, designs, pages)
+    _write_text(out_dir / "README.md", readme_text(designs))
+    if not args.no_browser_check:
+        print("[6/6] checking every page in headless Chromium, offline ...", flush=True)
+        _browser_check(out_dir, args.chromium)
     print(f"report: {index} ({time.perf_counter() - start:.1f} s)")
     return 0
 

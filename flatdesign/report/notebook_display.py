@@ -21,7 +21,7 @@ import html
 import io
 import sys
 
-__all__ = ["figure_png", "side_by_side_html", "side_by_side", "show"]
+__all__ = ["figure_png", "png_row_html", "side_by_side_html", "side_by_side", "show"]
 
 
 def _close(fig):
@@ -37,16 +37,26 @@ def figure_png(fig, dpi: int = 100) -> bytes:
     return buf.getvalue()
 
 
+def png_row_html(pngs, titles=None) -> str:
+    """One HTML row of PNG images (bytes, embedded as ``data:`` URIs), each with its title above."""
+    pngs = list(pngs)
+    titles = list(titles) if titles is not None else [""] * len(pngs)
+    cells = []
+    for png, title in zip(pngs, titles):
+        data = base64.b64encode(png).decode("ascii")
+        cells.append(f'<div style="flex:1;min-width:0;text-align:center"><b>{html.escape(str(title))}</b><br>'
+                     f'<img style="max-width:100%" alt="{html.escape(str(title) or "figure")}" '
+                     f'src="data:image/png;base64,{data}"></div>')
+    return f'<div style="display:flex;gap:12px;align-items:flex-start">{"".join(cells)}</div>'
+
+
 def side_by_side_html(figs, titles=None, dpi: int = 100) -> str:
     """One HTML row of the figures (PNG, embedded), each with its title above; closes them."""
-    titles = list(titles) if titles is not None else [""] * len(figs)
-    cells = []
-    for fig, title in zip(figs, titles):
-        data = base64.b64encode(figure_png(fig, dpi)).decode("ascii")
+    pngs = []
+    for fig in figs:
+        pngs.append(figure_png(fig, dpi))
         _close(fig)
-        cells.append(f'<div style="flex:1;min-width:0;text-align:center"><b>{html.escape(str(title))}</b><br>'
-                     f'<img style="max-width:100%" src="data:image/png;base64,{data}"></div>')
-    return f'<div style="display:flex;gap:12px;align-items:flex-start">{"".join(cells)}</div>'
+    return png_row_html(pngs, titles)
 
 
 def side_by_side(figs, titles=None, dpi: int = 100):

@@ -5,6 +5,16 @@ gains. Every change re-certifies ``G`` exactly (:func:`flatdesign.control.certif
 and redraws the Criterion 2 plot, the pole map and the error response. The
 logic lives here, not in the notebook, so tests can drive the callback headless.
 
+``display(explorer)`` shows one output with two representations: the live
+widget (``application/vnd.jupyter.widget-view+json``) and a static one
+(``text/html``: the verdicts and the three figures as embedded PNGs). A front
+end that runs widgets, JupyterLab, shows the widget; anything else shows the
+static view: the HTML report, nbconvert, a notebook viewer, a front end whose
+widget manager is gone. Which one applies is the front end's choice, so no
+guess about whether a front end is attached is needed (nbclient, too, opens
+widget comms). Inside a kernel the callback always redraws the widget's own
+Output; the static view shows the gains at display time.
+
 Examples
 --------
 >>> ex = OuterLoopExplorer(kind="pd", kp=0.5, kd=1.0)
@@ -13,30 +23,35 @@ False
 >>> ex.sliders["kp"].value = 4.0
 >>> ex.certificate.criterion2
 True
+>>> bundle = ex._repr_mimebundle_()
+>>> bundle["text/html"].count("data:image/png;base64,"), "Criterion 2</b> &#10004; holds" in bundle["text/html"]
+(3, True)
 """
 
 from __future__ import annotations
 
-import os
+import html
 
 from flatdesign.control.certification import certify
 from flatdesign.control.outer_loop import pd_loop, pid_loop
+from flatdesign.report.notebook_display import figure_png, png_row_html
 from flatdesign.report.outer_loop_figures import (
     criterion2_data, criterion2_plot, error_response_data, error_response_plot, pole_map_data, pole_map_plot)
 
-HEADLESS_ENV = "FLATDESIGN_HEADLESS"
+__all__ = ["OuterLoopExplorer", "in_kernel"]
+
+FIGURE_TITLES = ("Criterion 2: |G(iw) + w²| against 1", "poles", "error response from e(0) = 0.2 m")
+STATIC_CLASS = "flatdesign-explorer-static"
 
 
-def is_headless() -> bool:
-    """True without a live front end: ``make report``, ``make test``, or outside a kernel."""
-    if os.environ.get(HEADLESS_ENV, "") not in ("", "0"):
-        return True
+def in_kernel() -> bool:
+    """True inside an IPython kernel, where output can go to a widget's Output area."""
     try:
         from IPython import get_ipython
     except ImportError:  # pragma: no cover - IPython comes with the notebooks extra
-        return True
+        return False
     shell = get_ipython()
-    return shell is None or not hasattr(shell, "kernel")
+    return shell is not None and hasattr(shell, "kernel")
 
 
 class OuterLoopExplorer:
@@ -47,6 +62,13 @@ class OuterLoopExplorer:
     kind : {"pd", "pid"}
     kp, ki, kd : float
         Initial gains of ``G = -(kp + ki/s + kd s)`` (``ki`` unused for PD).
+
+    Attributes
+    ----------
+    certificate : Certificate
+        The exact verdicts at the current gains.
+    pngs : tuple of bytes
+        The figures at the current gains as PNG, rendered on demand.
     """
 
     def __init__(self, kind="pd", kp=4.0, ki=1.0, kd=3.0):
@@ -60,10 +82,12 @@ class OuterLoopExplorer:
         }
         self.verdict = w.HTML()
         self.plots = w.Output()
+        self._box = w.VBox([self.kind, *self.sliders.values(), self.verdict, self.plots])
         self.kind.observe(self._on_change, names="value")
         for slider in self.sliders.values():
             slider.observe(self._on_change, names="value")
         self.certificate = None
+        self._pngs = None
         self.update()
 
     def transfer_function(self):
@@ -83,27 +107,53 @@ class OuterLoopExplorer:
         self.sliders["ki"].disabled = self.kind.value == "pd"
         mark = {True: "&#10004; holds", False: "&#10008; fails"}
         self.verdict.value = (
-            f"<b>Criterion 1</b> {mark[c.criterion1]}: {c.criterion1_reason}<br>"
-            f"<b>Criterion 2</b> {mark[c.criterion2]}: {c.criterion2_reason} "
+            f"<b>Criterion 1</b> {mark[c.criterion1]}: {html.escape(c.criterion1_reason)}<br>"
+            f"<b>Criterion 2</b> {mark[c.criterion2]}: {html.escape(c.criterion2_reason)} "
             f"(min |G(iw)+w²| = {c.criterion2_min:.4g} at w = {c.criterion2_omega:.4g} rad/s)")
-        if not is_headless():
-            from IPython.display import clear_output, display
+        self._pngs = None
+        if in_kernel():
+            from IPython.display import Image, clear_output, display
 
             with self.plots:
                 clear_output(wait=True)
-                for fig in self.figures():
-                    display(fig)
+                for png in self.pngs:
+                    display(Image(data=png, format="png"))
         return c
 
     def figures(self):
-        """The three figures at the current gains (static fallback when headless)."""
+        """The figures at the current gains: Criterion 2 and poles, plus the error response if stable."""
         G = self.transfer_function()
         figs = [criterion2_plot(criterion2_data(G)), pole_map_plot(pole_map_data(G))]
         if self.certificate.criterion1:
             figs.append(error_response_plot(error_response_data(G, e0=0.2, e_dot0=0.0)))
         return figs
 
-    def widget(self):
-        import ipywidgets as w
+    @property
+    def pngs(self) -> tuple:
+        if self._pngs is None:
+            self._pngs = tuple(figure_png(fig) for fig in self.figures())
+        return self._pngs
 
-        return w.VBox([self.kind, *self.sliders.values(), self.verdict, self.plots])
+    def gains_text(self) -> str:
+        """The loop and its gains, e.g. ``PD, kp = 4, kd = 3``."""
+        names = ("kp", "kd") if self.kind.value == "pd" else ("kp", "ki", "kd")
+        return ", ".join([self.kind.value.upper()] + [f"{n} = {self.sliders[n].value:.4g}" for n in names])
+
+    def static_html(self) -> str:
+        """The verdicts and figures at the current gains as one HTML block, PNGs embedded."""
+        return (f'<div class="{STATIC_CLASS}"><p><i>Static view at {html.escape(self.gains_text())}: '
+                "open the notebook in JupyterLab to move the sliders.</i></p>"
+                f"<p>{self.verdict.value}</p>{png_row_html(self.pngs, FIGURE_TITLES)}</div>")
+
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        bundle = self._box._repr_mimebundle_(include=include, exclude=exclude)
+        c = self.certificate
+        bundle["text/plain"] = (f"OuterLoopExplorer({self.gains_text()}): criterion 1 "
+                                f"{'holds' if c.criterion1 else 'fails'}, criterion 2 "
+                                f"{'holds' if c.criterion2 else 'fails'}")
+        bundle["text/html"] = self.static_html()
+        return bundle
+
+    def widget(self):
+        """The live widget alone (no static fallback)."""
+        return self._box
