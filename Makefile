@@ -25,4 +25,5 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
 clean:
-	rm -rf $(VENV) reports/*.html reports/*.json reports/*.md.out reports/figures reports/c_export
+	rm -rf $(VENV) reports/*.html reports/*.json reports/*.md.out reports/figures reports/c_export \
+	       reports/mathjax reports/screenshots

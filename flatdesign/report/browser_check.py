@@ -17,17 +17,13 @@ request that is not a local file, and records per page:
 
 Examples
 --------
->>> import tempfile
->>> from pathlib import Path
->>> if unavailable_reason() is None:
-...     with tempfile.TemporaryDirectory() as tmp:
-...         page = Path(tmp) / "page.html"
-...         _ = page.write_text('<img src="missing.png"><p>text</p>')
-...         [check] = check_pages([page])
-...         print(check.ok, check.broken_images)
-... else:
-...     print(False, ('missing.png',))
-False ('missing.png',)
+A check lists what it found wrong; with a browser at hand, ``check_pages([path])`` makes one per page:
+
+>>> check = PageCheck(page="p.html", images=2, broken_images=("figures/none.png",))
+>>> check.ok, check.problems
+(False, ('image not shown: figures/none.png',))
+>>> unavailable_reason("/nonexistent/chromium")
+'no Chromium at /nonexistent/chromium'
 """
 
 from __future__ import annotations
