@@ -4,10 +4,11 @@ Target: the whole ``make report`` from a fresh clone, set-up included, under
 5 minutes on the 2-core machine. The headline figure is exactly that: ``git
 clone`` of the committed HEAD into a temporary directory, then ``make report``
 there (venv, pip install, derive, certify, simulate, export and build C,
-execute and render the five notebooks), with cold compiled-code caches.
-Side by side, in this working tree's venv: the report command alone, and the
-same with ``--skip-notebooks`` (the baseline), so the differences show what
-set-up and notebook execution cost.
+execute and render the notebooks, check every page offline in headless
+Chromium where it is installed), with cold compiled-code caches.
+Side by side, in this working tree's venv: the report command alone, the same
+with ``--no-browser-check``, and with ``--skip-notebooks`` (the baseline), so the
+differences show what set-up, notebook execution and the browser check cost.
 
 The script prints the figures, stores them in ``results/report.json`` and
 updates its own section of ``benchmarks/README.md`` (between the
@@ -44,8 +45,8 @@ def wall(cmd, **kwargs) -> float:
     return time.perf_counter() - start
 
 
-def time_report(runs: int) -> tuple[float, float]:
-    full, skip = [], []
+def time_report(runs: int) -> tuple[float, float, float]:
+    full, nocheck, skip = [], [], []
     with tempfile.TemporaryDirectory(prefix="flatdesign-bench-report-") as tmp:
         def env(tag):
             # cold compiled-code caches, as on a fresh clone (c_runtime and fast_kernel caches)
@@ -54,9 +55,11 @@ def time_report(runs: int) -> tuple[float, float]:
         for i in range(runs):  # interleaved, each into a fresh directory
             full.append(wall([sys.executable, "-m", "flatdesign.report", "--out", f"{tmp}/full{i}"],
                              env=env(f"full{i}"), cwd=ROOT))
+            nocheck.append(wall([sys.executable, "-m", "flatdesign.report", "--out", f"{tmp}/nocheck{i}",
+                                 "--no-browser-check"], env=env(f"nocheck{i}"), cwd=ROOT))
             skip.append(wall([sys.executable, "-m", "flatdesign.report", "--out", f"{tmp}/skip{i}",
-                              "--skip-notebooks"], env=env(f"skip{i}"), cwd=ROOT))
-    return statistics.median(full), statistics.median(skip)
+                              "--skip-notebooks", "--no-browser-check"], env=env(f"skip{i}"), cwd=ROOT))
+    return statistics.median(full), statistics.median(nocheck), statistics.median(skip)
 
 
 def time_fresh_clone() -> float:
@@ -71,6 +74,8 @@ def time_fresh_clone() -> float:
         elapsed = time.perf_counter() - start
         if not (clone / "reports" / "index.html").is_file():
             raise SystemExit("make report in the fresh clone wrote no reports/index.html")
+        if shutil.which("chromium") and not (clone / "reports" / "screenshots").is_dir():
+            raise SystemExit("make report in the fresh clone left no reports/screenshots/")
         return elapsed
 
 
@@ -82,10 +87,13 @@ def update_readme(figures: dict) -> None:
         "Target: `make report` from a fresh clone, set-up included, in < 5 minutes on the 2-core machine.",
         "Headline: `git clone` of HEAD into a temporary directory and `make report` there (venv, pip",
         "install from the package index or pip's cache, derive and prove, certify and simulate both",
-        "designs, export and build the C controller with `-Werror`, execute and render the five",
-        "notebooks), cold compiled-code caches. Side by side in the working tree's venv: the report",
-        "command alone and, as the baseline, with `--skip-notebooks`. "
-        f"Medians of {figures['runs']} interleaved run(s), CPython {sys.version.split()[0]}, {os.cpu_count()} cores:",
+        "designs, export and build the C controller with `-Werror`, copy MathJax, execute and render the",
+        "notebooks, check every page offline in headless Chromium and save its screenshot), cold",
+        "compiled-code caches. Side by side in the working tree's venv: the report command alone, with",
+        "`--no-browser-check`, and, as the baseline, with `--skip-notebooks --no-browser-check`. "
+        f"Medians of {figures['runs']} interleaved run(s), CPython {sys.version.split()[0]}, {os.cpu_count()} cores, "
+        f"1-minute load average {figures['load_average_1min'][0]} before and {figures['load_average_1min'][1]} after "
+        "(wall times grow with it):",
         "",
         "| step | wall time (s) |",
         "|---|---|",
@@ -93,9 +101,11 @@ def update_readme(figures: dict) -> None:
     if "fresh_clone_make_report_s" in figures:
         lines.append(f"| **fresh clone + `make report`** (set-up included) | **{figures['fresh_clone_make_report_s']:.1f}** |")
     lines += [
-        f"| `python -m flatdesign.report.build` (full, existing venv) | {figures['report_full_median_s']:.1f} |",
-        f"| `python -m flatdesign.report.build --skip-notebooks` (baseline) | {figures['report_skip_notebooks_median_s']:.1f} |",
+        f"| `python -m flatdesign.report` (full, existing venv) | {figures['report_full_median_s']:.1f} |",
+        f"| `python -m flatdesign.report --no-browser-check` | {figures['report_no_browser_check_median_s']:.1f} |",
+        f"| `python -m flatdesign.report --skip-notebooks --no-browser-check` (baseline) | {figures['report_skip_notebooks_median_s']:.1f} |",
         f"| notebooks alone (difference) | {figures['notebooks_cost_s']:.1f} |",
+        f"| browser check alone (difference) | {figures['browser_check_cost_s']:.1f} |",
     ]
     if "fresh_clone_make_report_s" in figures:
         total = figures["fresh_clone_make_report_s"]
@@ -119,13 +129,17 @@ def main(argv=None) -> int:
     parser.add_argument("--no-clone", action="store_true", help="skip the fresh-clone `make report` run")
     parser.add_argument("--no-readme", action="store_true", help="do not update benchmarks/README.md")
     args = parser.parse_args(argv)
-    full, skip = time_report(args.runs)
+    load_before = os.getloadavg()[0]
+    full, nocheck, skip = time_report(args.runs)
     figures = {"runs": args.runs, "report_full_median_s": round(full, 2),
-               "report_skip_notebooks_median_s": round(skip, 2), "notebooks_cost_s": round(full - skip, 2),
+               "report_no_browser_check_median_s": round(nocheck, 2),
+               "report_skip_notebooks_median_s": round(skip, 2), "notebooks_cost_s": round(nocheck - skip, 2),
+               "browser_check_cost_s": round(full - nocheck, 2),
                "ratio_full_to_skip_notebooks": round(full / skip, 2), "target_s": TARGET_S}
     if not args.no_clone and shutil.which("git") and shutil.which("make"):
         figures["fresh_clone_make_report_s"] = round(time_fresh_clone(), 1)
         figures["meets_target"] = figures["fresh_clone_make_report_s"] < TARGET_S
+    figures["load_average_1min"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     report("report", figures)
     if not args.no_readme:
         update_readme(figures)

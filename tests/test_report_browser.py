@@ -77,7 +77,9 @@ def broken_pages(tmp_path_factory):
     """Small pages, each with one fault (and one without), checked in one browser session."""
     d = tmp_path_factory.mktemp("pages")
     report.copy_mathjax(d)
-    math = r"<p>$$\begin{aligned} x &= 1 \end{aligned}$$</p><pre>\begin{code} in a pre is fine</pre>"
+    # laid out as nbconvert's lab template does: Markdown inside .jp-InputArea, code in its editor
+    math = (r'<div class="jp-InputArea"><p>$$\begin{aligned} x &= 1 \end{aligned}$$ and $a = \ddot p_d$</p></div>'
+            r'<div class="jp-InputArea-editor"><pre>print("\begin{code} in code is fine")</pre></div>')
     pages = {
         "good": f'<script src="{report.MATHJAX_URL}"></script>{math}<img src="data:image/png;base64,{TINY_PNG}">',
         "cdn_mathjax": f'<script src="{CDN_MATHJAX}"></script>{math}',
@@ -95,7 +97,7 @@ def broken_pages(tmp_path_factory):
 def test_a_sound_page_passes(broken_pages):
     good = broken_pages["good"]
     assert good.ok, good.problems
-    assert good.math_elements == 1 and good.images == 1 and good.raw_tex == ()
+    assert good.math_elements == 2 and good.images == 1 and good.raw_tex == ()
     assert good.screenshot and os.path.getsize(good.screenshot) > 0
 
 
@@ -103,7 +105,7 @@ def test_a_cdn_mathjax_offline_is_caught(broken_pages):
     c = broken_pages["cdn_mathjax"]
     assert c.blocked_requests == (CDN_MATHJAX,)
     assert c.mathjax_error == "MathJax did not load" and c.math_elements == 0
-    assert any("\\begin{aligned}" in s for s in c.raw_tex)
+    assert any("\\begin{aligned}" in s for s in c.raw_tex) and any("\\ddot p_d" in s for s in c.raw_tex)
     assert any("ERR_BLOCKED_BY_CLIENT" in e for e in c.console_errors)
     assert not c.ok
 

@@ -7,8 +7,8 @@ request that is not a local file, and records per page:
 * console errors, page errors and failed local loads (a missing file);
 * every request that tried to leave the machine (aborted, so none did);
 * whether MathJax loaded and finished typesetting, how many equations it
-  rendered, TeX errors, and raw TeX (``\\begin{``, ``$\\displaystyle``) still
-  visible outside code;
+  rendered, TeX errors, and raw TeX (``\\begin{``, ``$\\displaystyle``, ``$...\\cmd...$``)
+  still visible outside code;
 * every ``<img>``: decoded, with a non-zero natural size;
 * a full-page screenshot.
 
@@ -49,7 +49,8 @@ PAGE_LOAD_TIMEOUT_MS = 60_000
 # MathJax typesets the derivation notebook's long matrices in a few seconds; a minute means it hangs.
 MATHJAX_TIMEOUT_MS = 60_000
 LOCAL_SCHEMES = ("file:", "data:", "blob:", "about:")
-RAW_TEX = re.compile(r"\\begin\{|\$\\displaystyle|\\\[|\\\(")
+# Untypeset TeX: an environment, SymPy's display prefix, \[ \( delimiters, or $...$ holding a command.
+RAW_TEX = re.compile(r"\\begin\{|\$\\displaystyle|\\\[|\\\(|\$[^$\n]*\\[A-Za-z]+[^$\n]*\$")
 SNIPPET_CHARS = 60
 
 # Visible text outside code and scripts: a notebook may print TeX source on purpose inside <pre>.
@@ -58,7 +59,7 @@ async () => {
   const frames = document.querySelectorAll('[id^="MathJax-Element-"][id$="-Frame"]').length;
   const texErrors = document.querySelectorAll('.merror, .noError, .MathJax_Error').length;
   const walker = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
-  const skip = 'PRE, CODE, SCRIPT, STYLE, TEXTAREA, .jp-InputArea, .MJX_Assistive_MathML';
+  const skip = 'PRE, CODE, SCRIPT, STYLE, TEXTAREA, .jp-InputArea-editor, .MJX_Assistive_MathML';
   const texts = [];
   for (let node = walker.nextNode(); node; node = walker.nextNode()) {
     const parent = node.parentElement;

@@ -42,20 +42,23 @@ MATHJAX_DIR = "mathjax"
 MATHJAX_LOCAL_CONFIG = "config/local/flatdesign.js"
 MATHJAX_URL = f"{MATHJAX_DIR}/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe,local/flatdesign"
 MATHJAX_SKIPPED = ("jax/output/SVG",)
-# MathJax's blank fallback face points at url('about:blank'), which never loads as a font and,
-# from a file:// page, logs a CORS error; local() of a font nobody has fails the same way, silently.
+# Inline $...$ as nbconvert's template configures it, so a page without that template's block
+# typesets alike. MathJax's blank fallback face points at url('about:blank'), which never loads as
+# a font and, from a file:// page, logs a CORS error; local() of a font nobody has fails the same
+# way, silently.
 MATHJAX_LOCAL_JS = """\
 MathJax.Hub.Config({
   "HTML-CSS": {
     availableFonts: [], preferredFont: null, webFont: "STIX-Web", imageFont: null,
     styles: {"@font-face": {"font-family": "MathJax_Blank", src: "local('MathJax_Blank')"}}
   },
+  tex2jax: {inlineMath: [["$", "$"], ["\\\\(", "\\\\)"]], processEscapes: true},
   MathMenu: {showRenderer: false}
 });
 MathJax.Ajax.loadComplete("[MathJax]/config/local/flatdesign.js");
 """
 # The lab template without require.js, which it loads from a CDN for widget and legacy JS outputs;
-# the reports have neither (widget state is not stored: a page has no kernel to drive it).
+# the reports have neither (widget state is dropped: a page has no kernel to drive widgets).
 OFFLINE_TEMPLATE = "flatdesign_offline.html.j2"
 OFFLINE_TEMPLATE_SOURCE = """\
 {%- extends 'index.html.j2' -%}
