@@ -1,17 +1,17 @@
 """Compile an exported C controller and run it from Python (software in the loop).
 
-:func:`build_shared` compiles C sources into a shared library through the
-package's one compile cache (:mod:`flatdesign.compile_cache`), so a test
-session compiles each variant once and parallel workers share the result.
+The export is compiled into a shared library through the package's one compile
+cache (:mod:`flatdesign.compile_cache`), so a test session compiles each variant
+once and parallel workers share the result.
 
-:class:`CController` loads an export with :mod:`ctypes` and offers the same
-``reset(initial_speed)`` / ``step(pose, ref, disturbance) -> (wheels, flags)``
+:class:`CController` loads an export of any plant with :mod:`ctypes` and offers the
+same ``reset(prolongation)`` / ``step(plant_state, ref, disturbance) -> (actuators, flags)``
 interface as :class:`flatdesign.control.controller.SampledController`, so
 :func:`flatdesign.simulation.simulator.simulate` can drive the compiled controller.
 
-The disturbance goes to the exported ``fd_step_disturbed`` entry point (the
-additive acceleration ``n`` of Fig. 12), so disturbed scenarios run the same
-arithmetic in C and in Python; ``fd_step`` is ``fd_step_disturbed`` with zeros.
+The disturbance goes to the exported ``fd_step_plant_disturbed`` entry point (the
+additive disturbance ``n`` of Fig. 12), so disturbed scenarios run the same
+arithmetic in C and in Python; ``fd_step_plant`` is it with zeros.
 A small shim (``export/templates/runtime_shim.c``, never part of the export) reads
 and writes the opaque-to-Python state and steps many points in one call.
 
@@ -25,7 +25,6 @@ Examples
 from __future__ import annotations
 
 import ctypes
-import json
 import shutil
 import tempfile
 from pathlib import Path
@@ -34,11 +33,10 @@ import numpy as np
 
 from flatdesign import compile_cache
 from flatdesign.export.c_export import MANIFEST, copy_runtime_template, export_c
-from flatdesign.compile_cache import cache_dir, find_compiler  # noqa: F401 (re-exported)
+from flatdesign.export.out_dir import is_incomplete, read_manifest
 from flatdesign.errors import ExportError, ParameterError
 
-__all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT",
-           "build_shared", "cache_dir", "find_compiler"]
+__all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT", "DEFAULT_CFLAGS"]
 
 FD_OK, FD_SATURATED, FD_SINGULAR, FD_BAD_INPUT = 0, 1, 2, -1
 # -ffp-contract=off: no fused multiply-add, so the compiled step performs the
@@ -46,28 +44,32 @@ FD_OK, FD_SATURATED, FD_SINGULAR, FD_BAD_INPUT = 0, 1, 2, -1
 DEFAULT_CFLAGS = compile_cache.MATCHING_CFLAGS
 
 
-def build_shared(sources, include_dirs=(), cflags=DEFAULT_CFLAGS, cc: str | None = None,
-                 ldflags=("-lm",), name: str = "libfd") -> Path:
-    """:func:`flatdesign.compile_cache.build_shared` with this runtime's default flags."""
-    return compile_cache.build_shared(sources, include_dirs, cflags, cc, ldflags, name)
-
-
 def _export_dir_of(source, use_float: bool) -> tuple[Path, tempfile.TemporaryDirectory | None]:
     if isinstance(source, (str, Path)) and (Path(source) / MANIFEST).is_file():
         return Path(source), None
     tmp = tempfile.TemporaryDirectory(prefix="flatdesign-export-")
-    export_c(source, Path(tmp.name) / "export", use_float=use_float)
+    try:
+        # A simulation tool, not firmware: any design may be compiled (the header says if uncertified).
+        export_c(source, Path(tmp.name) / "export", use_float=use_float, allow_uncertified=True)
+    except BaseException:
+        tmp.cleanup()
+        raise
     return Path(tmp.name) / "export", tmp
 
 
+_DIMENSIONS = ("plant_state_size", "flat_outputs", "order", "reference_size", "actuators",
+               "prolongation_states", "outer_order", "state_size")
+
+
 class CController:
-    """The exported C controller, compiled for the host and called via ctypes.
+    """The exported C controller of any plant, compiled for the host and called via ctypes.
 
     Parameters
     ----------
-    source : path-like, Design, ControllerConfig or str
+    source : path-like, Design or str
         An export directory (with ``flatdesign_export.json``), or anything
-        :func:`flatdesign.export.c_export.export_c` accepts (exported to a temp dir).
+        :func:`flatdesign.export.c_export.export_c` accepts (exported to a temporary
+        directory, with ``allow_uncertified=True``: this is a simulation tool).
     use_float : bool
         Export in single precision (ignored for an existing export directory,
         whose manifest says which precision it has).
@@ -79,26 +81,30 @@ class CController:
     Attributes
     ----------
     status : int
-        Return code of the last ``fd_step`` (``FD_OK``, a mask of
+        Return code of the last step (``FD_OK``, a mask of
         ``FD_SATURATED | FD_SINGULAR``, or ``FD_BAD_INPUT``).
     last_valid : bool
         ``status != FD_BAD_INPUT`` (the name of
         :attr:`flatdesign.control.controller.SampledController.last_valid`).
+    dimensions : dict
+        The header's sizes (``plant_state_size``, ``flat_outputs``, ``order``,
+        ``reference_size``, ``actuators``, ``prolongation_states``, ``outer_order``,
+        ``state_size``).
     """
 
     def __init__(self, source, use_float: bool = False, cc: str | None = None, cflags=None):
         export_dir, tmp = _export_dir_of(source, use_float)
         try:
-            manifest = json.loads((export_dir / MANIFEST).read_text())
-            if manifest.get("complete", True) is not True:
+            if is_incomplete(export_dir):
                 raise ExportError(f"source: {export_dir} is an incomplete export (an export-c "
-                                  "run failed half-way); export it again")
+                                  "run failed half-way, or its manifest is missing); export it again")
+            manifest = read_manifest(export_dir)
             self.use_float = bool(manifest.get("float", False))
             shim = Path(tempfile.mkdtemp(prefix="flatdesign-shim-"))
             try:
                 copy_runtime_template("runtime_shim.c", shim / "runtime_shim.c")
                 sources = sorted(export_dir.glob("*.c")) + [shim / "runtime_shim.c"]
-                self.library_path = build_shared(sources, [export_dir], cflags or DEFAULT_CFLAGS, cc)
+                self.library_path = compile_cache.build_shared(sources, [export_dir], cflags or DEFAULT_CFLAGS, cc)
             finally:
                 shutil.rmtree(shim, ignore_errors=True)
         finally:
@@ -110,100 +116,127 @@ class CController:
         lib = ctypes.CDLL(str(self.library_path))
         ptr = ctypes.c_void_p
         lib.fdrt_state_size.restype = ctypes.c_size_t
-        lib.fdrt_real_size.restype = lib.fdrt_state_len.restype = ctypes.c_int
-        lib.fd_init.argtypes = [ptr, real]
-        lib.fd_init.restype = None
-        lib.fd_step.argtypes = [ptr, ptr, ptr, ptr]
-        lib.fd_step_disturbed.argtypes = [ptr, ptr, ptr, ptr, ptr]
-        lib.fd_step.restype = lib.fd_step_disturbed.restype = ctypes.c_int
-        lib.fdrt_state_get.argtypes = lib.fdrt_state_set.argtypes = [ptr, ptr]
+        lib.fdrt_real_size.restype = lib.fdrt_dimensions.restype = ctypes.c_int
+        lib.fdrt_dimensions.argtypes = [ptr]
+        lib.fd_init_state.argtypes = [ptr, ptr]
+        lib.fd_init_state.restype = None
+        lib.fd_step_plant.argtypes = [ptr, ptr, ptr, ptr]
+        lib.fd_step_plant_disturbed.argtypes = [ptr, ptr, ptr, ptr, ptr]
+        lib.fd_step_plant.restype = lib.fd_step_plant_disturbed.restype = ctypes.c_int
+        lib.fd_state_get.argtypes = lib.fd_state_set.argtypes = [ptr, ptr]
+        lib.fd_reference.argtypes = [real, ptr]
+        lib.fd_reference.restype = None
         lib.fdrt_step_many.argtypes = [ctypes.c_int] + [ptr] * 7
+        # The plant's own API, where it has one (the DDWMR's fd_init and fd_step).
+        for name, argtypes in (("fd_init", [ptr, real]), ("fd_step", [ptr, ptr, ptr, ptr]),
+                               ("fd_step_disturbed", [ptr, ptr, ptr, ptr, ptr])):
+            if hasattr(lib, name):
+                getattr(lib, name).argtypes = argtypes
+                getattr(lib, name).restype = None if name == "fd_init" else ctypes.c_int
         if lib.fdrt_real_size() != np.dtype(self.dtype).itemsize:
             raise ExportError("compiled fd_real does not match the export manifest's precision")
+        dims = (ctypes.c_int * 8)()
+        lib.fdrt_dimensions(dims)
+        self.dimensions = dict(zip(_DIMENSIONS, dims))
         self._lib = lib
         self._state = ctypes.create_string_buffer(lib.fdrt_state_size())
-        self.state_size = self._read_state_size()
-        self._pose = np.zeros(3, self.dtype)
-        self._ref = np.zeros(6, self.dtype)
-        self._dist = np.zeros(2, self.dtype)
-        self._wheel = np.zeros(2, self.dtype)
+        self.state_size = self.dimensions["state_size"]
+        d = self.dimensions
+        self._x = np.zeros(d["plant_state_size"], self.dtype)
+        self._ref = np.zeros(d["reference_size"], self.dtype)
+        self._dist = np.zeros(d["flat_outputs"], self.dtype)
+        self._act = np.zeros(d["actuators"], self.dtype)
+        self._zeta = np.zeros(max(1, d["prolongation_states"]), self.dtype)
         # Pointers cached once: ctypes' data_as costs microseconds per call,
         # which dominates a per-sample loop over a whole 300 s scenario.
         self._state_p = ctypes.cast(self._state, ctypes.c_void_p)
-        self._pose_p, self._ref_p, self._dist_p, self._wheel_p = (
-            self._ptr(a) for a in (self._pose, self._ref, self._dist, self._wheel))
+        self._x_p, self._ref_p, self._dist_p, self._act_p, self._zeta_p = (
+            self._ptr(a) for a in (self._x, self._ref, self._dist, self._act, self._zeta))
         self.status = FD_OK
-        self.reset(0.0)
+        self.reset()
 
     @property
     def last_valid(self) -> bool:
-        """False after a call rejected with ``FD_BAD_INPUT`` (NaN/Inf or overflow)."""
+        """False after a call rejected with ``FD_BAD_INPUT`` (NaN/Inf, overflow or an outlier)."""
         return self.status != FD_BAD_INPUT
-
-    def _read_state_size(self) -> int:
-        return int(self._lib.fdrt_state_len())
 
     def _ptr(self, arr):
         return arr.ctypes.data_as(ctypes.c_void_p)
 
-    def reset(self, initial_speed: float = 0.0) -> None:
-        """``fd_init``: start at speed ``initial_speed`` (m/s) with zero outer-loop state."""
-        if not np.isfinite(initial_speed):
-            raise ParameterError(f"initial_speed: expected a finite speed in m/s, got {initial_speed!r}")
-        self._lib.fd_init(self._state, float(initial_speed))
+    def reset(self, prolongation=None) -> None:
+        """``fd_init_state``: start with the prolongation states ``prolongation`` (None: zeros).
+
+        One number is accepted for a plant with one prolongation state (the
+        DDWMR's initial speed in m/s).
+        """
+        n = self.dimensions["prolongation_states"]
+        values = np.zeros(n) if prolongation is None else np.atleast_1d(np.asarray(prolongation, dtype=float))
+        if values.shape != (n,):
+            raise ParameterError(f"prolongation: expected {n} values, got {values.size}")
+        if not np.all(np.isfinite(values)):
+            raise ParameterError(f"prolongation: expected finite values, got {values.tolist()}")
+        self._zeta[:n] = values
+        self._lib.fd_init_state(self._state, self._zeta_p)
         self.status = FD_OK
 
     @property
     def state(self) -> np.ndarray:
-        """Controller state ``[u, xi_x, xi_y]`` (a copy, in float64)."""
+        """Controller state ``[zeta, xi, y_last, age]`` (a copy, in float64)."""
         out = np.zeros(self.state_size, self.dtype)
-        self._lib.fdrt_state_get(self._state, self._ptr(out))
+        self._lib.fd_state_get(self._state, self._ptr(out))
         return out.astype(float)
 
     @state.setter
     def state(self, value) -> None:
         arr = np.ascontiguousarray(value, dtype=self.dtype).reshape(self.state_size)
-        self._lib.fdrt_state_set(self._state, self._ptr(arr))
+        self._lib.fd_state_set(self._state, self._ptr(arr))
 
     def state_bytes(self) -> bytes:
         """Raw bytes of the C ``fd_state`` (to check that a call left it unchanged)."""
         return self._state.raw
 
-    def step(self, pose, ref, disturbance=(0.0, 0.0)):
-        """One ``fd_step_disturbed`` call; returns ``(wheels (2,), flags [saturated, singular])``."""
-        self._pose[:] = pose
+    def step(self, plant_state, ref, disturbance=None):
+        """One ``fd_step_plant_disturbed`` call; returns ``(actuators, flags [saturated, singular])``."""
+        self._x[:] = plant_state
         self._ref[:] = ref
-        self._dist[:] = disturbance
-        code = self._lib.fd_step_disturbed(self._state_p, self._pose_p, self._ref_p,
-                                           self._dist_p, self._wheel_p)
+        self._dist[:] = 0.0 if disturbance is None else disturbance
+        code = self._lib.fd_step_plant_disturbed(self._state_p, self._x_p, self._ref_p, self._dist_p, self._act_p)
         self.status = code
         flags = np.array([code >= 0 and bool(code & FD_SATURATED),
                           code >= 0 and bool(code & FD_SINGULAR)])
-        return self._wheel.astype(float), flags
+        return self._act.astype(float), flags
 
-    def step_plain(self, pose, ref):
-        """``fd_step`` (no disturbance input); returns ``(wheels, code)``."""
-        self._pose[:] = pose
+    def step_plain(self, plant_state, ref):
+        """``fd_step_plant`` (no disturbance input); returns ``(actuators, code)``."""
+        self._x[:] = plant_state
         self._ref[:] = ref
-        code = self._lib.fd_step(self._state_p, self._pose_p, self._ref_p, self._wheel_p)
+        code = self._lib.fd_step_plant(self._state_p, self._x_p, self._ref_p, self._act_p)
         self.status = code
-        return self._wheel.astype(float), code
+        return self._act.astype(float), code
 
-    def step_many(self, state, pose, ref, disturbance=None):
+    def reference(self, t) -> np.ndarray:
+        """``fd_reference(t)``: the design's reference jet at ``t`` as the export computes it."""
+        out = np.zeros(self.dimensions["reference_size"], self.dtype)
+        self._lib.fd_reference(float(t), self._ptr(out))
+        return out.astype(float)
+
+    def step_many(self, state, plant_state, ref, disturbance=None):
         """Independent steps from given states, one C loop.
 
-        Parameters are row-major arrays ``(N, state_size)``, ``(N, 3)``,
-        ``(N, 6)``, ``(N, 2)``. Returns ``(state_next, wheels, codes)``.
+        Parameters are row-major arrays ``(N, state_size)``, ``(N, plant_state_size)``,
+        ``(N, reference_size)``, ``(N, flat_outputs)``. Returns ``(state_next, actuators, codes)``.
         """
+        d = self.dimensions
+
         def rows(x, width):
             return np.ascontiguousarray(np.asarray(x, dtype=self.dtype).reshape(-1, width))
-        x, p, r = rows(state, self.state_size), rows(pose, 3), rows(ref, 6)
-        n = x.shape[0]
-        d = rows(np.zeros((n, 2)) if disturbance is None else disturbance, 2)
-        if not (p.shape[0] == r.shape[0] == d.shape[0] == n):
+        v, x, r = rows(state, self.state_size), rows(plant_state, d["plant_state_size"]), rows(ref, d["reference_size"])
+        n = v.shape[0]
+        dist = rows(np.zeros((n, d["flat_outputs"])) if disturbance is None else disturbance, d["flat_outputs"])
+        if not (x.shape[0] == r.shape[0] == dist.shape[0] == n):
             raise ParameterError("step_many: expected the same number of rows in every input")
-        x_next = np.zeros_like(x)
-        wheels = np.zeros((n, 2), self.dtype)
+        v_next = np.zeros_like(v)
+        act = np.zeros((n, d["actuators"]), self.dtype)
         codes = np.zeros(n, np.intc)
-        self._lib.fdrt_step_many(n, *(self._ptr(a) for a in (x, p, r, d, x_next, wheels, codes)))
-        return x_next.astype(float), wheels.astype(float), codes
+        self._lib.fdrt_step_many(n, *(self._ptr(a) for a in (v, x, r, dist, v_next, act, codes)))
+        return v_next.astype(float), act.astype(float), codes

@@ -24,17 +24,19 @@ Comparison bounds (QEMU against the host build of the same precision, on every
 column whose unit is ``m``, at every printed sample):
 
 * double: :data:`DOUBLE_POSITION_TOL_M` = 1e-9 m;
-* float: half the float spacing at the largest coordinate of the run
-  (:func:`position_tolerance`: 5.96e-8 m for coordinates in [1, 2) m). Both builds do
-  the same IEEE single-precision operations in the same order (``-ffp-contract=off``
-  on both sides; x86-64 evaluates float in float); only libm differs: newlib's
-  ``sinf``/``cosf`` differ from glibc's by one unit in the last place on about one
-  argument in ten. The float controller reads the pose rounded to float, so it
-  cannot tell positions apart closer than that half spacing; the bound asks the
-  two runs to agree to the resolution of the controller's own input. Measured on the
-  ``default`` design (benchmarks/bench_pil.py): QEMU against host 1.1e-8 m, host float
-  against host double 5.6e-8 m (every rounding of the float build: the loop does not
-  amplify roundings beyond the pose's resolution).
+* float: what the float build itself deviates from the double build of the same design
+  (the host runs of both, every printed sample), and at least half the float spacing at
+  the run's largest coordinate (:func:`position_tolerance`). Both builds do the same IEEE
+  single-precision operations in the same order (``-ffp-contract=off`` on both sides;
+  x86-64 evaluates float in float); only libm differs: newlib's ``sinf``/``cosf`` differ
+  from glibc's by one unit in the last place on about one argument in ten. Such a
+  difference is a rounding of the float computation like any other, so the closed loop
+  carries it no further than it carries the float build's own roundings away from the
+  double build: the bound asks QEMU to stay as close to the host as float is to double.
+  A loop that saturates or integrates amplifies roundings (the ``default`` design's PID
+  loop saturates for its first 4.4 s): there the float-vs-double difference is about two
+  float spacings, not half of one. Without the double run the bound is the half spacing
+  alone (stricter). Measured per plant in ``benchmarks/README.md`` (bench_pil.py).
 
 Examples
 --------
@@ -411,8 +413,11 @@ class Comparison:
         return self.max_length_difference_m <= self.tolerance_m
 
 
-def position_tolerance(host: ExampleOutput, use_float: bool) -> float:
+def position_tolerance(host: ExampleOutput, use_float: bool, double_host: ExampleOutput | None = None) -> float:
     """The bound on ``|pil - host|`` in the ``[m]`` columns (see the module docstring).
+
+    ``double_host`` is the host run of the double-precision export of the same design
+    (float only): the bound is then at least its largest difference from ``host``.
 
     Examples
     --------
@@ -421,6 +426,9 @@ def position_tolerance(host: ExampleOutput, use_float: bool) -> float:
     1e-09
     >>> print(f"{position_tolerance(out, use_float=True):.3g}")
     5.96e-08
+    >>> dbl = parse_output("# fd-example 1\\n# columns: k x[m]\\n0 1.2000002\\nsummary samples=1\\n")
+    >>> print(f"{position_tolerance(out, use_float=True, double_host=dbl):.3g}")
+    2e-07
     """
     if not use_float:
         return DOUBLE_POSITION_TOL_M
@@ -428,7 +436,10 @@ def position_tolerance(host: ExampleOutput, use_float: bool) -> float:
     if not cols or host.data.shape[0] == 0:
         raise ExportError("host output: no data line with a column in metres to set the float bound")
     scale = float(np.max(np.abs(host.data[:, cols])))
-    return FLOAT_POSITION_SPACINGS * float(np.spacing(np.float32(scale)))
+    bound = FLOAT_POSITION_SPACINGS * float(np.spacing(np.float32(scale)))
+    if double_host is not None:
+        bound = max(bound, compare(host, double_host, math.inf).max_length_difference_m)
+    return bound
 
 
 def compare(pil: ExampleOutput, host: ExampleOutput, tolerance_m: float) -> Comparison:
@@ -455,8 +466,8 @@ class CodeSize:
     """Flash of the controller on the Cortex-M4F, bytes.
 
     ``objects_*``: the controller objects as compiled (every function, before the
-    linker drops the unused ones); ``linked_*``: what linking ``fd_init`` and
-    ``fd_step`` adds to a program (``pil/footprint.c`` with and without the call),
+    linker drops the unused ones); ``linked_*``: what linking ``fd_init_state`` and
+    ``fd_step_plant`` adds to a program (``pil/footprint.c`` with and without the call),
     libm and libgcc code included.
     """
 
@@ -619,7 +630,7 @@ def callgraph_edges(export_dir) -> set:
     return edges
 
 
-def stack_usage(export_dir, tools: PilTools | None = None, root: str = "fd_step",
+def stack_usage(export_dir, tools: PilTools | None = None, root: str = "fd_step_plant",
                 exclude=(), frames_from: str = "gcc") -> StackUsage:
     """Worst-case stack of ``root`` in the linked ``pil/arm/footprint.elf``.
 
@@ -632,7 +643,8 @@ def stack_usage(export_dir, tools: PilTools | None = None, root: str = "fd_step"
     Parameters
     ----------
     root : str
-        Entry point, ``fd_step`` by default.
+        Entry point, ``fd_step_plant`` by default (the DDWMR's ``fd_step`` is the same call
+        under its own name).
     exclude : sequence of str
         Callees not followed (e.g. :data:`LARGE_ARGUMENT_REDUCTION`, unreachable for a
         wrapped heading); they are listed in the result.
@@ -679,7 +691,7 @@ _PROBE_LINE = re.compile(r"^case=(\w+) bytes=(\d+)$")
 
 
 def measured_stack(export_dir, tools: PilTools | None = None, timeout_s: float = 60.0) -> dict:
-    """``{case: bytes}``: stack fd_init + fd_step used in QEMU (``pil/stack_probe.c``).
+    """``{case: bytes}``: stack fd_init_state + fd_step_plant used in QEMU (``pil/stack_probe.c``).
 
     The stack is painted before each call and the deepest overwritten word is
     found after it, so each figure is the stack that case really used: at most the
@@ -715,18 +727,21 @@ class PilResult:
 
 
 def analyse(export_dir, pil_output: str, host_output: str, tools: PilTools | None = None,
-            timeout_s: float = PIL_TIMEOUT_S) -> PilResult:
+            timeout_s: float = PIL_TIMEOUT_S, double_host_output: str | None = None) -> PilResult:
     """Compare the outputs of a built ``pil/`` and measure its size and stack.
 
     ``pil_output`` and ``host_output`` are what ``make pil`` and ``make pil-host``
     (or :func:`run_qemu` and :func:`run_host`) printed; the stack probe runs here.
+    ``double_host_output``: for a float export, the host output of the double export
+    of the same design (sets the float bound, :func:`position_tolerance`).
     """
     export_dir = Path(export_dir)
     use_float = _export_precision(export_dir)
     tools = tools or find_tools()
     pil = parse_output(pil_output, "qemu-system-arm output")
     host = parse_output(host_output, "host output")
-    comparison = compare(pil, host, position_tolerance(host, use_float))
+    double_host = None if double_host_output is None else parse_output(double_host_output, "double host output")
+    comparison = compare(pil, host, position_tolerance(host, use_float, double_host if use_float else None))
     return PilResult(use_float, pil, host, comparison, code_size(export_dir, tools),
                      stack_usage(export_dir, tools),
                      stack_usage(export_dir, tools, exclude=LARGE_ARGUMENT_REDUCTION),
@@ -734,10 +749,11 @@ def analyse(export_dir, pil_output: str, host_output: str, tools: PilTools | Non
 
 
 def run_pil(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_DURATION_S,
-            print_every: int = 1, opt: str = "-O2", timeout_s: float = PIL_TIMEOUT_S) -> PilResult:
+            print_every: int = 1, opt: str = "-O2", timeout_s: float = PIL_TIMEOUT_S,
+            double_host_output: str | None = None) -> PilResult:
     """Build, run in QEMU and on the host, compare, and measure size and stack.
 
-    Parameters are those of :func:`build` and :func:`run_qemu`.
+    Parameters are those of :func:`build`, :func:`run_qemu` and :func:`analyse`.
 
     Returns
     -------
@@ -756,4 +772,4 @@ def run_pil(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_
     tools = tools or find_tools()
     build(export_dir, tools, duration_s=duration_s, print_every=print_every, opt=opt)
     return analyse(export_dir, run_qemu(export_dir, tools, timeout_s), run_host(export_dir, timeout_s),
-                   tools, timeout_s)
+                   tools, timeout_s, double_host_output)

@@ -151,6 +151,80 @@ def analytic_min_time(design):
             "exact": bool(exact), "note": note, "path": path}
 
 
+_C_DECLARATIONS = """
+/* The DDWMR's own API, unchanged since the first export: the generic functions above with the
+ * robot's names (pose = x, wheel = act, initial_speed = zeta[0] = u). */
+#define FD_WHEEL_RADIUS     {r} /* m */
+#define FD_TRACK_WIDTH      {d} /* m */
+#define FD_WHEEL_SPEED_MAX  {w_max} /* rad/s */
+#define FD_U_MIN            {u_min} /* m/s, zero-speed guard of the inner loop */
+#define FD_U_MAX            {u_max} /* m/s, rim speed r * w_max: |u| never exceeds it */
+
+/* Reset the controller. initial_speed (m/s) is the robot's current speed:
+ * 0 starts from rest, a negative value drives in reverse. A NaN or Inf
+ * initial_speed is treated as 0, and one beyond the rim speed FD_U_MAX is
+ * clamped to it, so the controller always recovers. */
+void fd_init(fd_state *s, fd_real initial_speed);
+
+/* One sample. pose = measured (x, y, theta) in m, m, rad; ref = desired
+ * (p_dx, p_dy, p_dx', p_dy', p_dx'', p_dy'') at this sample; wheel receives
+ * (w_R, w_L) in rad/s with theta' = r (w_R - w_L) / d.
+ * Returns FD_OK, a mask of FD_SATURATED | FD_SINGULAR, or FD_BAD_INPUT; on
+ * FD_BAD_INPUT the wheels are set to (0, 0) and the state is left unchanged,
+ * so the next valid sample continues as if the bad one had never been given.
+ * FD_BAD_INPUT means NaN or Inf in an input, or a finite input so large that
+ * the command overflows: |a_x|, |a_y|, |a_t|, |omega| or a commanded wheel
+ * speed reaches 1e30 (e.g. p_d'' = 1e308 or a pose of 1e308), or a measured
+ * position that jumped further since the last accepted one than the robot can
+ * move (an outlier). On an outlier only the counter s->age advances, so that a
+ * position that stays there is accepted once the robot could have got there. */
+int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2]);
+
+/* fd_step with the additive acceleration disturbance n = (n_x, n_y) of the
+ * article's Fig. 12 (m/s^2) entering the outer-loop command. Meant for
+ * simulation and disturbance-injection tests; fd_step passes (0, 0).
+ * A non-finite disturbance gives FD_BAD_INPUT like pose and ref. */
+int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
+                      const fd_real disturbance[2], fd_real wheel[2]);
+"""
+
+_C_DEFINITIONS = """
+/* The DDWMR's own API (see flatdesign_controller.h). */
+void fd_init(fd_state *s, fd_real initial_speed)
+{
+    fd_init_state(s, &initial_speed);
+}
+
+int fd_step_disturbed(fd_state *s, const fd_real pose[3], const fd_real ref[6],
+                      const fd_real disturbance[2], fd_real wheel[2])
+{
+    return fd_step_plant_disturbed(s, pose, ref, disturbance, wheel);
+}
+
+int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2])
+{
+    return fd_step_plant(s, pose, ref, wheel);
+}
+"""
+
+
+def c_api(ctx) -> dict:
+    """The DDWMR's C API on top of the generic one (the ``"c_api"`` hook of :mod:`flatdesign.export.c_api`).
+
+    Keeps what exports have always offered: ``fd_init(s, initial_speed)``,
+    ``fd_step(s, pose, ref, wheel)``, ``fd_step_disturbed`` and the macros
+    ``FD_WHEEL_RADIUS``, ``FD_TRACK_WIDTH``, ``FD_WHEEL_SPEED_MAX``, ``FD_U_MIN``,
+    ``FD_U_MAX``; the state members ``u`` and ``xi`` and the remaining macros come from
+    the generic layout itself.
+    """
+    values = ctx.parameters
+    lit = ctx.literal
+    text = _C_DECLARATIONS.format(r=lit(values["wheel_radius"]), d=lit(values["track_width"]),
+                                  w_max=lit(values["wheel_speed_max"]), u_min=lit(ctx.guard_floor),
+                                  u_max=lit(ctx.carried_bound("u")))
+    return {"declarations": text, "definitions": _C_DEFINITIONS}
+
+
 def _article_checks(derivation):
     from flatdesign.plants import ddwmr_article
     return ddwmr_article.checks(derivation)
@@ -173,6 +247,8 @@ MODEL = PlantModel(
     command_names=COMMAND_NAMES,
     hooks={"article_checks": _article_checks,
            "analytic_min_time": analytic_min_time,
+           # The DDWMR's C API (fd_init, fd_step, FD_WHEEL_RADIUS, ...) on top of the generic export.
+           "c_api": c_api,
            # |p'| = |u| <= r w_max: the plausibility check's speed bound.
            "flat_speed_bound": lambda values: values["wheel_radius"] * values["wheel_speed_max"],
            # Designs written before plants had names: [robot] holds the DDWMR's parameters.

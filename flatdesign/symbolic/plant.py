@@ -512,7 +512,8 @@ class PlantModel:
         ``"article_checks"`` (``derivation -> tuple of checks``, for
         ``derive``), ``"analytic_min_time"`` (``design -> dict``, for
         ``bound``), ``"legacy_tables"`` (``{table: (keys...)}`` of older
-        design files).
+        design files), ``"c_api"`` (the plant's own C API in an export, see
+        :mod:`flatdesign.export.c_api`).
     """
 
     name: str

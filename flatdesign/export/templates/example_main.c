@@ -1,10 +1,16 @@
-/* Closed-loop example for the flatdesign C export: a differential-drive robot
- * (unicycle kinematics, model B) tracks a circle. The plant is simulated in
- * double with RK4 between samples; the controller runs in fd_real.
- *
+/* Closed-loop example for the flatdesign C export: the design's own scenario (its reference,
+ * initial state and duration) on plant "$plant_name". The controller runs in fd_real
+ * (flatdesign_controller.h). The world is simulated in double by fd_example_plant.c: the plant
+ * (generated from flatdesign.simulation.simulator.plant_step_function: RK4, $substeps steps per
+ * sample, actuators held, the integrator `flatdesign simulate` uses) and the reference (generated
+ * from the design's Reference.casadi_jet, the expression fd_reference evaluates in fd_real;
+ * firmware calls fd_reference). In double precision this program prints the final and maximum
+ * errors `flatdesign simulate` reports for the design; with --float it shows what the float
+ * controller achieves against the exact reference.
+$scenario_notes *
  * Build: make example (in the export directory), or
- *   cc -std=c99 -O2 -I.. main.c ../flatdesign_controller.c ../fd_controller_gen.c -lm
- * Usage: ./fd_example [duration_s]    (default FD_EXAMPLE_DURATION)
+ *   cc -std=c99 -O2 -I.. main.c fd_example_plant.c ../flatdesign_controller.c ../fd_controller_gen.c -lm
+ * Usage: ./fd_example [duration_s]    (default FD_EXAMPLE_DURATION, the design's)
  * make pil runs this program on an emulated Cortex-M4F (see ../pil/Makefile).
  *
  * Output protocol "fd-example 1" (parsed by flatdesign.export.pil), on stdout:
@@ -13,12 +19,12 @@
  *   - data lines: one whitespace-separated number per column, at samples
  *     k = 0, N, 2N, ... (N = FD_EXAMPLE_PRINT_EVERY, 0: none): k, t = k Ts, the
  *     plant state at t, the actuator commands computed from it, then err, the
- *     position error norm at t. double values are printed with %.17g and fd_real
+ *     flat-output error norm at t. double values are printed with %.17g and fd_real
  *     values with FD_REAL_FMT (%.17g, or %.9g with --float): both round-trip;
  *   - the last line of a complete run is the summary: "summary" then NAME=VALUE
- *     fields (samples, final_error and max_error in m, saturated and singular
+ *     fields (samples, final_error and max_error, saturated and singular
  *     sample counts).
- * Exit status 0, or 1 on a bad input to fd_step (no summary then) or a
+ * Exit status 0, or 1 on a bad input to the step (no summary then) or a
  * non-finite error.
  * Compile-time settings: -DFD_EXAMPLE_DURATION=60 (simulated s),
  * -DFD_EXAMPLE_PRINT_EVERY=10 (samples between data lines). */
@@ -27,12 +33,10 @@
 #include <stdlib.h>
 
 #include "flatdesign_controller.h"
-
-#define RADIUS 1.0      /* m, circle radius */
-#define SUBSTEPS 10     /* RK4 steps per controller sample */
+#include "fd_example_plant.h"
 
 #ifndef FD_EXAMPLE_DURATION
-#define FD_EXAMPLE_DURATION 200.0 /* s, simulated time */
+#define FD_EXAMPLE_DURATION $duration /* s, the design's duration */
 #endif
 #ifndef FD_EXAMPLE_PRINT_EVERY
 #define FD_EXAMPLE_PRINT_EVERY 0 /* samples between data lines; 0: summary only */
@@ -42,81 +46,107 @@
 #else
 #define FD_REAL_FMT "%.17g"
 #endif
+#define FD_EX_SZ(n) ((n) + 1) /* C99 has no zero-length arrays */
 
-static void pose_rate(const double q[3], double v, double omega, double dq[3])
-{
-    dq[0] = v * cos(q[2]);
-    dq[1] = v * sin(q[2]);
-    dq[2] = omega;
-}
+/* The design's initial plant state$zeta_comment. */
+static const double fd_example_x0[FD_PLANT_STATE_SIZE] = {$x0};
+$zeta0_definition/* Where each flat output sits in the plant state. */
+static const int fd_example_flat_index[FD_FLAT_OUTPUTS] = {$flat_index};
 
-/* Holds the wheel speeds over one sample (zero-order hold) and integrates. */
-static void plant_step(double q[3], const fd_real wheel[2], double dt)
+/* One sample of the plant: RK4 with the actuator commands held. */
+static void fd_example_plant_step(double x[FD_PLANT_STATE_SIZE], const fd_real act[FD_ACTUATORS])
 {
-    const double r = (double)FD_WHEEL_RADIUS, d = (double)FD_TRACK_WIDTH;
-    const double v = r * ((double)wheel[0] + (double)wheel[1]) / 2.0;
-    const double omega = r * ((double)wheel[0] - (double)wheel[1]) / d;
-    double k1[3], k2[3], k3[3], k4[3], t[3];
-    int i, j;
-    for (j = 0; j < SUBSTEPS; ++j) {
-        const double h = dt / SUBSTEPS;
-        pose_rate(q, v, omega, k1);
-        for (i = 0; i < 3; ++i) t[i] = q[i] + 0.5 * h * k1[i];
-        pose_rate(t, v, omega, k2);
-        for (i = 0; i < 3; ++i) t[i] = q[i] + 0.5 * h * k2[i];
-        pose_rate(t, v, omega, k3);
-        for (i = 0; i < 3; ++i) t[i] = q[i] + h * k3[i];
-        pose_rate(t, v, omega, k4);
-        for (i = 0; i < 3; ++i) q[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    double a[FD_ACTUATORS], x_next[FD_PLANT_STATE_SIZE];
+    const double *arg[FD_EX_SZ(fdsim_plant_step_SZ_ARG)];
+    double *res[FD_EX_SZ(fdsim_plant_step_SZ_RES)];
+    casadi_int iw[FD_EX_SZ(fdsim_plant_step_SZ_IW)];
+    double w[FD_EX_SZ(fdsim_plant_step_SZ_W)];
+    int i;
+    for (i = 0; i < FD_ACTUATORS; ++i) {
+        a[i] = (double)act[i];
+    }
+    arg[0] = x;
+    arg[1] = a;
+    res[0] = x_next;
+    (void)fdsim_plant_step(arg, res, iw, w, 0);
+    for (i = 0; i < FD_PLANT_STATE_SIZE; ++i) {
+        x[i] = x_next[i];
     }
 }
+
+/* The design's reference at time t, in double. */
+static void fd_example_reference(double t, double ref[FD_REF_SIZE])
+{
+    const double *arg[FD_EX_SZ(fdsim_reference_SZ_ARG)];
+    double *res[FD_EX_SZ(fdsim_reference_SZ_RES)];
+    casadi_int iw[FD_EX_SZ(fdsim_reference_SZ_IW)];
+    double w[FD_EX_SZ(fdsim_reference_SZ_W)];
+    arg[0] = &t;
+    res[0] = ref;
+    (void)fdsim_reference(arg, res, iw, w, 0);
+}
+
+/* The design's disturbance of the command at time t$disturbance_comment. */
+static void fd_example_disturbance(double t, fd_real d[FD_FLAT_OUTPUTS])
+{
+$disturbance_code}
 
 int main(int argc, char **argv)
 {
     const double ts = (double)FD_SAMPLE_TIME;
-    /* A quarter of the wheel-speed limit keeps the example unsaturated. */
-    const double speed = 0.25 * (double)FD_WHEEL_SPEED_MAX * (double)FD_WHEEL_RADIUS;
-    const double rate = speed / RADIUS;
     const double duration = argc > 1 ? atof(argv[1]) : (double)FD_EXAMPLE_DURATION;
-    const long steps = (long)(duration / ts);
-    double q[3] = {RADIUS + 0.2, -0.1, 1.3}; /* start off the circle */
-    double err = 0.0, err_max = 0.0;
+    const long samples = (long)floor(duration / ts + 0.5) + 1; /* t = 0, Ts, ..., duration */
+    double x[FD_PLANT_STATE_SIZE], ref_d[FD_REF_SIZE], err = 0.0, err_max = 0.0;
     fd_state state;
-    fd_real pose[3], ref[6], wheel[2];
+    fd_real xm[FD_PLANT_STATE_SIZE], ref[FD_REF_SIZE], dist[FD_FLAT_OUTPUTS], act[FD_ACTUATORS];
     long k, saturated = 0, singular = 0;
+    int i;
 
-    printf("# fd-example 1\n# circle R=%.2f m, v=%.3f m/s, %s precision, Ts=%g s\n",
-           RADIUS, speed, FD_REAL_IS_FLOAT ? "float" : "double", ts);
-    printf("# columns: k t[s] x[m] y[m] theta[rad] w_R[rad/s] w_L[rad/s] err[m]\n");
-    fd_init(&state, (fd_real)speed);
-    for (k = 0; k < steps; ++k) {
-        const double t = (double)k * ts, c = cos(rate * t), s = sin(rate * t);
-        const double pd[6] = {RADIUS * c, RADIUS * s, -speed * s, speed * c,
-                              -speed * rate * c, -speed * rate * s};
-        int i, code;
-        for (i = 0; i < 3; ++i) pose[i] = (fd_real)q[i];
-        for (i = 0; i < 6; ++i) ref[i] = (fd_real)pd[i];
-        err = hypot(q[0] - pd[0], q[1] - pd[1]);
+    printf("# fd-example 1\n# plant $plant_name, %s precision, Ts=%g s, %g s\n",
+           FD_REAL_IS_FLOAT ? "float" : "double", ts, duration);
+    printf("%s\n", "# columns: k t[s] $columns err[$error_unit]");
+    for (i = 0; i < FD_PLANT_STATE_SIZE; ++i) {
+        x[i] = fd_example_x0[i];
+    }
+    fd_init_state(&state, $zeta0_argument);
+    for (k = 0; k < samples; ++k) {
+        const double t = (double)k * ts;
+        int code;
+        fd_example_reference(t, ref_d);
+        fd_example_disturbance(t, dist);
+        err = 0.0;
+        for (i = 0; i < FD_FLAT_OUTPUTS; ++i) {
+            const double e = x[fd_example_flat_index[i]] - ref_d[i];
+            err += e * e;
+        }
+        err = sqrt(err);
         if (err > err_max) err_max = err;
-        code = fd_step(&state, pose, ref, wheel);
+        for (i = 0; i < FD_PLANT_STATE_SIZE; ++i) {
+            xm[i] = (fd_real)x[i];
+        }
+        for (i = 0; i < FD_REF_SIZE; ++i) {
+            ref[i] = (fd_real)ref_d[i];
+        }
+        code = fd_step_plant_disturbed(&state, xm, ref, dist, act);
         if (code == FD_BAD_INPUT) {
-            fprintf(stderr, "fd_step: bad input at sample %ld\n", k);
+            fprintf(stderr, "fd_step_plant: bad input at sample %ld\n", k);
             return 1;
         }
 #if FD_EXAMPLE_PRINT_EVERY > 0
         if (k % FD_EXAMPLE_PRINT_EVERY == 0) {
-            printf("%ld %.17g %.17g %.17g %.17g " FD_REAL_FMT " " FD_REAL_FMT " %.17g\n", k, t,
-                   q[0], q[1], q[2], (double)wheel[0], (double)wheel[1], err);
+            printf("%ld %.17g", k, t);
+            for (i = 0; i < FD_PLANT_STATE_SIZE; ++i) printf(" %.17g", x[i]);
+            for (i = 0; i < FD_ACTUATORS; ++i) printf(" " FD_REAL_FMT, (double)act[i]);
+            printf(" %.17g\n", err);
         }
 #endif
         saturated += (code & FD_SATURATED) != 0;
         singular += (code & FD_SINGULAR) != 0;
-        plant_step(q, wheel, ts);
+        fd_example_plant_step(x, act);
     }
-    printf("# circle R=%.2f m, v=%.3f m/s, %.1f s: final error %.3e m, max error %.3e m, "
-           "saturated %ld, singular %ld samples\n",
-           RADIUS, speed, duration, err, err_max, saturated, singular);
+    printf("# %.1f s: final error %.3e, max error %.3e, saturated %ld, singular %ld samples\n",
+           duration, err, err_max, saturated, singular);
     printf("summary samples=%ld final_error=%.17g max_error=%.17g saturated=%ld singular=%ld\n",
-           steps, err, err_max, saturated, singular);
+           samples, err, err_max, saturated, singular);
     return isfinite(err) ? 0 : 1;
 }

@@ -54,16 +54,20 @@ arm/libflatdesign_controller.a: $$(ARM_OBJS)
 	rm -f $$@
 	$$(ARM_AR) rcs $$@ $$(ARM_OBJS)
 
-arm/main.o: ../example/main.c $$(HDRS)
+arm/main.o: ../example/main.c ../example/fd_example_plant.h $$(HDRS)
 	mkdir -p arm
 	$$(ARM_CC) $$(ARM_CFLAGS) $$(EXAMPLE_DEFS) -I.. -c ../example/main.c -o $$@
+
+arm/fd_example_plant.o: ../example/fd_example_plant.c ../example/fd_example_plant.h
+	mkdir -p arm
+	$$(ARM_CC) $$(ARM_CFLAGS) -c ../example/fd_example_plant.c -o $$@
 
 arm/startup.o: startup.S
 	mkdir -p arm
 	$$(ARM_CC) $$(ARCH) -c startup.S -o $$@
 
-arm/fd_example.elf: arm/startup.o arm/main.o arm/libflatdesign_controller.a mps2_an386.ld
-	$$(ARM_CC) $$(ARM_LDFLAGS) arm/startup.o arm/main.o arm/libflatdesign_controller.a -lm -o $$@
+arm/fd_example.elf: arm/startup.o arm/main.o arm/fd_example_plant.o arm/libflatdesign_controller.a mps2_an386.ld
+	$$(ARM_CC) $$(ARM_LDFLAGS) arm/startup.o arm/main.o arm/fd_example_plant.o arm/libflatdesign_controller.a -lm -o $$@
 
 # fd_step alone (no stdio), linked with and without the call: the difference is
 # the flash the controller adds, library code included.
@@ -91,9 +95,9 @@ arm/stack_probe.elf: arm/startup.o arm/stack_probe.o arm/libflatdesign_controlle
 
 measure: arm/footprint.elf arm/footprint_base.elf arm/stack_probe.elf
 
-host/fd_example: ../example/main.c $$(SRC) $$(HDRS)
+host/fd_example: ../example/main.c ../example/fd_example_plant.c ../example/fd_example_plant.h $$(SRC) $$(HDRS)
 	mkdir -p host
-	$$(HOST_CC) $$(COMMON) $$(EXAMPLE_DEFS) -I.. ../example/main.c $$(SRC) -lm -o $$@
+	$$(HOST_CC) $$(COMMON) $$(EXAMPLE_DEFS) -I.. ../example/main.c ../example/fd_example_plant.c $$(SRC) -lm -o $$@
 
 run: arm/fd_example.elf
 	$$(TIMEOUT) $$(PIL_TIMEOUT) $$(QEMU) $$(QEMU_FLAGS) -kernel arm/fd_example.elf < /dev/null
