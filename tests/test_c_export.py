@@ -1,278 +1,153 @@
-"""C export (issue 5): files, warning-free builds, API contract, and agreement
-of the compiled C with the CasADi functions it is generated from."""
+"""C export (issues 5 and 12): every built-in design of every plant exports, compiles warning-free,
+reproduces its own scenario in C, records what it was exported from, is refused when uncertified,
+keeps the DDWMR's API, and computes what the CasADi functions it is generated from compute.
+
+Directory safety (re-export, locks, links) and hostile names are in test_c_export_safety.py."""
 
 from __future__ import annotations
 
 import ctypes
 import dataclasses
-import errno
+import hashlib
 import json
 import math
-import os
 import re
 import shutil
 import subprocess
+import tomllib
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from flatdesign.control.controller import AGE_NEVER
-from flatdesign.control.inner_loop import inner_loop
-from flatdesign.plants import ddwmr
-from flatdesign.export.c_export import export_c, generate_c
-from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController, build_shared
+from export_helpers import BUILTIN, COMPILERS, HERE, PRECISIONS, STRICT, compile_strict, pd_design, summary_of
+from flatdesign import __version__, compile_cache
 from flatdesign.cli import main as cli_main
-from flatdesign.simulation.design import load_design
+from flatdesign.control.controller import AGE_NEVER, SampledController
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ExportError
+from flatdesign.export.c_export import export_c, generate_c
+from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
+from flatdesign.export.record import canonical_design_toml, export_record, design_identity
+from flatdesign.plants import ddwmr
+from flatdesign.simulation import references
+from flatdesign.simulation.design import (Design, InitialState, OuterLoopSpec, PlantParameters, builtin_design_text,
+                                          load_design)
+from flatdesign.simulation.noise import Disturbance, MeasurementNoise
+from flatdesign.simulation.simulator import simulate
 
-HERE = Path(__file__).resolve().parent
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion",
-          "-Wfloat-conversion"]
-COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
-
-pytestmark = pytest.mark.skipif(not shutil.which("cc") and not COMPILERS, reason="no C compiler")
-
-
-def _pd_design():
-    """An explicit PD outer loop: the built-in ``default`` is a PID since its redesign."""
-    base = load_design("default")
-    ctl = dataclasses.replace(base.controller, type="pd", kp=9.0, kd=6.0, ki=0.0)
-    return dataclasses.replace(base, controller=ctl, name="pd")
+pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler (gcc or clang)")
+#: The example in double prints what `flatdesign simulate` computes (issue 12, item 5).
+EXAMPLE_TOLERANCE = 1e-9      # m
+#: The float build against the double one: see test_c_sil.py (FLOAT_TOLERANCE).
+FLOAT_EXAMPLE_TOLERANCE = 1e-4  # m
+#: The C step against CasADi's virtual machine, relative (same operations, no contraction).
+STEP_RTOL = 1e-12
 
 
 @pytest.fixture(scope="session")
 def designs():
-    # pd: FD_OUTER_ORDER 0 (no xi member); pid: the built-in default, FD_OUTER_ORDER 1
-    return {"pd": _pd_design(), "pid": load_design("default")}
+    """Every built-in design, plus the default circle with a PD loop (FD_OUTER_ORDER 0)."""
+    return {"pd": pd_design(), **{name: load_design(name) for name in BUILTIN}}
+
+
+class _Exports(dict):
+    """``exports[(name, precision)]``: one export per design and precision, made on first use."""
+
+    def __init__(self, root, designs):
+        super().__init__()
+        self.root, self.designs = root, designs
+
+    def __missing__(self, key):
+        name, precision = key
+        out = self.root / f"{name}_{precision}"
+        # built-in designs by name, as `export-c --design NAME` does (identified by their file)
+        source = name if name in BUILTIN else self.designs[name]
+        export_c(source, out, use_float=precision == "float", allow_uncertified=True)
+        self[key] = out
+        return out
 
 
 @pytest.fixture(scope="session")
 def exports(tmp_path_factory, designs):
-    """One export per (outer loop, precision), shared by the module."""
-    root = tmp_path_factory.mktemp("c_export")
-    out = {}
-    for name, design in designs.items():
-        for use_float in (False, True):
-            key = (name, use_float)
-            out[key] = root / f"{name}_{'float' if use_float else 'double'}"
-            export_c(design, out[key], use_float=use_float)
-    return out
+    return _Exports(tmp_path_factory.mktemp("c_export"), designs)
+
+
+@pytest.fixture(scope="session")
+def runs():
+    """Python simulations of the designs, once each."""
+    cache = {}
+
+    def get(design):
+        if id(design) not in cache:
+            cache[id(design)] = simulate(design)
+        return cache[id(design)]
+    return get
 
 
 @pytest.fixture(scope="session")
 def c_pid(exports):
-    return CController(exports[("pid", False)])
+    return CController(exports[("default", "double")])
 
 
 @pytest.fixture(scope="session")
 def c_pd(exports):
-    return CController(exports[("pd", False)])
+    return CController(exports[("pd", "double")])
 
 
-def test_fixtures_cover_both_outer_loop_orders(designs, exports):
-    assert designs["pd"].controller_config().outer_order == 0
-    assert designs["pid"].controller_config().outer_order == 1
-    for (name, use_float), d in exports.items():
-        header = (d / "flatdesign_controller.h").read_text()
-        order = "0" if name == "pd" else "1"
-        assert re.search(rf"#define FD_OUTER_ORDER\s+{order}\b", header), (name, use_float)
-        assert ("fd_real xi[2]" in header) == (name == "pid")
+def _macros(header: str) -> dict:
+    return dict(re.findall(r"#define (FD_\w+)\s+(.+?)(?:\s*/\*.*)?$", header, flags=re.M))
 
 
-def test_header_documents_theta_wrapping_for_float(exports):
-    header = (exports[("pd", True)] / "flatdesign_controller.h").read_text()
-    comment = header.split("#ifndef", 1)[0]
-    assert "--float" in comment and "[-pi, pi)" in comment and "wrapped" in comment
+def _real(text: str) -> float:
+    return float(text.strip().rstrip("f"))
 
 
-@pytest.mark.parametrize("turns", [0, 1, 1000, -1000, 10**6])
-def test_any_finite_heading_gives_the_wrapped_headings_command(c_pd, turns):
-    """The step reduces theta itself: a heading k full turns away gives the same wheels (to rounding)."""
-    ref = [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
-    theta = math.pi / 2 + 0.1
-    wheels = []
-    for th in (theta, theta + 2 * math.pi * turns):
-        c_pd.reset(0.12)
-        w, code = c_pd.step_plain([1.52, -0.01, th], ref)
-        assert code >= 0
-        wheels.append(w)
-    tol = 1e-12 * max(1, abs(turns)) * 2 * math.pi * 6.67  # the rounding of theta + 2 pi k itself
-    assert np.max(np.abs(wheels[0] - wheels[1])) <= tol
+# --------------------------------------------------------------------------- every design exports
 
-
-# --------------------------------------------------------------------------- files and CLI
-
-def test_export_writes_the_documented_files(exports):
-    d = exports[("pd", False)]
-    for rel in ("flatdesign_controller.h", "flatdesign_controller.c", "fd_controller_gen.c",
-                "fd_controller_gen.h", "Makefile", "example/main.c", "example/Makefile",
-                "flatdesign_export.json"):
-        assert (d / rel).is_file(), rel
-    manifest = json.loads((d / "flatdesign_export.json").read_text())
-    assert manifest["generator"] == "flatdesign" and manifest["float"] is False
-
-
-def test_header_constants_match_the_design(exports, designs):
-    header = (exports[("pid", True)] / "flatdesign_controller.h").read_text()
-    cfg = designs["pid"].controller_config()
-    macros = dict(re.findall(r"#define (FD_\w+)\s+(\S+)", header))
-    assert float(macros["FD_SAMPLE_TIME"].rstrip("f")) == cfg.sample_time
-    r, d, w_max = cfg.params
-    assert float(macros["FD_WHEEL_RADIUS"].rstrip("f")) == r
-    assert float(macros["FD_TRACK_WIDTH"].rstrip("f")) == d
-    assert float(macros["FD_WHEEL_SPEED_MAX"].rstrip("f")) == w_max
-    assert float(macros["FD_U_MAX"].rstrip("f")) == pytest.approx(r * w_max, rel=1e-7)
-    assert macros["FD_STATE_SIZE"] == "6" and macros["FD_OUTER_ORDER"] == "1"
-    assert (macros["FD_OK"], macros["FD_SATURATED"], macros["FD_SINGULAR"], macros["FD_BAD_INPUT"]) \
-        == ("0", "1", "2", "(-1)")
-    assert "typedef float fd_real;" in header
-    assert "int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2]);" \
-        in header
-
-
-def test_float_export_is_single_precision_throughout(exports):
-    gen = (exports[("pid", True)] / "fd_controller_gen.c").read_text()
-    code = re.sub(r"/\*.*?\*/", "", gen, flags=re.S)
-    assert "double" not in code
-    assert re.search(r"\bsinf\(", code) and not re.search(r"(?<![\w.])(sin|cos|fmax|fabs)\(", code)
-    # every floating literal carries the f suffix
-    assert not re.search(r"(?<![\w.])\d+\.\d*(?:e[+-]?\d+)?(?![\w.f])", code)
-
-
-def test_refuses_to_overwrite_foreign_directories(tmp_path, designs):
-    foreign = tmp_path / "foreign"
-    foreign.mkdir()
-    (foreign / "notes.txt").write_text("mine")
-    with pytest.raises(ExportError, match="refusing to overwrite"):
-        export_c(designs["pd"], foreign)
-    assert (foreign / "notes.txt").read_text() == "mine"
-    (tmp_path / "file").write_text("x")
-    with pytest.raises(ExportError, match="not a directory"):
-        export_c(designs["pd"], tmp_path / "file")
-    with pytest.raises(ExportError):
-        export_c(42, tmp_path / "new")
-
-
-def test_re_export_over_a_previous_export(tmp_path, designs):
+@pytest.mark.parametrize("name", BUILTIN)
+def test_every_builtin_design_exports_or_is_refused_for_its_reason(designs, tmp_path, name):
+    design = designs[name]
+    refusals = export_record(design, design_identity(name)).refusals()
     out = tmp_path / "ctrl"
-    export_c(designs["pd"], out)
-    (out / "fd_controller_gen.o").write_bytes(b"stale")
-    paths = export_c(designs["pid"], out, use_float=True)
-    assert not (out / "fd_controller_gen.o").exists()
-    assert all(p.is_file() for p in paths)
-    assert json.loads((out / "flatdesign_export.json").read_text())["float"] is True
-
-
-def test_cli_export_c(tmp_path, capsys):
-    assert cli_main(["export-c", "--out", str(tmp_path / "a"), "--float"]) == 0
-    assert (tmp_path / "a" / "flatdesign_controller.h").is_file()
-    (tmp_path / "b").mkdir()
-    (tmp_path / "b" / "x").write_text("x")
-    assert cli_main(["export-c", "--out", str(tmp_path / "b")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "refusing to overwrite" in err[0]
-    assert cli_main(["export-c", "--out", str(tmp_path / "c"), "--design", "no-such-design"]) == 2
-
-
-def _one_line_error(capsys):
-    captured = capsys.readouterr()
-    err = captured.err.strip().splitlines()
-    assert len(err) == 1 and "Traceback" not in captured.err, captured.err
-    return err[0]
-
-
-def _assert_complete_export(out):
+    if refusals:
+        with pytest.raises(ExportError, match="not certified.*--allow-uncertified"):
+            export_c(name, out)
+        assert not out.exists()  # refused before anything was written
+        export_c(name, out, allow_uncertified=True)
+    else:
+        export_c(name, out)
     manifest = json.loads((out / "flatdesign_export.json").read_text())
-    assert manifest["complete"] is True
-    for rel in manifest["files"]:
-        assert (out / rel).is_file() and (out / rel).stat().st_size > 0, rel
-    assert not list(out.rglob(".*.tmp"))
+    assert manifest["certified"] is (not refusals) and manifest["certificate"]["refusals"] == refusals
+    header = (out / "flatdesign_controller.h").read_text()
+    first = "\n".join(header.splitlines()[:6])
+    assert ("UNCERTIFIED" in first) is bool(refusals) and ("UNCERTIFIED" in header) is bool(refusals)
+    for reason in refusals:
+        assert reason.split(" (")[0] in header
 
 
-def test_cli_export_over_an_export_whose_example_is_a_file(tmp_path, capsys):
-    out = tmp_path / "ctrl"
-    assert cli_main(["export-c", "--out", str(out), "--design", "default"]) == 0
-    shutil.rmtree(out / "example")
-    (out / "example").write_text("not a directory")
-    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    capsys.readouterr()
-    assert cli_main(["export-c", "--out", str(out)]) == 2
-    line = _one_line_error(capsys)
-    assert "--out" in line and str(out / "example") in line and "not a directory" in line
-    # refused before anything was removed: the previous export is untouched
-    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
-    (out / "example").unlink()
-    assert cli_main(["export-c", "--out", str(out)]) == 0
-    _assert_complete_export(out)
+def test_the_fixtures_cover_both_outer_loop_shapes_and_an_uncertified_design(designs, exports):
+    assert designs["pd"].controller_config().outer_order == 0
+    assert designs["default"].controller_config().outer_order == 1
+    assert export_record(designs["paper"], design_identity("paper")).refusals()  # Criterion 2 fails
+    for name, order in (("pd", "0"), ("default", "1")):
+        header = (exports[(name, "double")] / "flatdesign_controller.h").read_text()
+        assert _macros(header)["FD_OUTER_ORDER"] == order
+        assert ("fd_real xi[FD_FLAT_OUTPUTS][FD_OUTER_ORDER];" in header) == (order != "0")
 
 
-def test_cli_export_where_a_target_file_is_a_directory(tmp_path, capsys):
-    out = tmp_path / "ctrl"
-    assert cli_main(["export-c", "--out", str(out)]) == 0
-    (out / "Makefile").unlink()
-    (out / "Makefile").mkdir()
-    capsys.readouterr()
-    assert cli_main(["export-c", "--out", str(out)]) == 2
-    line = _one_line_error(capsys)
-    assert "--out" in line and str(out / "Makefile") in line
-    (out / "Makefile").rmdir()
-    assert cli_main(["export-c", "--out", str(out)]) == 0
-    _assert_complete_export(out)
-
-
-@pytest.mark.parametrize("fail_at", ["flatdesign_export.json", "fd_controller_gen.c", "example/Makefile"])
-def test_write_failure_half_way_is_one_line_and_re_export_recovers(tmp_path, capsys, monkeypatch,
-                                                                    fail_at):
-    out = tmp_path / "ctrl"
-    real_replace = os.replace
-    calls = {"n": 0}
-
-    def failing_replace(src, dst):
-        if Path(dst) == out / fail_at and calls["n"] == 0:
-            calls["n"] += 1
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
-        return real_replace(src, dst)
-
-    monkeypatch.setattr(os, "replace", failing_replace)
-    assert cli_main(["export-c", "--out", str(out), "--float"]) == 2
-    line = _one_line_error(capsys)
-    assert "--out" in line and str(out / fail_at) in line and os.strerror(errno.ENOSPC) in line
-    assert not list(out.rglob(".*.tmp")), "temporary file left behind"
-    if (out / "flatdesign_export.json").exists():   # a partial export is marked as such ...
-        assert json.loads((out / "flatdesign_export.json").read_text())["complete"] is False
-        with pytest.raises(ExportError, match="incomplete export"):
-            CController(out)
-    # ... and the next export into the same directory completes it
-    assert cli_main(["export-c", "--out", str(out)]) == 0
-    _assert_complete_export(out)
-    assert json.loads((out / "flatdesign_export.json").read_text())["float"] is False
-
-
-def test_generate_c_write_error_is_an_export_error(tmp_path):
-    x = ca.SX.sym("x")
-    f = ca.Function("fdtest_sq", [x], [x ** 2])
-    with pytest.raises(ExportError, match="cannot write"):
-        generate_c([f], "fd_test_gen", tmp_path / "missing")
-
-
-# --------------------------------------------------------------------------- builds
-
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("name", ["pd", *BUILTIN])
 @pytest.mark.parametrize("compiler", COMPILERS)
-@pytest.mark.parametrize("variant", [("pd", False), ("pd", True), ("pid", False), ("pid", True)])
-def test_warning_free_build(exports, tmp_path, compiler, variant):
-    d = exports[variant]
-    for src in [*sorted(d.glob("*.c")), d / "example" / "main.c"]:
-        cmd = [compiler, *STRICT, "-O2", f"-I{d}", "-c", str(src), "-o", str(tmp_path / (src.stem + ".o"))]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        assert proc.returncode == 0 and not proc.stderr, f"{' '.join(cmd)}\n{proc.stderr}"
+def test_warning_free_build(exports, tmp_path, compiler, name, precision):
+    compile_strict(compiler, exports[(name, precision)], tmp_path)
 
 
 def test_no_mutable_globals(exports, tmp_path):
     if not shutil.which("nm"):
         pytest.skip("nm not available")
-    d = exports[("pid", False)]
+    d = exports[("default", "double")]
     objs = []
     for src in sorted(d.glob("*.c")):
         obj = tmp_path / (src.stem + ".o")
@@ -285,26 +160,316 @@ def test_no_mutable_globals(exports, tmp_path):
     assert not re.search(r"\b(malloc|calloc|realloc|free)\b", symbols)
 
 
-def test_makefile_builds_the_static_library_and_example(exports, tmp_path):
-    if not shutil.which("make"):
-        pytest.skip("make not available")
+def _build_example(export_dir: Path, tmp_path: Path) -> Path:
     d = tmp_path / "copy"
-    shutil.copytree(exports[("pd", True)], d)
-    subprocess.run(["make", "-s", "-C", str(d), "example"], check=True, capture_output=True)
-    assert (d / "libflatdesign_controller.a").is_file()
-    run = subprocess.run([str(d / "example" / "fd_example"), "60"], capture_output=True, text=True, timeout=30)
-    assert run.returncode == 0, run.stderr
-    final = float(re.search(r"final error (\S+) m", run.stdout).group(1))
-    assert final < 1e-3
-    # the documented one-line build also works
+    shutil.copytree(export_dir, d)
+    proc = subprocess.run(["make", "-s", "-C", str(d), "example", "CFLAGS=" + " ".join(STRICT + ["-O2"])],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
+    return d / "example" / "fd_example"
+
+
+@pytest.mark.skipif(not shutil.which("make"), reason="make not available")
+@pytest.mark.parametrize("name", BUILTIN)
+def test_example_runs_the_designs_scenario_and_prints_what_simulate_computes(exports, designs, runs, tmp_path, name):
+    """example/ runs the design's reference, initial state and duration; in double its final and
+    maximum errors are those of `flatdesign simulate` to 1e-9 m, in float within the float bound."""
+    design = designs[name]
+    py = runs(design)
+    for precision, tol in (("double", EXAMPLE_TOLERANCE), ("float", FLOAT_EXAMPLE_TOLERANCE)):
+        exe = _build_example(exports[(name, precision)], tmp_path / precision)
+        run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        summary = summary_of(run.stdout)
+        assert summary["samples"] == design.n_samples == py.t.size
+        assert abs(summary["final_error"] - py.error_norm[-1]) <= tol, precision
+        assert abs(summary["max_error"] - py.error_norm.max()) <= tol, precision
+        if precision == "double":
+            assert summary["saturated"] == py.flags[:, 0].sum() and summary["singular"] == py.flags[:, 1].sum()
+
+
+@pytest.mark.skipif(not shutil.which("make"), reason="make not available")
+def test_example_prints_the_protocol_and_the_documented_one_line_build_works(exports, tmp_path):
+    d = exports[("default", "double")]
     exe = tmp_path / "one_line"
-    subprocess.run(f"cc -std=c99 -O2 -I{d} {d}/example/main.c {d}/flatdesign_controller.c "
-                   f"{d}/fd_controller_gen.c -lm -o {exe}", shell=True, check=True)
+    subprocess.run(f"cc -std=c99 -O2 -I{d} {d}/example/main.c {d}/example/fd_example_plant.c "
+                   f"{d}/flatdesign_controller.c {d}/fd_controller_gen.c -lm -o {exe}", shell=True, check=True)
+    out = subprocess.run([str(exe), "1"], capture_output=True, text=True, check=True).stdout
+    lines = out.splitlines()
+    assert lines[0] == "# fd-example 1"
+    assert "# columns: k t[s] p_x[m] p_y[m] theta[rad] w_R[rad/s] w_L[rad/s] err[m]" in lines
+    assert summary_of(out)["samples"] == 101  # 1 s at 100 Hz, t = 0 and t = 1 included
+
+
+# --------------------------------------------------------------------------- header and manifest
+
+@pytest.mark.parametrize("name", ["pd", *BUILTIN])
+def test_header_dimensions_and_constants_match_the_design(exports, designs, name):
+    design = designs[name]
+    cfg = design.controller_config()
+    loop = cfg.inner
+    for precision in PRECISIONS:
+        header = (exports[(name, precision)] / "flatdesign_controller.h").read_text()
+        macros = _macros(header)
+        ints = {k: int(macros[k]) for k in ("FD_PLANT_STATE_SIZE", "FD_FLAT_OUTPUTS", "FD_ORDER", "FD_REF_SIZE",
+                                            "FD_ACTUATORS", "FD_PROLONGATION_STATES", "FD_OUTER_ORDER",
+                                            "FD_STATE_SIZE", "FD_DIRECTION")}
+        assert ints == {"FD_PLANT_STATE_SIZE": len(loop.plant_states), "FD_FLAT_OUTPUTS": loop.flat_dimension,
+                        "FD_ORDER": loop.order, "FD_REF_SIZE": (loop.order + 1) * loop.flat_dimension,
+                        "FD_ACTUATORS": len(loop.actuators), "FD_PROLONGATION_STATES": len(loop.prolongation_states),
+                        "FD_OUTER_ORDER": cfg.outer_order, "FD_STATE_SIZE": cfg.state_size,
+                        "FD_DIRECTION": cfg.direction}
+        assert _real(macros["FD_SAMPLE_TIME"]) == pytest.approx(cfg.sample_time, rel=1e-7)
+        for key, value in zip(design.model.parameter_keys, cfg.params):
+            assert _real(macros[f"FD_PARAM_{key.upper()}"]) == pytest.approx(value, rel=1e-7)
+        limits = [_real(v) for v in macros["FD_ACTUATOR_LIMITS"].strip("{} ").split(",")]
+        assert limits == pytest.approx(list(cfg.limits), rel=1e-7)
+        assert (macros["FD_OK"], macros["FD_SATURATED"], macros["FD_SINGULAR"], macros["FD_BAD_INPUT"]) \
+            == ("0", "1", "2", "(-1)")
+        assert f"typedef {precision} fd_real;" in header
+        # the reference layout is spelled out, derivative-major
+        names = [c.name for c in loop.flat_output]
+        assert f"ref[{loop.flat_dimension}] = {names[0]}'" in header
+        comment = header.split("#ifndef", 1)[0]
+        assert "--float" in comment and "[-pi, pi)" in comment and "wrapped" in comment
+
+
+def test_ddwmr_header_keeps_its_constants(exports, designs):
+    header = (exports[("default", "float")] / "flatdesign_controller.h").read_text()
+    cfg = designs["default"].controller_config()
+    macros = _macros(header)
+    r, d, w_max = cfg.params
+    assert _real(macros["FD_WHEEL_RADIUS"]) == r and _real(macros["FD_TRACK_WIDTH"]) == d
+    assert _real(macros["FD_WHEEL_SPEED_MAX"]) == w_max
+    assert _real(macros["FD_U_MIN"]) == cfg.guard_floor
+    assert _real(macros["FD_U_MAX"]) == pytest.approx(r * w_max, rel=1e-7)
+    assert macros["FD_STATE_SIZE"] == "6" and macros["FD_OUTER_ORDER"] == "1"
+    assert "int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wheel[2]);" in header
+    assert "void fd_init(fd_state *s, fd_real initial_speed);" in header
+    assert re.search(r"typedef struct \{\n    fd_real u;.*\n    fd_real xi\[FD_FLAT_OUTPUTS\]\[FD_OUTER_ORDER\];.*\n"
+                     r"    fd_real y_last\[FD_FLAT_OUTPUTS\];.*\n    fd_real age;.*\n\} fd_state;", header)
+
+
+def test_float_export_is_single_precision_throughout(exports):
+    gen = (exports[("default", "float")] / "fd_controller_gen.c").read_text()
+    code = re.sub(r"/\*.*?\*/", "", gen, flags=re.S)
+    assert "double" not in code
+    assert re.search(r"\bsinf\(", code) and not re.search(r"(?<![\w.])(sin|cos|fmax|fabs)\(", code)
+    # every floating literal carries the f suffix
+    assert not re.search(r"(?<![\w.])\d+\.\d*(?:e[+-]?\d+)?(?![\w.f])", code)
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_manifest_and_header_record_the_design(exports, designs):
+    design = designs["default"]
+    out = exports[("default", "double")]
+    manifest = json.loads((out / "flatdesign_export.json").read_text())
+    header = (out / "flatdesign_controller.h").read_text()
+    cert = design.controller.certificate
+    digest = hashlib.sha256(builtin_design_text("default").encode()).hexdigest()
+    assert manifest["design"]["name"] == manifest["design_name"] == "default"
+    assert manifest["design"]["sha256"] == digest and digest in header
+    assert manifest["design"]["sha256_of"] == "built-in design file flatdesign/designs/default.toml"
+    canonical = hashlib.sha256(canonical_design_toml(design).encode()).hexdigest()
+    assert manifest["design"]["canonical_sha256"] == canonical and canonical in header
+    assert manifest["plant"]["model"] == "ddwmr" and 'plant "ddwmr"' in header
+    assert {k: v["value"] for k, v in manifest["plant"]["parameters"].items()} == design.plant.values
+    assert manifest["plant"]["parameters"]["wheel_radius"]["unit"] == "m"
+    for key, value in design.plant.values.items():
+        assert f"{key} = {value!r}" in header
+    outer = manifest["outer_loop"]
+    assert outer["num"] == list(cert.num) == [-9.0, -27.0, -27.0] and outer["den"] == list(cert.den) == [1.0, 0.0]
+    assert "numerator   [-9.0, -27.0, -27.0]" in header and "denominator [1.0, 0.0]" in header
+    assert outer["sample_time_s"] == 0.01 and outer["discretization"] == "zoh"
+    assert "sampled at 0.01 s (zoh" in header
+    c = manifest["certificate"]
+    assert c["criterion1"]["holds"] is True and c["criterion2"]["holds"] is True
+    assert c["criterion2"]["minimum"] == cert.criterion2_min and c["criterion2"]["omega_rad_s"] == cert.criterion2_omega
+    assert f"minimum {cert.criterion2_min:.6g} at w = {cert.criterion2_omega:.6g} rad/s" in header
+    assert c["sampled"]["stable"] is True and c["scenario"]["settled"] is True
+    assert manifest["version"] == manifest["flatdesign"] == __version__ and f"flatdesign {__version__}" in header
+    assert manifest["api"]["reference_size"] == 6 and manifest["precision"] == "double"
+    # every file's hash, and nothing else
+    files = manifest["files"]
+    on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {"flatdesign_export.json"}
+    assert set(files) == on_disk
+    assert all(_sha(out / rel) == digest for rel, digest in files.items())
+
+
+def test_two_gain_sets_under_one_name_are_told_apart(tmp_path, designs):
+    """A design file is identified by its bytes, a design built in Python by its canonical TOML."""
+    text = builtin_design_text("default")
+    path = tmp_path / "mine.toml"
+    path.write_text(text.replace("kp = 27.0", "kp = 26.0"))
+    export_c(path, tmp_path / "a")
+    record = json.loads((tmp_path / "a" / "flatdesign_export.json").read_text())["design"]
+    assert record["name"] == "default"  # the same name as the built-in design ...
+    assert record["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()  # ... told apart by the hash
+    assert record["sha256"] != hashlib.sha256(text.encode()).hexdigest()
+    assert record["sha256_of"] == f"design file {path}"
+    pd = designs["pd"]
+    export_c(pd, tmp_path / "b")
+    record = json.loads((tmp_path / "b" / "flatdesign_export.json").read_text())["design"]
+    assert record["sha256"] == hashlib.sha256(canonical_design_toml(pd).encode()).hexdigest()
+    assert record["sha256_of"] == "canonical TOML (built in Python)"
+    other = dataclasses.replace(pd, controller=dataclasses.replace(pd.controller, kd=6.5))
+    assert design_identity(other).sha256 != record["sha256"]
+
+
+@pytest.mark.parametrize("name", ["pd", *BUILTIN])
+def test_canonical_toml_holds_every_field(designs, name):
+    """The canonical TOML rebuilds the very same design: it is a faithful identity."""
+    design = designs[name]
+    data = tomllib.loads(canonical_design_toml(design))
+    model = design.model
+    reference = references.REFERENCE_TYPES[data["reference"].pop("type")](
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in data["reference"].items()})
+    controller = OuterLoopSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["controller"].items()})
+    rebuilt = Design(PlantParameters(data["plant"].pop("model"), data["plant"]), reference, controller,
+                     InitialState(model, data["initial"]), data["duration"],
+                     Disturbance(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["disturbance"].items()}),
+                     MeasurementNoise(**data["measurement_noise"]), data["name"], data["description"])
+    assert rebuilt == design
+    assert canonical_design_toml(rebuilt) == canonical_design_toml(design)
+
+
+# --------------------------------------------------------------------------- certified or refused
+
+def _one_line_error(capsys):
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in captured.err, captured.err
+    return err[0]
+
+
+def test_cli_refuses_an_uncertified_design_unless_allowed(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    assert cli_main(["export-c", "--out", str(out), "--design", "paper"]) == 2
+    line = _one_line_error(capsys)
+    assert "'paper' is not certified: Criterion 2 fails" in line and "--allow-uncertified" in line
+    assert not out.exists()
+    assert cli_main(["export-c", "--out", str(out), "--design", "paper", "--allow-uncertified"]) == 0
+    assert "UNCERTIFIED" in capsys.readouterr().out
+    assert "UNCERTIFIED" in "\n".join((out / "flatdesign_controller.h").read_text().splitlines()[:4])
+
+
+@pytest.mark.parametrize("change, reason", [
+    # a sample time the PID loop cannot stand: the sampled error dynamics are unstable
+    (lambda d: dataclasses.replace(d, controller=dataclasses.replace(d.controller, sample_time=0.5)),
+     "the sampled error dynamics are unstable at Ts = 0.5 s"),
+    # the default design settles at 4.6 s: stopped at 3 s, its own scenario has not
+    (lambda d: dataclasses.replace(d, duration=3.0), "its own scenario does not settle"),
+])
+def test_refused_designs_name_the_reason(designs, tmp_path, change, reason):
+    design = change(designs["default"])
+    with pytest.raises(ExportError, match=re.escape(reason)):
+        export_c(design, tmp_path / "ctrl")
+    assert not (tmp_path / "ctrl").exists()
+    export_c(design, tmp_path / "ctrl", allow_uncertified=True)
+    head = "\n".join((tmp_path / "ctrl" / "flatdesign_controller.h").read_text().splitlines()[:8])
+    assert "UNCERTIFIED" in head and reason in head
+
+
+def test_cli_export_c(tmp_path, capsys):
+    assert cli_main(["export-c", "--out", str(tmp_path / "a"), "--float"]) == 0
+    assert "certified" in capsys.readouterr().out
+    assert (tmp_path / "a" / "flatdesign_controller.h").is_file()
+    assert cli_main(["export-c", "--out", str(tmp_path / "c"), "--design", "no-such-design"]) == 2
+    assert "no-such-design" in _one_line_error(capsys)
+
+
+def test_generate_c_write_error_is_an_export_error(tmp_path):
+    x = ca.SX.sym("x")
+    f = ca.Function("fdtest_sq", [x], [x ** 2])
+    with pytest.raises(ExportError, match="cannot write"):
+        generate_c([f], "fd_test_gen", tmp_path / "missing")
+
+
+# --------------------------------------------------------------------------- the DDWMR's API, unchanged
+
+def _ddwmr_exports(designs):
+    return [(name, p) for name in ("pd", *BUILTIN) if designs[name].model.name == "ddwmr" for p in PRECISIONS]
+
+
+def _build_program(source: Path, export_dir: Path, exe: Path, compiler: str = "cc"):
+    cmd = [compiler, *STRICT, "-O2", f"-I{export_dir}", str(source), str(export_dir / "flatdesign_controller.c"),
+           str(export_dir / "fd_controller_gen.c"), "-lm", "-o", str(exe)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0 and not proc.stderr, f"{' '.join(cmd)}\n{proc.stderr}"
+    return exe
+
+
+def _lines(text):
+    return {line.split()[0]: line.split()[1:] for line in text.splitlines()}
+
+
+@pytest.mark.parametrize("compiler", COMPILERS)
+def test_code_written_against_the_ddwmr_api_compiles_and_behaves_the_same(exports, designs, tmp_path, compiler):
+    """tests/c/legacy_api.c uses every symbol of the DDWMR's API as exports had it; it compiles with
+    -Werror against each DDWMR export and computes what the CasADi step computes."""
+    for name, precision in _ddwmr_exports(designs):
+        d = exports[(name, precision)]
+        exe = _build_program(HERE / "c" / "legacy_api.c", d, tmp_path / f"api_{name}_{precision}", compiler)
+        got = _lines(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout)
+        cfg = designs[name].controller_config()
+        r, dw, w_max = cfg.params
+        real = np.float32 if precision == "float" else np.float64
+        const = [float(v) for v in got["constants"]]
+        expected = [cfg.sample_time, r, dw, w_max, cfg.guard_floor, r * w_max, cfg.direction, cfg.outer_order,
+                    cfg.state_size]
+        assert const == pytest.approx(expected, rel=1e-7)
+        assert got["codes"] == ["0", "1", "2", "-1", "1" if precision == "float" else "0"]
+        size = np.dtype(real).itemsize
+        assert got["sizes"] == [str(size), str(cfg.state_size * size), "0"]
+        if cfg.outer_order:
+            assert got["xi_offset"] == [str(size)]
+        # fd_init, fd_step, fd_step_disturbed against the CasADi step from the same state
+        tol = 1e-12 if precision == "double" else 1e-5
+        state = cfg.initial_state(0.1)
+        assert float(got["init"][0]) == pytest.approx(0.1, rel=1e-7)
+        if cfg.outer_order:
+            state[cfg.state_layout["xi"]] = [0.01, -0.01]
+        pose = np.array([1.7, -0.2, 1.5], real).astype(float)
+        ref = np.array([1.5, 0.0, 0.0, 0.15, -0.015, 0.0], real).astype(float)
+        nxt, wheels, flags, _, valid = (np.array(v).ravel() for v in cfg.step_function(state, pose, ref, [0, 0]))
+        code = int(flags[0]) * FD_SATURATED + int(flags[1]) * FD_SINGULAR
+        assert int(got["step"][0]) == code and valid[0] == 1
+        assert np.allclose([float(v) for v in got["wheel"]], wheels, rtol=tol, atol=tol * w_max)
+        assert float(got["u"][0]) == pytest.approx(nxt[0], rel=tol, abs=tol)
+        dist = np.array([0.01, -0.02], real).astype(float)
+        _, wheels2, flags2, _, _ = (np.array(v).ravel() for v in cfg.step_function(nxt, pose, ref, dist))
+        assert np.allclose([float(v) for v in got["wheel_disturbed"]], wheels2, rtol=tol, atol=tol * w_max)
+        assert got["bad"] == ["-1"] and got["wheel_bad"] == ["0", "0"]
+        assert float(got["init_clamped"][0]) == pytest.approx(r * w_max, rel=1e-7)
+
+
+@pytest.mark.parametrize("name", ["pd", "default"])
+def test_the_previous_example_program_still_runs_the_same(exports, designs, tmp_path, name):
+    """The example program exports shipped before (tests/c/legacy_example_main.c, verbatim) builds
+    against the new export with -Werror and prints the errors the simulator computes for its circle."""
+    design = designs[name]
+    exe = _build_program(HERE / "c" / "legacy_example_main.c", exports[(name, "double")], tmp_path / "legacy")
+    out = subprocess.run([str(exe), "60"], capture_output=True, text=True, check=True).stdout
+    summary = summary_of(out)
+    r, w_max = design.plant.wheel_radius, design.plant.wheel_speed_max
+    speed = 0.25 * w_max * r
+    scenario = dataclasses.replace(design, reference=references.Circle(radius=1.0, speed=speed), duration=60.0,
+                                   initial=design.initial.replace(pose=(1.2, -0.1, 1.3), speed=speed))
+    # the exported controller (its integral limit comes from the design's own reference)
+    py = simulate(scenario, controller=SampledController(design.controller_config()), substeps=10)
+    n = int(summary["samples"])
+    assert n == 6000
+    assert abs(summary["final_error"] - py.error_norm[n - 1]) <= EXAMPLE_TOLERANCE
+    assert abs(summary["max_error"] - py.error_norm[:n].max()) <= EXAMPLE_TOLERANCE
+    assert summary["final_error"] < 1e-3
 
 
 # --------------------------------------------------------------------------- agreement with CasADi
 
-def _relative_agreement(c_values, py_values, rtol=1e-12):
+def _relative_agreement(c_values, py_values):
     c_values, py_values = np.asarray(c_values), np.asarray(py_values)
     scale = np.maximum(np.abs(py_values), 1e-300)
     return np.max(np.abs(c_values - py_values) / scale)
@@ -335,8 +500,8 @@ def test_compiled_rho_matches_casadi(tmp_path_factory):
     rho = ca.Function("fdtest_rho", [th, u_, a_], [w[0], w[1]], ["theta", "u", "a"], ["a_t", "omega"])
     generate_c([rho], "fd_test_gen", build)
     shutil.copyfile(HERE / "c" / "rho_batch.c", build / "rho_batch.c")
-    lib = ctypes.CDLL(str(build_shared([build / "fd_test_gen.c", build / "rho_batch.c"], [build],
-                                       name="libfdtest")))
+    lib = ctypes.CDLL(str(compile_cache.build_shared([build / "fd_test_gen.c", build / "rho_batch.c"], [build],
+                                                     name="libfdtest")))
     rng = np.random.default_rng(5)
     theta, u, a = _rho_points(rng, 12000)
     n = theta.size
@@ -345,86 +510,120 @@ def test_compiled_rho_matches_casadi(tmp_path_factory):
     lib.fdtest_rho_many.argtypes = [ctypes.c_int, dbl, dbl, dbl, dbl, dbl]
     lib.fdtest_rho_many(n, theta, u, np.ascontiguousarray(a), a_t, omega)
     ref_at, ref_om = rho.map(n)(theta[None, :], u[None, :], a.T)
-    assert _relative_agreement(a_t, np.array(ref_at).ravel()) <= 1e-12
-    assert _relative_agreement(omega, np.array(ref_om).ravel()) <= 1e-12
+    assert _relative_agreement(a_t, np.array(ref_at).ravel()) <= STEP_RTOL
+    assert _relative_agreement(omega, np.array(ref_om).ravel()) <= STEP_RTOL
 
 
-def _step_points(rng, n, cfg):
+def _step_points(design, run, rng, n):
+    """Inputs around the design's own closed loop: its states, measurements and references,
+    perturbed (far off the path too), the prolongation states across their whole range and
+    around the singularity guard, outer-loop states, recent and old measurements (outliers)."""
+    cfg = design.controller_config()
+    loop = cfg.inner
     layout = cfg.state_layout
-    x = np.zeros((n, cfg.state_size))
-    x[:, 0] = rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-4, 0.5, n)
-    x[: n // 10, 0] = rng.uniform(-0.03, 0.03, n // 10)   # around and inside the guard
-    x[n // 10: n // 10 + 3, 0] = [0.0, cfg.guard_floor, -cfg.guard_floor]
-    x[:, layout["xi"]] = rng.normal(0, 0.5, (n, layout["xi"].stop - layout["xi"].start))
-    pose = np.column_stack([rng.normal(0, 2, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
-    # the plausibility check: most points have no measurement yet, a fifth a recent one
-    # near (accepted) or far (an outlier) from the measured position
-    x[:, layout["age"]] = AGE_NEVER
+    k = rng.integers(0, run.t.size, n)
+    x = run.state[k] + rng.normal(0, 1, (n, run.state.shape[1])) * 10.0 ** rng.uniform(-3, 0.5, (n, 1))
+    ref = run.ref[k] * (1 + rng.normal(0, 0.2, (n, run.ref.shape[1])))
+    ref[: n // 10] *= 10.0 ** rng.uniform(0, 2, (n // 10, 1))  # large references and derivatives
+    v = np.zeros((n, cfg.state_size))
+    bounds = np.array([cfg.carried_bounds.get(s, 10.0) for s in loop.prolongation_states])
+    v[:, layout["zeta"]] = rng.uniform(-1, 1, (n, bounds.size)) * bounds
+    guard = loop.plant.guard
+    if guard is not None and guard.quantity in loop.prolongation_states:
+        i = loop.prolongation_states.index(guard.quantity)
+        v[: n // 10, i] = rng.uniform(-1.5, 1.5, n // 10) * cfg.guard_floor
+        v[n // 10: n // 10 + 3, i] = [0.0, cfg.guard_floor, -cfg.guard_floor]
+    width = layout["xi"].stop - layout["xi"].start
+    v[:, layout["xi"]] = rng.normal(0, 0.5, (n, width))
+    v[:, layout["age"]] = AGE_NEVER
     recent = slice(n // 5, 2 * n // 5)
-    x[recent, layout["age"]] = rng.integers(0, 3, n // 5)[:, None]
-    x[recent, layout["y_last"]] = pose[recent, 0:2] + rng.normal(0, 0.03, (n // 5, 2)) * 10.0 ** rng.uniform(
+    y = x[:, [loop.plant_states.index(c) for c in loop.flat_output]]
+    v[recent, layout["age"]] = rng.integers(0, 3, n // 5)[:, None]
+    v[recent, layout["y_last"]] = y[recent] + rng.normal(0, 0.03, (n // 5, y.shape[1])) * 10.0 ** rng.uniform(
         -1, 1.5, (n // 5, 1))
-    pose[:50, 2] = np.repeat([math.pi, -math.pi], 25)
-    ref = rng.normal(0, 1, (n, 6)) * 10.0 ** rng.uniform(-2, 2, (n, 1))  # large accelerations too
-    dist = rng.normal(0, 0.1, (n, 2))
-    # inside the guard but within the wheel limit (stiff gains saturate the
-    # random points above): on the path, at the speed the state says
-    m = slice(n - 20, n)
-    x[m, 0] = rng.uniform(-0.019, 0.019, 20)
-    x[m, layout["xi"]] = 0.0
-    ref[m, 0:2] = pose[m, 0:2]
-    ref[m, 2:4] = x[m, 0:1] * np.column_stack([np.cos(pose[m, 2]), np.sin(pose[m, 2])])
-    ref[m, 4:6] = 0.0
-    dist[m] = 0.0
-    return x, pose, ref, dist
+    dist = rng.normal(0, 0.1, (n, loop.flat_dimension))
+    return v, x, ref, dist
 
 
-@pytest.mark.parametrize("name", ["pd", "pid"])
-def test_compiled_step_matches_casadi(c_pd, c_pid, designs, name):
-    cfg = designs[name].controller_config()
-    ctrl = {"pd": c_pd, "pid": c_pid}[name]
-    x, pose, ref, dist = _step_points(np.random.default_rng(6), 10000, cfg)
-    x_next, wheels, codes = ctrl.step_many(x, pose, ref, dist)
-    n = x.shape[0]
-    res = cfg.step_function.map(n)(x.T, pose.T, ref.T, dist.T)
-    py_x, py_w, py_flags, _, py_valid = (np.array(r).T for r in res)
+@pytest.mark.parametrize("name", ["pd", *BUILTIN])
+def test_compiled_step_matches_casadi(exports, designs, runs, name):
+    design = designs[name]
+    cfg = design.controller_config()
+    ctrl = CController(exports[(name, "double")])
+    v, x, ref, dist = _step_points(design, runs(design), np.random.default_rng(6), 10000)
+    v_next, act, codes = ctrl.step_many(v, x, ref, dist)
+    n = v.shape[0]
+    res = cfg.step_function.map(n)(v.T, x.T, ref.T, dist.T)
+    py_v, py_act, py_flags, _, py_valid = (np.array(r).T for r in res)
     valid = py_valid[:, 0] > 0.5
-    assert _relative_agreement(x_next, py_x) <= 1e-12
-    assert _relative_agreement(wheels[valid], py_w[valid]) <= 1e-12
+    assert _relative_agreement(v_next, py_v) <= STEP_RTOL
+    assert _relative_agreement(act[valid], py_act[valid]) <= STEP_RTOL
     expected = np.where(valid, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR, FD_BAD_INPUT)
     assert np.array_equal(codes, expected)
-    assert np.all(wheels[~valid] == 0.0)
+    assert np.all(act[~valid] == 0.0)
     # the sample covers every branch: guard, saturation, both, neither, and outliers
     assert {-1, 0, 1, 2, 3} <= set(codes.tolist())
     assert np.any(py_flags[:, 2] > 0.5)
 
 
+@pytest.mark.parametrize("name", BUILTIN)
+def test_compiled_reference_matches_the_python_reference(exports, designs, name):
+    design = designs[name]
+    ctrl = CController(exports[(name, "double")])
+    t = np.linspace(0.0, design.duration, 97)
+    got = np.array([ctrl.reference(ti) for ti in t])
+    want = design.reference_vector(t)
+    assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))
+
+
 # --------------------------------------------------------------------------- API contract
 
+@pytest.mark.parametrize("turns", [0, 1, 1000, -1000, 10**6])
+def test_any_finite_heading_gives_the_wrapped_headings_command(c_pd, turns):
+    """The step reduces theta itself: a heading k full turns away gives the same wheels (to rounding)."""
+    ref = [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
+    theta = math.pi / 2 + 0.1
+    wheels = []
+    for th in (theta, theta + 2 * math.pi * turns):
+        c_pd.reset(0.12)
+        w, code = c_pd.step_plain([1.52, -0.01, th], ref)
+        assert code >= 0
+        wheels.append(w)
+    tol = 1e-12 * max(1, abs(turns)) * 2 * math.pi * 6.67  # the rounding of theta + 2 pi k itself
+    assert np.max(np.abs(wheels[0] - wheels[1])) <= tol
+
+
 def _nominal(design):
-    ref = design.reference.evaluate([0.0])[0]
-    return np.array(design.initial.pose), ref
+    return design.initial.plant_state(), design.reference_vector([0.0])[0]
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-def test_bad_input_leaves_state_unchanged(c_pid, designs, bad):
-    pose, ref = _nominal(designs["pid"])
-    c_pid.reset(0.1)
-    c_pid.step(pose, ref)  # non-trivial state
-    good_state = c_pid.state_bytes()
-    for slot in range(9):
-        p, r = pose.copy(), ref.copy()
-        (p if slot < 3 else r)[slot if slot < 3 else slot - 3] = bad
-        wheels, code = c_pid.step_plain(p, r)
-        assert code == FD_BAD_INPUT and np.array_equal(wheels, [0.0, 0.0])
-        assert c_pid.state_bytes() == good_state
-    wheels, flags = c_pid.step([0.0, 0.0, 0.0], ref, (bad, 0.0))
-    assert c_pid.status == FD_BAD_INPUT and c_pid.state_bytes() == good_state
+@pytest.mark.parametrize("name", BUILTIN)
+def test_bad_input_leaves_state_unchanged(exports, designs, name, bad):
+    design = designs[name]
+    ctrl = CController(exports[(name, "double")])
+    x, ref = _nominal(design)
+    ctrl.reset(design.initial.prolongation())
+    ctrl.step(x, ref)  # non-trivial state
+    good_state = ctrl.state_bytes()
+    for slot in range(x.size + ref.size):
+        p, r = x.copy(), ref.copy()
+        if slot < x.size:
+            p[slot] = bad
+        else:
+            r[slot - x.size] = bad
+        act, code = ctrl.step_plain(p, r)
+        assert code == FD_BAD_INPUT and np.array_equal(act, np.zeros_like(act))
+        assert ctrl.state_bytes() == good_state
+    dist = np.zeros(design.inner.flat_dimension)
+    dist[0] = bad
+    ctrl.step(x, ref, dist)
+    assert ctrl.status == FD_BAD_INPUT and ctrl.state_bytes() == good_state
     # the next valid call works and equals a call from the same state
-    x_before = c_pid.state
-    wheels, code = c_pid.step_plain(pose, ref)
-    _, w_ref, _ = c_pid.step_many(x_before[None, :], pose, ref)
-    assert code >= 0 and np.array_equal(wheels, w_ref[0])
+    before = ctrl.state
+    act, code = ctrl.step_plain(x, ref)
+    _, act_ref, _ = ctrl.step_many(before[None, :], x, ref)
+    assert code >= 0 and np.array_equal(act, act_ref[0])
 
 
 def test_saturated_and_singular_together_give_3(c_pid):
@@ -440,17 +639,35 @@ def test_init_from_rest_and_reverse(c_pid):
     for speed in (0.0, -0.2, 0.2):
         c_pid.reset(speed)
         assert np.array_equal(c_pid.state, [speed, 0.0, 0.0, 0.0, 0.0, AGE_NEVER])
+        c_pid._lib.fd_init(c_pid._state, ctypes.c_double(speed))  # the DDWMR's own entry point
+        assert np.array_equal(c_pid.state, [speed, 0.0, 0.0, 0.0, 0.0, AGE_NEVER])
 
 
 @pytest.mark.parametrize("speed", [3.3e28, -1e29, 0.3, float("inf")])
 def test_init_clamps_to_the_rim_speed_so_the_controller_recovers(c_pid, speed):
     """fd_init with an absurd speed used to leave every later fd_step at FD_BAD_INPUT."""
-    import ctypes
     c_pid._lib.fd_init(c_pid._state, ctypes.c_double(speed))
     u = c_pid.state[0]
     assert abs(u) <= 0.033 * 6.67 and (u == 0.0 if not math.isfinite(speed) else abs(u) == pytest.approx(0.22011))
     _, code = c_pid.step_plain([1.5, 0.0, math.pi / 2], [1.5, 0, 0, 0.15, -0.015, 0])
     assert code >= 0
+
+
+def test_the_ddwmr_step_is_the_generic_step(c_pid):
+    """fd_step is fd_step_plant under the DDWMR's names: the same numbers and codes."""
+    pose, ref = [1.6, -0.1, 1.4], [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
+    results = []
+    for call in ("generic", "ddwmr"):
+        c_pid.reset(0.1)
+        if call == "generic":
+            act, code = c_pid.step_plain(pose, ref)
+        else:
+            c_pid._x[:] = pose
+            c_pid._ref[:] = ref
+            code = c_pid._lib.fd_step(c_pid._state_p, c_pid._x_p, c_pid._ref_p, c_pid._act_p)
+            act = c_pid._act.astype(float)
+        results.append((act.tolist(), code, c_pid.state_bytes()))
+    assert results[0] == results[1]
 
 
 # --------------------------------------------------------------------------- huge finite inputs
@@ -492,7 +709,7 @@ def _state_of(ctrl):
 
 
 @pytest.mark.parametrize("kind", ["ref", "ref_y", "pose"])
-@pytest.mark.parametrize("name", ["pd", "pid"])
+@pytest.mark.parametrize("name", ["pd", "default"])
 @pytest.mark.parametrize("runtime", ["python", "c"])
 def test_huge_finite_input_is_bad_input(designs, c_pd, c_pid, name, kind, runtime):
     """One sample with p_d'' = +-1e308 (or pose = 1e308) overflows inside the step, so it is
@@ -505,7 +722,7 @@ def test_huge_finite_input_is_bad_input(designs, c_pd, c_pid, name, kind, runtim
     """
     design = designs[name]
     cfg = design.controller_config()
-    c_lib = {"pd": c_pd, "pid": c_pid}[name]
+    c_lib = {"pd": c_pd, "default": c_pid}[name]
     pose, ref, dist, u0 = _normal_inputs(design)
     hit, twin = _controller(runtime, cfg, c_lib), _controller(runtime, cfg, c_lib)
     for ctrl in (hit, twin):
@@ -531,7 +748,7 @@ def test_huge_finite_input_is_bad_input(designs, c_pd, c_pid, name, kind, runtim
 
 def test_huge_finite_input_python_and_c_agree(designs, c_pid):
     """Same verdict and the same numbers in both runtimes around the wild sample."""
-    design = designs["pid"]
+    design = designs["default"]
     cfg = design.controller_config()
     pose, ref, dist, u0 = _normal_inputs(design, n=30)
     py, c = _controller("python", cfg, c_pid), _controller("c", cfg, c_pid)
@@ -547,7 +764,7 @@ def test_huge_finite_input_python_and_c_agree(designs, c_pid):
 
 
 @pytest.mark.parametrize("kind", ["ref", "pose"])
-@pytest.mark.parametrize("name", ["pd", "pid"])
+@pytest.mark.parametrize("name", ["pd", "default"])
 @pytest.mark.parametrize("runtime", ["python", "c"])
 def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, kind, runtime):
     """In closed loop one 1e308 sample is rejected: the robot coasts one sample with stopped
@@ -557,7 +774,7 @@ def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, k
 
     design = dataclasses.replace(designs[name], duration=30.0)
     cfg = design.controller_config()
-    ctrl = _controller(runtime, cfg, {"pd": c_pd, "pid": c_pid}[name])
+    ctrl = _controller(runtime, cfg, {"pd": c_pd, "default": c_pid}[name])
     k0 = 1000
 
     class OneWildSample:

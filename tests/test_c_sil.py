@@ -1,8 +1,9 @@
-"""Software in the loop (issue 5): the compiled C controller in the simulator.
+"""Software in the loop (issues 5 and 12): the compiled C controller in the simulator.
 
-* the double build reproduces the Python/CasADi closed loop to 1e-9 m, for a
-  PD (FD_OUTER_ORDER 0) and a PID (FD_OUTER_ORDER 1) outer loop, and over the
-  built-in design's full duration (300 s, 30001 samples);
+* the double build reproduces the Python/CasADi closed loop to 1e-9 m, for every
+  built-in design of every plant over its full duration, and for DDWMR scenarios
+  with a PD (FD_OUTER_ORDER 0) and a PID (FD_OUTER_ORDER 1) outer loop, driving
+  backwards, from rest, saturating and on a lemniscate;
 * the float build tracks the double build within FLOAT_TOLERANCE;
 * a sanitizer build replays the same controller inputs cleanly and returns
   the same wheel speeds, and checks the bad-input and reentrancy contracts.
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from export_helpers import BUILTIN
 from flatdesign.export.c_export import export_c
 from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
 from flatdesign.simulation.design import load_design
@@ -62,8 +64,8 @@ def _scenarios():
         "forward": _with(base, 40.0),
         "forward_pd": _with(base, 40.0, controller=pd),
         "slow_pid": _with(base, 40.0, controller=slow_pid),
-        # the whole scenario of the built-in design (its own duration, 300 s)
-        "full_duration": base,
+        # the whole scenario of the built-in design with a PD loop (its own duration, 300 s);
+        # the built-in design itself is builtin_default below
         "full_duration_pd": dataclasses.replace(base, controller=pd),
         # driving backwards: the robot faces against the path, u < 0
         "reverse": _with(base, 40.0, controller=dataclasses.replace(ctl, direction=-1),
@@ -80,6 +82,8 @@ def _scenarios():
                                                                  speed=0.0)),
         "lemniscate": _with(base, 60.0, reference=Lemniscate(size=1.0, period=40.0),
                             initial=base.initial.replace(pose=(0.1, -0.1, 0.5), speed=0.1)),
+        # every built-in design of every plant, its own scenario
+        **{f"builtin_{name}": load_design(name) for name in BUILTIN},
     }
 
 
@@ -102,9 +106,9 @@ def python_runs():
 def test_scenarios_cover_pd_and_pid_and_the_full_duration():
     orders = {name: d.controller_config().outer_order for name, d in SCENARIOS.items()}
     assert orders["forward_pd"] == orders["full_duration_pd"] == orders["reverse_pd"] == 0
-    assert orders["forward"] == orders["full_duration"] == orders["reverse"] == 1
-    assert SCENARIOS["full_duration"].duration == load_design("default").duration == 300.0
-    assert SCENARIOS["full_duration"].sample_times().size == 30001
+    assert orders["forward"] == orders["builtin_default"] == orders["reverse"] == 1
+    assert SCENARIOS["builtin_default"].duration == SCENARIOS["full_duration_pd"].duration == 300.0
+    assert SCENARIOS["builtin_default"].sample_times().size == 30001
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -112,8 +116,8 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
     design = SCENARIOS[name]
     py = python_runs[name]
     c = simulate(design, controller=CController(design))
-    assert np.max(np.abs(c.pose - py.pose)) <= SIL_TOLERANCE
-    assert np.max(np.abs(c.wheels - py.wheels)) <= 1e-9 * design.robot.wheel_speed_max
+    assert np.max(np.abs(c.state - py.state)) <= SIL_TOLERANCE
+    assert np.max(np.abs(c.actuators - py.actuators) / py.actuator_limits) <= 1e-9
     assert np.array_equal(c.flags, py.flags)
     if name == "saturating_start":
         assert py.flags[:, 0].any() and py.flags[:, 1].any() and not py.flags[-1000:, 0].any()
@@ -121,15 +125,18 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
         assert py.flags[0, 1]  # starts inside the zero-speed guard
     if name.startswith("reverse"):
         assert np.all(py.u[1:] < 0)
-    if name.startswith("full_duration"):
+    if name in ("full_duration_pd", "builtin_default"):
         assert py.t[-1] == pytest.approx(300.0) and np.max(np.abs(py.error[-1000:])) < 1e-3
+    if name.startswith("builtin_"):
+        assert py.t[-1] == pytest.approx(design.duration)
 
 
-@pytest.mark.parametrize("name", ["forward", "forward_pd", "saturating_start", "lemniscate"])
+@pytest.mark.parametrize("name", ["forward", "forward_pd", "saturating_start", "lemniscate",
+                                  *(f"builtin_{n}" for n in BUILTIN)])
 def test_float_build_tracks_double_build(name, python_runs):
     design = SCENARIOS[name]
     single = simulate(design, controller=CController(design, use_float=True))
-    diff = np.max(np.abs(single.pose[:, :2] - python_runs[name].pose[:, :2]))
+    diff = np.max(np.abs(single.error - python_runs[name].error))
     assert diff <= FLOAT_TOLERANCE, diff
 
 
@@ -149,7 +156,7 @@ def sanitized_replay(tmp_path_factory):
     def build(name):
         if name not in binaries:
             d = root / name
-            export_c(SCENARIOS[name], d)
+            export_c(SCENARIOS[name], d, allow_uncertified=True)
             exe = root / f"replay_{name}"
             cmd = ["cc", "-std=c99", *SANITIZE, f"-I{d}", str(HERE / "c" / "replay.c"),
                    *map(str, sorted(d.glob("*.c"))), "-lm", "-o", str(exe)]
@@ -159,28 +166,29 @@ def sanitized_replay(tmp_path_factory):
     return build
 
 
-def _replay(binary, initial_speed, rows):
-    lines = [f"{len(rows)} {initial_speed!r}"]
+def _replay(binary, zeta0, rows):
+    lines = [" ".join([str(len(rows)), *(repr(float(z)) for z in np.atleast_1d(zeta0))])]
     lines += [" ".join(f"{v:.17g}" for v in row) for row in rows]
     env = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=0", "UBSAN_OPTIONS": "print_stacktrace=1"}
     proc = subprocess.run([str(binary)], input="\n".join(lines) + "\n",
                           capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr[-2000:]
     out = np.loadtxt(proc.stdout.splitlines(), ndmin=2)
-    assert out.shape == (len(rows), 3)
+    assert out.shape[0] == len(rows)
     return out
 
 
 @pytest.mark.parametrize("name", ["forward_pd", "reverse", "reverse_pd", "from_rest", "saturating_start",
-                                  "saturating_start_pd", "lemniscate", "full_duration"])
+                                  "saturating_start_pd", "lemniscate", *(f"builtin_{n}" for n in BUILTIN)])
 def test_sanitizer_replay_is_clean(name, python_runs, sanitized_replay):
     design = SCENARIOS[name]
     py = python_runs[name]
     dist = design.disturbance.samples(py.t, design.controller.sample_time)
-    out = _replay(sanitized_replay(name), design.initial.speed, np.column_stack([py.pose, py.ref, dist]))
-    assert np.max(np.abs(out[:, :2] - py.wheels)) <= 1e-12 * design.robot.wheel_speed_max
+    out = _replay(sanitized_replay(name), design.initial.prolongation(), np.column_stack([py.state, py.ref, dist]))
+    n_act = py.actuators.shape[1]
+    assert np.max(np.abs(out[:, :n_act] - py.actuators) / py.actuator_limits) <= 1e-12
     codes = py.flags[:, 0] * FD_SATURATED + py.flags[:, 1] * FD_SINGULAR
-    assert np.array_equal(out[:, 2].astype(int), codes)
+    assert np.array_equal(out[:, n_act].astype(int), codes)
 
 
 @pytest.mark.parametrize("name", ["forward_pd", "forward"])
@@ -202,8 +210,8 @@ def test_sanitizer_replay_of_huge_finite_inputs(name, python_runs, sanitized_rep
     keep = np.ones(len(rows), bool)
     keep[wild] = False
     binary = sanitized_replay(name)
-    out = _replay(binary, design.initial.speed, rows)
-    out_clean = _replay(binary, design.initial.speed, clean)
+    out = _replay(binary, design.initial.prolongation(), rows)
+    out_clean = _replay(binary, design.initial.prolongation(), clean)
     assert np.all(np.isfinite(out))
     assert np.array_equal(out[wild, 2].astype(int), [FD_BAD_INPUT] * 3)
     assert np.array_equal(out[wild, :2], np.zeros((3, 2)))

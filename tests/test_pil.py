@@ -1,6 +1,7 @@
-"""Processor in the loop (issue 12, item 6): the exported controller cross-compiled for a
-Cortex-M4F and run in QEMU (mps2-an386) for 60 simulated seconds, against the host build
-of the same program; code size, worst-case stack, and the flash/stack budget."""
+"""Processor in the loop (issue 12, item 6): the exported controller of every built-in design
+of every plant cross-compiled for a Cortex-M4F and run in QEMU (mps2-an386) for 60 simulated
+seconds, against the host build of the same program, in float and in double; code size,
+worst-case stack, and the DDWMR's flash/stack budget."""
 
 from __future__ import annotations
 
@@ -14,14 +15,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from export_helpers import BUILTIN
 from flatdesign.errors import CompilerError, ExportError, ParameterError, ParameterTypeError
 from flatdesign.export import pil
 from flatdesign.export.c_export import export_c
+from flatdesign.simulation.design import load_design
 
 REASON = pil.missing_tools()
 needs_pil = pytest.mark.skipif(REASON is not None, reason=f"PIL tools missing: {REASON}")
 PRECISIONS = ["float", "double"]
-SAMPLES_60_S = 6000   # 60 s at the default design's Ts = 0.01 s
+SAMPLES_60_S = 6001   # 60 s at the default design's Ts = 0.01 s: t = 0, ..., 60 s
+#: Samples between printed data lines in the tests (1 in benchmarks/bench_pil.py): fewer lines
+#: through semihosting keep QEMU fast; every tenth sample is still compared.
+PRINT_EVERY = 10
 # Relative error put into one controller constant of the ARM build only: a wrong
 # digit in the fourth place, as a miscompiled or misprinted constant would be.
 MUTATION = 1e-3
@@ -31,33 +37,37 @@ WRAPPED_CASES = ("tracking", "saturating", "standstill", "reverse", "bad_input")
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, worker_id):
-    """``runs(precision) -> (export_dir, PilResult)`` for the ``default`` design.
+    """``runs(design, precision) -> (export_dir, PilResult)`` for a built-in design.
 
-    The export, the build and the two 60 s runs happen once per test session:
-    pytest-xdist workers share them through the session's base directory (under a
-    lock); each worker only re-reads the outputs and re-measures (fast).
+    The exports, the builds and the 60 s runs of a design (both precisions: the float
+    bound needs the double run) happen once per test session: pytest-xdist workers share
+    them through the session's base directory (under a lock); each worker only re-reads
+    the outputs and re-measures (fast).
     """
     shared = tmp_path_factory.getbasetemp()
     if worker_id != "master":
         shared = shared.parent
     cache = {}
 
-    def get(precision):
-        if precision not in cache:
-            root = shared / f"pil_{precision}"
-            with open(shared / f"pil_{precision}.lock", "w") as lock:
+    def get(name, precision):
+        if (name, precision) not in cache:
+            root = shared / f"pil_{name}"
+            with open(shared / f"pil_{name}.lock", "w") as lock:
                 fcntl.flock(lock, fcntl.LOCK_EX)
                 if not (root / "done").is_file():
                     shutil.rmtree(root, ignore_errors=True)
-                    export_c("default", root / "ctrl", use_float=precision == "float")
                     tools = pil.find_tools()
-                    pil.build(root / "ctrl", tools)
-                    (root / "qemu.txt").write_text(pil.run_qemu(root / "ctrl", tools))
-                    (root / "host.txt").write_text(pil.run_host(root / "ctrl"))
+                    for p in PRECISIONS:
+                        export_c(name, root / p, use_float=p == "float", allow_uncertified=True)
+                        pil.build(root / p, tools, print_every=PRINT_EVERY)
+                        (root / f"qemu_{p}.txt").write_text(pil.run_qemu(root / p, tools))
+                        (root / f"host_{p}.txt").write_text(pil.run_host(root / p))
                     (root / "done").write_text("")
-            cache[precision] = root / "ctrl", pil.analyse(
-                root / "ctrl", (root / "qemu.txt").read_text(), (root / "host.txt").read_text())
-        return cache[precision]
+            for p in PRECISIONS:
+                cache[name, p] = root / p, pil.analyse(
+                    root / p, (root / f"qemu_{p}.txt").read_text(), (root / f"host_{p}.txt").read_text(),
+                    double_host_output=(root / "host_double.txt").read_text())
+        return cache[name, precision]
 
     return get
 
@@ -73,25 +83,34 @@ def _copy(export_dir: Path, tmp_path: Path) -> Path:
 
 @needs_pil
 @pytest.mark.parametrize("precision", PRECISIONS)
-def test_qemu_matches_the_host_build(runs, precision):
-    _, result = runs(precision)
+@pytest.mark.parametrize("name", BUILTIN)
+def test_qemu_matches_the_host_build(runs, name, precision):
+    """Every built-in design of every plant: QEMU and the host agree on every printed sample,
+    to 1e-9 m in double and within the float bound in float."""
+    _, result = runs(name, precision)
+    design = load_design(name)
+    samples = int(round(pil.PIL_DURATION_S / design.controller.sample_time)) + 1
     cmp = result.comparison
-    assert result.pil.summary["samples"] == result.host.summary["samples"] == SAMPLES_60_S
-    assert cmp.samples == SAMPLES_60_S and result.pil.column("k")[-1] == SAMPLES_60_S - 1
+    assert result.pil.summary["samples"] == result.host.summary["samples"] == samples
+    assert cmp.samples == (samples - 1) // PRINT_EVERY + 1
+    assert result.pil.column("k")[-1] == (samples - 1) // PRINT_EVERY * PRINT_EVERY
     if precision == "double":
         assert cmp.tolerance_m == pil.DOUBLE_POSITION_TOL_M == 1e-9
     else:
-        # coordinates of this run lie in [1, 2) m, where float's spacing is 2^-23
-        assert 1.0 <= np.max(np.abs(result.host.data[:, result.host.length_columns])) < 2.0
-        assert cmp.tolerance_m == 2.0 ** -24
+        # what float allows: at least half a float spacing at the largest coordinate, and no
+        # more than the float build's own distance from the double build (a few spacings)
+        scale = np.max(np.abs(result.host.data[:, result.host.length_columns]))
+        spacing = float(np.spacing(np.float32(scale)))
+        assert 0.5 * spacing <= cmp.tolerance_m <= 50 * spacing
     assert cmp.within_tolerance, (cmp.max_length_difference_m, cmp.tolerance_m)
     assert set(cmp.max_abs_difference) == set(result.pil.columns)
+    assert len(result.pil.length_columns) >= 3  # the flat outputs and the error norm, in metres
 
 
 @needs_pil
 @pytest.mark.parametrize("precision", PRECISIONS)
 def test_the_comparison_catches_a_perturbed_constant_in_the_arm_build(runs, precision, tmp_path):
-    export_dir, result = runs(precision)
+    export_dir, result = runs("default", precision)
     d = _copy(export_dir, tmp_path)
     header = (d / "flatdesign_controller.h").read_text()
     radius = float(re.search(r"#define FD_WHEEL_RADIUS\s+([0-9.eE+-]+)f?", header).group(1))
@@ -113,32 +132,34 @@ def test_the_comparison_catches_a_perturbed_constant_in_the_arm_build(runs, prec
 @needs_pil
 def test_make_pil_is_the_documented_command(runs, tmp_path):
     """``make -C OUT pil`` on a fresh export builds and runs the same program as run_pil."""
-    _, result = runs("float")
+    _, result = runs("default", "float")
     out = tmp_path / "ctrl"
     export_c("default", out, use_float=True)
+    # the PIL Makefile's defaults print every sample; the shared runs print every tenth
     proc = subprocess.run(["make", "-s", "-C", str(out), "pil"], capture_output=True, text=True,
                           timeout=pil.PIL_TIMEOUT_S)
     assert proc.returncode == 0, proc.stderr[-2000:]
     again = pil.parse_output(proc.stdout, "make pil")
-    assert np.array_equal(again.data, result.pil.data) and again.summary == result.pil.summary
+    assert np.array_equal(again.data[::PRINT_EVERY], result.pil.data) and again.summary == result.pil.summary
     host = subprocess.run(["make", "-s", "-C", str(out), "pil-host"], capture_output=True, text=True,
                           timeout=pil.PIL_TIMEOUT_S)
-    assert np.array_equal(pil.parse_output(host.stdout, "make pil-host").data, result.host.data)
+    assert np.array_equal(pil.parse_output(host.stdout, "make pil-host").data[::PRINT_EVERY], result.host.data)
 
 
 @needs_pil
 def test_exit_status_faults_and_timeout(runs, tmp_path):
-    export_dir, _ = runs("float")
+    export_dir, _ = runs("default", "float")
     tools = pil.find_tools()
     with pytest.raises(ExportError, match=r"no exit after 0\.2 s"):
         pil.run_qemu(export_dir, tools, timeout_s=0.2)
     d = _copy(export_dir, tmp_path)
     main = d / "example" / "main.c"
     original = main.read_text()
-    for change, status in ((("    fd_init(&state", "    return 3;\n    fd_init(&state"), 3),
+    for change, status in ((("    fd_init_state(&state", "    return 3;\n    fd_init_state(&state"), 3),
                            # a store to an unmapped address: bus fault, the start-up's handler exits 1
-                           (("    fd_init(&state", "    *(volatile int *)0xE0100000u = 1;\n    fd_init(&state"), 1)):
-        assert change[0] in original
+                           (("    fd_init_state(&state",
+                             "    *(volatile int *)0xE0100000u = 1;\n    fd_init_state(&state"), 1)):
+        assert change[0] in original, change[0]
         main.write_text(original.replace(change[0], change[1]))
         subprocess.run([tools.make, "-s", "-C", str(d / "pil"), "arm/fd_example.elf"], check=True,
                        capture_output=True)
@@ -150,7 +171,8 @@ def test_exit_status_faults_and_timeout(runs, tmp_path):
 
 @needs_pil
 def test_float_build_meets_the_flash_and_stack_budget(runs):
-    _, result = runs("float")
+    """The DDWMR's float build: at most 16 KiB of flash and 512 B of stack (issue 12)."""
+    _, result = runs("default", "float")
     size = result.size
     assert 0 < size.objects_text + size.objects_rodata <= size.linked_flash <= pil.FLASH_BUDGET_FLOAT_B
     assert size.linked_data == 0   # no mutable globals, nothing copied to RAM
@@ -164,18 +186,19 @@ def test_float_stack_budget_holds_for_any_heading(runs):
     (__kernel_rem_pio2f, a 416 B frame, reached for |theta| > 201 rad) never runs: a heading of 1e7 rad
     needs the stack of a wrapped one. The static bound still counts that path (it cannot know the
     argument's range); without it the chain meets the budget, and the measurement agrees."""
-    _, result = runs("float")
+    _, result = runs("default", "float")
     assert result.stack_measured["large_heading"] <= result.stack_wrapped_heading.bytes <= pil.STACK_BUDGET_FLOAT_B
 
 
 @needs_pil
 @pytest.mark.parametrize("precision", PRECISIONS)
-def test_stack_analysis_agrees_with_gcc_and_with_the_target(runs, precision):
-    export_dir, result = runs(precision)
+@pytest.mark.parametrize("name", BUILTIN)
+def test_stack_analysis_agrees_with_gcc_and_with_the_target(runs, name, precision):
+    export_dir, result = runs(name, precision)
     static, wrapped, measured = result.stack, result.stack_wrapped_heading, result.stack_measured
     # the chain starts with the controller's own functions, sized by gcc
-    names = [name for name, _, _ in static.chain]
-    assert names[:3] == ["fd_step", "fd_step_disturbed", "fdgen_step"]
+    names = [n for n, _, _ in static.chain]
+    assert names[:3] == ["fd_step_plant", "fd_step_plant_disturbed", "fdgen_step"]
     assert {src for _, _, src in static.chain[:3]} == {"gcc -fstack-usage"}
     # the disassembly parser, used for libm and libgcc, gives gcc's frames where both exist
     disasm = pil.stack_usage(export_dir, frames_from="disassembly")

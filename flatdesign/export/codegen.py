@@ -17,10 +17,10 @@ each checked to keep the C warning-free under ``gcc`` and ``clang`` with
   from fusing ``sin``/``cos`` into ``sincos`` and duplicates the step (about
   20 % of its time). Contract of the generated functions: every ``arg[i]`` is
   non-NULL;
-* ``(a!=0?x:0)`` and ``(a==0)`` instead of ``(a?x:0)`` and ``(!a)`` on reals
-  (CasADi's ``if_else`` and logical not): clang's ``-Wfloat-conversion``
-  rejects the implicit real-to-bool conversion. NaN behaves the same
-  (``NaN != 0`` is true, ``NaN == 0`` false);
+* ``(a!=0?x:0)``, ``(a==0)`` and ``(a!=0||b!=0)`` instead of ``(a?x:0)``,
+  ``(!a)`` and ``(a||b)`` on reals (CasADi's ``if_else``, logical not, or and
+  and): clang's ``-Wfloat-conversion`` rejects the implicit real-to-bool
+  conversion. NaN behaves the same (``NaN != 0`` is true, ``NaN == 0`` false);
 * single precision (``use_float``): CasADi's ``casadi_real`` option sets the
   type only, so literals get the ``f`` suffix and libm calls their ``float``
   variants (``sin`` -> ``sinf``); otherwise ``-Wdouble-promotion`` fires and
@@ -53,6 +53,7 @@ _FLOAT_LITERAL = re.compile(
 _REAL_VAR = r"(a\d+|w\[\d+\])"
 _REAL_AS_CONDITION = re.compile(r"\(" + _REAL_VAR + r"\?")
 _REAL_NOT = re.compile(r"\(!" + _REAL_VAR + r"\)")
+_REAL_LOGIC = re.compile(r"\(" + _REAL_VAR + r"(\|\||&&)" + _REAL_VAR + r"\)")
 _GUARDED_READ = re.compile(r"arg\[(\d+)\]\s*\?\s*arg\[\1\]\[(\d+)\]\s*:\s*0")
 _FUNC_DEF = re.compile(r"^(?P<head>[A-Za-z_][^\n;#=]*?\b\w+\((?P<params>[^()]*)\)\s*\{)", re.M)
 
@@ -125,6 +126,7 @@ def generate_c_text(functions, basename: str, use_float: bool = False, prefix: s
     c_text = _GUARDED_READ.sub(r"arg[\1][\2]", c_text)
     c_text = _REAL_AS_CONDITION.sub(r"(\1!=0?", c_text)
     c_text = _REAL_NOT.sub(r"(\1==0)", c_text)
+    c_text = _REAL_LOGIC.sub(r"(\1!=0\2\3!=0)", c_text)
     if use_float:
         c_text, h_text = _floatify(c_text), _floatify(h_text)
         if re.search(r"\b(double)\b", c_text.split("*/", 1)[-1]):

@@ -1,12 +1,12 @@
-/* Replay harness for the sanitizer build of an exported controller (double).
+/* Replay harness for the sanitizer build of an exported controller (double), any plant.
  *
- * stdin:  "n initial_speed" then n lines "pose[3] ref[6] dist[2]" (%.17g), the
+ * stdin:  "n" then FD_PROLONGATION_STATES start values zeta0, then n lines
+ *         "x[FD_PLANT_STATE_SIZE] ref[FD_REF_SIZE] dist[FD_FLAT_OUTPUTS]" (%.17g), the
  *         inputs the controller saw in a Python closed-loop simulation.
- * stdout: n lines "w_R w_L code".
- * It also checks, in C, the bad-input contract (every NaN/Inf position in
- * pose, ref and disturbance, and +-1e308 at every position but the heading,
- * which overflows the command) and reentrancy (two interleaved states), and
- * exits non-zero on any violation. Built with
+ * stdout: n lines "act[FD_ACTUATORS] code".
+ * It also checks, in C, the bad-input contract (NaN, +-Inf and +-1e308 at every position of
+ * x, ref and the disturbance: 1e308 is finite but overflows, or is an absurd measurement)
+ * and reentrancy (two interleaved states), and exits non-zero on any violation. Built with
  *   -fsanitize=address,undefined,float-divide-by-zero -fno-sanitize-recover=all
  * so any undefined behaviour or division by zero aborts the run. */
 #include <math.h>
@@ -16,25 +16,26 @@
 
 #include "flatdesign_controller.h"
 
-static int check_bad_inputs(const fd_state *s0, const double *pose, const double *ref)
+#define N_IN (FD_PLANT_STATE_SIZE + FD_REF_SIZE + FD_FLAT_OUTPUTS)
+
+static int check_bad_inputs(const fd_state *s0, const double *in)
 {
-    /* +-1e308 is finite but overflows the command; a heading of 1e308 is a
-     * legal angle (finite sin/cos), so slot 2 only gets NaN and Inf. */
     const double bad[5] = {NAN, INFINITY, -INFINITY, 1e308, -1e308};
     int slot, b, i;
-    for (slot = 0; slot < 11; ++slot) {
-        for (b = 0; b < (slot == 2 ? 3 : 5); ++b) {
+    for (slot = 0; slot < N_IN; ++slot) {
+        for (b = 0; b < 5; ++b) {
             fd_state s = *s0;
-            fd_real p[3], r[6], d[2] = {0.0, 0.0}, w[2] = {1.0, 1.0};
+            fd_real v[N_IN], act[FD_ACTUATORS];
             int code;
-            for (i = 0; i < 3; ++i) p[i] = pose[i];
-            for (i = 0; i < 6; ++i) r[i] = ref[i];
-            if (slot < 3) p[slot] = bad[b];
-            else if (slot < 9) r[slot - 3] = bad[b];
-            else d[slot - 9] = bad[b];
-            code = fd_step_disturbed(&s, p, r, d, w);
-            if (code != FD_BAD_INPUT || w[0] != 0.0 || w[1] != 0.0
-                || memcmp(&s, s0, sizeof s) != 0) {
+            for (i = 0; i < N_IN; ++i) v[i] = in[i];
+            for (i = 0; i < FD_ACTUATORS; ++i) act[i] = 1.0;
+            v[slot] = bad[b];
+            code = fd_step_plant_disturbed(&s, v, v + FD_PLANT_STATE_SIZE, v + FD_PLANT_STATE_SIZE + FD_REF_SIZE,
+                                           act);
+            for (i = 0; i < FD_ACTUATORS; ++i) {
+                if (act[i] != 0.0) code = 99;
+            }
+            if (code != FD_BAD_INPUT || memcmp(&s, s0, sizeof s) != 0) {
                 fprintf(stderr, "bad-input contract violated at slot %d kind %d\n", slot, b);
                 return 1;
             }
@@ -46,41 +47,50 @@ static int check_bad_inputs(const fd_state *s0, const double *pose, const double
 int main(void)
 {
     long n, k;
-    double speed;
+    double z[FD_PROLONGATION_STATES + 1];
+    fd_real zeta0[FD_PROLONGATION_STATES + 1], zeta_other[FD_PROLONGATION_STATES + 1];
     fd_state s, twin, other;
-    if (scanf("%ld %lf", &n, &speed) != 2 || n < 1) {
+    int i;
+    if (scanf("%ld", &n) != 1 || n < 1) {
         fprintf(stderr, "bad header\n");
         return 2;
     }
-    fd_init(&s, speed);
-    fd_init(&twin, speed);
-    fd_init(&other, -speed);
+    for (i = 0; i < FD_PROLONGATION_STATES; ++i) {
+        if (scanf("%lf", &z[i]) != 1) {
+            fprintf(stderr, "bad header\n");
+            return 2;
+        }
+        zeta0[i] = z[i];
+        zeta_other[i] = -z[i];
+    }
+    fd_init_state(&s, zeta0);
+    fd_init_state(&twin, zeta0);
+    fd_init_state(&other, zeta_other);
     for (k = 0; k < n; ++k) {
-        double v[11];
-        fd_real pose[3], ref[6], dist[2], w[2], w_twin[2], w_other[2];
-        int i, code, code_twin;
-        for (i = 0; i < 11; ++i) {
+        double v[N_IN];
+        fd_real in[N_IN], act[FD_ACTUATORS], act_twin[FD_ACTUATORS], act_other[FD_ACTUATORS];
+        int code, code_twin;
+        for (i = 0; i < N_IN; ++i) {
             if (scanf("%lf", &v[i]) != 1) {
                 fprintf(stderr, "short input at line %ld\n", k);
                 return 2;
             }
+            in[i] = v[i];
         }
-        for (i = 0; i < 3; ++i) pose[i] = v[i];
-        for (i = 0; i < 6; ++i) ref[i] = v[3 + i];
-        dist[0] = v[9];
-        dist[1] = v[10];
-        if (k % 97 == 0 && check_bad_inputs(&s, v, v + 3)) {
+        if (k % 97 == 0 && check_bad_inputs(&s, v)) {
             return 3;
         }
-        code = fd_step_disturbed(&s, pose, ref, dist, w);
+        code = fd_step_plant_disturbed(&s, in, in + FD_PLANT_STATE_SIZE, in + FD_PLANT_STATE_SIZE + FD_REF_SIZE, act);
         /* An unrelated controller stepped in between must not interfere. */
-        (void)fd_step(&other, pose, ref, w_other);
-        code_twin = fd_step_disturbed(&twin, pose, ref, dist, w_twin);
-        if (code_twin != code || memcmp(w, w_twin, sizeof w) != 0) {
+        (void)fd_step_plant(&other, in, in + FD_PLANT_STATE_SIZE, act_other);
+        code_twin = fd_step_plant_disturbed(&twin, in, in + FD_PLANT_STATE_SIZE,
+                                            in + FD_PLANT_STATE_SIZE + FD_REF_SIZE, act_twin);
+        if (code_twin != code || memcmp(act, act_twin, sizeof act) != 0) {
             fprintf(stderr, "reentrancy violated at line %ld\n", k);
             return 4;
         }
-        printf("%.17g %.17g %d\n", w[0], w[1], code);
+        for (i = 0; i < FD_ACTUATORS; ++i) printf("%.17g ", (double)act[i]);
+        printf("%d\n", code);
     }
     return 0;
 }
