@@ -407,12 +407,23 @@ def _lines(text):
 
 
 @pytest.mark.parametrize("compiler", COMPILERS)
-def test_code_written_against_the_ddwmr_api_compiles_and_behaves_the_same(exports, designs, tmp_path, compiler):
-    """tests/c/legacy_api.c uses every symbol of the DDWMR's API as exports had it; it compiles with
-    -Werror against each DDWMR export and computes what the CasADi step computes."""
+def test_programs_written_against_the_ddwmr_api_compile_warning_free(exports, designs, compiler):
+    """tests/c/legacy_api.c (every symbol of the DDWMR's API as exports had it) and the example
+    program exports shipped before (tests/c/legacy_example_main.c, verbatim) compile with -Werror
+    against every DDWMR export (what they compute is checked below)."""
+    for name, precision in _ddwmr_exports(designs):
+        for program in ("legacy_api.c", "legacy_example_main.c"):
+            cmd = [compiler, *STRICT, "-O2", "-fsyntax-only", f"-I{exports[(name, precision)]}",
+                   str(HERE / "c" / program)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            assert proc.returncode == 0 and not proc.stderr, f"{' '.join(cmd)}\n{proc.stderr}"
+
+
+def test_code_written_against_the_ddwmr_api_behaves_the_same(exports, designs, tmp_path):
+    """legacy_api.c computes, through fd_init, fd_step and fd_step_disturbed, what the CasADi step computes."""
     for name, precision in _ddwmr_exports(designs):
         d = exports[(name, precision)]
-        exe = _build_program(HERE / "c" / "legacy_api.c", d, tmp_path / f"api_{name}_{precision}", compiler)
+        exe = _build_program(HERE / "c" / "legacy_api.c", d, tmp_path / f"api_{name}_{precision}")
         got = _lines(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout)
         cfg = designs[name].controller_config()
         r, dw, w_max = cfg.params

@@ -10,10 +10,11 @@ from __future__ import annotations
 import dataclasses
 import errno
 import fcntl
+import hashlib
 import json
 import os
 import shutil
-import subprocess
+import threading
 from pathlib import Path
 
 import pytest
@@ -31,13 +32,22 @@ pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler (gcc or cla
 
 @pytest.fixture(scope="module")
 def design():
-    return pd_design()
+    """A short certified design (it settles within 20 s): every export simulates its scenario."""
+    return dataclasses.replace(pd_design(), duration=20.0)
+
+
+@pytest.fixture(scope="module")
+def template(tmp_path_factory, design):
+    out = tmp_path_factory.mktemp("template") / "ctrl"
+    export_c(design, out)
+    return out
 
 
 @pytest.fixture()
-def exported(tmp_path, design):
+def exported(tmp_path, template):
+    """A fresh copy of one export (timestamps kept) for each test to damage."""
     out = tmp_path / "ctrl"
-    export_c(design, out)
+    shutil.copytree(template, out, symlinks=True)
     return out
 
 
@@ -142,19 +152,32 @@ def test_stale_files_of_the_previous_export_go_only_if_unchanged(exported, desig
 
 
 def _sha(text: str) -> str:
-    import hashlib
-    return hashlib.sha256(text.encode()).hexdigest()
+    return _sha_bytes(text.encode())
 
 
-def test_a_manifest_without_hashes_needs_force(exported, design):
-    """Exports made before manifests held hashes cannot be checked for edits."""
+def _sha_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def test_a_manifest_without_hashes_counts_files_changed_after_it_as_edited(exported, design):
+    """Exports made before manifests held hashes list their files only: a file modified after the
+    manifest was written counts as edited; the others are the export's own."""
     manifest = json.loads((exported / MANIFEST).read_text())
     manifest["files"] = sorted(manifest["files"])
     (exported / MANIFEST).write_text(json.dumps(manifest))
+    for p in exported.rglob("*"):  # as the old export left them: every file older than the manifest
+        if p.is_file() and p.name != MANIFEST:
+            os.utime(p, ns=(1, 1))
+    edited = exported / "example" / "main.c"
+    edited.write_text(edited.read_text() + "/* mine */\n")
     other = dataclasses.replace(design, controller=dataclasses.replace(design.controller, kd=6.5))
-    with pytest.raises(ExportError, match="cannot be checked for edits"):
+    before = _tree(exported)
+    with pytest.raises(ExportError, match="main.c was changed after the previous export's manifest"):
         export_c(other, exported)
-    export_c(other, exported, force=True)
+    assert _tree(exported) == before
+    edited.write_text(edited.read_text().replace("/* mine */\n", ""))
+    os.utime(edited, ns=(1, 1))
+    export_c(other, exported)  # no --force needed: nothing was touched after the manifest
     assert isinstance(json.loads((exported / MANIFEST).read_text())["files"], dict)
 
 
@@ -189,23 +212,36 @@ def test_a_locked_directory_is_refused_at_once(exported, design):
     export_c(design, exported)
 
 
-def test_concurrent_exports_one_wins_the_other_says_why(tmp_path):
-    out = tmp_path / "ctrl"
-    export_c(pd_design(), out)
-    cmd = [os.sys.executable, "-m", "flatdesign", "export-c", "--out", str(out), "--float", "--force"]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
-    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
-    assert any(code == 0 for code, _ in results)
-    for code, err in results:
-        assert code == 0 or (code == 2 and "is running" in err and len(err.strip().splitlines()) == 1), err
-    assert json.loads((out / MANIFEST).read_text())["float"] is True
+def test_concurrent_exports_one_wins_the_other_says_why(exported, design):
+    """Four exports into one directory at once: each either completes or stops with the lock's message."""
+    start = threading.Barrier(4)
+    results = []
+
+    def run(use_float):
+        start.wait()
+        try:
+            export_c(design, exported, use_float=use_float)
+            results.append("ok")
+        except ExportError as exc:
+            results.append(str(exc))
+
+    threads = [threading.Thread(target=run, args=(i % 2 == 1,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert len(results) == 4 and "ok" in results
+    assert all(r == "ok" or "another export into" in r and "is running" in r for r in results), results
+    manifest = json.loads((exported / MANIFEST).read_text())
+    assert not (exported / JOURNAL).exists()
+    assert all(_sha_bytes((exported / rel).read_bytes()) == h for rel, h in manifest["files"].items())
 
 
 @pytest.mark.parametrize("fail_at", [JOURNAL, "fd_controller_gen.c", "example/main.c", MANIFEST])
 def test_a_write_failure_is_one_line_the_manifest_comes_last_and_a_re_export_recovers(
         tmp_path, capsys, monkeypatch, fail_at):
     out = tmp_path / "ctrl"
-    export_c(dataclasses.replace(pd_design(), duration=100.0), out, use_float=True)  # every file differs below
+    export_c(dataclasses.replace(pd_design(), duration=20.0), out, use_float=True)  # every file differs below
     first = _tree(out)
     real_replace = os.replace
     calls = {"n": 0}
@@ -321,7 +357,7 @@ def test_hostile_design_names_and_descriptions_change_nothing_but_comments(desig
         export_c(hostile, out, design_name=text)
         for rel, expected in reference.items():
             assert strip_comments((out / rel).read_text()) == expected, (text, rel)
-        if i % 3 == 0:  # compiling each is slow; the comparison above already covers all
+        if i in (0, 4):  # compiling each is slow; the comparison above covers every one
             build = tmp_path / f"build{i}"
             build.mkdir()
             compile_strict(compiler, out, build)

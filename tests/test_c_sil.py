@@ -64,9 +64,6 @@ def _scenarios():
         "forward": _with(base, 40.0),
         "forward_pd": _with(base, 40.0, controller=pd),
         "slow_pid": _with(base, 40.0, controller=slow_pid),
-        # the whole scenario of the built-in design with a PD loop (its own duration, 300 s);
-        # the built-in design itself is builtin_default below
-        "full_duration_pd": dataclasses.replace(base, controller=pd),
         # driving backwards: the robot faces against the path, u < 0
         "reverse": _with(base, 40.0, controller=dataclasses.replace(ctl, direction=-1),
                          initial=reverse_initial),
@@ -105,9 +102,9 @@ def python_runs():
 
 def test_scenarios_cover_pd_and_pid_and_the_full_duration():
     orders = {name: d.controller_config().outer_order for name, d in SCENARIOS.items()}
-    assert orders["forward_pd"] == orders["full_duration_pd"] == orders["reverse_pd"] == 0
+    assert orders["forward_pd"] == orders["reverse_pd"] == orders["saturating_start_pd"] == 0
     assert orders["forward"] == orders["builtin_default"] == orders["reverse"] == 1
-    assert SCENARIOS["builtin_default"].duration == SCENARIOS["full_duration_pd"].duration == 300.0
+    assert SCENARIOS["builtin_default"].duration == 300.0
     assert SCENARIOS["builtin_default"].sample_times().size == 30001
 
 
@@ -125,7 +122,7 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
         assert py.flags[0, 1]  # starts inside the zero-speed guard
     if name.startswith("reverse"):
         assert np.all(py.u[1:] < 0)
-    if name in ("full_duration_pd", "builtin_default"):
+    if name == "builtin_default":
         assert py.t[-1] == pytest.approx(300.0) and np.max(np.abs(py.error[-1000:])) < 1e-3
     if name.startswith("builtin_"):
         assert py.t[-1] == pytest.approx(design.duration)

@@ -8,7 +8,9 @@
   holds the SHA-256 of every file the export wrote. A target file whose
   content is neither what a previous export wrote nor what this one is about
   to write has been edited: the export stops with :class:`ExportError`
-  naming it, unless ``force`` (``--force``) is given. A file a previous
+  naming it, unless ``force`` (``--force``) is given. (Manifests written
+  before they held hashes list the files only; such a file counts as edited
+  when it was modified after the manifest.) A file a previous
   export never wrote is never overwritten, ``force`` or not; files that are
   not targets (the user's own sources, build products such as ``*.o``) are
   never touched at all.
@@ -207,6 +209,12 @@ class _Folder:
                 pass
             raise
 
+    def newer_than(self, parts, other) -> bool:
+        """True if ``parts`` was modified after ``other`` (both files of the tree)."""
+        mtime = [os.stat(p[-1], dir_fd=self.fds[tuple(p[:-1])], follow_symlinks=False).st_mtime_ns
+                 for p in (parts, other)]
+        return mtime[0] > mtime[1]
+
     def remove(self, parts) -> None:
         os.unlink(parts[-1], dir_fd=self.fds[tuple(parts[:-1])])
 
@@ -334,9 +342,12 @@ def _plan(tree: _Folder, out_dir: Path, targets: dict, hashes: dict, force: bool
             raise ExportError(f"{OUT}: {tree.path(parts)} was not written by a previous export; refusing "
                               "to overwrite it (move it away or choose another directory)")
         if digest not in accepted[rel] and not force:
-            known = None not in accepted[rel] or len(accepted[rel]) > 1
-            what = ("was edited since the previous export (it differs from what flatdesign wrote)" if known
-                    else "cannot be checked for edits (the previous export recorded no hashes)")
+            if None in accepted[rel] and not tree.newer_than(parts, (MANIFEST,)):
+                writes.append((parts, data))  # an old manifest without hashes, and not touched since it
+                continue
+            what = ("was edited since the previous export (it differs from what flatdesign wrote)"
+                    if None not in accepted[rel] else
+                    "was changed after the previous export's manifest (which recorded no hashes)")
             raise ExportError(f"{OUT}: {tree.path(parts)} {what}; keep your changes elsewhere, or pass "
                               "--force (force=True) to overwrite it")
         writes.append((parts, data))
