@@ -12,15 +12,23 @@ each checked to keep the C warning-free under ``gcc`` and ``clang`` with
 * ``(void)param;`` in every generated function: CasADi's calling convention
   passes ``arg, res, iw, w, mem`` to every function, used or not, and
   ``-Wextra`` reports the unused ones (CasADi has no option to omit them);
-* ``arg[i][j]`` instead of CasADi's NULL-guarded ``arg[i]? arg[i][j] : 0``:
-  the wrapper always passes every input, and the branch per read stops gcc
+* ``arg[i][j]`` instead of CasADi's NULL-guarded ``arg[i]? arg[i][j] : 0``,
+  and ``res[i][j]=`` instead of ``if (res[i]!=0) res[i][j]=``: the wrappers
+  always pass every input and output, and the branch per read stops gcc
   from fusing ``sin``/``cos`` into ``sincos`` and duplicates the step (about
-  20 % of its time). Contract of the generated functions: every ``arg[i]`` is
-  non-NULL;
+  20 % of its time). Contract of the generated functions: every ``arg[i]`` and
+  ``res[i]`` is non-NULL;
 * ``(a!=0?x:0)``, ``(a==0)`` and ``(a!=0||b!=0)`` instead of ``(a?x:0)``,
   ``(!a)`` and ``(a||b)`` on reals (CasADi's ``if_else``, logical not, or and
   and): clang's ``-Wfloat-conversion`` rejects the implicit real-to-bool
   conversion. NaN behaves the same (``NaN != 0`` is true, ``NaN == 0`` false);
+* ``casadi_fmax(x, y)`` as ``(x > y || y != y) ? x : y`` (``casadi_fmin`` alike)
+  instead of a call of libm's ``fmax``: the same result for every pair of
+  arguments, NaN, infinities and signed zeros included (C99 7.12.12: a NaN
+  argument is treated as missing; ``tests/test_c_export.py`` checks all pairs
+  against libm), but inlined branch-free, where the call costs the step about
+  15 % of its time (it evaluates about fifteen of them every sample: the
+  generated step computes both branches of every selection);
 * single precision (``use_float``): CasADi's ``casadi_real`` option sets the
   type only, so literals get the ``f`` suffix and libm calls their ``float``
   variants (``sin`` -> ``sinf``); otherwise ``-Wdouble-promotion`` fires and
@@ -55,7 +63,20 @@ _REAL_AS_CONDITION = re.compile(r"\(" + _REAL_VAR + r"\?")
 _REAL_NOT = re.compile(r"\(!" + _REAL_VAR + r"\)")
 _REAL_LOGIC = re.compile(r"\(" + _REAL_VAR + r"(\|\||&&)" + _REAL_VAR + r"\)")
 _GUARDED_READ = re.compile(r"arg\[(\d+)\]\s*\?\s*arg\[\1\]\[(\d+)\]\s*:\s*0")
+_GUARDED_WRITE = re.compile(r"if \(res\[(\d+)\]!=0\) res\[\1\]")
+# CasADi's min/max helpers call fmax/fmin (or, before C99, a NaN-unaware ternary).
+_HELPER_MINMAX = {"fmax": (re.compile(r"return x>y \? x : y;"), re.compile(r"return fmax\(x, y\);")),
+                  "fmin": (re.compile(r"return x<y \? x : y;"), re.compile(r"return fmin\(x, y\);"))}
+_EXACT_MINMAX = {"fmax": "return (x > y || y != y) ? x : y;", "fmin": "return (x < y || y != y) ? x : y;"}
 _FUNC_DEF = re.compile(r"^(?P<head>[A-Za-z_][^\n;#=]*?\b\w+\((?P<params>[^()]*)\)\s*\{)", re.M)
+
+
+def _inline_min_max(text: str) -> str:
+    """CasADi's ``casadi_fmax``/``casadi_fmin`` as branch-free C with exactly C99 ``fmax``/``fmin``'s results."""
+    for name, patterns in _HELPER_MINMAX.items():
+        for pattern in patterns:
+            text = pattern.sub(_EXACT_MINMAX[name], text)
+    return text
 
 
 def _floatify(text: str) -> str:
@@ -123,7 +144,9 @@ def generate_c_text(functions, basename: str, use_float: bool = False, prefix: s
         c_text = (Path(tmp) / f"{basename}.c").read_text()
         h_text = (Path(tmp) / f"{basename}.h").read_text()
     c_text = _silence_unused_parameters(c_text)
+    c_text = _inline_min_max(c_text)
     c_text = _GUARDED_READ.sub(r"arg[\1][\2]", c_text)
+    c_text = _GUARDED_WRITE.sub(r"res[\1]", c_text)
     c_text = _REAL_AS_CONDITION.sub(r"(\1!=0?", c_text)
     c_text = _REAL_NOT.sub(r"(\1==0)", c_text)
     c_text = _REAL_LOGIC.sub(r"(\1!=0\2\3!=0)", c_text)
