@@ -1,18 +1,23 @@
-"""``flatdesign derive``: the symbolic derivation and its proofs."""
+"""``flatdesign derive``: the symbolic derivation of a plant and its proofs."""
 
 import json
 
+from flatdesign import plants
 from flatdesign.symbolic.summary import derivation_summary, derivation_text
 
 NAME = "derive"
-HELP = "Derive the DDWMR flat maps and linearizing feedback, and prove the equivalence conditions."
+HELP = ("Derive a plant's linearizing feedback and flat maps, and prove the equivalence conditions "
+        "(exit 0 only when every proof is proved and CasADi agrees with SymPy).")
 
 
 def add_arguments(parser):
+    parser.add_argument("--plant", default=plants.BUILTIN_PLANTS[0], metavar="NAME",
+                        help=f"the plant, one of {', '.join(plants.names())} (default {plants.BUILTIN_PLANTS[0]})")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def run(args) -> int:
-    summary = derivation_summary()
+    model = plants.get(args.plant)  # an unknown name: one line naming the choices, exit 2
+    summary = derivation_summary(model)
     print(json.dumps(summary, indent=2) if args.json else derivation_text(summary))
     return 0 if all(summary["verified"].values()) else 1

@@ -20,7 +20,7 @@ and C, and :mod:`flatdesign.symbolic.proofs` proves the equivalence conditions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import sympy as sp
@@ -51,6 +51,15 @@ class ChartMaps:
     inputs: dict               # prolonged input symbol -> expr(jet)
     plant_inputs: dict         # original input symbol -> expr(jet)
     actuators: dict            # actuator input symbol -> expr(jet)
+    # symbol -> (lo, hi): further open-interval assumptions of the chart (FlatChart.intervals)
+    intervals: dict = field(default_factory=dict)
+
+    @property
+    def domain(self) -> dict:
+        """Every domain assumption as an open interval: signs as ``(0, oo)`` / ``(-oo, 0)``, then intervals."""
+        out = {s: ((sp.Integer(0), sp.oo) if sign > 0 else (-sp.oo, sp.Integer(0))) for s, sign in self.signs.items()}
+        out.update(self.intervals)
+        return out
 
 
 @dataclass(frozen=True)
@@ -170,6 +179,11 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
     det = sp.simplify(M.det())
     if det == 0:
         raise PlantDescriptionError("the decoupling matrix is singular everywhere: the output is not flat")
+    singular = _singular_factors(det, system.state)
+    if plant.guard is not None and plant.guard.quantity not in singular:
+        raise PlantDescriptionError(
+            f"FlatPlant.guard.quantity: det M = {det} vanishes where {', '.join(f'{f} = 0' for f in singular) or 'nowhere'}, "
+            f"not where {plant.guard.quantity} = 0; guard one of those factors")
     rho_vec = (M.inv() * (sp.Matrix(command) - b)).applyfunc(_simplify)
     feedback = dict(zip(system.inputs, rho_vec))
 
@@ -214,7 +228,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
         plant=plant, prolonged=system, relative_degrees=degrees,
         flat_coordinates=tuple(coordinates), coordinate_jet=tuple(coordinate_jet),
         command=command, decoupling_matrix=M, drift=b, determinant=det,
-        singular_set=_singular_factors(det, system.state),
+        singular_set=singular,
         feedback=feedback, actuator_inverse=actuator_inverse, actuator_feedback=actuator_feedback,
         actuated_dynamics=actuated,
         charts=charts, jacobians=jac)
@@ -247,7 +261,8 @@ def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inver
     originals = _plant_inputs_in_prolonged_terms(plant, system, feedback)
     plant_inputs = {u: sp.simplify(sp.sympify(v).subs(state).subs(command_values)) for u, v in originals.items()}
     actuators = {k: sp.simplify(v.subs(plant_inputs)) for k, v in actuator_inverse.items()}
-    return ChartMaps(chart.name, dict(chart.signs), tuple(jet), state, inputs, plant_inputs, actuators)
+    return ChartMaps(chart.name, dict(chart.signs), tuple(jet), state, inputs, plant_inputs, actuators,
+                     dict(chart.intervals))
 
 
 @lru_cache(maxsize=None)

@@ -186,11 +186,22 @@ class FlatChart:
                 raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals[{key}]: expected (lo, hi), "
                                             f"got {describe(bounds)}") from None
             if not (isinstance(lo, sp.Expr) and isinstance(hi, sp.Expr) and lo.is_number and hi.is_number
-                    and bool(lo < hi)):
+                    and lo.is_extended_real and hi.is_extended_real and bool(lo < hi)):
                 raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals[{key}]: expected numbers lo < hi, "
                                             f"got {describe(bounds)}")
+            if key in self.signs:
+                # Two domain statements for one symbol: one of them is redundant or they contradict.
+                raise PlantDescriptionError(f"FlatChart {self.name!r}: {key} has both a sign and an interval; "
+                                            f"give one (a sign is the interval (0, oo) or (-oo, 0))")
             checked[key] = (lo, hi)
         object.__setattr__(self, "intervals", checked)
+
+    @property
+    def domain(self) -> dict:
+        """Every domain assumption as an open interval: ``signs`` as ``(0, oo)`` / ``(-oo, 0)``, then ``intervals``."""
+        out = {s: ((sp.Integer(0), sp.oo) if sign > 0 else (-sp.oo, sp.Integer(0))) for s, sign in self.signs.items()}
+        out.update(self.intervals)
+        return out
 
 
 SATURATION_RULES = ("scale", "clip")
@@ -393,6 +404,10 @@ class FlatPlant:
             if stray:
                 raise PlantDescriptionError(f"FlatPlant.actuator_limits[{key}] = {expr} uses "
                                             f"{sorted(map(str, stray))}, which are not parameters")
+            if expr.is_positive is not True:
+                # Parameters are positive symbols, so a valid limit is provably positive.
+                raise PlantDescriptionError(f"FlatPlant.actuator_limits[{key}]: expected a positive expression "
+                                            f"of the parameters, got {expr}")
             checked[key] = expr
         if checked and set(checked) != set(actuator_inputs):
             raise PlantDescriptionError(f"FlatPlant.actuator_limits: expected a limit for every actuator input "

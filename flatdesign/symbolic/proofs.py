@@ -1,6 +1,6 @@
 """Symbolic proofs of the article's equivalence conditions for a derivation.
 
-Every check here is an identity proved by SymPy, not a numeric sample:
+Every check here is an identity decided by SymPy, not a numeric sample:
 
 * **Condition 1** (article eq. 4): for every fixed state on a chart, the
   feedback ``a -> rho(x, a)`` is a diffeomorphism of the input space. We prove
@@ -13,36 +13,93 @@ Every check here is an identity proved by SymPy, not a numeric sample:
   coordinates from both sides, and the state, inputs and actuator inputs
   rebuilt from the flat output of an arbitrary trajectory of the plant (model A)
   reproduce that trajectory, and drive the actuated plant (model B) along it.
+  With an actuator model, also the other way round: from an arbitrary
+  trajectory of model B (actuator inputs anywhere in the chart's intervals),
+  the chart's actuator formulas give back those actuator inputs, which proves
+  that the actuator inverse is the unique one on the chart (for the car,
+  ``atan(L tan(delta) / L) = delta`` needs ``|delta| < pi/2``).
 
-Each proof runs once per chart, with the chart's sign assumptions built into
-the symbols (``u = +s`` or ``u = -s`` with ``s > 0``), so together they cover
-the whole domain ``u != 0``. A proof reports ``holds=False`` when SymPy cannot
-reduce the identity to zero; that is "not proved", never silently "true".
+**Domains.** Each proof runs once per chart, under the chart's domain built
+into the symbols: a bijection from the reals (or positive reals) onto each
+interval is substituted, so that SymPy's simplification can use it. A sign
+``u > 0`` becomes ``u = s`` with ``s > 0``; ``u < 0`` becomes ``u = -s``;
+``delta in (-pi/2, pi/2)`` becomes ``delta = atan(t)`` with ``t`` real (so
+``tan(delta) = t``); a general ``(lo, hi)`` becomes
+``(lo + hi)/2 + (hi - lo)/pi * atan(t)``. Together the charts cover the
+whole domain they declare.
+
+**Three outcomes.** Each identity is *proved* when SymPy reduces it to zero;
+*refuted* when it fails clearly at a random point of the chart's domain
+(evaluated with :data:`REFUTE_DIGITS` digits, at two precisions, with a
+relative gap of at least :data:`REFUTE_RTOL`, far above rounding); and *not
+proved* otherwise (true as far as the samples show, but SymPy cannot reduce
+it). A proof's status is the worst of its identities' (refuted before not
+proved); ``holds`` is True only when it is proved, never "true" by default.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import sympy as sp
 
-from flatdesign.symbolic.derivation import Derivation
 from flatdesign.errors import PlantTypeError
+from flatdesign.symbolic.derivation import Derivation
 from flatdesign.symbolic.plant import jet_symbol
+
+PROVED, REFUTED, NOT_PROVED = "proved", "refuted", "not proved"
+STATUSES = (PROVED, REFUTED, NOT_PROVED)
+
+#: Working precision (decimal digits) of the counterexample search.
+REFUTE_DIGITS = 40
+#: A point refutes ``lhs = rhs`` when ``|lhs - rhs| > REFUTE_RTOL * max(1, |lhs|, |rhs|)`` at
+#: REFUTE_DIGITS and at twice that: about 28 orders of magnitude above the rounding error.
+REFUTE_RTOL = 1e-12
+#: Random points tried per identity that SymPy did not reduce to zero.
+REFUTE_SAMPLES = 8
+#: Sampling box: real symbols in (-SAMPLE_SPAN, SAMPLE_SPAN), positive ones in (POSITIVE_MIN, SAMPLE_SPAN).
+SAMPLE_SPAN = 3.0
+POSITIVE_MIN = 0.2
+SAMPLE_SEED = 0
 
 
 @dataclass(frozen=True)
 class Proof:
-    """Outcome of one symbolic check."""
+    """Outcome of one symbolic check.
+
+    ``status`` is one of :data:`STATUSES`; ``holds`` is True exactly when it
+    is ``"proved"``. ``counterexample`` (refuted only) names the check, the
+    point of the chart's domain and the two sides' values there.
+    """
 
     name: str
     holds: bool
     statement: str
     details: dict = field(default_factory=dict)
+    status: str = ""
+    counterexample: dict | None = None
+
+    def __post_init__(self):
+        if not self.status:
+            object.__setattr__(self, "status", PROVED if self.holds else NOT_PROVED)
+        if self.status not in STATUSES:
+            raise ValueError(f"Proof.status: expected one of {STATUSES}, got {self.status!r}")
+        if self.holds != (self.status == PROVED):
+            raise ValueError(f"Proof {self.name}: holds={self.holds} contradicts status {self.status!r}")
 
     def to_dict(self):
-        return {"name": self.name, "holds": self.holds, "statement": self.statement,
+        return {"name": self.name, "holds": self.holds, "status": self.status, "statement": self.statement,
+                "counterexample": self.counterexample,
                 "details": {k: str(v) for k, v in self.details.items()}}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of one identity: its status and, when refuted, the counterexample."""
+
+    status: str
+    counterexample: dict | None = None
 
 
 def is_identically_zero(expr) -> bool:
@@ -60,25 +117,195 @@ def is_identically_zero(expr) -> bool:
     return False
 
 
+def _sample_value(sym, rng):
+    if sym.is_positive:
+        return rng.uniform(POSITIVE_MIN, SAMPLE_SPAN)
+    if sym.is_negative:
+        return -rng.uniform(POSITIVE_MIN, SAMPLE_SPAN)
+    return rng.uniform(-SAMPLE_SPAN, SAMPLE_SPAN)
+
+
+def _number(value):
+    """``value`` (evaluated) as a Python complex, or None when it is not a finite number."""
+    if not isinstance(value, sp.Expr) or not value.is_number or value.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
+        return None
+    try:
+        out = complex(value)
+    except (TypeError, ValueError):
+        return None
+    return out if np.isfinite(out.real) and np.isfinite(out.imag) else None
+
+
+def _gap(lhs, rhs, point, digits):
+    l, r = _number(lhs.evalf(digits, subs=point)), _number(rhs.evalf(digits, subs=point))
+    if l is None or r is None:
+        return None
+    return abs(l - r) / max(1.0, abs(l), abs(r)), l, r
+
+
+def find_counterexample(lhs, rhs, domain=None, samples=REFUTE_SAMPLES, seed=SAMPLE_SEED) -> dict | None:
+    """A point where ``lhs = rhs`` clearly fails, or None.
+
+    The free symbols are sampled by their assumptions (positive symbols in
+    ``(POSITIVE_MIN, SAMPLE_SPAN)``, others in ``(-SAMPLE_SPAN, SAMPLE_SPAN)``),
+    so every point lies in the chart's domain once its bijections are
+    substituted. A point counts only when both sides evaluate to finite
+    numbers and the relative gap exceeds :data:`REFUTE_RTOL` at
+    :data:`REFUTE_DIGITS` digits and at twice as many.
+
+    Parameters
+    ----------
+    lhs, rhs : sympy.Expr
+    domain : mapping symbol -> expr, optional
+        The chart's substitution (original symbol -> bijection); the
+        counterexample reports the original symbols' values too.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> t = sp.Symbol("t", real=True)
+    >>> find_counterexample(sp.atan(sp.tan(2 * sp.atan(t))), 2 * sp.atan(t)) is not None
+    True
+    >>> find_counterexample(sp.atan(sp.tan(sp.atan(t))), sp.atan(t)) is None
+    True
+    """
+    lhs, rhs = sp.sympify(lhs), sp.sympify(rhs)
+    free = sorted((lhs - rhs).free_symbols, key=lambda s: s.name)
+    rng = np.random.default_rng(seed)
+    for _ in range(samples):
+        point = {s: sp.Float(_sample_value(s, rng), REFUTE_DIGITS) for s in free}
+        coarse = _gap(lhs, rhs, point, REFUTE_DIGITS)
+        if coarse is None or coarse[0] <= REFUTE_RTOL:
+            continue
+        fine = _gap(lhs, rhs, point, 2 * REFUTE_DIGITS)
+        if fine is None or fine[0] <= REFUTE_RTOL:
+            continue
+        out = {"point": {s.name: f"{float(v):.12g}" for s, v in point.items()},
+               "lhs": f"{fine[1].real:.15g}" + (f"{fine[1].imag:+.3g}j" if fine[1].imag else ""),
+               "rhs": f"{fine[2].real:.15g}" + (f"{fine[2].imag:+.3g}j" if fine[2].imag else ""),
+               "relative_gap": f"{fine[0]:.3g}"}
+        if domain:
+            values = {}
+            for s, expr in domain.items():
+                val = _number(sp.sympify(expr).evalf(REFUTE_DIGITS, subs=point))
+                if val is not None and (expr.free_symbols <= set(point)):
+                    values[s.name] = f"{val.real:.12g}"
+            out["domain_point"] = values
+        return out
+    return None
+
+
+def decide(lhs, rhs, domain=None) -> Verdict:
+    """Decide ``lhs = rhs``: proved (SymPy reduces it to zero), refuted (a counterexample) or not proved.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> x = sp.Symbol("x", real=True)
+    >>> decide(sp.sin(x) ** 2 + sp.cos(x) ** 2, 1).status
+    'proved'
+    >>> decide(sp.sin(x) ** 2, 1).status
+    'refuted'
+    """
+    if is_identically_zero(sp.sympify(lhs) - sp.sympify(rhs)):
+        return Verdict(PROVED)
+    example = find_counterexample(lhs, rhs, domain)
+    return Verdict(REFUTED, example) if example is not None else Verdict(NOT_PROVED)
+
+
+class _Tally:
+    """Collects the verdicts of one proof's identities: the worst status and the first counterexample."""
+
+    def __init__(self):
+        self.status = PROVED
+        self.counterexample = None
+
+    def check(self, label, lhs, rhs, domain=None) -> bool:
+        verdict = decide(lhs, rhs, domain)
+        self.record(label, verdict)
+        return verdict.status == PROVED
+
+    def record(self, label, verdict: Verdict):
+        if verdict.status == REFUTED and self.status != REFUTED:
+            self.status = REFUTED
+            self.counterexample = {"check": label, **(verdict.counterexample or {})}
+        elif verdict.status == NOT_PROVED and self.status == PROVED:
+            self.status = NOT_PROVED
+
+    def all(self, checks) -> bool:
+        """Run every ``(label, lhs, rhs, domain)`` check (no short cut: a later one may refute)."""
+        results = [self.check(*c) for c in checks]
+        return all(results)
+
+
 def _positive(name):
     return sp.Symbol(f"{name}_abs", positive=True)
 
 
+def interval_substitution(sym, bounds) -> sp.Expr:
+    """A bijection from free symbols onto the open interval ``bounds = (lo, hi)``, as an expression for ``sym``.
+
+    ``(0, oo)`` gives ``s`` with ``s > 0`` (named ``<sym>_abs``), ``(-oo, 0)``
+    gives ``-s``, ``(lo, oo)`` ``lo + s``, ``(-oo, hi)`` ``hi - s``, a bounded
+    interval ``(lo + hi)/2 + (hi - lo)/pi * atan(t)`` with ``t`` real (named
+    ``<sym>_t``), so ``(-pi/2, pi/2)`` gives ``atan(t)``; ``(-oo, oo)`` gives
+    ``sym`` itself.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> delta = sp.Symbol("delta", real=True)
+    >>> interval_substitution(delta, (-sp.pi / 2, sp.pi / 2))
+    atan(delta_t)
+    >>> interval_substitution(delta, (0, sp.oo))
+    delta_abs
+    """
+    lo, hi = (sp.sympify(b) for b in bounds)
+    if lo == -sp.oo and hi == sp.oo:
+        return sym
+    if hi == sp.oo:
+        return _positive(sym.name) if lo == 0 else lo + sp.Symbol(f"{sym.name}_gap", positive=True)
+    if lo == -sp.oo:
+        return -_positive(sym.name) if hi == 0 else hi - sp.Symbol(f"{sym.name}_gap", positive=True)
+    t = sp.Symbol(f"{sym.name}_t", real=True)
+    return (lo + hi) / 2 + (hi - lo) / sp.pi * sp.atan(t)
+
+
+def _domain_of(chart) -> dict:
+    if hasattr(chart, "domain"):
+        return chart.domain
+    return {s: ((0, sp.oo) if sign > 0 else (-sp.oo, 0)) for s, sign in chart.signs.items()}
+
+
 def chart_substitution(chart) -> dict:
-    """Replace each signed state by ``sign * s`` with ``s > 0``: the chart's domain."""
-    return {sym: sign * _positive(sym.name) for sym, sign in chart.signs.items()}
+    """The chart's domain as a substitution: each signed or interval symbol -> a bijection onto its interval."""
+    return {sym: interval_substitution(sym, bounds) for sym, bounds in _domain_of(chart).items()}
 
 
-def _angle_difference_vanishes(lhs, rhs) -> bool:
+def _angle_checks(label, lhs, rhs, domain):
     # Angles live on S^1: compare through cos and sin, never the raw values.
-    return (is_identically_zero(sp.cos(lhs) - sp.cos(rhs))
-            and is_identically_zero(sp.sin(lhs) - sp.sin(rhs)))
+    return [(f"{label} (cos)", sp.cos(lhs), sp.cos(rhs), domain), (f"{label} (sin)", sp.sin(lhs), sp.sin(rhs), domain)]
 
 
-def _same(sym, lhs, rhs, angles) -> bool:
+def _same_checks(label, sym, lhs, rhs, angles, domain):
     if sym in angles:
-        return _angle_difference_vanishes(lhs, rhs)
-    return is_identically_zero(lhs - rhs)
+        return _angle_checks(label, lhs, rhs, domain)
+    return [(label, lhs, rhs, domain)]
+
+
+def _chart_list(D):
+    return [(c.name, chart_substitution(c)) for c in D.charts] or [("all", {})]
+
+
+def _determinant_nonzero(tally, label, det, subs) -> bool:
+    value = sp.simplify(det.subs(subs))
+    if value.is_zero is False:
+        return True
+    if value == 0:
+        tally.record(label, Verdict(REFUTED, {"point": {}, "lhs": "0", "rhs": "nonzero", "relative_gap": "1"}))
+    else:
+        tally.record(label, Verdict(NOT_PROVED))
+    return False
 
 
 def condition1(D: Derivation) -> Proof:
@@ -90,27 +317,27 @@ def condition1(D: Derivation) -> Proof:
     jac = rho.jacobian(a)
     jac_det = sp.simplify(jac.det())
     inverse = M * w + b
-    ok = True
-    per_chart = {}
-    charts = D.charts or ()
-    subs_list = [(c.name, chart_substitution(c)) for c in charts] or [("all", {})]
-    for name, subs in subs_list:
-        affine = all(is_identically_zero(sp.diff(e, ai, aj).subs(subs)) for e in rho for ai in a for aj in a)
-        det_identity = is_identically_zero((jac_det * D.determinant - 1).subs(subs))
-        det_nonzero = sp.simplify(D.determinant.subs(subs)).is_zero is False
-        left = all(is_identically_zero(e) for e in (rho.subs(dict(zip(a, inverse))) - w).subs(subs))
-        right = all(is_identically_zero(e) for e in (M * rho + b - a).subs(subs))
-        chart_ok = affine and det_identity and det_nonzero and left and right
-        per_chart[name] = chart_ok
-        ok &= chart_ok
+    tally, per_chart = _Tally(), {}
+    for name, subs in _chart_list(D):
+        where = f"chart {name}"
+        affine = tally.all((f"{where}: d2 rho / d{ai} d{aj} = 0", sp.diff(e, ai, aj).subs(subs), 0, subs)
+                           for e in rho for ai in a for aj in a)
+        det_identity = tally.check(f"{where}: det(d rho / d a) det M = 1", (jac_det * D.determinant).subs(subs), 1,
+                                   subs)
+        det_nonzero = _determinant_nonzero(tally, f"{where}: det M != 0", D.determinant, subs)
+        left = tally.all((f"{where}: rho(x, M w + b) = w", e.subs(subs), wi.subs(subs), subs)
+                         for e, wi in zip(rho.subs(dict(zip(a, inverse))), w))
+        right = tally.all((f"{where}: M rho + b = a", e.subs(subs), ai, subs) for e, ai in zip(M * rho + b, a))
+        per_chart[name] = affine and det_identity and det_nonzero and left and right
     zero_set = ", ".join(f"{f} = 0" for f in D.singular_set) or "nowhere"
     return Proof(
-        "condition1", bool(ok),
+        "condition1", tally.status == PROVED,
         f"for each fixed state with det M(x) = {D.determinant} != 0, a -> rho(x, a) is an affine "
         f"bijection with smooth inverse w -> M(x) w + b(x); det(d rho / d a) = {jac_det} = 1/det M, "
         f"finite and nonzero there; rho is singular only where {zero_set}",
         {"jacobian_determinant": jac_det, "det_M": D.determinant, "vanishes_where": zero_set,
-         **{f"chart_{k}": v for k, v in per_chart.items()}, "states": x})
+         **{f"chart_{k}": v for k, v in per_chart.items()}, "states": x},
+        status=tally.status, counterexample=tally.counterexample)
 
 
 def condition2(D: Derivation) -> Proof:
@@ -125,19 +352,18 @@ def condition2(D: Derivation) -> Proof:
         chain = list(D.flat_coordinates[k:k + r])
         expected.extend(chain[1:] + [a])
         k += r
-    ok = True
-    per_chart = {}
-    subs_list = [(c.name, chart_substitution(c)) for c in D.charts] or [("all", {})]
-    for name, subs in subs_list:
-        chart_ok = all(is_identically_zero((lhs - rhs).subs(subs)) for lhs, rhs in zip(dphi, expected))
-        per_chart[name] = chart_ok
-        ok &= chart_ok
+    tally, per_chart = _Tally(), {}
+    for name, subs in _chart_list(D):
+        per_chart[name] = tally.all(
+            (f"chart {name}: d/dt {c} = {rhs}", lhs.subs(subs), rhs.subs(subs), subs)
+            for c, lhs, rhs in zip(D.coordinate_jet, dphi, expected))
     return Proof(
-        "condition2", bool(ok),
+        "condition2", tally.status == PROVED,
         "closing the prolonged system with rho gives d/dt Phi(x) = (y', ..., a): the flat output's "
         f"highest derivatives {tuple(str(c) for c in D.command)} equal the command identically "
         "(article eq. 5)",
-        {f"chart_{k}": v for k, v in per_chart.items()})
+        {f"chart_{k}": v for k, v in per_chart.items()},
+        status=tally.status, counterexample=tally.counterexample)
 
 
 def _trajectory_symbols(D: Derivation):
@@ -182,50 +408,116 @@ def _flat_jet_along_plant(D: Derivation, derivs):
     return jet_values
 
 
+def _model_b_point(D: Derivation, chart, values):
+    """An arbitrary instant of model B on ``chart``: actuator inputs and plant quantities, domain respected.
+
+    Actuator inputs with an interval get its bijection; a sign or interval on
+    a prolonged state that carries a plant input (``u`` carries ``v``) is met
+    by solving the actuator relation for one free actuator input (for the
+    DDWMR, ``w_R = 2 s / r - w_L`` with ``s > 0``). Returns
+    ``(actuator values, other substitutions)``, or None when no such solve exists.
+    """
+    plant, act = D.plant, D.plant.actuators
+    act_values = {a: interval_substitution(a, chart.intervals[a]) if a in chart.intervals else a
+                  for a in act.inputs}
+    fixed = {a for a in act.inputs if a in chart.intervals}
+    others = {}
+    for s, bounds in chart.domain.items():
+        if s in act.inputs:
+            continue
+        carried = values.get(s, s)
+        target = interval_substitution(carried, bounds)
+        if carried not in plant.inputs:
+            others[carried] = target  # a plant state, or a derivative of an input: free in model B too
+            continue
+        relation = act.plant_inputs[carried].subs(act_values)
+        for a in act.inputs:
+            if a in fixed or not relation.has(a):
+                continue
+            solutions = sp.solve(sp.Eq(relation, target), a)
+            if len(solutions) == 1:
+                act_values = {k: sp.sympify(v).subs(a, solutions[0]) for k, v in act_values.items()}
+                fixed.add(a)
+                break
+        else:
+            return None
+    return act_values, others
+
+
 def flat_output_roundtrip(D: Derivation) -> Proof:
     plant, system = D.plant, D.prolonged
     angles = set(plant.angles)
     phi = dict(zip(D.coordinate_jet, D.flat_coordinates))
     values, derivs = _trajectory_symbols(D)
     jet_values = _flat_jet_along_plant(D, derivs)
-    per_chart, ok = {}, True
+    tally, per_chart = _Tally(), {}
     for chart in D.charts:
+        where = f"chart {chart.name}"
         subs = chart_substitution(chart)
-        # the chart's sign on a prolonged state is the sign of the plant quantity it carries
+        # the chart's domain on a prolonged state is the domain of the plant quantity it carries
         plant_subs = {}
-        for s, sign in chart.signs.items():
-            carried = values.get(s, s)
-            plant_subs[carried] = sign * _positive(carried.name)
+        for s, bounds in chart.domain.items():
+            if s in system.state:
+                carried = values.get(s, s)
+                plant_subs[carried] = interval_substitution(carried, bounds)
         # (a) right inverse: Phi(X(xi)) = xi for every jet point of the chart
-        right = all(is_identically_zero(expr.subs(chart.state) - sym) for sym, expr in phi.items())
+        right = tally.all((f"{where}: Phi(X(xi)) = xi, component {sym}", expr.subs(chart.state), sym, {})
+                          for sym, expr in phi.items())
         # (b) left inverse: X(Phi(x)) = x on the chart's domain
-        left = all(_same(s, chart.state[s].subs(phi).subs(subs), s.subs(subs), angles) for s in system.state)
+        left = tally.all(c for s in system.state for c in _same_checks(
+            f"{where}: X(Phi(x)) = x, component {s}", s, chart.state[s].subs(phi).subs(subs), s.subs(subs),
+            angles, subs))
         # (c) an arbitrary trajectory of the plant (model A), seen through its flat output
         traj = {k: v.subs(plant_subs) for k, v in jet_values.items()}
 
         def actual(sym):
             return sp.sympify(values.get(sym, sym)).subs(plant_subs)
 
-        state_ok = all(_same(s, chart.state[s].subs(traj), actual(s), angles) for s in system.state)
-        inputs_ok = all(is_identically_zero(chart.inputs[w].subs(traj) - actual(w)) for w in system.inputs)
-        plant_inputs_ok = all(is_identically_zero(chart.plant_inputs[u0].subs(traj) - actual(u0))
-                              for u0 in plant.inputs)
-        model_b_ok = True
+        state_ok = tally.all(c for s in system.state for c in _same_checks(
+            f"{where}: model A state {s} from the flat output", s, chart.state[s].subs(traj), actual(s),
+            angles, plant_subs))
+        inputs_ok = tally.all((f"{where}: prolonged input {w} from the flat output", chart.inputs[w].subs(traj),
+                               actual(w), plant_subs) for w in system.inputs)
+        plant_inputs_ok = tally.all((f"{where}: model A input {u0} from the flat output",
+                                     chart.plant_inputs[u0].subs(traj), actual(u0), plant_subs)
+                                    for u0 in plant.inputs)
+        checks = {"right_inverse": right, "left_inverse": left, "model_a_state": state_ok,
+                  "prolonged_inputs": inputs_ok, "model_a_inputs": plant_inputs_ok}
         if D.actuator_inverse:
             wheel_values = {k: chart.actuators[k].subs(traj) for k in plant.actuators.inputs}
-            for f_b, f_a in zip(D.actuated_dynamics, plant.dynamics):
-                model_b_ok &= is_identically_zero(f_b.subs(wheel_values).subs(plant_subs) - f_a.subs(plant_subs))
-        chart_ok = right and left and state_ok and inputs_ok and plant_inputs_ok and model_b_ok
-        per_chart[chart.name] = {"right_inverse": right, "left_inverse": left, "model_a_state": state_ok,
-                                 "prolonged_inputs": inputs_ok, "model_a_inputs": plant_inputs_ok,
-                                 "model_b": model_b_ok}
-        ok &= chart_ok
+            checks["model_b"] = tally.all(
+                (f"{where}: model B driven by the rebuilt actuator inputs, {s}'", f_b.subs(wheel_values).subs(plant_subs),
+                 f_a.subs(plant_subs), plant_subs)
+                for s, f_b, f_a in zip(plant.state, D.actuated_dynamics, plant.dynamics))
+            checks["actuator_roundtrip"] = _actuator_roundtrip(D, chart, values, jet_values, tally, where)
+        per_chart[chart.name] = checks
+    holds = tally.status == PROVED and bool(D.charts)
+    status = tally.status if D.charts else NOT_PROVED
     return Proof(
-        "flat_output_roundtrip", bool(ok and D.charts),
+        "flat_output_roundtrip", holds,
         "on every chart the flat maps invert the flat coordinates from both sides, and rebuild the "
         "state, inputs and actuator inputs of any trajectory of model A from its flat output; the "
-        "rebuilt actuator inputs drive model B along the same trajectory",
-        {f"chart_{k}": v for k, v in per_chart.items()})
+        "rebuilt actuator inputs drive model B along the same trajectory"
+        + ("; from any trajectory of model B (actuator inputs within the chart's intervals) they give "
+           "back its actuator inputs, so the actuator inverse is unique on each chart" if D.actuator_inverse else ""),
+        {f"chart_{k}": v for k, v in per_chart.items()},
+        status=status, counterexample=tally.counterexample)
+
+
+def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
+    plant = D.plant
+    point = _model_b_point(D, chart, values)
+    label = f"{where}: actuator inputs from the flat output of a model B trajectory"
+    if point is None:
+        # No way to place model B inside the chart's domain by a solve: say so, claim nothing.
+        tally.record(label, Verdict(NOT_PROVED))
+        return False
+    act_values, others = point
+    plant_inputs = {u0: plant.actuators.plant_inputs[u0].subs(act_values) for u0 in plant.inputs}
+    traj = {k: v.subs({**others, **plant_inputs}) for k, v in jet_values.items()}
+    domain = {**{a: v for a, v in act_values.items() if v != a}, **others}
+    return tally.all((f"{label}, {a}", chart.actuators[a].subs(traj), act_values[a], domain)
+                     for a in plant.actuators.inputs)
 
 
 def verify(D: Derivation) -> dict:

@@ -1,129 +1,274 @@
-"""A serializable summary of a derivation, its proofs and the article checks.
+"""A serializable summary of a plant's derivation, its proofs and its plant-specific checks.
 
 Used by ``flatdesign derive`` and by the reports; numbers-free, all strings
-and booleans, so it is stable to print and to diff.
+and booleans, so it is stable to print and to diff. Generic over plants: the
+plant is a :class:`~flatdesign.symbolic.plant.PlantModel` (or its name in
+:mod:`flatdesign.plants`); plant-specific extras such as a comparison with a
+paper's formulas come only through ``model.hooks["article_checks"]``.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import sympy as sp
 
-from flatdesign.control import inner_loop
-from flatdesign.plants import ddwmr
-from flatdesign.plants import ddwmr_article as article
+from flatdesign.errors import FlatdesignError
 from flatdesign.symbolic import proofs
+from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.derivation import Derivation
+
+#: CasADi and SymPy evaluate the same expression in different orders: they agree to rounding,
+#: amplified by the conditioning of rho near its singular set (1/u^2 for the car).
+CASADI_RTOL = 1e-10
+#: Samples of each chart's domain: magnitudes of signed states in (DOMAIN_MIN, DOMAIN_SPAN),
+#: other states and commands in (-DOMAIN_SPAN, DOMAIN_SPAN), angles in (-pi, pi).
+DOMAIN_MIN = 0.1
+DOMAIN_SPAN = 3.0
+COMMAND_SPAN = 5.0
 
 
 def _s(expr) -> str:
     return sp.sstr(expr)
 
 
-def casadi_consistency(samples: int = 64, seed: int = 0) -> bool:
-    """Numeric sanity check (not a proof): CasADi rho equals SymPy-lambdified rho."""
-    D = ddwmr.derivation()
-    args = (ddwmr.theta, ddwmr.u, *D.command)
-    ref = sp.lambdify(args, [D.feedback[ddwmr.a_t], D.feedback[ddwmr.omega]], "math")
-    rho = inner_loop.feedback_function()
+def resolve(plant=None):
+    """``(model, derivation)`` for a :class:`PlantModel`, a plant name, a :class:`Derivation` or None.
+
+    None means the first built-in plant. A :class:`Derivation` is looked up by
+    its plant's name (it may belong to no registered model: then ``model`` is None).
+    """
+    from flatdesign import plants  # the registry; plants import this package, so import late
+    if plant is None:
+        plant = plants.BUILTIN_PLANTS[0]
+    if isinstance(plant, Derivation):
+        try:
+            model = plants.get(plant.plant.name)
+        except FlatdesignError:  # a derivation of an unregistered plant: no model, no hooks
+            model = None
+        return model, plant
+    model = plants.get(plant)
+    return model, model.derivation()
+
+
+def _domain_sample(bounds, rng):
+    lo, hi = (float(b) for b in bounds)
+    if math.isinf(lo) and math.isinf(hi):
+        return rng.uniform(-DOMAIN_SPAN, DOMAIN_SPAN)
+    if math.isinf(hi):
+        return lo + rng.uniform(DOMAIN_MIN, DOMAIN_SPAN)
+    if math.isinf(lo):
+        return hi - rng.uniform(DOMAIN_MIN, DOMAIN_SPAN)
+    return lo + (hi - lo) * rng.uniform(0.05, 0.95)
+
+
+def _parameter_sample(D: Derivation, model, rng) -> list:
+    ranges = {p.symbol: p.plausible for p in model.parameters} if model is not None else {}
+    out = []
+    for sym in D.parameters:
+        lo, hi = ranges.get(sym, (0.5, 2.0))
+        out.append(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    return out
+
+
+def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
+    """Numeric sanity check (not a proof): CasADi's rho and actuator feedback equal SymPy's, lambdified.
+
+    Both are built from the same derivation (CasADi through
+    :func:`~flatdesign.symbolic.casadi_bridge.make_function`) and compared at
+    ``samples`` random points of each chart's domain (its signs and
+    intervals respected, parameters within their plausible ranges).
+
+    Examples
+    --------
+    >>> casadi_consistency("ddwmr", samples=4)
+    True
+    """
+    model, D = resolve(plant)
+    system = D.prolonged
+    exprs = [D.feedback[w] for w in system.inputs]
+    outputs = [("rho", exprs)]
+    if D.actuator_feedback:
+        act = [D.actuator_feedback[a] for a in D.plant.actuator_inputs]
+        outputs.append(("actuators", act))
+        exprs = exprs + act
+    inputs = [("x", list(system.state)), ("a", list(D.command)), ("params", list(D.parameters))]
+    fn = make_function("fd_consistency_check", inputs, outputs)
+    args = [*system.state, *D.command, *D.parameters]
+    ref = sp.lambdify(args, exprs, "math")
     rng = np.random.default_rng(seed)
-    for _ in range(samples):
-        th = rng.uniform(-np.pi, np.pi)
-        u = rng.choice([-1, 1]) * rng.uniform(0.01, 3.0)
-        a = rng.uniform(-5, 5, 2)
-        got = [float(v) for v in rho(th, u, a)]
-        want = ref(th, u, *a)
-        if not np.allclose(got, want, rtol=1e-12, atol=1e-14):
-            return False
+    angles = set(D.plant.angles)
+    charts = D.charts or ()
+    per_chart = max(1, samples // max(1, len(charts)))
+    for chart in charts or (None,):
+        domain = chart.domain if chart is not None else {}
+        for _ in range(per_chart):
+            x = []
+            for s in system.state:
+                if s in domain:
+                    x.append(_domain_sample(domain[s], rng))
+                elif s in angles:
+                    x.append(rng.uniform(-math.pi, math.pi))
+                else:
+                    x.append(rng.uniform(-DOMAIN_SPAN, DOMAIN_SPAN))
+            a = list(rng.uniform(-COMMAND_SPAN, COMMAND_SPAN, len(D.command)))
+            params = _parameter_sample(D, model, rng)
+            got = np.concatenate([np.asarray(out, dtype=float).ravel() for out in fn(x, a, params)])
+            want = np.asarray(ref(*x, *a, *params), dtype=float)
+            if not np.allclose(got, want, rtol=CASADI_RTOL, atol=CASADI_RTOL * max(1.0, float(np.max(np.abs(want))))):
+                return False
     return True
 
 
-def derivation_summary(D: Derivation | None = None) -> dict:
-    """Everything ``flatdesign derive --json`` prints."""
-    D = D or ddwmr.derivation()
+def _domain_text(chart) -> str:
+    parts = [f"{_s(s)} {'>' if sign > 0 else '<'} 0" for s, sign in chart.signs.items()]
+    parts += [f"{_s(s)} in ({_s(lo)}, {_s(hi)})" for s, (lo, hi) in chart.intervals.items()]
+    return ", ".join(parts) or "everywhere"
+
+
+def _guard_text(D: Derivation) -> str:
+    zero = ", ".join(f"{_s(f)} = 0" for f in D.singular_set) or "nowhere"
+    guard = D.plant.guard
+    if guard is None:
+        return f"det M = {_s(D.determinant)} vanishes {zero if zero == 'nowhere' else 'where ' + zero}; no guard"
+    unit = f" {guard.unit}" if guard.unit else ""
+    return (f"det M = {_s(D.determinant)} vanishes where {zero}, and so do the flat maps' denominators; the "
+            f"controller evaluates rho at sign({_s(guard.quantity)}) max(|{_s(guard.quantity)}|, floor), "
+            f"floor {guard.floor:g}{unit} by default")
+
+
+def derivation_summary(plant=None) -> dict:
+    """Everything ``flatdesign derive --json`` prints.
+
+    Parameters
+    ----------
+    plant : PlantModel, str, Derivation or None
+        The plant (see :func:`resolve`); None is the first built-in plant.
+    """
+    model, D = resolve(plant)
     results = proofs.verify(D)
-    checks = article.checks(D)
-    system = D.prolonged
+    hook = model.hooks.get("article_checks") if model is not None else None
+    checks = hook(D) if hook is not None else ()
+    plant_desc, system = D.plant, D.prolonged
     summary = {
-        "plant": D.plant.name,
+        "plant": plant_desc.name,
+        "description": model.description if model is not None else "",
+        "parameters": {p.key: {"symbol": _s(p.symbol), "unit": p.unit, "kind": p.kind}
+                       for p in (model.parameters if model is not None else ())},
+        "model": {
+            "state": [_s(s) for s in plant_desc.state],
+            "inputs": [_s(w) for w in plant_desc.inputs],
+            "dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(plant_desc.state, plant_desc.dynamics)},
+        },
         "prolonged_system": {
             "state": [_s(s) for s in system.state],
             "inputs": [_s(w) for w in system.inputs],
             "dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(system.state, system.dynamics)},
         },
-        "actuated_dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(D.plant.state, D.actuated_dynamics)},
+        "actuator_inputs": [_s(a) for a in plant_desc.actuator_inputs],
+        "actuated_dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(plant_desc.state, D.actuated_dynamics)},
+        "actuator_limits": {_s(k): _s(v) for k, v in plant_desc.actuator_limits.items()},
+        "saturation": plant_desc.saturation,
         "relative_degrees": list(D.relative_degrees),
         "decoupling_matrix": _s(D.decoupling_matrix.tolist()),
         "decoupling_determinant": _s(D.determinant),
         "singular_where": [f"{_s(f)} = 0" for f in D.singular_set],
         "feedback_rho": {_s(k): _s(v) for k, v in D.feedback.items()},
-        "wheel_speeds": {_s(k): _s(v) for k, v in D.actuator_inverse.items()},
+        "actuator_inverse": {_s(k): _s(v) for k, v in D.actuator_inverse.items()},
         "flat_maps": {
             c.name: {
-                "domain": ", ".join(f"{_s(s)} {'>' if sign > 0 else '<'} 0" for s, sign in c.signs.items()),
-                **{_s(k): _s(v) for k, v in c.state.items() if k not in D.plant.flat_output},
+                "domain": _domain_text(c),
+                **{_s(k): _s(v) for k, v in c.state.items() if k not in plant_desc.flat_output},
                 **{_s(k): _s(v) for k, v in c.inputs.items()},
                 **{_s(k): _s(v) for k, v in c.actuators.items()},
             } for c in D.charts
         },
-        "zero_speed_convention": (
-            "the flat maps are singular where the flat velocity vanishes; there flatdesign follows "
-            "the article's T(0, a) = 0 and Omega(0, a) = 0 (eqs. 30, 34): a_t = omega = 0 and the "
-            "wheels stop (inner_loop.flat_map_function). The controller instead guards rho by "
-            "|u| >= u_min (controller.py)."),
+        "singularity_guard": _guard_text(D),
         "jacobians": {k: _s(v.tolist()) for k, v in D.jacobians.items()},
         "proofs": {k: p.to_dict() for k, p in results.items()},
         "article_checks": [c.to_dict() for c in checks],
     }
     verified = {k: p.holds for k, p in results.items()}
-    verified["casadi_matches_sympy"] = casadi_consistency()
+    verified["casadi_matches_sympy"] = casadi_consistency(D)
     summary["verified"] = verified
     return summary
 
 
+_VERDICT = {proofs.PROVED: "PROVED", proofs.REFUTED: "REFUTED", proofs.NOT_PROVED: "NOT PROVED"}
+
+
 def derivation_text(summary: dict) -> str:
     """Human-readable rendering of :func:`derivation_summary`."""
-    lines = [f"plant: {summary['plant']}"]
+    head = f"plant: {summary['plant']}"
+    if summary.get("description"):
+        head += f" ({summary['description']})"
+    lines = [head]
+    model = summary["model"]
+    lines.append(f"model: state {tuple(model['state'])}, input {tuple(model['inputs'])}")
+    lines += [f"  {k} = {v}" for k, v in model["dynamics"].items()]
     ps = summary["prolonged_system"]
-    lines.append(f"prolonged system Q: state {tuple(ps['state'])}, input {tuple(ps['inputs'])}")
+    lines.append(f"prolonged system: state {tuple(ps['state'])}, input {tuple(ps['inputs'])}")
     lines += [f"  {k} = {v}" for k, v in ps["dynamics"].items()]
-    lines.append("model B (wheel speeds):")
-    lines += [f"  {k} = {v}" for k, v in summary["actuated_dynamics"].items()]
+    if summary["actuator_inverse"]:
+        lines.append(f"actuated model (actuator inputs {tuple(summary['actuator_inputs'])}):")
+        lines += [f"  {k} = {v}" for k, v in summary["actuated_dynamics"].items()]
+    if summary["actuator_limits"]:
+        limits = ", ".join(f"|{k}| <= {v}" for k, v in summary["actuator_limits"].items())
+        lines.append(f"actuator limits: {limits} (saturation: {summary['saturation']})")
     lines.append(f"relative degrees {tuple(summary['relative_degrees'])}; det M = "
-                 f"{summary['decoupling_determinant']}, singular where {', '.join(summary['singular_where'])}")
-    lines.append("linearizing feedback rho (p'' = a):")
+                 f"{summary['decoupling_determinant']}, singular where "
+                 f"{', '.join(summary['singular_where']) or 'nowhere'}")
+    lines.append("linearizing feedback rho (highest flat-output derivatives = command):")
     lines += [f"  {k} = {v}" for k, v in summary["feedback_rho"].items()]
-    lines.append("wheel speeds:")
-    lines += [f"  {k} = {v}" for k, v in summary["wheel_speeds"].items()]
+    if summary["actuator_inverse"]:
+        lines.append("actuator inverse:")
+        lines += [f"  {k} = {v}" for k, v in summary["actuator_inverse"].items()]
     for chart, maps in summary["flat_maps"].items():
         lines.append(f"flat maps, {chart} chart ({maps['domain']}):")
         lines += [f"  {k} = {v}" for k, v in maps.items() if k != "domain"]
-    lines.append(f"zero speed: {summary['zero_speed_convention']}")
+    lines.append(f"singularity: {summary['singularity_guard']}")
     lines.append("proofs:")
     for name, proof in summary["proofs"].items():
-        lines.append(f"  [{'PROVED' if proof['holds'] else 'NOT PROVED'}] {name}: {proof['statement']}")
-    lines.append("article checks (the proof wins where they disagree):")
-    for c in summary["article_checks"]:
-        where = f"holds on {', '.join(c['holds_on']) or 'none'}"
-        if c["fails_on"]:
-            where += f", fails on {', '.join(c['fails_on'])}"
-        lines.append(f"  {c['equation']}: {where}. {c['note']}")
+        status = proof.get("status") or (proofs.PROVED if proof["holds"] else proofs.NOT_PROVED)
+        lines.append(f"  [{_VERDICT[status]}] {name}: {proof['statement']}")
+        example = proof.get("counterexample")
+        if example:
+            point = ", ".join(f"{k} = {v}" for k, v in {**example.get("point", {}),
+                                                          **example.get("domain_point", {})}.items())
+            lines.append(f"    counterexample ({example['check']}): at {point}: {example['lhs']} != {example['rhs']}")
+    if summary["article_checks"]:
+        lines.append("article checks (the proof wins where they disagree):")
+        for c in summary["article_checks"]:
+            where = f"holds on {', '.join(c['holds_on']) or 'none'}"
+            if c["fails_on"]:
+                where += f", fails on {', '.join(c['fails_on'])}"
+            lines.append(f"  {c['equation']}: {where}. {c['note']}")
     lines.append("verified: " + ", ".join(f"{k}={'yes' if v else 'NO'}" for k, v in summary["verified"].items()))
     return "\n".join(lines)
 
 
-def latex_equations(D: Derivation | None = None) -> list[tuple[str, str]]:
-    """``(label, LaTeX)`` pairs of the models, the feedback and the flat maps, for notebooks."""
-    D = D or ddwmr.derivation()
+_ACCENTS = {1: r"\dot", 2: r"\ddot", 3: r"\dddot", 4: r"\ddddot"}
+
+
+def latex_equations(plant=None) -> list[tuple[str, str]]:
+    """``(label, LaTeX)`` pairs of the models, the feedback and the flat maps, for notebooks.
+
+    Parameters
+    ----------
+    plant : PlantModel, str, Derivation or None
+        As for :func:`derivation_summary`.
+    """
+    _, D = resolve(plant)
+    fp = D.plant
     names = {s: sp.latex(s) for s in D.prolonged.state + D.prolonged.inputs}
-    accents = {1: r"\dot", 2: r"\ddot", 3: r"\dddot"}
     jet_names = {}
     for chart in D.charts:
         for sym in chart.jet:
             base, _, order = sym.name.rpartition("_d")
-            if base and order.isdigit() and int(order) in accents:
+            if base and order.isdigit() and int(order) in _ACCENTS:
                 head, _, sub = base.partition("_")
-                jet_names[sym] = accents[int(order)] + "{" + head + "}" + (f"_{{{sub}}}" if sub else "")
+                jet_names[sym] = _ACCENTS[int(order)] + "{" + head + "}" + (f"_{{{sub}}}" if sub else "")
 
     def tex(expr):
         return sp.latex(expr, symbol_names=jet_names)
@@ -132,23 +277,31 @@ def latex_equations(D: Derivation | None = None) -> list[tuple[str, str]]:
         return r"\begin{aligned}" + r"\\ ".join(
             f"{tex(lhs)} &= {tex(rhs)}" for lhs, rhs in pairs) + r"\end{aligned}"
 
+    def symbols(items):
+        return ", ".join(sp.latex(s) for s in items)
+
     dot = {s: sp.Symbol(r"\dot{" + names.get(s, sp.latex(s)) + "}") for s in D.prolonged.state}
-    out = [
-        ("Model A (unicycle)", eqs((dot[s], f) for s, f in zip(D.plant.state, D.plant.dynamics))),
-        ("Model B (wheel speeds, right-handed)",
-         eqs((dot[s], f) for s, f in zip(D.plant.state, D.actuated_dynamics))),
-        ("System Q (Class I prolongation of the speed)",
-         eqs((dot[s], f) for s, f in zip(D.prolonged.state, D.prolonged.dynamics))),
-        ("Decoupling matrix M(x), with p'' = M(x) w + b(x)",
-         rf"M = {sp.latex(D.decoupling_matrix)},\quad \det M = {sp.latex(D.determinant)}"),
-        ("Linearizing feedback rho (p'' = a)", eqs(D.feedback.items())),
-        ("Wheel speeds", eqs(D.actuator_inverse.items())),
-    ]
+    out = [(f"Plant model ({fp.name}): inputs ${symbols(fp.inputs)}$",
+            eqs((dot[s], f) for s, f in zip(fp.state, fp.dynamics)))]
+    if fp.actuators is not None:
+        out.append((f"Actuated model: actuator inputs ${symbols(fp.actuators.inputs)}$",
+                    eqs((dot[s], f) for s, f in zip(fp.state, D.actuated_dynamics))))
+    if fp.prolongations:
+        out.append((f"Prolonged system (Class I prolongation of ${symbols(p.input for p in fp.prolongations)}$)",
+                    eqs((dot[s], f) for s, f in zip(D.prolonged.state, D.prolonged.dynamics))))
+    highest = ", ".join(f"{c}^{{({r})}}" for c, r in zip((sp.latex(c) for c in fp.flat_output), D.relative_degrees))
+    out.append((f"Decoupling matrix M(x), with $({highest}) = M(x) w + b(x)$",
+                rf"M = {sp.latex(D.decoupling_matrix)},\quad \det M = {sp.latex(D.determinant)}"))
+    out.append((f"Linearizing feedback rho, $({highest}) = ({symbols(D.command)})$", eqs(D.feedback.items())))
+    if D.actuator_inverse:
+        out.append(("Actuator inverse", eqs(D.actuator_inverse.items())))
     for chart in D.charts:
-        pairs = [(k, v) for k, v in chart.state.items() if k not in D.plant.flat_output]
+        pairs = [(k, v) for k, v in chart.state.items() if k not in fp.flat_output]
         pairs += list(chart.inputs.items()) + list(chart.actuators.items())
-        domain = ", ".join(f"{sp.latex(s)} {'>' if sign > 0 else '<'} 0" for s, sign in chart.signs.items())
-        out.append((f"Flat maps, {chart.name} chart (${domain}$)", eqs(pairs)))
+        parts = [f"{sp.latex(s)} {'>' if sign > 0 else '<'} 0" for s, sign in chart.signs.items()]
+        parts += [rf"{sp.latex(s)} \in ({sp.latex(lo)}, {sp.latex(hi)})" for s, (lo, hi) in chart.intervals.items()]
+        domain = ", ".join(parts)
+        out.append((f"Flat maps, {chart.name} chart" + (f" (${domain}$)" if domain else ""), eqs(pairs)))
     return out
 
 
