@@ -1,29 +1,60 @@
-"""The three symbolic proofs hold for the DDWMR, fail when the derivation is wrong."""
+"""The three symbolic proofs: proved for every built-in plant, refuted for wrong ones, never "true" by default."""
 
 import dataclasses
+from functools import lru_cache
 
 import pytest
 import sympy as sp
 
-from flatdesign.plants import ddwmr
+from flatdesign import plants
+from flatdesign.plants import car, ddwmr, ddwmr_dynamic
 from flatdesign.plants import ddwmr_article as article
 from flatdesign.symbolic import proofs
+from flatdesign.symbolic.plant import jet_symbol
 
 PROOFS = ("condition1", "condition2", "flat_output_roundtrip")
+#: A refuting point is far from rounding: its relative gap is many orders above proofs.REFUTE_RTOL.
+CLEAR_GAP = 1e-3
 
 
-@pytest.mark.parametrize("name", PROOFS)
-def test_proofs_hold_for_ddwmr(ddwmr_derivation, name):
-    result = proofs.verify(ddwmr_derivation)[name]
-    assert result.holds, result.details
-    for key, value in result.details.items():
-        if key.startswith("chart_"):
+@lru_cache(maxsize=None)
+def verified(name):
+    """verify() of a built-in plant, once per process (the proofs take a few seconds each)."""
+    return proofs.verify(plants.get(name).derivation())
+
+
+def _replace_charts(D, change):
+    return dataclasses.replace(D, charts=tuple(change(c) for c in D.charts))
+
+
+def _assert_refuted(proof, check_contains):
+    assert proof.status == proofs.REFUTED and not proof.holds, proof
+    example = proof.counterexample
+    assert check_contains in example["check"], example
+    assert float(example["relative_gap"]) > CLEAR_GAP
+    assert "point" in example  # a concrete point of the chart's domain (empty when the gap is constant)
+    assert proof.to_dict()["counterexample"] == example
+
+
+@pytest.mark.parametrize("plant", plants.BUILTIN_PLANTS)
+def test_proofs_hold_for_every_builtin_plant(plant):
+    results = verified(plant)
+    assert tuple(results) == PROOFS
+    for name, result in results.items():
+        assert result.holds and result.status == proofs.PROVED, (name, result.counterexample, result.details)
+        assert result.counterexample is None
+        charts = [v for k, v in result.details.items() if k.startswith("chart_")]
+        assert len(charts) == len(plants.get(plant).plant.charts)
+        for value in charts:
             assert value is True or all(value.values())
 
 
-@pytest.mark.parametrize("name", PROOFS)
-def test_proofs_hold_for_dynamic_model(dynamic_derivation, name):
-    assert proofs.verify(dynamic_derivation)[name].holds
+@pytest.mark.parametrize("plant", ["ddwmr", "car"])
+def test_roundtrip_checks_the_actuators_both_ways(plant):
+    details = verified(plant)["flat_output_roundtrip"].details
+    for chart in ("forward", "reverse"):
+        assert details[f"chart_{chart}"]["model_b"] is True
+        assert details[f"chart_{chart}"]["actuator_roundtrip"] is True
 
 
 def test_condition1_reports_determinant_and_singular_set(ddwmr_derivation):
@@ -43,23 +74,171 @@ def test_condition2_fails_for_article_tangential_acceleration_in_reverse(ddwmr_d
     assert not bad.holds
     assert bad.details["chart_forward"] is True
     assert bad.details["chart_reverse"] is False
+    _assert_refuted(bad, "chart reverse")
 
 
 def test_condition1_fails_for_a_non_invertible_feedback(ddwmr_derivation):
     D = ddwmr_derivation
     ax, _ = D.command
     broken = dataclasses.replace(D, feedback={ddwmr.a_t: ax, ddwmr.omega: ax / ddwmr.u})
-    assert not proofs.condition1(broken).holds
+    result = proofs.condition1(broken)
+    assert not result.holds
+    _assert_refuted(result, "chart forward")
 
 
 def test_roundtrip_fails_for_a_wrong_chart(ddwmr_derivation):
-    D = ddwmr_derivation
-    wrong = []
-    for chart in D.charts:
-        state = dict(chart.state)
-        state[ddwmr.theta] = state[ddwmr.theta] + sp.pi / 2
-        wrong.append(dataclasses.replace(chart, state=state))
-    assert not proofs.flat_output_roundtrip(dataclasses.replace(D, charts=tuple(wrong))).holds
+    def turn(chart):
+        return dataclasses.replace(chart, state={**chart.state, ddwmr.theta: chart.state[ddwmr.theta] + sp.pi / 2})
+    result = proofs.flat_output_roundtrip(_replace_charts(ddwmr_derivation, turn))
+    assert not result.holds
+    _assert_refuted(result, "chart forward")
+
+
+# ----------------------------------------------------------------- the car: intervals and refutations
+
+def test_car_roundtrip_needs_the_steering_interval():
+    """Without |delta| < pi/2, atan(L tan(delta) / L) = delta is false: refuted, with a delta beyond pi/2."""
+    D = car.derivation()
+    result = proofs.flat_output_roundtrip(_replace_charts(D, lambda c: dataclasses.replace(c, intervals={})))
+    _assert_refuted(result, "actuator inputs from the flat output of a model B trajectory, delta")
+    assert abs(float(result.counterexample["point"]["delta"])) > float(sp.pi / 2)
+
+
+def test_car_roundtrip_refutes_a_too_wide_steering_interval():
+    D = car.derivation()
+    wide = _replace_charts(D, lambda c: dataclasses.replace(c, intervals={car.delta: (-sp.pi, sp.pi)}))
+    result = proofs.flat_output_roundtrip(wide)
+    _assert_refuted(result, ", delta")
+    assert abs(float(result.counterexample["domain_point"]["delta"])) > float(sp.pi / 2)
+
+
+def test_car_roundtrip_refutes_a_wrong_steering_inverse():
+    """delta = atan(2 L kappa) steers twice too hard: model B leaves the trajectory."""
+    D = car.derivation()
+
+    def doubled(chart):
+        kappa = chart.plant_inputs[car.kappa]
+        return dataclasses.replace(chart, actuators={**chart.actuators, car.delta: sp.atan(2 * car.L * kappa)})
+    result = proofs.flat_output_roundtrip(_replace_charts(D, doubled))
+    _assert_refuted(result, "model B driven by the rebuilt actuator inputs, theta'")
+
+
+def test_car_roundtrip_refutes_a_wrong_heading_branch():
+    D = car.derivation()
+
+    def flipped(chart):
+        pxd, pyd = jet_symbol(car.p_x, 1), jet_symbol(car.p_y, 1)
+        heading = sp.atan2(-pyd, -pxd) if chart.name == "forward" else sp.atan2(pyd, pxd)
+        return dataclasses.replace(chart, state={**chart.state, car.theta: heading})
+    result = proofs.flat_output_roundtrip(_replace_charts(D, flipped))
+    _assert_refuted(result, "chart forward: Phi(X(xi)) = xi")
+
+
+def test_car_wrong_chart_sign_is_refuted():
+    D = car.derivation()
+    result = proofs.flat_output_roundtrip(
+        _replace_charts(D, lambda c: dataclasses.replace(c, signs={car.u: -c.signs[car.u]})))
+    _assert_refuted(result, "X(Phi(x)) = x")
+
+
+def test_a_true_identity_sympy_cannot_reduce_is_not_proved():
+    """delta in (0, pi/2) is a correct, narrower chart: atan(tan(pi/4 + atan(t)/2)) = pi/4 + atan(t)/2 holds,
+    but SymPy cannot reduce it. That is "not proved", with no counterexample, never "refuted"."""
+    D = car.derivation()
+    narrow = _replace_charts(D, lambda c: dataclasses.replace(c, intervals={car.delta: (0, sp.pi / 2)}))
+    result = proofs.flat_output_roundtrip(narrow)
+    assert result.status == proofs.NOT_PROVED and not result.holds
+    assert result.counterexample is None
+
+
+def test_a_simplifier_that_gives_up_leaves_everything_not_proved(monkeypatch):
+    monkeypatch.setattr(proofs, "is_identically_zero", lambda expr: sp.sympify(expr) == 0)
+    result = proofs.flat_output_roundtrip(car.derivation())
+    assert result.status == proofs.NOT_PROVED and not result.holds and result.counterexample is None
+
+
+# ----------------------------------------------------------------- the dynamic DDWMR and the DDWMR's wheels
+
+@pytest.mark.parametrize("module, right, left", [(ddwmr, ddwmr.w_R, ddwmr.w_L),
+                                                 (ddwmr_dynamic, ddwmr_dynamic.tau_R, ddwmr_dynamic.tau_L)])
+def test_swapped_wheels_are_refuted(module, right, left):
+    D = module.derivation()
+
+    def swap(chart):
+        return dataclasses.replace(chart, actuators={right: chart.actuators[left], left: chart.actuators[right]})
+    result = proofs.flat_output_roundtrip(_replace_charts(D, swap))
+    _assert_refuted(result, "model B")
+
+
+def test_dynamic_model_wrong_force_map_is_refuted():
+    D = ddwmr_dynamic.derivation()
+    f = ddwmr_dynamic.f
+    result = proofs.flat_output_roundtrip(
+        _replace_charts(D, lambda c: dataclasses.replace(c, state={**c.state, f: 2 * c.state[f]})))
+    _assert_refuted(result, "chart forward")
+
+
+# ----------------------------------------------------------------- the decision procedure itself
+
+def test_decide_three_outcomes():
+    x = sp.Symbol("x", real=True)
+    t = sp.Symbol("t", real=True)
+    assert proofs.decide(sp.sin(x) ** 2 + sp.cos(x) ** 2, 1).status == proofs.PROVED
+    refuted = proofs.decide(sp.sin(x) ** 2, 1)
+    assert refuted.status == proofs.REFUTED and "x" in refuted.counterexample["point"]
+    # true for every real t, beyond SymPy's simplification
+    half = sp.pi / 4 + sp.atan(t) / 2
+    assert proofs.decide(sp.atan(sp.tan(half)), half).status == proofs.NOT_PROVED
+
+
+def test_refutation_needs_a_clear_gap():
+    """A difference at the 1e-30 level is beyond doubles but not a clear failure: not refuted."""
+    x = sp.Symbol("x", positive=True)
+    tiny = sp.Rational(1, 10**30)
+    assert proofs.find_counterexample(sp.log(sp.exp(x) * (1 + tiny)), x) is None
+    assert proofs.find_counterexample(sp.log(sp.exp(x) * (1 + sp.Rational(1, 1000))), x) is not None
+
+
+def test_counterexamples_respect_assumptions():
+    """sqrt(x^2) = x holds for x > 0: sampling positive symbols only, no false refutation."""
+    pos = sp.Symbol("x", positive=True)
+    real = sp.Symbol("y", real=True)
+    assert proofs.find_counterexample(sp.sqrt(pos**2), pos) is None
+    assert proofs.find_counterexample(sp.sqrt(real**2), real) is not None
+
+
+@pytest.mark.parametrize("bounds, inside", [
+    ((0, sp.oo), lambda v: v > 0),
+    ((-sp.oo, 0), lambda v: v < 0),
+    ((2, sp.oo), lambda v: v > 2),
+    ((-sp.oo, -1), lambda v: v < -1),
+    ((-sp.pi / 2, sp.pi / 2), lambda v: abs(v) < float(sp.pi / 2)),
+    ((1, 3), lambda v: 1 < v < 3),
+])
+def test_interval_substitution_maps_onto_the_interval(bounds, inside):
+    s = sp.Symbol("s", real=True)
+    expr = proofs.interval_substitution(s, bounds)
+    (free,) = expr.free_symbols
+    values = (0.001, 0.7, 50.0) if free.is_positive else (-1e3, -0.5, 0.0, 0.5, 1e3)
+    for value in values:
+        assert inside(float(expr.subs(free, value)))
+
+
+def test_steering_interval_becomes_atan():
+    delta = car.delta
+    t = proofs.interval_substitution(delta, car.STEERING)
+    assert t == sp.atan(sp.Symbol("delta_t", real=True))
+    assert sp.tan(t) == sp.Symbol("delta_t", real=True)  # what lets SymPy prove the car's round trip
+
+
+def test_proof_status_is_consistent():
+    with pytest.raises(ValueError, match="contradicts"):
+        proofs.Proof("p", True, "s", status=proofs.REFUTED)
+    with pytest.raises(ValueError, match="status"):
+        proofs.Proof("p", False, "s", status="maybe")
+    assert proofs.Proof("p", False, "s").status == proofs.NOT_PROVED
+    d = proofs.Proof("p", True, "s").to_dict()
+    assert d["status"] == "proved" and d["counterexample"] is None and d["holds"] is True
 
 
 def test_is_identically_zero_is_not_fooled():

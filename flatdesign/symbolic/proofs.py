@@ -35,6 +35,8 @@ relative gap of at least :data:`REFUTE_RTOL`, far above rounding); and *not
 proved* otherwise (true as far as the samples show, but SymPy cannot reduce
 it). A proof's status is the worst of its identities' (refuted before not
 proved); ``holds`` is True only when it is proved, never "true" by default.
+Once a proof is refuted its remaining identities are not decided (their
+``details`` entries read False).
 """
 
 from __future__ import annotations
@@ -221,6 +223,10 @@ class _Tally:
         self.counterexample = None
 
     def check(self, label, lhs, rhs, domain=None) -> bool:
+        if self.status == REFUTED:
+            # Refuted stays refuted: the remaining identities are not decided (reported False), which
+            # keeps a wrong chart as cheap to reject as a right one is to prove.
+            return False
         verdict = decide(lhs, rhs, domain)
         self.record(label, verdict)
         return verdict.status == PROVED
@@ -233,7 +239,7 @@ class _Tally:
             self.status = NOT_PROVED
 
     def all(self, checks) -> bool:
-        """Run every ``(label, lhs, rhs, domain)`` check (no short cut: a later one may refute)."""
+        """Run every ``(label, lhs, rhs, domain)`` check (no short cut at "not proved": a later one may refute)."""
         results = [self.check(*c) for c in checks]
         return all(results)
 
@@ -329,13 +335,14 @@ def condition1(D: Derivation) -> Proof:
                          for e, wi in zip(rho.subs(dict(zip(a, inverse))), w))
         right = tally.all((f"{where}: M rho + b = a", e.subs(subs), ai, subs) for e, ai in zip(M * rho + b, a))
         per_chart[name] = affine and det_identity and det_nonzero and left and right
-    zero_set = ", ".join(f"{f} = 0" for f in D.singular_set) or "nowhere"
+    zero_set = ", ".join(f"{f} = 0" for f in D.singular_set)
+    singular_text = f"only where {zero_set}" if zero_set else "nowhere"
     return Proof(
         "condition1", tally.status == PROVED,
         f"for each fixed state with det M(x) = {D.determinant} != 0, a -> rho(x, a) is an affine "
         f"bijection with smooth inverse w -> M(x) w + b(x); det(d rho / d a) = {jac_det} = 1/det M, "
-        f"finite and nonzero there; rho is singular only where {zero_set}",
-        {"jacobian_determinant": jac_det, "det_M": D.determinant, "vanishes_where": zero_set,
+        f"finite and nonzero there; rho is singular {singular_text}",
+        {"jacobian_determinant": jac_det, "det_M": D.determinant, "vanishes_where": zero_set or "nowhere",
          **{f"chart_{k}": v for k, v in per_chart.items()}, "states": x},
         status=tally.status, counterexample=tally.counterexample)
 

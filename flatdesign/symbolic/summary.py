@@ -114,7 +114,7 @@ def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
                     x.append(rng.uniform(-DOMAIN_SPAN, DOMAIN_SPAN))
             a = list(rng.uniform(-COMMAND_SPAN, COMMAND_SPAN, len(D.command)))
             params = _parameter_sample(D, model, rng)
-            got = np.concatenate([np.asarray(out, dtype=float).ravel() for out in fn(x, a, params)])
+            got = np.concatenate([np.asarray(out, dtype=float).ravel() for out in fn.call([x, a, params])])
             want = np.asarray(ref(*x, *a, *params), dtype=float)
             if not np.allclose(got, want, rtol=CASADI_RTOL, atol=CASADI_RTOL * max(1.0, float(np.max(np.abs(want))))):
                 return False
@@ -208,17 +208,19 @@ def derivation_text(summary: dict) -> str:
     lines.append(f"model: state {tuple(model['state'])}, input {tuple(model['inputs'])}")
     lines += [f"  {k} = {v}" for k, v in model["dynamics"].items()]
     ps = summary["prolonged_system"]
-    lines.append(f"prolonged system: state {tuple(ps['state'])}, input {tuple(ps['inputs'])}")
-    lines += [f"  {k} = {v}" for k, v in ps["dynamics"].items()]
+    if ps["state"] != model["state"]:  # there are prolongations
+        lines.append(f"prolonged system: state {tuple(ps['state'])}, input {tuple(ps['inputs'])}")
+        lines += [f"  {k} = {v}" for k, v in ps["dynamics"].items()]
     if summary["actuator_inverse"]:
         lines.append(f"actuated model (actuator inputs {tuple(summary['actuator_inputs'])}):")
         lines += [f"  {k} = {v}" for k, v in summary["actuated_dynamics"].items()]
     if summary["actuator_limits"]:
         limits = ", ".join(f"|{k}| <= {v}" for k, v in summary["actuator_limits"].items())
         lines.append(f"actuator limits: {limits} (saturation: {summary['saturation']})")
+    singular = ("singular where " + ", ".join(summary["singular_where"])) if summary["singular_where"] \
+        else "singular nowhere"
     lines.append(f"relative degrees {tuple(summary['relative_degrees'])}; det M = "
-                 f"{summary['decoupling_determinant']}, singular where "
-                 f"{', '.join(summary['singular_where']) or 'nowhere'}")
+                 f"{summary['decoupling_determinant']}, {singular}")
     lines.append("linearizing feedback rho (highest flat-output derivatives = command):")
     lines += [f"  {k} = {v}" for k, v in summary["feedback_rho"].items()]
     if summary["actuator_inverse"]:
