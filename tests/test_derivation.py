@@ -1,4 +1,4 @@
-"""The DDWMR derivation: each map against its known closed form, both charts."""
+"""The derivations: each map against its known closed form, both charts, for every built-in plant."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,8 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from flatdesign.control import inner_loop
-from flatdesign.plants import ddwmr
+from flatdesign import plants
+from flatdesign.plants import car, ddwmr, ddwmr_dynamic
 from flatdesign.symbolic.plant import jet_symbol
 from flatdesign.symbolic.proofs import is_identically_zero
 
@@ -106,3 +107,93 @@ def test_dynamic_model_goes_through_the_same_pipeline(dynamic_derivation):
     assert D.relative_degrees == (3, 3)
     assert len(D.prolonged.state) == 6
     assert D.singular_set == (sp.Symbol("v", real=True),)
+
+
+# ----------------------------------------------------------------- every built-in plant
+
+#: (relative degrees, det M) of each built-in plant, derived by hand.
+EXPECTED = {
+    "ddwmr": ((2, 2), ddwmr.u),
+    "ddwmr_dynamic": ((3, 3), ddwmr_dynamic.v / (ddwmr_dynamic.m * ddwmr_dynamic.J)),
+    "car": ((2, 2), car.u**2),
+}
+
+
+@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+def test_every_plant_linearizes_with_its_guard_on_the_singular_set(name):
+    model = plants.get(name)
+    D = model.derivation()
+    degrees, det = EXPECTED[name]
+    assert D.relative_degrees == degrees
+    assert sum(D.relative_degrees) == len(D.prolonged.state)
+    assert is_identically_zero(D.determinant - det)
+    assert model.plant.guard.quantity in D.singular_set
+    assert D is model.derivation()  # cached per process
+
+
+@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+def test_actuator_inverse_inverts_the_actuator_model(name):
+    D = plants.get(name).derivation()
+    act = D.plant.actuators
+    for u0 in D.plant.inputs:
+        assert is_identically_zero(act.plant_inputs[u0].subs(D.actuator_inverse) - u0)
+
+
+@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+def test_chart_maps_carry_the_chart_domain(name):
+    D = plants.get(name).derivation()
+    for chart, described in zip(D.charts, D.plant.charts):
+        assert chart.name == described.name and chart.intervals == described.intervals
+        assert chart.domain == described.domain
+
+
+def test_car_closed_forms():
+    D = car.derivation()
+    ax, ay = D.command
+    th, u = car.theta, car.u
+    assert D.actuator_inverse == {car.delta: sp.atan(car.L * car.kappa), car.v_cmd: car.v}
+    assert is_identically_zero(D.feedback[car.a_t] - (ax * sp.cos(th) + ay * sp.sin(th)))
+    assert is_identically_zero(D.feedback[car.kappa] - (ay * sp.cos(th) - ax * sp.sin(th)) / u**2)
+    # model B is the real car: theta' = v tan(delta) / L
+    assert D.actuated_dynamics[2] == car.v_cmd * sp.tan(car.delta) / car.L
+    assert D.singular_set == (u,)
+
+
+def test_dynamic_wheel_torques_are_right_handed():
+    D = ddwmr_dynamic.derivation()
+    m = ddwmr_dynamic
+    act = D.plant.actuators.plant_inputs
+    # a larger right-wheel torque pushes forward and turns counter-clockwise
+    assert sp.diff(act[m.F], m.tau_R) == 1 / m.r and sp.diff(act[m.tau], m.tau_R) == m.d / (2 * m.r)
+    assert sp.diff(act[m.tau], m.tau_L) == -m.d / (2 * m.r)
+    tau_R, tau_L = D.actuator_inverse[m.tau_R], D.actuator_inverse[m.tau_L]
+    assert is_identically_zero(tau_R - (m.F * m.r / 2 + m.r * m.tau / m.d))
+    assert is_identically_zero(tau_L - (m.F * m.r / 2 - m.r * m.tau / m.d))
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_car_flat_maps_rebuild_a_simulated_car(direction):
+    """Numeric complement of the car's round trip: integrate the real car (model B), rebuild its inputs from p."""
+    L = 0.3
+    speed = lambda t: direction * (0.5 + 0.2 * np.sin(t))  # noqa: E731
+    steer = lambda t: 0.6 * np.sin(0.8 * t)  # noqa: E731
+    D = car.derivation()
+    chart = next(c for c in D.charts if c.signs[car.u] == direction)
+
+    def f(t, x):
+        return [speed(t) * np.cos(x[2]), speed(t) * np.sin(x[2]), speed(t) * np.tan(steer(t)) / L]
+
+    ts = np.linspace(0, 6, 40)
+    sol = solve_ivp(f, (0, 6), [0.0, 0.0, 0.4], t_eval=ts, rtol=ODE_RTOL, atol=1e-12)
+    x_dot = np.array([f(t, x) for t, x in zip(ts, sol.y.T)])
+    speed_dot = direction * 0.2 * np.cos(ts)
+    kappa = np.tan(steer(ts)) / L
+    x_ddot = np.stack([speed_dot * np.cos(sol.y[2]) - speed(ts) ** 2 * kappa * np.sin(sol.y[2]),
+                       speed_dot * np.sin(sol.y[2]) + speed(ts) ** 2 * kappa * np.cos(sol.y[2])], axis=1)
+    jet = [jet_symbol(car.p_x, 1), jet_symbol(car.p_y, 1), jet_symbol(car.p_x, 2), jet_symbol(car.p_y, 2)]
+    rebuild = sp.lambdify([*jet, car.L], [chart.actuators[car.v_cmd], chart.actuators[car.delta],
+                                         chart.state[car.theta]], "numpy")
+    v_cmd, delta, theta = rebuild(x_dot[:, 0], x_dot[:, 1], x_ddot[:, 0], x_ddot[:, 1], L)
+    assert_allclose(v_cmd, speed(ts), rtol=MAP_RTOL)
+    assert_allclose(delta, steer(ts), atol=MAP_RTOL)
+    assert_allclose(np.cos(theta), np.cos(sol.y[2]), atol=MAP_RTOL)

@@ -6,7 +6,8 @@ import sympy as sp
 from flatdesign.plants import ddwmr
 from flatdesign.symbolic.derivation import derive
 from flatdesign.errors import PlantDescriptionError, PlantTypeError
-from flatdesign.symbolic.plant import FlatChart, FlatPlant, Prolongation
+from flatdesign.symbolic.plant import (Actuators, FlatChart, FlatPlant, InitialValue, PlantModel, PlantParameter,
+                                      Prolongation, SingularityGuard)
 
 x, y, th = sp.symbols("x y theta", real=True)
 v, om, u, a = sp.symbols("v omega u a", real=True)
@@ -84,3 +85,156 @@ def test_bridge_refuses_strings():
     from flatdesign.symbolic.casadi_bridge import sympy_to_casadi
     with pytest.raises(PlantTypeError, match="string"):
         sympy_to_casadi("x + 1", {})
+
+
+# ----------------------------------------------------------------- limits, saturation, guard, intervals
+
+w1, w2 = sp.symbols("w_1 w_2", real=True)
+rad, lim = sp.symbols("rad lim", positive=True)
+k_real = sp.Symbol("k", real=True)
+ACTUATORS = Actuators(inputs=(w1, w2), plant_inputs={v: rad * (w1 + w2), om: rad * (w1 - w2)})
+
+
+def actuated(**overrides):
+    fields = dict(parameters=(rad, lim, k_real), actuators=ACTUATORS)
+    fields.update(overrides)
+    return unicycle(**fields)
+
+
+@pytest.mark.parametrize("overrides, error, match", [
+    (dict(actuator_limits=[lim]), PlantTypeError, "actuator_limits: expected a mapping"),
+    (dict(actuator_limits={v: lim, om: lim}), PlantDescriptionError, "v is not an actuator input"),
+    (dict(actuator_limits={w1: lim}), PlantDescriptionError, "a limit for every actuator input"),
+    (dict(actuator_limits={w1: lim, w2: x}), PlantDescriptionError, "not parameters"),
+    (dict(actuator_limits={w1: lim, w2: -lim}), PlantDescriptionError, "positive expression"),
+    (dict(actuator_limits={w1: lim, w2: k_real}), PlantDescriptionError, "positive expression"),
+    (dict(actuator_limits={w1: lim, w2: "lim"}), PlantTypeError, "the string"),
+    (dict(saturation="squash"), PlantDescriptionError, "saturation: expected one of"),
+    (dict(guard=u), PlantTypeError, "expected a SingularityGuard"),
+    (dict(guard=SingularityGuard(w1, 0.1)), PlantDescriptionError, "not a state of the prolonged system"),
+    (dict(charts=(FlatChart("c", signs={u: 1}, state={}, intervals={sp.Symbol("q"): (0, 1)}),)),
+     PlantDescriptionError, "neither states of the prolonged system nor actuator inputs"),
+])
+def test_malformed_limits_guards_and_intervals(overrides, error, match):
+    with pytest.raises(error, match=match):
+        actuated(**overrides)
+
+
+def test_limits_apply_to_plant_inputs_without_an_actuator_model():
+    plant = unicycle(parameters=(lim,), actuator_limits={v: lim, om: 2 * lim})
+    assert plant.actuator_inputs == (v, om) and plant.actuator_limits[om] == 2 * lim
+    with pytest.raises(PlantDescriptionError, match="not an actuator input"):
+        unicycle(parameters=(lim,), actuator_limits={u: lim, om: lim})
+
+
+@pytest.mark.parametrize("bounds, match", [
+    ((1, 0), "lo < hi"),
+    ((0, 0), "lo < hi"),
+    ((0, x), "lo < hi"),
+    ((sp.nan, 1), "lo < hi"),
+    ((0, sp.I), "lo < hi"),
+    ((0,), "expected \\(lo, hi\\)"),
+    (3, "expected \\(lo, hi\\)"),
+])
+def test_malformed_intervals(bounds, match):
+    with pytest.raises(PlantDescriptionError, match=match):
+        FlatChart("c", signs={}, state={}, intervals={th: bounds})
+
+
+def test_interval_and_sign_on_one_symbol_is_refused():
+    with pytest.raises(PlantDescriptionError, match="both a sign and an interval"):
+        FlatChart("c", signs={u: 1}, state={}, intervals={u: (0, 1)})
+    with pytest.raises(PlantTypeError, match="intervals: expected a mapping"):
+        FlatChart("c", signs={}, state={}, intervals=[(0, 1)])
+    with pytest.raises(PlantDescriptionError, match="keys must be symbols"):
+        FlatChart("c", signs={}, state={}, intervals={"u": (0, 1)})
+
+
+def test_chart_domain_joins_signs_and_intervals():
+    chart = FlatChart("c", signs={u: -1}, state={}, intervals={th: (-sp.pi / 2, sp.pi / 2), v: (1, 2.5)})
+    assert chart.domain == {u: (-sp.oo, 0), th: (-sp.pi / 2, sp.pi / 2), v: (1, sp.Float(2.5))}
+
+
+@pytest.mark.parametrize("floor", [0.0, -1.0, float("nan"), float("inf"), True, "0.1"])
+def test_guard_floor_must_be_positive_and_finite(floor):
+    with pytest.raises(PlantDescriptionError, match="floor: expected a positive finite number"):
+        SingularityGuard(u, floor)
+
+
+def test_guard_must_sit_on_the_singular_set():
+    # det M = u for the prolonged unicycle: guarding theta says nothing about where rho is singular.
+    charts = (FlatChart("f", signs={u: 1}, state={u: sp.Symbol("s"), th: sp.Symbol("h")}),)
+    with pytest.raises(PlantDescriptionError, match="guard.quantity: det M = u vanishes where u = 0"):
+        derive(unicycle(guard=SingularityGuard(th, 0.1), charts=()))
+    derive(unicycle(guard=SingularityGuard(u, 0.1), charts=charts))
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(key="wheel radius"), PlantTypeError, "expected an identifier"),
+    (dict(symbol="r"), PlantTypeError, "expected a SymPy symbol"),
+    (dict(plausible=(0.0, 1.0)), PlantDescriptionError, "0 < lo < hi"),
+    (dict(plausible=(2.0, 1.0)), PlantDescriptionError, "0 < lo < hi"),
+    (dict(plausible=(1.0, float("inf"))), PlantDescriptionError, "0 < lo < hi"),
+    (dict(kind="guess"), PlantDescriptionError, "kind: expected one of"),
+])
+def test_malformed_plant_parameters(kwargs, error, match):
+    fields = dict(key="wheel_radius", symbol=rad, unit="m", plausible=(0.01, 1.0), reason="r")
+    fields.update(kwargs)
+    with pytest.raises(error, match=match):
+        PlantParameter(**fields)
+
+
+def test_malformed_initial_values_and_models():
+    with pytest.raises(PlantTypeError, match="expected an identifier"):
+        InitialValue("initial pose", (x, y), "m")
+    with pytest.raises(PlantDescriptionError, match="SymPy symbols only"):
+        InitialValue("pose", (x, "y"), "m")
+    param = PlantParameter("limit", lim, "1", (0.1, 1.0), "r", kind="limit")
+    good = dict(name="uni", description="d", flat_plant=lambda: unicycle(parameters=(lim,)), parameters=(param,),
+                initial=(InitialValue("pose", (x, y, th), "m, m, rad", required=True),))
+    assert PlantModel(**good).parameter_keys == ("limit",)
+    with pytest.raises(PlantTypeError, match="expected a callable"):
+        PlantModel(**{**good, "flat_plant": unicycle()})
+    with pytest.raises(PlantTypeError, match="expected PlantParameter items"):
+        PlantModel(**{**good, "parameters": (lim,)})
+    with pytest.raises(PlantDescriptionError, match="one PlantParameter per FlatPlant parameter"):
+        PlantModel(**{**good, "parameters": ()}).plant
+    with pytest.raises(PlantDescriptionError, match="are not states of the prolonged system"):
+        PlantModel(**{**good, "initial": (InitialValue("speed", (v,), "m/s"),)}).plant
+    with pytest.raises(PlantDescriptionError, match="no parameter 'mass'"):
+        PlantModel(**good).parameter("mass")
+
+
+#: What the numeric stages read from each built-in plant (the lead's controller and simulator rely on these).
+BUILTIN_INTERFACE = {
+    "ddwmr": (("wheel_radius", "track_width", "wheel_speed_max"), ("pose", "speed"), "scale", "u", 0.02),
+    "ddwmr_dynamic": (("wheel_radius", "track_width", "mass", "yaw_inertia", "torque_max"),
+                      ("pose", "speed", "yaw_rate", "force"), "scale", "v", 0.02),
+    "car": (("wheelbase", "steering_max", "speed_max"), ("pose", "speed"), "clip", "u", 0.05),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_INTERFACE))
+def test_builtin_models_are_complete(name):
+    from flatdesign import plants
+    keys, initial, saturation, guarded, floor = BUILTIN_INTERFACE[name]
+    model = plants.get(name)
+    plant = model.plant
+    assert model.name == plant.name == name
+    assert model.parameter_keys == keys
+    assert tuple(i.key for i in model.initial) == initial
+    assert [i.key for i in model.initial if i.required] == ["pose"]
+    assert set(plant.actuator_limits) == set(plant.actuator_inputs)
+    limit_symbols = set().union(*(e.free_symbols for e in plant.actuator_limits.values()))
+    assert {p.symbol for p in model.parameters if p.kind == "limit"} == limit_symbols
+    assert plant.saturation == saturation
+    assert plant.guard.quantity.name == guarded and plant.guard.floor == floor and plant.guard.unit == "m/s"
+    for p in model.parameters:
+        assert p.reason and p.unit
+
+
+def test_car_steering_limit_stays_below_a_right_angle():
+    from flatdesign import plants
+    model = plants.get("car")
+    assert model.parameter("steering_max").plausible[1] < float(sp.pi / 2)
+    assert all(c.intervals[sp.Symbol("delta", real=True)] == (-sp.pi / 2, sp.pi / 2) for c in model.plant.charts)

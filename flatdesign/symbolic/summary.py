@@ -121,6 +121,22 @@ def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
     return True
 
 
+_VERIFIED: dict = {}
+
+
+def verified_proofs(D: Derivation) -> dict:
+    """:func:`flatdesign.symbolic.proofs.verify` of ``D``, once per derivation and process.
+
+    Derivations are frozen and each plant's is computed once per process, so
+    the CLI and the report share one run of the proofs.
+    """
+    cached = _VERIFIED.get(id(D))
+    if cached is None or cached[0] is not D:
+        cached = (D, proofs.verify(D))
+        _VERIFIED[id(D)] = cached
+    return cached[1]
+
+
 def _domain_text(chart) -> str:
     parts = [f"{_s(s)} {'>' if sign > 0 else '<'} 0" for s, sign in chart.signs.items()]
     parts += [f"{_s(s)} in ({_s(lo)}, {_s(hi)})" for s, (lo, hi) in chart.intervals.items()]
@@ -147,7 +163,7 @@ def derivation_summary(plant=None) -> dict:
         The plant (see :func:`resolve`); None is the first built-in plant.
     """
     model, D = resolve(plant)
-    results = proofs.verify(D)
+    results = verified_proofs(D)
     hook = model.hooks.get("article_checks") if model is not None else None
     checks = hook(D) if hook is not None else ()
     plant_desc, system = D.plant, D.prolonged
