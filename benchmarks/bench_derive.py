@@ -1,10 +1,14 @@
-"""How long ``flatdesign derive`` takes, against the bare cost of starting Python with its imports.
+"""How long ``flatdesign derive --plant NAME`` takes for each built-in plant, against starting Python with its imports.
 
-Target: the whole command (derivation, three proofs, article checks, CasADi
-consistency) under 10 s on the 2-core machine. The baseline is a process that
-only imports the same modules, so the ratio shows what the derivation itself costs.
+Target: the whole command (derivation, three proofs on every chart, the
+plant's article checks if any, the CasADi-vs-SymPy check) under 10 s for each
+plant on the 2-core machine. The baseline is a process that only imports the
+same modules, so the difference is what the derivation and proofs cost.
+CPU seconds (user + system of the child) are reported beside wall time: on a
+busy machine they are the stable figure.
 """
 
+import resource
 import statistics
 import subprocess
 import sys
@@ -12,32 +16,42 @@ import time
 
 from _harness import report
 
+from flatdesign.plants import BUILTIN_PLANTS
+
 RUNS = 3
 TARGET_S = 10.0
 
 
-def wall(cmd):
+def timed(cmd):
+    """(wall s, CPU s) of one child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True)
-    return time.perf_counter() - start
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def main():
-    derive = [sys.executable, "-m", "flatdesign", "derive", "--json"]
-    imports = [sys.executable, "-c", "import flatdesign.symbolic.summary, flatdesign.cli"]
-    d_times, i_times = [], []
-    for _ in range(RUNS):
-        d_times.append(wall(derive))
-        i_times.append(wall(imports))
-    d, i = statistics.median(d_times), statistics.median(i_times)
-    report("derive", {
-        "derive_median_s": round(d, 3),
-        "import_only_baseline_median_s": round(i, 3),
-        "derivation_cost_s": round(d - i, 3),
-        "ratio_to_import_baseline": round(d / i, 2),
-        "target_s": TARGET_S,
-        "meets_target": d < TARGET_S,
-    })
+    imports = [sys.executable, "-c", "import flatdesign.symbolic.summary, flatdesign.cli, flatdesign.plants"]
+    samples = {name: [] for name in BUILTIN_PLANTS}
+    baseline = []
+    for _ in range(RUNS):  # interleaved: plants and baseline share the machine's state
+        for name in BUILTIN_PLANTS:
+            samples[name].append(timed([sys.executable, "-m", "flatdesign", "derive", "--plant", name, "--json"]))
+        baseline.append(timed(imports))
+    base_wall = statistics.median(w for w, _ in baseline)
+    base_cpu = statistics.median(c for _, c in baseline)
+    figures = {"import_only_baseline_wall_s": round(base_wall, 3), "import_only_baseline_cpu_s": round(base_cpu, 3)}
+    for name, runs in samples.items():
+        wall = statistics.median(w for w, _ in runs)
+        cpu = statistics.median(c for _, c in runs)
+        figures[f"{name}_wall_s"] = round(wall, 3)
+        figures[f"{name}_cpu_s"] = round(cpu, 3)
+        figures[f"{name}_derivation_cpu_s"] = round(cpu - base_cpu, 3)
+        figures[f"{name}_meets_target"] = cpu < TARGET_S
+    figures["target_s"] = TARGET_S
+    report("derive", figures)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """A fourth plant is one file: tests/plants/point_mass.py derives, proves and goes through `derive`."""
 
+import dataclasses
 import json
 
 import pytest
@@ -39,7 +40,6 @@ def test_point_mass_proofs_hold():
 
 
 def test_point_mass_wrong_chart_is_refuted():
-    import dataclasses
     D = MODEL.derivation()
     chart = D.charts[0]
     wrong = dataclasses.replace(chart, state={**chart.state, point_mass.v_x: -chart.state[point_mass.v_x]})
@@ -59,7 +59,6 @@ def test_register_and_derive_from_the_cli(registered, capsys):
 
 
 def test_a_builtin_name_cannot_be_taken():
-    import dataclasses
     with pytest.raises(ValueError, match="built-in plant"):
         plants.register(dataclasses.replace(MODEL, name="car"))
 
@@ -70,3 +69,19 @@ def test_parameters_and_initial_keys():
     assert [i.key for i in MODEL.initial] == ["position", "velocity"]
     assert MODEL.plant.actuator_limits == {point_mass.F_x: point_mass.F_max, point_mass.F_y: point_mass.F_max}
     assert isinstance(MODEL.plant.dynamics[2], sp.Expr)
+
+
+def test_the_readme_skeleton_runs():
+    """The README's "A new plant" example is a working plant (it registers itself)."""
+    from pathlib import Path
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("### A new plant"):]
+    code = section[section.index("```python") + len("```python"):section.index("```\n", section.index("```python"))]
+    namespace = {}
+    try:
+        exec(compile(code, "README.md", "exec"), namespace)  # our own documentation, not user input
+        model = namespace["MODEL"]
+        assert plants.get("point_mass") is model
+        assert all(p.holds for p in proofs.verify(model.derivation()).values())
+    finally:
+        plants._REGISTERED.pop("point_mass", None)
