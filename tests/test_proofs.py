@@ -200,11 +200,11 @@ def test_refutation_needs_a_clear_gap():
 
 
 def test_counterexamples_respect_assumptions():
-    """sqrt(x^2) = x holds for x > 0: sampling positive symbols only, no false refutation."""
+    """sqrt(x^2 + 2x + 1) = x + 1 holds for x > -1 only: positive symbols are sampled positive."""
     pos = sp.Symbol("x", positive=True)
     real = sp.Symbol("y", real=True)
-    assert proofs.find_counterexample(sp.sqrt(pos**2), pos) is None
-    assert proofs.find_counterexample(sp.sqrt(real**2), real) is not None
+    assert proofs.find_counterexample(sp.sqrt(pos**2 + 2 * pos + 1), pos + 1) is None
+    assert proofs.find_counterexample(sp.sqrt(real**2 + 2 * real + 1), real + 1) is not None
 
 
 @pytest.mark.parametrize("bounds, inside", [

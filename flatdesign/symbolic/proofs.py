@@ -139,10 +139,16 @@ def _number(value):
 
 
 def _gap(lhs, rhs, point, digits):
-    l, r = _number(lhs.evalf(digits, subs=point)), _number(rhs.evalf(digits, subs=point))
+    """(relative gap, lhs, rhs) at ``point``, the gap computed at ``digits`` digits (not in doubles)."""
+    lv, rv = lhs.evalf(digits, subs=point), rhs.evalf(digits, subs=point)
+    l, r = _number(lv), _number(rv)
     if l is None or r is None:
         return None
-    return abs(l - r) / max(1.0, abs(l), abs(r)), l, r
+    # evalf of the difference itself adapts its precision to the cancellation
+    diff = _number(sp.Abs(lhs - rhs).evalf(digits, subs=point))
+    if diff is None:
+        return None
+    return abs(diff) / max(1.0, abs(l), abs(r)), l, r
 
 
 def find_counterexample(lhs, rhs, domain=None, samples=REFUTE_SAMPLES, seed=SAMPLE_SEED) -> dict | None:
