@@ -1,7 +1,6 @@
 """The three symbolic proofs: proved for every built-in plant, refuted for wrong ones, never "true" by default."""
 
 import dataclasses
-from functools import lru_cache
 
 import pytest
 import sympy as sp
@@ -11,16 +10,16 @@ from flatdesign.plants import car, ddwmr, ddwmr_dynamic
 from flatdesign.plants import ddwmr_article as article
 from flatdesign.symbolic import proofs
 from flatdesign.symbolic.plant import jet_symbol
+from flatdesign.symbolic.summary import verified_proofs
 
 PROOFS = ("condition1", "condition2", "flat_output_roundtrip")
 #: A refuting point is far from rounding: its relative gap is many orders above proofs.REFUTE_RTOL.
 CLEAR_GAP = 1e-3
 
 
-@lru_cache(maxsize=None)
 def verified(name):
-    """verify() of a built-in plant, once per process (the proofs take a few seconds each)."""
-    return proofs.verify(plants.get(name).derivation())
+    """verify() of a built-in plant, once per process and shared with `derive` (the proofs take seconds)."""
+    return verified_proofs(plants.get(name).derivation())
 
 
 def _replace_charts(D, change):
@@ -152,9 +151,11 @@ def test_a_true_identity_sympy_cannot_reduce_is_not_proved():
 
 
 def test_a_simplifier_that_gives_up_leaves_everything_not_proved(monkeypatch):
+    """Every identity of the car's Condition 2 is true: a simplifier that gives up must not make one "refuted"."""
     monkeypatch.setattr(proofs, "is_identically_zero", lambda expr: sp.sympify(expr) == 0)
-    result = proofs.flat_output_roundtrip(car.derivation())
+    result = proofs.condition2(car.derivation())
     assert result.status == proofs.NOT_PROVED and not result.holds and result.counterexample is None
+    assert not any(result.details.values())
 
 
 # ----------------------------------------------------------------- the dynamic DDWMR and the DDWMR's wheels
