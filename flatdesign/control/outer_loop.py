@@ -98,7 +98,7 @@ def _check_degrees(num, den):
         )
 
 
-def make_outer_loop(num, den):
+def make_outer_loop(num, den, order=2):
     """Build and validate ``G = num/den``, coefficients highest power first.
 
     Parameters
@@ -122,7 +122,7 @@ def make_outer_loop(num, den):
     return control.tf(num, den)
 
 
-def outer_loop_polynomials(G):
+def outer_loop_polynomials(G, order=2):
     """Validated ``(num, den)`` float arrays of ``G`` (highest power first).
 
     Raises :class:`~flatdesign.errors.TransferFunctionError` when ``G`` is
@@ -219,7 +219,7 @@ def pid_from_natural_frequency(wn, zeta, alpha=1.0):
     return pid_loop((1.0 + 2.0 * zeta * alpha) * wn**2, alpha * wn**3, (2.0 * zeta + alpha) * wn)
 
 
-def split_improper(G):
+def split_improper(G, order=None):
     """Split ``G = G_p(s) + k_velocity * s`` with ``G_p`` proper.
 
     Returns
@@ -237,12 +237,12 @@ def split_improper(G):
     """
     num, den = outer_loop_polynomials(G)
     if len(num) - 1 <= len(den) - 1 or not np.any(num):
-        return control.tf(num, den), 0.0
+        return control.tf(num, den), (0.0 if order is None else (0.0,) * (order - 1))
     k_velocity = num[0] / den[0]
     # num - k s den: the leading term cancels by construction, so drop it
     # rather than keep a rounding residue that would make G_p improper.
     num_p = (num - k_velocity * np.append(den, 0.0))[1:]
-    return control.tf(num_p, den), float(k_velocity)
+    return control.tf(num_p, den), (float(k_velocity) if order is None else (float(k_velocity),))
 
 
 @dataclass(frozen=True, eq=False)
@@ -314,7 +314,7 @@ def _check_sampling(Ts, method):
     return Ts
 
 
-def discretize(G, Ts, method="zoh"):
+def discretize(G, Ts, method="zoh", order=2):
     """Discretize the proper part of ``G`` at sample time ``Ts``.
 
     Parameters
@@ -411,7 +411,7 @@ class SampledStability(NamedTuple):
     stable: bool
 
 
-def sampled_error_stability(G, Ts, method="zoh"):
+def sampled_error_stability(G, Ts, method="zoh", order=2):
     """Check that the sampled error dynamics are stable at ``Ts``.
 
     Returns
@@ -428,3 +428,16 @@ def sampled_error_stability(G, Ts, method="zoh"):
     """
     rho = float(np.max(np.abs(np.linalg.eigvals(sampled_error_matrix(G, Ts, method)))))
     return SampledStability(rho, bool(rho < 1.0))
+
+
+def chain_loop(gains, ki=0.0):
+    """Temporary (order 2 only): ``G = -(k_0 + k_1 s) - ki/s``."""
+    k0, k1 = gains
+    return pid_loop(k0, ki, k1) if ki else pd_loop(k0, k1)
+
+
+def pole_placement_loop(order, lam, integral=False):
+    """Temporary (order 2 only): error poles all at ``-lam``."""
+    if integral:
+        return pid_from_natural_frequency(lam, 1.0, 1.0)
+    return pd_from_natural_frequency(lam, 1.0)

@@ -12,6 +12,8 @@ return codes. The export directory holds::
     fd_controller_gen.c/.h    CasADi-generated step (internal)
     Makefile                  builds libflatdesign_controller.a
     example/main.c, Makefile  closed-loop circle-tracking demo
+    pil/                      processor in the loop on an emulated Cortex-M4F
+                              (make pil; flatdesign.export.pil)
     flatdesign_export.json    manifest: marks the directory as an export
 
 ``--float`` (``use_float=True``) makes the generated code single precision
@@ -218,7 +220,7 @@ def generate_c(functions, basename: str, directory, use_float: bool = False,
 
 
 def _template(name: str) -> Template:
-    return Template(resources.files("flatdesign").joinpath("export", "templates", name).read_text())
+    return Template(resources.files("flatdesign").joinpath("export", "templates", *name.split("/")).read_text())
 
 
 def _substitutions(config: ControllerConfig, use_float: bool, design_name: str) -> dict:
@@ -226,14 +228,18 @@ def _substitutions(config: ControllerConfig, use_float: bool, design_name: str) 
     xi_member = (f"    fd_real xi[2][{n}]; /* outer-loop state per axis: xi[0] x, xi[1] y */\n"
                  if n else "")
     lit = lambda v: _c_literal(v, use_float)  # noqa: E731 - local shorthand
+    values = dict(zip(config.model.parameter_keys, config.params))
+    (u_max,) = config.carried_bounds.values()
     return {
         "version": __version__, "design_name": design_name.replace("*/", "* /"),
         "real_name": "float" if use_float else "double", "is_float": int(use_float),
         "real_literal": "(x##f)" if use_float else "(x)",
-        "sample_time": lit(config.sample_time), "wheel_radius": lit(config.wheel_radius),
-        "track_width": lit(config.track_width), "wheel_speed_max": lit(config.wheel_speed_max),
-        "u_min": lit(config.u_min), "direction": str(int(config.direction)),
+        "sample_time": lit(config.sample_time), "wheel_radius": lit(values["wheel_radius"]),
+        "track_width": lit(values["track_width"]), "wheel_speed_max": lit(values["wheel_speed_max"]),
+        "u_min": lit(config.guard_floor), "direction": str(int(config.direction)), "u_max": lit(u_max),
         "outer_order": str(n), "state_size": str(config.state_size), "xi_member": xi_member,
+        "age_never": lit(1e12), "age_index": str(config.state_layout["age"].start),
+        "y_index": str(config.state_layout["y_last"].start),
     }
 
 
@@ -363,7 +369,12 @@ def export_c(design_or_config, out_dir, use_float: bool = False, design_name: st
                              (None, f"{GENERATED_BASENAME}.c"), (None, f"{GENERATED_BASENAME}.h"),
                              ("Makefile", "Makefile"),
                              ("example_main.c", "example/main.c"),
-                             ("example_Makefile", "example/Makefile")):
+                             ("example_Makefile", "example/Makefile"),
+                             # processor in the loop (flatdesign.export.pil)
+                             ("pil/Makefile", "pil/Makefile"), ("pil/startup.S", "pil/startup.S"),
+                             ("pil/mps2_an386.ld", "pil/mps2_an386.ld"),
+                             ("pil/footprint.c", "pil/footprint.c"),
+                             ("pil/stack_probe.c", "pil/stack_probe.c")):
         if template is None:
             contents[target] = gen_c if target.endswith(".c") else gen_h
         else:
