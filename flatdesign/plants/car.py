@@ -89,6 +89,8 @@ MODEL = PlantModel(
         InitialValue("speed", (u,), "m/s"),
     ),
     command_names=COMMAND_NAMES,
+    # |p'| = |u| <= speed_max: the plausibility check's speed bound.
+    hooks={"flat_speed_bound": lambda values: values["speed_max"]},
 )
 
 
