@@ -1,0 +1,470 @@
+"""Exact polynomials over the rationals (SymPy's ``Poly`` over ``QQ``) and their one text form.
+
+Every exact polynomial computation of the outer-loop modules goes through
+here: coefficient lists of :class:`fractions.Fraction` (highest power first)
+are turned into ``sympy.Poly`` objects over ``QQ`` and back, real roots are
+isolated exactly (Sturm / continued fractions) and refined to a tolerance
+*relative to the root*, and the roots of a polynomial are computed per factor
+of its exact square-free factorization, so a repeated root is reported once
+with its exact multiplicity instead of as a cluster of nearby floats.
+
+The same module holds the one printer for polynomials, numbers and roots,
+shared by ``flatdesign check`` and the report tables.
+
+Examples
+--------
+>>> [(complex(z), m) for z, m in polynomial_roots([1, 6, 12, 8])]     # (s + 2)^3
+[((-2+0j), 3)]
+>>> polynomial_text([1, -3.2600000000000002, 0, 1])
+'s^3 - 3.26 s^2 + 1'
+>>> roots_text(polynomial_roots([1, 6, 12, 8]))
+'-2 (multiplicity 3)'
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from fractions import Fraction
+
+import numpy as np
+import sympy
+from sympy import QQ, Poly
+
+__all__ = [
+    "REL_REFINE", "fraction", "fractions_of", "has_real_root", "number_text", "poly_divmod", "poly_gcd",
+    "polynomial_roots", "polynomial_text", "qq_poly", "rational_float", "rational_sqrt_float",
+    "real_roots", "roots_text",
+]
+
+X = sympy.Symbol("x")
+#: Real roots are refined until their isolating interval is this narrow *relative to the root*.
+REL_REFINE = Fraction(1, 2**40)  # about 9.1e-13
+# Each refinement of an interval that still contains 0 shrinks it by this factor.
+_SHRINK = Fraction(1, 2**32)
+
+
+def fraction(value) -> Fraction:
+    """The exact rational value of an int, Fraction, float or NumPy scalar.
+
+    Examples
+    --------
+    >>> fraction(0.5), fraction(3), fraction(Fraction(1, 3))
+    (Fraction(1, 2), Fraction(3, 1), Fraction(1, 3))
+    """
+    if isinstance(value, Fraction):
+        return value
+    if isinstance(value, numbers.Integral):
+        return Fraction(int(value))
+    if isinstance(value, numbers.Rational):
+        return Fraction(int(value.numerator), int(value.denominator))
+    return Fraction(float(value))
+
+
+def qq_poly(coeffs, var=X) -> Poly:
+    """``sympy.Poly`` over ``QQ`` from exact coefficients, highest power first.
+
+    Examples
+    --------
+    >>> qq_poly([Fraction(1, 2), 0, -1])
+    Poly(1/2*x**2 - 1, x, domain='QQ')
+    """
+    values = [fraction(c) for c in coeffs] or [Fraction(0)]
+    return Poly.from_list(values, var, domain=QQ)
+
+
+def fractions_of(poly: Poly) -> list:
+    """Coefficients of a ``Poly`` over ``QQ`` as Fractions, highest power first.
+
+    Examples
+    --------
+    >>> fractions_of(qq_poly([Fraction(1, 2), 0, -1]))
+    [Fraction(1, 2), Fraction(0, 1), Fraction(-1, 1)]
+    """
+    return [Fraction(int(c.p), int(c.q)) for c in poly.all_coeffs()]
+
+
+def poly_divmod(num, den):
+    """Exact ``(quotient, remainder)`` of two coefficient lists (highest power first).
+
+    Examples
+    --------
+    >>> poly_divmod([1, 0, 0], [1, 1])
+    ([Fraction(1, 1), Fraction(-1, 1)], [Fraction(1, 1)])
+    """
+    q, r = qq_poly(num).div(qq_poly(den))
+    return fractions_of(q), fractions_of(r)
+
+
+def poly_gcd(a, b):
+    """Monic greatest common divisor of two coefficient lists over ``QQ``.
+
+    Examples
+    --------
+    >>> poly_gcd([1, -1, 0], [2, -2])
+    [Fraction(1, 1), Fraction(-1, 1)]
+    """
+    return fractions_of(qq_poly(a).gcd(qq_poly(b)))
+
+
+def _ratio(value) -> Fraction:
+    """Fraction of a SymPy Rational / QQ element / int / Fraction."""
+    if isinstance(value, Fraction):
+        return value
+    if hasattr(value, "p") and hasattr(value, "q"):
+        return Fraction(int(value.p), int(value.q))
+    if hasattr(value, "numerator"):
+        return Fraction(int(value.numerator), int(value.denominator))
+    return Fraction(value)
+
+
+def rational_float(value) -> float:
+    """Nearest float of an exact rational; ``+-inf`` beyond the float range.
+
+    Examples
+    --------
+    >>> rational_float(Fraction(1, 3)) == 1 / 3
+    True
+    """
+    q = _ratio(value)
+    try:
+        return float(q)
+    except OverflowError:
+        return math.copysign(math.inf, q)
+
+
+def rational_sqrt_float(value) -> float:
+    """``sqrt`` of a non-negative exact rational as a float, without underflow or overflow
+    of the intermediate square (``sqrt(10**-340)`` is ``1e-170``, not 0).
+
+    Examples
+    --------
+    >>> rational_sqrt_float(Fraction(1, 10**340))
+    1e-170
+    >>> rational_sqrt_float(Fraction(9, 4))
+    1.5
+    """
+    q = _ratio(value)
+    if q < 0:
+        raise ValueError(f"square root of a negative number {q}")
+    if q == 0:
+        return 0.0
+    p, d = q.numerator, q.denominator
+    # Scale by 4^k so that the integer square root has about 64 significant bits.
+    k = (128 - (p.bit_length() - d.bit_length())) // 2
+    n = (p << (2 * k)) // d if k >= 0 else p // (d << (-2 * k))
+    root = math.isqrt(n)
+    exact = root * root == n and ((p << (2 * k)) % d == 0 if k >= 0 else p % (d << (-2 * k)) == 0)
+    # Correct rounding of root * 2^-k: the floor plus a sticky bit decide it.
+    try:
+        return math.ldexp(float(Fraction(2 * root + (0 if exact else 1), 2)), -k)
+    except OverflowError:
+        return math.inf
+
+
+def real_roots(poly: Poly, lower=None, upper=None, rel=REL_REFINE):
+    """Real roots of ``poly`` in ``[lower, upper]`` as ``[(lo, hi, multiplicity)]``, sorted.
+
+    Each root lies in the exact rational interval ``[lo, hi]`` (``lo == hi``
+    for a root found exactly), refined until ``hi - lo <= rel * |root|``:
+    the tolerance follows the root down to any magnitude, so a root at
+    ``1e-12`` is located as precisely, relatively, as one at ``1``.
+    ``None`` bounds are unbounded.
+
+    Examples
+    --------
+    >>> [(round(float(lo), 9), m) for lo, hi, m in real_roots(qq_poly([1, 0, -2]), lower=0)]
+    [(1.414213562, 1)]
+    """
+    rel = Fraction(rel)
+    if poly.degree() <= 0:
+        return []
+    if lower is not None and upper is not None:
+        return _real_roots_bounded(poly, Fraction(lower), Fraction(upper), rel)
+    out = []
+    zero_in = (lower is None or lower <= 0) and (upper is None or upper >= 0)
+    for factor, mult in poly.sqf_list()[1]:
+        if factor.eval(0) == 0:  # pull the root 0 out so intervals never straddle it for good
+            if zero_in:
+                out.append((Fraction(0), Fraction(0), mult))
+            factor = factor.exquo(Poly(factor.gen, factor.gen, domain=QQ))
+            if factor.degree() <= 0:
+                continue
+        bounds = {"inf": None if lower is None else sympy.Rational(lower),
+                  "sup": None if upper is None else sympy.Rational(upper)}
+        guesses = None
+        for lo, hi in factor.intervals(**bounds, sqf=True):
+            lo, hi = _ratio(lo), _ratio(hi)
+            if lo != hi and not _narrow(lo, hi, rel):
+                if guesses is None:  # float estimates, verified exactly below
+                    coeffs = fractions_of(factor)
+                    guesses = [z.real for z in _monic_float_roots(coeffs) if math.isfinite(z.real)]
+                    integer = _integer_coefficients(coeffs)
+                lo, hi = _bracket(integer, lo, hi, guesses, rel)
+            while lo != hi and not _narrow(lo, hi, rel):
+                scale = min(abs(lo), abs(hi)) if lo * hi > 0 else Fraction(0)
+                eps = rel * scale if scale > 0 else (hi - lo) * _SHRINK
+                lo, hi = (_ratio(v) for v in factor.refine_root(lo, hi, eps=eps))
+            out.append((lo, hi, mult))
+    out.sort(key=lambda r: r[0])
+    return out
+
+
+def _to_half_line(poly, lower, upper):
+    """``(1 + t)^n p(lower + w t/(1 + t))`` with ``w = upper - lower``: roots of ``p`` in
+    ``(lower, upper)`` become the positive roots, every root outside ``[lower, upper]`` a negative one."""
+    width = upper - lower
+    coeffs = list(reversed(fractions_of(poly)))  # coeffs[k] multiplies u^k
+    n = len(coeffs) - 1
+    one_plus_t = qq_poly([1, 1], poly.gen)
+    arg = qq_poly([lower + width, lower], poly.gen)  # (1 + t) u = lower + (lower + w) t
+    mapped = qq_poly([0], poly.gen)
+    for k, ck in enumerate(coeffs):
+        if ck:
+            mapped += (arg**k * one_plus_t ** (n - k)).mul_ground(QQ(ck.numerator, ck.denominator))
+    return mapped
+
+
+def has_real_root(poly, lower, upper=None):
+    """Whether ``poly`` has a real root in ``[lower, upper]`` (``upper=None``: unbounded), decided exactly.
+
+    Exact root isolation (continued fractions), which stays fast where a Sturm
+    count's rational coefficients swell; a bounded interval is first mapped to
+    the half-line (see :func:`real_roots`).
+
+    Examples
+    --------
+    >>> has_real_root(qq_poly([1, 0, -2]), 0), has_real_root(qq_poly([1, 0, -2]), 0, 1)
+    (True, False)
+    """
+    if poly.degree() <= 0:
+        return poly.is_zero
+    lower = Fraction(lower)
+    if upper is None:
+        return bool(poly.intervals(inf=sympy.Rational(lower.numerator, lower.denominator)))
+    upper = Fraction(upper)
+    if any(_ratio(poly.eval(sympy.Rational(e.numerator, e.denominator))) == 0 for e in (lower, upper)):
+        return True
+    return bool(_to_half_line(poly, lower, upper).intervals(inf=0))
+
+
+def _real_roots_bounded(poly, lower, upper, rel):
+    """:func:`real_roots` on ``[lower, upper]``: the Moebius map ``u = lower + w t/(1 + t)``
+    (``w = upper - lower``) takes the interval to ``t`` in ``[0, inf)`` and every root outside it to
+    ``t < 0``, so the isolation never spends time on roots that do not matter (a root near
+    ``1e16`` outside the interval took seconds to isolate)."""
+    width = upper - lower
+
+    def to_u(t):
+        return lower + width * t / (1 + t)
+
+    out = []
+    for factor, mult in poly.sqf_list()[1]:
+        for end in (lower, upper):
+            if _ratio(factor.eval(sympy.Rational(end.numerator, end.denominator))) == 0:
+                out.append((end, end, mult))
+        mapped = _to_half_line(factor, lower, upper)
+        for lo, hi, _ in real_roots(mapped, lower=0, rel=rel):
+            if hi == 0:
+                continue  # t = 0 is u = lower, found above
+            lo_u, hi_u = to_u(lo), to_u(hi)
+            while lo_u != hi_u and not _narrow(lo_u, hi_u, rel):  # only when lower != 0
+                lo, hi = (_ratio(v) for v in mapped.refine_root(lo, hi, eps=(hi - lo) * _SHRINK))
+                lo_u, hi_u = to_u(lo), to_u(hi)
+            out.append((lo_u, hi_u, mult))
+    out.sort(key=lambda r: r[0])
+    return out
+
+
+def _narrow(lo, hi, rel):
+    return lo * hi > 0 and hi - lo <= rel * min(abs(lo), abs(hi))
+
+
+def _integer_coefficients(coeffs):
+    scale = math.lcm(*(c.denominator for c in coeffs))
+    return [int(c * scale) for c in coeffs]
+
+
+def _sign_at(integer, x):
+    """Exact sign of the polynomial (integer coefficients, highest first) at the rational ``x``."""
+    p, q = x.numerator, x.denominator
+    n = len(integer) - 1
+    # q^n f(p/q) = sum_j c_j p^(n-j) q^j has the sign of f(p/q) (q > 0).
+    total = sum(c * p ** (n - j) * q**j for j, c in enumerate(integer))
+    return (total > 0) - (total < 0)
+
+
+def _bracket(integer, lo, hi, guesses, rel):
+    """Shrink the isolating interval ``(lo, hi)`` of a simple root to a sign-verified bracket
+    of relative width ``rel`` around a float guess; ``(lo, hi)`` unchanged if no guess works."""
+    for g in guesses:
+        if not (lo < g < hi) or g == 0.0:
+            continue
+        centre = Fraction(g)
+        half = abs(centre) * rel / 4
+        a, b = max(lo, centre - half), min(hi, centre + half)
+        sa, sb = _sign_at(integer, a), _sign_at(integer, b)
+        if sa == 0:
+            return a, a
+        if sb == 0:
+            return b, b
+        if sa != sb and _narrow(a, b, rel):
+            return a, b
+    return lo, hi
+
+
+def _monic_float_roots(coeffs):
+    """All roots of an exact polynomial by ``numpy.roots``, scaled by a power of two
+    so the float coefficients neither overflow nor underflow."""
+    lead = coeffs[0]
+    # Fujiwara's bound: every root is below 2 max_i |c_i / c_0|^(1/i) (log2 from bit lengths).
+    logs = [(_log2(c) - _log2(lead)) / i for i, c in enumerate(coeffs) if i > 0 and c != 0]
+    k = math.ceil(max(logs, default=0.0))
+    # p(2^k t) / (c_0 2^(k n)) is monic in t with roots of modulus about one.
+    scaled = [float(c / lead / Fraction(2) ** (k * i)) for i, c in enumerate(coeffs)]
+    return np.roots(scaled) * 2.0**k
+
+
+def _log2(q):
+    q = abs(q)
+    return q.numerator.bit_length() - q.denominator.bit_length()
+
+
+def polynomial_roots(coeffs):
+    """Roots of a real polynomial with exact multiplicities: ``[(root, multiplicity)]``.
+
+    The polynomial (exact coefficients, highest power first) is split by its
+    exact square-free factorization over ``QQ``; each factor has simple roots.
+    Rational and quadratic roots are computed in closed form from the exact
+    coefficients (a pair on the imaginary axis has real part exactly 0). For
+    higher factors, exact real-root isolation fixes how many roots are real
+    and brackets each; the values come from ``numpy.roots`` (complex ones in
+    exact conjugate pairs). Sorted by real part, then imaginary part.
+
+    Examples
+    --------
+    >>> polynomial_roots([1, 0, 4])
+    [(-2j, 1), (2j, 1)]
+    >>> polynomial_roots([1, 2, 1])
+    [((-1+0j), 2)]
+    """
+    values = [fraction(c) for c in coeffs]
+    while len(values) > 1 and values[0] == 0:
+        values.pop(0)
+    if len(values) <= 1:
+        return []
+    out = []
+    for factor, mult in qq_poly(values).sqf_list()[1]:
+        f = fractions_of(factor)
+        for z in _factor_roots(f, factor):
+            out.append((z, mult))
+    # Sorted by real part, then imaginary part; real parts that agree to 12 digits count as equal,
+    # so pairs with one real part keep the order of their imaginary parts despite float noise.
+    out.sort(key=lambda r: (float(f"{r[0].real:.12g}"), r[0].imag))
+    return out
+
+
+def _factor_roots(f, factor):
+    d = len(f) - 1
+    if d == 1:
+        return [complex(rational_float(-f[1] / f[0]), 0.0)]
+    if d == 2:
+        a, b, c = f
+        disc = b * b - 4 * a * c  # never 0: the factor is square-free
+        if disc > 0:
+            sq = rational_sqrt_float(disc)
+            q = -(rational_float(b) + math.copysign(sq, rational_float(b) or 1.0)) / 2.0
+            r1, r2 = q / rational_float(a), rational_float(c) / q
+            return [complex(r1, 0.0), complex(r2, 0.0)]
+        re = rational_float(-b / (2 * a))
+        im = rational_sqrt_float(-disc / (4 * a * a))
+        return [complex(re, -im), complex(re, im)]
+    # Exact isolating intervals count the real roots; numpy.roots gives the values,
+    # each real one kept inside its exact interval. (Refining the intervals down to
+    # float width is exact but can take seconds on float-derived coefficients.)
+    intervals = [(_ratio(lo), _ratio(hi)) for lo, hi in factor.intervals(sqf=True)]
+    numeric = sorted(_monic_float_roots(f), key=lambda z: abs(z.imag))
+    reals = sorted(z.real for z in numeric[: len(intervals)])
+    out = []
+    for r, (lo, hi) in zip(reals, intervals):
+        out.append(complex(r if lo <= r <= hi else rational_float((lo + hi) / 2), 0.0))
+    pairs = [z for z in numeric[len(intervals):] if z.imag > 0]
+    on_axis = _imaginary_axis_roots(f)
+    for y in on_axis:  # exact: real part 0 (the numeric pair nearest to iy is replaced)
+        if pairs:
+            pairs.pop(min(range(len(pairs)), key=lambda i: abs(pairs[i] - 1j * y)))
+    for z in pairs + [complex(0.0, y) for y in on_axis]:
+        out += [complex(z.real, -z.imag), complex(z.real, z.imag)]
+    return out
+
+
+def _imaginary_axis_roots(f):
+    """The ``y > 0`` with ``f(iy) = 0``, from ``gcd(Re f(iy), Im f(iy))`` over QQ (float values)."""
+    low = list(reversed(f))  # low[k] multiplies s^k; i^k cycles 1, i, -1, -i
+    re = [low[k] * (-1) ** (k // 2) if k % 2 == 0 else 0 for k in range(len(low))]
+    im = [low[k] * (-1) ** (k // 2) if k % 2 == 1 else 0 for k in range(len(low))]
+    g = qq_poly(list(reversed(re))).gcd(qq_poly(list(reversed(im))))
+    if g.degree() <= 0:
+        return []
+    values = [z.real for z in _monic_float_roots(fractions_of(g)) if z.real > 0]
+    return sorted(values)[: len(g.intervals(inf=0, sqf=True))]
+
+
+def number_text(value, digits=6) -> str:
+    """A number with ``digits`` significant digits (``3.26``, not ``3.2600000000000002``).
+
+    Examples
+    --------
+    >>> number_text(3.2600000000000002), number_text(-0.0), number_text(1e-170)
+    ('3.26', '0', '1e-170')
+    """
+    text = f"{float(value):.{int(digits)}g}"
+    return "0" if text == "-0" else text
+
+
+def polynomial_text(coeffs, digits=6, var="s") -> str:
+    """``c_n s^n + ... + c_0`` from coefficients highest power first (zero terms left out,
+    unit coefficients written as the bare power).
+
+    Examples
+    --------
+    >>> polynomial_text([-4.0, -4.0]), polynomial_text([1, 0, 2.5]), polynomial_text([0.0])
+    ('-4 s - 4', 's^2 + 2.5', '0')
+    """
+    coeffs = list(coeffs)
+    n = len(coeffs) - 1
+    terms = []
+    for i, c in enumerate(coeffs):
+        if c == 0:
+            continue
+        p = n - i
+        mag = number_text(abs(float(c)), digits)
+        power = "" if p == 0 else var if p == 1 else f"{var}^{p}"
+        body = mag if p == 0 else (power if mag == "1" else f"{mag} {power}")
+        terms.append(("- " if c < 0 else "+ ") + body)
+    if not terms:
+        return "0"
+    text = " ".join(terms)
+    return text[2:] if text.startswith("+ ") else "-" + text[2:]
+
+
+def roots_text(groups, digits=6) -> str:
+    """Roots with multiplicities, conjugate pairs written once: ``-2 (multiplicity 3), -1 +/- 2j``.
+
+    ``groups`` is ``[(root, multiplicity)]`` as from :func:`polynomial_roots`.
+
+    Examples
+    --------
+    >>> roots_text([(-1 - 2j, 1), (-1 + 2j, 1), (-3 + 0j, 2)])
+    '-1 +/- 2j, -3 (multiplicity 2)'
+    """
+    parts = []
+    for z, mult in groups:
+        z = complex(z)
+        if z.imag < 0:
+            continue  # written with its conjugate
+        text = number_text(z.real, digits)
+        if z.imag > 0:
+            text += f" +/- {number_text(z.imag, digits)}j"
+        parts.append(text + (f" (multiplicity {mult})" if mult > 1 else ""))
+    return ", ".join(parts) if parts else "none"
