@@ -1,49 +1,66 @@
-"""Outer-loop construction, splitting, discretization, sampled stability and loop search."""
+"""Outer-loop construction, splitting, discretization and sampled error dynamics, for orders r = 1..4."""
 
 import dataclasses
 import math
-import sys
-import types
+from fractions import Fraction
 
 import control
 import numpy as np
 import pytest
+import scipy.linalg
 from numpy.testing import assert_allclose
 
 from flatdesign.control.certification import certify
+from flatdesign.control.outer_loop import (MAX_DEGREE, DiscreteOuterLoop, chain_loop, chain_zoh, discretize,
+                                           error_system, exact_polynomials, make_outer_loop,
+                                           pd_from_natural_frequency, pd_loop, pid_from_natural_frequency,
+                                           pid_loop, pole_placement_loop, sampled_error_matrix,
+                                           sampled_error_stability, split_improper)
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError
-from flatdesign.control.loop_search import fastest_loop, predict_tracking
-from flatdesign.control.outer_loop import (DiscreteOuterLoop, discretize, error_system, make_outer_loop,
-                                   pd_from_natural_frequency, pd_loop, pid_from_natural_frequency,
-                                   pid_loop, sampled_error_matrix, sampled_error_stability,
-                                   split_improper)
 
 COEF_RTOL = 1e-12  # coefficients from a few float operations
-EIG_RTOL = 1e-9
-SIM_ATOL = 1e-6  # python-control's ODE integration of a 2-state system
+EIG_RTOL = 1e-9  # eigenvalues of small, well-conditioned matrices
+ZOH_RTOL = 1e-10  # two independent ZOH computations (scipy expm vs python-control)
+SMALL_TS_RTOL = 1e-5  # rho(M) vs exp(-decay Ts) at Ts = 1e-3: the next term is O((decay Ts)^2)
+
+ORDERS = (1, 2, 3, 4)
+POINTS = np.array([0.3j, 1.0 + 2.0j, 7.0j, -0.5 + 0.1j])
 
 
-def standin_wheel_speeds(p_dot, p_ddot, r, d, direction=1):
-    """Differential-drive flat map: u = |p'|, omega = (p' x p'') / |p'|^2."""
-    u = direction * np.hypot(p_dot[:, 0], p_dot[:, 1])
-    omega = (p_dot[:, 0] * p_ddot[:, 1] - p_dot[:, 1] * p_ddot[:, 0]) / (p_dot[:, 0]**2 + p_dot[:, 1]**2)
-    return np.column_stack([(u + omega * d / 2) / r, (u - omega * d / 2) / r])
+def lead(order=2):
+    """Lead loop -(1 + s)(4 + 3 s)/(s + 5) plus a chain that makes it stable for ``order``."""
+    return {
+        1: make_outer_loop([-3.0, -20.0], [1.0, 5.0], order=1),   # proper: -(3 s + 20)/(s + 5)
+        2: make_outer_loop(np.polymul([-4.0, -3.0], [1.0, 1.0]), [1.0, 5.0]),
+        3: make_outer_loop(np.polymul([-6.0, -12.0, -8.0], [1.0, 10.0]), [1.0, 20.0], order=3),
+        4: make_outer_loop(np.polymul([-4.0, -6.0, -4.0, -1.0], [1.0, 10.0]), [1.0, 20.0], order=4),
+    }[order]
 
 
-def circle(t, radius=1.5, speed=0.3):
-    """Vectorized circle reference: t -> (p, p', p''), each (N, 2) or (2,)."""
-    t = np.asarray(t, dtype=float)
-    a = speed / radius * t
-    c, s = np.cos(a), np.sin(a)
-    k = speed / radius
-    return (np.stack([radius * c, radius * s], -1), np.stack([-speed * s, speed * c], -1),
-            np.stack([-speed * k * c, -speed * k * s], -1))
+def filtered_pid(order=2):
+    """PID with a first-order filter on the derivative: -(kp + ki/s + kd s/(tau s + 1)), proper."""
+    kp, ki, kd, tau = 3.0, 1.0, 3.0, 0.05
+    num = -np.polyadd(np.polymul([kp, ki], [tau, 1.0]), [kd, 0.0, 0.0])
+    return make_outer_loop(num, np.polymul([1.0, 0.0], [tau, 1.0]), order=order)
 
 
-def circle_scalar_only(t):
-    if np.ndim(t):
-        raise TypeError("scalar t only")
-    return circle(float(t))
+def loop_shapes(order):
+    """(name, G) pairs valid for ``order``: PD/PID-like chains, lead, filtered PID, strictly proper."""
+    shapes = [("chain", pole_placement_loop(order, 1.5)),
+              ("chain-integral", pole_placement_loop(order, 1.2, integral=True)),
+              ("lead", lead(order)),
+              ("strictly-proper", make_outer_loop([-1.0], [1.0, 2.0, 1.0], order=order)),
+              ("filtered-pid", filtered_pid(order))]
+    if order == 2:
+        shapes += [("pd", pd_loop(2.0, 3.0)), ("pid", pid_loop(3.0, 1.0, 2.5))]
+    return shapes
+
+
+SHAPES = [(order, name, G) for order in ORDERS for name, G in loop_shapes(order)]
+SHAPE_IDS = [f"r{order}-{name}" for order, name, _ in SHAPES]
+
+
+# --- construction and validation ------------------------------------------------------------
 
 
 @pytest.mark.parametrize("wn, zeta", [(0.5, 0.3), (1.0, 1.0), (4.0, 0.7)])
@@ -65,6 +82,12 @@ def test_pid_from_natural_frequency_characteristic_polynomial(wn, zeta, alpha):
     assert_allclose(certify(G).decay_rate, wn * min(pair_decay, alpha), rtol=1e-6)
 
 
+def test_pd_and_pid_loops_keep_their_coefficients():
+    assert pd_loop(4.0, 2.0).num[0][0].tolist() == [-2.0, -4.0]
+    G = pid_loop(3.0, 1.0, 3.0)
+    assert G.num[0][0].tolist() == [-3.0, -3.0, -1.0] and G.den[0][0].tolist() == [1.0, 0.0]
+
+
 @pytest.mark.parametrize("bad, error", [
     ((0.0, 0.7), ParameterError), ((1.0, -0.1), ParameterError), ((float("inf"), 1.0), ParameterError),
     (("1", 0.7), ParameterTypeError), ((True, 0.7), ParameterTypeError),
@@ -74,24 +97,11 @@ def test_natural_frequency_helpers_validate(bad, error):
         pd_from_natural_frequency(*bad)
 
 
-@pytest.mark.parametrize("G", [
-    pd_loop(2.0, 3.0), pid_loop(3.0, 1.0, 2.5),
-    make_outer_loop([-1.0, -4.0, -2.0], [2.0, 1.0]),  # improper, non-monic
-    make_outer_loop([-3.0, -1.0], [1.0, 2.0]),  # proper
-    make_outer_loop([-1.0], [1.0, 2.0, 1.0]),  # strictly proper
-], ids=["pd", "pid", "improper", "proper", "strict"])
-def test_split_improper_reconstructs_g(G):
-    G_p, kv = split_improper(G)
-    s = np.array([0.3j, 1.0 + 2.0j, 7.0j, -0.5 + 0.1j])
-    assert_allclose(G_p(s) + kv * s, G(s), rtol=COEF_RTOL)
-    num_p, den_p = G_p.num[0][0], G_p.den[0][0]
-    assert len(num_p) <= len(den_p)
-
-
-def test_split_improper_values():
-    G_p, kv = split_improper(pid_loop(3.0, 1.0, 2.0))
-    assert kv == -2.0
-    assert G_p.num[0][0].tolist() == [-3.0, -1.0] and G_p.den[0][0].tolist() == [1.0, 0.0]
+@pytest.mark.parametrize("order", ORDERS)
+def test_improper_by_order_minus_one_is_accepted_and_one_more_rejected(order):
+    make_outer_loop([1.0] + [0.0] * (order - 1), [1.0], order=order)  # s^(r-1): allowed
+    with pytest.raises(TransferFunctionError, match=f"at most order - 1 = {order - 1} degree.*order {order}"):
+        make_outer_loop([1.0] + [0.0] * order, [1.0], order=order)
 
 
 def test_make_outer_loop_rejects_second_derivative():
@@ -102,10 +112,161 @@ def test_make_outer_loop_rejects_second_derivative():
 @pytest.mark.parametrize("num, den, match", [
     ([], [1.0], "at least one"), ([1.0], [0.0, 0.0], "zero polynomial"),
     ([1.0], [float("nan")], "finite"), ("12", [1.0], "sequence"),
+    ([1.0] * (MAX_DEGREE + 2), [1.0] * (MAX_DEGREE + 2), "MAX_DEGREE = 20"),
+    ([1.0], [1.0] * 801, "at most 21 coefficients"),
+    ([Fraction(1, 10**400)], [1.0], "underflow"),
+    ([Fraction(10**400)], [1.0], "float range"),
+    ([Fraction(1, 3**3000)], [1.0], "too finely specified"),
 ])
 def test_make_outer_loop_rejects_bad_coefficients(num, den, match):
     with pytest.raises((TransferFunctionError, ParameterError, ParameterTypeError), match=match):
         make_outer_loop(num, den)
+
+
+@pytest.mark.parametrize("order", [0, 9, 2.0, True, "2"])
+def test_order_is_validated(order):
+    with pytest.raises((ParameterError, ParameterTypeError), match="order"):
+        make_outer_loop([1.0], [1.0], order=order)
+
+
+def test_exact_coefficients_are_kept_and_stale_ones_ignored():
+    G = make_outer_loop([Fraction(-1, 5), Fraction(-2501, 100)], [1])
+    assert exact_polynomials(G)[0] == [Fraction(-1, 5), Fraction(-2501, 100)]
+    assert G.num[0][0].tolist() == [-0.2, -25.01]
+    G.num[0][0][1] = -25.0  # edited in place: the exact record no longer describes G
+    assert exact_polynomials(G)[0] == [Fraction(-0.2), Fraction(-25)]
+    plain = control.tf([-0.2, -25.01], [1.0])  # no record: the exact values of the floats
+    assert exact_polynomials(plain)[0] == [Fraction(-0.2), Fraction(-25.01)]
+
+
+# --- chain helpers ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("order", ORDERS)
+@pytest.mark.parametrize("lam", [0.5, 2, Fraction(1, 10)])
+@pytest.mark.parametrize("integral", [False, True])
+def test_pole_placement_puts_every_error_pole_at_minus_lambda(order, lam, integral):
+    G = pole_placement_loop(order, lam, integral=integral)
+    num, den = exact_polynomials(G, order)
+    # s^r D - N must be (s + lam)^r, or (s + lam)^(r+1) with the integral term, exactly.
+    char = np.polysub(np.polymul([Fraction(1)] + [Fraction(0)] * order, den), num).tolist()
+    target = [math.comb(order + integral, j) * Fraction(lam) ** j for j in range(order + integral + 1)]
+    assert char == target
+    cert = certify(G, order)
+    assert [(z, m) for z, m in cert.pole_multiplicities] == [(complex(-float(Fraction(lam))), order + integral)]
+
+
+@pytest.mark.parametrize("gains, ki, num, den", [
+    ([2.0], 0.0, [-2.0], [1.0]),
+    ([8, 12, 6], 0, [-6.0, -12.0, -8.0], [1.0]),
+    ([3.0, 2.0], 1.0, [-2.0, -3.0, -1.0], [1.0, 0.0]),
+    ([1, 4, 6, 4], 0.5, [-4.0, -6.0, -4.0, -1.0, -0.5], [1.0, 0.0]),
+])
+def test_chain_loop_coefficients(gains, ki, num, den):
+    G = chain_loop(gains, ki=ki)
+    assert G.num[0][0].tolist() == num and G.den[0][0].tolist() == den
+    order = len(gains)
+    C = np.polysub(np.polymul([1.0] + [0.0] * order, den), num)
+    expected = [1.0] + list(reversed(gains)) if not ki else [1.0] + list(reversed(gains)) + [ki]
+    assert_allclose(C, expected, rtol=COEF_RTOL)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: chain_loop([]), "1 to 8 gains"), (lambda: chain_loop([1.0] * 9), "1 to 8 gains"),
+    (lambda: chain_loop(3.0), "sequence"), (lambda: chain_loop([1.0, "x"]), r"gains\[1\]"),
+    (lambda: chain_loop([1.0], ki=float("nan")), "ki"),
+    (lambda: pole_placement_loop(3, 0.0), "lam must be > 0"), (lambda: pole_placement_loop(0, 1.0), "order"),
+    (lambda: pole_placement_loop(2, 1.0, integral=1), "integral must be a bool"),
+])
+def test_chain_helpers_validate(call, match):
+    with pytest.raises((ParameterError, ParameterTypeError), match=match):
+        call()
+
+
+# --- split_improper -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("order, name, G", SHAPES, ids=SHAPE_IDS)
+def test_split_improper_reconstructs_g(order, name, G):
+    G_p, k = split_improper(G, order)
+    assert isinstance(k, tuple) and len(k) == order - 1
+    deriv = sum(kj * POINTS ** (j + 1) for j, kj in enumerate(k))
+    assert_allclose(G_p(POINTS) + deriv, G(POINTS), rtol=COEF_RTOL)
+    assert len(G_p.num[0][0]) <= len(G_p.den[0][0])  # proper
+    assert G_p.den[0][0].tolist() == G.den[0][0].tolist()  # same denominator
+
+
+def test_split_improper_values():
+    G_p, k = split_improper(pid_loop(3.0, 1.0, 2.0))
+    assert k == (-2.0,)
+    assert G_p.num[0][0].tolist() == [-3.0, -1.0] and G_p.den[0][0].tolist() == [1.0, 0.0]
+    G_p, k = split_improper(pole_placement_loop(4, 1), order=4)  # -(1 + 4 s + 6 s^2 + 4 s^3)
+    assert k == (-4.0, -6.0, -4.0) and G_p.num[0][0].tolist() == [-1.0]
+    assert split_improper(make_outer_loop([-3.0], [1.0, 1.0], order=3), order=3)[1] == (0.0, 0.0)
+    assert split_improper(chain_loop([2.0]), order=1)[1] == ()
+
+
+def test_split_improper_is_exact_for_non_monic_denominators():
+    # (-s^2 - 4 s - 2)/(3 s + 1): quotient -s/3 - 11/9 exactly, remainder -7/9.
+    G_p, (kv,) = split_improper(make_outer_loop([-1, -4, -2], [3, 1]))
+    assert kv == float(Fraction(-1, 3))
+    num_p, den_p = exact_polynomials(G_p)
+    assert num_p == [Fraction(-11, 3), Fraction(-11, 9) - Fraction(7, 9)] and den_p == [3, 1]
+
+
+# --- DiscreteOuterLoop ----------------------------------------------------------------------------
+
+
+def continuous_matrices(G, order):
+    G_p, k = split_improper(G, order)
+    real = control.ss(G_p)
+    n = real.nstates
+    return (np.asarray(real.A).reshape(n, n), np.asarray(real.B).reshape(n, 1),
+            np.asarray(real.C).reshape(1, n), np.asarray(real.D).reshape(1, 1), k)
+
+
+@pytest.mark.parametrize("method", ["zoh", "tustin"])
+@pytest.mark.parametrize("order, name, G", SHAPES, ids=SHAPE_IDS)
+def test_discretize_matches_sample_system(order, name, G, method):
+    Ts = 0.05
+    loop = discretize(G, Ts, method, order)
+    assert loop.order == order and loop.method == method and loop.Ts == Ts
+    G_p, k = split_improper(G, order)
+    assert loop.k_derivatives == k
+    ref = control.sample_system(control.ss(G_p), Ts, method=method)
+    z = np.exp(1j * np.array([0.01, 0.1, 0.7, 2.0, 3.1]))
+    ours = control.ss(loop.Ad, loop.Bd, loop.Cd, loop.Dd, Ts)
+    assert_allclose(ours(z), ref(z), rtol=COEF_RTOL)
+
+
+@pytest.mark.parametrize("Ts", [0.01, 0.1])
+@pytest.mark.parametrize("order, name, G", [s for s in SHAPES if s[1] in ("lead", "filtered-pid", "strictly-proper")],
+                         ids=[i for s, i in zip(SHAPES, SHAPE_IDS) if s[1] in ("lead", "filtered-pid",
+                                                                               "strictly-proper")])
+def test_zoh_is_step_invariant(order, name, G, Ts):
+    # Independent of python-control's sampling: with u held over a sample, the state at the samples is
+    # exactly expm of the augmented matrix [[A, B], [0, 0]] Ts (forward Euler would give I + A Ts).
+    A, B, C, D, _ = continuous_matrices(G, order)
+    n = A.shape[0]
+    aug = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, n + 1))]]) * Ts)
+    loop = discretize(G, Ts, "zoh", order)
+    ref = control.ss(aug[:n, :n], aug[:n, n:], C, D, Ts)
+    ours = control.ss(loop.Ad, loop.Bd, loop.Cd, loop.Dd, Ts)
+    z = np.exp(1j * np.array([0.05, 0.5, 2.5]))
+    assert_allclose(ours(z), ref(z), rtol=ZOH_RTOL)
+    assert_allclose(np.sort_complex(np.linalg.eigvals(loop.Ad)),
+                    np.sort_complex(np.exp(np.linalg.eigvals(A) * Ts)), rtol=EIG_RTOL)
+
+
+@pytest.mark.parametrize("order, name, G", [s for s in SHAPES if s[1] in ("lead", "filtered-pid")],
+                         ids=[i for s, i in zip(SHAPES, SHAPE_IDS) if s[1] in ("lead", "filtered-pid")])
+def test_tustin_maps_poles_bilinearly(order, name, G):
+    Ts = 0.1
+    A = continuous_matrices(G, order)[0]
+    p = np.linalg.eigvals(A)
+    loop = discretize(G, Ts, "tustin", order)
+    assert_allclose(np.sort_complex(np.linalg.eigvals(loop.Ad)),
+                    np.sort_complex((1 + p * Ts / 2) / (1 - p * Ts / 2)), rtol=EIG_RTOL, atol=EIG_RTOL)
 
 
 def test_discretize_pd_has_zero_states():
@@ -114,27 +275,26 @@ def test_discretize_pd_has_zero_states():
     assert loop.Dd.shape == (1, 1) and loop.Dd[0, 0] == -4.0 and loop.k_velocity == -2.0
 
 
-@pytest.mark.parametrize("method", ["zoh", "tustin"])
-def test_discretize_pid_matches_sample_system(method):
-    G = pid_loop(3.0, 1.5, 2.0)
-    Ts = 0.05
-    loop = discretize(G, Ts, method)
-    assert loop.n_states == 1 and loop.method == method and loop.Ts == Ts
-    G_p, _ = split_improper(G)
-    ref = control.sample_system(control.ss(G_p), Ts, method=method)
-    z = np.exp(1j * np.array([0.1, 0.7, 2.0]))
-    ours = control.ss(loop.Ad, loop.Bd, loop.Cd, loop.Dd, Ts)
-    assert_allclose(ours(z), ref(z), rtol=COEF_RTOL)
-    # the integrator maps to a pole at z = 1 for both methods
-    assert_allclose(loop.Ad, [[1.0]], rtol=COEF_RTOL)
+@pytest.mark.parametrize("order", ORDERS)
+def test_discrete_loop_step_matches_matrices(order):
+    loop = discretize(pole_placement_loop(order, 1.3, integral=True), 0.05, order=order)
+    rng = np.random.default_rng(order)
+    xi, jet = rng.normal(size=loop.n_states), rng.normal(size=order)
+    corr, nxt = loop.step(xi, jet)
+    expected = (loop.Cd @ xi)[0] + loop.Dd[0, 0] * jet[0] + sum(
+        k * d for k, d in zip(loop.k_derivatives, jet[1:]))
+    assert_allclose(corr, expected, rtol=COEF_RTOL)
+    assert_allclose(nxt, loop.Ad @ xi + loop.Bd[:, 0] * jet[0], rtol=COEF_RTOL)
+    with pytest.raises(ParameterError, match=f"e_jet: expected {order} values"):
+        loop.step(xi, np.zeros(order + 1))
 
 
-def test_discrete_loop_step_matches_matrices():
-    loop = discretize(pid_loop(3.0, 1.5, 2.0), 0.05)
-    xi = np.array([0.2])
-    corr, nxt = loop.step(xi, 0.1, -0.3)
-    assert_allclose(corr, (loop.Cd @ xi)[0] + loop.Dd[0, 0] * 0.1 + loop.k_velocity * -0.3, rtol=COEF_RTOL)
-    assert_allclose(nxt, loop.Ad @ xi + loop.Bd[:, 0] * 0.1, rtol=COEF_RTOL)
+def test_discrete_loop_derivative_gains_act_on_their_derivatives():
+    loop = discretize(chain_loop([8.0, 12.0, 6.0]), 0.01, order=3)  # no state
+    assert loop.k_derivatives == (-12.0, -6.0) and loop.k_velocity == -12.0
+    assert loop.step([], (0.0, 0.0, 1.0))[0] == -6.0
+    assert loop.step([], (0.0, 1.0, 0.0))[0] == -12.0
+    assert loop.step([], (1.0, 0.0, 0.0))[0] == -8.0
 
 
 def test_discrete_outer_loop_is_validated_and_frozen():
@@ -143,16 +303,46 @@ def test_discrete_outer_loop_is_validated_and_frozen():
         loop.Ts = 1.0
     with pytest.raises(ValueError):
         loop.Ad[0, 0] = 2.0  # read-only array
+    eye, zero = np.eye(1), np.zeros((1, 1))
     with pytest.raises(ParameterError, match="Bd must have shape"):
-        DiscreteOuterLoop(np.eye(1), np.zeros((2, 1)), np.zeros((1, 1)), np.zeros((1, 1)), 0.0, 0.1, "zoh")
+        DiscreteOuterLoop(eye, np.zeros((2, 1)), zero, zero, (0.0,), 0.1, "zoh")
     with pytest.raises(ParameterError, match="method"):
-        DiscreteOuterLoop(np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), 0.0, 0.1, "euler")
+        DiscreteOuterLoop(eye, zero, zero, zero, (0.0,), 0.1, "euler")
+    with pytest.raises(ParameterTypeError, match="k_derivatives must be a sequence"):
+        DiscreteOuterLoop(eye, zero, zero, zero, 0.5, 0.1, "zoh")
+    with pytest.raises(ParameterError, match=r"k_derivatives\[1\] must be finite"):
+        DiscreteOuterLoop(eye, zero, zero, zero, (0.5, float("inf")), 0.1, "zoh")
+    first = DiscreteOuterLoop(eye, zero, zero, zero, (), 0.1, "zoh")
+    assert first.order == 1
+    with pytest.raises(AttributeError, match="order >= 2"):
+        first.k_velocity  # noqa: B018
+    assert not hasattr(first, "k_velocity")
 
 
 @pytest.mark.parametrize("Ts, method", [(0.0, "zoh"), (-1.0, "zoh"), (float("nan"), "zoh"), (0.1, "foh")])
 def test_discretize_rejects_bad_sampling(Ts, method):
     with pytest.raises(ParameterError):
         discretize(pd_loop(1.0, 1.0), Ts, method)
+
+
+# --- continuous and sampled error dynamics ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("order, name, G", SHAPES, ids=SHAPE_IDS)
+def test_error_system_eigenvalues_are_closed_loop_poles(order, name, G):
+    sys = error_system(G, order)
+    n = split_improper(G, order)[0].den[0][0].size - 1
+    assert sys.nstates == order + n and sys.noutputs == order + 1
+    # The characteristic polynomial of A is s^r D - N (monic D from the realization; repeated roots make
+    # eigenvalues ill-conditioned, the polynomial is not).
+    num, den = (np.asarray(c, dtype=float) for c in exact_polynomials(G, order))
+    char = np.polysub(np.polymul(np.append([1.0], np.zeros(order)), den), num) / den[0]
+    if len(certify(G, order).cancellations) == 0:
+        assert_allclose(np.poly(sys.A), char, rtol=EIG_RTOL, atol=EIG_RTOL * np.max(np.abs(char)))
+    # Outputs are e, e', ..., e^(r): each is the derivative of the one before.
+    C, A = sys.C, sys.A
+    for j in range(order):
+        assert_allclose(C[j + 1], C[j] @ A, rtol=COEF_RTOL, atol=1e-15)
 
 
 @pytest.mark.parametrize("kp, kd, Ts", [(1.0, 2.0, 0.1), (4.0, 1.0, 0.3), (25.0, 6.0, 0.02)])
@@ -162,6 +352,37 @@ def test_sampled_pd_matrix_matches_closed_form(kp, kd, Ts):
     M = sampled_error_matrix(pd_loop(kp, kd), Ts)
     assert_allclose(np.trace(M), 2 - kd * Ts - kp * Ts**2 / 2, rtol=COEF_RTOL)
     assert_allclose(np.linalg.det(M), 1 - kd * Ts + kp * Ts**2 / 2, rtol=1e-10)
+
+
+@pytest.mark.parametrize("order", ORDERS)
+@pytest.mark.parametrize("Ts", [0.01, 0.2])
+def test_chain_zoh_is_the_exponential_of_the_integrator_chain(order, Ts):
+    # [[Phi, Gamma], [0, 1]] = expm([[shift, e_r], [0, 0]] Ts): an independent ZOH of r integrators.
+    A = np.diag(np.ones(order), 1)
+    aug = scipy.linalg.expm(A * Ts)
+    phi, gamma = chain_zoh(order, Ts)
+    assert_allclose(phi, aug[:order, :order], rtol=ZOH_RTOL, atol=1e-15)
+    assert_allclose(gamma, aug[:order, order], rtol=ZOH_RTOL)
+    exact_phi, exact_gamma = chain_zoh(order, Fraction(1, 4))
+    assert exact_gamma[-1] == Fraction(1, 4) and exact_phi[0][-1] == Fraction(1, 4) ** (order - 1) / math.factorial(
+        order - 1)
+
+
+@pytest.mark.parametrize("order, name, G", SHAPES, ids=SHAPE_IDS)
+def test_sampled_error_matrix_is_zoh_of_the_closed_loop(order, name, G):
+    # Simulate the sampled loop step by step: the chain integrated exactly over each sample (expm of the
+    # augmented chain with the held command), the controller stepped by DiscreteOuterLoop.step.
+    Ts = 0.05
+    loop = discretize(G, Ts, "zoh", order)
+    M = sampled_error_matrix(G, Ts, "zoh", order)
+    A = np.diag(np.ones(order), 1)
+    aug = scipy.linalg.expm(A * Ts)
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=order + loop.n_states)
+    chain, xi = x[:order], x[order:]
+    u, xi_next = loop.step(xi, chain)
+    nxt = np.concatenate([aug[:order, :order] @ chain + aug[:order, order] * u, xi_next])
+    assert_allclose(M @ x, nxt, rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("kp, kd", [(1.0, 2.0), (4.0, 1.0), (9.0, 0.6)])
@@ -174,107 +395,30 @@ def test_sampled_pd_stability_boundary(kp, kd):
 
 
 @pytest.mark.parametrize("method", ["zoh", "tustin"])
-def test_sampled_stability_small_ts_matches_continuous(method):
-    G = pid_from_natural_frequency(2.0, 0.7, 1.0)
+@pytest.mark.parametrize("order", ORDERS)
+def test_sampled_stability_small_ts_matches_continuous(order, method):
+    G = pole_placement_loop(order, 2.0, integral=True) if order > 1 else chain_loop([2.0])
     Ts = 1e-3
-    rho, ok = sampled_error_stability(G, Ts, method)
+    rho, ok = sampled_error_stability(G, Ts, method, order)
     assert ok
-    assert_allclose(rho, math.exp(-certify(G).decay_rate * Ts), rtol=1e-5)
-    assert not sampled_error_stability(G, 2.0, method).stable
+    # A repeated pole splits under sampling (by ~Ts^(1/m)), so compare with the simple-pole case only.
+    if certify(G, order).pole_multiplicities[-1][1] == 1:
+        assert_allclose(rho, math.exp(-certify(G, order).decay_rate * Ts), rtol=SMALL_TS_RTOL)
+    assert not sampled_error_stability(G, 2.0, method, order).stable
 
 
-def test_error_system_eigenvalues_are_closed_loop_poles():
-    G = pid_from_natural_frequency(1.5, 0.6, 0.8)
-    eig = np.linalg.eigvals(error_system(G).A)
-    assert_allclose(np.sort_complex(eig), np.sort_complex(np.array(certify(G).closed_loop_poles)),
-                    rtol=EIG_RTOL)
-
-
-def test_predict_tracking_matches_critically_damped_solution():
-    wn, e0, ed0 = 1.3, 0.2, -0.1
-    t = np.linspace(0.0, 6.0, 301)
-    ref = circle(0.0)
-    pred = predict_tracking(pd_from_natural_frequency(wn, 1.0), circle, ref[0] + [e0, 0.0],
-                            ref[1] + [ed0, 0.0], t, 0.05, 0.3, wheel_speed_fn=standin_wheel_speeds)
-    expected = (e0 + (e0 * wn + ed0) * t) * np.exp(-wn * t)
-    assert_allclose(pred.error[:, 0], expected, atol=SIM_ATOL)
-    assert_allclose(pred.error[:, 1], 0.0, atol=SIM_ATOL)
-
-
-def test_predict_tracking_on_reference_gives_reference_wheel_speeds():
-    t = np.linspace(0.0, 5.0, 51)
-    p, v, _ = circle(0.0)
-    pred = predict_tracking(pid_from_natural_frequency(1.0, 0.7), circle_scalar_only, p, v, t,
-                            0.05, 0.3, wheel_speed_fn=standin_wheel_speeds)
-    # circle: u = 0.3 m/s, omega = 0.2 rad/s
-    assert_allclose(pred.wheel_speeds, np.tile([(0.3 + 0.03) / 0.05, (0.3 - 0.03) / 0.05], (51, 1)),
-                    rtol=1e-9)
-
-
-def test_default_wheel_speed_fn_is_imported_lazily(monkeypatch):
-    fake = types.ModuleType("flatdesign.control.inner_loop")
-    calls = []
-
-    def fn(p_dot, p_ddot, r, d, direction=1):
-        calls.append(direction)
-        return standin_wheel_speeds(p_dot, p_ddot, r, d, direction)
-
-    fake.wheel_speeds_from_flat_output = fn
-    monkeypatch.setitem(sys.modules, "flatdesign.control.inner_loop", fake)
-    p, v, _ = circle(0.0)
-    predict_tracking(pd_loop(1.0, 2.0), circle, p, v, np.linspace(0, 1, 11), 0.05, 0.3, direction=-1)
-    assert calls == [-1]
-
-
-@pytest.fixture(scope="module")
-def pd_design():
-    p, v, _ = circle(0.0)
-    return fastest_loop("pd", 12.0, circle, 0.05, 0.3, 1.2, p0=p + [0.0, -0.25], v0=v,
-                        t_final=15.0, n_samples=601, wheel_speed_fn=standin_wheel_speeds)
-
-
-def test_fastest_loop_meets_constraints(pd_design):
-    assert pd_design.certificate.ok and pd_design.certificate.criterion2_min >= 1.2
-    assert pd_design.peak_wheel_speed <= 12.0
-    assert_allclose(pd_design.decay_rate, pd_design.wn * min(pd_design.zeta, 1.0), rtol=1e-6)
-
-
-def test_fastest_loop_is_locally_fastest(pd_design):
-    # 1 % faster at the same zeta breaks the wheel-speed limit (search rtol 1e-3).
-    p, v, _ = circle(0.0)
-    faster = pd_from_natural_frequency(pd_design.wn * 1.01, pd_design.zeta)
-    pred = predict_tracking(faster, circle, p + [0.0, -0.25], v, np.linspace(0, 15, 601),
-                            0.05, 0.3, wheel_speed_fn=standin_wheel_speeds)
-    assert pred.peak_wheel_speed > 12.0
-
-
-def test_fastest_pid_loop_and_infeasible_limit():
-    p, v, _ = circle(0.0)
-    kw = dict(p0=p + [0.1, 0.0], v0=v, t_final=10.0, n_samples=201, n_grid=15,
-              wheel_speed_fn=standin_wheel_speeds)
-    best = fastest_loop("pid", 15.0, circle, 0.05, 0.3, **kw)
-    assert best.kind == "pid" and best.alpha == 1.0 and best.peak_wheel_speed <= 15.0
-    with pytest.raises(ParameterError, match="reference alone needs 6.6"):
-        fastest_loop("pd", 5.0, circle, 0.05, 0.3, **kw)
-
-
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(kind="p"), "kind"), (dict(margin=0.9), "margin"), (dict(wheel_speed_limit=-1.0), "wheel_speed_limit"),
-    (dict(r=0.0), "r must"), (dict(p0=[0.0]), "p0"), (dict(reference=3), "reference"),
-])
-def test_fastest_loop_validates(kwargs, match):
-    args = dict(kind="pd", wheel_speed_limit=10.0, reference=circle, r=0.05, d=0.3, margin=1.2,
-                p0=[1.5, 0.0], v0=[0.0, 0.3], t_final=5.0, wheel_speed_fn=standin_wheel_speeds)
-    args.update(kwargs)
-    with pytest.raises((ParameterError, ParameterTypeError), match=match):
-        fastest_loop(**args)
+def test_sampled_stability_small_ts_pid_matches_continuous():
+    G = pid_from_natural_frequency(2.0, 0.7, 1.0)
+    rho, ok = sampled_error_stability(G, 1e-3)
+    assert ok
+    assert_allclose(rho, math.exp(-certify(G).decay_rate * 1e-3), rtol=SMALL_TS_RTOL)
 
 
 def test_figure_data_and_plots():
     from matplotlib.figure import Figure
 
     from flatdesign.report.outer_loop_figures import (criterion2_data, criterion2_plot, error_response_data,
-                                               error_response_plot, pole_map_data, pole_map_plot)
+                                                      error_response_plot, pole_map_data, pole_map_plot)
 
     G = pid_from_natural_frequency(2.0, 0.7)
     c2 = criterion2_data(G, n=300)
@@ -288,3 +432,23 @@ def test_figure_data_and_plots():
     for fig in (criterion2_plot(c2), pole_map_plot(pm), error_response_plot(er)):
         assert isinstance(fig, Figure) and len(fig.axes) == 1
     assert criterion2_plot(c2).axes[0].get_xscale() == "log"
+
+
+@pytest.mark.parametrize("order", ORDERS)
+def test_figure_data_for_any_order(order):
+    from flatdesign.report.outer_loop_figures import criterion2_data, criterion2_plot, error_response_data
+
+    G = pole_placement_loop(order, 2.0, integral=True)
+    data = criterion2_data(G, n=400, order=order)
+    cert = certify(G, order)
+    s = 1j * data.omega
+    assert_allclose(data.magnitude, np.abs(s**order - G(s)), rtol=COEF_RTOL)
+    assert data.order == order and data.worst_value == cert.criterion2_min
+    assert data.magnitude.min() >= cert.criterion2_min * (1 - 1e-12)
+    label = criterion2_plot(data).axes[0].get_lines()[0].get_label()
+    assert (f"^{{{order}}}" in label) is (order != 2)
+    er = error_response_data(G, e0=0.3, n=100, t_final=20.0, order=order)
+    assert er.e[0] == 0.3 and abs(er.e[-1]) < 1e-6
+    if order == 1:
+        with pytest.raises(ParameterError, match="e_dot0 must be 0 for order 1"):
+            error_response_data(G, e_dot0=1.0, order=1)

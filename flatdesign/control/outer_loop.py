@@ -1,14 +1,24 @@
-"""Linear outer loop of the flatness-based tracking controller (article sec. 2.4).
+"""Linear outer loop of the flatness-based tracking controller, for any relative degree ``r``.
 
-Per axis the outer loop computes ``a = p_d'' + G(s)[p - p_d]`` (eq. 38), so
-the position error ``e = p - p_d`` obeys ``e'' = G e`` (eq. 40). ``G`` is a
-continuous-time SISO :class:`control.TransferFunction` that may be improper
-by one degree: its ``k_velocity * s`` part is realized from the velocity error
-``e'``, which the state provides. A PD loop is ``G = -(kp + kd s)``.
+Per flat-output channel the plant is linearized into ``y^(r) = v`` and the
+outer loop computes ``v = y_d^(r) + G(s)[y - y_d]``, so the tracking error
+``e = y - y_d`` obeys ``e^(r) = G e`` (article eqs. 38-40 for the kinematic
+DDWMR, where ``r = 2``). ``G`` is a continuous-time SISO
+:class:`control.TransferFunction`.
 
-This module builds and validates ``G``, splits it into a proper part plus a
-velocity gain, discretizes it for a sampled controller and checks the
-stability of the sampled error dynamics.
+``G`` may be improper by up to ``r - 1`` degrees: write
+``G = G_p(s) + k_1 s + ... + k_{r-1} s^{r-1}`` with ``G_p`` proper; the term
+``k_j s^j`` is realized as ``k_j e^(j)`` from the *measured* error
+derivatives ``e', ..., e^(r-1)``, which come from the flat map of the
+measured state and the prolongation states (the DDWMR gets
+``y' = u n(theta)``). Only ``G_p`` has a state. A PD loop for ``r = 2`` is
+``G = -(kp + kd s)``; a chain loop for order ``r`` is
+``G = -(k_0 + k_1 s + ... + k_{r-1} s^{r-1}) - k_i/s``.
+
+This module builds and validates ``G`` (keeping the exact rational values
+of its coefficients when they are given, see :func:`exact_polynomials`),
+splits it into a proper part plus derivative gains, discretizes it for a
+sampled controller and builds the continuous and sampled error dynamics.
 """
 
 from __future__ import annotations
@@ -16,31 +26,50 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import NamedTuple
 
 import control
 import numpy as np
 
+from flatdesign.control.polynomials import fraction, poly_divmod
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError, describe
+from flatdesign.validation import check_int
 
 __all__ = [
-    "DiscreteOuterLoop",
-    "SampledStability",
-    "as_outer_loop",
-    "discretize",
-    "error_system",
-    "make_outer_loop",
-    "outer_loop_polynomials",
-    "pd_from_natural_frequency",
-    "pd_loop",
-    "pid_from_natural_frequency",
-    "pid_loop",
-    "sampled_error_matrix",
-    "sampled_error_stability",
-    "split_improper",
+    "DISCRETIZATION_METHODS", "MAX_COEFFICIENT_BITS", "MAX_DEGREE", "MAX_ORDER",
+    "DiscreteOuterLoop", "ExactCoefficients", "SampledStability",
+    "chain_loop", "chain_zoh", "check_order", "derivative_names", "discretize", "error_system", "exact_polynomials",
+    "make_outer_loop", "outer_loop_polynomials", "pd_from_natural_frequency", "pd_loop",
+    "pid_from_natural_frequency", "pid_loop", "pole_placement_loop", "sampled_error_matrix",
+    "sampled_error_stability", "split_improper",
 ]
 
 DISCRETIZATION_METHODS = ("zoh", "tustin")
+#: Largest degree of the numerator or denominator of ``G``. Exact certification
+#: costs grow fast with the degree (degree 800 took 181 s); at 20 it stays well under a second.
+MAX_DEGREE = 20
+#: Largest relative degree ``r`` of a flat-output channel (``y^(r) = v``).
+MAX_ORDER = 8
+#: Largest bit length of the numerator or denominator of an exact rational coefficient.
+MAX_COEFFICIENT_BITS = 4096
+# Normalized coefficients beyond this overflow when squared in Criterion 2's polynomial.
+MAX_NORMALIZED_COEFFICIENT = 1e150
+# A coefficient list longer than this is rejected before each entry is checked
+# (leading zeros are allowed, but the work stays bounded).
+_MAX_RAW_COEFFICIENTS = 10 * (MAX_DEGREE + 1)
+# Name of the attribute that carries the exact coefficients on a TransferFunction.
+_EXACT_ATTRIBUTE = "exact_coefficients"
+
+_ORDINALS = ("zeroth", "first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth",
+             "ninth", "tenth")
+
+
+class ExactCoefficients(NamedTuple):
+    """Exact rational coefficients of ``G = num/den`` (tuples of Fractions, highest power first)."""
+
+    num: tuple
+    den: tuple
 
 
 def real_scalar(name, value, *, positive=False):
@@ -51,37 +80,87 @@ def real_scalar(name, value, *, positive=False):
     >>> real_scalar("kp", 2)
     2.0
     """
+    return _exact_scalar(name, value, positive=positive)[0]
+
+
+def _exact_scalar(name, value, *, positive=False):
+    """``(float, Fraction)`` of a finite real number, or an error naming ``name``."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ParameterTypeError(f"{name} must be a real number, got {describe(value)}")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ParameterError(f"{name} must be finite (within the float range), got {_magnitude(value)}") from None
     if not math.isfinite(out):
         raise ParameterError(f"{name} must be finite, got {describe(value)}")
+    exact = fraction(value)
+    if max(exact.numerator.bit_length(), exact.denominator.bit_length()) > MAX_COEFFICIENT_BITS:
+        raise ParameterError(f"{name} is too large or too finely specified "
+                             f"(more than {MAX_COEFFICIENT_BITS} bits), got {_magnitude(value)}")
+    if exact != 0 and out == 0.0:
+        raise ParameterError(f"{name} is too small to be represented as a float (underflow), "
+                             f"got {_magnitude(value)}")
     if positive and not out > 0.0:
         raise ParameterError(f"{name} must be > 0, got {describe(value)}")
-    return out
+    return out, exact
+
+
+def _magnitude(value):
+    """Short description of a number that may be beyond the float range (e.g. ``about 1e-400``)."""
+    if isinstance(value, numbers.Rational) and value != 0:
+        q = fraction(value)
+        exponent = math.log10(abs(q.numerator)) - math.log10(q.denominator)
+        return f"a rational of about {'-' if q < 0 else ''}1e{round(exponent)}"
+    return describe(value)
+
+
+def check_order(order):
+    """``order`` (the relative degree ``r``) as an int in ``[1, MAX_ORDER]``.
+
+    Examples
+    --------
+    >>> check_order(3)
+    3
+    """
+    return check_int("order", order, minimum=1, maximum=MAX_ORDER)
 
 
 def _coefficients(name, coeffs):
-    """Validate a highest-power-first coefficient sequence; strip leading zeros."""
+    """Validate a highest-power-first coefficient sequence; strip leading zeros.
+
+    Returns ``(floats, fractions)``: a float array and the exact values.
+    """
     if isinstance(coeffs, (str, bytes)) or not hasattr(coeffs, "__len__"):
         raise ParameterTypeError(
             f"{name} must be a sequence of real coefficients, got {describe(coeffs)}"
         )
     if isinstance(coeffs, np.ndarray) and coeffs.ndim != 1:
         raise TransferFunctionError(f"{name} must be one-dimensional, got shape {coeffs.shape}")
+    if len(coeffs) > _MAX_RAW_COEFFICIENTS:
+        raise TransferFunctionError(
+            f"{name} must have at most {MAX_DEGREE + 1} coefficients (degree <= MAX_DEGREE = {MAX_DEGREE}), "
+            f"got {len(coeffs)}")
     values = coeffs.tolist() if isinstance(coeffs, np.ndarray) else list(coeffs)
     if not values:
         raise TransferFunctionError(f"{name} must have at least one coefficient, got none")
-    out = np.array([real_scalar(f"{name}[{i}]", c) for i, c in enumerate(values)], dtype=float)
-    nonzero = np.flatnonzero(out)
-    return out[nonzero[0]:] if nonzero.size else np.zeros(1)
+    pairs = [_exact_scalar(f"{name}[{i}]", c) for i, c in enumerate(values)]
+    first = next((i for i, (_, q) in enumerate(pairs) if q != 0), len(pairs) - 1)
+    pairs = pairs[first:]
+    floats = np.array([f for f, _ in pairs], dtype=float)
+    exact = [q for _, q in pairs]
+    if exact == [0]:
+        floats = np.zeros(1)
+    if len(exact) - 1 > MAX_DEGREE:
+        raise TransferFunctionError(
+            f"{name} degree must be at most MAX_DEGREE = {MAX_DEGREE}, got {len(exact) - 1}")
+    return floats, exact
 
 
-# Normalized coefficients beyond this overflow when squared in Criterion 2's polynomial.
-MAX_NORMALIZED_COEFFICIENT = 1e150
+def _ordinal(n):
+    return _ORDINALS[n] if n < len(_ORDINALS) else f"{n}th"
 
 
-def _check_degrees(num, den):
+def _check_degrees(num, den, order):
     if not np.any(den):
         raise TransferFunctionError("G denominator must not be the zero polynomial")
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
@@ -90,51 +169,79 @@ def _check_degrees(num, den):
         raise TransferFunctionError(
             f"G coefficients divided by the leading denominator coefficient must stay within "
             f"+-{MAX_NORMALIZED_COEFFICIENT:g}, got a largest ratio of {np.max(np.abs(scaled)):.3g}")
-    if np.any(num) and len(num) - 1 > len(den):
+    excess = len(num) - len(den)
+    if np.any(num) and excess > order - 1:
+        why = ("for order 1 G must be proper: no derivative of the error is measured" if order == 1 else
+               f"its s^j terms act on the measured {derivative_names(order)}")
         raise TransferFunctionError(
-            f"G may be improper by at most one degree (its s-term uses the velocity error), "
-            f"got numerator degree {len(num) - 1} and denominator degree {len(den) - 1}: "
-            "this would need the second derivative of the position error"
+            f"G may be improper by at most order - 1 = {order - 1} degree(s) for order {order} ({why}), "
+            f"got numerator degree {len(num) - 1} and denominator degree {len(den) - 1}: this would need "
+            f"the {_ordinal(excess)} derivative of the error"
         )
 
 
-def make_outer_loop(num, den):
+def derivative_names(order):
+    """The measured error derivatives of an order-``r`` channel as text (``e', e''`` for order 3).
+
+    Examples
+    --------
+    >>> derivative_names(2), derivative_names(4)
+    ("e'", "e', e'', e^(3)")
+    """
+    order = check_order(order)
+    names = ["e'", "e''"] + [f"e^({j})" for j in range(3, order)]
+    return ", ".join(names[: order - 1]) or "none"
+
+
+def _attach_exact(G, num, den):
+    setattr(G, _EXACT_ATTRIBUTE, ExactCoefficients(tuple(num), tuple(den)))
+    return G
+
+
+def make_outer_loop(num, den, order=2):
     """Build and validate ``G = num/den``, coefficients highest power first.
+
+    Coefficients may be ints, floats or :class:`fractions.Fraction`; their
+    exact rational values are kept on ``G`` (see :func:`exact_polynomials`)
+    so that :func:`~flatdesign.control.certification.certify` decides on the
+    numbers given, not on their float roundings.
 
     Parameters
     ----------
-    num, den : sequence of float
-        Numerator and denominator coefficients; ``deg num <= deg den + 1``.
+    num, den : sequence of real
+        Numerator and denominator coefficients; degrees at most
+        :data:`MAX_DEGREE` and ``deg num <= deg den + order - 1``.
+    order : int
+        Relative degree ``r`` of the channel, 1 to :data:`MAX_ORDER`.
 
     Returns
     -------
     control.TransferFunction
+
+    Raises
+    ------
+    TransferFunctionError
+        Improper by more than ``order - 1`` degrees, degree above
+        :data:`MAX_DEGREE`, zero denominator, coefficients out of range.
 
     Examples
     --------
     >>> G = make_outer_loop([-2.0, -2.0], [1.0])   # -(2 + 2 s)
     >>> outer_loop_polynomials(G)[0].tolist()
     [-2.0, -2.0]
+    >>> G3 = make_outer_loop([-6, -12, -8], [1], order=3)   # -(8 + 12 s + 6 s^2)
+    >>> exact_polynomials(G3, order=3)[0]
+    [Fraction(-6, 1), Fraction(-12, 1), Fraction(-8, 1)]
     """
-    num = _coefficients("num", num)
-    den = _coefficients("den", den)
-    _check_degrees(num, den)
-    return control.tf(num, den)
+    order = check_order(order)
+    num_f, num_q = _coefficients("num", num)
+    den_f, den_q = _coefficients("den", den)
+    _check_degrees(num_f, den_f, order)
+    return _attach_exact(control.tf(num_f, den_f), num_q, den_q)
 
 
-def outer_loop_polynomials(G):
-    """Validated ``(num, den)`` float arrays of ``G`` (highest power first).
-
-    Raises :class:`~flatdesign.errors.TransferFunctionError` when ``G`` is
-    not a continuous-time SISO transfer function with finite coefficients,
-    a nonzero denominator and at most one degree of improperness.
-
-    Examples
-    --------
-    >>> num, den = outer_loop_polynomials(pd_loop(1.0, 2.0))
-    >>> num.tolist(), den.tolist()
-    ([-2.0, -1.0], [1.0])
-    """
+def _validated(G, order):
+    order = check_order(order)
     if not isinstance(G, control.TransferFunction):
         raise ParameterTypeError(f"G must be a control.TransferFunction, got {describe(G)}")
     if G.ninputs != 1 or G.noutputs != 1:
@@ -143,46 +250,90 @@ def outer_loop_polynomials(G):
         )
     if G.dt not in (0, None):
         raise TransferFunctionError(f"G must be continuous-time, got dt={G.dt!r}")
-    num = _coefficients("G numerator", np.asarray(G.num[0][0], dtype=float))
-    den = _coefficients("G denominator", np.asarray(G.den[0][0], dtype=float))
-    _check_degrees(num, den)
-    return num, den
+    num_f, num_q = _coefficients("G numerator", np.asarray(G.num[0][0], dtype=float))
+    den_f, den_q = _coefficients("G denominator", np.asarray(G.den[0][0], dtype=float))
+    _check_degrees(num_f, den_f, order)
+    return num_f, den_f, num_q, den_q
 
 
-def as_outer_loop(G):
-    """Return ``G`` after validation (see :func:`outer_loop_polynomials`).
+def outer_loop_polynomials(G, order=2):
+    """Validated ``(num, den)`` float arrays of ``G`` (highest power first).
+
+    Raises :class:`~flatdesign.errors.TransferFunctionError` when ``G`` is
+    not a continuous-time SISO transfer function with finite coefficients,
+    a nonzero denominator, degrees at most :data:`MAX_DEGREE` and at most
+    ``order - 1`` degrees of improperness.
 
     Examples
     --------
-    >>> as_outer_loop(pd_loop(1.0, 1.0)).ninputs
-    1
+    >>> num, den = outer_loop_polynomials(pd_loop(1.0, 2.0))
+    >>> num.tolist(), den.tolist()
+    ([-2.0, -1.0], [1.0])
     """
-    outer_loop_polynomials(G)
-    return G
+    num_f, den_f, _, _ = _validated(G, order)
+    return num_f, den_f
+
+
+def exact_polynomials(G, order=2):
+    """Exact ``(num, den)`` of ``G`` as lists of Fractions, highest power first.
+
+    When ``G`` was built by :func:`make_outer_loop` (or the helpers and the
+    ``--tf`` parser that use it) from exact numbers, those are returned, so
+    ``-(2501/100 + s/5)`` is certified with the coefficient 2501/100 itself
+    rather than the float nearest to it. The record is used only while the
+    float coefficients of ``G`` still are its roundings; otherwise, and for
+    any other ``G``, the exact values of the float coefficients are returned.
+
+    Examples
+    --------
+    >>> from fractions import Fraction
+    >>> exact_polynomials(make_outer_loop([Fraction(-1, 10)], [1]))[0]
+    [Fraction(-1, 10)]
+    >>> exact_polynomials(control.tf([-0.1], [1]))[0][0] == Fraction(0.1) * -1
+    True
+    """
+    num_f, den_f, num_q, den_q = _validated(G, order)
+    record = getattr(G, _EXACT_ATTRIBUTE, None)
+    if isinstance(record, ExactCoefficients):
+        rec_num, rec_den = _strip(record.num), _strip(record.den)
+        if ([float(q) for q in rec_num] == num_f.tolist() and [float(q) for q in rec_den] == den_f.tolist()
+                and all(isinstance(q, Fraction) for q in rec_num + rec_den)):
+            return rec_num, rec_den
+    return num_q, den_q
+
+
+def _strip(values):
+    values = list(values)
+    while len(values) > 1 and values[0] == 0:
+        values.pop(0)
+    return values
 
 
 def pd_loop(kp, kd):
-    """PD outer loop ``G = -(kp + kd s)``.
+    """PD outer loop ``G = -(kp + kd s)`` (order 2).
 
     Examples
     --------
     >>> print(pd_loop(4.0, 2.0).num[0][0])
     [-2. -4.]
     """
-    kp, kd = real_scalar("kp", kp), real_scalar("kd", kd)
-    return control.tf([-kd, -kp], [1.0])
+    _, kp = _exact_scalar("kp", kp)
+    _, kd = _exact_scalar("kd", kd)
+    return make_outer_loop([-kd, -kp], [1])
 
 
 def pid_loop(kp, ki, kd):
-    """PID outer loop ``G = -(kp + ki/s + kd s) = -(kd s^2 + kp s + ki)/s``.
+    """PID outer loop ``G = -(kp + ki/s + kd s) = -(kd s^2 + kp s + ki)/s`` (order 2).
 
     Examples
     --------
     >>> print(pid_loop(3.0, 1.0, 3.0).den[0][0])
     [1. 0.]
     """
-    kp, ki, kd = real_scalar("kp", kp), real_scalar("ki", ki), real_scalar("kd", kd)
-    return control.tf([-kd, -kp, -ki], [1.0, 0.0])
+    _, kp = _exact_scalar("kp", kp)
+    _, ki = _exact_scalar("ki", ki)
+    _, kd = _exact_scalar("kd", kd)
+    return make_outer_loop([-kd, -kp, -ki], [1, 0])
 
 
 def pd_from_natural_frequency(wn, zeta):
@@ -219,53 +370,153 @@ def pid_from_natural_frequency(wn, zeta, alpha=1.0):
     return pid_loop((1.0 + 2.0 * zeta * alpha) * wn**2, alpha * wn**3, (2.0 * zeta + alpha) * wn)
 
 
-def split_improper(G):
-    """Split ``G = G_p(s) + k_velocity * s`` with ``G_p`` proper.
+def chain_loop(gains, ki=0.0):
+    """Chain loop ``G = -(k_0 + k_1 s + ... + k_{r-1} s^{r-1}) - ki/s`` for order ``r = len(gains)``.
+
+    The error dynamics are ``s^r + k_{r-1} s^{r-1} + ... + k_0`` (times
+    ``s``, plus ``ki``, with the integral term). Exact inputs (ints,
+    Fractions) stay exact for the certifier.
+
+    Parameters
+    ----------
+    gains : sequence of real
+        ``(k_0, ..., k_{r-1})``: gains on ``e, e', ..., e^(r-1)``; 1 to
+        :data:`MAX_ORDER` of them.
+    ki : real
+        Integral gain; 0 gives a polynomial ``G`` (no integrator state).
+
+    Returns
+    -------
+    control.TransferFunction
+
+    Examples
+    --------
+    >>> G = chain_loop([8, 12, 6])          # error poles (s + 2)^3
+    >>> G.num[0][0].tolist(), G.den[0][0].tolist()
+    ([-6.0, -12.0, -8.0], [1.0])
+    >>> chain_loop([3, 3], ki=1).den[0][0].tolist()
+    [1.0, 0.0]
+    """
+    if isinstance(gains, (str, bytes)) or not hasattr(gains, "__len__"):
+        raise ParameterTypeError(f"gains must be a sequence of real numbers, got {describe(gains)}")
+    gains = list(gains)
+    if not 1 <= len(gains) <= MAX_ORDER:
+        raise ParameterError(f"gains: expected 1 to {MAX_ORDER} gains (k_0 ... k_(r-1)), got {len(gains)}")
+    exact = [_exact_scalar(f"gains[{i}]", k)[1] for i, k in enumerate(gains)]
+    _, ki = _exact_scalar("ki", ki)
+    num = [-k for k in reversed(exact)]
+    if ki == 0:
+        return make_outer_loop(num, [1], order=len(exact))
+    return make_outer_loop(num + [-ki], [1, 0], order=len(exact))
+
+
+def pole_placement_loop(order, lam, integral=False):
+    """Chain loop with every error pole at ``-lam``.
+
+    Without the integral term the error polynomial ``s^r - G`` is
+    ``(s + lam)^r``, so ``k_j = C(r, j) lam^(r-j)``. With it, ``s^r - G`` is
+    ``(s + lam)^(r+1) / s``: ``ki = lam^(r+1)`` and
+    ``k_j = C(r+1, j+1) lam^(r-j)``. The gains are computed exactly from the
+    value of ``lam``, so the pole has exactly multiplicity ``r`` (or ``r+1``).
+
+    Parameters
+    ----------
+    order : int
+        Relative degree ``r``, 1 to :data:`MAX_ORDER`.
+    lam : real
+        Pole magnitude, > 0 (1/s).
+    integral : bool
+        Add the integral term ``-ki/s``.
+
+    Returns
+    -------
+    control.TransferFunction
+
+    Examples
+    --------
+    >>> pole_placement_loop(3, 2).num[0][0].tolist()      # -(8 + 12 s + 6 s^2)
+    [-6.0, -12.0, -8.0]
+    >>> G = pole_placement_loop(2, 3, integral=True)      # -(27 + 27/s + 9 s)
+    >>> G.num[0][0].tolist()
+    [-9.0, -27.0, -27.0]
+    """
+    order = check_order(order)
+    _, lam = _exact_scalar("lam", lam, positive=True)
+    if not isinstance(integral, (bool, np.bool_)):
+        raise ParameterTypeError(f"integral must be a bool, got {describe(integral)}")
+    if integral:
+        gains = [math.comb(order + 1, j + 1) * lam ** (order - j) for j in range(order)]
+        return chain_loop(gains, ki=lam ** (order + 1))
+    return chain_loop([math.comb(order, j) * lam ** (order - j) for j in range(order)])
+
+
+def split_improper(G, order=2):
+    """Split ``G = G_p(s) + k_1 s + ... + k_{order-1} s^(order-1)`` with ``G_p`` proper.
+
+    The division is exact over the rationals (on the exact coefficients of
+    ``G``), then rounded.
+
+    Parameters
+    ----------
+    G : control.TransferFunction
+        Outer loop, improper by at most ``order - 1`` degrees.
+    order : int
+        Relative degree ``r``.
 
     Returns
     -------
     G_p : control.TransferFunction
         Proper part, same denominator as ``G``.
-    k_velocity : float
-        Coefficient of the improper ``s`` term (0 when ``G`` is proper).
+    k : tuple of float
+        ``(k_1, ..., k_{order-1})``: gains on ``e', ..., e^(order-1)``
+        (zeros where ``G`` has no such term; empty for order 1).
 
     Examples
     --------
-    >>> G_p, kv = split_improper(pid_loop(3.0, 1.0, 2.0))
-    >>> kv, G_p.num[0][0].tolist()
-    (-2.0, [-3.0, -1.0])
+    >>> G_p, k = split_improper(pid_loop(3.0, 1.0, 2.0))
+    >>> k, G_p.num[0][0].tolist()
+    ((-2.0,), [-3.0, -1.0])
+    >>> split_improper(chain_loop([8, 12, 6]), order=3)[1]
+    (-12.0, -6.0)
     """
-    num, den = outer_loop_polynomials(G)
-    if len(num) - 1 <= len(den) - 1 or not np.any(num):
-        return control.tf(num, den), 0.0
-    k_velocity = num[0] / den[0]
-    # num - k s den: the leading term cancels by construction, so drop it
-    # rather than keep a rounding residue that would make G_p improper.
-    num_p = (num - k_velocity * np.append(den, 0.0))[1:]
-    return control.tf(num_p, den), float(k_velocity)
+    order = check_order(order)
+    num, den = exact_polynomials(G, order)
+    quotient, remainder = poly_divmod(num, den)
+    low = list(reversed(quotient))  # low[j] multiplies s^j
+    k = tuple(float(low[j]) if j < len(low) else 0.0 for j in range(1, order))
+    # G_p = q_0 + remainder/den = (q_0 den + remainder)/den, exact.
+    q0 = low[0] if low else Fraction(0)
+    width = len(den)
+    padded = [Fraction(0)] * (width - len(remainder)) + list(remainder)
+    num_p = _strip([q0 * d + r for d, r in zip(den, padded)])
+    G_p = control.tf([float(c) for c in num_p], [float(c) for c in den])
+    return _attach_exact(G_p, num_p, den), k
 
 
 @dataclass(frozen=True, eq=False)
 class DiscreteOuterLoop:
-    """Sampled outer loop for one axis (same loop on both axes).
+    """Sampled outer loop for one flat-output channel of order ``r``.
 
-    The controller computes ``a = p_d'' + Cd xi + Dd e + k_velocity * e_dot``
-    and updates ``xi_next = Ad xi + Bd e``, where ``(Ad, Bd, Cd, Dd)`` is the
-    discretized minimal realization of the proper part ``G_p`` and
-    ``G = G_p + k_velocity * s``.
+    The controller computes ``v = y_d^(r) + Cd xi + Dd e + sum_j k_j e^(j)``
+    (``j = 1 .. r-1``, ``k_derivatives = (k_1, ..., k_{r-1})``) and updates
+    ``xi_next = Ad xi + Bd e``, where ``(Ad, Bd, Cd, Dd)`` is the discretized
+    minimal realization of the proper part ``G_p`` and
+    ``G = G_p + k_1 s + ... + k_{r-1} s^(r-1)``.
 
     Examples
     --------
     >>> loop = discretize(pd_loop(4.0, 2.0), 0.01)
-    >>> loop.Ad.shape, float(loop.Dd[0, 0]), loop.k_velocity
-    ((0, 0), -4.0, -2.0)
+    >>> loop.Ad.shape, float(loop.Dd[0, 0]), loop.k_derivatives, loop.k_velocity, loop.order
+    ((0, 0), -4.0, (-2.0,), -2.0, 2)
+    >>> loop.step([], (0.1, -0.5))[0]
+    0.6
     """
 
     Ad: np.ndarray
     Bd: np.ndarray
     Cd: np.ndarray
     Dd: np.ndarray
-    k_velocity: float
+    k_derivatives: tuple
     Ts: float
     method: str
 
@@ -288,7 +539,14 @@ class DiscreteOuterLoop:
             if mats[name].shape != shape:
                 raise ParameterError(f"{name} must have shape {shape}, got {mats[name].shape}")
             object.__setattr__(self, name, mats[name])
-        object.__setattr__(self, "k_velocity", real_scalar("k_velocity", self.k_velocity))
+        k = self.k_derivatives
+        if isinstance(k, (str, bytes)) or not hasattr(k, "__len__") or np.ndim(k) != 1:
+            raise ParameterTypeError(
+                f"k_derivatives must be a sequence (k_1, ..., k_(r-1)) of gains, got {describe(k)}")
+        if len(k) > MAX_ORDER - 1:
+            raise ParameterError(f"k_derivatives: expected at most {MAX_ORDER - 1} gains, got {len(k)}")
+        object.__setattr__(self, "k_derivatives",
+                           tuple(real_scalar(f"k_derivatives[{i}]", v) for i, v in enumerate(k)))
         object.__setattr__(self, "Ts", real_scalar("Ts", self.Ts, positive=True))
         if self.method not in DISCRETIZATION_METHODS:
             raise ParameterError(
@@ -296,15 +554,45 @@ class DiscreteOuterLoop:
             )
 
     @property
+    def order(self):
+        """Relative degree ``r`` of the channel (``len(k_derivatives) + 1``)."""
+        return len(self.k_derivatives) + 1
+
+    @property
     def n_states(self):
-        """Number of controller states per axis."""
+        """Number of controller states per channel."""
         return self.Ad.shape[0]
 
-    def step(self, xi, e, e_dot):
-        """One sample: return ``(correction, xi_next)``; ``a = p_d'' + correction``."""
+    @property
+    def k_velocity(self):
+        """Gain on ``e'`` (``k_derivatives[0]``); defined for order >= 2."""
+        if not self.k_derivatives:
+            raise AttributeError("k_velocity is defined for order >= 2; this loop has order 1")
+        return self.k_derivatives[0]
+
+    def step(self, xi, e_jet):
+        """One sample: ``(correction, xi_next)``; ``v = y_d^(r) + correction``.
+
+        Parameters
+        ----------
+        xi : array_like, shape (n_states,)
+            Controller state.
+        e_jet : sequence of float, length ``order``
+            ``(e, e', ..., e^(r-1))`` at this sample.
+
+        Returns
+        -------
+        correction : float
+        xi_next : numpy.ndarray
+        """
         xi = np.asarray(xi, dtype=float).reshape(self.n_states)
-        correction = float((self.Cd @ xi)[0] + self.Dd[0, 0] * e) + self.k_velocity * e_dot
-        return correction, self.Ad @ xi + self.Bd[:, 0] * e
+        jet = np.asarray(e_jet, dtype=float).reshape(-1)
+        if jet.size != self.order:
+            raise ParameterError(f"e_jet: expected {self.order} values (e, ..., e^({self.order - 1})), "
+                                 f"got {jet.size}")
+        correction = (self.Cd @ xi)[0] + self.Dd[0, 0] * jet[0]
+        correction += sum(k * d for k, d in zip(self.k_derivatives, jet[1:]))
+        return float(correction), self.Ad @ xi + self.Bd[:, 0] * jet[0]
 
 
 def _check_sampling(Ts, method):
@@ -314,17 +602,19 @@ def _check_sampling(Ts, method):
     return Ts
 
 
-def discretize(G, Ts, method="zoh"):
+def discretize(G, Ts, method="zoh", order=2):
     """Discretize the proper part of ``G`` at sample time ``Ts``.
 
     Parameters
     ----------
     G : control.TransferFunction
-        Outer loop, improper by at most one degree.
+        Outer loop, improper by at most ``order - 1`` degrees.
     Ts : float
         Sample time in seconds, > 0.
     method : {'zoh', 'tustin'}
-        Passed to :func:`control.sample_system`.
+        Passed to :func:`control.sample_system` (on the minimal realization of ``G_p``).
+    order : int
+        Relative degree ``r``.
 
     Returns
     -------
@@ -337,70 +627,96 @@ def discretize(G, Ts, method="zoh"):
     (1, -3.0)
     """
     Ts = _check_sampling(Ts, method)
-    G_p, k_velocity = split_improper(G)
+    G_p, k = split_improper(G, order)
     realization = control.ss(G_p)  # slycot td04ad: minimal realization
     if realization.nstates == 0:
         D = np.asarray(realization.D, dtype=float).reshape(1, 1)
-        return DiscreteOuterLoop(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), D,
-                                 k_velocity, Ts, method)
+        return DiscreteOuterLoop(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), D, k, Ts, method)
     try:
         sampled = control.sample_system(realization, Ts, method=method)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise TransferFunctionError(f"cannot discretize G with {method} at Ts={Ts}: {exc}") from exc
-    return DiscreteOuterLoop(sampled.A, sampled.B, sampled.C, sampled.D, k_velocity, Ts, method)
+    return DiscreteOuterLoop(sampled.A, sampled.B, sampled.C, sampled.D, k, Ts, method)
 
 
-def error_system(G):
-    """Continuous error dynamics ``e'' = G e`` as a state-space system.
+def error_system(G, order=2):
+    """Continuous error dynamics ``e^(r) = G e`` as a state-space system.
 
-    States are ``[e, e_dot, xi]`` (``xi``: states of the proper part of ``G``,
-    starting at zero); outputs are ``[e, e_dot, e_ddot]``. The ``s`` term of
-    ``G`` acts on the measured ``e_dot``, as in the sampled controller.
+    States are ``[e, e', ..., e^(r-1), xi]`` (``xi``: states of the proper
+    part of ``G``, starting at zero); outputs are ``[e, e', ..., e^(r)]``.
+    The ``s^j`` terms of ``G`` act on the measured ``e^(j)``, as in the
+    sampled controller.
 
     Examples
     --------
     >>> sys = error_system(pd_loop(1.0, 2.0))
     >>> np.sort(np.linalg.eigvals(sys.A).real).tolist()
     [-1.0, -1.0]
+    >>> error_system(chain_loop([8, 12, 6]), order=3).noutputs
+    4
     """
-    G_p, kv = split_improper(G)
+    order = check_order(order)
+    G_p, k = split_improper(G, order)
     real = control.ss(G_p)
     n = real.nstates
     Ap, Bp = np.asarray(real.A).reshape(n, n), np.asarray(real.B).reshape(n, 1)
     Cp, Dp = np.asarray(real.C).reshape(1, n), float(np.asarray(real.D).reshape(()))
-    accel = np.hstack([[[Dp, kv]], Cp])  # e_ddot as a row over the state
-    A = np.zeros((n + 2, n + 2))
-    A[0, 1] = 1.0
-    A[1, :] = accel
-    A[2:, 0:1] = Bp
-    A[2:, 2:] = Ap
-    C = np.vstack([np.eye(2, n + 2), accel])
-    return control.ss(A, np.zeros((n + 2, 1)), C, np.zeros((3, 1)))
+    r = order
+    top = np.hstack([[[Dp, *k]], Cp])  # e^(r) as a row over the state
+    A = np.zeros((r + n, r + n))
+    A[: r - 1, 1:r] = np.eye(r - 1)
+    A[r - 1, :] = top
+    A[r:, 0:1] = Bp
+    A[r:, r:] = Ap
+    C = np.vstack([np.eye(r, r + n), top])
+    return control.ss(A, np.zeros((r + n, 1)), C, np.zeros((r + 1, 1)))
 
 
-def sampled_error_matrix(G, Ts, method="zoh"):
+def chain_zoh(order, Ts):
+    """Exact ZOH discretization of ``r`` integrators ``e^(r) = u``: ``(Phi, Gamma)`` as nested lists.
+
+    ``Phi[i][j] = Ts^(j-i)/(j-i)!`` for ``j >= i`` and
+    ``Gamma[i] = Ts^(r-i)/(r-i)!``; the arithmetic is that of ``Ts``
+    (floats give floats, a :class:`fractions.Fraction` gives exact values).
+
+    Examples
+    --------
+    >>> chain_zoh(2, 0.5)
+    ([[1.0, 0.5], [0.0, 1.0]], [0.125, 0.5])
+    """
+    order = check_order(order)
+    zero = Ts * 0
+    phi = [[Ts ** (j - i) / math.factorial(j - i) if j >= i else zero for j in range(order)]
+           for i in range(order)]
+    gamma = [Ts ** (order - i) / math.factorial(order - i) for i in range(order)]
+    return phi, gamma
+
+
+def sampled_error_matrix(G, Ts, method="zoh", order=2):
     """Closed-loop transition matrix of the sampled error dynamics.
 
-    The double integrator ``e'' = u`` is discretized with ZOH (states ``e``,
-    ``e_dot``; the correction ``u`` is held over a sample) and closed with the
-    :class:`DiscreteOuterLoop` of ``G``; the state is ``[e, e_dot, xi]``.
+    The chain of ``r`` integrators ``e^(r) = u`` is discretized exactly with
+    ZOH (states ``e, ..., e^(r-1)``; the correction ``u`` is held over a
+    sample) and closed with the :class:`DiscreteOuterLoop` of ``G``; the
+    state is ``[e, e', ..., e^(r-1), xi]``.
 
     Examples
     --------
     >>> sampled_error_matrix(pd_loop(1.0, 2.0), 0.1).shape
     (2, 2)
+    >>> sampled_error_matrix(chain_loop([8, 12, 6]), 0.01, order=3).shape
+    (3, 3)
     """
-    loop = discretize(G, Ts, method)
-    T = loop.Ts
-    n = loop.n_states
-    phi = np.array([[1.0, T], [0.0, 1.0]])
-    gamma = np.array([[0.5 * T * T], [T]])
-    feedback = np.array([[loop.Dd[0, 0], loop.k_velocity]])
-    M = np.zeros((n + 2, n + 2))
-    M[:2, :2] = phi + gamma @ feedback
-    M[:2, 2:] = gamma @ loop.Cd
-    M[2:, 0:1] = loop.Bd
-    M[2:, 2:] = loop.Ad
+    loop = discretize(G, Ts, method, order)
+    r, n = loop.order, loop.n_states
+    phi, gamma = (np.array(a, dtype=float) for a in chain_zoh(r, loop.Ts))
+    gamma = gamma.reshape(r, 1)
+    feedback = np.array([[loop.Dd[0, 0], *loop.k_derivatives]])
+    M = np.zeros((r + n, r + n))
+    M[:r, :r] = phi + gamma @ feedback
+    M[:r, r:] = gamma @ loop.Cd
+    M[r:, 0:1] = loop.Bd
+    M[r:, r:] = loop.Ad
     return M
 
 
@@ -411,14 +727,15 @@ class SampledStability(NamedTuple):
     stable: bool
 
 
-def sampled_error_stability(G, Ts, method="zoh"):
+def sampled_error_stability(G, Ts, method="zoh", order=2):
     """Check that the sampled error dynamics are stable at ``Ts``.
 
     Returns
     -------
     SampledStability
         ``(spectral_radius, stable)``; stable when every closed-loop
-        eigenvalue lies strictly inside the unit circle.
+        eigenvalue lies strictly inside the unit circle (floating point;
+        :func:`flatdesign.control.certification.certify_sampled` decides it exactly).
 
     Examples
     --------
@@ -426,5 +743,5 @@ def sampled_error_stability(G, Ts, method="zoh"):
     >>> ok, round(rho, 6)
     (True, 0.92)
     """
-    rho = float(np.max(np.abs(np.linalg.eigvals(sampled_error_matrix(G, Ts, method)))))
+    rho = float(np.max(np.abs(np.linalg.eigvals(sampled_error_matrix(G, Ts, method, order)))))
     return SampledStability(rho, bool(rho < 1.0))

@@ -320,7 +320,7 @@ def _continuous_rhs(design):
     import control
 
     from flatdesign.control.outer_loop import split_improper
-    G_p, kv = split_improper(design.controller.transfer_function)
+    G_p, (kv,) = split_improper(design.controller.transfer_function)
     real = control.ss(G_p)
     n = real.nstates
     loop = _ContinuousOuterLoop(np.asarray(real.A, dtype=float).reshape(n, n),
