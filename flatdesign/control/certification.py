@@ -1,17 +1,29 @@
-"""Exact certification of an outer loop ``G`` against Criteria 1 and 2.
+"""Exact certification of an outer loop ``G`` of order ``r`` against Criteria 1 and 2.
 
-Criterion 1 (article eq. 44): the error dynamics ``e'' = G e`` are stable,
-i.e. with ``G = N/D`` every root of ``C(s) = s^2 D(s) - N(s)`` lies in the
-open left half-plane. Decided exactly with a Routh table over the rationals;
-common roots of ``N`` and ``D`` in the closed right half-plane (unstable
-cancellations, hidden internal instability) also fail it.
+With ``G = N/D`` and the error dynamics ``e^(r) = G e``:
 
-Criterion 2 (eq. 45): ``|G(iw) + w^2| > 1`` for every ``w >= 0``. Since
-``N(iw) + w^2 D(iw) = -C(iw)``, it is equivalent to the real polynomial
+Criterion 1: the error dynamics are stable, i.e. every root of
+``C(s) = s^r D(s) - N(s)`` lies in the open left half-plane. Decided exactly
+with a Routh table over the rationals; common roots of ``N`` and ``D`` in the
+closed right half-plane (unstable cancellations, hidden internal
+instability) also fail it.
+
+Criterion 2: ``|(iw)^r - G(iw)| > 1`` for every ``w >= 0`` (for ``r = 2``
+the article's ``|G(iw) + w^2| > 1``, eq. 45; equality fails). Since
+``(iw)^r - G(iw) = C(iw)/D(iw)``, it is equivalent to the real polynomial
 ``F(x) = |C(iw)|^2 - |D(iw)|^2`` in ``x = w^2`` being positive on
-``[0, inf)``. Float coefficients are converted to the exact rationals they
-represent and positivity is decided by Sturm root counting over QQ, so no
-frequency grid can miss a narrow violation.
+``[0, inf)``. The coefficients are exact rationals (those ``G`` was built
+from, see :func:`flatdesign.control.outer_loop.exact_polynomials`, or the
+exact values of its floats) and positivity is decided by Sturm root counting
+over QQ, so no frequency grid can miss a narrow violation. The minimum and
+its frequency are located by exact root isolation refined relative to the
+root, and the square root is taken without underflow.
+
+Both criteria are linear: they say nothing about actuator limits.
+
+:func:`certify_sampled` decides the same two questions for the loop as it
+runs, sampled at ``Ts``: the spectral radius of the sampled error dynamics,
+and the gain of the sampled disturbance filter on the unit circle.
 """
 
 from __future__ import annotations
@@ -22,25 +34,64 @@ from fractions import Fraction
 
 import numpy as np
 import sympy
-from sympy import QQ, Poly
+from sympy import QQ
+from sympy.polys.matrices import DomainMatrix
 
-from flatdesign.control.outer_loop import outer_loop_polynomials
+from flatdesign.control.outer_loop import (chain_zoh, check_order, derivative_names, discretize,
+                                           exact_polynomials, sampled_error_matrix)
+from flatdesign.control.polynomials import (X, fraction, fractions_of, has_real_root, number_text, poly_gcd,
+                                            polynomial_roots, qq_poly, rational_sqrt_float, real_roots, roots_text)
 
-__all__ = ["Certificate", "certify", "criterion2_polynomials", "is_hurwitz"]
+__all__ = ["SATURATION_NOTE", "Certificate", "SampledCertificate", "certify", "certify_sampled",
+           "criterion2_expression", "criterion2_polynomials", "derivative_note", "is_hurwitz", "is_schur"]
 
-_X = sympy.Symbol("x")
-# Critical points are refined to this relative width in x = w^2; the minimum
-# of |G(iw) + w^2| is flat there, so its error is far below 1e-6 relative.
-_REL_REFINE = sympy.Rational(1, 10**12)
+# Display only (the verdicts are exact): a pole counts as "in Re(s) >= 0" in the
+# failure text when its real part is above -this * max(1, |pole|).
+RHP_DISPLAY_RTOL = 1e-9
+
+
+def criterion2_expression(order=2):
+    """The Criterion-2 magnitude as text: ``|G(iw) + w^2|`` for order 2, ``|(iw)^r - G(iw)|`` otherwise.
+
+    Examples
+    --------
+    >>> criterion2_expression(2), criterion2_expression(3), criterion2_expression(1)
+    ('|G(iw) + w^2|', '|(iw)^3 - G(iw)|', '|iw - G(iw)|')
+    """
+    order = check_order(order)
+    if order == 2:
+        return "|G(iw) + w^2|"
+    return "|iw - G(iw)|" if order == 1 else f"|(iw)^{order} - G(iw)|"
+
+
+def _char_text(order):
+    return "s - G" if order == 1 else f"s^{order} - G"
+
+
+def derivative_note(order):
+    """What the improper part of ``G`` means for order ``r`` (stated in every certificate).
+
+    Examples
+    --------
+    >>> derivative_note(1)
+    'order 1: G must be proper (no derivative of the error is measured)'
+    """
+    order = check_order(order)
+    if order == 1:
+        return "order 1: G must be proper (no derivative of the error is measured)"
+    derivs = derivative_names(order)
+    terms = "its s term acts" if order == 2 else f"its s^j terms (j <= {order - 1}) act"
+    return (f"order {order}: G may be improper by up to {order - 1} degree(s) because {terms} on the "
+            f"measured error derivatives {derivs}, which come from the flat map of the measured state "
+            "and the prolongation states")
+
+
+SATURATION_NOTE = ("both criteria are linear: they certify the loop without actuator limits and say nothing "
+                   "about saturation; a certified loop can still saturate and diverge (simulate the design)")
 
 
 def _exact(coeffs):
-    """Exact rationals of float coefficients (highest power first)."""
-    return [Fraction(float(c)) for c in coeffs]
-
-
-def _qq(coeffs):
-    return Poly.from_list([QQ(c.numerator, c.denominator) for c in coeffs], _X, domain=QQ)
+    return [fraction(c) for c in coeffs]
 
 
 def is_hurwitz(coeffs):
@@ -54,12 +105,16 @@ def is_hurwitz(coeffs):
     coeffs : sequence of float, int or Fraction
         Highest power first; the leading coefficient must be nonzero.
 
+    Returns
+    -------
+    bool
+
     Examples
     --------
     >>> is_hurwitz([1, 2, 1]), is_hurwitz([1, 0, 1]), is_hurwitz([1, -1])
     (True, False, False)
     """
-    c = [Fraction(v) for v in coeffs]
+    c = _exact(coeffs)
     if c[0] < 0:
         c = [-v for v in c]
     n = len(c) - 1
@@ -77,32 +132,61 @@ def is_hurwitz(coeffs):
     return all(row[0] > 0 for row in rows[: n + 1])
 
 
+def is_schur(coeffs):
+    """Exact test that every root of a real polynomial lies strictly inside the unit circle.
+
+    The Moebius map ``z = (1 + s)/(1 - s)`` takes the unit disc to
+    ``Re(s) < 0``; ``q(s) = (1 - s)^n p((1 + s)/(1 - s))`` is tested with
+    :func:`is_hurwitz` (a drop in degree means a root at ``z = -1``).
+
+    Parameters
+    ----------
+    coeffs : sequence of float, int or Fraction
+        Highest power first; the leading coefficient must be nonzero.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> is_schur([1, -0.5]), is_schur([1, 1]), is_schur([1, 0, 0.25]), is_schur([1, -2.5, 1])
+    (True, False, True, False)
+    """
+    c = _exact(coeffs)
+    n = len(c) - 1
+    plus, minus = qq_poly([1, 1]), qq_poly([-1, 1])
+    q = qq_poly([0])
+    for i, ck in enumerate(c):
+        k = n - i  # ck multiplies z^k
+        q += (plus**k * minus ** (n - k)).mul_ground(QQ(ck.numerator, ck.denominator))
+    if q.degree() < n:
+        return False
+    return is_hurwitz(fractions_of(q))
+
+
 def _abs2_on_axis(p):
     """``|P(iw)|^2`` as a QQ polynomial in ``x = w^2`` (``p`` highest first)."""
     low = list(reversed(p))  # low[k] multiplies s^k
     even = [low[k] * (-1) ** (k // 2) for k in range(0, len(low), 2)]
     odd = [low[k] * (-1) ** (k // 2) for k in range(1, len(low), 2)]
-    A = _qq(list(reversed(even)) or [Fraction(0)])
-    B = _qq(list(reversed(odd)) or [Fraction(0)])
-    return A * A + Poly(_X, _X, domain=QQ) * B * B
+    A = qq_poly(list(reversed(even)) or [0])
+    B = qq_poly(list(reversed(odd)) or [0])
+    return A * A + qq_poly([1, 0]) * B * B
 
 
 def _split_common(N, D):
     """``(g, N/g, D/g)`` with ``g = gcd(N, D)`` monic over QQ (``N != 0``)."""
-    PN, PD = _qq(N), _qq(D)
+    PN, PD = qq_poly(N), qq_poly(D)
     g = PN.gcd(PD)
     if g.degree() <= 0:
         return None, N, D
-    return g, _fractions(PN.exquo(g)), _fractions(PD.exquo(g))
+    return fractions_of(g), fractions_of(PN.exquo(g)), fractions_of(PD.exquo(g))
 
 
-def _fractions(poly):
-    return [Fraction(int(c.numerator), int(c.denominator)) for c in poly.all_coeffs()]
-
-
-def _char_poly(N, D):
-    """``s^2 D - N`` (lists of Fractions, highest first)."""
-    out = list(D) + [Fraction(0), Fraction(0)]
+def _char_poly(N, D, order):
+    """``s^r D - N`` (lists of Fractions, highest first)."""
+    out = list(D) + [Fraction(0)] * order
     offset = len(out) - len(N)
     for i, v in enumerate(N):
         out[offset + i] -= v
@@ -111,14 +195,19 @@ def _char_poly(N, D):
     return out
 
 
-def criterion2_polynomials(G):
+def criterion2_polynomials(G, order=2):
     """``(R, S)`` with ``R = |C(iw)|^2`` and ``S = |D(iw)|^2`` over QQ in ``x = w^2``.
 
     Common factors of ``N`` and ``D`` are removed first, because the
     frequency response of ``G`` is that of the reduced fraction; then at a
     pole of ``G`` on the imaginary axis ``S = 0 < R``, so ``R - S > 0`` there
-    is equivalent to ``|G(iw) + w^2| = inf > 1`` and the squared form stays
-    exact. Criterion 2 holds if and only if ``R - S > 0`` on ``[0, inf)``.
+    is equivalent to ``|(iw)^r - G(iw)| = inf > 1`` and the squared form
+    stays exact. Criterion 2 holds if and only if ``R - S > 0`` on ``[0, inf)``.
+
+    Returns
+    -------
+    R, S : sympy.Poly
+        Over ``QQ`` in ``x``.
 
     Examples
     --------
@@ -127,135 +216,132 @@ def criterion2_polynomials(G):
     >>> (R - S).all_coeffs()
     [1, -3/2, 9/16]
     """
-    num, den = outer_loop_polynomials(G)
-    N, D = _exact(num), _exact(den)
+    order = check_order(order)
+    N, D = exact_polynomials(G, order)
     if any(N):
         _, N, D = _split_common(N, D)
-    return _abs2_on_axis(_char_poly(N, D)), _abs2_on_axis(D)
+    return _abs2_on_axis(_char_poly(N, D, order)), _abs2_on_axis(D)
 
 
-def _roots_from(poly, lower=0):
-    """Real roots of ``poly`` in ``[lower, inf)``: ``[(x_lo, x_hi, multiplicity)]``.
+def _midpoint(root):
+    lo, hi, _ = root
+    return (lo + hi) / 2
 
-    Exact isolating intervals (sympy, Sturm/continued fractions over QQ),
-    refined to relative width ``_REL_REFINE``; sorted by position.
+
+def _minimum_of_ratio(R, S, lower, upper):
+    """Exact location of ``min R/S`` over ``[lower, upper]`` (``upper`` may be ``None``).
+
+    ``R/S -> inf`` as ``x -> inf`` when unbounded. Returns ``(x, R/S)`` as
+    exact rationals (``R/S = None`` for ``inf``), and whether the minimum is
+    an exact zero of ``R``.
     """
-    if poly.degree() <= 0:
-        return []
-    out = []
-    for factor, mult in poly.sqf_list()[1]:
-        for lo, hi in factor.intervals(inf=lower, sqf=True):
-            if lo != hi:
-                eps = _REL_REFINE * max(abs(lo), abs(hi))
-                lo, hi = factor.refine_root(lo, hi, eps=eps)
-            out.append((lo, hi, mult))
-    out.sort(key=lambda r: r[0])
-    return out
-
-
-def _criterion2(G):
-    """Decide criterion 2 exactly; locate its minimum and violation bands."""
-    R, S = criterion2_polynomials(G)
-    F = R - S
-    ok = F.eval(0) > 0 and F.count_roots(0, None) == 0
-
-    # Minimum of h(x) = R/S over x >= 0: at x = 0 or at a root of (R/S)'.
-    # h -> inf as x -> inf (deg R = deg S + 2) and at imaginary-axis poles.
-    # An error pole on the imaginary axis (R = 0) makes the minimum exactly 0;
-    # handle it apart because sqrt(R) is not flat there and would refine poorly.
-    zero_at = _roots_from(R)
-    Q = R.diff(_X) * S - R * S.diff(_X)
-    candidates = [sympy.Integer(0)] + [(lo + hi) / 2 for lo, hi, _ in _roots_from(Q)]
-    best_x, best_h2 = None, None
-    if zero_at:
-        lo, hi, _ = zero_at[0]
-        best_x, best_h2, candidates = (lo + hi) / 2, sympy.Integer(0), []
+    zeros = real_roots(R, lower, upper)
+    if zeros:
+        return _midpoint(zeros[0]), Fraction(0)
+    Q = R.diff(X) * S - R * S.diff(X)
+    candidates = [Fraction(lower)] + ([Fraction(upper)] if upper is not None else [])
+    candidates += [_midpoint(r) for r in real_roots(Q, lower, upper)]
+    best_x, best = Fraction(lower), None
     for x in candidates:
-        s_val = S.eval(x)
+        s_val = _ratio_at(S, x)
         if s_val == 0:
-            continue
-        h2 = R.eval(x) / s_val
-        if best_h2 is None or h2 < best_h2:
-            best_x, best_h2 = x, h2
-    if best_h2 is None:  # S vanishes at every candidate: h is infinite there
-        best_x, best_h2 = sympy.Integer(0), sympy.oo
-    h_min = math.inf if best_h2 is sympy.oo else math.sqrt(float(best_h2))
-    w_min = math.sqrt(float(best_x))
+            continue  # R/S is infinite there
+        h = _ratio_at(R, x) / s_val
+        if best is None or h < best:
+            best_x, best = x, h
+    return best_x, best
 
+
+def _ratio_at(P, x):
+    v = P.eval(sympy.Rational(x.numerator, x.denominator))
+    return Fraction(int(v.p), int(v.q))
+
+
+def _violation_bands(F, lower, upper, to_frequency):
+    """Bands (in frequency) where ``F <= 0`` on ``[lower, upper]``, touching points as ``(w, w)``.
+
+    Unbounded above only when ``F -> +inf`` (its leading coefficient is positive).
+    """
+    roots = real_roots(F, lower, upper)
+    edges = [Fraction(lower)] + [_midpoint(r) for r in roots] + ([Fraction(upper)] if upper is not None else [])
     bands = []
-    if not ok:
-        roots = _roots_from(F)
-        edges = [sympy.Integer(0)] + [(lo + hi) / 2 for lo, hi, _ in roots]
-        for a, b in zip(edges, edges[1:]):
-            if F.eval((a + b) / 2) < 0:
-                bands.append((math.sqrt(float(a)), math.sqrt(float(b))))
-        if F.eval(0) < 0 and not roots:  # pragma: no cover - lc(F) > 0 forbids it
-            bands.append((0.0, math.inf))
-        for lo, hi, mult in roots:  # touching points: |G + w^2| == 1 exactly
-            w = math.sqrt(float((lo + hi) / 2))
-            if mult % 2 == 0 and not any(a <= w <= b for a, b in bands):
-                bands.append((w, w))
-        if F.eval(0) == 0 and not any(a == 0.0 for a, _ in bands):
-            bands.append((0.0, 0.0))
-        bands.sort()
+    for a, b in zip(edges, edges[1:]):
+        if a != b and _ratio_at(F, (a + b) / 2) < 0:
+            bands.append((to_frequency(a), to_frequency(b)))
+    for root in roots:  # touching points: the magnitude equals 1 exactly
+        w = to_frequency(_midpoint(root))
+        if not any(a <= w <= b for a, b in bands):
+            bands.append((w, w))
+    return tuple(sorted(set(bands)))
+
+
+def _criterion2(N, D, order):
+    """Decide criterion 2 exactly; locate its minimum and violation bands."""
+    if any(N):
+        _, N, D = _split_common(N, D)
+    R, S = _abs2_on_axis(_char_poly(N, D, order)), _abs2_on_axis(D)
+    F = R - S
+    ok = F.eval(0) > 0 and not has_real_root(F, 0)
+    x_min, h2 = _minimum_of_ratio(R, S, 0, None)
+    h_min = math.inf if h2 is None else rational_sqrt_float(h2)
+    w_min = rational_sqrt_float(x_min)
+    bands = () if ok else _violation_bands(F, 0, None, rational_sqrt_float)
+    expr = criterion2_expression(order)
     if ok:
-        reason = (f"|G(iw) + w^2| > 1 for all w >= 0 (exact); minimum {h_min:.6g} "
-                  f"at w = {w_min:.6g} rad/s")
+        reason = (f"{expr} > 1 for all w >= 0 (exact); minimum {number_text(h_min)} "
+                  f"at w = {number_text(w_min)} rad/s")
     else:
-        where = ", ".join(f"[{a:.6g}, {b:.6g}]" for a, b in bands)
-        reason = (f"|G(iw) + w^2| <= 1 for w in {where} rad/s; minimum {h_min:.6g} "
-                  f"at w = {w_min:.6g} rad/s (equality counts as failure)")
-    return ok, h_min, w_min, tuple(bands), reason
+        where = ", ".join(f"[{number_text(a)}, {number_text(b)}]" for a, b in bands)
+        reason = (f"{expr} <= 1 for w in {where} rad/s; minimum {number_text(h_min)} "
+                  f"at w = {number_text(w_min)} rad/s (equality counts as failure)")
+    return ok, h_min, w_min, bands, reason
 
 
-def _criterion1(num, den):
-    N, D = _exact(num), _exact(den)
-    C = _char_poly(N, D)
+def _flatten(groups):
+    return tuple(z for z, m in groups for _ in range(m))
+
+
+def _criterion1(N, D, order):
+    C = _char_poly(N, D, order)
     stable = is_hurwitz(C)
-    poles = np.roots([float(c) for c in C])
-    poles = tuple(sorted((complex(p) for p in poles), key=lambda z: (z.real, z.imag)))
-    common = ()
+    groups = polynomial_roots(C)
+    common_groups = []
     unstable_common = False
     if any(N):
         g, _, _ = _split_common(N, D)
         if g is not None:
-            gc = _fractions(g)
-            common = tuple(complex(z) for z in np.roots([float(c) for c in gc]))
-            unstable_common = not is_hurwitz(gc)
+            common_groups = polynomial_roots(g)
+            unstable_common = not is_hurwitz(g)
+    poles = _flatten(groups)
     decay = -max(p.real for p in poles) if poles else math.inf
+    char = _char_text(order)
     if unstable_common:
-        reason = ("G has a pole/zero cancellation with Re(s) >= 0 at "
-                  + ", ".join(_fmt(z) for z in common)
-                  + ": it hides an unstable mode of the error dynamics")
+        reason = (f"G has a pole/zero cancellation with Re(s) >= 0 at {roots_text(common_groups)}: "
+                  "it hides an unstable mode of the error dynamics")
     elif stable:
-        reason = f"all {len(poles)} roots of s^2 - G lie in Re(s) < 0 (exact Routh test)"
-        if common:
-            reason += "; G has stable pole/zero cancellations at " + ", ".join(_fmt(z) for z in common)
+        reason = f"all {len(poles)} roots of {char} lie in Re(s) < 0 (exact Routh test)"
+        if common_groups:
+            reason += f"; G has stable pole/zero cancellations at {roots_text(common_groups)}"
     else:
-        bad = [p for p in poles if p.real >= -1e-9 * max(1.0, abs(p))]
-        reason = ("s^2 - G has roots in Re(s) >= 0 (exact Routh test)"
-                  + (": " + ", ".join(_fmt(z) for z in bad) if bad else ""))
-    return stable and not unstable_common, poles, decay, common, reason
-
-
-def _fmt(z):
-    return f"{z.real:.6g}{z.imag:+.6g}j"
+        bad = [(p, m) for p, m in groups if p.real >= -RHP_DISPLAY_RTOL * max(1.0, abs(p))]
+        reason = f"{char} has roots in Re(s) >= 0 (exact Routh test)" + (f": {roots_text(bad)}" if bad else "")
+    return stable and not unstable_common, groups, decay, common_groups, reason
 
 
 @dataclass(frozen=True)
 class Certificate:
-    """Verdict of :func:`certify` for one outer loop ``G``.
+    """Verdict of :func:`certify` for one outer loop ``G`` of order ``r``.
 
     Attributes
     ----------
     criterion1, criterion2 : bool
         Whether each criterion holds (decided exactly).
     criterion2_min : float
-        ``min_w |G(iw) + w^2|`` over ``w >= 0`` (1e-6 relative or better).
+        ``min_w |(iw)^r - G(iw)|`` over ``w >= 0`` (1e-6 relative or better).
     criterion2_omega : float
         Frequency (rad/s) of that minimum.
     closed_loop_poles : tuple of complex
-        Roots of ``s^2 D - N``, sorted by real part.
+        Roots of ``s^r D - N``, sorted by real part, each repeated by its multiplicity.
     decay_rate : float
         ``-max Re(closed_loop_poles)``.
     criterion1_reason, criterion2_reason : str
@@ -263,9 +349,19 @@ class Certificate:
     cancellations : tuple of complex
         Exact common roots of the numerator and denominator of ``G``.
     criterion2_violations : tuple of (float, float)
-        Frequency bands (rad/s) where ``|G(iw) + w^2| <= 1``.
+        Frequency bands (rad/s) where ``|(iw)^r - G(iw)| <= 1``.
     num, den : tuple of float
         Coefficients of ``G``, highest power first.
+    order : int
+        Relative degree ``r`` of the channel.
+    pole_multiplicities : tuple of (complex, int)
+        The distinct closed-loop poles with their exact multiplicities
+        (from the exact square-free factorization of ``s^r D - N``).
+    derivative_note : str
+        ``G`` may be improper by up to ``r - 1`` degrees: its derivative
+        terms act on measured error derivatives.
+    saturation_note : str
+        Both criteria are linear and say nothing about actuator limits.
     """
 
     criterion1: bool
@@ -280,13 +376,21 @@ class Certificate:
     criterion2_violations: tuple = ()
     num: tuple = ()
     den: tuple = ()
+    order: int = 2
+    pole_multiplicities: tuple = ()
+    derivative_note: str = ""
+    saturation_note: str = SATURATION_NOTE
 
     def __post_init__(self):
         for name in ("criterion1", "criterion2"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool")
-        for name in ("closed_loop_poles", "cancellations", "criterion2_violations", "num", "den"):
+        for name in ("closed_loop_poles", "cancellations", "criterion2_violations", "num", "den",
+                     "pole_multiplicities"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        object.__setattr__(self, "order", check_order(self.order))
+        if not self.derivative_note:
+            object.__setattr__(self, "derivative_note", derivative_note(self.order))
 
     @property
     def ok(self):
@@ -298,33 +402,53 @@ class Certificate:
         """``(criterion1_reason, criterion2_reason)``."""
         return (self.criterion1_reason, self.criterion2_reason)
 
+    @property
+    def notes(self):
+        """``(derivative_note, saturation_note)``."""
+        return (self.derivative_note, self.saturation_note)
+
+    @property
+    def poles_text(self):
+        """The closed-loop poles as text, with exact multiplicities."""
+        return roots_text(self.pole_multiplicities)
+
     def to_dict(self):
-        """JSON-ready dictionary (complex numbers as ``[re, im]``)."""
+        """JSON-ready dictionary (complex numbers as ``[re, im]``, non-finite numbers as ``None``)."""
         def finite(v):
             return v if math.isfinite(v) else None
         return {
+            "order": self.order,
             "criterion1": self.criterion1,
             "criterion2": self.criterion2,
             "criterion2_min": finite(self.criterion2_min),
             "criterion2_omega": self.criterion2_omega,
             "closed_loop_poles": [[p.real, p.imag] for p in self.closed_loop_poles],
+            "pole_multiplicities": [[p.real, p.imag, m] for p, m in self.pole_multiplicities],
             "decay_rate": finite(self.decay_rate),
             "criterion1_reason": self.criterion1_reason,
             "criterion2_reason": self.criterion2_reason,
             "cancellations": [[z.real, z.imag] for z in self.cancellations],
-            "criterion2_violations": [[a, b] for a, b in self.criterion2_violations],
+            "criterion2_violations": [[a, finite(b)] for a, b in self.criterion2_violations],
             "num": list(self.num),
             "den": list(self.den),
+            "derivative_note": self.derivative_note,
+            "saturation_note": self.saturation_note,
         }
 
 
-def certify(G):
-    """Certify an outer loop ``G`` against Criteria 1 and 2 exactly.
+def certify(G, order=2):
+    """Certify an outer loop ``G`` of order ``r`` against Criteria 1 and 2 exactly.
 
     Parameters
     ----------
     G : control.TransferFunction
-        Continuous SISO outer loop, improper by at most one degree.
+        Continuous SISO outer loop, improper by at most ``order - 1`` degrees.
+        Exact coefficients recorded on ``G`` (by
+        :func:`~flatdesign.control.outer_loop.make_outer_loop`, the chain
+        helpers or the ``--tf`` parser) are used instead of its floats.
+    order : int
+        Relative degree ``r`` of the channel (``e^(r) = G e``), 1 to
+        :data:`~flatdesign.control.outer_loop.MAX_ORDER`.
 
     Returns
     -------
@@ -332,19 +456,275 @@ def certify(G):
 
     Examples
     --------
-    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> from flatdesign.control.outer_loop import pd_loop, pole_placement_loop
     >>> cert = certify(pd_loop(2.0, 2.0))      # G = -(2 + 2 s)
     >>> cert.criterion1, cert.criterion2, round(cert.criterion2_min, 6)
     (True, True, 2.0)
     >>> certify(pd_loop(1.25, 1.0)).criterion2   # touches 1 at w = sqrt(0.75)
     False
+    >>> c3 = certify(pole_placement_loop(3, 2), order=3)
+    >>> c3.ok, c3.criterion2_min, c3.criterion2_omega, c3.poles_text
+    (True, 8.0, 0.0, '-2 (multiplicity 3)')
     """
-    num, den = outer_loop_polynomials(G)
-    c1, poles, decay, common, reason1 = _criterion1(num, den)
-    c2, h_min, w_min, bands, reason2 = _criterion2(G)
+    order = check_order(order)
+    N, D = exact_polynomials(G, order)
+    c1, groups, decay, common, reason1 = _criterion1(N, D, order)
+    c2, h_min, w_min, bands, reason2 = _criterion2(N, D, order)
     return Certificate(
         criterion1=bool(c1), criterion2=bool(c2), criterion2_min=h_min, criterion2_omega=w_min,
-        closed_loop_poles=poles, decay_rate=decay, criterion1_reason=reason1,
-        criterion2_reason=reason2, cancellations=common, criterion2_violations=bands,
-        num=tuple(float(v) for v in num), den=tuple(float(v) for v in den),
+        closed_loop_poles=_flatten(groups), decay_rate=decay, criterion1_reason=reason1,
+        criterion2_reason=reason2, cancellations=_flatten(common), criterion2_violations=bands,
+        num=tuple(float(v) for v in N), den=tuple(float(v) for v in D), order=order,
+        pole_multiplicities=tuple(groups),
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Sampled certification
+
+
+@dataclass(frozen=True)
+class SampledCertificate:
+    """Verdict of :func:`certify_sampled`: both criteria for the loop sampled at ``Ts``.
+
+    Attributes
+    ----------
+    order : int
+        Relative degree ``r``.
+    sample_time : float
+        ``Ts`` (s).
+    method : str
+        Discretization of the proper part of ``G`` (``zoh`` or ``tustin``).
+    criterion1 : bool
+        Every eigenvalue of the sampled error dynamics lies strictly inside
+        the unit circle (decided exactly).
+    spectral_radius : float
+        Largest eigenvalue modulus (floating point, for display).
+    criterion2 : bool
+        The sampled disturbance filter ``W_f`` (disturbance added to the
+        command and held over a sample, to the error at the samples) has
+        gain below 1 on the unit circle: ``|1/W_f(e^{i w Ts})| > 1`` for
+        ``w`` in ``[0, pi/Ts]`` (decided exactly; equality fails).
+    criterion2_min : float
+        ``min |1/W_f(e^{i w Ts})|`` over that band (``1/`` the peak gain).
+    criterion2_omega : float
+        Frequency (rad/s) of that minimum.
+    criterion2_violations : tuple of (float, float)
+        Frequency bands (rad/s) where ``|1/W_f| <= 1``.
+    criterion1_reason, criterion2_reason : str
+        Why each criterion holds or fails.
+    closed_loop_poles : tuple of complex
+        Eigenvalues of the sampled error dynamics (z-plane, floating point).
+    saturation_note : str
+        Both criteria are linear and say nothing about actuator limits.
+    """
+
+    order: int
+    sample_time: float
+    method: str
+    criterion1: bool
+    spectral_radius: float
+    criterion2: bool
+    criterion2_min: float
+    criterion2_omega: float
+    criterion2_violations: tuple
+    criterion1_reason: str
+    criterion2_reason: str
+    closed_loop_poles: tuple = ()
+    saturation_note: str = SATURATION_NOTE
+
+    def __post_init__(self):
+        for name in ("criterion1", "criterion2"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"{name} must be a bool")
+        for name in ("criterion2_violations", "closed_loop_poles"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+
+    @property
+    def ok(self):
+        """True when both sampled criteria hold."""
+        return self.criterion1 and self.criterion2
+
+    def to_dict(self):
+        """JSON-ready dictionary (non-finite numbers as ``None``)."""
+        def finite(v):
+            return v if math.isfinite(v) else None
+        return {
+            "order": self.order,
+            "sample_time": self.sample_time,
+            "method": self.method,
+            "criterion1": self.criterion1,
+            "spectral_radius": self.spectral_radius,
+            "criterion2": self.criterion2,
+            "criterion2_min": finite(self.criterion2_min),
+            "criterion2_omega": self.criterion2_omega,
+            "criterion2_violations": [[a, b] for a, b in self.criterion2_violations],
+            "criterion1_reason": self.criterion1_reason,
+            "criterion2_reason": self.criterion2_reason,
+            "closed_loop_poles": [[p.real, p.imag] for p in self.closed_loop_poles],
+            "saturation_note": self.saturation_note,
+        }
+
+
+def _sampled_loop_exact(loop):
+    """Exact closed-loop matrix ``M`` and disturbance column ``B`` of the sampled error dynamics.
+
+    The chain's ZOH matrices are computed exactly from the rational value of
+    ``Ts``; the controller matrices are the exact values of their floats.
+    """
+    r, n = loop.order, loop.n_states
+    phi, gamma = chain_zoh(r, Fraction(loop.Ts))
+    q = np.vectorize(fraction, otypes=[object])
+    Ad, Bd, Cd = q(loop.Ad), q(loop.Bd), q(loop.Cd)
+    feedback = [fraction(loop.Dd[0, 0])] + [fraction(k) for k in loop.k_derivatives]
+    size = r + n
+    M = [[Fraction(0)] * size for _ in range(size)]
+    for i in range(r):
+        for j in range(r):
+            M[i][j] = phi[i][j] + gamma[i] * feedback[j]
+        for j in range(n):
+            M[i][r + j] = gamma[i] * Cd[0, j]
+    for i in range(n):
+        M[r + i][0] = Bd[i, 0]
+        for j in range(n):
+            M[r + i][r + j] = Ad[i, j]
+    B = list(gamma) + [Fraction(0)] * n
+    return M, B
+
+
+def _charpoly(M):
+    size = len(M)
+    dm = DomainMatrix([[QQ(v.numerator, v.denominator) for v in row] for row in M], (size, size), QQ)
+    return [Fraction(int(c.numerator), int(c.denominator)) for c in dm.charpoly()]
+
+
+def _abs2_on_circle(p):
+    """``|P(e^{i theta})|^2`` as a QQ polynomial in ``u = 1 - cos(theta)`` (``u`` in ``[0, 2]``).
+
+    ``|P|^2 = a_0 + 2 sum_m a_m cos(m theta)`` with the autocorrelation
+    ``a_m = sum_j p_j p_{j+m}``, and ``cos(m theta) = T_m(1 - u)`` (Chebyshev).
+    """
+    coeffs = list(p)
+    n = len(coeffs)
+    c = qq_poly([-1, 1])  # cos(theta) = 1 - u
+    t_prev, t_cur = qq_poly([1]), c
+    out = qq_poly([sum(v * v for v in coeffs)])
+    for m in range(1, n):
+        a_m = 2 * sum(coeffs[j] * coeffs[j + m] for j in range(n - m))
+        out += t_cur.mul_ground(QQ(a_m.numerator, a_m.denominator))
+        t_prev, t_cur = t_cur, (c * t_cur).mul_ground(2) - t_prev
+    return out
+
+
+def _u_to_omega(Ts):
+    def convert(u):
+        # theta = 2 asin(sqrt(u/2)): accurate at low frequency, where u is tiny.
+        return 2.0 * math.asin(min(1.0, rational_sqrt_float(Fraction(u) / 2))) / Ts
+    return convert
+
+
+def certify_sampled(G, Ts, method="zoh", order=2):
+    """Certify the outer loop as it runs, sampled at ``Ts``: both criteria for the sampled loop.
+
+    The chain of ``r`` integrators is discretized exactly with ZOH (the
+    command is held over a sample) and closed with the
+    :class:`~flatdesign.control.outer_loop.DiscreteOuterLoop` of ``G``
+    (``discretize(G, Ts, method, order)``).
+
+    * Sampled Criterion 1: every eigenvalue of the closed-loop matrix lies
+      strictly inside the unit circle. Decided exactly (:func:`is_schur` on
+      its characteristic polynomial over QQ); the spectral radius is
+      reported in floating point.
+    * Sampled Criterion 2: the sampled disturbance filter ``W_f(z)`` (a
+      disturbance added to the command, held over a sample, to the error
+      ``e`` at the samples; the sampled counterpart of ``1/(s^r - G)``) has
+      gain below 1 on the unit circle, i.e. ``|1/W_f(e^{i w Ts})| > 1``
+      for ``w`` in ``[0, pi/Ts]``.
+
+    Criterion 2 is decided exactly for the float matrices the controller
+    runs (their exact rational values) and the exact ZOH chain at the
+    rational value of ``Ts``: with ``W_f = P/Q`` (``Q = det(zI - M)``,
+    ``P = det(zI - M + B C) - Q``, computed over QQ), ``|Q|^2 - |P|^2`` on
+    the unit circle is a polynomial in ``u = 1 - cos(w Ts)`` whose
+    positivity on ``[0, 2]`` is decided by exact real-root counting; the
+    minimum is located by exact root isolation refined relative to the root.
+
+    Parameters
+    ----------
+    G : control.TransferFunction
+        Outer loop, improper by at most ``order - 1`` degrees.
+    Ts : float
+        Sample time (s), > 0.
+    method : {'zoh', 'tustin'}
+        Discretization of the proper part of ``G``.
+    order : int
+        Relative degree ``r``.
+
+    Returns
+    -------
+    SampledCertificate
+
+    Examples
+    --------
+    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> cert = certify_sampled(pd_loop(2.0, 2.0), 0.01)
+    >>> cert.ok, round(cert.criterion2_min, 2), round(cert.spectral_radius, 4)
+    (True, 2.0, 0.99)
+    >>> certify_sampled(pd_loop(2.0, 2.0), 1.5).criterion1   # too slow a sample rate
+    False
+    """
+    order = check_order(order)
+    loop = discretize(G, Ts, method, order)
+    Ts = loop.Ts
+    M, B = _sampled_loop_exact(loop)
+    Q = _charpoly(M)
+    closed = [row[:] for row in M]
+    for i, b in enumerate(B):
+        closed[i][0] -= b  # M - B C with C = e_1^T (the output is e)
+    P = [a - b for a, b in zip(_charpoly(closed), Q)]
+    stable = is_schur(Q)
+    eig = np.linalg.eigvals(sampled_error_matrix(G, Ts, method, order))
+    rho = float(np.max(np.abs(eig)))
+    poles = tuple(sorted((complex(z) for z in eig), key=lambda z: (-abs(z), z.imag)))
+    if stable:
+        reason1 = (f"all {len(Q) - 1} eigenvalues of the sampled error dynamics lie inside the unit circle "
+                   f"(exact Schur test); spectral radius {number_text(rho, 9)}")
+    else:
+        reason1 = (f"the sampled error dynamics at Ts = {number_text(Ts)} s are not stable (exact Schur test); "
+                   f"spectral radius {number_text(rho, 9)}")
+
+    P, Q_red = _strip_leading(P), Q
+    if any(P):
+        g = poly_gcd(P, Q)
+        if len(g) > 1:
+            P = fractions_of(qq_poly(P).exquo(qq_poly(g)))
+            Q_red = fractions_of(qq_poly(Q).exquo(qq_poly(g)))
+    A2, B2 = _abs2_on_circle(Q_red), _abs2_on_circle(P)
+    F = A2 - B2
+    ok2 = F.eval(0) > 0 and not has_real_root(F, 0, 2)
+    u_min, h2 = _minimum_of_ratio(A2, B2, 0, 2)
+    to_omega = _u_to_omega(Ts)
+    h_min = math.inf if h2 is None else rational_sqrt_float(h2)
+    w_min = to_omega(u_min)
+    bands = () if ok2 else _violation_bands(F, 0, 2, to_omega)
+    nyquist = number_text(math.pi / Ts)
+    if ok2:
+        reason2 = (f"|1/W_f(e^(i w Ts))| > 1 for all w in [0, {nyquist}] rad/s (exact); minimum "
+                   f"{number_text(h_min)} at w = {number_text(w_min)} rad/s (peak disturbance gain "
+                   f"{number_text(1.0 / h_min if h_min else math.inf)})")
+    else:
+        where = ", ".join(f"[{number_text(a)}, {number_text(b)}]" for a, b in bands)
+        reason2 = (f"|1/W_f(e^(i w Ts))| <= 1 for w in {where} rad/s; minimum {number_text(h_min)} at "
+                   f"w = {number_text(w_min)} rad/s (equality counts as failure)")
+    return SampledCertificate(
+        order=order, sample_time=Ts, method=loop.method, criterion1=bool(stable), spectral_radius=rho,
+        criterion2=bool(ok2), criterion2_min=h_min, criterion2_omega=w_min, criterion2_violations=bands,
+        criterion1_reason=reason1, criterion2_reason=reason2, closed_loop_poles=poles,
+    )
+
+
+def _strip_leading(values):
+    values = list(values)
+    while len(values) > 1 and values[0] == 0:
+        values.pop(0)
+    return values
