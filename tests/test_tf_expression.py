@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 import flatdesign.control.tf_expression as tfx
-from flatdesign.errors import ExpressionParseError, ParameterTypeError, TransferFunctionError
+from flatdesign.errors import ExpressionParseError, ParameterError, ParameterTypeError, TransferFunctionError
 from flatdesign.control.tf_expression import parse_polynomials, parse_transfer_function
 
 FAST_S = 0.1  # hostile input must be rejected well within this
@@ -42,7 +42,53 @@ def test_arithmetic_is_exact():
     num, den = parse_polynomials("s/3 + s/3 + s/3")
     assert num == [Fraction(1), Fraction(0)] and den == [Fraction(1)]
     num, _ = parse_polynomials("0.1 + 0.2")
-    assert num == [Fraction(0.1) + Fraction(0.2)]  # exact binary values, no float rounding
+    assert num == [Fraction(3, 10)]  # decimal literals as typed: 1/10 + 2/10, not the binary floats
+
+
+@pytest.mark.parametrize("text, value", [
+    ("0.1", Fraction(1, 10)), ("2501/100", Fraction(2501, 100)), ("1e-3", Fraction(1, 1000)),
+    ("2_500.5e-2", Fraction(50010, 2000)), (".5", Fraction(1, 2)), ("5.", Fraction(5)), ("1E2", Fraction(100)),
+    ("0x10", Fraction(16)), ("1e-400 * 1e300 * 1e100", Fraction(1)), ("3.14159265358979323846264338327950288",
+                                                                     Fraction(314159265358979323846264338327950288,
+                                                                              10**35)),
+])
+def test_literals_are_exact(text, value):
+    num, den = parse_polynomials(text)
+    assert num == [value] and den == [1]
+
+
+def test_exact_coefficients_reach_the_certifier():
+    from flatdesign.control.certification import certify
+    from flatdesign.control.outer_loop import exact_polynomials
+
+    G = parse_transfer_function("-(2501/100 + s/5)")
+    assert exact_polynomials(G)[0] == [Fraction(-1, 5), Fraction(-2501, 100)]
+    cert = certify(G)  # minimum exactly 1: fails (the float 25.01 would not decide this G)
+    assert cert.criterion2_min == 1.0 and not cert.criterion2
+    assert not certify(parse_transfer_function("-(25.01 + 0.2*s)")).criterion2
+
+
+@pytest.mark.parametrize("order, ok", [(1, False), (2, False), (3, True), (4, True)])
+def test_order_sets_the_allowed_improperness(order, ok):
+    text = "-(8 + 12*s + 6*s**2)"
+    if ok:
+        assert parse_transfer_function(text, order=order).num[0][0].tolist() == [-6.0, -12.0, -8.0]
+    else:
+        with pytest.raises(TransferFunctionError, match=f"order {order}"):
+            parse_transfer_function(text, order=order)
+
+
+@pytest.mark.parametrize("text", ["1e-99999999999", "1e99999999999", "1" + "0" * 300 + "e-1000000"])
+def test_huge_exponents_are_rejected_without_building_them(text):
+    start = time.perf_counter()
+    with pytest.raises(ExpressionParseError, match="too large or too finely specified|finite"):
+        parse_transfer_function(text)
+    assert time.perf_counter() - start < FAST_S
+
+
+def test_float_underflow_is_rejected():
+    with pytest.raises(ParameterError, match="underflow"):
+        parse_transfer_function("1e-400*s + 1")
 
 
 coefficient = st.floats(-1e3, 1e3, allow_nan=False).filter(lambda v: abs(v) >= 1e-3)
@@ -81,6 +127,7 @@ def test_roundtrip_of_written_polynomials(num, den):
     ("s**13", "exponents"),
     ("s**True", "exponents"),
     ("(s**12)**12", "degree"),
+    ("(s + 1)**11 * (s + 1)**11", "degree exceeds 20"),
     ("(1e300)**12", "too large"),
     ("((1e300**12)**12)**12", "too large"),
     ("(" * 60 + "s" + ")" * 60, "nests parentheses"),
