@@ -1,4 +1,4 @@
-"""Figures for an outer loop ``G``: Criterion 2 margin, pole map, error response.
+"""Figures for an outer loop ``G`` of order ``r``: Criterion 2 margin, pole map, error response.
 
 ``*_data`` functions compute numbers only (dataclasses of numpy arrays);
 ``*_plot`` functions draw them and return a :class:`matplotlib.figure.Figure`.
@@ -16,9 +16,9 @@ import control
 import numpy as np
 
 from flatdesign.control.certification import certify
+from flatdesign.control.outer_loop import check_order, error_system, outer_loop_polynomials, real_scalar
 from flatdesign.errors import ParameterError
 from flatdesign.report.figures import new_figure
-from flatdesign.control.outer_loop import error_system, outer_loop_polynomials, real_scalar
 
 __all__ = [
     "Criterion2Data", "ErrorResponseData", "PoleMapData",
@@ -29,18 +29,19 @@ __all__ = [
 
 @dataclass(frozen=True, eq=False)
 class Criterion2Data:
-    """``|G(iw) + w^2|`` sampled on ``omega`` plus the exact worst point."""
+    """``|(iw)^r - G(iw)|`` (``|G(iw) + w^2|`` for ``r = 2``) sampled on ``omega`` plus the exact worst point."""
 
     omega: np.ndarray
     magnitude: np.ndarray
     worst_omega: float
     worst_value: float
     criterion2: bool
+    order: int = 2
 
 
 @dataclass(frozen=True, eq=False)
 class PoleMapData:
-    """Closed-loop poles of ``s^2 - G`` and the poles and zeros of ``G``."""
+    """Closed-loop poles of ``s^r - G`` and the poles and zeros of ``G``."""
 
     closed_loop_poles: np.ndarray
     g_poles: np.ndarray
@@ -50,7 +51,7 @@ class PoleMapData:
 
 @dataclass(frozen=True, eq=False)
 class ErrorResponseData:
-    """Error response of ``e'' = G e`` to an initial offset."""
+    """Error response of ``e^(r) = G e`` to an initial offset."""
 
     t: np.ndarray
     e: np.ndarray
@@ -64,18 +65,34 @@ def _frequency_scale(num, den, poles):
     return (min(mags), max(mags)) if mags else (1.0, 1.0)
 
 
-def criterion2_data(G, n=2000):
-    """Sample ``|G(iw) + w^2|`` on a log grid that contains the exact worst point.
+def criterion2_data(G, n=2000, order=2):
+    """Sample ``|(iw)^r - G(iw)|`` on a log grid that contains the exact worst point.
+
+    Parameters
+    ----------
+    G : control.TransferFunction
+        Outer loop of order ``r``.
+    n : int
+        Number of grid points.
+    order : int
+        Relative degree ``r``.
+
+    Returns
+    -------
+    Criterion2Data
 
     Examples
     --------
-    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> from flatdesign.control.outer_loop import pd_loop, pole_placement_loop
     >>> data = criterion2_data(pd_loop(1.25, 1.0), n=200)
     >>> round(data.worst_value, 6), bool(data.magnitude.min() >= 1.0 - 1e-12)
     (1.0, True)
+    >>> criterion2_data(pole_placement_loop(3, 2), n=50, order=3).worst_value
+    8.0
     """
-    num, den = outer_loop_polynomials(G)
-    cert = certify(G)
+    order = check_order(order)
+    num, den = outer_loop_polynomials(G, order)
+    cert = certify(G, order)
     lo, hi = _frequency_scale(num, den, np.array(cert.closed_loop_poles))
     w0 = cert.criterion2_omega
     grid = np.geomspace(lo / 100.0, hi * 100.0, int(n))
@@ -85,14 +102,16 @@ def criterion2_data(G, n=2000):
     omega = np.unique(np.concatenate([grid, extra]))
     s = 1j * omega
     with np.errstate(divide="ignore", invalid="ignore"):
-        mag = np.abs(np.polyval(num, s) / np.polyval(den, s) + omega**2)
-    return Criterion2Data(omega, mag, w0, cert.criterion2_min, cert.criterion2)
+        mag = np.abs(s**order - np.polyval(num, s) / np.polyval(den, s))
+    return Criterion2Data(omega, mag, w0, cert.criterion2_min, cert.criterion2, order)
 
 
 def criterion2_plot(data):
-    """Log-log plot of ``|G(iw) + w^2|`` with the unit line and the worst point."""
+    """Log-log plot of ``|(iw)^r - G(iw)|`` with the unit line and the worst point."""
     fig, ax = _figure()
-    ax.loglog(data.omega, data.magnitude, label=r"$|G(i\omega) + \omega^2|$")
+    label = (r"$|G(i\omega) + \omega^2|$" if data.order == 2
+             else rf"$|(i\omega)^{{{data.order}}} - G(i\omega)|$")
+    ax.loglog(data.omega, data.magnitude, label=label)
     ax.axhline(1.0, color="k", linestyle="--", linewidth=1, label="Criterion 2 bound (1)")
     if data.worst_omega > 0 and math.isfinite(data.worst_value):
         ax.plot([data.worst_omega], [data.worst_value], "o", color="C3",
@@ -105,8 +124,8 @@ def criterion2_plot(data):
     return fig
 
 
-def pole_map_data(G):
-    """Closed-loop poles (roots of ``s^2 D - N``) and the poles/zeros of ``G``.
+def pole_map_data(G, order=2):
+    """Closed-loop poles (roots of ``s^r D - N``) and the poles/zeros of ``G``.
 
     Examples
     --------
@@ -114,8 +133,9 @@ def pole_map_data(G):
     >>> pole_map_data(pd_loop(1.0, 2.0)).decay_rate
     1.0
     """
-    num, den = outer_loop_polynomials(G)
-    cert = certify(G)
+    order = check_order(order)
+    num, den = outer_loop_polynomials(G, order)
+    cert = certify(G, order)
     zeros = np.roots(num) if len(num) > 1 else np.zeros(0, dtype=complex)
     poles = np.roots(den) if len(den) > 1 else np.zeros(0, dtype=complex)
     return PoleMapData(np.array(cert.closed_loop_poles), poles, zeros, cert.decay_rate)
@@ -140,11 +160,12 @@ def pole_map_plot(data):
     return fig
 
 
-def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500):
-    """Error ``e(t)`` of ``e'' = G e`` from ``e(0) = e0``, ``e'(0) = e_dot0``.
+def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500, order=2):
+    """Error ``e(t)`` of ``e^(r) = G e`` from ``e(0) = e0``, ``e'(0) = e_dot0`` (higher derivatives 0).
 
     ``t_final`` defaults to eight time constants ``8 / decay_rate`` (10 s if
-    the loop is not stable).
+    the loop is not stable). For order 1, ``e'`` is not a state and
+    ``e_dot0`` must be 0.
 
     Examples
     --------
@@ -153,16 +174,21 @@ def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500):
     >>> float(data.e[0]), float(data.t[-1])
     (1.0, 8.0)
     """
+    order = check_order(order)
     e0, e_dot0 = real_scalar("e0", e0), real_scalar("e_dot0", e_dot0)
+    if order == 1 and e_dot0 != 0.0:
+        raise ParameterError(f"e_dot0 must be 0 for order 1 (e' is not a state), got {e_dot0!r}")
     if t_final is None:
-        decay = certify(G).decay_rate
+        decay = certify(G, order).decay_rate
         t_final = 8.0 / decay if decay > 0 and math.isfinite(decay) else 10.0
     t_final = real_scalar("t_final", t_final, positive=True)
     if int(n) < 2:
         raise ParameterError(f"n must be >= 2, got {n!r}")
-    sys = error_system(G)
+    sys = error_system(G, order)
     x0 = np.zeros(sys.nstates)
-    x0[:2] = e0, e_dot0
+    x0[0] = e0
+    if order >= 2:
+        x0[1] = e_dot0
     t = np.linspace(0.0, t_final, int(n))
     resp = control.initial_response(sys, t, initial_state=x0)
     return ErrorResponseData(t, np.asarray(resp.outputs[0]), np.asarray(resp.outputs[1]))

@@ -98,22 +98,9 @@ def json_ready(value):
     return value
 
 
-def _poly(coeffs) -> str:
-    n = len(coeffs) - 1
-    terms = []
-    for i, c in enumerate(coeffs):
-        if c == 0:
-            continue
-        p = n - i
-        mag = f"{abs(c):.4g}"
-        body = mag if p == 0 else (("" if mag == "1" else mag + " ") + ("s" if p == 1 else f"s^{p}"))
-        terms.append(("- " if c < 0 else "+ ") + body)
-    text = " ".join(terms) or "0"
-    return text[2:] if text.startswith("+ ") else "-" + text[2:]
-
-
 def loop_description(design) -> str:
-    """One line: the outer loop's type, ``G(s) = num / den`` and the closed-loop error poles.
+    """One line: the outer loop's type, ``G(s) = num / den`` and the closed-loop error poles
+    (with their exact multiplicities).
 
     Examples
     --------
@@ -121,12 +108,12 @@ def loop_description(design) -> str:
     >>> from flatdesign.simulation.design import load_design
     >>> d = load_design("paper")
     >>> loop_description(dataclasses.replace(d, controller=dataclasses.replace(d.controller, kp=4.0, kd=4.0)))
-    'pd: G(s) = (-4 s - 4) / (1); error poles -2, -2'
+    'pd: G(s) = (-4 s - 4) / (1); error poles -2 (multiplicity 2)'
     """
+    from flatdesign.control.polynomials import polynomial_text, roots_text
     c = design.controller.certificate
-    poles = ", ".join(f"{p.real:.4g}" if abs(p.imag) < 1e-4 * max(1.0, abs(p)) else f"{p.real:.4g}{p.imag:+.4g}j"
-                      for p in c.closed_loop_poles)
-    return f"{design.controller.type}: G(s) = ({_poly(c.num)}) / ({_poly(c.den)}); error poles {poles}"
+    return (f"{design.controller.type}: G(s) = ({polynomial_text(c.num, 4)}) / ({polynomial_text(c.den, 4)}); "
+            f"error poles {roots_text(c.pole_multiplicities, 4)}")
 
 
 def _num(value, fmt="{:.3g}"):
