@@ -28,6 +28,15 @@ def run_json(capsys, *args):
     (["--tf", "-(2 + 2*s)"], 0, True, True),
     (["--tf=-(1 + 0.5*s)"], 1, True, False),
     (["--num", "2", "0", "-2", "--den", "1", "-1"], 1, False, True),  # hidden pole at s = 1
+    (["--tf=-(2501/100 + s/5)"], 1, True, False),  # minimum exactly 1: equality fails
+    (["--pd", "25.01", "0.2"], 1, True, False),  # the same G, typed as decimals: read exactly
+    (["--order", "3", "--poles", "2"], 0, True, True),
+    (["--order", "3", "--chain", "8", "12", "6"], 0, True, True),
+    (["--order", "3", "--chain", "1", "1", "1"], 1, False, False),  # s^3 + s^2 + s + 1: poles on the axis
+    (["--order", "4", "--poles", "1.5", "--integral"], 0, True, True),
+    (["--order", "1", "--chain", "1"], 1, True, False),  # |iw + 1| >= 1, equal at w = 0
+    (["--order", "2", "--chain", "2", "2", "--ki", "1"], 0, True, True),
+    (["--order", "3", "--tf=-(8 + 12*s + 6*s**2)"], 0, True, True),
 ])
 def test_json_verdicts_and_exit_codes(capsys, args, code, c1, c2):
     got, data = run_json(capsys, *args)
@@ -39,9 +48,47 @@ def test_json_verdicts_and_exit_codes(capsys, args, code, c1, c2):
 
 def test_json_numbers_for_pd(capsys):
     _, data = run_json(capsys, "--pd", "2", "2")
+    assert data["order"] == 2
     assert data["criterion2_min"] == pytest.approx(2.0, rel=1e-12)
     assert_allclose(sorted(data["closed_loop_poles"]), [[-1.0, -1.0], [-1.0, 1.0]], rtol=1e-12)
     assert data["num"] == [-2.0, -2.0] and data["den"] == [1.0]
+    assert "linear" in data["saturation_note"] and "e'" in data["derivative_note"]
+
+
+def test_order_three_poles_example(capsys):
+    # G = -(8 + 12 s + 6 s^2): all three error poles at -2, minimum 8 at w = 0.
+    code, data = run_json(capsys, "--order", "3", "--poles", "2")
+    assert code == 0 and data["order"] == 3
+    assert data["num"] == [-6.0, -12.0, -8.0] and data["den"] == [1.0]
+    assert data["criterion2_min"] == 8.0 and data["criterion2_omega"] == 0.0
+    assert data["pole_multiplicities"] == [[-2.0, 0.0, 3]]
+    assert "improper by up to 2 degree" in data["derivative_note"]
+
+
+def test_poles_with_integral_and_chain_with_ki_agree(capsys):
+    _, a = run_json(capsys, "--order", "2", "--poles", "3", "--integral")
+    _, b = run_json(capsys, "--pid", "27", "27", "9")
+    _, c = run_json(capsys, "--chain", "27", "9", "--ki", "27")
+    assert a["num"] == b["num"] == c["num"] and a["den"] == b["den"] == c["den"]
+    assert a["pole_multiplicities"] == [[-3.0, 0.0, 3]]
+
+
+def test_minimum_does_not_underflow(capsys):
+    _, data = run_json(capsys, "--pd", "1e-170", "1")
+    assert data["criterion2_min"] == 1e-170 and data["criterion2"] is False
+
+
+def test_text_prints_multiplicities_and_sensible_numbers(capsys):
+    assert main(["check", "--order", "3", "--poles", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "closed-loop poles: -2 (multiplicity 3)" in out
+    assert "G(s) = (-6 s^2 - 12 s - 8) / (1), order 3" in out
+    assert "Criterion 2 (|(iw)^3 - G(iw)| > 1): PASS" in out and "minimum 8 at w = 0 rad/s" in out
+    assert "Note: both criteria are linear" in out and "improper by up to 2 degree" in out
+    assert main(["check", "--pd", "3.26", "0.1"]) == 1
+    out = capsys.readouterr().out
+    assert "(-0.1 s - 3.26)" in out and "3.2600000000000002" not in out
+    assert "closed-loop poles: -0.05 +/- 1.80485j" in out
 
 
 def test_text_verdict_explains_each_criterion(capsys):
@@ -50,6 +97,7 @@ def test_text_verdict_explains_each_criterion(capsys):
     assert "Criterion 1 (stable error dynamics): PASS" in out
     assert "Criterion 2 (|G(iw) + w^2| > 1): FAIL" in out
     assert "minimum 0.484123" in out and "NOT certified" in out
+    assert "closed-loop poles: -0.25 +/- 0.968246j" in out
 
 
 def test_text_verdict_reports_cancellation(capsys):
@@ -69,6 +117,22 @@ def test_text_verdict_reports_cancellation(capsys):
     (["--pd", "1", "1", "--den", "1"], "--den is only valid together with --num"),
     (["--tf", "__import__('os').system('true')"], "function calls are not allowed"),
     (["--tf", "s**2"], "second derivative"),
+    (["--order", "3", "--tf", "s**3"], "at most order - 1 = 2 degree(s) for order 3"),
+    (["--order", "1", "--pd", "1", "1"], "for order 1 G must be proper"),
+    (["--order", "0", "--pd", "1", "1"], "--order expects an integer from 1 to 8, got '0'"),
+    (["--order", "x", "--pd", "1", "1"], "--order expects an integer"),
+    (["--order", "\u0663", "--pd", "1", "1"], "--order expects an integer"),
+    (["--pd", "\u0663", "1"], "--pd expects numbers (ASCII"),
+    (["--pd", "1" * 300, "1"], "at most 200 characters"),
+    (["--pd", "1e-99999", "1"], "too large or too finely specified"),
+    (["--pd", "1e-400", "1"], "underflow"),
+    (["--order", "3", "--chain", "1", "2"], "--chain expects R = 3 gains (K0 ... K2) for --order 3, got 2"),
+    (["--chain", "1", "2", "--ki", "nan"], "--ki expects finite"),
+    (["--pd", "1", "1", "--ki", "1"], "--ki is only valid together with --chain"),
+    (["--pd", "1", "1", "--integral"], "--integral is only valid together with --poles"),
+    (["--poles", "0"], "--poles expects LAMBDA > 0"),
+    (["--num"] + ["1"] * 800 + ["--den", "1"], "at most 21 coefficients"),
+    (["--num"] + ["1"] * 22 + ["--den", "1"], "num degree must be at most MAX_DEGREE = 20, got 21"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, args, message):
     assert main(["check", *args]) == 2
