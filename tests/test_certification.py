@@ -537,6 +537,20 @@ def test_sampled_tends_to_continuous_as_ts_shrinks(order):
     assert errors[1] < 0.2 * errors[0] and errors[1] < 1e-2
 
 
+@pytest.mark.parametrize("wn", [1e-3, 1e-5])
+def test_sampled_low_frequency_minimum_is_located(wn):
+    # The minimum sits at w Ts ~ 1e-5 .. 1e-7 rad: the frequency must come from u = 1 - cos(w Ts) without
+    # cancellation. Moving 1e-6 (relative) either way from the reported frequency raises |1/W_f|.
+    G, Ts = pd_from_natural_frequency(wn, 0.3), 0.01
+    cert = certify_sampled(G, Ts)
+    W = sampled_filter_mp(G, Ts, "zoh", 2)
+    h0 = inverse_gain_mp(W, cert.criterion2_omega * Ts)
+    assert_allclose(float(h0), cert.criterion2_min, rtol=REF_RTOL)
+    for step in (1 + 1e-6, 1 - 1e-6):
+        assert inverse_gain_mp(W, cert.criterion2_omega * Ts * step) > h0
+    assert_allclose(cert.criterion2_omega, certify(G).criterion2_omega, rtol=10 * wn * Ts)  # ~ continuous
+
+
 @pytest.mark.parametrize("k, Ts", [(1.0, 0.1), (1.0, 0.37), (3.0, 0.1), (1.0 + 2.0**-40, 0.25)])
 def test_sampled_order_one_is_exact(k, Ts):
     # e_{k+1} = (1 - k Ts) e_k + Ts d_k: W_f(z) = Ts / (z - 1 + k Ts), so |1/W_f| is smallest at z = 1,
