@@ -228,17 +228,41 @@ def _midpoint(root):
     return (lo + hi) / 2
 
 
+# The critical points of R/S are located on R and S rounded to this many significant bits per
+# coefficient (a relative perturbation of 2^-256, far below the 2^-40 refinement): exact
+# coefficients of a sampled loop carry ~4000 bits, and R'S - RS' twice as many, which made its
+# root isolation take seconds. Values at the candidates and every verdict stay exact.
+_CRITICAL_POINT_BITS = 256
+
+
+def _rounded(poly, bits=_CRITICAL_POINT_BITS):
+    """``poly`` with every coefficient rounded to ``bits`` significant bits (dyadic rationals)."""
+    out = []
+    for c in fractions_of(poly):
+        if c == 0:
+            out.append(c)
+            continue
+        shift = bits - (c.numerator.bit_length() - c.denominator.bit_length())
+        scaled = c * Fraction(2) ** shift
+        out.append(Fraction(round(scaled)) / Fraction(2) ** shift)
+    return qq_poly(out, poly.gen)
+
+
 def _minimum_of_ratio(R, S, lower, upper):
-    """Exact location of ``min R/S`` over ``[lower, upper]`` (``upper`` may be ``None``).
+    """Location of ``min R/S`` over ``[lower, upper]`` (``upper`` may be ``None``).
 
     ``R/S -> inf`` as ``x -> inf`` when unbounded. Returns ``(x, R/S)`` as
-    exact rationals (``R/S = None`` for ``inf``), and whether the minimum is
-    an exact zero of ``R``.
+    exact rationals (``R/S = None`` for ``inf``): ``R/S`` is evaluated exactly
+    at ``x``; ``x`` is an exact zero of ``R`` when there is one (the minimum
+    is then exactly 0), else the best of the interval ends and the critical
+    points, isolated and refined relative to the root (see
+    :data:`_CRITICAL_POINT_BITS`).
     """
     zeros = real_roots(R, lower, upper)
     if zeros:
         return _midpoint(zeros[0]), Fraction(0)
-    Q = R.diff(X) * S - R * S.diff(X)
+    Rr, Sr = _rounded(R), _rounded(S)
+    Q = Rr.diff(X) * Sr - Rr * Sr.diff(X)
     candidates = [Fraction(lower)] + ([Fraction(upper)] if upper is not None else [])
     candidates += [_midpoint(r) for r in real_roots(Q, lower, upper)]
     best_x, best = Fraction(lower), None

@@ -40,8 +40,6 @@ __all__ = [
 X = sympy.Symbol("x")
 #: Real roots are refined until their isolating interval is this narrow *relative to the root*.
 REL_REFINE = Fraction(1, 2**40)  # about 9.1e-13
-# Each refinement of an interval that still contains 0 shrinks it by this factor.
-_SHRINK = Fraction(1, 2**32)
 
 
 def fraction(value) -> Fraction:
@@ -201,10 +199,8 @@ def real_roots(poly: Poly, lower=None, upper=None, rel=REL_REFINE):
                     guesses = [z.real for z in _monic_float_roots(coeffs) if math.isfinite(z.real)]
                     integer = _integer_coefficients(coeffs)
                 lo, hi = _bracket(integer, lo, hi, guesses, rel)
-            while lo != hi and not _narrow(lo, hi, rel):
-                scale = min(abs(lo), abs(hi)) if lo * hi > 0 else Fraction(0)
-                eps = rel * scale if scale > 0 else (hi - lo) * _SHRINK
-                lo, hi = (_ratio(v) for v in factor.refine_root(lo, hi, eps=eps))
+                if lo != hi and not _narrow(lo, hi, rel):
+                    lo, hi = _bisect(integer, lo, hi, rel)
             out.append((lo, hi, mult))
     out.sort(key=lambda r: r[0])
     return out
@@ -268,9 +264,8 @@ def _real_roots_bounded(poly, lower, upper, rel):
             if hi == 0:
                 continue  # t = 0 is u = lower, found above
             lo_u, hi_u = to_u(lo), to_u(hi)
-            while lo_u != hi_u and not _narrow(lo_u, hi_u, rel):  # only when lower != 0
-                lo, hi = (_ratio(v) for v in mapped.refine_root(lo, hi, eps=(hi - lo) * _SHRINK))
-                lo_u, hi_u = to_u(lo), to_u(hi)
+            if lo_u != hi_u and not _narrow(lo_u, hi_u, rel):  # only when lower != 0
+                lo_u, hi_u = _bisect(_integer_coefficients(fractions_of(factor)), lo_u, hi_u, rel)
             out.append((lo_u, hi_u, mult))
     out.sort(key=lambda r: r[0])
     return out
@@ -292,6 +287,48 @@ def _sign_at(integer, x):
     # q^n f(p/q) = sum_j c_j p^(n-j) q^j has the sign of f(p/q) (q > 0).
     total = sum(c * p ** (n - j) * q**j for j, c in enumerate(integer))
     return (total > 0) - (total < 0)
+
+
+def _bisect(integer, lo, hi, rel):
+    """Exact bisection of the isolating interval ``(lo, hi)`` of a simple root (root-relative width ``rel``).
+
+    Geometric steps (powers of two) while the interval spans more than a factor of two, so a root
+    at ``1e-300`` costs about ten steps more than one at 1; arithmetic steps after. Midpoints
+    stay short dyadic rationals and each sign is one exact integer evaluation.
+    """
+    s_lo, s_hi = _sign_at(integer, lo), _sign_at(integer, hi)
+    if s_lo == 0:
+        return lo, lo
+    if s_hi == 0:
+        return hi, hi
+    while not _narrow(lo, hi, rel):
+        if lo < 0 < hi:
+            mid = Fraction(0)  # never the root itself: a root at 0 was pulled out before
+        elif lo >= 0 and (lo == 0 or hi > 2 * lo):
+            mid = _power_of_two_between(lo, hi)
+        elif hi <= 0 and (hi == 0 or lo < 2 * hi):
+            mid = -_power_of_two_between(-hi, -lo)
+        else:
+            mid = (lo + hi) / 2
+        s_mid = _sign_at(integer, mid)
+        if s_mid == 0:
+            return mid, mid
+        if s_mid == s_lo:
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
+
+
+def _power_of_two_between(lo, hi):
+    """A power of two strictly inside ``(lo, hi)`` near their geometric mean (``0 <= lo``, ``hi > 2 lo``)."""
+    top = _log2(hi)
+    bottom = _log2(lo) if lo > 0 else top - 64
+    k = (top + bottom) // 2
+    mid = Fraction(2) ** k
+    while not lo < mid < hi:  # the bit-length estimates are off by at most one
+        mid = mid / 2 if mid >= hi else mid * 2
+    return mid
 
 
 def _bracket(integer, lo, hi, guesses, rel):
