@@ -111,7 +111,7 @@ def main():
         figures[f"{name}_verdict_exact_vs_grid"] = (
             f"r={order} c2 exact={cert.criterion2} (min {cert.criterion2_min:.6g}) "
             f"grid={grid[1]} (min {grid[2]:.6g})")
-    for name in ("pid", "r3_poles", "r4_poles_integral"):
+    for name in ("pid", "r3_poles", "r4_poles_integral", "degree20_r4"):
         G, order = cases()[name]
         cand, base = compare(lambda: certify_sampled(G, TS, "zoh", order),
                              lambda: sampled_grid_check(G, order), repeat=5)

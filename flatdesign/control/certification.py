@@ -15,9 +15,9 @@ the article's ``|G(iw) + w^2| > 1``, eq. 45; equality fails). Since
 ``[0, inf)``. The coefficients are exact rationals (those ``G`` was built
 from, see :func:`flatdesign.control.outer_loop.exact_polynomials`, or the
 exact values of its floats) and positivity is decided by Sturm root counting
-over QQ, so no frequency grid can miss a narrow violation. The minimum and
-its frequency are located by exact root isolation refined relative to the
-root, and the square root is taken without underflow.
+over QQ, so no frequency grid can miss a narrow violation. The minimum is
+evaluated exactly at its frequency, a critical point isolated and refined
+relative to the root (1e-12), and its square root is taken without underflow.
 
 Both criteria are linear: they say nothing about actuator limits.
 
@@ -670,8 +670,11 @@ def certify_sampled(G, Ts, method="zoh", order=2):
     rational value of ``Ts``: with ``W_f = P/Q`` (``Q = det(zI - M)``,
     ``P = det(zI - M + B C) - Q``, computed over QQ), ``|Q|^2 - |P|^2`` on
     the unit circle is a polynomial in ``u = 1 - cos(w Ts)`` whose
-    positivity on ``[0, 2]`` is decided by exact real-root counting; the
-    minimum is located by exact root isolation refined relative to the root.
+    positivity on ``[0, 2]`` is decided by exact real-root isolation. The
+    minimum is evaluated exactly at its critical point, which is isolated and
+    refined relative to the root (on 256-bit roundings of ``|Q|^2`` and
+    ``|P|^2``, see :data:`_CRITICAL_POINT_BITS`); the frequency comes from
+    ``u`` by the half-angle formula, without the cancellation of ``1 - cos`` at low frequency.
 
     Parameters
     ----------

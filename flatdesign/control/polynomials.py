@@ -303,7 +303,7 @@ def _bisect(integer, lo, hi, rel):
         return hi, hi
     while not _narrow(lo, hi, rel):
         if lo < 0 < hi:
-            mid = Fraction(0)  # never the root itself: a root at 0 was pulled out before
+            mid = Fraction(0)  # a sign of 0 there means 0 is the root
         elif lo >= 0 and (lo == 0 or hi > 2 * lo):
             mid = _power_of_two_between(lo, hi)
         elif hi <= 0 and (hi == 0 or lo < 2 * hi):
