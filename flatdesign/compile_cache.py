@@ -1,27 +1,67 @@
-"""Compile C into shared libraries, cached by content hash: one cache for the whole package.
+"""Compile C into shared libraries, cached by content hash: one trusted cache for the whole package.
 
 Used by the C runtime of the exported controller (:mod:`flatdesign.export.c_runtime`)
 and by the Monte Carlo kernel (:mod:`flatdesign.simulation.fast_kernel`). The cache key
 covers the sources, the headers of the include directories, the flags and the
-compiler's identity, so a stale library is never reused. A library is written
-under a temporary name and renamed atomically, so concurrent builds (pytest-xdist
-workers, cluster nodes sharing the cache) are safe.
+compiler's identity, so a stale library is never reused.
 
-Cache directory: ``$FLATDESIGN_CACHE_DIR``, else ``~/.cache/flatdesign``, else
-a per-user temporary directory.
+Trust model
+-----------
+A library in the cache is code that runs in the calling process, so the
+cache only loads what the calling user alone could have written:
+
+* **Cache directory**: ``$FLATDESIGN_CACHE_DIR`` if set (an empty value counts
+  as unset), else ``~/.cache/flatdesign``, else a private fallback
+  ``<tempdir>/flatdesign-<uid>``. Missing directories are created with mode
+  0700. The directory (after resolving symbolic links) must be owned by the
+  user and not writable by group or others, and each of its parents must be
+  owned by the user or root and not writable by group or others, unless
+  sticky like ``/tmp`` (the checks use ``lstat``). An unusable
+  ``$FLATDESIGN_CACHE_DIR`` is an error naming it; an unusable
+  ``~/.cache/flatdesign`` silently moves on to the fallback. A pre-existing
+  fallback must be a directory of the user with mode 0700; if it is not (a
+  squatter), a fresh private temporary directory is used for this process,
+  with a one-line note on stderr.
+* **Entries**: a library is built under a temporary name, then renamed into
+  place atomically, and a sidecar ``<library>.sha256`` (``sha256sum`` format)
+  is then written atomically. Before every load the library and its sidecar
+  must be regular files (not links) of the user, not writable by group or
+  others, and the library's SHA-256 must match: anything else (a truncated or
+  corrupt file, a foreign or replaced one, a missing or corrupt sidecar) is
+  rebuilt, with a one-line note on stderr. A per-entry lock file serializes
+  concurrent builds of one entry (pytest-xdist workers, cluster nodes).
+* **A cache shared by several users** (e.g. one directory on a cluster's
+  file server) is a trust decision: every user who can write it can run code
+  in every other user's sweeps. flatdesign refuses such a directory. Share a
+  cache between the nodes of *one* user (same uid, the directory private to
+  that user), or give each user their own; the SHA-256 sidecar detects
+  damage, it is not a signature against someone who can write the directory.
+
+Examples
+--------
+>>> cache_dir().is_dir()
+True
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import hashlib
 import os
+import re
 import shutil
+import stat
 import subprocess
+import sys
 import tempfile
 from functools import lru_cache
 from pathlib import Path
 
 from flatdesign.errors import CompilerError
+
+__all__ = ["CACHE_ENV", "MATCHING_CFLAGS", "cache_dir", "find_compiler", "build_shared",
+           "build_shared_from_source", "verify_entry"]
 
 CACHE_ENV = "FLATDESIGN_CACHE_DIR"
 #: Flags of every library whose arithmetic must match CasADi's virtual machine
@@ -30,28 +70,144 @@ CACHE_ENV = "FLATDESIGN_CACHE_DIR"
 #: the same roundings as CasADi on every architecture.
 MATCHING_CFLAGS = ("-std=c99", "-O2", "-fPIC", "-ffp-contract=off")
 
+_SIDECAR = ".sha256"
+#: An entry without a checksum (built by an older flatdesign, or a crash between the library's rename
+#: and its checksum's): rebuilt without a note, since nothing suggests damage.
+_NO_SIDECAR = "it has no checksum file"
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+_private_fallbacks: dict = {}  # uid -> per-process directory used when the fallback is squatted
+
+
+def _uid() -> int:
+    return os.getuid()
+
+
+def _note(text: str) -> None:
+    print(f"flatdesign: note: {text}", file=sys.stderr)
+
+
+def _unsafe_dir(path: Path, uid: int, private_mode: bool = False) -> str | None:
+    """Why ``path`` (absolute, links resolved) cannot hold trusted code, or ``None``."""
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        return f"cannot inspect it: {exc.strerror}"
+    if stat.S_ISLNK(st.st_mode):
+        return "it is a symbolic link"
+    if not stat.S_ISDIR(st.st_mode):
+        return "it is not a directory"
+    if st.st_uid != uid:
+        return f"it is owned by uid {st.st_uid}, not by you (uid {uid})"
+    mode = stat.S_IMODE(st.st_mode)
+    if private_mode and mode & 0o077:
+        return f"its mode is {mode:04o}, expected 0700"
+    if mode & 0o022:
+        return f"it is writable by group or others (mode {mode:04o})"
+    for parent in path.parents:
+        try:
+            pst = os.lstat(parent)
+        except OSError as exc:
+            return f"cannot inspect its parent {parent}: {exc.strerror}"
+        if not stat.S_ISDIR(pst.st_mode):
+            return f"its parent {parent} is not a directory"
+        if pst.st_uid not in (uid, 0):
+            return f"its parent {parent} is owned by uid {pst.st_uid}, neither you nor root"
+        if pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX:
+            return f"its parent {parent} is writable by group or others and not sticky"
+    if not os.access(path, os.W_OK | os.X_OK):
+        return "it is not writable"
+    return None
+
+
+def _make_private(path: Path) -> str | None:
+    """Create ``path`` and its missing parents with mode 0700; resolve links; return why it is unsafe."""
+    path = Path(os.path.abspath(path))
+    missing = []
+    probe = path
+    while not os.path.lexists(probe) and probe != probe.parent:
+        missing.append(probe)
+        probe = probe.parent
+    for directory in reversed(missing):
+        try:
+            os.mkdir(directory, 0o700)
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            return f"cannot create {directory}: {exc.strerror}"
+    return None
+
+
+def _checked(path: Path, uid: int) -> tuple:
+    """``(resolved path, None)`` if ``path`` is usable, else ``(path, reason)``; creates it if missing."""
+    reason = _make_private(path)
+    if reason:
+        return path, reason
+    real = Path(os.path.realpath(path))
+    return real, _unsafe_dir(real, uid)
+
+
+def _fallback(uid: int) -> Path:
+    base = Path(os.path.realpath(tempfile.gettempdir()))
+    path = base / f"flatdesign-{uid}"
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        pass  # reported by the check below
+    reason = _unsafe_dir(path, uid, private_mode=True)
+    if reason is None:
+        return path
+    private = _private_fallbacks.get(uid)
+    if private is None or _unsafe_dir(private, uid, private_mode=True):
+        # Never trust a directory we cannot verify: compile into a fresh one of our own.
+        try:
+            private = Path(os.path.realpath(tempfile.mkdtemp(prefix=f"flatdesign-{uid}-")))
+        except OSError as exc:
+            raise CompilerError(f"{CACHE_ENV}: no usable compile-cache directory (~/.cache/flatdesign and "
+                                f"{path} are unusable, and a temporary one cannot be made: {exc.strerror}); "
+                                f"set {CACHE_ENV} to a directory of yours") from None
+        atexit.register(shutil.rmtree, private, True)
+        _private_fallbacks[uid] = private
+        _note(f"compile cache: not using {path} ({reason}); compiling into {private} for this run")
+    return private
+
 
 def cache_dir() -> Path:
-    """Directory for compiled libraries (created if needed).
+    """Directory for compiled libraries: checked (see the module's trust model), created if needed.
+
+    Returns
+    -------
+    pathlib.Path
+        Absolute, with symbolic links resolved.
+
+    Raises
+    ------
+    flatdesign.errors.CompilerError
+        If ``$FLATDESIGN_CACHE_DIR`` is set but unusable (the message names it and says why).
 
     Examples
     --------
     >>> cache_dir().is_dir()
     True
     """
-    candidates = []
-    if os.environ.get(CACHE_ENV):
-        candidates.append(Path(os.environ[CACHE_ENV]))
-    candidates.append(Path.home() / ".cache" / "flatdesign")
-    candidates.append(Path(tempfile.gettempdir()) / f"flatdesign-{os.getuid() if hasattr(os, 'getuid') else 0}")
-    for path in candidates:
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-            if os.access(path, os.W_OK):
-                return path
-        except OSError:
-            continue
-    raise CompilerError(f"{CACHE_ENV}: no writable cache directory among {[str(p) for p in candidates]}")
+    uid = _uid()
+    env = os.environ.get(CACHE_ENV, "")
+    if env:
+        real, reason = _checked(Path(env), uid)
+        if reason:
+            raise CompilerError(f"{CACHE_ENV}: expected a directory of yours that nobody else can write, "
+                                f"got {env} ({reason})")
+        return real
+    try:
+        home = Path.home()
+    except (RuntimeError, KeyError, OSError):
+        home = None
+    if home is not None and home.is_absolute():
+        real, reason = _checked(home / ".cache" / "flatdesign", uid)
+        if reason is None:
+            return real
+    return _fallback(uid)
 
 
 def find_compiler(cc: str | None = None) -> str:
@@ -72,9 +228,118 @@ def _compiler_identity(path: str) -> str:
         return path
 
 
+def _owned_regular(st, uid) -> str | None:
+    if stat.S_ISLNK(st.st_mode):
+        return "a symbolic link"
+    if not stat.S_ISREG(st.st_mode):
+        return "not a regular file"
+    if st.st_uid != uid:
+        return f"owned by uid {st.st_uid}, not by you"
+    if st.st_mode & 0o022:
+        return f"writable by group or others (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+def _read_verified(path: Path, uid: int, limit: int | None = None):
+    """``(bytes, None)`` of a regular file of ``uid`` nobody else can write, else ``(None, reason)``."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        return None, "missing"
+    except OSError as exc:
+        try:
+            reason = _owned_regular(os.lstat(path), uid)
+        except OSError:
+            reason = None
+        return None, reason or f"unreadable: {exc.strerror}"
+    try:
+        reason = _owned_regular(os.fstat(fd), uid)
+        if reason:
+            return None, reason
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            return fh.read() if limit is None else fh.read(limit), None
+    finally:
+        os.close(fd)
+
+
+def verify_entry(library) -> str | None:
+    """Why the cached ``library`` must not be loaded, or ``None`` if it may.
+
+    ``"missing"`` if there is no such file; otherwise a short reason (not a
+    regular file of yours, writable by others, no checksum file, a corrupt
+    one, SHA-256 mismatch).
+
+    Examples
+    --------
+    >>> verify_entry(cache_dir() / "no-such-library.so")
+    'missing'
+    """
+    library = Path(library)
+    uid = _uid()
+    data, reason = _read_verified(library, uid)
+    if reason == "missing":
+        return reason
+    if reason:
+        return f"the library is {reason}"
+    side, reason = _read_verified(library.with_name(library.name + _SIDECAR), uid, limit=4096)
+    if reason == "missing":
+        return _NO_SIDECAR
+    if reason:
+        return f"its checksum file is {reason}"
+    expected = side.split(b" ", 1)[0].strip()
+    if not re.fullmatch(rb"[0-9a-f]{64}", expected):
+        return "its checksum file is corrupt"
+    if hashlib.sha256(data).hexdigest().encode() != expected:
+        return "SHA-256 mismatch: the library is truncated or was modified"
+    return None
+
+
+@contextlib.contextmanager
+def _entry_lock(directory: Path, entry: str):
+    """Exclusive lock of one cache entry across threads and processes (``flock`` on a lock file)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no cross-process lock
+        yield
+        return
+    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(directory / f".{entry}.lock", flags, 0o600)
+    except OSError as exc:
+        raise CompilerError(f"{CACHE_ENV}: cannot lock {directory / entry} ({exc.strerror})") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _write_private(path: Path, data: bytes, mode: int = 0o600) -> None:
+    """Atomically replace ``path`` by a file of ``data`` with ``mode``."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            os.fchmod(fh.fileno(), mode)
+        os.replace(tmp, path)
+    finally:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+
+
+def _check_name(name: str) -> str:
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise CompilerError(f"name: expected a library stem of letters, digits, '_', '.', '-', got {name!r}")
+    return name
+
+
 def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | None = None,
                  ldflags=("-lm",), name: str = "libfd") -> Path:
-    """Compile ``sources`` together into a cached shared library and return its path.
+    """Compile ``sources`` together into a cached, verified shared library and return its path.
+
+    A cached library is loaded only after :func:`verify_entry` accepts it;
+    otherwise it is rebuilt (a one-line note on stderr says why, unless it
+    was simply missing or had no checksum file yet).
 
     Parameters
     ----------
@@ -92,8 +357,10 @@ def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | Non
     Raises
     ------
     flatdesign.errors.CompilerError
-        If the compiler is missing or fails (its diagnostics are in the message).
+        If the compiler is missing or fails (its diagnostics are in the
+        message), or the cache directory is unusable.
     """
+    name = _check_name(name)
     compiler = find_compiler(cc)
     sources = [Path(s).resolve() for s in sources]
     include_dirs = [Path(d).resolve() for d in include_dirs]
@@ -102,27 +369,40 @@ def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | Non
     headers = sorted({h for d in include_dirs for h in d.glob("*.h")})
     for path in [*sources, *headers]:
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    target = cache_dir() / f"{name}-{digest.hexdigest()[:20]}.so"
-    if target.exists():
-        return target
-    fd, tmp = tempfile.mkstemp(suffix=".so.tmp", prefix=f".{name}-", dir=target.parent)
-    os.close(fd)
-    cmd = [compiler, *cflags, "-shared", *[f"-I{d}" for d in include_dirs],
-           *map(str, sources), "-o", tmp, *ldflags]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise CompilerError(f"CC: {' '.join(cmd)} failed: {proc.stderr.strip()[:2000]}")
-        os.replace(tmp, target)  # atomic: readers see either no file or a complete one
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    directory = cache_dir()
+    target = directory / f"{name}-{digest.hexdigest()[:20]}.so"
+    with _entry_lock(directory, target.name):
+        reason = verify_entry(target)
+        if reason is None:
+            return target
+        if reason not in ("missing", _NO_SIDECAR):
+            _note(f"compile cache: rebuilding {target} ({reason})")
+        fd, tmp = tempfile.mkstemp(suffix=".so.tmp", prefix=f".{name}-", dir=directory)
+        os.close(fd)
+        cmd = [compiler, *cflags, "-shared", *[f"-I{d}" for d in include_dirs],
+               *map(str, sources), "-o", tmp, *ldflags]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise CompilerError(f"CC: {' '.join(cmd)} failed: {proc.stderr.strip()[:2000]}")
+            os.chmod(tmp, 0o700)  # the linker may have applied a group-writable umask
+            with open(tmp, "rb") as fh:
+                checksum = hashlib.sha256(fh.read()).hexdigest()
+            os.replace(tmp, target)  # atomic: readers see either no file or a complete one
+        finally:
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+        # Written after the library: a crash in between leaves an entry that is rebuilt, never trusted.
+        _write_private(target.with_name(target.name + _SIDECAR), f"{checksum}  {target.name}\n".encode())
     return target
 
 
 def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
                              cc: str | None = None) -> Path:
     """:func:`build_shared` of one C translation unit given as text.
+
+    The source is kept in the cache directory (content-addressed); an existing
+    copy is used only if it is a file of the user with exactly this content.
 
     Examples
     --------
@@ -131,12 +411,12 @@ def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
     >>> lib.fd_answer()
     42
     """
-    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    name = _check_name(name)
+    data = source.encode()
+    digest = hashlib.sha256(data).hexdigest()[:20]
     directory = cache_dir()
     path = directory / f"{name}-{digest}.c"
-    if not path.exists():
-        fd, tmp = tempfile.mkstemp(suffix=".c.tmp", prefix=f".{name}-", dir=directory)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(source)
-        os.replace(tmp, path)
+    existing, _ = _read_verified(path, _uid(), limit=len(data) + 1)
+    if existing != data:
+        _write_private(path, data)
     return build_shared([path], cflags=cflags, cc=cc, name=name)

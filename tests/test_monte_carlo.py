@@ -166,8 +166,8 @@ def test_compile_cache_is_content_addressed_and_thread_safe(tmp_path, monkeypatc
     for th in threads:
         th.join()
     assert len(set(paths)) == 1 and paths[0].parent == tmp_path
-    # the source and its library, and no temporary files left behind
-    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".c", ".so"]
+    # the source, its library, the library's checksum and lock, and no temporary files left behind
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".c", ".lock", ".sha256", ".so"]
     import ctypes
     assert ctypes.CDLL(str(paths[0])).fd_seven() == 7
 

@@ -1,0 +1,219 @@
+"""The compile cache loads only code the user alone could have written, and rebuilds damaged entries."""
+
+import ctypes
+import os
+import subprocess
+import sys
+import uuid
+
+import pytest
+
+from flatdesign import compile_cache as cc
+from flatdesign.errors import CompilerError
+
+OTHER_UID = 54321  # a uid nobody on the test machine has
+pytestmark = pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX ownership checks only")
+
+
+def _source(value):
+    # A fresh function name per call: the dynamic loader never hands back an earlier handle.
+    return f"int fd_value_{uuid.uuid4().hex}(void) {{ return {value}; }}\n"
+
+
+def _call(path, source):
+    name = source.split()[1].split("(")[0]
+    return getattr(ctypes.CDLL(str(path)), name)()
+
+
+def _as_other_user(monkeypatch):
+    """Pretend to be another user: everything on disk now belongs to someone else."""
+    monkeypatch.setattr(cc.os, "getuid", lambda: OTHER_UID)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    d = tmp_path / "cache"
+    monkeypatch.setenv(cc.CACHE_ENV, str(d))
+    return d
+
+
+def test_new_cache_directory_is_private_and_entries_have_checksums(cache):
+    src = _source(5)
+    lib = cc.build_shared_from_source(src, "t")
+    assert _call(lib, src) == 5
+    assert lib.parent == cache and oct(cache.stat().st_mode & 0o777) == "0o700"
+    assert (lib.parent / (lib.name + ".sha256")).read_text().split()[1] == lib.name
+    assert cc.verify_entry(lib) is None
+
+
+@pytest.mark.parametrize("damage, reason", [
+    (lambda lib: lib.write_bytes(lib.read_bytes()[: len(lib.read_bytes()) // 2]), "SHA-256 mismatch"),
+    (lambda lib: lib.with_name(lib.name + ".sha256").write_text("garbage\n"), "checksum file is corrupt"),
+    (lambda lib: lib.with_name(lib.name + ".sha256").write_text("0" * 64 + "  x\n"), "SHA-256 mismatch"),
+    (lambda lib: os.chmod(lib, 0o777), "writable by group or others"),
+])
+def test_damaged_entry_is_rebuilt_with_a_one_line_note(cache, damage, reason, capsys):
+    """A truncated library crashed the process with SIGBUS (exit 135) on every later run before."""
+    src = _source(6)
+    lib = cc.build_shared_from_source(src, "t")
+    damage(lib)
+    assert reason in cc.verify_entry(lib)
+    capsys.readouterr()
+    again = cc.build_shared_from_source(src, "t")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert again == lib and cc.verify_entry(lib) is None
+    assert len(err) == 1 and "rebuilding" in err[0] and reason in err[0]
+    assert _call(lib, src) == 6
+
+
+def test_entry_without_checksum_is_rebuilt_quietly(cache, capsys):
+    src = _source(7)
+    lib = cc.build_shared_from_source(src, "t")
+    lib.with_name(lib.name + ".sha256").unlink()  # as an older flatdesign left it
+    capsys.readouterr()
+    assert cc.build_shared_from_source(src, "t") == lib and cc.verify_entry(lib) is None
+    assert capsys.readouterr().err == ""
+
+
+def test_symlinked_entry_is_not_loaded(cache, tmp_path):
+    src = _source(8)
+    lib = cc.build_shared_from_source(src, "t")
+    planted_src = tmp_path / "planted.c"
+    planted_src.write_text(src.replace("return 8", "return 666"))
+    planted = tmp_path / "planted.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-o", str(planted), str(planted_src)], check=True)
+    side = lib.with_name(lib.name + ".sha256")
+    lib.unlink()
+    lib.symlink_to(planted)
+    import hashlib
+    side.write_text(hashlib.sha256(planted.read_bytes()).hexdigest() + "  x\n")  # even a matching checksum
+    assert "symbolic link" in cc.verify_entry(lib)
+    assert _call(cc.build_shared_from_source(src, "t"), src) == 8
+
+
+@pytest.mark.parametrize("setup, reason", [
+    (lambda d: os.chmod(d, 0o777), "writable by group or others"),
+    (lambda d: os.chmod(d, 0o775), "writable by group or others"),
+])
+def test_unsafe_env_directory_is_an_error_naming_it(tmp_path, monkeypatch, setup, reason):
+    d = tmp_path / "shared"
+    d.mkdir()
+    setup(d)
+    monkeypatch.setenv(cc.CACHE_ENV, str(d))
+    with pytest.raises(CompilerError, match=f"^{cc.CACHE_ENV}: .*{d}.*{reason}"):
+        cc.cache_dir()
+
+
+def test_foreign_env_directory_is_refused(tmp_path, monkeypatch):
+    d = tmp_path / "theirs"
+    d.mkdir(mode=0o700)
+    monkeypatch.setenv(cc.CACHE_ENV, str(d))
+    real_uid = os.getuid()
+    _as_other_user(monkeypatch)  # d now belongs to "someone else"
+    with pytest.raises(CompilerError, match=f"owned by uid {real_uid}, not by you"):
+        cc.cache_dir()
+
+
+def test_symlinked_env_directory_is_judged_by_its_target(tmp_path, monkeypatch):
+    target = tmp_path / "world-writable"
+    target.mkdir()
+    os.chmod(target, 0o777)
+    link = tmp_path / "cache-link"
+    link.symlink_to(target)
+    monkeypatch.setenv(cc.CACHE_ENV, str(link))
+    with pytest.raises(CompilerError, match="writable by group or others"):
+        cc.cache_dir()
+    os.chmod(target, 0o700)
+    assert cc.cache_dir() == target  # a link to a private directory is fine: the target is what is used
+
+
+def test_env_directory_under_an_unsafe_parent_is_refused(tmp_path, monkeypatch):
+    parent = tmp_path / "open"
+    parent.mkdir()
+    os.chmod(parent, 0o777)  # anyone could rename our directory away and plant their own
+    monkeypatch.setenv(cc.CACHE_ENV, str(parent / "mine"))
+    with pytest.raises(CompilerError, match="parent .* writable by group or others and not sticky"):
+        cc.cache_dir()
+    os.chmod(parent, 0o1777)  # sticky, like /tmp: others cannot rename our entries
+    assert cc.cache_dir() == parent / "mine"
+
+
+def test_planted_fallback_is_never_used(tmp_path, monkeypatch, capsys):
+    """The issue's attack: ~/.cache unusable, /tmp/flatdesign-<uid> created by another user."""
+    monkeypatch.delenv(cc.CACHE_ENV, raising=False)
+    monkeypatch.setattr(cc.Path, "home", classmethod(lambda cls: tmp_path / "no-home" / "file"))
+    (tmp_path / "no-home").write_text("")  # ~/.cache cannot be created under a file
+    monkeypatch.setattr(cc.tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr(cc, "_private_fallbacks", {})
+    squatted = tmp_path / f"flatdesign-{os.getuid()}"
+    squatted.mkdir(mode=0o777)
+    os.chmod(squatted, 0o777)
+    used = cc.cache_dir()
+    assert used != squatted and used.parent == tmp_path and oct(used.stat().st_mode & 0o777) == "0o700"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(squatted) in err[0] and "its mode is 0777, expected 0700" in err[0]
+    assert cc.cache_dir() == used and capsys.readouterr().err == ""  # one note per process
+    src = _source(9)
+    assert _call(cc.build_shared_from_source(src, "t"), src) == 9
+
+
+def test_fallback_owned_by_someone_else_is_never_used(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv(cc.CACHE_ENV, raising=False)
+    monkeypatch.setattr(cc.Path, "home", classmethod(lambda cls: tmp_path / "no-home" / "file"))
+    (tmp_path / "no-home").write_text("")
+    monkeypatch.setattr(cc.tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr(cc, "_private_fallbacks", {})
+    planted = tmp_path / f"flatdesign-{OTHER_UID}"
+    planted.mkdir(mode=0o700)  # mode 0700, but it is not ours
+    _as_other_user(monkeypatch)
+    used = cc.cache_dir()
+    assert used != planted and "owned by uid" in capsys.readouterr().err
+
+
+def test_private_fallback_is_created_with_mode_0700(tmp_path, monkeypatch):
+    monkeypatch.delenv(cc.CACHE_ENV, raising=False)
+    monkeypatch.setattr(cc.Path, "home", classmethod(lambda cls: tmp_path / "no-home" / "file"))
+    (tmp_path / "no-home").write_text("")
+    monkeypatch.setattr(cc.tempfile, "gettempdir", lambda: str(tmp_path))
+    used = cc.cache_dir()
+    assert used == tmp_path / f"flatdesign-{os.getuid()}" and oct(used.stat().st_mode & 0o777) == "0o700"
+
+
+def test_foreign_entry_in_own_directory_is_rebuilt(cache, capsys):
+    src = _source(10)
+    lib = cc.build_shared_from_source(src, "t")
+    os.chown(lib, OTHER_UID, -1) if os.getuid() == 0 else pytest.skip("chown needs root")
+    assert "owned by uid" in cc.verify_entry(lib)
+    assert _call(cc.build_shared_from_source(src, "t"), src) == 10
+    assert "rebuilding" in capsys.readouterr().err
+
+
+def test_unusable_env_directory_is_one_line_exit_2_in_the_cli(tmp_path):
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("")
+    env = dict(os.environ, **{cc.CACHE_ENV: str(not_a_dir / "cache")})
+    proc = subprocess.run([sys.executable, "-m", "flatdesign", "sweep", "--runs", "1", "--duration", "0.1"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert cc.CACHE_ENV in lines[0] and str(not_a_dir) in lines[0]
+
+
+def test_truncated_library_is_rebuilt_in_a_fresh_process(tmp_path):
+    """The issue's repro: a truncated cached library gave SIGBUS (exit 135) on this and every later run."""
+    src = _source(11)
+    code = ("import ctypes, sys; from flatdesign import compile_cache as cc; "
+            f"lib = cc.build_shared_from_source({src!r}, 't'); "
+            f"print(getattr(ctypes.CDLL(str(lib)), {src.split()[1].split('(')[0]!r})())")
+    env = dict(os.environ, **{cc.CACHE_ENV: str(tmp_path)})
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert first.returncode == 0 and first.stdout == "11\n"
+    (lib,) = tmp_path.glob("t-*.so")
+    lib.write_bytes(lib.read_bytes()[:4096])
+    run = [sys.executable, "-c", code]
+    second = subprocess.run(run, capture_output=True, text=True, env=env, timeout=120)
+    notes = second.stderr.strip().splitlines()
+    assert second.returncode == 0 and second.stdout == "11\n", second.stderr
+    assert len(notes) == 1 and "rebuilding" in notes[0] and lib.name in notes[0]
+    third = subprocess.run(run, capture_output=True, text=True, env=env, timeout=120)
+    assert third.returncode == 0 and third.stdout == "11\n" and third.stderr == ""  # rebuilt once, trusted again
