@@ -29,7 +29,7 @@ def add_arguments(parser):
 def run(args) -> int:
     from flatdesign.simulation.design import load_design
     from flatdesign.simulation.min_time import bound_summary
-    from flatdesign.report.tables import json_ready
+    from flatdesign.jsonio import json_ready
     summary = bound_summary(load_design(args.design), intervals=args.intervals)
     if args.json:
         print(json.dumps(json_ready(summary), indent=2, allow_nan=False))

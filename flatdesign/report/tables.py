@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatdesign.jsonio import json_ready  # re-exported: its home is flatdesign.jsonio
+
 __all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs", "json_ready",
            "metrics_markdown", "criteria_markdown", "baseline_markdown", "sensitivity_markdown",
            "monte_carlo_markdown", "min_time_markdown"]
@@ -81,21 +83,6 @@ def run_builtin_designs(names=None, duration: float | None = None) -> dict:
     """``{name: DesignRun}`` for the built-in designs (default: all of them, ``default`` first)."""
     from flatdesign.simulation.design import BUILTIN_DESIGNS
     return {n: run_design(n, n, duration) for n in (names or BUILTIN_DESIGNS)}
-
-
-def json_ready(value):
-    """Replace non-finite floats by ``None`` (recursively) so ``json.dumps`` writes valid JSON."""
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
 
 
 def _poly(coeffs) -> str:
