@@ -34,9 +34,11 @@ def run(args) -> int:
 
     design = load_design(args.design)
     plot_dir = None
-    if args.plot:  # fail on a bad directory before the (long) simulation
+    if args.plot is not None:  # fail on a bad directory before the (long) simulation; "" is not "no value"
+        from flatdesign.errors import OutputPathError
+        from flatdesign.files import check_path
         from flatdesign.report.simulation_figures import prepare_output_directory
-        plot_dir = prepare_output_directory(args.plot)
+        plot_dir = prepare_output_directory(check_path("plot", args.plot, OutputPathError, "directory path"))
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate

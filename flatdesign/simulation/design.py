@@ -48,7 +48,8 @@ Examples
 from __future__ import annotations
 
 import math
-import tomllib
+import os
+import stat
 from dataclasses import dataclass, field
 from functools import cached_property
 from importlib import resources
@@ -415,30 +416,51 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
 def load_design(name_or_path) -> Design:
     """Load a design from a TOML file path or a built-in name (``default``, ``paper``).
 
+    A file is read by :func:`flatdesign.files.read_text`: a regular file of
+    at most :data:`flatdesign.files.DESIGN_FILE_MAX_BYTES` (1 MiB) of UTF-8,
+    optionally with a byte-order mark; a FIFO, a device or a directory is
+    refused as what it is. Tables and arrays may nest at most
+    :data:`flatdesign.files.MAX_NESTING` deep (:func:`flatdesign.files.parse_toml`).
+
     Examples
     --------
     >>> load_design("paper").name
     'paper'
     """
+    from flatdesign import files
     if isinstance(name_or_path, Design):
         return name_or_path
     if not isinstance(name_or_path, (str, Path)):
         raise DesignFileError(f"design: expected a file path or a built-in name, got {describe(name_or_path)}")
-    path = Path(name_or_path)
-    if str(name_or_path) in BUILTIN_DESIGNS and not path.is_file():
-        text = resources.files("flatdesign").joinpath("designs", f"{name_or_path}.toml").read_text()
-        source = f"{name_or_path}.toml"
-    elif path.is_file():
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DesignFileError(f"design: cannot read {str(path)!r}: {exc}") from None
-        source = str(path)
-    else:
+    name = str(name_or_path)
+    if name == "":
+        raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, got an empty string")
+    if name in BUILTIN_DESIGNS and not _is_regular_file(name):  # a file of that name takes precedence
+        text = resources.files("flatdesign").joinpath("designs", f"{name}.toml").read_text(encoding="utf-8")
+        source = f"{name}.toml"
+    elif _missing(name):
         raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, "
-                              f"got {str(name_or_path)!r} (no such file)")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignFileError(f"design {source}: invalid TOML: {exc}") from None
+                              f"got {name!r} (no such file)")
+    else:
+        text = files.read_text(name, "design", files.DESIGN_FILE_MAX_BYTES, DesignFileError)
+        source = name
+    data = files.parse_toml(text, f"design {source}", DesignFileError)
     return design_from_dict(data, source)
+
+
+def _is_regular_file(path: str) -> bool:
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
+def _missing(path: str) -> bool:
+    """True if nothing exists at ``path`` (other failures, e.g. a name too long, are read_text's to report)."""
+    try:
+        os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return True
+    except (OSError, ValueError):
+        return False
+    return False
