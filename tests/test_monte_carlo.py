@@ -375,3 +375,161 @@ def test_kernel_and_c_runtime_share_the_matching_flags():
     from flatdesign.export import c_runtime
     assert fast_kernel.CFLAGS == c_runtime.DEFAULT_CFLAGS == compile_cache.MATCHING_CFLAGS
     assert "-ffp-contract=off" in compile_cache.MATCHING_CFLAGS
+
+
+# --------------------------------------------------------------------------- merge integrity
+
+VERIFY_SPEC = mc.SweepSpec(duration=2.0)
+
+
+@pytest.fixture(scope="module")
+def genuine_parts(tmp_path_factory):
+    """Two genuine part files of a 3-run sweep (seed 0, 2 s runs), as dicts."""
+    d = load_design("default")
+    return [json.loads(json.dumps(mc.sweep(d, runs=3, seed=0, spec=VERIFY_SPEC, chunk=(i, 2),
+                                           progress=False).to_dict(), allow_nan=False))
+            for i in (1, 2)]
+
+
+def _write_parts(tmp_path, parts, text_edit=None):
+    paths = []
+    for i, part in enumerate(parts, 1):
+        text = json.dumps(part, allow_nan=False)
+        if text_edit and i == len(parts):
+            text = text_edit(text)
+        path = tmp_path / f"part{i}.json"
+        path.write_text(text)
+        paths.append(str(path))
+    return paths
+
+
+def _edited(parts, run, key, value):
+    out = json.loads(json.dumps(parts))
+    for part in out:
+        for rec in part["records"]:
+            if rec["index"] == run:
+                rec[key] = value
+    return out
+
+
+def test_genuine_merge_passes_verify(genuine_parts, tmp_path, capsys):
+    paths = _write_parts(tmp_path, genuine_parts)
+    assert main(["sweep", "--merge", *paths, "--verify", "3", "--json"]) == 0
+    merged = json.loads(capsys.readouterr().out)
+    assert merged["verified_runs"] == [0, 1, 2] and merged["runs"] == 3
+    assert main(["sweep", "--merge", *paths, "--verify", "1"]) == 0
+    assert "verified: 1 runs replayed" in capsys.readouterr().out
+    assert main(["sweep", "--merge", *paths, "--verify", "2", "--design", "default"]) == 0
+
+
+def test_verify_picks_runs_from_the_seed_alone():
+    assert mc.verify_indices(0, 1000, 5) == mc.verify_indices(0, 1000, 5)
+    assert mc.verify_indices(0, 1000, 5) != mc.verify_indices(1, 1000, 5)
+    assert mc.verify_indices(7, 10, 10) == list(range(10))
+    rng = np.random.default_rng(np.random.SeedSequence(3, spawn_key=(2**32,)))
+    assert mc.verify_indices(3, 50, 4) == sorted(rng.choice(50, size=4, replace=False).tolist())
+
+
+def test_relabelled_seed_is_refused_by_verify(genuine_parts, tmp_path, capsys):
+    """Consistent tampering: every part claims seed 5; the merge alone cannot tell."""
+    relabelled = [dict(p, seed=5) for p in genuine_parts]
+    paths = _write_parts(tmp_path, relabelled)
+    assert main(["sweep", "--merge", *paths]) == 0
+    capsys.readouterr()
+    run = mc.verify_indices(5, 3, 1)[0]
+    line = _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "1"], capsys)
+    assert f"run {run}: x0: expected" in line and "drawn from seed 5" in line and "relabelled" in line
+
+
+def test_relabelled_run_index_is_refused_by_verify(genuine_parts, tmp_path, capsys):
+    swapped = json.loads(json.dumps(genuine_parts))
+    a, b = swapped[1]["records"]  # runs 1 and 2 trade their labels
+    a["index"], b["index"] = b["index"], a["index"]
+    paths = _write_parts(tmp_path, swapped)
+    line = _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "3"], capsys)
+    assert paths[1] in line and "run 1: x0" in line
+
+
+def test_edited_metric_is_refused_by_verify(genuine_parts, tmp_path, capsys):
+    run = mc.verify_indices(0, 3, 1)[0]
+    rec = next(r for p in genuine_parts for r in p["records"] if r["index"] == run)
+    edited = _edited(genuine_parts, run, "max_error_m", rec["max_error_m"] * (1 + 1e-6))
+    paths = _write_parts(tmp_path, edited)
+    line = _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "1"], capsys)
+    assert f"run {run}: max_error_m: expected {rec['max_error_m']!r}" in line and "replayed" in line
+    edited = _edited(genuine_parts, run, "settled", not rec["settled"])
+    line = _one_line_exit_2(["sweep", "--merge", *_write_parts(tmp_path, edited), "--verify", "1"], capsys)
+    assert f"run {run}: settled" in line
+
+
+def test_verify_needs_the_parts_design(genuine_parts, tmp_path, capsys):
+    paths = _write_parts(tmp_path, genuine_parts)
+    line = _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "1", "--design", "paper"], capsys)
+    assert "fingerprint" in line and "paper" in line
+    (tmp_path / "renamed").mkdir()
+    renamed = _write_parts(tmp_path / "renamed", [dict(p, design="my-robot") for p in genuine_parts])
+    line = _one_line_exit_2(["sweep", "--merge", *renamed, "--verify", "1"], capsys)
+    assert "expected --design" in line and "my-robot" in line
+    assert "at most runs_total = 3" in _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "4"], capsys)
+
+
+def _sub(key, value):
+    """Edit the JSON text of a part: the first ``"key": <scalar>`` gets ``value`` (verbatim), in the
+    records for a record key, else at the top level."""
+    import re
+    pattern = re.compile(rf'"{key}": (?:"[^"]*"|[^,}}\]{{\[]+)')
+
+    def edit(text):
+        start = text.index('"records"') if key in mc.CHUNK_RECORD_KEYS else 0
+        return text[:start] + pattern.sub(lambda m: f'"{key}": {value}', text[start:], count=1)
+    return edit
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (_sub("iae_m_s", "NaN"), "literal NaN"),
+    (_sub("iae_m_s", "Infinity"), "literal Infinity"),
+    (_sub("iae_m_s", "-Infinity"), "literal -Infinity"),
+    (_sub("iae_m_s", "1e999"), "beyond the range of a float"),
+    (_sub("diverged", '"no"'), "diverged: expected a boolean (true or false), got a string"),
+    (_sub("settled", "1"), "settled: expected a boolean (true or false), got an integer"),
+    (_sub("seed", "0.0"), "seed: expected an integer"),
+    (_sub("runs_total", "true"), "runs_total: expected an integer"),
+    (_sub("runs_total", "1000000000"), "runs_total: expected an integer in 1..10000000"),
+    (_sub("noise_seed", "1.5"), "noise_seed: expected an integer"),
+    (_sub("index", "1.0"), "index: expected an integer"),
+    (_sub("max_error_m", "null"), "max_error_m: expected a finite number (null only in a diverged run)"),
+    (_sub("max_error_m", "-1.0"), "max_error_m: expected a finite number >= 0"),
+    (_sub("saturated_fraction", "2.0"), "saturated_fraction: expected a number in [0, 1]"),
+    (_sub("r", "-0.03"), "r: expected a positive finite number"),
+    (_sub("wheel_speed_limit_rad_s", "0"), "wheel_speed_limit_rad_s: expected a positive"),
+    (_sub("index", '1, "bonus": 1'), "got also bonus"),
+    (_sub("index", '1, "index": 2'), "'index' twice"),
+    (_sub("fingerprint", '"xyz"'), "fingerprint: expected a string of 16"),
+    (_sub("runs", "1"), "runs: expected the number of records (2)"),
+])
+def test_merge_refuses_loose_types_and_nonstandard_json(edit, needle, genuine_parts, tmp_path, capsys):
+    paths = _write_parts(tmp_path, genuine_parts, edit)
+    assert edit(json.dumps(genuine_parts[1], allow_nan=False)) != json.dumps(genuine_parts[1], allow_nan=False)
+    line = _one_line_exit_2(["sweep", "--merge", *paths], capsys)
+    assert needle in line and paths[1] in line, line
+
+
+def test_merge_accepts_null_where_a_metric_is_undefined(genuine_parts):
+    parts = _edited(genuine_parts, 0, "steady_state_mean_error_m", None)  # a run that never settled
+    assert mc.merge_chunks(parts)["runs"] == 3
+    diverged = _edited(_edited(genuine_parts, 2, "diverged", True), 2, "max_error_m", None)
+    assert mc.merge_chunks(diverged)["diverged"] == 1
+    nan = _edited(genuine_parts, 1, "iae_m_s", float("nan"))  # a Python caller's NaN is refused too
+    with pytest.raises(ParameterError, match="iae_m_s: expected a finite number >= 0 or null, got nan"):
+        mc.merge_chunks(nan)
+
+
+def test_huge_runs_total_is_refused_before_allocating(genuine_parts):
+    """``runs_total = 10**9`` ended in a MemoryError (a set of every missing run)."""
+    with pytest.raises(ParameterError, match="runs_total: expected an integer in 1..10000000"):
+        mc.merge_chunks([dict(genuine_parts[0], runs_total=10**9)])
+    big = dict(genuine_parts[0], runs_total=mc.MAX_RUNS)  # the largest allowed: missing runs listed lazily
+    with pytest.raises(ParameterError, match=r"missing 9999999: 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, \.\.\."):
+        mc.merge_chunks([big])
+    with pytest.raises(ParameterError, match="runs: expected an integer in"):
+        mc.chunk_indices(10**9, None)

@@ -6,19 +6,44 @@ Examples
 ``flatdesign sweep --runs 1000 --chunk 3/8 --output part3.json`` then
 ``flatdesign sweep --merge part*.json --json`` (a cluster; a scheduler may
 start more chunks than runs: the extra chunks write valid, empty chunk files);
-``flatdesign sweep --replay 17 --json`` (run 17 again, accurate simulator).
+``flatdesign sweep --merge part*.json --verify 20`` (the same, after
+replaying 20 runs); ``flatdesign sweep --replay 17 --json`` (run 17 again,
+accurate simulator).
 
 Flag combinations: ``--merge`` takes design, seed and runs from the chunk
-files, so it rejects ``--design``, ``--seed``, ``--runs``, ``--duration``,
-``--workers``, ``--chunk`` and ``--replay``; ``--replay`` rejects ``--chunk``
-and ``--workers`` and needs ``K < --runs``. ``--output`` is checked for
-writability before anything runs.
+files, so it rejects ``--design`` (except with ``--verify``), ``--seed``,
+``--runs``, ``--duration``, ``--workers``, ``--chunk`` and ``--replay``;
+``--verify`` needs ``--merge``; ``--replay`` rejects ``--chunk`` and
+``--workers`` and needs ``K < --runs``. ``--output`` is checked for
+writability before anything runs, and written atomically. An empty value
+(``--chunk ""``, ``--output ""``) is an error, not "no value".
+
+Limits: ``--runs`` at most :data:`~flatdesign.simulation.monte_carlo.MAX_RUNS`
+(10**7), ``--workers`` at most :data:`MAX_WORKERS`; a part file is a regular
+file of at most :data:`~flatdesign.files.PART_FILE_MAX_BYTES` (256 MiB) of
+strict JSON (:func:`flatdesign.jsonio.loads`: no NaN or Infinity, no key
+twice, nesting at most 32 deep); its ``runs_total`` is at most ``MAX_RUNS``.
+
+Trust model of ``--merge``: a part file is data from whoever wrote it. The
+merge refuses parts that are malformed (strict types: booleans are booleans,
+integers integers, metrics finite numbers or null where a metric can be
+undefined) or inconsistent with each other (fingerprint, seed, run count,
+every run exactly once). The fingerprint says which design and spec a part
+*claims* to come from; it is not a signature. ``--verify K`` replays ``K``
+runs in the accurate simulator and refuses, naming the part, the run and
+the key, any record whose random draws differ from the seed's (a relabelled
+seed or run index) or whose metrics differ from the replay's by more than
+:data:`~flatdesign.simulation.monte_carlo.VERIFY_RTOL` (1e-9 relative; a
+genuine record agrees to ~1e-12). The ``K`` runs are drawn deterministically
+from the sweep's seed (:func:`~flatdesign.simulation.monte_carlo.verify_indices`),
+so the check is reproducible, and an edit of runs that are not replayed is
+not detected: ``--verify`` detects inconsistency, it does not authenticate.
+The design to replay is ``--design``, or the built-in design the parts name.
+
+Exit status: 0 on success, 2 on bad input (one line on stderr).
 """
 
 from __future__ import annotations
-
-import json
-from pathlib import Path
 
 from flatdesign.errors import ParameterError
 from flatdesign.validation import check_int
@@ -28,52 +53,45 @@ HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and d
         "median and 95th percentile of the tracking metrics.")
 
 _DEFAULTS = {"design": "default", "runs": 1000, "seed": 0}
+#: Most threads ``--workers`` may ask for (the pool never needs more threads than cores).
+MAX_WORKERS = 1024
+_SEED_MAX = 2**63 - 1
 
 
 def add_arguments(parser):
     # Defaults are None so that a flag given explicitly can be told from one left out.
     parser.add_argument("--design", default=None, help="design file or built-in name (default: default)")
-    parser.add_argument("--runs", type=int, default=None, help="runs in the full sweep (default 1000)")
+    parser.add_argument("--runs", type=int, default=None, help="runs in the full sweep (default 1000, at most 10**7)")
     parser.add_argument("--seed", type=int, default=None, help="master seed (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: design's)")
     parser.add_argument("--chunk", default=None, metavar="i/n",
                         help="run only slice i of n (1-based); prints/writes per-run records for --merge")
     parser.add_argument("--merge", nargs="+", default=None, metavar="FILE",
                         help="merge chunk result files (design, seed and runs come from the files)")
+    parser.add_argument("--verify", type=int, default=None, metavar="K",
+                        help="with --merge: replay K runs (chosen from the seed) in the accurate simulator and "
+                             "refuse parts whose records do not match")
     parser.add_argument("--replay", type=int, default=None, metavar="K",
                         help="re-run run K (0 <= K < runs) with the accurate simulator and print its metrics")
-    parser.add_argument("--workers", type=int, default=None, help="threads (default: all CPUs)")
+    parser.add_argument("--workers", type=int, default=None, help=f"threads (default: all CPUs, at most {MAX_WORKERS})")
     parser.add_argument("--output", default=None, metavar="FILE", help="also write the JSON result to FILE")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def _load_chunk(path):
-    """JSON of one chunk file; its structure is checked by :func:`flatdesign.simulation.monte_carlo.merge_chunks`."""
-    try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError(f"merge: {path}: cannot read the chunk file ({exc.strerror})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ParameterError(f"merge: {path}: expected a JSON chunk file from 'sweep --chunk', got invalid JSON "
-                             f"({exc})") from None
+    """Strict JSON of one chunk file; its structure is checked by :func:`flatdesign.simulation.monte_carlo.merge_chunks`."""
+    from flatdesign import files, jsonio
+    text = files.read_text(path, "merge", files.PART_FILE_MAX_BYTES)
+    return jsonio.loads(text, f"merge: {path}")
 
 
 def _check_output(path):
     """Fail before a long sweep, not after it, if ``--output`` cannot be written."""
-    p = Path(path)
-    if p.is_dir():
-        raise ParameterError(f"output: expected a file path, got the directory {path}")
-    existed = p.exists()
-    try:
-        with open(p, "a", encoding="utf-8"):
-            pass
-    except OSError as exc:
-        raise ParameterError(f"output: cannot write {path} ({exc.strerror})") from None
-    if not existed:
-        p.unlink()
+    from flatdesign import files
+    files.check_writable(path, "output")
 
 
-_WHY = {"merge": "design, seed, runs and duration come from the chunk files",
+_WHY = {"merge": "design, seed, runs and duration come from the chunk files; --design only with --verify",
         "replay": "a replay is one run of the accurate simulator"}
 
 
@@ -94,40 +112,64 @@ def _text(summary):
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")
         lines.append(f"  {name:<28}{fmt(st['median']):>14}{fmt(st['p95']):>14}")
+    if summary.get("verified_runs"):
+        runs = summary["verified_runs"]
+        shown = ", ".join(map(str, runs[:10])) + (", ..." if len(runs) > 10 else "")
+        lines.append(f"  verified: {len(runs)} runs replayed in the accurate simulator match their records "
+                     f"(runs {shown}; tolerance {summary['verify_rtol']:g} relative)")
     return "\n".join(lines)
 
 
 def _emit(args, payload, text):
-    from flatdesign.report.tables import json_ready
-    payload = json_ready(payload)
-    if args.output:
-        try:
-            Path(args.output).write_text(json.dumps(payload, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise ParameterError(f"output: cannot write {args.output} ({exc.strerror})") from None
-    print(json.dumps(payload, indent=2, allow_nan=False) if args.json or text is None else text)
+    from flatdesign import files, jsonio
+    payload = jsonio.json_ready(payload)
+    if args.output is not None:
+        files.write_text_atomic(args.output, jsonio.dumps(payload, indent=1) + "\n", "output")
+    print(jsonio.dumps(payload, indent=2) if args.json or text is None else text)
+
+
+def _merge(args, mc) -> int:
+    from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design
+    flags = ("seed", "runs", "duration", "workers", "chunk", "replay")
+    _reject(args, flags if args.verify is not None else ("design",) + flags, "merge")
+    verify = 0 if args.verify is None else check_int("verify", args.verify, 1, mc.MAX_RUNS)
+    if args.output is not None:
+        _check_output(args.output)
+    chunks = [_load_chunk(p) for p in args.merge]
+    design = None
+    if verify:
+        name = args.design
+        if name is None and isinstance(chunks[0], dict):  # else merge_chunks reports the malformed part
+            recorded = chunks[0].get("design")
+            if recorded not in BUILTIN_DESIGNS:
+                raise ParameterError(f"verify: expected --design, the design the parts were made from (they name "
+                                     f"{str(recorded)[:60]!r}, not a built-in design)")
+            name = recorded
+        design = load_design(name) if name is not None else None
+    summary = mc.merge_chunks(chunks, names=args.merge, verify=verify, design=design)
+    _emit(args, summary, _text(summary))
+    return 0
 
 
 def run(args) -> int:
     from flatdesign.simulation import monte_carlo as mc
-    if args.merge:
-        _reject(args, ("design", "seed", "runs", "duration", "workers", "chunk", "replay"), "merge")
-        if args.output:
-            _check_output(args.output)
-        summary = mc.merge_chunks([_load_chunk(p) for p in args.merge], names=args.merge)
-        _emit(args, summary, _text(summary))
-        return 0
+    if args.merge is not None:
+        return _merge(args, mc)
+    if args.verify is not None:
+        raise ParameterError(f"verify: expected --merge FILE... with --verify (it checks merged parts), "
+                             f"got --verify {args.verify} alone")
     if args.replay is not None:
         _reject(args, ("chunk", "workers"), "replay")
     design_name, runs, seed = (_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k)
                                for k in ("design", "runs", "seed"))
-    runs = check_int("runs", runs)
-    seed = check_int("seed", seed, 0)
-    chunk = mc.parse_chunk(args.chunk) if args.chunk else None
+    runs = check_int("runs", runs, 1, mc.MAX_RUNS)
+    seed = check_int("seed", seed, 0, _SEED_MAX)
+    workers = None if args.workers is None else check_int("workers", args.workers, 1, MAX_WORKERS)
+    chunk = mc.parse_chunk(args.chunk) if args.chunk is not None else None
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ParameterError(f"replay: expected a run index in 0..{runs - 1} (the sweep has --runs {runs}), "
                              f"got {args.replay}")
-    if args.output:
+    if args.output is not None:
         _check_output(args.output)
     from flatdesign.simulation.design import load_design
     design = load_design(design_name)
@@ -140,7 +182,7 @@ def run(args) -> int:
                    "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result)}
         _emit(args, payload, None)
         return 0
-    result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=args.workers)
+    result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers)
     if chunk:
         _emit(args, result.to_dict(include_records=True), None)
     else:

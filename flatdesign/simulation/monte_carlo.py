@@ -38,6 +38,7 @@ import dataclasses
 import hashlib
 import math
 import os
+import re
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -47,12 +48,13 @@ import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.simulation.metrics import METRIC_NAMES, tracking_metrics
-from flatdesign.report.tables import json_ready
+from flatdesign.jsonio import json_ready
 from flatdesign.validation import check_int
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
-           "design_fingerprint", "RECORD_KEYS"]
+           "design_fingerprint", "RECORD_KEYS", "MAX_RUNS", "RECORD_DRAWS", "CHUNK_RECORD_KEYS",
+           "NULLABLE_METRICS", "VERIFY_RTOL", "VERIFY_ATOL", "verify_indices"]
 
 #: Metrics summarized by median and 95th percentile (the booleans are counted instead; the
 #: wheel-speed limit is the design's constant, not a statistic).
@@ -61,6 +63,9 @@ STAT_METRICS = tuple(m for m in METRIC_NAMES if m not in ("settled", "wheel_limi
 #: Keys every per-run record of a chunk file must have (what :func:`summarize` reads).
 RECORD_KEYS = ("index",) + STAT_METRICS + ("settled", "wheel_limit_respected")
 _SEED_MAX = 2**63 - 1
+#: Most runs in one sweep (``--runs``, a part file's ``runs_total``): the million-run sweeps a
+#: cluster runs fit with room to spare; larger counts are refused before anything is allocated.
+MAX_RUNS = 10**7
 
 
 def _real(name, value, unit, nonnegative=True):
@@ -239,34 +244,34 @@ def design_fingerprint(design, spec: SweepSpec) -> str:
     return hashlib.sha256((repr(design) + repr(spec)).encode()).hexdigest()[:16]
 
 
+_CHUNK = re.compile(r"([0-9]{1,8})/([0-9]{1,8})")
+
+
 def parse_chunk(text: str) -> tuple:
-    """``"i/n"`` (1-based, ``1 <= i <= n``) -> ``(i, n)``.
+    """``"i/n"`` (1-based, ``1 <= i <= n <= MAX_RUNS``, ASCII digits) -> ``(i, n)``.
 
     Examples
     --------
     >>> parse_chunk("2/8")
     (2, 8)
     """
-    parts = str(text).split("/")
-    try:
-        i, n = int(parts[0]), int(parts[1])
-        ok = len(parts) == 2 and 1 <= i <= n
-    except (ValueError, IndexError):
-        ok = False
+    match = _CHUNK.fullmatch(text) if isinstance(text, str) else None
+    ok = match is not None and 1 <= int(match[1]) <= int(match[2]) <= MAX_RUNS
     if not ok:
-        raise ParameterError(f"chunk: expected i/n with 1 <= i <= n (e.g. 2/8), got {text!r}")
-    return i, n
+        shown = repr(text) if not isinstance(text, str) or len(text) <= 40 else repr(text[:40] + "...")
+        raise ParameterError(f"chunk: expected i/n with 1 <= i <= n <= {MAX_RUNS} (e.g. 2/8), got {shown}")
+    return int(match[1]), int(match[2])
 
 
 def chunk_indices(runs: int, chunk) -> range:
-    """Run indices of chunk ``(i, n)``: contiguous slices as even as possible.
+    """Run indices of chunk ``(i, n)``: contiguous slices as even as possible (``runs <= MAX_RUNS``).
 
     Examples
     --------
     >>> list(chunk_indices(10, (2, 3)))
     [3, 4, 5]
     """
-    runs = check_int("runs", runs, 1)
+    runs = check_int("runs", runs, 1, MAX_RUNS)
     if chunk is None:
         return range(runs)
     i, n = chunk
@@ -453,61 +458,210 @@ def _json_kind(value) -> str:
     if value is None:
         return "null"
     for types, text in ((bool, "a boolean"), (dict, "an object"), (list, "a list"), (str, "a string"),
-                        ((int, float), "a number")):
+                        (int, "an integer"), (float, "a number")):
         if isinstance(value, types):
             return text
     return f"a {type(value).__name__}"
-
-
-def _check_chunk(chunk, name) -> list:
-    """Validate one chunk (a :meth:`SweepResult.to_dict`, e.g. read from a file) and return its records."""
-    where = f"merge: {name}"
-    if not isinstance(chunk, dict):
-        raise ParameterError(f"{where}: expected a chunk file written by 'sweep --chunk' (a JSON object), "
-                             f"got {_json_kind(chunk)}")
-    for key, kind, ok in (("fingerprint", "a string", lambda v: isinstance(v, str)),
-                          ("seed", "an integer >= 0", lambda v: _is_int(v) and v >= 0),
-                          ("runs_total", "an integer >= 1", lambda v: _is_int(v) and v >= 1)):
-        if key not in chunk:
-            raise ParameterError(f"{where}: expected a {key} entry (a chunk file written by 'sweep --chunk'), "
-                                 "got none")
-        if not ok(chunk[key]):
-            raise ParameterError(f"{where}: {key}: expected {kind}, got {_json_kind(chunk[key])}")
-    records = chunk.get("records")
-    if not isinstance(records, list):
-        raise ParameterError(f"{where}: records: expected a list of per-run records (write chunks with --chunk), "
-                             f"got {'none' if 'records' not in chunk else _json_kind(records)}")
-    total = chunk["runs_total"]
-    for pos, rec in enumerate(records):
-        if not isinstance(rec, dict):
-            raise ParameterError(f"{where}: records[{pos}]: expected a run record (an object), got {_json_kind(rec)}")
-        index = rec.get("index")
-        if not _is_int(index):
-            raise ParameterError(f"{where}: records[{pos}].index: expected an integer run index, "
-                                 f"got {'none' if 'index' not in rec else _json_kind(index)}")
-        if not 0 <= index < total:
-            raise ParameterError(f"{where}: records[{pos}].index: expected a run index in 0..{total - 1}, got {index}")
-        missing = [k for k in RECORD_KEYS if k not in rec]
-        if missing:
-            raise ParameterError(f"{where}: record of run {index}: expected the metrics {', '.join(RECORD_KEYS[1:])}, "
-                                 f"got none for {', '.join(missing)}")
-        for k in STAT_METRICS:
-            v = rec[k]
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
-                raise ParameterError(f"{where}: record of run {index}: {k}: expected a number or null, "
-                                     f"got {_json_kind(v)}")
-        for k in ("settled", "wheel_limit_respected"):
-            if not isinstance(rec[k], bool):
-                raise ParameterError(f"{where}: record of run {index}: {k}: expected a boolean, "
-                                     f"got {_json_kind(rec[k])}")
-    return records
 
 
 def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def merge_chunks(chunks, names=None) -> dict:
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _got(value) -> str:
+    """A value in a message: numbers as they are, anything else by its kind."""
+    if _is_int(value) and abs(value) < 10**30:
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)  # nan / inf when a Python caller passes them
+    return _json_kind(value)
+
+
+#: The random draws a run record carries (see :class:`RunSample`), checked by ``--verify``.
+RECORD_DRAWS = ("x0", "y0", "theta0", "r", "d", "noise_seed", "disturbance_seed")
+#: Every key of a per-run record in a chunk file, no other (see ``_Runner.run``).
+CHUNK_RECORD_KEYS = ("index",) + RECORD_DRAWS + ("diverged",) + METRIC_NAMES
+#: Metrics that may be null in a run that did not diverge: the steady-state mean of a run that
+#: never settled has no sample to average. In a diverged run every metric may be null.
+NULLABLE_METRICS = ("steady_state_mean_error_m",)
+_BOOLEAN_KEYS = ("diverged", "settled", "wheel_limit_respected")
+_FRACTIONS = ("saturated_fraction",)
+_SPEC_KEYS = tuple(f.name for f in dataclasses.fields(SweepSpec))
+
+
+def _check_record(rec, pos, total, where) -> int:
+    if not isinstance(rec, dict):
+        raise ParameterError(f"{where}: records[{pos}]: expected a run record (an object), got {_json_kind(rec)}")
+    index = rec.get("index")
+    if not _is_int(index):
+        raise ParameterError(f"{where}: records[{pos}].index: expected an integer run index, "
+                             f"got {'none' if 'index' not in rec else _json_kind(index)}")
+    if not 0 <= index < total:
+        raise ParameterError(f"{where}: records[{pos}].index: expected a run index in 0..{total - 1}, "
+                             f"got {_got(index)}")
+    run = f"{where}: record of run {index}"
+    missing = [k for k in CHUNK_RECORD_KEYS if k not in rec]
+    if missing:
+        raise ParameterError(f"{run}: expected the keys {', '.join(CHUNK_RECORD_KEYS[1:])}, "
+                             f"got none for {', '.join(missing)}")
+    unknown = [str(k)[:40] for k in rec if k not in CHUNK_RECORD_KEYS]
+    if unknown:
+        raise ParameterError(f"{run}: expected only the keys of a sweep record, got also {', '.join(unknown[:5])}")
+    for k in _BOOLEAN_KEYS:
+        if not isinstance(rec[k], bool):
+            raise ParameterError(f"{run}: {k}: expected a boolean (true or false), got {_json_kind(rec[k])}")
+    for k in ("noise_seed", "disturbance_seed"):
+        v = rec[k]
+        if not _is_int(v) or not 0 <= v <= _SEED_MAX:
+            raise ParameterError(f"{run}: {k}: expected an integer in 0..2**63-1, got {_got(v)}")
+    for k in ("x0", "y0", "theta0", "r", "d"):
+        v = rec[k]
+        if not _is_number(v) or (k in ("r", "d") and v <= 0):
+            kind = "a positive finite number" if k in ("r", "d") else "a finite number"
+            raise ParameterError(f"{run}: {k}: expected {kind}, got {_got(v)}")
+    limit = rec["wheel_speed_limit_rad_s"]
+    if not _is_number(limit) or limit <= 0:
+        raise ParameterError(f"{run}: wheel_speed_limit_rad_s: expected a positive finite number, got {_got(limit)}")
+    for k in STAT_METRICS:
+        v = rec[k]
+        if v is None:
+            if rec["diverged"] or k in NULLABLE_METRICS:
+                continue
+            raise ParameterError(f"{run}: {k}: expected a finite number (null only in a diverged run), got null")
+        if not _is_number(v) or v < 0 or (k in _FRACTIONS and v > 1):
+            kind = "a number in [0, 1]" if k in _FRACTIONS else "a finite number >= 0"
+            raise ParameterError(f"{run}: {k}: expected {kind} or null, got {_got(v)}")
+    return index
+
+
+def _check_chunk(chunk, name) -> list:
+    """Validate one chunk (a :meth:`SweepResult.to_dict`, e.g. read from a file) and return its records.
+
+    Strict: booleans are JSON booleans, integers are integers, metrics are
+    finite non-negative numbers (null where :data:`NULLABLE_METRICS` says so,
+    or in a diverged run), seeds and counts within their ranges
+    (``runs_total <= MAX_RUNS``, checked before anything is allocated), and a
+    record has exactly the keys :data:`CHUNK_RECORD_KEYS`.
+    """
+    where = f"merge: {name}"
+    if not isinstance(chunk, dict):
+        raise ParameterError(f"{where}: expected a chunk file written by 'sweep --chunk' (a JSON object), "
+                             f"got {_json_kind(chunk)}")
+    for key, kind, ok in (("fingerprint", "a string of 16 hexadecimal digits",
+                           lambda v: isinstance(v, str) and len(v) == 16 and all(c in "0123456789abcdef" for c in v)),
+                          ("seed", "an integer in 0..2**63-1", lambda v: _is_int(v) and 0 <= v <= _SEED_MAX),
+                          ("runs_total", f"an integer in 1..{MAX_RUNS} (MAX_RUNS)",
+                           lambda v: _is_int(v) and 1 <= v <= MAX_RUNS)):
+        if key not in chunk:
+            raise ParameterError(f"{where}: expected a {key} entry (a chunk file written by 'sweep --chunk'), "
+                                 "got none")
+        if not ok(chunk[key]):
+            raise ParameterError(f"{where}: {key}: expected {kind}, got {_got(chunk[key])}")
+    for key, kind, ok in (("design", "a string or null", lambda v: v is None or isinstance(v, str)),
+                          ("wall_time_s", "a finite number >= 0 or null",
+                           lambda v: v is None or (_is_number(v) and v >= 0)),
+                          ("spec", "an object", lambda v: isinstance(v, dict))):
+        if key in chunk and not ok(chunk[key]):
+            raise ParameterError(f"{where}: {key}: expected {kind}, got {_got(chunk[key])}")
+    records = chunk.get("records")
+    if not isinstance(records, list):
+        raise ParameterError(f"{where}: records: expected a list of per-run records (write chunks with --chunk), "
+                             f"got {'none' if 'records' not in chunk else _json_kind(records)}")
+    total = chunk["runs_total"]
+    if len(records) > total:
+        raise ParameterError(f"{where}: records: expected at most runs_total = {total} records, got {len(records)}")
+    if "runs" in chunk and chunk["runs"] != len(records):
+        raise ParameterError(f"{where}: runs: expected the number of records ({len(records)}), "
+                             f"got {_got(chunk['runs'])}")
+    for pos, rec in enumerate(records):
+        _check_record(rec, pos, total, where)
+    return records
+
+
+def _spec_of(chunk, where) -> SweepSpec:
+    spec = chunk.get("spec")
+    if not isinstance(spec, dict):
+        raise ParameterError(f"{where}: spec: expected the sweep's spec (an object), got "
+                             f"{'none' if spec is None else _json_kind(spec)}")
+    if set(spec) != set(_SPEC_KEYS):
+        raise ParameterError(f"{where}: spec: expected the keys {', '.join(_SPEC_KEYS)}, got "
+                             f"{', '.join(sorted(str(k)[:40] for k in spec))}")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()}
+    try:
+        return SweepSpec(**values)
+    except (ParameterError, ParameterTypeError) as exc:
+        raise ParameterError(f"{where}: {exc}") from None
+
+
+#: ``--verify`` tolerance: a replayed metric ``a`` and a recorded one ``b`` agree when
+#: ``|a - b| <= VERIFY_RTOL * max(|a|, |b|) + VERIFY_ATOL``. The compiled kernel and the accurate
+#: simulator agree bit for bit on one machine (to ~1e-12 across compilers), so 1e-9 leaves a
+#: thousandfold margin for a genuine part while any edit of a metric beyond its ninth digit is caught.
+VERIFY_RTOL = 1e-9
+VERIFY_ATOL = 1e-12
+#: Spawn key of the generator that picks the runs to verify; run indices are below
+#: ``MAX_RUNS < 2**32``, so it is independent of every run's own stream.
+VERIFY_SPAWN_KEY = 2**32
+
+
+def verify_indices(seed: int, runs: int, k: int) -> list:
+    """The ``k`` run indices ``--verify k`` replays: a deterministic function of the sweep's ``seed``.
+
+    ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(VERIFY_SPAWN_KEY,))).choice(runs, k,
+    replace=False)``, sorted. Anyone can recompute them, so they check consistency, not honesty
+    (see :func:`merge_chunks`).
+
+    Examples
+    --------
+    >>> verify_indices(0, 10, 3) == verify_indices(0, 10, 3)
+    True
+    >>> len(set(verify_indices(0, 10, 10)))
+    10
+    """
+    seed = check_int("seed", seed, 0, _SEED_MAX)
+    runs = check_int("runs", runs, 1, MAX_RUNS)
+    k = check_int("verify", k, 1, runs)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(VERIFY_SPAWN_KEY,)))
+    return sorted(int(i) for i in rng.choice(runs, size=k, replace=False))
+
+
+def _close(a, b) -> bool:
+    return abs(a - b) <= VERIFY_RTOL * max(abs(a), abs(b)) + VERIFY_ATOL
+
+
+def _verify_run(design, spec, seed, record, where):
+    """Replay ``record``'s run in the accurate simulator; raise naming the run and the first key that differs."""
+    from flatdesign.simulation.metrics import simulation_metrics
+    index = record["index"]
+    run = f"{where}: run {index}"
+    sample = sample_run(_base_design(design, spec), seed, index, spec)
+    drawn = dict(zip(RECORD_DRAWS, (*sample.pose0, *sample.plant, sample.noise_seed, sample.disturbance_seed)))
+    for key, value in drawn.items():
+        if record[key] != value:
+            raise ParameterError(f"{run}: {key}: expected {value!r} (drawn from seed {seed}), got "
+                                 f"{_got(record[key])} in the record: its seed or run index was relabelled")
+    _, result = replay(design, seed, index, spec)
+    replayed = dict(simulation_metrics(result), diverged=not bool(np.all(np.isfinite(result.pose))))
+    for key in ("diverged",) + METRIC_NAMES:
+        want, got = replayed[key], record[key]
+        if isinstance(want, (bool, np.bool_)):
+            same = bool(want) == got
+        elif not math.isfinite(want):
+            same = got is None or (isinstance(got, float) and not math.isfinite(got))
+        else:
+            same = got is not None and math.isfinite(got) and _close(float(want), float(got))
+        if not same:
+            shown = want if isinstance(want, (bool, np.bool_)) else (float(want) if math.isfinite(want) else None)
+            raise ParameterError(f"{run}: {key}: expected {json_ready(shown)!r} (replayed in the accurate "
+                                 f"simulator), got {_got(got) if got is not None else 'null'} in the record "
+                                 f"(tolerance {VERIFY_RTOL:g} relative)")
+
+
+def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None) -> dict:
     """Merge chunk results (``SweepResult`` or their :meth:`~SweepResult.to_dict`) into one summary.
 
     Chunks must share design fingerprint, seed and ``runs_total`` and cover
@@ -516,6 +670,31 @@ def merge_chunks(chunks, names=None) -> dict:
     (compute time, not elapsed time). ``names`` (e.g. the file names) label
     the chunks in error messages; default ``chunk 1``, ``chunk 2``, ...
 
+    Parameters
+    ----------
+    chunks : sequence
+    names : sequence of str, optional
+    verify : int
+        If > 0, replay this many runs (:func:`verify_indices`) of ``design``
+        with the accurate simulator and refuse the merge, naming the part,
+        the run and the key, if a record's draws differ from the seed's or a
+        metric from the replay's (:data:`VERIFY_RTOL`).
+    design : flatdesign.simulation.design.Design, optional
+        Needed with ``verify``: its fingerprint (with the parts' spec) must
+        be the parts'.
+    progress : bool, optional
+        tqdm bar over the replays; default only when stderr is a terminal.
+
+    Notes
+    -----
+    Trust model: a part file is data from whoever wrote it. The checks here
+    find parts that are malformed or inconsistent with each other; the
+    fingerprint only says which design and spec a part *claims*, it is not a
+    signature. ``verify`` detects records that the design does not
+    reproduce (an edited metric, a relabelled seed or run index), for the
+    runs it replays: an edit of ``m`` of ``N`` runs escapes ``K`` replays
+    with probability about ``(1 - m/N)^K``.
+
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design
@@ -523,6 +702,8 @@ def merge_chunks(chunks, names=None) -> dict:
     >>> parts = [sweep(d, runs=3, seed=0, spec=spec, chunk=(i, 2), progress=False) for i in (1, 2)]
     >>> merge_chunks(parts)["runs"]
     3
+    >>> merge_chunks(parts, verify=1, design=d)["verified_runs"]
+    [1]
     """
     dicts = [c.to_dict() if isinstance(c, SweepResult) else c for c in chunks]
     if not dicts:
@@ -530,6 +711,8 @@ def merge_chunks(chunks, names=None) -> dict:
     names = [f"chunk {i + 1}" for i in range(len(dicts))] if names is None else [str(n) for n in names]
     if len(names) != len(dicts):
         raise ParameterError(f"names: expected one name per chunk ({len(dicts)}), got {len(names)}")
+    if isinstance(verify, bool) or not isinstance(verify, (int, np.integer)) or verify < 0:
+        raise ParameterTypeError(f"verify: expected a number of runs >= 0, got {describe(verify)}")
     per_chunk = [_check_chunk(d, n) for d, n in zip(dicts, names)]
     for key in ("fingerprint", "seed", "runs_total"):
         first = dicts[0][key]
@@ -537,7 +720,7 @@ def merge_chunks(chunks, names=None) -> dict:
             if d[key] != first:
                 raise ParameterError(f"merge: expected one {key} across chunks, got {first} in {names[0]} "
                                      f"and {d[key]} in {n}")
-    total = dicts[0]["runs_total"]
+    total, seed = dicts[0]["runs_total"], dicts[0]["seed"]
     owner = {}
     records = []
     for recs, n in zip(per_chunk, names):
@@ -546,17 +729,53 @@ def merge_chunks(chunks, names=None) -> dict:
                 raise ParameterError(f"merge: expected every run exactly once, got run {r['index']} in both "
                                      f"{owner[r['index']]} and {n}")
             owner[r["index"]] = n
-            records.append({k: (float("nan") if v is None else v) for k, v in r.items()})
+            records.append(r)
     if len(owner) != total:
-        missing = sorted(set(range(total)) - set(owner))
+        missing = []
+        for k in range(total):  # the first few only: never a set of runs_total elements
+            if k not in owner:
+                missing.append(k)
+                if len(missing) > 10:
+                    break
         shown = ", ".join(map(str, missing[:10])) + (", ..." if len(missing) > 10 else "")
         raise ParameterError(f"merge: expected runs 0..{total - 1} exactly once, got {len(owner)} runs "
-                             f"(missing {len(missing)}: {shown}; is a chunk file missing?)")
+                             f"(missing {total - len(owner)}: {shown}; is a chunk file missing?)")
+    verified = []
+    if verify:
+        verified = _verify_merge(dicts, names, records, owner, verify, design, total, seed, progress)
+    records = [{k: (float("nan") if v is None else v) for k, v in r.items()} for r in records]
     records.sort(key=lambda r: r["index"])
-    wall = sum(float(d["wall_time_s"]) for d in dicts
-               if isinstance(d.get("wall_time_s"), (int, float)) and not isinstance(d.get("wall_time_s"), bool))
+    wall = sum(float(d["wall_time_s"]) for d in dicts if _is_number(d.get("wall_time_s")))
     out = summarize(records)
-    out.update({"wall_time_s": wall, "seed": dicts[0]["seed"],
+    out.update({"wall_time_s": wall, "seed": seed,
                 "design": dicts[0].get("design"), "fingerprint": dicts[0]["fingerprint"], "runs_total": total,
                 "chunk": None, "merged_chunks": len(dicts)})
+    if verify:
+        out.update({"verified_runs": verified, "verify_rtol": VERIFY_RTOL})
     return out
+
+
+def _verify_merge(dicts, names, records, owner, k, design, total, seed, progress) -> list:
+    from flatdesign.simulation.design import Design
+    if not isinstance(design, Design):
+        raise ParameterTypeError(f"design: expected the Design the parts were made from (needed by verify), "
+                                 f"got {describe(design)}")
+    if k > total:
+        raise ParameterError(f"verify: expected at most runs_total = {total} runs to replay, got {k}")
+    spec = _spec_of(dicts[0], f"merge: {names[0]}")
+    for d, n in zip(dicts[1:], names[1:]):
+        if d.get("spec") != dicts[0].get("spec"):
+            raise ParameterError(f"merge: expected one spec across chunks, got different ones in {names[0]} and {n}")
+    expected = design_fingerprint(_base_design(design, spec), spec)
+    if expected != dicts[0]["fingerprint"]:
+        raise ParameterError(f"merge: verify: the parts' fingerprint {dicts[0]['fingerprint']} is not that of "
+                             f"design {design.name!r} with the parts' spec ({expected}): give the --design the "
+                             "parts were made from")
+    by_index = {r["index"]: r for r in records}
+    indices = verify_indices(seed, total, k)
+    if progress is None:
+        progress = sys.stderr.isatty()
+    from tqdm import tqdm
+    for index in tqdm(indices, disable=not progress, desc="verify", unit="run"):
+        _verify_run(design, spec, seed, by_index[index], f"merge: {owner[index]}")
+    return indices
