@@ -232,7 +232,11 @@ class _CapturedStderr:
             self._saved = os.dup(2)
         except OSError:  # no fd 2 at all: nothing to capture
             return self
-        self._file = tempfile.TemporaryFile()
+        try:
+            self._file = tempfile.TemporaryFile()
+        except OSError:  # no usable temporary directory: run uncaptured rather than not at all
+            os.close(self._saved)
+            return self
         self._old_stderr = sys.stderr
         self._own_stderr = None
         try:
@@ -317,20 +321,25 @@ def _run_command(args) -> tuple:
                                 "are physically plausible")
 
 
-def main(argv=None) -> int:
-    """Run ``flatdesign`` with ``argv`` (default ``sys.argv[1:]``); return the exit status (see the module)."""
-    parser = build_parser()
+def _parse_and_run(argv) -> tuple:
+    """``(prefix, exit status, error message or None)`` of one CLI call."""
+    parser = build_parser()  # inside the capture: a library that warns on import is captured too
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         names = ", ".join(m.NAME for m in _command_modules())
-        print(f"flatdesign: error: a command is required, one of: {names} (see flatdesign --help)",
-              file=sys.stderr)
-        return EXIT_BAD_INPUT
-    prefix = f"flatdesign {args.command}"
+        return "flatdesign", EXIT_BAD_INPUT, f"a command is required, one of: {names} (see flatdesign --help)"
+    return (f"flatdesign {args.command}", *_run_command(args))
+
+
+def main(argv=None) -> int:
+    """Run ``flatdesign`` with ``argv`` (default ``sys.argv[1:]``); return the exit status (see the module).
+
+    argparse's own exits (``--help``, ``--version``, a malformed command line) raise ``SystemExit``.
+    """
     old_stdout = sys.stdout
     guard = _GuardedStdout(old_stdout) if old_stdout is not None else None
     capture = _CapturedStderr()
-    error = None
+    prefix, error = "flatdesign", None
     with contextlib.ExitStack() as stack:
         caught = stack.enter_context(warnings.catch_warnings(record=True))
         warnings.simplefilter("default")
@@ -339,13 +348,18 @@ def main(argv=None) -> int:
             sys.stdout = guard
             stack.callback(setattr, sys, "stdout", old_stdout)
         try:
-            code, error = _run_command(args)
+            prefix, code, error = _parse_and_run(argv)
             if guard is not None:
                 guard.flush()
         except _OutputLost as exc:
             code, error = EXIT_BAD_INPUT, f"cannot write to stdout ({exc}); the output is lost"
         except KeyboardInterrupt:
             code, error = 130, "interrupted"
+        except SystemExit:  # argparse printed its message (or the help) already
+            if guard is not None:
+                with contextlib.suppress(_OutputLost):
+                    guard.flush()
+            raise
         except BaseException:
             # A bug, not bad input: show what the libraries said, then the traceback.
             stack.close()

@@ -27,9 +27,11 @@ cache only loads what the calling user alone could have written:
   is then written atomically. Before every load the library and its sidecar
   must be regular files (not links) of the user, not writable by group or
   others, and the library's SHA-256 must match: anything else (a truncated or
-  corrupt file, a foreign or replaced one, a missing or corrupt sidecar) is
-  rebuilt, with a one-line note on stderr. A per-entry lock file serializes
-  concurrent builds of one entry (pytest-xdist workers, cluster nodes).
+  corrupt file, a foreign or replaced one, a corrupt sidecar) is rebuilt, with
+  a one-line note on stderr; an entry without a sidecar (an older flatdesign
+  built it, or a crash came between the two renames) is rebuilt quietly. A
+  per-entry lock file serializes concurrent builds of one entry (pytest-xdist
+  workers, cluster nodes).
 * **A cache shared by several users** (e.g. one directory on a cluster's
   file server) is a trust decision: every user who can write it can run code
   in every other user's sweeps. flatdesign refuses such a directory. Share a

@@ -11,7 +11,8 @@ Caps, each documented where a command reads such a file:
 * :data:`DESIGN_FILE_MAX_BYTES` (1 MiB) for TOML design files: the built-in
   designs are about 2 kB;
 * :data:`PART_FILE_MAX_BYTES` (256 MiB) for the JSON part files of
-  ``sweep --chunk``: about 400 000 runs of about 650 bytes each;
+  ``sweep --chunk``: about 380 000 runs of about 700 bytes each (parsed, about
+  1 kB of memory each);
 * :data:`MAX_NESTING` (32) levels of tables, arrays or objects in TOML
   (:func:`parse_toml`; the document's root table counts as one) and JSON
   (:func:`flatdesign.jsonio.loads`); the designs and part files use at most 3.

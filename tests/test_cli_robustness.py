@@ -236,3 +236,15 @@ def test_a_bug_still_shows_its_traceback(monkeypatch, capfd):
     with pytest.raises(KeyError):
         cli.main(["derive"])
     assert "library said this" in capfd.readouterr().err  # the context of the bug is not lost
+
+
+def test_a_real_numpy_warning_never_reaches_stderr_raw(tmp_path):
+    """A design whose disturbance filter underflows made NumPy print a two-line RuntimeWarning."""
+    path = _design(tmp_path, 'type = "none"', 'type = "gaussian"\nstd = [1.0, 1.0]\nseed = 1\nbandwidth_hz = 1e-300')
+    path = Path(path)
+    path.write_text(path.read_text().replace("duration = 300.0", "duration = 2.0"))
+    proc = _flatdesign("simulate", "--design", str(path), "--json")
+    assert proc.returncode in (0, 2)  # 2 once a plausibility range refuses the bandwidth
+    line = _one_line(proc.stderr)
+    if proc.returncode == 0:
+        assert line.startswith("flatdesign simulate: note: suppressed 1 Python warning (first: RuntimeWarning:")

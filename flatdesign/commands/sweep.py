@@ -55,7 +55,6 @@ HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and d
 _DEFAULTS = {"design": "default", "runs": 1000, "seed": 0}
 #: Most threads ``--workers`` may ask for (the pool never needs more threads than cores).
 MAX_WORKERS = 1024
-_SEED_MAX = 2**63 - 1
 
 
 def add_arguments(parser):
@@ -163,7 +162,7 @@ def run(args) -> int:
     design_name, runs, seed = (_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k)
                                for k in ("design", "runs", "seed"))
     runs = check_int("runs", runs, 1, mc.MAX_RUNS)
-    seed = check_int("seed", seed, 0, _SEED_MAX)
+    seed = check_int("seed", seed, 0, mc.SEED_MAX)
     workers = None if args.workers is None else check_int("workers", args.workers, 1, MAX_WORKERS)
     chunk = mc.parse_chunk(args.chunk) if args.chunk is not None else None
     if args.replay is not None and not 0 <= args.replay < runs:

@@ -53,7 +53,7 @@ from flatdesign.validation import check_int
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
-           "design_fingerprint", "RECORD_KEYS", "MAX_RUNS", "RECORD_DRAWS", "CHUNK_RECORD_KEYS",
+           "design_fingerprint", "RECORD_KEYS", "MAX_RUNS", "SEED_MAX", "RECORD_DRAWS", "CHUNK_RECORD_KEYS",
            "NULLABLE_METRICS", "VERIFY_RTOL", "VERIFY_ATOL", "verify_indices"]
 
 #: Metrics summarized by median and 95th percentile (the booleans are counted instead; the
@@ -66,6 +66,8 @@ _SEED_MAX = 2**63 - 1
 #: Most runs in one sweep (``--runs``, a part file's ``runs_total``): the million-run sweeps a
 #: cluster runs fit with room to spare; larger counts are refused before anything is allocated.
 MAX_RUNS = 10**7
+#: Largest seed (master or per-run noise/disturbance seed) a sweep accepts.
+SEED_MAX = _SEED_MAX
 
 
 def _real(name, value, unit, nonnegative=True):
