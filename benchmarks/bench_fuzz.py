@@ -7,7 +7,7 @@ before the first write or full (``/dev/full``). Valid inputs that only make a co
 (a long design ``duration``, a large ``bound --intervals``, many runs) are mapped to short ones:
 the benchmark measures the CLI contract, not the simulator or IPOPT. Inputs come from a
 seeded generator (``random.Random(SEED)``), so a run is reproducible; ``--seed`` and ``--count``
-change the sample.
+change the sample. Arguments never hold a NUL character, which no process can receive in argv.
 
 Speed: a CLI process spends about 2 s importing CasADi, SymPy and python-control. Each input
 therefore runs in a child *forked* from one process that imported them once: a real process,
@@ -46,7 +46,7 @@ _DIGITS = ["0", "1", "7", "9", "\u0663", "\uff11", "\u0967", "\u00b2", "\u2167"]
 _NUMBER_ATOMS = ["0", "1", "-1", "2.5", "-2.5", ".5", "-.5", "5.", "1e-5", "-1e-05", "-2e-1", "1E+3", "1e308",
                  "1e309", "-1e400", "5e-324", "inf", "-inf", "nan", "NaN", "Infinity", "1_000", " 3", "3 ",
                  "0x10", "1,5", "", "-", "--", "+", "e5", "1e", "99999999999999999999", "1" * 5001,
-                 "\u0663", "\uff11\uff12", "-\u0661", "1e-3\n", "\x00" if False else "\t1"]
+                 "\u0663", "\uff11\uff12", "-\u0661", "1e-3\n", "\t1"]
 
 
 def _number(rng: random.Random) -> str:
@@ -230,7 +230,7 @@ def tf_cases(rng, count, work):
             depth = rng.choice([50, 200, 1000, 10000])
             text = "-" + "(" * depth + "s+1" + ")" * depth
         else:
-            text = "".join(rng.choice("s+-*/() 0123456789.e\u00e9\n\x00_") for _ in range(rng.randint(0, 300)))
+            text = "".join(rng.choice("s+-*/() 0123456789.e\u00e9\n\x01_") for _ in range(rng.randint(0, 300)))
         cases.append(["check", f"--tf={text}"])
     return cases
 

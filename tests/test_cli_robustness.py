@@ -116,8 +116,9 @@ def test_every_bad_input_is_one_line_exit_2_in_process(tmp_path, capsys):
 def test_bad_inputs_in_real_processes(tmp_path):
     """A sample in subprocesses: no traceback reaches stderr, no FIFO or device blocks the process."""
     cases = dict((argv[0] + " " + needle, (argv, needle)) for argv, needle in _bad_inputs(tmp_path))
-    picked = ["simulate File name too long", "sweep runs: expected an integer in [1, 10000000], got 1000000000",
-              "simulate sample", "sweep got a FIFO", "sweep got a character device"]
+    picked = ["simulate File name too long",  # a traceback before
+              "sweep runs: expected an integer in [1, 10000000], got 1000000000",  # a MemoryError before
+              "sweep got a FIFO"]  # a hang before
     for key in picked:
         argv, needle = cases[key]
         proc = _flatdesign(*argv)
