@@ -450,7 +450,7 @@ def test_relabelled_seed_is_refused_by_verify(genuine_parts, tmp_path, capsys):
     capsys.readouterr()
     run = mc.verify_indices(5, 3, 1)[0]
     line = _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "1"], capsys)
-    assert f"run {run}: x0: expected" in line and "drawn from seed 5" in line and "relabelled" in line
+    assert f"run {run}: initial_state: expected" in line and "drawn from seed 5" in line and "relabelled" in line
 
 
 def test_relabelled_run_index_is_refused_by_verify(genuine_parts, tmp_path, capsys):
@@ -459,7 +459,7 @@ def test_relabelled_run_index_is_refused_by_verify(genuine_parts, tmp_path, caps
     a["index"], b["index"] = b["index"], a["index"]
     paths = _write_parts(tmp_path, swapped)
     line = _one_line_exit_2(["sweep", "--merge", *paths, "--verify", "3"], capsys)
-    assert paths[1] in line and "run 1: x0" in line
+    assert paths[1] in line and "run 1: initial_state" in line
 
 
 def test_edited_metric_is_refused_by_verify(genuine_parts, tmp_path, capsys):
@@ -512,8 +512,9 @@ def _sub(key, value):
     (_sub("max_error_m", "null"), "max_error_m: expected a finite number (null only in a diverged run)"),
     (_sub("max_error_m", "-1.0"), "max_error_m: expected a finite number >= 0"),
     (_sub("saturated_fraction", "2.0"), "saturated_fraction: expected a number in [0, 1]"),
-    (_sub("r", "-0.03"), "r: expected a positive finite number"),
-    (_sub("wheel_speed_limit_rad_s", "0"), "wheel_speed_limit_rad_s: expected a positive"),
+    (_sub("wheel_radius", "-0.03"), "plant: expected an object of positive finite parameters"),
+    (lambda text: text.replace('"actuator_limits": [6.67', '"actuator_limits": [0.0', 1),
+     "actuator_limits: expected a list of finite numbers"),
     (_sub("index", '1, "bonus": 1'), "got also bonus"),
     (_sub("index", '1, "index": 2'), "'index' twice"),
     (_sub("fingerprint", '"xyz"'), "fingerprint: expected a string of 16"),
