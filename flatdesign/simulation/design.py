@@ -74,7 +74,7 @@ __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "M
            "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes"]
 
 #: Built-in designs in ``flatdesign/designs/<name>.toml``.
-BUILTIN_DESIGNS = ("default", "paper", "car")
+BUILTIN_DESIGNS = ("default", "paper", "dynamic", "car")
 CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
