@@ -45,3 +45,19 @@ def report(name: str, figures: dict) -> None:
     for key, value in figures.items():
         print(f"  {key:<{width}}  {value}")
     (RESULTS_DIR / f"{name}.json").write_text(json.dumps(figures, indent=2) + "\n")
+
+
+README = Path(__file__).resolve().parent / "README.md"
+
+
+def write_section(name: str, text: str) -> None:
+    """Replace (or append) the README section between ``<!-- name:start -->`` and ``<!-- name:end -->``."""
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    block = f"{start}\n{text.rstrip()}\n{end}"
+    readme = README.read_text() if README.exists() else "# Benchmarks\n"
+    if start in readme and end in readme:
+        head, rest = readme.split(start, 1)
+        readme = head + block + rest.split(end, 1)[1]
+    else:
+        readme = readme.rstrip() + "\n\n" + block + "\n"
+    README.write_text(readme)

@@ -161,3 +161,63 @@ def test_subprocess_pass_exit_0():
     proc = subprocess.run([sys.executable, "-m", "flatdesign", "check", "--json", "--pd", "2", "2"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert proc.returncode == 0 and json.loads(proc.stdout)["criterion2"] is True
+
+
+# --------------------------------------------------------------------------- --design: the design's own loop, sampled too
+
+def test_check_design_certifies_continuous_and_sampled(capsys):
+    from flatdesign.cli import main
+    assert main(["check", "--design", "default", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["plant"] == "ddwmr" and out["order"] == 2 and out["sample_time"] == 0.01
+    assert out["continuous"]["criterion2_min"] == pytest.approx(23.38, abs=0.01)
+    sampled = out["sampled"]
+    assert sampled["criterion1"] and sampled["criterion2"]
+    # sampled at 100 Hz the minimum sits slightly below the continuous one, near the same frequency
+    assert 0.9 * out["continuous"]["criterion2_min"] < sampled["criterion2_min"] < out["continuous"]["criterion2_min"]
+    assert sampled["criterion2_omega"] == pytest.approx(out["continuous"]["criterion2_omega"], rel=0.05)
+
+
+def test_check_design_at_the_plants_order(capsys):
+    from flatdesign.cli import main
+    assert main(["check", "--design", "dynamic", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["order"] == 3
+
+
+def test_check_design_fails_when_only_the_sampled_loop_fails(tmp_path, capsys):
+    """A loop certified in continuous time but sampled too slowly fails --design (exit 1), naming it."""
+    from importlib import resources
+
+    from flatdesign.cli import main
+    text = (resources.files("flatdesign") / "designs" / "paper.toml").read_text()
+    text = text.replace("kp = 0.0523", "kp = 1.2").replace("kd = 1.859", "kd = 1.2").replace(
+        "sample_time = 0.01", "sample_time = 0.5")
+    path = tmp_path / "slow.toml"
+    path.write_text(text)
+    assert main(["check", "--design", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "Criterion 2 (|G(iw) + w^2| > 1): PASS" in out and "Sampled Criterion 2" in out and "FAIL" in out
+
+
+def test_check_region_needs_a_design(capsys):
+    from flatdesign.cli import main
+    assert main(["check", "--pd", "2", "2", "--region"]) == 2
+    assert "--region needs --design" in capsys.readouterr().err
+    assert main(["check", "--design", "default", "--order", "3"]) == 2
+    capsys.readouterr()
+
+
+def test_region_of_attraction_finds_the_saturation_limit():
+    """The certified but saturating (s + 3)^4 loop diverges from the default start: the region ends below it."""
+    import dataclasses
+
+    from flatdesign.simulation.design import load_design
+    from flatdesign.simulation.region import region_of_attraction
+    design = load_design("default")
+    fast = dataclasses.replace(design, controller=dataclasses.replace(
+        design.controller, type="polynomial", num=(-108.0, -81.0), den=(1.0, 12.0, 54.0)))
+    assert fast.controller.certificate.ok
+    region = region_of_attraction(fast, position_max=0.4, heading_max=0.0, levels=4, bearings=4, duration=30.0)
+    assert region.first_failure is not None and region.position_offset_m < 0.4
+    good = region_of_attraction(design, position_max=0.4, heading_max=0.5, levels=2, bearings=4, duration=30.0)
+    assert good.first_failure is None and good.position_offset_m == 0.4 and good.runs == 2 * 4 * 3

@@ -18,8 +18,11 @@ HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actu
         "reach the moving reference, compared with the design's settling time.")
 
 
+#: flatdesign.simulation.min_time.MAX_INTERVALS, without importing CasADi for --help (a test keeps them equal).
+MAX_INTERVALS = 2000
+
+
 def add_arguments(parser):
-    from flatdesign.simulation.min_time import MAX_INTERVALS
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
     parser.add_argument("--intervals", type=int, default=60,
                         help=f"piecewise-constant control intervals, 2..{MAX_INTERVALS} (default 60)")

@@ -5,9 +5,13 @@ Examples
 ``flatdesign check --pd 2 2``, ``flatdesign check --json --tf "-(3 + 1/s + 3*s)"``,
 ``flatdesign check --num -2 -2 --den 1`` (coefficients highest power first),
 ``flatdesign check --order 3 --poles 2`` (every error pole at -2),
-``flatdesign check --order 3 --chain 8 12 6 --ki 1``.
+``flatdesign check --order 3 --chain 8 12 6 --ki 1``,
+``flatdesign check --design default`` (the design's own loop at its plant's
+order, continuous *and* sampled at its sample time), ``flatdesign check
+--design car --region`` (also the region of attraction under saturation).
 Numbers are read exactly as typed (``0.1`` is 1/10). Exit status: 0 when both
-criteria hold, 1 when either fails, 2 on bad input.
+criteria hold (for ``--design``: continuous and sampled), 1 when either fails,
+2 on bad input.
 """
 
 from __future__ import annotations
@@ -15,11 +19,11 @@ from __future__ import annotations
 import json
 import math
 
-from flatdesign.control.certification import certify, criterion2_expression
-from flatdesign.control.outer_loop import MAX_ORDER, chain_loop, make_outer_loop, pole_placement_loop
-from flatdesign.control.polynomials import polynomial_text
-from flatdesign.control.tf_expression import exact_decimal, parse_transfer_function
 from flatdesign.errors import ExpressionParseError, ParameterError
+
+# The control modules (SymPy, python-control) are imported where they are used, so that
+# `flatdesign --help` stays fast.
+MAX_ORDER = 8  # flatdesign.control.outer_loop.MAX_ORDER (a test keeps them equal)
 
 NAME = "check"
 HELP = "certify an outer loop G (Criterion 1: stability, Criterion 2: |(iw)^r - G(iw)| > 1)"
@@ -42,6 +46,10 @@ def add_arguments(parser):
                        help="numerator coefficients, highest power first (with --den)")
     group.add_argument("--tf", metavar="EXPR",
                        help='expression in s, e.g. --tf="-(2 + 2*s)" (use = when EXPR starts with -)')
+    group.add_argument("--design", metavar="FILE|NAME",
+                       help="a design's own loop, at its plant's order, continuous and sampled at its sample time")
+    parser.add_argument("--region", action="store_true",
+                        help="with --design: estimate the region of attraction under saturation (simulated grid)")
     parser.add_argument("--den", nargs="+", metavar="C",
                         help="denominator coefficients, highest power first (with --num)")
     parser.add_argument("--order", default="2", metavar="R",
@@ -75,6 +83,7 @@ def parse_number(option, text):
         raise ParameterError(f"{option} expects finite numbers, got {text!r}")
     body = text.strip()
     sign = -1 if body.startswith("-") else 1
+    from flatdesign.control.tf_expression import exact_decimal
     try:
         return sign * exact_decimal(body.lstrip("+-"))
     except ExpressionParseError:
@@ -97,6 +106,8 @@ def parse_order(text):
 
 
 def _build(args, order):
+    from flatdesign.control.outer_loop import chain_loop, make_outer_loop, pole_placement_loop
+    from flatdesign.control.tf_expression import parse_transfer_function
     if args.den is not None and args.num is None:
         raise ParameterError("--den is only valid together with --num")
     if args.ki is not None and args.chain is None:
@@ -129,20 +140,74 @@ def _build(args, order):
     return parse_transfer_function(args.tf, order=order)
 
 
+def _print_certificate(cert, order):
+    from flatdesign.control.certification import criterion2_expression
+    from flatdesign.control.polynomials import polynomial_text
+    print(f"G(s) = ({polynomial_text(cert.num)}) / ({polynomial_text(cert.den)}), order {order}")
+    print(f"Criterion 1 (stable error dynamics): {'PASS' if cert.criterion1 else 'FAIL'} - "
+          f"{cert.criterion1_reason}")
+    print(f"  closed-loop poles: {cert.poles_text}")
+    print(f"Criterion 2 ({criterion2_expression(order)} > 1): {'PASS' if cert.criterion2 else 'FAIL'} - "
+          f"{cert.criterion2_reason}")
+
+
+def _run_design(args):
+    """``--design``: the design's loop continuous and sampled (and ``--region``)."""
+    from flatdesign.control.certification import certify_sampled
+    from flatdesign.simulation.design import load_design
+    design = load_design(args.design)
+    spec = design.controller
+    order = spec.order
+    cert = spec.certificate
+    sampled = certify_sampled(spec.transfer_function, spec.sample_time, spec.discretization, order=order)
+    region = None
+    if args.region:
+        from flatdesign.simulation.region import region_of_attraction
+        region = region_of_attraction(design)
+    ok = cert.ok and sampled.criterion1 and sampled.criterion2
+    if args.json:
+        print(json.dumps({"design": design.name, "plant": design.model.name, "order": order,
+                          "sample_time": spec.sample_time, "discretization": spec.discretization,
+                          "certified": ok, "continuous": cert.to_dict(), "sampled": sampled.to_dict(),
+                          "region": None if region is None else region.to_dict()}, indent=2, allow_nan=False))
+        return 0 if ok else 1
+    print(f"design {design.name} (plant {design.model.name}, {spec.type} loop, sampled at {spec.sample_time:g} s, "
+          f"{spec.discretization})")
+    _print_certificate(cert, order)
+    print(f"Sampled Criterion 1 (spectral radius < 1): {'PASS' if sampled.criterion1 else 'FAIL'} - "
+          f"{sampled.criterion1_reason}")
+    print(f"Sampled Criterion 2 (disturbance filter gain < 1 on the unit circle): "
+          f"{'PASS' if sampled.criterion2 else 'FAIL'} - {sampled.criterion2_reason}")
+    for note in cert.notes:
+        print(f"Note: {note}")
+    if region is not None:
+        bound = ("every grid run settled: the region reaches at least the grid's maximum"
+                 if region.first_failure is None else
+                 f"first failure at {region.first_failure['position_offset_m']:.3g} m, "
+                 f"{region.first_failure['heading_offset_rad']:+.3g} rad")
+        print(f"Region of attraction (grid of {region.runs} runs, {region.duration_s:g} s each): every run settles "
+              f"from up to {region.position_offset_m:.3g} m and {region.heading_offset_rad:.3g} rad off; {bound}")
+    print("Verdict: " + ("both criteria hold, continuous and sampled" if ok else "the loop is NOT certified"))
+    return 0 if ok else 1
+
+
 def run(args):
     """Certify the loop; print the verdict; return 0 (pass) or 1 (fail)."""
+    if args.design is not None:
+        if args.order != "2" or any(getattr(args, k) not in (None, False) for k in ("den", "ki", "integral")):
+            raise ParameterError("--design takes the loop, its order and its sampling from the design file; "
+                                 "expected no --order, --den, --ki or --integral with it")
+        return _run_design(args)
+    if args.region:
+        raise ParameterError("--region needs --design (it simulates the design's own scenario)")
+    from flatdesign.control.certification import certify
     order = parse_order(args.order)
     G = _build(args, order)
     cert = certify(G, order=order)
     if args.json:
         print(json.dumps(cert.to_dict(), indent=2))
     else:
-        print(f"G(s) = ({polynomial_text(cert.num)}) / ({polynomial_text(cert.den)}), order {order}")
-        print(f"Criterion 1 (stable error dynamics): {'PASS' if cert.criterion1 else 'FAIL'} - "
-              f"{cert.criterion1_reason}")
-        print(f"  closed-loop poles: {cert.poles_text}")
-        print(f"Criterion 2 ({criterion2_expression(order)} > 1): {'PASS' if cert.criterion2 else 'FAIL'} - "
-              f"{cert.criterion2_reason}")
+        _print_certificate(cert, order)
         for note in cert.notes:
             print(f"Note: {note}")
         print("Verdict: " + ("both criteria hold" if cert.ok else "G is NOT certified"))

@@ -3,7 +3,6 @@
 import json
 
 from flatdesign import plants
-from flatdesign.symbolic.summary import derivation_summary, derivation_text
 
 NAME = "derive"
 HELP = ("Derive a plant's linearizing feedback and flat maps, and prove the equivalence conditions "
@@ -17,6 +16,7 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from flatdesign.symbolic.summary import derivation_summary, derivation_text  # SymPy: not for --help
     model = plants.get(args.plant)  # an unknown name: one line naming the choices, exit 2
     summary = derivation_summary(model)
     print(json.dumps(summary, indent=2) if args.json else derivation_text(summary))
