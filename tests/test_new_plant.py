@@ -3,6 +3,7 @@
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 import sympy as sp
 
@@ -85,3 +86,76 @@ def test_the_readme_skeleton_runs():
         assert all(p.holds for p in proofs.verify(model.derivation()).values())
     finally:
         plants._REGISTERED.pop("point_mass", None)
+
+
+# --------------------------------------------------------------------------- the same file, through every stage
+
+PUCK = {"name": "puck", "duration": 30.0,
+        "plant": {"model": "point_mass", "mass": 0.5, "drag": 0.1, "force_max": 0.5},
+        "reference": {"type": "circle", "radius": 1.0, "speed": 0.3},
+        "controller": {"type": "poles", "pole": 2.0, "integral": True, "sample_time": 0.01},
+        "initial": {"position": [1.3, -0.2]}}
+
+
+@pytest.fixture
+def puck(registered):
+    from flatdesign.simulation.design import design_from_dict
+    return design_from_dict(json.loads(json.dumps(PUCK)))
+
+
+def test_point_mass_is_certified_at_its_order(puck):
+    """Relative degree 2, no prolongation: the (s + 2)^3 loop with its integrator is certified, sampled too."""
+    from flatdesign.control.certification import certify_sampled
+    spec = puck.controller
+    assert spec.order == 2 and spec.certificate.ok
+    assert certify_sampled(spec.transfer_function, spec.sample_time, order=2).criterion2
+    config = puck.controller_config()
+    assert config.n_prolongation == 0 and config.state_size == 2 * 1 + 2 + 1  # xi, y_last, age
+
+
+def test_point_mass_simulates_sweeps_and_bounds(puck):
+    from flatdesign.simulation import min_time
+    from flatdesign.simulation import monte_carlo as mc
+    from flatdesign.simulation.metrics import simulation_metrics
+    from flatdesign.simulation.simulator import simulate, simulate_continuous
+    result = simulate(puck)
+    metrics = simulation_metrics(result)
+    assert metrics["settled"] and metrics["actuator_limit_respected"] and metrics["max_actuator_fraction"] == 1.0
+    assert result.names["actuators"] == ("F_x", "F_y") and result.prolongation.shape == (result.t.size, 0)
+    # the compiled kernel runs the same closed loop as the accurate simulator
+    sweep = mc.sweep(puck, runs=6, seed=3, progress=False)
+    sample, replayed = mc.replay(puck, 3, 2)
+    assert sweep.records[2]["max_error_m"] == pytest.approx(simulation_metrics(replayed)["max_error_m"], rel=1e-12)
+    assert sweep.summary()["failed_to_settle"] == 0 and set(sample.plant) == {"mass", "drag"}
+    # the ideal continuous loop, and the minimum time within the force limit
+    # (no limits there): its error is the linear prediction e'' = G e of every channel, eq. 43
+    import control
+
+    from flatdesign.control.outer_loop import error_system
+    near = dataclasses.replace(puck, duration=3.0, initial=puck.initial.replace(position=(1.0, 0.01),
+                                                                                 velocity=(0.0, 0.25)))
+    ideal = simulate_continuous(near)
+    system = error_system(near.controller.transfer_function, order=2)
+    jet0 = near.reference_vector([0.0])[0]
+    for axis, (e0, ed0) in enumerate(((1.0 - jet0[0], 0.0 - jet0[2]), (0.01 - jet0[1], 0.25 - jet0[3]))):
+        x0 = np.zeros(system.nstates)
+        x0[0], x0[1] = e0, ed0
+        predicted = control.initial_response(system, T=ideal.t, X0=x0).outputs[0]
+        assert np.max(np.abs(ideal.error[:, axis] - predicted)) < 1e-6
+    bound = min_time.bound_summary(puck, intervals=20)
+    assert bound["converged"] and 0 < bound["min_time_s"] < metrics["settling_time_s"]
+    assert bound["analytic"] is None and "no analytic" in bound["analytic_note"]
+
+
+def test_point_mass_from_the_cli(puck, tmp_path, capsys):
+    """A design file naming the registered plant runs from the CLI entry point, like a built-in one."""
+    import tomllib  # noqa: F401  (the design is written as TOML, not JSON)
+    path = tmp_path / "puck.toml"
+    path.write_text('name = "puck"\nduration = 20.0\n[plant]\nmodel = "point_mass"\nmass = 0.5\ndrag = 0.1\n'
+                    'force_max = 0.5\n[reference]\ntype = "line"\nspeed = 0.2\n[controller]\ntype = "pd"\n'
+                    'kp = 4.0\nkd = 4.0\n[initial]\nposition = [0.0, 0.3]\n')
+    assert main(["simulate", "--design", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["plant"] == "point_mass" and out["settled"] and out["actuator_names"] == ["F_x", "F_y"]
+    assert main(["check", "--design", str(path)]) == 0
+    capsys.readouterr()
