@@ -307,3 +307,29 @@ def test_initial_speed_beyond_the_rim_speed_is_rejected(default):
         dataclasses.replace(default, initial=default.initial.replace(speed=-1.0))
     with pytest.raises(ParameterError, match="initial.speed"):
         default.initial.replace(speed=-1e29)
+
+
+# --------------------------------------------------------------------------- outliers in closed loop
+
+@pytest.mark.parametrize("jump", [100.0, 1e3, 1e6, -1e6])
+def test_one_outlier_is_forgotten_within_twice_the_settling_time(default, jump):
+    """One sample of the measured x jumps by ``jump`` m (a localization glitch). It used to wind up
+    the integrator: 20 s to recover after 100 m, 235 s after 1 km, never after 1e6 m. Now the
+    measurement is implausible (the robot cannot move that far in one sample): bad input, the state
+    is held, and the loop is back within 0.01 m in at most twice the design's settling time."""
+    from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
+    d = short(default, 40.0)
+    nominal = simulate(d)
+    settling = simulation_metrics(nominal)["settling_time_s"]
+    k0 = 1000  # at 10 s, in steady state
+    noise = np.zeros((d.n_samples, 3))
+    noise[k0, 0] = jump
+    hit = simulate(d, noise=noise)
+    assert hit.rejected[k0] and hit.rejected.sum() == 1
+    assert np.array_equal(hit.wheels[k0], [0.0, 0.0])
+    late = np.flatnonzero(hit.error_norm > SETTLING_TOLERANCE_M)
+    late = late[late > k0]
+    back = (late[-1] + 1 - k0) * d.controller.sample_time if late.size else 0.0
+    assert back <= 2 * settling
+    # and it is the same loop afterwards: the deviation from the nominal run dies out
+    assert np.max(np.abs(hit.pose[-100:, :2] - nominal.pose[-100:, :2])) < 1e-4
