@@ -1,10 +1,17 @@
-"""``flatdesign check``: certify an outer loop G against Criteria 1 and 2.
+"""``flatdesign check``: certify an outer loop G of order r against Criteria 1 and 2.
 
 Examples
 --------
 ``flatdesign check --pd 2 2``, ``flatdesign check --json --tf "-(3 + 1/s + 3*s)"``,
-``flatdesign check --num -2 -2 --den 1`` (coefficients highest power first).
-Exit status: 0 when both criteria hold, 1 when either fails, 2 on bad input.
+``flatdesign check --num -2 -2 --den 1`` (coefficients highest power first),
+``flatdesign check --order 3 --poles 2`` (every error pole at -2),
+``flatdesign check --order 3 --chain 8 12 6 --ki 1``,
+``flatdesign check --design default`` (the design's own loop at its plant's
+order, continuous *and* sampled at its sample time), ``flatdesign check
+--design car --region`` (also the region of attraction under saturation).
+Numbers are read exactly as typed (``0.1`` is 1/10). Exit status: 0 when both
+criteria hold (for ``--design``: continuous and sampled), 1 when either fails,
+2 on bad input.
 """
 
 from __future__ import annotations
@@ -12,13 +19,16 @@ from __future__ import annotations
 import json
 import math
 
-from flatdesign.control.certification import certify
-from flatdesign.errors import ParameterError
-from flatdesign.control.outer_loop import make_outer_loop, pd_loop, pid_loop
-from flatdesign.control.tf_expression import parse_transfer_function
+from flatdesign.errors import ExpressionParseError, ParameterError
+
+# The control modules (SymPy, python-control) are imported where they are used, so that
+# `flatdesign --help` stays fast.
+MAX_ORDER = 8  # flatdesign.control.outer_loop.MAX_ORDER (a test keeps them equal)
 
 NAME = "check"
-HELP = "certify an outer loop G (Criterion 1: stability, Criterion 2: |G(iw)+w^2| > 1)"
+HELP = "certify an outer loop G (Criterion 1: stability, Criterion 2: |(iw)^r - G(iw)| > 1)"
+#: Longest number accepted on the command line (a float needs at most about 25 characters).
+MAX_NUMBER_LENGTH = 200
 
 
 def add_arguments(parser):
@@ -27,66 +37,178 @@ def add_arguments(parser):
     group.add_argument("--pd", nargs=2, metavar=("KP", "KD"), help="PD loop G = -(KP + KD s)")
     group.add_argument("--pid", nargs=3, metavar=("KP", "KI", "KD"),
                        help="PID loop G = -(KP + KI/s + KD s)")
+    group.add_argument("--chain", nargs="+", metavar="K",
+                       help="chain loop G = -(K0 + K1 s + ... + K{R-1} s^(R-1)) [- KI/s]: R gains for --order R")
+    group.add_argument("--poles", metavar="LAMBDA",
+                       help="chain loop with every error pole at -LAMBDA: error polynomial (s + LAMBDA)^R, "
+                            "or (s + LAMBDA)^(R+1) with --integral")
     group.add_argument("--num", nargs="+", metavar="C",
                        help="numerator coefficients, highest power first (with --den)")
-    group.add_argument("--tf", metavar="EXPR", help='expression in s, e.g. --tf="-(2 + 2*s)" (use = when EXPR starts with -)')
+    group.add_argument("--tf", metavar="EXPR",
+                       help='expression in s, e.g. --tf="-(2 + 2*s)" (use = when EXPR starts with -)')
+    group.add_argument("--design", metavar="FILE|NAME",
+                       help="a design's own loop, at its plant's order, continuous and sampled at its sample time")
+    parser.add_argument("--region", action="store_true",
+                        help="with --design: estimate the region of attraction under saturation (simulated grid)")
     parser.add_argument("--den", nargs="+", metavar="C",
                         help="denominator coefficients, highest power first (with --num)")
+    parser.add_argument("--order", default="2", metavar="R",
+                        help=f"relative degree r of the channel, y^(r) = v (1 to {MAX_ORDER}, default 2); "
+                             "G may be improper by up to r - 1 degrees")
+    parser.add_argument("--ki", metavar="KI", help="integral gain of --chain")
+    parser.add_argument("--integral", action="store_true", help="add the integral term to --poles")
     parser.add_argument("--json", action="store_true", help="print the certificate as JSON")
 
 
 def parse_number(option, text):
-    """``float(text)`` or a :class:`ParameterError` naming ``option``.
+    """The exact value (a :class:`~fractions.Fraction`) of a number typed for ``option``.
+
+    Decimal text is read exactly (``0.1`` is 1/10); the value must be finite
+    and within the float range. Raises :class:`ParameterError` naming ``option``.
 
     Examples
     --------
-    >>> parse_number("--pd", "2.5")
-    2.5
+    >>> parse_number("--pd", "2.5"), parse_number("--pd", "-1e-3")
+    (Fraction(5, 2), Fraction(-1, 1000))
     """
+    if not isinstance(text, str) or len(text) > MAX_NUMBER_LENGTH or not text.isascii():
+        shown = text if isinstance(text, str) and len(text) <= 40 else f"{str(text)[:37]}..."
+        raise ParameterError(f"{option} expects numbers (ASCII, at most {MAX_NUMBER_LENGTH} characters), "
+                             f"got {shown!r}")
     try:
         value = float(text)
     except ValueError:
         raise ParameterError(f"{option} expects numbers, got {text!r}") from None
     if not math.isfinite(value):
         raise ParameterError(f"{option} expects finite numbers, got {text!r}")
-    return value
+    body = text.strip()
+    sign = -1 if body.startswith("-") else 1
+    from flatdesign.control.tf_expression import exact_decimal
+    try:
+        return sign * exact_decimal(body.lstrip("+-"))
+    except ExpressionParseError:
+        raise ParameterError(f"{option} expects decimal numbers of a sensible size, got {text!r} "
+                             "(too large or too finely specified)") from None
 
 
-def _build(args):
+def parse_order(text):
+    """The ``--order`` value as an int in ``[1, MAX_ORDER]``.
+
+    Examples
+    --------
+    >>> parse_order("3")
+    3
+    """
+    body = str(text).strip()
+    if not (body.isascii() and body.isdigit() and len(body) <= 3) or not 1 <= int(body) <= MAX_ORDER:
+        raise ParameterError(f"--order expects an integer from 1 to {MAX_ORDER}, got {str(text)[:40]!r}")
+    return int(body)
+
+
+def _build(args, order):
+    from flatdesign.control.outer_loop import chain_loop, make_outer_loop, pole_placement_loop
+    from flatdesign.control.tf_expression import parse_transfer_function
     if args.den is not None and args.num is None:
         raise ParameterError("--den is only valid together with --num")
+    if args.ki is not None and args.chain is None:
+        raise ParameterError("--ki is only valid together with --chain")
+    if args.integral and args.poles is None:
+        raise ParameterError("--integral is only valid together with --poles")
     if args.pd is not None:
-        return pd_loop(*(parse_number("--pd", v) for v in args.pd))
+        kp, kd = (parse_number("--pd", v) for v in args.pd)
+        return make_outer_loop([-kd, -kp], [1], order=order)
     if args.pid is not None:
-        return pid_loop(*(parse_number("--pid", v) for v in args.pid))
+        kp, ki, kd = (parse_number("--pid", v) for v in args.pid)
+        return make_outer_loop([-kd, -kp, -ki], [1, 0], order=order)
+    if args.chain is not None:
+        if len(args.chain) != order:
+            raise ParameterError(f"--chain expects R = {order} gains (K0 ... K{order - 1}) for --order {order}, "
+                                 f"got {len(args.chain)}")
+        gains = [parse_number("--chain", v) for v in args.chain]
+        ki = parse_number("--ki", args.ki) if args.ki is not None else 0
+        return chain_loop(gains, ki=ki)
+    if args.poles is not None:
+        lam = parse_number("--poles", args.poles)
+        if not lam > 0:
+            raise ParameterError(f"--poles expects LAMBDA > 0 (poles at -LAMBDA), got {args.poles!r}")
+        return pole_placement_loop(order, lam, integral=args.integral)
     if args.num is not None:
         if args.den is None:
             raise ParameterError("--num needs --den (denominator coefficients)")
         return make_outer_loop([parse_number("--num", v) for v in args.num],
-                               [parse_number("--den", v) for v in args.den])
-    return parse_transfer_function(args.tf)
+                               [parse_number("--den", v) for v in args.den], order=order)
+    return parse_transfer_function(args.tf, order=order)
 
 
-def _poly_text(coeffs):
-    n = len(coeffs) - 1
-    terms = [f"{c:.6g}" + ("" if n - i == 0 else " s" if n - i == 1 else f" s^{n - i}")
-             for i, c in enumerate(coeffs) if c != 0]
-    return " + ".join(terms).replace("+ -", "- ") or "0"
+def _print_certificate(cert, order):
+    from flatdesign.control.certification import criterion2_expression
+    from flatdesign.control.polynomials import polynomial_text
+    print(f"G(s) = ({polynomial_text(cert.num)}) / ({polynomial_text(cert.den)}), order {order}")
+    print(f"Criterion 1 (stable error dynamics): {'PASS' if cert.criterion1 else 'FAIL'} - "
+          f"{cert.criterion1_reason}")
+    print(f"  closed-loop poles: {cert.poles_text}")
+    print(f"Criterion 2 ({criterion2_expression(order)} > 1): {'PASS' if cert.criterion2 else 'FAIL'} - "
+          f"{cert.criterion2_reason}")
+
+
+def _run_design(args):
+    """``--design``: the design's loop continuous and sampled (and ``--region``)."""
+    from flatdesign.control.certification import certify_sampled
+    from flatdesign.simulation.design import load_design
+    design = load_design(args.design)
+    spec = design.controller
+    order = spec.order
+    cert = spec.certificate
+    sampled = certify_sampled(spec.transfer_function, spec.sample_time, spec.discretization, order=order)
+    region = None
+    if args.region:
+        from flatdesign.simulation.region import region_of_attraction
+        region = region_of_attraction(design)
+    ok = cert.ok and sampled.criterion1 and sampled.criterion2
+    if args.json:
+        print(json.dumps({"design": design.name, "plant": design.model.name, "order": order,
+                          "sample_time": spec.sample_time, "discretization": spec.discretization,
+                          "certified": ok, "continuous": cert.to_dict(), "sampled": sampled.to_dict(),
+                          "region": None if region is None else region.to_dict()}, indent=2, allow_nan=False))
+        return 0 if ok else 1
+    print(f"design {design.name} (plant {design.model.name}, {spec.type} loop, sampled at {spec.sample_time:g} s, "
+          f"{spec.discretization})")
+    _print_certificate(cert, order)
+    print(f"Sampled Criterion 1 (spectral radius < 1): {'PASS' if sampled.criterion1 else 'FAIL'} - "
+          f"{sampled.criterion1_reason}")
+    print(f"Sampled Criterion 2 (disturbance filter gain < 1 on the unit circle): "
+          f"{'PASS' if sampled.criterion2 else 'FAIL'} - {sampled.criterion2_reason}")
+    for note in cert.notes:
+        print(f"Note: {note}")
+    if region is not None:
+        bound = ("every grid run settled: the region reaches at least the grid's maximum"
+                 if region.first_failure is None else
+                 f"first failure at {region.first_failure['position_offset_m']:.3g} m, "
+                 f"{region.first_failure['heading_offset_rad']:+.3g} rad")
+        print(f"Region of attraction (grid of {region.runs} runs, {region.duration_s:g} s each): every run settles "
+              f"from up to {region.position_offset_m:.3g} m and {region.heading_offset_rad:.3g} rad off; {bound}")
+    print("Verdict: " + ("both criteria hold, continuous and sampled" if ok else "the loop is NOT certified"))
+    return 0 if ok else 1
 
 
 def run(args):
     """Certify the loop; print the verdict; return 0 (pass) or 1 (fail)."""
-    G = _build(args)
-    cert = certify(G)
+    if args.design is not None:
+        if args.order != "2" or any(getattr(args, k) not in (None, False) for k in ("den", "ki", "integral")):
+            raise ParameterError("--design takes the loop, its order and its sampling from the design file; "
+                                 "expected no --order, --den, --ki or --integral with it")
+        return _run_design(args)
+    if args.region:
+        raise ParameterError("--region needs --design (it simulates the design's own scenario)")
+    from flatdesign.control.certification import certify
+    order = parse_order(args.order)
+    G = _build(args, order)
+    cert = certify(G, order=order)
     if args.json:
         print(json.dumps(cert.to_dict(), indent=2))
     else:
-        print(f"G(s) = ({_poly_text(cert.num)}) / ({_poly_text(cert.den)})")
-        print(f"Criterion 1 (stable error dynamics): {'PASS' if cert.criterion1 else 'FAIL'} - "
-              f"{cert.criterion1_reason}")
-        poles = ", ".join(f"{p.real:.6g}{p.imag:+.6g}j" for p in cert.closed_loop_poles)
-        print(f"  closed-loop poles: {poles}")
-        print(f"Criterion 2 (|G(iw) + w^2| > 1): {'PASS' if cert.criterion2 else 'FAIL'} - "
-              f"{cert.criterion2_reason}")
+        _print_certificate(cert, order)
+        for note in cert.notes:
+            print(f"Note: {note}")
         print("Verdict: " + ("both criteria hold" if cert.ok else "G is NOT certified"))
     return 0 if cert.ok else 1

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatdesign.jsonio import json_ready  # re-exported: its home is flatdesign.jsonio
+
 __all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs", "json_ready",
            "metrics_markdown", "criteria_markdown", "baseline_markdown", "sensitivity_markdown",
            "monte_carlo_markdown", "min_time_markdown"]
@@ -82,37 +84,11 @@ def run_builtin_designs(names=None, duration: float | None = None) -> dict:
     return {n: run_design(n, n, duration) for n in (names or BUILTIN_DESIGNS)}
 
 
-def json_ready(value):
-    """Replace non-finite floats by ``None`` (recursively) so ``json.dumps`` writes valid JSON."""
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
-def _poly(coeffs) -> str:
-    n = len(coeffs) - 1
-    terms = []
-    for i, c in enumerate(coeffs):
-        if c == 0:
-            continue
-        p = n - i
-        mag = f"{abs(c):.4g}"
-        body = mag if p == 0 else (("" if mag == "1" else mag + " ") + ("s" if p == 1 else f"s^{p}"))
-        terms.append(("- " if c < 0 else "+ ") + body)
-    text = " ".join(terms) or "0"
-    return text[2:] if text.startswith("+ ") else "-" + text[2:]
 
 
 def loop_description(design) -> str:
-    """One line: the outer loop's type, ``G(s) = num / den`` and the closed-loop error poles.
+    """One line: the outer loop's type, ``G(s) = num / den`` and the closed-loop error poles
+    (with their exact multiplicities).
 
     Examples
     --------
@@ -120,12 +96,12 @@ def loop_description(design) -> str:
     >>> from flatdesign.simulation.design import load_design
     >>> d = load_design("paper")
     >>> loop_description(dataclasses.replace(d, controller=dataclasses.replace(d.controller, kp=4.0, kd=4.0)))
-    'pd: G(s) = (-4 s - 4) / (1); error poles -2, -2'
+    'pd: G(s) = (-4 s - 4) / (1); error poles -2 (multiplicity 2)'
     """
+    from flatdesign.control.polynomials import polynomial_text, roots_text
     c = design.controller.certificate
-    poles = ", ".join(f"{p.real:.4g}" if abs(p.imag) < 1e-4 * max(1.0, abs(p)) else f"{p.real:.4g}{p.imag:+.4g}j"
-                      for p in c.closed_loop_poles)
-    return f"{design.controller.type}: G(s) = ({_poly(c.num)}) / ({_poly(c.den)}); error poles {poles}"
+    return (f"{design.controller.type}: G(s) = ({polynomial_text(c.num, 4)}) / ({polynomial_text(c.den, 4)}); "
+            f"error poles {roots_text(c.pole_multiplicities, 4)}")
 
 
 def _num(value, fmt="{:.3g}"):
