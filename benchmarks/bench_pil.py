@@ -1,19 +1,20 @@
-"""Processor in the loop: fd_step on an emulated Cortex-M4F (issue 12, item 6).
+"""Processor in the loop: the exported step of every plant on an emulated Cortex-M4F (issue 12, item 6).
 
-For each design and precision (float, double) and for -O2 and -Os, the export's
-``pil/`` is built with arm-none-eabi-gcc and run in qemu-system-arm -M mps2-an386 for
-60 simulated seconds (:func:`flatdesign.export.pil.run_pil`), next to the host build of
-the same program. Figures:
+For each built-in design of every plant, each precision (float, double) and -O2 and -Os,
+the export's ``pil/`` is built with arm-none-eabi-gcc and run in qemu-system-arm -M
+mps2-an386 for 60 simulated seconds (:func:`flatdesign.export.pil.run_pil`), next to the
+host build of the same program. Figures:
 
 * code size of the controller (``arm-none-eabi-size``): the two objects as compiled,
-  and what linking ``fd_init`` + ``fd_step`` adds to a program, libm/libgcc included;
-* worst-case stack of ``fd_step`` (gcc's ``-fstack-usage`` frames along the call graph
-  of the linked image, library frames from the disassembly), for any input and for a
-  heading wrapped into (-pi, pi], and the stack measured in QEMU (painted stack);
+  and what linking ``fd_init_state`` + ``fd_step_plant`` adds to a program, libm/libgcc
+  included (the DDWMR's ``fd_step`` is the same call under its own name);
+* worst-case stack of ``fd_step_plant`` (gcc's ``-fstack-usage`` frames along the call
+  graph of the linked image, library frames from the disassembly), for any input and for
+  angles wrapped into (-pi, pi], and the stack measured in QEMU (painted stack);
 * the QEMU-vs-host difference against its bound, and the host float-vs-double
-  difference that shows what float resolves in this loop;
-* how small an error the comparison catches: the wheel-radius constant of the ARM
-  build only, perturbed by a relative 1e-3 ... 1e-7;
+  difference that sets the float bound;
+* how small an error the comparison catches (``default`` design): the wheel-radius
+  constant of the ARM build only, perturbed by a relative 1e-3 ... 1e-7;
 * how often newlib's and glibc's sinf/cosf/sin/cos differ (20000 arguments);
 * CPU seconds of one 60 s QEMU run, against the host run of the same program.
 
@@ -42,11 +43,14 @@ from _harness import report  # noqa: E402
 
 from flatdesign.export import pil  # noqa: E402
 from flatdesign.export.c_export import export_c  # noqa: E402
+from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design  # noqa: E402
 
 README = HERE / "README.md"
 START, END = "<!-- bench_pil:start -->", "<!-- bench_pil:end -->"
 BUILD = HERE / "_build" / "pil"
-DESIGNS = ("default",)
+DESIGNS = BUILTIN_DESIGNS
+#: The design whose wheel-radius constant the sensitivity runs perturb (a DDWMR).
+MUTATED_DESIGN = "default"
 OPTS = ("-O2", "-Os")
 MUTATIONS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
 LIBM_C = r"""
@@ -82,7 +86,7 @@ def perturbed_radius_detected(export_dir: Path, host: pil.ExampleOutput, toleran
     work = export_dir.parent / f"{export_dir.name}_mutated"
     shutil.rmtree(work, ignore_errors=True)
     shutil.copytree(export_dir, work, symlinks=True)
-    radius = float(re.search(r"#define FD_WHEEL_RADIUS\s+([0-9.eE+-]+)",
+    radius = float(re.search(r"#define FD_WHEEL_RADIUS\s+([0-9.eE+-]+?)f?\s",
                              (work / "flatdesign_controller.h").read_text()).group(1))
     gen = work / "fd_controller_gen.c"
     text = gen.read_text()
@@ -96,20 +100,15 @@ def perturbed_radius_detected(export_dir: Path, host: pil.ExampleOutput, toleran
     return not cmp.within_tolerance, cmp.max_length_difference_m
 
 
-def qemu_cpu_variants(export_dir: Path, tools) -> dict:
-    """CPU s of the QEMU run printing only the summary, and also with 1 RK4 substep, not 10."""
+def qemu_cpu_summary_only(export_dir: Path, tools) -> float:
+    """CPU s of the QEMU run printing only the summary (no data lines through semihosting)."""
     work = export_dir.parent / f"{export_dir.name}_speed"
     shutil.rmtree(work, ignore_errors=True)
     shutil.copytree(export_dir, work, symlinks=True)
-    out = {}
     pil.build(work, tools, print_every=0)
-    out["summary_only"] = round(timed(lambda: pil.run_qemu(work, tools))[1], 3)
-    main = work / "example" / "main.c"
-    main.write_text(main.read_text().replace("#define SUBSTEPS 10 ", "#define SUBSTEPS 1 "))
-    pil.build(work, tools, print_every=0)
-    out["summary_only_one_substep"] = round(timed(lambda: pil.run_qemu(work, tools))[1], 3)
+    cpu = round(timed(lambda: pil.run_qemu(work, tools))[1], 3)
     shutil.rmtree(work, ignore_errors=True)
-    return out
+    return cpu
 
 
 def libm_agreement(pil_dir: Path, tools) -> dict:
@@ -156,16 +155,18 @@ def measure(mutations: bool = True) -> dict:
                "flash_budget_float_b": pil.FLASH_BUDGET_FLOAT_B, "stack_budget_float_b": pil.STACK_BUDGET_FLOAT_B,
                "designs": {}}
     for design in DESIGNS:
-        per_design, hosts = {}, {}
-        for precision in ("float", "double"):
+        per_design, hosts = {"plant": load_design(design).model.name}, {}
+        for precision in ("double", "float"):   # double first: its host run sets the float bound
             out = BUILD / f"{design}_{precision}"
             shutil.rmtree(out, ignore_errors=True)
-            export_c(design, out, use_float=precision == "float")
+            export_c(design, out, use_float=precision == "float", allow_uncertified=True)
             for opt in OPTS:
                 pil.build(out, tools, opt=opt)
                 qemu_text, qemu_cpu = timed(lambda: pil.run_qemu(out, tools))
                 host_text, host_cpu = timed(lambda: pil.run_host(out))
-                result = pil.analyse(out, qemu_text, host_text, tools)
+                double_host = hosts.get(("double", opt))
+                result = pil.analyse(out, qemu_text, host_text, tools, double_host_output=double_host)
+                hosts[(precision, opt)] = host_text
                 cmp = result.comparison
                 row = {
                     "objects_text_b": result.size.objects_text, "objects_rodata_b": result.size.objects_rodata,
@@ -185,17 +186,15 @@ def measure(mutations: bool = True) -> dict:
                 }
                 per_design[f"{precision} {opt}"] = row
                 if opt == "-O2":
-                    hosts[precision] = result.host
-                    row["qemu_cpu_variants_s"] = qemu_cpu_variants(out, tools)
-                    if mutations:
+                    row["qemu_cpu_summary_only_s"] = qemu_cpu_summary_only(out, tools)
+                    if mutations and design == MUTATED_DESIGN:
                         row["mutations"] = {}
                         for rel in MUTATIONS:
                             caught, diff = perturbed_radius_detected(out, result.host, cmp.tolerance_m, rel, tools)
                             row["mutations"][f"{rel:g}"] = {"caught": caught, "max_difference_m": diff}
             pil.build(out, tools)  # leave the -O2 build in place
-        f, d = hosts["float"], hosts["double"]
-        cols = f.length_columns
-        per_design["host_float_vs_double_m"] = float(np.max(np.abs(f.data[:, cols] - d.data[:, cols])))
+        f, d = (pil.parse_output(hosts[(p, "-O2")]) for p in ("float", "double"))
+        per_design["host_float_vs_double_m"] = pil.compare(f, d, np.inf).max_length_difference_m
         figures["designs"][design] = per_design
     figures["libm"] = libm_agreement(BUILD / f"{DESIGNS[0]}_float" / "pil", tools)
     return figures
@@ -210,73 +209,62 @@ def update_readme(figures: dict) -> None:
     lines += [
         f"`make -C OUT pil`: {figures['tools']['arm_cc']} (`-mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard "
         "-mthumb`, newlib + librdimon semihosting, `-std=c99 -Wall -Wextra -Werror -pedantic -ffp-contract=off`), "
-        f"run in {figures['tools']['qemu']} `-M mps2-an386` for 60 simulated s (6000 samples, every one printed), "
-        "compared with the host build (gcc, same flags minus the ARM ones) of the same program.",
-        "Budget of the DDWMR float build: flash <= 16 KiB, stack <= 512 B.", ""]
+        f"run in {figures['tools']['qemu']} `-M mps2-an386` for 60 simulated s (every sample printed), "
+        "compared with the host build (gcc, same flags minus the ARM ones) of the same program, for every "
+        "built-in design of every plant. Budget of the DDWMR float build: flash <= 16 KiB, stack <= 512 B.", "",
+        "Sizes in bytes: *objects* = `.text` / `.rodata` of `flatdesign_controller.o` + `fd_controller_gen.o` "
+        "as compiled (CasADi's metadata functions included); *linked* = what `fd_init_state` + `fd_step_plant` "
+        "add to a program (`pil/footprint.c` with and without the call, `--gc-sections`: libm and libgcc code "
+        "included, unused functions dropped; the DDWMR's `fd_step` is the same call). Stack: worst case of "
+        "`fd_step_plant` from the call graph of the linked image (gcc's `-fstack-usage` frames for the "
+        "controller, frames read from the disassembly for libm/libgcc), for any input and with the angles in "
+        "(-pi, pi] (the step reduces them itself); *measured*: the most a probe case used in QEMU (painted "
+        "stack; angles within (-pi, pi] / at 1e7 rad). *Bound*: 1e-9 m in double; in float the float build's "
+        "own distance from the double build (host runs), at least half a float spacing.", "",
+        "| design (plant) | build | objects text / rodata | linked text / rodata / data | linked flash | "
+        "stack, any input | stack, wrapped angles | measured (wrapped / 1e7 rad) | QEMU vs host (m) | bound (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
     for design, rows in figures["designs"].items():
-        lines += [f"Design `{design}`. Sizes in bytes: *objects* = `.text` / `.rodata` of "
-                  "`flatdesign_controller.o` + `fd_controller_gen.o` as compiled (CasADi's metadata "
-                  "functions included); *linked* = what `fd_init` + `fd_step` add to a program "
-                  "(`pil/footprint.c` with and without the call, `--gc-sections`: libm and libgcc code "
-                  "included, unused functions dropped). Stack: worst case of `fd_step` from the call graph of "
-                  "the linked image (gcc's `-fstack-usage` frames for the controller, frames read from the "
-                  "disassembly for libm/libgcc), for any input and with the heading in (-pi, pi]; "
-                  "*measured*: the most a probe case used in QEMU (painted stack).", "",
-                  "| build | objects text / rodata | linked text / rodata / data | linked flash | stack, any input | "
-                  "stack, wrapped heading | measured (wrapped / 1e7 rad) | QEMU vs host (m) | bound (m) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
         for key, row in rows.items():
             if not isinstance(row, dict):
                 continue
             m = row["stack_measured_b"]
             wrapped = max(v for k, v in m.items() if k != "large_heading")
             lines.append(
-                f"| {key} | {row['objects_text_b']} / {row['objects_rodata_b']} | {row['linked_text_b']} / "
-                f"{row['linked_rodata_b']} / {row['linked_data_b']} | {_kib(row['linked_flash_b'])} | "
-                f"{row['stack_any_input_b']} | {row['stack_wrapped_heading_b']} | {wrapped} / {m['large_heading']} | "
-                f"{row['max_difference_m']:.3g} | {row['tolerance_m']:.3g} |")
+                f"| {design} ({rows['plant']}) | {key} | {row['objects_text_b']} / {row['objects_rodata_b']} | "
+                f"{row['linked_text_b']} / {row['linked_rodata_b']} / {row['linked_data_b']} | "
+                f"{_kib(row['linked_flash_b'])} | {row['stack_any_input_b']} | {row['stack_wrapped_heading_b']} | "
+                f"{wrapped} / {m['large_heading']} | {row['max_difference_m']:.3g} | {row['tolerance_m']:.3g} |")
+    lines.append("")
+    for design, rows in figures["designs"].items():
         fl, db = rows["float -O2"], rows["double -O2"]
-        lines += ["", f"Deepest chain, float -O2, any input: {' -> '.join(fl['stack_chain'])} (bytes per frame); "
-                  f"wrapped heading: {' -> '.join(fl['stack_wrapped_chain'])}.",
-                  f"Double -O2, any input: {' -> '.join(db['stack_chain'])}.", ""]
-        os_row = rows["float -Os"]
+        ok = all(r["within_tolerance"] for k, r in rows.items() if isinstance(r, dict))
+        lines.append(
+            f"* `{design}` ({rows['plant']}): QEMU and host {'agree within the bound in every build' if ok else 'DISAGREE'}"
+            f"; host float against host double {rows['host_float_vs_double_m']:.3g} m; saturated samples "
+            f"QEMU/host {fl['saturated_pil_host'][0]:.0f}/{fl['saturated_pil_host'][1]:.0f} (float), "
+            f"{db['saturated_pil_host'][0]:.0f}/{db['saturated_pil_host'][1]:.0f} (double). Deepest chain, float "
+            f"-O2, wrapped angles: {' -> '.join(fl['stack_wrapped_chain'])} (bytes per frame). One 60 s run: "
+            f"{fl['qemu_cpu_s']:.2f} CPU s in QEMU (float; double {db['qemu_cpu_s']:.2f} s; printing only the "
+            f"summary {fl['qemu_cpu_summary_only_s']:.2f} / {db['qemu_cpu_summary_only_s']:.2f} s) against "
+            f"{fl['host_cpu_s']:.3f} s on the host.")
+    rows = figures["designs"].get(MUTATED_DESIGN)
+    if rows:
+        fl = rows["float -O2"]
         big = dict(line.rsplit(" ", 1) for line in fl["stack_chain"])
         reduction = next((n for n in pil.LARGE_ARGUMENT_REDUCTION if n in big), None)
         ok_flash = fl["linked_flash_b"] <= figures["flash_budget_float_b"]
-        ok_any = fl["stack_any_input_b"] <= figures["stack_budget_float_b"]
         ok_wrapped = fl["stack_wrapped_heading_b"] <= figures["stack_budget_float_b"]
-        lines += [
-            f"**Budget, float -O2:** flash {fl['linked_flash_b']} B {'meets' if ok_flash else 'MISSES'} 16 KiB; "
-            f"stack {'meets' if ok_wrapped else 'MISSES'} 512 B with the heading wrapped into (-pi, pi] "
-            f"({fl['stack_wrapped_heading_b']} B static, measured {max(v for k, v in fl['stack_measured_b'].items() if k != 'large_heading')} B), "
-            f"and {'meets' if ok_any else 'MISSES'} it for any finite heading ({fl['stack_any_input_b']} B static, "
-            f"measured {fl['stack_measured_b']['large_heading']} B at 1e7 rad). The excess is newlib's "
-            f"`{reduction}` (Payne-Hanek argument reduction, a {big.get(reduction, '?')} B frame for its work "
-            "arrays), which `sinf`/`cosf` call only for |theta| > 2^7 pi/2 = 201 rad; the float header already "
-            "asks callers to wrap theta into (-pi, pi] (for accuracy). -Os gives "
-            f"{os_row['stack_any_input_b']} / {os_row['stack_wrapped_heading_b']} B and {os_row['linked_flash_b']} B "
-            "of flash: no help, the big frame is newlib's (prebuilt). Meeting the budget for every input needs the heading reduced before `sinf`/`cosf` in "
-            "the controller itself, or `fd_step` refusing |theta| > 201 rad in float: a change to the generated "
-            "step, not to the PIL. The double build is not meant for this FPU (single precision only: every "
-            "double operation is a libgcc call).", ""]
-        cmp_lines = []
-        for key in ("float -O2", "double -O2"):
-            row = rows[key]
-            cmp_lines.append(f"{key.split()[0]}: max |QEMU - host| over x, y, err = {row['max_difference_m']:.3g} m "
-                             f"<= {row['tolerance_m']:.3g} m ({'within' if row['within_tolerance'] else 'OUTSIDE'}); "
-                             f"saturated samples QEMU/host {row['saturated_pil_host'][0]:.0f}/"
-                             f"{row['saturated_pil_host'][1]:.0f}, singular {row['singular_pil_host'][0]:.0f}/"
-                             f"{row['singular_pil_host'][1]:.0f}")
-        lines += ["Agreement, every sample of the 60 s run: " + "; ".join(cmp_lines) + ". "
-                  f"Host float against host double: {rows['host_float_vs_double_m']:.3g} m. "
-                  f"Float bound: half the float spacing at the run's largest coordinate ({fl['tolerance_m']:.3g} m "
-                  "here), the resolution of the pose the float controller reads; the float-vs-double "
-                  "figure, which holds every rounding of the float build, is of that size too, so the loop "
-                  "does not amplify roundings beyond it. QEMU and host perform the same float operations in the "
-                  "same order (no contraction, no excess precision); they differ only where libm does:"]
-        libm = figures["libm"]
-        lines += [", ".join(f"`{k}` on {100 * v['differ_fraction']:.1f} % of 20000 arguments in "
-                                   f"[-3.5, 3.5] (at most {v['max_ulps']:g} ulp)" for k, v in libm.items()) + "."]
+        measured = max(fl["stack_measured_b"].values())
+        lines += ["",
+                  f"**Budget, DDWMR float -O2 (`{MUTATED_DESIGN}`):** flash {fl['linked_flash_b']} B "
+                  f"{'meets' if ok_flash else 'MISSES'} 16 KiB; stack {fl['stack_wrapped_heading_b']} B static "
+                  f"{'meets' if ok_wrapped else 'MISSES'} 512 B, measured at most {measured} B for every probe case, "
+                  f"a heading of 1e7 rad included (the step reduces angles to [-pi, pi) before `sinf`/`cosf`, so "
+                  f"newlib's `{reduction}`, a {big.get(reduction, '?')} B frame that the static bound for any input "
+                  f"({fl['stack_any_input_b']} B) still counts because it cannot know the argument's range, never "
+                  "runs). The double builds are not meant for this FPU (single precision only: every double "
+                  "operation is a libgcc call)."]
         if "mutations" in fl:
             parts = []
             for key in ("float -O2", "double -O2"):
@@ -284,17 +272,15 @@ def update_readme(figures: dict) -> None:
                 parts.append(f"{key.split()[0]}: " + ", ".join(
                     f"{rel} {'caught' if v['caught'] else 'missed'} ({v['max_difference_m']:.2g} m)"
                     for rel, v in mut.items()))
-            lines += ["", "Sensitivity: wheel-radius constant of the ARM build alone perturbed by a relative "
-                      "error (max difference): " + "; ".join(parts) + "."]
-        fv, dv = fl["qemu_cpu_variants_s"], db["qemu_cpu_variants_s"]
-        lines += ["", f"Speed: one 60 s run costs {fl['qemu_cpu_s']:.2f} CPU s in QEMU (float; double "
-                  f"{db['qemu_cpu_s']:.2f} s) against {fl['host_cpu_s']:.3f} s (double {db['host_cpu_s']:.3f} s) "
-                  "for the host build of the same program. Printing only the summary: "
-                  f"{fv['summary_only']:.2f} s (double {dv['summary_only']:.2f} s); that and 1 RK4 substep "
-                  f"per sample instead of the example's 10: {fv['summary_only_one_substep']:.2f} s (double "
-                  f"{dv['summary_only_one_substep']:.2f} s). So the example's double-precision plant, in "
-                  "software floating point on this single-precision FPU, and the %.17g printing cost most "
-                  "of the time, not the controller."]
+            lines += ["", f"Sensitivity (`{MUTATED_DESIGN}`): wheel-radius constant of the ARM build alone perturbed "
+                      "by a relative error (max difference): " + "; ".join(parts) + "."]
+    libm = figures["libm"]
+    lines += ["", "QEMU and host perform the same float operations in the same order (no contraction, no excess "
+              "precision); they differ only where libm does: " + ", ".join(
+                  f"`{k}` on {100 * v['differ_fraction']:.1f} % of 20000 arguments in [-3.5, 3.5] (at most "
+                  f"{v['max_ulps']:g} ulp)" for k, v in libm.items()) + ". Most of a QEMU run's time is the "
+              "example's double-precision plant (software floating point on this single-precision FPU) and the "
+              "%.17g printing, not the controller."]
     lines.append(END)
     section = "\n".join(lines) + "\n"
     text = README.read_text() if README.exists() else "# Benchmarks\n"

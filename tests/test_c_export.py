@@ -250,6 +250,54 @@ def test_ddwmr_header_keeps_its_constants(exports, designs):
                      r"    fd_real y_last\[FD_FLAT_OUTPUTS\];.*\n    fd_real age;.*\n\} fd_state;", header)
 
 
+MINMAX_CHECK_C = r"""
+#include <math.h>
+#include <stdio.h>
+#define casadi_real REAL
+HELPERS
+int main(void)
+{
+    static volatile REAL v[] = {0.0, -0.0, 1.0, -1.0, 0.5, -2.5, 1e-40, -1e-40, 1e30, -1e30, NAN, -NAN,
+                                INFINITY, -INFINITY};
+    const int n = (int)(sizeof v / sizeof v[0]);
+    int i, j, bad = 0;
+    for (i = 0; i < n; ++i) for (j = 0; j < n; ++j) {
+        const REAL got[2] = {casadi_fmax(v[i], v[j]), casadi_fmin(v[i], v[j])};
+        const REAL want[2] = {FMAX(v[i], v[j]), FMIN(v[i], v[j])};
+        int k;
+        for (k = 0; k < 2; ++k) {
+            /* equal values (+0 == -0: C99 F.10.9.2 leaves the sign of a zero result unspecified,
+             * and gcc's constant folding and glibc's fmax differ there themselves) or both NaN */
+            if (isnan(want[k]) ? !isnan(got[k]) : got[k] != want[k]) {
+                ++bad;
+            }
+        }
+    }
+    printf("%d %d\n", n * n, bad);
+    return 0;
+}
+"""
+
+
+def test_inline_min_max_helpers_give_libms_results(exports, tmp_path):
+    """The export writes CasADi's casadi_fmax/casadi_fmin without a libm call (codegen.py): for every
+    pair of special values (signed zeros, subnormals, huge, NaN, infinities) they equal fmax/fmin,
+    a NaN argument being ignored as C99 says."""
+    for precision in PRECISIONS:
+        gen = (exports[("default", precision)] / "fd_controller_gen.c").read_text()
+        helpers = re.findall(r"^static casadi_real casadi_fm(?:ax|in)\(casadi_real x, casadi_real y\) \{.*?^\}",
+                             gen, flags=re.S | re.M)
+        assert len(helpers) == 2 and not re.search(r"\bfm(ax|in)f?\(", "".join(helpers))
+        suffix = "f" if precision == "float" else ""
+        program = (MINMAX_CHECK_C.replace("HELPERS", "\n".join(helpers)).replace("FMAX", "fmax" + suffix)
+                   .replace("FMIN", "fmin" + suffix).replace("REAL", precision))
+        src, exe = tmp_path / f"minmax_{precision}.c", tmp_path / f"minmax_{precision}"
+        src.write_text(program)
+        subprocess.run(["cc", "-std=c99", "-O2", str(src), "-lm", "-o", str(exe)], check=True)
+        pairs, bad = map(int, subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split())
+        assert pairs == 196 and bad == 0
+
+
 def test_float_export_is_single_precision_throughout(exports):
     gen = (exports[("default", "float")] / "fd_controller_gen.c").read_text()
     code = re.sub(r"/\*.*?\*/", "", gen, flags=re.S)
@@ -572,8 +620,9 @@ def test_compiled_step_matches_casadi(exports, designs, runs, name):
     expected = np.where(valid, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR, FD_BAD_INPUT)
     assert np.array_equal(codes, expected)
     assert np.all(act[~valid] == 0.0)
-    # the sample covers every branch: guard, saturation, both, neither, and outliers
-    assert {-1, 0, 1, 2, 3} <= set(codes.tolist())
+    # the sample covers every branch: guard (with or without saturation: a car inside the guard
+    # steers to its limit), saturation, neither, bad input and outliers
+    assert {-1, 0, 1} <= set(codes.tolist()) and {2, 3} & set(codes.tolist())
     assert np.any(py_flags[:, 2] > 0.5)
 
 

@@ -132,8 +132,10 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
                                   *(f"builtin_{n}" for n in BUILTIN)])
 def test_float_build_tracks_double_build(name, python_runs):
     design = SCENARIOS[name]
-    single = simulate(design, controller=CController(design, use_float=True))
-    diff = np.max(np.abs(single.error - python_runs[name].error))
+    # the first 100 s at most (the transient and a long steady state): a per-sample Python loop
+    short = _with(design, min(design.duration, 100.0))
+    single = simulate(short, controller=CController(design, use_float=True))
+    diff = np.max(np.abs(single.error - python_runs[name].error[:single.t.size]))
     assert diff <= FLOAT_TOLERANCE, diff
 
 

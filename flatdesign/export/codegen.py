@@ -23,12 +23,14 @@ each checked to keep the C warning-free under ``gcc`` and ``clang`` with
   and): clang's ``-Wfloat-conversion`` rejects the implicit real-to-bool
   conversion. NaN behaves the same (``NaN != 0`` is true, ``NaN == 0`` false);
 * ``casadi_fmax(x, y)`` as ``(x > y || y != y) ? x : y`` (``casadi_fmin`` alike)
-  instead of a call of libm's ``fmax``: the same result for every pair of
-  arguments, NaN, infinities and signed zeros included (C99 7.12.12: a NaN
-  argument is treated as missing; ``tests/test_c_export.py`` checks all pairs
-  against libm), but inlined branch-free, where the call costs the step about
-  15 % of its time (it evaluates about fifteen of them every sample: the
-  generated step computes both branches of every selection);
+  instead of a call of libm's ``fmax``: the same value for every pair of
+  arguments, NaN and infinities included (C99 7.12.12: a NaN argument is
+  treated as missing; the sign of a zero result, which C99 leaves unspecified
+  and where gcc's constant folding and glibc already differ, aside;
+  ``tests/test_c_export.py`` checks all pairs of special values against libm),
+  but inlined, where the call costs the step about 15 % of its time (it
+  evaluates about fifteen of them every sample: the generated step computes
+  both branches of every selection);
 * single precision (``use_float``): CasADi's ``casadi_real`` option sets the
   type only, so literals get the ``f`` suffix and libm calls their ``float``
   variants (``sin`` -> ``sinf``); otherwise ``-Wdouble-promotion`` fires and

@@ -621,12 +621,16 @@ def _read_su(arm: Path) -> dict:
 
 
 def callgraph_edges(export_dir) -> set:
-    """``{(caller, callee)}`` from gcc's ``-fcallgraph-info=su`` files of the controller objects."""
+    """``{(caller, callee)}`` from gcc's ``-fcallgraph-info=su`` files of the controller objects.
+
+    gcc names a static function ``file:name``; the file is dropped, as in the disassembly.
+    """
     arm = Path(export_dir) / "pil" / "arm"
     edges = set()
     for obj in _CONTROLLER_OBJECTS:
         text = (arm / (Path(obj).stem + ".ci")).read_text()
-        edges |= set(re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', text))
+        for caller, callee in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', text):
+            edges.add((caller.rsplit(":", 1)[-1], callee.rsplit(":", 1)[-1]))
     return edges
 
 
