@@ -125,6 +125,14 @@ def test_a_foreign_directory_or_file_is_refused(tmp_path, design, capsys):
     assert "--out" in _one_line_error(capsys)
 
 
+def test_a_design_that_is_not_a_regular_file_is_one_line(tmp_path, capsys):
+    fifo = tmp_path / "design.toml"
+    os.mkfifo(fifo)                          # opened for reading, it would block forever
+    assert cli_main(["export-c", "--out", str(tmp_path / "ctrl"), "--design", str(fifo)]) == 2
+    assert "expected a regular file, got a FIFO" in _one_line_error(capsys)
+    assert not (tmp_path / "ctrl").exists()
+
+
 def test_a_file_no_export_wrote_is_never_overwritten(exported, design):
     """A target path holding a file the previous export did not write (an older one, moved in)."""
     manifest = json.loads((exported / MANIFEST).read_text())

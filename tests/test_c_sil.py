@@ -79,6 +79,10 @@ def _scenarios():
                                                                  speed=0.0)),
         "lemniscate": _with(base, 60.0, reference=Lemniscate(size=1.0, period=40.0),
                             initial=base.initial.replace(pose=(0.1, -0.1, 0.5), speed=0.1)),
+        # a strictly proper G_p (Dd = 0): a NaN in the reference reaches the outer-loop state but
+        # not the command, so only the step's own check of every input keeps it out (issue 10)
+        "strictly_proper": _with(base, 40.0, controller=dataclasses.replace(
+            ctl, type="tf", expr="-(4*s + 1)/(s**2 + 4*s + 6)")),
         # every built-in design of every plant, its own scenario
         **{f"builtin_{name}": load_design(name) for name in BUILTIN},
     }
@@ -101,6 +105,8 @@ def python_runs():
 
 
 def test_scenarios_cover_pd_and_pid_and_the_full_duration():
+    outer = SCENARIOS["strictly_proper"].controller.discrete
+    assert outer.Dd[0, 0] == 0.0 and outer.n_states == 2  # the NaN-in-the-reference case of issue 10
     orders = {name: d.controller_config().outer_order for name, d in SCENARIOS.items()}
     assert orders["forward_pd"] == orders["reverse_pd"] == orders["saturating_start_pd"] == 0
     assert orders["forward"] == orders["builtin_default"] == orders["reverse"] == 1
@@ -178,7 +184,8 @@ def _replay(binary, zeta0, rows):
 
 
 @pytest.mark.parametrize("name", ["forward_pd", "reverse", "reverse_pd", "from_rest", "saturating_start",
-                                  "saturating_start_pd", "lemniscate", *(f"builtin_{n}" for n in BUILTIN)])
+                                  "saturating_start_pd", "lemniscate", "strictly_proper",
+                                  *(f"builtin_{n}" for n in BUILTIN)])
 def test_sanitizer_replay_is_clean(name, python_runs, sanitized_replay):
     design = SCENARIOS[name]
     py = python_runs[name]

@@ -46,6 +46,7 @@ Examples
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from importlib import resources
 from pathlib import Path
@@ -74,6 +75,8 @@ def resolve_design(design_or_name):
     if isinstance(design_or_name, Design):
         return design_or_name, design_identity(design_or_name)
     if isinstance(design_or_name, (str, Path)):
+        if not os.path.lexists(design_or_name):
+            load_design(design_or_name)  # neither a file nor a built-in name: its message, with a hint
         before = design_identity(design_or_name)
         design = load_design(design_or_name)
         if design_identity(design_or_name) != before:
@@ -117,7 +120,6 @@ def generate_c(functions, basename: str, directory, use_float: bool = False, pre
     >>> "fdex_sq" in h.read_text()
     True
     """
-    import os
     import tempfile
     c_text_, h_text = generate_c_text(functions, c_text.identifier(basename, "basename"), use_float, prefix)
     directory = Path(directory)

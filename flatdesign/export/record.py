@@ -32,6 +32,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,7 +41,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import __version__
-from flatdesign.errors import ExportError, describe
+from flatdesign.errors import DesignFileError, ExportError, describe
 
 __all__ = ["DesignIdentity", "ExportRecord", "canonical_design_toml", "design_identity", "export_record",
            "polynomial_text"]
@@ -156,6 +158,33 @@ def _digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def _file_bytes(path: Path) -> bytes:
+    """The bytes of the design file ``path``: a regular file of at most
+    :data:`flatdesign.files.DESIGN_FILE_MAX_BYTES` (a FIFO is never opened, a device never read)."""
+    from flatdesign.files import DESIGN_FILE_MAX_BYTES, file_kind
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise DesignFileError(f"design: {path}: expected a regular file, got {file_kind(st.st_mode)}")
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise DesignFileError(f"design: {path}: no such file") from None
+    except OSError as exc:
+        raise DesignFileError(f"design: {path}: cannot read it ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise DesignFileError(f"design: {path}: expected a regular file, got {file_kind(st.st_mode)}")
+        data = os.read(fd, DESIGN_FILE_MAX_BYTES + 1)
+    except OSError as exc:
+        raise DesignFileError(f"design: {path}: cannot read it ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+    if len(data) > DESIGN_FILE_MAX_BYTES:
+        raise DesignFileError(f"design: {path}: expected a file of at most {DESIGN_FILE_MAX_BYTES} bytes")
+    return data
+
+
 def design_identity(source, design=None) -> DesignIdentity:
     """The identity of a design given by name, path, or as a :class:`Design` (``design``: the loaded one).
 
@@ -169,11 +198,7 @@ def design_identity(source, design=None) -> DesignIdentity:
             text = builtin_design_text(str(source))
             return DesignIdentity(_digest(text.encode("utf-8")),
                                   f"built-in design file flatdesign/designs/{source}.toml")
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise ExportError(f"design: cannot read {str(path)!r}: {exc.strerror}") from None
-        return DesignIdentity(_digest(data), f"design file {path}", str(path))
+        return DesignIdentity(_digest(_file_bytes(path)), f"design file {path}", str(path))
     if design is None:
         design = source
     return DesignIdentity(_digest(canonical_design_toml(design).encode("utf-8")), "canonical TOML (built in Python)")
