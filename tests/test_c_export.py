@@ -88,7 +88,11 @@ def runs():
 
 @pytest.fixture(scope="session")
 def c_pid(exports):
-    return CController(exports[("default", "double")])
+    ctrl = CController(exports[("default", "double")])
+    lib = ctrl._lib  # the DDWMR's own entry points (the runtime binds the generic ones only)
+    lib.fd_init.argtypes, lib.fd_init.restype = [ctypes.c_void_p, ctypes.c_double], None
+    lib.fd_step.argtypes, lib.fd_step.restype = [ctypes.c_void_p] * 4, ctypes.c_int
+    return ctrl
 
 
 @pytest.fixture(scope="session")

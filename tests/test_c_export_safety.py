@@ -370,3 +370,21 @@ def test_hostile_design_names_and_descriptions_change_nothing_but_comments(desig
             build.mkdir()
             compile_strict(compiler, out, build)
         assert json.loads((out / MANIFEST).read_text())["design"]["name"] == text  # the record keeps it
+
+
+def test_a_hostile_description_through_the_toml_loader(tmp_path, capsys):
+    """The loader accepts any printable description, */ and trigraphs included: still only comments."""
+    from flatdesign.simulation.design import builtin_design_text
+    text = builtin_design_text("default")
+    hostile = 'x */ int injected = 1; /* ??/ \\\\ ??= %s'
+    path = tmp_path / "hostile.toml"
+    start = text.index("description = ")
+    path.write_text(text[:start] + f"description = '{hostile}'" + text[text.index("\n", start):])
+    plain = tmp_path / "plain"
+    assert cli_main(["export-c", "--out", str(plain)]) == 0
+    assert cli_main(["export-c", "--out", str(tmp_path / "hostile"), "--design", str(path)]) == 0
+    for rel in HOST_SOURCES + ("flatdesign_controller.h",):
+        assert strip_comments((tmp_path / "hostile" / rel).read_text()) == strip_comments((plain / rel).read_text())
+    build = tmp_path / "build"
+    build.mkdir()
+    compile_strict(COMPILERS[0], tmp_path / "hostile", build)

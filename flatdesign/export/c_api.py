@@ -14,16 +14,15 @@ sizes are macros and its vectors follow :mod:`flatdesign.control.inner_loop`'s c
   ``FD_DIRECTION``, ``FD_GUARD_FLOOR``, one ``FD_PARAM_<KEY>`` per plant parameter and
   ``FD_ACTUATOR_LIMITS`` (an initializer list).
 
-``fd_state`` has one member per prolongation state, named after it (the DDWMR's ``u``),
+``fd_state`` has one member per prolongation state, named after it (e.g. ``u``),
 then ``xi[FD_FLAT_OUTPUTS][FD_OUTER_ORDER]`` (only when the outer loop has states),
 ``y_last`` and ``age``.
 
 A plant may add C of its own through the hook ``"c_api"`` of its
 :class:`~flatdesign.symbolic.plant.PlantModel`: a callable taking a :class:`CApiContext`
-and returning ``{"declarations": header text, "definitions": source text}``. The
-kinematic DDWMR keeps its original API that way (``fd_init``, ``fd_step``,
-``fd_step_disturbed``, ``FD_WHEEL_RADIUS``, ...; :mod:`flatdesign.plants.ddwmr`). No
-plant name appears in this module.
+and returning ``{"declarations": header text, "definitions": source text}``: a
+plant keeps an API of its own that way, on top of the generic one (see
+:mod:`flatdesign.plants` for those that have one). No plant name appears in this module.
 
 Every name or text from the design or the plant that reaches C goes through
 :mod:`flatdesign.export.c_text`: into comments escaped, into code only as a checked

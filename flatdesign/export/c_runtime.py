@@ -127,12 +127,6 @@ class CController:
         lib.fd_reference.argtypes = [real, ptr]
         lib.fd_reference.restype = None
         lib.fdrt_step_many.argtypes = [ctypes.c_int] + [ptr] * 7
-        # The plant's own API, where it has one (the DDWMR's fd_init and fd_step).
-        for name, argtypes in (("fd_init", [ptr, real]), ("fd_step", [ptr, ptr, ptr, ptr]),
-                               ("fd_step_disturbed", [ptr, ptr, ptr, ptr, ptr])):
-            if hasattr(lib, name):
-                getattr(lib, name).argtypes = argtypes
-                getattr(lib, name).restype = None if name == "fd_init" else ctypes.c_int
         if lib.fdrt_real_size() != np.dtype(self.dtype).itemsize:
             raise ExportError("compiled fd_real does not match the export manifest's precision")
         dims = (ctypes.c_int * 8)()
@@ -167,7 +161,7 @@ class CController:
         """``fd_init_state``: start with the prolongation states ``prolongation`` (None: zeros).
 
         One number is accepted for a plant with one prolongation state (the
-        DDWMR's initial speed in m/s).
+        an initial speed in m/s).
         """
         n = self.dimensions["prolongation_states"]
         values = np.zeros(n) if prolongation is None else np.atleast_1d(np.asarray(prolongation, dtype=float))

@@ -22,8 +22,8 @@ Examples
 --------
 >>> comment("evil */ int x; /* ??/")
 'evil * / int x; / * ?<U+003F>/'
->>> identifier("wheel_radius", "parameter")
-'wheel_radius'
+>>> identifier("gain_max", "parameter")
+'gain_max'
 >>> real_literal(0.033, use_float=True)
 '0.033f'
 """

@@ -80,7 +80,7 @@ FLOAT_POSITION_SPACINGS = 0.5
 #: Simulated time of the PIL run (issue 12: 60 s), the pil/Makefile's PIL_DURATION.
 PIL_DURATION_S = 60
 PIL_TIMEOUT_S = 300.0
-#: Budget of the DDWMR float build (issue 12): flash the controller adds, and stack.
+#: Budget of issue 12 for the float build: flash the controller adds, and stack.
 FLASH_BUDGET_FLOAT_B = 16 * 1024
 STACK_BUDGET_FLOAT_B = 512
 #: newlib's Payne-Hanek argument reduction, called by sinf/cosf only for
@@ -647,8 +647,8 @@ def stack_usage(export_dir, tools: PilTools | None = None, root: str = "fd_step_
     Parameters
     ----------
     root : str
-        Entry point, ``fd_step_plant`` by default (the DDWMR's ``fd_step`` is the same call
-        under its own name).
+        Entry point, ``fd_step_plant`` by default (a plant's own step function, where it has
+        one, is the same call under its own name).
     exclude : sequence of str
         Callees not followed (e.g. :data:`LARGE_ARGUMENT_REDUCTION`, unreachable for a
         wrapped heading); they are listed in the result.
