@@ -14,6 +14,8 @@ def add_arguments(parser):
     parser.add_argument("--design", default="default", help="TOML file path or built-in name (default, paper, ...)")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument("--plot", metavar="DIR", help="write Figs. 15-17 as PNG files into DIR")
+    parser.add_argument("--allow-infeasible", action="store_true",
+                        help="run a reference whose feedforward needs more than the actuator limits (a note)")
 
 
 def _clean(value):
@@ -44,7 +46,10 @@ def run(args) -> int:
     from flatdesign.simulation.metrics import simulation_metrics
     from flatdesign.simulation.simulator import simulate
 
+    from flatdesign.simulation.feasibility import require_feasible
+
     design = load_design(args.design)
+    feasibility = require_feasible(design, allow=args.allow_infeasible)
     plot_dir = None
     if args.plot:  # fail on a bad directory before the (long) simulation
         from flatdesign.report.simulation_figures import prepare_output_directory
@@ -61,9 +66,9 @@ def run(args) -> int:
     if plot_dir is not None:
         from flatdesign.report.simulation_figures import write_figures
         out["figures"] = [str(p) for p in write_figures(result, design, plot_dir)]
-    lines = notes(design, metrics, cert)
+    lines = notes(design, metrics, cert) + feasibility.notes()
     if args.json:
-        print(json.dumps({**out, "notes": lines}, allow_nan=False))
+        print(json.dumps({**out, "feasibility": feasibility.summary(), "notes": lines}, allow_nan=False))
     else:
         width = max(len(k) for k in out)
         for key, value in out.items():
@@ -72,6 +77,7 @@ def run(args) -> int:
             elif isinstance(value, list):
                 value = ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value)
             print(f"{key:<{width}}  {value}")
+        print(feasibility.text())
         for note in lines:
             print(f"note: {note}")
     return 0

@@ -45,6 +45,8 @@ def add_arguments(parser):
     parser.add_argument("--workers", type=int, default=None, help="threads (default: all CPUs)")
     parser.add_argument("--output", default=None, metavar="FILE", help="also write the JSON result to FILE")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--allow-infeasible", action="store_true",
+                        help="sweep a reference whose feedforward needs more than the actuator limits (a note)")
 
 
 def _load_chunk(path):
@@ -132,18 +134,22 @@ def run(args) -> int:
     from flatdesign.simulation.design import load_design
     design = load_design(design_name)
     spec = mc.SweepSpec(duration=args.duration)
+    from flatdesign.simulation.feasibility import require_feasible
+    feasibility = require_feasible(design, allow=args.allow_infeasible, duration=args.duration)
+    checks = {"feasibility": feasibility.summary(), "notes": design.notes() + feasibility.notes()}
     if args.replay is not None:
         from flatdesign.simulation.metrics import simulation_metrics
         sample, result = mc.replay(design, seed, args.replay, spec)
         payload = {"index": sample.index, "seed": seed, "initial_state": list(sample.initial_state),
                    "plant": dict(sample.plant), "noise_seed": sample.noise_seed,
-                   "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result)}
+                   "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result), **checks}
         _emit(args, payload, None)
         return 0
     result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=args.workers)
     if chunk:
         _emit(args, result.to_dict(include_records=True), None)
     else:
-        summary = result.summary()
-        _emit(args, summary, _text(summary))
+        summary = {**result.summary(), **checks}
+        _emit(args, summary, "\n".join([_text(summary), "  " + feasibility.text()]
+                                       + [f"  note: {n}" for n in checks["notes"]]))
     return 0

@@ -14,7 +14,8 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     track_width = 0.160
     wheel_speed_max = 6.67
     [reference]
-    type = "circle"                      # circle | lemniscate | line (flatdesign.simulation.references)
+    type = "circle"                      # circle | lemniscate | line | waypoints | spline | composite |
+                                         # rest_to_rest (flatdesign.simulation.references)
     radius = 1.5
     [controller]
     type = "pid"                         # pd | pid | tf | polynomial | chain | poles
@@ -73,7 +74,7 @@ __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "M
            "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes"]
 
 #: Built-in designs in ``flatdesign/designs/<name>.toml``.
-BUILTIN_DESIGNS = ("default", "paper")
+BUILTIN_DESIGNS = ("default", "paper", "waypoints", "spline", "composite", "rest_to_rest")
 CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
@@ -393,6 +394,8 @@ class Design:
         if self.reference.dimension != m:
             raise ParameterError(f"reference: expected a path of {m} flat-output components (plant "
                                  f"{model.name!r}), got {self.reference.dimension}")
+        # the feedforward uses y_d^(r); r + 1 continuous derivatives keep the actuator commands C^1
+        object.__setattr__(self, "reference", self.reference.with_continuity(r + 1))
         disturbance = self.disturbance if self.disturbance is not None else Disturbance(channels=m)
         noise = self.noise if self.noise is not None else MeasurementNoise(states=len(model.plant.state))
         if not isinstance(disturbance, Disturbance) or disturbance.channels != m:
@@ -514,8 +517,8 @@ class Design:
         return self._controller_config(self.integral_limit)
 
     def notes(self) -> list:
-        """Unit-sanity notes (not errors): likely degrees, heading noise above 0.5 rad."""
-        out = list(self.initial.notes())
+        """Unit-sanity notes (not errors): likely degrees, heading noise above 0.5 rad, reference joints."""
+        out = list(self.initial.notes()) + list(self.reference.notes(self.order + 1))
         angles = set(self.model.plant.angles)
         for s, std in zip(self.model.plant.state, self.noise.std):
             if s in angles and std > 0.5:

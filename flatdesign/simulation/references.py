@@ -8,6 +8,29 @@ flattens it derivative by derivative, the controller's ``ref`` layout, e.g.
 derivatives are exact (closed form), never finite differences, because the
 feedforward ``y_d^(r)`` enters the linear error dynamics directly.
 
+Types of design files (``[reference] type = ...``, :data:`REFERENCE_TYPES`):
+
+``circle``, ``lemniscate``, ``line``
+    Closed-form curves at constant speed (analytic: every derivative continuous).
+``waypoints``
+    A smooth path through points at a speed (one, or one per segment) or in a
+    total time: a natural spline through the points, timed by the chord lengths,
+    starting and ending at rest (or a periodic loop).
+``spline``
+    Points at given times, interpolated by a spline of odd ``degree`` (``C^(degree-1)``);
+    periodic, or at rest at both ends. What ``flatdesign plan`` writes.
+``composite``
+    Lines and arcs in sequence at constant speed (``C^1``: the acceleration steps at
+    the joints, see :class:`Composite`).
+``rest_to_rest``
+    A polynomial from ``start`` to ``goal`` with zero derivatives up to the plant's
+    need at both ends (:class:`RestToRest`).
+
+Each type has :meth:`Reference.casadi_jet`, the CasADi expression of the same
+jet (the source of the C export's reference generator), and
+:attr:`Reference.smoothness`, the number of continuous derivatives; a design
+asks for ``r + 1`` of them (:meth:`Reference.with_continuity`).
+
 Examples
 --------
 >>> import numpy as np
@@ -25,9 +48,10 @@ from typing import Callable
 import numpy as np
 
 from flatdesign.errors import DesignFileError, ParameterError, ParameterTypeError, describe
-from flatdesign.validation import check_real
+from flatdesign.validation import check_real, check_vector
 
-__all__ = ["Reference", "Circle", "Lemniscate", "Line", "FunctionReference", "REFERENCE_TYPES", "reference_from_table"]
+__all__ = ["Reference", "Circle", "Lemniscate", "Line", "Waypoints", "Spline", "Composite", "RestToRest",
+           "FunctionReference", "PlanningPath", "REFERENCE_TYPES", "reference_from_table", "reference_keys"]
 
 #: Plausible ranges of reference quantities, with their reasons (design validation).
 SPEED_RANGE = ((1e-6, 100.0), "a wheeled robot between 1 um/s and 100 m/s")
@@ -68,6 +92,17 @@ def _angle(name, value):
     return check_real(name, value, "rad", within=(-1e3, 1e3), reason="an angle beyond 1000 rad is a unit slip")
 
 
+def _angle_notes(name, value) -> list:
+    """A note when an angle exceeds ``2 pi`` in magnitude: likely typed in degrees."""
+    if abs(value) > 2.0 * math.pi:
+        return [f"{name}: {value:g} rad is more than 2 pi; did you mean degrees ({math.radians(value):.6g} rad)?"]
+    return []
+
+
+def _span(value):
+    return check_real("span", value, "s", positive=True, within=PERIOD_RANGE[0], reason=PERIOD_RANGE[1])
+
+
 #: Highest derivative order a reference evaluates (relative degree + margin for feedforward derivatives).
 MAX_ORDER = 8
 
@@ -77,6 +112,35 @@ class Reference:
 
     #: Number of flat-output components the reference describes.
     dimension = 2
+    #: Number of continuous derivatives on ``t >= 0`` (``math.inf``: analytic; ``None``: unknown).
+    smoothness = math.inf
+
+    def with_continuity(self, order: int) -> "Reference":
+        """This reference with ``order`` continuous derivatives (``r + 1`` for a plant of relative degree ``r``).
+
+        Types whose smoothness is a key (a spline's ``degree``, a rest-to-rest
+        move's ``continuity``) fill an unset key from ``order`` and raise
+        :class:`~flatdesign.errors.ParameterError` naming it when a set one
+        is too low. The others return themselves; where they are less smooth
+        (a composite path's joints) :meth:`notes` says what that means.
+        """
+        return self
+
+    def notes(self, order: int | None = None) -> list:
+        """Unit-sanity and continuity notes (not errors); ``order``: the derivatives the plant needs."""
+        return []
+
+    def planning_path(self, span: float | None = None) -> "PlanningPath":
+        """The path's geometry for :mod:`flatdesign.simulation.planning`: a regular parameterization.
+
+        ``span`` (s of this reference's own time) sets where an endless path
+        (a line) ends. Raises :class:`~flatdesign.errors.ParameterError` when
+        the path has no end and no ``span`` is given.
+        """
+        if span is None:
+            raise ParameterError(f"span: a {type(self).__name__} reference has no end; give the span of its own "
+                                 f"time to plan (s)")
+        return PlanningPath(self, 0.0, _span(span), False)
 
     def jet(self, t, order: int = 2) -> np.ndarray:  # pragma: no cover - abstract
         """``y_d^(k)(t_i)`` for ``k = 0..order``: array ``(N, order + 1, dimension)``."""
@@ -171,6 +235,12 @@ class Circle(Reference):
     def casadi_jet(self, t, order=2):
         return _harmonic_casadi(t, _order(order), self._terms())
 
+    def notes(self, order=None):
+        return _angle_notes("reference.phase", self.phase)
+
+    def planning_path(self, span=None):
+        return PlanningPath(self, 0.0, 2.0 * math.pi * self.radius / self.speed, True)
+
 
 @dataclass(frozen=True)
 class Lemniscate(Reference):
@@ -204,6 +274,12 @@ class Lemniscate(Reference):
     def casadi_jet(self, t, order=2):
         return _harmonic_casadi(t, _order(order), self._terms())
 
+    def notes(self, order=None):
+        return _angle_notes("reference.phase", self.phase)
+
+    def planning_path(self, span=None):
+        return PlanningPath(self, 0.0, self.period, True)
+
 
 @dataclass(frozen=True)
 class Line(Reference):
@@ -234,6 +310,9 @@ class Line(Reference):
         vx, vy = self.speed * math.cos(self.heading), self.speed * math.sin(self.heading)
         rows = [self.start[0] + vx * t, self.start[1] + vy * t] + ([vx, vy] if order >= 1 else [])
         return ca.vertcat(*rows, *([0.0] * (2 * (order + 1) - len(rows))))
+
+    def notes(self, order=None):
+        return _angle_notes("reference.heading", self.heading)
 
 
 @dataclass(frozen=True)
@@ -279,8 +358,775 @@ class FunctionReference(Reference):
         return out
 
 
+# --------------------------------------------------------------------------- piecewise references
+
+#: Most points a spline or waypoint list may have (the CasADi jet grows linearly with them).
+MAX_POINTS = 2000
+#: Most segments of a composite path.
+MAX_SEGMENTS = 1000
+#: Spline degrees offered: odd, so that the knots sit at the data (or are averaged from them) symmetrically.
+SPLINE_DEGREES = (3, 5, 7, 9)
+#: Degree of a spline or waypoint path whose design does not need more (``C^4``: enough for ``r <= 3``).
+DEFAULT_DEGREE = 5
+#: Zero end derivatives of a rest-to-rest move used outside a design (enough for ``r <= 3``).
+DEFAULT_CONTINUITY = 4
+#: Most zero end derivatives of a rest-to-rest move (its polynomial has degree ``2 continuity + 1``).
+MAX_CONTINUITY = 8
+#: Two consecutive points closer than this fraction of the path's extent are the same point.
+SAME_POINT_RTOL = 1e-12
+#: A periodic composite path must close to this fraction of its length (position) and this angle (rad).
+CLOSURE_RTOL = 1e-5
+
+
+@dataclass(frozen=True)
+class PlanningPath:
+    """A path's geometry for planning: ``reference`` on its own times ``[start, end]`` (periodic: one period).
+
+    The parameterization is regular (nonzero speed) wherever the path's
+    geometry allows, so a new timing ``s(t)`` may go through it at any pace.
+    """
+
+    reference: "Reference"
+    start: float
+    end: float
+    periodic: bool
+
+
+def _points(name, value, minimum=2) -> np.ndarray:
+    """A list of at least ``minimum`` points of one dimension, finite, no two consecutive ones equal."""
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__"):
+        raise ParameterTypeError(f"{name}: expected a list of points [x, y] in m, got {describe(value)}")
+    items = list(value)
+    if len(items) < minimum:
+        raise ParameterError(f"{name}: expected at least {minimum} points, got {len(items)}")
+    if len(items) > MAX_POINTS:
+        raise ParameterError(f"{name}: expected at most {MAX_POINTS} points, got {len(items)}")
+    first = items[0]
+    if isinstance(first, (str, bytes, dict)) or not hasattr(first, "__len__") or not 1 <= len(first) <= 6:
+        raise ParameterTypeError(f"{name}[0]: expected a point of 1 to 6 coordinates in m, got {describe(first)}")
+    dim = len(first)
+    out = np.empty((len(items), dim))
+    for i, item in enumerate(items):
+        if isinstance(item, (str, bytes, dict)) or not hasattr(item, "__len__") or len(item) != dim:
+            raise ParameterTypeError(f"{name}[{i}]: expected a point of {dim} coordinates (like {name}[0]) in m, "
+                                     f"got {describe(item)}")
+        for j, x in enumerate(item):
+            out[i, j] = check_real(f"{name}[{i}][{j}]", x, "m", within=COORDINATE_RANGE[0], reason=COORDINATE_RANGE[1])
+    scale = max(1.0, float(np.max(np.abs(out))))
+    gaps = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    for i in np.flatnonzero(gaps <= SAME_POINT_RTOL * scale):
+        raise ParameterError(f"{name}[{i + 1}]: repeats {name}[{i}] ({out[i].tolist()}); consecutive points "
+                             f"must differ")
+    return out
+
+
+def _flag(name, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterTypeError(f"{name}: expected true or false, got {describe(value)}")
+    return bool(value)
+
+
+def _degree(name, value):
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value not in SPLINE_DEGREES:
+        raise ParameterError(f"{name}: expected an odd spline degree in {SPLINE_DEGREES}, got {describe(value)}")
+    return int(value)
+
+
+def _degree_for(order):
+    """The least odd degree >= max(DEFAULT_DEGREE, order + 1): ``C^(degree - 1)`` covers ``order``."""
+    k = max(DEFAULT_DEGREE, order + 1)
+    return k + 1 - k % 2
+
+
+def _times_key(name, value, count) -> np.ndarray:
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__"):
+        raise ParameterTypeError(f"{name}: expected a list of {count} times in s, got {describe(value)}")
+    items = list(value)
+    if len(items) != count:
+        raise ParameterError(f"{name}: expected {count} times in s (one per point), got {len(items)}")
+    out = np.array([check_real(f"{name}[{i}]", v, "s", within=(0.0, PERIOD_RANGE[0][1]),
+                               reason="a time between 0 and about 4 months") for i, v in enumerate(items)])
+    steps = np.diff(out)
+    for i in np.flatnonzero(~(steps > 1e-9 * max(1.0, out[-1]))):
+        raise ParameterError(f"{name}[{i + 1}]: expected times increasing strictly, got {out[i + 1]:g} after "
+                             f"{out[i]:g}")
+    return out
+
+
+def _factorials(k):
+    return [float(math.factorial(j)) for j in range(k + 1)]
+
+
+class _Piecewise:
+    """A piecewise polynomial ``y(t)``: on ``[b_i, b_{i+1})``, ``sum_p c[i, p] (t - b_i)^p``.
+
+    ``outside``: ``"hold"`` (before ``b_0`` and from ``b_n`` on, the end value
+    with zero derivatives), ``"extend"`` (the end polynomials go on) or
+    ``"periodic"`` (period ``b_n - b_0``). :meth:`jet` (NumPy) and
+    :meth:`casadi` evaluate the same selected coefficients by the same Horner
+    scheme, so they agree to rounding, at the breaks too (both take the
+    piece that starts there).
+    """
+
+    def __init__(self, breaks, coefs, outside):
+        self.breaks = np.asarray(breaks, dtype=float)
+        self.coefs = np.asarray(coefs, dtype=float)  # (n, k + 1, dim), ascending powers
+        self.outside = outside
+        self.pieces, k1, self.dim = self.coefs.shape
+        self.degree = k1 - 1
+        # derivative j: coefficient q is c[q + j] (q + j)! / q!
+        fact = _factorials(self.degree)
+        self._scale = [np.array([fact[q + j] / fact[q] for q in range(k1 - j)]) for j in range(k1)]
+        self.start_value = self.coefs[0, 0].copy()
+        self.end_value = self._horner_np(self.coefs[-1:, :, :], np.array([self.breaks[-1] - self.breaks[-2]]), 0)[0]
+
+    def _local_np(self, t):
+        b = self.breaks
+        if self.outside == "periodic":
+            u = t - b[0]
+            P = b[-1] - b[0]
+            t = b[0] + (u - P * np.floor(u / P))
+        idx = np.clip(np.searchsorted(b, t, side="right") - 1, 0, self.pieces - 1)
+        return t, idx, t - b[idx]
+
+    def _horner_np(self, c, tau, j):
+        """``j``-th derivative from coefficients ``c (N, k + 1, dim)`` at local times ``tau (N,)``."""
+        if j > self.degree:
+            return np.zeros((tau.size, self.dim))
+        d = c[:, j:, :] * self._scale[j][None, :, None]
+        out = d[:, -1, :].copy()
+        for q in range(d.shape[1] - 2, -1, -1):
+            out = out * tau[:, None] + d[:, q, :]
+        return out
+
+    def jet(self, t, order):
+        t = np.asarray(t, dtype=float)
+        tt, idx, tau = self._local_np(t)
+        c = self.coefs[idx]
+        out = np.empty((t.size, order + 1, self.dim))
+        for j in range(order + 1):
+            out[:, j, :] = self._horner_np(c, tau, j)
+        if self.outside == "hold":
+            before, after = t < self.breaks[0], t >= self.breaks[-1]
+            out[before, 0, :], out[after, 0, :] = self.start_value, self.end_value
+            out[before | after, 1:, :] = 0.0
+        return out
+
+    def casadi(self, t, order):
+        """The jet at a CasADi scalar ``t`` as a list of ``order + 1`` column vectors (``dim``)."""
+        import casadi as ca
+        b = self.breaks
+        tt = t
+        if self.outside == "periodic":
+            u = t - b[0]
+            P = b[-1] - b[0]
+            tt = b[0] + (u - P * ca.floor(u / P))
+        masks = _masks(tt, b[:-1])
+        base = sum(m * b[i] for i, m in enumerate(masks))
+        tau = tt - base
+        c = [[sum(m * self.coefs[i, p, d] for i, m in enumerate(masks)) for d in range(self.dim)]
+             for p in range(self.degree + 1)]
+        out = []
+        for j in range(order + 1):
+            if j > self.degree:
+                out.append(ca.DM.zeros(self.dim, 1))
+                continue
+            comp = []
+            for dd in range(self.dim):
+                dcoef = [c[q + j][dd] * self._scale[j][q] for q in range(self.degree + 1 - j)]
+                acc = dcoef[-1]
+                for q in range(len(dcoef) - 2, -1, -1):
+                    acc = acc * tau + dcoef[q]
+                comp.append(acc)
+            out.append(ca.vertcat(*comp))
+        if self.outside == "hold":
+            before, after = t < b[0], t >= b[-1]
+            out = ([ca.if_else(before, ca.DM(self.start_value), ca.if_else(after, ca.DM(self.end_value), out[0]))]
+                   + [ca.if_else(ca.logic_or(before, after), ca.DM.zeros(self.dim, 1), o) for o in out[1:]])
+        return out
+
+
+def _masks(t, starts):
+    """CasADi 0/1 indicators of the piece ``i`` with ``starts[i] <= t < starts[i+1]`` (first/last piece beyond).
+
+    Exactly one is 1, so ``sum(mask_i * number_i)`` selects one piece's number
+    without rounding: the same number NumPy's ``searchsorted`` picks.
+    """
+    n = len(starts)
+    if n == 1:
+        return [1]
+    steps = [t >= starts[i] for i in range(1, n)]
+    return [1 - steps[0]] + [steps[i - 1] - steps[i] for i in range(1, n - 1)] + [steps[-1]]
+
+
+def _spline(times, points, degree, ends) -> _Piecewise:
+    """Interpolating spline of odd ``degree`` through ``points`` at ``times``, as a :class:`_Piecewise`.
+
+    ``ends``: ``"rest"`` (derivatives ``1 .. degree - 1`` zero at both ends;
+    knots averaged from the data sites, de Boor's choice, so the collocation
+    matrix is regular), ``"periodic"`` (``points[0] == points[-1]``, the
+    spline closes with every derivative) or ``"natural"`` (derivatives ``2 ..
+    (degree + 1) / 2`` zero at the ends: straight, unhurried ends; a regular
+    path for planning, extended by its end polynomials).
+    """
+    from scipy.interpolate import make_interp_spline
+    x, y, k = np.asarray(times, float), np.asarray(points, float), int(degree)
+    zeros = np.zeros(y.shape[1])
+    try:
+        if ends == "periodic":
+            spl = make_interp_spline(x, y, k=k, bc_type="periodic")
+        elif ends == "rest":
+            sites = np.r_[[x[0]] * k, x[1:-1], [x[-1]] * k]
+            n_coef = sites.size
+            inner = [float(np.mean(sites[j:j + k])) for j in range(1, n_coef - k)]
+            knots = np.r_[[x[0]] * (k + 1), inner, [x[-1]] * (k + 1)]
+            bc = [(j, zeros) for j in range(1, k)]
+            spl = make_interp_spline(x, y, k=k, t=knots, bc_type=(bc, bc))
+        else:
+            bc = [(j, zeros) for j in range(2, (k + 1) // 2 + 1)]
+            spl = make_interp_spline(x, y, k=k, bc_type=(bc, bc))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ParameterError(f"reference.points: cannot interpolate these points with a spline of degree {k} "
+                             f"({exc})") from None
+    breaks = np.unique(spl.t[(spl.t >= x[0]) & (spl.t <= x[-1])])
+    fact = _factorials(k)
+    coefs = np.stack([spl(breaks[:-1], nu=p) / fact[p] for p in range(k + 1)], axis=1)
+    if not np.all(np.isfinite(coefs)):
+        raise ParameterError(f"reference.points: the spline of degree {k} through these points is not finite")
+    return _Piecewise(breaks, coefs, {"rest": "hold", "periodic": "periodic", "natural": "extend"}[ends])
+
+
+def _smoothstep(q):
+    """``sigma(x)`` of degree ``2 q + 1``: ``0 -> 1`` on ``[0, 1]`` with derivatives ``1..q`` zero at both ends."""
+    from numpy.polynomial import Polynomial as Poly
+    one_minus = Poly([1.0, -1.0])
+    sigma = sum(math.comb(q + j, j) * one_minus**j for j in range(q + 1)) * Poly([0.0, 1.0]) ** (q + 1)
+    return sigma
+
+
+def _compose(gamma, s):
+    """Jet of ``y(t) = gamma(s(t))`` (Faa di Bruno, by truncated Taylor series).
+
+    ``gamma[m]``: ``gamma^(m)`` at ``s(t)``, ``s[j]``: ``s^(j)(t)``, ``j, m = 0..n``;
+    works on NumPy arrays (``gamma[m]`` ``(N, dim)``, ``s[j]`` ``(N, 1)``) and on CasADi expressions.
+    """
+    n = len(s) - 1
+    a = [0.0] + [s[j] / math.factorial(j) for j in range(1, n + 1)]  # Taylor coefficients of s(t + h) - s(t)
+    y = [gamma[0]] + [0.0] * n
+    power = [1.0] + [0.0] * n  # (s(t + h) - s(t))^m, truncated at h^n
+    for m in range(1, n + 1):
+        power = [0.0] * m + [sum(power[i] * a[j - i] for i in range(m - 1, j)) for j in range(m, n + 1)]
+        for j in range(m, n + 1):
+            y[j] = y[j] + gamma[m] * (power[j] / math.factorial(m))
+    return [y[j] * math.factorial(j) for j in range(n + 1)]
+
+
+def _stack_casadi(parts):
+    import casadi as ca
+    return ca.vertcat(*parts)
+
+
+class _PiecewiseReference(Reference):
+    """Shared evaluation of the piecewise types: :meth:`_build` returns a :class:`_Piecewise`."""
+
+    def _pieces(self) -> _Piecewise:
+        return self.__dict__["_piecewise"]
+
+    @property
+    def dimension(self):
+        return self._pieces().dim
+
+    def jet(self, t, order=2):
+        order = _order(order)
+        return self._pieces().jet(_times(t), order)
+
+    def casadi_jet(self, t, order=2):
+        return _stack_casadi(self._pieces().casadi(t, _order(order)))
+
+
+@dataclass(frozen=True)
+class Spline(_PiecewiseReference):
+    """A spline of odd ``degree`` through ``points`` at ``times``: ``C^(degree - 1)``.
+
+    Not periodic: it starts and ends at rest (derivatives ``1 .. degree - 1``
+    zero at the first and last time) and holds the first point before and
+    the last point after, so it stays ``C^(degree - 1)`` there too; give the
+    first and last intervals time to accelerate. Periodic: the last point
+    must equal the first; the spline repeats with period
+    ``times[-1] - times[0]`` with every derivative continuous. ``degree``
+    unset: the least odd degree (at least 5) that the design's plant needs
+    (``degree - 1 >= r + 1``); a set degree below that is an error.
+    This is the table ``flatdesign plan`` writes.
+
+    Examples
+    --------
+    >>> ref = Spline(points=[[0, 0], [1, 1], [2, 0]], times=[0, 10, 20])
+    >>> ref.smoothness, (np.round(ref.evaluate([10.0])[0, :2], 12) + 0.0).tolist()
+    (4, [1.0, 1.0])
+    """
+
+    points: tuple = ()
+    times: tuple = ()
+    periodic: bool = False
+    degree: int | None = None
+
+    def __post_init__(self):
+        pts = _points("reference.points", self.points)
+        times = _times_key("reference.times", self.times, len(pts))
+        periodic = _flag("reference.periodic", self.periodic)
+        degree = _degree("reference.degree", self.degree)
+        if periodic and not np.array_equal(pts[0], pts[-1]):
+            raise ParameterError(f"reference.points: a periodic spline must end where it starts (last point = "
+                                 f"first point {pts[0].tolist()}), got {pts[-1].tolist()}")
+        if periodic and len(pts) < 3:
+            raise ParameterError("reference.points: a periodic spline needs at least 3 points (two distinct ones "
+                                 "and the closing one), got 2")
+        object.__setattr__(self, "points", tuple(tuple(p) for p in pts.tolist()))
+        object.__setattr__(self, "times", tuple(times.tolist()))
+        object.__setattr__(self, "periodic", periodic)
+        object.__setattr__(self, "degree", degree)
+        k = DEFAULT_DEGREE if degree is None else degree
+        object.__setattr__(self, "_piecewise", _spline(times, pts, k, "periodic" if periodic else "rest"))
+
+    @property
+    def smoothness(self):
+        return self._pieces().degree - 1
+
+    def with_continuity(self, order):
+        return _with_degree(self, order)
+
+    def planning_path(self, span=None):
+        if self.periodic:
+            return PlanningPath(self, self.times[0], self.times[-1], True)
+        # the same points and times with natural ends: regular at the ends (the rest is the new timing's job)
+        natural = _spline(self.times, self.points, self._pieces().degree, "natural")
+        return PlanningPath(_Path(natural), self.times[0], self.times[-1], False)
+
+
+def _with_degree(ref, order):
+    need = _degree_for(order)
+    if ref.degree is None:
+        return _replace(ref, degree=need)
+    if ref.degree - 1 < order:
+        raise ParameterError(f"reference.degree: a spline of degree {ref.degree} has {ref.degree - 1} continuous "
+                             f"derivatives; this plant needs {order} (its relative degree plus one): use "
+                             f"degree >= {need}")
+    return ref
+
+
+def _replace(ref, **changes):
+    import dataclasses
+    return dataclasses.replace(ref, **changes)
+
+
+class _Path(_PiecewiseReference):
+    """A :class:`_Piecewise` as a reference (the geometric paths that planning retimes)."""
+
+    def __init__(self, pieces):
+        self.__dict__["_piecewise"] = pieces
+
+    @property
+    def smoothness(self):
+        return self._pieces().degree - 1
+
+
+@dataclass(frozen=True)
+class Waypoints(_PiecewiseReference):
+    """A smooth path through ``points`` at ``speed`` (m/s; one, or one per segment) or in ``total_time`` (s).
+
+    The path is a natural spline of odd ``degree`` through the points (see
+    :class:`Spline` for ``degree``), each segment timed by its chord length
+    over its speed. Not periodic: the robot starts at rest at the first
+    point and ramps up over the first half of the first segment, and ramps
+    down over the second half of the last one (a time scaling that is
+    ``C^(degree - 1)``, with derivatives zero at both ends), then holds the
+    last point; this adds half the first and half the last segment's time.
+    Periodic: the path returns from the last point to the first and loops.
+    The speed is nominal: along curved stretches the spline's speed departs
+    from it by a few per cent (check with :mod:`flatdesign.simulation.feasibility`).
+
+    Examples
+    --------
+    >>> ref = Waypoints(points=[[0, 0], [1, 0]], speed=0.5)
+    >>> T = ref.total_duration
+    >>> T, float(ref.jet([T / 2], 1)[0, 1, 0])
+    (4.0, 0.5)
+    """
+
+    points: tuple = ()
+    speed: object = None
+    total_time: float | None = None
+    periodic: bool = False
+    degree: int | None = None
+
+    def __post_init__(self):
+        periodic = _flag("reference.periodic", self.periodic)
+        pts = _points("reference.points", self.points)
+        if periodic:
+            if np.array_equal(pts[0], pts[-1]):
+                pts = pts[:-1]  # the closing point may be given or not
+            if len(pts) < 2:
+                raise ParameterError("reference.points: a periodic waypoint loop needs at least 2 distinct points, "
+                                     "got 1")
+            pts = np.vstack([pts, pts[:1]])
+        chords = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        if (self.speed is None) == (self.total_time is None):
+            raise ParameterError("reference.speed: waypoints need either a speed (m/s, one number or one per "
+                                 "segment) or a total_time (s), " + ("got both" if self.speed is not None
+                                                                     else "got neither"))
+        if self.speed is not None:
+            if hasattr(self.speed, "__len__") and not isinstance(self.speed, (str, bytes, dict)):
+                speeds = check_vector("reference.speed", self.speed, len(chords), "m/s", positive=True,
+                                      within=SPEED_RANGE[0], reason=SPEED_RANGE[1])
+                speed_value = tuple(speeds)
+            else:
+                speeds = (_speed("reference.speed", self.speed),) * len(chords)
+                speed_value = speeds[0]
+            seg = chords / np.asarray(speeds)
+        else:
+            total = check_real("reference.total_time", self.total_time, "s", positive=True,
+                               within=PERIOD_RANGE[0], reason=PERIOD_RANGE[1])
+            seg = chords / np.sum(chords)
+            seg = seg * total / (np.sum(seg) + (0.0 if periodic else 0.5 * (seg[0] + seg[-1])))
+            speed_value = None
+            object.__setattr__(self, "total_time", total)
+        degree = _degree("reference.degree", self.degree)
+        object.__setattr__(self, "points", tuple(tuple(p) for p in (pts[:-1] if periodic else pts).tolist()))
+        object.__setattr__(self, "speed", speed_value)
+        object.__setattr__(self, "periodic", periodic)
+        object.__setattr__(self, "degree", degree)
+        k = DEFAULT_DEGREE if degree is None else degree
+        knots = np.r_[0.0, np.cumsum(seg)]
+        if periodic:
+            object.__setattr__(self, "_piecewise", _spline(knots, pts, k, "periodic"))
+            object.__setattr__(self, "_timing", None)
+            object.__setattr__(self, "total_duration", float(knots[-1]))
+            return
+        path = _spline(knots, pts, k, "natural")
+        timing = _ramp_timing(knots[-1], seg[0], seg[-1], k - 2)
+        object.__setattr__(self, "_piecewise", path)
+        object.__setattr__(self, "_timing", timing)
+        #: Time from the start to the arrival at rest at the last point (s); the period if periodic.
+        object.__setattr__(self, "total_duration", float(timing.breaks[-1]))
+
+    @property
+    def smoothness(self):
+        return self._pieces().degree - 1
+
+    def with_continuity(self, order):
+        return _with_degree(self, order)
+
+    def jet(self, t, order=2):
+        order = _order(order)
+        t = _times(t)
+        timing = self.__dict__["_timing"]
+        if timing is None:
+            return self._pieces().jet(t, order)
+        s = timing.jet(t, order)  # (N, order + 1, 1)
+        g = self._pieces().jet(s[:, 0, 0], order)
+        y = _compose([g[:, m, :] for m in range(order + 1)], [s[:, j, :] for j in range(order + 1)])
+        return np.stack(y, axis=1)
+
+    def casadi_jet(self, t, order=2):
+        order = _order(order)
+        timing = self.__dict__["_timing"]
+        if timing is None:
+            return _stack_casadi(self._pieces().casadi(t, order))
+        s = timing.casadi(t, order)
+        g = self._pieces().casadi(s[0][0], order)
+        return _stack_casadi(_compose(g, [x[0] for x in s]))
+
+    def planning_path(self, span=None):
+        pieces = self._pieces()
+        return PlanningPath(_Path(pieces), float(pieces.breaks[0]), float(pieces.breaks[-1]), self.periodic)
+
+
+def _ramp_timing(length, first, last, q) -> _Piecewise:
+    """``s(t)``: from rest up to ``s' = 1`` over ``first`` s, cruise, down to rest over ``last`` s; ``s(end) = length``.
+
+    The ramps are the integral of a smoothstep of ``q`` zero end derivatives
+    (``s`` is ``C^(q+1)``); each covers half its segment: ``first / 2`` and ``last / 2``.
+    """
+    sigma = _smoothstep(q)
+    big = sigma.integ()  # int_0^x sigma, = 1/2 at x = 1
+    deg = big.degree()
+    up = np.zeros(deg + 1)
+    up[:deg + 1] = [big.coef[p] * first ** (1 - p) for p in range(deg + 1)]
+    cruise = length - 0.5 * (first + last)
+    down = np.zeros(deg + 1)
+    # s = length - last/2 + tau - last * big(tau / last), tau = t - t_down (sigma(1 - x) = 1 - sigma(x))
+    down[:deg + 1] = [-big.coef[p] * last ** (1 - p) for p in range(deg + 1)]
+    down[0] += length - 0.5 * last
+    down[1] += 1.0
+    breaks, coefs = [0.0, first], [up]
+    if cruise > 1e-12 * length:
+        line = np.zeros(deg + 1)
+        line[0], line[1] = 0.5 * first, 1.0
+        breaks.append(first + cruise)
+        coefs.append(line)
+    breaks.append(breaks[-1] + last)
+    coefs.append(down)
+    return _Piecewise(breaks, np.array(coefs)[:, :, None], "hold")
+
+
+@dataclass(frozen=True)
+class RestToRest(_PiecewiseReference):
+    """From ``start`` to ``goal`` in ``move_time`` s, starting at ``start_time``: a polynomial at rest at both ends.
+
+    ``y(t) = start + (goal - start) sigma((t - start_time) / move_time)`` with
+    ``sigma`` of degree ``2 continuity + 1``, ``sigma(0) = 0``, ``sigma(1) = 1``
+    and derivatives ``1 .. continuity`` zero at both ends; the reference
+    holds ``start`` before and ``goal`` after, so it is ``C^continuity``.
+    ``continuity`` unset: what the design's plant needs (``r + 1``); set
+    below that: an error. The path is the straight segment; the peak speed
+    is ``sigma'(1/2) |goal - start| / move_time`` (1.875 times the mean speed
+    for ``continuity = 2``, 2.46 for 4).
+
+    Examples
+    --------
+    >>> ref = RestToRest(start=[0, 0], goal=[2, 0], move_time=10.0, continuity=2)
+    >>> (np.round(ref.jet([0.0, 5.0, 10.0], 1)[:, :, 0], 12) + 0.0).tolist()
+    [[0.0, 0.0], [1.0, 0.375], [2.0, 0.0]]
+    """
+
+    start: tuple = (0.0, 0.0)
+    goal: tuple = (1.0, 0.0)
+    move_time: float = 10.0
+    start_time: float = 0.0
+    continuity: int | None = None
+
+    def __post_init__(self):
+        start = _points("reference.start", [self.start], minimum=1)[0]
+        goal = _points("reference.goal", [self.goal], minimum=1)[0]
+        if goal.shape != start.shape:
+            raise ParameterError(f"reference.goal: expected {start.size} coordinates like reference.start, "
+                                 f"got {goal.size}")
+        if np.linalg.norm(goal - start) <= SAME_POINT_RTOL * max(1.0, float(np.max(np.abs([start, goal])))):
+            raise ParameterError(f"reference.goal: equals reference.start ({start.tolist()}); a rest-to-rest move "
+                                 f"needs two different points")
+        pts = np.array([start, goal])
+        move = check_real("reference.move_time", self.move_time, "s", positive=True, within=PERIOD_RANGE[0],
+                          reason=PERIOD_RANGE[1])
+        t0 = check_real("reference.start_time", self.start_time, "s", nonnegative=True, within=(0.0, 1e7),
+                        reason="a start within about 4 months")
+        q = self.continuity
+        if q is not None and (isinstance(q, bool) or not isinstance(q, (int, np.integer))
+                              or not 1 <= q <= MAX_CONTINUITY):
+            raise ParameterError(f"reference.continuity: expected an integer in [1, {MAX_CONTINUITY}] (zero "
+                                 f"derivatives at both ends), got {describe(q)}")
+        object.__setattr__(self, "start", tuple(pts[0].tolist()))
+        object.__setattr__(self, "goal", tuple(pts[1].tolist()))
+        object.__setattr__(self, "move_time", move)
+        object.__setattr__(self, "start_time", t0)
+        object.__setattr__(self, "continuity", None if q is None else int(q))
+        sigma = _smoothstep(DEFAULT_CONTINUITY if q is None else int(q)).coef
+        delta = pts[1] - pts[0]
+        coefs = np.array([sigma[p] * move ** (-p) * delta for p in range(sigma.size)])
+        coefs[0] += pts[0]
+        object.__setattr__(self, "_piecewise", _Piecewise([t0, t0 + move], coefs[None], "hold"))
+
+    @property
+    def smoothness(self):
+        return (self._pieces().degree - 1) // 2
+
+    def with_continuity(self, order):
+        if self.continuity is None:
+            return _replace(self, continuity=max(1, min(order, MAX_CONTINUITY)))
+        if self.continuity < order:
+            raise ParameterError(f"reference.continuity: {self.continuity} zero end derivatives leave the reference "
+                                 f"C^{self.continuity}; this plant needs {order} (its relative degree plus one)")
+        return self
+
+    def planning_path(self, span=None):
+        line = _spline([0.0, float(np.linalg.norm(np.subtract(self.goal, self.start)))], [self.start, self.goal],
+                       DEFAULT_DEGREE, "natural")
+        return PlanningPath(_Path(line), 0.0, float(line.breaks[-1]), False)
+
+
+_SEGMENT_KEYS = {"line": ("length",), "arc": ("radius", "angle")}
+
+
+def _segments(value) -> tuple:
+    """``[{type = "line", length}, {type = "arc", radius, angle}, ...]`` -> ``(("line", L), ("arc", R, A), ...)``."""
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__"):
+        raise ParameterTypeError(f"reference.segments: expected a list of tables (type = \"line\" or \"arc\"), "
+                                 f"got {describe(value)}")
+    items = list(value)
+    if not items:
+        raise ParameterError("reference.segments: expected at least one segment, got none")
+    if len(items) > MAX_SEGMENTS:
+        raise ParameterError(f"reference.segments: expected at most {MAX_SEGMENTS} segments, got {len(items)}")
+    out = []
+    for i, item in enumerate(items):
+        where = f"reference.segments[{i}]"
+        if isinstance(item, tuple) and item and item[0] in _SEGMENT_KEYS:
+            item = dict(zip(("type",) + _SEGMENT_KEYS[item[0]], item))
+        if not isinstance(item, dict):
+            raise ParameterTypeError(f"{where}: expected a table with type = \"line\" or \"arc\", got {describe(item)}")
+        kind = item.get("type")
+        if kind not in _SEGMENT_KEYS:
+            raise ParameterError(f"{where}.type: expected 'line' or 'arc', got {describe(kind)}")
+        for key in item:
+            if key != "type" and key not in _SEGMENT_KEYS[kind]:
+                raise DesignFileError(f"{where}.{key}: unknown key for a {kind} (allowed: "
+                                      f"{', '.join(('type',) + _SEGMENT_KEYS[kind])})")
+        for key in _SEGMENT_KEYS[kind]:
+            if key not in item:
+                raise DesignFileError(f"{where}.{key}: missing key (a {kind} needs {', '.join(_SEGMENT_KEYS[kind])})")
+        if kind == "line":
+            out.append(("line", _length(f"{where}.length", item["length"])))
+        else:
+            angle = _angle(f"{where}.angle", item["angle"])
+            if angle == 0.0:
+                raise ParameterError(f"{where}.angle: expected a nonzero turn in rad (positive: left), got 0")
+            out.append(("arc", _length(f"{where}.radius", item["radius"]), angle))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class Composite(Reference):
+    """Lines and arcs in sequence, from ``start`` along ``heading`` (rad) at constant ``speed`` (m/s).
+
+    ``segments``: ``{type = "line", length = L}`` or ``{type = "arc", radius
+    = R, angle = A}`` (``A`` in rad, positive turns left). The path is
+    tangent-continuous, so the reference is ``C^1``: position and velocity
+    are continuous at the joints, the acceleration steps there (from 0 on a
+    line to ``speed^2 / R`` on an arc). Hence the feedforward at a joint:
+    for a plant of relative degree 2 (kinematic DDWMR, car) the actuator
+    commands step (finite: wheel speeds, steering angle jump); for relative
+    degree 3 (dynamic DDWMR) the jerk ``y_d'''`` would be an impulse that
+    the jet leaves out (it reports the one-sided values), so each joint
+    starts a transient of the tracking error. After the last segment the
+    path goes on straight; ``periodic = true`` loops instead (the path must
+    then end where it starts, with the start heading, to
+    :data:`CLOSURE_RTOL`). At a joint, :meth:`jet` and :meth:`casadi_jet`
+    give the segment that starts there.
+
+    Examples
+    --------
+    >>> ref = Composite(speed=0.5, segments=({"type": "line", "length": 1.0},
+    ...                                     {"type": "arc", "radius": 1.0, "angle": math.pi / 2}))
+    >>> ref.total_duration, (np.round(ref.jet([2.0 + math.pi], 0)[0, 0], 12) + 0.0).tolist()
+    (5.141592653589793, [2.0, 1.0])
+    """
+
+    start: tuple = (0.0, 0.0)
+    heading: float = 0.0
+    speed: float = 0.15
+    segments: tuple = ()
+    periodic: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "start", _point("reference.start", self.start))
+        object.__setattr__(self, "heading", _angle("reference.heading", self.heading))
+        object.__setattr__(self, "speed", _speed("reference.speed", self.speed))
+        object.__setattr__(self, "periodic", _flag("reference.periodic", self.periodic))
+        segments = _segments(self.segments)
+        object.__setattr__(self, "segments", segments)
+        v = self.speed
+        rows, t, p, h = [], 0.0, np.array(self.start), self.heading
+        length = 0.0
+        for seg in segments:
+            T, N = np.array([math.cos(h), math.sin(h)]), np.array([-math.sin(h), math.cos(h)])
+            if seg[0] == "line":
+                L, kappa = seg[1], 0.0
+                end = p + L * T
+                h_end = h
+            else:
+                R, A = seg[1], seg[2]
+                L, kappa = R * abs(A), math.copysign(1.0 / R, A)
+                end = p + (math.sin(A) / kappa) * T + ((1.0 - math.cos(A)) / kappa) * N
+                h_end = h + A
+            rows.append((t, p[0], p[1], T[0], T[1], N[0], N[1], kappa))
+            t, p, h, length = t + L / v, end, h_end, length + L
+        if self.periodic:
+            gap = float(np.linalg.norm(p - np.array(self.start)))
+            turn = abs(math.remainder(h - self.heading, 2.0 * math.pi))
+            if gap > CLOSURE_RTOL * length or turn > CLOSURE_RTOL:
+                raise ParameterError(f"reference.segments: a periodic composite path must end where it starts, with "
+                                     f"the start heading (to {CLOSURE_RTOL:g} of its length and {CLOSURE_RTOL:g} rad),"
+                                     f" got an end {gap:.3g} m from the start and {turn:.3g} rad off its heading "
+                                     f"(write angles to full precision, e.g. pi/2 = 1.5707963267948966)")
+        else:  # the path goes on straight after the last segment
+            rows.append((t, p[0], p[1], math.cos(h), math.sin(h), -math.sin(h), math.cos(h), 0.0))
+        object.__setattr__(self, "_rows", np.array(rows))
+        #: Time to run through every segment once (s): the period if periodic.
+        object.__setattr__(self, "total_duration", t)
+
+    smoothness = 1
+
+    def _wrap(self, t, floor):
+        if not self.periodic:
+            return t
+        P = self.total_duration
+        return t - P * floor(t / P)
+
+    def jet(self, t, order=2):
+        order = _order(order)
+        rows = self.__dict__["_rows"]
+        tt = self._wrap(_times(t), np.floor)
+        r = rows[np.clip(np.searchsorted(rows[:, 0], tt, side="right") - 1, 0, len(rows) - 1)]
+        parts = self._jet_parts(tt - r[:, 0], [r[:, j] for j in range(1, 8)], order, np.sin, np.cos, np.where)
+        return np.stack([np.stack(p, axis=-1) for p in parts], axis=1)
+
+    def casadi_jet(self, t, order=2):
+        import casadi as ca
+        order = _order(order)
+        rows = self.__dict__["_rows"]
+        tt = self._wrap(t, ca.floor)
+        r = [sum(m * rows[i, j] for i, m in enumerate(_masks(tt, rows[:, 0]))) for j in range(8)]
+        parts = self._jet_parts(tt - r[0], r[1:], order, ca.sin, ca.cos, ca.if_else)
+        return ca.vertcat(*[x for p in parts for x in p])
+
+    def _jet_parts(self, tau, r, order, sin, cos, where):
+        """``[(x^(k), y^(k)) for k = 0..order]`` on the selected segment (line: ``kappa = 0``)."""
+        px, py, Tx, Ty, Nx, Ny, kappa = r
+        v = self.speed
+        arc = kappa != 0
+        k_safe = where(arc, kappa, 1.0)  # lines never divide by their zero curvature
+        phi = kappa * v * tau
+        along = where(arc, sin(phi) / k_safe, v * tau)
+        side = where(arc, (1.0 - cos(phi)) / k_safe, 0.0 * tau)
+        out = [(px + along * Tx + side * Nx, py + along * Ty + side * Ny)]
+        shifts = (cos(phi), -sin(phi), -cos(phi), sin(phi))  # d^j/dphi^j cos(phi); sin's are shifted by one
+        for k in range(1, order + 1):
+            gain = v * (kappa * v) ** (k - 1) if k > 1 else v
+            # p^(k) = v (kappa v)^(k-1) (cos^(k-1)(phi) T + sin^(k-1)(phi) N), sin^(j) = cos^(j-1)
+            c, s = shifts[(k - 1) % 4], shifts[(k - 2) % 4]
+            out.append((gain * (c * Tx + s * Nx), gain * (c * Ty + s * Ny)))
+        return out
+
+    def notes(self, order=None):
+        out = _angle_notes("reference.heading", self.heading)
+        for i, seg in enumerate(self.segments):
+            if seg[0] == "arc":
+                out += _angle_notes(f"reference.segments[{i}].angle", seg[2])
+        joints = sum(1 for a, b in zip(self.segments, self.segments[1:] + (self.segments[:1] if self.periodic
+                                                                             else (("line", 0.0),)))
+                     if _curvature(a) != _curvature(b))
+        if order is not None and joints:
+            if order == 3:
+                out.append(f"reference: the composite path's acceleration steps at its {joints} line/arc joints "
+                           f"(C^1); the feedforward actuator commands step there")
+            if order >= 4:
+                out.append(f"reference: the composite path's acceleration steps at its {joints} line/arc joints "
+                           f"(C^1); this plant's feedforward would need a jerk impulse there, so each joint starts "
+                           f"a tracking transient (use a spline or waypoints for a smooth path)")
+        return out
+
+    def planning_path(self, span=None):
+        return PlanningPath(self, 0.0, self.total_duration, self.periodic)
+
+
+def _curvature(seg):
+    return 0.0 if seg[0] == "line" else math.copysign(1.0 / seg[1], seg[2])
+
+
 #: Reference types of design files: ``[reference] type = "..."`` -> class; its keys are the class's fields.
-REFERENCE_TYPES = {"circle": Circle, "lemniscate": Lemniscate, "line": Line}
+REFERENCE_TYPES = {"circle": Circle, "lemniscate": Lemniscate, "line": Line, "waypoints": Waypoints,
+                   "spline": Spline, "composite": Composite, "rest_to_rest": RestToRest}
 
 
 def reference_keys(kind: str) -> tuple:
