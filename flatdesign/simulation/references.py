@@ -940,9 +940,11 @@ class RestToRest(_PiecewiseReference):
         return self
 
     def planning_path(self, span=None):
-        line = _spline([0.0, float(np.linalg.norm(np.subtract(self.goal, self.start)))], [self.start, self.goal],
-                       DEFAULT_DEGREE, "natural")
-        return PlanningPath(_Path(line), 0.0, float(line.breaks[-1]), False)
+        # the straight segment at unit speed: s is the distance travelled
+        delta = np.subtract(self.goal, self.start)
+        length = float(np.linalg.norm(delta))
+        line = _Piecewise([0.0, length], np.array([[self.start, delta / length]]), "extend")
+        return PlanningPath(_Path(line), 0.0, length, False)
 
 
 _SEGMENT_KEYS = {"line": ("length",), "arc": ("radius", "angle")}

@@ -1,0 +1,59 @@
+"""``flatdesign plan``: the fastest timing along a design's path within the actuator limits, as a spline table.
+
+The path is the geometry of the design's reference (any type; a line needs
+``--span``); the plant and its limits are the design's. The output is a
+``[reference]`` table of type ``spline`` that a design file can use as it
+is (text: TOML with the figures as comments, so ``flatdesign plan > ref.toml``
+works; ``--json``: one object with the same table under ``reference``).
+See :mod:`flatdesign.simulation.planning` for the method.
+
+Exit status: 0 on success; 2 on bad input (a margin outside (0, 1), ...)
+or when IPOPT finds no timing (one line with the solver's status).
+"""
+
+from __future__ import annotations
+
+import json
+
+NAME = "plan"
+HELP = ("Fastest timing along the design's reference path that keeps the feedforward within the actuator limits "
+        "less a margin (CasADi Opti + IPOPT); prints a design-ready spline reference table.")
+
+
+def add_arguments(parser):
+    from flatdesign.simulation.planning import DEFAULT_INTERVALS, DEFAULT_MARGIN, MAX_INTERVALS
+    parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
+    parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
+                        help=f"fraction of each actuator limit kept for the feedback, in (0, 1) "
+                             f"(default {DEFAULT_MARGIN})")
+    parser.add_argument("--intervals", type=int, default=DEFAULT_INTERVALS,
+                        help=f"knot intervals of the timing spline, 4..{MAX_INTERVALS} (default {DEFAULT_INTERVALS})")
+    parser.add_argument("--span", type=float, default=None,
+                        help="where an endless path (a line) ends, in s of the reference's own time")
+    parser.add_argument("--points", type=int, default=None,
+                        help="points of the output spline (default: refined until it follows the plan to 1e-4)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args) -> int:
+    from flatdesign.report.tables import json_ready
+    from flatdesign.simulation.design import load_design
+    from flatdesign.simulation.planning import check_margin, plan, reference_toml
+    margin = check_margin(args.margin)  # before loading anything
+    design = load_design(args.design)
+    result = plan(design, margin=margin, intervals=args.intervals, span=args.span, points=args.points)
+    summary = {"design": design.name, "plant": design.model.name, **result.summary()}
+    if args.json:
+        print(json.dumps(json_ready(summary), indent=2, allow_nan=False))
+        return 0
+    heading = ""
+    if len(result.start_direction) == 2:
+        import math
+        heading = f" (heading {math.atan2(result.start_direction[1], result.start_direction[0]):.6g} rad)"
+    print(f"# flatdesign plan --design {design.name} --margin {margin:g}: total time {result.total_time_s:.6g} s\n"
+          f"# peak feedforward {result.peak_fraction:.4g} of the limit ({result.peak_actuator}); as the spline "
+          f"below: {result.output_peak_fraction:.4g}, within {result.max_deviation:.3g} of the plan\n"
+          f"# IPOPT: {result.solver_status}, {result.iterations} iterations, {result.solve_time_s:.3g} s CPU\n"
+          f"# start at rest at {list(result.start_point)}{heading}")
+    print(reference_toml(result.table), end="")
+    return 0

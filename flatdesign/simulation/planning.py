@@ -1,0 +1,398 @@
+"""Time-optimal timing along a path within the actuator limits: what ``flatdesign plan`` computes.
+
+A path is a reference's geometry ``gamma(s)`` on its own time ``s`` in
+``[s_0, s_1]`` (:meth:`flatdesign.simulation.references.Reference.planning_path`;
+a periodic path is one period). A *timing* is a monotone ``s(t)``, ``t`` in
+``[0, T]``: the reference ``y(t) = gamma(s(t))`` goes along the same path at
+another pace. Its derivatives follow from those of ``gamma`` and ``s``
+(Faa di Bruno), so its feedforward (the flat maps,
+:meth:`flatdesign.control.inner_loop.InnerLoop.feedforward`) is a function
+of the timing alone. :func:`plan` finds the timing with the least ``T``
+whose feedforward keeps every actuator within ``(1 - margin)`` of its limit,
+leaving ``margin`` for the feedback:
+
+* ``s(tau)``, ``tau = t / T``, is a clamped B-spline of degree
+  ``p = max(5, r + 2)`` on ``intervals`` uniform knot intervals (``C^(p-1)``);
+* not periodic: rest to rest, the first and last ``p`` coefficients equal
+  ``s_0`` and ``s_1`` (derivatives ``1 .. p - 1`` of ``s`` vanish at both
+  ends, so ``y`` starts and ends at rest as smoothly as the spline it
+  becomes); periodic: ``s(1) = s_0 + P`` and every derivative of ``s``
+  matches at ``tau = 0`` and ``1``;
+* the coefficients increase (``s`` is monotone, strictly inside);
+* at ``collocation`` points of ``(0, 1)``: ``|act_i| <= (1 - margin) limit_i``;
+* minimize ``T``: CasADi Opti with IPOPT, from a feasible start (the
+  uniform-pace timing, slowed until it is within the limits).
+
+The optimum is the fastest timing *in this spline family*, checked at the
+collocation points: an upper bound on the least time over all smooth
+timings, which refining ``intervals`` lowers (the unconstrained optimum is
+bang-bang and not smooth). The result is sampled into a ``spline``
+reference table (the design-ready output), whose own feedforward is then
+checked on a fine grid (``output_peak_fraction``) with its distance to the
+planned ``y(t)`` (``max_deviation``): the margin absorbs both.
+
+Examples
+--------
+>>> from flatdesign.simulation.design import load_design
+>>> res = plan(load_design("rest_to_rest"), margin=0.2)  # doctest: +SKIP
+>>> res.peak_fraction <= 0.8 + 1e-6  # doctest: +SKIP
+True
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from flatdesign.errors import OptimizationError, ParameterError, ParameterTypeError, describe
+from flatdesign.simulation.references import MAX_POINTS, Spline, _compose
+from flatdesign.validation import check_int
+
+__all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",
+           "MAX_INTERVALS"]
+
+#: Fraction of each actuator limit left for the feedback by default.
+DEFAULT_MARGIN = 0.2
+#: Knot intervals of the timing spline by default.
+DEFAULT_INTERVALS = 32
+#: Most knot intervals of the timing spline (the NLP grows linearly with them).
+MAX_INTERVALS = 400
+#: Collocation points per knot interval.
+COLLOCATION_PER_INTERVAL = 6
+#: Output spline degree (``C^4``: enough for every built-in plant).
+OUTPUT_DEGREE = 5
+#: The output spline is refined until it stays this close to the planned path (fraction of the path's extent).
+FIT_RTOL = 1e-4
+#: Least coefficient step of the timing spline, as a fraction of the path's span per coefficient (s strictly monotone).
+MONOTONE_FLOOR = 1e-4
+#: Points of the fine grid on which the planned timing and the output spline are checked.
+CHECK_POINTS = 4001
+#: Re-solves with a tightened collocated bound when the fine grid exceeds ``1 - margin`` by more than PEAK_RTOL.
+REFINEMENTS = 3
+PEAK_RTOL = 1e-3
+
+
+def check_margin(value) -> float:
+    """The feedback margin: a fraction in the open interval (0, 1)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterTypeError(f"margin: expected a fraction in (0, 1) of each actuator limit, got "
+                                 f"{describe(value)}")
+    if not (math.isfinite(value) and 0.0 < value < 1.0):
+        raise ParameterError(f"margin: expected a fraction in (0, 1) of each actuator limit kept for the feedback, "
+                             f"got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """A planned timing and the ``spline`` reference that carries it.
+
+    ``total_time_s``: ``T``; ``reference``: the output
+    :class:`~flatdesign.simulation.references.Spline`; ``table``: its design
+    file table; ``peak_fraction``: the largest ``|act_i| / limit_i`` of the
+    planned ``y(t)`` on a fine grid (``<= 1 - margin`` at the collocation
+    points); ``output_peak_fraction``: the same for the output spline;
+    ``max_deviation``: the largest distance between the two (flat-output
+    units, m). ``t``, ``s``: the timing on the fine grid.
+    """
+
+    total_time_s: float
+    reference: Spline
+    table: dict
+    margin: float
+    peak_fraction: float
+    output_peak_fraction: float
+    peak_actuator: str
+    max_deviation: float
+    solver_status: str
+    solve_time_s: float
+    iterations: int
+    intervals: int
+    path_start: float
+    path_end: float
+    periodic: bool
+    start_point: tuple
+    start_direction: tuple
+    t: np.ndarray
+    s: np.ndarray
+
+    def summary(self) -> dict:
+        """JSON-ready: the reference table, the total time and the checks."""
+        return {"total_time_s": self.total_time_s, "reference": self.table, "margin": self.margin,
+                "peak_fraction": self.peak_fraction, "output_peak_fraction": self.output_peak_fraction,
+                "peak_actuator": self.peak_actuator, "max_deviation": self.max_deviation,
+                "solver_status": self.solver_status, "solve_time_s": self.solve_time_s,
+                "iterations": self.iterations, "intervals": self.intervals, "periodic": self.periodic,
+                "path_span": [self.path_start, self.path_end], "start_point": list(self.start_point),
+                "start_direction": list(self.start_direction)}
+
+
+class _Timing:
+    """The timing spline ``s(tau)`` on ``[0, 1]``: basis matrices of its derivatives at given points."""
+
+    def __init__(self, intervals, degree):
+        from scipy.interpolate import BSpline
+        self.degree = p = degree
+        self.size = intervals + p
+        inner = np.linspace(0.0, 1.0, intervals + 1)
+        self.knots = np.r_[[0.0] * p, inner, [1.0] * p]
+        self._basis = BSpline(self.knots, np.eye(self.size), p, extrapolate=False)
+
+    def matrices(self, tau, order):
+        """``[B_j]``, ``B_j (len(tau), size)``: ``s^(j)(tau) = B_j c``, ``j = 0..order`` (derivatives in tau)."""
+        tau = np.clip(np.asarray(tau, float), 0.0, 1.0)
+        return [np.nan_to_num(self._basis(tau, nu=j)) if j <= self.degree else np.zeros((tau.size, self.size))
+                for j in range(order + 1)]
+
+
+def _point_function(loop, path_ref, chart):
+    """SX function ``(s_jet (r + 1), params) -> act``: the feedforward of ``gamma(s(t))`` from ``s, s', ..., s^(r)``."""
+    r, m = loop.order, loop.flat_dimension
+    sj = ca.SX.sym("s_jet", r + 1)
+    params = ca.SX.sym("params", len(loop.parameters))
+    g = path_ref.casadi_jet(sj[0], r)
+    gamma = [g[j * m:(j + 1) * m] for j in range(r + 1)]
+    y = _compose(gamma, [sj[j] for j in range(r + 1)])
+    _, _, _, _, act = loop.feedforward_function(chart)(ca.vertcat(*y), params)
+    return ca.Function("fd_plan_feedforward", [sj, params], [act], ["s_jet", "params"], ["act"])
+
+
+def _time_jets(B, c, T):
+    """``s^(j)(t) = B_j c / T^j`` as rows of a ``(r + 1, K)`` matrix (NumPy or CasADi)."""
+    rows = [(B[j] @ c) / T**j for j in range(len(B))]
+    return ca.horzcat(*rows).T if isinstance(c, (ca.MX, ca.SX)) else np.vstack(rows)
+
+
+def _y_jet(path_ref, s_jets, order):
+    """Jet of ``y = gamma(s(t))`` in NumPy: ``(K, order + 1, m)`` from ``s_jets (order + 1, K)``."""
+    g = path_ref.jet(s_jets[0], order)
+    y = _compose([g[:, j, :] for j in range(order + 1)], [s_jets[j][:, None] for j in range(order + 1)])
+    return np.stack(y, axis=1)
+
+
+def _ratios(loop, f_map, s_jets, params, scale):
+    act = np.array(f_map(s_jets, np.tile(params[:, None], (1, s_jets.shape[1])))).T
+    return np.abs(act) / scale[None, :]
+
+
+def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERVALS, span: float | None = None,
+         points: int | None = None, verbose: bool = False) -> PlanResult:
+    """The fastest timing of ``design``'s reference path within its plant's actuator limits, less ``margin``.
+
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design
+        The plant, its limits and the path (its reference's geometry).
+    margin : float
+        Fraction in (0, 1) of each actuator limit kept for the feedback.
+    intervals : int
+        Knot intervals of the timing spline (4 .. :data:`MAX_INTERVALS`).
+    span : float, optional
+        Where an endless path (a line) ends, in s of the reference's own time.
+    points : int, optional
+        Points of the output spline (default: refined until within :data:`FIT_RTOL`).
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    flatdesign.errors.OptimizationError
+        If IPOPT finds no timing (the message carries its status).
+    """
+    margin = check_margin(margin)
+    L = check_int("intervals", intervals, 4, MAX_INTERVALS)
+    if points is not None:
+        points = check_int("points", points, 3, MAX_POINTS)
+    loop = design.inner
+    params = design.plant.vector
+    limits = loop.limits(params)
+    path = design.reference.planning_path(span)
+    ref, s0, s1, periodic = path.reference, path.start, path.end, path.periodic
+    r = loop.order
+    p = max(5, r + 2)
+    timing = _Timing(L, p)
+    M = timing.size
+    K = COLLOCATION_PER_INTERVAL * L
+    tau = (np.arange(K) + 0.5) / K
+    B = timing.matrices(tau, r)
+    chart = loop.chart_for_direction(design.direction)
+    f_point = _point_function(loop, ref, chart)
+    f_map = f_point.map(K)
+    cap = (1.0 - margin) * limits
+
+    # start: uniform pace between the fixed ends, slowed until feasible
+    if periodic:  # s(tau) = s0 + (s1 - s0) tau exactly
+        c_init = s0 + (s1 - s0) * _greville(timing)
+    else:  # the ends fixed, a uniform pace between them
+        c_init = s0 + (s1 - s0) * np.clip((np.arange(M) - (p - 1)) / (M - 2 * p + 1), 0.0, 1.0)
+    T0, worst = _feasible_start(loop, f_map, B, c_init, params, limits, 1.0 - margin, s1 - s0)
+
+    opti = ca.Opti()
+    c = opti.variable(M)
+    T = opti.variable()
+    opti.minimize(T)
+    if periodic:
+        ends = timing.matrices([0.0, 1.0], p - 1)
+        opti.subject_to(ca.mtimes(ca.DM(ends[0][:1]), c) == s0)
+        opti.subject_to(ca.mtimes(ca.DM(ends[0][1:]), c) == s1)
+        for j in range(1, p):
+            opti.subject_to(ca.mtimes(ca.DM(ends[j][1:] - ends[j][:1]), c) == 0)
+        steps = range(M - 1)
+    else:
+        opti.subject_to(c[:p] == s0)
+        opti.subject_to(c[M - p:] == s1)
+        steps = range(p - 1, M - p)
+    floor = MONOTONE_FLOOR * (s1 - s0) / M
+    opti.subject_to(ca.vertcat(*[c[i + 1] - c[i] for i in steps]) >= floor)
+    opti.subject_to(opti.bounded(1e-6 * T0, T, 1e3 * T0))
+    act = f_map(_time_jets([ca.DM(b) for b in B], c, T), ca.repmat(ca.DM(params), 1, K))
+    shrink = opti.parameter()  # tightens the collocated bound when the fine grid finds an excess between points
+    bound = ca.repmat(ca.DM(cap), 1, K) * shrink
+    opti.subject_to(opti.bounded(-bound, act, bound))
+    opti.set_initial(c, c_init)
+    opti.set_initial(T, T0)
+    # expand: the NLP in SX, several times faster to evaluate than the MX graph
+    opti.solver("ipopt", {"expand": True, "print_time": False, "ipopt.print_level": 5 if verbose else 0,
+                          "ipopt.sb": "yes", "ipopt.max_iter": 3000, "ipopt.tol": 1e-9})
+    fine = _FineGrid(timing, f_point, r, params, limits)
+    factor, solve_time, iters = 1.0, 0.0, 0
+    for _ in range(REFINEMENTS + 1):
+        opti.set_value(shrink, factor)
+        start = time.process_time()
+        try:
+            sol = opti.solve()
+        except RuntimeError:
+            raise OptimizationError(_failure(opti, margin, worst)) from None
+        finally:
+            solve_time += time.process_time() - start
+        iters += int(opti.stats().get("iter_count", 0))
+        c_opt, T_opt = np.array(sol.value(c)).reshape(-1), float(sol.value(T))
+        peak = fine.peak(c_opt, T_opt)[0]
+        if peak <= (1.0 - margin) * (1.0 + PEAK_RTOL):
+            break
+        factor *= (1.0 - margin) / peak
+        opti.set_initial(c, c_opt)
+        opti.set_initial(T, T_opt)
+    return _result(design, loop, ref, timing, c_opt, T_opt, path, margin, fine, params,
+                   str(opti.stats().get("return_status", "")), solve_time, iters, L, points)
+
+
+class _FineGrid:
+    """The planned feedforward on :data:`CHECK_POINTS` points of ``[0, 1]`` (ends excluded: at rest, singular)."""
+
+    def __init__(self, timing, f_point, order, params, limits):
+        self.tau = np.linspace(0.0, 1.0, CHECK_POINTS)
+        self.B = timing.matrices(self.tau, order)
+        self.f = f_point.map(CHECK_POINTS - 2)
+        self.params, self.limits = params, limits
+
+    def peak(self, c, T):
+        """``(largest |act_i| / limit_i, index of its actuator)`` of the timing ``(c, T)``."""
+        s_jets = _time_jets(self.B, c, T)[:, 1:-1]
+        ratio = _ratios(None, self.f, s_jets, self.params, self.limits)
+        return float(np.nanmax(ratio)), int(np.nanargmax(np.nanmax(ratio, axis=0)))
+
+
+def _failure(opti, margin, worst):
+    hint = ""
+    if worst is not None:
+        hint = (f"; even the slowest start tried needs |{worst[0]}| = {worst[1]:.3g} of its limit: the path's "
+                f"geometry alone may exceed it")
+    return (f"plan: IPOPT found no timing within {1 - margin:g} of the actuator limits (status {_status(opti)})"
+            f"{hint}")
+
+
+def _greville(timing):
+    """Greville abscissae of the timing spline: coefficients there give ``s(tau) = tau`` exactly."""
+    p, t = timing.degree, timing.knots
+    return np.array([np.mean(t[i + 1:i + p + 1]) for i in range(timing.size)])
+
+
+def _feasible_start(loop, f_map, B, c, params, limits, cap, span):
+    """``(T0, worst)``: a duration at which the start timing keeps every ``|act_i| / limit_i <= cap``.
+
+    ``worst`` is ``None``, or ``(actuator, fraction)`` when even the slowest
+    duration tried (``1.5^60`` times the span) needs more: a limit that no
+    pace satisfies (e.g. a steering angle set by the curvature alone).
+    """
+    T = span
+    for _ in range(60):
+        ratio = _ratios(loop, f_map, _time_jets(B, c, T), params, limits)
+        if np.all(np.isfinite(ratio)) and np.max(ratio) <= cap:
+            break
+        T *= 1.5
+    else:
+        ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+        i = int(np.argmax(np.max(ratio, axis=0)))
+        return T, (loop.actuator_names[i], float(np.max(ratio[:, i])))
+    for _ in range(60):  # as tight as the start allows: IPOPT then starts near the optimum's scale
+        ratio = _ratios(loop, f_map, _time_jets(B, c, T / 1.2), params, limits)
+        if not (np.all(np.isfinite(ratio)) and np.max(ratio) <= cap):
+            break
+        T /= 1.2
+    return T, None
+
+
+def _status(opti):
+    try:
+        return str(opti.stats().get("return_status", "failed"))
+    except RuntimeError:
+        return "failed"
+
+
+def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status, solve_time, iters, L, points):
+    from flatdesign.simulation.feasibility import reference_feasibility
+    tau = fine.tau
+    s_jets = _time_jets(fine.B, c, T)
+    peak, which = fine.peak(c, T)
+    peak_actuator = loop.actuator_names[which]
+    y_fine = _y_jet(ref, s_jets, 0)[:, 0, :]
+    extent = max(float(np.max(np.ptp(y_fine, axis=0))), 1e-12)
+    n = points if points is not None else max(2 * L + 1, 16)
+    while True:
+        table, spline = _output(ref, timing, c, T, n, path.periodic)
+        deviation = float(np.max(np.linalg.norm(spline.jet(tau * T, 0)[:, 0, :] - y_fine, axis=1)))
+        if points is not None or deviation <= FIT_RTOL * extent or 2 * n > MAX_POINTS:
+            break
+        n *= 2
+    check = reference_feasibility(spline, design.model, params, tau * T, design.direction,
+                                  design.controller.guard_floor)
+    g1 = ref.jet([path.start], 1)[0, 1]
+    direction = g1 / np.linalg.norm(g1) if np.linalg.norm(g1) > 0 else g1
+    return PlanResult(T, spline, table, margin, peak, float(check.peak_ratio), peak_actuator, deviation, status,
+                      solve_time, iters, L, path.start, path.end, path.periodic, tuple(y_fine[0].tolist()),
+                      tuple(float(x) for x in direction), tau * T, s_jets[0])
+
+
+def _output(ref, timing, c, T, n, periodic):
+    """The planned ``y`` sampled at ``n`` times (closing point included if periodic) as a ``spline`` table."""
+    tau = np.linspace(0.0, 1.0, n)
+    y = _y_jet(ref, _time_jets(timing.matrices(tau, 0), c, T), 0)[:, 0, :]
+    if periodic:
+        y[-1] = y[0]  # the closing point, exactly
+    times = [float(x) for x in tau * T]
+    table = {"type": "spline", "points": [[float(v) for v in row] for row in y], "times": times,
+             "periodic": bool(periodic), "degree": OUTPUT_DEGREE}
+    return table, Spline(points=table["points"], times=times, periodic=periodic, degree=OUTPUT_DEGREE)
+
+
+def reference_toml(table: dict) -> str:
+    """A ``[reference]`` table as TOML text (numbers to full precision, one point per line)."""
+    def num(x):
+        return repr(float(x))
+    lines = ["[reference]", f'type = "{table["type"]}"', "points = ["]
+    lines += [f"    [{', '.join(num(v) for v in row)}]," for row in table["points"]]
+    lines.append("]")
+    times = [num(t) for t in table["times"]]
+    lines.append("times = [")
+    lines += ["    " + ", ".join(times[i:i + 6]) + "," for i in range(0, len(times), 6)]
+    lines.append("]")
+    lines.append(f"periodic = {'true' if table['periodic'] else 'false'}")
+    lines.append(f"degree = {int(table['degree'])}")
+    return "\n".join(lines) + "\n"
