@@ -71,6 +71,8 @@ FIT_RTOL = 1e-4
 MONOTONE_FLOOR = 1e-4
 #: Points of the fine grid on which the planned timing and the output spline are checked.
 CHECK_POINTS = 4001
+#: IPOPT iterations at most per solve (a feasible plan takes well under a hundred).
+MAX_ITER = 500
 #: Re-solves with a tightened collocated bound when the fine grid exceeds ``1 - margin`` by more than PEAK_RTOL.
 REFINEMENTS = 3
 PEAK_RTOL = 1e-3
@@ -259,7 +261,7 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     opti.set_initial(T, T0)
     # expand: the NLP in SX, several times faster to evaluate than the MX graph
     opti.solver("ipopt", {"expand": True, "print_time": False, "ipopt.print_level": 5 if verbose else 0,
-                          "ipopt.sb": "yes", "ipopt.max_iter": 3000, "ipopt.tol": 1e-9})
+                          "ipopt.sb": "yes", "ipopt.max_iter": MAX_ITER, "ipopt.tol": 1e-9})
     fine = _FineGrid(timing, f_point, r, params, limits)
     factor, solve_time, iters = 1.0, 0.0, 0
     for _ in range(REFINEMENTS + 1):
@@ -302,7 +304,7 @@ class _FineGrid:
 def _failure(opti, margin, worst):
     hint = ""
     if worst is not None:
-        hint = (f"; even the slowest start tried needs |{worst[0]}| = {worst[1]:.3g} of its limit: the path's "
+        hint = (f"; even the slowest start tried needs |{worst[0]}| at {worst[1]:.3g} times its limit: the path's "
                 f"geometry alone may exceed it")
     return (f"plan: IPOPT found no timing within {1 - margin:g} of the actuator limits (status {_status(opti)})"
             f"{hint}")

@@ -751,7 +751,7 @@ class Waypoints(_PiecewiseReference):
     --------
     >>> ref = Waypoints(points=[[0, 0], [1, 0]], speed=0.5)
     >>> T = ref.total_duration
-    >>> T, float(ref.jet([T / 2], 1)[0, 1, 0])
+    >>> T, round(float(ref.jet([T / 2], 1)[0, 1, 0]), 12)
     (4.0, 0.5)
     """
 

@@ -1,0 +1,172 @@
+"""``flatdesign plan``: the fastest timing within the limits less a margin, tracked by the simulator within the limits.
+
+The optimum is checked against a closed form (a circle: constant pace, the
+outer wheel at its capped limit), the planned table is simulated in closed
+loop, and the bad inputs of issue 15 (margin outside (0, 1), a path that
+IPOPT cannot time) give one line and exit 2.
+"""
+
+import dataclasses
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from flatdesign.cli import main
+from flatdesign.errors import FlatdesignError, OptimizationError
+from flatdesign.simulation.design import builtin_design_text, design_from_dict, load_design
+from flatdesign.simulation.feasibility import reference_feasibility
+from flatdesign.simulation.planning import PEAK_RTOL, check_margin, plan, reference_toml
+from flatdesign.simulation.references import Spline, reference_from_table
+
+MARGIN = 0.2
+#: The timing spline's optimum against the closed form of a constant-pace circle (the optimum is in the family).
+CIRCLE_RTOL = 1e-6
+#: What the closed loop may add to the feedforward when it tracks from the reference's start (fraction of a limit).
+FEEDBACK_SHARE = MARGIN
+#: Tracking error of the planned reference from its start at rest (m).
+TRACKING_M = 0.01
+
+
+def _start_on(design, summary):
+    """The design with the planned reference and the plant at rest at its start, facing along the path."""
+    ref = reference_from_table(summary["reference"])
+    (x, y), (dx, dy) = summary["start_point"], summary["start_direction"]
+    values = {item.key: [0.0] * len(item.symbols) for item in design.model.initial}
+    values["pose"] = [x, y, math.atan2(dy, dx)]
+    return dataclasses.replace(design, reference=ref, initial=design.initial.replace(**values),
+                               duration=summary["total_time_s"] + 5.0)
+
+
+def test_plan_json_is_tracked_within_the_limits(capsys):
+    from flatdesign.simulation.metrics import simulation_metrics
+    from flatdesign.simulation.simulator import simulate
+    assert main(["plan", "--design", "rest_to_rest", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["solver_status"] == "Solve_Succeeded" and out["reference"]["type"] == "spline"
+    assert out["peak_fraction"] <= (1 - MARGIN) * (1 + PEAK_RTOL)
+    assert out["peak_fraction"] >= (1 - MARGIN) * (1 - PEAK_RTOL)  # the optimum uses what it may: it is tight
+    original = load_design("rest_to_rest")
+    assert out["total_time_s"] < original.reference.move_time  # faster than the hand-written 30 s move
+    d = _start_on(original, out)
+    m = simulation_metrics(simulate(d))
+    assert m["actuator_limit_respected"] and m["saturated_fraction"] == 0.0
+    assert m["max_actuator_fraction"] <= 1 - MARGIN + FEEDBACK_SHARE / 10  # the feedback needs little of its share
+    assert m["max_error_m"] <= TRACKING_M and m["settled"]
+
+
+def test_circle_optimum_is_the_constant_pace_at_the_capped_outer_wheel():
+    d = load_design("default")
+    res = plan(d, margin=MARGIN)
+    r, b, w_max, R = d.plant.wheel_radius, d.plant.track_width, d.plant.wheel_speed_max, d.reference.radius
+    v = (1 - MARGIN) * r * w_max / (1 + b / (2 * R))
+    assert res.periodic and res.total_time_s == pytest.approx(2 * math.pi * R / v, rel=CIRCLE_RTOL)
+    assert res.reference.periodic and res.output_peak_fraction == pytest.approx(1 - MARGIN, rel=CIRCLE_RTOL)
+
+
+def test_text_output_is_a_design_ready_table(capsys):
+    assert main(["plan", "--design", "waypoints"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("# flatdesign plan --design waypoints --margin 0.2: total time")
+    table = tomllib.loads(text)["reference"]
+    ref = reference_from_table(table)
+    assert isinstance(ref, Spline) and not ref.periodic and ref.degree == 5
+    d = dataclasses.replace(load_design("waypoints"), reference=ref)
+    report = reference_feasibility(ref, d.model, d.plant.vector, np.linspace(0, ref.times[-1], 5001))
+    assert report.peak_ratio <= (1 - MARGIN) * (1 + PEAK_RTOL)
+    assert ref.times[-1] < load_design("waypoints").reference.total_duration  # retimed faster
+    assert reference_toml(table) in text
+
+
+@pytest.mark.parametrize("margin", ["0", "1", "-0.1", "1.5", "nan", "inf"])
+def test_margin_outside_the_open_unit_interval_exits_2(capsys, margin):
+    assert main(["plan", "--design", "rest_to_rest", "--margin", margin]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "margin: expected a fraction in (0, 1)" in cap.err
+
+
+def test_check_margin_refuses_non_numbers():
+    for bad in (True, "0.2", None):
+        with pytest.raises(FlatdesignError, match="margin"):
+            check_margin(bad)
+    assert check_margin(0.25) == 0.25
+
+
+def _car_design(tmp_path, radius):
+    data = tomllib.loads(builtin_design_text("composite"))
+    data["plant"] = {"model": "car", "wheelbase": 0.2, "steering_max": 0.5, "speed_max": 0.5}
+    data["reference"]["segments"] = [{"type": "line", "length": 1.0}, {"type": "arc", "radius": radius,
+                                                                       "angle": math.pi / 2}]
+    data["reference"]["periodic"] = False
+    data["duration"] = 10.0
+    path = tmp_path / "car.toml"
+    path.write_text(reference_free_toml(data))
+    return str(path)
+
+
+def reference_free_toml(data):
+    """Write the few tables of a design back as TOML (test helper: numbers and flat tables only)."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines += [f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_a_turn_tighter_than_the_steering_allows_is_one_line_with_the_solver_status(tmp_path, capsys):
+    # the car turns at most on a radius wheelbase / tan(steering_max) = 0.366 m, whatever the speed
+    assert main(["plan", "--design", _car_design(tmp_path, 0.2)]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "Traceback" not in cap.err
+    assert "plan: IPOPT found no timing within 0.8 of the actuator limits (status " in cap.err
+    assert "|delta|" in cap.err and "geometry alone" in cap.err
+    assert main(["plan", "--design", _car_design(tmp_path, 0.6), "--json"]) == 0  # a turn it can take
+    assert json.loads(capsys.readouterr().out)["peak_actuator"] in ("delta", "v_cmd")
+
+
+PLANT_TABLES = {
+    "ddwmr": {"model": "ddwmr", "wheel_radius": 0.033, "track_width": 0.16, "wheel_speed_max": 6.67},
+    "ddwmr_dynamic": {"model": "ddwmr_dynamic", "wheel_radius": 0.033, "track_width": 0.16, "mass": 1.0,
+                      "yaw_inertia": 0.01, "torque_max": 0.01},
+    "car": {"model": "car", "wheelbase": 0.2, "steering_max": 0.5, "speed_max": 0.5},
+}
+
+
+@pytest.mark.parametrize("plant", list(PLANT_TABLES))
+def test_plan_on_each_plant_is_within_the_limits_and_tight(plant):
+    data = tomllib.loads(builtin_design_text("waypoints"))
+    data["plant"] = PLANT_TABLES[plant]
+    data["controller"] = {"type": "poles", "pole": 2.0}
+    data["initial"] = {"pose": [0.0, 0.0, 0.3]}
+    data.pop("measurement_noise")
+    d = design_from_dict(data, "w.toml")
+    res = plan(d, margin=MARGIN, intervals=16)
+    assert res.peak_fraction == pytest.approx(1 - MARGIN, rel=PEAK_RTOL)
+    assert res.output_peak_fraction <= (1 - MARGIN) * (1 + 10 * PEAK_RTOL)
+    assert res.max_deviation <= 1e-3
+    slower = dataclasses.replace(d, reference=res.reference)
+    ratio = reference_feasibility(slower.reference, d.model, d.plant.vector, res.t, 1).peak_ratio
+    assert ratio == pytest.approx(res.output_peak_fraction, rel=1e-9)
+
+
+def test_ipopt_failure_is_an_optimization_error(monkeypatch):
+    import casadi as ca
+
+    def fail(self):
+        raise RuntimeError("Infeasible_Problem_Detected")
+
+    monkeypatch.setattr(ca.Opti, "solve", fail)
+    with pytest.raises(OptimizationError, match=r"plan: IPOPT found no timing .* \(status "):
+        plan(load_design("rest_to_rest"))
