@@ -45,9 +45,9 @@ BISECTION_RTOL = 1e-3
 REPEAT = 3
 
 
-def candidate(design):
+def candidate(design, intervals=None):
     start = time.process_time()
-    res = plan(design, margin=MARGIN)
+    res = plan(design, margin=MARGIN) if intervals is None else plan(design, margin=MARGIN, intervals=intervals)
     return res, time.process_time() - start
 
 
@@ -120,6 +120,7 @@ def main():
     cpu_ours = statistics.median(c for _, c in ours)
     cpu_p2p = statistics.median(c for _, c, _, _ in theirs)
     infimum = L / (r * (1 - MARGIN) * w_max)
+    finer = {n: candidate(design, n) for n in (48, 96)}
     report("plan", {
         "task": f"DDWMR rest to rest over {L} m, |w| <= {1 - MARGIN} w_max",
         "bang-bang infimum L / V (s)": round(infimum, 4),
@@ -132,6 +133,8 @@ def main():
         "point_to_point: peak |w| / w_max on a fine grid": round(peak_p2p, 6),
         "point_to_point: CPU s (bisection, median)": round(cpu_p2p, 2),
         "point_to_point: solves per bisection": solves,
+        **{f"plan --intervals {n}: time (s), CPU s": (round(res_n.total_time_s, 4), round(cpu_n, 3))
+           for n, (res_n, cpu_n) in finer.items()},
         "CPU ratio point_to_point / plan": round(cpu_p2p / cpu_ours, 1),
         "time ratio plan / point_to_point": round(res.total_time_s / T_p2p, 4),
     })
