@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from flatdesign.cli import main
-from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError
+from flatdesign.errors import DesignFileError, ParameterError
 from flatdesign.simulation.design import BUILTIN_DESIGNS, builtin_design_text, design_from_dict, load_design
 from flatdesign.simulation.references import (REFERENCE_TYPES, Circle, Composite, Lemniscate, Line, RestToRest,
                                               Spline, Waypoints, reference_from_table)

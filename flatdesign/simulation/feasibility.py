@@ -183,8 +183,8 @@ class FeasibilityReport:
             out.append(f"reference: {self._need()}: the actuators will saturate (--allow-infeasible)")
         if self.singular_intervals:
             where = ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in self.singular_intervals[:MAX_LISTED])
-            more = f" and {len(self.singular_intervals) - MAX_LISTED} more" if len(self.singular_intervals) > MAX_LISTED \
-                else ""
+            extra = len(self.singular_intervals) - MAX_LISTED
+            more = f" and {extra} more" if extra > 0 else ""
             what = (f"|{self.guard}| is below the guard floor {self.guard_floor:g} {self.guard_unit}".rstrip()
                     if self.guard is not None
                     else "the flat maps are not finite")

@@ -49,7 +49,8 @@ import casadi as ca
 import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError, ParameterTypeError, describe
-from flatdesign.simulation.references import MAX_POINTS, Spline, _compose
+from flatdesign.simulation.piecewise import compose_jets
+from flatdesign.simulation.references import MAX_POINTS, Spline
 from flatdesign.validation import check_int
 
 __all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",
@@ -158,7 +159,7 @@ def _point_function(loop, path_ref, chart):
     params = ca.SX.sym("params", len(loop.parameters))
     g = path_ref.casadi_jet(sj[0], r)
     gamma = [g[j * m:(j + 1) * m] for j in range(r + 1)]
-    y = _compose(gamma, [sj[j] for j in range(r + 1)])
+    y = compose_jets(gamma, [sj[j] for j in range(r + 1)])
     _, _, _, _, act = loop.feedforward_function(chart)(ca.vertcat(*y), params)
     return ca.Function("fd_plan_feedforward", [sj, params], [act], ["s_jet", "params"], ["act"])
 
@@ -172,7 +173,7 @@ def _time_jets(B, c, T):
 def _y_jet(path_ref, s_jets, order):
     """Jet of ``y = gamma(s(t))`` in NumPy: ``(K, order + 1, m)`` from ``s_jets (order + 1, K)``."""
     g = path_ref.jet(s_jets[0], order)
-    y = _compose([g[:, j, :] for j in range(order + 1)], [s_jets[j][:, None] for j in range(order + 1)])
+    y = compose_jets([g[:, j, :] for j in range(order + 1)], [s_jets[j][:, None] for j in range(order + 1)])
     return np.stack(y, axis=1)
 
 

@@ -48,6 +48,8 @@ from typing import Callable
 import numpy as np
 
 from flatdesign.errors import DesignFileError, ParameterError, ParameterTypeError, describe
+from flatdesign.simulation.piecewise import (Piecewise, compose_jets, interpolating_spline, masks,
+                                            ramp_timing, smoothstep)
 from flatdesign.validation import check_real, check_vector
 
 __all__ = ["Reference", "Circle", "Lemniscate", "Line", "Waypoints", "Spline", "Composite", "RestToRest",
@@ -455,183 +457,15 @@ def _times_key(name, value, count) -> np.ndarray:
     return out
 
 
-def _factorials(k):
-    return [float(math.factorial(j)) for j in range(k + 1)]
-
-
-class _Piecewise:
-    """A piecewise polynomial ``y(t)``: on ``[b_i, b_{i+1})``, ``sum_p c[i, p] (t - b_i)^p``.
-
-    ``outside``: ``"hold"`` (before ``b_0`` and from ``b_n`` on, the end value
-    with zero derivatives), ``"extend"`` (the end polynomials go on) or
-    ``"periodic"`` (period ``b_n - b_0``). :meth:`jet` (NumPy) and
-    :meth:`casadi` evaluate the same selected coefficients by the same Horner
-    scheme, so they agree to rounding, at the breaks too (both take the
-    piece that starts there).
-    """
-
-    def __init__(self, breaks, coefs, outside):
-        self.breaks = np.asarray(breaks, dtype=float)
-        self.coefs = np.asarray(coefs, dtype=float)  # (n, k + 1, dim), ascending powers
-        self.outside = outside
-        self.pieces, k1, self.dim = self.coefs.shape
-        self.degree = k1 - 1
-        # derivative j: coefficient q is c[q + j] (q + j)! / q!
-        fact = _factorials(self.degree)
-        self._scale = [np.array([fact[q + j] / fact[q] for q in range(k1 - j)]) for j in range(k1)]
-        self.start_value = self.coefs[0, 0].copy()
-        self.end_value = self._horner_np(self.coefs[-1:, :, :], np.array([self.breaks[-1] - self.breaks[-2]]), 0)[0]
-
-    def _local_np(self, t):
-        b = self.breaks
-        if self.outside == "periodic":
-            u = t - b[0]
-            P = b[-1] - b[0]
-            t = b[0] + (u - P * np.floor(u / P))
-        idx = np.clip(np.searchsorted(b, t, side="right") - 1, 0, self.pieces - 1)
-        return t, idx, t - b[idx]
-
-    def _horner_np(self, c, tau, j):
-        """``j``-th derivative from coefficients ``c (N, k + 1, dim)`` at local times ``tau (N,)``."""
-        if j > self.degree:
-            return np.zeros((tau.size, self.dim))
-        d = c[:, j:, :] * self._scale[j][None, :, None]
-        out = d[:, -1, :].copy()
-        for q in range(d.shape[1] - 2, -1, -1):
-            out = out * tau[:, None] + d[:, q, :]
-        return out
-
-    def jet(self, t, order):
-        t = np.asarray(t, dtype=float)
-        tt, idx, tau = self._local_np(t)
-        c = self.coefs[idx]
-        out = np.empty((t.size, order + 1, self.dim))
-        for j in range(order + 1):
-            out[:, j, :] = self._horner_np(c, tau, j)
-        if self.outside == "hold":
-            before, after = t < self.breaks[0], t >= self.breaks[-1]
-            out[before, 0, :], out[after, 0, :] = self.start_value, self.end_value
-            out[before | after, 1:, :] = 0.0
-        return out
-
-    def casadi(self, t, order):
-        """The jet at a CasADi scalar ``t`` as a list of ``order + 1`` column vectors (``dim``)."""
-        import casadi as ca
-        b = self.breaks
-        tt = t
-        if self.outside == "periodic":
-            u = t - b[0]
-            P = b[-1] - b[0]
-            tt = b[0] + (u - P * ca.floor(u / P))
-        masks = _masks(tt, b[:-1])
-        base = sum(m * b[i] for i, m in enumerate(masks))
-        tau = tt - base
-        c = [[sum(m * self.coefs[i, p, d] for i, m in enumerate(masks)) for d in range(self.dim)]
-             for p in range(self.degree + 1)]
-        out = []
-        for j in range(order + 1):
-            if j > self.degree:
-                out.append(ca.DM.zeros(self.dim, 1))
-                continue
-            comp = []
-            for dd in range(self.dim):
-                dcoef = [c[q + j][dd] * self._scale[j][q] for q in range(self.degree + 1 - j)]
-                acc = dcoef[-1]
-                for q in range(len(dcoef) - 2, -1, -1):
-                    acc = acc * tau + dcoef[q]
-                comp.append(acc)
-            out.append(ca.vertcat(*comp))
-        if self.outside == "hold":
-            before, after = t < b[0], t >= b[-1]
-            out = ([ca.if_else(before, ca.DM(self.start_value), ca.if_else(after, ca.DM(self.end_value), out[0]))]
-                   + [ca.if_else(ca.logic_or(before, after), ca.DM.zeros(self.dim, 1), o) for o in out[1:]])
-        return out
-
-
-def _masks(t, starts):
-    """CasADi 0/1 indicators of the piece ``i`` with ``starts[i] <= t < starts[i+1]`` (first/last piece beyond).
-
-    Exactly one is 1, so ``sum(mask_i * number_i)`` selects one piece's number
-    without rounding: the same number NumPy's ``searchsorted`` picks.
-    """
-    n = len(starts)
-    if n == 1:
-        return [1]
-    steps = [t >= starts[i] for i in range(1, n)]
-    return [1 - steps[0]] + [steps[i - 1] - steps[i] for i in range(1, n - 1)] + [steps[-1]]
-
-
-def _spline(times, points, degree, ends) -> _Piecewise:
-    """Interpolating spline of odd ``degree`` through ``points`` at ``times``, as a :class:`_Piecewise`.
-
-    ``ends``: ``"rest"`` (derivatives ``1 .. degree - 1`` zero at both ends;
-    knots averaged from the data sites, de Boor's choice, so the collocation
-    matrix is regular), ``"periodic"`` (``points[0] == points[-1]``, the
-    spline closes with every derivative) or ``"natural"`` (derivatives ``2 ..
-    (degree + 1) / 2`` zero at the ends: straight, unhurried ends; a regular
-    path for planning, extended by its end polynomials).
-    """
-    from scipy.interpolate import make_interp_spline
-    x, y, k = np.asarray(times, float), np.asarray(points, float), int(degree)
-    zeros = np.zeros(y.shape[1])
-    try:
-        if ends == "periodic":
-            spl = make_interp_spline(x, y, k=k, bc_type="periodic")
-        elif ends == "rest":
-            sites = np.r_[[x[0]] * k, x[1:-1], [x[-1]] * k]
-            n_coef = sites.size
-            inner = [float(np.mean(sites[j:j + k])) for j in range(1, n_coef - k)]
-            knots = np.r_[[x[0]] * (k + 1), inner, [x[-1]] * (k + 1)]
-            bc = [(j, zeros) for j in range(1, k)]
-            spl = make_interp_spline(x, y, k=k, t=knots, bc_type=(bc, bc))
-        else:
-            bc = [(j, zeros) for j in range(2, (k + 1) // 2 + 1)]
-            spl = make_interp_spline(x, y, k=k, bc_type=(bc, bc))
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise ParameterError(f"reference.points: cannot interpolate these points with a spline of degree {k} "
-                             f"({exc})") from None
-    breaks = np.unique(spl.t[(spl.t >= x[0]) & (spl.t <= x[-1])])
-    fact = _factorials(k)
-    coefs = np.stack([spl(breaks[:-1], nu=p) / fact[p] for p in range(k + 1)], axis=1)
-    if not np.all(np.isfinite(coefs)):
-        raise ParameterError(f"reference.points: the spline of degree {k} through these points is not finite")
-    return _Piecewise(breaks, coefs, {"rest": "hold", "periodic": "periodic", "natural": "extend"}[ends])
-
-
-def _smoothstep(q):
-    """``sigma(x)`` of degree ``2 q + 1``: ``0 -> 1`` on ``[0, 1]`` with derivatives ``1..q`` zero at both ends."""
-    from numpy.polynomial import Polynomial as Poly
-    one_minus = Poly([1.0, -1.0])
-    sigma = sum(math.comb(q + j, j) * one_minus**j for j in range(q + 1)) * Poly([0.0, 1.0]) ** (q + 1)
-    return sigma
-
-
-def _compose(gamma, s):
-    """Jet of ``y(t) = gamma(s(t))`` (Faa di Bruno, by truncated Taylor series).
-
-    ``gamma[m]``: ``gamma^(m)`` at ``s(t)``, ``s[j]``: ``s^(j)(t)``, ``j, m = 0..n``;
-    works on NumPy arrays (``gamma[m]`` ``(N, dim)``, ``s[j]`` ``(N, 1)``) and on CasADi expressions.
-    """
-    n = len(s) - 1
-    a = [0.0] + [s[j] / math.factorial(j) for j in range(1, n + 1)]  # Taylor coefficients of s(t + h) - s(t)
-    y = [gamma[0]] + [0.0] * n
-    power = [1.0] + [0.0] * n  # (s(t + h) - s(t))^m, truncated at h^n
-    for m in range(1, n + 1):
-        power = [0.0] * m + [sum(power[i] * a[j - i] for i in range(m - 1, j)) for j in range(m, n + 1)]
-        for j in range(m, n + 1):
-            y[j] = y[j] + gamma[m] * (power[j] / math.factorial(m))
-    return [y[j] * math.factorial(j) for j in range(n + 1)]
-
-
 def _stack_casadi(parts):
     import casadi as ca
     return ca.vertcat(*parts)
 
 
-class _PiecewiseReference(Reference):
-    """Shared evaluation of the piecewise types: :meth:`_build` returns a :class:`_Piecewise`."""
+class PiecewiseReference(Reference):
+    """Shared evaluation of the piecewise types: :meth:`_build` returns a :class:`Piecewise`."""
 
-    def _pieces(self) -> _Piecewise:
+    def _pieces(self) -> Piecewise:
         return self.__dict__["_piecewise"]
 
     @property
@@ -647,7 +481,7 @@ class _PiecewiseReference(Reference):
 
 
 @dataclass(frozen=True)
-class Spline(_PiecewiseReference):
+class Spline(PiecewiseReference):
     """A spline of odd ``degree`` through ``points`` at ``times``: ``C^(degree - 1)``.
 
     Not periodic: it starts and ends at rest (derivatives ``1 .. degree - 1``
@@ -688,7 +522,8 @@ class Spline(_PiecewiseReference):
         object.__setattr__(self, "periodic", periodic)
         object.__setattr__(self, "degree", degree)
         k = DEFAULT_DEGREE if degree is None else degree
-        object.__setattr__(self, "_piecewise", _spline(times, pts, k, "periodic" if periodic else "rest"))
+        object.__setattr__(self, "_piecewise",
+                           interpolating_spline(times, pts, k, "periodic" if periodic else "rest"))
 
     @property
     def smoothness(self):
@@ -701,7 +536,7 @@ class Spline(_PiecewiseReference):
         if self.periodic:
             return PlanningPath(self, self.times[0], self.times[-1], True)
         # the same points and times with natural ends: regular at the ends (the rest is the new timing's job)
-        natural = _spline(self.times, self.points, self._pieces().degree, "natural")
+        natural = interpolating_spline(self.times, self.points, self._pieces().degree, "natural")
         return PlanningPath(_Path(natural), self.times[0], self.times[-1], False)
 
 
@@ -721,8 +556,8 @@ def _replace(ref, **changes):
     return dataclasses.replace(ref, **changes)
 
 
-class _Path(_PiecewiseReference):
-    """A :class:`_Piecewise` as a reference (the geometric paths that planning retimes)."""
+class _Path(PiecewiseReference):
+    """A :class:`Piecewise` as a reference (the geometric paths that planning retimes)."""
 
     def __init__(self, pieces):
         self.__dict__["_piecewise"] = pieces
@@ -733,7 +568,7 @@ class _Path(_PiecewiseReference):
 
 
 @dataclass(frozen=True)
-class Waypoints(_PiecewiseReference):
+class Waypoints(PiecewiseReference):
     """A smooth path through ``points`` at ``speed`` (m/s; one, or one per segment) or in ``total_time`` (s).
 
     The path is a natural spline of odd ``degree`` through the points (see
@@ -800,12 +635,12 @@ class Waypoints(_PiecewiseReference):
         k = DEFAULT_DEGREE if degree is None else degree
         knots = np.r_[0.0, np.cumsum(seg)]
         if periodic:
-            object.__setattr__(self, "_piecewise", _spline(knots, pts, k, "periodic"))
+            object.__setattr__(self, "_piecewise", interpolating_spline(knots, pts, k, "periodic"))
             object.__setattr__(self, "_timing", None)
             object.__setattr__(self, "total_duration", float(knots[-1]))
             return
-        path = _spline(knots, pts, k, "natural")
-        timing = _ramp_timing(knots[-1], seg[0], seg[-1], k - 2)
+        path = interpolating_spline(knots, pts, k, "natural")
+        timing = ramp_timing(knots[-1], seg[0], seg[-1], k - 2)
         object.__setattr__(self, "_piecewise", path)
         object.__setattr__(self, "_timing", timing)
         #: Time from the start to the arrival at rest at the last point (s); the period if periodic.
@@ -826,7 +661,7 @@ class Waypoints(_PiecewiseReference):
             return self._pieces().jet(t, order)
         s = timing.jet(t, order)  # (N, order + 1, 1)
         g = self._pieces().jet(s[:, 0, 0], order)
-        y = _compose([g[:, m, :] for m in range(order + 1)], [s[:, j, :] for j in range(order + 1)])
+        y = compose_jets([g[:, m, :] for m in range(order + 1)], [s[:, j, :] for j in range(order + 1)])
         return np.stack(y, axis=1)
 
     def casadi_jet(self, t, order=2):
@@ -836,43 +671,15 @@ class Waypoints(_PiecewiseReference):
             return _stack_casadi(self._pieces().casadi(t, order))
         s = timing.casadi(t, order)
         g = self._pieces().casadi(s[0][0], order)
-        return _stack_casadi(_compose(g, [x[0] for x in s]))
+        return _stack_casadi(compose_jets(g, [x[0] for x in s]))
 
     def planning_path(self, span=None):
         pieces = self._pieces()
         return PlanningPath(_Path(pieces), float(pieces.breaks[0]), float(pieces.breaks[-1]), self.periodic)
 
 
-def _ramp_timing(length, first, last, q) -> _Piecewise:
-    """``s(t)``: from rest up to ``s' = 1`` over ``first`` s, cruise, down to rest over ``last`` s; ``s(end) = length``.
-
-    The ramps are the integral of a smoothstep of ``q`` zero end derivatives
-    (``s`` is ``C^(q+1)``); each covers half its segment: ``first / 2`` and ``last / 2``.
-    """
-    sigma = _smoothstep(q)
-    big = sigma.integ()  # int_0^x sigma, = 1/2 at x = 1
-    deg = big.degree()
-    up = np.zeros(deg + 1)
-    up[:deg + 1] = [big.coef[p] * first ** (1 - p) for p in range(deg + 1)]
-    cruise = length - 0.5 * (first + last)
-    down = np.zeros(deg + 1)
-    # s = length - last/2 + tau - last * big(tau / last), tau = t - t_down (sigma(1 - x) = 1 - sigma(x))
-    down[:deg + 1] = [-big.coef[p] * last ** (1 - p) for p in range(deg + 1)]
-    down[0] += length - 0.5 * last
-    down[1] += 1.0
-    breaks, coefs = [0.0, first], [up]
-    if cruise > 1e-12 * length:
-        line = np.zeros(deg + 1)
-        line[0], line[1] = 0.5 * first, 1.0
-        breaks.append(first + cruise)
-        coefs.append(line)
-    breaks.append(breaks[-1] + last)
-    coefs.append(down)
-    return _Piecewise(breaks, np.array(coefs)[:, :, None], "hold")
-
-
 @dataclass(frozen=True)
-class RestToRest(_PiecewiseReference):
+class RestToRest(PiecewiseReference):
     """From ``start`` to ``goal`` in ``move_time`` s, starting at ``start_time``: a polynomial at rest at both ends.
 
     ``y(t) = start + (goal - start) sigma((t - start_time) / move_time)`` with
@@ -921,11 +728,11 @@ class RestToRest(_PiecewiseReference):
         object.__setattr__(self, "move_time", move)
         object.__setattr__(self, "start_time", t0)
         object.__setattr__(self, "continuity", None if q is None else int(q))
-        sigma = _smoothstep(DEFAULT_CONTINUITY if q is None else int(q)).coef
+        sigma = smoothstep(DEFAULT_CONTINUITY if q is None else int(q)).coef
         delta = pts[1] - pts[0]
         coefs = np.array([sigma[p] * move ** (-p) * delta for p in range(sigma.size)])
         coefs[0] += pts[0]
-        object.__setattr__(self, "_piecewise", _Piecewise([t0, t0 + move], coefs[None], "hold"))
+        object.__setattr__(self, "_piecewise", Piecewise([t0, t0 + move], coefs[None], "hold"))
 
     @property
     def smoothness(self):
@@ -943,7 +750,7 @@ class RestToRest(_PiecewiseReference):
         # the straight segment at unit speed: s is the distance travelled
         delta = np.subtract(self.goal, self.start)
         length = float(np.linalg.norm(delta))
-        line = _Piecewise([0.0, length], np.array([[self.start, delta / length]]), "extend")
+        line = Piecewise([0.0, length], np.array([[self.start, delta / length]]), "extend")
         return PlanningPath(_Path(line), 0.0, length, False)
 
 
@@ -1078,7 +885,7 @@ class Composite(Reference):
         order = _order(order)
         rows = self.__dict__["_rows"]
         tt = self._wrap(t, ca.floor)
-        r = [sum(m * rows[i, j] for i, m in enumerate(_masks(tt, rows[:, 0]))) for j in range(8)]
+        r = [sum(m * rows[i, j] for i, m in enumerate(masks(tt, rows[:, 0]))) for j in range(8)]
         parts = self._jet_parts(tt - r[0], r[1:], order, ca.sin, ca.cos, ca.if_else)
         return ca.vertcat(*[x for p in parts for x in p])
 
