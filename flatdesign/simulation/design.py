@@ -55,7 +55,8 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
+import os
+import stat
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
@@ -74,7 +75,7 @@ __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "M
            "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes"]
 
 #: Built-in designs in ``flatdesign/designs/<name>.toml``.
-BUILTIN_DESIGNS = ("default", "paper", "waypoints", "spline", "composite", "rest_to_rest")
+BUILTIN_DESIGNS = ("default", "paper", "car", "waypoints", "spline", "composite", "rest_to_rest")
 CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
@@ -657,38 +658,59 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
 
 def builtin_design_text(name: str) -> str:
     """TOML text of the built-in design ``name``."""
-    return resources.files("flatdesign").joinpath("designs", f"{name}.toml").read_text()
+    return resources.files("flatdesign").joinpath("designs", f"{name}.toml").read_text(encoding="utf-8")
 
 
 def load_design(name_or_path) -> Design:
     """Load a design from a TOML file path or a built-in name (:data:`BUILTIN_DESIGNS`).
+
+    A file is read by :func:`flatdesign.files.read_text`: a regular file of
+    at most :data:`flatdesign.files.DESIGN_FILE_MAX_BYTES` (1 MiB) of UTF-8,
+    optionally with a byte-order mark; a FIFO, a device or a directory is
+    refused as what it is. Tables and arrays may nest at most
+    :data:`flatdesign.files.MAX_NESTING` deep (:func:`flatdesign.files.parse_toml`).
 
     Examples
     --------
     >>> load_design("paper").name
     'paper'
     """
+    from flatdesign import files
     if isinstance(name_or_path, Design):
         return name_or_path
     if not isinstance(name_or_path, (str, Path)):
         raise DesignFileError(f"design: expected a file path or a built-in name, got {describe(name_or_path)}")
-    path = Path(name_or_path)
-    if str(name_or_path) in BUILTIN_DESIGNS and not path.is_file():
-        text = builtin_design_text(str(name_or_path))
-        source = f"{name_or_path}.toml"
-    elif path.is_file():
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DesignFileError(f"design: cannot read {str(path)!r}: {exc}") from None
-        source = str(path)
-    else:
-        close = difflib.get_close_matches(str(name_or_path), BUILTIN_DESIGNS, n=1)
+    name = str(name_or_path)
+    if name == "":
+        raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, got an empty string")
+    if name in BUILTIN_DESIGNS and not _is_regular_file(name):  # a file of that name takes precedence
+        text = builtin_design_text(name)
+        source = f"{name}.toml"
+    elif _missing(name):
+        close = difflib.get_close_matches(name, BUILTIN_DESIGNS, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, "
-                              f"got {str(name_or_path)!r} (no such file){hint}")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignFileError(f"design {source}: invalid TOML: {exc}") from None
+                              f"got {name!r} (no such file){hint}")
+    else:
+        text = files.read_text(name, "design", files.DESIGN_FILE_MAX_BYTES, DesignFileError)
+        source = name
+    data = files.parse_toml(text, f"design {source}", DesignFileError)
     return design_from_dict(data, source)
+
+
+def _is_regular_file(path: str) -> bool:
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
+def _missing(path: str) -> bool:
+    """True if nothing exists at ``path`` (other failures, e.g. a name too long, are read_text's to report)."""
+    try:
+        os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return True
+    except (OSError, ValueError):
+        return False
+    return False
