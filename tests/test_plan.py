@@ -80,11 +80,20 @@ def test_text_output_is_a_design_ready_table(capsys):
     assert reference_toml(table) in text
 
 
-@pytest.mark.parametrize("margin", ["0", "1", "-0.1", "1.5", "nan", "inf"])
+@pytest.mark.parametrize("margin", ["0", "1", "-0.1", "1.5", "1e-400"])
 def test_margin_outside_the_open_unit_interval_exits_2(capsys, margin):
     assert main(["plan", "--design", "rest_to_rest", "--margin", margin]) == 2
     cap = capsys.readouterr()
     assert cap.out == "" and cap.err.count("\n") == 1 and "margin: expected a fraction in (0, 1)" in cap.err
+
+
+@pytest.mark.parametrize("margin", ["nan", "inf", "0,2"])
+def test_margin_that_is_not_a_number_exits_2(capsys, margin):
+    with pytest.raises(SystemExit) as stop:  # the CLI's number parser refuses it before plan runs
+        main(["plan", "--design", "rest_to_rest", "--margin", margin])
+    assert stop.value.code == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "argument --margin" in cap.err
 
 
 def test_check_margin_refuses_non_numbers():
@@ -156,9 +165,14 @@ def test_plan_on_each_plant_is_within_the_limits_and_tight(plant):
     assert res.peak_fraction == pytest.approx(1 - MARGIN, rel=PEAK_RTOL)
     assert res.output_peak_fraction <= (1 - MARGIN) * (1 + 10 * PEAK_RTOL)
     assert res.max_deviation <= 1e-3
-    slower = dataclasses.replace(d, reference=res.reference)
-    ratio = reference_feasibility(slower.reference, d.model, d.plant.vector, res.t, 1).peak_ratio
+    ratio = reference_feasibility(res.reference, d.model, d.plant.vector, res.t, 1).peak_ratio
     assert ratio == pytest.approx(res.output_peak_fraction, rel=1e-9)
+    # the simulator tracks the planned reference from rest at its start, within the limits
+    from flatdesign.simulation.metrics import simulation_metrics
+    from flatdesign.simulation.simulator import simulate
+    m = simulation_metrics(simulate(_start_on(d, res.summary())))
+    assert m["actuator_limit_respected"] and m["saturated_fraction"] == 0.0
+    assert m["max_error_m"] <= TRACKING_M
 
 
 def test_ipopt_failure_is_an_optimization_error(monkeypatch):

@@ -357,12 +357,7 @@ def plant_design(plant, kind, duration=20.0, reference=None):
 def _simulate(d):
     from flatdesign.simulation.metrics import simulation_metrics
     from flatdesign.simulation.simulator import simulate
-    try:
-        return simulation_metrics(simulate(d))
-    except ParameterError as exc:  # main's temporary order-2 outer-loop shims (issue: every flat plant)
-        if "expected an outer loop of order 3" in str(exc):
-            pytest.skip("the order-3 outer loop is not on main yet: " + str(exc))
-        raise
+    return simulation_metrics(simulate(d))
 
 
 @pytest.mark.parametrize("plant", list(PLANTS))
