@@ -324,9 +324,7 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
         step, initial, n_z = parts
         state0 = np.asarray(initial(zeta0 if n_z else None), dtype=float).reshape(-1)
         F = _closed_loop_function(design.model, step, state0.size, n_z, Ts, substeps)
-        run = F.mapaccum("fd_closed_loop_horizon", t.size)
-        Z, OUT = run(np.concatenate([x0, state0]), ref.T, dist.T, meas.T, np.tile(params[:, None], (1, t.size)))
-        Z, OUT = np.array(Z), np.array(OUT)
+        Z, OUT = _run_blocks(F, np.concatenate([x0, state0]), ref, dist, meas, params)
         n_x, n_a = len(x0), len(loop.actuators)
         state = np.vstack([x0, Z[0:n_x, :-1].T])
         k = 0
@@ -346,6 +344,32 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
             design, controller, t, ref, dist, meas, x0, zeta0, params, substeps)
     error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
     return SimulationResult(t, state, ref, act, flags, command, prolongation, error, limits, rejected, _names(loop))
+
+
+#: Samples per CasADi ``mapaccum`` call. The horizon runs block by block, the state carried
+#: between blocks (the same arithmetic): CasADi keeps about 4 kB of work per sample of a call, so
+#: one call over a long run would need gigabytes; per block it is ~40 MB.
+BLOCK_SAMPLES = 10_000
+
+
+def _run_blocks(F, z0, ref, dist, meas, params):
+    """``F.mapaccum`` over the horizon in blocks of :data:`BLOCK_SAMPLES`: ``(Z, OUT)`` as one call gives."""
+    n = ref.shape[0]
+    Z = np.empty((F.size1_out(0), n))
+    OUT = np.empty((F.size1_out(1), n))
+    runs = {}
+    z = z0
+    for start in range(0, n, BLOCK_SAMPLES):
+        stop = min(start + BLOCK_SAMPLES, n)
+        size = stop - start
+        run = runs.get(size)
+        if run is None:
+            run = runs[size] = F.mapaccum("fd_closed_loop_block", size)
+        z_block, out = run(z, ref[start:stop].T, dist[start:stop].T, meas[start:stop].T,
+                           np.tile(params[:, None], (1, size)))
+        Z[:, start:stop], OUT[:, start:stop] = np.array(z_block), np.array(out)
+        z = Z[:, stop - 1]
+    return Z, OUT
 
 
 def _simulate_loop(design, controller, t, ref, dist, meas, x0, zeta0, params, substeps):
