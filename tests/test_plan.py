@@ -184,3 +184,31 @@ def test_ipopt_failure_is_an_optimization_error(monkeypatch):
     monkeypatch.setattr(ca.Opti, "solve", fail)
     with pytest.raises(OptimizationError, match=r"plan: IPOPT found no timing .* \(status "):
         plan(load_design("rest_to_rest"))
+
+
+def test_the_command_s_light_constants_match_planning_and_load_no_casadi():
+    import subprocess
+    import sys
+    from flatdesign.commands import plan as command
+    from flatdesign.simulation import planning
+    assert (command.DEFAULT_MARGIN, command.DEFAULT_INTERVALS, command.MAX_INTERVALS) == \
+        (planning.DEFAULT_MARGIN, planning.DEFAULT_INTERVALS, planning.MAX_INTERVALS)
+    code = ("import argparse, sys\nfrom flatdesign.commands import plan\nplan.add_arguments(argparse.ArgumentParser())\n"
+            "print('casadi' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() \
+        == "False"
+
+
+def test_an_endless_line_needs_a_span(tmp_path, capsys):
+    text = builtin_design_text("default").replace(
+        'type = "circle"\nradius = 1.5                # m\ncenter = [0.0, 0.0]         # m\n', 'type = "line"\n').replace(
+        'direction = "ccw"\nphase = 0.0                 # rad: the reference starts at (1.5, 0)\n', "")
+    path = tmp_path / "line.toml"
+    path.write_text(text)
+    assert main(["plan", "--design", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "span: a Line reference has no end" in err
+    assert main(["plan", "--design", str(path), "--span", "10", "--json"]) == 0  # 1.5 m of the line at 0.15 m/s
+    out = json.loads(capsys.readouterr().out)
+    assert out["path_span"] == [0.0, 10.0] and not out["periodic"]
+    assert np.allclose(out["reference"]["points"][-1], [1.5, 0.0], atol=1e-12)

@@ -15,13 +15,18 @@ from __future__ import annotations
 
 import json
 
+#: Light copies of flatdesign.simulation.planning's constants: building the parser imports no CasADi
+#: (tests/test_plan.py checks that they match).
+DEFAULT_MARGIN = 0.2
+DEFAULT_INTERVALS = 32
+MAX_INTERVALS = 400
+
 NAME = "plan"
 HELP = ("Fastest timing along the design's reference path that keeps the feedforward within the actuator limits "
         "less a margin (CasADi Opti + IPOPT); prints a design-ready spline reference table.")
 
 
 def add_arguments(parser):
-    from flatdesign.simulation.planning import DEFAULT_INTERVALS, DEFAULT_MARGIN, MAX_INTERVALS
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
     parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
                         help=f"fraction of each actuator limit kept for the feedback, in (0, 1) "
