@@ -8,7 +8,7 @@ Examples
 ``flatdesign check --order 3 --chain 8 12 6 --ki 1``,
 ``flatdesign check --design default`` (the design's own loop at its plant's
 order, continuous *and* sampled at its sample time), ``flatdesign check
---design car --region`` (also the region of attraction under saturation).
+--design default --region`` (also the region of attraction under saturation).
 Numbers are read exactly as typed (``0.1`` is 1/10). Exit status: 0 when both
 criteria hold (for ``--design``: continuous and sampled), 1 when either fails,
 2 on bad input.

@@ -9,10 +9,10 @@ the same on each of its ``m`` flat-output channels):
    ``xi+ = Ad xi + Bd e`` (:class:`~flatdesign.control.outer_loop.DiscreteOuterLoop`).
    The error derivatives ``e^(j) = y^(j) - y_d^(j)`` come from the flat
    coordinates of the measured state and the prolongation states (for the
-   DDWMR ``y' = u n(theta)``), so ``G`` may be improper by up to ``r - 1``
+   differential-drive robot ``y' = u n(theta)``), so ``G`` may be improper by up to ``r - 1``
    degrees. A disturbance ``n`` is added to the command here, as in Fig. 12.
 2. **Singularity guard**: ``rho`` divides by the plant's guarded quantity
-   ``q`` (:class:`~flatdesign.symbolic.plant.SingularityGuard`, the DDWMR's
+   ``q`` (:class:`~flatdesign.symbolic.plant.SingularityGuard`, a wheeled robot's
    speed ``u``); it is evaluated at ``sign(q) max(|q|, floor)`` (the design
    direction's sign at ``q = 0``).
 3. **Inner loop** (nonlinear): ``w = rho(x, zeta, v)``, the plant inputs
@@ -20,10 +20,10 @@ the same on each of its ``m`` flat-output channels):
    the inverse actuator model. All from the derivation.
 4. **Saturation** within the actuator limits, by the plant's rule:
    ``"scale"`` multiplies every actuator by one factor ``k < 1`` (for the
-   DDWMR it keeps the curvature), ``"clip"`` clips each on its own.
+   two driven wheels it keeps the curvature), ``"clip"`` clips each on its own.
 5. **Anti-windup**: a prolongation state that carries a plant input follows
    the input actually applied, ``zeta+ = u_applied + Ts zeta'``, bounded by
-   what the actuators can deliver (the DDWMR's rim speed ``r w_max``); the
+   what the actuators can deliver (a wheel's rim speed ``r w_max``); the
    outer-loop state is frozen while saturated (conditional integration) and
    its contribution ``|Cd xi|`` is bounded by :attr:`ControllerConfig.integral_limit`.
 6. **Bad input**: the step is *valid* only if every input and the
@@ -38,7 +38,7 @@ the same on each of its ``m`` flat-output channels):
    never been seen.
 
 Interface rule: every CasADi *step function* in flatdesign (this one, the
-DDWMR baselines, anything given to
+plants' baseline controllers, anything given to
 :class:`flatdesign.simulation.simulator.CasadiStepController`) has the inputs
 ``(state, plant_state, ref, disturbance)`` and the five outputs
 ``(state_next, actuators, flags, command, valid)``, in that order and with
@@ -218,7 +218,7 @@ class ControllerConfig:
         """State at rest: ``zeta`` given (clamped to what the actuators can deliver), ``xi = 0``, no measurement yet.
 
         ``prolongation`` is the vector of prolongation states, or one number
-        for a plant with a single one (the DDWMR's initial speed).
+        for a plant with a single one (e.g. an initial speed).
         """
         zeta = np.zeros(self.n_prolongation)
         if prolongation is not None:

@@ -1,7 +1,7 @@
 """The inner loop of any flat plant as named CasADi functions, compiled from its derivation.
 
 The inner loop is the nonlinear half of the two-loop controller (article,
-Figs. 8-11): the prolongation states ``zeta`` (for the DDWMR the speed ``u``,
+Figs. 8-11): the prolongation states ``zeta`` (for a wheeled robot the speed ``u``,
 ``u' = a_t``) and the static feedback ``rho`` that maps the commanded highest
 flat-output derivatives ``v = y^(r)`` to the inputs of the prolonged system,
 then to the plant inputs and to the actuators.
@@ -31,7 +31,7 @@ as the plant description orders them:
 Examples
 --------
 >>> from flatdesign import plants
->>> loop = InnerLoop(plants.get("ddwmr"))
+>>> loop = InnerLoop(plants.get(plants.BUILTIN_PLANTS[0]))  # the article's robot
 >>> loop.order, loop.flat_dimension, loop.actuator_names
 (2, 2, ('w_R', 'w_L'))
 >>> w = loop.feedback([0.0, 0.0, 0.0], [0.5], [0.1, 0.2], [0.033, 0.16, 6.67])
@@ -176,7 +176,7 @@ class InnerLoop:
 
     @cached_property
     def carried_inputs(self) -> dict:
-        """Prolongation state -> the plant input it carries (the DDWMR's ``u`` carries ``v``)."""
+        """Prolongation state -> the plant input it carries (e.g. a speed state ``u`` carries ``v``)."""
         return dict(self.derivation.prolonged.carries)
 
     @cached_property
@@ -202,7 +202,7 @@ class InnerLoop:
 
     @cached_property
     def actuated_dynamics(self) -> ca.Function:
-        """``(x, act, params) -> x'``: the plant driven by its actuators (the DDWMR's model B)."""
+        """``(x, act, params) -> x'``: the plant driven by its actuators (the article's model B)."""
         D = self.derivation
         exprs = list(D.actuated_dynamics) if D.actuated_dynamics else list(self.plant.dynamics)
         return make_function("fd_actuated_dynamics", self._inputs("x", "act", "params"), [("x_dot", exprs)])

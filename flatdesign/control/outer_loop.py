@@ -2,15 +2,15 @@
 
 Per flat-output channel the plant is linearized into ``y^(r) = v`` and the
 outer loop computes ``v = y_d^(r) + G(s)[y - y_d]``, so the tracking error
-``e = y - y_d`` obeys ``e^(r) = G e`` (article eqs. 38-40 for the kinematic
-DDWMR, where ``r = 2``). ``G`` is a continuous-time SISO
+``e = y - y_d`` obeys ``e^(r) = G e`` (article eqs. 38-40 for its kinematic
+robot, where ``r = 2``). ``G`` is a continuous-time SISO
 :class:`control.TransferFunction`.
 
 ``G`` may be improper by up to ``r - 1`` degrees: write
 ``G = G_p(s) + k_1 s + ... + k_{r-1} s^{r-1}`` with ``G_p`` proper; the term
 ``k_j s^j`` is realized as ``k_j e^(j)`` from the *measured* error
 derivatives ``e', ..., e^(r-1)``, which come from the flat map of the
-measured state and the prolongation states (the DDWMR gets
+measured state and the prolongation states (the article's robot gets
 ``y' = u n(theta)``). Only ``G_p`` has a state. A PD loop for ``r = 2`` is
 ``G = -(kp + kd s)``; a chain loop for order ``r`` is
 ``G = -(k_0 + k_1 s + ... + k_{r-1} s^{r-1}) - k_i/s``.

@@ -9,7 +9,7 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     name = "example"                     # letters, digits, _ . - (it names files and reaches C comments)
     duration = 300.0                     # s
     [plant]
-    model = "ddwmr"                      # ddwmr | ddwmr_dynamic | car (flatdesign.plants)
+    model = "..."                        # a plant of flatdesign.plants (flatdesign derive --plant NAME)
     wheel_radius = 0.033                 # the plant's parameters and actuator limits, by name
     track_width = 0.160
     wheel_speed_max = 6.67
@@ -28,9 +28,10 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     [disturbance]                        # optional: none | constant | step | gaussian, per flat-output channel
     [measurement_noise]                  # optional: std per plant state component, seed
 
-A design without a ``[plant]`` table but with ``[robot]`` (wheel radius,
-track width, wheel-speed limit) is the kinematic DDWMR, as designs were
-written before plants had names.
+A design without a ``[plant]`` table but with an older table a plant claims
+(``hooks["legacy_tables"]``: the article's robot claims ``[robot]``, with its
+wheel radius, track width and wheel-speed limit) is that plant, as designs
+were written before plants had names.
 
 :func:`load_design` reads a file path or a built-in name; unknown keys,
 missing gains, wrong types and non-physical values raise
@@ -42,8 +43,8 @@ rejects an outer loop whose *sampled* error dynamics are unstable at its
 Examples
 --------
 >>> d = load_design("default")
->>> d.plant.wheel_radius, d.controller.sample_time, d.model.name
-(0.033, 0.01, 'ddwmr')
+>>> d.plant.wheel_radius, d.controller.sample_time
+(0.033, 0.01)
 >>> import dataclasses
 >>> d2 = dataclasses.replace(d, initial=d.initial.replace(speed=0.0))
 >>> d2.initial.speed
@@ -73,8 +74,16 @@ from flatdesign.validation import check_name, check_real, check_text, check_vect
 __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "MeasurementNoise", "Design",
            "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes"]
 
-#: Built-in designs in ``flatdesign/designs/<name>.toml``.
-BUILTIN_DESIGNS = ("default", "paper", "dynamic", "car")
+def _builtin_designs() -> tuple:
+    """Names of ``flatdesign/designs/*.toml``: the article's two first, then the others by name."""
+    names = sorted(p.name[:-5] for p in resources.files("flatdesign").joinpath("designs").iterdir()
+                   if p.name.endswith(".toml"))
+    first = [n for n in ("default", "paper") if n in names]
+    return tuple(first + [n for n in names if n not in first])
+
+
+#: Built-in designs: every ``flatdesign/designs/<name>.toml`` shipped with the package.
+BUILTIN_DESIGNS = _builtin_designs()
 CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
@@ -527,7 +536,7 @@ class Design:
 
 # --------------------------------------------------------------------------- TOML loading
 
-_TOP = {"name", "description", "duration", "plant", "robot", "reference", "controller", "initial",
+_TOP = {"name", "description", "duration", "plant", "reference", "controller", "initial",
         "disturbance", "measurement_noise"}
 _CONTROLLER_COMMON = {"type", "sample_time", "discretization", "guard_floor", "u_min", "direction",
                       "max_measurement_jump", "speed_bound", "integral_limit"}
@@ -561,8 +570,10 @@ def _check_keys(table, allowed, where):
 def _plant(data) -> PlantParameters:
     if "plant" in data:
         table = dict(_table(data, "plant"))
-        if "robot" in data:
-            raise DesignFileError("robot: expected either [plant] or the older [robot] table, got both")
+        for model in map(plants.get, plants.names()):
+            for name in model.hooks.get("legacy_tables", {}):
+                if name in data:
+                    raise DesignFileError(f"{name}: expected either [plant] or the older [{name}] table, got both")
         name = table.pop("model", None)
         if name is None:
             raise DesignFileError(f"plant.model: missing key (one of {', '.join(plants.names())})")
@@ -571,18 +582,20 @@ def _plant(data) -> PlantParameters:
         except FlatdesignError as exc:
             raise DesignFileError(f"plant.model: {exc}".replace("plant.model: plant: ", "plant.model: ")) from None
         return PlantParameters(model, table)
-    if "robot" in data:
-        model = plants.get("ddwmr")
-        table = _table(data, "robot")
-        legacy = model.hooks.get("legacy_tables", {}).get("robot", ())
-        _check_keys(table, set(legacy), "robot")
+    claimed = [(key, model) for model in map(plants.get, plants.names())
+               for key in model.hooks.get("legacy_tables", {}) if key in data]
+    if claimed:
+        name, model = claimed[0]
+        table = _table(data, name)
+        legacy = model.hooks["legacy_tables"][name]
+        _check_keys(table, set(legacy), name)
         for key in legacy:
             if key not in table:
-                raise DesignFileError(f"robot.{key}: missing key")
+                raise DesignFileError(f"{name}.{key}: missing key")
         try:
             return PlantParameters(model, dict(table))
         except FlatdesignError as exc:  # name the table the file has
-            raise DesignFileError(str(exc).replace("plant.", "robot.", 1)) from None
+            raise DesignFileError(str(exc).replace("plant.", f"{name}.", 1)) from None
     raise DesignFileError(f"plant: missing table [plant] (with model = one of {', '.join(plants.names())})")
 
 
@@ -623,7 +636,8 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
     if not isinstance(data, dict):
         raise DesignFileError(f"design: expected a TOML table, got {describe(data)}")
     try:
-        _check_keys(data, _TOP, "")
+        legacy = {name for model in map(plants.get, plants.names()) for name in model.hooks.get("legacy_tables", {})}
+        _check_keys(data, _TOP | legacy, "")
         plant = _plant(data)
         model = plant.model
         D = model.derivation()

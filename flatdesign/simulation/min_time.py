@@ -6,7 +6,7 @@ controls, piecewise constant on ``N`` intervals of free length and bounded
 by their limits; the final time ``T`` is their total. At ``T`` the plant must
 be *on* the moving reference: its state equals the flat map of the
 reference's jet at ``T`` (angles compared through sine and cosine), and each
-plant input that a prolongation carries (the DDWMR's speed, the dynamic
+plant input that a prolongation carries (a kinematic robot's speed, a dynamic
 model's force) equals its reference value, through one final hold interval
 of free length ``h_end`` in ``[0, Ts]`` (the controller's sample time): the
 actuators can jump, so that condition needs an interval of its own.
@@ -27,7 +27,7 @@ minimum (up to the RK4 error); refining ``N`` can only lower its global
 optimum. The starts do not depend on the design's gains: the closed loop of
 the design's own controller, the closed loops of gain-independent pole
 placements, and, where the plant knows one (``hooks["analytic_min_time"]``,
-the DDWMR's spin-straight-spin path), the analytic solution, whose time the
+a differential-drive robot's spin-straight-spin path), the analytic solution, whose time the
 result must then match. The best converged start wins.
 
 If IPOPT finds no solution from any start an
@@ -96,12 +96,12 @@ class MinTimeResult:
 
     @property
     def poses(self) -> np.ndarray:
-        """The DDWMR's name for :attr:`states`."""
+        """The article's name for :attr:`states` (a pose)."""
         return self.states
 
     @property
     def wheels(self) -> np.ndarray:
-        """The DDWMR's name for :attr:`actuators`."""
+        """The article's name for :attr:`actuators` (wheel speeds)."""
         return self.actuators
 
 

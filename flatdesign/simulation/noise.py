@@ -2,7 +2,7 @@
 
 * :class:`Disturbance` -- ``n(t)`` added to the outer loop's command (the
   article's Fig. 12), one value per flat-output channel, in the command's
-  unit (m/s^2 for the kinematic DDWMR, m/s^3 for the dynamic one).
+  unit (m/s^2 for a kinematic robot of relative degree 2, m/s^3 for degree 3).
 * :class:`MeasurementNoise` -- Gaussian noise added to the measured plant
   state, one standard deviation per state component.
 

@@ -7,7 +7,7 @@ The figures are in :mod:`flatdesign.report.robustness_figures`; these are the
 
 * :func:`sensitivity_data` -- steady-state mean error and settling time on a
   grid of mismatches of the plant's first two physical parameters (for the
-  DDWMR ``r`` and ``d``; nominal initial state, no noise).
+  wheel radius ``r`` and the track width ``d`` of a wheeled robot; nominal initial state, no noise).
 * :func:`error_envelope_data` -- over a Monte Carlo sweep: median, 95th
   percentile and maximum of ``|e(t)|`` over runs, and the paths of the runs.
 
@@ -53,12 +53,12 @@ class SensitivityData:
 
     @property
     def r_factor(self):
-        """The DDWMR's name for :attr:`factor_a` (the wheel radius)."""
+        """The name for :attr:`factor_a` when it is a wheel radius."""
         return self.factor_a
 
     @property
     def d_factor(self):
-        """The DDWMR's name for :attr:`factor_b` (the track width)."""
+        """The name for :attr:`factor_b` when it is a track width."""
         return self.factor_b
 
 

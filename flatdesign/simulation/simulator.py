@@ -6,7 +6,7 @@ Two modes:
   :class:`~flatdesign.control.controller.SampledController` of the design, or
   any object with ``reset(prolongation)`` and ``step(plant_state, ref,
   disturbance) -> (actuators, flags)``, e.g. the compiled C controller)
-  drives the plant's actuated dynamics (the DDWMR's model B). The actuator
+  drives the plant's actuated dynamics (the article's model B). The actuator
   commands are held over each sample (ZOH) and the plant is integrated with a
   fixed-step RK4 (``substeps`` per sample) built in CasADi from
   :attr:`flatdesign.control.inner_loop.InnerLoop.actuated_dynamics`. The
@@ -55,7 +55,7 @@ class SimulationResult:
     Attributes
     ----------
     t : (N,) s
-    state : (N, n_x) true plant state at ``t[k]`` (the DDWMR's pose ``x, y, theta``)
+    state : (N, n_x) true plant state at ``t[k]`` (e.g. a pose ``x, y, theta``)
     ref : (N, (r + 1) m) reference jet ``y_d, ..., y_d^(r)`` (derivative-major)
     actuators : (N, n_act) actuator commands applied on ``[t[k], t[k+1])``
     flags : (N, 2) bool ``[saturated, singular]`` reported by the controller
@@ -83,7 +83,7 @@ class SimulationResult:
     def error_norm(self) -> np.ndarray:
         return np.linalg.norm(self.error, axis=1)
 
-    # The DDWMR's names for the same signals.
+    # The names the article's robot gives the same signals.
     @property
     def pose(self) -> np.ndarray:
         return self.state
@@ -98,7 +98,7 @@ class SimulationResult:
 
     @property
     def u(self) -> np.ndarray:
-        """The first prolongation state (the DDWMR's speed ``u``)."""
+        """The first prolongation state (e.g. a speed ``u``)."""
         return self.prolongation[:, 0]
 
     @property
@@ -122,7 +122,7 @@ def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> 
     Examples
     --------
     >>> from flatdesign import plants
-    >>> f = plant_step_function(plants.get("ddwmr"), 0.01)
+    >>> f = plant_step_function(plants.get(plants.BUILTIN_PLANTS[0]), 0.01)  # wheel speeds in
     >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16, 6.67])).ravel()]
     [0.0033, 0.0, 0.0]
     """
@@ -242,7 +242,7 @@ def _plant_params(design, plant_params):
     arr = np.asarray(plant_params, dtype=float).reshape(-1)
     keys = design.model.parameter_keys
     if arr.shape == (len(design.plant.physical_keys),) and arr.size != len(keys):
-        # the physical parameters only (the DDWMR's (r, d)); limits are the design's
+        # the physical parameters only (e.g. (r, d)); limits are the design's
         return design.plant.replace(**dict(zip(design.plant.physical_keys, arr))).vector
     if arr.shape != (len(loop.parameters),) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise ParameterError(f"plant_params: expected positive values of {', '.join(keys)} (or of the physical "

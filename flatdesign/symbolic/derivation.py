@@ -143,7 +143,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
     plant : FlatPlant
     command_names : sequence of str, optional
         Names of the commanded highest flat-output derivatives (default
-        ``nu_<component>``). The DDWMR uses ``a_x, a_y``.
+        ``nu_<component>``), e.g. ``a_x, a_y`` for accelerations.
 
     Raises
     ------

@@ -19,9 +19,9 @@ the TOML names, units and plausible ranges of its parameters and limits, and
 the keys that set its initial state. Each plant of :mod:`flatdesign.plants`
 is one such model in one file.
 
-The DDWMR in :mod:`flatdesign.plants.ddwmr` is the first instance; any other plant
+Each plant of :mod:`flatdesign.plants` is an instance; any other plant
 that becomes static-feedback linearizable after prolongation plugs in the same
-way (the dynamic DDWMR, a car-like robot with two prolongations, ...).
+way (a robot driven by forces, one with two prolongations, ...).
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ class Prolongation:
 class Actuators:
     """Actuator model: each plant input as a function of the actuator inputs.
 
-    For the DDWMR, ``v = r (w_R + w_L) / 2`` and ``omega = r (w_R - w_L) / d``.
+    For a differential-drive robot, ``v = r (w_R + w_L) / 2`` and ``omega = r (w_R - w_L) / d``.
     The pipeline solves these relations for the actuator inputs itself.
     """
 
@@ -215,7 +215,7 @@ class SingularityGuard:
     ----------
     quantity : sympy.Symbol
         A state of the prolonged system that ``det M`` vanishes with (the
-        DDWMR's speed ``u``): the controller evaluates ``rho`` at
+        speed ``u`` of a wheeled robot): the controller evaluates ``rho`` at
         ``sign(q) max(|q|, floor)`` instead of ``q``.
     floor : float
         Default floor of ``|q|`` in the quantity's unit (a design may set its own).
@@ -279,7 +279,7 @@ class FlatPlant:
     saturation : {"scale", "clip"}
         How the controller keeps the actuators within their limits:
         ``"scale"`` multiplies the whole actuator vector by one factor (for
-        the DDWMR it keeps the curvature), ``"clip"`` clips each actuator on
+        two driven wheels it keeps the curvature), ``"clip"`` clips each actuator on
         its own.
     guard : SingularityGuard or None
         The quantity the linearizing feedback divides by (a factor of

@@ -16,7 +16,7 @@ Every check here is an identity decided by SymPy, not a numeric sample:
   With an actuator model, also the other way round: from an arbitrary
   trajectory of model B (actuator inputs anywhere in the chart's intervals),
   the chart's actuator formulas give back those actuator inputs, which proves
-  that the actuator inverse is the unique one on the chart (for the car,
+  that the actuator inverse is the unique one on the chart (for a steering angle,
   ``atan(L tan(delta) / L) = delta`` needs ``|delta| < pi/2``).
 
 **Domains.** Each proof runs once per chart, under the chart's domain built
@@ -427,7 +427,7 @@ def _model_b_point(D: Derivation, chart, values):
     Actuator inputs with an interval get its bijection; a sign or interval on
     a prolonged state that carries a plant input (``u`` carries ``v``) is met
     by solving the actuator relation for one free actuator input (for the
-    DDWMR, ``w_R = 2 s / r - w_L`` with ``s > 0``). Returns
+    differential-drive robot, ``w_R = 2 s / r - w_L`` with ``s > 0``). Returns
     ``(actuator values, other substitutions)``, or None when no such solve exists.
     """
     plant, act = D.plant, D.plant.actuators

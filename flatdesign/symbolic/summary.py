@@ -20,7 +20,7 @@ from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.derivation import Derivation
 
 #: CasADi and SymPy evaluate the same expression in different orders: they agree to rounding,
-#: amplified by the conditioning of rho near its singular set (1/u^2 for the car).
+#: amplified by the conditioning of rho near its singular set (e.g. 1/u^2).
 CASADI_RTOL = 1e-10
 #: Samples of each chart's domain: magnitudes of signed states in (DOMAIN_MIN, DOMAIN_SPAN),
 #: other states and commands in (-DOMAIN_SPAN, DOMAIN_SPAN), angles in (-pi, pi).
@@ -82,7 +82,8 @@ def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
 
     Examples
     --------
-    >>> casadi_consistency("ddwmr", samples=4)
+    >>> from flatdesign import plants
+    >>> casadi_consistency(plants.BUILTIN_PLANTS[0], samples=4)
     True
     """
     model, D = resolve(plant)
