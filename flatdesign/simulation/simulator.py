@@ -6,7 +6,7 @@ Two modes:
   :class:`~flatdesign.control.controller.SampledController` of the design, or
   any object with ``reset(prolongation)`` and ``step(plant_state, ref,
   disturbance) -> (actuators, flags)``, e.g. the compiled C controller)
-  drives the plant's actuated dynamics (the DDWMR's model B). The actuator
+  drives the plant's actuated dynamics (the article's model B). The actuator
   commands are held over each sample (ZOH) and the plant is integrated with a
   fixed-step RK4 (``substeps`` per sample) built in CasADi from
   :attr:`flatdesign.control.inner_loop.InnerLoop.actuated_dynamics`. The
@@ -55,7 +55,7 @@ class SimulationResult:
     Attributes
     ----------
     t : (N,) s
-    state : (N, n_x) true plant state at ``t[k]`` (the DDWMR's pose ``x, y, theta``)
+    state : (N, n_x) true plant state at ``t[k]`` (e.g. a pose ``x, y, theta``)
     ref : (N, (r + 1) m) reference jet ``y_d, ..., y_d^(r)`` (derivative-major)
     actuators : (N, n_act) actuator commands applied on ``[t[k], t[k+1])``
     flags : (N, 2) bool ``[saturated, singular]`` reported by the controller
@@ -83,7 +83,7 @@ class SimulationResult:
     def error_norm(self) -> np.ndarray:
         return np.linalg.norm(self.error, axis=1)
 
-    # The DDWMR's names for the same signals.
+    # The names the article's robot gives the same signals.
     @property
     def pose(self) -> np.ndarray:
         return self.state
@@ -98,7 +98,7 @@ class SimulationResult:
 
     @property
     def u(self) -> np.ndarray:
-        """The first prolongation state (the DDWMR's speed ``u``)."""
+        """The first prolongation state (e.g. a speed ``u``)."""
         return self.prolongation[:, 0]
 
     @property
@@ -122,7 +122,7 @@ def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> 
     Examples
     --------
     >>> from flatdesign import plants
-    >>> f = plant_step_function(plants.get("ddwmr"), 0.01)
+    >>> f = plant_step_function(plants.get(plants.BUILTIN_PLANTS[0]), 0.01)  # wheel speeds in
     >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16, 6.67])).ravel()]
     [0.0033, 0.0, 0.0]
     """
@@ -242,7 +242,7 @@ def _plant_params(design, plant_params):
     arr = np.asarray(plant_params, dtype=float).reshape(-1)
     keys = design.model.parameter_keys
     if arr.shape == (len(design.plant.physical_keys),) and arr.size != len(keys):
-        # the physical parameters only (the DDWMR's (r, d)); limits are the design's
+        # the physical parameters only (e.g. (r, d)); limits are the design's
         return design.plant.replace(**dict(zip(design.plant.physical_keys, arr))).vector
     if arr.shape != (len(loop.parameters),) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise ParameterError(f"plant_params: expected positive values of {', '.join(keys)} (or of the physical "
@@ -324,9 +324,7 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
         step, initial, n_z = parts
         state0 = np.asarray(initial(zeta0 if n_z else None), dtype=float).reshape(-1)
         F = _closed_loop_function(design.model, step, state0.size, n_z, Ts, substeps)
-        run = F.mapaccum("fd_closed_loop_horizon", t.size)
-        Z, OUT = run(np.concatenate([x0, state0]), ref.T, dist.T, meas.T, np.tile(params[:, None], (1, t.size)))
-        Z, OUT = np.array(Z), np.array(OUT)
+        Z, OUT = _run_blocks(F, np.concatenate([x0, state0]), ref, dist, meas, params)
         n_x, n_a = len(x0), len(loop.actuators)
         state = np.vstack([x0, Z[0:n_x, :-1].T])
         k = 0
@@ -346,6 +344,32 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
             design, controller, t, ref, dist, meas, x0, zeta0, params, substeps)
     error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
     return SimulationResult(t, state, ref, act, flags, command, prolongation, error, limits, rejected, _names(loop))
+
+
+#: Samples per CasADi ``mapaccum`` call. The horizon runs block by block, the state carried
+#: between blocks (the same arithmetic): CasADi keeps about 4 kB of work per sample of a call, so
+#: one call over a long run would need gigabytes; per block it is ~40 MB.
+BLOCK_SAMPLES = 10_000
+
+
+def _run_blocks(F, z0, ref, dist, meas, params):
+    """``F.mapaccum`` over the horizon in blocks of :data:`BLOCK_SAMPLES`: ``(Z, OUT)`` as one call gives."""
+    n = ref.shape[0]
+    Z = np.empty((F.size1_out(0), n))
+    OUT = np.empty((F.size1_out(1), n))
+    runs = {}
+    z = z0
+    for start in range(0, n, BLOCK_SAMPLES):
+        stop = min(start + BLOCK_SAMPLES, n)
+        size = stop - start
+        run = runs.get(size)
+        if run is None:
+            run = runs[size] = F.mapaccum("fd_closed_loop_block", size)
+        z_block, out = run(z, ref[start:stop].T, dist[start:stop].T, meas[start:stop].T,
+                           np.tile(params[:, None], (1, size)))
+        Z[:, start:stop], OUT[:, start:stop] = np.array(z_block), np.array(out)
+        z = Z[:, stop - 1]
+    return Z, OUT
 
 
 def _simulate_loop(design, controller, t, ref, dist, meas, x0, zeta0, params, substeps):
