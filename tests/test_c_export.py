@@ -26,7 +26,7 @@ from flatdesign import __version__, compile_cache
 from flatdesign.cli import main as cli_main
 from flatdesign.control.controller import AGE_NEVER, SampledController
 from flatdesign.control.inner_loop import inner_loop
-from flatdesign.errors import ExportError
+from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export.c_export import export_c, generate_c
 from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
 from flatdesign.export.record import canonical_design_toml, export_record, design_identity
@@ -344,6 +344,7 @@ def test_manifest_and_header_record_the_design(exports, designs):
     assert c["sampled"]["stable"] is True and c["scenario"]["settled"] is True
     assert manifest["version"] == manifest["flatdesign"] == __version__ and f"flatdesign {__version__}" in header
     assert manifest["api"]["reference_size"] == 6 and manifest["precision"] == "double"
+    assert manifest["feasibility"]["feasible"] is True and "Feasibility of its reference" in header
     # every file's hash, and nothing else
     files = manifest["files"]
     on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {"flatdesign_export.json"}
@@ -376,14 +377,18 @@ def test_canonical_toml_holds_every_field(designs, name):
     """The canonical TOML rebuilds the very same design: it is a faithful identity."""
     design = designs[name]
     data = tomllib.loads(canonical_design_toml(design))
+
+    def tuples(value):
+        return tuple(tuples(v) for v in value) if isinstance(value, list) else value
+
+    def fields(table):
+        return {k: tuples(v) for k, v in table.items()}
     model = design.model
-    reference = references.REFERENCE_TYPES[data["reference"].pop("type")](
-        **{k: tuple(v) if isinstance(v, list) else v for k, v in data["reference"].items()})
-    controller = OuterLoopSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["controller"].items()})
+    reference = references.REFERENCE_TYPES[data["reference"].pop("type")](**fields(data["reference"]))
+    controller = OuterLoopSpec(**fields(data["controller"]))
     rebuilt = Design(PlantParameters(data["plant"].pop("model"), data["plant"]), reference, controller,
-                     InitialState(model, data["initial"]), data["duration"],
-                     Disturbance(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["disturbance"].items()}),
-                     MeasurementNoise(**data["measurement_noise"]), data["name"], data["description"])
+                     InitialState(model, data["initial"]), data["duration"], Disturbance(**fields(data["disturbance"])),
+                     MeasurementNoise(**fields(data["measurement_noise"])), data["name"], data["description"])
     assert rebuilt == design
     assert canonical_design_toml(rebuilt) == canonical_design_toml(design)
 
@@ -423,6 +428,21 @@ def test_refused_designs_name_the_reason(designs, tmp_path, change, reason):
     export_c(design, tmp_path / "ctrl", allow_uncertified=True)
     head = "\n".join((tmp_path / "ctrl" / "flatdesign_controller.h").read_text().splitlines()[:8])
     assert "UNCERTIFIED" in head and reason in head
+
+
+def test_an_infeasible_reference_is_refused_unless_allowed(designs, tmp_path, capsys):
+    """A circle faster than the rim speed (0.3 > r w_max = 0.22 m/s): no controller can follow it."""
+    base = designs["default"]
+    fast = dataclasses.replace(base, reference=dataclasses.replace(base.reference, speed=0.3), duration=20.0)
+    with pytest.raises(ParameterError, match="infeasible for the actuators.*--allow-infeasible"):
+        export_c(fast, tmp_path / "ctrl", allow_uncertified=True)
+    assert not (tmp_path / "ctrl").exists()
+    export_c(fast, tmp_path / "ctrl", allow_uncertified=True, allow_infeasible=True)
+    head = "\n".join((tmp_path / "ctrl" / "flatdesign_controller.h").read_text().splitlines()[:14])
+    assert "WARNING: the reference is infeasible for the actuators (exported with --allow-infeasible)" in head
+    manifest = json.loads((tmp_path / "ctrl" / "flatdesign_export.json").read_text())
+    assert manifest["feasibility"]["feasible"] is False and manifest["allow_infeasible"] is True
+    assert manifest["feasibility"]["peak_fraction"] > 1
 
 
 def test_cli_export_c(tmp_path, capsys):

@@ -161,7 +161,7 @@ def sanitized_replay(tmp_path_factory):
     def build(name):
         if name not in binaries:
             d = root / name
-            export_c(SCENARIOS[name], d, allow_uncertified=True)
+            export_c(SCENARIOS[name], d, allow_uncertified=True, allow_infeasible=True)
             exe = root / f"replay_{name}"
             cmd = ["cc", "-std=c99", *SANITIZE, f"-I{d}", str(HERE / "c" / "replay.c"),
                    *map(str, sorted(d.glob("*.c"))), "-lm", "-o", str(exe)]

@@ -28,6 +28,8 @@ SAMPLES_60_S = 6001   # 60 s at the default design's Ts = 0.01 s: t = 0, ..., 60
 #: Samples between printed data lines in the tests (1 in benchmarks/bench_pil.py): fewer lines
 #: through semihosting keep QEMU fast; every tenth sample is still compared.
 PRINT_EVERY = 10
+#: The float build against the double one in the loop (tests/test_c_sil.py states it).
+FLOAT_TOLERANCE = 1e-4  # m
 # Relative error put into one controller constant of the ARM build only: a wrong
 # digit in the fourth place, as a miscompiled or misprinted constant would be.
 MUTATION = 1e-3
@@ -97,11 +99,12 @@ def test_qemu_matches_the_host_build(runs, name, precision):
     if precision == "double":
         assert cmp.tolerance_m == pil.DOUBLE_POSITION_TOL_M == 1e-9
     else:
-        # what float allows: at least half a float spacing at the largest coordinate, and no
-        # more than the float build's own distance from the double build (a few spacings)
+        # what float allows: at least half a float spacing at the largest coordinate, else the
+        # float build's own distance from the double build, which is within the float bound of the
+        # software-in-the-loop tests (a saturating or switching loop carries roundings further)
         scale = np.max(np.abs(result.host.data[:, result.host.length_columns]))
         spacing = float(np.spacing(np.float32(scale)))
-        assert 0.5 * spacing <= cmp.tolerance_m <= 50 * spacing
+        assert 0.5 * spacing <= cmp.tolerance_m <= FLOAT_TOLERANCE
     assert cmp.within_tolerance, (cmp.max_length_difference_m, cmp.tolerance_m)
     assert set(cmp.max_abs_difference) == set(result.pil.columns)
     assert len(result.pil.length_columns) >= 3  # the flat outputs and the error norm, in metres

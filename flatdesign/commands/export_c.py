@@ -2,7 +2,8 @@
 
 The design is certified first (both criteria, the sampled error dynamics and its own
 scenario, simulated); an uncertified one is refused with one line and exit 2 unless
-``--allow-uncertified``. A re-export never destroys work: a file edited since the
+``--allow-uncertified``, and one whose reference the actuators cannot follow unless
+``--allow-infeasible`` (:mod:`flatdesign.simulation.feasibility`). A re-export never destroys work: a file edited since the
 previous export stops it (exit 2, naming the file) unless ``--force``; see
 :mod:`flatdesign.export.out_dir`.
 """
@@ -21,6 +22,9 @@ def add_arguments(parser):
     parser.add_argument("--allow-uncertified", action="store_true",
                         help="export a design that fails a criterion, whose sampled loop is unstable or whose "
                              "own scenario does not settle (the header says so)")
+    parser.add_argument("--allow-infeasible", action="store_true",
+                        help="export a design whose reference needs more than an actuator's limit (the header "
+                             "says so)")
     parser.add_argument("--force", action="store_true",
                         help="overwrite files of a previous export that were edited since")
 
@@ -30,7 +34,7 @@ def run(args) -> int:
     from flatdesign.export.c_export import export_c
 
     paths = export_c(args.design, args.out, use_float=args.use_float, allow_uncertified=args.allow_uncertified,
-                     force=args.force)
+                     allow_infeasible=args.allow_infeasible, force=args.force)
     from flatdesign.export.out_dir import read_manifest
     manifest = read_manifest(args.out) or {}
     status = "certified" if manifest.get("certified") else "UNCERTIFIED (--allow-uncertified)"

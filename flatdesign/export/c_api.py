@@ -291,6 +291,10 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         banner = (" *\n * UNCERTIFIED: exported with --allow-uncertified although\n"
                   + "".join(f" *   - {com(text)};\n" for text in refusals)
                   + " * Do not use it as a certified controller.\n")
+    for text in record.warnings():
+        banner += f" *\n * WARNING: {com(text)}.\n"
+    feasibility = record.feasibility
+    feasibility_text = "not checked" if feasibility is None else feasibility.text().split(": ", 1)[1]
     params = {p.key: p for p in plant.model.parameters}
     parameter_lines = "".join(
         f" *   {com(key)} = {value!r} {com(params[key].unit)} ({com(params[key].kind)})\n"
@@ -371,6 +375,7 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         "c2_omega": f"{cert.criterion2_omega:.6g}", "sampled_rho": f"{record.sampled_spectral_radius:.6g}",
         "sampled_verdict": "stable" if record.sampled_stable else "UNSTABLE",
         "duration_s": repr(float(design.duration)), "scenario": com(scenario_text),
+        "feasibility": com(feasibility_text),
         "state_lines": state_lines, "ref_lines": ref_lines, "actuator_lines": actuator_lines,
         "zeta_lines": zeta_lines, "angle_names": com(angle_names),
         "n_x": str(n_x), "m": str(m), "ref_size": str(loop.reference_size), "n_act": str(n_act),

@@ -23,7 +23,9 @@ directory holds::
 (:mod:`flatdesign.export.record`): both criteria, the sampled error dynamics and a
 simulation of its own scenario. A design that fails any of them is refused with
 :class:`~flatdesign.errors.ExportError` unless ``allow_uncertified`` (CLI
-``--allow-uncertified``); the header then says so in its first lines.
+``--allow-uncertified``); the header then says so in its first lines. A reference
+the actuators cannot follow (:mod:`flatdesign.simulation.feasibility`) is refused
+unless ``allow_infeasible`` (``--allow-infeasible``), and the header says that too.
 
 **Re-export never destroys work** (:mod:`flatdesign.export.out_dir`): an edited
 file stops the export unless ``force``; files the export did not write are never
@@ -141,17 +143,18 @@ def generate_c(functions, basename: str, directory, use_float: bool = False, pre
 
 
 def _manifest_text(record, design_name: str, use_float: bool, dims: ApiDimensions, files: dict,
-                   allow_uncertified: bool) -> str:
+                   allow_uncertified: bool, allow_infeasible: bool) -> str:
     manifest = {"generator": "flatdesign", "version": __version__, "casadi": ca.__version__,
                 "complete": True, "design_name": str(design_name), "float": use_float,
                 "precision": "float" if use_float else "double", "certified": record.certified,
-                "allow_uncertified": allow_uncertified, **record.to_dict(), "api": dims.as_dict(),
+                "allow_uncertified": allow_uncertified,
+                "allow_infeasible": allow_infeasible, **record.to_dict(), "api": dims.as_dict(),
                 "files": dict(sorted(files.items()))}
     return json.dumps(manifest, indent=2, allow_nan=False) + "\n"
 
 
 def export_c(design, out_dir, use_float: bool = False, design_name: str | None = None, *,
-             allow_uncertified: bool = False, force: bool = False):
+             allow_uncertified: bool = False, allow_infeasible: bool = False, force: bool = False):
     """Write the C controller of ``design`` into ``out_dir``.
 
     Parameters
@@ -168,6 +171,9 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     allow_uncertified : bool
         Export a design that fails a criterion, whose sampled error dynamics are
         unstable or whose own scenario does not settle; the header says so.
+    allow_infeasible : bool
+        Export a design whose reference needs more than an actuator's limit
+        (:func:`flatdesign.simulation.feasibility.require_feasible`); the header says so.
     force : bool
         Overwrite files of a previous export that were edited since.
 
@@ -182,17 +188,20 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
         An uncertified design (without ``allow_uncertified``), a reference that
         cannot be written in C, or an ``out_dir`` that cannot be used: one line
         naming the reason. Nothing is written then.
+    flatdesign.errors.ParameterError
+        An infeasible reference (without ``allow_infeasible``).
     """
-    for name, value in (("use_float", use_float), ("allow_uncertified", allow_uncertified), ("force", force)):
+    for name, value in (("use_float", use_float), ("allow_uncertified", allow_uncertified),
+                        ("allow_infeasible", allow_infeasible), ("force", force)):
         if not isinstance(value, bool):
             raise ExportError(f"{name}: expected True or False, got {describe(value)}")
     if isinstance(out_dir, str) and not out_dir.strip():
         raise ExportError(f"out_dir (--out): expected a directory path, got {out_dir!r}")
     design, identity = resolve_design(design)
     design_name = design.name if design_name is None else str(design_name)
-    # TODO(feasibility): call flatdesign.simulation.feasibility.require_feasible(design, allow_infeasible)
-    # here once it is on main (export-c --allow-infeasible).
-    record = export_record(design, identity)
+    from flatdesign.simulation.feasibility import require_feasible
+    feasibility = require_feasible(design, allow=allow_infeasible)
+    record = export_record(design, identity, feasibility)
     refusals = record.refusals()
     if refusals and not allow_uncertified:
         raise ExportError(f"design {design.name!r} is not certified: {'; '.join(refusals)} "
@@ -202,7 +211,7 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     contents = {rel: text.encode("utf-8") for rel, text in sources.items()}
     return write_export(out_dir, contents,
                         lambda files: _manifest_text(record, design_name, use_float, dims, files,
-                                                     allow_uncertified), force=force)
+                                                     allow_uncertified, allow_infeasible), force=force)
 
 
 def copy_runtime_template(name: str, target) -> Path:

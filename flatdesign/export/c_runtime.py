@@ -50,7 +50,8 @@ def _export_dir_of(source, use_float: bool) -> tuple[Path, tempfile.TemporaryDir
     tmp = tempfile.TemporaryDirectory(prefix="flatdesign-export-")
     try:
         # A simulation tool, not firmware: any design may be compiled (the header says if uncertified).
-        export_c(source, Path(tmp.name) / "export", use_float=use_float, allow_uncertified=True)
+        export_c(source, Path(tmp.name) / "export", use_float=use_float, allow_uncertified=True,
+                 allow_infeasible=True)
     except BaseException:
         tmp.cleanup()
         raise
@@ -69,7 +70,7 @@ class CController:
     source : path-like, Design or str
         An export directory (with ``flatdesign_export.json``), or anything
         :func:`flatdesign.export.c_export.export_c` accepts (exported to a temporary
-        directory, with ``allow_uncertified=True``: this is a simulation tool).
+        directory, with ``allow_uncertified`` and ``allow_infeasible``: this is a simulation tool).
     use_float : bool
         Export in single precision (ignored for an existing export directory,
         whose manifest says which precision it has).

@@ -215,7 +215,7 @@ def _make(tools: PilTools, pil_dir: Path, *args: str, timeout_s: float = 600.0) 
 
 
 def build(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_DURATION_S,
-          print_every: int = 1, opt: str = "-O2") -> Path:
+          print_every: int = 1, opt: str = "-O2", measure: bool = True) -> Path:
     """Build the ARM and host programs and the size probes of an export's ``pil/``.
 
     Always a clean build: make does not track its variables, so an object built
@@ -233,6 +233,9 @@ def build(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_DU
         Samples between data lines (``-DFD_EXAMPLE_PRINT_EVERY``); 0: summary only.
     opt : str
         Optimization flag of both builds, one of ``-O0 -O1 -O2 -O3 -Os``.
+    measure : bool
+        Also build the size and stack probes (``make -C pil measure``), which
+        :func:`code_size`, :func:`stack_usage` and :func:`measured_stack` read.
 
     Returns
     -------
@@ -248,7 +251,9 @@ def build(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_DU
     tools = tools or find_tools(qemu=False)
     pil_dir = export_dir / "pil"
     _make(tools, pil_dir, "clean")
-    _make(tools, pil_dir, "all", "measure", f"ARM_CC={tools.arm_cc}", f"ARM_AR={tools.arm_ar}",
+    if not isinstance(measure, bool):
+        raise ParameterTypeError(f"measure: expected True or False, got {describe(measure)}")
+    _make(tools, pil_dir, "all", *(("measure",) if measure else ()), f"ARM_CC={tools.arm_cc}", f"ARM_AR={tools.arm_ar}",
           f"HOST_CC={tools.host_cc}", f"OPT={opt}", f"PIL_DURATION={duration_s}",
           f"PIL_PRINT_EVERY={print_every}")
     return pil_dir

@@ -243,6 +243,7 @@ class ExportRecord:
     metrics: dict
     final_error: float
     direction: int
+    feasibility: object = None
 
     @property
     def model(self):
@@ -262,6 +263,14 @@ class ExportRecord:
             out.append(f"its own scenario does not settle: |e| = {self.final_error:.3g} at the end of its "
                        f"{self.design.duration:g} s, above the {_tol():g} tolerance")
         return out
+
+    def warnings(self) -> list:
+        """What the header states first besides the refusals: an infeasible reference exported anyway."""
+        f = self.feasibility
+        if f is not None and not f.feasible:
+            return [f"the reference is infeasible for the actuators (exported with --allow-infeasible): "
+                    f"{f.notes()[0].split(': ', 1)[1]}"]
+        return []
 
     @property
     def certified(self) -> bool:
@@ -306,6 +315,7 @@ class ExportRecord:
                              "settling_time_s": finite(self.metrics["settling_time_s"]),
                              "saturated_fraction": finite(self.metrics["saturated_fraction"])},
                 "note": "both criteria are linear: they say nothing about the actuator limits"},
+            "feasibility": None if self.feasibility is None else self.feasibility.summary(),
             "flatdesign": __version__, "casadi": ca.__version__,
         }
 
@@ -315,8 +325,12 @@ def _tol() -> float:
     return SETTLING_TOLERANCE_M
 
 
-def export_record(design, identity: DesignIdentity) -> ExportRecord:
-    """Certify ``design`` and run its own scenario: the :class:`ExportRecord` of an export."""
+def export_record(design, identity: DesignIdentity, feasibility=None) -> ExportRecord:
+    """Certify ``design`` and run its own scenario: the :class:`ExportRecord` of an export.
+
+    ``feasibility`` is the design's :class:`~flatdesign.simulation.feasibility.FeasibilityReport`
+    (recorded as it is; :func:`flatdesign.export.c_export.export_c` computes it).
+    """
     from flatdesign.simulation.metrics import simulation_metrics
     from flatdesign.simulation.simulator import simulate
     ctl = design.controller
@@ -326,4 +340,4 @@ def export_record(design, identity: DesignIdentity) -> ExportRecord:
     metrics = simulation_metrics(result)
     identity = dataclasses.replace(identity, canonical_sha256=_digest(canonical_design_toml(design).encode("utf-8")))
     return ExportRecord(design, identity, cert, float(rho), bool(stable), metrics,
-                        float(result.error_norm[-1]), int(design.direction))
+                        float(result.error_norm[-1]), int(design.direction), feasibility)

@@ -19,6 +19,7 @@ $parameter_lines *
  * Criterion 2 (|(iw)^$order - G(iw)| > 1 for every w >= 0): $c2_verdict, minimum $c2_min at w = $c2_omega rad/s.
  * Sampled error dynamics at Ts: spectral radius $sampled_rho ($sampled_verdict).
  * The design's own scenario ($duration_s s, simulated by flatdesign): $scenario.
+ * Feasibility of its reference (the feedforward against the actuator limits): $feasibility.
  * Both criteria are linear: they say nothing about the actuator limits.
  *
  * The control law itself lives in fd_controller_gen.c (CasADi code generation of
