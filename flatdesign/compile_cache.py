@@ -400,11 +400,13 @@ def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | Non
 
 
 def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
-                             cc: str | None = None) -> Path:
+                             cc: str | None = None, libraries=()) -> Path:
     """:func:`build_shared` of one C translation unit given as text.
 
     The source is kept in the cache directory (content-addressed); an existing
     copy is used only if it is a file of the user with exactly this content.
+    ``libraries`` are static archives (``.a``) linked in after it; their
+    content is part of the cache key, like a source's.
 
     Examples
     --------
@@ -421,4 +423,4 @@ def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
     existing, _ = _read_verified(path, _uid(), limit=len(data) + 1)
     if existing != data:
         _write_private(path, data)
-    return build_shared([path], cflags=cflags, cc=cc, name=name)
+    return build_shared([path, *libraries], cflags=cflags, cc=cc, name=name)

@@ -61,3 +61,11 @@ class CompilerError(ExportError):
 
 class OptimizationError(FlatdesignError, ValueError):
     """An optimal-control problem has no solution for this input (infeasible, or the solver failed)."""
+
+
+class SweepInterrupted(FlatdesignError, RuntimeError):
+    """A Monte Carlo sweep stopped by Ctrl-C; the runs already finished are kept (``done``, ``records``)."""
+
+    def __init__(self, message, done=0, total=0, records=None):
+        super().__init__(message)
+        self.done, self.total, self.records = done, total, records

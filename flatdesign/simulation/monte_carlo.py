@@ -42,14 +42,15 @@ import os
 import re
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS, tracking_metrics
+from flatdesign.simulation.sweep_records import percentiles
 from flatdesign.validation import check_int
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
@@ -263,6 +264,69 @@ def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
     return dataclasses.replace(design, initial=initial, noise=noise, disturbance=dist)
 
 
+def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 4):
+    """The :class:`~flatdesign.simulation.fast_kernel.BatchJob` of a sweep: what a worker needs to run its runs.
+
+    The same models as :func:`run_design` (the design's noise and
+    disturbance when it has them, else the spec's), as arrays for the C
+    kernel; compiled on first use.
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> job = batch_job(load_design("default"), 0, SweepSpec(duration=2.0))
+    >>> job.samples, job.dist_mode == 1
+    (201, True)
+    """
+    from flatdesign.simulation.fast_kernel import (DIST_FILTERED, DIST_TABLE, DIST_WHITE, BatchJob, _structure,
+                                                   batch_fields, kernel_source)
+    from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
+    from flatdesign.simulation.noise import Disturbance, butterworth_stationary
+    spec = spec or SweepSpec()
+    if not isinstance(spec, SweepSpec):
+        raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
+    seed = check_int("seed", seed, 0, _SEED_MAX)
+    substeps = check_int("substeps", substeps)
+    base = _base_design(design, spec)
+    _check_mismatch(base, spec)
+    config = base.controller_config()
+    t = base.sample_times()
+    Ts = base.controller.sample_time
+    noise_std = base.noise.std if any(base.noise.std) else _noise_std(base, spec)
+    noise_std = noise_std if any(noise_std) else None  # MeasurementNoise.samples draws nothing then
+    dist = base.disturbance
+    m = dist.channels
+    table = filt = None
+    if dist.type == "none":
+        dist = Disturbance(type="gaussian", std=spec.disturbance_std, channels=m)
+    if dist.type == "gaussian":
+        mode = DIST_WHITE
+        if dist.bandwidth_hz is not None and dist.bandwidth_hz < 0.5 / Ts:
+            b, a, P, variance = butterworth_stationary(dist.bandwidth_hz, Ts)
+            L = np.linalg.cholesky(P + 1e-300 * np.eye(len(P)))  # as Disturbance.samples
+            mode, filt = DIST_FILTERED, (b, a, L, math.sqrt(variance))
+        std = dist.std
+    else:  # constant and step disturbances are deterministic: one table for every run
+        mode, std, table = DIST_TABLE, (0.0,) * m, dist.samples(t, Ts)
+    return BatchJob(kernel_source(config, substeps), batch_fields(config), seed, base.reference_vector(t), Ts,
+                    SETTLING_TOLERANCE_M, (spec.position_offset_m, spec.heading_offset_rad, spec.parameter_mismatch),
+                    base.initial.plant_state(), config.initial_state(base.initial.prolongation()),
+                    base.plant.vector, base.inner.limits(base.plant.vector), _structure(config), noise_std, mode,
+                    std, table, filt)
+
+
+def _check_mismatch(design, spec):
+    """Every plant a run may draw must be a valid plant: the spread's extremes within the parameters' ranges."""
+    m = spec.parameter_mismatch
+    for key in design.plant.physical_keys:
+        for factor in (1 - m, 1 + m):
+            try:
+                design.plant.replace(**{key: design.plant.values[key] * factor})
+            except (ParameterError, ParameterTypeError) as exc:
+                raise ParameterError(f"sweep.parameter_mismatch: {m:g} draws plants outside the plausible range "
+                                     f"of {key} ({exc})") from None
+
+
 def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
     """Re-run run ``index`` with the accurate simulator: ``(sample, SimulationResult)``.
 
@@ -354,11 +418,79 @@ class _Runner:
         return record, trace
 
 
+#: Runs' worth of samples one batch aims at (about half a second of kernel time): short enough for a
+#: smooth progress bar and for losing little to an interrupt, long enough that a task's overhead is noise.
+BATCH_SAMPLES = 2_000_000
+#: Most runs in one batch.
+MAX_BATCH = 4096
+
+
+def record_layout(job) -> dict:
+    """Columns of a sweep's records (name -> (dtype, width)): identity, seeds, outcome bits, the kernel's numbers."""
+    layout = {"index": ("<i8", 1), "noise_seed": ("<i8", 1), "disturbance_seed": ("<i8", 1), "bits": ("u1", 1)}
+    layout.update({name: ("<f8", width) for name, width in job.fields})
+    return layout
+
+
+def _columns(job, out) -> dict:
+    """A :class:`~flatdesign.simulation.fast_kernel.BatchOutput` as record columns."""
+    cols = {"index": out.ints[:, 0], "noise_seed": out.ints[:, 1], "disturbance_seed": out.ints[:, 2],
+            "bits": out.ints[:, 3].astype(np.uint8)}
+    pos = 0
+    for name, width in job.fields:
+        cols[name] = out.values[:, pos:pos + width] if width > 1 else out.values[:, pos]
+        pos += width
+    return cols
+
+
+_BITS = {"diverged": 1, "settled": 2, "actuator_limit_respected": 4}
+_LISTS = ("initial_state", "max_error_per_channel_m", "peak_actuators")
+
+
+def _dicts(store, physical_keys, limits) -> list:
+    """The store's finished records as the per-run dicts of a chunk file (:data:`CHUNK_RECORD_KEYS`)."""
+    cols = {k: store.column(k) for k in store.layout}
+    n = len(cols["index"])
+    as_rows = {k: (v.reshape(n, -1) if k in _LISTS or k == "plant" else v).tolist() for k, v in cols.items()}
+    limits = [float(v) for v in limits]
+    out = []
+    for i in range(n):
+        bits = as_rows["bits"][i]
+        rec = {"index": as_rows["index"][i], "initial_state": as_rows["initial_state"][i],
+               "plant": dict(zip(physical_keys, as_rows["plant"][i])), "noise_seed": as_rows["noise_seed"][i],
+               "disturbance_seed": as_rows["disturbance_seed"][i], "diverged": bool(bits & 1)}
+        for key in METRIC_NAMES:
+            if key in _BITS:
+                rec[key] = bool(bits & _BITS[key])
+            elif key == "actuator_limits":
+                rec[key] = list(limits)
+            else:
+                rec[key] = as_rows[key][i]
+        out.append(rec)
+    return out
+
+
+def _summary_of_columns(n, metric_column, bits) -> dict:
+    """The statistics of :func:`summarize`, from columns (``metric_column(name)`` -> values, ``bits``)."""
+    bits = np.asarray(bits, dtype=np.uint8)
+    metrics = {}
+    for m in STAT_METRICS:
+        median, p95 = percentiles(metric_column(m))
+        metrics[m] = {"median": median, "p95": p95}
+    return {"runs": int(n), "metrics": metrics,
+            "failed_to_settle": int(np.count_nonzero((bits & 2) == 0)),
+            "diverged": int(np.count_nonzero(bits & 1)),
+            "actuator_limit_violations": int(np.count_nonzero((bits & 4) == 0))}
+
+
 @dataclass(frozen=True, eq=False)
 class SweepResult:
     """Per-run records of a sweep (or chunk) and how they were produced.
 
-    ``traces`` (optional) holds, per run, ``|e|`` and ``(x, y)`` every
+    ``store`` holds the records column by column
+    (:class:`~flatdesign.simulation.sweep_records.RecordStore`, in memory or
+    a records file); :attr:`records` gives them as dicts. ``traces``
+    (optional) holds, per run, ``|e|`` and the first two flat outputs every
     ``keep_stride`` samples, on times ``trace_t``.
     """
 
@@ -367,36 +499,39 @@ class SweepResult:
     seed: int
     runs_total: int
     chunk: tuple | None
-    records: list
+    store: object
     wall_time_s: float
     spec: SweepSpec
+    physical_keys: tuple = ()
+    actuator_limits: tuple = ()
     trace_t: np.ndarray | None = None
     traces: list | None = None
 
+    @cached_property
+    def records(self) -> list:
+        """The per-run records as dicts, in run order (a chunk file's ``records``)."""
+        return _dicts(self.store, self.physical_keys, self.actuator_limits)
+
     def summary(self) -> dict:
-        """Statistics of these records (see :func:`summarize`) plus sweep identity.
+        """Statistics of these records (see :func:`summarize`) plus sweep identity and spreads.
 
         A chunk may hold no run (more chunks than runs): its statistics are then empty.
         """
-        out = summarize(self.records, allow_empty=self.chunk is not None)
+        n = self.store.done_count()
+        if not n and self.chunk is None:
+            raise ParameterError("records: expected at least one run, got none")
+        out = _summary_of_columns(n, self.store.column, self.store.column("bits"))
         out.update({"wall_time_s": self.wall_time_s, "seed": self.seed, "design": self.design_name,
-                    "fingerprint": self.fingerprint, "runs_total": self.runs_total,
-                    "chunk": list(self.chunk) if self.chunk else None})
+                    "fingerprint": self.fingerprint, "spec": dataclasses.asdict(self.spec),
+                    "runs_total": self.runs_total, "chunk": list(self.chunk) if self.chunk else None})
         return out
 
     def to_dict(self, include_records: bool = True) -> dict:
         """JSON-ready dict (non-finite numbers -> ``None``); chunk files carry the records so they can be merged."""
         out = self.summary()
-        out["spec"] = dataclasses.asdict(self.spec)
         if include_records:
             out["records"] = list(self.records)
         return json_ready(out)
-
-
-def _stat(values, q):
-    arr = np.array([np.nan if v is None else v for v in values], dtype=float)
-    arr = arr[np.isfinite(arr)]
-    return float(np.percentile(arr, q)) if arr.size else None
 
 
 def summarize(records, allow_empty: bool = False) -> dict:
@@ -406,7 +541,8 @@ def summarize(records, allow_empty: bool = False) -> dict:
     settled) are left out of a metric's statistics; ``failed_to_settle``
     counts runs whose last sample is still outside the tolerance. No
     records is an error unless ``allow_empty`` (an empty chunk): then every
-    statistic is ``None`` and every count 0.
+    statistic is ``None`` and every count 0. The numbers are those of
+    :meth:`SweepResult.summary` for the same runs (one definition, on columns).
 
     Examples
     --------
@@ -419,18 +555,68 @@ def summarize(records, allow_empty: bool = False) -> dict:
     records = list(records)
     if not records and not allow_empty:
         raise ParameterError("records: expected at least one run, got none")
-    metrics = {m: {"median": _stat([r[m] for r in records], 50), "p95": _stat([r[m] for r in records], 95)}
-               for m in STAT_METRICS}
-    return {"runs": len(records), "metrics": metrics,
-            "failed_to_settle": sum(1 for r in records if not r["settled"]),
-            "diverged": sum(1 for r in records if r.get("diverged")),
-            "actuator_limit_violations": sum(1 for r in records if not r["actuator_limit_respected"])}
+    bits = np.array([(1 if r.get("diverged") else 0) | (2 if r["settled"] else 0)
+                     | (4 if r["actuator_limit_respected"] else 0) for r in records], dtype=np.uint8)
+    column = (lambda m: np.array([np.nan if r[m] is None else r[m] for r in records], dtype=float))
+    return _summary_of_columns(len(records), column, bits)
+
+
+def _batches(indices, slots, batch) -> list:
+    """Batches of at most ``batch`` consecutive run indices (``indices[p]`` stored in slot ``slots[p]``)."""
+    from flatdesign.simulation.sweep_engine import Batch
+    out = []
+    p, n = 0, len(indices)
+    while p < n:
+        q = p + 1
+        while q < n and q - p < batch and indices[q] == indices[q - 1] + 1 and slots[q] == slots[q - 1] + 1:
+            q += 1
+        out.append(Batch(int(slots[p]), int(indices[p]), q - p))
+        p = q
+    return out
+
+
+def _batch_size(samples, todo, workers, batch):
+    if batch is not None:
+        return check_int("batch", batch, 1, MAX_BATCH)
+    size = max(1, min(MAX_BATCH, BATCH_SAMPLES // max(1, samples)))
+    return max(1, min(size, -(-todo // (4 * workers))))  # at least 4 batches per thread when there are few runs
+
+
+def _header(design, fingerprint, seed, runs, chunk, spec) -> dict:
+    return {"design": design.name, "fingerprint": fingerprint, "seed": seed, "runs_total": runs,
+            "chunk": list(chunk) if chunk else None, "spec": json_ready(dataclasses.asdict(spec))}
+
+
+def _resume_store(path, layout, header):
+    """The records file ``path``, checked against this sweep (one line naming what differs)."""
+    from flatdesign.simulation.sweep_records import RecordStore
+    store = RecordStore.open(path, layout)
+    try:
+        got = store.header
+        where = f"resume: {path}"
+        if got.get("runs_total") != header["runs_total"]:
+            raise ParameterError(f"{where}: expected --runs {got.get('runs_total')} (the runs these records are "
+                                 f"for), got --runs {header['runs_total']}")
+        for key, flag in (("seed", "--seed"), ("chunk", "--chunk"), ("fingerprint", "--design and spreads"),
+                          ("spec", "spreads")):
+            if got.get(key) != header[key]:
+                raise ParameterError(f"{where}: expected the {key} of these records ({str(got.get(key))[:80]}), "
+                                     f"got {str(header[key])[:80]}: give the same {flag} as the interrupted sweep")
+    except BaseException:
+        store.close()
+        raise
+    return store
 
 
 def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None, chunk=None,
           workers: int | None = None, progress=None, substeps: int = 4, keep_stride: int | None = None,
-          indices=None) -> SweepResult:
-    """Run the Monte Carlo sweep (or chunk ``(i, n)`` of it) on all cores.
+          indices=None, scheduler=None, records=None, resume=None, batch: int | None = None,
+          scheduler_timeout: float | None = None) -> SweepResult:
+    """Run the Monte Carlo sweep (or chunk ``(i, n)`` of it) on all cores, or on a Dask cluster.
+
+    Every run executes in the compiled kernel (:func:`batch_job`), in batches
+    of consecutive runs, so the records are bit-identical whichever way the
+    sweep runs: in one call, on a cluster, chunked and merged, or resumed.
 
     Parameters
     ----------
@@ -443,25 +629,49 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     chunk : tuple (i, n), optional
         Run only slice ``i`` of ``n`` (:func:`chunk_indices`), same seeds as the full sweep.
     workers : int, optional
-        Threads (default: the number of CPUs).
+        Threads on this machine (default: the number of CPUs); ignored with ``scheduler``.
     progress : bool, optional
-        tqdm bar; default only when stderr is a terminal.
+        tqdm bar with an ETA; default only when stderr is a terminal.
     substeps : int
         RK4 steps per sample (4 = the accurate simulator's default).
     keep_stride : int, optional
-        Keep ``|e|`` and the path every ``keep_stride`` samples (for figures).
+        Keep ``|e|`` and the path every ``keep_stride`` samples (for figures; memory per run).
     indices : iterable of int, optional
         Explicit run indices (overrides ``chunk``).
+    scheduler : str or distributed.Client, optional
+        Run the batches on a Dask cluster (:mod:`flatdesign.simulation.sweep_engine`).
+    records : path, optional
+        Write the per-run records to this new file as the sweep goes
+        (:mod:`flatdesign.simulation.sweep_records`): memory stays bounded,
+        and an interrupted sweep keeps its finished runs.
+    resume : path, optional
+        Continue the records file of an interrupted sweep with the same
+        design, spreads, seed, runs and chunk: only its missing runs run.
+    batch : int, optional
+        Runs per batch (a task on a cluster); default about half a second of work.
+    scheduler_timeout : float, optional
+        Seconds to wait for the scheduler (default
+        :data:`~flatdesign.simulation.sweep_engine.SCHEDULER_TIMEOUT_S`).
 
     Returns
     -------
     SweepResult
+
+    Raises
+    ------
+    flatdesign.errors.SweepInterrupted
+        On Ctrl-C, after the running batches finished and were stored.
+    flatdesign.errors.ParameterError
+        Bad input, an unreachable scheduler, or runs that failed on the
+        cluster (the others are kept in ``records``).
     """
+    from flatdesign.simulation import sweep_engine
+    from flatdesign.simulation.sweep_records import RecordStore
     spec = spec or SweepSpec()
     if not isinstance(spec, SweepSpec):
         raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
-    seed = check_int("seed", seed, 0)
-    runs = check_int("runs", runs, 1)
+    seed = check_int("seed", seed, 0, _SEED_MAX)
+    runs = check_int("runs", runs, 1, MAX_RUNS)
     if chunk is not None:
         chunk = parse_chunk(chunk) if isinstance(chunk, str) else tuple(chunk)
         if len(chunk) != 2:
@@ -469,31 +679,98 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
         parse_chunk(f"{chunk[0]}/{chunk[1]}")
     if indices is not None:
         todo = [check_int(f"indices[{i}]", k, 0, runs - 1) for i, k in enumerate(indices)]
+        first, slots = 0, np.arange(len(todo))
     else:
-        todo = list(chunk_indices(runs, chunk))  # may be empty: more chunks than runs
+        todo = chunk_indices(runs, chunk)  # may be empty: more chunks than runs
+        first, slots = todo.start, None
     if keep_stride is not None:
         keep_stride = check_int("keep_stride", keep_stride, 1)
     workers = check_int("workers", workers, 1) if workers is not None else (os.cpu_count() or 1)
     substeps = check_int("substeps", substeps)
+    if records is not None and resume is not None:
+        raise ParameterError("records: expected either a new records file or --resume of an old one, got both")
     start = time.perf_counter()
     base = _base_design(design, spec)
-    results = []
-    if todo:  # an empty chunk compiles nothing
-        runner = _Runner(design, spec, substeps)
-        if progress is None:
-            progress = sys.stderr.isatty()
-        from tqdm import tqdm
-        with ThreadPoolExecutor(max_workers=workers) as pool, \
-                tqdm(total=len(todo), disable=not progress, desc="sweep", unit="run") as bar:
-            for item in pool.map(lambda k: runner.run(seed, k, keep_stride), todo):
-                results.append(item)
-                bar.update(1)
+    fingerprint = design_fingerprint(base, spec)
+    job = batch_job(design, seed, spec, substeps) if len(todo) else None
+    layout = record_layout(job) if job is not None else {"index": ("<i8", 1), "bits": ("u1", 1)}
+    header = _header(design, fingerprint, seed, runs, chunk, spec)
+    n_slots = len(todo)
+    if resume is not None:
+        if indices is not None:
+            raise ParameterError("resume: expected a sweep of whole runs or a chunk, got explicit indices")
+        store = _resume_store(resume, layout, header)
+    elif records is not None and n_slots:
+        store = RecordStore.create(records, layout, first, n_slots, header)
+    else:
+        store = RecordStore.memory(layout, first, n_slots, header)
+    path = resume if resume is not None else records
+    traces = [None] * n_slots if keep_stride else None
+    try:
+        if n_slots:
+            index_of = np.asarray(todo)
+            slot_of = np.arange(n_slots) if slots is None else slots
+            done = store.done_mask()
+            bad = store.flagged_but_invalid() if resume is not None else 0
+            if bad:
+                print(f"flatdesign: note: resume: {bad} records of {path} failed their checksum (a torn write "
+                      "or an edit): they run again", file=sys.stderr)
+            missing = ~done
+            batch_size = _batch_size(job.samples, int(missing.sum()), workers, batch)
+            batches = _batches(index_of[missing], slot_of[missing], batch_size)
+            if progress is None:
+                progress = sys.stderr.isatty()
+            from tqdm import tqdm
+            bar = tqdm(total=n_slots, initial=int(done.sum()), disable=not progress, desc="sweep", unit="run",
+                       smoothing=0.05, dynamic_ncols=True)
+
+            def store_batch(b, out):
+                store.write(b.slot, _columns(job, out))
+                if traces is not None:
+                    for i in range(b.count):
+                        tr = out.traces[i]
+                        traces[b.slot + i] = (tr[:, 0].copy(), tr[:, 1:].copy())
+                bar.update(b.count)
+            job._struct()  # compile (or load) before any thread starts: a compiler error is one message
+            try:
+                if scheduler is None:
+                    failed = sweep_engine.run_local(job, batches, store_batch, workers, keep_stride)
+                else:
+                    timeout = sweep_engine.SCHEDULER_TIMEOUT_S if scheduler_timeout is None else \
+                        _real("scheduler_timeout", scheduler_timeout, "s")
+                    client, owned = sweep_engine.connect(scheduler, timeout)
+                    try:
+                        failed = sweep_engine.run_dask(job, batches, store_batch, client, keep_stride)
+                    finally:
+                        if owned:
+                            client.close()
+            except SweepInterrupted:
+                total_done = store.done_count()
+                where = (f"; the {total_done} finished runs are in {path}: continue with --resume {path}"
+                         if path else " (give --records FILE to keep the finished runs)")
+                raise SweepInterrupted(f"interrupted after {total_done} of {n_slots} runs{where}",
+                                       total_done, n_slots, path) from None
+            finally:
+                bar.close()
+            if failed:
+                lost = sorted(((b.start, b.start + b.count - 1) for b in failed))
+                shown = ", ".join(f"{a}..{b}" if b > a else f"{a}" for a, b in lost[:5]) + \
+                    (", ..." if len(lost) > 5 else "")
+                kept = (f"; the other runs are in {path}: --resume {path} runs the missing ones" if path
+                        else " (give --records FILE to keep the finished runs)")
+                raise ParameterError(f"scheduler: expected every batch to finish, got "
+                                     f"{sum(b.count for b in failed)} runs missing ({shown}: their worker "
+                                     f"failed or the cluster lost every worker){kept}")
+    finally:
+        if path is not None:
+            store.close()
+    if path is not None:  # reopen read-only-ish for the statistics (the sweep's own file, checked again)
+        store = RecordStore.open(path, layout)
     wall = time.perf_counter() - start
-    records = [r for r, _ in results]
-    traces = [tr for _, tr in results] if keep_stride else None
     trace_t = base.sample_times()[::keep_stride] if keep_stride else None
-    return SweepResult(design.name, design_fingerprint(base, spec), seed, runs, chunk, records, wall,
-                       spec, trace_t, traces)
+    limits = tuple(job.limits.tolist()) if job is not None else ()
+    return SweepResult(design.name, fingerprint, seed, runs, chunk, store, wall, spec,
+                       tuple(base.plant.physical_keys), limits, trace_t, traces)
 
 
 def _json_kind(value) -> str:

@@ -1,0 +1,206 @@
+"""Where a sweep's batches run: threads on this machine, or a Dask cluster.
+
+A sweep is a list of *batches* (consecutive run indices); each runs as one
+call of the compiled kernel (:meth:`flatdesign.simulation.fast_kernel.BatchJob.run`),
+wherever it runs, so the records are bit-identical whichever engine ran
+them and however the runs were batched.
+
+* **Local** (the default): a thread pool on this machine; ctypes releases
+  the GIL, so the threads use every core.
+* **Dask** (``scheduler=``): a :mod:`dask.distributed` cluster, given by
+  the address of its scheduler (``tcp://host:8786``) or a
+  ``distributed.Client``. The job (the kernel's C source and its inputs) is
+  scattered to every worker once; each worker compiles it once (its compile
+  cache, :mod:`flatdesign.compile_cache`) and runs batches as tasks, and the
+  records stream back as tasks complete. A batch whose worker died is
+  retried by Dask on another worker (:data:`DASK_RETRIES` more times for
+  other failures); the runs of a batch that still fails are reported as
+  missing, the others are kept.
+
+Both keep a bounded window of batches in flight, write each finished batch
+to the sweep's :class:`~flatdesign.simulation.sweep_records.RecordStore` at
+once, and on an interrupt (Ctrl-C) let the running batches finish, keep
+them, and raise :class:`~flatdesign.errors.SweepInterrupted`.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+
+from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
+
+__all__ = ["Batch", "run_local", "run_dask", "connect", "SCHEDULER_TIMEOUT_S", "DASK_RETRIES",
+           "NO_WORKER_TIMEOUT_S"]
+
+#: Seconds to wait for a Dask scheduler to answer before giving up (``--scheduler-timeout``).
+SCHEDULER_TIMEOUT_S = 10.0
+#: Extra attempts Dask makes for a batch that raised (a dead worker's batch is rescheduled anyway).
+DASK_RETRIES = 2
+#: Seconds a cluster may have no worker at all before the sweep stops and reports the missing runs.
+NO_WORKER_TIMEOUT_S = 60.0
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Runs ``start .. start + count - 1``, stored from slot ``slot`` on."""
+
+    slot: int
+    start: int
+    count: int
+
+
+class _Interrupt:
+    """Ctrl-C while the running batches finish: ignored (a second one would lose them)."""
+
+    def __enter__(self):
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
+
+
+def run_local(job, batches, store_batch, workers: int, trace_stride=None) -> list:
+    """Run ``batches`` on ``workers`` threads; ``store_batch(batch, output)`` is called as each finishes.
+
+    Returns the batches that failed (none: a failure raises). Ctrl-C: the
+    running batches finish and are stored, then :class:`SweepInterrupted`.
+    """
+    todo = iter(batches)
+    window = 2 * workers
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        pending = {}
+
+        def fill():
+            while len(pending) < window:
+                batch = next(todo, None)
+                if batch is None:
+                    return
+                pending[pool.submit(job.run, batch.start, batch.count, trace_stride)] = batch
+        try:
+            fill()
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    store_batch(pending.pop(future), future.result())
+                fill()
+        except KeyboardInterrupt:
+            with _Interrupt():
+                for future in pending:
+                    future.cancel()
+                for future, batch in pending.items():
+                    if not future.cancelled() and future.exception() is None:
+                        store_batch(batch, future.result())
+            raise SweepInterrupted("interrupted") from None
+    return []
+
+
+def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S):
+    """A ``distributed.Client`` for ``scheduler`` (an address or a client); ``(client, owned)``.
+
+    An unreachable scheduler is a :class:`~flatdesign.errors.ParameterError`
+    after ``timeout`` seconds.
+    """
+    try:
+        from dask.distributed import Client
+    except ImportError:  # pragma: no cover - dask[distributed] is a dependency
+        raise ParameterError("scheduler: expected dask.distributed to be installed (pip install "
+                             "'dask[distributed]'), got an import error") from None
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    if not isinstance(scheduler, str) or not scheduler or len(scheduler) > 300 or not scheduler.isprintable():
+        raise ParameterTypeError(f"scheduler: expected the address of a Dask scheduler (tcp://host:8786) or a "
+                                 f"distributed.Client, got {describe(scheduler)}")
+    try:
+        client = Client(scheduler, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ParameterError(f"scheduler: expected a Dask scheduler answering at {scheduler} within "
+                             f"{timeout:g} s, got {type(exc).__name__}: {str(exc)[:200]}") from None
+    return client, True
+
+
+def _run_batch(job, start, count, trace_stride):
+    """The task a Dask worker runs (module level: pickled by reference)."""
+    return job.run(start, count, trace_stride)
+
+
+def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
+    """Run ``batches`` as tasks on a Dask cluster; returns the batches that failed for good.
+
+    Ctrl-C: the pending tasks are cancelled, the finished ones are stored,
+    then :class:`SweepInterrupted`.
+    """
+    from dask.distributed import as_completed
+    job_future = client.scatter(job, broadcast=True, hash=False)
+    nthreads = sum((client.nthreads() or {}).values()) or 1
+    window = max(8, 4 * nthreads)
+    todo = iter(batches)
+    pending = {}
+    failed = []
+    stream = as_completed([], with_results=False)
+
+    def fill():
+        while len(pending) < window:
+            batch = next(todo, None)
+            if batch is None:
+                return
+            future = client.submit(_run_batch, job_future, batch.start, batch.count, trace_stride, pure=False,
+                                   retries=DASK_RETRIES)
+            pending[future.key] = (future, batch)
+            stream.add(future)
+    try:
+        fill()
+        idle_since = None
+        while pending:
+            finished = _next_finished(stream, client)
+            if finished is None:  # nothing finished within the poll interval: is anyone working?
+                if client.scheduler_info().get("workers"):
+                    idle_since = None
+                elif idle_since is None:
+                    idle_since = time.monotonic()
+                elif time.monotonic() - idle_since > NO_WORKER_TIMEOUT_S:
+                    failed.extend(batch for _, batch in pending.values())
+                    for future, _ in pending.values():
+                        future.cancel()
+                    pending.clear()
+                continue
+            future, batch = pending.pop(finished.key)
+            if future.status == "finished":
+                store_batch(batch, future.result())
+            else:
+                failed.append(batch)
+            future.release()
+            fill()
+    except KeyboardInterrupt:
+        with _Interrupt():
+            for future, batch in list(pending.values()):
+                if future.status == "finished":
+                    store_batch(batch, future.result())
+                else:
+                    future.cancel()
+        raise SweepInterrupted("interrupted") from None
+    return failed
+
+
+def _next_finished(stream, client, poll: float = 2.0):
+    """The next future of ``stream`` to finish (done or failed), or ``None`` after ``poll`` seconds."""
+    from dask.distributed import TimeoutError as DaskTimeout
+    deadline = time.monotonic() + poll
+    while True:
+        if stream.has_ready():
+            return next(stream)
+        if time.monotonic() > deadline:
+            return None
+        try:
+            # as_completed has no timeout: wait on its condition briefly, in the client's own loop.
+            time.sleep(0.01)
+        except DaskTimeout:  # pragma: no cover
+            return None

@@ -1,0 +1,266 @@
+"""Per-run records of a sweep, column by column, in memory or in a file on disk, and their statistics.
+
+A sweep's records are a table with one row per run and one column per
+number (run index, seeds, the random draws, the metrics of
+:func:`flatdesign.simulation.metrics.tracking_metrics`). :class:`RecordStore`
+keeps the columns in memory (a Python caller's sweep) or in a *records
+file* (the CLI's, ``--records`` / ``--resume``), so that a million runs cost
+a few bytes of memory per run and per column read, not a Python object per
+run. Statistics (:func:`summary_of_store`) are exact: the median and 95th
+percentile of each metric are :func:`numpy.percentile` (linear
+interpolation) of the column's finite values, read one column at a time
+from a memory map.
+
+Records file layout (little-endian, version :data:`RECORDS_VERSION`): the
+line ``FLATDESIGN-SWEEP-RECORDS``, a JSON header (sweep identity, spec,
+columns) padded to :data:`HEADER_BYTES`, then each column as one
+contiguous block (aligned to 4096 bytes) of ``slots`` values. A batch of
+runs is written column by column with ``pwrite``, its row checksums
+(:func:`row_checksums`) next and its ``done`` flags last, so a run counts
+as finished only once every number of it is on disk: an interrupted or
+killed sweep leaves a file that ``--resume`` continues, re-running any row
+whose checksum does not match (a torn write).
+
+Examples
+--------
+>>> import numpy as np
+>>> store = RecordStore.memory({"index": ("<i8", 1), "x": ("<f8", 2)}, first=10, slots=3)
+>>> store.write(1, {"index": np.array([11]), "x": np.array([[0.5, 1.5]])})
+>>> store.done_count(), store.column("x").tolist()
+(1, [[0.5, 1.5]])
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+import numpy as np
+
+from flatdesign.errors import ParameterError
+
+__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles"]
+
+RECORDS_VERSION = 1
+_MAGIC = b"FLATDESIGN-SWEEP-RECORDS\n"
+#: Bytes reserved for the magic line and the JSON header (the spec and the column list fit with room).
+HEADER_BYTES = 65536
+_ALIGN = 4096
+#: Rows read at once when a column is scanned (bounded memory whatever the file's size).
+_BLOCK_ROWS = 1 << 16
+_FNV_OFFSET, _FNV_PRIME = np.uint64(0xCBF29CE484222325), np.uint64(0x100000001B3)
+
+
+def _words(values) -> np.ndarray:
+    """Each row of ``values`` (1-D or 2-D) as 64-bit words."""
+    arr = np.ascontiguousarray(values)
+    if arr.dtype.itemsize == 8:
+        words = arr.view(np.uint64)
+    else:
+        words = arr.astype(np.uint64)
+    return words.reshape(len(arr), -1)
+
+
+def row_checksums(columns: dict) -> np.ndarray:
+    """FNV-1a-style 64-bit hash of each row over ``columns`` (name -> array), in sorted name order.
+
+    It tells a complete row from a torn one (or an edited one, if nobody
+    recomputed the hash); it is not a signature.
+    """
+    h = None
+    with np.errstate(over="ignore"):
+        for name in sorted(columns):
+            for word in _words(columns[name]).T:
+                h = np.full(len(word), _FNV_OFFSET, dtype=np.uint64) if h is None else h
+                h = (h ^ word) * _FNV_PRIME
+    h = h ^ (h >> np.uint64(29))
+    return h | np.uint64(1)  # never 0: an unwritten (zero) row never matches
+
+
+def percentiles(values, qs=(50, 95)) -> list:
+    """``numpy.percentile`` of the finite ``values`` at ``qs``, or ``None`` each if there are none."""
+    arr = np.asarray(values, dtype=float)
+    arr = arr[np.isfinite(arr)]
+    if not arr.size:
+        return [None] * len(qs)
+    return [float(v) for v in np.percentile(arr, qs)]
+
+
+class RecordStore:
+    """Columns of per-run records for slots ``0..slots-1`` (run ``first + slot``), in memory or in a file.
+
+    Build with :meth:`memory`, :meth:`create` or :meth:`open`. Writes take
+    whole columns of a batch of consecutive slots; ``done`` marks the slots
+    written. Not thread-safe: the sweep writes from one thread.
+    """
+
+    def __init__(self, layout, first, slots, header=None, path=None, fd=None, offsets=None):
+        self.layout = {k: (np.dtype(v[0]).str, int(v[1])) for k, v in layout.items()}
+        self.first, self.slots = int(first), int(slots)
+        self.header = dict(header or {})
+        self.path, self._fd, self._offsets = path, fd, offsets
+        self._mem = None
+        if fd is None:
+            self._mem = {k: np.zeros((self.slots, w) if w > 1 else self.slots, dtype=dt)
+                         for k, (dt, w) in self._all_columns().items()}
+
+    def _all_columns(self) -> dict:
+        return dict(self.layout, check=("<u8", 1), done=("u1", 1))
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def memory(cls, layout, first, slots, header=None) -> "RecordStore":
+        """A store in memory (a Python caller's sweep; lost with the process)."""
+        return cls(layout, first, slots, header)
+
+    @classmethod
+    def create(cls, path, layout, first, slots, header) -> "RecordStore":
+        """A new records file at ``path`` (refused if something exists there: resume it instead)."""
+        cols = dict(layout, check=("<u8", 1), done=("u1", 1))
+        offsets, pos = {}, HEADER_BYTES
+        for name, (dt, w) in cols.items():
+            offsets[name] = pos
+            pos += -(-(slots * w * np.dtype(dt).itemsize) // _ALIGN) * _ALIGN
+        head = dict(header, format="flatdesign sweep records", version=RECORDS_VERSION, first=int(first),
+                    slots=int(slots),
+                    columns=[[k, np.dtype(dt).str, int(w), offsets[k]] for k, (dt, w) in cols.items()])
+        text = _MAGIC + json.dumps(head, allow_nan=False).encode() + b"\n"
+        if len(text) > HEADER_BYTES:
+            raise ParameterError(f"records: expected a header within {HEADER_BYTES} bytes, got {len(text)}")
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
+        except FileExistsError:
+            raise ParameterError(f"records: expected a new file, got an existing {path} (continue it with "
+                                 f"--resume {path}, or remove it)") from None
+        except OSError as exc:
+            raise ParameterError(f"records: cannot create {path} ({exc.strerror})") from None
+        try:
+            os.ftruncate(fd, pos)  # sparse: unwritten slots cost no disk
+            os.pwrite(fd, text.ljust(HEADER_BYTES, b" "), 0)
+        except OSError as exc:
+            os.close(fd)
+            raise ParameterError(f"records: cannot write {path} ({exc.strerror})") from None
+        return cls(layout, first, slots, head, path, fd, offsets)
+
+    @classmethod
+    def open(cls, path, layout) -> "RecordStore":
+        """An existing records file, to resume; its header and columns are checked (``layout`` expected)."""
+        where = f"resume: {path}"
+        try:
+            fd = os.open(path, os.O_RDWR | getattr(os, "O_NOFOLLOW", 0))
+        except FileNotFoundError:
+            raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got no such "
+                                 "file") from None
+        except OSError as exc:
+            raise ParameterError(f"{where}: cannot open it ({exc.strerror})") from None
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise ParameterError(f"{where}: expected a regular file, got something else")
+            text = os.pread(fd, HEADER_BYTES, 0)
+            if not text.startswith(_MAGIC):
+                raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got "
+                                     "other content")
+            try:
+                head = json.loads(text[len(_MAGIC):].split(b"\n", 1)[0])
+            except (ValueError, RecursionError):
+                raise ParameterError(f"{where}: expected its JSON header, got a damaged one") from None
+            if not isinstance(head, dict) or head.get("version") != RECORDS_VERSION:
+                raise ParameterError(f"{where}: expected records of format version {RECORDS_VERSION}, got "
+                                     f"{head.get('version') if isinstance(head, dict) else 'none'}")
+            cols = dict(layout, check=("<u8", 1), done=("u1", 1))
+            want = [[k, np.dtype(dt).str, int(w)] for k, (dt, w) in cols.items()]
+            got = head.get("columns")
+            slots, first = head.get("slots"), head.get("first")
+            if not (isinstance(got, list) and all(isinstance(c, list) and len(c) == 4 for c in got)
+                    and [c[:3] for c in got] == want):
+                raise ParameterError(f"{where}: expected the columns of this design's records, got others "
+                                     "(another plant, or another flatdesign version)")
+            if not (isinstance(slots, int) and isinstance(first, int) and 0 < slots and 0 <= first):
+                raise ParameterError(f"{where}: expected a valid slot range in its header, got first={first!r}, "
+                                     f"slots={slots!r}")
+            offsets = {c[0]: c[3] for c in got}
+            end = max(offsets[k] + slots * w * np.dtype(dt).itemsize for k, (dt, w) in cols.items())
+            if not all(isinstance(v, int) and v >= HEADER_BYTES for v in offsets.values()) or st.st_size < end:
+                raise ParameterError(f"{where}: expected {end} bytes of columns, got a file of {st.st_size} "
+                                     "bytes (truncated?)")
+        except BaseException:
+            os.close(fd)
+            raise
+        return cls(layout, first, slots, head, path, fd, offsets)
+
+    def close(self) -> None:
+        """Close the file (a memory store stays readable)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = -1
+
+    # ------------------------------------------------------------------ writing and reading
+
+    def write(self, slot: int, columns: dict) -> None:
+        """Write a batch of consecutive slots from ``slot``: every layout column (arrays of the batch's rows)."""
+        n = len(columns["index"])
+        if not 0 <= slot <= self.slots - n:
+            raise ParameterError(f"slot: expected a batch within 0..{self.slots - 1}, got {slot}..{slot + n - 1}")
+        columns = {k: np.ascontiguousarray(columns[k], dtype=dt) for k, (dt, _) in self.layout.items()}
+        columns.update(check=row_checksums(columns), done=np.ones(n, dtype=np.uint8))
+        for name, (dt, w) in self._all_columns().items():  # check, then done, last
+            data = columns[name]
+            if self._mem is not None:
+                self._mem[name][slot:slot + n] = data
+            else:
+                size = np.dtype(dt).itemsize * w
+                view = memoryview(data.reshape(-1).view(np.uint8))
+                pos = self._offsets[name] + slot * size
+                while len(view):  # pwrite may write less than asked
+                    written = os.pwrite(self._fd, view, pos)
+                    view, pos = view[written:], pos + written
+
+    def _read(self, name, lo, hi) -> np.ndarray:
+        dt, w = self._all_columns()[name]
+        if self._mem is not None:
+            return self._mem[name][lo:hi]
+        size = np.dtype(dt).itemsize * w
+        data = os.pread(self._fd, (hi - lo) * size, self._offsets[name] + lo * size)
+        arr = np.frombuffer(data, dtype=dt)
+        return arr.reshape(hi - lo, w) if w > 1 else arr
+
+    def column(self, name, only_done: bool = True) -> np.ndarray:
+        """One column (of the finished runs, in slot order), read in blocks: memory of that column only."""
+        parts = []
+        for lo in range(0, self.slots, _BLOCK_ROWS):
+            hi = min(self.slots, lo + _BLOCK_ROWS)
+            values = self._read(name, lo, hi)
+            parts.append(values[self._read("done", lo, hi) == 1] if only_done else values)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def done_mask(self) -> np.ndarray:
+        """Slots whose record is complete: ``done`` set and the checksum matching the row."""
+        out = np.zeros(self.slots, dtype=bool)
+        for lo in range(0, self.slots, _BLOCK_ROWS):
+            hi = min(self.slots, lo + _BLOCK_ROWS)
+            done = self._read("done", lo, hi) == 1
+            if done.any():
+                rows = {k: self._read(k, lo, hi) for k in self.layout}
+                done &= row_checksums(rows) == self._read("check", lo, hi)
+            out[lo:hi] = done
+        return out
+
+    def done_count(self) -> int:
+        return int(self.done_mask().sum())
+
+    def flagged_but_invalid(self) -> int:
+        """Rows marked done whose checksum does not match (torn or edited): they are run again."""
+        flagged = sum(int((self._read("done", lo, min(self.slots, lo + _BLOCK_ROWS)) == 1).sum())
+                      for lo in range(0, self.slots, _BLOCK_ROWS))
+        return flagged - self.done_count()
+
+    def clear(self, mask) -> None:
+        """Mark the slots of ``mask`` as not done (before they are run again)."""
+        for slot in np.flatnonzero(mask):
+            if self._mem is not None:
+                self._mem["done"][slot] = 0
+            else:
+                os.pwrite(self._fd, b"\0", self._offsets["done"] + int(slot))
