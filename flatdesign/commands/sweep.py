@@ -10,13 +10,29 @@ start more chunks than runs: the extra chunks write valid, empty chunk files);
 replaying 20 runs); ``flatdesign sweep --replay 17 --json`` (run 17 again,
 accurate simulator).
 
+Spreads: the design's ``[sweep]`` table sets the random spreads
+(:class:`~flatdesign.simulation.design.SweepSpreads`), and ``--position-offset``,
+``--heading-offset``, ``--parameter-mismatch``, ``--noise-std``,
+``--disturbance-std`` and ``--duration`` override it; the output records the
+spreads used (``spec``) next to the design fingerprint.
+
+Scale: ``--scheduler tcp://host:8786`` runs the sweep's batches on a Dask
+cluster (an unreachable scheduler is an error after ``--scheduler-timeout``
+seconds); ``--records FILE`` writes the per-run records to FILE as the
+sweep goes (memory stays bounded: a million runs fit in well under 1 GiB), so
+Ctrl-C keeps the finished runs (exit status 130) and ``--resume FILE``
+continues them (same design, spreads, seed, ``--runs`` and ``--chunk``;
+``--runs`` defaults to the file's). Without ``--records`` the records go to
+a temporary file. A progress bar with an ETA shows on a terminal.
+
 Flag combinations: ``--merge`` takes design, seed and runs from the chunk
 files, so it rejects ``--design`` (except with ``--verify``), ``--seed``,
-``--runs``, ``--duration``, ``--workers``, ``--chunk`` and ``--replay``;
-``--verify`` needs ``--merge``; ``--replay`` rejects ``--chunk`` and
-``--workers`` and needs ``K < --runs``. ``--output`` is checked for
-writability before anything runs, and written atomically. An empty value
-(``--chunk ""``, ``--output ""``) is an error, not "no value".
+``--runs``, ``--duration``, ``--workers``, ``--chunk``, ``--replay``, the
+spreads and the scale flags; ``--verify`` needs ``--merge``; ``--replay``
+rejects ``--chunk``, ``--workers`` and the scale flags and needs ``K <
+--runs``; ``--records`` and ``--resume`` exclude each other. ``--output`` is
+checked for writability before anything runs, and written atomically. An
+empty value (``--chunk ""``, ``--output ""``) is an error, not "no value".
 
 Limits: ``--runs`` at most :data:`~flatdesign.simulation.monte_carlo.MAX_RUNS`
 (10**7), ``--workers`` at most :data:`MAX_WORKERS`; a part file is a regular
@@ -40,10 +56,13 @@ so the check is reproducible, and an edit of runs that are not replayed is
 not detected: ``--verify`` detects inconsistency, it does not authenticate.
 The design to replay is ``--design``, or the built-in design the parts name.
 
-Exit status: 0 on success, 2 on bad input (one line on stderr).
+Exit status: 0 on success, 2 on bad input (one line on stderr), 130 when
+interrupted (one line naming the records file that keeps the finished runs).
 """
 
 from __future__ import annotations
+
+import sys
 
 from flatdesign.errors import ParameterError
 from flatdesign.validation import check_int
@@ -55,6 +74,19 @@ HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and d
 _DEFAULTS = {"design": "default", "runs": 1000, "seed": 0}
 #: Most threads ``--workers`` may ask for (the pool never needs more threads than cores).
 MAX_WORKERS = 1024
+#: Most runs ``--batch`` may put in one batch.
+MAX_BATCH_FLAG = 4096
+#: The spread flags: (flag, SweepSpec field, metavar, help).
+_SPREAD_FLAGS = (
+    ("--position-offset", "position_offset_m", "M", "radius of the initial position offsets (m)"),
+    ("--heading-offset", "heading_offset_rad", "RAD", "half-width of the initial angle offsets (rad)"),
+    ("--parameter-mismatch", "parameter_mismatch", "F", "relative half-width of the plant parameters (0.1 = 10 %%)"),
+    ("--noise-std", "noise_std", "S", "measurement noise per plant state, used if the design has none"),
+    ("--disturbance-std", "disturbance_std", "S", "command disturbance (one, or one per channel), used if the "
+                                                   "design has none"),
+)
+_SPREADS = tuple(key for _, key, _, _ in _SPREAD_FLAGS)
+_SCALE = ("scheduler", "scheduler_timeout", "records", "resume", "batch")
 
 
 def add_arguments(parser):
@@ -75,6 +107,22 @@ def add_arguments(parser):
     parser.add_argument("--workers", type=int, default=None, help=f"threads (default: all CPUs, at most {MAX_WORKERS})")
     parser.add_argument("--output", default=None, metavar="FILE", help="also write the JSON result to FILE")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    spreads = parser.add_argument_group("spreads (default: the design's [sweep] table, else the built-in ones)")
+    for flag, key, metavar, what in _SPREAD_FLAGS:
+        nargs = "+" if key in ("noise_std", "disturbance_std") else None
+        spreads.add_argument(flag, dest=key, type=float, nargs=nargs, default=None, metavar=metavar, help=what)
+    scale = parser.add_argument_group("scale")
+    scale.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on a Dask cluster: its scheduler's address (e.g. tcp://10.0.0.5:8786)")
+    scale.add_argument("--scheduler-timeout", type=float, default=None, metavar="S",
+                       help="seconds to wait for the scheduler (default 10)")
+    scale.add_argument("--records", default=None, metavar="FILE",
+                       help="write the per-run records to FILE as the sweep goes (kept on Ctrl-C)")
+    scale.add_argument("--resume", default=None, metavar="FILE",
+                       help="continue the interrupted sweep whose records are in FILE")
+    scale.add_argument("--batch", type=int, default=None, metavar="N",
+                       help=f"runs per batch (a task on a cluster; default about 0.5 s of work, at most "
+                            f"{MAX_BATCH_FLAG})")
 
 
 def _load_chunk(path):
@@ -90,16 +138,44 @@ def _check_output(path):
     files.check_writable(path, "output")
 
 
-_WHY = {"merge": "design, seed, runs and duration come from the chunk files; --design only with --verify",
+_WHY = {"merge": "design, seed, runs, spreads and duration come from the chunk files; --design only with --verify",
         "replay": "a replay is one run of the accurate simulator"}
+
+
+def _flag(name):
+    return "--" + {k: f[2:] for f, k, _, _ in _SPREAD_FLAGS}.get(name, name).replace("_", "-")
 
 
 def _reject(args, flags, context):
     given = [name for name in flags if getattr(args, name) is not None]
     if given:
-        raise ParameterError(f"{context}: expected no {'/'.join('--' + g for g in given)} with --{context} "
+        shown = (lambda v: " ".join(map(str, v)) if isinstance(v, list) else str(v))
+        raise ParameterError(f"{context}: expected no {'/'.join(_flag(g) for g in given)} with --{context} "
                              f"({_WHY[context]}), got "
-                             + " ".join(f"--{g} {getattr(args, g)}" for g in given))
+                             + " ".join(f"{_flag(g)} {shown(getattr(args, g))}" for g in given))
+
+
+def _spec(mc, design, args):
+    """The sweep's spreads: the flags over the design's ``[sweep]`` table over the defaults."""
+    from flatdesign.simulation.design import check_spread
+    flags = {}
+    for key in _SPREADS + ("duration",):
+        value = getattr(args, key)
+        if value is not None:
+            if isinstance(value, list):
+                value = value[0] if len(value) == 1 and key == "disturbance_std" else tuple(value)
+            flags[key] = check_spread(key, value, _flag(key))
+    return mc.SweepSpec.from_design(design, **flags)
+
+
+def _spreads_text(spec):
+    if not isinstance(spec, dict):
+        return None
+    fmt = (lambda v: "default" if v is None else " ".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple))
+           else f"{v:g}")
+    return (f"  spreads: position {fmt(spec.get('position_offset_m'))} m, heading {fmt(spec.get('heading_offset_rad'))} "
+            f"rad, parameters +-{fmt(spec.get('parameter_mismatch'))}, noise {fmt(spec.get('noise_std'))}, "
+            f"disturbance {fmt(spec.get('disturbance_std'))}, duration {fmt(spec.get('duration'))} s")
 
 
 def _text(summary):
@@ -111,6 +187,9 @@ def _text(summary):
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")
         lines.append(f"  {name:<28}{fmt(st['median']):>14}{fmt(st['p95']):>14}")
+    spreads = _spreads_text(summary.get("spec"))
+    if spreads:
+        lines.append(spreads + f" (fingerprint {summary.get('fingerprint')})")
     if summary.get("verified_runs"):
         runs = summary["verified_runs"]
         shown = ", ".join(map(str, runs[:10])) + (", ..." if len(runs) > 10 else "")
@@ -129,7 +208,7 @@ def _emit(args, payload, text):
 
 def _merge(args, mc) -> int:
     from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design
-    flags = ("seed", "runs", "duration", "workers", "chunk", "replay")
+    flags = ("seed", "runs", "duration", "workers", "chunk", "replay") + _SPREADS + _SCALE
     _reject(args, flags if args.verify is not None else ("design",) + flags, "merge")
     verify = 0 if args.verify is None else check_int("verify", args.verify, 1, mc.MAX_RUNS)
     if args.output is not None:
@@ -150,7 +229,31 @@ def _merge(args, mc) -> int:
     return 0
 
 
+def _resume_defaults(args):
+    """``--resume FILE`` without ``--runs``/``--seed``/``--design``: the values the file was made with."""
+    from flatdesign.simulation.design import BUILTIN_DESIGNS
+    from flatdesign.simulation.sweep_records import read_header
+    head = read_header(args.resume)
+    for key in ("runs", "seed"):
+        if getattr(args, key) is None:
+            setattr(args, key, head.get("runs_total" if key == "runs" else key))
+    if args.design is None:
+        if head.get("design") not in BUILTIN_DESIGNS:
+            raise ParameterError(f"resume: expected --design, the design of the records in {args.resume} (they "
+                                 f"name {str(head.get('design'))[:60]!r}, not a built-in design)")
+        args.design = head["design"]
+    if args.chunk is None and isinstance(head.get("chunk"), list):
+        args.chunk = "/".join(map(str, head["chunk"]))
+    spec = head.get("spec") if isinstance(head.get("spec"), dict) else {}
+    for key in _SPREADS + ("duration",):  # the spreads the file was made with, unless given again
+        value = spec.get(key)
+        if getattr(args, key) is None and value is not None:
+            setattr(args, key, list(value) if isinstance(value, list) else
+                    [value] if key in ("noise_std", "disturbance_std") else value)
+
+
 def run(args) -> int:
+    from flatdesign.errors import SweepInterrupted
     from flatdesign.simulation import monte_carlo as mc
     if args.merge is not None:
         return _merge(args, mc)
@@ -158,21 +261,38 @@ def run(args) -> int:
         raise ParameterError(f"verify: expected --merge FILE... with --verify (it checks merged parts), "
                              f"got --verify {args.verify} alone")
     if args.replay is not None:
-        _reject(args, ("chunk", "workers"), "replay")
+        _reject(args, ("chunk", "workers") + _SCALE, "replay")
+    if args.records is not None and args.resume is not None:
+        raise ParameterError(f"records: expected either --records FILE (a new sweep) or --resume FILE (an "
+                             f"interrupted one), got --records {args.records} --resume {args.resume}")
+    for key in ("records", "resume", "scheduler"):
+        if getattr(args, key) == "":
+            raise ParameterError(f"{key}: expected {'an address' if key == 'scheduler' else 'a file path'}, got an "
+                                 "empty string")
+    if args.resume is not None:
+        _resume_defaults(args)
     design_name, runs, seed = (_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k)
                                for k in ("design", "runs", "seed"))
     runs = check_int("runs", runs, 1, mc.MAX_RUNS)
     seed = check_int("seed", seed, 0, mc.SEED_MAX)
     workers = None if args.workers is None else check_int("workers", args.workers, 1, MAX_WORKERS)
+    batch = None if args.batch is None else check_int("batch", args.batch, 1, MAX_BATCH_FLAG)
     chunk = mc.parse_chunk(args.chunk) if args.chunk is not None else None
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ParameterError(f"replay: expected a run index in 0..{runs - 1} (the sweep has --runs {runs}), "
                              f"got {args.replay}")
+    if args.scheduler_timeout is not None:
+        from flatdesign.validation import check_real
+        check_real("scheduler-timeout", args.scheduler_timeout, "s", within=(0.1, 3600.0),
+                   reason="between 0.1 s and an hour")
     if args.output is not None:
         _check_output(args.output)
+    if args.records is not None:
+        from flatdesign import files
+        files.check_writable(args.records, "records")
     from flatdesign.simulation.design import load_design
     design = load_design(design_name)
-    spec = mc.SweepSpec(duration=args.duration)
+    spec = _spec(mc, design, args)
     if args.replay is not None:
         from flatdesign.simulation.metrics import simulation_metrics
         sample, result = mc.replay(design, seed, args.replay, spec)
@@ -181,10 +301,30 @@ def run(args) -> int:
                    "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result)}
         _emit(args, payload, None)
         return 0
-    result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers)
-    if chunk:
-        _emit(args, result.to_dict(include_records=True), None)
-    else:
-        summary = result.summary()
-        _emit(args, summary, _text(summary))
+    records, temporary = args.records, None
+    if records is None and args.resume is None:
+        # Bounded memory whatever --runs: the records go to a private temporary file, removed at the end.
+        import tempfile
+        temporary = tempfile.TemporaryDirectory(prefix="flatdesign-sweep-")
+        records = f"{temporary.name}/records"
+    try:
+        result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers,
+                          scheduler=args.scheduler, records=records, resume=args.resume, batch=batch,
+                          scheduler_timeout=args.scheduler_timeout)
+        if chunk:
+            _emit(args, result.to_dict(include_records=True), None)
+        else:
+            summary = result.summary()
+            if args.records is not None or args.resume is not None:
+                summary["records"] = args.records or args.resume
+            _emit(args, summary, _text(summary))
+        result.store.close()
+    except SweepInterrupted as exc:
+        text = str(exc) if temporary is None else str(exc).split(";")[0] + \
+            " (give --records FILE to keep the finished runs)"
+        print(f"flatdesign sweep: {text}", file=sys.stderr)
+        return 130
+    finally:
+        if temporary is not None:
+            temporary.cleanup()
     return 0

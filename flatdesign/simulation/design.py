@@ -27,6 +27,13 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     speed = 0.1
     [disturbance]                        # optional: none | constant | step | gaussian, per flat-output channel
     [measurement_noise]                  # optional: std per plant state component, seed
+    [sweep]                              # optional: the random spreads of `flatdesign sweep` (SweepSpreads)
+    position_offset_m = 0.3              # m: initial position offsets uniform in a disc of this radius
+    heading_offset_rad = 0.5             # rad: initial angles uniform within +-this
+    parameter_mismatch = 0.1             # plant's physical parameters uniform within +-10 % of the model's
+    noise_std = [0.002, 0.002, 0.005]    # measurement noise per plant state (used if the design has none)
+    disturbance_std = 0.02               # command disturbance per channel (used if the design has none)
+    duration = 200.0                     # s per run (default: the design's duration)
 
 A design without a ``[plant]`` table but with ``[robot]`` (wheel radius,
 track width, wheel-speed limit) is the kinematic DDWMR, as designs were
@@ -71,7 +78,8 @@ from flatdesign.symbolic.plant import PlantModel
 from flatdesign.validation import check_name, check_real, check_text, check_vector
 
 __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "MeasurementNoise", "Design",
-           "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes"]
+           "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes", "SweepSpreads",
+           "SWEEP_RANGES", "check_spread"]
 
 #: Built-in designs in ``flatdesign/designs/<name>.toml``.
 BUILTIN_DESIGNS = ("default", "paper", "dynamic", "car")
@@ -347,6 +355,70 @@ class InitialState:
         return out
 
 
+# --------------------------------------------------------------------------- sweep spreads
+
+#: Plausible ranges of the ``[sweep]`` spreads (and of ``flatdesign sweep``'s flags): (range, unit, why).
+SWEEP_RANGES = {
+    "position_offset_m": ((0.0, 100.0), "m", "an initial offset beyond 100 m is another scenario, not a spread"),
+    "heading_offset_rad": ((0.0, math.pi), "rad", "beyond pi rad an angle offset wraps around; degrees?"),
+    "parameter_mismatch": ((0.0, 0.9), "", "a relative mismatch of 90 % or more leaves no plant to speak of"),
+    "noise_std": ((0.0, 100.0), "state units", "a measurement noise beyond 100 state units (m, rad, m/s) is "
+                                               "not a measurement"),
+    "disturbance_std": ((0.0, 1e3), "command units", "a disturbance beyond 1000 command units is not physical"),
+    "duration": ((1e-5, 1e7), "s", "a run between 10 us and 10^7 s (about 4 months)"),
+}
+
+
+def check_spread(key: str, value, name: str | None = None):
+    """One validated spread of a sweep: a number (or, for the standard deviations, numbers) within :data:`SWEEP_RANGES`.
+
+    Examples
+    --------
+    >>> check_spread("heading_offset_rad", 0.2)
+    0.2
+    >>> check_spread("heading_offset_rad", 30.0)
+    Traceback (most recent call last):
+    ...
+    flatdesign.errors.ParameterError: sweep.heading_offset_rad: expected a number in [0, 3.14159] rad (beyond pi rad an angle offset wraps around; degrees?), got 30
+    """
+    name = name or f"sweep.{key}"
+    if key not in SWEEP_RANGES:
+        raise DesignFileError(f"{name}: unknown spread (allowed: {', '.join(SWEEP_RANGES)})")
+    within, unit, reason = SWEEP_RANGES[key]
+    if key in ("noise_std", "disturbance_std") and not isinstance(value, (int, float, np.integer, np.floating)):
+        return check_vector(name, value, None, unit, within=within, reason=reason)
+    return check_real(name, value, unit, within=within, reason=reason)
+
+
+@dataclass(frozen=True)
+class SweepSpreads:
+    """The design's ``[sweep]`` table: the random spreads of its Monte Carlo sweeps (``None``: the sweep's default).
+
+    Each value is checked by :func:`check_spread`; ``noise_std`` needs one
+    value per plant state and ``disturbance_std`` one number or one per
+    flat-output channel (checked by :class:`Design`). The sweep
+    (:class:`flatdesign.simulation.monte_carlo.SweepSpec`) takes these
+    over its defaults, and ``flatdesign sweep``'s flags over these.
+    """
+
+    position_offset_m: float | None = None
+    heading_offset_rad: float | None = None
+    parameter_mismatch: float | None = None
+    noise_std: tuple | None = None
+    disturbance_std: float | tuple | None = None
+    duration: float | None = None
+
+    def __post_init__(self):
+        for key in SWEEP_RANGES:
+            value = getattr(self, key)
+            if value is not None:
+                object.__setattr__(self, key, check_spread(key, value))
+
+    def given(self) -> dict:
+        """The spreads the table sets (key -> value)."""
+        return {k: getattr(self, k) for k in SWEEP_RANGES if getattr(self, k) is not None}
+
+
 # --------------------------------------------------------------------------- the design
 
 def run_bytes(model: PlantModel, n_samples: int, reference_size: int) -> int:
@@ -376,6 +448,7 @@ class Design:
     noise: MeasurementNoise | None = None
     name: str = "custom"
     description: str = ""
+    sweep: SweepSpreads | None = None
 
     def __post_init__(self):
         for key, cls in (("plant", PlantParameters), ("reference", Reference), ("controller", OuterLoopSpec),
@@ -403,6 +476,17 @@ class Design:
                                  f"state {', '.join(s.name for s in model.plant.state)}), got {describe(noise)}")
         object.__setattr__(self, "disturbance", disturbance)
         object.__setattr__(self, "noise", noise)
+        spreads = self.sweep if self.sweep is not None else SweepSpreads()
+        if not isinstance(spreads, SweepSpreads):
+            raise ParameterTypeError(f"sweep: expected a SweepSpreads, got {describe(spreads)}")
+        n_x = len(model.plant.state)
+        if spreads.noise_std is not None and len(spreads.noise_std) != n_x:
+            raise ParameterError(f"sweep.noise_std: expected {n_x} values (one per plant state "
+                                 f"{', '.join(s.name for s in model.plant.state)}), got {len(spreads.noise_std)}")
+        if isinstance(spreads.disturbance_std, tuple) and len(spreads.disturbance_std) not in (1, m):
+            raise ParameterError(f"sweep.disturbance_std: expected one number or {m} (one per flat-output "
+                                 f"channel), got {len(spreads.disturbance_std)}")
+        object.__setattr__(self, "sweep", spreads)
         object.__setattr__(self, "name", check_name("name", self.name))
         object.__setattr__(self, "description", check_text("description", self.description))
         Ts = self.controller.sample_time
@@ -528,7 +612,7 @@ class Design:
 # --------------------------------------------------------------------------- TOML loading
 
 _TOP = {"name", "description", "duration", "plant", "robot", "reference", "controller", "initial",
-        "disturbance", "measurement_noise"}
+        "disturbance", "measurement_noise", "sweep"}
 _CONTROLLER_COMMON = {"type", "sample_time", "discretization", "guard_floor", "u_min", "direction",
                       "max_measurement_jump", "speed_bound", "integral_limit"}
 _CONTROLLER_GAINS = {"pd": ("kp", "kd"), "pid": ("kp", "ki", "kd"), "tf": ("expr",), "polynomial": ("num", "den"),
@@ -640,11 +724,15 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         noise_t = _table(data, "measurement_noise", required=False)
         _check_keys(noise_t, {"std", "seed"}, "measurement_noise")
         noise = MeasurementNoise(states=len(model.plant.state), **noise_t)
+        sweep_t = _table(data, "sweep", required=False)
+        _check_keys(sweep_t, set(SWEEP_RANGES), "sweep")
+        spreads = SweepSpreads(**sweep_t)
         name = data.get("name", Path(source).stem)
         description = data.get("description", "")
         if "duration" not in data:
             raise DesignFileError("duration: missing key")
-        return Design(plant, reference, controller, initial, data["duration"], disturbance, noise, name, description)
+        return Design(plant, reference, controller, initial, data["duration"], disturbance, noise, name, description,
+                      spreads)
     except DesignFileError:
         raise
     except FlatdesignError as exc:  # a dataclass validator; its message names the key

@@ -94,8 +94,8 @@ class SweepSpec:
     heading_offset_rad : float
         Half-width of the uniform initial heading offset (rad).
     parameter_mismatch : float
-        Relative half-width of the plant's ``r`` and ``d`` around the
-        controller's (0.1 = +-10 %); must be < 1.
+        Relative half-width of the plant's physical parameters around the
+        controller's (0.1 = +-10 %), at most 0.9.
     noise_std : tuple or None
         Measurement noise per plant state used when the design has none
         (default ``None``: :data:`DEFAULT_POSITION_NOISE_M` on the flat-output
@@ -104,6 +104,9 @@ class SweepSpec:
         Command disturbance per channel used when the design has none.
     duration : float or None
         Simulated time per run (s); ``None`` keeps the design's.
+
+    Every value is checked by :func:`flatdesign.simulation.design.check_spread`
+    (plausibility ranges :data:`~flatdesign.simulation.design.SWEEP_RANGES`).
     """
 
     position_offset_m: float = 0.3
@@ -114,25 +117,25 @@ class SweepSpec:
     duration: float | None = None
 
     def __post_init__(self):
-        for key, unit in (("position_offset_m", "m"), ("heading_offset_rad", "rad"), ("parameter_mismatch", "1")):
-            object.__setattr__(self, key, _real(f"spec.{key}", getattr(self, key), unit))
-        if self.parameter_mismatch >= 1:
-            raise ParameterError(f"spec.parameter_mismatch: expected a fraction < 1, got {self.parameter_mismatch!r}")
-        for key in ("noise_std", "disturbance_std"):
-            vals = getattr(self, key)
-            if vals is None:
-                continue
-            if isinstance(vals, (int, float)) and not isinstance(vals, bool):
-                object.__setattr__(self, key, _real(f"spec.{key}", vals, "SI"))
-                continue
-            if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__"):
-                raise ParameterTypeError(f"spec.{key}: expected numbers, got {describe(vals)}")
-            object.__setattr__(self, key, tuple(_real(f"spec.{key}[{i}]", v, "SI") for i, v in enumerate(vals)))
-        if self.duration is not None:
-            d = _real("spec.duration", self.duration, "s")
-            if d <= 0:
-                raise ParameterError(f"spec.duration: expected a positive time in s, got {self.duration!r}")
-            object.__setattr__(self, "duration", d)
+        from flatdesign.simulation.design import check_spread
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is not None:
+                object.__setattr__(self, f.name, check_spread(f.name, value, f"spec.{f.name}"))
+
+    @classmethod
+    def from_design(cls, design, **overrides) -> "SweepSpec":
+        """The spreads of ``design``'s ``[sweep]`` table over the defaults, and ``overrides`` (not ``None``) over those.
+
+        Examples
+        --------
+        >>> from flatdesign.simulation.design import load_design
+        >>> SweepSpec.from_design(load_design("default"), heading_offset_rad=0.1).heading_offset_rad
+        0.1
+        """
+        values = dict(design.sweep.given()) if getattr(design, "sweep", None) is not None else {}
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -229,6 +232,24 @@ def _base_design(design, spec):
     return dataclasses.replace(design, duration=spec.duration)
 
 
+def _check_spread_sizes(design, spec):
+    """The spec's standard deviations fit the plant: one noise value per state, one or m disturbance values."""
+    states = design.model.plant.state
+    m = len(design.model.plant.flat_output)
+    if spec.noise_std is not None and (not isinstance(spec.noise_std, tuple) or len(spec.noise_std) != len(states)):
+        got = len(spec.noise_std) if isinstance(spec.noise_std, tuple) else 1
+        raise ParameterError(f"noise_std: expected {len(states)} values, one per plant state "
+                             f"({', '.join(s.name for s in states)}), got {got} (--noise-std or [sweep] noise_std)")
+    if isinstance(spec.disturbance_std, tuple) and len(spec.disturbance_std) not in (1, m):
+        raise ParameterError(f"disturbance_std: expected 1 or {m} values (one per flat-output channel), got "
+                             f"{len(spec.disturbance_std)} (--disturbance-std or [sweep] disturbance_std)")
+
+
+def _disturbance_std(spec):
+    std = spec.disturbance_std
+    return std[0] if isinstance(std, tuple) and len(std) == 1 else std
+
+
 def _noise_std(design, spec):
     if spec.noise_std is not None:
         return spec.noise_std
@@ -251,11 +272,12 @@ def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
     from flatdesign.simulation.noise import Disturbance, MeasurementNoise
     spec = spec or SweepSpec()
     design = _base_design(design, spec)
+    _check_spread_sizes(design, spec)
     noise_std = design.noise.std if any(design.noise.std) else _noise_std(design, spec)
     noise = MeasurementNoise(std=noise_std, seed=sample.noise_seed, states=len(design.noise.std))
     dist = design.disturbance
     if dist.type == "none":
-        dist = Disturbance(type="gaussian", std=spec.disturbance_std, seed=sample.disturbance_seed,
+        dist = Disturbance(type="gaussian", std=_disturbance_std(spec), seed=sample.disturbance_seed,
                            channels=dist.channels)
     elif dist.type == "gaussian":
         dist = dataclasses.replace(dist, seed=sample.disturbance_seed)
@@ -288,6 +310,7 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 
     seed = check_int("seed", seed, 0, _SEED_MAX)
     substeps = check_int("substeps", substeps)
     base = _base_design(design, spec)
+    _check_spread_sizes(base, spec)
     _check_mismatch(base, spec)
     config = base.controller_config()
     t = base.sample_times()
@@ -298,7 +321,7 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 
     m = dist.channels
     table = filt = None
     if dist.type == "none":
-        dist = Disturbance(type="gaussian", std=spec.disturbance_std, channels=m)
+        dist = Disturbance(type="gaussian", std=_disturbance_std(spec), channels=m)
     if dist.type == "gaussian":
         mode = DIST_WHITE
         if dist.bandwidth_hz is not None and dist.bandwidth_hz < 0.5 / Ts:
@@ -345,8 +368,22 @@ def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
 
 
 def design_fingerprint(design, spec: SweepSpec) -> str:
-    """Short hash of everything that determines a run (chunks must agree on it)."""
-    return hashlib.sha256((repr(design) + repr(spec)).encode()).hexdigest()[:16]
+    """Short hash of everything that determines a run (chunks must agree on it); the same in every process.
+
+    It covers the plant (by name) and every value of the design and the
+    spec, not the plant model's Python objects (whose ``repr`` holds memory
+    addresses, different in each process).
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> design_fingerprint(load_design("default"), SweepSpec()) == design_fingerprint(load_design("default"), SweepSpec())
+    True
+    """
+    parts = [design.model.name, repr(design.plant.values), repr(design.reference), repr(design.controller),
+             repr(design.initial.values), repr(design.duration), repr(design.disturbance), repr(design.noise),
+             design.name, design.description, repr(design.sweep), repr(spec)]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
 
 
 _CHUNK = re.compile(r"([0-9]{1,8})/([0-9]{1,8})")

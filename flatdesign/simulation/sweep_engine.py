@@ -42,6 +42,8 @@ SCHEDULER_TIMEOUT_S = 10.0
 DASK_RETRIES = 2
 #: Seconds a cluster may have no worker at all before the sweep stops and reports the missing runs.
 NO_WORKER_TIMEOUT_S = 60.0
+#: Seconds between checks of a cluster whose tasks take long (a Ctrl-C is seen at once regardless).
+_POLL_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -138,14 +140,13 @@ def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
     Ctrl-C: the pending tasks are cancelled, the finished ones are stored,
     then :class:`SweepInterrupted`.
     """
-    from dask.distributed import as_completed
+    from dask.distributed import wait as dask_wait
     job_future = client.scatter(job, broadcast=True, hash=False)
     nthreads = sum((client.nthreads() or {}).values()) or 1
     window = max(8, 4 * nthreads)
     todo = iter(batches)
     pending = {}
     failed = []
-    stream = as_completed([], with_results=False)
 
     def fill():
         while len(pending) < window:
@@ -155,13 +156,17 @@ def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
             future = client.submit(_run_batch, job_future, batch.start, batch.count, trace_stride, pure=False,
                                    retries=DASK_RETRIES)
             pending[future.key] = (future, batch)
-            stream.add(future)
     try:
         fill()
         idle_since = None
         while pending:
-            finished = _next_finished(stream, client)
-            if finished is None:  # nothing finished within the poll interval: is anyone working?
+            try:
+                with client.as_current():  # wait() finds its client there (ours is not the default)
+                    finished = dask_wait([f for f, _ in pending.values()], timeout=_POLL_S,
+                                         return_when="FIRST_COMPLETED").done
+            except TimeoutError:
+                finished = ()
+            if not finished:  # nothing finished within the poll interval: is anyone working?
                 if client.scheduler_info().get("workers"):
                     idle_since = None
                 elif idle_since is None:
@@ -172,12 +177,13 @@ def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
                         future.cancel()
                     pending.clear()
                 continue
-            future, batch = pending.pop(finished.key)
-            if future.status == "finished":
-                store_batch(batch, future.result())
-            else:
-                failed.append(batch)
-            future.release()
+            for done in finished:
+                future, batch = pending.pop(done.key)
+                if future.status == "finished":
+                    store_batch(batch, future.result())
+                else:
+                    failed.append(batch)
+                future.release()
             fill()
     except KeyboardInterrupt:
         with _Interrupt():
@@ -188,19 +194,3 @@ def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
                     future.cancel()
         raise SweepInterrupted("interrupted") from None
     return failed
-
-
-def _next_finished(stream, client, poll: float = 2.0):
-    """The next future of ``stream`` to finish (done or failed), or ``None`` after ``poll`` seconds."""
-    from dask.distributed import TimeoutError as DaskTimeout
-    deadline = time.monotonic() + poll
-    while True:
-        if stream.has_ready():
-            return next(stream)
-        if time.monotonic() > deadline:
-            return None
-        try:
-            # as_completed has no timeout: wait on its condition briefly, in the client's own loop.
-            time.sleep(0.01)
-        except DaskTimeout:  # pragma: no cover
-            return None

@@ -40,7 +40,7 @@ import numpy as np
 
 from flatdesign.errors import ParameterError
 
-__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles"]
+__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles", "read_header"]
 
 RECORDS_VERSION = 1
 _MAGIC = b"FLATDESIGN-SWEEP-RECORDS\n"
@@ -148,28 +148,8 @@ class RecordStore:
     def open(cls, path, layout) -> "RecordStore":
         """An existing records file, to resume; its header and columns are checked (``layout`` expected)."""
         where = f"resume: {path}"
+        fd, st, head = _open_header(path, os.O_RDWR)
         try:
-            fd = os.open(path, os.O_RDWR | getattr(os, "O_NOFOLLOW", 0))
-        except FileNotFoundError:
-            raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got no such "
-                                 "file") from None
-        except OSError as exc:
-            raise ParameterError(f"{where}: cannot open it ({exc.strerror})") from None
-        try:
-            st = os.fstat(fd)
-            if not stat.S_ISREG(st.st_mode):
-                raise ParameterError(f"{where}: expected a regular file, got something else")
-            text = os.pread(fd, HEADER_BYTES, 0)
-            if not text.startswith(_MAGIC):
-                raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got "
-                                     "other content")
-            try:
-                head = json.loads(text[len(_MAGIC):].split(b"\n", 1)[0])
-            except (ValueError, RecursionError):
-                raise ParameterError(f"{where}: expected its JSON header, got a damaged one") from None
-            if not isinstance(head, dict) or head.get("version") != RECORDS_VERSION:
-                raise ParameterError(f"{where}: expected records of format version {RECORDS_VERSION}, got "
-                                     f"{head.get('version') if isinstance(head, dict) else 'none'}")
             cols = dict(layout, check=("<u8", 1), done=("u1", 1))
             want = [[k, np.dtype(dt).str, int(w)] for k, (dt, w) in cols.items()]
             got = head.get("columns")
@@ -178,12 +158,14 @@ class RecordStore:
                     and [c[:3] for c in got] == want):
                 raise ParameterError(f"{where}: expected the columns of this design's records, got others "
                                      "(another plant, or another flatdesign version)")
-            if not (isinstance(slots, int) and isinstance(first, int) and 0 < slots and 0 <= first):
+            if not (_is_int(slots) and _is_int(first) and 0 < slots <= 10**8 and 0 <= first):
                 raise ParameterError(f"{where}: expected a valid slot range in its header, got first={first!r}, "
                                      f"slots={slots!r}")
             offsets = {c[0]: c[3] for c in got}
+            if not all(_is_int(v) and v >= HEADER_BYTES for v in offsets.values()):
+                raise ParameterError(f"{where}: expected column offsets after the header, got others")
             end = max(offsets[k] + slots * w * np.dtype(dt).itemsize for k, (dt, w) in cols.items())
-            if not all(isinstance(v, int) and v >= HEADER_BYTES for v in offsets.values()) or st.st_size < end:
+            if st.st_size < end:
                 raise ParameterError(f"{where}: expected {end} bytes of columns, got a file of {st.st_size} "
                                      "bytes (truncated?)")
         except BaseException:
@@ -264,3 +246,53 @@ class RecordStore:
                 self._mem["done"][slot] = 0
             else:
                 os.pwrite(self._fd, b"\0", self._offsets["done"] + int(slot))
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _open_header(path, mode):
+    """``(fd, stat, header)`` of a records file; one-line errors for anything else."""
+    where = f"resume: {path}"
+    try:
+        fd = os.open(path, mode | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got no such "
+                             "file") from None
+    except OSError as exc:
+        raise ParameterError(f"{where}: cannot open it ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ParameterError(f"{where}: expected a regular file, got something else")
+        text = os.pread(fd, HEADER_BYTES, 0)
+        if not text.startswith(_MAGIC):
+            raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got other "
+                                 "content")
+        try:
+            head = json.loads(text[len(_MAGIC):].split(b"\n", 1)[0])
+        except (ValueError, RecursionError):
+            raise ParameterError(f"{where}: expected its JSON header, got a damaged one") from None
+        if not isinstance(head, dict) or head.get("version") != RECORDS_VERSION:
+            raise ParameterError(f"{where}: expected records of format version {RECORDS_VERSION}, got "
+                                 f"{head.get('version') if isinstance(head, dict) else 'none'}")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, st, head
+
+
+def read_header(path) -> dict:
+    """The JSON header of the records file ``path`` (sweep identity and spec), checked for its format only.
+
+    Examples
+    --------
+    >>> read_header("/no/such/records")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    flatdesign.errors.ParameterError: resume: /no/such/records: expected a records file ... got no such file
+    """
+    fd, _, head = _open_header(path, os.O_RDONLY)
+    os.close(fd)
+    return head
