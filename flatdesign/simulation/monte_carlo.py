@@ -798,11 +798,9 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
                 raise ParameterError(f"scheduler: expected every batch to finish, got "
                                      f"{sum(b.count for b in failed)} runs missing ({shown}: their worker "
                                      f"failed or the cluster lost every worker){kept}")
-    finally:
-        if path is not None:
-            store.close()
-    if path is not None:  # reopen read-only-ish for the statistics (the sweep's own file, checked again)
-        store = RecordStore.open(path, layout)
+    except BaseException:
+        store.close()  # the file keeps what is done
+        raise
     wall = time.perf_counter() - start
     trace_t = base.sample_times()[::keep_stride] if keep_stride else None
     limits = tuple(job.limits.tolist()) if job is not None else ()
@@ -1124,8 +1122,8 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
     wall = sum(float(d["wall_time_s"]) for d in dicts if _is_number(d.get("wall_time_s")))
     out = summarize(records)
     out.update({"wall_time_s": wall, "seed": seed,
-                "design": dicts[0].get("design"), "fingerprint": dicts[0]["fingerprint"], "runs_total": total,
-                "chunk": None, "merged_chunks": len(dicts)})
+                "design": dicts[0].get("design"), "fingerprint": dicts[0]["fingerprint"],
+                "spec": dicts[0].get("spec"), "runs_total": total, "chunk": None, "merged_chunks": len(dicts)})
     if verify:
         out.update({"verified_runs": verified, "verify_rtol": VERIFY_RTOL})
     return out

@@ -1,0 +1,83 @@
+"""Sweeps on a Dask cluster: a LocalCluster of 2 worker processes, on loopback, started and closed here.
+
+The records must be bit-identical to the local sweep's and to chunks merged;
+a worker killed mid-sweep loses nothing (its batch is retried elsewhere);
+an unreachable scheduler is one line within a bounded time.
+"""
+
+import json
+import os
+import signal
+import time
+
+import pytest
+
+from flatdesign.cli import main
+from flatdesign.simulation import monte_carlo as mc
+from flatdesign.simulation.design import load_design
+
+distributed = pytest.importorskip("distributed")
+
+SPEC = mc.SweepSpec(duration=10.0)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from dask.distributed import Client, LocalCluster
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, silence_logs=50) as lc, Client(lc, set_as_default=False) as client:
+        client.wait_for_workers(2, timeout=60)
+        yield lc, client
+
+
+@pytest.mark.parametrize("name", ["default", "dynamic"])
+def test_dask_records_are_bit_identical_to_local_and_to_merged_chunks(cluster, name):
+    lc, client = cluster
+    design = load_design(name)
+    on_cluster = mc.sweep(design, runs=24, seed=5, spec=SPEC, scheduler=lc.scheduler_address, batch=5,
+                          progress=False)
+    local = mc.sweep(design, runs=24, seed=5, spec=SPEC, progress=False)
+    assert json.dumps(on_cluster.records) == json.dumps(local.records)
+    parts = [json.loads(json.dumps(mc.sweep(design, runs=24, seed=5, spec=SPEC, chunk=(i, 3), scheduler=client,
+                                            progress=False).to_dict()))
+             for i in (1, 2, 3)]
+    merged = mc.merge_chunks(parts)
+    assert merged["metrics"] == json.loads(json.dumps(local.summary()["metrics"]))
+    # every worker process compiled (or loaded) the kernel once and ran batches
+    pids = client.run(os.getpid)
+    assert len(set(pids.values())) == 2 and set(pids.values()) != {os.getpid()}
+
+
+def test_a_worker_killed_mid_sweep_loses_no_run(cluster, monkeypatch):
+    """SIGKILL one worker process once the first batch is back: Dask reruns its batches elsewhere; nothing is lost."""
+    lc, client = cluster
+    design = load_design("default")
+    spec = mc.SweepSpec(duration=60.0)
+    local = mc.sweep(design, runs=40, seed=9, spec=spec, progress=False)
+    victim = sorted(client.run(os.getpid).values())[0]
+    columns, killed = mc._columns, []
+
+    def kill_after_first_batch(job, out):
+        if not killed:
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+        return columns(job, out)
+    monkeypatch.setattr(mc, "_columns", kill_after_first_batch)
+    res = mc.sweep(design, runs=40, seed=9, spec=spec, scheduler=client, batch=2, progress=False)
+    assert killed == [victim]
+    assert json.dumps(res.records) == json.dumps(local.records)
+    client.wait_for_workers(2, timeout=60)  # the nanny restarts it
+
+
+def test_unreachable_scheduler_is_one_line_exit_2_within_the_timeout(capsys):
+    import socket
+    with socket.socket() as s:  # a loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = time.monotonic()
+    code = main(["sweep", "--runs", "2", "--duration", "1", "--scheduler", f"tcp://127.0.0.1:{port}",
+                 "--scheduler-timeout", "1"])
+    elapsed = time.monotonic() - start
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and f"127.0.0.1:{port} within 1 s" in err[0], err
+    assert elapsed < 30

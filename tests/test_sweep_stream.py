@@ -1,0 +1,280 @@
+"""Sweeps at the cost limit: draws, noise, disturbance and metrics in the compiled batch kernel; streamed records.
+
+The batch kernel (``fd_batch``) must draw exactly what ``sample_run``,
+``MeasurementNoise.samples`` and ``Disturbance.samples`` draw, and score a
+run as ``tracking_metrics`` does; the records file must survive an
+interrupt, a torn row and a resume, with the same result as one sweep.
+"""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flatdesign.cli import main
+from flatdesign.errors import DesignFileError, ParameterError
+from flatdesign.simulation import monte_carlo as mc
+from flatdesign.simulation.design import design_from_dict, load_design
+from flatdesign.simulation.metrics import simulation_metrics
+from flatdesign.simulation.noise import Disturbance, MeasurementNoise
+from flatdesign.simulation.sweep_records import RecordStore, read_header
+
+#: The compiled metrics against tracking_metrics on the same trajectory: only the sums may differ,
+#: compensated summation (C) against numpy's pairwise summation, far below this.
+METRIC_RTOL = 1e-12
+SHORT = mc.SweepSpec(duration=10.0)
+PLANTS = ("default", "dynamic")
+
+
+@pytest.fixture(scope="module", params=PLANTS)
+def plant_design(request):
+    return load_design(request.param)
+
+
+def _fields(job, out, i):
+    values, pos = {}, 0
+    for name, width in job.fields:
+        values[name] = out.values[i, pos:pos + width]
+        pos += width
+    return values
+
+
+@pytest.mark.parametrize("seed, start", [(0, 0), (7, 3), (2**32 + 5, 2**31 + 11), (mc.SEED_MAX, mc.MAX_RUNS - 3)])
+def test_batch_draws_are_those_of_sample_run(plant_design, seed, start):
+    """Seeds of one and two 32-bit words, run indices up to MAX_RUNS: the same draws, bit for bit."""
+    job = mc.batch_job(plant_design, seed, mc.SweepSpec(duration=0.05))
+    out = job.run(start, 3)
+    for i in range(3):
+        sample = mc.sample_run(plant_design, seed, start + i)
+        got = _fields(job, out, i)
+        assert out.ints[i, :3].tolist() == [sample.index, sample.noise_seed, sample.disturbance_seed]
+        assert got["initial_state"].tolist() == list(sample.initial_state)
+        assert got["plant"].tolist() == [sample.plant[k] for k in plant_design.plant.physical_keys]
+
+
+def _python_run(design, spec, seed, index):
+    """The reference path: the per-run kernel on NumPy's noise, scored by tracking_metrics."""
+    runner = mc._Runner(design, spec, 4)
+    record, _ = runner.run(seed, index)
+    return record
+
+
+def _assert_metrics_agree(job, out, i, record):
+    got = _fields(job, out, i)
+    bits = int(out.ints[i, 3])
+    assert bool(bits & 1) == record["diverged"] and bool(bits & 2) == record["settled"]
+    assert bool(bits & 4) == record["actuator_limit_respected"]
+    # the trajectory is bit-identical: maxima and times agree exactly
+    for key in ("max_error_m", "max_error_per_channel_m", "peak_actuators", "settling_time_s", "saturated_fraction",
+                "max_actuator_fraction"):
+        assert np.array_equal(got[key], np.atleast_1d(record[key])), key
+    for key in ("steady_state_mean_error_m", "iae_m_s", "actuator_energy"):
+        want = np.atleast_1d(np.asarray(record[key], dtype=float))
+        assert np.allclose(got[key], want, rtol=METRIC_RTOL, atol=0.0, equal_nan=True), key
+
+
+def test_batch_metrics_are_tracking_metrics(plant_design):
+    seed = 11
+    job = mc.batch_job(plant_design, seed, SHORT)
+    out = job.run(0, 4)
+    for i in range(4):
+        _assert_metrics_agree(job, out, i, _python_run(plant_design, SHORT, seed, i))
+
+
+@pytest.mark.parametrize("disturbance", [
+    Disturbance(type="gaussian", std=(0.05, 0.03), bandwidth_hz=0.5, channels=2),
+    Disturbance(type="gaussian", std=(0.05, 0.03), bandwidth_hz=0.005, channels=2),
+    Disturbance(type="step", value=(0.05, -0.03), time=3.0, channels=2),
+], ids=["filtered-0.5Hz", "filtered-0.005Hz", "step"])
+def test_batch_disturbance_and_noise_are_the_designs(disturbance):
+    """The design's own noise and disturbance models (filtered Gaussian starts in its stationary state)."""
+    design = dataclasses.replace(load_design("default"), disturbance=disturbance,
+                                 noise=MeasurementNoise(std=(0.001, 0.0, 0.01), seed=3, states=3))
+    job = mc.batch_job(design, 5, SHORT)
+    out = job.run(2, 2)
+    for i in range(2):
+        _assert_metrics_agree(job, out, i, _python_run(design, SHORT, 5, 2 + i))
+
+
+def test_replay_reproduces_a_sweep_run_in_the_accurate_simulator(plant_design):
+    res = mc.sweep(plant_design, runs=3, seed=2, spec=SHORT, progress=False)
+    rec = res.records[2]
+    _, sim = mc.replay(plant_design, 2, 2, SHORT)
+    replayed = simulation_metrics(sim)
+    for key in ("max_error_m", "peak_actuators", "settling_time_s", "settled", "saturated_fraction"):
+        assert replayed[key] == rec[key], key
+    assert replayed["iae_m_s"] == pytest.approx(rec["iae_m_s"], rel=METRIC_RTOL)
+
+
+def test_batching_and_threads_do_not_change_a_record():
+    design = load_design("default")
+    ref = mc.sweep(design, runs=9, seed=4, spec=SHORT, workers=1, batch=9, progress=False)
+    for workers, batch in ((2, 1), (2, 4)):
+        res = mc.sweep(design, runs=9, seed=4, spec=SHORT, workers=workers, batch=batch, progress=False)
+        assert json.dumps(res.records) == json.dumps(ref.records)
+    part = mc.sweep(design, runs=9, seed=4, spec=SHORT, indices=[7, 2, 3], progress=False)
+    assert json.dumps(part.records) == json.dumps([ref.records[k] for k in (7, 2, 3)])
+
+
+def test_records_file_equals_memory_and_resume_reruns_missing_and_torn_rows(tmp_path, capsys):
+    design = load_design("default")
+    path = tmp_path / "sweep.rec"
+    mem = mc.sweep(design, runs=12, seed=3, spec=SHORT, progress=False, batch=5)
+    disk = mc.sweep(design, runs=12, seed=3, spec=SHORT, progress=False, batch=5, records=path)
+    assert json.dumps(disk.records) == json.dumps(mem.records) and disk.summary()["metrics"] == mem.summary()["metrics"]
+    layout = disk.store.layout
+    disk.store.close()
+    # an interrupted sweep: two runs never finished, one torn (its numbers changed after its checksum)
+    store = RecordStore.open(path, layout)
+    store.clear(np.isin(np.arange(12), [4, 9]))
+    head = store.header
+    off = {c[0]: c[3] for c in head["columns"]}["max_error_m"]
+    os.pwrite(store._fd, np.array([1.0]).tobytes(), off + 8 * 6)
+    assert store.done_count() == 9 and store.flagged_but_invalid() == 1
+    store.close()
+    resumed = mc.sweep(design, runs=12, seed=3, spec=SHORT, progress=False, resume=path)
+    assert "1 records" in capsys.readouterr().err
+    assert json.dumps(resumed.records) == json.dumps(mem.records)
+    with pytest.raises(ParameterError, match=r"expected --runs 12 .* got --runs 13"):
+        mc.sweep(design, runs=13, seed=3, spec=SHORT, progress=False, resume=path)
+    with pytest.raises(ParameterError, match="seed"):
+        mc.sweep(design, runs=12, seed=4, spec=SHORT, progress=False, resume=path)
+    with pytest.raises(ParameterError, match="existing"):
+        mc.sweep(design, runs=12, seed=3, spec=SHORT, progress=False, records=path)
+
+
+def test_resume_refusals_are_one_line_exit_2(tmp_path, capsys):
+    path = tmp_path / "r.rec"
+    assert main(["sweep", "--runs", "4", "--duration", "2", "--records", str(path)]) == 0
+    assert read_header(path)["runs_total"] == 4
+    capsys.readouterr()
+    for argv, needle in ((["--resume", str(path), "--runs", "5"], "expected --runs 4"),
+                         (["--resume", str(path), "--heading-offset", "0.1"], "fingerprint"),
+                         (["--resume", str(path), "--records", str(path)], "either --records"),
+                         (["--resume", str(tmp_path / "none.rec")], "no such file"),
+                         (["--resume", str(tmp_path)], "regular file"),
+                         (["--records", str(path), "--runs", "4"], "existing")):
+        assert main(["sweep", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+    assert main(["sweep", "--resume", str(path), "--json"]) == 0  # the file's runs, seed and spreads
+    assert json.loads(capsys.readouterr().out)["runs"] == 4
+
+
+def _done_rows(path):
+    head = read_header(path)
+    off = {c[0]: c[3] for c in head["columns"]}["done"]
+    with open(path, "rb") as fh:
+        fh.seek(off)
+        return sum(fh.read(head["slots"]))
+
+
+def test_sigint_keeps_the_finished_runs_and_resume_finishes_them(tmp_path):
+    """A real Ctrl-C mid-sweep: exit 130, one line naming the file; --resume then equals an uninterrupted sweep."""
+    path = tmp_path / "big.rec"
+    argv = [sys.executable, "-m", "flatdesign", "sweep", "--runs", "2000", "--duration", "40", "--workers", "1",
+            "--batch", "10", "--records", str(path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and os.path.getsize(path) > 0 and _done_rows(path) >= 20:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    done = _done_rows(path)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and f"--resume {path}" in lines[0] and f"after {done} of 2000" in lines[0]
+    assert 20 <= done < 2000
+    assert main(["sweep", "--resume", str(path), "--output", str(tmp_path / "resumed.json")]) == 0
+    resumed = json.loads((tmp_path / "resumed.json").read_text())
+    full = mc.sweep(load_design("default"), runs=2000, seed=0, spec=mc.SweepSpec(duration=40.0),
+                    progress=False).summary()
+    assert resumed["runs"] == 2000 and resumed["metrics"] == json.loads(json.dumps(full["metrics"]))
+
+
+def test_progress_bar_shows_an_eta(capsys):
+    mc.sweep(load_design("default"), runs=6, seed=0, spec=mc.SweepSpec(duration=1.0), batch=1, progress=True)
+    err = capsys.readouterr().err
+    assert "6/6" in err and "<" in err and "run/s" in err  # tqdm: elapsed<remaining, rate
+
+
+def test_fingerprint_is_the_same_in_every_process():
+    """Chunks made by different processes must merge: no memory address or hash order in the fingerprint."""
+    code = ("from flatdesign.simulation import monte_carlo as mc; from flatdesign.simulation.design import "
+            "load_design; print(mc.design_fingerprint(load_design('car'), mc.SweepSpec(duration=3.0)))")
+    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           env=dict(os.environ, PYTHONHASHSEED="12345")).stdout.strip()
+    assert other == mc.design_fingerprint(load_design("car"), mc.SweepSpec(duration=3.0))
+
+
+# --------------------------------------------------------------------------- [sweep] spreads
+
+def _design_dict(**sweep_table):
+    import tomllib
+
+    from flatdesign.simulation.design import builtin_design_text
+    data = tomllib.loads(builtin_design_text("default"))
+    data["sweep"] = sweep_table
+    return data
+
+
+def test_sweep_table_sets_the_spreads_and_flags_override_it(capsys):
+    design = design_from_dict(_design_dict(heading_offset_rad=0.1, parameter_mismatch=0.05,
+                                           noise_std=[0.001, 0.001, 0.002], disturbance_std=[0.01, 0.02],
+                                           duration=5.0))
+    spec = mc.SweepSpec.from_design(design)
+    assert (spec.heading_offset_rad, spec.parameter_mismatch, spec.noise_std, spec.duration) == \
+        (0.1, 0.05, (0.001, 0.001, 0.002), 5.0)
+    assert spec.position_offset_m == mc.SweepSpec().position_offset_m  # not in the table: the default
+    assert mc.SweepSpec.from_design(design, heading_offset_rad=0.3).heading_offset_rad == 0.3
+    samples = [mc.sample_run(design, 0, k, spec) for k in range(50)]
+    heading = np.array([s.initial_state[2] for s in samples]) - design.initial.pose[2]
+    assert 0.08 < np.max(np.abs(heading)) <= 0.1  # the table's spread, not the default 0.5
+
+
+def test_sweep_output_records_the_spreads_next_to_the_fingerprint(tmp_path, capsys):
+    path = tmp_path / "d.toml"
+    from flatdesign.simulation.design import builtin_design_text
+    path.write_text(builtin_design_text("default") + "\n[sweep]\nheading_offset_rad = 0.2\nduration = 2.0\n")
+    assert main(["sweep", "--design", str(path), "--runs", "3", "--parameter-mismatch", "0.02", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["spec"]["heading_offset_rad"] == 0.2 and out["spec"]["parameter_mismatch"] == 0.02
+    assert out["spec"]["duration"] == 2.0 and len(out["fingerprint"]) == 16
+
+
+@pytest.mark.parametrize("table, needle", [
+    ({"heading_offset_rad": 30.0}, "sweep.heading_offset_rad: expected a number in [0, 3.14159] rad (beyond pi"),
+    ({"parameter_mismatch": 1.5}, "sweep.parameter_mismatch: expected a number in [0, 0.9]"),
+    ({"position_offset_m": -1.0}, "sweep.position_offset_m"),
+    ({"noise_std": [0.1, 0.1]}, "sweep.noise_std: expected 3 values"),
+    ({"disturbance_std": [0.1, 0.1, 0.1]}, "sweep.disturbance_std: expected one number or 2"),
+    ({"disturbance_std": "big"}, "sweep.disturbance_std"),
+    ({"duration": 0.0}, "sweep.duration"),
+    ({"heading_offset": 0.1}, "did you mean 'heading_offset_rad'"),
+])
+def test_sweep_table_is_validated_like_every_design_key(table, needle):
+    with pytest.raises(DesignFileError) as info:
+        design_from_dict(_design_dict(**table))
+    assert needle in str(info.value)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--heading-offset", "30"], "--heading-offset: expected a number in [0, 3.14159] rad"),
+    (["--noise-std", "0.1"], "noise_std: expected 3 values"),
+    (["--parameter-mismatch", "0.95"], "--parameter-mismatch"),
+    (["--merge", "x.json", "--noise-std", "0.1"], "--noise-std"),
+    (["--replay", "1", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
+    (["--batch", "0"], "batch"),
+])
+def test_spread_and_scale_flags_bad_input_is_one_line(argv, needle, capsys):
+    assert main(["sweep", "--duration", "1", "--runs", "2", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0], err
