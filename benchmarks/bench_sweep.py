@@ -1,100 +1,294 @@
-"""Monte Carlo kernel: compiled closed loop vs a plain SciPy ``solve_ivp`` loop.
+"""Monte Carlo sweep at the cost limit: the whole CLI process against a plain SciPy loop, and the kernel
+against the cost of its own arithmetic.
 
-Both simulate the same closed loop for 200 s at 100 Hz (default design, a
-mismatched plant, noise and disturbance from the sweep's run 0): the CasADi
-controller step between samples, model B integrated over each sample with
-the wheels held. The baseline calls ``solve_ivp`` (RK45, rtol 1e-8) once per
-sample interval; the candidate is one call of the compiled kernel (RK4, 4
-substeps). Per-run times are medians, interleaved in the same process; the
-baseline runs on a few runs only. Then a full 1000-run sweep is timed on all
-cores.
+Part 1, CPU per run, side by side in one run of this script (CPU seconds: the machine is shared):
+
+* candidate: the whole ``flatdesign sweep --runs N --duration 200 --json`` process (start-up, derivation,
+  kernel from the compile cache, N runs on every core, statistics), CPU of the child
+  (``resource.getrusage(RUSAGE_CHILDREN)``), divided by N;
+* baseline: what a user writes for the same closed loop: ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6,
+  max_step 0.1) over 200 s of the continuous loop (the design's PID outer loop, rho, wheel saturation by
+  common scaling, the plant with the run's mismatched r and d, from the run's initial pose), written out in
+  plain Python (the cheapest form of that loop). Two ways to handle saturation are timed: the speed
+  state's rate scaled by the saturation factor (cheapest; the headline baseline) and the speed state
+  following the saturated wheels with the sample time as time constant (stiffer, more steps).
+
+Part 2, the kernel against its own arithmetic: the floating-point operations and sin/cos calls of one
+sample are counted (the CasADi instructions of the compiled step, plus the batch loop's noise draws and
+metrics), the same numbers of the same operations are generated as straight-line C over 8 independent
+chains (no memory traffic but the random generator's), compiled with the kernel's flags, and timed alone
+over the same number of samples. Ratio = kernel time per sample / that time.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import collections
+import math
 import os
+import random
+import resource
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from _harness import compare, report
-from flatdesign.control import inner_loop
+from _harness import report
+from flatdesign.simulation import fast_kernel as fk
 from flatdesign.simulation import monte_carlo as mc
 from flatdesign.simulation.design import load_design
 
 DURATION = 200.0
-RUNS = 1000
+RUNS = int(os.environ.get("BENCH_SWEEP_RUNS", "10000"))
+BASELINE_RUNS = 4
+REPEAT = 2
 
 
-def baseline_run(design, sample, spec):
-    """SciPy loop: controller step (CasADi) then solve_ivp on model B over [t_k, t_k+1]."""
-    d = mc.run_design(design, sample, spec)
-    config = d.controller_config()
-    step = config.step_function
-    f = inner_loop.model_b_function()
-    t = d.sample_times()
-    ref = d.reference.evaluate(t)
-    noise = d.noise.samples(t.size)
-    dist = d.disturbance.samples(t, config.sample_time)
-    plant = np.array(sample.plant)
-    state = config.initial_state(d.initial.speed)
-    x = np.array(sample.pose0, dtype=float)
-    poses = np.empty((t.size, 3))
-    Ts = config.sample_time
-    for k in range(t.size):
-        poses[k] = x
-        state_next, wheels, _, _, _ = step(state, x + noise[k], ref[k], dist[k])
-        state = np.array(state_next).reshape(-1)
-        w = np.array(wheels).reshape(-1)
-        sol = solve_ivp(lambda _t, y: np.array(f(y, w, plant)).reshape(-1), (0.0, Ts), x,
-                        rtol=1e-8, atol=1e-10)
-        x = sol.y[:, -1]
-    return poses
+# --------------------------------------------------------------------------- part 1: the SciPy loop
+
+def scipy_loop(design, sample, duration=DURATION, saturation="scaled"):
+    """The closed loop as a user writes it for solve_ivp: state (x, y, theta, u, integral of e_x, e_y)."""
+    c, ref, plant = design.controller, design.reference, design.plant
+    kp, ki, kd = c.kp, c.ki, c.kd
+    r_m, d_m, wmax = plant.wheel_radius, plant.track_width, plant.wheel_speed_max
+    r_p, d_p = sample.plant["wheel_radius"], sample.plant["track_width"]
+    R, V, (cx, cy) = ref.radius, ref.speed, ref.center
+    W, u_min, Ts = V / R, c.guard_floor, c.sample_time
+
+    def rhs(t, z):
+        px, py, th, u, ix, iy = z
+        cw, sw = math.cos(W * t), math.sin(W * t)
+        ex, ey = px - (cx + R * cw), py - (cy + R * sw)
+        ct, st = math.cos(th), math.sin(th)
+        vx = -V * W * cw - kp * ex - kd * (u * ct + V * sw) - ki * ix
+        vy = -V * W * sw - kp * ey - kd * (u * st - V * cw) - ki * iy
+        ug = u if abs(u) >= u_min else math.copysign(u_min, u if u else 1.0)
+        at, om = vx * ct + vy * st, (vy * ct - vx * st) / ug
+        wr, wl = (u + om * d_m / 2) / r_m, (u - om * d_m / 2) / r_m
+        peak = max(abs(wr), abs(wl))
+        dix, diy = ex, ey
+        if peak > wmax:  # common scaling keeps the curvature; the integrators stop
+            wr, wl = wr * wmax / peak, wl * wmax / peak
+            dix = diy = 0.0
+            at = at * wmax / peak if saturation == "scaled" else (r_m * (wr + wl) / 2 - u) / Ts
+        v, w = r_p * (wr + wl) / 2, r_p * (wr - wl) / d_p
+        return [v * ct, v * st, w, at, dix, diy]
+    z0 = [*sample.initial_state, design.initial.speed, 0.0, 0.0]
+    return solve_ivp(rhs, (0.0, duration), z0, method="RK45", rtol=1e-6, max_step=0.1)
+
+
+def _children_cpu():
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def cli_cpu_per_run(runs):
+    cmd = [sys.executable, "-m", "flatdesign", "sweep", "--runs", str(runs), "--duration", str(DURATION), "--json"]
+    before, start = _children_cpu(), time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return (_children_cpu() - before) / runs, time.perf_counter() - start
+
+
+def baseline_cpu_per_run(design, spec, saturation):
+    out = []
+    for k in range(BASELINE_RUNS):
+        sample = mc.sample_run(design, 0, k, spec)
+        start = time.process_time()
+        sol = scipy_loop(design, sample, saturation=saturation)
+        out.append((time.process_time() - start, sol))
+    return statistics.median(c for c, _ in out), out
+
+
+def agreement(design, spec, solutions):
+    """max |e| of the SciPy loop against the sweep's record of the same run (the same closed loop?)."""
+    res = mc.sweep(design, runs=BASELINE_RUNS, seed=0, spec=spec, progress=False)
+    worst = 0.0
+    for (_, sol), rec in zip(solutions, res.records):
+        jet = design.reference.jet(sol.t, 0)[:, 0, :]
+        e = np.hypot(sol.y[0] - jet[:, 0], sol.y[1] - jet[:, 1])
+        worst = max(worst, abs(e.max() - rec["max_error_m"]) / rec["max_error_m"])
+    return worst
+
+
+# --------------------------------------------------------------------------- part 2: arithmetic alone
+
+_ARITH_OPS = {"OP_ADD": "add", "OP_SUB": "add", "OP_TWICE": "add", "OP_NEG": "add", "OP_MUL": "mul", "OP_SQ": "mul",
+              "OP_DIV": "div"}
+
+
+def count_operations(config, design) -> dict:
+    """Floating-point operations and libm calls of one kernel sample (step + batch loop)."""
+    import casadi as ca
+    f = fk.closed_loop_step_function(config, 4)
+    names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+    counts = collections.Counter(names.get(f.instruction_id(k), "?") for k in range(f.n_instructions()))
+    ops = collections.Counter()
+    for op, n in counts.items():
+        if op in _ARITH_OPS:
+            ops[_ARITH_OPS[op]] += n
+        elif op in ("OP_LT", "OP_LE", "OP_EQ", "OP_NE", "OP_NOT", "OP_AND", "OP_OR", "OP_IF_ELSE_ZERO", "OP_FABS"):
+            ops["compare/select"] += n
+        elif op in ("OP_SIN", "OP_COS"):
+            ops["sincos"] += n / 2  # fused pairwise into sincos (KERNEL_CFLAGS)
+        elif op in ("OP_FMIN", "OP_FMAX"):
+            ops["fmin/fmax"] += n
+        elif op == "OP_SQRT":
+            ops["sqrt"] += n
+        elif op == "OP_FLOOR":
+            ops["floor"] += n
+        elif op not in ("OP_INPUT", "OP_OUTPUT", "OP_CONST", "OP_PARAMETER"):
+            ops["other libm (" + op + ")"] += n
+    loop = config.inner
+    nx, m, na = len(loop.plant_states), loop.flat_dimension, len(loop.actuators)
+    # fd_batch per sample: noise (nx draws + nx mul), disturbance (m draws + m mul), error (m sub), |e| (hypot),
+    # maxima/compares (1 + m + na, fabs m + na), steady/IAE/energy sums (Neumaier: ~6 each), the energy's squares.
+    ops["normal draws"] += nx + m
+    ops["mul"] += nx + m + na + 2  # noise and disturbance scaling, squares, dt (|e| + |e|_prev) / 2
+    ops["add"] += m + 3 * 5 + na + 2  # errors, three compensated sums, the squares' sum, times
+    ops["div"] += 1
+    ops["compare/select"] += 2 + 2 * m + 2 * na
+    ops["hypot"] += 1
+    return dict(ops), dict(counts)
+
+
+def arithmetic_source(ops: dict, chains: int = 8, seed: int = 1) -> str:
+    """Straight-line C doing ``ops`` per sample on ``chains`` independent loop-carried values."""
+    rng = random.Random(seed)
+    body = []
+    items = []
+    for kind, n in ops.items():
+        items += [kind] * int(round(n))
+    rng.shuffle(items)
+    for i, kind in enumerate(items):
+        v = f"v[{i % chains}]"
+        if kind in ("add", "mul", "div"):
+            op, const = {"add": ("+", "1e-9"), "mul": ("*", "1.0000000001"), "div": ("/", "1.0000000001")}[kind]
+            body.append(f"{v} = {v} {op} {const};")
+        elif kind == "compare/select":
+            body.append(f"{v} = ({v} < 1e30) ? {v} : 0.0;")
+        elif kind == "sincos":
+            body.append(f"sincos({v}, &s, &c); {v} = s + c;")
+        elif kind == "fmin/fmax":
+            body.append(f"{v} = fmax({v}, -1e30);")
+        elif kind == "sqrt":
+            body.append(f"{v} = sqrt(fabs({v}) + 1.0);")
+        elif kind == "floor":
+            body.append(f"{v} = {v} - floor({v} * 1e-3);")
+        elif kind == "hypot":
+            body.append(f"{v} = hypot({v}, 1e-3);")
+        elif kind == "normal draws":
+            body.append(f"{v} = {v} + 1e-9 * random_standard_normal(&b);")
+        else:
+            body.append(f"{v} = tan({v} * 1e-3);")
+    lines = "\n      ".join(body)
+    return r"""
+#define _GNU_SOURCE
+#include <math.h>
+#include <stdint.h>
+#include <stdbool.h>
+typedef struct fd_bitgen { void *state; uint64_t (*next_uint64)(void *); uint32_t (*next_uint32)(void *);
+  double (*next_double)(void *); uint64_t (*next_raw)(void *); } fd_bitgen;
+extern double random_standard_normal(fd_bitgen *);
+typedef unsigned __int128 u128;
+static u128 state = 12345, inc = 777;
+static uint64_t next64(void *st) { uint64_t x; unsigned rot; (void)st;
+  state = state * ((((u128)2549297995355413924ULL) << 64) + 4865540595714422341ULL) + inc;
+  x = ((uint64_t)(state >> 64)) ^ (uint64_t)state; rot = (unsigned)(state >> 122);
+  return (x >> rot) | (x << ((-rot) & 63u)); }
+static double nextd(void *st) { return (double)(next64(st) >> 11) * (1.0 / 9007199254740992.0); }
+static uint32_t next32(void *st) { return (uint32_t)next64(st); }
+double fd_arith(long K) {
+  fd_bitgen b = {0, next64, next32, nextd, next64};
+  double v[CHAINS], s, c, out = 0.0;
+  long k; int i;
+  for (i = 0; i < CHAINS; ++i) v[i] = 0.1 * (i + 1);
+  for (k = 0; k < K; ++k) {
+      LINES
+  }
+  for (i = 0; i < CHAINS; ++i) out += v[i];
+  return out;
+}
+""".replace("CHAINS", str(chains)).replace("LINES", lines)
+
+
+def arithmetic_ns_per_sample(ops, samples, repeat=7):
+    import ctypes
+    lib = ctypes.CDLL(str(fk.compile_library(arithmetic_source(ops), numpy_random=True)))
+    lib.fd_arith.restype = ctypes.c_double
+    lib.fd_arith.argtypes = [ctypes.c_long]
+    times = []
+    for _ in range(repeat):
+        start = time.process_time()
+        value = lib.fd_arith(samples * 20)
+        times.append((time.process_time() - start) / (samples * 20))
+    assert math.isfinite(value)
+    return statistics.median(times) * 1e9
+
+
+def kernel_ns_per_sample(job, runs=20, repeat=7):
+    job.run(0, 1)
+    times = []
+    for i in range(repeat):
+        start = time.process_time()
+        job.run(i * runs, runs)
+        times.append((time.process_time() - start) / (runs * job.samples))
+    return statistics.median(times) * 1e9
 
 
 def main():
-    design = dataclasses.replace(load_design("default"), duration=DURATION)
-    spec = mc.SweepSpec()
-    runner = mc._Runner(design, spec, 4)
-    sample = mc.sample_run(design, 0, 0, spec)
-    d = mc.run_design(design, sample, spec)
-    noise, dist = d.noise.samples(runner.t.size), d.disturbance.samples(runner.t, 0.01)
-
-    def candidate():
-        runner.kernel.run(runner.ref, sample.pose0, sample.plant, d.initial.speed, noise, dist)
-
-    kernel_only = statistics.median(
-        [_timed(candidate) for _ in range(21)])
-    full_run = statistics.median([_timed(lambda: runner.run(0, 0)) for _ in range(21)])
-    cand, base = compare(lambda: runner.run(0, 0), lambda: baseline_run(design, sample, spec), repeat=3)
-    poses_fast = runner.kernel.run(runner.ref, sample.pose0, sample.plant, d.initial.speed, noise, dist).poses
-    poses_base = baseline_run(design, sample, spec)
-    walls = []
-    for _ in range(2):
-        res = mc.sweep(design, runs=RUNS, seed=0, spec=spec, progress=False)
-        walls.append(res.wall_time_s)
+    design = load_design("default")
+    spec = mc.SweepSpec(duration=DURATION)
+    # part 2 first (quiet process)
+    config = mc._base_design(design, spec).controller_config()
+    job = mc.batch_job(design, 0, spec)
+    ops, raw = count_operations(config, design)
+    kernel_ns, arith_ns = [], []
+    for _ in range(3):  # interleaved
+        kernel_ns.append(kernel_ns_per_sample(job))
+        arith_ns.append(arithmetic_ns_per_sample(ops, job.samples))
+    sincos_only = arithmetic_ns_per_sample({"sincos": ops["sincos"]}, job.samples)
+    kernel, arith = statistics.median(kernel_ns), statistics.median(arith_ns)
+    # part 1
+    cand, walls, base_scaled, base_stiff = [], [], [], []
+    sols = {}
+    for _ in range(REPEAT):
+        cpu, sol = baseline_cpu_per_run(design, spec, "scaled")
+        base_scaled.append(cpu)
+        sols["scaled"] = sol
+        c, w = cli_cpu_per_run(RUNS)
+        cand.append(c)
+        walls.append(w)
+        cpu, sol = baseline_cpu_per_run(design, spec, "follow")
+        base_stiff.append(cpu)
+        sols["follow"] = sol
+    c1000, w1000 = cli_cpu_per_run(1000)
+    cand_cpu, scaled, stiff = statistics.median(cand), statistics.median(base_scaled), statistics.median(base_stiff)
     report("bench_sweep", {
         "duration_s_per_run": DURATION,
-        "samples_per_run": int(runner.t.size),
-        "kernel_call_ms_per_run": round(kernel_only * 1e3, 3),
-        "kernel_run_with_noise_and_metrics_ms": round(full_run * 1e3, 3),
-        "baseline_solve_ivp_s_per_run": round(base, 3),
-        "speedup_per_run_kernel_plus_metrics_vs_solve_ivp": round(base / cand, 1),
-        "speedup_per_run_kernel_call_vs_solve_ivp": round(base / kernel_only, 1),
-        "baseline_vs_kernel_max_pose_diff_m": float(np.max(np.abs(poses_fast[:-1] - poses_base))),
-        "sweep_1000_runs_wall_s": [round(w, 2) for w in walls],
+        "samples_per_run": job.samples,
+        "cli_runs": RUNS,
+        "cli_cpu_ms_per_run": round(cand_cpu * 1e3, 3),
+        "cli_wall_s": [round(w, 1) for w in walls],
+        "cli_1000_runs_cpu_ms_per_run": round(c1000 * 1e3, 3),
+        "cli_1000_runs_wall_s": round(w1000, 1),
+        "scipy_loop_scaled_cpu_ms_per_run": round(scaled * 1e3, 1),
+        "scipy_loop_follow_cpu_ms_per_run": round(stiff * 1e3, 1),
+        "ratio_cpu_vs_scipy_scaled": round(scaled / cand_cpu, 1),
+        "ratio_cpu_vs_scipy_follow": round(stiff / cand_cpu, 1),
+        "ratio_1000_runs_vs_scipy_scaled": round(scaled / c1000, 1),
+        "scipy_scaled_max_error_rel_diff_vs_sweep": float(f"{agreement(design, spec, sols['scaled']):.3g}"),
+        "scipy_follow_max_error_rel_diff_vs_sweep": float(f"{agreement(design, spec, sols['follow']):.3g}"),
+        "ops_per_sample": {k: round(v, 1) for k, v in ops.items()},
+        "casadi_instructions": raw,
+        "kernel_ns_per_sample": round(kernel, 1),
+        "arithmetic_alone_ns_per_sample": round(arith, 1),
+        "sincos_alone_ns_per_sample": round(sincos_only, 1),
+        "ratio_kernel_vs_arithmetic": round(kernel / arith, 2),
         "cpus": os.cpu_count(),
         "load_average_1min": round(os.getloadavg()[0], 2),
     })
-
-
-def _timed(func):
-    start = time.perf_counter()
-    func()
-    return time.perf_counter() - start
 
 
 if __name__ == "__main__":

@@ -15,14 +15,24 @@ chunking):
   Their models are the design's own when it has them (only the seed
   changes), else Gaussian with :class:`SweepSpec`'s standard deviations.
 
+The spreads are a :class:`SweepSpec`: the defaults above, overridden by the
+design's ``[sweep]`` table (:class:`~flatdesign.simulation.design.SweepSpreads`)
+and by the caller (``flatdesign sweep``'s flags).
+
 Run ``k`` is therefore a :class:`~flatdesign.simulation.design.Design` of its own
 (:func:`run_design`), which the accurate simulator replays exactly
-(:func:`replay`). The sweep itself runs the compiled kernel of
-:mod:`flatdesign.simulation.fast_kernel` on a thread pool (ctypes releases the GIL) and
-scores every run with :func:`flatdesign.simulation.metrics.tracking_metrics`, the one
-definition of the metrics. Statistics are computed from the per-run records
-only, so chunks run anywhere and merged (:func:`merge_chunks`) give the same
-numbers as one full sweep.
+(:func:`replay`). The sweep itself runs batches of runs in the compiled
+kernel (:func:`batch_job`, :class:`~flatdesign.simulation.fast_kernel.BatchJob`):
+the draws above, the noise and disturbance samples and the metrics of
+:func:`flatdesign.simulation.metrics.tracking_metrics` (the one definition;
+the kernel agrees with it to 1e-12) are computed in C, bit-identical to
+:func:`sample_run`, ``MeasurementNoise.samples`` and ``Disturbance.samples``.
+Batches run on a thread pool or a Dask cluster
+(:mod:`flatdesign.simulation.sweep_engine`); their records go column by column
+to memory or to a records file (:mod:`flatdesign.simulation.sweep_records`),
+which an interrupted sweep keeps and ``resume`` continues. Statistics are
+computed from the records only, so chunks run anywhere and merged
+(:func:`merge_chunks`) give the same numbers as one full sweep.
 
 Examples
 --------
@@ -205,7 +215,7 @@ def sample_run(design, seed: int, index: int, spec: SweepSpec | None = None) -> 
     >>> s == sample_run(load_design("default"), 0, 5)
     True
     """
-    spec = spec or SweepSpec()
+    spec = SweepSpec.from_design(design) if spec is None else spec
     plant = design.model.plant
     rng = np.random.default_rng(run_seed_sequence(seed, index))
     angles = [i for i, s in enumerate(plant.state) if s in set(plant.angles)]
@@ -270,7 +280,7 @@ def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
     (0.002, 0.002, 0.005)
     """
     from flatdesign.simulation.noise import Disturbance, MeasurementNoise
-    spec = spec or SweepSpec()
+    spec = SweepSpec.from_design(design) if spec is None else spec
     design = _base_design(design, spec)
     _check_spread_sizes(design, spec)
     noise_std = design.noise.std if any(design.noise.std) else _noise_std(design, spec)
@@ -304,7 +314,7 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 
                                                    batch_fields, kernel_source)
     from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
     from flatdesign.simulation.noise import Disturbance, butterworth_stationary
-    spec = spec or SweepSpec()
+    spec = SweepSpec.from_design(design) if spec is None else spec
     if not isinstance(spec, SweepSpec):
         raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
     seed = check_int("seed", seed, 0, _SEED_MAX)
@@ -362,7 +372,7 @@ def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
     (101, 3)
     """
     from flatdesign.simulation.simulator import simulate
-    spec = spec or SweepSpec()
+    spec = SweepSpec.from_design(design) if spec is None else spec
     sample = sample_run(design, seed, index, spec)
     return sample, simulate(run_design(design, sample, spec), plant_params=sample.plant)
 
@@ -704,7 +714,7 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     """
     from flatdesign.simulation import sweep_engine
     from flatdesign.simulation.sweep_records import RecordStore
-    spec = spec or SweepSpec()
+    spec = SweepSpec.from_design(design) if spec is None else spec
     if not isinstance(spec, SweepSpec):
         raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
     seed = check_int("seed", seed, 0, _SEED_MAX)
