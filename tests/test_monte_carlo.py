@@ -387,6 +387,10 @@ def test_kernel_and_c_runtime_share_the_matching_flags():
     from flatdesign.export import c_runtime
     assert fast_kernel.CFLAGS == c_runtime.DEFAULT_CFLAGS == compile_cache.MATCHING_CFLAGS
     assert "-ffp-contract=off" in compile_cache.MATCHING_CFLAGS
+    # the kernel adds only flags that change no arithmetic (errno, jump threading)
+    extra = fast_kernel.KERNEL_CFLAGS[len(compile_cache.MATCHING_CFLAGS):]
+    assert fast_kernel.KERNEL_CFLAGS[:len(compile_cache.MATCHING_CFLAGS)] == compile_cache.MATCHING_CFLAGS
+    assert set(extra) == {"-fno-math-errno", "-fno-thread-jumps"}
 
 
 # --------------------------------------------------------------------------- merge integrity
