@@ -23,7 +23,9 @@ def test_text_paper_states_criterion2(capsys):
 def test_plot(tmp_path, capsys):
     assert main(["simulate", "--design", "paper", "--json", "--plot", str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.glob("*.png"))
-    assert names == ["fig15_trajectory.png", "fig16_rates.png", "fig17_errors.png"]
+    assert names == ["actuators.png", "error_log.png", "fig15_trajectory.png", "fig16_rates.png",
+                     "fig17_errors.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names  # nothing else, no temporary file
 
 
 def test_bad_design_exit_2_one_line(tmp_path, capsys):

@@ -8,6 +8,7 @@ browser check included, runs once in ``tests/test_report_browser.py``.
 
 from __future__ import annotations
 
+import html
 import json
 import os
 import re
@@ -47,21 +48,53 @@ def skip_notebooks_report(tmp_path_factory):
     return base / "reports"
 
 
-def test_designs_json_has_verdicts_and_metrics(skip_notebooks_report):
+def test_designs_json_has_verdicts_metrics_sweep_and_figures(skip_notebooks_report):
+    from flatdesign.report.index_page import FIGURES
+    from flatdesign.report.tables import SWEEP_RUNS
+
     designs = json.loads((skip_notebooks_report / "designs.json").read_text())
     assert set(designs) == set(BUILTIN_DESIGNS)
     for name, info in designs.items():
         for key in ("criterion1", "criterion2", "criterion2_min", "criterion1_reason", "criterion2_reason"):
             assert key in info["certificate"], (name, key)
+            assert key in info["sampled_certificate"], (name, key)
         for key in ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "max_actuator_fraction"):
             assert isinstance(info["metrics"][key], float), (name, key)
-        assert info["figures"] == ["fig15_trajectory.png", "fig16_rates.png", "fig17_errors.png"]
+        # every figure of a design section, in the index's order, each a real PNG
+        assert info["figures"] == list(FIGURES), name
         for fig in info["figures"]:
-            assert (skip_notebooks_report / "figures" / name / fig).stat().st_size > 1000
-    # the article's reported transient is reproduced by `paper`, which fails Criterion 2
+            data = (skip_notebooks_report / "figures" / name / fig).read_bytes()
+            assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, (name, fig)
+        sweep = info["sweep"]
+        assert sweep["runs"] == SWEEP_RUNS >= 200
+        hist = sweep["settling_histogram"]
+        assert sum(hist["counts"]) + hist["not_settled"] == sweep["runs"]
+        assert hist["not_settled"] == sweep["failed_to_settle"]
+    # the article's reported transient is reproduced by `paper`, which fails Criterion 2, sampled too
     assert designs["paper"]["certificate"]["criterion1"] and not designs["paper"]["certificate"]["criterion2"]
-    assert designs["default"]["certificate"]["criterion2"]
-    assert designs["default"]["metrics"]["actuator_limit_respected"]
+    assert not designs["paper"]["sampled_certificate"]["criterion2"]
+    for name in ("default", "dynamic", "car"):
+        assert designs[name]["certificate"]["criterion2"] and designs[name]["sampled_certificate"]["criterion2"]
+        assert designs[name]["metrics"]["actuator_limit_respected"] and designs[name]["metrics"]["settled"]
+        assert designs[name]["sweep"]["failed_to_settle"] == 0, name
+    assert designs["dynamic"]["certificate"]["order"] == 3
+
+
+def test_designs_json_matches_a_fresh_certification_and_sweep(skip_notebooks_report):
+    """The numbers the index shows are the package's: certify_sampled and a sweep recomputed here agree."""
+    from flatdesign.control.certification import certify_sampled
+    from flatdesign.report.tables import design_sweep, run_design
+
+    designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    run = run_design("car")
+    c = run.design.controller
+    sampled = certify_sampled(c.transfer_function, c.sample_time, c.discretization, order=c.order)
+    info = designs["car"]
+    assert info["sampled_certificate"]["spectral_radius"] == sampled.spectral_radius
+    assert info["sampled_certificate"]["criterion2_min"] == sampled.criterion2_min
+    sweep = design_sweep(run).summary()
+    assert info["sweep"]["metrics"] == json.loads(json.dumps(sweep["metrics"]))
+    assert info["metrics"]["settling_time_s"] == run.metrics["settling_time_s"]
 
 
 def test_c_export_is_built_with_strict_flags(skip_notebooks_report):
@@ -73,20 +106,74 @@ def test_c_export_is_built_with_strict_flags(skip_notebooks_report):
     assert "warning" not in log
 
 
-def test_index_summarizes_designs_and_links_notebooks(skip_notebooks_report):
+def _text(fragment: str) -> str:
+    """The text of an HTML fragment (tags dropped, entities decoded, blanks collapsed)."""
+    return " ".join(html.unescape(re.sub(r"<[^>]+>", " ", fragment)).split())
+
+
+def _section(index: str, anchor: str) -> str:
+    match = re.search(rf'<section id="{re.escape(anchor)}">(.*?)</section>', index, re.S)
+    assert match, anchor
+    return match.group(1)
+
+
+def test_index_has_a_section_per_design(skip_notebooks_report):
     index = (skip_notebooks_report / "index.html").read_text()
-    for name in BUILTIN_DESIGNS:
-        assert f"<td>{name}</td>" in index
-    assert "criterion 2" in index and "article (reported)" in index
-    # symbolic proofs and numeric checks are labelled as what they are
-    assert "condition1: proved symbolically" in index
-    assert "casadi_matches_sympy: checked numerically" in index
-    # with notebooks: the index links every notebook's page
-    summary = json.loads((skip_notebooks_report / "derivation.json").read_text())
     designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    for name, info in designs.items():
+        assert f"<td>{name}</td>" in index  # the overview row
+        section = _section(index, f"design-{name}")
+        text = _text(section)
+        # the verdict table says what designs.json says, criteria exact and sampled
+        c, s = info["certificate"], info["sampled_certificate"]
+        verdict = {True: "holds", False: "FAILS"}
+        assert f"(exact) {verdict[c['criterion1']]}" in text, name
+        assert f"> 1 (exact) {verdict[c['criterion2']]} (min {c['criterion2_min']:.4g})" in text, name
+        ts = f"at Ts = {s['sample_time']:g} s"
+        assert f"sampled Criterion 1 {ts} ({s['method']}) {verdict[s['criterion1']]}" in text, name
+        assert f"sampled Criterion 2 {ts} {verdict[s['criterion2']]} (min {s['criterion2_min']:.4g})" in text, name
+        assert f"settling time (|e| <= 0.01 m) {info['metrics']['settling_time_s']:.3f}" in text, name
+        # every figure of the design is shown in its section, from its own directory
+        shown = re.findall(r'<img src="([^"]+)"', section)
+        assert shown == [f"figures/{name}/{f}" for f in info["figures"]], name
+        sweep = info["sweep"]
+        assert (f"{sweep['runs']} runs of {sweep['duration_s']:g} s" in text
+                and f"{sweep['failed_to_settle']} not settled" in text), name
+        assert f"plant {info['plant']}" in text and info["loop"] in text, name
+    # the overview and the article's row
+    assert "criterion 2" in index and "article (reported)" in index
+
+
+def test_index_has_a_section_per_plant(skip_notebooks_report):
+    from flatdesign import plants
+
+    index = (skip_notebooks_report / "index.html").read_text()
+    summaries = json.loads((skip_notebooks_report / "derivation.json").read_text())
+    assert list(summaries) == list(plants.BUILTIN_PLANTS)
+    for name, summary in summaries.items():
+        text = _text(_section(index, f"plant-{name}"))
+        degrees = ", ".join(map(str, summary["relative_degrees"]))
+        assert f"relative degrees (per flat-output channel) {degrees}" in text, name
+        # symbolic proofs and numeric checks are labelled as what they are
+        for key in summary["proofs"]:
+            assert f"{key}: proved symbolically" in text, (name, key)
+        assert "casadi_matches_sympy: checked numerically" in text, name
+        for act, limit in summary["actuator_limits"].items():
+            assert f"|{act}| ≤ {limit}" in text, (name, act)
+    assert "relative degrees (per flat-output channel) 3, 3" in _text(_section(index, "plant-ddwmr_dynamic"))
+
+
+def test_index_labels_a_failed_proof_and_links_notebooks(skip_notebooks_report):
+    summaries = json.loads((skip_notebooks_report / "derivation.json").read_text())
+    designs = json.loads((skip_notebooks_report / "designs.json").read_text())
+    broken = json.loads(json.dumps(summaries))
+    broken["car"]["verified"]["condition1"] = False
+    broken["car"]["proofs"]["condition1"]["status"] = "refuted"
     pages = [skip_notebooks_report / (nb.stem + ".html") for nb in report.notebooks()]
     assert len(pages) >= 5
-    index = report._index(skip_notebooks_report, summary, designs, pages).read_text()
+    index = report._index(skip_notebooks_report, broken, designs, pages).read_text()
+    assert "condition1: REFUTED (a counterexample was found)" in _text(_section(index, "plant-car"))
+    assert "condition1: proved symbolically" in _text(_section(index, "plant-ddwmr"))
     for page in pages:
         assert f'href="{page.name}"' in index
 

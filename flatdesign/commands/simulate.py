@@ -13,7 +13,11 @@ SATURATION_NOTE_FRACTION = 0.5
 def add_arguments(parser):
     parser.add_argument("--design", default="default", help="TOML file path or built-in name (default, paper, ...)")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    parser.add_argument("--plot", metavar="DIR", help="write Figs. 15-17 as PNG files into DIR")
+    parser.add_argument("--plot", metavar="DIR", help="write the figures (path, angle, errors, actuators against "
+                        "their limits, |e| on a log scale) into DIR, titled with the design's name")
+    parser.add_argument("--format", choices=("png", "svg", "pdf"), help="file format of --plot (default png)")
+    parser.add_argument("--save", metavar="FILE", help="write the time series (time, plant state, reference, "
+                        "actuator commands, flags) to FILE: CSV or NPZ by its extension")
 
 
 def _clean(value):
@@ -51,6 +55,15 @@ def run(args) -> int:
         from flatdesign.files import check_path
         from flatdesign.report.simulation_figures import prepare_output_directory
         plot_dir = prepare_output_directory(check_path("plot", args.plot, OutputPathError, "directory path"))
+    elif args.format is not None:
+        from flatdesign.errors import ParameterError
+        raise ParameterError(f"format: --format {args.format} needs --plot DIR (the directory of the figures)")
+    if args.save is not None:  # a bad file name or path fails before the simulation too
+        from flatdesign.errors import OutputPathError
+        from flatdesign.files import check_writable
+        from flatdesign.report.timeseries import time_series_format
+        time_series_format(args.save)
+        check_writable(args.save, "save", OutputPathError)
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate
@@ -62,7 +75,10 @@ def run(args) -> int:
            "rejected_samples": int(result.rejected.sum())}
     if plot_dir is not None:
         from flatdesign.report.simulation_figures import write_figures
-        out["figures"] = [str(p) for p in write_figures(result, design, plot_dir)]
+        out["figures"] = [str(p) for p in write_figures(result, design, plot_dir, args.format or "png")]
+    if args.save is not None:
+        from flatdesign.report.timeseries import time_series, write_time_series
+        out["saved"] = str(write_time_series(args.save, time_series(result, design)))
     lines = notes(design, metrics, cert)
     if args.json:
         print(json.dumps({**out, "notes": lines}, allow_nan=False))

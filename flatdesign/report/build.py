@@ -5,13 +5,15 @@ notebook, a failed proof or a C compiler warning stops the command.
 
 Outputs in ``reports/`` (kept out of git):
 
-* ``derivation.json`` / ``derivation.txt``: the derivation and its proofs;
-* ``designs.json``: the criteria verdicts and tracking metrics of each built-in design;
-* ``figures/<design>/``: the article's Figs. 15-17 for each design;
+* ``derivation.json`` / ``derivation.txt``: each built-in plant's derivation and proofs;
+* ``designs.json``: per built-in design, the criteria verdicts (exact and sampled), the tracking
+  metrics and the summary of a Monte Carlo sweep;
+* ``figures/<design>/``: the figures of each design (certificate, trajectory, errors, actuators
+  against their limits, sweep summary);
 * ``c_export/``: the exported C controller of the ``default`` design, built;
 * ``NN_name.html``: each notebook executed headless, figures embedded;
 * ``mathjax/``: the MathJax those pages load through a relative URL, so ``reports/`` reads offline;
-* ``index.html``: links and the key figures;
+* ``index.html``: one section per plant and per design, links to the notebook pages;
 * ``screenshots/`` and ``browser_check.json``: every page as headless Chromium showed it offline
   (skipped, with one line, where Chromium or Playwright is missing);
 * ``README.md``: what each of these files is.
@@ -20,7 +22,6 @@ Outputs in ``reports/`` (kept out of git):
 from __future__ import annotations
 
 import argparse
-import html
 import json
 import os
 import shutil
@@ -149,30 +150,66 @@ def render_notebook(path: Path, out_dir: Path) -> Path:
 
 
 def _derivation(out_dir: Path) -> dict:
+    """Derive and prove every built-in plant; write ``derivation.json`` (plant -> summary) and ``derivation.txt``."""
+    from flatdesign import plants
     from flatdesign.symbolic.summary import derivation_summary, derivation_text
 
-    summary = derivation_summary()
-    (out_dir / "derivation.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out_dir / "derivation.txt").write_text(derivation_text(summary) + "\n")
-    if not all(summary["verified"].values()):
-        raise SystemExit(f"derivation: a proof failed: {summary['verified']}")
-    return summary
+    summaries = {name: derivation_summary(name) for name in plants.BUILTIN_PLANTS}
+    _write_text(out_dir / "derivation.json", json.dumps(summaries, indent=2) + "\n")
+    _write_text(out_dir / "derivation.txt", "\n\n".join(derivation_text(s) for s in summaries.values()) + "\n")
+    failed = {name: [k for k, v in s["verified"].items() if not v] for name, s in summaries.items()}
+    failed = {name: keys for name, keys in failed.items() if keys}
+    if failed:
+        raise SystemExit(f"derivation: a proof or check failed: {failed}")
+    for name, s in summaries.items():
+        print(f"      {name}: relative degrees {tuple(s['relative_degrees'])}, "
+              f"{len(s['verified'])} proofs and checks hold", flush=True)
+    return summaries
+
+
+def _design_figures(run, fig_dir: Path, sweep) -> list:
+    """Every figure of one design's section into ``fig_dir``; their file names in the index's order."""
+    from flatdesign.report.index_page import FIGURES
+    from flatdesign.report.outer_loop_figures import criterion2_data, criterion2_plot
+    from flatdesign.report.robustness_figures import error_envelope_plot
+    from flatdesign.report.simulation_figures import write_figures
+    from flatdesign.report.sweep_figures import settling_histogram_data, settling_histogram_plot
+    from flatdesign.simulation.robustness import error_envelope_data
+
+    name, c = run.name, run.design.controller
+    written = [p.name for p in write_figures(run.result, run.design, fig_dir)]
+    criterion2_plot(criterion2_data(c.transfer_function, order=c.order), fig_dir / "criterion2.png", design=name)
+    error_envelope_plot(error_envelope_data(run.design, result=sweep), design=name,
+                        path=fig_dir / "sweep_envelope.png")
+    settling_histogram_plot(settling_histogram_data(sweep), fig_dir / "sweep_settling.png", design=name)
+    written += ["criterion2.png", "sweep_envelope.png", "sweep_settling.png"]
+    return [f for f in FIGURES if f in written]
 
 
 def _designs(out_dir: Path) -> dict:
-    """Certify and simulate each built-in design; write ``designs.json`` and Figs. 15-17 per design."""
-    from flatdesign.report.tables import run_builtin_designs
-    from flatdesign.report.simulation_figures import write_figures
+    """Certify, simulate and sweep each built-in design; write ``designs.json`` and its figures."""
+    from flatdesign.report.sweep_figures import settling_histogram_data
+    from flatdesign.report.tables import design_sweep, json_ready, run_builtin_designs
 
     designs = {}
     for name, run in run_builtin_designs().items():
-        paths = write_figures(run.result, run.design, out_dir / "figures" / name)
-        designs[name] = dict(run.summary(), figures=[p.name for p in paths])
-        c, m = run.certificate, run.metrics
+        sweep = design_sweep(run)
+        hist = settling_histogram_data(sweep)
+        stats = sweep.summary()
+        figures = _design_figures(run, out_dir / "figures" / name, sweep)
+        designs[name] = dict(run.summary(), sweep=json_ready({
+            "runs": stats["runs"], "seed": stats["seed"], "duration_s": float(sweep.trace_t[-1]),
+            "failed_to_settle": stats["failed_to_settle"], "diverged": stats["diverged"],
+            "actuator_limit_violations": stats["actuator_limit_violations"], "metrics": stats["metrics"],
+            "settling_histogram": {"edges_s": hist.edges.tolist(), "counts": hist.counts.tolist(),
+                                   "not_settled": hist.not_settled}}), figures=figures)
+        c, s, m = run.certificate, run.sampled_certificate, run.metrics
         print(f"      {name}: criterion 1 {'holds' if c.criterion1 else 'FAILS'}, criterion 2 "
-              f"{'holds' if c.criterion2 else 'FAILS'} (min {c.criterion2_min:.4g}); max |e| "
-              f"{m['max_error_m']:.3f} m, settling {m['settling_time_s']:.2f} s", flush=True)
-    (out_dir / "designs.json").write_text(json.dumps(designs, indent=2, allow_nan=False) + "\n")
+              f"{'holds' if c.criterion2 else 'FAILS'} (min {c.criterion2_min:.4g}), sampled "
+              f"{'hold' if s.ok else 'FAIL'}; max |e| {m['max_error_m']:.3f} m, settling "
+              f"{m['settling_time_s']:.2f} s; sweep of {stats['runs']} runs: {stats['failed_to_settle']} not "
+              f"settled ({sweep.wall_time_s:.1f} s)", flush=True)
+    _write_text(out_dir / "designs.json", json.dumps(designs, indent=2, allow_nan=False) + "\n")
     return designs
 
 
@@ -191,55 +228,11 @@ def _export_c(out_dir: Path) -> Path:
     return target
 
 
-def _fmt(value, spec):
-    return "n/a" if value is None else format(value, spec)
+def _index(out_dir: Path, plants: dict, designs: dict, pages: list[Path]) -> Path:
+    """Write ``index.html`` (:func:`flatdesign.report.index_page.index_html`)."""
+    from flatdesign.report.index_page import index_html
 
-
-def _index(out_dir: Path, summary: dict, designs: dict, pages: list[Path]) -> Path:
-    rows = []
-    for name, info in designs.items():
-        m, c = info["metrics"], info["certificate"]
-        rows.append(
-            f"<tr><td>{html.escape(name)}</td><td>{'yes' if c['criterion1'] else 'no'}</td>"
-            f"<td>{'yes' if c['criterion2'] else 'no'} (min {_fmt(c['criterion2_min'], '.3f')})</td>"
-            f"<td>{_fmt(m['max_error_m'], '.3f')}</td><td>{_fmt(m['settling_time_s'], '.2f')}"
-            f"{'' if m['settled'] else ' (not settled)'}</td>"
-            f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
-            f"<td>{_fmt(m['max_actuator_fraction'], '.3f')}</td></tr>")
-    rows.append("<tr><td><i>article (reported)</i></td><td></td><td></td><td>0.28</td><td>~120</td>"
-                "<td>&lt; 0.01</td><td></td></tr>")
-    reasons = "".join(
-        f"<li><b>{html.escape(n)}</b>: {html.escape(i['certificate']['criterion1_reason'])}; "
-        f"{html.escape(i['certificate']['criterion2_reason'])}</li>" for n, i in designs.items())
-    # Only the entries of summary["proofs"] are symbolic proofs; the rest are numeric checks.
-    symbolic = set(summary["proofs"])
-    proofs = "".join(
-        f"<li>{html.escape(k)}: "
-        f"{('proved symbolically' if v else 'NOT proved') if k in symbolic else ('checked numerically' if v else 'check FAILED')}"
-        f"</li>" for k, v in summary["verified"].items())
-    links = "".join(f'<li><a href="{p.name}">{html.escape(p.stem)}</a></li>' for p in pages)
-    figures = "".join(
-        f'<figure><img src="figures/{html.escape(n)}/{f}" width="420"><figcaption>{html.escape(n)}: {f}</figcaption></figure>'
-        for n, info in designs.items() for f in info["figures"])
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>flatdesign design report</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #999;padding:4px 8px}}figure{{display:inline-block;margin:4px}}</style></head><body>
-<h1>flatdesign design report</h1><p>Generated {time.strftime('%Y-%m-%d %H:%M:%S')}.</p>
-<h2>Proofs and checks</h2><ul>{proofs}</ul>
-<h2>Designs</h2><table><tr><th>design</th><th>criterion 1</th><th>criterion 2</th><th>max |e| (m)</th>
-<th>settling (s)</th><th>steady-state mean |e| (m)</th><th>peak actuator / limit</th></tr>
-{''.join(rows)}</table><ul>{reasons}</ul>
-<h2>Notebooks</h2><ul>{links or '<li>(not rendered: --skip-notebooks)</li>'}</ul><h2>Key figures</h2>{figures}
-<p>Details: <a href="derivation.txt">derivation.txt</a>, <a href="designs.json">designs.json</a>,
-<a href="c_export/">c_export/</a>; what each file is: <a href="README.md">README.md</a>.</p></body></html>"""
-    return _write_text(out_dir / "index.html", page)
-
-
-FIGURE_DESCRIPTIONS = {
-    "fig15_trajectory.png": "reference and robot path in the plane (the article's Fig. 15)",
-    "fig16_rates.png": "angular velocity and heading over time (the article's Fig. 16)",
-    "fig17_errors.png": "tracking errors e_x, e_y and |e| over time (the article's Fig. 17)",
-}
+    return _write_text(out_dir / "index.html", index_html(plants, designs, pages, time.strftime("%Y-%m-%d %H:%M:%S")))
 
 
 def _notebook_title(path: Path) -> str:
@@ -261,31 +254,45 @@ def _md_cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def readme_text(designs: dict, notebook_paths=None) -> str:
+def readme_text(designs: dict, notebook_paths=None, plant_names=None) -> str:
     """``reports/README.md``: what each file of the report is.
 
     It depends only on the notebooks and the designs, never on the run (no times, no
     ``--skip-notebooks``), so the committed ``reports/README.md`` is exactly what ``make report``
     writes; ``tests/test_report.py`` checks that.
     """
+    from flatdesign import plants
+
     notebook_paths = notebooks() if notebook_paths is None else list(notebook_paths)
-    rows = [("`index.html`", "start page: the proofs and numeric checks, the criteria verdicts and tracking "
-             "metrics of each design, links to the notebook pages, the key figures")]
+    plant_names = plants.BUILTIN_PLANTS if plant_names is None else tuple(plant_names)
+    from flatdesign.report.index_page import figure_description
+    from flatdesign.report.tables import SWEEP_RUNS
+
+    rows = [("`index.html`", "start page: an overview of the designs; a section per built-in plant (actuators "
+             "and limits, relative degrees, the verdict of every proof and numeric check); a section per "
+             "built-in design (verdict table with the exact and the sampled criteria, tracking metrics, the "
+             "certificate, trajectory, error and actuator figures, and the summary of a Monte Carlo sweep); "
+             "links to the notebook pages")]
     rows += [(f"`{nb.stem}.html`", f"notebook `notebooks/{nb.name}` executed headless, figures embedded: "
               f"{_notebook_title(nb)}") for nb in notebook_paths]
     rows += [
         (f"`{MATHJAX_DIR}/`", "MathJax 2.7 from the `jupyter-server-mathjax` package (Apache-2.0, "
          f"`{MATHJAX_DIR}/LICENSE`), which the notebook pages load through a relative URL; "
          f"`{MATHJAX_DIR}/{MATHJAX_LOCAL_CONFIG}` is flatdesign's configuration of it"),
-        ("`derivation.json`, `derivation.txt`", "the symbolic derivation (plant models, flat maps, "
-         "linearizing feedback) and the verdict of every proof and numeric check"),
-        ("`designs.json`", "per built-in design: the Criterion 1 and 2 verdicts with their reasons, and "
-         "the tracking metrics of its closed-loop simulation"),
+        ("`derivation.json`, `derivation.txt`", "per built-in plant (" + ", ".join(f"`{p}`" for p in plant_names)
+         + "): the symbolic derivation (plant model, flat maps, linearizing feedback, relative degrees, "
+         "actuators and their limits) and the verdict of every proof and numeric check"),
+        ("`designs.json`", "per built-in design: the Criterion 1 and 2 verdicts with their reasons, exact and "
+         "sampled, the tracking metrics of its closed-loop simulation and the summary of its Monte Carlo sweep "
+         "(runs, duration, counts, median and 95th percentile of each metric, histogram of settling times)"),
     ]
+    by_figure = {}
     for name, info in designs.items():
         for fig in info["figures"]:
-            rows.append((f"`figures/{name}/{fig}`",
-                         f"design `{name}`: {FIGURE_DESCRIPTIONS.get(fig, 'figure')}"))
+            by_figure.setdefault(fig, []).append(name)
+    for fig, names in by_figure.items():
+        rows.append((f"`figures/<design>/{fig}`", f"{figure_description(fig)}; for the designs "
+                     + ", ".join(f"`{n}`" for n in names)))
     rows += [
         ("`c_export/`", "the `default` design's controller exported to C and built by its Makefile with "
          "`-std=c99 -O2 -Wall -Wextra -Werror -pedantic`, example included; `c_export/build.log` is the "
@@ -313,8 +320,9 @@ archived as a whole.
 
 How it is made:
 
-1. derive the inner loop and prove the equivalence conditions;
-2. certify and simulate each built-in design;
+1. derive the inner loop of each built-in plant and prove the equivalence conditions;
+2. certify each built-in design's outer loop (exactly, and sampled at its sample time), simulate it,
+   sweep it ({SWEEP_RUNS} Monte Carlo runs, `flatdesign.report.tables.design_sweep`) and draw its figures;
 3. export the `default` design's controller to C and build it with strict flags;
 4. copy MathJax, execute every notebook in `notebooks/` headless with nbclient (kernel `python3`, inline
    matplotlib backend, {CELL_TIMEOUT_S} s cell timeout) and render it with nbconvert's lab template;
@@ -366,9 +374,9 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
 
-    print("[1/6] deriving and proving ...", flush=True)
+    print("[1/6] deriving and proving every built-in plant ...", flush=True)
     summary = _derivation(out_dir)
-    print("[2/6] certifying and simulating the built-in designs ...", flush=True)
+    print("[2/6] certifying, simulating and sweeping the built-in designs ...", flush=True)
     designs = _designs(out_dir)
     print("[3/6] exporting and building the C controller ...", flush=True)
     _export_c(out_dir)

@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatdesign.report.figures import new_figure
+from flatdesign.report.figures import legend_outside, new_figure, save, set_title
 from flatdesign.simulation.min_time import MinTimeData
 
 __all__ = ["min_time_plot"]
 
 
-def min_time_plot(data: MinTimeData):
+def min_time_plot(data: MinTimeData, path=None, *, design=None):
     """Figure: paths in the plane, distance to the reference and actuators, optimal vs controller."""
-    fig, axes = new_figure(1, 3, figsize=(13, 4))
+    fig, axes = new_figure(1, 3, figsize=(14, 4.6))
     a, b = data.flat_indices[:2]
     ax = axes[0]
     ax.plot(data.reference[:, 0], data.reference[:, 1], "k:", label="reference")
@@ -29,7 +29,7 @@ def min_time_plot(data: MinTimeData):
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(fontsize=8, loc="best")
+    legend_outside(ax, side="below", ncols=1)
     ax = axes[1]
     flat = list(data.flat_indices)
     err = np.linalg.norm(data.closed_loop_states[:, flat] - data.reference, axis=1)
@@ -39,7 +39,7 @@ def min_time_plot(data: MinTimeData):
     ax.axhline(data.settling_tolerance_m, color="gray", lw=0.5)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("|y - y_d| (m)")
-    ax.legend(fontsize=8, loc="best")
+    legend_outside(ax, side="below", ncols=1)
     ax = axes[2]
     for i, name in enumerate(data.actuator_names):
         lim = data.actuator_limits[i]
@@ -51,5 +51,6 @@ def min_time_plot(data: MinTimeData):
     ax.set_xlim(0, data.closed_loop_t[-1])
     ax.set_xlabel("t (s)")
     ax.set_ylabel("actuator / its limit")
-    ax.legend(fontsize=7, loc="best")
-    return fig
+    legend_outside(ax, side="below", ncols=2, fontsize=7)
+    return save(set_title(fig, f"minimum-time catch-up (T* = {data.min_time_s:.3g} s) against the controller",
+                          design), path)

@@ -18,7 +18,7 @@ import numpy as np
 from flatdesign.control.certification import certify
 from flatdesign.control.outer_loop import check_order, error_system, outer_loop_polynomials, real_scalar
 from flatdesign.errors import ParameterError
-from flatdesign.report.figures import new_figure
+from flatdesign.report.figures import legend_outside, new_figure, save, set_title
 
 __all__ = [
     "Criterion2Data", "ErrorResponseData", "PoleMapData",
@@ -106,8 +106,8 @@ def criterion2_data(G, n=2000, order=2):
     return Criterion2Data(omega, mag, w0, cert.criterion2_min, cert.criterion2, order)
 
 
-def criterion2_plot(data):
-    """Log-log plot of ``|(iw)^r - G(iw)|`` with the unit line and the worst point."""
+def criterion2_plot(data, path=None, *, design=None):
+    """Log-log plot of ``|(iw)^r - G(iw)|`` with the unit line and the worst point (the certificate)."""
     fig, ax = _figure()
     label = (r"$|G(i\omega) + \omega^2|$" if data.order == 2
              else rf"$|(i\omega)^{{{data.order}}} - G(i\omega)|$")
@@ -116,12 +116,15 @@ def criterion2_plot(data):
     if data.worst_omega > 0 and math.isfinite(data.worst_value):
         ax.plot([data.worst_omega], [data.worst_value], "o", color="C3",
                 label=f"worst {data.worst_value:.4g} at {data.worst_omega:.4g} rad/s")
+    elif math.isfinite(data.worst_value):  # w = 0 has no place on a log axis: marked at its left edge
+        ax.plot([data.omega[0]], [data.worst_value], "<", color="C3",
+                label=f"worst {data.worst_value:.4g} at w = 0 (left edge)")
     ax.set_xlabel(r"$\omega$ (rad/s)")
     ax.set_ylabel("magnitude")
-    ax.set_title("Criterion 2 " + ("holds" if data.criterion2 else "fails"))
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    return fig
+    legend_outside(ax)
+    set_title(fig, "Criterion 2 " + ("holds" if data.criterion2 else "fails"), design)
+    return save(fig, path)
 
 
 def pole_map_data(G, order=2):
@@ -141,7 +144,7 @@ def pole_map_data(G, order=2):
     return PoleMapData(np.array(cert.closed_loop_poles), poles, zeros, cert.decay_rate)
 
 
-def pole_map_plot(data):
+def pole_map_plot(data, path=None, *, design=None):
     """Pole map: closed-loop poles (x), poles (+) and zeros (o) of ``G``."""
     fig, ax = _figure()
     cl = data.closed_loop_poles
@@ -154,10 +157,10 @@ def pole_map_plot(data):
     ax.axvspan(0.0, max(1.0, float(np.max(np.abs(cl.real), initial=1.0))), color="C3", alpha=0.08)
     ax.set_xlabel("Re(s)")
     ax.set_ylabel("Im(s)")
-    ax.set_title(f"Error dynamics poles (decay rate {data.decay_rate:.4g} 1/s)")
     ax.grid(True, alpha=0.3)
-    ax.legend()
-    return fig
+    legend_outside(ax)
+    set_title(fig, f"Error dynamics poles (decay rate {data.decay_rate:.4g} 1/s)", design)
+    return save(fig, path)
 
 
 def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500, order=2):
@@ -194,17 +197,17 @@ def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500, order=2):
     return ErrorResponseData(t, np.asarray(resp.outputs[0]), np.asarray(resp.outputs[1]))
 
 
-def error_response_plot(data):
+def error_response_plot(data, path=None, *, design=None):
     """Plot ``e(t)`` and ``e'(t)``."""
     fig, ax = _figure()
     ax.plot(data.t, data.e, label="e (m)")
     ax.plot(data.t, data.e_dot, label="de/dt (m/s)", linestyle="--")
     ax.axhline(0.0, color="k", linewidth=0.8)
     ax.set_xlabel("t (s)")
-    ax.set_title("Error response to an initial offset")
     ax.grid(True, alpha=0.3)
-    ax.legend()
-    return fig
+    legend_outside(ax)
+    set_title(fig, "Error response to an initial offset", design)
+    return save(fig, path)
 
 
 def _figure():

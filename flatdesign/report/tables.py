@@ -27,12 +27,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from flatdesign.jsonio import json_ready  # re-exported: its home is flatdesign.jsonio
 
 __all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs", "json_ready",
+           "SWEEP_RUNS", "SWEEP_MIN_DURATION_S", "SWEEP_SETTLING_FACTOR", "SWEEP_TRACE_POINTS", "sweep_duration",
+           "design_sweep", "time_series_markdown",
            "metrics_markdown", "criteria_markdown", "baseline_markdown", "sensitivity_markdown",
            "monte_carlo_markdown", "min_time_markdown"]
 
@@ -55,10 +58,20 @@ class DesignRun:
     metrics: dict
     certificate: object
 
+    @cached_property
+    def sampled_certificate(self):
+        """Both criteria for the loop as it runs, sampled (:func:`flatdesign.control.certification.certify_sampled`)."""
+        from flatdesign.control.certification import certify_sampled
+        c = self.design.controller
+        return certify_sampled(c.transfer_function, c.sample_time, c.discretization, order=c.order)
+
     def summary(self) -> dict:
-        """JSON-ready ``{"description", "certificate", "metrics"}``."""
+        """JSON-ready ``{"description", "plant", "loop", "certificate", "sampled_certificate", "metrics"}``."""
         return json_ready({"description": self.design.description,
+                           "plant": self.design.model.name,
+                           "loop": loop_description(self.design),
                            "certificate": self.certificate.to_dict(),
+                           "sampled_certificate": self.sampled_certificate.to_dict(),
                            "metrics": dict(self.metrics)})
 
 
@@ -82,6 +95,47 @@ def run_builtin_designs(names=None, duration: float | None = None) -> dict:
     """``{name: DesignRun}`` for the built-in designs (default: all of them, ``default`` first)."""
     from flatdesign.simulation.design import BUILTIN_DESIGNS
     return {n: run_design(n, n, duration) for n in (names or BUILTIN_DESIGNS)}
+
+
+#: Runs of the report's sweep per design (issue: "a sweep of at least 200 runs").
+SWEEP_RUNS = 200
+#: The report's sweep runs ``SWEEP_SETTLING_FACTOR`` times the nominal settling time, at least
+#: ``SWEEP_MIN_DURATION_S`` and at most the design's duration: long enough for the perturbed runs
+#: (larger offsets, mismatch) to settle where the nominal one does, and no longer, so that the
+#: report stays fast.
+SWEEP_SETTLING_FACTOR = 5.0
+SWEEP_MIN_DURATION_S = 30.0
+#: About this many samples of each run's |e| are kept for the envelope.
+SWEEP_TRACE_POINTS = 600
+
+
+def sweep_duration(design, settling_time_s: float) -> float:
+    """The report's sweep duration for ``design`` whose nominal run settles in ``settling_time_s``.
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> sweep_duration(load_design("default"), 4.6), sweep_duration(load_design("paper"), 119.89)
+    (30.0, 300.0)
+    """
+    return float(min(design.duration, max(SWEEP_MIN_DURATION_S, SWEEP_SETTLING_FACTOR * settling_time_s)))
+
+
+def design_sweep(run: DesignRun, runs: int = SWEEP_RUNS, seed: int = 0, duration: float | None = None):
+    """The Monte Carlo sweep of ``run``'s design (:func:`flatdesign.simulation.monte_carlo.sweep`, default spec).
+
+    ``duration`` defaults to :func:`sweep_duration` of the nominal run;
+    ``|e|`` is kept at about :data:`SWEEP_TRACE_POINTS` samples per run.
+    Returns the :class:`~flatdesign.simulation.monte_carlo.SweepResult`.
+    """
+    from flatdesign.simulation.monte_carlo import SweepSpec, sweep
+
+    if duration is None:
+        duration = sweep_duration(run.design, run.metrics["settling_time_s"])
+    samples = int(round(duration / run.design.controller.sample_time))
+    stride = max(1, samples // SWEEP_TRACE_POINTS)
+    return sweep(run.design, runs=runs, seed=seed, spec=SweepSpec(duration=duration), keep_stride=stride,
+                 progress=False)
 
 
 
@@ -148,7 +202,7 @@ def metrics_markdown(runs: dict, article: bool = True) -> str:
                 cells.append(_num(value, fmt or "{}"))
         rows.append(cells)
     for label, key in (("Criterion 1 (stable error dynamics)", "criterion1"),
-                       ("Criterion 2 (min \\|G(iw) + w^2\\| > 1)", "criterion2")):
+                       ("Criterion 2 (min \\|(iw)^r - G(iw)\\| > 1)", "criterion2")):
         cells = [label, ""] + (["(not checked)"] if article else [])
         for run in runs.values():
             c = run.certificate
@@ -269,3 +323,24 @@ def min_time_markdown(data) -> str:
     elif summary.get("analytic_note"):
         rows.append(["analytic minimum", summary["analytic_note"]])
     return _table(["quantity", "value"], rows)
+
+
+def time_series_markdown(ts) -> str:
+    """The columns of a :class:`flatdesign.report.timeseries.TimeSeries` (``simulate --save``): group, name, unit.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> from flatdesign.report.timeseries import time_series
+    >>> from flatdesign.simulation.design import load_design
+    >>> from flatdesign.simulation.simulator import simulate
+    >>> d = dataclasses.replace(load_design("car"), duration=0.1)
+    >>> print(time_series_markdown(time_series(simulate(d), d)).splitlines()[2])
+    | time | `t` | s |
+    """
+    labels = {"state": "plant state", "ref": "reference (derivative-major)", "actuators": "actuator commands",
+              "flags": "flags (0 or 1)"}
+    rows = [["time", "`t`", ts.units[0]]]
+    for group, sl in ts.groups.items():
+        rows += [[labels.get(group, group), f"`{c}`", u or "-"] for c, u in zip(ts.columns[sl], ts.units[sl])]
+    return _table(["group", "column", "unit"], rows)
