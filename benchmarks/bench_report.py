@@ -3,9 +3,9 @@
 Target: the whole ``make report`` from a fresh clone, set-up included, under
 5 minutes on the 2-core machine. The headline figure is exactly that: ``git
 clone`` of the committed HEAD into a temporary directory, then ``make report``
-there (venv, pip install, derive, certify, simulate, export and build C,
-execute and render the notebooks, check every page offline in headless
-Chromium where it is installed), with cold compiled-code caches.
+there (venv, pip install, derive and prove every plant, certify, simulate and
+sweep every design, export and build C, execute and render the notebooks,
+check every page offline in headless Chromium where it is installed), with cold compiled-code caches.
 Side by side, in this working tree's venv: the report command alone, the same
 with ``--no-browser-check``, and with ``--skip-notebooks`` (the baseline), so the
 differences show what set-up, notebook execution and the browser check cost.
@@ -86,9 +86,10 @@ def update_readme(figures: dict) -> None:
         "",
         "Target: `make report` from a fresh clone, set-up included, in < 5 minutes on the 2-core machine.",
         "Headline: `git clone` of HEAD into a temporary directory and `make report` there (venv, pip",
-        "install from the package index or pip's cache, derive and prove, certify and simulate both",
-        "designs, export and build the C controller with `-Werror`, copy MathJax, execute and render the",
-        "notebooks, check every page offline in headless Chromium and save its screenshot), cold",
+        "install from the package index or pip's cache, derive and prove every built-in plant, certify,",
+        "simulate and sweep (200 Monte Carlo runs) every built-in design and draw its figures, export and",
+        "build the C controller with `-Werror`, copy MathJax, execute and render the notebooks, check",
+        "every page offline in headless Chromium and save its screenshot), cold",
         "compiled-code caches. Side by side in the working tree's venv: the report command alone, with",
         "`--no-browser-check`, and, as the baseline, with `--skip-notebooks --no-browser-check`. "
         f"Medians of {figures['runs']} interleaved run(s), CPython {sys.version.split()[0]}, {os.cpu_count()} cores, "

@@ -163,15 +163,21 @@ def test_index_has_a_section_per_plant(skip_notebooks_report):
     assert "relative degrees (per flat-output channel) 3, 3" in _text(_section(index, "plant-ddwmr_dynamic"))
 
 
-def test_index_labels_a_failed_proof_and_links_notebooks(skip_notebooks_report):
+def test_index_labels_failed_proofs_and_sampled_criteria_and_links_notebooks(skip_notebooks_report):
     summaries = json.loads((skip_notebooks_report / "derivation.json").read_text())
     designs = json.loads((skip_notebooks_report / "designs.json").read_text())
     broken = json.loads(json.dumps(summaries))
     broken["car"]["verified"]["condition1"] = False
     broken["car"]["proofs"]["condition1"]["status"] = "refuted"
+    # a loop certified in continuous time whose sampled version fails (too slow a sample rate)
+    designs = json.loads(json.dumps(designs))
+    designs["car"]["sampled_certificate"].update(criterion1=False, criterion2=False)
     pages = [skip_notebooks_report / (nb.stem + ".html") for nb in report.notebooks()]
     assert len(pages) >= 5
     index = report._index(skip_notebooks_report, broken, designs, pages).read_text()
+    car = _text(_section(index, "design-car"))
+    assert "G stable (exact) holds" in car and "sampled Criterion 1 at Ts = 0.01 s (zoh) FAILS" in car
+    assert "> 1 (exact) holds" in car and "sampled Criterion 2 at Ts = 0.01 s FAILS" in car
     assert "condition1: REFUTED (a counterexample was found)" in _text(_section(index, "plant-car"))
     assert "condition1: proved symbolically" in _text(_section(index, "plant-ddwmr"))
     for page in pages:
