@@ -136,3 +136,14 @@ def test_bad_format_is_one_line_exit_2(tmp_path, capsys, no_simulation):
     assert main(["simulate", "--format", "pdf"]) == 2
     _one_line_error(capsys, "format: --format pdf needs --plot DIR")
     assert os.listdir(tmp_path) == []
+
+
+def test_format_choices_are_the_figure_formats():
+    import argparse
+
+    from flatdesign.cli import build_parser
+    from flatdesign.report.figures import FIGURE_FORMATS
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    (fmt,) = [a for a in commands.choices["simulate"]._actions if a.dest == "format"]
+    assert tuple(fmt.choices) == FIGURE_FORMATS

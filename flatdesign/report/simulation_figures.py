@@ -49,7 +49,8 @@ from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, tracking_metrics
 
 __all__ = ["ActuatorData", "ErrorNormData", "trajectory_data", "rates_data", "errors_data", "actuator_data",
            "error_norm_data", "trajectory_plot", "rates_plot", "errors_plot", "actuator_plot", "error_norm_plot",
-           "saturated_spans", "write_figures", "figure_names", "prepare_output_directory", "FIGURE_FORMATS"]
+           "saturated_spans", "write_figures", "figure_names", "check_format", "prepare_output_directory",
+           "FIGURE_FORMATS"]
 
 #: Bottom of the log scale (m) when |e| is exactly zero throughout (else half its smallest positive value).
 LOG_FLOOR_M = 1e-16
