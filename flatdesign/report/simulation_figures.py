@@ -69,8 +69,8 @@ def trajectory_data(result) -> dict:
 def rates_data(result, design) -> dict:
     """The plant's first angle state ``theta(t)`` (rad, unwrapped) and its rate ``Omega(t)`` (rad/s).
 
-    The rate comes from the actuated dynamics at the applied actuators (the
-    DDWMR's model B), not from differentiating the samples.
+    The rate comes from the plant's actuated dynamics at the applied
+    actuators, not from differentiating the samples.
     """
     loop = design.inner
     angles = [loop.plant_states.index(s) for s in loop.plant.angles]

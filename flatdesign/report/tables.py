@@ -230,7 +230,7 @@ def _start_label(row) -> str:
 
 
 def baseline_markdown(rows) -> str:
-    """Two tables from :func:`flatdesign.plants.ddwmr_baselines.baseline_comparison_data` rows.
+    """Two tables from the rows of a plant's baseline comparison (its ``baseline_comparison_data``).
 
     First the per-method summary (starts settled, median and worst settling
     time, worst max error and final error), then the settling time of every
@@ -334,7 +334,7 @@ def time_series_markdown(ts) -> str:
     >>> from flatdesign.report.timeseries import time_series
     >>> from flatdesign.simulation.design import load_design
     >>> from flatdesign.simulation.simulator import simulate
-    >>> d = dataclasses.replace(load_design("car"), duration=0.1)
+    >>> d = dataclasses.replace(load_design("default"), duration=0.1)
     >>> print(time_series_markdown(time_series(simulate(d), d)).splitlines()[2])
     | time | `t` | s |
     """

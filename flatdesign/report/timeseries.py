@@ -4,7 +4,7 @@ Columns, for any plant (names from its description, units from
 :mod:`flatdesign.report.units`):
 
 * ``t`` (s);
-* the plant state (the DDWMR's ``p_x, p_y, theta``);
+* the plant state (for a wheeled robot, e.g. ``p_x, p_y, theta``);
 * the reference jet, derivative-major as the controller reads it:
   ``ref_<y>`` then ``ref_<y>_d1`` ... ``ref_<y>_d<r>`` for each flat-output
   component ``y`` (``<y>_d<k>`` is its ``k``-th derivative);

@@ -11,11 +11,11 @@ A signal whose unit the description does not give gets ``""``.
 
 Examples
 --------
->>> from flatdesign import plants
->>> state_units(plants.get("ddwmr"))
+>>> from flatdesign.simulation.design import load_design
+>>> state_units(load_design("default").model)
 ('m', 'm', 'rad')
->>> actuator_units(plants.get("car"))
-('m/s', 'rad')
+>>> actuator_units(load_design("dynamic").model)
+('N m', 'N m')
 >>> derivative_unit("m", 2), derivative_unit("rad", 1), derivative_unit("", 1)
 ('m/s^2', 'rad/s', '1/s')
 """

@@ -595,12 +595,12 @@ class KernelOutput:
 
     @property
     def poses(self) -> np.ndarray:
-        """The DDWMR's name for :attr:`states`."""
+        """Older name of :attr:`states` (poses of a wheeled robot)."""
         return self.states
 
     @property
     def wheels(self) -> np.ndarray:
-        """The DDWMR's name for :attr:`actuators`."""
+        """Older name of :attr:`actuators` (wheel speeds)."""
         return self.actuators
 
 
@@ -660,7 +660,7 @@ class FastKernel:
         plant : array
             The plant's true parameters (``FlatPlant.parameters``).
         initial_prolongation : array or float, optional
-            Initial prolongation states (the DDWMR's speed ``u``).
+            Initial prolongation states (e.g. a speed).
         noise, disturbance : arrays (K, n_x), (K, m) or None
             Measurement noise on the state and command disturbance, per sample.
         initial_state : array or None

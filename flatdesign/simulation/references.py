@@ -4,7 +4,7 @@ Every reference evaluates, on a time grid, the jet the controller step needs
 per sample: ``y_d, y_d', ..., y_d^(r)`` for a plant of relative degree ``r``
 (:meth:`Reference.jet`, shape ``(N, r + 1, dim)``; :meth:`Reference.vector`
 flattens it derivative by derivative, the controller's ``ref`` layout, e.g.
-``(p_dx, p_dy, p_dx', p_dy', p_dx'', p_dy'')`` for the DDWMR). The
+``(p_dx, p_dy, p_dx', p_dy', p_dx'', p_dy'')`` for a planar robot of relative degree 2). The
 derivatives are exact (closed form), never finite differences, because the
 feedforward ``y_d^(r)`` enters the linear error dynamics directly.
 
@@ -803,9 +803,9 @@ class Composite(Reference):
     tangent-continuous, so the reference is ``C^1``: position and velocity
     are continuous at the joints, the acceleration steps there (from 0 on a
     line to ``speed^2 / R`` on an arc). Hence the feedforward at a joint:
-    for a plant of relative degree 2 (kinematic DDWMR, car) the actuator
+    for a plant of relative degree 2 (a kinematic robot) the actuator
     commands step (finite: wheel speeds, steering angle jump); for relative
-    degree 3 (dynamic DDWMR) the jerk ``y_d'''`` would be an impulse that
+    degree 3 (a robot driven by torques) the jerk ``y_d'''`` would be an impulse that
     the jet leaves out (it reports the one-sided values), so each joint
     starts a transient of the tracking error. After the last segment the
     path goes on straight; ``periodic = true`` loops instead (the path must
