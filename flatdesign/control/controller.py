@@ -369,6 +369,33 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
     as the C wrapper does: a select per output would cost the exported step
     ~15 % of its time. ``state_next`` is always selected (it carries the
     counter of the plausibility check).
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Plant, controller parameters, sampled outer loop, guard and
+        plausibility bounds.
+    select_invalid : bool
+        Apply the bad-input rule to ``actuators`` and ``flags`` inside the
+        function (zeros when ``valid`` is 0).
+
+    Returns
+    -------
+    casadi.Function
+        Named ``fd_controller_step``, with the inputs :data:`STEP_INPUTS`
+        (the state of :attr:`ControllerConfig.state_layout`, the measured plant
+        state, the reference jet, derivative-major, and the command
+        disturbance per channel) and the outputs :data:`STEP_OUTPUTS`
+        (``flags`` as in :data:`FLAG_NAMES`, ``valid`` 1 or 0).
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> step = controller_step_function(load_design("default").controller_config())
+    >>> step.name(), step.name_in()
+    ('fd_controller_step', ['state', 'plant_state', 'ref', 'disturbance'])
+    >>> step.name_out()
+    ['state_next', 'actuators', 'flags', 'command', 'valid']
     """
     loop = config.inner
     m, r = loop.flat_dimension, loop.order
@@ -545,6 +572,12 @@ class SampledController:
     and flags ``[False, False]``, leaves :attr:`state` unchanged except for the
     plausibility counter and sets :attr:`last_valid` to False.
 
+    Parameters
+    ----------
+    config : ControllerConfig
+        The controller; its step function is built once per configuration.
+        The state starts at rest (:meth:`ControllerConfig.initial_state`).
+
     Attributes
     ----------
     state : ndarray
@@ -553,6 +586,19 @@ class SampledController:
         False after a step rejected as bad input (``FD_BAD_INPUT`` in C).
     last_command : ndarray
         The command ``v`` of the last step (NaN-free only when valid).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from flatdesign.simulation.design import load_design
+    >>> design = load_design("default")
+    >>> ctrl = SampledController(design.controller_config())
+    >>> ctrl.reset(design.initial.prolongation())
+    >>> act, flags = ctrl.step(design.initial.plant_state(), design.reference_vector([0.0])[0])
+    >>> act.round(4).tolist(), flags.tolist()          # saturated: the start is 0.28 m off
+    ([6.67, -6.369], [True, False])
+    >>> ctrl.step(np.array([np.nan, 0.0, 0.0]), design.reference_vector([0.01])[0])[0].tolist(), ctrl.last_valid
+    ([0.0, 0.0], False)
     """
 
     def __init__(self, config: ControllerConfig):

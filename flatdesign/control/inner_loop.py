@@ -58,7 +58,31 @@ _CACHE: dict = {}
 
 
 def inner_loop(model: PlantModel) -> "InnerLoop":
-    """The :class:`InnerLoop` of ``model``, built once per model and process."""
+    """The :class:`InnerLoop` of ``model``, built once per model and process.
+
+    Parameters
+    ----------
+    model : flatdesign.symbolic.plant.PlantModel
+        The plant; its derivation is computed on first use.
+
+    Returns
+    -------
+    InnerLoop
+        The same object on every call with the same model.
+
+    Raises
+    ------
+    flatdesign.errors.PlantDescriptionError
+        ``model`` is not a ``PlantModel``, or its flat-output components have
+        different relative degrees.
+
+    Examples
+    --------
+    >>> from flatdesign import plants
+    >>> model = plants.get(plants.BUILTIN_PLANTS[0])
+    >>> inner_loop(model) is inner_loop(model), inner_loop(model).state_names
+    (True, ('p_x', 'p_y', 'theta'))
+    """
     cached = _CACHE.get(id(model))
     if cached is None or cached.model is not model:
         cached = InnerLoop(model)

@@ -312,6 +312,28 @@ def _strip(values):
 def pd_loop(kp, kd):
     """PD outer loop ``G = -(kp + kd s)`` (order 2).
 
+    The error dynamics are ``e'' + kd e' + kp e = 0``: Criterion 1 holds for
+    ``kp, kd > 0``. Exact inputs (ints, Fractions) stay exact for the certifier.
+
+    Parameters
+    ----------
+    kp : real
+        Gain on the error ``e`` (1/s^2).
+    kd : real
+        Gain on the error rate ``e'`` (1/s), realized from the measured ``e'``.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``G``, with its exact coefficients recorded (see :func:`exact_polynomials`).
+
+    Raises
+    ------
+    flatdesign.errors.ParameterTypeError
+        A gain that is not a real number.
+    flatdesign.errors.ParameterError
+        A gain that is not finite, or beyond :data:`MAX_COEFFICIENT_BITS`.
+
     Examples
     --------
     >>> print(pd_loop(4.0, 2.0).num[0][0])
@@ -324,6 +346,30 @@ def pd_loop(kp, kd):
 
 def pid_loop(kp, ki, kd):
     """PID outer loop ``G = -(kp + ki/s + kd s) = -(kd s^2 + kp s + ki)/s`` (order 2).
+
+    The error dynamics are ``s^3 + kd s^2 + kp s + ki`` (times ``1/s``).
+    Exact inputs (ints, Fractions) stay exact for the certifier.
+
+    Parameters
+    ----------
+    kp : real
+        Gain on the error ``e`` (1/s^2).
+    ki : real
+        Gain on the integral of the error (1/s^3).
+    kd : real
+        Gain on the error rate ``e'`` (1/s), realized from the measured ``e'``.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``G``, with its exact coefficients recorded (see :func:`exact_polynomials`).
+
+    Raises
+    ------
+    flatdesign.errors.ParameterTypeError
+        A gain that is not a real number.
+    flatdesign.errors.ParameterError
+        A gain that is not finite, or beyond :data:`MAX_COEFFICIENT_BITS`.
 
     Examples
     --------
@@ -358,6 +404,25 @@ def pid_from_natural_frequency(wn, zeta, alpha=1.0):
     ``kd = (2 zeta + alpha) wn``, ``kp = (1 + 2 zeta alpha) wn^2`` and
     ``ki = alpha wn^3``. The closed-loop decay rate is ``wn * min(zeta, alpha)``
     for ``zeta <= 1``.
+
+    Parameters
+    ----------
+    wn : float
+        Natural frequency of the quadratic factor (rad/s), > 0.
+    zeta : float
+        Its damping ratio, > 0.
+    alpha : float
+        The real pole at ``-alpha wn``, relative to ``wn``; > 0.
+
+    Returns
+    -------
+    control.TransferFunction
+        The PID loop of :func:`pid_loop` with those gains (floats).
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        ``wn``, ``zeta`` or ``alpha`` not finite and > 0.
 
     Examples
     --------

@@ -762,11 +762,39 @@ def run_pil(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_
             double_host_output: str | None = None) -> PilResult:
     """Build, run in QEMU and on the host, compare, and measure size and stack.
 
-    Parameters are those of :func:`build`, :func:`run_qemu` and :func:`analyse`.
+    The steps are :func:`build`, :func:`run_qemu`, :func:`run_host` and
+    :func:`analyse`; needs ``arm-none-eabi-gcc``, ``qemu-system-arm`` and a host compiler.
+
+    Parameters
+    ----------
+    export_dir : path-like
+        A flatdesign export (``flatdesign_export.json`` and ``pil/Makefile``).
+    tools : PilTools, optional
+        Default :func:`find_tools`.
+    duration_s : int
+        Simulated seconds of the closed loop, 1 to 3600.
+    print_every : int
+        Samples between data lines; 0: summary only.
+    opt : str
+        Optimization flag of both builds, one of ``-O0 -O1 -O2 -O3 -Os``.
+    timeout_s : float
+        Wall-clock seconds each program may run.
+    double_host_output : str, optional
+        For a float export, the host output of the double export of the same
+        design: it sets the float bound (:func:`position_tolerance`).
 
     Returns
     -------
     PilResult
+        Both outputs, their comparison (``comparison.within_tolerance``),
+        the code size, the static stack bounds and the measured stack.
+
+    Raises
+    ------
+    flatdesign.errors.ExportError
+        A tool missing, a build that fails, a program that fails or times out.
+    flatdesign.errors.ParameterError
+        An argument out of range.
 
     Examples
     --------

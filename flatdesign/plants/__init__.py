@@ -27,12 +27,48 @@ _REGISTERED: dict = {}
 
 
 def names() -> tuple:
-    """Names of every plant available: the built-in ones, then the registered ones."""
+    """Names of every plant available: the built-in ones, then the registered ones.
+
+    Returns
+    -------
+    tuple of str
+        :data:`BUILTIN_PLANTS` first, then the names passed to :func:`register`
+        in this process, in registration order.
+
+    Examples
+    --------
+    >>> names()[:3]
+    ('ddwmr', 'ddwmr_dynamic', 'car')
+    """
     return BUILTIN_PLANTS + tuple(n for n in _REGISTERED if n not in BUILTIN_PLANTS)
 
 
 def get(name):
-    """The :class:`~flatdesign.symbolic.plant.PlantModel` called ``name``."""
+    """The :class:`~flatdesign.symbolic.plant.PlantModel` called ``name``.
+
+    A built-in plant's module is imported on first use.
+
+    Parameters
+    ----------
+    name : str or PlantModel
+        A name of :func:`names`; a ``PlantModel`` is returned as it is.
+
+    Returns
+    -------
+    PlantModel
+
+    Raises
+    ------
+    flatdesign.errors.PlantDescriptionError
+        An unknown name (the message lists the known ones and the closest match).
+    flatdesign.errors.PlantTypeError
+        ``name`` is neither a string nor a ``PlantModel``.
+
+    Examples
+    --------
+    >>> get("ddwmr_dynamic").parameter_keys[:2]
+    ('wheel_radius', 'track_width')
+    """
     from flatdesign.symbolic.plant import PlantModel
     if isinstance(name, PlantModel):
         return name
@@ -48,7 +84,35 @@ def get(name):
 
 
 def register(model):
-    """Make ``model`` (a :class:`~flatdesign.symbolic.plant.PlantModel`) available by its name; returns it."""
+    """Make ``model`` available by its name to design files, the CLI and every stage; returns it.
+
+    The description is built and validated now (``model.plant``), not at
+    first use. Registering a name again replaces the earlier model; the
+    registry lasts for the process.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The plant; its ``name`` must not be a built-in plant's.
+
+    Returns
+    -------
+    PlantModel
+        ``model`` itself, so that a plant file can write ``MODEL = register(PlantModel(...))``.
+
+    Raises
+    ------
+    flatdesign.errors.PlantTypeError
+        ``model`` is not a ``PlantModel``, or its ``flat_plant()`` returns no ``FlatPlant``.
+    flatdesign.errors.PlantDescriptionError
+        Its name is a built-in plant's, or its description is inconsistent.
+
+    Examples
+    --------
+    >>> register(get("car"))  # doctest: +IGNORE_EXCEPTION_DETAIL
+    Traceback (most recent call last):
+    flatdesign.errors.PlantDescriptionError: model.name: 'car' is a built-in plant; choose another name
+    """
     from flatdesign.symbolic.plant import PlantModel
     if not isinstance(model, PlantModel):
         raise PlantTypeError(f"model: expected a PlantModel, got {describe(model)}")

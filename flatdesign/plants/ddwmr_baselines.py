@@ -226,11 +226,31 @@ def baseline_comparison_data(design, offsets=(0.25, 1.0), bearings=(0.0, math.pi
     The robot starts at ``p_d(0) + offset (cos bearing, sin bearing)`` with
     heading ``theta_r(0) + heading`` and the reference speed; no disturbance.
 
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design
+        A design of the kinematic DDWMR: reference, outer loop, robot and
+        sample time; its initial state is replaced by each start of the grid.
+    offsets : sequence of float
+        Distances of the initial position from ``p_d(0)`` (m).
+    bearings : sequence of float
+        Directions of those offsets in the plane (rad).
+    headings : sequence of float
+        Initial heading errors (rad).
+    duration : float
+        Simulated time per run (s).
+    methods : sequence of str
+        Controllers to compare, from :data:`METHODS`: ``"plant_linearization"``
+        (the design's own two-loop controller) and the :data:`BASELINES`.
+
     Returns
     -------
     list of dict
-        One row per (method, offset, bearing, heading) with the metrics of
-        :mod:`flatdesign.simulation.metrics` plus ``final_error_m``.
+        One row per (method, offset, bearing, heading), in that nesting
+        order: ``method``, ``offset_m``, ``bearing_rad``,
+        ``heading_error_rad``, ``finite`` (the run stayed finite), the
+        metrics of :func:`flatdesign.simulation.metrics.simulation_metrics`
+        and ``final_error_m`` (NaN when not finite).
 
     Examples
     --------

@@ -71,6 +71,13 @@ def show(*figs, dpi: int = 100):
     Rendering the PNG here rather than relying on IPython's figure formatter
     matters: modules that call ``matplotlib.use("Agg")`` switch the inline
     backend off, after which ``display(fig)`` shows only the figure's repr.
+
+    Parameters
+    ----------
+    *figs : matplotlib.figure.Figure
+        The figures, shown in order.
+    dpi : int
+        Resolution of the PNGs.
     """
     from IPython.display import Image, display
     for fig in figs:

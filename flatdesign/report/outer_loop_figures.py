@@ -107,7 +107,29 @@ def criterion2_data(G, n=2000, order=2):
 
 
 def criterion2_plot(data, path=None, *, design=None):
-    """Log-log plot of ``|(iw)^r - G(iw)|`` with the unit line and the worst point (the certificate)."""
+    """Log-log plot of ``|(iw)^r - G(iw)|`` with the unit line and the worst point (the certificate).
+
+    Parameters
+    ----------
+    data : Criterion2Data
+        From :func:`criterion2_data`.
+    path : path-like, optional
+        Also write the figure there (``.png``, ``.svg`` or ``.pdf``), atomically.
+    design : str, optional
+        Design name that prefixes the title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Titled "Criterion 2 holds" or "Criterion 2 fails".
+
+    Examples
+    --------
+    >>> from flatdesign.control.outer_loop import pd_loop
+    >>> fig = criterion2_plot(criterion2_data(pd_loop(2.0, 2.0), n=50), design="example")
+    >>> fig.get_suptitle()
+    'example: Criterion 2 holds'
+    """
     fig, ax = _figure()
     label = (r"$|G(i\omega) + \omega^2|$" if data.order == 2
              else rf"$|(i\omega)^{{{data.order}}} - G(i\omega)|$")

@@ -317,8 +317,40 @@ def figure_names(design, fmt: str = "png") -> list:
 def write_figures(result, design, directory, fmt: str = "png") -> list:
     """Write the run's figures (:func:`figure_names`) into ``directory`` in ``fmt``; return their paths.
 
-    Each figure is titled with the design's name. A directory that cannot be
-    created or written raises :class:`~flatdesign.errors.OutputPathError`.
+    Each figure is titled with the design's name.
+
+    Parameters
+    ----------
+    result : flatdesign.simulation.simulator.SimulationResult
+        A run of ``design``.
+    design : flatdesign.simulation.design.Design
+        The design it ran (names, units, limits).
+    directory : path-like
+        Created if missing.
+    fmt : str
+        One of :data:`FIGURE_FORMATS` (``"png"``, ``"svg"``, ``"pdf"``).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written: the path (Fig. 15), the angles and their rates
+        (Fig. 16, for a plant with an angle), the errors (Fig. 17), the
+        actuator commands against their limits and ``|e|`` on a log scale.
+
+    Raises
+    ------
+    flatdesign.errors.OutputPathError
+        A directory that cannot be created or written, or an unknown format.
+
+    Examples
+    --------
+    >>> import dataclasses, tempfile
+    >>> from flatdesign.simulation.design import load_design
+    >>> from flatdesign.simulation.simulator import simulate
+    >>> design = dataclasses.replace(load_design("default"), duration=1.0)
+    >>> figure_names(design, "svg")                     # what it writes; about 1 s of matplotlib:
+    ['fig15_trajectory.svg', 'fig16_rates.svg', 'fig17_errors.svg', 'actuators.svg', 'error_log.svg']
+    >>> paths = write_figures(simulate(design), design, tempfile.mkdtemp(), fmt="svg")  # doctest: +SKIP
     """
     out = prepare_output_directory(directory)
     paths = [out / n for n in figure_names(design, fmt)]

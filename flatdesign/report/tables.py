@@ -76,7 +76,30 @@ class DesignRun:
 
 
 def run_design(design, name: str | None = None, duration: float | None = None) -> DesignRun:
-    """Certify ``design``'s outer loop and simulate it (accurate simulator, no mismatch)."""
+    """Certify ``design``'s outer loop and simulate it (accurate simulator, no mismatch).
+
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design, str or pathlib.Path
+        A design, a built-in design name or a TOML path.
+    name : str, optional
+        The run's label in tables and figures (default: the design's name).
+    duration : float, optional
+        Simulated time (s) instead of the design's.
+
+    Returns
+    -------
+    DesignRun
+        ``name``, the design, its :class:`~flatdesign.simulation.simulator.SimulationResult`,
+        its :func:`~flatdesign.simulation.metrics.simulation_metrics` and the
+        exact :class:`~flatdesign.control.certification.Certificate` of its ``G``.
+
+    Examples
+    --------
+    >>> run = run_design("default", duration=2.0)
+    >>> run.name, run.certificate.ok, float(run.result.t[-1])
+    ('default', True, 2.0)
+    """
     import dataclasses
 
     from flatdesign.simulation.design import load_design

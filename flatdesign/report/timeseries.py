@@ -104,7 +104,32 @@ def _slices(sizes) -> dict:
 
 
 def time_series(result, design) -> TimeSeries:
-    """The columns of ``result`` (a :class:`~flatdesign.simulation.simulator.SimulationResult` of ``design``)."""
+    """The columns of ``result`` (a :class:`~flatdesign.simulation.simulator.SimulationResult` of ``design``).
+
+    Parameters
+    ----------
+    result : flatdesign.simulation.simulator.SimulationResult
+        A run.
+    design : flatdesign.simulation.design.Design
+        The design it ran: its name, and its plant's names and units.
+
+    Returns
+    -------
+    TimeSeries
+        Columns ``t``, the plant state, the reference jet (``ref_<y>``,
+        ``ref_<y>_d<j>``), the actuator commands and the flags
+        :data:`FLAG_NAMES`, each with its SI unit.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> from flatdesign.simulation.design import load_design
+    >>> from flatdesign.simulation.simulator import simulate
+    >>> design = dataclasses.replace(load_design("default"), duration=1.0)
+    >>> ts = time_series(simulate(design), design)
+    >>> ts.values.shape, ts.columns[:4], ts.units[:4]
+    ((101, 15), ('t', 'p_x', 'p_y', 'theta'), ('s', 'm', 'm', 'rad'))
+    """
     from flatdesign.report.units import actuator_units, derivative_unit, flat_output_units, state_units
 
     model = design.model
@@ -209,6 +234,35 @@ def read_time_series(path) -> TimeSeries:
     """Read a file :func:`write_time_series` wrote (CSV or NPZ, by extension).
 
     A CSV file does not record the design and plant names: they come back
-    empty (the NPZ file keeps them).
+    empty (the NPZ file keeps them). NPZ files are read without pickles.
+
+    Parameters
+    ----------
+    path : path-like
+        A ``.csv`` or ``.npz`` file (any case).
+
+    Returns
+    -------
+    TimeSeries
+
+    Raises
+    ------
+    flatdesign.errors.OutputPathError
+        Another extension.
+    flatdesign.errors.ParameterError
+        A CSV header that is not ``name [unit]`` cells, or a file beyond
+        :data:`TIME_SERIES_MAX_BYTES`.
+
+    Examples
+    --------
+    >>> import dataclasses, pathlib, tempfile
+    >>> from flatdesign.simulation.design import load_design
+    >>> from flatdesign.simulation.simulator import simulate
+    >>> design = dataclasses.replace(load_design("default"), duration=1.0)
+    >>> ts = time_series(simulate(design), design)
+    >>> path = write_time_series(pathlib.Path(tempfile.mkdtemp()) / "run.csv", ts)
+    >>> back = read_time_series(path)
+    >>> back.columns == ts.columns, bool((back.values == ts.values).all()), back.design
+    (True, True, '')
     """
     return _read_csv(path) if time_series_format(path) == "csv" else _read_npz(path)

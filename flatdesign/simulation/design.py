@@ -447,7 +447,54 @@ def run_bytes(model: PlantModel, n_samples: int, reference_size: int) -> int:
 
 @dataclass(frozen=True)
 class Design:
-    """One closed-loop scenario; see the module docstring for the TOML layout."""
+    """One closed-loop scenario; see the module docstring for the TOML layout.
+
+    Validated on creation against its plant: the outer loop's order must be
+    the plant's relative degree, the reference must have one component per
+    flat output, the noise one standard deviation per plant state, the
+    recorded run must fit in :data:`MAX_RUN_BYTES`, and the initial
+    prolongation states must be within what the actuators can deliver.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant model and its parameter values (physical ones and actuator limits, SI).
+    reference : flatdesign.simulation.references.Reference
+        The flat-output path ``y_d(t)``; it is asked for ``r + 1`` continuous derivatives.
+    controller : OuterLoopSpec
+        The outer loop ``G``, its sample time (s) and discretization.
+    initial : InitialState
+        The plant's initial state, by the plant's initial keys.
+    duration : float
+        Simulated time (s), at least one sample time.
+    disturbance : flatdesign.simulation.noise.Disturbance, optional
+        Disturbance added to the command, per flat-output channel (default none).
+    noise : flatdesign.simulation.noise.MeasurementNoise, optional
+        Measurement noise per plant state (default none).
+    name : str
+        Letters, digits, ``_ . -``: it names files and reaches C comments.
+    description : str
+        One line for listings and reports.
+    sweep : SweepSpreads, optional
+        The random spreads of ``flatdesign sweep`` (default :class:`SweepSpreads`).
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        A value that does not fit the plant, named by its key path.
+    flatdesign.errors.ParameterTypeError
+        A field of the wrong type.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> d = load_design("default")
+    >>> dataclasses.replace(d, duration=10.0).n_samples
+    1001
+    >>> dataclasses.replace(d, duration=0.001)  # doctest: +IGNORE_EXCEPTION_DETAIL
+    Traceback (most recent call last):
+    flatdesign.errors.ParameterError: duration: expected at least one sample time (0.01 s), got 0.001
+    """
 
     plant: PlantParameters
     reference: Reference
@@ -607,7 +654,22 @@ class Design:
                                 integral_limit=integral_limit)
 
     def controller_config(self):
-        """:class:`~flatdesign.control.controller.ControllerConfig` of this design."""
+        """The :class:`~flatdesign.control.controller.ControllerConfig` of this design.
+
+        The controller's plant parameters, the outer loop discretized at the
+        design's sample time, the guard floor and direction, and the
+        plausibility and integral bounds the design implies.
+
+        Returns
+        -------
+        flatdesign.control.controller.ControllerConfig
+
+        Examples
+        --------
+        >>> config = load_design("default").controller_config()
+        >>> config.sample_time, config.limits.tolist()
+        (0.01, [6.67, 6.67])
+        """
         return self._controller_config(self.integral_limit)
 
     def notes(self) -> list:
@@ -714,8 +776,30 @@ def _controller(data, order) -> OuterLoopSpec:
 def design_from_dict(data: dict, source: str = "<dict>") -> Design:
     """Build a :class:`Design` from parsed TOML; errors are :class:`DesignFileError`.
 
+    Parameters
+    ----------
+    data : dict
+        The tables of a design file (module docstring), as :mod:`tomllib` returns them.
+    source : str
+        Where ``data`` came from: its stem is the design's name when ``data``
+        has no ``name`` key, and it labels type errors.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    flatdesign.errors.DesignFileError
+        An unknown or missing key, a wrong type or a non-physical value,
+        named by its key path (e.g. ``reference.radius``).
+
     Examples
     --------
+    >>> import tomllib
+    >>> data = tomllib.loads(builtin_design_text("default"))
+    >>> design_from_dict(data).controller.sample_time
+    0.01
     >>> design_from_dict({"robot": {}}).name  # doctest: +IGNORE_EXCEPTION_DETAIL
     Traceback (most recent call last):
     flatdesign.errors.DesignFileError: robot.wheel_radius: missing key
@@ -772,10 +856,31 @@ def load_design(name_or_path) -> Design:
     refused as what it is. Tables and arrays may nest at most
     :data:`flatdesign.files.MAX_NESTING` deep (:func:`flatdesign.files.parse_toml`).
 
+    Parameters
+    ----------
+    name_or_path : str, pathlib.Path or Design
+        A built-in name (:data:`BUILTIN_DESIGNS`) or a TOML file's path; a
+        file of a built-in's name takes precedence. A :class:`Design` is
+        returned as it is.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    flatdesign.errors.DesignFileError
+        No such file or name (with the closest built-in name), a file that is
+        not a regular UTF-8 file within the size limit, or any invalid key,
+        named by its key path.
+
     Examples
     --------
     >>> load_design("paper").name
     'paper'
+    >>> load_design("defualt")  # doctest: +IGNORE_EXCEPTION_DETAIL
+    Traceback (most recent call last):
+    flatdesign.errors.DesignFileError: design: ... got 'defualt' (no such file); did you mean 'default'?
     """
     from flatdesign import files
     if isinstance(name_or_path, Design):

@@ -130,6 +130,20 @@ def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=N
 def simulation_metrics(result, tol=SETTLING_TOLERANCE_M) -> dict:
     """:func:`tracking_metrics` of a :class:`~flatdesign.simulation.simulator.SimulationResult`.
 
+    Parameters
+    ----------
+    result : flatdesign.simulation.simulator.SimulationResult
+        A run: its times, flat-output error, actuator commands and limits,
+        and saturation flags are used.
+    tol : float
+        Settling tolerance on ``|e|``, in the flat output's unit (m).
+
+    Returns
+    -------
+    dict
+        The keys :data:`METRIC_NAMES`, defined in the module docstring
+        (floats, bools and lists of floats).
+
     Examples
     --------
     >>> import dataclasses

@@ -353,10 +353,24 @@ def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SE
         Taylor re-expansions of the reference at most, per start.
     guess : tuple or None
         ``(T, X (n_x, N+1), A (n_act, N))``: one start of your own instead of the built-in ones.
+    verbose : bool
+        Let IPOPT print its iterations.
 
     Returns
     -------
     MinTimeResult
+        ``min_time_s`` (``T*``, s, an upper estimate of the continuous-time
+        minimum that tightens with ``intervals``), the optimal states and
+        actuator commands, and ``converged``: use ``T*`` as a bound only when
+        it is True.
+
+    Raises
+    ------
+    flatdesign.errors.OptimizationError
+        No start gave IPOPT a solution (the statuses are listed).
+    flatdesign.errors.ParameterError
+        ``intervals``, ``substeps`` or ``max_iter`` out of range, or a
+        reference the plant cannot reach.
 
     Examples
     --------
@@ -491,6 +505,24 @@ class MinTimeData:
 
 def min_time_data(design, intervals: int = 60, horizon: float | None = None, result=None) -> MinTimeData:
     """Optimal trajectory and the controller's, over ``horizon`` s (default ``1.5 max(T*, settling)``).
+
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design
+        The design; its own scenario is simulated for the closed-loop run.
+    intervals : int
+        Control intervals of a new :func:`minimum_time` solve.
+    horizon : float, optional
+        End of the closed-loop trajectory kept (s).
+    result : MinTimeResult, optional
+        A solve of the same design already done (then ``intervals`` is not used).
+
+    Returns
+    -------
+    MinTimeData
+        ``T*``, the settling time, the optimal and the closed-loop states and
+        actuator commands, the reference, the actuator limits and the
+        :func:`bound_summary`.
 
     Examples
     --------

@@ -97,6 +97,9 @@ def _real(name, value, unit, nonnegative=True):
 class SweepSpec:
     """What a sweep randomizes, and how much.
 
+    Every value is checked by :func:`flatdesign.simulation.design.check_spread`
+    (plausibility ranges :data:`~flatdesign.simulation.design.SWEEP_RANGES`).
+
     Parameters
     ----------
     position_offset_m : float
@@ -115,8 +118,15 @@ class SweepSpec:
     duration : float or None
         Simulated time per run (s); ``None`` keeps the design's.
 
-    Every value is checked by :func:`flatdesign.simulation.design.check_spread`
-    (plausibility ranges :data:`~flatdesign.simulation.design.SWEEP_RANGES`).
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        A spread outside its plausible range, named ``spec.<field>``.
+
+    Examples
+    --------
+    >>> SweepSpec(heading_offset_rad=0.2).parameter_mismatch
+    0.1
     """
 
     position_offset_m: float = 0.3
@@ -363,6 +373,28 @@ def _check_mismatch(design, spec):
 def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
     """Re-run run ``index`` with the accurate simulator: ``(sample, SimulationResult)``.
 
+    The run's random draws come from ``seed`` and ``index`` alone
+    (:func:`sample_run`), so this is the run :func:`sweep` computed, with the
+    same trajectory.
+
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design
+        The design the sweep ran.
+    seed : int
+        The sweep's master seed.
+    index : int
+        The run, ``0 <= index``.
+    spec : SweepSpec, optional
+        The sweep's spreads (default :meth:`SweepSpec.from_design`).
+
+    Returns
+    -------
+    sample : RunSample
+        The run's draws: initial state, plant parameters, noise and disturbance seeds.
+    result : flatdesign.simulation.simulator.SimulationResult
+        The run in :func:`flatdesign.simulation.simulator.simulate`.
+
     Examples
     --------
     >>> import dataclasses
@@ -563,6 +595,28 @@ class SweepResult:
         """Statistics of these records (see :func:`summarize`) plus sweep identity and spreads.
 
         A chunk may hold no run (more chunks than runs): its statistics are then empty.
+
+        Returns
+        -------
+        dict
+            :func:`summarize`'s ``runs``, ``metrics`` (``{metric: {"median", "p95"}}``
+            over :data:`STAT_METRICS`), ``failed_to_settle``, ``diverged`` and
+            ``actuator_limit_violations``, plus ``wall_time_s``, ``seed``,
+            ``design``, ``fingerprint``, ``spec`` (the spreads), ``runs_total``
+            and ``chunk``.
+
+        Raises
+        ------
+        flatdesign.errors.ParameterError
+            A whole sweep (not a chunk) without any finished run.
+
+        Examples
+        --------
+        >>> from flatdesign.simulation.design import load_design
+        >>> result = sweep(load_design("default"), runs=2, seed=1, spec=SweepSpec(duration=2.0), progress=False)
+        >>> summary = result.summary()
+        >>> summary["runs"], summary["seed"], sorted(summary["metrics"]["max_error_m"])
+        (2, 1, ['median', 'p95'])
         """
         n = self.store.done_count()
         if not n and self.chunk is None:
@@ -1056,8 +1110,10 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
 
     Parameters
     ----------
-    chunks : sequence
+    chunks : sequence of SweepResult or dict
+        The parts, as results or as the JSON objects ``--chunk i/n --output`` writes.
     names : sequence of str, optional
+        One label per part for the error messages.
     verify : int
         If > 0, replay this many runs (:func:`verify_indices`) of ``design``
         with the accurate simulator and refuse the merge, naming the part,
@@ -1068,6 +1124,20 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
         be the parts'.
     progress : bool, optional
         tqdm bar over the replays; default only when stderr is a terminal.
+
+    Returns
+    -------
+    dict
+        The statistics of :func:`summarize` over the merged runs, plus
+        ``wall_time_s`` (summed), ``seed``, ``design``, ``fingerprint``,
+        ``spec``, ``runs_total``, ``chunk`` (None) and ``merged_chunks``; with
+        ``verify``, also ``verified_runs`` and ``verify_rtol``.
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        Malformed parts, parts that disagree on fingerprint, seed or run
+        count, a run missing or present twice, or a record the replay refutes.
 
     Notes
     -----

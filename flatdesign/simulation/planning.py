@@ -198,15 +198,31 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
         Where an endless path (a line) ends, in s of the reference's own time.
     points : int, optional
         Points of the output spline (default: refined until within :data:`FIT_RTOL`).
+    verbose : bool
+        Let IPOPT print its iterations.
 
     Returns
     -------
     PlanResult
+        The total time ``T`` (s), the ``spline`` reference and its design-file
+        table, the peak actuator fraction along it and the solver's status.
 
     Raises
     ------
     flatdesign.errors.OptimizationError
         If IPOPT finds no timing (the message carries its status).
+    flatdesign.errors.ParameterError
+        A margin outside (0, 1), ``intervals`` or ``points`` out of range, or
+        an endless path without ``span``.
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> result = plan(load_design("rest_to_rest"), intervals=8)
+    >>> result.solver_status, round(result.peak_fraction, 6)      # 1 - margin of the limit, no more
+    ('Solve_Succeeded', 0.8)
+    >>> result.table["type"], result.reference.times[-1] == result.total_time_s
+    ('spline', True)
     """
     margin = check_margin(margin)
     L = check_int("intervals", intervals, 4, MAX_INTERVALS)

@@ -324,6 +324,23 @@ class FunctionReference(Reference):
     The callable is called once per time with a float and returns at least
     ``order + 1`` vectors of ``dimension`` numbers: the value and its
     derivatives (the highest order a plant needs is its relative degree).
+    It has no CasADi form, so a design with it simulates but does not export to C.
+
+    Parameters
+    ----------
+    func : callable
+        ``t -> (y, y', ..., y^(k))``: ``t`` in s, each entry ``dimension``
+        numbers in the flat output's units (m, m/s, m/s^2, ... for a position).
+    dimension : int
+        Number of flat-output components, >= 1.
+
+    Raises
+    ------
+    flatdesign.errors.ParameterTypeError
+        ``func`` is not callable.
+    flatdesign.errors.ParameterError
+        ``dimension`` is not a positive integer; when evaluated, a callable
+        that returns too few derivatives, vectors of the wrong size, or NaN.
 
     Examples
     --------
@@ -946,6 +963,27 @@ def reference_keys(kind: str) -> tuple:
 
 def reference_from_table(table: dict, where: str = "reference") -> Reference:
     """Build a reference from a design file's ``[reference]`` table (``type`` plus the type's keys).
+
+    Parameters
+    ----------
+    table : dict
+        ``type`` (one of :data:`REFERENCE_TYPES`, default ``"circle"``) and
+        that type's keys (:func:`reference_keys`), in SI units; a missing key
+        takes the type's default.
+    where : str
+        Key path that prefixes error messages.
+
+    Returns
+    -------
+    Reference
+        An instance of the type's class (:class:`Circle`, :class:`Line`, ...).
+
+    Raises
+    ------
+    flatdesign.errors.DesignFileError
+        Not a table, an unknown type or an unknown key (the allowed keys are listed).
+    flatdesign.errors.ParameterError
+        A value the type's class refuses, named by its key.
 
     Examples
     --------

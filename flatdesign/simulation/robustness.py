@@ -138,6 +138,34 @@ def error_envelope_data(design, runs: int = 200, seed: int = 0, spec=None, strid
                         result=None) -> EnvelopeData:
     """Percentile band of ``|e(t)|`` and the paths of a sweep (``result`` or a new one).
 
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design
+        The swept design (its reference is sampled at the trace times).
+    runs : int
+        Runs of a new sweep.
+    seed : int
+        Master seed of a new sweep.
+    spec : flatdesign.simulation.monte_carlo.SweepSpec, optional
+        Spreads of a new sweep (default: the design's).
+    stride : int
+        A new sweep keeps ``|e|`` and the path every ``stride`` samples.
+    result : flatdesign.simulation.monte_carlo.SweepResult, optional
+        A finished sweep run with ``keep_stride``; then ``runs``, ``seed``,
+        ``spec`` and ``stride`` are not used.
+
+    Returns
+    -------
+    EnvelopeData
+        Median, 95th percentile and maximum of ``|e|`` (m) over the runs at
+        each trace time (s), every run's path of the first two flat-output
+        components and the reference's.
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        ``result`` holds no traces.
+
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design

@@ -295,8 +295,9 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
         Overrides the design's disturbance samples.
     noise : (N, n_x) array, optional
         Overrides the design's measurement-noise samples.
-    initial_state : (n_x,), optional
-        Overrides the design's initial plant state (``initial_pose``: the same, older name).
+    initial_state, initial_pose : (n_x,) array, optional
+        Overrides the design's initial plant state (``initial_pose``: the same, older name;
+        ``initial_state`` wins when both are given).
     fast : bool
         Run controllers whose step is a CasADi function as one ``mapaccum``;
         ``False`` forces the per-sample Python loop (same numbers).
@@ -304,6 +305,18 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
     Returns
     -------
     SimulationResult
+        Time, plant state, reference jet, actuator commands, flags, command,
+        prolongation states and flat-output error at every sample of
+        ``design.sample_times()``.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> from flatdesign.simulation.design import load_design
+    >>> design = dataclasses.replace(load_design("default"), duration=2.0)
+    >>> result = simulate(design, plant_params={"wheel_radius": 0.0297})   # the plant's wheels 10 % smaller
+    >>> result.t.shape, result.error.shape, bool(result.error_norm[-1] < result.error_norm[0])
+    ((201,), (201, 2), True)
     """
     from flatdesign.simulation.design import load_design
     design = load_design(design)

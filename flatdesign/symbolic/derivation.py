@@ -138,18 +138,46 @@ def _simplify(expr):
 def derive(plant: FlatPlant, command_names=None) -> Derivation:
     """Run the whole pipeline on ``plant``.
 
+    Applies the Class I prolongations, finds the relative degree of each
+    flat-output component, solves ``M w + b = a`` for the linearizing
+    feedback ``rho``, inverts the actuator model and builds the flat maps of
+    every chart and the Jacobians.
+
     Parameters
     ----------
     plant : FlatPlant
+        The symbolic plant description.
     command_names : sequence of str, optional
         Names of the commanded highest flat-output derivatives (default
         ``nu_<component>``), e.g. ``a_x, a_y`` for accelerations.
+
+    Returns
+    -------
+    Derivation
+        Prolonged system, relative degrees, flat coordinates, decoupling
+        matrix ``M`` and drift ``b``, ``det M`` and its singular factors, the
+        feedback ``rho``, the actuator inverse, the maps of each chart and the
+        Jacobians; all SymPy objects.
 
     Raises
     ------
     flatdesign.errors.PlantDescriptionError
         If the prolonged system is not static-feedback linearizable with this
         flat output, or a chart does not cover every state.
+
+    Examples
+    --------
+    A mass pushed by a force ``F``: the flat output is its position ``p``.
+
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F = sp.symbols("p v F", real=True)
+    >>> m = sp.Symbol("m", positive=True)
+    >>> plant = FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...                   parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),))
+    >>> D = derive(plant, command_names=("a",))
+    >>> D.relative_degrees, D.feedback
+    ((2,), {F: a*m})
     """
     system = prolong(plant)
     chains, tops = [], []

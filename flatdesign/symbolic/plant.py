@@ -254,7 +254,9 @@ class FlatPlant:
     Parameters
     ----------
     name : str
+        A non-empty name, shown in messages and by ``flatdesign derive``.
     state, inputs : sequences of sympy.Symbol
+        The state ``x`` and the inputs ``u`` of ``x' = f(x, u)``.
     dynamics : sequence of sympy.Expr
         ``f(x, u)``, one expression per state.
     flat_output : sequence of sympy.Expr
@@ -266,6 +268,8 @@ class FlatPlant:
     prolongations : sequence of Prolongation
         Applied in order; a later one may prolong the input created by an earlier one.
     actuators : Actuators or None
+        The plant inputs as functions of the actuator inputs (e.g. wheel
+        speeds); None when the inputs are the actuators.
     charts : sequence of FlatChart
         Branches of the inverse flat coordinate map, proved by the pipeline.
     angles : sequence of sympy.Symbol

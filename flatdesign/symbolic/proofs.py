@@ -321,6 +321,39 @@ def _determinant_nonzero(tally, label, det, subs) -> bool:
 
 
 def condition1(D: Derivation) -> Proof:
+    """Prove Condition 1 (article eq. 4): for each fixed state, ``a -> rho(x, a)`` is a diffeomorphism.
+
+    On every chart, under its signs and intervals, SymPy decides that
+    ``rho`` is affine in the command ``a`` (its second derivatives vanish),
+    that ``det(d rho / d a) det M = 1``, that ``det M`` is nonzero on the
+    chart, and that ``w -> M(x) w + b(x)`` is the two-sided inverse of
+    ``rho``. A plant without charts is checked once, without assumptions.
+
+    Parameters
+    ----------
+    D : Derivation
+        The output of :func:`flatdesign.symbolic.derivation.derive`.
+
+    Returns
+    -------
+    Proof
+        ``name == "condition1"``; ``status`` is ``"proved"``, ``"refuted"``
+        (with a counterexample) or ``"not proved"``; ``details`` holds
+        ``det M``, the Jacobian determinant, where ``rho`` is singular and
+        the verdict per chart.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F, m = *sp.symbols("p v F", real=True), sp.Symbol("m", positive=True)
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),)))
+    >>> proof = condition1(D)
+    >>> proof.status, proof.details["jacobian_determinant"], proof.details["vanishes_where"]
+    ('proved', m, 'nowhere')
+    """
     x = D.prolonged.state
     w = sp.Matrix(D.prolonged.inputs)
     a = sp.Matrix(D.command)
@@ -354,6 +387,33 @@ def condition1(D: Derivation) -> Proof:
 
 
 def condition2(D: Derivation) -> Proof:
+    """Prove Condition 2 (article eq. 5): the prolonged plant closed with ``rho`` is the chain of integrators.
+
+    On every chart SymPy decides ``d/dt Phi(x) = (y', ..., y^(r))`` along
+    the closed loop identically: each flat coordinate's derivative is the
+    next one, and the last of each chain is the command ``a``.
+
+    Parameters
+    ----------
+    D : Derivation
+        The output of :func:`flatdesign.symbolic.derivation.derive`.
+
+    Returns
+    -------
+    Proof
+        ``name == "condition2"``, with the verdict per chart in ``details``.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F, m = *sp.symbols("p v F", real=True), sp.Symbol("m", positive=True)
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),)))
+    >>> condition2(D).status
+    'proved'
+    """
     system = D.prolonged
     closed = [f.subs(D.feedback) for f in system.dynamics]
     phi = sp.Matrix(D.flat_coordinates)
@@ -458,6 +518,38 @@ def _model_b_point(D: Derivation, chart, values):
 
 
 def flat_output_roundtrip(D: Derivation) -> Proof:
+    """Prove that the flat maps invert the flat coordinates and rebuild any trajectory from its flat output.
+
+    On every chart SymPy decides ``Phi(X(xi)) = xi`` and ``X(Phi(x)) = x``
+    (angles compared through their cosine and sine), that the state, the
+    prolonged inputs and the plant inputs rebuilt from the flat output of an
+    arbitrary trajectory of model A are that trajectory's, and, with an
+    actuator model, that the rebuilt actuator inputs drive model B along it
+    and are the only ones on the chart. A plant without charts is never
+    proved.
+
+    Parameters
+    ----------
+    D : Derivation
+        The output of :func:`flatdesign.symbolic.derivation.derive`.
+
+    Returns
+    -------
+    Proof
+        ``name == "flat_output_roundtrip"``, with the verdict of each check
+        per chart in ``details``.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F, m = *sp.symbols("p v F", real=True), sp.Symbol("m", positive=True)
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),)))
+    >>> flat_output_roundtrip(D).holds
+    True
+    """
     plant, system = D.plant, D.prolonged
     angles = set(plant.angles)
     phi = dict(zip(D.coordinate_jet, D.flat_coordinates))
@@ -534,6 +626,29 @@ def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
 
 
 def verify(D: Derivation) -> dict:
-    """Run every proof; returns ``{name: Proof}``."""
+    """Run every proof on a derivation: Conditions 1 and 2 and the flat-output round trip.
+
+    Parameters
+    ----------
+    D : Derivation
+        The output of :func:`flatdesign.symbolic.derivation.derive`.
+
+    Returns
+    -------
+    dict of str to Proof
+        ``{"condition1": ..., "condition2": ..., "flat_output_roundtrip": ...}``
+        (:func:`condition1`, :func:`condition2`, :func:`flat_output_roundtrip`).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F, m = *sp.symbols("p v F", real=True), sp.Symbol("m", positive=True)
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),)))
+    >>> {name: proof.status for name, proof in verify(D).items()}
+    {'condition1': 'proved', 'condition2': 'proved', 'flat_output_roundtrip': 'proved'}
+    """
     proofs = (condition1(D), condition2(D), flat_output_roundtrip(D))
     return {p.name: p for p in proofs}

@@ -156,12 +156,38 @@ def _guard_text(D: Derivation) -> str:
 
 
 def derivation_summary(plant=None) -> dict:
-    """Everything ``flatdesign derive --json`` prints.
+    """Everything ``flatdesign derive --json`` prints: the derivation, its proofs and their verdicts.
 
     Parameters
     ----------
     plant : PlantModel, str, Derivation or None
         The plant (see :func:`resolve`); None is the first built-in plant.
+
+    Returns
+    -------
+    dict
+        JSON-ready (every expression as text): the plant's name, description
+        and parameters, the model and the prolonged system, the actuator
+        model and limits, the relative degrees, ``M`` and ``det M``, where the
+        feedback is singular, ``rho`` (``feedback_rho``), the actuator
+        inverse, the flat maps per chart, the singularity guard, the
+        Jacobians, each proof (:meth:`~flatdesign.symbolic.proofs.Proof.to_dict`),
+        the plant's article checks if it has any, and ``verified``:
+        ``{proof name: holds, "casadi_matches_sympy": bool}``.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F, m = *sp.symbols("p v F", real=True), sp.Symbol("m", positive=True)
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),)))
+    >>> summary = derivation_summary(D)
+    >>> summary["relative_degrees"], summary["feedback_rho"]
+    ([2], {'F': 'm*nu_p'})
+    >>> all(summary["verified"].values())
+    True
     """
     model, D = resolve(plant)
     results = verified_proofs(D)
@@ -277,6 +303,28 @@ def latex_equations(plant=None) -> list[tuple[str, str]]:
     ----------
     plant : PlantModel, str, Derivation or None
         As for :func:`derivation_summary`.
+
+    Returns
+    -------
+    list of (str, str)
+        A label (Markdown, with inline ``$...$``) and an ``aligned`` LaTeX
+        block each: the plant model, the actuated model and the prolonged
+        system where the plant has them, the decoupling matrix, the feedback
+        ``rho``, the actuator inverse, and the flat maps of each chart.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, jet_symbol
+    >>> p, v, F, m = *sp.symbols("p v F", real=True), sp.Symbol("m", positive=True)
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),)))
+    >>> equations = latex_equations(D)
+    >>> [label for label, _ in equations][::3]
+    ['Plant model (mass): inputs $F$', 'Flat maps, all chart']
+    >>> "F &= m" in equations[-1][1]                       # F = m p''  on the chart
+    True
     """
     _, D = resolve(plant)
     fp = D.plant
