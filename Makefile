@@ -19,6 +19,7 @@ report: $(STAMP)
 	FLATDESIGN_HEADLESS=1 $(BIN)/python -m flatdesign.report --out reports
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	FLATDESIGN_HEADLESS=1 $(BIN)/python -m pytest -n 2 -q tests notebooks flatdesign --nbmake --doctest-modules
 
 bench: $(STAMP)
