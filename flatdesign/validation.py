@@ -31,13 +31,14 @@ flatdesign.errors.ParameterError: controller.sample_time: expected a number in [
 from __future__ import annotations
 
 import math
+import numbers
 import re
 
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
-__all__ = ["check_int", "check_real", "check_vector", "check_name", "check_text", "NAME_PATTERN"]
+__all__ = ["check_int", "check_real", "check_vector", "check_name", "check_text", "describe_number", "NAME_PATTERN"]
 
 #: Names that may reach file names and generated C comments: letters, digits, ``_ . -``, at most 64.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -59,6 +60,38 @@ def _fmt(x) -> str:
     return f"{x:g}"
 
 
+#: Longest ``repr`` of a value shown as it is in a message; a longer one is described by its size.
+_MAX_SHOWN = 60
+
+
+def _magnitude(value) -> str:
+    """A short description of a number that may lie beyond the float range (``a rational of about 1e-400``)."""
+    if isinstance(value, numbers.Integral):
+        n = abs(int(value))  # str() of an int above 4300 digits raises: count them by the logarithm
+        return f"an integer of {len(str(n)) if n.bit_length() < 4000 else int(math.log10(n)) + 1} digits"
+    if isinstance(value, numbers.Rational) and value != 0:
+        num, den = abs(int(value.numerator)), int(value.denominator)
+        exponent = round(math.log10(num) - math.log10(den))
+        return f"a rational of about {'-' if value < 0 else ''}1e{exponent}"
+    return describe(value)
+
+
+def describe_number(value) -> str:
+    """``repr(value)``, or its size when that is long (a huge integer or a finely specified rational).
+
+    Examples
+    --------
+    >>> from fractions import Fraction
+    >>> describe_number(-1.5), describe_number(10**100), describe_number(Fraction(1, 10**400))
+    ('-1.5', 'an integer of 101 digits', 'a rational of about 1e-400')
+    """
+    try:
+        text = repr(value)
+    except ValueError:  # an integer part beyond Python's 4300-digit conversion limit
+        return _magnitude(value)
+    return text if len(text) <= _MAX_SHOWN else _magnitude(value)
+
+
 def check_real(name: str, value, unit: str = "", *, positive: bool = False, nonnegative: bool = False,
                within: tuple | None = None, reason: str = "") -> float:
     """``value`` as a finite ``float``, optionally positive, non-negative or within a closed range.
@@ -67,8 +100,10 @@ def check_real(name: str, value, unit: str = "", *, positive: bool = False, nonn
     ----------
     name : str
         The argument's name for the message.
-    value : int or float
-        The value to check (``bool`` is refused).
+    value : real number
+        The value to check: an int, float, NumPy scalar or any other
+        :class:`numbers.Real` such as a :class:`~fractions.Fraction` (``bool``
+        is refused).
     unit : str
         Its SI unit, for the message.
     positive, nonnegative : bool
@@ -83,19 +118,19 @@ def check_real(name: str, value, unit: str = "", *, positive: bool = False, nonn
     float
     """
     in_unit = f" in {unit}" if unit else ""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ParameterTypeError(f"{name}: expected a number{in_unit}, got {describe(value)}")
     try:
         out = float(value)
-    except OverflowError:  # a huge Python int
-        raise ParameterError(f"{name}: expected a finite number{in_unit}, got an integer of "
-                             f"{len(str(abs(int(value))))} digits") from None
+    except OverflowError:  # a huge Python int or Fraction
+        raise ParameterError(f"{name}: expected a finite number{in_unit} (within the float range), got "
+                             f"{_magnitude(value)}") from None
     if not math.isfinite(out):
-        raise ParameterError(f"{name}: expected a finite number{in_unit}, got {value!r}")
+        raise ParameterError(f"{name}: expected a finite number{in_unit}, got {describe_number(value)}")
     if positive and not out > 0:
-        raise ParameterError(f"{name}: expected a positive number{in_unit}, got {value!r}")
+        raise ParameterError(f"{name}: expected a positive number{in_unit}, got {describe_number(value)}")
     if nonnegative and not out >= 0:
-        raise ParameterError(f"{name}: expected a non-negative number{in_unit}, got {value!r}")
+        raise ParameterError(f"{name}: expected a non-negative number{in_unit}, got {describe_number(value)}")
     if within is not None:
         lo, hi = within
         if not lo <= out <= hi:

@@ -111,12 +111,14 @@ def test_make_outer_loop_rejects_second_derivative():
 
 @pytest.mark.parametrize("num, den, match", [
     ([], [1.0], "at least one"), ([1.0], [0.0, 0.0], "zero polynomial"),
-    ([1.0], [float("nan")], "finite"), ("12", [1.0], "sequence"),
+    ([1.0], [float("nan")], r"^den\[0\]: expected a finite number, got nan$"), ("12", [1.0], "sequence"),
     ([1.0] * (MAX_DEGREE + 2), [1.0] * (MAX_DEGREE + 2), "MAX_DEGREE = 20"),
     ([1.0], [1.0] * 801, "at most 21 coefficients"),
-    ([Fraction(1, 10**400)], [1.0], "underflow"),
-    ([Fraction(10**400)], [1.0], "float range"),
-    ([Fraction(1, 3**3000)], [1.0], "too finely specified"),
+    ([Fraction(1, 10**400)], [1.0], (r"^num\[0\]: expected a number representable as a float, got a rational of "
+                                     r"about 1e-400 \(it would underflow to 0\)$")),
+    ([Fraction(10**400)], [1.0], (r"^num\[0\]: expected a finite number \(within the float range\), got a rational "
+                                  r"of about 1e400$")),
+    ([Fraction(1, 3**3000)], [1.0], r"^num\[0\]: expected a number of at most 4096 bits .* too finely specified"),
 ])
 def test_make_outer_loop_rejects_bad_coefficients(num, den, match):
     with pytest.raises((TransferFunctionError, ParameterError, ParameterTypeError), match=match):
@@ -175,7 +177,8 @@ def test_chain_loop_coefficients(gains, ki, num, den):
     (lambda: chain_loop([]), "1 to 8 gains"), (lambda: chain_loop([1.0] * 9), "1 to 8 gains"),
     (lambda: chain_loop(3.0), "sequence"), (lambda: chain_loop([1.0, "x"]), r"gains\[1\]"),
     (lambda: chain_loop([1.0], ki=float("nan")), "ki"),
-    (lambda: pole_placement_loop(3, 0.0), "lam must be > 0"), (lambda: pole_placement_loop(0, 1.0), "order"),
+    (lambda: pole_placement_loop(3, 0.0), r"^lam: expected a positive number, got 0.0$"),
+    (lambda: pole_placement_loop(0, 1.0), "order"),
     (lambda: pole_placement_loop(2, 1.0, integral=1), "integral must be a bool"),
 ])
 def test_chain_helpers_validate(call, match):
@@ -310,7 +313,7 @@ def test_discrete_outer_loop_is_validated_and_frozen():
         DiscreteOuterLoop(eye, zero, zero, zero, (0.0,), 0.1, "euler")
     with pytest.raises(ParameterTypeError, match="k_derivatives must be a sequence"):
         DiscreteOuterLoop(eye, zero, zero, zero, 0.5, 0.1, "zoh")
-    with pytest.raises(ParameterError, match=r"k_derivatives\[1\] must be finite"):
+    with pytest.raises(ParameterError, match=r"^k_derivatives\[1\]: expected a finite number, got inf$"):
         DiscreteOuterLoop(eye, zero, zero, zero, (0.5, float("inf")), 0.1, "zoh")
     first = DiscreteOuterLoop(eye, zero, zero, zero, (), 0.1, "zoh")
     assert first.order == 1
@@ -450,5 +453,5 @@ def test_figure_data_for_any_order(order):
     er = error_response_data(G, e0=0.3, n=100, t_final=20.0, order=order)
     assert er.e[0] == 0.3 and abs(er.e[-1]) < 1e-6
     if order == 1:
-        with pytest.raises(ParameterError, match="e_dot0 must be 0 for order 1"):
+        with pytest.raises(ParameterError, match=r"^e_dot0: expected 0 for order 1 \(e' is not a state\), got 1.0$"):
             error_response_data(G, e_dot0=1.0, order=1)

@@ -64,6 +64,7 @@ import numpy as np
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.symbolic.plant import PlantModel
+from flatdesign.validation import check_real
 
 #: An intermediate of the step (command, ``w``, actuator command) or an input at or
 #: above this magnitude makes the step invalid (bad input). Far above any
@@ -82,14 +83,6 @@ FLAG_NAMES = ("saturated", "singular", "implausible")
 AGE_NEVER = 1e12
 #: Default margin of the plausibility check (m): measurement noise and model mismatch.
 DEFAULT_JUMP_MARGIN = 0.05
-
-
-def _number(name, value, positive=True):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ParameterTypeError(f"{name}: expected a number, got {describe(value)}")
-    if not (math.isfinite(value) and (value > 0 or not positive)):
-        raise ParameterError(f"{name}: expected a {'positive ' if positive else ''}finite number, got {value!r}")
-    return float(value)
 
 
 def derivative_gains(outer) -> tuple:
@@ -146,26 +139,27 @@ class ControllerConfig:
         object.__setattr__(self, "inner", inner)
         params = inner.parameter_vector(self.params)
         for key, value in zip(self.model.parameter_keys, params):
-            _number(f"params.{key}", float(value))
+            check_real(f"params.{key}", value, positive=True)
         object.__setattr__(self, "params", tuple(float(v) for v in params))
         guard = self.model.plant.guard
         floor = self.guard_floor if self.guard_floor is not None else (guard.floor if guard else None)
-        object.__setattr__(self, "guard_floor", None if floor is None else _number("guard_floor", floor))
+        object.__setattr__(self, "guard_floor", None if floor is None else check_real("guard_floor", floor, positive=True))
         if self.direction not in (1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"direction: expected +1 or -1, got {self.direction!r}")
         for name in ("Ad", "Bd", "Cd", "Dd", "Ts"):
             if not hasattr(self.outer, name):
                 raise ParameterTypeError(f"outer: expected a DiscreteOuterLoop with {name}, got {describe(self.outer)}")
-        _number("outer.Ts", self.outer.Ts)
+        check_real("outer.Ts", self.outer.Ts, "s", positive=True)
         order = len(derivative_gains(self.outer)) + 1
         if order != inner.order:
             raise ParameterError(f"outer: expected an outer loop of order {inner.order} (the relative degree of "
                                  f"plant {self.model.name}), got one of order {order}")
-        object.__setattr__(self, "flat_speed_bound", _number("flat_speed_bound", self.flat_speed_bound)
-                           if math.isfinite(self.flat_speed_bound) else math.inf)
-        object.__setattr__(self, "jump_margin", _number("jump_margin", self.jump_margin))
+        bound = self.flat_speed_bound  # math.inf (the default): no bound
+        object.__setattr__(self, "flat_speed_bound", math.inf if isinstance(bound, float) and bound == math.inf
+                           else check_real("flat_speed_bound", bound, positive=True))
+        object.__setattr__(self, "jump_margin", check_real("jump_margin", self.jump_margin, positive=True))
         if self.integral_limit is not None:
-            object.__setattr__(self, "integral_limit", _number("integral_limit", self.integral_limit))
+            object.__setattr__(self, "integral_limit", check_real("integral_limit", self.integral_limit, positive=True))
         inner.limits(np.array(self.params))  # the plant must declare its limits
 
     # ------------------------------------------------------------------ sizes and layout

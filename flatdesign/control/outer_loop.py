@@ -24,7 +24,6 @@ sampled controller and builds the continuous and sampled error dynamics.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import NamedTuple
@@ -34,7 +33,7 @@ import numpy as np
 
 from flatdesign.control.polynomials import fraction, poly_divmod
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError, describe
-from flatdesign.validation import check_int
+from flatdesign.validation import check_int, check_real, describe_number
 
 __all__ = [
     "DISCRETIZATION_METHODS", "MAX_COEFFICIENT_BITS", "MAX_DEGREE", "MAX_ORDER",
@@ -72,46 +71,24 @@ class ExactCoefficients(NamedTuple):
     den: tuple
 
 
-def real_scalar(name, value, *, positive=False):
-    """Return ``value`` as a finite float or raise a flatdesign error naming ``name``.
-
-    Examples
-    --------
-    >>> real_scalar("kp", 2)
-    2.0
-    """
-    return _exact_scalar(name, value, positive=positive)[0]
-
-
 def _exact_scalar(name, value, *, positive=False):
-    """``(float, Fraction)`` of a finite real number, or an error naming ``name``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ParameterTypeError(f"{name} must be a real number, got {describe(value)}")
-    try:
-        out = float(value)
-    except OverflowError:
-        raise ParameterError(f"{name} must be finite (within the float range), got {_magnitude(value)}") from None
-    if not math.isfinite(out):
-        raise ParameterError(f"{name} must be finite, got {describe(value)}")
+    """``(float, Fraction)`` of a finite real number, or an error naming ``name``.
+
+    On top of :func:`~flatdesign.validation.check_real`: the exact value must
+    fit in :data:`MAX_COEFFICIENT_BITS` bits and must not underflow to 0 as a float.
+    """
+    out = check_real(name, value)
     exact = fraction(value)
     if max(exact.numerator.bit_length(), exact.denominator.bit_length()) > MAX_COEFFICIENT_BITS:
-        raise ParameterError(f"{name} is too large or too finely specified "
-                             f"(more than {MAX_COEFFICIENT_BITS} bits), got {_magnitude(value)}")
+        raise ParameterError(f"{name}: expected a number of at most {MAX_COEFFICIENT_BITS} bits in numerator and "
+                             f"denominator (this one is too large or too finely specified), "
+                             f"got {describe_number(value)}")
     if exact != 0 and out == 0.0:
-        raise ParameterError(f"{name} is too small to be represented as a float (underflow), "
-                             f"got {_magnitude(value)}")
-    if positive and not out > 0.0:
-        raise ParameterError(f"{name} must be > 0, got {describe(value)}")
+        raise ParameterError(f"{name}: expected a number representable as a float, got {describe_number(value)} "
+                             "(it would underflow to 0)")
+    if positive:
+        check_real(name, value, positive=True)
     return out, exact
-
-
-def _magnitude(value):
-    """Short description of a number that may be beyond the float range (e.g. ``about 1e-400``)."""
-    if isinstance(value, numbers.Rational) and value != 0:
-        q = fraction(value)
-        exponent = math.log10(abs(q.numerator)) - math.log10(q.denominator)
-        return f"a rational of about {'-' if q < 0 else ''}1e{round(exponent)}"
-    return describe(value)
 
 
 def check_order(order):
@@ -346,8 +323,8 @@ def pd_from_natural_frequency(wn, zeta):
     >>> print(pd_from_natural_frequency(2.0, 1.0).num[0][0])
     [-4. -4.]
     """
-    wn = real_scalar("wn", wn, positive=True)
-    zeta = real_scalar("zeta", zeta, positive=True)
+    wn = check_real("wn", wn, "rad/s", positive=True)
+    zeta = check_real("zeta", zeta, positive=True)
     return pd_loop(wn * wn, 2.0 * zeta * wn)
 
 
@@ -364,9 +341,9 @@ def pid_from_natural_frequency(wn, zeta, alpha=1.0):
     >>> print(pid_from_natural_frequency(1.0, 1.0, alpha=1.0).num[0][0])
     [-3. -3. -1.]
     """
-    wn = real_scalar("wn", wn, positive=True)
-    zeta = real_scalar("zeta", zeta, positive=True)
-    alpha = real_scalar("alpha", alpha, positive=True)
+    wn = check_real("wn", wn, "rad/s", positive=True)
+    zeta = check_real("zeta", zeta, positive=True)
+    alpha = check_real("alpha", alpha, positive=True)
     return pid_loop((1.0 + 2.0 * zeta * alpha) * wn**2, alpha * wn**3, (2.0 * zeta + alpha) * wn)
 
 
@@ -546,8 +523,8 @@ class DiscreteOuterLoop:
         if len(k) > MAX_ORDER - 1:
             raise ParameterError(f"k_derivatives: expected at most {MAX_ORDER - 1} gains, got {len(k)}")
         object.__setattr__(self, "k_derivatives",
-                           tuple(real_scalar(f"k_derivatives[{i}]", v) for i, v in enumerate(k)))
-        object.__setattr__(self, "Ts", real_scalar("Ts", self.Ts, positive=True))
+                           tuple(check_real(f"k_derivatives[{i}]", v) for i, v in enumerate(k)))
+        object.__setattr__(self, "Ts", check_real("Ts", self.Ts, "s", positive=True))
         if self.method not in DISCRETIZATION_METHODS:
             raise ParameterError(
                 f"method must be one of {DISCRETIZATION_METHODS}, got {describe(self.method)}"
@@ -596,7 +573,7 @@ class DiscreteOuterLoop:
 
 
 def _check_sampling(Ts, method):
-    Ts = real_scalar("Ts", Ts, positive=True)
+    Ts = check_real("Ts", Ts, "s", positive=True)
     if method not in DISCRETIZATION_METHODS:
         raise ParameterError(f"method must be one of {DISCRETIZATION_METHODS}, got {describe(method)}")
     return Ts

@@ -63,7 +63,7 @@ import numpy as np
 from flatdesign.compile_cache import find_compiler
 from flatdesign.errors import CompilerError, ExportError, ParameterError, ParameterTypeError, describe
 from flatdesign.export.c_export import MANIFEST
-from flatdesign.validation import check_int
+from flatdesign.validation import check_int, check_real
 
 __all__ = ["PROTOCOL", "DOUBLE_POSITION_TOL_M", "FLOAT_POSITION_SPACINGS", "PIL_DURATION_S",
            "FLASH_BUDGET_FLOAT_B", "STACK_BUDGET_FLOAT_B", "LARGE_ARGUMENT_REDUCTION",
@@ -260,11 +260,7 @@ def build(export_dir, tools: PilTools | None = None, *, duration_s: int = PIL_DU
 
 
 def _check_timeout(timeout_s) -> float:
-    if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)):
-        raise ParameterTypeError(f"timeout_s: expected a number of seconds, got {describe(timeout_s)}")
-    if not (math.isfinite(timeout_s) and timeout_s > 0):
-        raise ParameterError(f"timeout_s: expected a finite number > 0, got {timeout_s!r}")
-    return float(timeout_s)
+    return check_real("timeout_s", timeout_s, "s", positive=True)
 
 
 def _run_program(cmd, cwd: Path, timeout_s: float, what: str) -> str:

@@ -16,9 +16,10 @@ import control
 import numpy as np
 
 from flatdesign.control.certification import certify
-from flatdesign.control.outer_loop import check_order, error_system, outer_loop_polynomials, real_scalar
+from flatdesign.control.outer_loop import check_order, error_system, outer_loop_polynomials
 from flatdesign.errors import ParameterError
 from flatdesign.report.figures import legend_outside, new_figure, save, set_title
+from flatdesign.validation import check_int, check_real
 
 __all__ = [
     "Criterion2Data", "ErrorResponseData", "PoleMapData",
@@ -91,11 +92,12 @@ def criterion2_data(G, n=2000, order=2):
     8.0
     """
     order = check_order(order)
+    n = check_int("n", n, minimum=2)
     num, den = outer_loop_polynomials(G, order)
     cert = certify(G, order)
     lo, hi = _frequency_scale(num, den, np.array(cert.closed_loop_poles))
     w0 = cert.criterion2_omega
-    grid = np.geomspace(lo / 100.0, hi * 100.0, int(n))
+    grid = np.geomspace(lo / 100.0, hi * 100.0, n)
     extra = [w0] if w0 > 0 else []
     if w0 > 0:  # a narrow dip needs its own fine samples to show
         extra += list(w0 * (1.0 + np.linspace(-1e-3, 1e-3, 41)))
@@ -178,21 +180,20 @@ def error_response_data(G, e0=1.0, e_dot0=0.0, t_final=None, n=500, order=2):
     (1.0, 8.0)
     """
     order = check_order(order)
-    e0, e_dot0 = real_scalar("e0", e0), real_scalar("e_dot0", e_dot0)
+    e0, e_dot0 = check_real("e0", e0), check_real("e_dot0", e_dot0)
     if order == 1 and e_dot0 != 0.0:
-        raise ParameterError(f"e_dot0 must be 0 for order 1 (e' is not a state), got {e_dot0!r}")
+        raise ParameterError(f"e_dot0: expected 0 for order 1 (e' is not a state), got {e_dot0!r}")
     if t_final is None:
         decay = certify(G, order).decay_rate
         t_final = 8.0 / decay if decay > 0 and math.isfinite(decay) else 10.0
-    t_final = real_scalar("t_final", t_final, positive=True)
-    if int(n) < 2:
-        raise ParameterError(f"n must be >= 2, got {n!r}")
+    t_final = check_real("t_final", t_final, "s", positive=True)
+    n = check_int("n", n, minimum=2)
     sys = error_system(G, order)
     x0 = np.zeros(sys.nstates)
     x0[0] = e0
     if order >= 2:
         x0[1] = e_dot0
-    t = np.linspace(0.0, t_final, int(n))
+    t = np.linspace(0.0, t_final, n)
     resp = control.initial_response(sys, t, initial_state=x0)
     return ErrorResponseData(t, np.asarray(resp.outputs[0]), np.asarray(resp.outputs[1]))
 

@@ -61,7 +61,7 @@ from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupt
 from flatdesign.jsonio import json_ready
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS, tracking_metrics
 from flatdesign.simulation.sweep_records import percentiles
-from flatdesign.validation import check_int
+from flatdesign.validation import check_int, check_real
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
@@ -82,15 +82,6 @@ DEFAULT_ANGLE_NOISE_RAD = 0.005
 MAX_RUNS = 10**7
 #: Largest seed (master or per-run noise/disturbance seed) a sweep accepts.
 SEED_MAX = _SEED_MAX
-
-
-def _real(name, value, unit, nonnegative=True):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ParameterTypeError(f"{name}: expected a number in {unit}, got {describe(value)}")
-    if not math.isfinite(value) or (nonnegative and value < 0):
-        kind = "finite non-negative" if nonnegative else "finite"
-        raise ParameterError(f"{name}: expected a {kind} number in {unit}, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -168,14 +159,12 @@ class RunSample:
         vals = self.initial_state
         if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__"):
             raise ParameterTypeError(f"sample.initial_state: expected numbers, got {describe(vals)}")
-        object.__setattr__(self, "initial_state", tuple(_real(f"sample.initial_state[{i}]", v, "SI", nonnegative=False)
+        object.__setattr__(self, "initial_state", tuple(check_real(f"sample.initial_state[{i}]", v, "SI")
                                                         for i, v in enumerate(vals)))
         if not isinstance(self.plant, dict):
             raise ParameterTypeError(f"sample.plant: expected a table of parameters, got {describe(self.plant)}")
-        plant = {k: _real(f"sample.plant.{k}", v, "SI") for k, v in self.plant.items()}
-        if any(v <= 0 for v in plant.values()):
-            raise ParameterError(f"sample.plant: expected positive parameters, got {plant}")
-        object.__setattr__(self, "plant", plant)
+        object.__setattr__(self, "plant", {k: check_real(f"sample.plant.{k}", v, "SI", positive=True)
+                                           for k, v in self.plant.items()})
         for key in ("noise_seed", "disturbance_seed"):
             object.__setattr__(self, key, check_int(f"sample.{key}", getattr(self, key), 0, _SEED_MAX))
 
@@ -784,7 +773,7 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
                     failed = sweep_engine.run_local(job, batches, store_batch, workers, keep_stride)
                 else:
                     timeout = sweep_engine.SCHEDULER_TIMEOUT_S if scheduler_timeout is None else \
-                        _real("scheduler_timeout", scheduler_timeout, "s")
+                        check_real("scheduler_timeout", scheduler_timeout, "s", nonnegative=True)
                     client, owned = sweep_engine.connect(scheduler, timeout)
                     try:
                         failed = sweep_engine.run_dask(job, batches, store_batch, client, keep_stride)
@@ -1095,8 +1084,7 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
     names = [f"chunk {i + 1}" for i in range(len(dicts))] if names is None else [str(n) for n in names]
     if len(names) != len(dicts):
         raise ParameterError(f"names: expected one name per chunk ({len(dicts)}), got {len(names)}")
-    if isinstance(verify, bool) or not isinstance(verify, (int, np.integer)) or verify < 0:
-        raise ParameterTypeError(f"verify: expected a number of runs >= 0, got {describe(verify)}")
+    verify = check_int("verify", verify, minimum=0)
     per_chunk = [_check_chunk(d, n) for d, n in zip(dicts, names)]
     for key in ("fingerprint", "seed", "runs_total"):
         first = dicts[0][key]

@@ -41,17 +41,16 @@ True
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from flatdesign.errors import OptimizationError, ParameterError, ParameterTypeError, describe
+from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.simulation.piecewise import compose_jets
 from flatdesign.simulation.references import MAX_POINTS, Spline
-from flatdesign.validation import check_int
+from flatdesign.validation import check_int, check_real
 
 __all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",
            "MAX_INTERVALS"]
@@ -81,13 +80,11 @@ PEAK_RTOL = 1e-3
 
 def check_margin(value) -> float:
     """The feedback margin: a fraction in the open interval (0, 1)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ParameterTypeError(f"margin: expected a fraction in (0, 1) of each actuator limit, got "
-                                 f"{describe(value)}")
-    if not (math.isfinite(value) and 0.0 < value < 1.0):
+    value = check_real("margin", value)
+    if not 0.0 < value < 1.0:  # an open interval, which check_real's closed ``within`` cannot say
         raise ParameterError(f"margin: expected a fraction in (0, 1) of each actuator limit kept for the feedback, "
                              f"got {value!r}")
-    return float(value)
+    return value
 
 
 @dataclass(frozen=True, eq=False)

@@ -50,7 +50,7 @@ import numpy as np
 from flatdesign.errors import DesignFileError, ParameterError, ParameterTypeError, describe
 from flatdesign.simulation.piecewise import (Piecewise, compose_jets, interpolating_spline, masks,
                                             ramp_timing, smoothstep)
-from flatdesign.validation import check_real, check_vector
+from flatdesign.validation import check_int, check_real, check_vector
 
 __all__ = ["Reference", "Circle", "Lemniscate", "Line", "Waypoints", "Spline", "Composite", "RestToRest",
            "FunctionReference", "PlanningPath", "REFERENCE_TYPES", "reference_from_table", "reference_keys"]
@@ -169,9 +169,7 @@ class Reference:
 
 
 def _order(order):
-    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order <= MAX_ORDER:
-        raise ParameterError(f"order: expected an integer derivative order in [0, {MAX_ORDER}], got {describe(order)}")
-    return int(order)
+    return check_int("order", order, minimum=0, maximum=MAX_ORDER)
 
 
 def _sin_shift(arg, k):
@@ -338,8 +336,7 @@ class FunctionReference(Reference):
     def __post_init__(self):
         if not callable(self.func):
             raise ParameterTypeError(f"reference: expected a callable t -> (y, y', ...), got {describe(self.func)}")
-        if isinstance(self.dimension, bool) or not isinstance(self.dimension, int) or self.dimension < 1:
-            raise ParameterError(f"reference.dimension: expected a positive integer, got {describe(self.dimension)}")
+        check_int("reference.dimension", self.dimension)
 
     def jet(self, t, order=2):
         order = _order(order)

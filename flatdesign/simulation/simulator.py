@@ -43,7 +43,7 @@ import numpy as np
 from flatdesign.control.controller import SampledController, outer_loop_command, step_function_outputs
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
-from flatdesign.validation import check_int
+from flatdesign.validation import check_int, check_real
 
 __all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function"]
 
@@ -127,8 +127,8 @@ def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> 
     [0.0033, 0.0, 0.0]
     """
     variable = sample_time is None
-    if not variable and not (sample_time > 0 and np.isfinite(sample_time)):
-        raise ParameterError(f"sample_time: expected a positive number in s, got {sample_time!r}")
+    if not variable:
+        sample_time = check_real("sample_time", sample_time, "s", positive=True)
     substeps = check_int("substeps", substeps)
     key = (id(model), sample_time, substeps)
     cached = _RK4.get(key)
