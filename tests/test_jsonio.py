@@ -47,9 +47,7 @@ def test_dumps_is_standard_json_only():
         jsonio.dumps({"x": math.nan})  # a NaN that reaches dumps is a bug, not silently written
 
 
-def test_json_ready_has_one_home_and_compute_modules_do_not_import_reports():
-    from flatdesign.report import tables
-    assert tables.json_ready is jsonio.json_ready  # re-exported, not a copy
+def test_compute_modules_do_not_import_reports():
     code = ("import sys, flatdesign.simulation.monte_carlo, flatdesign.commands.sweep; "
             "print(sorted(m for m in sys.modules if m.startswith('flatdesign.report')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

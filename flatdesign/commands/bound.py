@@ -11,8 +11,6 @@ false), 2 on bad input or an infeasible problem (one line on stderr).
 
 from __future__ import annotations
 
-import json
-
 NAME = "bound"
 HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actuators within their limits) to "
         "reach the moving reference, compared with the design's settling time.")
@@ -30,12 +28,12 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from flatdesign.jsonio import dumps, json_ready
     from flatdesign.simulation.design import load_design
     from flatdesign.simulation.min_time import bound_summary
-    from flatdesign.jsonio import json_ready
     summary = bound_summary(load_design(args.design), intervals=args.intervals)
     if args.json:
-        print(json.dumps(json_ready(summary), indent=2, allow_nan=False))
+        print(dumps(json_ready(summary), indent=2))
     else:
         analytic = summary["analytic"]
         check = (f"analytic minimum {analytic['min_time_s']:.6f} s ({'matched' if analytic['matches'] else 'NOT matched'})"

@@ -16,7 +16,6 @@ criteria hold (for ``--design``: continuous and sampled), 1 when either fails,
 
 from __future__ import annotations
 
-import json
 import math
 
 from flatdesign.errors import ExpressionParseError, ParameterError
@@ -166,10 +165,11 @@ def _run_design(args):
         region = region_of_attraction(design)
     ok = cert.ok and sampled.criterion1 and sampled.criterion2
     if args.json:
-        print(json.dumps({"design": design.name, "plant": design.model.name, "order": order,
-                          "sample_time": spec.sample_time, "discretization": spec.discretization,
-                          "certified": ok, "continuous": cert.to_dict(), "sampled": sampled.to_dict(),
-                          "region": None if region is None else region.to_dict()}, indent=2, allow_nan=False))
+        from flatdesign.jsonio import dumps
+        print(dumps({"design": design.name, "plant": design.model.name, "order": order,
+                     "sample_time": spec.sample_time, "discretization": spec.discretization,
+                     "certified": ok, "continuous": cert.to_dict(), "sampled": sampled.to_dict(),
+                     "region": None if region is None else region.to_dict()}, indent=2))
         return 0 if ok else 1
     print(f"design {design.name} (plant {design.model.name}, {spec.type} loop, sampled at {spec.sample_time:g} s, "
           f"{spec.discretization})")
@@ -205,7 +205,8 @@ def run(args):
     G = _build(args, order)
     cert = certify(G, order=order)
     if args.json:
-        print(json.dumps(cert.to_dict(), indent=2))
+        from flatdesign.jsonio import dumps
+        print(dumps(cert.to_dict(), indent=2))
     else:
         _print_certificate(cert, order)
         for note in cert.notes:

@@ -13,8 +13,6 @@ or when IPOPT finds no timing (one line with the solver's status).
 
 from __future__ import annotations
 
-import json
-
 #: Light copies of flatdesign.simulation.planning's constants: building the parser imports no CasADi
 #: (tests/test_plan.py checks that they match).
 DEFAULT_MARGIN = 0.2
@@ -41,7 +39,7 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    from flatdesign.report.tables import json_ready
+    from flatdesign.jsonio import dumps, json_ready
     from flatdesign.simulation.design import load_design
     from flatdesign.simulation.planning import check_margin, plan, reference_toml
     margin = check_margin(args.margin)  # before loading anything
@@ -49,7 +47,7 @@ def run(args) -> int:
     result = plan(design, margin=margin, intervals=args.intervals, span=args.span, points=args.points)
     summary = {"design": design.name, "plant": design.model.name, **result.summary()}
     if args.json:
-        print(json.dumps(json_ready(summary), indent=2, allow_nan=False))
+        print(dumps(json_ready(summary), indent=2))
         return 0
     heading = ""
     if len(result.start_direction) == 2:

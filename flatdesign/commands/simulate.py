@@ -1,8 +1,5 @@
 """``flatdesign simulate``: closed-loop simulation of a design, metrics, notes and figures."""
 
-import json
-import math
-
 NAME = "simulate"
 HELP = "Simulate a design (file or built-in name) in closed loop and print its tracking metrics."
 
@@ -20,12 +17,6 @@ def add_arguments(parser):
                         "actuator commands, flags) to FILE: CSV or NPZ by its extension")
     parser.add_argument("--allow-infeasible", action="store_true",
                         help="run a reference whose feedforward needs more than the actuator limits (a note)")
-
-
-def _clean(value):
-    if isinstance(value, list):
-        return [_clean(v) for v in value]
-    return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
 def notes(design, metrics, cert) -> list:
@@ -46,6 +37,7 @@ def notes(design, metrics, cert) -> list:
 
 
 def run(args) -> int:
+    from flatdesign.jsonio import dumps, json_ready
     from flatdesign.simulation.design import load_design
     from flatdesign.simulation.metrics import simulation_metrics
     from flatdesign.simulation.simulator import simulate
@@ -72,11 +64,11 @@ def run(args) -> int:
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate
-    out = {"design": design.name, "plant": design.model.name, **{k: _clean(v) for k, v in metrics.items()},
+    out = {"design": design.name, "plant": design.model.name, **{k: json_ready(v) for k, v in metrics.items()},
            "actuator_names": list(result.names["actuators"]),
            "criterion1": cert.criterion1, "criterion2": cert.criterion2,
-           "criterion2_min": _clean(cert.criterion2_min),
-           "sampled_spectral_radius": _clean(design.controller.sampled_stability.spectral_radius),
+           "criterion2_min": json_ready(cert.criterion2_min),
+           "sampled_spectral_radius": json_ready(design.controller.sampled_stability.spectral_radius),
            "rejected_samples": int(result.rejected.sum())}
     if plot_dir is not None:
         from flatdesign.report.simulation_figures import write_figures
@@ -86,7 +78,7 @@ def run(args) -> int:
         out["saved"] = str(write_time_series(args.save, time_series(result, design)))
     lines = notes(design, metrics, cert) + feasibility.notes()
     if args.json:
-        print(json.dumps({**out, "feasibility": feasibility.summary(), "notes": lines}, allow_nan=False))
+        print(dumps({**out, "feasibility": feasibility.summary(), "notes": lines}))
     else:
         width = max(len(k) for k in out)
         for key, value in out.items():

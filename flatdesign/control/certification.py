@@ -37,6 +37,7 @@ import sympy
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
+from flatdesign.jsonio import json_ready
 from flatdesign.control.outer_loop import (chain_zoh, check_order, derivative_names, discretize,
                                            exact_polynomials, sampled_error_matrix)
 from flatdesign.control.polynomials import (X, fraction, fractions_of, has_real_root, number_text, poly_gcd,
@@ -438,26 +439,24 @@ class Certificate:
 
     def to_dict(self):
         """JSON-ready dictionary (complex numbers as ``[re, im]``, non-finite numbers as ``None``)."""
-        def finite(v):
-            return v if math.isfinite(v) else None
-        return {
+        return json_ready({
             "order": self.order,
             "criterion1": self.criterion1,
             "criterion2": self.criterion2,
-            "criterion2_min": finite(self.criterion2_min),
+            "criterion2_min": self.criterion2_min,
             "criterion2_omega": self.criterion2_omega,
             "closed_loop_poles": [[p.real, p.imag] for p in self.closed_loop_poles],
             "pole_multiplicities": [[p.real, p.imag, m] for p, m in self.pole_multiplicities],
-            "decay_rate": finite(self.decay_rate),
+            "decay_rate": self.decay_rate,
             "criterion1_reason": self.criterion1_reason,
             "criterion2_reason": self.criterion2_reason,
             "cancellations": [[z.real, z.imag] for z in self.cancellations],
-            "criterion2_violations": [[a, finite(b)] for a, b in self.criterion2_violations],
+            "criterion2_violations": [[a, b] for a, b in self.criterion2_violations],
             "num": list(self.num),
             "den": list(self.den),
             "derivative_note": self.derivative_note,
             "saturation_note": self.saturation_note,
-        }
+        })
 
 
 def certify(G, order=2):
@@ -571,23 +570,21 @@ class SampledCertificate:
 
     def to_dict(self):
         """JSON-ready dictionary (non-finite numbers as ``None``)."""
-        def finite(v):
-            return v if math.isfinite(v) else None
-        return {
+        return json_ready({
             "order": self.order,
             "sample_time": self.sample_time,
             "method": self.method,
             "criterion1": self.criterion1,
             "spectral_radius": self.spectral_radius,
             "criterion2": self.criterion2,
-            "criterion2_min": finite(self.criterion2_min),
+            "criterion2_min": self.criterion2_min,
             "criterion2_omega": self.criterion2_omega,
             "criterion2_violations": [[a, b] for a, b in self.criterion2_violations],
             "criterion1_reason": self.criterion1_reason,
             "criterion2_reason": self.criterion2_reason,
             "closed_loop_poles": [[p.real, p.imag] for p in self.closed_loop_poles],
             "saturation_note": self.saturation_note,
-        }
+        })
 
 
 def _sampled_loop_exact(loop):

@@ -463,10 +463,27 @@ def polynomial_text(coeffs, digits=6, var="s") -> str:
     """``c_n s^n + ... + c_0`` from coefficients highest power first (zero terms left out,
     unit coefficients written as the bare power).
 
+    Parameters
+    ----------
+    coeffs : sequence of real
+        Coefficients, highest power first.
+    digits : int or None
+        Significant digits of each coefficient (:func:`number_text`); ``None``
+        writes the exact ``repr`` of each float (``1.0``, ``-27.0``), which
+        round-trips: the form of the export's header and manifest.
+    var : str
+        Name of the variable.
+
+    Returns
+    -------
+    str
+
     Examples
     --------
     >>> polynomial_text([-4.0, -4.0]), polynomial_text([1, 0, 2.5]), polynomial_text([0.0])
     ('-4 s - 4', 's^2 + 2.5', '0')
+    >>> polynomial_text([-9.0, -27.0, -27.0], digits=None), polynomial_text([1, 0.1, 3e-17], digits=None)
+    ('-9.0 s^2 - 27.0 s - 27.0', '1.0 s^2 + 0.1 s + 3e-17')
     """
     coeffs = list(coeffs)
     n = len(coeffs) - 1
@@ -475,12 +492,12 @@ def polynomial_text(coeffs, digits=6, var="s") -> str:
         if c == 0:
             continue
         p = n - i
-        mag = number_text(abs(float(c)), digits)
+        mag = repr(abs(float(c))) if digits is None else number_text(abs(float(c)), digits)
         power = "" if p == 0 else var if p == 1 else f"{var}^{p}"
         body = mag if p == 0 else (power if mag == "1" else f"{mag} {power}")
         terms.append(("- " if c < 0 else "+ ") + body)
     if not terms:
-        return "0"
+        return "0" if digits is not None else "0.0"
     text = " ".join(terms)
     return text[2:] if text.startswith("+ ") else "-" + text[2:]
 

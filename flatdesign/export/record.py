@@ -41,10 +41,11 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import __version__
+from flatdesign.control.polynomials import polynomial_text
 from flatdesign.errors import DesignFileError, ExportError, describe
+from flatdesign.jsonio import json_ready
 
-__all__ = ["DesignIdentity", "ExportRecord", "canonical_design_toml", "design_identity", "export_record",
-           "polynomial_text"]
+__all__ = ["DesignIdentity", "ExportRecord", "canonical_design_toml", "design_identity", "export_record"]
 
 
 # --------------------------------------------------------------------------- canonical TOML
@@ -206,31 +207,6 @@ def design_identity(source, design=None) -> DesignIdentity:
 
 # --------------------------------------------------------------------------- the record
 
-def polynomial_text(coeffs, var: str = "s") -> str:
-    """``c_0 s^n + ... + c_n`` with exact (``repr``) coefficients.
-
-    Examples
-    --------
-    >>> polynomial_text([-9.0, -27.0, -27.0])
-    '-9.0 s^2 - 27.0 s - 27.0'
-    """
-    coeffs = [float(c) for c in coeffs]
-    n = len(coeffs) - 1
-    terms = []
-    for k, c in enumerate(coeffs):
-        power = n - k
-        if c == 0 and len(coeffs) > 1:
-            continue
-        mono = "" if power == 0 else (f" {var}" if power == 1 else f" {var}^{power}")
-        sign = "-" if c < 0 else "+"
-        terms.append((sign, f"{abs(c)!r}{mono}"))
-    if not terms:
-        return "0.0"
-    first_sign, first = terms[0]
-    text = ("-" if first_sign == "-" else "") + first
-    return text + "".join(f" {sign} {body}" for sign, body in terms[1:])
-
-
 @dataclass(frozen=True, eq=False)
 class ExportRecord:
     """Everything the header and the manifest state about the exported design (see the module docstring)."""
@@ -282,7 +258,8 @@ class ExportRecord:
         ctl = self.design.controller
         outer = ctl.discrete
         return {"num": list(self.certificate.num), "den": list(self.certificate.den),
-                "text": f"G(s) = ({polynomial_text(self.certificate.num)}) / ({polynomial_text(self.certificate.den)})",
+                "text": f"G(s) = ({polynomial_text(self.certificate.num, None)}) / "
+                        f"({polynomial_text(self.certificate.den, None)})",
                 "order": int(self.design.order), "sample_time_s": float(ctl.sample_time),
                 "discretization": ctl.discretization,
                 "sampled": {"Ad": np.asarray(outer.Ad).tolist(), "Bd": np.asarray(outer.Bd).tolist(),
@@ -292,9 +269,7 @@ class ExportRecord:
     def to_dict(self) -> dict:
         """The record as the manifest holds it (JSON-ready)."""
         d, cert, model = self.design, self.certificate, self.design.model
-
-        def finite(v):
-            return float(v) if v is not None and math.isfinite(v) else None
+        finite = json_ready  # a non-finite number is written as null
         units = {p.key: p.unit for p in model.parameters}
         return {
             "design": {"name": d.name, "description": d.description, "sha256": self.identity.sha256,

@@ -188,8 +188,9 @@ def _design_figures(run, fig_dir: Path, sweep) -> list:
 
 def _designs(out_dir: Path) -> dict:
     """Certify, simulate and sweep each built-in design; write ``designs.json`` and its figures."""
+    from flatdesign.jsonio import json_ready
     from flatdesign.report.sweep_figures import settling_histogram_data
-    from flatdesign.report.tables import design_sweep, json_ready, run_builtin_designs
+    from flatdesign.report.tables import design_sweep, run_builtin_designs
 
     designs = {}
     for name, run in run_builtin_designs().items():
@@ -216,8 +217,8 @@ def _designs(out_dir: Path) -> dict:
 def _export_c(out_dir: Path) -> Path:
     """Export the ``default`` design's controller to ``c_export/`` and build it with strict flags."""
     from flatdesign.export.c_export import export_c
-    from flatdesign.simulation.design import load_design
     from flatdesign.report.sil_figures import build_export
+    from flatdesign.simulation.design import load_design
 
     target = out_dir / "c_export"
     design = load_design("default")

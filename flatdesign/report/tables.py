@@ -11,8 +11,9 @@ notebooks show the same numbers:
 * :func:`criteria_markdown` -- the Criterion 1/2 verdicts and their reasons;
 * :func:`baseline_markdown`, :func:`sensitivity_markdown`,
   :func:`monte_carlo_markdown`, :func:`min_time_markdown` -- summaries of the
-  robustness studies of notebook 04;
-* :func:`json_ready` -- NaN/inf to ``None`` so the JSON files are valid JSON.
+  robustness studies of notebook 04.
+
+JSON goes through :mod:`flatdesign.jsonio`.
 
 Examples
 --------
@@ -31,9 +32,9 @@ from functools import cached_property
 
 import numpy as np
 
-from flatdesign.jsonio import json_ready  # re-exported: its home is flatdesign.jsonio
+from flatdesign.jsonio import json_ready
 
-__all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs", "json_ready",
+__all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs",
            "SWEEP_RUNS", "SWEEP_MIN_DURATION_S", "SWEEP_SETTLING_FACTOR", "SWEEP_TRACE_POINTS", "sweep_duration",
            "design_sweep", "time_series_markdown",
            "metrics_markdown", "criteria_markdown", "baseline_markdown", "sensitivity_markdown",

@@ -42,6 +42,7 @@ from functools import cached_property
 import numpy as np
 
 from flatdesign.errors import ParameterError
+from flatdesign.jsonio import json_ready
 
 __all__ = ["FeasibilityReport", "reference_feasibility", "feasibility_data", "require_feasible", "LIMIT_RTOL",
            "MAX_SAMPLES"]
@@ -144,7 +145,7 @@ class FeasibilityReport:
 
     def summary(self) -> dict:
         """JSON-ready numbers: feasibility, the peak (fraction of its limit, time, actuator), singular intervals."""
-        finite = (lambda x: None if x is None or not math.isfinite(x) else float(x))
+        finite = json_ready  # a non-finite number is written as null
         return {"feasible": bool(self.feasible), "peak_fraction": finite(self.peak_ratio),
                 "peak_time_s": finite(self.peak_time), "peak_actuator": self.peak_actuator,
                 "peak_value": finite(self.peak_value),
