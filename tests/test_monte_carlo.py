@@ -1,5 +1,6 @@
 """Monte Carlo sweeps: fast kernel == accurate simulator, statistics, seeds, chunks, CLI."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -382,15 +383,28 @@ def test_one_positive_integer_validator():
     assert check_int("k", np.int64(3)) == 3
 
 
-def test_kernel_and_c_runtime_share_the_matching_flags():
+def test_kernel_and_c_runtime_share_the_matching_flags(design, monkeypatch):
+    """Both compile through compile_cache.build_shared with MATCHING_CFLAGS (no fused multiply-add: CasADi's
+    roundings); the kernel adds only -fno-math-errno and -fno-thread-jumps, which change no arithmetic."""
     from flatdesign import compile_cache
-    from flatdesign.export import c_runtime
-    assert fast_kernel.CFLAGS == c_runtime.DEFAULT_CFLAGS == compile_cache.MATCHING_CFLAGS
-    assert "-ffp-contract=off" in compile_cache.MATCHING_CFLAGS
-    # the kernel adds only flags that change no arithmetic (errno, jump threading)
-    extra = fast_kernel.KERNEL_CFLAGS[len(compile_cache.MATCHING_CFLAGS):]
-    assert fast_kernel.KERNEL_CFLAGS[:len(compile_cache.MATCHING_CFLAGS)] == compile_cache.MATCHING_CFLAGS
-    assert set(extra) == {"-fno-math-errno", "-fno-thread-jumps"}
+    from flatdesign.export.c_runtime import CController
+    build = compile_cache.build_shared
+    flags = []
+
+    def spy(sources, include_dirs=(), cflags=compile_cache.MATCHING_CFLAGS, *args, **kwargs):
+        flags.append(tuple(cflags))
+        return build(sources, include_dirs, cflags, *args, **kwargs)
+    monkeypatch.setattr(compile_cache, "build_shared", spy)
+    source = "int fd_flags(void) { return 0; }\n"
+    fast_kernel.compile_library(source, numpy_random=True)  # how load_kernel builds the sweep kernel
+    fast_kernel.compile_library(source)
+    CController(dataclasses.replace(design, duration=1.0))  # short: the export simulates it
+    matching = compile_cache.MATCHING_CFLAGS
+    assert "-ffp-contract=off" in matching
+    kernel, plain, runtime = flags
+    assert plain == runtime == matching
+    assert kernel[:len(matching)] == matching and sorted(kernel[len(matching):]) == ["-fno-math-errno",
+                                                                                      "-fno-thread-jumps"]
 
 
 # --------------------------------------------------------------------------- merge integrity

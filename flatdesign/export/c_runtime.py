@@ -36,12 +36,9 @@ from flatdesign.export.c_export import MANIFEST, copy_runtime_template, export_c
 from flatdesign.export.out_dir import is_incomplete, read_manifest
 from flatdesign.errors import ExportError, ParameterError
 
-__all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT", "DEFAULT_CFLAGS"]
+__all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT"]
 
 FD_OK, FD_SATURATED, FD_SINGULAR, FD_BAD_INPUT = 0, 1, 2, -1
-# -ffp-contract=off: no fused multiply-add, so the compiled step performs the
-# same roundings as CasADi's virtual machine on every architecture.
-DEFAULT_CFLAGS = compile_cache.MATCHING_CFLAGS
 
 
 def _export_dir_of(source, use_float: bool) -> tuple[Path, tempfile.TemporaryDirectory | None]:
@@ -77,7 +74,7 @@ class CController:
     cc : str, optional
         Compiler; default ``$CC`` or ``cc``.
     cflags : sequence of str, optional
-        Compiler flags (default ``-std=c99 -O2 -fPIC -ffp-contract=off``).
+        Compiler flags (default :data:`flatdesign.compile_cache.MATCHING_CFLAGS`).
 
     Attributes
     ----------
@@ -105,7 +102,10 @@ class CController:
             try:
                 copy_runtime_template("runtime_shim.c", shim / "runtime_shim.c")
                 sources = sorted(export_dir.glob("*.c")) + [shim / "runtime_shim.c"]
-                self.library_path = compile_cache.build_shared(sources, [export_dir], cflags or DEFAULT_CFLAGS, cc)
+                # MATCHING_CFLAGS (-ffp-contract=off: no fused multiply-add): the compiled step performs
+                # the same roundings as CasADi's virtual machine on every architecture.
+                self.library_path = compile_cache.build_shared(sources, [export_dir],
+                                                               cflags or compile_cache.MATCHING_CFLAGS, cc)
             finally:
                 shutil.rmtree(shim, ignore_errors=True)
         finally:

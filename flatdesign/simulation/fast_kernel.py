@@ -57,15 +57,14 @@ from flatdesign.errors import CompilerError, ParameterError
 from flatdesign.validation import check_int
 
 __all__ = ["FastKernel", "KernelOutput", "closed_loop_step_function", "kernel_source", "compile_library",
-           "BatchJob", "BatchOutput", "batch_fields", "numpy_random_library", "CFLAGS", "KERNEL_CFLAGS"]
+           "BatchJob", "BatchOutput", "batch_fields", "numpy_random_library", "KERNEL_CFLAGS"]
 
-#: The C runtime's flags (``-ffp-contract=off``: the same roundings as CasADi, hence as the simulator).
-CFLAGS = MATCHING_CFLAGS
-#: The kernel's flags: :data:`CFLAGS` plus two that change no arithmetic. ``-fno-math-errno``: libm
-#: need not set ``errno`` (the same values); ``-fno-thread-jumps``: GCC's jump threading duplicates
-#: the step's branches and so keeps ``sin(a)`` and ``cos(a)`` apart; without it every pair becomes
-#: one ``sincos`` call (glibc's ``sincos`` returns exactly ``sin`` and ``cos``), a fifth of the
-#: kernel's time.
+#: The kernel's flags: the C runtime's :data:`~flatdesign.compile_cache.MATCHING_CFLAGS`
+#: (``-ffp-contract=off``: the same roundings as CasADi, hence as the simulator) plus two that
+#: change no arithmetic. ``-fno-math-errno``: libm need not set ``errno`` (the same values);
+#: ``-fno-thread-jumps``: GCC's jump threading duplicates the step's branches and so keeps
+#: ``sin(a)`` and ``cos(a)`` apart; without it every pair becomes one ``sincos`` call (glibc's
+#: ``sincos`` returns exactly ``sin`` and ``cos``), a fifth of the kernel's time.
 KERNEL_CFLAGS = MATCHING_CFLAGS + ("-fno-math-errno", "-fno-thread-jumps")
 _FUNC = "fd_closed_loop_step"
 _LOCK = threading.Lock()
@@ -543,8 +542,8 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
     """Compile ``source`` into a shared library through the package's compile cache.
 
     ``numpy_random`` links numpy's distributions (:func:`numpy_random_library`)
-    and compiles with :data:`KERNEL_CFLAGS` (the kernel); otherwise
-    :data:`CFLAGS`.
+    and compiles with :data:`KERNEL_CFLAGS` (the kernel); otherwise with
+    :data:`~flatdesign.compile_cache.MATCHING_CFLAGS`, the C runtime's flags.
 
     Examples
     --------
@@ -553,7 +552,7 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
     42
     """
     if not numpy_random:
-        return build_shared_from_source(source, "fd_kernel", cflags=CFLAGS, cc=compiler)
+        return build_shared_from_source(source, "fd_kernel", cflags=MATCHING_CFLAGS, cc=compiler)
     return build_shared_from_source(source, "fd_kernel", cflags=KERNEL_CFLAGS, cc=compiler,
                                     libraries=(numpy_random_library(),))
 
