@@ -131,6 +131,23 @@ def test_cli_sweep_chunk_and_merge(tmp_path, capsys):
     assert replayed["metrics"]["max_error_m"] == pytest.approx(rec["max_error_m"], abs=1e-12)
 
 
+def test_cli_replay_prints_text_and_json_only_with_json(capsys):
+    """``--replay K`` prints text, like the other commands; the same run as JSON only with ``--json``."""
+    argv = ["sweep", "--replay", "2", "--runs", "5", "--duration", "5"]
+    assert main(argv + ["--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(text)
+    lines = text.splitlines()
+    assert lines[0] == "replay of run 2 of 5 of the sweep of default (seed 0) in the accurate simulator"
+    assert f"  noise seed {data['noise_seed']}, disturbance seed {data['disturbance_seed']}" in lines
+    metric = next(line.split() for line in lines if line.split()[:1] == ["max_error_m"])
+    assert metric == ["max_error_m", f"{data['metrics']['max_error_m']:.6g}"]
+    assert any(line.startswith("  feasibility: ") for line in lines)
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["sweep", "--runs", "0"], "runs"),
     (["sweep", "--chunk", "3/2"], "chunk"),

@@ -7,8 +7,8 @@ Examples
 ``flatdesign sweep --merge part*.json --json`` (a cluster; a scheduler may
 start more chunks than runs: the extra chunks write valid, empty chunk files);
 ``flatdesign sweep --merge part*.json --verify 20`` (the same, after
-replaying 20 runs); ``flatdesign sweep --replay 17 --json`` (run 17 again,
-accurate simulator).
+replaying 20 runs); ``flatdesign sweep --replay 17`` (run 17 again,
+accurate simulator; ``--json`` prints it as JSON, like every result).
 
 Spreads: the design's ``[sweep]`` table sets the random spreads
 (:class:`~flatdesign.simulation.design.SweepSpreads`), and ``--position-offset``,
@@ -103,7 +103,8 @@ def add_arguments(parser):
                         help="with --merge: replay K runs (chosen from the seed) in the accurate simulator and "
                              "refuse parts whose records do not match")
     parser.add_argument("--replay", type=int, default=None, metavar="K",
-                        help="re-run run K (0 <= K < runs) with the accurate simulator and print its metrics")
+                        help="re-run run K (0 <= K < runs) with the accurate simulator and print its draws and "
+                             "metrics (as JSON with --json)")
     parser.add_argument("--workers", type=int, default=None, help=f"threads (default: all CPUs, at most {MAX_WORKERS})")
     parser.add_argument("--output", default=None, metavar="FILE", help="also write the JSON result to FILE")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -198,6 +199,31 @@ def _text(summary):
         lines.append(f"  verified: {len(runs)} runs replayed in the accurate simulator match their records "
                      f"(runs {shown}; tolerance {summary['verify_rtol']:g} relative)")
     return "\n".join(lines)
+
+
+def _value_text(value):
+    """A metric as text: numbers with 6 significant digits, lists comma-separated, None as n/a."""
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_value_text(v) for v in value)
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _replay_text(payload, runs, feasibility):
+    """The text of ``--replay K`` (without ``--json``): the run's draws, its metrics, feasibility, notes."""
+    from flatdesign.jsonio import json_ready
+    p = json_ready(payload)
+    lines = [f"replay of run {p['index']} of {runs} of the sweep of {p['design']} (seed {p['seed']}) in the "
+             "accurate simulator",
+             f"  initial state: {_value_text(p['initial_state'])}",
+             "  plant: " + (", ".join(f"{k} {_value_text(v)}" for k, v in p["plant"].items()) or "as designed"),
+             f"  noise seed {p['noise_seed']}, disturbance seed {p['disturbance_seed']}"]
+    width = max(map(len, p["metrics"]), default=0)
+    lines += [f"  {name:<{width}}  {_value_text(value)}" for name, value in p["metrics"].items()]
+    return "\n".join(lines + ["  " + feasibility.text()] + [f"  note: {n}" for n in p["notes"]])
 
 
 def _emit(args, payload, text):
@@ -301,10 +327,11 @@ def run(args) -> int:
     if args.replay is not None:
         from flatdesign.simulation.metrics import simulation_metrics
         sample, result = mc.replay(design, seed, args.replay, spec)
-        payload = {"index": sample.index, "seed": seed, "initial_state": list(sample.initial_state),
-                   "plant": dict(sample.plant), "noise_seed": sample.noise_seed,
-                   "disturbance_seed": sample.disturbance_seed, "metrics": simulation_metrics(result), **checks}
-        _emit(args, payload, None)
+        payload = {"design": design.name, "index": sample.index, "seed": seed,
+                   "initial_state": list(sample.initial_state), "plant": dict(sample.plant),
+                   "noise_seed": sample.noise_seed, "disturbance_seed": sample.disturbance_seed,
+                   "metrics": simulation_metrics(result), **checks}
+        _emit(args, payload, _replay_text(payload, runs, feasibility))
         return 0
     records, temporary = args.records, None
     if records is None and args.resume is None:
