@@ -216,8 +216,8 @@ def _replay_text(payload, runs, feasibility):
     """The text of ``--replay K`` (without ``--json``): the run's draws, its metrics, feasibility, notes."""
     from flatdesign.jsonio import json_ready
     p = json_ready(payload)
-    lines = [f"replay of run {p['index']} of {runs} of the sweep of {p['design']} (seed {p['seed']}) in the "
-             "accurate simulator",
+    lines = [(f"replay of run {p['index']} of {runs} of the sweep of {p['design']} (seed {p['seed']}) in the "
+              "accurate simulator"),
              f"  initial state: {_value_text(p['initial_state'])}",
              "  plant: " + (", ".join(f"{k} {_value_text(v)}" for k, v in p["plant"].items()) or "as designed"),
              f"  noise seed {p['noise_seed']}, disturbance seed {p['disturbance_seed']}"]
