@@ -267,7 +267,7 @@ def test_main_fails_when_a_notebook_fails(tmp_path, monkeypatch, skip_notebooks_
 def test_strict_build_fails_on_a_warning(tmp_path):
     from flatdesign.export.c_export import export_c
     from flatdesign.errors import ExportError
-    from flatdesign.report.sil_figures import build_export
+    from flatdesign.export.sil import build_export
 
     export_c("default", tmp_path / "c")
     src = tmp_path / "c" / "flatdesign_controller.c"

@@ -143,7 +143,8 @@ class ControllerConfig:
         object.__setattr__(self, "params", tuple(float(v) for v in params))
         guard = self.model.plant.guard
         floor = self.guard_floor if self.guard_floor is not None else (guard.floor if guard else None)
-        object.__setattr__(self, "guard_floor", None if floor is None else check_real("guard_floor", floor, positive=True))
+        object.__setattr__(self, "guard_floor",
+                           None if floor is None else check_real("guard_floor", floor, positive=True))
         if self.direction not in (1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"direction: expected +1 or -1, got {self.direction!r}")
         for name in ("Ad", "Bd", "Cd", "Dd", "Ts"):

@@ -217,7 +217,7 @@ def _designs(out_dir: Path) -> dict:
 def _export_c(out_dir: Path) -> Path:
     """Export the ``default`` design's controller to ``c_export/`` and build it with strict flags."""
     from flatdesign.export.c_export import export_c
-    from flatdesign.report.sil_figures import build_export
+    from flatdesign.export.sil import build_export
     from flatdesign.simulation.design import load_design
 
     target = out_dir / "c_export"

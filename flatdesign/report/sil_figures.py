@@ -1,14 +1,11 @@
-"""Software in the loop: the exported C controller against the Python one.
+"""Software in the loop figures: the exported C controller against the Python one.
 
-* :func:`build_export` -- build an export directory (``make`` with its own
-  Makefile, or ``cc`` directly when ``make`` is missing) with the strict flags
-  :data:`STRICT_CFLAGS` (any warning is an error), optionally build and run
-  the closed-loop example; raises :class:`~flatdesign.errors.ExportError` on
-  any failure, with the compiler's diagnostics.
-* :func:`sil_data` / :func:`sil_plot` -- simulate one design twice on the same
-  plant, once with the Python/CasADi controller and once with the compiled C
-  controller (:class:`flatdesign.export.c_runtime.CController`) in its place, and
-  compare the trajectories, wheel speeds and their differences.
+* :func:`sil_data` / :func:`sil_plot` -- the two closed loops of one design on
+  the same plant (:func:`flatdesign.export.sil.sil_comparison`: the Python/CasADi
+  controller, then the compiled C controller in its place) and the figure of
+  their trajectories, wheel speeds and differences.
+
+Building an export with the strict flags is :func:`flatdesign.export.sil.build_export`.
 
 Examples
 --------
@@ -21,97 +18,16 @@ True
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 
-from flatdesign.errors import ExportError
+from flatdesign.export.sil import SilData, sil_comparison
 
-__all__ = ["STRICT_CFLAGS", "build_export", "SilData", "sil_data", "sil_plot"]
-
-#: Flags of the report's build: C99, all warnings, any warning fails the build.
-STRICT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-
-
-def _run(cmd, cwd):
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
-    log = f"$ {' '.join(map(str, cmd))}\n{proc.stdout}{proc.stderr}"
-    if proc.returncode != 0:
-        raise ExportError(f"C build failed (exit {proc.returncode}):\n{log.strip()[:4000]}")
-    return log
-
-
-def build_export(export_dir, cflags=STRICT_CFLAGS, cc: str | None = None, example: bool = True) -> str:
-    """Build ``libflatdesign_controller.a`` (and the example, then run it) in ``export_dir``.
-
-    Returns the build log (commands and their output). Raises
-    :class:`~flatdesign.errors.ExportError` if a command fails or prints a warning
-    (``-Werror``).
-    """
-    from flatdesign.compile_cache import find_compiler
-
-    export_dir = Path(export_dir).resolve()  # commands run with cwd=export_dir
-    compiler = find_compiler(cc)
-    flags = " ".join(cflags)
-    log = []
-    make = shutil.which("make")
-    if make:
-        targets = ["all"] + (["example"] if example else [])
-        log.append(_run([make, "-C", str(export_dir), f"CC={compiler}", f"CFLAGS={flags}", *targets], export_dir))
-    else:  # the same compilation, without make
-        objs = []
-        for src in ("flatdesign_controller.c", "fd_controller_gen.c"):
-            obj = src[:-2] + ".o"
-            log.append(_run([compiler, *cflags, "-c", src, "-o", obj], export_dir))
-            objs.append(obj)
-        log.append(_run(["ar", "rcs", "libflatdesign_controller.a", *objs], export_dir))
-        if example:
-            log.append(_run([compiler, *cflags, "-I..", "main.c", "../libflatdesign_controller.a", "-lm",
-                             "-o", "fd_example"], export_dir / "example"))
-    for line in "".join(log).splitlines():
-        if "warning:" in line:  # -Werror makes this unreachable, unless cflags were overridden
-            raise ExportError(f"C build printed a warning: {line}")
-    if example:
-        log.append(_run(["./fd_example"], export_dir / "example"))
-    return "".join(log)
-
-
-@dataclass(frozen=True, eq=False)
-class SilData:
-    """Python and C runs of one design on the same plant, row ``k`` = time ``t[k]``."""
-
-    t: np.ndarray
-    reference: np.ndarray          # (N, 2)
-    python_pose: np.ndarray        # (N, 3)
-    c_pose: np.ndarray             # (N, 3)
-    python_wheels: np.ndarray      # (N, 2)
-    c_wheels: np.ndarray           # (N, 2)
-    position_difference_m: np.ndarray   # (N,) |p_C - p_Py|
-    wheel_difference_rad_s: np.ndarray  # (N,) max over wheels |w_C - w_Py|
-
-    @property
-    def max_position_difference_m(self) -> float:
-        return float(self.position_difference_m.max())
-
-    @property
-    def max_wheel_difference_rad_s(self) -> float:
-        return float(self.wheel_difference_rad_s.max())
+__all__ = ["SilData", "sil_data", "sil_plot"]
 
 
 def sil_data(design, c_controller=None, python_result=None) -> SilData:
-    """Simulate ``design`` with the Python controller and with the C one (compiled if not given)."""
-    from flatdesign.export.c_runtime import CController
-    from flatdesign.simulation.simulator import simulate
-
-    py = python_result if python_result is not None else simulate(design)
-    ctrl = c_controller if c_controller is not None else CController(design)
-    c = simulate(design, ctrl)
-    return SilData(py.t, py.ref[:, :2], py.pose, c.pose, py.wheels, c.wheels,
-                   np.hypot(*(c.pose[:, :2] - py.pose[:, :2]).T),
-                   np.abs(c.wheels - py.wheels).max(axis=1))
+    """The numbers of :func:`sil_plot`: :func:`flatdesign.export.sil.sil_comparison` of ``design``."""
+    return sil_comparison(design, c_controller, python_result)
 
 
 def sil_plot(data: SilData, t_max: float | None = None):
