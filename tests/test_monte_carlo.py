@@ -1,5 +1,6 @@
 """Monte Carlo sweeps: fast kernel == accurate simulator, statistics, seeds, chunks, CLI."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -128,6 +129,23 @@ def test_cli_sweep_chunk_and_merge(tmp_path, capsys):
     chunk2 = json.loads((tmp_path / "part2.json").read_text())
     rec = next(r for r in chunk2["records"] if r["index"] == 1)
     assert replayed["metrics"]["max_error_m"] == pytest.approx(rec["max_error_m"], abs=1e-12)
+
+
+def test_cli_replay_prints_text_and_json_only_with_json(capsys):
+    """``--replay K`` prints text, like the other commands; the same run as JSON only with ``--json``."""
+    argv = ["sweep", "--replay", "2", "--runs", "5", "--duration", "5"]
+    assert main(argv + ["--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(text)
+    lines = text.splitlines()
+    assert lines[0] == "replay of run 2 of 5 of the sweep of default (seed 0) in the accurate simulator"
+    assert f"  noise seed {data['noise_seed']}, disturbance seed {data['disturbance_seed']}" in lines
+    metric = next(line.split() for line in lines if line.split()[:1] == ["max_error_m"])
+    assert metric == ["max_error_m", f"{data['metrics']['max_error_m']:.6g}"]
+    assert any(line.startswith("  feasibility: ") for line in lines)
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -382,15 +400,28 @@ def test_one_positive_integer_validator():
     assert check_int("k", np.int64(3)) == 3
 
 
-def test_kernel_and_c_runtime_share_the_matching_flags():
+def test_kernel_and_c_runtime_share_the_matching_flags(design, monkeypatch):
+    """Both compile through compile_cache.build_shared with MATCHING_CFLAGS (no fused multiply-add: CasADi's
+    roundings); the kernel adds only -fno-math-errno and -fno-thread-jumps, which change no arithmetic."""
     from flatdesign import compile_cache
-    from flatdesign.export import c_runtime
-    assert fast_kernel.CFLAGS == c_runtime.DEFAULT_CFLAGS == compile_cache.MATCHING_CFLAGS
-    assert "-ffp-contract=off" in compile_cache.MATCHING_CFLAGS
-    # the kernel adds only flags that change no arithmetic (errno, jump threading)
-    extra = fast_kernel.KERNEL_CFLAGS[len(compile_cache.MATCHING_CFLAGS):]
-    assert fast_kernel.KERNEL_CFLAGS[:len(compile_cache.MATCHING_CFLAGS)] == compile_cache.MATCHING_CFLAGS
-    assert set(extra) == {"-fno-math-errno", "-fno-thread-jumps"}
+    from flatdesign.export.c_runtime import CController
+    build = compile_cache.build_shared
+    flags = []
+
+    def spy(sources, include_dirs=(), cflags=compile_cache.MATCHING_CFLAGS, *args, **kwargs):
+        flags.append(tuple(cflags))
+        return build(sources, include_dirs, cflags, *args, **kwargs)
+    monkeypatch.setattr(compile_cache, "build_shared", spy)
+    source = "int fd_flags(void) { return 0; }\n"
+    fast_kernel.compile_library(source, numpy_random=True)  # how load_kernel builds the sweep kernel
+    fast_kernel.compile_library(source)
+    CController(dataclasses.replace(design, duration=1.0))  # short: the export simulates it
+    matching = compile_cache.MATCHING_CFLAGS
+    assert "-ffp-contract=off" in matching
+    kernel, plain, runtime = flags
+    assert plain == runtime == matching
+    assert kernel[:len(matching)] == matching and sorted(kernel[len(matching):]) == ["-fno-math-errno",
+                                                                                      "-fno-thread-jumps"]
 
 
 # --------------------------------------------------------------------------- merge integrity
