@@ -30,9 +30,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import report  # noqa: E402
 
 from flatdesign.control.certification import certify, certify_sampled  # noqa: E402
-from flatdesign.control.outer_loop import (MAX_DEGREE, make_outer_loop, pd_from_natural_frequency,  # noqa: E402
-                                           pid_from_natural_frequency, pole_placement_loop,
-                                           sampled_error_matrix)
+from flatdesign.control.outer_loop import (  # noqa: E402
+    MAX_DEGREE,
+    make_outer_loop,
+    pd_from_natural_frequency,
+    pid_from_natural_frequency,
+    pole_placement_loop,
+    sampled_error_matrix,
+)
 
 TARGET_S = 0.100
 GRID = np.geomspace(1e-3, 1e4, 100_000)
@@ -100,7 +105,7 @@ def main():
     figures = {}
     worst = 0.0
     for name, (G, order) in cases().items():
-        cand, base = compare(lambda: certify(G, order), lambda: grid_check(G, order))
+        cand, base = compare(lambda G=G, order=order: certify(G, order), lambda G=G, order=order: grid_check(G, order))
         cert, grid = certify(G, order), grid_check(G, order)
         degree = max(len(G.num[0][0]), len(G.den[0][0])) - 1
         if degree <= 6:
@@ -113,8 +118,8 @@ def main():
             f"grid={grid[1]} (min {grid[2]:.6g})")
     for name in ("pid", "r3_poles", "r4_poles_integral", "degree20_r4"):
         G, order = cases()[name]
-        cand, base = compare(lambda: certify_sampled(G, TS, "zoh", order),
-                             lambda: sampled_grid_check(G, order), repeat=5)
+        cand, base = compare(lambda G=G, order=order: certify_sampled(G, TS, "zoh", order),
+                             lambda G=G, order=order: sampled_grid_check(G, order), repeat=5)
         cert, grid = certify_sampled(G, TS, "zoh", order), sampled_grid_check(G, order)
         figures[f"sampled_{name}_exact_ms"] = round(cand * 1e3, 3)
         figures[f"sampled_{name}_grid1e4_ms"] = round(base * 1e3, 3)

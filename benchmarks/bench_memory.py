@@ -11,7 +11,6 @@ benchmarks/README.md.
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 
@@ -54,7 +53,8 @@ def main():
         "child that simulates the longest accepted run, minus that of a twin that only loads the design and",
         "builds its controller (`ru_maxrss`, one run each).",
         "",
-        "| design | longest accepted run | estimate (MiB) | measured, the run's own (MiB) | whole process peak (GiB) | measured / estimate |",
+        "| design | longest accepted run | estimate (MiB) | measured, the run's own (MiB) | whole process peak (GiB) "
+        "| measured / estimate |",
         "|---|---|---|---|---|---|",
         *rows,
         "",

@@ -162,8 +162,8 @@ def measure(mutations: bool = True) -> dict:
             export_c(design, out, use_float=precision == "float", allow_uncertified=True)
             for opt in OPTS:
                 pil.build(out, tools, opt=opt)
-                qemu_text, qemu_cpu = timed(lambda: pil.run_qemu(out, tools))
-                host_text, host_cpu = timed(lambda: pil.run_host(out))
+                qemu_text, qemu_cpu = timed(lambda out=out: pil.run_qemu(out, tools))
+                host_text, host_cpu = timed(lambda out=out: pil.run_host(out))
                 double_host = hosts.get(("double", opt))
                 result = pil.analyse(out, qemu_text, host_text, tools, double_host_output=double_host)
                 hosts[(precision, opt)] = host_text

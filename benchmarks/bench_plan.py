@@ -30,7 +30,6 @@ import time
 import warnings
 
 import numpy as np
-
 from _harness import report
 
 from flatdesign.simulation.design import load_design

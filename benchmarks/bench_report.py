@@ -104,7 +104,8 @@ def update_readme(figures: dict) -> None:
     lines += [
         f"| `python -m flatdesign.report` (full, existing venv) | {figures['report_full_median_s']:.1f} |",
         f"| `python -m flatdesign.report --no-browser-check` | {figures['report_no_browser_check_median_s']:.1f} |",
-        f"| `python -m flatdesign.report --skip-notebooks --no-browser-check` (baseline) | {figures['report_skip_notebooks_median_s']:.1f} |",
+        "| `python -m flatdesign.report --skip-notebooks --no-browser-check` (baseline) | "
+        f"{figures['report_skip_notebooks_median_s']:.1f} |",
         f"| notebooks alone (difference) | {figures['notebooks_cost_s']:.1f} |",
         f"| browser check alone (difference) | {figures['browser_check_cost_s']:.1f} |",
     ]

@@ -16,7 +16,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import compare, report  # noqa: E402
 
-from flatdesign.control import inner_loop# noqa: E402
+from flatdesign.control import inner_loop  # noqa: E402
 from flatdesign.control.controller import SampledController  # noqa: E402
 from flatdesign.simulation.design import load_design  # noqa: E402
 from flatdesign.simulation.metrics import simulation_metrics  # noqa: E402
@@ -38,7 +38,7 @@ def solve_ivp_loop(design):
     Ts = design.controller.sample_time
     for k in range(t.size):
         w, _ = ctl.step(x, ref[k], (0.0, 0.0))
-        x = solve_ivp(lambda _t, z: np.array(f(z, w, params)).reshape(-1), (0, Ts), x, rtol=1e-8).y[:, -1]
+        x = solve_ivp(lambda _t, z, w=w: np.array(f(z, w, params)).reshape(-1), (0, Ts), x, rtol=1e-8).y[:, -1]
     return x
 
 

@@ -33,9 +33,9 @@ import sys
 import time
 
 import numpy as np
+from _harness import report
 from scipy.integrate import solve_ivp
 
-from _harness import report
 from flatdesign.simulation import fast_kernel as fk
 from flatdesign.simulation import monte_carlo as mc
 from flatdesign.simulation.design import load_design

@@ -22,10 +22,10 @@ flatdesign.errors.ParameterError: intervals: expected an integer in [2, 2000], g
 Traceback (most recent call last):
 ...
 flatdesign.errors.ParameterError: reference.radius: expected a positive number in m, got -1.0
->>> check_real("controller.sample_time", 1e300, "s", within=(1e-5, 10.0), reason="a digital controller's period")
+>>> check_real("controller.sample_time", 1e300, "s", within=(1e-5, 10.0), reason="a controller's period")
 Traceback (most recent call last):
 ...
-flatdesign.errors.ParameterError: controller.sample_time: expected a number in [1e-05, 10] s (a digital controller's period), got 1e+300
+flatdesign.errors.ParameterError: controller.sample_time: expected a number in [1e-05, 10] s (a controller's period), got 1e+300
 """
 
 from __future__ import annotations

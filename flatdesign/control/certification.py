@@ -37,11 +37,28 @@ import sympy
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
+from flatdesign.control.outer_loop import (
+    chain_zoh,
+    check_order,
+    derivative_names,
+    discretize,
+    exact_polynomials,
+    sampled_error_matrix,
+)
+from flatdesign.control.polynomials import (
+    X,
+    fraction,
+    fractions_of,
+    has_real_root,
+    number_text,
+    poly_gcd,
+    polynomial_roots,
+    qq_poly,
+    rational_sqrt_float,
+    real_roots,
+    roots_text,
+)
 from flatdesign.jsonio import json_ready
-from flatdesign.control.outer_loop import (chain_zoh, check_order, derivative_names, discretize,
-                                           exact_polynomials, sampled_error_matrix)
-from flatdesign.control.polynomials import (X, fraction, fractions_of, has_real_root, number_text, poly_gcd,
-                                            polynomial_roots, qq_poly, rational_sqrt_float, real_roots, roots_text)
 
 __all__ = ["SATURATION_NOTE", "Certificate", "SampledCertificate", "certify", "certify_sampled",
            "criterion2_expression", "criterion2_polynomials", "derivative_note", "is_hurwitz", "is_schur"]

@@ -57,7 +57,7 @@ __all__ = ["InnerLoop", "inner_loop"]
 _CACHE: dict = {}
 
 
-def inner_loop(model: PlantModel) -> "InnerLoop":
+def inner_loop(model: PlantModel) -> InnerLoop:
     """The :class:`InnerLoop` of ``model``, built once per model and process.
 
     Parameters

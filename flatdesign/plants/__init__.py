@@ -9,9 +9,9 @@ Examples
 --------
 >>> get("ddwmr").name
 'ddwmr'
->>> get("ddwmr_dynamc")  # doctest: +IGNORE_EXCEPTION_DETAIL
+>>> get("ddwmr_dynamc")  # doctest: +ELLIPSIS
 Traceback (most recent call last):
-flatdesign.errors.PlantDescriptionError: plant: expected one of ddwmr, ddwmr_dynamic, car, got 'ddwmr_dynamc' (did you mean 'ddwmr_dynamic'?)
+flatdesign.errors.PlantDescriptionError: plant: expected one of ddwmr, ..., got 'ddwmr_dynamc' (did you mean 'ddwmr_dynamic'?)
 """
 
 from __future__ import annotations
@@ -118,6 +118,6 @@ def register(model):
         raise PlantTypeError(f"model: expected a PlantModel, got {describe(model)}")
     if model.name in BUILTIN_PLANTS:
         raise PlantDescriptionError(f"model.name: {model.name!r} is a built-in plant; choose another name")
-    model.plant  # validate the description now, not at first use
+    _ = model.plant  # validate the description now, not at first use
     _REGISTERED[model.name] = model
     return model

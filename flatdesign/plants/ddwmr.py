@@ -27,8 +27,17 @@ import numpy as np
 import sympy as sp
 
 from flatdesign.symbolic.derivation import Derivation
-from flatdesign.symbolic.plant import (Actuators, FlatChart, FlatPlant, InitialValue, PlantModel, PlantParameter,
-                                      Prolongation, SingularityGuard, jet_symbol)
+from flatdesign.symbolic.plant import (
+    Actuators,
+    FlatChart,
+    FlatPlant,
+    InitialValue,
+    PlantModel,
+    PlantParameter,
+    Prolongation,
+    SingularityGuard,
+    jet_symbol,
+)
 
 # Symbols are module constants so that every consumer refers to the same objects.
 p_x, p_y = sp.symbols("p_x p_y", real=True)

@@ -68,9 +68,15 @@ import math
 import casadi as ca
 import numpy as np
 
+from flatdesign.control.controller import (
+    STEP_INPUTS,
+    STEP_OUTPUTS,
+    moderate,
+    outer_loop_command,
+    overflow_guard,
+    saturate,
+)
 from flatdesign.control.inner_loop import inner_loop
-from flatdesign.control.controller import (STEP_INPUTS, STEP_OUTPUTS, moderate, outer_loop_command,
-                                           overflow_guard, saturate)
 from flatdesign.errors import ParameterError, describe
 from flatdesign.simulation.simulator import CasadiStepController, simulate
 

@@ -28,8 +28,17 @@ from __future__ import annotations
 import sympy as sp
 
 from flatdesign.symbolic.derivation import Derivation
-from flatdesign.symbolic.plant import (Actuators, FlatChart, FlatPlant, InitialValue, PlantModel, PlantParameter,
-                                      Prolongation, SingularityGuard, jet_symbol)
+from flatdesign.symbolic.plant import (
+    Actuators,
+    FlatChart,
+    FlatPlant,
+    InitialValue,
+    PlantModel,
+    PlantParameter,
+    Prolongation,
+    SingularityGuard,
+    jet_symbol,
+)
 
 p_x, p_y = sp.symbols("p_x p_y", real=True)
 theta, v, omega = sp.symbols("theta v omega", real=True)

@@ -36,7 +36,13 @@ from flatdesign.control.certification import certify
 from flatdesign.control.outer_loop import pd_loop, pid_loop
 from flatdesign.report.notebook_display import figure_png, png_row_html
 from flatdesign.report.outer_loop_figures import (
-    criterion2_data, criterion2_plot, error_response_data, error_response_plot, pole_map_data, pole_map_plot)
+    criterion2_data,
+    criterion2_plot,
+    error_response_data,
+    error_response_plot,
+    pole_map_data,
+    pole_map_plot,
+)
 
 __all__ = ["OuterLoopExplorer", "in_kernel"]
 

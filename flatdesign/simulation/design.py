@@ -386,10 +386,10 @@ def check_spread(key: str, value, name: str | None = None):
     --------
     >>> check_spread("heading_offset_rad", 0.2)
     0.2
-    >>> check_spread("heading_offset_rad", 30.0)
+    >>> check_spread("heading_offset_rad", 30.0)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    flatdesign.errors.ParameterError: sweep.heading_offset_rad: expected a number in [0, 3.14159] rad (beyond pi rad an angle offset wraps around; degrees?), got 30
+    flatdesign.errors.ParameterError: sweep.heading_offset_rad: expected a number in [0, 3.14159] rad (...), got 30
     """
     name = name or f"sweep.{key}"
     if key not in SWEEP_RANGES:

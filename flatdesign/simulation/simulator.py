@@ -158,7 +158,9 @@ def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> 
 
 
 class CasadiStepController:
-    """A controller given by a CasADi step ``(state, plant_state, ref, disturbance) -> (state_next, actuators, flags, command, valid)``.
+    """A controller given by a CasADi step ``(state, plant_state, ref, disturbance) -> (state_next, ...)``.
+
+    The step's outputs are ``(state_next, actuators, flags, command, valid)``.
 
     Implements the simulator's object interface and lets :func:`simulate`
     run it with ``mapaccum``. ``state[0:n_prolongation]`` are its

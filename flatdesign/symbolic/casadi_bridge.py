@@ -12,7 +12,7 @@ which is why the inner loop's zero-speed guard acts on ``u`` before ``rho``.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import casadi as ca
 import sympy as sp

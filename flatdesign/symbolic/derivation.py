@@ -21,7 +21,7 @@ and C, and :mod:`flatdesign.symbolic.proofs` proves the equivalence conditions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 
 import sympy as sp
 
@@ -293,7 +293,7 @@ def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inver
                      dict(chart.intervals))
 
 
-@lru_cache(maxsize=None)
+@cache
 def derive_cached(plant_factory, command_names=None) -> Derivation:
     """:func:`derive` of ``plant_factory()``, computed once per process."""
     return derive(plant_factory(), command_names)

@@ -27,9 +27,9 @@ way (a robot driven by forces, one with two prolongations, ...).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Mapping
 
 import sympy as sp
 
@@ -302,7 +302,7 @@ class FlatPlant:
     angles: tuple = ()
     actuator_limits: Mapping = None
     saturation: str = "scale"
-    guard: "SingularityGuard | None" = None
+    guard: SingularityGuard | None = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:

@@ -141,14 +141,14 @@ def _number(value):
 def _gap(lhs, rhs, point, digits):
     """(relative gap, lhs, rhs) at ``point``, the gap computed at ``digits`` digits (not in doubles)."""
     lv, rv = lhs.evalf(digits, subs=point), rhs.evalf(digits, subs=point)
-    l, r = _number(lv), _number(rv)
-    if l is None or r is None:
+    lv_num, rv_num = _number(lv), _number(rv)
+    if lv_num is None or rv_num is None:
         return None
     # evalf of the difference itself adapts its precision to the cancellation
     diff = _number(sp.Abs(lhs - rhs).evalf(digits, subs=point))
     if diff is None:
         return None
-    return abs(diff) / max(1.0, abs(l), abs(r)), l, r
+    return abs(diff) / max(1.0, abs(lv_num), abs(rv_num)), lv_num, rv_num
 
 
 def find_counterexample(lhs, rhs, domain=None, samples=REFUTE_SAMPLES, seed=SAMPLE_SEED) -> dict | None:
@@ -575,7 +575,7 @@ def flat_output_roundtrip(D: Derivation) -> Proof:
         # (c) an arbitrary trajectory of the plant (model A), seen through its flat output
         traj = {k: v.subs(plant_subs) for k, v in jet_values.items()}
 
-        def actual(sym):
+        def actual(sym, plant_subs=plant_subs):
             return sp.sympify(values.get(sym, sym)).subs(plant_subs)
 
         state_ok = tally.all(c for s in system.state for c in _same_checks(
