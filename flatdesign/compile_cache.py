@@ -57,7 +57,7 @@ import stat
 import subprocess
 import sys
 import tempfile
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from flatdesign.errors import CompilerError
@@ -221,7 +221,7 @@ def find_compiler(cc: str | None = None) -> str:
     return path
 
 
-@lru_cache(maxsize=None)
+@cache
 def _compiler_identity(path: str) -> str:
     try:
         out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)

@@ -189,7 +189,7 @@ _KEY_PART = r"""(?:[A-Za-z0-9_-]+|"(?:[^"\\\n]|\\.)*"|'[^'\n]*')"""
 def _dotted_chain(parts: int):
     # The look-behind starts a match only where a key can start: linear time, not quadratic.
     return re.compile(r"""(?<![A-Za-z0-9_.'"-])""" + _KEY_PART
-                      + r"(?:[ \t]*\.[ \t]*" + _KEY_PART + r"){%d,}" % (parts - 1))
+                      + r"(?:[ \t]*\.[ \t]*" + _KEY_PART + r"){" + str(parts - 1) + ",}")
 
 
 _LONG_KEY = _dotted_chain(MAX_NESTING + 1)

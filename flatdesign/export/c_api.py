@@ -331,7 +331,7 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         state_members += ("    fd_real xi[FD_FLAT_OUTPUTS][FD_OUTER_ORDER]; /* outer-loop state per channel: "
                           + ", ".join(f"xi[{i}] {com(c.name)}" for i, c in enumerate(loop.flat_output)) + " */\n")
     bounds = config.carried_bounds
-    zeta_param = (f"const fd_real zeta0[FD_PROLONGATION_STATES]" if n_z else "const fd_real *zeta0")
+    zeta_param = ("const fd_real zeta0[FD_PROLONGATION_STATES]" if n_z else "const fd_real *zeta0")
     zeta_start = "".join(
         f"    v[{i}] = fd_start_value(zeta0, {i}, {lit(bounds.get(s, 0.0))}); /* {com(s.name)}"
         + (f", |{com(s.name)}| <= {bounds[s]!r}" if s in bounds else "") + " */\n"
@@ -447,7 +447,7 @@ class ApiDimensions:
     state_size: int
 
     @classmethod
-    def of(cls, config) -> "ApiDimensions":
+    def of(cls, config) -> ApiDimensions:
         loop = config.inner
         return cls(len(loop.plant_states), loop.flat_dimension, loop.order, loop.reference_size,
                    len(loop.actuators), len(loop.prolongation_states), config.outer_order, config.state_size)

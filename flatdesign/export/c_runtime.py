@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from flatdesign import compile_cache
+from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export.c_export import MANIFEST, copy_runtime_template, export_c
 from flatdesign.export.out_dir import is_incomplete, read_manifest
-from flatdesign.errors import ExportError, ParameterError
 
 __all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT"]
 

@@ -50,8 +50,8 @@ import json
 import os
 import secrets
 import stat
+from collections.abc import Callable
 from pathlib import Path, PurePosixPath
-from typing import Callable
 
 from flatdesign.errors import ExportError, describe
 

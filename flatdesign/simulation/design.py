@@ -151,7 +151,7 @@ class PlantParameters:
         """Keys of the physical parameters (not the actuator limits): those a sweep may mismatch."""
         return tuple(p.key for p in self.model.parameters if p.kind == "physical")
 
-    def replace(self, **values) -> "PlantParameters":
+    def replace(self, **values) -> PlantParameters:
         """A copy with some values changed."""
         return PlantParameters(self.model, {**self.values, **values})
 
@@ -226,7 +226,7 @@ class OuterLoopSpec:
         if isinstance(self.order, bool) or self.order not in range(1, 7):
             raise ParameterError(f"controller.order: expected the plant's relative degree 1..6, got {self.order!r}")
         try:
-            self.transfer_function  # build once: a bad G fails here, naming the key
+            _ = self.transfer_function  # build once: a bad G fails here, naming the key
         except FlatdesignError as exc:
             raise ParameterError(f"controller: invalid outer loop: {exc}") from None
 
@@ -323,11 +323,11 @@ class InitialState:
                 return value[0] if len(value) == 1 else value
         raise AttributeError(key)
 
-    def replace(self, **values) -> "InitialState":
+    def replace(self, **values) -> InitialState:
         """A copy with some keys changed (``initial.replace(speed=0.0)``)."""
         return InitialState(self.model, {**self.values, **values})
 
-    def with_plant_state(self, x) -> "InitialState":
+    def with_plant_state(self, x) -> InitialState:
         """A copy whose plant-state entries are ``x`` (``FlatPlant.state`` order); prolongation states kept."""
         state = dict(zip(self.model.plant.state, (float(v) for v in x)))
         values = dict(self.values)

@@ -49,12 +49,16 @@ import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source
 from flatdesign.errors import CompilerError, ParameterError
 from flatdesign.validation import check_int
+
+if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
+    import casadi as ca
 
 __all__ = ["FastKernel", "KernelOutput", "closed_loop_step_function", "kernel_source", "compile_library",
            "BatchJob", "BatchOutput", "batch_fields", "numpy_random_library", "KERNEL_CFLAGS"]

@@ -277,7 +277,7 @@ def _solve_from(problem, start, N, max_iter, verbose):
     lim = ca.DM(problem.limits)
     status, it, converged = "not run", 0, False
     solved = False
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count of rounds is reported)
         opti = ca.Opti()
         X = opti.variable(n_x, N + 1)
         A = opti.variable(n_a, N)

@@ -220,7 +220,7 @@ def _fast_parts(controller):
 def _closed_loop_function(model, step, state_size, n_prolongation, sample_time, substeps):
     """One sample of (controller step + plant RK4) as a CasADi function for ``mapaccum``."""
     loop = inner_loop(model)
-    n_x, m, n_a = len(loop.plant_states), loop.flat_dimension, len(loop.actuators)
+    n_x, m = len(loop.plant_states), loop.flat_dimension
     rk4 = plant_step_function(model, sample_time, substeps)
     z = ca.MX.sym("z", n_x + state_size)
     ref, dist = ca.MX.sym("ref", loop.reference_size), ca.MX.sym("disturbance", m)
@@ -334,7 +334,7 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
     if controller is None:
         controller = SampledController(design.controller_config())
     parts = _fast_parts(controller) if fast else None
-    m, r = loop.flat_dimension, loop.order
+    m = loop.flat_dimension
     if parts is not None:
         step, initial, n_z = parts
         state0 = np.asarray(initial(zeta0 if n_z else None), dtype=float).reshape(-1)
@@ -502,7 +502,7 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     """
     from scipy.integrate import solve_ivp
     loop = design.inner
-    m, r = loop.flat_dimension, loop.order
+    m = loop.flat_dimension
     f, n = _continuous_rhs(design)
     params = design.plant.vector
     dist_fn = (lambda _t: np.zeros(m)) if disturbance is None else disturbance
