@@ -81,3 +81,72 @@ def test_unreachable_scheduler_is_one_line_exit_2_within_the_timeout(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and f"127.0.0.1:{port} within 1 s" in err[0], err
     assert elapsed < 30
+
+
+class _Peer:
+    """A loopback TCP server that is not a Dask scheduler: it accepts, then says ``reply`` (or nothing) and holds."""
+
+    def __init__(self, reply: bytes | None, hold_s: float = 15.0):
+        import socket
+        import threading
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(4)
+        self.sock.settimeout(hold_s)
+        self.reply, self.hold_s = reply, hold_s
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    @property
+    def address(self):
+        return f"tcp://127.0.0.1:{self.sock.getsockname()[1]}"
+
+    def _serve(self):
+        import contextlib
+        with contextlib.suppress(OSError):
+            conn, _ = self.sock.accept()
+            with conn:
+                if self.reply is not None:
+                    conn.sendall(self.reply)
+                self.done.wait(self.hold_s)  # then close: a client without a deadline would have hung so long
+
+    def close(self):
+        self.done.set()
+        self.sock.close()
+        self.thread.join(5)
+
+
+@pytest.mark.parametrize("reply, needle", [
+    (None, "got a connection but no Dask handshake"),  # e.g. a web server waiting for a request
+    (b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n", "is it a Dask scheduler's address"),
+])
+def test_a_peer_that_is_not_a_scheduler_is_one_line_within_the_timeout(capsys, monkeypatch, reply, needle):
+    """The handshake is bounded too (distributed bounds only the connection), and a garbage answer is no
+    'more memory than is available'; the scheduler is tried before the design is even loaded."""
+    import flatdesign.simulation.design
+
+    def boom(*args, **kwargs):
+        raise AssertionError("loaded the design before the scheduler answered")
+    monkeypatch.setattr(flatdesign.simulation.design, "load_design", boom)
+    peer = _Peer(reply)
+    try:
+        code = main(["sweep", "--runs", "2", "--scheduler", peer.address, "--scheduler-timeout", "1"])
+    finally:
+        peer.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and needle in err[0] and "memory" not in err[0], err
+
+
+@pytest.mark.parametrize("address", ["foo", "tcp://[::1", "tcp://127.0.0.1:99999", " "])
+def test_a_malformed_address_is_one_line_and_builds_no_client(capsys, monkeypatch, address):
+    """No half-built Client whose __del__ prints a traceback when it is collected."""
+    import gc
+    import sys
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    assert main(["sweep", "--runs", "2", "--scheduler", address, "--scheduler-timeout", "1"]) == 2
+    gc.collect()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected the address of a Dask scheduler (tcp://host:8786)" in err[0], err
+    assert unraisable == []

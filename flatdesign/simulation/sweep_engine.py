@@ -26,6 +26,7 @@ them, and raise :class:`~flatdesign.errors.SweepInterrupted`.
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
@@ -42,6 +43,10 @@ SCHEDULER_TIMEOUT_S = 10.0
 DASK_RETRIES = 2
 #: Seconds a cluster may have no worker at all before the sweep stops and reports the missing runs.
 NO_WORKER_TIMEOUT_S = 60.0
+#: Seconds the scheduler probe may overrun its timeout before it is given up (its thread is a daemon).
+PROBE_GRACE_S = 2.0
+#: Share of the timeout the probe spends on connection attempts; the rest is left for the handshake.
+PROBE_CONNECT_SHARE = 0.8
 #: Seconds between checks of a cluster whose tasks take long (a Ctrl-C is seen at once regardless).
 _POLL_S = 2.0
 
@@ -105,11 +110,76 @@ def run_local(job, batches, store_batch, workers: int, trace_stride=None) -> lis
     return []
 
 
+def _probe(address: str, timeout: float) -> None:
+    """Fail unless a Dask scheduler at ``address`` completes the comm handshake within ``timeout`` seconds.
+
+    ``distributed.Client`` bounds the TCP connection by its timeout but not the
+    handshake that follows, so a peer that accepts the connection and never
+    answers (any other TCP server) would hang it for ever; a peer that answers
+    with something else can make it fail with any exception (a frame length
+    read from an HTTP reply asks for exabytes). Here the whole exchange runs
+    under one deadline, in a thread of its own (it works inside a running
+    event loop too, e.g. in a notebook), and every failure is one
+    :class:`~flatdesign.errors.ParameterError`. A malformed address fails
+    at once, before any ``Client`` exists (a failed one prints its own
+    traceback when collected).
+    """
+    import asyncio
+
+    from distributed.comm import connect as comm_connect
+    from distributed.comm import parse_address, registry
+    from distributed.security import Security
+    malformed = f"scheduler: expected the address of a Dask scheduler (tcp://host:8786), got {address[:100]!r}"
+    try:
+        scheme, location = parse_address(address)
+        backend = registry.get_backend(scheme)
+        try:
+            host, port = backend.get_address_host_port(location)
+        except NotImplementedError:  # inproc://: an in-process scheduler, no host or port
+            host = port = None
+    except (ValueError, TypeError) as exc:
+        raise ParameterError(f"{malformed} ({str(exc)[:200]})") from None
+    if port is not None and not (host and 0 < port < 65536):
+        raise ParameterError(f"{malformed} (expected a host and a port in 1..65535)")
+    args = Security().get_connection_args("client")
+
+    async def handshake():
+        # The connection attempts stop first (an OSError: nothing answered), the handshake's deadline after.
+        comm = await comm_connect(address, timeout=PROBE_CONNECT_SHARE * timeout, **args)
+        await comm.close()
+
+    async def bounded():
+        await asyncio.wait_for(handshake(), timeout)
+
+    outcome = []
+
+    def target():
+        try:
+            asyncio.run(bounded())
+            outcome.append(None)
+        except BaseException as exc:  # reported by the caller's thread
+            outcome.append(exc)
+    thread = threading.Thread(target=target, name="flatdesign-scheduler-probe", daemon=True)
+    thread.start()
+    thread.join(timeout + PROBE_GRACE_S)
+    exc = outcome[0] if outcome else TimeoutError()
+    if exc is None:
+        return
+    where = f"scheduler: expected a Dask scheduler answering at {address[:100]} within {timeout:g} s"
+    if isinstance(exc, (asyncio.TimeoutError, TimeoutError)):
+        raise ParameterError(f"{where}, got a connection but no Dask handshake (is it a Dask scheduler?)") from None
+    if isinstance(exc, OSError):
+        raise ParameterError(f"{where}, got {type(exc).__name__}: {str(exc)[:200]}") from None
+    raise ParameterError(f"{where}, got {type(exc).__name__}: {str(exc)[:120]} from it (is it a Dask "
+                         "scheduler's address?)") from None
+
+
 def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S):
     """A ``distributed.Client`` for ``scheduler`` (an address or a client); ``(client, owned)``.
 
-    An unreachable scheduler is a :class:`~flatdesign.errors.ParameterError`
-    after ``timeout`` seconds.
+    An unreachable scheduler, or a peer that is not a Dask scheduler, is a
+    :class:`~flatdesign.errors.ParameterError` after at most ``timeout``
+    seconds (:func:`_probe`); a malformed address is one at once.
     """
     try:
         from dask.distributed import Client
@@ -121,12 +191,27 @@ def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S):
     if not isinstance(scheduler, str) or not scheduler or len(scheduler) > 300 or not scheduler.isprintable():
         raise ParameterTypeError(f"scheduler: expected the address of a Dask scheduler (tcp://host:8786) or a "
                                  f"distributed.Client, got {describe(scheduler)}")
+    _probe(scheduler, timeout)
     try:
         client = Client(scheduler, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise ParameterError(f"scheduler: expected a Dask scheduler answering at {scheduler} within "
-                             f"{timeout:g} s, got {type(exc).__name__}: {str(exc)[:200]}") from None
-    return client, True
+        message = (f"scheduler: expected a Dask scheduler answering at {scheduler} within {timeout:g} s, got "
+                   f"{type(exc).__name__}: {str(exc)[:200]}")
+    else:
+        return client, True
+    _collect_quietly()
+    raise ParameterError(message)
+
+
+def _collect_quietly() -> None:
+    """Collect a half-built ``Client`` now, without the traceback its ``__del__`` prints when it cannot close."""
+    import gc
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 def _run_batch(job, start, count, trace_stride):
