@@ -273,8 +273,108 @@ def test_sweep_table_is_validated_like_every_design_key(table, needle):
     (["--merge", "x.json", "--noise-std", "0.1"], "--noise-std"),
     (["--replay", "1", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
     (["--batch", "0"], "batch"),
+    (["--scheduler-timeout", "5"], "scheduler-timeout: expected --scheduler ADDRESS"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "workers: expected no --workers with --scheduler"),
 ])
 def test_spread_and_scale_flags_bad_input_is_one_line(argv, needle, capsys):
     assert main(["sweep", "--duration", "1", "--runs", "2", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0], err
+
+
+# --------------------------------------------------------------------------- hostile or careless use
+
+def _full_disk_after(monkeypatch, batches, ncols):
+    """``os.pwrite`` that fails with ENOSPC once the header and ``batches`` batches of ``ncols`` columns are written."""
+    import errno
+    real, calls = os.pwrite, [0]
+
+    def pwrite(fd, data, pos):
+        calls[0] += 1
+        if calls[0] > 1 + batches * ncols:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd, data, pos)
+    monkeypatch.setattr(os, "pwrite", pwrite)
+
+
+def _record_columns(design, spec):
+    return len(mc.record_layout(mc.batch_job(design, 0, spec))) + 2  # with the checksum and the done flag
+
+
+def test_a_full_disk_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, capsys, monkeypatch):
+    """ENOSPC mid-sweep: one line, exit 2, the batches written before are kept; --resume equals one sweep."""
+    path = tmp_path / "r.rec"
+    argv = ["sweep", "--runs", "10", "--duration", "2", "--workers", "1", "--batch", "2", "--json"]
+    ncols = _record_columns(load_design("default"), mc.SweepSpec(duration=2.0))
+    _full_disk_after(monkeypatch, 2, ncols)
+    assert main(argv + ["--records", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0] and f"--resume {path}" in err[0], err
+    assert "the 4 runs finished before" in err[0] and _done_rows(path) == 4
+    # without --records the temporary file's error says where to make room, and offers no --resume
+    monkeypatch.undo()
+    _full_disk_after(monkeypatch, 2, ncols)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "TMPDIR" in err[0] and "--resume" not in err[0], err
+    monkeypatch.undo()
+    assert main(argv[:-1] + ["--resume", str(path), "--json"]) == 0
+    resumed = json.loads(capsys.readouterr().out)
+    assert main(argv) == 0
+    full = json.loads(capsys.readouterr().out)
+    for key in ("metrics", "runs", "failed_to_settle", "fingerprint"):
+        assert resumed[key] == full[key]
+
+
+def _rewrite_header(path, **changes):
+    from flatdesign.simulation import sweep_records
+    with open(path, "r+b") as fh:
+        text = fh.read(sweep_records.HEADER_BYTES)
+        head = json.loads(text[len(sweep_records._MAGIC):].split(b"\n", 1)[0])
+        head.update(changes)
+        fh.seek(0)
+        fh.write((sweep_records._MAGIC + json.dumps(head).encode() + b"\n").ljust(sweep_records.HEADER_BYTES, b" "))
+
+
+@pytest.mark.parametrize("slots", [2, 6])
+def test_a_header_with_other_slots_is_refused_in_one_line(tmp_path, capsys, slots):
+    path = tmp_path / "r.rec"
+    assert main(["sweep", "--runs", "4", "--duration", "1", "--records", str(path)]) == 0
+    _rewrite_header(path, slots=slots)
+    capsys.readouterr()
+    assert main(["sweep", "--resume", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"expected slots for runs 0..3, got runs 0..{slots - 1}" in err[0], err
+
+
+def test_output_never_replaces_the_records_and_an_existing_records_file_fails_first(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "r.rec"
+    assert main(["sweep", "--runs", "2", "--duration", "1", "--records", str(path), "--output", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other than the records file" in err[0] and not path.exists(), err
+    assert main(["sweep", "--runs", "2", "--duration", "1", "--records", str(path)]) == 0
+    before = path.read_bytes()
+    capsys.readouterr()
+    link = tmp_path / "same.rec"
+    os.link(path, link)  # another name of the same file
+    for argv in (["--resume", str(path), "--output", str(link)], ["--resume", str(path), "--output", str(path)]):
+        assert main(["sweep", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "would replace the records" in err[0], err
+    assert path.read_bytes() == before
+    import flatdesign.simulation.design
+
+    def boom(*args, **kwargs):
+        raise AssertionError("loaded the design although the records file exists")
+    monkeypatch.setattr(flatdesign.simulation.design, "load_design", boom)
+    assert main(["sweep", "--runs", "2", "--records", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected a new file, got an existing" in err[0], err
+
+
+def test_resume_names_a_symbolic_link(tmp_path, capsys):
+    link = tmp_path / "l.rec"
+    link.symlink_to(tmp_path / "r.rec")
+    assert main(["sweep", "--resume", str(link)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "got a symbolic link" in err[0], err

@@ -255,7 +255,6 @@ def _resume_defaults(args):
 
 
 def run(args) -> int:
-    from flatdesign.errors import SweepInterrupted
     from flatdesign.simulation import monte_carlo as mc
     if args.merge is not None:
         return _merge(args, mc)
@@ -283,15 +282,54 @@ def run(args) -> int:
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ParameterError(f"replay: expected a run index in 0..{runs - 1} (the sweep has --runs {runs}), "
                              f"got {args.replay}")
+    if args.scheduler is None and args.scheduler_timeout is not None:
+        raise ParameterError(f"scheduler-timeout: expected --scheduler ADDRESS with --scheduler-timeout (it bounds "
+                             f"the wait for that scheduler), got --scheduler-timeout {args.scheduler_timeout:g} alone")
+    if args.scheduler is not None and workers is not None:
+        raise ParameterError(f"workers: expected no --workers with --scheduler (the cluster's workers run the "
+                             f"batches), got --workers {workers} --scheduler {args.scheduler}")
+    timeout = None
     if args.scheduler_timeout is not None:
         from flatdesign.validation import check_real
-        check_real("scheduler-timeout", args.scheduler_timeout, "s", within=(0.1, 3600.0),
-                   reason="between 0.1 s and an hour")
+        timeout = check_real("scheduler-timeout", args.scheduler_timeout, "s", within=(0.1, 3600.0),
+                             reason="between 0.1 s and an hour")
+    _check_paths(args)
+    client = None
+    if args.scheduler is not None:  # before the design and the kernel: an unreachable scheduler fails first
+        from flatdesign.simulation import sweep_engine
+        client, _ = sweep_engine.connect(args.scheduler, sweep_engine.SCHEDULER_TIMEOUT_S if timeout is None
+                                         else timeout)
+    try:
+        return _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _check_paths(args):
+    """Fail before a long sweep if ``--output`` or ``--records`` cannot be written, or would overwrite records."""
+    import os
+
+    from flatdesign import files
+    from flatdesign.simulation.sweep_records import check_new_records
     if args.output is not None:
         _check_output(args.output)
     if args.records is not None:
-        from flatdesign import files
         files.check_writable(args.records, "records")
+        check_new_records(args.records)
+    kept = args.records if args.records is not None else args.resume
+    if args.output is not None and kept is not None:
+        same = os.path.abspath(args.output) == os.path.abspath(kept)
+        if not same and os.path.exists(args.output) and os.path.exists(kept):
+            same = os.path.samefile(args.output, kept)
+        if same:
+            flag = "--records" if args.records is not None else "--resume"
+            raise ParameterError(f"output: expected a file other than the records file, got --output {args.output} "
+                                 f"and {flag} {kept} (the JSON result would replace the records)")
+
+
+def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client) -> int:
+    from flatdesign.errors import OutputPathError, SweepInterrupted
     from flatdesign.simulation.design import load_design
     design = load_design(design_name)
     spec = _spec(mc, design, args)
@@ -313,9 +351,15 @@ def run(args) -> int:
         temporary = tempfile.TemporaryDirectory(prefix="flatdesign-sweep-")
         records = f"{temporary.name}/records"
     try:
-        result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers,
-                          scheduler=args.scheduler, records=records, resume=args.resume, batch=batch,
-                          scheduler_timeout=args.scheduler_timeout)
+        try:
+            result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers,
+                              scheduler=client, records=records, resume=args.resume, batch=batch)
+        except OutputPathError as exc:  # the records could not be written (a full disk)
+            if temporary is None:
+                raise
+            # The temporary records go with the process: no --resume to offer, but where to make room.
+            raise OutputPathError(str(exc).split(";")[0] + " (the temporary records file: make room in its "
+                                  "directory, set TMPDIR, or give --records FILE)") from None
         if chunk:
             _emit(args, result.to_dict(include_records=True), None)
         else:

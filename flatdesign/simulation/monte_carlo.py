@@ -57,7 +57,7 @@ from functools import cached_property
 
 import numpy as np
 
-from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
+from flatdesign.errors import OutputPathError, ParameterError, ParameterTypeError, SweepInterrupted, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS, tracking_metrics
 from flatdesign.simulation.sweep_records import percentiles
@@ -634,7 +634,7 @@ def _header(design, fingerprint, seed, runs, chunk, spec) -> dict:
             "chunk": list(chunk) if chunk else None, "spec": json_ready(dataclasses.asdict(spec))}
 
 
-def _resume_store(path, layout, header):
+def _resume_store(path, layout, header, first, slots):
     """The records file ``path``, checked against this sweep (one line naming what differs)."""
     from flatdesign.simulation.sweep_records import RecordStore
     store = RecordStore.open(path, layout)
@@ -649,6 +649,9 @@ def _resume_store(path, layout, header):
             if got.get(key) != header[key]:
                 raise ParameterError(f"{where}: expected the {key} of these records ({str(got.get(key))[:80]}), "
                                      f"got {str(header[key])[:80]}: give the same {flag} as the interrupted sweep")
+        if (store.first, store.slots) != (first, slots):  # an edited header: its slots are not this sweep's runs
+            raise ParameterError(f"{where}: expected slots for runs {first}..{first + slots - 1}, got runs "
+                                 f"{store.first}..{store.first + store.slots - 1} in its header (edited?)")
     except BaseException:
         store.close()
         raise
@@ -746,7 +749,7 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     if resume is not None:
         if indices is not None:
             raise ParameterError("resume: expected a sweep of whole runs or a chunk, got explicit indices")
-        store = _resume_store(resume, layout, header)
+        store = _resume_store(resume, layout, header, first, n_slots)
     elif records is not None and n_slots:
         store = RecordStore.create(records, layout, first, n_slots, header)
     else:
@@ -791,6 +794,10 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
                     finally:
                         if owned:
                             client.close()
+            except OutputPathError as exc:  # the records file could not be written (a full disk)
+                total_done = store.done_count()
+                raise OutputPathError(f"{exc}; the {total_done} runs finished before are in it: make room and "
+                                      f"continue with --resume {path}") from None
             except SweepInterrupted:
                 total_done = store.done_count()
                 where = (f"; the {total_done} finished runs are in {path}: continue with --resume {path}"

@@ -38,9 +38,10 @@ import stat
 
 import numpy as np
 
-from flatdesign.errors import ParameterError
+from flatdesign.errors import OutputPathError, ParameterError
 
-__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles", "read_header"]
+__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles", "read_header",
+           "check_new_records"]
 
 RECORDS_VERSION = 1
 _MAGIC = b"FLATDESIGN-SWEEP-RECORDS\n"
@@ -132,8 +133,7 @@ class RecordStore:
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
         except FileExistsError:
-            raise ParameterError(f"records: expected a new file, got an existing {path} (continue it with "
-                                 f"--resume {path}, or remove it)") from None
+            raise _existing(path) from None
         except OSError as exc:
             raise ParameterError(f"records: cannot create {path} ({exc.strerror})") from None
         try:
@@ -196,9 +196,12 @@ class RecordStore:
                 size = np.dtype(dt).itemsize * w
                 view = memoryview(data.reshape(-1).view(np.uint8))
                 pos = self._offsets[name] + slot * size
-                while len(view):  # pwrite may write less than asked
-                    written = os.pwrite(self._fd, view, pos)
-                    view, pos = view[written:], pos + written
+                try:
+                    while len(view):  # pwrite may write less than asked
+                        written = os.pwrite(self._fd, view, pos)
+                        view, pos = view[written:], pos + written
+                except OSError as exc:  # a full disk: this batch's rows stay not done, the others are kept
+                    raise OutputPathError(f"records: cannot write {self.path} ({exc.strerror or exc})") from None
 
     def _read(self, name, lo, hi) -> np.ndarray:
         dt, w = self._all_columns()[name]
@@ -252,6 +255,25 @@ def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
+def _existing(path) -> ParameterError:
+    return ParameterError(f"records: expected a new file, got an existing {path} (continue it with --resume {path}, "
+                          "or remove it)")
+
+
+def check_new_records(path) -> None:
+    """Fail now, not after the sweep's set-up, if a records file cannot be created at ``path`` because one exists.
+
+    Examples
+    --------
+    >>> check_new_records("/")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    flatdesign.errors.ParameterError: records: expected a new file, got an existing / ...
+    """
+    if os.path.lexists(path):
+        raise _existing(path)
+
+
 def _open_header(path, mode):
     """``(fd, stat, header)`` of a records file; one-line errors for anything else."""
     where = f"resume: {path}"
@@ -261,6 +283,9 @@ def _open_header(path, mode):
         raise ParameterError(f"{where}: expected a records file written by 'sweep --records', got no such "
                              "file") from None
     except OSError as exc:
+        if os.path.islink(path):  # O_NOFOLLOW's ELOOP
+            raise ParameterError(f"{where}: expected a regular file, got a symbolic link (not followed; give the "
+                                 "link's target instead)") from None
         raise ParameterError(f"{where}: cannot open it ({exc.strerror})") from None
     try:
         st = os.fstat(fd)
