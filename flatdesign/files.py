@@ -22,7 +22,8 @@ directory, then :func:`os.replace` puts it in place: a reader sees the old
 file or the new one, never half of one. The target must be a regular file or
 not exist yet; a symbolic link is refused rather than written through, so a
 write never leaves the directory it names. :func:`check_writable` lets a
-command fail before a long computation, not after it.
+command fail before a long computation, not after it; :func:`prepare_directory`
+does the same for an output directory (created with its parents).
 
 Every failure raises the error class the caller passes (a
 :class:`~flatdesign.errors.FlatdesignError`), with a message that names the
@@ -56,7 +57,7 @@ from pathlib import Path
 from flatdesign.errors import OutputPathError, ParameterError
 
 __all__ = ["DESIGN_FILE_MAX_BYTES", "PART_FILE_MAX_BYTES", "MAX_NESTING", "file_kind", "check_path",
-           "read_text", "parse_toml", "nesting_depth", "check_writable", "write_text_atomic"]
+           "read_text", "parse_toml", "nesting_depth", "check_writable", "write_text_atomic", "prepare_directory"]
 
 DESIGN_FILE_MAX_BYTES = 1 << 20
 PART_FILE_MAX_BYTES = 256 << 20
@@ -355,4 +356,42 @@ def write_text_atomic(path, text: str, what: str = "output", error=OutputPathErr
     finally:
         if os.path.lexists(tmp):
             os.unlink(tmp)
+    return p
+
+
+def prepare_directory(path, what: str = "out", error=OutputPathError) -> Path:
+    """Create the directory ``path`` (and its parents) if needed, and check that files can be created in it.
+
+    An empty path (which would mean the current directory), an existing
+    file that is not a directory, or a directory that cannot be created or
+    written is one ``error`` naming ``what`` and the path.
+
+    Examples
+    --------
+    >>> prepare_directory("/etc/passwd")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    flatdesign.errors.OutputPathError: out: /etc/passwd: expected a directory, got a regular file
+    """
+    p = check_path(what, path, error, "directory path")
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:  # e.g. a parent that is a file (ENOTDIR), a name too long
+        raise error(f"{what}: {p}: cannot create it ({_os_reason(exc)})") from None
+    if st is not None and not stat.S_ISDIR(st.st_mode):
+        raise error(f"{what}: {p}: expected a directory, got {file_kind(st.st_mode)}")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a parent (or the path, meanwhile) is not a directory
+        raise error(f"{what}: {p}: cannot create it (a part of the path is a file, not a directory)") from None
+    except OSError as exc:
+        raise error(f"{what}: {p}: cannot create it ({_os_reason(exc)})") from None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=p, prefix=".flatdesign-probe-", suffix=".tmp")
+    except OSError as exc:
+        raise error(f"{what}: {p}: cannot write in it ({_os_reason(exc)})") from None
+    os.close(fd)
+    os.unlink(tmp)
     return p

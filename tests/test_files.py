@@ -160,3 +160,16 @@ def test_check_writable_probes_and_leaves_nothing(tmp_path):
     (tmp_path / "f").write_text("")
     with pytest.raises(OutputPathError, match="expected a directory"):
         files.check_writable(tmp_path / "f" / "x.json")
+
+
+def test_prepare_directory_creates_probes_and_names_what_is_in_the_way(tmp_path):
+    assert files.prepare_directory(tmp_path / "a" / "b", "out") == tmp_path / "a" / "b"
+    assert (tmp_path / "a" / "b").is_dir() and list((tmp_path / "a" / "b").iterdir()) == []
+    (tmp_path / "f").write_text("keep")
+    for bad, needle in ((tmp_path / "f", "expected a directory, got a regular file"),
+                        ("/dev/null", "expected a directory, got a character device"),
+                        (tmp_path / "f" / "x", "cannot create it (Not a directory)"),
+                        ("", "expected a directory path, got an empty string")):
+        with pytest.raises(OutputPathError, match=re.escape(needle)):
+            files.prepare_directory(bad, "out")
+    assert (tmp_path / "f").read_text() == "keep"

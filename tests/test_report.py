@@ -237,6 +237,23 @@ def test_main_says_in_one_line_that_it_skipped_the_browser_check(tmp_path, monke
     assert not (tmp_path / "out" / "screenshots").exists()
 
 
+def test_bad_out_or_flag_is_one_line_exit_2_before_any_work(tmp_path, monkeypatch, capsys):
+    def boom(out):
+        raise AssertionError("started the report although --out is unusable")
+    monkeypatch.setattr(report, "_derivation", boom)
+    (tmp_path / "f").write_text("keep")
+    for out, needle in ((tmp_path / "f", "expected a directory, got a regular file"),
+                        (tmp_path / "f" / "r", "cannot create it"),
+                        ("", "expected a directory path, got an empty string")):  # not the current directory
+        assert report.main(["--out", str(out), "--skip-notebooks", "--no-browser-check"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("report: error: out: ") and needle in err, err
+    with pytest.raises(SystemExit) as info:
+        report.main(["--bogus"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and err.count("\n") == 1 and "unrecognized arguments: --bogus" in err, err
+
+
 def test_render_notebook_raises_on_a_failing_cell(tmp_path):
     nb = _notebook(tmp_path / "bad.ipynb", "x = 1", "raise ValueError('boom from a cell')", "y = 2")
     with pytest.raises(CellExecutionError, match="boom from a cell"):

@@ -360,18 +360,30 @@ def _browser_check(out_dir: Path, executable) -> list | None:
     return checks
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (no usage text), exit 2."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        self.exit(2, f"report: error: {' '.join(str(message).split())} (see --help)\n")
+
+
 def main(argv=None) -> int:
     from flatdesign.report.browser_check import CHROMIUM
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = _OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="reports", help="output directory (default: reports)")
     parser.add_argument("--skip-notebooks", action="store_true", help="only derive, certify, simulate, export")
     parser.add_argument("--no-browser-check", action="store_true",
                         help="do not open the pages in headless Chromium")
     parser.add_argument("--chromium", default=str(CHROMIUM), help=f"Chromium binary (default: {CHROMIUM})")
     args = parser.parse_args(argv)
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from flatdesign.errors import FlatdesignError
+    from flatdesign.files import prepare_directory
+    try:  # bad input is one line and exit 2, before any work
+        out_dir = prepare_directory(args.out, "out")
+    except FlatdesignError as exc:
+        print(f"report: error: {exc}", file=sys.stderr)
+        return 2
     start = time.perf_counter()
 
     print("[1/6] deriving and proving every built-in plant ...", flush=True)

@@ -37,13 +37,13 @@ Examples
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from flatdesign.errors import OutputPathError, ParameterError
+from flatdesign.files import prepare_directory
 from flatdesign.report.figures import FIGURE_FORMATS, legend_outside, new_figure, save, set_title
 from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, tracking_metrics
 
@@ -285,16 +285,9 @@ def prepare_output_directory(directory) -> Path:
     --------
     >>> prepare_output_directory("/etc/passwd/x")  # doctest: +IGNORE_EXCEPTION_DETAIL
     Traceback (most recent call last):
-    flatdesign.errors.OutputPathError: plot directory '/etc/passwd/x': cannot create it: ...
+    flatdesign.errors.OutputPathError: plot directory: /etc/passwd/x: cannot create it (Not a directory)
     """
-    out = Path(directory)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputPathError(f"plot directory {str(out)!r}: cannot create it: {exc.strerror or exc}") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise OutputPathError(f"plot directory {str(out)!r}: not writable")
-    return out
+    return prepare_directory(directory, "plot directory", OutputPathError)
 
 
 def check_format(fmt) -> str:
