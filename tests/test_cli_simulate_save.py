@@ -110,6 +110,17 @@ def test_save_into_a_missing_directory_or_through_a_link_is_one_line_exit_2(tmp_
     assert target.read_text() == "keep"
 
 
+def test_empty_save_or_a_plot_directory_that_is_a_file_is_one_line_naming_it(tmp_path, capsys, no_simulation):
+    assert main(["simulate", "--save", ""]) == 2
+    _one_line_error(capsys, "save: expected a file path, got an empty string")
+    for bad, kind in ((tmp_path / "file", "a regular file"), ("/dev/null", "a character device")):
+        if kind == "a regular file":
+            bad.write_text("keep")
+        assert main(["simulate", "--plot", str(bad)]) == 2
+        _one_line_error(capsys, f"plot directory: {bad}: expected a directory, got {kind}")
+    assert (tmp_path / "file").read_text() == "keep"
+
+
 def test_write_time_series_refuses_a_bad_name(tmp_path):
     design = load_design("car")
     with pytest.raises(OutputPathError, match=r"expected a file name ending in \.csv or \.npz"):

@@ -212,3 +212,10 @@ def test_an_endless_line_needs_a_span(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["path_span"] == [0.0, 10.0] and not out["periodic"]
     assert np.allclose(out["reference"]["points"][-1], [1.5, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("span", ["5", "-1", "1e300"])
+def test_a_span_for_a_path_with_an_end_is_refused_not_ignored(capsys, span):
+    assert main(["plan", "--span", span]) == 2  # the default design's circle ends after one lap
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "span: expected no span for a Circle reference" in err, err

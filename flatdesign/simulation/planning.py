@@ -215,6 +215,14 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     loop = design.inner
     params = design.plant.vector
     limits = loop.limits(params)
+    if span is not None:
+        try:
+            design.reference.planning_path(None)
+        except ParameterError:  # an endless path: span says where it ends
+            pass
+        else:
+            raise ParameterError(f"span: expected no span for a {type(design.reference).__name__} reference (its "
+                                 f"path has an end of its own; span is for an endless line), got {span!r}")
     path = design.reference.planning_path(span)
     ref, s0, s1, periodic = path.reference, path.start, path.end, path.periodic
     r = loop.order
