@@ -8,6 +8,9 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
+from flatdesign.control.controller import AGE_NEVER
 from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design
 
 HERE = Path(__file__).resolve().parent
@@ -65,3 +68,51 @@ def summary_of(text: str) -> dict:
     """The ``summary NAME=VALUE ...`` line of an example's output."""
     line = next(line for line in text.splitlines() if line.startswith("summary "))
     return {k: float(v) for k, v in (item.split("=") for item in line.split()[1:])}
+
+
+def build_example(export_dir: Path, tmp_path: Path) -> Path:
+    """Copy an export and build its example/ with :data:`STRICT` -O2 (no warning); the executable."""
+    d = tmp_path / "copy"
+    shutil.copytree(export_dir, d)
+    proc = subprocess.run(["make", "-s", "-C", str(d), "example", "CFLAGS=" + " ".join(STRICT + ["-O2"])],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
+    return d / "example" / "fd_example"
+
+
+def relative_agreement(c_values, py_values) -> float:
+    """The largest relative difference of two arrays (relative to the second)."""
+    c_values, py_values = np.asarray(c_values), np.asarray(py_values)
+    scale = np.maximum(np.abs(py_values), 1e-300)
+    return np.max(np.abs(c_values - py_values) / scale)
+
+
+def step_points(design, run, rng, n):
+    """Inputs around the design's own closed loop: its states, measurements and references,
+    perturbed (far off the path too), the prolongation states across their whole range and
+    around the singularity guard, outer-loop states, recent and old measurements (outliers)."""
+    cfg = design.controller_config()
+    loop = cfg.inner
+    layout = cfg.state_layout
+    k = rng.integers(0, run.t.size, n)
+    x = run.state[k] + rng.normal(0, 1, (n, run.state.shape[1])) * 10.0 ** rng.uniform(-3, 0.5, (n, 1))
+    ref = run.ref[k] * (1 + rng.normal(0, 0.2, (n, run.ref.shape[1])))
+    ref[: n // 10] *= 10.0 ** rng.uniform(0, 2, (n // 10, 1))  # large references and derivatives
+    v = np.zeros((n, cfg.state_size))
+    bounds = np.array([cfg.carried_bounds.get(s, 10.0) for s in loop.prolongation_states])
+    v[:, layout["zeta"]] = rng.uniform(-1, 1, (n, bounds.size)) * bounds
+    guard = loop.plant.guard
+    if guard is not None and guard.quantity in loop.prolongation_states:
+        i = loop.prolongation_states.index(guard.quantity)
+        v[: n // 10, i] = rng.uniform(-1.5, 1.5, n // 10) * cfg.guard_floor
+        v[n // 10: n // 10 + 3, i] = [0.0, cfg.guard_floor, -cfg.guard_floor]
+    width = layout["xi"].stop - layout["xi"].start
+    v[:, layout["xi"]] = rng.normal(0, 0.5, (n, width))
+    v[:, layout["age"]] = AGE_NEVER
+    recent = slice(n // 5, 2 * n // 5)
+    y = x[:, [loop.plant_states.index(c) for c in loop.flat_output]]
+    v[recent, layout["age"]] = rng.integers(0, 3, n // 5)[:, None]
+    v[recent, layout["y_last"]] = y[recent] + rng.normal(0, 0.03, (n // 5, y.shape[1])) * 10.0 ** rng.uniform(
+        -1, 1.5, (n // 5, 1))
+    dist = rng.normal(0, 0.1, (n, loop.flat_dimension))
+    return v, x, ref, dist

@@ -21,7 +21,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from export_helpers import BUILTIN, COMPILERS, HERE, PRECISIONS, STRICT, compile_strict, pd_design, summary_of
+from export_helpers import (BUILTIN, COMPILERS, HERE, PRECISIONS, STRICT, build_example, compile_strict, pd_design,
+                            relative_agreement, step_points, summary_of)
 from flatdesign import __version__, compile_cache
 from flatdesign.cli import main as cli_main
 from flatdesign.control.controller import AGE_NEVER, SampledController
@@ -164,15 +165,6 @@ def test_no_mutable_globals(exports, tmp_path):
     assert not re.search(r"\b(malloc|calloc|realloc|free)\b", symbols)
 
 
-def _build_example(export_dir: Path, tmp_path: Path) -> Path:
-    d = tmp_path / "copy"
-    shutil.copytree(export_dir, d)
-    proc = subprocess.run(["make", "-s", "-C", str(d), "example", "CFLAGS=" + " ".join(STRICT + ["-O2"])],
-                          capture_output=True, text=True)
-    assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
-    return d / "example" / "fd_example"
-
-
 @pytest.mark.skipif(not shutil.which("make"), reason="make not available")
 @pytest.mark.parametrize("name", BUILTIN)
 def test_example_runs_the_designs_scenario_and_prints_what_simulate_computes(exports, designs, runs, tmp_path, name):
@@ -181,7 +173,7 @@ def test_example_runs_the_designs_scenario_and_prints_what_simulate_computes(exp
     design = designs[name]
     py = runs(design)
     for precision, tol in (("double", EXAMPLE_TOLERANCE), ("float", FLOAT_EXAMPLE_TOLERANCE)):
-        exe = _build_example(exports[(name, precision)], tmp_path / precision)
+        exe = build_example(exports[(name, precision)], tmp_path / precision)
         run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
         summary = summary_of(run.stdout)
@@ -552,12 +544,6 @@ def test_the_previous_example_program_still_runs_the_same(exports, designs, tmp_
 
 # --------------------------------------------------------------------------- agreement with CasADi
 
-def _relative_agreement(c_values, py_values):
-    c_values, py_values = np.asarray(c_values), np.asarray(py_values)
-    scale = np.maximum(np.abs(py_values), 1e-300)
-    return np.max(np.abs(c_values - py_values) / scale)
-
-
 def _rho_points(rng, n):
     theta = rng.uniform(-math.pi, math.pi, n)
     u = rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-2, 1, n)
@@ -593,39 +579,8 @@ def test_compiled_rho_matches_casadi(tmp_path_factory):
     lib.fdtest_rho_many.argtypes = [ctypes.c_int, dbl, dbl, dbl, dbl, dbl]
     lib.fdtest_rho_many(n, theta, u, np.ascontiguousarray(a), a_t, omega)
     ref_at, ref_om = rho.map(n)(theta[None, :], u[None, :], a.T)
-    assert _relative_agreement(a_t, np.array(ref_at).ravel()) <= STEP_RTOL
-    assert _relative_agreement(omega, np.array(ref_om).ravel()) <= STEP_RTOL
-
-
-def _step_points(design, run, rng, n):
-    """Inputs around the design's own closed loop: its states, measurements and references,
-    perturbed (far off the path too), the prolongation states across their whole range and
-    around the singularity guard, outer-loop states, recent and old measurements (outliers)."""
-    cfg = design.controller_config()
-    loop = cfg.inner
-    layout = cfg.state_layout
-    k = rng.integers(0, run.t.size, n)
-    x = run.state[k] + rng.normal(0, 1, (n, run.state.shape[1])) * 10.0 ** rng.uniform(-3, 0.5, (n, 1))
-    ref = run.ref[k] * (1 + rng.normal(0, 0.2, (n, run.ref.shape[1])))
-    ref[: n // 10] *= 10.0 ** rng.uniform(0, 2, (n // 10, 1))  # large references and derivatives
-    v = np.zeros((n, cfg.state_size))
-    bounds = np.array([cfg.carried_bounds.get(s, 10.0) for s in loop.prolongation_states])
-    v[:, layout["zeta"]] = rng.uniform(-1, 1, (n, bounds.size)) * bounds
-    guard = loop.plant.guard
-    if guard is not None and guard.quantity in loop.prolongation_states:
-        i = loop.prolongation_states.index(guard.quantity)
-        v[: n // 10, i] = rng.uniform(-1.5, 1.5, n // 10) * cfg.guard_floor
-        v[n // 10: n // 10 + 3, i] = [0.0, cfg.guard_floor, -cfg.guard_floor]
-    width = layout["xi"].stop - layout["xi"].start
-    v[:, layout["xi"]] = rng.normal(0, 0.5, (n, width))
-    v[:, layout["age"]] = AGE_NEVER
-    recent = slice(n // 5, 2 * n // 5)
-    y = x[:, [loop.plant_states.index(c) for c in loop.flat_output]]
-    v[recent, layout["age"]] = rng.integers(0, 3, n // 5)[:, None]
-    v[recent, layout["y_last"]] = y[recent] + rng.normal(0, 0.03, (n // 5, y.shape[1])) * 10.0 ** rng.uniform(
-        -1, 1.5, (n // 5, 1))
-    dist = rng.normal(0, 0.1, (n, loop.flat_dimension))
-    return v, x, ref, dist
+    assert relative_agreement(a_t, np.array(ref_at).ravel()) <= STEP_RTOL
+    assert relative_agreement(omega, np.array(ref_om).ravel()) <= STEP_RTOL
 
 
 @pytest.mark.parametrize("name", ["pd", *BUILTIN])
@@ -633,14 +588,14 @@ def test_compiled_step_matches_casadi(exports, designs, runs, name):
     design = designs[name]
     cfg = design.controller_config()
     ctrl = CController(exports[(name, "double")])
-    v, x, ref, dist = _step_points(design, runs(design), np.random.default_rng(6), 10000)
+    v, x, ref, dist = step_points(design, runs(design), np.random.default_rng(6), 10000)
     v_next, act, codes = ctrl.step_many(v, x, ref, dist)
     n = v.shape[0]
     res = cfg.step_function.map(n)(v.T, x.T, ref.T, dist.T)
     py_v, py_act, py_flags, _, py_valid = (np.array(r).T for r in res)
     valid = py_valid[:, 0] > 0.5
-    assert _relative_agreement(v_next, py_v) <= STEP_RTOL
-    assert _relative_agreement(act[valid], py_act[valid]) <= STEP_RTOL
+    assert relative_agreement(v_next, py_v) <= STEP_RTOL
+    assert relative_agreement(act[valid], py_act[valid]) <= STEP_RTOL
     expected = np.where(valid, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR, FD_BAD_INPUT)
     assert np.array_equal(codes, expected)
     assert np.all(act[~valid] == 0.0)

@@ -2,6 +2,9 @@
 
 import dataclasses
 import json
+import re
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -159,3 +162,49 @@ def test_point_mass_from_the_cli(puck, tmp_path, capsys):
     assert out["plant"] == "point_mass" and out["settled"] and out["actuator_names"] == ["F_x", "F_y"]
     assert main(["check", "--design", str(path)]) == 0
     capsys.readouterr()
+
+
+# --------------------------------------------------------------------------- and out to C (issue 12, item 1)
+
+#: The example in double prints what the simulator computes, as for the built-in designs (test_c_export.py).
+EXAMPLE_TOLERANCE = 1e-9  # m
+#: The C step against the CasADi step it is generated from, relative.
+STEP_RTOL = 1e-12
+
+
+@pytest.mark.skipif(not shutil.which("cc") or not shutil.which("make"), reason="no C compiler (cc) or make")
+def test_point_mass_exports_to_c_and_runs_its_scenario(puck, tmp_path):
+    """The generic export takes the fourth plant: strict C99 without a warning, its example prints the
+    simulator's errors, and its step computes what the CasADi step computes, outliers and NaN included."""
+    from export_helpers import build_example, compile_strict, relative_agreement, step_points, summary_of
+    from flatdesign.export.c_export import export_c
+    from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, CController
+    from flatdesign.simulation.simulator import simulate
+    out = tmp_path / "ctrl"
+    export_c(puck, out)  # certified and feasible: no override needed
+    header = (out / "flatdesign_controller.h").read_text()
+    assert 'plant "point_mass"' in header and "UNCERTIFIED" not in header
+    assert re.search(r"#define FD_PROLONGATION_STATES 0\b", header) and re.search(r"#define FD_ACTUATORS +2\b", header)
+    compile_strict("cc", out, tmp_path)
+    py = simulate(puck)
+    run = subprocess.run([str(build_example(out, tmp_path))], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    summary = summary_of(run.stdout)
+    assert summary["samples"] == py.t.size == puck.n_samples
+    assert abs(summary["final_error"] - py.error_norm[-1]) <= EXAMPLE_TOLERANCE
+    assert abs(summary["max_error"] - py.error_norm.max()) <= EXAMPLE_TOLERANCE
+    assert summary["saturated"] == py.flags[:, 0].sum() > 0 and summary["singular"] == 0
+    # the C step from states around (and far off) the closed loop, against the CasADi step
+    cfg = puck.controller_config()
+    ctrl = CController(out)
+    v, x, ref, dist = step_points(puck, py, np.random.default_rng(12), 400)
+    x[:3, 2] = [np.nan, np.inf, -np.inf]  # a velocity that is not a number
+    v_next, act, codes = ctrl.step_many(v, x, ref, dist)
+    py_v, py_act, py_flags, _, py_valid = (np.array(r).T for r in cfg.step_function.map(v.shape[0])(
+        v.T, x.T, ref.T, dist.T))
+    valid = py_valid[:, 0] > 0.5
+    assert relative_agreement(v_next[valid], py_v[valid]) <= STEP_RTOL
+    assert relative_agreement(act[valid], py_act[valid]) <= STEP_RTOL
+    assert np.array_equal(codes, np.where(valid, py_flags[:, 0] * FD_SATURATED, FD_BAD_INPUT))
+    assert {FD_BAD_INPUT, 0, FD_SATURATED} <= set(codes.tolist()) and np.all(act[~valid] == 0.0)
+    assert np.array_equal(v_next[:3], v[:3])  # a rejected call keeps its state
