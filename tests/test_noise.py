@@ -32,6 +32,21 @@ def test_filtered_gaussian_keeps_the_stated_std(bandwidth_hz):
     assert math.sqrt(var) == pytest.approx(std, rel=tol)
 
 
+#: Independent channels of one draw: a stationary ensemble, the same law at every sample.
+ENSEMBLE = 40000
+
+
+@pytest.mark.parametrize("bandwidth_hz", [0.005, 0.01, 0.5, 10.0])
+def test_filtered_gaussian_has_the_stated_std_across_an_ensemble(bandwidth_hz):
+    """Every channel starts stationary, so across many channels each sample has exactly the stated
+    spread: an estimate over 4e4 independent channels, sharp to 1.4 % (4 sigma) at any bandwidth, where
+    one long record at 0.01 Hz is not (8 %: too few independent samples to see the old 3 % error)."""
+    std = 0.1
+    x = Disturbance(type="gaussian", std=std, value=0.0, seed=4, bandwidth_hz=bandwidth_hz,
+                    channels=ENSEMBLE).samples(np.arange(100) * TS, TS)
+    assert math.sqrt(np.mean(x**2)) == pytest.approx(std, rel=4.0 / math.sqrt(2.0 * ENSEMBLE))
+
+
 @pytest.mark.parametrize("bandwidth_hz", [0.005, 0.01, 1.0])
 def test_stationary_variance_is_the_h2_norm(bandwidth_hz):
     """The exact variance from the Lyapunov equation equals the impulse response's energy, summed far enough."""
