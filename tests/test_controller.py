@@ -73,6 +73,23 @@ def test_guard_at_rest_uses_the_design_direction(direction):
     assert flags[1] and np.sign(omega) == direction
 
 
+@pytest.mark.parametrize("direction", [1, -1])
+@pytest.mark.parametrize("name", ["default", "dynamic"])
+def test_guard_at_rest_turns_the_design_direction_way_for_either_guarded_quantity(name, direction):
+    """The guard's sign at zero is the design's, whether the guarded speed is a prolongation state
+    (kinematic DDWMR: u) or a plant state (dynamic DDWMR: v). From rest with the reference to the
+    left, a forward design turns left (right wheel ahead: w_R > w_L, tau_R > tau_L), a reverse one right."""
+    from flatdesign.simulation.design import load_design
+    cfg = dataclasses.replace(load_design(name).controller_config(), direction=direction)
+    ctrl = SampledController(cfg)
+    ctrl.reset()
+    ref = np.zeros(cfg.inner.reference_size)
+    ref[1] = 0.5
+    act, flags = ctrl.step(np.zeros(len(cfg.inner.plant_states)), ref)
+    assert cfg.inner.actuator_names[0].endswith("_R") and cfg.inner.actuator_names[1].endswith("_L")
+    assert flags[1] and np.sign(act[0] - act[1]) == direction
+
+
 @pytest.mark.parametrize("kwargs, error", [
     (dict(params=(-1.0, 0.16, 6.67)), ParameterError),
     (dict(params=(0.033, 0.16, float("nan"))), ParameterError),
