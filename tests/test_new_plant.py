@@ -203,8 +203,9 @@ def test_point_mass_exports_to_c_and_runs_its_scenario(puck, tmp_path):
     py_v, py_act, py_flags, _, py_valid = (np.array(r).T for r in cfg.step_function.map(v.shape[0])(
         v.T, x.T, ref.T, dist.T))
     valid = py_valid[:, 0] > 0.5
-    assert relative_agreement(v_next[valid], py_v[valid]) <= STEP_RTOL
+    assert relative_agreement(v_next, py_v) <= STEP_RTOL  # rejected rows too: an outlier moves the counter
     assert relative_agreement(act[valid], py_act[valid]) <= STEP_RTOL
     assert np.array_equal(codes, np.where(valid, py_flags[:, 0] * FD_SATURATED, FD_BAD_INPUT))
     assert {FD_BAD_INPUT, 0, FD_SATURATED} <= set(codes.tolist()) and np.all(act[~valid] == 0.0)
+    assert np.any(py_flags[:, 2] > 0.5)  # outliers among the rejected rows
     assert np.array_equal(v_next[:3], v[:3])  # a rejected call keeps its state
