@@ -263,11 +263,15 @@ def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
                     pending.clear()
                 continue
             for done in finished:
-                future, batch = pending.pop(done.key)
+                future, batch = pending[done.key]
                 if future.status == "finished":
                     store_batch(batch, future.result())
+                elif future.status in ("lost", "pending"):
+                    # it finished on a worker that died before its result was fetched: Dask computes it again
+                    continue
                 else:
                     failed.append(batch)
+                del pending[done.key]
                 future.release()
             fill()
     except KeyboardInterrupt:
