@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from flatdesign.errors import ParameterError
 from flatdesign.plants.ddwmr_baselines import BASELINES, baseline_comparison_data, make_baseline
 from flatdesign.report.simulation_figures import baseline_comparison_plot
 from flatdesign.simulation.design import load_design
-from flatdesign.errors import ParameterError
 from flatdesign.simulation.simulator import simulate
 
 
@@ -77,6 +77,7 @@ def test_baselines_follow_the_step_interface_and_bad_input_rule(default, name):
     """Same five outputs as the controller's step; an overflowing sample stops the wheels
     and keeps the state (fast mapaccum path and per-sample loop alike)."""
     import dataclasses
+
     from flatdesign.control.controller import STEP_OUTPUTS
     ctrl = make_baseline(name, default)
     assert ctrl.step_function.name_out() == list(STEP_OUTPUTS)

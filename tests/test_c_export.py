@@ -20,9 +20,20 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from export_helpers import (
+    BUILTIN,
+    COMPILERS,
+    HERE,
+    PRECISIONS,
+    STRICT,
+    build_example,
+    compile_strict,
+    pd_design,
+    relative_agreement,
+    step_points,
+    summary_of,
+)
 
-from export_helpers import (BUILTIN, COMPILERS, HERE, PRECISIONS, STRICT, build_example, compile_strict, pd_design,
-                            relative_agreement, step_points, summary_of)
 from flatdesign import __version__, compile_cache
 from flatdesign.cli import main as cli_main
 from flatdesign.control.controller import AGE_NEVER, SampledController
@@ -30,11 +41,10 @@ from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export.c_export import export_c, generate_c
 from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
-from flatdesign.export.record import canonical_design_toml, export_record, design_identity
+from flatdesign.export.record import canonical_design_toml, design_identity, export_record
 from flatdesign.plants import ddwmr
 from flatdesign.simulation import references
-from flatdesign.simulation.design import (Design, InitialState, OuterLoopSpec, PlantParameters, builtin_design_text,
-                                          load_design)
+from flatdesign.simulation.design import Design, InitialState, OuterLoopSpec, PlantParameters, builtin_design_text, load_design
 from flatdesign.simulation.noise import Disturbance, MeasurementNoise
 from flatdesign.simulation.simulator import simulate
 

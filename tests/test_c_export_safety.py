@@ -18,8 +18,8 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from export_helpers import COMPILERS, HOST_SOURCES, compile_strict, pd_design, strip_comments
+
 from flatdesign.cli import main as cli_main
 from flatdesign.errors import ExportError
 from flatdesign.export import c_text

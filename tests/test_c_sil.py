@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from export_helpers import BUILTIN
+
 from flatdesign.export.c_export import export_c
 from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
 from flatdesign.simulation.design import load_design

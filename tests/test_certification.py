@@ -13,11 +13,26 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from flatdesign.control.certification import (Certificate, SampledCertificate, certify, certify_sampled,
-                                              criterion2_polynomials, is_hurwitz, is_schur)
-from flatdesign.control.outer_loop import (MAX_DEGREE, chain_loop, discretize, make_outer_loop,
-                                           pd_from_natural_frequency, pd_loop, pid_from_natural_frequency,
-                                           pole_placement_loop, sampled_error_matrix)
+from flatdesign.control.certification import (
+    Certificate,
+    SampledCertificate,
+    certify,
+    certify_sampled,
+    criterion2_polynomials,
+    is_hurwitz,
+    is_schur,
+)
+from flatdesign.control.outer_loop import (
+    MAX_DEGREE,
+    chain_loop,
+    discretize,
+    make_outer_loop,
+    pd_from_natural_frequency,
+    pd_loop,
+    pid_from_natural_frequency,
+    pole_placement_loop,
+    sampled_error_matrix,
+)
 from flatdesign.control.polynomials import fractions_of, polynomial_roots, qq_poly, roots_text
 from flatdesign.errors import FlatdesignError, ParameterError, ParameterTypeError, TransferFunctionError
 

@@ -179,7 +179,7 @@ def test_full_stdout_is_one_line_exit_2():
 
 def _noisy(fail):
     def run(args):
-        warnings.warn("an ill-conditioned matrix", RuntimeWarning)
+        warnings.warn("an ill-conditioned matrix", RuntimeWarning, stacklevel=1)
         os.write(2, b"EXIT: Restoration Failed!\n" * 25)  # what IPOPT and CasADi print from C
         print("progress stays visible", file=sys.stderr)
         if fail:

@@ -7,8 +7,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from flatdesign.control.controller import (AGE_NEVER, OVERFLOW_LIMIT, STEP_OUTPUTS, ControllerConfig, SampledController,
-                                           controller_step_function)
+from flatdesign.control.controller import (
+    AGE_NEVER,
+    OVERFLOW_LIMIT,
+    STEP_OUTPUTS,
+    ControllerConfig,
+    SampledController,
+    controller_step_function,
+)
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.control.outer_loop import discretize, make_outer_loop, pd_loop, pid_loop
 from flatdesign.errors import ParameterError, ParameterTypeError
@@ -178,11 +184,15 @@ def _wild_inputs(pose, ref):
         if i == 2:
             continue  # a heading of 1e308 is a legal angle (sin/cos are finite): not an overflow
         for big in (1e308, -1e308):
-            p = list(pose); p[i] = big; cases.append((p, ref, (0.0, 0.0)))
-    p = [1e308, 1e308, 1e308]; cases.append((p, ref, (0.0, 0.0)))
+            p = list(pose)
+            p[i] = big
+            cases.append((p, ref, (0.0, 0.0)))
+    cases.append(([1e308, 1e308, 1e308], ref, (0.0, 0.0)))
     for i in range(6):
         for big in (1e308, -1e308, np.nan, np.inf):
-            r = list(ref); r[i] = big; cases.append((pose, r, (0.0, 0.0)))
+            r = list(ref)
+            r[i] = big
+            cases.append((pose, r, (0.0, 0.0)))
     for big in (1e308, np.nan, -np.inf):
         cases.append((pose, ref, (big, 0.0)))
         cases.append((pose, ref, (0.0, big)))

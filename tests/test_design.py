@@ -6,8 +6,8 @@ import math
 import pytest
 
 from flatdesign.control.controller import ControllerConfig
-from flatdesign.simulation.design import Design, load_design
 from flatdesign.errors import DesignFileError, ParameterError
+from flatdesign.simulation.design import Design, load_design
 from flatdesign.simulation.references import Circle
 
 DEFAULT_TOML = (__import__("importlib.resources").resources.files("flatdesign") / "designs" / "default.toml").read_text()

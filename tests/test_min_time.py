@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from flatdesign.simulation import min_time
 from flatdesign.cli import main
-from flatdesign.simulation.design import load_design
 from flatdesign.errors import OptimizationError, ParameterError
+from flatdesign.simulation import min_time
+from flatdesign.simulation.design import load_design
 from flatdesign.simulation.references import Line
 
 

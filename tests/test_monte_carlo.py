@@ -9,11 +9,11 @@ import threading
 import numpy as np
 import pytest
 
+from flatdesign.cli import main
+from flatdesign.errors import ParameterError, ParameterTypeError
 from flatdesign.simulation import fast_kernel
 from flatdesign.simulation import monte_carlo as mc
-from flatdesign.cli import main
 from flatdesign.simulation.design import load_design
-from flatdesign.errors import ParameterError, ParameterTypeError
 from flatdesign.simulation.metrics import simulation_metrics
 
 SPEC = mc.SweepSpec(duration=20.0)

@@ -9,13 +9,13 @@ import subprocess
 import numpy as np
 import pytest
 import sympy as sp
+from plants import point_mass
+from plants.point_mass import MODEL
 
 from flatdesign import plants
 from flatdesign.cli import main
 from flatdesign.symbolic import proofs
 from flatdesign.symbolic.proofs import is_identically_zero
-from plants import point_mass
-from plants.point_mass import MODEL
 
 
 @pytest.fixture
@@ -177,6 +177,7 @@ def test_point_mass_exports_to_c_and_runs_its_scenario(puck, tmp_path):
     """The generic export takes the fourth plant: strict C99 without a warning, its example prints the
     simulator's errors, and its step computes what the CasADi step computes, outliers and NaN included."""
     from export_helpers import build_example, compile_strict, relative_agreement, step_points, summary_of
+
     from flatdesign.export.c_export import export_c
     from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, CController
     from flatdesign.simulation.simulator import simulate

@@ -11,11 +11,24 @@ import scipy.linalg
 from numpy.testing import assert_allclose
 
 from flatdesign.control.certification import certify
-from flatdesign.control.outer_loop import (MAX_DEGREE, DiscreteOuterLoop, chain_loop, chain_zoh, discretize,
-                                           error_system, exact_polynomials, make_outer_loop,
-                                           pd_from_natural_frequency, pd_loop, pid_from_natural_frequency,
-                                           pid_loop, pole_placement_loop, sampled_error_matrix,
-                                           sampled_error_stability, split_improper)
+from flatdesign.control.outer_loop import (
+    MAX_DEGREE,
+    DiscreteOuterLoop,
+    chain_loop,
+    chain_zoh,
+    discretize,
+    error_system,
+    exact_polynomials,
+    make_outer_loop,
+    pd_from_natural_frequency,
+    pd_loop,
+    pid_from_natural_frequency,
+    pid_loop,
+    pole_placement_loop,
+    sampled_error_matrix,
+    sampled_error_stability,
+    split_improper,
+)
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError
 
 COEF_RTOL = 1e-12  # coefficients from a few float operations
@@ -420,8 +433,14 @@ def test_sampled_stability_small_ts_pid_matches_continuous():
 def test_figure_data_and_plots():
     from matplotlib.figure import Figure
 
-    from flatdesign.report.outer_loop_figures import (criterion2_data, criterion2_plot, error_response_data,
-                                                      error_response_plot, pole_map_data, pole_map_plot)
+    from flatdesign.report.outer_loop_figures import (
+        criterion2_data,
+        criterion2_plot,
+        error_response_data,
+        error_response_plot,
+        pole_map_data,
+        pole_map_plot,
+    )
 
     G = pid_from_natural_frequency(2.0, 0.7)
     c2 = criterion2_data(G, n=300)

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from export_helpers import BUILTIN
+
 from flatdesign.errors import CompilerError, ExportError, ParameterError, ParameterTypeError
 from flatdesign.export import pil
 from flatdesign.export.c_export import export_c

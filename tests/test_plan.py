@@ -189,6 +189,7 @@ def test_ipopt_failure_is_an_optimization_error(monkeypatch):
 def test_the_command_s_light_constants_match_planning_and_load_no_casadi():
     import subprocess
     import sys
+
     from flatdesign.commands import plan as command
     from flatdesign.simulation import planning
     assert (command.DEFAULT_MARGIN, command.DEFAULT_INTERVALS, command.MAX_INTERVALS) == \

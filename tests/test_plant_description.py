@@ -3,11 +3,19 @@
 import pytest
 import sympy as sp
 
+from flatdesign.errors import PlantDescriptionError, PlantTypeError
 from flatdesign.plants import ddwmr
 from flatdesign.symbolic.derivation import derive
-from flatdesign.errors import PlantDescriptionError, PlantTypeError
-from flatdesign.symbolic.plant import (Actuators, FlatChart, FlatPlant, InitialValue, PlantModel, PlantParameter,
-                                      Prolongation, SingularityGuard)
+from flatdesign.symbolic.plant import (
+    Actuators,
+    FlatChart,
+    FlatPlant,
+    InitialValue,
+    PlantModel,
+    PlantParameter,
+    Prolongation,
+    SingularityGuard,
+)
 
 x, y, th = sp.symbols("x y theta", real=True)
 v, om, u, a = sp.symbols("v omega u a", real=True)
@@ -198,9 +206,9 @@ def test_malformed_initial_values_and_models():
     with pytest.raises(PlantTypeError, match="expected PlantParameter items"):
         PlantModel(**{**good, "parameters": (lim,)})
     with pytest.raises(PlantDescriptionError, match="one PlantParameter per FlatPlant parameter"):
-        PlantModel(**{**good, "parameters": ()}).plant
+        _ = PlantModel(**{**good, "parameters": ()}).plant
     with pytest.raises(PlantDescriptionError, match="are not states of the prolonged system"):
-        PlantModel(**{**good, "initial": (InitialValue("speed", (v,), "m/s"),)}).plant
+        _ = PlantModel(**{**good, "initial": (InitialValue("speed", (v,), "m/s"),)}).plant
     with pytest.raises(PlantDescriptionError, match="no parameter 'mass'"):
         PlantModel(**good).parameter("mass")
 

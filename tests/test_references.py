@@ -20,8 +20,17 @@ import pytest
 from flatdesign.cli import main
 from flatdesign.errors import DesignFileError, ParameterError
 from flatdesign.simulation.design import BUILTIN_DESIGNS, builtin_design_text, design_from_dict, load_design
-from flatdesign.simulation.references import (REFERENCE_TYPES, Circle, Composite, Lemniscate, Line, RestToRest,
-                                              Spline, Waypoints, reference_from_table)
+from flatdesign.simulation.references import (
+    REFERENCE_TYPES,
+    Circle,
+    Composite,
+    Lemniscate,
+    Line,
+    RestToRest,
+    Spline,
+    Waypoints,
+    reference_from_table,
+)
 
 #: casadi_jet and jet evaluate the same numbers by the same operations: agreement to a few ulps of the jet's scale.
 AGREEMENT_RTOL = 1e-13

@@ -282,8 +282,8 @@ def test_main_fails_when_a_notebook_fails(tmp_path, monkeypatch, skip_notebooks_
 
 @pytest.mark.skipif(not shutil.which("cc"), reason="no C compiler")
 def test_strict_build_fails_on_a_warning(tmp_path):
-    from flatdesign.export.c_export import export_c
     from flatdesign.errors import ExportError
+    from flatdesign.export.c_export import export_c
     from flatdesign.export.sil import build_export
 
     export_c("default", tmp_path / "c")

@@ -12,14 +12,19 @@ from scipy.integrate import solve_ivp
 
 from flatdesign.control.controller import SampledController, controller_step_function
 from flatdesign.control.inner_loop import inner_loop
+from flatdesign.control.outer_loop import error_system, sampled_error_matrix
 from flatdesign.plants import ddwmr
 from flatdesign.simulation.design import load_design
-from flatdesign.simulation.noise import Disturbance, MeasurementNoise
 from flatdesign.simulation.metrics import simulation_metrics
-from flatdesign.control.outer_loop import error_system, sampled_error_matrix
+from flatdesign.simulation.noise import Disturbance, MeasurementNoise
 from flatdesign.simulation.references import Circle, FunctionReference, Lemniscate
-from flatdesign.simulation.simulator import (_closed_loop_function, _continuous_rhs, plant_step_function, simulate,
-                                  simulate_continuous)
+from flatdesign.simulation.simulator import (
+    _closed_loop_function,
+    _continuous_rhs,
+    plant_step_function,
+    simulate,
+    simulate_continuous,
+)
 
 RK4_TOL = 1e-9          # m / rad over one sample
 LINEAR_TOL = 1e-6       # m, brief: eq. 43 to 1e-6 m

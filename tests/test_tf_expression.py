@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 import flatdesign.control.tf_expression as tfx
-from flatdesign.errors import ExpressionParseError, ParameterError, ParameterTypeError, TransferFunctionError
 from flatdesign.control.tf_expression import parse_polynomials, parse_transfer_function
+from flatdesign.errors import ExpressionParseError, ParameterError, ParameterTypeError, TransferFunctionError
 
 FAST_S = 0.1  # hostile input must be rejected well within this
 

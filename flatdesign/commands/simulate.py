@@ -39,10 +39,9 @@ def notes(design, metrics, cert) -> list:
 def run(args) -> int:
     from flatdesign.jsonio import dumps, json_ready
     from flatdesign.simulation.design import load_design
+    from flatdesign.simulation.feasibility import require_feasible
     from flatdesign.simulation.metrics import simulation_metrics
     from flatdesign.simulation.simulator import simulate
-
-    from flatdesign.simulation.feasibility import require_feasible
 
     design = load_design(args.design)
     feasibility = require_feasible(design, allow=args.allow_infeasible)

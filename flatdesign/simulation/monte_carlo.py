@@ -135,7 +135,7 @@ class SweepSpec:
                 object.__setattr__(self, f.name, check_spread(f.name, value, f"spec.{f.name}"))
 
     @classmethod
-    def from_design(cls, design, **overrides) -> "SweepSpec":
+    def from_design(cls, design, **overrides) -> SweepSpec:
         """The spreads of ``design``'s ``[sweep]`` table over the defaults, and ``overrides`` (not ``None``) over those.
 
         Examples
@@ -309,8 +309,15 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 
     >>> job.samples, job.dist_mode == 1
     (201, True)
     """
-    from flatdesign.simulation.fast_kernel import (DIST_FILTERED, DIST_TABLE, DIST_WHITE, BatchJob, _structure,
-                                                   batch_fields, kernel_source)
+    from flatdesign.simulation.fast_kernel import (
+        DIST_FILTERED,
+        DIST_TABLE,
+        DIST_WHITE,
+        BatchJob,
+        _structure,
+        batch_fields,
+        kernel_source,
+    )
     from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
     from flatdesign.simulation.noise import Disturbance, butterworth_stationary
     spec = SweepSpec.from_design(design) if spec is None else spec
@@ -850,7 +857,7 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
             finally:
                 bar.close()
             if failed:
-                lost = sorted(((b.start, b.start + b.count - 1) for b in failed))
+                lost = sorted((b.start, b.start + b.count - 1) for b in failed)
                 shown = ", ".join(f"{a}..{b}" if b > a else f"{a}" for a, b in lost[:5]) + \
                     (", ..." if len(lost) > 5 else "")
                 kept = (f"; the other runs are in {path}: --resume {path} runs the missing ones" if path

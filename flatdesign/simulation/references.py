@@ -42,14 +42,13 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from flatdesign.errors import DesignFileError, ParameterError, ParameterTypeError, describe
-from flatdesign.simulation.piecewise import (Piecewise, compose_jets, interpolating_spline, masks,
-                                            ramp_timing, smoothstep)
+from flatdesign.simulation.piecewise import Piecewise, compose_jets, interpolating_spline, masks, ramp_timing, smoothstep
 from flatdesign.validation import check_int, check_real, check_vector
 
 __all__ = ["Reference", "Circle", "Lemniscate", "Line", "Waypoints", "Spline", "Composite", "RestToRest",
@@ -117,7 +116,7 @@ class Reference:
     #: Number of continuous derivatives on ``t >= 0`` (``math.inf``: analytic; ``None``: unknown).
     smoothness = math.inf
 
-    def with_continuity(self, order: int) -> "Reference":
+    def with_continuity(self, order: int) -> Reference:
         """This reference with ``order`` continuous derivatives (``r + 1`` for a plant of relative degree ``r``).
 
         Types whose smoothness is a key (a spline's ``degree``, a rest-to-rest
@@ -132,7 +131,7 @@ class Reference:
         """Unit-sanity and continuity notes (not errors); ``order``: the derivatives the plant needs."""
         return []
 
-    def planning_path(self, span: float | None = None) -> "PlanningPath":
+    def planning_path(self, span: float | None = None) -> PlanningPath:
         """The path's geometry for :mod:`flatdesign.simulation.planning`: a regular parameterization.
 
         ``span`` (s of this reference's own time) sets where an endless path
@@ -402,7 +401,7 @@ class PlanningPath:
     geometry allows, so a new timing ``s(t)`` may go through it at any pace.
     """
 
-    reference: "Reference"
+    reference: Reference
     start: float
     end: float
     periodic: bool

@@ -112,12 +112,12 @@ class RecordStore:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def memory(cls, layout, first, slots, header=None) -> "RecordStore":
+    def memory(cls, layout, first, slots, header=None) -> RecordStore:
         """A store in memory (a Python caller's sweep; lost with the process)."""
         return cls(layout, first, slots, header)
 
     @classmethod
-    def create(cls, path, layout, first, slots, header) -> "RecordStore":
+    def create(cls, path, layout, first, slots, header) -> RecordStore:
         """A new records file at ``path`` (refused if something exists there: resume it instead)."""
         cols = dict(layout, check=("<u8", 1), done=("u1", 1))
         offsets, pos = {}, HEADER_BYTES
@@ -145,7 +145,7 @@ class RecordStore:
         return cls(layout, first, slots, head, path, fd, offsets)
 
     @classmethod
-    def open(cls, path, layout) -> "RecordStore":
+    def open(cls, path, layout) -> RecordStore:
         """An existing records file, to resume; its header and columns are checked (``layout`` expected)."""
         where = f"resume: {path}"
         fd, st, head = _open_header(path, os.O_RDWR)
