@@ -24,8 +24,9 @@ SPEC = mc.SweepSpec(duration=10.0)
 @pytest.fixture(scope="module")
 def cluster():
     from dask.distributed import Client, LocalCluster
+    # The dashboard on any free port: no warning when another cluster holds 8787.
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, silence_logs=50) as lc, Client(lc, set_as_default=False) as client:
+                      dashboard_address=":0", silence_logs=50) as lc, Client(lc, set_as_default=False) as client:
         client.wait_for_workers(2, timeout=60)
         yield lc, client
 
