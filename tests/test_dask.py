@@ -150,3 +150,15 @@ def test_a_malformed_address_is_one_line_and_builds_no_client(capsys, monkeypatc
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "expected the address of a Dask scheduler (tcp://host:8786)" in err[0], err
     assert unraisable == []
+
+
+def test_a_cluster_without_workers_is_one_line_after_the_no_worker_timeout(capsys, monkeypatch):
+    from dask.distributed import LocalCluster
+
+    from flatdesign.simulation import sweep_engine
+    monkeypatch.setattr(sweep_engine, "NO_WORKER_TIMEOUT_S", 0.5)
+    with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None,
+                      silence_logs=50) as lc:
+        code = main(["sweep", "--runs", "2", "--duration", "1", "--scheduler", lc.scheduler_address])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "expected at least one worker on the cluster within 0.5 s" in err[0], err

@@ -30,9 +30,12 @@ files, so it rejects ``--design`` (except with ``--verify``), ``--seed``,
 ``--runs``, ``--duration``, ``--workers``, ``--chunk``, ``--replay``, the
 spreads and the scale flags; ``--verify`` needs ``--merge``; ``--replay``
 rejects ``--chunk``, ``--workers`` and the scale flags and needs ``K <
---runs``; ``--records`` and ``--resume`` exclude each other. ``--output`` is
-checked for writability before anything runs, and written atomically. An
-empty value (``--chunk ""``, ``--output ""``) is an error, not "no value".
+--runs``; ``--records`` and ``--resume`` exclude each other;
+``--scheduler-timeout`` needs ``--scheduler``, which rejects ``--workers``.
+``--output`` is checked for writability before anything runs (and must not
+be the records file), and written atomically; an existing ``--records``
+file and the scheduler are checked before the design is loaded. An empty
+value (``--chunk ""``, ``--output ""``) is an error, not "no value".
 
 Limits: ``--runs`` at most :data:`~flatdesign.simulation.monte_carlo.MAX_RUNS`
 (10**7), ``--workers`` at most :data:`MAX_WORKERS`; a part file is a regular

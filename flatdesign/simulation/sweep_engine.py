@@ -226,7 +226,14 @@ def run_dask(job, batches, store_batch, client, trace_stride=None) -> list:
     then :class:`SweepInterrupted`.
     """
     from dask.distributed import wait as dask_wait
-    job_future = client.scatter(job, broadcast=True, hash=False)
+    no_worker = ParameterError(f"scheduler: expected at least one worker on the cluster within "
+                               f"{NO_WORKER_TIMEOUT_S:g} s, got none (start some: dask worker "
+                               f"{str(getattr(client.scheduler, 'address', 'ADDRESS'))[:100]})")
+    try:  # scatter fails at once on a cluster without workers; a cluster that is starting them gets time
+        client.wait_for_workers(1, timeout=NO_WORKER_TIMEOUT_S)
+        job_future = client.scatter(job, broadcast=True, hash=False)
+    except TimeoutError:
+        raise no_worker from None
     nthreads = sum((client.nthreads() or {}).values()) or 1
     window = max(8, 4 * nthreads)
     todo = iter(batches)
