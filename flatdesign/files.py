@@ -110,6 +110,8 @@ def check_path(what: str, path, error=ParameterError, noun: str = "file path") -
         raise error(f"{what}: expected a {noun}, got an empty string")
     if "\0" in text:
         raise error(f"{what}: expected a {noun}, got one with a NUL character")
+    if noun == "file path" and text.endswith(("/", os.sep)):  # Path() would drop the slash: "out/" is "out"
+        raise error(f"{what}: expected a {noun}, got {text[-60:]!r}, which ends in '/' (a directory)")
     return Path(text)
 
 

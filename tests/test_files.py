@@ -173,3 +173,11 @@ def test_prepare_directory_creates_probes_and_names_what_is_in_the_way(tmp_path)
         with pytest.raises(OutputPathError, match=re.escape(needle)):
             files.prepare_directory(bad, "out")
     assert (tmp_path / "f").read_text() == "keep"
+
+
+def test_a_file_path_ending_in_a_slash_is_refused_before_path_drops_it(tmp_path):
+    for call in (lambda p: files.check_writable(p, "records"), lambda p: files.write_text_atomic(p, "x", "records")):
+        with pytest.raises(OutputPathError, match=r"records: expected a file path, got .*out/', which ends in '/'"):
+            call(f"{tmp_path}/out/")
+    assert list(tmp_path.iterdir()) == []
+    assert files.check_path("plot", "figs/", noun="directory path").name == "figs"
