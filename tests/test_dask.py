@@ -158,7 +158,7 @@ def test_a_cluster_without_workers_is_one_line_after_the_no_worker_timeout(capsy
 
     from flatdesign.simulation import sweep_engine
     monkeypatch.setattr(sweep_engine, "NO_WORKER_TIMEOUT_S", 0.5)
-    with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None,
+    with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=":0",
                       silence_logs=50) as lc:
         code = main(["sweep", "--runs", "2", "--duration", "1", "--scheduler", lc.scheduler_address])
     err = capsys.readouterr().err.strip().splitlines()
