@@ -162,3 +162,10 @@ def test_a_cluster_without_workers_is_one_line_after_the_no_worker_timeout(capsy
         code = main(["sweep", "--runs", "2", "--duration", "1", "--scheduler", lc.scheduler_address])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "expected at least one worker on the cluster within 0.5 s" in err[0], err
+
+
+def test_a_tls_address_without_a_tls_configuration_is_one_line(capsys):
+    """distributed raises a TypeError there (not an OSError): it used to end in a traceback."""
+    assert main(["sweep", "--runs", "2", "--scheduler", "tls://127.0.0.1:1", "--scheduler-timeout", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "TLS" in err[0] and "Traceback" not in err[0], err
