@@ -255,6 +255,9 @@ MODEL = PlantModel(
     ),
     command_names=COMMAND_NAMES,
     hooks={"article_checks": _article_checks,
+           # What the article reports for its own run (Figs. 15-17), shown beside the designs.
+           "reported": {"source": "article", "max_error_m": "0.28", "settling_time_s": "~120",
+                        "steady_state_mean_error_m": "< 0.01"},
            "analytic_min_time": analytic_min_time,
            # The DDWMR's C API (fd_init, fd_step, FD_WHEEL_RADIUS, ...) on top of the generic export.
            "c_api": c_api,

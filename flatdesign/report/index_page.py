@@ -93,10 +93,15 @@ def _overview(designs: dict) -> str:
             f"{'' if m['settled'] else ' (not settled)'}</td>"
             f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
             f"<td>{_fmt(m['max_actuator_fraction'], '.3f')}</td></tr>")
-    # The article's own numbers, on the plant of the design that reproduces it.
-    article_plant = designs.get("paper", {}).get("plant", "")
-    rows.append(f"<tr><td><i>article (reported)</i></td><td>{_e(article_plant)}</td><td></td><td></td><td></td>"
-                "<td>0.28</td><td>~120</td><td>&lt; 0.01</td><td></td></tr>")
+    # Numbers a plant's source publication reports (its "reported" hook), beside the designs.
+    from flatdesign import plants
+    for plant in plants.BUILTIN_PLANTS:
+        reported = plants.get(plant).hooks.get("reported")
+        if reported:
+            rows.append(f"<tr><td><i>{_e(reported['source'])} (reported)</i></td><td>{_e(plant)}</td>"
+                        f"<td></td><td></td><td></td><td>{_e(reported['max_error_m'])}</td>"
+                        f"<td>{_e(reported['settling_time_s'])}</td>"
+                        f"<td>{_e(reported['steady_state_mean_error_m'])}</td><td></td></tr>")
     return ("<table><tr><th>design</th><th>plant</th><th>criterion 1</th><th>criterion 2</th>"
             "<th>sampled criteria 1 / 2</th><th>max |e| (m)</th><th>settling (s)</th>"
             "<th>steady-state mean |e| (m)</th><th>peak actuator / limit</th></tr>" + "".join(rows) + "</table>")

@@ -532,7 +532,10 @@ class PlantModel:
         ``derive``), ``"analytic_min_time"`` (``design -> dict``, for
         ``bound``), ``"legacy_tables"`` (``{table: (keys...)}`` of older
         design files), ``"c_api"`` (the plant's own C API in an export, see
-        :mod:`flatdesign.export.c_api`).
+        :mod:`flatdesign.export.c_api`), ``"reported"`` (``{"source",
+        "max_error_m", "settling_time_s", "steady_state_mean_error_m"}`` as
+        text: what the plant's source publication reports, a row of the
+        report's overview).
     """
 
     name: str
