@@ -121,7 +121,7 @@ _ARITH_OPS = {"OP_ADD": "add", "OP_SUB": "add", "OP_TWICE": "add", "OP_NEG": "ad
 def count_operations(config, design) -> dict:
     """Floating-point operations and libm calls of one kernel sample (step + batch loop)."""
     import casadi as ca
-    f = fk.closed_loop_step_function(config, 4)
+    f = fk.closed_loop_step_function(config)  # the sweep's own: the plant's exact flow
     names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
     counts = collections.Counter(names.get(f.instruction_id(k), "?") for k in range(f.n_instructions()))
     ops = collections.Counter()
@@ -131,7 +131,7 @@ def count_operations(config, design) -> dict:
         elif op in ("OP_LT", "OP_LE", "OP_EQ", "OP_NE", "OP_NOT", "OP_AND", "OP_OR", "OP_IF_ELSE_ZERO", "OP_FABS"):
             ops["compare/select"] += n
         elif op in ("OP_SIN", "OP_COS"):
-            ops["sincos"] += n / 2  # fused pairwise into sincos (KERNEL_CFLAGS)
+            pass  # paired below
         elif op in ("OP_FMIN", "OP_FMAX"):
             ops["fmin/fmax"] += n
         elif op == "OP_SQRT":
@@ -140,6 +140,13 @@ def count_operations(config, design) -> dict:
             ops["floor"] += n
         elif op not in ("OP_INPUT", "OP_OUTPUT", "OP_CONST", "OP_PARAMETER"):
             ops["other libm (" + op + ")"] += n
+    # sin and cos of one argument fuse into one sincos (KERNEL_CFLAGS); a lone sin (the flow's sinc) stays sin
+    n_sin, n_cos = counts.get("OP_SIN", 0), counts.get("OP_COS", 0)
+    ops["sincos"] += min(n_sin, n_cos)
+    if n_sin > n_cos:
+        ops["sin"] += n_sin - n_cos
+    if n_cos > n_sin:
+        ops["cos"] += n_cos - n_sin
     loop = config.inner
     nx, m, na = len(loop.plant_states), loop.flat_dimension, len(loop.actuators)
     # fd_batch per sample: noise (nx draws + nx mul), disturbance (m draws + m mul), error (m sub), |e| (hypot),
@@ -170,6 +177,8 @@ def arithmetic_source(ops: dict, chains: int = 8, seed: int = 1) -> str:
             body.append(f"{v} = ({v} < 1e30) ? {v} : 0.0;")
         elif kind == "sincos":
             body.append(f"sincos({v}, &s, &c); {v} = s + c;")
+        elif kind in ("sin", "cos"):
+            body.append(f"{v} = {kind}({v}) + 0.5;")
         elif kind == "fmin/fmax":
             body.append(f"{v} = fmax({v}, -1e30);")
         elif kind == "sqrt":

@@ -38,7 +38,8 @@ import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
-__all__ = ["check_int", "check_real", "check_vector", "check_name", "check_text", "describe_number", "NAME_PATTERN"]
+__all__ = ["check_int", "check_substeps", "MAX_SUBSTEPS", "check_real", "check_vector", "check_name", "check_text",
+           "describe_number", "NAME_PATTERN"]
 
 #: Names that may reach file names and generated C comments: letters, digits, ``_ . -``, at most 64.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -54,6 +55,15 @@ def check_int(name: str, value, minimum: int = 1, maximum: int | None = None) ->
     if value < minimum or (maximum is not None and value > maximum):
         raise ParameterError(f"{name}: expected {expected}, got {int(value)}")
     return int(value)
+
+
+#: Most RK4 substeps per sample accepted: the step's expression graph grows linearly with them.
+MAX_SUBSTEPS = 100
+
+
+def check_substeps(value) -> int | None:
+    """``substeps`` of the simulators: None (the plant's exact flow if it has one, else RK4) or 1..MAX_SUBSTEPS."""
+    return None if value is None else check_int("substeps", value, 1, MAX_SUBSTEPS)
 
 
 def _fmt(x) -> str:

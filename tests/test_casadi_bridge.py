@@ -115,6 +115,15 @@ def test_translation_of_supported_nodes(expr_fn, point):
     assert_allclose(float(f(*point)), float(expr.subs({x: point[0], y: point[1]})), rtol=RTOL)
 
 
+@pytest.mark.parametrize("value", [0.0, -0.0, 5e-324, 1e-300, 1e-9, -0.5, 3.0, math.pi, 1e6])
+def test_sinc_is_finite_and_exact_everywhere(value):
+    # sin(a)/a in full precision, and exactly 1 at a = 0 without dividing by zero (both if_else branches run).
+    x = sp.Symbol("x", real=True)
+    f = make_function("f", [("x", [x])], [("out", [sp.sinc(x)])])
+    expected = 1.0 if value == 0 else math.sin(value) / value
+    assert float(f(value)) == expected
+
+
 def test_unsupported_node_raises():
     x = sp.Symbol("x")
     with pytest.raises(NotImplementedError, match="gamma"):

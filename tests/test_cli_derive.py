@@ -36,9 +36,11 @@ def test_derive_json_for_each_plant(capsys, name):
     assert out["plant"] == name
     model = plants.get(name)
     assert list(out["parameters"]) == [p.key for p in model.parameters]
-    assert out["verified"] == {**{k: True for k in PROOFS}, "casadi_matches_sympy": True}
-    for key in PROOFS:
+    expected = PROOFS + (("held_input_flow",) if model.plant.held_flow is not None else ())
+    assert out["verified"] == {**{k: True for k in expected}, "casadi_matches_sympy": True}
+    for key in expected:
         assert out["proofs"][key]["status"] == "proved" and out["proofs"][key]["counterexample"] is None
+    assert (out["held_input_flow"] is None) == (model.plant.held_flow is None)
     assert out["article_checks"] == []  # only the DDWMR has a paper to compare with
     assert out["actuator_inputs"] == [str(a) for a in model.plant.actuator_inputs]
     assert set(out["actuator_limits"]) == set(out["actuator_inputs"])

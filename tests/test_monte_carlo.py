@@ -25,8 +25,8 @@ def design():
 
 
 def test_kernel_matches_accurate_simulator(design):
-    """Same RK4 substeps (4), same noise samples: the paths agree to 1e-9 m (in practice bit for bit)."""
-    runner = mc._Runner(design, SPEC, 4)
+    """Same plant step (the exact flow), same noise samples: the paths agree bit for bit."""
+    runner = mc._Runner(design, SPEC, None)
     for k in (0, 1, 2):
         sample, res = mc.replay(design, 11, k, SPEC)
         d = mc.run_design(design, sample, SPEC)
@@ -34,8 +34,8 @@ def test_kernel_matches_accurate_simulator(design):
                                 d.initial.prolongation(), d.noise.samples(runner.t.size),
                                 d.disturbance.samples(runner.t, 0.01))
         assert sample.plant != {k: design.plant.values[k] for k in sample.plant}  # a mismatched plant
-        assert np.max(np.abs(out.poses[:-1] - res.pose)) <= 1e-9
-        assert np.max(np.abs(out.wheels - res.wheels)) <= 1e-9
+        assert np.array_equal(out.poses[:-1], res.pose)
+        assert np.array_equal(out.wheels, res.wheels)
         assert np.array_equal(out.flags > 0.5, res.flags)
 
 

@@ -10,6 +10,7 @@ from flatdesign.symbolic.plant import (
     Actuators,
     FlatChart,
     FlatPlant,
+    HeldInputFlow,
     InitialValue,
     PlantModel,
     PlantParameter,
@@ -246,3 +247,25 @@ def test_car_steering_limit_stays_below_a_right_angle():
     model = plants.get("car")
     assert model.parameter("steering_max").plausible[1] < float(sp.pi / 2)
     assert all(c.intervals[sp.Symbol("delta", real=True)] == (-sp.pi / 2, sp.pi / 2) for c in model.plant.charts)
+
+
+h = sp.Symbol("h", positive=True)
+ARC = (x + v * h * sp.cos(th), y + v * h * sp.sin(th), th + om * h)  # shape only; proofs judge the values
+
+
+@pytest.mark.parametrize("flow, error, match", [
+    ("x + v*h", PlantTypeError, "expected a HeldInputFlow"),
+    (HeldInputFlow(v, ARC), PlantDescriptionError, "held_flow.step: v is already"),
+    (HeldInputFlow(h, ARC[:2]), PlantDescriptionError, r"held_flow.state: expected 3 expressions .*got 2"),
+    (HeldInputFlow(h, (ARC[0], ARC[1], th + a * h)), PlantDescriptionError, r"held_flow.state\[2\] uses \['a'\]"),
+])
+def test_malformed_held_flows(flow, error, match):
+    with pytest.raises(error, match=match):
+        unicycle(held_flow=flow)
+
+
+def test_held_flow_fields_are_checked():
+    with pytest.raises(PlantTypeError, match="HeldInputFlow.step: expected a SymPy symbol, got"):
+        HeldInputFlow("h", ARC)
+    with pytest.raises(PlantTypeError, match="HeldInputFlow.state"):
+        HeldInputFlow(h, ("x + v*h", y, th))

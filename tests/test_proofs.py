@@ -38,10 +38,13 @@ def _assert_refuted(proof, check_contains):
 @pytest.mark.parametrize("plant", plants.BUILTIN_PLANTS)
 def test_proofs_hold_for_every_builtin_plant(plant):
     results = verified(plant)
-    assert tuple(results) == PROOFS
+    declared = plants.get(plant).plant.held_flow is not None
+    assert tuple(results) == PROOFS + (("held_input_flow",) if declared else ())
     for name, result in results.items():
         assert result.holds and result.status == proofs.PROVED, (name, result.counterexample, result.details)
         assert result.counterexample is None
+        if name not in PROOFS:
+            continue
         charts = [v for k, v in result.details.items() if k.startswith("chart_")]
         assert len(charts) == len(plants.get(plant).plant.charts)
         for value in charts:
@@ -261,3 +264,47 @@ def test_is_identically_zero_refuses_text():
     from flatdesign.errors import PlantTypeError
     with pytest.raises(PlantTypeError, match="string"):
         proofs.is_identically_zero("__import__('os')")
+
+
+# --------------------------------------------------------------------------- held-input flow
+
+def _with_flow(module, flow):
+    from flatdesign.symbolic.derivation import derive
+    from flatdesign.symbolic.plant import HeldInputFlow
+    return derive(dataclasses.replace(module.plant(), held_flow=HeldInputFlow(module.h, flow)), module.COMMAND_NAMES)
+
+
+@pytest.mark.parametrize("plant", ["ddwmr", "car"])
+def test_held_input_flow_is_proved_for_the_arc_plants(plant):
+    result = proofs.held_input_flow(plants.get(plant).derivation())
+    assert result.holds, (result.details, result.counterexample)
+    assert all(result.details.values())
+
+
+def test_held_input_flow_without_a_declared_flow_is_not_proved():
+    result = proofs.held_input_flow(plants.get("ddwmr_dynamic").derivation())
+    assert result.status == proofs.NOT_PROVED and not result.holds and result.details == {"declared": False}
+
+
+def test_held_input_flow_refutes_a_chord_along_the_old_heading():
+    m = ddwmr
+    chord = m.v * m.h * sp.sinc(m.omega * m.h / 2)
+    wrong = (m.p_x + chord * sp.cos(m.theta), m.p_y + chord * sp.sin(m.theta + m.omega * m.h / 2), m.theta + m.omega * m.h)
+    _assert_refuted(proofs.held_input_flow(_with_flow(m, wrong)), "d/dh flow of p_x")
+
+
+def test_held_input_flow_refutes_a_flow_that_does_not_start_at_the_state():
+    m = ddwmr
+    flow = list(ddwmr.plant().held_flow.state)
+    flow[2] = flow[2] + m.h**2 + 1e-2
+    _assert_refuted(proofs.held_input_flow(_with_flow(m, flow)), "flow of theta at h = 0")
+
+
+def test_held_input_flow_refutes_a_quotient_undefined_at_zero_turn_rate():
+    # sin(a) / a solves the dynamics wherever a != 0, but the simulator would evaluate 0 / 0 driving straight.
+    m = ddwmr
+    quotient = (m.p_x + m.v * (sp.sin(m.theta + m.omega * m.h) - sp.sin(m.theta)) / m.omega,
+                m.p_y - m.v * (sp.cos(m.theta + m.omega * m.h) - sp.cos(m.theta)) / m.omega, m.theta + m.omega * m.h)
+    result = proofs.held_input_flow(_with_flow(m, quotient))
+    assert result.status == proofs.REFUTED and result.details["solves_dynamics"] is True
+    assert result.counterexample["check"] == "flow of p_x at omega = 0"

@@ -7,12 +7,14 @@ import math
 import control
 import numpy as np
 import pytest
+import sympy as sp
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from flatdesign.control.controller import SampledController, controller_step_function
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.control.outer_loop import error_system, sampled_error_matrix
+from flatdesign.errors import ParameterError, ParameterTypeError
 from flatdesign.plants import ddwmr
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.metrics import simulation_metrics
@@ -21,6 +23,7 @@ from flatdesign.simulation.references import Circle, FunctionReference, Lemnisca
 from flatdesign.simulation.simulator import (
     _closed_loop_function,
     _continuous_rhs,
+    plant_integrator,
     plant_step_function,
     simulate,
     simulate_continuous,
@@ -338,3 +341,82 @@ def test_one_outlier_is_forgotten_within_twice_the_settling_time(default, jump):
     assert back <= 2 * settling
     # and it is the same loop afterwards: the deviation from the nominal run dies out
     assert np.max(np.abs(hit.pose[-100:, :2] - nominal.pose[-100:, :2])) < 1e-4
+
+
+# --------------------------------------------------------------------------- the exact held-input flow
+
+FLOW_ROUNDING = 2e-14  # m / rad: rounding of 64 RK4 substeps of unit-size states
+RK4_VISIBLE = 1e-11    # RK4 with 32 substeps this far from the flow: its error dominates rounding
+
+
+def _random_samples(model, n=60, seed=3):
+    loop = inner_loop(model)
+    rng = np.random.default_rng(seed)
+    values = np.array([p.plausible for p in model.parameters])
+    for k in range(n):
+        x = rng.uniform(-2, 2, len(loop.plant_states))
+        params = rng.uniform(values[:, 0], values[:, 1])
+        limits = np.array(loop.limits(params))
+        act = rng.uniform(-1, 1, len(loop.actuators)) * limits
+        if k % 4 == 0:
+            act[:] = act[0]  # equal actuators: zero turn rate for two wheels (sinc at 0)
+        if k % 4 == 1:
+            act[:] = 0.0
+        yield x, act, params
+
+
+@pytest.mark.parametrize("plant", ["ddwmr", "car"])
+def test_exact_flow_is_the_limit_of_rk4(plant):
+    from flatdesign import plants
+    model = plants.get(plant)
+    exact, fine, coarse = (plant_step_function(model, 0.01, s) for s in (None, 64, 32))
+    assert exact.name() == "fd_plant_step" and plant_integrator(model) == "exact flow"
+    for x, act, params in _random_samples(model):
+        e, f, c = (np.array(g(x, act, params)).ravel() for g in (exact, fine, coarse))
+        assert np.all(np.isfinite(e))
+        if np.abs(c - e).max() > RK4_VISIBLE:
+            # a fast turn within the sample: RK4 converges to the flow at fourth order (halving the step
+            # divides its error by 16), not to something else that is merely close
+            assert 12 < np.abs(c - e).max() / np.abs(f - e).max() < 20
+        else:
+            # a gentle sample: halving RK4's step brings it closer to the flow, down to rounding
+            assert np.abs(f - e).max() <= np.abs(c - e).max() / 8 + FLOW_ROUNDING
+
+
+def test_variable_period_flow_equals_the_fixed_one():
+    f_fixed = plant_step_function(ddwmr.MODEL, 0.037)
+    f_var = plant_step_function(ddwmr.MODEL, None)
+    x, act, p = [0.3, -0.2, 1.1], [5.0, 2.0], [0.033, 0.16, 6.67]
+    assert np.array_equal(np.array(f_fixed(x, act, p)), np.array(f_var(x, act, p, 0.037)))
+
+
+def test_plant_without_a_flow_takes_rk4_substeps():
+    from flatdesign import plants
+    model = plants.get("ddwmr_dynamic")
+    assert plant_integrator(model) == "RK4, 4 substeps" and plant_integrator(model, 7) == "RK4, 7 substeps"
+    x = np.linspace(0.1, 0.5, len(inner_loop(model).plant_states))
+    act = np.ones(len(inner_loop(model).actuators))
+    params = [np.mean(p.plausible) for p in model.parameters]
+    assert np.array_equal(np.array(plant_step_function(model, 0.01)(x, act, params)),
+                          np.array(plant_step_function(model, 0.01, 4)(x, act, params)))
+
+
+@pytest.mark.parametrize("substeps, error", [(0, ParameterError), (101, ParameterError), (2.0, ParameterTypeError),
+                                             (True, ParameterTypeError)])
+def test_substeps_are_bounded(default, substeps, error):
+    with pytest.raises(error, match="substeps: expected an integer in \\[1, 100\\]"):
+        simulate(short(default, 0.1), substeps=substeps)
+
+
+def test_a_refuted_flow_is_never_simulated():
+    from flatdesign.errors import PlantDescriptionError
+    from flatdesign.symbolic.plant import HeldInputFlow, PlantModel
+    m = ddwmr
+    wrong = HeldInputFlow(m.h, (m.p_x + m.v * m.h * sp.cos(m.theta), m.p_y + m.v * m.h * sp.sin(m.theta),
+                                m.theta + m.omega * m.h))  # Euler: not the flow
+    plant = dataclasses.replace(m.plant(), held_flow=wrong)
+    model = PlantModel(name="euler_ddwmr", description="wrong flow", flat_plant=lambda: plant,
+                       parameters=m.MODEL.parameters, initial=m.MODEL.initial, command_names=m.COMMAND_NAMES)
+    with pytest.raises(PlantDescriptionError, match="held_flow: expected the exact flow .* got one that is refuted"):
+        plant_step_function(model, 0.01)
+    assert plant_step_function(model, 0.01, 4).name() == "fd_plant_step"  # RK4 asked for explicitly still works

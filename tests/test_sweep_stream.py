@@ -60,7 +60,7 @@ def test_batch_draws_are_those_of_sample_run(plant_design, seed, start):
 
 def _python_run(design, spec, seed, index):
     """The reference path: the per-run kernel on NumPy's noise, scored by tracking_metrics."""
-    runner = mc._Runner(design, spec, 4)
+    runner = mc._Runner(design, spec, None)  # the batch kernel's default plant step
     record, _ = runner.run(seed, index)
     return record
 

@@ -50,6 +50,7 @@ import numpy as np
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
+from flatdesign.symbolic.proofs import held_input_flow
 from flatdesign.validation import check_real
 
 __all__ = ["InnerLoop", "inner_loop"]
@@ -230,6 +231,32 @@ class InnerLoop:
         D = self.derivation
         exprs = list(D.actuated_dynamics) if D.actuated_dynamics else list(self.plant.dynamics)
         return make_function("fd_actuated_dynamics", self._inputs("x", "act", "params"), [("x_dot", exprs)])
+
+    @cached_property
+    def held_flow(self) -> ca.Function | None:
+        """``(x, act, params, period) -> x_next``: the plant's exact flow with the actuators held, or None.
+
+        None when the plant declares no :class:`~flatdesign.symbolic.plant.HeldInputFlow`.
+        The flow is proved first (:func:`flatdesign.symbolic.proofs.held_input_flow`, a
+        fraction of a second): one that is not proved is refused, never simulated.
+
+        Raises
+        ------
+        flatdesign.errors.PlantDescriptionError
+            The declared flow is refuted or not proved.
+        """
+        D = self.derivation
+        if not D.actuated_flow:
+            return None
+        proof = held_input_flow(D)
+        if not proof.holds:
+            where = f" ({proof.counterexample['check']})" if proof.counterexample else ""
+            raise PlantDescriptionError(
+                f"FlatPlant.held_flow: expected the exact flow of the dynamics with the inputs held, got one that "
+                f"is {proof.status}{where}; correct it or leave it out (the simulator then takes RK4 substeps)")
+        step = self.plant.held_flow.step
+        return make_function("fd_held_flow", [*self._inputs("x", "act", "params"), ("period", (step,))],
+                             [("x_next", list(D.actuated_flow))])
 
     @cached_property
     def limit_function(self) -> ca.Function:

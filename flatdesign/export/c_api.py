@@ -55,9 +55,10 @@ REFERENCE_FUNCTION = "fdgen_reference"
 EXAMPLE_PLANT_BASENAME = "fd_example_plant"
 EXAMPLE_PLANT_FUNCTION = "fdsim_plant_step"
 EXAMPLE_REFERENCE_FUNCTION = "fdsim_reference"
-#: RK4 steps per sample of the example's plant: the default of
-#: :func:`flatdesign.simulation.simulator.simulate`, so both integrate alike.
-EXAMPLE_SUBSTEPS = 4
+#: How the example steps its plant: None, the default of
+#: :func:`flatdesign.simulation.simulator.simulate` (the plant's exact held-input flow when it
+#: declares one, else 4 RK4 substeps), so both integrate alike.
+EXAMPLE_SUBSTEPS = None
 #: Members of fd_state the generic layout uses itself.
 _RESERVED_MEMBERS = frozenset({"xi", "y_last", "age"})
 _COLUMN_TEXT = re.compile(r"[A-Za-z0-9_\[\]/^*.\- ]*")
@@ -197,13 +198,13 @@ def _generated_functions(design, config):
 
 
 def _example_plant_function(design):
-    """``fdsim_plant_step(x, act) -> x_next``: the simulator's RK4 with the design's plant parameters."""
+    """``fdsim_plant_step(x, act) -> x_next``: the simulator's plant step with the design's plant parameters."""
     from flatdesign.simulation.simulator import plant_step_function
-    rk4 = plant_step_function(design.model, design.controller.sample_time, EXAMPLE_SUBSTEPS)
+    plant_step = plant_step_function(design.model, design.controller.sample_time, EXAMPLE_SUBSTEPS)
     loop = design.inner
     x = ca.SX.sym("x", len(loop.plant_states))
     act = ca.SX.sym("act", len(loop.actuators))
-    return ca.Function(EXAMPLE_PLANT_FUNCTION, [x, act], [rk4(x, act, ca.DM(design.plant.vector))],
+    return ca.Function(EXAMPLE_PLANT_FUNCTION, [x, act], [plant_step(x, act, ca.DM(design.plant.vector))],
                        ["x", "act"], ["x_next"])
 
 
@@ -266,6 +267,7 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
     ExportError
         If the reference has no CasADi form, or a name of the plant cannot become C.
     """
+    from flatdesign.simulation.simulator import plant_integrator
     config = design.controller_config()
     plant = _Plant(design, config)
     loop = plant.loop
@@ -405,7 +407,7 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         raise ExportError(f"example columns: cannot write {columns!r} into C")
     zeta0 = design.initial.prolongation()
     example = {
-        "plant_name": plant.model.name, "substeps": str(EXAMPLE_SUBSTEPS),
+        "plant_name": plant.model.name, "integrator": plant_integrator(plant.model, EXAMPLE_SUBSTEPS),
         "scenario_notes": "".join(f" * {com(n)}\n" for n in notes),
         "duration": repr(float(design.duration)), "x0": _num(design.initial.plant_state()),
         "zeta_comment": (" and prolongation states (" + com(", ".join(s.name for s in loop.prolongation_states)) + ")"

@@ -32,12 +32,14 @@ from flatdesign.symbolic.plant import (
     Actuators,
     FlatChart,
     FlatPlant,
+    HeldInputFlow,
     InitialValue,
     PlantModel,
     PlantParameter,
     Prolongation,
     SingularityGuard,
     jet_symbol,
+    planar_arc_flow,
 )
 
 p_x, p_y = sp.symbols("p_x p_y", real=True)
@@ -47,6 +49,7 @@ u, a_t = sp.symbols("u a_t", real=True)
 v_cmd, delta = sp.symbols("v_cmd delta", real=True)
 L = sp.Symbol("L", positive=True)
 delta_max, v_max = sp.symbols("delta_max v_max", positive=True)
+h = sp.Symbol("h", positive=True)  # a held sample's length
 
 COMMAND_NAMES = ("a_x", "a_y")
 STEERING = (-sp.pi / 2, sp.pi / 2)  # the front wheels never turn across the axle
@@ -77,6 +80,8 @@ def plant() -> FlatPlant:
         saturation="clip",
         # rho divides by u^2 (det M = u^2): keep |u| >= 5 cm/s.
         guard=SingularityGuard(u, 0.05, "m/s"),
+        # Speed and steering held over a sample: constant v and curvature, an exact circular arc.
+        held_flow=HeldInputFlow(h, planar_arc_flow((p_x, p_y), theta, v, v * kappa, h)),
     )
 
 

@@ -31,12 +31,14 @@ from flatdesign.symbolic.plant import (
     Actuators,
     FlatChart,
     FlatPlant,
+    HeldInputFlow,
     InitialValue,
     PlantModel,
     PlantParameter,
     Prolongation,
     SingularityGuard,
     jet_symbol,
+    planar_arc_flow,
 )
 
 # Symbols are module constants so that every consumer refers to the same objects.
@@ -48,6 +50,7 @@ a_t = sp.Symbol("a_t", real=True)
 w_R, w_L = sp.symbols("w_R w_L", real=True)
 r, d = sp.symbols("r d", positive=True)
 w_max = sp.Symbol("w_max", positive=True)
+h = sp.Symbol("h", positive=True)  # a held sample's length
 
 COMMAND_NAMES = ("a_x", "a_y")
 
@@ -81,6 +84,8 @@ def plant() -> FlatPlant:
         saturation="scale",
         # rho divides by u (det M = u): keep |u| >= 2 cm/s.
         guard=SingularityGuard(u, 0.02, "m/s"),
+        # Wheel speeds held over a sample: constant v and omega, an exact circular arc.
+        held_flow=HeldInputFlow(h, planar_arc_flow((p_x, p_y), theta, v, omega, h)),
     )
 
 

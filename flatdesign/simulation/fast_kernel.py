@@ -3,8 +3,9 @@
 One closed-loop sample is a single CasADi SX function composed from the
 derived pieces (no formula is written here): the controller step of
 :func:`flatdesign.control.controller.controller_step_function` on the
-*measured* state ``x + noise``, then ``substeps`` fixed RK4 steps of the
-actuated plant (:func:`flatdesign.simulation.simulator.plant_step_function`)
+*measured* state ``x + noise``, then one sample of the actuated plant
+(:func:`flatdesign.simulation.simulator.plant_step_function`: its exact
+held-input flow, or RK4 substeps)
 with the actuators held (zero-order hold) and the *plant's* parameters as an
 input, so the plant may differ from the controller's model.
 
@@ -55,7 +56,7 @@ import numpy as np
 
 from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source
 from flatdesign.errors import CompilerError, ParameterError
-from flatdesign.validation import check_int
+from flatdesign.validation import check_int, check_substeps
 
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
     import casadi as ca
@@ -76,7 +77,7 @@ _LIBS: dict = {}
 _DP = ctypes.POINTER(ctypes.c_double)
 
 
-def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
+def closed_loop_step_function(config, substeps: int | None = None) -> ca.Function:
     """One sample of the closed loop as a CasADi function.
 
     ``fd_closed_loop_step(state, x, ref, noise, disturbance, plant) ->
@@ -88,9 +89,11 @@ def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
     Parameters
     ----------
     config : flatdesign.control.controller.ControllerConfig
-    substeps : int
-        RK4 steps per sample period (each of length ``Ts / substeps``); 4 is
-        the accurate simulator's default.
+    substeps : int or None
+        How the plant is stepped (:func:`~flatdesign.simulation.simulator.plant_step_function`):
+        None (the accurate simulator's default) for the plant's exact
+        held-input flow when it has one, else 4 RK4 steps; an integer for
+        that many RK4 steps of length ``Ts / substeps``.
 
     Examples
     --------
@@ -102,11 +105,11 @@ def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
     import casadi as ca
 
     from flatdesign.simulation.simulator import plant_step_function
-    substeps = check_int("substeps", substeps)
+    substeps = check_substeps(substeps)
     loop = config.inner
     step = config.step_function
-    # The accurate simulator's own RK4 function: the same arithmetic, not a copy.
-    rk4 = plant_step_function(config.model, config.sample_time, substeps)
+    # The accurate simulator's own plant step: the same arithmetic, not a copy.
+    plant_step = plant_step_function(config.model, config.sample_time, substeps)
     state = ca.SX.sym("state", config.state_size)
     x = ca.SX.sym("x", len(loop.plant_states))
     ref = ca.SX.sym("ref", loop.reference_size)
@@ -116,7 +119,7 @@ def closed_loop_step_function(config, substeps: int = 4) -> ca.Function:
     # An invalid step already gives state_next = state (but for the plausibility counter) and zero
     # actuators/flags: the plant coasts one sample with stopped actuators, as with the C controller.
     state_next, act, flags, _, _ = step(state, x + noise, ref, dist)
-    x_next = rk4(x, act, plant)
+    x_next = plant_step(x, act, plant)
     # Common-subexpression elimination only shares identical nodes: same
     # operations, same rounding, fewer sin/cos calls in the generated C.
     outs = ca.cse([state_next, x_next, act, flags[0:2]])
@@ -496,7 +499,7 @@ def _structure(config) -> dict:
             "physical": [keys.index(p.key) for p in config.model.parameters if p.kind == "physical"]}
 
 
-def kernel_source(config, substeps: int = 4) -> str:
+def kernel_source(config, substeps: int | None = None) -> str:
     """C source of the closed-loop kernel (generated step + the two loops).
 
     Examples
@@ -628,8 +631,9 @@ class FastKernel:
     ----------
     config : flatdesign.control.controller.ControllerConfig
         Controller (its gains are compiled in as constants).
-    substeps : int
-        RK4 steps of model B per sample period (simulator default 4).
+    substeps : int or None
+        How model B is stepped per sample, as for :func:`closed_loop_step_function`
+        (None, the simulator's default: the exact flow when the plant has one).
 
     Examples
     --------
@@ -638,9 +642,9 @@ class FastKernel:
     2
     """
 
-    def __init__(self, config, substeps: int = 4):
+    def __init__(self, config, substeps: int | None = None):
         self.config = config
-        self.substeps = check_int("substeps", substeps)
+        self.substeps = check_substeps(substeps)
         self.source = kernel_source(config, self.substeps)
         lib = load_kernel(self.source)
         self.library_path = Path(lib._name)

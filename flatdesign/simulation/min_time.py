@@ -11,7 +11,7 @@ model's force) equals its reference value, through one final hold interval
 of free length ``h_end`` in ``[0, Ts]`` (the controller's sample time): the
 actuators can jump, so that condition needs an interval of its own.
 
-Direct multiple shooting, RK4 substeps per interval (the simulator's own
+Direct multiple shooting, RK4 substeps per interval (the simulator's RK4
 integrator, :func:`flatdesign.simulation.simulator.plant_step_function` with a
 variable step), solved by IPOPT through CasADi Opti. Since the reference at
 the unknown ``T`` is not a CasADi expression, its jet is replaced by a
@@ -53,14 +53,12 @@ import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
-from flatdesign.validation import check_int
+from flatdesign.validation import MAX_SUBSTEPS, check_int
 
 __all__ = ["MinTimeResult", "MinTimeData", "MAX_INTERVALS", "minimum_time", "bound_summary", "min_time_data"]
 
 #: Upper limit of ``intervals`` (the NLP grows linearly; beyond this IPOPT takes minutes to hours).
 MAX_INTERVALS = 2000
-#: Upper limit of ``substeps`` (RK4 steps per interval).
-MAX_SUBSTEPS = 100
 #: Terminal-condition violation below which the Taylor re-expansion has converged.
 _RESIDUAL_TOL = 1e-10
 #: Error poles (rad/s) of the gain-independent pole-placement starts.

@@ -61,7 +61,7 @@ from flatdesign.errors import OutputPathError, ParameterError, ParameterTypeErro
 from flatdesign.jsonio import json_ready
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS, tracking_metrics
 from flatdesign.simulation.sweep_records import percentiles
-from flatdesign.validation import check_int, check_real
+from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
@@ -295,7 +295,7 @@ def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
     return dataclasses.replace(design, initial=initial, noise=noise, disturbance=dist)
 
 
-def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 4):
+def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int | None = None):
     """The :class:`~flatdesign.simulation.fast_kernel.BatchJob` of a sweep: what a worker needs to run its runs.
 
     The same models as :func:`run_design` (the design's noise and
@@ -324,7 +324,7 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int = 
     if not isinstance(spec, SweepSpec):
         raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
     seed = check_int("seed", seed, 0, _SEED_MAX)
-    substeps = check_int("substeps", substeps)
+    substeps = check_substeps(substeps)
     base = _base_design(design, spec)
     _check_spread_sizes(base, spec)
     _check_mismatch(base, spec)
@@ -709,7 +709,7 @@ def _resume_store(path, layout, header, first, slots):
 
 
 def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None, chunk=None,
-          workers: int | None = None, progress=None, substeps: int = 4, keep_stride: int | None = None,
+          workers: int | None = None, progress=None, substeps: int | None = None, keep_stride: int | None = None,
           indices=None, scheduler=None, records=None, resume=None, batch: int | None = None,
           scheduler_timeout: float | None = None) -> SweepResult:
     """Run the Monte Carlo sweep (or chunk ``(i, n)`` of it) on all cores, or on a Dask cluster.
@@ -732,8 +732,10 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
         Threads on this machine (default: the number of CPUs); ignored with ``scheduler``.
     progress : bool, optional
         tqdm bar with an ETA; default only when stderr is a terminal.
-    substeps : int
-        RK4 steps per sample (4 = the accurate simulator's default).
+    substeps : int or None
+        None (default): the plant's exact held-input flow when it declares one, else
+        4 RK4 steps per sample; an integer: that many RK4 steps per sample. The
+        accurate simulator's default too.
     keep_stride : int, optional
         Keep ``|e|`` and the path every ``keep_stride`` samples (for figures; memory per run).
     indices : iterable of int, optional
@@ -786,7 +788,7 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     if keep_stride is not None:
         keep_stride = check_int("keep_stride", keep_stride, 1)
     workers = check_int("workers", workers, 1) if workers is not None else (os.cpu_count() or 1)
-    substeps = check_int("substeps", substeps)
+    substeps = check_substeps(substeps)
     if records is not None and resume is not None:
         raise ParameterError("records: expected either a new records file or --resume of an old one, got both")
     start = time.perf_counter()

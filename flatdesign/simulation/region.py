@@ -62,7 +62,7 @@ class RegionEstimate:
 
 
 def region_of_attraction(design, position_max: float = 1.0, heading_max: float = math.pi, levels: int = 10,
-                         bearings: int = 8, duration: float | None = None, substeps: int = 4) -> RegionEstimate:
+                         bearings: int = 8, duration: float | None = None, substeps: int | None = None) -> RegionEstimate:
     """Largest offset of the grid (see the module docstring) from which every run settles.
 
     Parameters
@@ -76,8 +76,9 @@ def region_of_attraction(design, position_max: float = 1.0, heading_max: float =
         Grid size: offsets grow in ``levels`` steps, positions in ``bearings`` directions.
     duration : float, optional
         Seconds per run (default: the design's).
-    substeps : int
-        RK4 steps per sample.
+    substeps : int or None
+        None (default): the plant's exact held-input flow when it declares one, else
+        4 RK4 steps per sample; an integer: that many RK4 steps per sample.
 
     Returns
     -------

@@ -63,7 +63,7 @@ class SensitivityData:
 
 
 def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float | None = None,
-                     substeps: int = 4, parameters=None) -> SensitivityData:
+                     substeps: int | None = None, parameters=None) -> SensitivityData:
     """Steady-state error and settling time vs the relative error of two plant parameters.
 
     Parameters
@@ -75,8 +75,9 @@ def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float
         Grid points per axis.
     duration : float, optional
         Seconds per run (default: the design's).
-    substeps : int
-        RK4 steps per sample.
+    substeps : int or None
+        None (default): the plant's exact held-input flow when it declares one, else
+        4 RK4 steps per sample; an integer: that many RK4 steps per sample.
     parameters : (str, str), optional
         The two TOML keys to mismatch (default: the first two physical parameters).
 

@@ -7,14 +7,17 @@ Two modes:
   any object with ``reset(prolongation)`` and ``step(plant_state, ref,
   disturbance) -> (actuators, flags)``, e.g. the compiled C controller)
   drives the plant's actuated dynamics (the article's model B). The actuator
-  commands are held over each sample (ZOH) and the plant is integrated with a
-  fixed-step RK4 (``substeps`` per sample) built in CasADi from
-  :attr:`flatdesign.control.inner_loop.InnerLoop.actuated_dynamics`. The
+  commands are held over each sample (ZOH) and the plant is stepped by its
+  exact held-input flow when it declares one
+  (:attr:`flatdesign.control.inner_loop.InnerLoop.held_flow`: exact under
+  the hold), else by a fixed-step RK4 (``substeps`` per sample) built in
+  CasADi from :attr:`flatdesign.control.inner_loop.InnerLoop.actuated_dynamics`
+  (:func:`plant_step_function`). The
   plant may use other parameters than the controller (model mismatch).
   Measurement noise is added to the state the controller sees; the
   disturbance goes to its disturbance input (added to the command, Fig. 12).
   For a controller whose step is a CasADi function the whole horizon runs as
-  one CasADi ``mapaccum`` of (controller step + RK4): the same arithmetic as
+  one CasADi ``mapaccum`` of (controller step + plant step): the same arithmetic as
   the object path, only without a Python loop.
 * :func:`simulate_continuous` -- the ideal continuous-time loop: ``rho``, the
   outer loop (``G_p`` realized with :func:`control.ss`, plus the derivative
@@ -43,9 +46,10 @@ import numpy as np
 from flatdesign.control.controller import SampledController, outer_loop_command, step_function_outputs
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
-from flatdesign.validation import check_int, check_real
+from flatdesign.validation import check_int, check_real, check_substeps
 
-__all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function"]
+__all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function",
+           "plant_integrator", "DEFAULT_SUBSTEPS"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,18 +110,46 @@ class SimulationResult:
         return float(np.max(self.actuator_limits))
 
 
-_RK4: dict = {}
+_PLANT_STEPS: dict = {}
 
 
-def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> ca.Function:
-    """``fd_plant_rk4(x, act, params) -> x_next``: RK4 on the actuated plant, actuators held.
+#: RK4 steps per sample for a plant without a closed-form held-input flow.
+DEFAULT_SUBSTEPS = 4
 
-    ``substeps`` RK4 steps of length ``sample_time / substeps``. With
-    ``sample_time=None`` the same integrator is returned with the step
-    length as an input instead (for a free final time, e.g.
-    :mod:`flatdesign.simulation.min_time`): ``fd_plant_rk4_variable(x, act,
+
+def plant_integrator(model, substeps=None) -> str:
+    """How :func:`plant_step_function` steps ``model``'s plant: ``"exact flow"`` or ``"RK4, N substeps"``."""
+    substeps = check_substeps(substeps)
+    if substeps is None and inner_loop(model).held_flow is not None:
+        return "exact flow"
+    return f"RK4, {DEFAULT_SUBSTEPS if substeps is None else substeps} substeps"
+
+
+def plant_step_function(model, sample_time: float | None, substeps: int | None = None) -> ca.Function:
+    """``fd_plant_step(x, act, params) -> x_next``: one sample of the actuated plant, actuators held.
+
+    With ``substeps=None`` (the default) the plant's exact held-input flow
+    (:attr:`flatdesign.symbolic.plant.FlatPlant.held_flow`, proved by
+    :func:`flatdesign.symbolic.proofs.held_input_flow`) when it declares one,
+    otherwise :data:`DEFAULT_SUBSTEPS` RK4 steps; with an integer, that many
+    RK4 steps of length ``sample_time / substeps`` in any case. With
+    ``sample_time=None`` the same integrator is returned with the step length
+    as an input instead (for a free final time, e.g.
+    :mod:`flatdesign.simulation.min_time`): ``fd_plant_step_variable(x, act,
     params, period) -> x_next``, ``period`` being the whole held interval.
     Built once per (model, sample time, substeps).
+
+    Parameters
+    ----------
+    model : flatdesign.symbolic.plant.PlantModel
+    sample_time : float or None
+        The held interval (s), or None for an input.
+    substeps : int or None
+        RK4 steps per interval, or None for the plant's exact flow when it has one.
+
+    Returns
+    -------
+    casadi.Function
 
     Examples
     --------
@@ -129,31 +161,37 @@ def plant_step_function(model, sample_time: float | None, substeps: int = 4) -> 
     variable = sample_time is None
     if not variable:
         sample_time = check_real("sample_time", sample_time, "s", positive=True)
-    substeps = check_int("substeps", substeps)
+    substeps = check_substeps(substeps)
     key = (id(model), sample_time, substeps)
-    cached = _RK4.get(key)
+    cached = _PLANT_STEPS.get(key)
     if cached is not None and cached[0] is model:
         return cached[1]
     loop = inner_loop(model)
-    f = loop.actuated_dynamics
     x = ca.SX.sym("x", len(loop.plant_states))
     act = ca.SX.sym("act", len(loop.actuators))
     params = ca.SX.sym("params", len(loop.parameters))
     period = ca.SX.sym("period") if variable else None
-    h = (period if variable else sample_time) / substeps
-    z = x
-    for _ in range(substeps):
-        k1 = f(z, act, params)
-        k2 = f(z + 0.5 * h * k1, act, params)
-        k3 = f(z + 0.5 * h * k2, act, params)
-        k4 = f(z + h * k3, act, params)
-        z = z + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    interval = period if variable else sample_time
+    flow = loop.held_flow if substeps is None else None
+    if flow is not None:
+        (z,) = flow.call([x, act, params, interval])
+    else:
+        f = loop.actuated_dynamics
+        n = DEFAULT_SUBSTEPS if substeps is None else substeps
+        h = interval / n
+        z = x
+        for _ in range(n):
+            k1 = f(z, act, params)
+            k2 = f(z + 0.5 * h * k1, act, params)
+            k3 = f(z + 0.5 * h * k2, act, params)
+            k4 = f(z + h * k3, act, params)
+            z = z + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
     if variable:
-        out = ca.Function("fd_plant_rk4_variable", [x, act, params, period], [z],
+        out = ca.Function("fd_plant_step_variable", [x, act, params, period], [z],
                           ["x", "act", "params", "period"], ["x_next"])
     else:
-        out = ca.Function("fd_plant_rk4", [x, act, params], [z], ["x", "act", "params"], ["x_next"])
-    _RK4[key] = (model, out)
+        out = ca.Function("fd_plant_step", [x, act, params], [z], ["x", "act", "params"], ["x_next"])
+    _PLANT_STEPS[key] = (model, out)
     return out
 
 
@@ -221,14 +259,14 @@ def _closed_loop_function(model, step, state_size, n_prolongation, sample_time, 
     """One sample of (controller step + plant RK4) as a CasADi function for ``mapaccum``."""
     loop = inner_loop(model)
     n_x, m = len(loop.plant_states), loop.flat_dimension
-    rk4 = plant_step_function(model, sample_time, substeps)
+    plant_step = plant_step_function(model, sample_time, substeps)
     z = ca.MX.sym("z", n_x + state_size)
     ref, dist = ca.MX.sym("ref", loop.reference_size), ca.MX.sym("disturbance", m)
     noise, params = ca.MX.sym("noise", n_x), ca.MX.sym("params", len(loop.parameters))
     x, state = z[0:n_x], z[n_x:]
     # On an invalid step the function itself gives state_next = state, actuators = flags = 0.
     state_next, act, flags, command, valid = step(state, x + noise, ref, dist)
-    x_next = rk4(x, act, params)
+    x_next = plant_step(x, act, params)
     out = ca.vertcat(act, flags[0:2], command, state[0:n_prolongation], 1 - valid)
     return ca.Function("fd_closed_loop", [z, ref, dist, noise, params], [ca.vertcat(x_next, state_next), out],
                        ["z", "ref", "disturbance", "noise", "params"], ["z_next", "out"])
@@ -273,7 +311,7 @@ def _names(loop):
             "prolongation": loop.prolongation_names}
 
 
-def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
+def simulate(design, controller=None, plant_params=None, *, substeps: int | None = None,
              disturbance=None, noise=None, initial_state=None, initial_pose=None, fast: bool = True
              ) -> SimulationResult:
     """Simulate ``design`` with a sampled controller on the plant driven by its actuators.
@@ -291,8 +329,9 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int = 4,
     plant_params : dict or sequence, optional
         The plant's parameters (model mismatch): a dict of TOML keys, the
         full vector, or the physical parameters only; default the design's.
-    substeps : int
-        RK4 steps per sample.
+    substeps : int or None
+        None (default): the plant's exact held-input flow when it declares one, else
+        4 RK4 steps per sample; an integer: that many RK4 steps per sample.
     disturbance : (N, m) array, optional
         Overrides the design's disturbance samples.
     noise : (N, n_x) array, optional
@@ -393,7 +432,7 @@ def _simulate_loop(design, controller, t, ref, dist, meas, x0, zeta0, params, su
         if not callable(getattr(controller, attr, None)):
             raise ParameterTypeError(f"controller: expected an object with reset() and step(), "
                                      f"got {describe(controller)}")
-    rk4 = plant_step_function(design.model, design.controller.sample_time, substeps)
+    plant_step = plant_step_function(design.model, design.controller.sample_time, substeps)
     n, n_x, n_a, m, n_z = t.size, len(x0), len(loop.actuators), loop.flat_dimension, len(zeta0)
     state = np.empty((n, n_x))
     act = np.empty((n, n_a))
@@ -416,7 +455,7 @@ def _simulate_loop(design, controller, t, ref, dist, meas, x0, zeta0, params, su
             if hasattr(controller, attr):
                 command[k] = getattr(controller, attr)
                 break
-        x = np.array(rk4(x, act[k], params)).reshape(n_x)
+        x = np.array(plant_step(x, act[k], params)).reshape(n_x)
     return state, act, flags, command, prolongation, rejected
 
 

@@ -8,6 +8,9 @@ node raises instead of being approximated.
 ``Piecewise`` becomes CasADi ``if_else``, which evaluates *both* branches:
 callers that export C must keep every branch finite (guard denominators),
 which is why the inner loop's zero-speed guard acts on ``u`` before ``rho``.
+For the same reason ``sinc(a)`` becomes ``sin(b) / b`` with ``b = a`` except
+at ``a = 0`` (then ``b = 1`` and the result 1): no branch divides by zero,
+and ``sin(a) / a`` keeps full relative precision for every other ``a``.
 """
 
 from __future__ import annotations
@@ -130,6 +133,11 @@ def sympy_to_casadi(expr, mapping: dict):
             for a in args[1:]:
                 acc = ca.logic_or(acc, a)
             return acc
+        if isinstance(node, sp.sinc):
+            a = conv(node.args[0])
+            at_zero = a == 0
+            safe = ca.if_else(at_zero, 1.0, a)
+            return ca.if_else(at_zero, 1.0, ca.sin(safe) / safe)
         for sym_fn, ca_fn in _UNARY.items():
             if isinstance(node, sym_fn):
                 return ca_fn(conv(node.args[0]))

@@ -82,6 +82,9 @@ class Derivation:
     actuated_dynamics: tuple   # the plant's f with inputs written through the actuators (model B)
     charts: tuple              # ChartMaps per branch
     jacobians: dict            # name -> sp.Matrix
+    # The plant's held-input flow in actuator inputs (the plant inputs when there is no actuator
+    # model), not simplified: simplify would rewrite sinc into a quotient that cancels badly. () without one.
+    actuated_flow: tuple = ()
 
     @property
     def parameters(self):
@@ -259,7 +262,15 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
         singular_set=singular,
         feedback=feedback, actuator_inverse=actuator_inverse, actuator_feedback=actuator_feedback,
         actuated_dynamics=actuated,
-        charts=charts, jacobians=jac)
+        charts=charts, jacobians=jac, actuated_flow=_actuated_flow(plant))
+
+
+def _actuated_flow(plant):
+    if plant.held_flow is None:
+        return ()
+    if plant.actuators is None:
+        return plant.held_flow.state
+    return tuple(f.subs(plant.actuators.plant_inputs) for f in plant.held_flow.state)
 
 
 def _plant_inputs_in_prolonged_terms(plant, system, feedback):

@@ -237,6 +237,75 @@ class SingularityGuard:
         object.__setattr__(self, "floor", float(self.floor))
 
 
+@dataclass(frozen=True)
+class HeldInputFlow:
+    """The exact flow of ``x' = f(x, u)`` over a time ``step`` with the inputs ``u`` held.
+
+    ``state[i]`` is ``x_i(step)`` as an expression of the initial state, the
+    (held) plant inputs, the parameters and ``step``. The simulator steps the
+    plant with it instead of RK4 substeps (a zero-order hold is exact for it),
+    and :func:`flatdesign.symbolic.proofs.held_input_flow` proves it: it
+    starts at the state (``step = 0``) and its derivative in ``step`` is the
+    dynamics at the flow. Write removable singularities with
+    :class:`sympy.sinc` (``sin(a)/a``, 1 at 0), which the CasADi bridge
+    evaluates without dividing by zero, rather than as a quotient that
+    cancels badly for small turn rates.
+
+    Parameters
+    ----------
+    step : sympy.Symbol
+        The held interval's length (s); not a state, input or parameter.
+    state : sequence of sympy.Expr
+        One expression per state of :attr:`FlatPlant.state`, in that order.
+    """
+
+    step: sp.Symbol
+    state: tuple
+
+    def __post_init__(self):
+        if not isinstance(self.step, sp.Symbol):
+            raise PlantTypeError(f"HeldInputFlow.step: expected a SymPy symbol, got {describe(self.step)}")
+        object.__setattr__(self, "state", _expressions(self.state, "HeldInputFlow.state"))
+
+
+def planar_arc_flow(position: tuple, heading: sp.Symbol, speed, turn_rate, step: sp.Symbol) -> tuple:
+    """The flow of planar kinematics ``p' = speed (cos heading, sin heading)``, ``heading' = turn_rate``.
+
+    With ``speed`` and ``turn_rate`` held the path is a circular arc (a
+    straight line at zero turn rate): over ``step`` the heading turns by
+    ``a = turn_rate step`` and the position moves by the chord
+    ``speed step sinc(a / 2)`` along the mean heading ``heading + a / 2``.
+    That form is exact and keeps its full precision at small turn rates.
+
+    Parameters
+    ----------
+    position : (sympy.Symbol, sympy.Symbol)
+        The position states ``(p_x, p_y)`` (m).
+    heading : sympy.Symbol
+        The heading state (rad).
+    speed, turn_rate : sympy.Expr
+        The held speed (m/s) and turn rate (rad/s), in plant inputs and parameters.
+    step : sympy.Symbol
+        The held interval's length (s).
+
+    Returns
+    -------
+    tuple of sympy.Expr
+        ``(p_x(step), p_y(step), heading(step))``.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> x, y, th, v, w, h = sp.symbols("x y theta v omega h", real=True)
+    >>> planar_arc_flow((x, y), th, v, w, h)[2]
+    h*omega + theta
+    """
+    half = turn_rate * step / 2
+    chord = speed * step * sp.sinc(half)
+    return (position[0] + chord * sp.cos(heading + half), position[1] + chord * sp.sin(heading + half),
+            heading + turn_rate * step)
+
+
 def jet_symbol(flat_component: sp.Symbol, order: int) -> sp.Symbol:
     """Symbol for the ``order``-th time derivative of a flat-output component.
 
@@ -288,6 +357,11 @@ class FlatPlant:
     guard : SingularityGuard or None
         The quantity the linearizing feedback divides by (a factor of
         ``det M``) and the floor the controller keeps its magnitude above.
+    held_flow : HeldInputFlow or None
+        The exact solution of the dynamics with the inputs held over a
+        sample, when there is a closed form (kinematic plants: an arc). The
+        simulator, the sweep kernel and the exported example step the plant
+        with it; without it they take RK4 substeps.
     """
 
     name: str
@@ -303,6 +377,7 @@ class FlatPlant:
     actuator_limits: Mapping = None
     saturation: str = "scale"
     guard: SingularityGuard | None = None
+    held_flow: HeldInputFlow | None = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -426,6 +501,26 @@ class FlatPlant:
             if self.guard.quantity not in current_states:
                 raise PlantDescriptionError(f"FlatPlant.guard.quantity: {self.guard.quantity} is not a state of "
                                             f"the prolonged system {tuple(current_states)}")
+        if self.held_flow is not None:
+            self._check_held_flow(state, inputs, params)
+
+    def _check_held_flow(self, state, inputs, params):
+        flow = self.held_flow
+        if not isinstance(flow, HeldInputFlow):
+            raise PlantTypeError(f"FlatPlant.held_flow: expected a HeldInputFlow, got {describe(flow)}")
+        if flow.step in set(state) | set(inputs) | set(params):
+            raise PlantDescriptionError(f"FlatPlant.held_flow.step: {flow.step} is already a state, input or "
+                                        f"parameter; expected a symbol of its own")
+        if len(flow.state) != len(state):
+            raise PlantDescriptionError(f"FlatPlant.held_flow.state: expected {len(state)} expressions (one per "
+                                        f"state), got {len(flow.state)}")
+        allowed = set(state) | set(inputs) | set(params) | {flow.step}
+        for i, expr in enumerate(flow.state):
+            stray = expr.free_symbols - allowed
+            if stray:
+                raise PlantDescriptionError(
+                    f"FlatPlant.held_flow.state[{i}] uses {sorted(map(str, stray))}, which are neither states, "
+                    f"inputs, parameters nor the step {flow.step}")
 
     @property
     def actuator_inputs(self) -> tuple:

@@ -18,6 +18,9 @@ Every check here is an identity decided by SymPy, not a numeric sample:
   the chart's actuator formulas give back those actuator inputs, which proves
   that the actuator inverse is the unique one on the chart (for a steering angle,
   ``atan(L tan(delta) / L) = delta`` needs ``|delta| < pi/2``).
+* **Held-input flow** (plants that declare one): the closed form the
+  simulator steps the plant with is the solution of the dynamics with the
+  inputs held, so a zero-order hold is simulated exactly.
 
 **Domains.** Each proof runs once per chart, under the chart's domain built
 into the symbols: a bijection from the reals (or positive reals) onto each
@@ -176,9 +179,12 @@ def find_counterexample(lhs, rhs, domain=None, samples=REFUTE_SAMPLES, seed=SAMP
     True
     >>> find_counterexample(sp.atan(sp.tan(sp.atan(t))), sp.atan(t)) is None
     True
+    >>> find_counterexample(t + 1, t)["relative_gap"] != ""  # a constant gap between non-constant sides
+    True
     """
     lhs, rhs = sp.sympify(lhs), sp.sympify(rhs)
-    free = sorted((lhs - rhs).free_symbols, key=lambda s: s.name)
+    # The symbols of both sides, not of their difference: theta + 1 - theta has none, yet both sides need a value.
+    free = sorted(lhs.free_symbols | rhs.free_symbols, key=lambda s: s.name)
     rng = np.random.default_rng(seed)
     for _ in range(samples):
         point = {s: sp.Float(_sample_value(s, rng), REFUTE_DIGITS) for s in free}
@@ -625,6 +631,70 @@ def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
                      for a in plant.actuators.inputs)
 
 
+def held_input_flow(D: Derivation) -> Proof:
+    """Prove that the plant's declared held-input flow solves its dynamics.
+
+    For ``x(h) = flow(x, u, h)`` with the inputs ``u`` held: ``flow(x, u, 0) = x``
+    and ``d/dh flow = f(flow, u)`` identically. ``sinc(a)`` is written
+    ``sin(a) / a`` for the derivative, which proves the identity wherever
+    ``a != 0``; both sides are analytic in ``h`` (``sinc`` is entire), so it
+    holds at ``a = 0`` too. It is also checked as written with each input
+    zero and with all of them zero: the flow must be finite there (a
+    quotient such as ``sin(a) / a`` written without ``sinc`` is ``0 / 0``,
+    refuted) and solve the dynamics. ``NOT_PROVED`` without a declared flow.
+
+    Parameters
+    ----------
+    D : Derivation
+
+    Returns
+    -------
+    Proof
+        Named ``"held_input_flow"``.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from flatdesign.symbolic.derivation import derive
+    >>> from flatdesign.symbolic.plant import FlatChart, FlatPlant, HeldInputFlow, jet_symbol
+    >>> p, v, F, m, h = *sp.symbols("p v F", real=True), *sp.symbols("m h", positive=True)
+    >>> flow = HeldInputFlow(h, (p + v * h + F * h**2 / (2 * m), v + F * h / m))
+    >>> D = derive(FlatPlant(name="mass", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+    ...     parameters=(m,), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),), held_flow=flow))
+    >>> held_input_flow(D).status
+    'proved'
+    """
+    plant = D.plant
+    statement = ("the declared held-input flow starts at the state and solves the dynamics with the inputs "
+                 "held, so the simulator's zero-order hold is exact")
+    if plant.held_flow is None:
+        return Proof("held_input_flow", False, statement, {"declared": False}, status=NOT_PROVED)
+    h, flow = plant.held_flow.step, plant.held_flow.state
+    quotient = [sp.sympify(e).replace(sp.sinc, lambda a: sp.sin(a) / a) for e in flow]
+    tally = _Tally()
+    start = tally.all((f"flow of {x} at h = 0", e.subs(h, 0), x, None) for x, e in zip(plant.state, flow))
+    along = dict(zip(plant.state, quotient))
+    solves = tally.all((f"d/dh flow of {x} = {x}'", sp.diff(q, h), f.subs(along, simultaneous=True), None)
+                       for x, q, f in zip(plant.state, quotient, plant.dynamics))
+    # Where an input vanishes (zero speed, zero turn rate) the flow must still be defined as written:
+    # sinc(0) = 1, but a quotient sin(a) / a is 0 / 0 there, as in the simulator.
+    resting = True
+    for zero in [{u0: 0} for u0 in plant.inputs] + ([{u0: 0 for u0 in plant.inputs}] if len(plant.inputs) > 1 else []):
+        where = ", ".join(f"{u0} = 0" for u0 in zero)
+        at = [sp.sympify(e).subs(zero) for e in flow]
+        for x, e in zip(plant.state, at):
+            if e.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
+                tally.record(f"flow of {x} at {where}", Verdict(REFUTED, {"point": {str(u0): "0" for u0 in zero},
+                                                                        "lhs": str(e), "rhs": "a finite value"}))
+                resting = False
+        resting &= tally.all((f"d/dh flow of {x} = {x}' at {where}", sp.diff(e, h),
+                              f.subs(zero).subs(dict(zip(plant.state, at)), simultaneous=True), None)
+                             for x, e, f in zip(plant.state, at, plant.dynamics))
+    return Proof("held_input_flow", tally.status == PROVED, statement,
+                 {"declared": True, "starts_at_state": start, "solves_dynamics": solves, "zero_inputs": resting},
+                 status=tally.status, counterexample=tally.counterexample)
+
+
 def verify(D: Derivation) -> dict:
     """Run every proof on a derivation: Conditions 1 and 2 and the flat-output round trip.
 
@@ -637,7 +707,8 @@ def verify(D: Derivation) -> dict:
     -------
     dict of str to Proof
         ``{"condition1": ..., "condition2": ..., "flat_output_roundtrip": ...}``
-        (:func:`condition1`, :func:`condition2`, :func:`flat_output_roundtrip`).
+        (:func:`condition1`, :func:`condition2`, :func:`flat_output_roundtrip`),
+        plus ``"held_input_flow"`` (:func:`held_input_flow`) for a plant that declares one.
 
     Examples
     --------
@@ -651,4 +722,6 @@ def verify(D: Derivation) -> dict:
     {'condition1': 'proved', 'condition2': 'proved', 'flat_output_roundtrip': 'proved'}
     """
     proofs = (condition1(D), condition2(D), flat_output_roundtrip(D))
+    if D.plant.held_flow is not None:
+        proofs += (held_input_flow(D),)
     return {p.name: p for p in proofs}

@@ -211,6 +211,9 @@ def derivation_summary(plant=None) -> dict:
         },
         "actuator_inputs": [_s(a) for a in plant_desc.actuator_inputs],
         "actuated_dynamics": {f"{_s(s)}'": _s(f) for s, f in zip(plant_desc.state, D.actuated_dynamics)},
+        "held_input_flow": ({f"{_s(x)}({_s(plant_desc.held_flow.step)})": _s(e)
+                             for x, e in zip(plant_desc.state, plant_desc.held_flow.state)}
+                            if plant_desc.held_flow is not None else None),
         "actuator_limits": {_s(k): _s(v) for k, v in plant_desc.actuator_limits.items()},
         "saturation": plant_desc.saturation,
         "relative_degrees": list(D.relative_degrees),
@@ -257,6 +260,9 @@ def derivation_text(summary: dict) -> str:
     if summary["actuator_inverse"]:
         lines.append(f"actuated model (actuator inputs {tuple(summary['actuator_inputs'])}):")
         lines += [f"  {k} = {v}" for k, v in summary["actuated_dynamics"].items()]
+    if summary.get("held_input_flow"):
+        lines.append("held-input flow (the simulator's exact step, inputs held):")
+        lines += [f"  {k} = {v}" for k, v in summary["held_input_flow"].items()]
     if summary["actuator_limits"]:
         limits = ", ".join(f"|{k}| <= {v}" for k, v in summary["actuator_limits"].items())
         lines.append(f"actuator limits: {limits} (saturation: {summary['saturation']})")

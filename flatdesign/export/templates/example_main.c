@@ -1,8 +1,8 @@
 /* Closed-loop example for the flatdesign C export: the design's own scenario (its reference,
  * initial state and duration) on plant "$plant_name". The controller runs in fd_real
  * (flatdesign_controller.h). The world is simulated in double by fd_example_plant.c: the plant
- * (generated from flatdesign.simulation.simulator.plant_step_function: RK4, $substeps steps per
- * sample, actuators held, the integrator `flatdesign simulate` uses) and the reference (generated
+ * (generated from flatdesign.simulation.simulator.plant_step_function: $integrator per sample,
+ * actuators held, the integrator `flatdesign simulate` uses) and the reference (generated
  * from the design's Reference.casadi_jet, the expression fd_reference evaluates in fd_real;
  * firmware calls fd_reference). In double precision this program prints the final and maximum
  * errors `flatdesign simulate` reports for the design; with --float it shows what the float
