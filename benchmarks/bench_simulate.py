@@ -1,7 +1,7 @@
 """Closed-loop simulation: default and paper metrics vs the article and the targets, and wall time.
 
 Candidate: :func:`flatdesign.simulation.simulator.simulate` (one CasADi mapaccum of
-controller step + RK4 plant). Baseline: a plain loop calling the same
+controller step + plant step: the exact held-input flow). Baseline: a plain loop calling the same
 controller step per sample and integrating model B with ``solve_ivp``
 between samples (wheels held), measured in the same run.
 """
@@ -16,7 +16,6 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import compare, report  # noqa: E402
 
-from flatdesign.control import inner_loop  # noqa: E402
 from flatdesign.control.controller import SampledController  # noqa: E402
 from flatdesign.simulation.design import load_design  # noqa: E402
 from flatdesign.simulation.metrics import simulation_metrics  # noqa: E402
@@ -28,8 +27,8 @@ TARGETS = {"max_error_m": "<= 0.31", "settling_time_s": "<= 10", "steady_state_m
 
 
 def solve_ivp_loop(design):
-    f = inner_loop.model_b_function()
-    params = design.robot.params
+    f = design.inner.actuated_dynamics  # model B
+    params = design.plant.vector
     ctl = SampledController(design.controller_config())
     ctl.reset(design.initial.speed)
     t = design.sample_times()
@@ -48,9 +47,11 @@ def main():
         d = load_design(name)
         m = simulation_metrics(simulate(d))
         cert = d.controller.certificate
-        for key in ("max_error_m", "max_error_x_m", "max_error_y_m", "settling_time_s", "steady_state_mean_error_m",
-                    "max_wheel_speed_rad_s", "saturated_fraction"):
+        for key in ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "saturated_fraction"):
             figures[f"{name}.{key}"] = round(m[key], 6)
+        figures[f"{name}.max_error_x_m"], figures[f"{name}.max_error_y_m"] = (round(v, 6) for v in
+                                                                            m["max_error_per_channel_m"])
+        figures[f"{name}.max_wheel_speed_rad_s"] = round(max(m["peak_actuators"]), 6)
         figures[f"{name}.criterion1"] = cert.criterion1
         figures[f"{name}.criterion2"] = cert.criterion2
         figures[f"{name}.gains"] = (f"{d.controller.type} kp={d.controller.kp} kd={d.controller.kd}"

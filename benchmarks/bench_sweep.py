@@ -48,8 +48,12 @@ REPEAT = 2
 
 # --------------------------------------------------------------------------- part 1: the SciPy loop
 
-def scipy_loop(design, sample, duration=DURATION, saturation="scaled"):
-    """The closed loop as a user writes it for solve_ivp: state (x, y, theta, u, integral of e_x, e_y)."""
+def scipy_loop(design, sample, duration=DURATION, saturation="scaled", signals=None):
+    """The closed loop as a user writes it for solve_ivp: state (x, y, theta, u, integral of e_x, e_y).
+
+    ``signals = (noise, disturbance)``, arrays per sample, adds the run's measurement noise to the pose the
+    controller sees and its disturbance to the command, each held over its sample as in the sweep.
+    """
     c, ref, plant = design.controller, design.reference, design.plant
     kp, ki, kd = c.kp, c.ki, c.kd
     r_m, d_m, wmax = plant.wheel_radius, plant.track_width, plant.wheel_speed_max
@@ -57,13 +61,21 @@ def scipy_loop(design, sample, duration=DURATION, saturation="scaled"):
     R, V, (cx, cy) = ref.radius, ref.speed, ref.center
     W, u_min, Ts = V / R, c.guard_floor, c.sample_time
 
+    noise, dist = signals if signals is not None else (None, None)
+
     def rhs(t, z):
         px, py, th, u, ix, iy = z
+        qx, qy, qt = px, py, th  # what the controller measures
+        nx = ny = 0.0
+        if noise is not None:
+            k = min(int(t / Ts), len(noise) - 1)
+            qx, qy, qt = px + noise[k][0], py + noise[k][1], th + noise[k][2]
+            nx, ny = dist[k][0], dist[k][1]
         cw, sw = math.cos(W * t), math.sin(W * t)
-        ex, ey = px - (cx + R * cw), py - (cy + R * sw)
-        ct, st = math.cos(th), math.sin(th)
-        vx = -V * W * cw - kp * ex - kd * (u * ct + V * sw) - ki * ix
-        vy = -V * W * sw - kp * ey - kd * (u * st - V * cw) - ki * iy
+        ex, ey = qx - (cx + R * cw), qy - (cy + R * sw)
+        ct, st = math.cos(qt), math.sin(qt)
+        vx = -V * W * cw - kp * ex - kd * (u * ct + V * sw) - ki * ix + nx
+        vy = -V * W * sw - kp * ey - kd * (u * st - V * cw) - ki * iy + ny
         ug = u if abs(u) >= u_min else math.copysign(u_min, u if u else 1.0)
         at, om = vx * ct + vy * st, (vy * ct - vx * st) / ug
         wr, wl = (u + om * d_m / 2) / r_m, (u - om * d_m / 2) / r_m
@@ -74,6 +86,8 @@ def scipy_loop(design, sample, duration=DURATION, saturation="scaled"):
             dix = diy = 0.0
             at = at * wmax / peak if saturation == "scaled" else (r_m * (wr + wl) / 2 - u) / Ts
         v, w = r_p * (wr + wl) / 2, r_p * (wr - wl) / d_p
+        if noise is not None:  # the plant moves along its true heading
+            ct, st = math.cos(th), math.sin(th)
         return [v * ct, v * st, w, at, dix, diy]
     z0 = [*sample.initial_state, design.initial.speed, 0.0, 0.0]
     return solve_ivp(rhs, (0.0, duration), z0, method="RK45", rtol=1e-6, max_step=0.1)
@@ -91,12 +105,17 @@ def cli_cpu_per_run(runs):
     return (_children_cpu() - before) / runs, time.perf_counter() - start
 
 
-def baseline_cpu_per_run(design, spec, saturation):
+def baseline_cpu_per_run(design, spec, saturation, with_signals=False, runs=BASELINE_RUNS):
     out = []
-    for k in range(BASELINE_RUNS):
+    for k in range(runs):
         sample = mc.sample_run(design, 0, k, spec)
+        signals = None
+        if with_signals:  # the run's own noise and disturbance, as the sweep draws them
+            d = mc.run_design(design, sample, spec)
+            t = d.sample_times()
+            signals = (d.noise.samples(t.size).tolist(), d.disturbance.samples(t, d.controller.sample_time).tolist())
         start = time.process_time()
-        sol = scipy_loop(design, sample, saturation=saturation)
+        sol = scipy_loop(design, sample, saturation=saturation, signals=signals)
         out.append((time.process_time() - start, sol))
     return statistics.median(c for c, _ in out), out
 
@@ -273,6 +292,8 @@ def main():
         base_stiff.append(cpu)
         sols["follow"] = sol
     c1000, w1000 = cli_cpu_per_run(1000)
+    # the same closed loop as the sweep's, with its noise and disturbance: what matching its statistics costs
+    signals_cpu, sols["signals"] = baseline_cpu_per_run(design, spec, "scaled", with_signals=True, runs=2)
     cand_cpu, scaled, stiff = statistics.median(cand), statistics.median(base_scaled), statistics.median(base_stiff)
     report("bench_sweep", {
         "duration_s_per_run": DURATION,
@@ -287,8 +308,11 @@ def main():
         "ratio_cpu_vs_scipy_scaled": round(scaled / cand_cpu, 1),
         "ratio_cpu_vs_scipy_follow": round(stiff / cand_cpu, 1),
         "ratio_1000_runs_vs_scipy_scaled": round(scaled / c1000, 1),
+        "scipy_loop_scaled_with_noise_and_disturbance_cpu_ms_per_run": round(signals_cpu * 1e3, 1),
+        "ratio_cpu_vs_scipy_with_noise_and_disturbance": round(signals_cpu / cand_cpu, 1),
         "scipy_scaled_max_error_rel_diff_vs_sweep": float(f"{agreement(design, spec, sols['scaled']):.3g}"),
         "scipy_follow_max_error_rel_diff_vs_sweep": float(f"{agreement(design, spec, sols['follow']):.3g}"),
+        "scipy_signals_max_error_rel_diff_vs_sweep": float(f"{agreement(design, spec, sols['signals']):.3g}"),
         "ops_per_sample": {k: round(v, 1) for k, v in ops.items()},
         "casadi_instructions": raw,
         "kernel_ns_per_sample": round(kernel, 1),
