@@ -153,11 +153,14 @@ def test_make_pil_is_the_documented_command(runs, tmp_path):
 def test_exit_status_faults_and_timeout(runs, tmp_path):
     export_dir, _ = runs("default", "float")
     tools = pil.find_tools()
-    with pytest.raises(ExportError, match=r"no exit after 0\.2 s"):
-        pil.run_qemu(export_dir, tools, timeout_s=0.2)
     d = _copy(export_dir, tmp_path)
     main = d / "example" / "main.c"
     original = main.read_text()
+    # a firmware that never exits (not a slow scenario: the scenario's length is no timeout)
+    main.write_text(original.replace("    fd_init_state(&state", "    for (;;) {\n    }\n    fd_init_state(&state"))
+    subprocess.run([tools.make, "-s", "-C", str(d / "pil"), "arm/fd_example.elf"], check=True, capture_output=True)
+    with pytest.raises(ExportError, match=r"no exit after 0\.2 s"):
+        pil.run_qemu(d, tools, timeout_s=0.2)
     for change, status in ((("    fd_init_state(&state", "    return 3;\n    fd_init_state(&state"), 3),
                            # a store to an unmapped address: bus fault, the start-up's handler exits 1
                            (("    fd_init_state(&state",

@@ -21,7 +21,7 @@ and C, and :mod:`flatdesign.symbolic.proofs` proves the equivalence conditions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 
 import sympy as sp
 
@@ -81,7 +81,6 @@ class Derivation:
     actuator_feedback: dict    # actuator input -> expr(x, a)
     actuated_dynamics: tuple   # the plant's f with inputs written through the actuators (model B)
     charts: tuple              # ChartMaps per branch
-    jacobians: dict            # name -> sp.Matrix
     # The plant's held-input flow in actuator inputs (the plant inputs when there is no actuator
     # model), not simplified: simplify would rewrite sinc into a quotient that cancels badly. () without one.
     actuated_flow: tuple = ()
@@ -89,6 +88,27 @@ class Derivation:
     @property
     def parameters(self):
         return self.plant.parameters
+
+    @cached_property
+    def jacobians(self) -> dict:
+        """name -> sp.Matrix: of ``rho`` and the actuator feedback (state, command) and of each chart's maps.
+
+        Computed on first use: simplifying them took a quarter (DDWMR) to two thirds (car) of a
+        derivation, and a simulation, a sweep or an export needs none of them.
+        """
+        system, plant = self.prolonged, self.plant
+        x, a = sp.Matrix(system.state), sp.Matrix(self.command)
+        rho_vec = sp.Matrix([self.feedback[w] for w in system.inputs])
+        jac = {"feedback_wrt_state": rho_vec.jacobian(x), "feedback_wrt_command": rho_vec.jacobian(a)}
+        if self.actuator_feedback:
+            wheels = sp.Matrix([self.actuator_feedback[k] for k in plant.actuators.inputs])
+            jac["actuators_wrt_state"] = wheels.jacobian(x).applyfunc(_simplify)
+            jac["actuators_wrt_command"] = wheels.jacobian(a).applyfunc(_simplify)
+        for chart in self.charts:
+            jet = sp.Matrix(chart.jet)
+            jac[f"{chart.name}_state_wrt_jet"] = sp.Matrix([chart.state[s] for s in system.state]).jacobian(jet)
+            jac[f"{chart.name}_inputs_wrt_jet"] = sp.Matrix([chart.inputs[s] for s in system.inputs]).jacobian(jet)
+        return jac
 
 
 def lie_derivative(expr, state, dynamics):
@@ -240,21 +260,6 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
     charts = tuple(_chart_maps(plant, system, chart, degrees, feedback, command, actuator_inverse)
                    for chart in plant.charts)
 
-    x = sp.Matrix(system.state)
-    a = sp.Matrix(command)
-    jac = {
-        "feedback_wrt_state": rho_vec.jacobian(x),
-        "feedback_wrt_command": rho_vec.jacobian(a),
-    }
-    if actuator_feedback:
-        wheels = sp.Matrix([actuator_feedback[k] for k in plant.actuators.inputs])
-        jac["actuators_wrt_state"] = wheels.jacobian(x).applyfunc(_simplify)
-        jac["actuators_wrt_command"] = wheels.jacobian(a).applyfunc(_simplify)
-    for chart in charts:
-        jet = sp.Matrix(chart.jet)
-        jac[f"{chart.name}_state_wrt_jet"] = sp.Matrix([chart.state[s] for s in system.state]).jacobian(jet)
-        jac[f"{chart.name}_inputs_wrt_jet"] = sp.Matrix([chart.inputs[s] for s in system.inputs]).jacobian(jet)
-
     return Derivation(
         plant=plant, prolonged=system, relative_degrees=degrees,
         flat_coordinates=tuple(coordinates), coordinate_jet=tuple(coordinate_jet),
@@ -262,7 +267,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
         singular_set=singular,
         feedback=feedback, actuator_inverse=actuator_inverse, actuator_feedback=actuator_feedback,
         actuated_dynamics=actuated,
-        charts=charts, jacobians=jac, actuated_flow=_actuated_flow(plant))
+        charts=charts, actuated_flow=_actuated_flow(plant))
 
 
 def _actuated_flow(plant):

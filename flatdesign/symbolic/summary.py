@@ -359,6 +359,11 @@ def latex_equations(plant=None) -> list[tuple[str, str]]:
     if fp.actuators is not None:
         out.append((f"Actuated model: actuator inputs ${symbols(fp.actuators.inputs)}$",
                     eqs((dot[s], f) for s, f in zip(fp.state, D.actuated_dynamics))))
+    if fp.held_flow is not None:
+        h = fp.held_flow.step
+        flow_names = {x: sp.Symbol(names.get(x, sp.latex(x)) + f"({sp.latex(h)})") for x in fp.state}
+        out.append((f"Held-input flow (the simulator's exact step over ${sp.latex(h)}$, inputs held; proved)",
+                    eqs((flow_names[x], e) for x, e in zip(fp.state, fp.held_flow.state))))
     if fp.prolongations:
         out.append((f"Prolonged system (Class I prolongation of ${symbols(p.input for p in fp.prolongations)}$)",
                     eqs((dot[s], f) for s, f in zip(D.prolonged.state, D.prolonged.dynamics))))
