@@ -93,8 +93,8 @@ class Derivation:
     def jacobians(self) -> dict:
         """name -> sp.Matrix: of ``rho`` and the actuator feedback (state, command) and of each chart's maps.
 
-        Computed on first use: simplifying them took a quarter (DDWMR) to two thirds (car) of a
-        derivation, and a simulation, a sweep or an export needs none of them.
+        Computed on first use: simplifying them took a quarter to two thirds of a built-in
+        plant's derivation, and a simulation, a sweep or an export needs none of them.
         """
         system, plant = self.prolonged, self.plant
         x, a = sp.Matrix(system.state), sp.Matrix(self.command)
