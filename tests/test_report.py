@@ -197,6 +197,19 @@ def test_render_notebook_embeds_figures_and_loads_nothing_from_the_network(tmp_p
     assert "https://" not in "".join(re.findall(r"<(?:script|link)[^>]*>", text))
 
 
+def test_render_notebook_talks_to_its_kernel_over_a_private_unix_socket(tmp_path, capfd, monkeypatch):
+    # Over localhost TCP any local user can reach the kernel (ipykernel warns so on every notebook).
+    monkeypatch.setattr(report.tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    nb = _notebook(tmp_path / "where.ipynb",
+                   "import os\nfrom ipykernel.kernelapp import IPKernelApp\napp = IPKernelApp.instance()\n"
+                   "print('transport', app.transport, oct(os.stat(os.path.dirname(app.ip)).st_mode & 0o777))")
+    page = report.render_notebook(nb, tmp_path)
+    assert "transport ipc 0o700" in page.read_text()
+    assert "without encryption" not in capfd.readouterr().err
+    assert list((tmp_path / "tmp").iterdir()) == []  # the private directory and its sockets are gone
+
+
 def test_copy_mathjax_replaces_an_older_copy(tmp_path):
     stale = tmp_path / "mathjax" / "stale.js"
     stale.parent.mkdir()

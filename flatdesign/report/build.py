@@ -137,12 +137,19 @@ def render_notebook(path: Path, out_dir: Path) -> Path:
     """
     import nbformat
     from nbclient import NotebookClient
+    from traitlets.config import Config
 
     nb = nbformat.read(path, as_version=4)
     os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
-    client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=KERNEL,
-                            resources={"metadata": {"path": str(path.parent)}})
-    client.execute()  # raises CellExecutionError on any cell error
+    # The kernel talks over Unix sockets in a private (0700) directory, not over localhost TCP, which
+    # any local user can reach (and ipykernel warns about on every notebook).
+    with tempfile.TemporaryDirectory(prefix="flatdesign-kernel-") as private:
+        config = Config()
+        config.KernelManager.transport = "ipc"
+        config.KernelManager.ip = os.path.join(private, "kernel")
+        client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=KERNEL, config=config,
+                                resources={"metadata": {"path": str(path.parent)}})
+        client.execute()  # raises CellExecutionError on any cell error
     # (nbclient's store_widget_state=False breaks on Output widgets, so the state is removed here.)
     nb.metadata.pop("widgets", None)
     body, _ = html_exporter().from_notebook_node(nb)
