@@ -1,5 +1,7 @@
 """Malformed plant descriptions get a clear flatdesign error naming what is wrong."""
 
+import dataclasses
+
 import pytest
 import sympy as sp
 
@@ -256,6 +258,8 @@ ARC = (x + v * h * sp.cos(th), y + v * h * sp.sin(th), th + om * h)  # shape onl
 @pytest.mark.parametrize("flow, error, match", [
     ("x + v*h", PlantTypeError, "expected a HeldInputFlow"),
     (HeldInputFlow(v, ARC), PlantDescriptionError, "held_flow.step: v is already"),
+    # a prolongation symbol as the step: not the plant's input, yet the controller's state
+    (HeldInputFlow(u, tuple(e.subs(h, u) for e in ARC)), PlantDescriptionError, "held_flow.step: u is already"),
     (HeldInputFlow(h, ARC[:2]), PlantDescriptionError, r"held_flow.state: expected 3 expressions .*got 2"),
     (HeldInputFlow(h, (ARC[0], ARC[1], th + a * h)), PlantDescriptionError, r"held_flow.state\[2\] uses \['a'\]"),
 ])
@@ -269,3 +273,18 @@ def test_held_flow_fields_are_checked():
         HeldInputFlow("h", ARC)
     with pytest.raises(PlantTypeError, match="HeldInputFlow.state"):
         HeldInputFlow(h, ("x + v*h", y, th))
+
+
+def test_held_flow_step_is_not_an_actuator_input():
+    # The simulator writes v and omega through the wheel speeds into the flow: a step named w_R would be
+    # replaced by the wheel speed itself (a wrong step accepted and simulated before).
+    m = ddwmr
+    flow = tuple(e.subs(m.h, m.w_R) for e in m.plant().held_flow.state)
+    with pytest.raises(PlantDescriptionError, match="held_flow.step: w_R is already a state, input, actuator input"):
+        dataclasses.replace(m.plant(), held_flow=HeldInputFlow(m.w_R, flow))
+
+
+@pytest.mark.parametrize("constant", [float("nan"), float("inf"), sp.zoo, -sp.oo])
+def test_held_flow_constants_are_finite(constant):
+    with pytest.raises(PlantDescriptionError, match=r"HeldInputFlow.state\[1\]: expected a finite expression, got"):
+        HeldInputFlow(h, (ARC[0], ARC[1] + constant, ARC[2]))

@@ -265,7 +265,11 @@ class HeldInputFlow:
     def __post_init__(self):
         if not isinstance(self.step, sp.Symbol):
             raise PlantTypeError(f"HeldInputFlow.step: expected a SymPy symbol, got {describe(self.step)}")
-        object.__setattr__(self, "state", _expressions(self.state, "HeldInputFlow.state"))
+        state = _expressions(self.state, "HeldInputFlow.state")
+        for i, expr in enumerate(state):
+            if expr.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
+                raise PlantDescriptionError(f"HeldInputFlow.state[{i}]: expected a finite expression, got {expr}")
+        object.__setattr__(self, "state", state)
 
 
 def planar_arc_flow(position: tuple, heading: sp.Symbol, speed, turn_rate, step: sp.Symbol) -> tuple:
@@ -508,9 +512,12 @@ class FlatPlant:
         flow = self.held_flow
         if not isinstance(flow, HeldInputFlow):
             raise PlantTypeError(f"FlatPlant.held_flow: expected a HeldInputFlow, got {describe(flow)}")
-        if flow.step in set(state) | set(inputs) | set(params):
-            raise PlantDescriptionError(f"FlatPlant.held_flow.step: {flow.step} is already a state, input or "
-                                        f"parameter; expected a symbol of its own")
+        # Not an actuator input either: the simulator writes the plant inputs through the actuators into the flow.
+        taken = {*state, *inputs, *params, *self.actuator_inputs,
+                 *(s for p in self.prolongations for s in (p.state, p.derivative))}
+        if flow.step in taken:
+            raise PlantDescriptionError(f"FlatPlant.held_flow.step: {flow.step} is already a state, input, actuator "
+                                        f"input, prolongation symbol or parameter; expected a symbol of its own")
         if len(flow.state) != len(state):
             raise PlantDescriptionError(f"FlatPlant.held_flow.state: expected {len(state)} expressions (one per "
                                         f"state), got {len(flow.state)}")
