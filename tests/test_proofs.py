@@ -308,3 +308,44 @@ def test_held_input_flow_refutes_a_quotient_undefined_at_zero_turn_rate():
     result = proofs.held_input_flow(_with_flow(m, quotient))
     assert result.status == proofs.REFUTED and result.details["solves_dynamics"] is True
     assert result.counterexample["check"] == "flow of p_x at omega = 0"
+
+
+def test_held_input_flow_refutes_a_quotient_guarded_by_a_piecewise():
+    # Finite at omega = 0 as written, but next to it (w_R = w_L (1 + 1e-12)) the quotient cancels to
+    # 3e-6 m per 10 ms sample, where the sinc arc is exact: it was proved and simulated before.
+    m = ddwmr
+    line = (m.p_x + m.v * m.h * sp.cos(m.theta), m.p_y + m.v * m.h * sp.sin(m.theta), m.theta)
+    quotient = (m.p_x + m.v * (sp.sin(m.theta + m.omega * m.h) - sp.sin(m.theta)) / m.omega,
+                m.p_y - m.v * (sp.cos(m.theta + m.omega * m.h) - sp.cos(m.theta)) / m.omega, m.theta + m.omega * m.h)
+    guarded = [sp.Piecewise((s, sp.Eq(m.omega, 0)), (q, True)) for s, q in zip(line, quotient)]
+    result = proofs.held_input_flow(_with_flow(m, guarded))
+    assert result.status == proofs.REFUTED and result.details["zero_inputs"] is False
+    assert result.counterexample["check"] == "flow of p_x at omega = 0"
+    assert result.counterexample["lhs"] == "a quotient by omega"
+
+
+def _dragged_mass(flow):
+    """A mass whose actuator model reads the state: the force is the thrust less a drag, F = T - c v."""
+    from flatdesign.symbolic.derivation import derive
+    from flatdesign.symbolic.plant import Actuators, FlatChart, FlatPlant, HeldInputFlow
+    p, v, F, T = sp.symbols("p v F T", real=True)
+    m, c, h = sp.symbols("m c h", positive=True)
+    flow = flow(p, v, F, m, c, h)
+    return derive(FlatPlant(name="dragged", state=(p, v), inputs=(F,), dynamics=(v, F / m), flat_output=(p,),
+                            parameters=(m, c), charts=(FlatChart("all", signs={}, state={v: jet_symbol(p, 1)}),),
+                            actuators=Actuators(inputs=(T,), plant_inputs={F: T - c * v}),
+                            held_flow=HeldInputFlow(h, flow)))
+
+
+def test_held_input_flow_holds_the_actuators_where_the_actuator_model_reads_the_state():
+    # The flow with F held solves x' = f(x, F), but the simulator holds T, and F = T - c v does not stay put:
+    # that flow was proved and simulated before (v(1) = 2.0 for 1.63 at p = 0, v = 1, T = 2, m = c = 1).
+    held_force = _dragged_mass(lambda p, v, F, m, c, h: (p + v * h + F * h**2 / (2 * m), v + F * h / m))
+    result = proofs.held_input_flow(held_force)
+    assert result.status == proofs.REFUTED and result.counterexample["check"] == "d/dh flow of v = v' (actuators held)"
+    # the flow with the thrust held (F its value at the start) is proved
+    def held_thrust(p, v, F, m, c, h):
+        decay = 1 - sp.exp(-c * h / m)
+        return p + v * h + F / c * (h - m / c * decay), v + F / c * decay
+
+    assert proofs.held_input_flow(_dragged_mass(held_thrust)).status == proofs.PROVED

@@ -631,6 +631,11 @@ def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
                      for a in plant.actuators.inputs)
 
 
+def _denominators(expr) -> set:
+    """The bases of the negative powers in ``expr`` (as written: inside a Piecewise too)."""
+    return {p.base for p in sp.sympify(expr).atoms(sp.Pow) if p.exp.is_negative}
+
+
 def held_input_flow(D: Derivation) -> Proof:
     """Prove that the plant's declared held-input flow solves its dynamics.
 
@@ -641,7 +646,12 @@ def held_input_flow(D: Derivation) -> Proof:
     holds at ``a = 0`` too. It is also checked as written with each input
     zero and with all of them zero: the flow must be finite there (a
     quotient such as ``sin(a) / a`` written without ``sinc`` is ``0 / 0``,
-    refuted) and solve the dynamics. ``NOT_PROVED`` without a declared flow.
+    refuted), divide by nothing that vanishes there (not even inside a
+    ``Piecewise``: next to the zero such a quotient cancels to a few
+    digits) and solve the dynamics. Where the actuator model reads the
+    state, holding the actuators does not hold the plant inputs: the flow
+    written through the actuators is then proved against the actuated
+    dynamics instead. ``NOT_PROVED`` without a declared flow.
 
     Parameters
     ----------
@@ -670,26 +680,38 @@ def held_input_flow(D: Derivation) -> Proof:
     if plant.held_flow is None:
         return Proof("held_input_flow", False, statement, {"declared": False}, status=NOT_PROVED)
     h, flow = plant.held_flow.step, plant.held_flow.state
-    quotient = [sp.sympify(e).replace(sp.sinc, lambda a: sp.sin(a) / a) for e in flow]
+    # The simulator holds the actuators: where an actuator model reads the state, the plant inputs are not
+    # held, so the flow to prove is the actuated one against the actuated dynamics.
+    actuated = plant.actuators is not None and any(e.free_symbols & set(plant.state)
+                                                   for e in plant.actuators.plant_inputs.values())
+    held, dynamics = (D.actuated_flow, D.actuated_dynamics) if actuated else (flow, plant.dynamics)
+    quotient = [sp.sympify(e).replace(sp.sinc, lambda a: sp.sin(a) / a) for e in held]
     tally = _Tally()
     start = tally.all((f"flow of {x} at h = 0", e.subs(h, 0), x, None) for x, e in zip(plant.state, flow))
     along = dict(zip(plant.state, quotient))
-    solves = tally.all((f"d/dh flow of {x} = {x}'", sp.diff(q, h), f.subs(along, simultaneous=True), None)
-                       for x, q, f in zip(plant.state, quotient, plant.dynamics))
+    solves = tally.all((f"d/dh flow of {x} = {x}'" + (" (actuators held)" if actuated else ""), sp.diff(q, h),
+                        f.subs(along, simultaneous=True), None)
+                       for x, q, f in zip(plant.state, quotient, dynamics))
     # Where an input vanishes (zero speed, zero turn rate) the flow must still be defined as written:
     # sinc(0) = 1, but a quotient sin(a) / a is 0 / 0 there, as in the simulator.
     resting = True
     for zero in [{u0: 0} for u0 in plant.inputs] + ([{u0: 0 for u0 in plant.inputs}] if len(plant.inputs) > 1 else []):
         where = ", ".join(f"{u0} = 0" for u0 in zero)
+        point = {str(u0): "0" for u0 in zero}
         at = [sp.sympify(e).subs(zero) for e in flow]
-        for x, e in zip(plant.state, at):
-            if e.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
-                tally.record(f"flow of {x} at {where}", Verdict(REFUTED, {"point": {str(u0): "0" for u0 in zero},
-                                                                        "lhs": str(e), "rhs": "a finite value"}))
+        for x, e, written in zip(plant.state, at, flow):
+            # A quotient guarded by a Piecewise is finite at the input's zero, yet next to it (driving almost
+            # straight) it cancels to a few digits: a denominator that vanishes there is refused as well.
+            vanishing = [b for b in _denominators(written) if sp.simplify(b.subs(zero)) == 0]
+            if e.has(sp.nan, sp.zoo, sp.oo, -sp.oo) or vanishing:
+                lhs = str(e) if not vanishing else f"a quotient by {vanishing[0]}"
+                tally.record(f"flow of {x} at {where}", Verdict(REFUTED, {"point": point, "lhs": lhs,
+                                                                        "rhs": "a finite value"}))
                 resting = False
-        resting &= tally.all((f"d/dh flow of {x} = {x}' at {where}", sp.diff(e, h),
-                              f.subs(zero).subs(dict(zip(plant.state, at)), simultaneous=True), None)
-                             for x, e, f in zip(plant.state, at, plant.dynamics))
+        if not actuated:  # (an input held at zero; with the actuators held, it does not stay zero)
+            resting &= tally.all((f"d/dh flow of {x} = {x}' at {where}", sp.diff(e, h),
+                                  f.subs(zero).subs(dict(zip(plant.state, at)), simultaneous=True), None)
+                                 for x, e, f in zip(plant.state, at, plant.dynamics))
     return Proof("held_input_flow", tally.status == PROVED, statement,
                  {"declared": True, "starts_at_state": start, "solves_dynamics": solves, "zero_inputs": resting},
                  status=tally.status, counterexample=tally.counterexample)
