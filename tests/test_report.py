@@ -13,6 +13,7 @@ import json
 import os
 import re
 import shutil
+import tempfile
 from pathlib import Path
 
 import nbformat
@@ -197,17 +198,21 @@ def test_render_notebook_embeds_figures_and_loads_nothing_from_the_network(tmp_p
     assert "https://" not in "".join(re.findall(r"<(?:script|link)[^>]*>", text))
 
 
-def test_render_notebook_talks_to_its_kernel_over_a_private_unix_socket(tmp_path, capfd, monkeypatch):
+@pytest.mark.parametrize("deep", [False, True], ids=["short-tmpdir", "tmpdir-too-deep-for-a-socket"])
+def test_render_notebook_talks_to_its_kernel_over_a_private_unix_socket(tmp_path, capfd, monkeypatch, deep):
     # Over localhost TCP any local user can reach the kernel (ipykernel warns so on every notebook).
-    monkeypatch.setattr(report.tempfile, "tempdir", str(tmp_path / "tmp"))
-    (tmp_path / "tmp").mkdir()
+    short = Path(tempfile.mkdtemp(prefix="fdk-", dir="/tmp"))
+    monkeypatch.setattr(report.tempfile, "tempdir", str(tmp_path / ("d" * 120) if deep else short))
+    (tmp_path / ("d" * 120)).mkdir()
     nb = _notebook(tmp_path / "where.ipynb",
                    "import os\nfrom ipykernel.kernelapp import IPKernelApp\napp = IPKernelApp.instance()\n"
                    "print('transport', app.transport, oct(os.stat(os.path.dirname(app.ip)).st_mode & 0o777))")
     page = report.render_notebook(nb, tmp_path)
     assert "transport ipc 0o700" in page.read_text()
     assert "without encryption" not in capfd.readouterr().err
-    assert list((tmp_path / "tmp").iterdir()) == []  # the private directory and its sockets are gone
+    assert list(short.iterdir()) == [] and list((tmp_path / ("d" * 120)).iterdir()) == []  # the sockets are gone
+    monkeypatch.undo()  # capfd's teardown makes a temporary file too
+    short.rmdir()
 
 
 def test_copy_mathjax_replaces_an_older_copy(tmp_path):

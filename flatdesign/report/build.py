@@ -22,6 +22,7 @@ Outputs in ``reports/`` (kept out of git):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -128,6 +129,27 @@ def notebooks() -> list[Path]:
     return sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 
 
+#: Longest Unix socket path (sun_path is 108 bytes on Linux, 104 on the BSDs), with room for the port suffix.
+_MAX_SOCKET_PATH = 100
+
+
+def _kernel_socket_dir():
+    """A private (0700) temporary directory for the notebook kernel's Unix sockets, or a null context.
+
+    Over localhost TCP any local user can reach the kernel (ipykernel warns about it on every
+    notebook); Unix sockets in a directory only the user can enter cannot be. A temporary directory
+    too deep for a socket path falls back to ``/tmp``; without Unix sockets (Windows) the kernel
+    keeps TCP.
+    """
+    if os.name != "posix":
+        return contextlib.nullcontext(None)
+    base = tempfile.gettempdir()
+    longest = os.path.join(base, "flatdesign-kernel-" + "x" * 8, "kernel-99999")
+    if len(longest.encode()) > _MAX_SOCKET_PATH:
+        base = "/tmp"
+    return tempfile.TemporaryDirectory(prefix="flatdesign-kernel-", dir=base)
+
+
 def render_notebook(path: Path, out_dir: Path) -> Path:
     """Execute ``path`` headless with an explicit kernel and timeout; write self-contained HTML.
 
@@ -141,12 +163,11 @@ def render_notebook(path: Path, out_dir: Path) -> Path:
 
     nb = nbformat.read(path, as_version=4)
     os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
-    # The kernel talks over Unix sockets in a private (0700) directory, not over localhost TCP, which
-    # any local user can reach (and ipykernel warns about on every notebook).
-    with tempfile.TemporaryDirectory(prefix="flatdesign-kernel-") as private:
+    with _kernel_socket_dir() as private:
         config = Config()
-        config.KernelManager.transport = "ipc"
-        config.KernelManager.ip = os.path.join(private, "kernel")
+        if private is not None:
+            config.KernelManager.transport = "ipc"
+            config.KernelManager.ip = os.path.join(private, "kernel")
         client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=KERNEL, config=config,
                                 resources={"metadata": {"path": str(path.parent)}})
         client.execute()  # raises CellExecutionError on any cell error
