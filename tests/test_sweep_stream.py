@@ -378,3 +378,15 @@ def test_resume_names_a_symbolic_link(tmp_path, capsys):
     assert main(["sweep", "--resume", str(link)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "got a symbolic link" in err[0], err
+
+
+def test_fingerprint_covers_how_the_plant_is_stepped(tmp_path):
+    """Records made with RK4 substeps differ in the last digits from exact-flow ones: never resumed together."""
+    spec = mc.SweepSpec(duration=0.5)
+    default, dynamic = load_design("default"), load_design("dynamic")
+    assert mc.design_fingerprint(default, spec) != mc.design_fingerprint(default, spec, 4)  # exact flow vs RK4
+    assert mc.design_fingerprint(dynamic, spec) == mc.design_fingerprint(dynamic, spec, 4)  # RK4 either way
+    path = tmp_path / "rk4.rec"
+    mc.sweep(default, runs=2, seed=1, spec=spec, progress=False, records=path, substeps=4)
+    with pytest.raises(ParameterError, match="fingerprint"):
+        mc.sweep(default, runs=2, seed=1, spec=spec, progress=False, resume=path)

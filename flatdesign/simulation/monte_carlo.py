@@ -405,11 +405,13 @@ def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
     return sample, simulate(run_design(design, sample, spec), plant_params=sample.plant)
 
 
-def design_fingerprint(design, spec: SweepSpec) -> str:
+def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> str:
     """Short hash of everything that determines a run (chunks must agree on it); the same in every process.
 
-    It covers the plant (by name) and every value of the design and the
-    spec, not the plant model's Python objects (whose ``repr`` holds memory
+    It covers the plant (by name), every value of the design and the spec,
+    and how the plant is stepped (:func:`~flatdesign.simulation.simulator.plant_integrator`:
+    records made with RK4 substeps are not resumed or merged with exact-flow
+    ones), not the plant model's Python objects (whose ``repr`` holds memory
     addresses, different in each process).
 
     Examples
@@ -418,9 +420,10 @@ def design_fingerprint(design, spec: SweepSpec) -> str:
     >>> design_fingerprint(load_design("default"), SweepSpec()) == design_fingerprint(load_design("default"), SweepSpec())
     True
     """
+    from flatdesign.simulation.simulator import plant_integrator
     parts = [design.model.name, repr(design.plant.values), repr(design.reference), repr(design.controller),
              repr(design.initial.values), repr(design.duration), repr(design.disturbance), repr(design.noise),
-             design.name, design.description, repr(design.sweep), repr(spec)]
+             design.name, design.description, repr(design.sweep), repr(spec), plant_integrator(design.model, substeps)]
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
 
 
@@ -793,7 +796,7 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
         raise ParameterError("records: expected either a new records file or --resume of an old one, got both")
     start = time.perf_counter()
     base = _base_design(design, spec)
-    fingerprint = design_fingerprint(base, spec)
+    fingerprint = design_fingerprint(base, spec, substeps)
     job = batch_job(design, seed, spec, substeps) if len(todo) else None
     layout = record_layout(job) if job is not None else {"index": ("<i8", 1), "bits": ("u1", 1)}
     header = _header(design, fingerprint, seed, runs, chunk, spec)
