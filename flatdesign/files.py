@@ -57,6 +57,7 @@ from pathlib import Path
 from flatdesign.errors import OutputPathError, ParameterError
 
 __all__ = ["DESIGN_FILE_MAX_BYTES", "PART_FILE_MAX_BYTES", "MAX_NESTING", "file_kind", "check_path",
+           "check_not_an_input",
            "read_text", "parse_toml", "nesting_depth", "check_writable", "write_text_atomic", "prepare_directory"]
 
 DESIGN_FILE_MAX_BYTES = 1 << 20
@@ -321,6 +322,49 @@ def check_writable(path, what: str = "output", error=OutputPathError) -> Path:
     os.close(fd)
     os.unlink(tmp)
     return p
+
+
+def _same_file(a: str, b: str) -> bool:
+    if os.path.abspath(a) == os.path.abspath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)  # another name of one file (a hard or symbolic link)
+    except OSError:  # one of them does not exist (yet)
+        return False
+
+
+def check_not_an_input(flag: str, path, inputs, error=ParameterError) -> None:
+    """Refuse an output ``path`` that names one of the command's input files: writing it would destroy it.
+
+    ``inputs`` holds ``(flag, path)`` pairs; a path that is no existing file (a built-in design's
+    name, say) is no input to protect. ``flag`` names the output's option in the message.
+
+    Parameters
+    ----------
+    flag : str
+        The output's option, e.g. ``"--output"``.
+    path : str or os.PathLike
+        The output file.
+    inputs : iterable of (str, str or os.PathLike or None)
+        The input options and their paths (None: not given).
+    error : type
+        The exception raised.
+
+    Examples
+    --------
+    >>> check_not_an_input("--output", os.__file__, [("--design", os.__file__)])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    flatdesign.errors.ParameterError: output: expected a file other than the --design file, got --output ...
+    >>> check_not_an_input("--output", "result.json", [("--design", "default")])  # a built-in name: no file
+    """
+    out = os.fspath(path)
+    for in_flag, in_path in inputs:
+        if in_path is None or not os.path.isfile(in_path):
+            continue
+        if _same_file(out, os.fspath(in_path)):
+            raise error(f"{flag.lstrip('-')}: expected a file other than the {in_flag} file, got {flag} {out} and "
+                        f"{in_flag} {os.fspath(in_path)} (writing it would replace it)")
 
 
 def write_text_atomic(path, text: str, what: str = "output", error=OutputPathError) -> Path:

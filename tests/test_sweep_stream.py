@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -390,3 +391,24 @@ def test_fingerprint_covers_how_the_plant_is_stepped(tmp_path):
     mc.sweep(default, runs=2, seed=1, spec=spec, progress=False, records=path, substeps=4)
     with pytest.raises(ParameterError, match="fingerprint"):
         mc.sweep(default, runs=2, seed=1, spec=spec, progress=False, resume=path)
+
+
+def test_output_never_replaces_the_design_or_a_merged_part(tmp_path, capsys):
+    design = tmp_path / "my_design.toml"
+    design.write_text((Path(__file__).resolve().parents[1] / "flatdesign" / "designs" / "default.toml").read_text())
+    before = design.read_bytes()
+    link = tmp_path / "alias.toml"
+    os.link(design, link)  # another name of the same file (a symbolic link is refused as an output anyway)
+    for out in (design, link):
+        assert main(["sweep", "--design", str(design), "--runs", "2", "--duration", "1", "--output", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "other than the --design file" in err[0], err
+    assert design.read_bytes() == before
+    part = tmp_path / "part1.json"
+    assert main(["sweep", "--runs", "2", "--duration", "1", "--chunk", "1/1", "--output", str(part)]) == 0
+    kept = part.read_bytes()
+    capsys.readouterr()
+    assert main(["sweep", "--merge", str(part), "--output", str(part)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other than the --merge file" in err[0], err
+    assert part.read_bytes() == kept

@@ -56,11 +56,12 @@ def run(args) -> int:
         raise ParameterError(f"format: --format {args.format} needs --plot DIR (the directory of the figures)")
     if args.save is not None:  # a bad file name or path fails before the simulation too
         from flatdesign.errors import OutputPathError
-        from flatdesign.files import check_path, check_writable
+        from flatdesign.files import check_not_an_input, check_path, check_writable
         from flatdesign.report.timeseries import time_series_format
         check_path("save", args.save, OutputPathError)  # "" is no file name, not one without an extension
         time_series_format(args.save)
         check_writable(args.save, "save", OutputPathError)
+        check_not_an_input("--save", args.save, [("--design", args.design)], OutputPathError)
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate

@@ -244,6 +244,9 @@ def _merge(args, mc) -> int:
     verify = 0 if args.verify is None else check_int("verify", args.verify, 1, mc.MAX_RUNS)
     if args.output is not None:
         _check_output(args.output)
+        from flatdesign import files  # the merged result must not replace a part or the design
+        files.check_not_an_input("--output", args.output,
+                                 [("--design", args.design), *(("--merge", part) for part in args.merge)])
     chunks = [_load_chunk(p) for p in args.merge]
     design = None
     if verify:
@@ -355,6 +358,9 @@ def _check_paths(args):
             flag = "--records" if args.records is not None else "--resume"
             raise ParameterError(f"output: expected a file other than the records file, got --output {args.output} "
                                  f"and {flag} {kept} (the JSON result would replace the records)")
+    if args.output is not None:  # nor the design file or a part being merged
+        files.check_not_an_input("--output", args.output,
+                                 [("--design", args.design), *(("--merge", part) for part in args.merge or ())])
 
 
 def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client) -> int:
