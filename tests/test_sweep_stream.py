@@ -412,3 +412,17 @@ def test_output_never_replaces_the_design_or_a_merged_part(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "other than the --merge file" in err[0], err
     assert part.read_bytes() == kept
+
+
+def test_merge_of_a_records_file_says_what_it_is(tmp_path, capsys):
+    path = tmp_path / "r.rec"
+    assert main(["sweep", "--runs", "3", "--duration", "1", "--records", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["sweep", "--merge", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "got a records file of 'sweep --records'" in err[0] and f"--resume {path}" in err[0], err
+    binary = tmp_path / "other.bin"
+    binary.write_bytes(b"\xff\xfe\x00 not a records file")
+    assert main(["sweep", "--merge", str(binary)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "records file" not in err[0], err  # any other binary: read_text's own message

@@ -134,7 +134,14 @@ def add_arguments(parser):
 def _load_chunk(path):
     """Strict JSON of one chunk file; its structure is checked by :func:`flatdesign.simulation.monte_carlo.merge_chunks`."""
     from flatdesign import files, jsonio
-    text = files.read_text(path, "merge", files.PART_FILE_MAX_BYTES)
+    from flatdesign.simulation.sweep_records import looks_like_records
+    try:
+        text = files.read_text(path, "merge", files.PART_FILE_MAX_BYTES)
+    except ParameterError:
+        if looks_like_records(path):  # binary after its header: read_text would only say "not UTF-8"
+            raise ParameterError(f"merge: {path}: expected a JSON part file of 'sweep --chunk I/N --output FILE', "
+                                 f"got a records file of 'sweep --records' (continue it with --resume {path})") from None
+        raise
     return jsonio.loads(text, f"merge: {path}")
 
 

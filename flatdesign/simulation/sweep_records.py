@@ -41,6 +41,7 @@ import numpy as np
 from flatdesign.errors import OutputPathError, ParameterError
 
 __all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles", "read_header",
+           "looks_like_records",
            "check_new_records"]
 
 RECORDS_VERSION = 1
@@ -258,6 +259,20 @@ def _is_int(value) -> bool:
 def _existing(path) -> ParameterError:
     return ParameterError(f"records: expected a new file, got an existing {path} (continue it with --resume {path}, "
                           "or remove it)")
+
+
+def looks_like_records(path) -> bool:
+    """True when ``path`` is a regular file that starts like a records file (for a helpful message only)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except (OSError, TypeError, ValueError):
+        return False
+    try:
+        return stat.S_ISREG(os.fstat(fd).st_mode) and os.pread(fd, len(_MAGIC), 0) == _MAGIC
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
 
 
 def check_new_records(path) -> None:
