@@ -58,6 +58,7 @@ from flatdesign.control.polynomials import (
     real_roots,
     roots_text,
 )
+from flatdesign.errors import ParameterTypeError, describe
 from flatdesign.jsonio import json_ready
 
 __all__ = ["SATURATION_NOTE", "Certificate", "SampledCertificate", "certify", "certify_sampled",
@@ -426,7 +427,7 @@ class Certificate:
     def __post_init__(self):
         for name in ("criterion1", "criterion2"):
             if not isinstance(getattr(self, name), bool):
-                raise TypeError(f"{name} must be a bool")
+                raise ParameterTypeError(f"{name}: expected a bool, got {describe(getattr(self, name))}")
         for name in ("closed_loop_poles", "cancellations", "criterion2_violations", "num", "den",
                      "pole_multiplicities"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
@@ -576,7 +577,7 @@ class SampledCertificate:
     def __post_init__(self):
         for name in ("criterion1", "criterion2"):
             if not isinstance(getattr(self, name), bool):
-                raise TypeError(f"{name} must be a bool")
+                raise ParameterTypeError(f"{name}: expected a bool, got {describe(getattr(self, name))}")
         for name in ("criterion2_violations", "closed_loop_poles"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
 
