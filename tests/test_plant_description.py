@@ -288,3 +288,12 @@ def test_held_flow_step_is_not_an_actuator_input():
 def test_held_flow_constants_are_finite(constant):
     with pytest.raises(PlantDescriptionError, match=r"HeldInputFlow.state\[1\]: expected a finite expression, got"):
         HeldInputFlow(h, (ARC[0], ARC[1] + constant, ARC[2]))
+
+
+@pytest.mark.parametrize("field, value", [("state", {x: 1, y: 2, th: 3}), ("state", {x, y, th}),
+                                          ("dynamics", {v * sp.cos(th), v * sp.sin(th), om}),
+                                          ("inputs", frozenset({v, om}))])
+def test_unordered_collections_are_refused(field, value):
+    # a dict would give its keys and a set an arbitrary order, silently; order is the meaning here
+    with pytest.raises(PlantTypeError, match=rf"FlatPlant.{field}: expected an ordered sequence"):
+        unicycle(**{field: value})

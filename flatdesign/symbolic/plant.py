@@ -36,9 +36,16 @@ import sympy as sp
 from flatdesign.errors import PlantDescriptionError, PlantTypeError, describe
 
 
+def _unordered(value, what: str, kind: str) -> None:
+    # A mapping would give its keys and a set an arbitrary order: both silently, where order is meaning.
+    if isinstance(value, (Mapping, set, frozenset)):
+        raise PlantTypeError(f"{what}: expected an ordered sequence (tuple or list) of {kind}, got {describe(value)}")
+
+
 def _symbols(value, what: str) -> tuple[sp.Symbol, ...]:
     if isinstance(value, sp.Symbol):
         value = (value,)
+    _unordered(value, what, "SymPy symbols")
     try:
         items = tuple(value)
     except TypeError:
@@ -56,6 +63,7 @@ def _symbols(value, what: str) -> tuple[sp.Symbol, ...]:
 def _expressions(value, what: str) -> tuple[sp.Expr, ...]:
     if isinstance(value, (sp.Basic, int, float)):
         value = (value,)
+    _unordered(value, what, "SymPy expressions")
     try:
         items = tuple(value)
     except TypeError:
