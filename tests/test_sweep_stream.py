@@ -426,3 +426,16 @@ def test_merge_of_a_records_file_says_what_it_is(tmp_path, capsys):
     assert main(["sweep", "--merge", str(binary)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "records file" not in err[0], err  # any other binary: read_text's own message
+
+
+@pytest.mark.parametrize("change, field", [({"runs_total": -5}, "header runs_total"), ({"seed": "x"}, "header seed"),
+                                           ({"spec": {"heading_offset_rad": 99.0}}, "header spec.heading_offset_rad"),
+                                           ({"spec": {"duration": -1.0}}, "header spec.duration")])
+def test_a_tampered_header_value_is_named_as_the_files_not_as_a_flag(tmp_path, capsys, change, field):
+    path = tmp_path / "r.rec"
+    assert main(["sweep", "--runs", "4", "--duration", "1", "--records", str(path)]) == 0
+    _rewrite_header(path, **change)
+    capsys.readouterr()
+    assert main(["sweep", "--resume", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"resume: {path}: {field}: expected" in err[0], err

@@ -177,7 +177,7 @@ def _spec(mc, design, args):
         if value is not None:
             if isinstance(value, list):
                 value = value[0] if len(value) == 1 and key == "disturbance_std" else tuple(value)
-            flags[key] = check_spread(key, value, _flag(key))
+            flags[key] = check_spread(key, value, _name(args, key, _flag(key)))
     return mc.SweepSpec.from_design(design, **flags)
 
 
@@ -275,9 +275,13 @@ def _resume_defaults(args):
     from flatdesign.simulation.design import BUILTIN_DESIGNS
     from flatdesign.simulation.sweep_records import read_header
     head = read_header(args.resume)
+    # What the file supplies is checked under the file's name, not under a flag the user never gave.
+    args.from_header = {}
     for key in ("runs", "seed"):
         if getattr(args, key) is None:
-            setattr(args, key, head.get("runs_total" if key == "runs" else key))
+            field = "runs_total" if key == "runs" else key
+            setattr(args, key, head.get(field))
+            args.from_header[key] = f"resume: {args.resume}: header {field}"
     if args.design is None:
         if head.get("design") not in BUILTIN_DESIGNS:
             raise ParameterError(f"resume: expected --design, the design of the records in {args.resume} (they "
@@ -291,6 +295,12 @@ def _resume_defaults(args):
         if getattr(args, key) is None and value is not None:
             setattr(args, key, list(value) if isinstance(value, list) else
                     [value] if key in ("noise_std", "disturbance_std") else value)
+            args.from_header[key] = f"resume: {args.resume}: header spec.{key}"
+
+
+def _name(args, key, flag_name):
+    """How a value is named in a message: its flag, or the records header it was read from."""
+    return getattr(args, "from_header", {}).get(key, flag_name)
 
 
 def run(args) -> int:
@@ -313,8 +323,8 @@ def run(args) -> int:
         _resume_defaults(args)
     design_name, runs, seed = (_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k)
                                for k in ("design", "runs", "seed"))
-    runs = check_int("runs", runs, 1, mc.MAX_RUNS)
-    seed = check_int("seed", seed, 0, mc.SEED_MAX)
+    runs = check_int(_name(args, "runs", "runs"), runs, 1, mc.MAX_RUNS)
+    seed = check_int(_name(args, "seed", "seed"), seed, 0, mc.SEED_MAX)
     workers = None if args.workers is None else check_int("workers", args.workers, 1, MAX_WORKERS)
     batch = None if args.batch is None else check_int("batch", args.batch, 1, MAX_BATCH_FLAG)
     chunk = mc.parse_chunk(args.chunk) if args.chunk is not None else None
