@@ -132,7 +132,7 @@ def test_text_verdict_reports_cancellation(capsys):
     (["--pd", "1", "1", "--integral"], "--integral is only valid together with --poles"),
     (["--poles", "0"], "--poles expects LAMBDA > 0"),
     (["--num"] + ["1"] * 800 + ["--den", "1"], "at most 21 coefficients"),
-    (["--num"] + ["1"] * 22 + ["--den", "1"], "num degree must be at most MAX_DEGREE = 20, got 21"),
+    (["--num"] + ["1"] * 22 + ["--den", "1"], "num: expected a degree of at most MAX_DEGREE = 20, got 21"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, args, message):
     assert main(["check", *args]) == 2

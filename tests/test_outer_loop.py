@@ -192,7 +192,7 @@ def test_chain_loop_coefficients(gains, ki, num, den):
     (lambda: chain_loop([1.0], ki=float("nan")), "ki"),
     (lambda: pole_placement_loop(3, 0.0), r"^lam: expected a positive number, got 0.0$"),
     (lambda: pole_placement_loop(0, 1.0), "order"),
-    (lambda: pole_placement_loop(2, 1.0, integral=1), "integral must be a bool"),
+    (lambda: pole_placement_loop(2, 1.0, integral=1), "integral: expected a bool"),
 ])
 def test_chain_helpers_validate(call, match):
     with pytest.raises((ParameterError, ParameterTypeError), match=match):
@@ -320,11 +320,11 @@ def test_discrete_outer_loop_is_validated_and_frozen():
     with pytest.raises(ValueError):
         loop.Ad[0, 0] = 2.0  # read-only array
     eye, zero = np.eye(1), np.zeros((1, 1))
-    with pytest.raises(ParameterError, match="Bd must have shape"):
+    with pytest.raises(ParameterError, match="Bd: expected shape"):
         DiscreteOuterLoop(eye, np.zeros((2, 1)), zero, zero, (0.0,), 0.1, "zoh")
     with pytest.raises(ParameterError, match="method"):
         DiscreteOuterLoop(eye, zero, zero, zero, (0.0,), 0.1, "euler")
-    with pytest.raises(ParameterTypeError, match="k_derivatives must be a sequence"):
+    with pytest.raises(ParameterTypeError, match="k_derivatives: expected a sequence"):
         DiscreteOuterLoop(eye, zero, zero, zero, 0.5, 0.1, "zoh")
     with pytest.raises(ParameterError, match=r"^k_derivatives\[1\]: expected a finite number, got inf$"):
         DiscreteOuterLoop(eye, zero, zero, zero, (0.5, float("inf")), 0.1, "zoh")

@@ -157,7 +157,7 @@ def test_interval_and_sign_on_one_symbol_is_refused():
         FlatChart("c", signs={u: 1}, state={}, intervals={u: (0, 1)})
     with pytest.raises(PlantTypeError, match="intervals: expected a mapping"):
         FlatChart("c", signs={}, state={}, intervals=[(0, 1)])
-    with pytest.raises(PlantDescriptionError, match="keys must be symbols"):
+    with pytest.raises(PlantDescriptionError, match="expected symbols as keys"):
         FlatChart("c", signs={}, state={}, intervals={"u": (0, 1)})
 
 

@@ -120,12 +120,12 @@ def test_roundtrip_of_written_polynomials(num, den):
     ("x + 1", "unknown name 'x'"),
     ("os", "unknown name 'os'"),
     ("S + 1", "unknown name 'S'"),
-    ("s**99999999", "exponents"),
-    ("9**9**9", "exponents"),
-    ("s**-1", "exponents"),
-    ("s**0.5", "exponents"),
-    ("s**13", "exponents"),
-    ("s**True", "exponents"),
+    ("s**99999999", "exponent: expected an integer literal"),
+    ("9**9**9", "exponent: expected an integer literal"),
+    ("s**-1", "exponent: expected an integer literal"),
+    ("s**0.5", "exponent: expected an integer literal"),
+    ("s**13", "exponent: expected an integer literal"),
+    ("s**True", "exponent: expected an integer literal"),
     ("(s**12)**12", "degree"),
     ("(s + 1)**11 * (s + 1)**11", "degree exceeds 20"),
     ("(1e300)**12", "too large"),
@@ -169,7 +169,7 @@ def test_second_derivative_rejected_as_transfer_function_error():
 
 
 def test_non_string_rejected():
-    with pytest.raises(ParameterTypeError, match="must be a str"):
+    with pytest.raises(ParameterTypeError, match="expected a str"):
         parse_transfer_function(b"s")
 
 

@@ -109,17 +109,17 @@ def _coefficients(name, coeffs):
     """
     if isinstance(coeffs, (str, bytes)) or not hasattr(coeffs, "__len__"):
         raise ParameterTypeError(
-            f"{name} must be a sequence of real coefficients, got {describe(coeffs)}"
+            f"{name}: expected a sequence of real coefficients, got {describe(coeffs)}"
         )
     if isinstance(coeffs, np.ndarray) and coeffs.ndim != 1:
-        raise TransferFunctionError(f"{name} must be one-dimensional, got shape {coeffs.shape}")
+        raise TransferFunctionError(f"{name}: expected a one-dimensional sequence of coefficients, got shape {coeffs.shape}")
     if len(coeffs) > _MAX_RAW_COEFFICIENTS:
         raise TransferFunctionError(
-            f"{name} must have at most {MAX_DEGREE + 1} coefficients (degree <= MAX_DEGREE = {MAX_DEGREE}), "
+            f"{name}: expected at most {MAX_DEGREE + 1} coefficients (degree <= MAX_DEGREE = {MAX_DEGREE}), "
             f"got {len(coeffs)}")
     values = coeffs.tolist() if isinstance(coeffs, np.ndarray) else list(coeffs)
     if not values:
-        raise TransferFunctionError(f"{name} must have at least one coefficient, got none")
+        raise TransferFunctionError(f"{name}: expected at least one coefficient, got none")
     pairs = [_exact_scalar(f"{name}[{i}]", c) for i, c in enumerate(values)]
     first = next((i for i, (_, q) in enumerate(pairs) if q != 0), len(pairs) - 1)
     pairs = pairs[first:]
@@ -129,7 +129,7 @@ def _coefficients(name, coeffs):
         floats = np.zeros(1)
     if len(exact) - 1 > MAX_DEGREE:
         raise TransferFunctionError(
-            f"{name} degree must be at most MAX_DEGREE = {MAX_DEGREE}, got {len(exact) - 1}")
+            f"{name}: expected a degree of at most MAX_DEGREE = {MAX_DEGREE}, got {len(exact) - 1}")
     return floats, exact
 
 
@@ -220,13 +220,13 @@ def make_outer_loop(num, den, order=2):
 def _validated(G, order):
     order = check_order(order)
     if not isinstance(G, control.TransferFunction):
-        raise ParameterTypeError(f"G must be a control.TransferFunction, got {describe(G)}")
+        raise ParameterTypeError(f"G: expected a control.TransferFunction, got {describe(G)}")
     if G.ninputs != 1 or G.noutputs != 1:
         raise TransferFunctionError(
-            f"G must be SISO, got {G.noutputs} outputs and {G.ninputs} inputs"
+            f"G: expected a SISO transfer function, got {G.noutputs} outputs and {G.ninputs} inputs"
         )
     if G.dt not in (0, None):
-        raise TransferFunctionError(f"G must be continuous-time, got dt={G.dt!r}")
+        raise TransferFunctionError(f"G: expected a continuous-time transfer function, got dt={G.dt!r}")
     num_f, num_q = _coefficients("G numerator", np.asarray(G.num[0][0], dtype=float))
     den_f, den_q = _coefficients("G denominator", np.asarray(G.den[0][0], dtype=float))
     _check_degrees(num_f, den_f, order)
@@ -440,7 +440,7 @@ def chain_loop(gains, ki=0.0):
     [1.0, 0.0]
     """
     if isinstance(gains, (str, bytes)) or not hasattr(gains, "__len__"):
-        raise ParameterTypeError(f"gains must be a sequence of real numbers, got {describe(gains)}")
+        raise ParameterTypeError(f"gains: expected a sequence of real numbers, got {describe(gains)}")
     gains = list(gains)
     if not 1 <= len(gains) <= MAX_ORDER:
         raise ParameterError(f"gains: expected 1 to {MAX_ORDER} gains (k_0 ... k_(r-1)), got {len(gains)}")
@@ -485,7 +485,7 @@ def pole_placement_loop(order, lam, integral=False):
     order = check_order(order)
     _, lam = _exact_scalar("lam", lam, positive=True)
     if not isinstance(integral, (bool, np.bool_)):
-        raise ParameterTypeError(f"integral must be a bool, got {describe(integral)}")
+        raise ParameterTypeError(f"integral: expected a bool, got {describe(integral)}")
     if integral:
         gains = [math.comb(order + 1, j + 1) * lam ** (order - j) for j in range(order)]
         return chain_loop(gains, ki=lam ** (order + 1))
@@ -569,22 +569,22 @@ class DiscreteOuterLoop:
                 arr = np.array(getattr(self, name), dtype=float)
             except (TypeError, ValueError) as exc:
                 raise ParameterTypeError(
-                    f"{name} must be a real matrix, got {describe(getattr(self, name))}"
+                    f"{name}: expected a real matrix, got {describe(getattr(self, name))}"
                 ) from exc
             if arr.ndim != 2 or not np.all(np.isfinite(arr)):
-                raise ParameterError(f"{name} must be a finite 2-D matrix, got shape {arr.shape}")
+                raise ParameterError(f"{name}: expected a finite 2-D matrix, got shape {arr.shape}")
             arr.flags.writeable = False
             mats[name] = arr
         n = mats["Ad"].shape[0]
         expected = {"Ad": (n, n), "Bd": (n, 1), "Cd": (1, n), "Dd": (1, 1)}
         for name, shape in expected.items():
             if mats[name].shape != shape:
-                raise ParameterError(f"{name} must have shape {shape}, got {mats[name].shape}")
+                raise ParameterError(f"{name}: expected shape {shape}, got {mats[name].shape}")
             object.__setattr__(self, name, mats[name])
         k = self.k_derivatives
         if isinstance(k, (str, bytes)) or not hasattr(k, "__len__") or np.ndim(k) != 1:
             raise ParameterTypeError(
-                f"k_derivatives must be a sequence (k_1, ..., k_(r-1)) of gains, got {describe(k)}")
+                f"k_derivatives: expected a sequence (k_1, ..., k_(r-1)) of gains, got {describe(k)}")
         if len(k) > MAX_ORDER - 1:
             raise ParameterError(f"k_derivatives: expected at most {MAX_ORDER - 1} gains, got {len(k)}")
         object.__setattr__(self, "k_derivatives",
@@ -592,7 +592,7 @@ class DiscreteOuterLoop:
         object.__setattr__(self, "Ts", check_real("Ts", self.Ts, "s", positive=True))
         if self.method not in DISCRETIZATION_METHODS:
             raise ParameterError(
-                f"method must be one of {DISCRETIZATION_METHODS}, got {describe(self.method)}"
+                f"method: expected one of {DISCRETIZATION_METHODS}, got {describe(self.method)}"
             )
 
     @property
@@ -640,7 +640,7 @@ class DiscreteOuterLoop:
 def _check_sampling(Ts, method):
     Ts = check_real("Ts", Ts, "s", positive=True)
     if method not in DISCRETIZATION_METHODS:
-        raise ParameterError(f"method must be one of {DISCRETIZATION_METHODS}, got {describe(method)}")
+        raise ParameterError(f"method: expected one of {DISCRETIZATION_METHODS}, got {describe(method)}")
     return Ts
 
 

@@ -179,7 +179,7 @@ def _literal(node, source):
     if isinstance(value, int):
         return Fraction(value)
     if not math.isfinite(value):
-        raise _Reject(f"number literals must be finite (within the float range), got {value!r}", node)
+        raise _Reject(f"number literal: expected a finite number (within the float range), got {value!r}", node)
     text = ast.get_source_segment(source, node) or ""
     try:
         return exact_decimal(text)
@@ -203,8 +203,9 @@ def _fold(node, source, depth=0):
         if isinstance(node.op, ast.Pow):
             n = node.right
             if not (isinstance(n, ast.Constant) and type(n.value) is int and 0 <= n.value <= MAX_EXPONENT):
-                raise _Reject(
-                    f"exponents must be integer literals between 0 and {MAX_EXPONENT}", node.right)
+                got = ast.get_source_segment(source, n) or type(n).__name__
+                raise _Reject(f"exponent: expected an integer literal between 0 and {MAX_EXPONENT}, "
+                              f"got {got[:40]!r}", node.right)
             return _fold(node.left, source, depth + 1).power(n.value)
         left, right = _fold(node.left, source, depth + 1), _fold(node.right, source, depth + 1)
         if isinstance(node.op, ast.Add):
@@ -245,10 +246,10 @@ def parse_polynomials(text):
     [Fraction(-1, 5), Fraction(-2501, 100)]
     """
     if not isinstance(text, str):
-        raise ParameterTypeError(f"transfer-function expression must be a str, got {describe(text)}")
+        raise ParameterTypeError(f"transfer-function expression: expected a str, got {describe(text)}")
     if len(text) > MAX_LENGTH:
         raise ExpressionParseError(
-            f"transfer-function expression must be at most {MAX_LENGTH} characters, got {len(text)}")
+            f"transfer-function expression: expected at most {MAX_LENGTH} characters, got {len(text)}")
     if not text.strip():
         raise ExpressionParseError("transfer-function expression is empty")
     # Checked before ast.parse so deeply nested input never reaches the parser.

@@ -106,7 +106,7 @@ class Prolongation:
                 raise PlantTypeError(f"Prolongation.{name}: expected a SymPy symbol, got {describe(value)}")
         if len({self.input, self.state, self.derivative}) != 3:
             raise PlantDescriptionError(
-                f"Prolongation: input, state and derivative must be three distinct symbols, "
+                f"Prolongation: expected three distinct symbols for input, state and derivative, "
                 f"got {self.input}, {self.state}, {self.derivative}")
 
 
@@ -129,7 +129,7 @@ class Actuators:
         mapping = {}
         for key, expr in self.plant_inputs.items():
             if not isinstance(key, sp.Symbol):
-                raise PlantDescriptionError(f"Actuators.plant_inputs: keys must be SymPy symbols, got {describe(key)}")
+                raise PlantDescriptionError(f"Actuators.plant_inputs: expected SymPy symbols as keys, got {describe(key)}")
             (mapping[key],) = _expressions((expr,), f"Actuators.plant_inputs[{key}]")
         object.__setattr__(self, "plant_inputs", mapping)
 
@@ -179,7 +179,7 @@ class FlatChart:
                     f"FlatChart {self.name!r}.signs: expected symbol -> +1 or -1, got {key!r} -> {sign!r}")
         for key in self.state:
             if not isinstance(key, sp.Symbol):
-                raise PlantDescriptionError(f"FlatChart {self.name!r}.state: keys must be symbols, got {describe(key)}")
+                raise PlantDescriptionError(f"FlatChart {self.name!r}.state: expected symbols as keys, got {describe(key)}")
         intervals = {} if self.intervals is None else self.intervals
         if not isinstance(intervals, Mapping):
             raise PlantTypeError(f"FlatChart {self.name!r}.intervals: expected a mapping symbol -> (lo, hi), "
@@ -187,7 +187,7 @@ class FlatChart:
         checked = {}
         for key, bounds in intervals.items():
             if not isinstance(key, sp.Symbol):
-                raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals: keys must be symbols, got {describe(key)}")
+                raise PlantDescriptionError(f"FlatChart {self.name!r}.intervals: expected symbols as keys, got {describe(key)}")
             try:
                 lo, hi = (sp.sympify(b) if isinstance(b, (int, float)) else b for b in bounds)
             except (TypeError, ValueError):
