@@ -57,7 +57,7 @@ from pathlib import Path
 from flatdesign.errors import OutputPathError, ParameterError
 
 __all__ = ["DESIGN_FILE_MAX_BYTES", "PART_FILE_MAX_BYTES", "MAX_NESTING", "file_kind", "check_path",
-           "check_not_an_input",
+           "check_not_an_input", "same_file",
            "read_text", "parse_toml", "nesting_depth", "check_writable", "write_text_atomic", "prepare_directory"]
 
 DESIGN_FILE_MAX_BYTES = 1 << 20
@@ -302,6 +302,16 @@ def _parent(p: Path, what: str, error) -> Path:
     return parent
 
 
+def _probe_write(directory: Path, message: str, error) -> None:
+    """Create and remove a temporary file in ``directory``: fail with ``message (reason)`` if it cannot be."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".flatdesign-probe-", suffix=".tmp")
+    except OSError as exc:
+        raise error(f"{message} ({_os_reason(exc)})") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def check_writable(path, what: str = "output", error=OutputPathError) -> Path:
     """Fail now if :func:`write_text_atomic` could not write ``path`` (probed with a temporary file).
 
@@ -314,17 +324,13 @@ def check_writable(path, what: str = "output", error=OutputPathError) -> Path:
     """
     p = check_path(what, path, error)
     _check_target(p, what, error)
-    parent = _parent(p, what, error)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=".flatdesign-probe-", suffix=".tmp")
-    except OSError as exc:
-        raise error(f"{what}: {p}: cannot write it ({_os_reason(exc)})") from None
-    os.close(fd)
-    os.unlink(tmp)
+    _probe_write(_parent(p, what, error), f"{what}: {p}: cannot write it", error)
     return p
 
 
-def _same_file(a: str, b: str) -> bool:
+def same_file(a, b) -> bool:
+    """True when the paths ``a`` and ``b`` name one file: the same path, or a hard or symbolic link to it."""
+    a, b = os.fspath(a), os.fspath(b)
     if os.path.abspath(a) == os.path.abspath(b):
         return True
     try:
@@ -362,7 +368,7 @@ def check_not_an_input(flag: str, path, inputs, error=ParameterError) -> None:
     for in_flag, in_path in inputs:
         if in_path is None or not os.path.isfile(in_path):
             continue
-        if _same_file(out, os.fspath(in_path)):
+        if same_file(out, in_path):
             raise error(f"{flag.lstrip('-')}: expected a file other than the {in_flag} file, got {flag} {out} and "
                         f"{in_flag} {os.fspath(in_path)} (writing it would replace it)")
 
@@ -434,10 +440,5 @@ def prepare_directory(path, what: str = "out", error=OutputPathError) -> Path:
         raise error(f"{what}: {p}: cannot create it (a part of the path is a file, not a directory)") from None
     except OSError as exc:
         raise error(f"{what}: {p}: cannot create it ({_os_reason(exc)})") from None
-    try:
-        fd, tmp = tempfile.mkstemp(dir=p, prefix=".flatdesign-probe-", suffix=".tmp")
-    except OSError as exc:
-        raise error(f"{what}: {p}: cannot write in it ({_os_reason(exc)})") from None
-    os.close(fd)
-    os.unlink(tmp)
+    _probe_write(p, f"{what}: {p}: cannot write in it", error)
     return p

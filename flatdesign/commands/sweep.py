@@ -357,7 +357,6 @@ def run(args) -> int:
 
 def _check_paths(args):
     """Fail before a long sweep if ``--output`` or ``--records`` cannot be written, or would overwrite records."""
-    import os
 
     from flatdesign import files
     from flatdesign.simulation.sweep_records import check_new_records
@@ -368,10 +367,7 @@ def _check_paths(args):
         check_new_records(args.records)
     kept = args.records if args.records is not None else args.resume
     if args.output is not None and kept is not None:
-        same = os.path.abspath(args.output) == os.path.abspath(kept)
-        if not same and os.path.exists(args.output) and os.path.exists(kept):
-            same = os.path.samefile(args.output, kept)
-        if same:
+        if files.same_file(args.output, kept):
             flag = "--records" if args.records is not None else "--resume"
             raise ParameterError(f"output: expected a file other than the records file, got --output {args.output} "
                                  f"and {flag} {kept} (the JSON result would replace the records)")

@@ -117,12 +117,16 @@ _PLANT_STEPS: dict = {}
 DEFAULT_SUBSTEPS = 4
 
 
+def _plant_stepping(model, substeps):
+    """``(held_flow, None)`` for the exact flow, or ``(None, n)`` for ``n`` RK4 substeps: the one rule."""
+    flow = inner_loop(model).held_flow if substeps is None else None
+    return (flow, None) if flow is not None else (None, DEFAULT_SUBSTEPS if substeps is None else substeps)
+
+
 def plant_integrator(model, substeps=None) -> str:
     """How :func:`plant_step_function` steps ``model``'s plant: ``"exact flow"`` or ``"RK4, N substeps"``."""
-    substeps = check_substeps(substeps)
-    if substeps is None and inner_loop(model).held_flow is not None:
-        return "exact flow"
-    return f"RK4, {DEFAULT_SUBSTEPS if substeps is None else substeps} substeps"
+    flow, n = _plant_stepping(model, check_substeps(substeps))
+    return "exact flow" if flow is not None else f"RK4, {n} substeps"
 
 
 def plant_step_function(model, sample_time: float | None, substeps: int | None = None) -> ca.Function:
@@ -172,12 +176,11 @@ def plant_step_function(model, sample_time: float | None, substeps: int | None =
     params = ca.SX.sym("params", len(loop.parameters))
     period = ca.SX.sym("period") if variable else None
     interval = period if variable else sample_time
-    flow = loop.held_flow if substeps is None else None
+    flow, n = _plant_stepping(model, substeps)
     if flow is not None:
         (z,) = flow.call([x, act, params, interval])
     else:
         f = loop.actuated_dynamics
-        n = DEFAULT_SUBSTEPS if substeps is None else substeps
         h = interval / n
         z = x
         for _ in range(n):
