@@ -167,20 +167,30 @@ def count_operations(config, design) -> dict:
     if n_cos > n_sin:
         ops["cos"] += n_cos - n_sin
     loop = config.inner
-    nx, m, na = len(loop.plant_states), loop.flat_dimension, len(loop.actuators)
-    # fd_batch per sample: noise (nx draws + nx mul), disturbance (m draws + m mul), error (m sub), |e| (hypot),
-    # maxima/compares (1 + m + na, fabs m + na), steady/IAE/energy sums (Neumaier: ~6 each), the energy's squares.
+    nx, m, na, ns = len(loop.plant_states), loop.flat_dimension, len(loop.actuators), config.state_size
+    # fd_batch per sample, in vector operations on the lanes (fast_kernel._BATCH_C): noise and disturbance
+    # (nx + m draws, nx + m scalings), error (m sub), |e| (m mul, m - 1 add, 1 sqrt; the hypot-needed test:
+    # 4 mul, 6 compare/select), maxima (3 + 3 m + 3 na compare/select), steady/IAE/energy Neumaier sums (3 x
+    # 4 add, 3 x 4 compare/select), the settling bookkeeping (8 compare/select, 1 add), IAE and energy terms
+    # (3 add, 2 mul + 1 div; na mul, na - 1 add), saturation count (3), finiteness (nx sub, 2 nx compare),
+    # the next state (nx + ns selects).
     ops["normal draws"] += nx + m
-    ops["mul"] += nx + m + na + 2  # noise and disturbance scaling, squares, dt (|e| + |e|_prev) / 2
-    ops["add"] += m + 3 * 5 + na + 2  # errors, three compensated sums, the squares' sum, times
+    ops["mul"] += nx + m + m + 4 + 2 + na
+    ops["add"] += m + (m - 1) + 12 + 1 + 3 + (na - 1) + 1 + nx
     ops["div"] += 1
-    ops["compare/select"] += 2 + 2 * m + 2 * na
-    ops["hypot"] += 1
+    ops["sqrt"] += 1
+    ops["compare/select"] += 6 + 3 + 3 * m + 3 * na + 12 + 8 + 3 + 2 * nx + nx + ns
     return dict(ops), dict(counts)
 
 
 def arithmetic_source(ops: dict, chains: int = 8, seed: int = 1) -> str:
-    """Straight-line C doing ``ops`` per sample on ``chains`` independent loop-carried values."""
+    """Straight-line C doing ``ops`` per sample on ``chains`` independent chains of the kernel's lanes.
+
+    The operations are the kernel's own: vector arithmetic and selects, its ``fd_fmin``/``fd_fmax``, libm's
+    ``sincos``/``sin``/``sqrt``/``floor`` lane by lane, its normal variates (``fd_vnormal``), so one
+    iteration is one sample of ``FD_LANES`` runs.
+    """
+    from flatdesign.simulation.lane_codegen import lane_prelude
     rng = random.Random(seed)
     body = []
     items = []
@@ -191,71 +201,62 @@ def arithmetic_source(ops: dict, chains: int = 8, seed: int = 1) -> str:
         v = f"v[{i % chains}]"
         if kind in ("add", "mul", "div"):
             op, const = {"add": ("+", "1e-9"), "mul": ("*", "1.0000000001"), "div": ("/", "1.0000000001")}[kind]
-            body.append(f"{v} = {v} {op} {const};")
+            body.append(f"{v} = {v} {op} FD_SPLAT_V({const});")
         elif kind == "compare/select":
-            body.append(f"{v} = ({v} < 1e30) ? {v} : 0.0;")
-        elif kind == "sincos":
-            body.append(f"sincos({v}, &s, &c); {v} = s + c;")
-        elif kind in ("sin", "cos"):
-            body.append(f"{v} = {kind}({v}) + 0.5;")
+            body.append(f"{v} = fd_select({v} < FD_SPLAT_V(1e30), {v}, FD_ZERO);")
         elif kind == "fmin/fmax":
-            body.append(f"{v} = fmax({v}, -1e30);")
+            body.append(f"{v} = fd_fmax({v}, FD_SPLAT_V(-1e30));")
+        elif kind == "sincos":
+            body.append(f"for (l = 0; l < FD_LANES; ++l) {{ double s = sin({v}[l]), c = cos({v}[l]); {v}[l] = s + c; }}")
+        elif kind in ("sin", "cos", "floor", "hypot"):
+            call = {"sin": "sin(x)", "cos": "cos(x)", "floor": "x - floor(x * 1e-3)", "hypot": "hypot(x, 1e-3)"}[kind]
+            body.append(f"for (l = 0; l < FD_LANES; ++l) {{ const double x = {v}[l]; {v}[l] = {call} + 0.5; }}")
         elif kind == "sqrt":
-            body.append(f"{v} = sqrt(fabs({v}) + 1.0);")
-        elif kind == "floor":
-            body.append(f"{v} = {v} - floor({v} * 1e-3);")
-        elif kind == "hypot":
-            body.append(f"{v} = hypot({v}, 1e-3);")
+            body.append(f"for (l = 0; l < FD_LANES; ++l) {v}[l] = sqrt(fabs({v}[l]) + 1.0);")
         elif kind == "normal draws":
-            body.append(f"{v} = {v} + 1e-9 * random_standard_normal(&b);")
+            body.append(f"{v} = {v} + FD_SPLAT_V(1e-9) * fd_vnormal(&g);")
         else:
-            body.append(f"{v} = tan({v} * 1e-3);")
+            body.append(f"for (l = 0; l < FD_LANES; ++l) {v}[l] = tan({v}[l] * 1e-3);")
     lines = "\n      ".join(body)
-    return r"""
-#define _GNU_SOURCE
-#include <math.h>
-#include <stdint.h>
-#include <stdbool.h>
-typedef struct fd_bitgen { void *state; uint64_t (*next_uint64)(void *); uint32_t (*next_uint32)(void *);
-  double (*next_double)(void *); uint64_t (*next_raw)(void *); } fd_bitgen;
-extern double random_standard_normal(fd_bitgen *);
-typedef unsigned __int128 u128;
-static u128 state = 12345, inc = 777;
-static uint64_t next64(void *st) { uint64_t x; unsigned rot; (void)st;
-  state = state * ((((u128)2549297995355413924ULL) << 64) + 4865540595714422341ULL) + inc;
-  x = ((uint64_t)(state >> 64)) ^ (uint64_t)state; rot = (unsigned)(state >> 122);
-  return (x >> rot) | (x << ((-rot) & 63u)); }
-static double nextd(void *st) { return (double)(next64(st) >> 11) * (1.0 / 9007199254740992.0); }
-static uint32_t next32(void *st) { return (uint32_t)next64(st); }
+    return ("#include <math.h>\n#include <string.h>\n" + lane_prelude() + fk._RANDOM_C + fk._LANE_RANDOM_C + r"""
+int fd_arith_lanes(void) { return FD_LANES; }
 double fd_arith(long K) {
-  fd_bitgen b = {0, next64, next32, nextd, next64};
-  double v[CHAINS], s, c, out = 0.0;
-  long k; int i;
-  for (i = 0; i < CHAINS; ++i) v[i] = 0.1 * (i + 1);
+  fd_vpcg g;
+  fd_pcg64 one;
+  fd_v v[CHAINS];
+  double out = 0.0;
+  long k;
+  int i, l;
+  if (fd_init()) return NAN;
+  for (l = 0; l < FD_LANES; ++l) { fd_rng_from_int(&one, 1000u + (unsigned)l); fd_vpcg_load(&g, l, &one); }
+  for (i = 0; i < CHAINS; ++i) for (l = 0; l < FD_LANES; ++l) v[i][l] = 0.1 * (i + 1) + 0.01 * l;
   for (k = 0; k < K; ++k) {
       LINES
   }
-  for (i = 0; i < CHAINS; ++i) out += v[i];
+  for (i = 0; i < CHAINS; ++i) for (l = 0; l < FD_LANES; ++l) out += v[i][l];
   return out;
 }
-""".replace("CHAINS", str(chains)).replace("LINES", lines)
+""".replace("CHAINS", str(chains)).replace("LINES", lines))
 
 
 def arithmetic_ns_per_sample(ops, samples, repeat=7):
+    """Time of ``ops`` alone per run-sample: one iteration of :func:`arithmetic_source` is FD_LANES of them."""
     import ctypes
     lib = ctypes.CDLL(str(fk.compile_library(arithmetic_source(ops), numpy_random=True)))
     lib.fd_arith.restype = ctypes.c_double
     lib.fd_arith.argtypes = [ctypes.c_long]
+    lanes = lib.fd_arith_lanes()
+    iterations = max(1, samples * 20 // lanes)
     times = []
     for _ in range(repeat):
         start = time.process_time()
-        value = lib.fd_arith(samples * 20)
-        times.append((time.process_time() - start) / (samples * 20))
+        value = lib.fd_arith(iterations)
+        times.append((time.process_time() - start) / (iterations * lanes))
     assert math.isfinite(value)
     return statistics.median(times) * 1e9
 
 
-def kernel_ns_per_sample(job, runs=20, repeat=7):
+def kernel_ns_per_sample(job, runs=32, repeat=7):
     job.run(0, 1)
     times = []
     for i in range(repeat):

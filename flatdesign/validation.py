@@ -39,7 +39,7 @@ import numpy as np
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 
 __all__ = ["check_int", "check_substeps", "MAX_SUBSTEPS", "check_real", "check_vector", "check_name", "check_text",
-           "describe_number", "NAME_PATTERN"]
+           "describe_number", "NAME_PATTERN", "check_choice"]
 
 #: Names that may reach file names and generated C comments: letters, digits, ``_ . -``, at most 64.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -55,6 +55,17 @@ def check_int(name: str, value, minimum: int = 1, maximum: int | None = None) ->
     if value < minimum or (maximum is not None and value > maximum):
         raise ParameterError(f"{name}: expected {expected}, got {int(value)}")
     return int(value)
+
+
+def check_choice(name: str, value, choices):
+    """``value`` if it is one of ``choices`` (compared with ``==``, so ``True`` is not ``1``)."""
+    expected = f"{name}: expected one of {', '.join(map(str, choices))}, got {describe(value)}"
+    if not any(type(choice) is type(value) for choice in choices):
+        raise ParameterTypeError(expected)
+    for choice in choices:
+        if choice == value:
+            return choice
+    raise ParameterError(expected)
 
 
 #: Most RK4 substeps per sample accepted: the step's expression graph grows linearly with them.

@@ -402,7 +402,8 @@ def test_one_positive_integer_validator():
 
 def test_kernel_and_c_runtime_share_the_matching_flags(design, monkeypatch):
     """Both compile through compile_cache.build_shared with MATCHING_CFLAGS (no fused multiply-add: CasADi's
-    roundings); the kernel adds only -fno-math-errno and -fno-thread-jumps, which change no arithmetic."""
+    roundings); the kernel adds only -fno-math-errno, -fno-thread-jumps and its lanes' instruction set, which
+    change no arithmetic (the lanes: test_sweep_lanes_agree_bit_for_bit)."""
     from flatdesign import compile_cache
     from flatdesign.export.c_runtime import CController
     build = compile_cache.build_shared
@@ -420,8 +421,10 @@ def test_kernel_and_c_runtime_share_the_matching_flags(design, monkeypatch):
     assert "-ffp-contract=off" in matching
     kernel, plain, runtime = flags
     assert plain == runtime == matching
-    assert kernel[:len(matching)] == matching and sorted(kernel[len(matching):]) == ["-fno-math-errno",
-                                                                                      "-fno-thread-jumps"]
+    from flatdesign.simulation.lane_codegen import host_lanes, lane_cflags
+    assert kernel[:len(matching)] == matching
+    assert sorted(kernel[len(matching):]) == sorted(["-fno-math-errno", "-fno-thread-jumps",
+                                                      *lane_cflags(host_lanes())])
 
 
 # --------------------------------------------------------------------------- merge integrity

@@ -439,3 +439,59 @@ def test_a_tampered_header_value_is_named_as_the_files_not_as_a_flag(tmp_path, c
     assert main(["sweep", "--resume", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"resume: {path}: {field}: expected" in err[0], err
+
+
+def _lane_batch(monkeypatch, lanes, scalar_step, overflow):
+    """Runs 3..13 of a sweep with noise, a filtered disturbance and traces, built for ``lanes`` lanes."""
+    from flatdesign.simulation import fast_kernel
+    monkeypatch.setenv("FLATDESIGN_LANES", str(lanes))
+    if scalar_step:  # as for a plant with an operation that has no lane form
+        monkeypatch.setattr(fast_kernel, "lane_step_source", lambda f, name: None)
+    design = dataclasses.replace(
+        load_design("default"), noise=MeasurementNoise(std=(0.001, 0.002, 0.01), seed=3, states=3),
+        disturbance=Disturbance(type="gaussian", std=(0.05, 0.03), bandwidth_hz=0.5, channels=2))
+    job = mc.batch_job(design, 9, mc.SweepSpec(duration=3.0, parameter_mismatch=0.5))
+    if overflow:  # a wheel radius at the edge of the doubles: the runs drawn above it overflow, at different times
+        job.plant0 = job.plant0.copy()
+        job.plant0[job.structure["physical"][0]] = 1.5e308
+    return job, design, job.run(3, 11, trace_stride=7)
+
+
+def _scalar_outcome(job, design, out, i):
+    """Run i of a batch again in FastKernel (scalar C, NumPy's noise): diverged?, saturated fraction."""
+    from flatdesign.simulation.fast_kernel import FastKernel
+    spec = mc.SweepSpec(duration=3.0, parameter_mismatch=0.5)
+    base = mc._base_design(design, spec)
+    got = _fields(job, out, i)
+    d = mc.run_design(base, mc.sample_run(base, 9, int(out.ints[i, 0]), spec), spec)
+    t = base.sample_times()
+    plant = job.plant0.copy()
+    plant[job.structure["physical"]] = got["plant"]
+    run = FastKernel(base.controller_config()).run(base.reference_vector(t), got["initial_state"], plant,
+                                                    d.initial.prolongation(), d.noise.samples(t.size),
+                                                    d.disturbance.samples(t, d.controller.sample_time))
+    return run.failed_at is not None, np.count_nonzero(run.flags[:, 0] > 0.5) / t.size
+
+
+@pytest.mark.parametrize("overflow", [False, True], ids=["finite", "diverging"])
+def test_sweep_lanes_agree_bit_for_bit(monkeypatch, overflow):
+    """Every lane count, and CasADi's scalar step lane by lane, give the same records (11 runs: a partial group)."""
+    from flatdesign.simulation.lane_codegen import LANES, host_lanes
+    runnable = [n for n in LANES if n <= max(host_lanes(), 2)]  # the wider ones need the machine's vectors
+    job, design, ref = _lane_batch(monkeypatch, 1, False, overflow)
+    if overflow:
+        bits = ref.ints[:, 3]
+        assert 0 < np.count_nonzero(bits & 1) < len(bits)  # some runs diverge, not all
+        checked = 0
+        for i in range(len(bits)):
+            if np.all(np.isfinite(_fields(job, ref, i)["plant"])):  # FastKernel takes finite parameters only
+                want = _scalar_outcome(job, design, ref, i)
+                assert (bool(bits[i] & 1), _fields(job, ref, i)["saturated_fraction"][0]) == want, i
+                checked += want[0]
+        assert checked  # a run with a finite plant diverged too
+    for lanes in runnable:
+        for scalar_step in (False, True):
+            with monkeypatch.context() as m:
+                out = _lane_batch(m, lanes, scalar_step, overflow)[2]
+            assert out.values.tobytes() == ref.values.tobytes(), (lanes, scalar_step)
+            assert out.ints.tobytes() == ref.ints.tobytes() and out.traces.tobytes() == ref.traces.tobytes()

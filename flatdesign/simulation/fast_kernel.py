@@ -21,7 +21,13 @@ CasADi writes that function as C; two small hand-written C loops run it:
   :meth:`~flatdesign.simulation.noise.Disturbance.samples`; the closed loop;
   and the metrics, streamed with the definitions of
   :func:`flatdesign.simulation.metrics.tracking_metrics`. Python does no
-  work per run.
+  work per run. The batch runs :func:`~flatdesign.simulation.lane_codegen.host_lanes`
+  runs side by side, one per lane of a vector type: the step from
+  :func:`~flatdesign.simulation.lane_codegen.lane_step_source` (CasADi's
+  scalar C lane by lane for a step without a lane form), the metrics as
+  vector operations, every lane's PCG64 in vector integer arithmetic and the
+  ziggurat's first step inline (numpy's own function for the rest); every
+  lane rounds as the scalar code, so the records do not depend on the lanes.
 
 The library is compiled with the C runtime's flags
 (:data:`flatdesign.compile_cache.MATCHING_CFLAGS`: ``-O2 -ffp-contract=off``, the same
@@ -56,6 +62,7 @@ import numpy as np
 
 from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source
 from flatdesign.errors import CompilerError, ParameterError
+from flatdesign.simulation.lane_codegen import host_lanes, lane_cflags, lane_prelude, lane_step_source
 from flatdesign.validation import check_int, check_substeps
 
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
@@ -163,11 +170,12 @@ int fd_run(long K, const double* ref, const double* noise, const double* dist,
 }
 """
 
-_BATCH_C = r"""
-/* ---------------------------------------------------------------- batch of sweep runs
+_RANDOM_C = r"""
+/* ---------------------------------------------------------------- random draws of sweep runs
    fd_batch runs the sweep's runs start .. start + count - 1 entirely in C: each run's random draws
    (numpy's SeedSequence and PCG64, re-implemented bit for bit below, and numpy's own distributions from
-   libnpyrandom: uniform, bounded integers, ziggurat normals), its measurement noise and command
+   libnpyrandom: uniform, bounded integers, ziggurat normals, whose first step is inline below), its
+   measurement noise and command
    disturbance, the closed loop, and its metrics, streamed sample by sample with the definitions of
    flatdesign.simulation.metrics.tracking_metrics. Nothing is allocated: the caller gives every buffer. */
 #include <stdint.h>
@@ -278,15 +286,174 @@ static void fd_bitgen_of(fd_bitgen *b, fd_pcg64 *g) {
   b->next_raw = fd_next_uint64;
 }
 
-/* Neumaier's compensated sum: the metrics' sums agree with numpy's pairwise ones to ~1e-16 relative. */
-typedef struct { double s, c; } fd_sum;
-static void fd_add(fd_sum *a, double x) {
-  double t = a->s + x;
-  if (fabs(a->s) >= fabs(x)) a->c += (a->s - t) + x; else a->c += (x - t) + a->s;
-  a->s = t;
-}
-static double fd_total(const fd_sum *a) { return a->s + a->c; }
+/* ---------------------------------------------------------------- numpy's normal variates, inline
+   random_standard_normal (numpy's ziggurat) returns rabs * w[idx] (sign applied) when rabs < k[idx] for
+   the first draw r = (rabs << 9 | sign << 8 | idx), 99 % of the time, else goes on drawing. fd_normal takes
+   that first step inline, with w and k read off numpy's own function once (fd_init: by feeding it chosen
+   draws), and hands every other case to numpy's function with the draw r given back first, so every
+   variate is numpy's. */
+typedef struct { double w[256]; uint64_t k[256]; int ready; } fd_zig;
+static fd_zig fd_ziggurat;  /* written once by fd_init, before any fd_batch; read-only after */
 
+typedef struct { uint64_t first, rest; int calls, doubles; } fd_probe;
+static uint64_t fd_probe_u64(void *st) {
+  fd_probe *p = (fd_probe *)st;
+  return p->calls++ == 0 ? p->first : p->rest;
+}
+static uint32_t fd_probe_u32(void *st) { return (uint32_t)fd_probe_u64(st); }
+static double fd_probe_double(void *st) { ((fd_probe *)st)->doubles++; return 0.5; }
+/* numpy's variate for a first draw r, and whether it was taken from r alone */
+static double fd_probe_normal(uint64_t r, int *alone) {
+  fd_probe p = {r, 1u << 9, 0, 0};  /* later draws: rabs 1, idx 0: a short way out of any loop */
+  fd_bitgen b = {&p, fd_probe_u64, fd_probe_u32, fd_probe_double, fd_probe_u64};
+  const double x = random_standard_normal(&b);
+  *alone = p.calls == 1 && p.doubles == 0;
+  return x;
+}
+
+int fd_init(void) {
+  const uint64_t top = 1ULL << 52;
+  int idx, alone;
+  if (fd_ziggurat.ready) return 0;
+  for (idx = 0; idx < 256; ++idx) {
+    uint64_t lo = 1, hi = top;  /* k[idx] = the least rabs not taken alone: in (lo, hi] */
+    const double w = fd_probe_normal((1ULL << 9) | (uint64_t)idx, &alone);
+    if (!alone) { fd_ziggurat.w[idx] = 0.0; fd_ziggurat.k[idx] = 0; continue; }  /* always numpy's way */
+    fd_probe_normal(((top - 1) << 9) | (uint64_t)idx, &alone);
+    if (alone) { fd_ziggurat.w[idx] = w; fd_ziggurat.k[idx] = top; continue; }
+    while (hi - lo > 1) {
+      const uint64_t mid = lo + (hi - lo) / 2;
+      fd_probe_normal((mid << 9) | (uint64_t)idx, &alone);
+      if (alone) lo = mid; else hi = mid;
+    }
+    fd_ziggurat.w[idx] = w;
+    fd_ziggurat.k[idx] = hi;
+  }
+  /* check: the inline step reproduces numpy's variate for many first draws */
+  {
+    fd_pcg64 g;
+    int i;
+    fd_rng_from_int(&g, 12345u);
+    for (i = 0; i < 4096; ++i) {
+      const uint64_t r = fd_pcg64_next64(&g), rabs = (r >> 9) & 0x000fffffffffffffULL;
+      const int id = (int)(r & 0xff);
+      const double x = fd_probe_normal(r, &alone);
+      if (alone != (rabs < fd_ziggurat.k[id])) return 1;
+      if (alone && x != ((r >> 8) & 1 ? -(double)rabs * fd_ziggurat.w[id] : (double)rabs * fd_ziggurat.w[id]))
+        return 2;
+    }
+  }
+  fd_ziggurat.ready = 1;
+  return 0;
+}
+
+/* numpy's generator for random_standard_normal, with a first draw given back */
+typedef struct { fd_pcg64 *g; uint64_t first; int given; } fd_replay;
+static uint64_t fd_replay_u64(void *st) {
+  fd_replay *p = (fd_replay *)st;
+  if (!p->given) { p->given = 1; return p->first; }
+  return fd_pcg64_next64(p->g);
+}
+static uint32_t fd_replay_u32(void *st) { (void)st; return 0u; }  /* not used by the normal variates */
+static double fd_replay_double(void *st) {
+  return (double)(fd_replay_u64(st) >> 11) * (1.0 / 9007199254740992.0);
+}
+
+/* numpy's random_standard_normal from generator g (numpy's Generator.standard_normal, bit for bit) */
+static inline double fd_normal(fd_pcg64 *g) {
+  const uint64_t r = fd_pcg64_next64(g), rabs = (r >> 9) & 0x000fffffffffffffULL;
+  const int idx = (int)(r & 0xff);
+  if (rabs < fd_ziggurat.k[idx]) {
+    const double x = (double)rabs * fd_ziggurat.w[idx];
+    return (r >> 8) & 1 ? -x : x;
+  } else {
+    fd_replay p = {g, r, 0};
+    fd_bitgen b = {&p, fd_replay_u64, fd_replay_u32, fd_replay_double, fd_replay_u64};
+    return random_standard_normal(&b);
+  }
+}
+static void fd_normal_fill(fd_pcg64 *g, long n, double *out) {
+  long i;
+  for (i = 0; i < n; ++i) out[i] = fd_normal(g);
+}
+
+"""
+
+# Needs lane_codegen.lane_prelude() before it (the vector types).
+_LANE_RANDOM_C = r"""
+/* FD_LANES PCG64 generators side by side (one per lane, each numpy's PCG64 exactly: 128-bit state in two
+   64-bit halves, the 128-bit multiply from 32-bit partial products) and numpy's normal variates from them
+   (the ziggurat's first step in every lane, numpy's own function for the lanes it does not decide). */
+typedef unsigned long long fd_u __attribute__((vector_size(8 * FD_LANES)));
+typedef struct { fd_u hi, lo, inc_hi, inc_lo; } fd_vpcg;
+
+FD_INLINE fd_u fd_usplat(unsigned long long x) {
+  fd_u v;
+  int l;
+  for (l = 0; l < FD_LANES; ++l) v[l] = x;
+  return v;
+}
+static void fd_vpcg_load(fd_vpcg *v, int l, const fd_pcg64 *g) {
+  v->hi[l] = (unsigned long long)(g->state >> 64);
+  v->lo[l] = (unsigned long long)g->state;
+  v->inc_hi[l] = (unsigned long long)(g->inc >> 64);
+  v->inc_lo[l] = (unsigned long long)g->inc;
+}
+static void fd_vpcg_store(const fd_vpcg *v, int l, fd_pcg64 *g) {
+  g->state = ((fd_u128)v->hi[l] << 64) | v->lo[l];
+  g->inc = ((fd_u128)v->inc_hi[l] << 64) | v->inc_lo[l];
+}
+/* every lane's next 64-bit output (fd_pcg64_next64: state advanced, then output) */
+FD_INLINE fd_u fd_vpcg_next(fd_vpcg *v) {
+  const unsigned long long mult_hi = 2549297995355413924ULL, mult_lo = 4865540595714422341ULL;
+  const fd_u m32 = fd_usplat(0xffffffffULL), b0 = fd_usplat(mult_lo & 0xffffffffULL), b1 = fd_usplat(mult_lo >> 32);
+  const fd_u a0 = v->lo & m32, a1 = v->lo >> 32;
+  const fd_u p00 = a0 * b0, p01 = a0 * b1, p10 = a1 * b0, p11 = a1 * b1;
+  const fd_u mid = (p00 >> 32) + (p01 & m32) + (p10 & m32);
+  const fd_u lo = (mid << 32) | (p00 & m32);
+  fd_u hi = p11 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+  fd_u lo2, x, rot;
+  hi += v->hi * fd_usplat(mult_lo) + v->lo * fd_usplat(mult_hi);
+  lo2 = lo + v->inc_lo;
+  hi = hi + v->inc_hi - (fd_u)(lo2 < lo);  /* the carry: the mask is -1 */
+  v->hi = hi;
+  v->lo = lo2;
+  x = hi ^ lo2;
+  rot = hi >> 58;
+  return (x >> rot) | (x << ((fd_usplat(0) - rot) & fd_usplat(63)));
+}
+/* every lane's next standard normal variate (fd_normal, lane by lane) */
+FD_INLINE fd_v fd_vnormal(fd_vpcg *v) {
+  const fd_u r = fd_vpcg_next(v);
+  const fd_u idx = r & fd_usplat(0xff), rabs = (r >> 9) & fd_usplat(0x000fffffffffffffULL);
+  fd_v w, x;
+  fd_u k;
+  int l;
+  for (l = 0; l < FD_LANES; ++l) { w[l] = fd_ziggurat.w[idx[l]]; k[l] = fd_ziggurat.k[idx[l]]; }
+  x = __builtin_convertvector(rabs, fd_v) * w;  /* rabs < 2^52: converted exactly */
+  x = (fd_v)((fd_u)x ^ (((r >> 8) & fd_usplat(1)) << 63));  /* the sign bit: numpy's -x */
+  {
+    const fd_m slow = (fd_m)(rabs >= k);
+    if (fd_any(slow))
+      for (l = 0; l < FD_LANES; ++l)
+        if (slow[l]) {
+          fd_pcg64 g = {0, 0, 0, 0};
+          fd_replay p;
+          fd_bitgen b = {&p, fd_replay_u64, fd_replay_u32, fd_replay_double, fd_replay_u64};
+          fd_vpcg_store(v, l, &g);
+          p.g = &g;
+          p.first = r[l];
+          p.given = 0;
+          x[l] = random_standard_normal(&b);
+          fd_vpcg_load(v, l, &g);
+        }
+  }
+  return x;
+}
+
+"""
+
+_BATCH_C = r"""
 /* Keep in step with BatchJob._Job (ctypes) in fast_kernel.py. */
 typedef struct {
   long samples;                 /* K */
@@ -311,165 +478,321 @@ typedef struct {
 
 #define FD_SEED_MAX 9223372036854775807ULL
 
-/* Returns 0, or 1 + the position of a run whose step function failed. out: count x FD_NOUT,
-   iout: count x 4 (index, noise seed, disturbance seed, bits: 1 diverged, 2 settled, 4 limit respected),
-   scratch: K x FD_NM (the filtered disturbance of one run), trace: count x ceil(K/stride) x (1 + FD_NPC)
-   floats or NULL. */
-int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *iout, double *scratch,
-             float *trace, long stride) {
-  const casadi_real *arg[FD_SZ_ARG + 1];
-  casadi_real *res[FD_SZ_RES + 1];
+/* ---------------------------------------------------------------- FD_LANES runs side by side
+   Each lane is one run. The closed-loop step (fd_lane_step, or CasADi's scalar C lane by lane) and the
+   metrics are vector operations that round exactly as the scalar C they replace; the random draws are
+   scalar, each lane from its own generators, in its own order. */
+
+#define FD_BLOCK 64  /* samples of noise and white disturbance drawn at a time */
+
+/* One run's generators and draws. */
+typedef struct {
+  long index;
+  uint64_t seeds[2];
+  fd_pcg64 gn, gd;                       /* noise, disturbance */
+  double *scratch;                       /* K x FD_NM: the filtered disturbance of this run */
+} fd_lane;
+
+/* The streamed metrics of FD_LANES runs (tracking_metrics' definitions), one run per lane. */
+typedef struct {
+  fd_v maxe, prev, nrm, pc[FD_NM + 1], peak[FD_NA + 1];
+  fd_v ss_s, ss_c, iae_s, iae_c, en_s, en_c;   /* Neumaier sums: steady-state error, IAE, energy */
+  fd_v last_above, ss_count, nsat;             /* counts as doubles (exact below 2^53) */
+  fd_m live, diverged;
+} fd_metrics;
+
+FD_INLINE fd_v fd_splat(double x) {
+  fd_v v;
+  int l;
+  for (l = 0; l < FD_LANES; ++l) v[l] = x;
+  return v;
+}
+/* Neumaier's compensated sum (s + c), so the metrics' sums agree with numpy's pairwise ones to ~1e-16
+   relative: one step in every lane where m, both branches computed and the right one chosen. */
+FD_INLINE void fd_vadd(fd_m m, fd_v *s, fd_v *c, fd_v x) {
+  const fd_v t = *s + x;
+  const fd_v big = (*s - t) + x, small = (x - t) + *s;
+  *c = fd_select(m, *c + fd_select(fd_fabs(*s) >= fd_fabs(x), big, small), *c);
+  *s = fd_select(m, t, *s);
+}
+
+/* A run's draws (sample_run), its initial state x and plant parameters, its generators and filtered
+   disturbance; o: its output row. */
+static void fd_lane_start(const fd_job *job, fd_lane *ln, long index, double *o, double *x, double *plant,
+                          double *scratch) {
+  const long K = job->samples;
+  double u[FD_NU], rho, phi, zi[2][FD_NM + 1];
+  uint32_t entropy[8];
+  fd_pcg64 g;
+  fd_bitgen b;
+  long k;
+  int i, j, n;
+  memset(ln, 0, sizeof *ln);
+  ln->index = index;
+  ln->scratch = scratch;
+  /* run_seed_sequence(seed, index): entropy padded to the pool size, then the spawn key (index,) */
+  n = fd_words(job->seed, entropy);
+  while (n < 4) entropy[n++] = 0u;
+  n += fd_words((uint64_t)index, entropy + n);
+  fd_pcg64_seed(&g, entropy, n);
+  fd_bitgen_of(&b, &g);
+  /* sample_run: u = rng.random(2 + angles + physical); seeds = rng.integers(0, SEED_MAX, size=2) */
+  random_standard_uniform_fill(&b, FD_NU, u);
+  random_bounded_uint64_fill(&b, 0, FD_SEED_MAX - 1, 2, false, ln->seeds);
+  for (i = 0; i < FD_NX; ++i) x[i] = job->x0[i];
+  rho = job->position_offset * sqrt(u[0]);
+  phi = 2.0 * 3.141592653589793 * u[1];
+  x[job->flat[0]] += rho * cos(phi);
+  if (FD_NM > 1) x[job->flat[FD_NM > 1 ? 1 : 0]] += rho * sin(phi);
+  for (j = 0; j < FD_NANG; ++j) x[job->angles[j]] += job->heading_offset * (2 * u[2 + j] - 1);
+  for (i = 0; i < FD_NP; ++i) plant[i] = job->plant0[i];
+  for (j = 0; j < FD_NPHYS; ++j) {
+    long p = job->physical[j];
+    plant[p] = job->plant0[p] * (1 + job->mismatch * (2 * u[2 + FD_NANG + j] - 1));
+  }
+  for (i = 0; i < FD_NX; ++i) o[FD_O_INITIAL_STATE + i] = x[i];
+  for (j = 0; j < FD_NPHYS; ++j) o[FD_O_PLANT + j] = plant[job->physical[j]];
+  fd_rng_from_int(&ln->gn, ln->seeds[0]);
+  fd_rng_from_int(&ln->gd, ln->seeds[1]);
+  if (job->dist_mode == 2) {
+    /* Disturbance.samples: every white sample first, then the filter's initial state, then lfilter. */
+    double g2[2][FD_NM + 1];
+    fd_normal_fill(&ln->gd, K * FD_NM, scratch);
+    for (i = 0; i < 2; ++i)
+      for (j = 0; j < FD_NM; ++j) g2[i][j] = fd_normal(&ln->gd);
+    for (i = 0; i < 2; ++i)
+      for (j = 0; j < FD_NM; ++j) zi[i][j] = 0.0 + job->fl[2 * i] * g2[0][j] + job->fl[2 * i + 1] * g2[1][j];
+    for (j = 0; j < FD_NM; ++j) {
+      double z0 = zi[0][j], z1 = zi[1][j];
+      for (k = 0; k < K; ++k) {
+        double xk = scratch[k * FD_NM + j], yk = z0 + job->fb[0] * xk;
+        z0 = z1 + xk * job->fb[1] - yk * job->fa[1];
+        z1 = xk * job->fb[2] - yk * job->fa[2];
+        scratch[k * FD_NM + j] = yk / job->fsd * job->dist_std[j];
+      }
+    }
+  }
+}
+
+/* Row k of the lanes' measurement noise NZ and command disturbance DV (MeasurementNoise.samples and
+   Disturbance.samples: one generator each per run, row by row). Noise and white disturbance are drawn
+   FD_BLOCK rows at a time into NOISE and WHITE. */
+FD_INLINE void fd_signals(const fd_job *job, const fd_lane *lanes, fd_vpcg *gn, fd_vpcg *gd, long k, fd_v *NOISE,
+                          fd_v *WHITE, fd_v *NZ, fd_v *DV) {
+  const int row = (int)(k % FD_BLOCK);
+  int i, j, l;
+  if (job->noise_on) {
+    if (row == 0) for (i = 0; i < FD_BLOCK * FD_NX; ++i) NOISE[i] = fd_vnormal(gn);
+    for (i = 0; i < FD_NX; ++i) NZ[i] = NOISE[row * FD_NX + i] * fd_splat(job->noise_std[i]);
+  }
+  if (job->dist_mode == 1) {
+    if (row == 0) for (i = 0; i < FD_BLOCK * FD_NM; ++i) WHITE[i] = fd_vnormal(gd);
+    for (j = 0; j < FD_NM; ++j) DV[j] = WHITE[row * FD_NM + j] * fd_splat(job->dist_std[j]);
+  } else if (job->dist_mode == 2) {
+    for (j = 0; j < FD_NM; ++j) for (l = 0; l < FD_LANES; ++l) DV[j][l] = lanes[l].scratch[k * FD_NM + j];
+  } else if (job->dist_table) {
+    for (j = 0; j < FD_NM; ++j) DV[j] = fd_splat(job->dist_table[k * FD_NM + j]);
+  }
+}
+
+/* The metrics of the states X at t_k, in every live lane. */
+FD_INLINE void fd_metrics_before(const fd_job *job, fd_metrics *mt, long k, const fd_v *X) {
+  const double *rk = job->ref + FD_NR * k;
+  const double Ts = job->sample_time, tk = (double)k * Ts;
+  const fd_m live = mt->live;
+  fd_v e[FD_NM + 1], nrm, s2;
+  fd_m above;
+  int j;
+  for (j = 0; j < FD_NM; ++j) e[j] = X[job->flat[j]] - fd_splat(rk[j]);
+  s2 = e[0] * e[0];
+  for (j = 1; j < FD_NM; ++j) s2 = s2 + e[j] * e[j];
+  {
+    int l;
+    for (l = 0; l < FD_LANES; ++l) nrm[l] = sqrt(s2[l]);
+  }
+  if (FD_NM == 2) {
+    /* tracking_metrics takes np.hypot. The square root of the sum of squares is within 2^-50 of it
+       (relative; 2^-47 is allowed for) where neither square under- or overflows: good for the sums
+       (1e-16), not for the maximum, the
+       settling test and the final value, which must be hypot's own. So hypot is called where the cheap
+       value could decide one of those (rarely: the error is near its maximum or the tolerance), or where a
+       square under- or overflows. */
+    const fd_v hi = FD_SPLAT_V(0x1.0000000000020p+0), lo = FD_SPLAT_V(0x1.fffffffffffc0p-1);  /* 1 +- 2^-47 */
+    const fd_v tol = fd_splat(job->tolerance);
+    const fd_m exact = ~((s2 >= FD_SPLAT_V(0x1p-1000)) & (s2 <= FD_SPLAT_V(0x1p1000))) | (nrm * hi >= mt->maxe)
+                       | ((nrm * hi >= tol) & (nrm * lo <= tol)) | ((fd_m)FD_ZERO - (k == job->samples - 1));
+    if (fd_any(live & exact)) {
+      int l;
+      for (l = 0; l < FD_LANES; ++l) if (exact[l]) nrm[l] = hypot(e[0][l], e[FD_NM - 1][l]);
+    }
+  }
+  mt->nrm = fd_select(live, nrm, mt->nrm);
+  mt->maxe = fd_select(live & (nrm > mt->maxe), nrm, mt->maxe);
+  for (j = 0; j < FD_NM; ++j) {
+    const fd_v a = fd_fabs(e[j]);
+    mt->pc[j] = fd_select(live & (a > mt->pc[j]), a, mt->pc[j]);
+  }
+  above = live & (nrm > fd_splat(job->tolerance));
+  mt->last_above = fd_select(above, fd_splat((double)k), mt->last_above);
+  mt->ss_s = fd_select(above, FD_ZERO, mt->ss_s);
+  mt->ss_c = fd_select(above, FD_ZERO, mt->ss_c);
+  mt->ss_count = fd_select(above, FD_ZERO, mt->ss_count);
+  fd_vadd(live & ~above, &mt->ss_s, &mt->ss_c, nrm);
+  mt->ss_count = fd_select(live & ~above, mt->ss_count + FD_ONE, mt->ss_count);
+  if (k > 0) fd_vadd(live, &mt->iae_s, &mt->iae_c, fd_splat(tk - (double)(k - 1) * Ts) * (nrm + mt->prev) / FD_TWO);
+  mt->prev = fd_select(live, nrm, mt->prev);
+}
+
+/* After the step of sample k: actuator peaks and energy, saturation count; a lane whose next state XN is
+   not finite has diverged and stops. */
+FD_INLINE void fd_metrics_after(const fd_job *job, fd_metrics *mt, long k, const fd_v *ACT, const fd_v *FL,
+                                const fd_v *XN) {
+  const long K = job->samples;
+  const double Ts = job->sample_time, tk = (double)k * Ts;
+  const fd_m live = mt->live;
+  fd_m finite = ~(fd_m)FD_ZERO;
+  int i;
+  for (i = 0; i < FD_NA; ++i) {
+    const fd_v a = fd_fabs(ACT[i]);
+    mt->peak[i] = fd_select(live & (a > mt->peak[i]), a, mt->peak[i]);
+  }
+  if (k < K - 1) {
+    fd_v a2 = ACT[0] * ACT[0];
+    for (i = 1; i < FD_NA; ++i) a2 = a2 + ACT[i] * ACT[i];
+    fd_vadd(live, &mt->en_s, &mt->en_c, a2 * fd_splat((double)(k + 1) * Ts - tk));
+  }
+  mt->nsat = fd_select(live & (FL[0] > FD_SPLAT_V(0.5)), mt->nsat + FD_ONE, mt->nsat);
+  for (i = 0; i < FD_NX; ++i) finite &= (XN[i] - XN[i]) == FD_ZERO;  /* false for inf and NaN */
+  mt->diverged |= live & ~finite;
+  mt->live &= finite;
+}
+
+/* Lane l's metrics into its output row o and bits io. */
+static void fd_lane_finish(const fd_job *job, const fd_lane *ln, const fd_metrics *mt, int l, double *o,
+                           int64_t *io) {
+  const long K = job->samples;
+  const double Ts = job->sample_time;
+  const int diverged = mt->diverged[l] != 0;
+  int i, j, respected = 1;
+  if (diverged) {
+    /* a diverged run's metrics are undefined (null in the records), but for the saturation count */
+    const double nan = NAN;
+    o[FD_O_MAX_ERROR_M] = nan;
+    for (j = 0; j < FD_NM; ++j) o[FD_O_MAX_ERROR_PER_CHANNEL_M + j] = nan;
+    o[FD_O_SETTLING_TIME_S] = nan;
+    o[FD_O_STEADY_STATE_MEAN_ERROR_M] = nan;
+    for (i = 0; i < FD_NA; ++i) o[FD_O_PEAK_ACTUATORS + i] = nan;
+    o[FD_O_MAX_ACTUATOR_FRACTION] = nan;
+    o[FD_O_IAE_M_S] = nan;
+    o[FD_O_ACTUATOR_ENERGY] = nan;
+    respected = 0;
+  } else {
+    double frac = mt->peak[0][l] / job->limits[0];
+    for (i = 1; i < FD_NA; ++i)
+      if (mt->peak[i][l] / job->limits[i] > frac) frac = mt->peak[i][l] / job->limits[i];
+    for (i = 0; i < FD_NA; ++i) if (!(mt->peak[i][l] <= job->limits[i])) respected = 0;
+    o[FD_O_MAX_ERROR_M] = mt->maxe[l];
+    for (j = 0; j < FD_NM; ++j) o[FD_O_MAX_ERROR_PER_CHANNEL_M + j] = mt->pc[j][l];
+    o[FD_O_SETTLING_TIME_S] = mt->last_above[l] >= 0 ? mt->last_above[l] * Ts : 0.0;
+    o[FD_O_STEADY_STATE_MEAN_ERROR_M] = mt->ss_count[l] > 0 ? (mt->ss_s[l] + mt->ss_c[l]) / mt->ss_count[l] : NAN;
+    for (i = 0; i < FD_NA; ++i) o[FD_O_PEAK_ACTUATORS + i] = mt->peak[i][l];
+    o[FD_O_MAX_ACTUATOR_FRACTION] = frac;
+    o[FD_O_IAE_M_S] = K > 1 ? mt->iae_s[l] + mt->iae_c[l] : 0.0;
+    o[FD_O_ACTUATOR_ENERGY] = mt->en_s[l] + mt->en_c[l];
+  }
+  o[FD_O_SATURATED_FRACTION] = mt->nsat[l] / (double)K;
+  io[0] = ln->index;
+  io[1] = (int64_t)ln->seeds[0];
+  io[2] = (int64_t)ln->seeds[1];
+  io[3] = (diverged ? 1 : 0) | (!diverged && mt->nrm[l] <= job->tolerance ? 2 : 0) | (respected ? 4 : 0);
+}
+
+#ifndef FD_LANE_STEP
+/* No lane form of the step (an operation outside lane_codegen.LANE_OPS): CasADi's scalar C, lane by lane. */
+static int fd_lanes_of_scalar(const fd_v *const *arg, fd_v *const *res) {
+  static const int nin[6] = {FD_NS, FD_NX, FD_NR, FD_NX, FD_NM, FD_NP}, nout[4] = {FD_NS, FD_NX, FD_NA, 2};
+  const casadi_real *sarg[FD_SZ_ARG + 1];
+  casadi_real *sres[FD_SZ_RES + 1];
   casadi_int iw[FD_SZ_IW + 1];
   casadi_real w[FD_SZ_W + 1];
-  const long K = job->samples;
-  const double Ts = job->sample_time, tol = job->tolerance;
-  const long ntrace = stride > 0 ? (K + stride - 1) / stride : 0;
-  long r;
-  for (r = 0; r < count; ++r) {
-    const long index = start + r;
-    double *o = out + FD_NOUT * r;
-    double x[FD_NX], xn[FD_NX], st[FD_NS], stn[FD_NS], act[FD_NA + 1], fl2[2], nz[FD_NX], dv[FD_NM + 1];
-    double plant[FD_NP], u[FD_NU], maxe = 0.0, pc[FD_NM + 1], peak[FD_NA + 1], prev = 0.0, nrm = 0.0;
-    double rho, phi, zi[2][FD_NM + 1];
-    uint32_t entropy[8];
-    uint64_t seeds[2];
-    fd_pcg64 g, gn, gd;
-    fd_bitgen b, bn, bd;
-    fd_sum ss = {0.0, 0.0}, iae = {0.0, 0.0}, energy = {0.0, 0.0};
-    long k, last_above = -1, ss_count = 0, nsat = 0, processed = 0;
-    int i, j, n, diverged = 0, respected = 1;
-    /* run_seed_sequence(seed, index): entropy padded to the pool size, then the spawn key (index,) */
-    n = fd_words(job->seed, entropy);
-    while (n < 4) entropy[n++] = 0u;
-    n += fd_words((uint64_t)index, entropy + n);
-    fd_pcg64_seed(&g, entropy, n);
-    fd_bitgen_of(&b, &g);
-    /* sample_run: u = rng.random(2 + angles + physical); seeds = rng.integers(0, SEED_MAX, size=2) */
-    random_standard_uniform_fill(&b, FD_NU, u);
-    random_bounded_uint64_fill(&b, 0, FD_SEED_MAX - 1, 2, false, seeds);
-    for (i = 0; i < FD_NX; ++i) x[i] = job->x0[i];
-    rho = job->position_offset * sqrt(u[0]);
-    phi = 2.0 * 3.141592653589793 * u[1];
-    x[job->flat[0]] += rho * cos(phi);
-    if (FD_NM > 1) x[job->flat[FD_NM > 1 ? 1 : 0]] += rho * sin(phi);
-    for (j = 0; j < FD_NANG; ++j) x[job->angles[j]] += job->heading_offset * (2 * u[2 + j] - 1);
-    for (i = 0; i < FD_NP; ++i) plant[i] = job->plant0[i];
-    for (j = 0; j < FD_NPHYS; ++j) {
-      long p = job->physical[j];
-      plant[p] = job->plant0[p] * (1 + job->mismatch * (2 * u[2 + FD_NANG + j] - 1));
-    }
-    for (i = 0; i < FD_NX; ++i) o[FD_O_INITIAL_STATE + i] = x[i];
-    for (j = 0; j < FD_NPHYS; ++j) o[FD_O_PLANT + j] = plant[job->physical[j]];
-    fd_rng_from_int(&gn, seeds[0]);
-    fd_bitgen_of(&bn, &gn);
-    fd_rng_from_int(&gd, seeds[1]);
-    fd_bitgen_of(&bd, &gd);
-    if (job->dist_mode == 2) {
-      /* Disturbance.samples: every white sample first, then the filter's initial state, then lfilter. */
-      double g2[2][FD_NM + 1];
-      for (k = 0; k < K * FD_NM; ++k) scratch[k] = random_standard_normal(&bd);
-      for (i = 0; i < 2; ++i)
-        for (j = 0; j < FD_NM; ++j) g2[i][j] = random_standard_normal(&bd);
-      for (i = 0; i < 2; ++i)
-        for (j = 0; j < FD_NM; ++j) zi[i][j] = 0.0 + job->fl[2 * i] * g2[0][j] + job->fl[2 * i + 1] * g2[1][j];
-      for (j = 0; j < FD_NM; ++j) {
-        double z0 = zi[0][j], z1 = zi[1][j];
-        for (k = 0; k < K; ++k) {
-          double xk = scratch[k * FD_NM + j], yk = z0 + job->fb[0] * xk;
-          z0 = z1 + xk * job->fb[1] - yk * job->fa[1];
-          z1 = xk * job->fb[2] - yk * job->fa[2];
-          scratch[k * FD_NM + j] = yk / job->fsd * job->dist_std[j];
-        }
-      }
-    }
-    for (i = 0; i < FD_NS; ++i) st[i] = job->state0[i];
-    for (j = 0; j < FD_NM; ++j) pc[j] = 0.0;
-    for (i = 0; i < FD_NA; ++i) peak[i] = 0.0;
-    for (i = 0; i < FD_NX; ++i) nz[i] = 0.0;
-    for (j = 0; j < FD_NM; ++j) dv[j] = 0.0;
-    for (k = 0; k < K; ++k) {
-      const double *rk = job->ref + FD_NR * k;
-      const double tk = (double)k * Ts;
-      double e[FD_NM + 1];
-      /* metrics of the state at t_k (tracking_metrics' definitions) */
-      for (j = 0; j < FD_NM; ++j) e[j] = x[job->flat[j]] - rk[j];
-      if (FD_NM == 2) {
-        nrm = hypot(e[0], e[FD_NM - 1]);
-      } else {
-        double s2 = e[0] * e[0];
-        for (j = 1; j < FD_NM; ++j) s2 += e[j] * e[j];
-        nrm = sqrt(s2);
-      }
-      if (nrm > maxe) maxe = nrm;
-      for (j = 0; j < FD_NM; ++j) if (fabs(e[j]) > pc[j]) pc[j] = fabs(e[j]);
-      if (nrm > tol) { last_above = k; ss.s = 0.0; ss.c = 0.0; ss_count = 0; }
-      else { fd_add(&ss, nrm); ++ss_count; }
-      if (k > 0) fd_add(&iae, (tk - (double)(k - 1) * Ts) * (nrm + prev) / 2.0);
-      prev = nrm;
-      if (trace && k % stride == 0) {
-        float *tr = trace + (r * ntrace + k / stride) * (1 + FD_NPC);
-        tr[0] = (float)nrm;
-        for (j = 0; j < FD_NPC; ++j) tr[1 + j] = (float)x[job->flat[j]];
-      }
-      /* MeasurementNoise.samples and Disturbance.samples, row k */
-      if (job->noise_on)
-        for (i = 0; i < FD_NX; ++i) nz[i] = random_standard_normal(&bn) * job->noise_std[i];
-      if (job->dist_mode == 1)
-        for (j = 0; j < FD_NM; ++j) dv[j] = random_standard_normal(&bd) * job->dist_std[j];
-      else if (job->dist_mode == 2)
-        for (j = 0; j < FD_NM; ++j) dv[j] = scratch[k * FD_NM + j];
-      else if (job->dist_table)
-        for (j = 0; j < FD_NM; ++j) dv[j] = job->dist_table[k * FD_NM + j];
-      arg[0] = st; arg[1] = x; arg[2] = rk; arg[3] = nz; arg[4] = dv; arg[5] = plant;
-      res[0] = stn; res[1] = xn; res[2] = act; res[3] = fl2;
-      if (FD_FUNC(arg, res, iw, w, 0)) return (int)(r + 1);
-      for (i = 0; i < FD_NA; ++i) if (fabs(act[i]) > peak[i]) peak[i] = fabs(act[i]);
-      if (k < K - 1) {
-        double a2 = act[0] * act[0];
-        for (i = 1; i < FD_NA; ++i) a2 += act[i] * act[i];
-        fd_add(&energy, a2 * ((double)(k + 1) * Ts - tk));
-      }
-      if (fl2[0] > 0.5) ++nsat;
-      ++processed;
-      for (i = 0; i < FD_NX; ++i) if (!isfinite(xn[i])) diverged = 1;
-      if (diverged) break;
-      memcpy(st, stn, sizeof st);
-      memcpy(x, xn, sizeof x);
-    }
-    if (diverged) {
-      /* a diverged run's metrics are undefined (null in the records), but for the saturation count */
-      const double nan = NAN;
-      o[FD_O_MAX_ERROR_M] = nan;
-      for (j = 0; j < FD_NM; ++j) o[FD_O_MAX_ERROR_PER_CHANNEL_M + j] = nan;
-      o[FD_O_SETTLING_TIME_S] = nan;
-      o[FD_O_STEADY_STATE_MEAN_ERROR_M] = nan;
-      for (i = 0; i < FD_NA; ++i) o[FD_O_PEAK_ACTUATORS + i] = nan;
-      o[FD_O_MAX_ACTUATOR_FRACTION] = nan;
-      o[FD_O_IAE_M_S] = nan;
-      o[FD_O_ACTUATOR_ENERGY] = nan;
-      respected = 0;
-    } else {
-      double frac = peak[0] / job->limits[0];
-      for (i = 1; i < FD_NA; ++i) if (peak[i] / job->limits[i] > frac) frac = peak[i] / job->limits[i];
-      for (i = 0; i < FD_NA; ++i) if (!(peak[i] <= job->limits[i])) respected = 0;
-      o[FD_O_MAX_ERROR_M] = maxe;
-      for (j = 0; j < FD_NM; ++j) o[FD_O_MAX_ERROR_PER_CHANNEL_M + j] = pc[j];
-      o[FD_O_SETTLING_TIME_S] = last_above >= 0 ? (double)last_above * Ts : 0.0;
-      o[FD_O_STEADY_STATE_MEAN_ERROR_M] = ss_count ? fd_total(&ss) / (double)ss_count : NAN;
-      for (i = 0; i < FD_NA; ++i) o[FD_O_PEAK_ACTUATORS + i] = peak[i];
-      o[FD_O_MAX_ACTUATOR_FRACTION] = frac;
-      o[FD_O_IAE_M_S] = K > 1 ? fd_total(&iae) : 0.0;
-      o[FD_O_ACTUATOR_ENERGY] = fd_total(&energy);
-    }
-    o[FD_O_SATURATED_FRACTION] = (double)nsat / (double)K;
-    (void)processed;
-    iout[4 * r] = index;
-    iout[4 * r + 1] = (int64_t)seeds[0];
-    iout[4 * r + 2] = (int64_t)seeds[1];
-    iout[4 * r + 3] = (diverged ? 1 : 0) | (!diverged && nrm <= tol ? 2 : 0) | (respected ? 4 : 0);
+  double in[6][FD_NR + FD_NS + FD_NX + FD_NM + FD_NP + 1], out[4][FD_NS + FD_NX + FD_NA + 3];
+  int l, i, j;
+  for (l = 0; l < FD_LANES; ++l) {
+    for (i = 0; i < 6; ++i) { for (j = 0; j < nin[i]; ++j) in[i][j] = arg[i][j][l]; sarg[i] = in[i]; }
+    for (i = 0; i < 4; ++i) sres[i] = out[i];
+    if (FD_FUNC(sarg, sres, iw, w, 0)) return 1;
+    for (i = 0; i < 4; ++i) for (j = 0; j < nout[i]; ++j) res[i][j][l] = out[i][j];
   }
   return 0;
 }
+#endif
+
+/* Runs start .. start + count - 1, FD_LANES at a time. Returns 0, or 1 + the position of a run whose step
+   function failed. out: count x FD_NOUT, iout: count x 4 (index, noise seed, disturbance seed, bits:
+   1 diverged, 2 settled, 4 limit respected), scratch: FD_LANES x K x FD_NM (the filtered disturbances),
+   trace: count x ceil(K/stride) x (1 + FD_NPC) floats or NULL. */
+int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *iout, double *scratch,
+             float *trace, long stride) {
+  const long K = job->samples;
+  const long ntrace = stride > 0 ? (K + stride - 1) / stride : 0;
+  long first;
+  for (first = 0; first < count; first += FD_LANES) {
+    fd_lane lanes[FD_LANES];
+    fd_metrics mt;
+    fd_v X[FD_NX], XN[FD_NX], ST[FD_NS], STN[FD_NS], REF[FD_NR], NZ[FD_NX], DV[FD_NM + 1], PL[FD_NP];
+    fd_v ACT[FD_NA + 1], FL[2], NOISE[FD_BLOCK * FD_NX], WHITE[FD_BLOCK * FD_NM];
+    fd_vpcg gn, gd;  /* every lane's noise and disturbance generators */
+    const fd_v *arg[6] = {ST, X, REF, NZ, DV, PL};
+    fd_v *const res[4] = {STN, XN, ACT, FL};
+    long k;
+    int l, i, j;
+    /* every lane defined, also those past the batch's end (a copy of its first run, not reported) */
+    memset(&mt, 0, sizeof mt);
+    memset(XN, 0, sizeof XN); memset(STN, 0, sizeof STN); memset(ACT, 0, sizeof ACT); memset(FL, 0, sizeof FL);
+    memset(NZ, 0, sizeof NZ); memset(DV, 0, sizeof DV); memset(&gn, 0, sizeof gn); memset(&gd, 0, sizeof gd);
+    mt.last_above = fd_splat(-1.0);
+    for (l = 0; l < FD_LANES; ++l) {
+      double x[FD_NX], plant[FD_NP], scrap[FD_NOUT];
+      const long r = first + l;
+      fd_lane_start(job, lanes + l, start + (r < count ? r : first), r < count ? out + FD_NOUT * r : scrap,
+                    x, plant, scratch ? scratch + (long)l * K * FD_NM : NULL);
+      mt.live[l] = r < count ? -1 : 0;
+      for (i = 0; i < FD_NX; ++i) X[i][l] = x[i];
+      for (i = 0; i < FD_NP; ++i) PL[i][l] = plant[i];
+      for (i = 0; i < FD_NS; ++i) ST[i][l] = job->state0[i];
+      fd_vpcg_load(&gn, l, &lanes[l].gn);
+      fd_vpcg_load(&gd, l, &lanes[l].gd);
+    }
+    for (k = 0; k < K; ++k) {
+      const double *rk = job->ref + FD_NR * k;
+      fd_metrics_before(job, &mt, k, X);
+      if (trace && k % stride == 0)
+        for (l = 0; l < FD_LANES; ++l) {
+          float *tr = trace + ((first + l) * ntrace + k / stride) * (1 + FD_NPC);
+          if (!mt.live[l]) continue;
+          tr[0] = (float)mt.nrm[l];
+          for (j = 0; j < FD_NPC; ++j) tr[1 + j] = (float)X[job->flat[j]][l];
+        }
+      fd_signals(job, lanes, &gn, &gd, k, NOISE, WHITE, NZ, DV);
+      for (j = 0; j < FD_NR; ++j) REF[j] = fd_splat(rk[j]);
+#ifdef FD_LANE_STEP
+      FD_LANE_STEP(arg, res);
+#else
+      if (fd_lanes_of_scalar(arg, res)) return (int)(first + 1);
+#endif
+      fd_metrics_after(job, &mt, k, ACT, FL, XN);
+      if (!fd_any(mt.live)) break;
+      /* a stopped lane steps on from a finite state, so no NaN slows the others down */
+      for (i = 0; i < FD_NX; ++i) X[i] = fd_select(mt.live, XN[i], X[i]);
+      for (i = 0; i < FD_NS; ++i) ST[i] = fd_select(mt.live, STN[i], ST[i]);
+    }
+    for (l = 0; l < FD_LANES && first + l < count; ++l)
+      fd_lane_finish(job, lanes + l, &mt, l, out + FD_NOUT * (first + l), iout + 4 * (first + l));
+  }
+  return 0;
+}
+
+int fd_lanes(void) { return FD_LANES; }
 """
 
 
@@ -529,7 +852,10 @@ def kernel_source(config, substeps: int | None = None) -> str:
                f"#define FD_NP {len(config.inner.parameters)}\n#define FD_NPC {min(m, 2)}\n"
                f"#define FD_NANG {len(structure['angles'])}\n#define FD_NPHYS {len(structure['physical'])}\n"
                f"#define FD_NU (2 + FD_NANG + FD_NPHYS)\n" + "".join(fields) + f"#define FD_NOUT {offset}\n")
-    return body + "\n" + defines + _LOOP_C + _BATCH_C
+    # fd_batch steps FD_LANES runs side by side (lane_codegen: bit for bit as CasADi's C above).
+    lane_step = lane_step_source(f, "fd_lane_step")
+    lanes = lane_prelude() + (lane_step + "#define FD_LANE_STEP fd_lane_step\n" if lane_step else "")
+    return body + "\n" + defines + _LOOP_C + lanes + _RANDOM_C + _LANE_RANDOM_C + _BATCH_C
 
 
 def numpy_random_library() -> Path:
@@ -545,11 +871,14 @@ def numpy_random_library() -> Path:
     return path
 
 
-def compile_library(source: str, compiler: str | None = None, numpy_random: bool = False) -> Path:
+def compile_library(source: str, compiler: str | None = None, numpy_random: bool = False,
+                    lanes: int | None = None) -> Path:
     """Compile ``source`` into a shared library through the package's compile cache.
 
     ``numpy_random`` links numpy's distributions (:func:`numpy_random_library`)
-    and compiles with :data:`KERNEL_CFLAGS` (the kernel); otherwise with
+    and compiles with :data:`KERNEL_CFLAGS` (the kernel) and the flags of
+    ``lanes`` runs side by side (:func:`~flatdesign.simulation.lane_codegen.lane_cflags`;
+    None: :func:`~flatdesign.simulation.lane_codegen.host_lanes`); otherwise with
     :data:`~flatdesign.compile_cache.MATCHING_CFLAGS`, the C runtime's flags.
 
     Examples
@@ -560,7 +889,8 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
     """
     if not numpy_random:
         return build_shared_from_source(source, "fd_kernel", cflags=MATCHING_CFLAGS, cc=compiler)
-    return build_shared_from_source(source, "fd_kernel", cflags=KERNEL_CFLAGS, cc=compiler,
+    lanes = host_lanes() if lanes is None else lanes
+    return build_shared_from_source(source, "fd_kernel", cflags=KERNEL_CFLAGS + lane_cflags(lanes), cc=compiler,
                                     libraries=(numpy_random_library(),))
 
 
@@ -570,13 +900,18 @@ def load_kernel(source: str) -> ctypes.CDLL:
 
     from flatdesign.compile_cache import cache_dir
     # Keyed by the cache and the compiler too: a process that switches either builds (or finds) its own.
-    key = (hashlib.sha256(source.encode()).hexdigest(), str(cache_dir()), os.environ.get("CC", ""))
+    key = (hashlib.sha256(source.encode()).hexdigest(), str(cache_dir()), os.environ.get("CC", ""), host_lanes())
     with _LOCK:
         lib = _LIBS.get(key)
         if lib is None:
             lib = ctypes.CDLL(str(compile_library(source, numpy_random=True)))
             lib.fd_run.restype = ctypes.c_int
             lib.fd_run.argtypes = [ctypes.c_long] + [_DP] * 8
+            if lib.fd_init():
+                raise CompilerError("kernel: expected numpy's normal variates to follow its ziggurat, got a "
+                                    f"numpy {np.__version__} whose random_standard_normal does not")
+            lib.fd_lanes.restype = ctypes.c_int
+            lib.fd_lanes.argtypes = []
             lib.fd_batch.restype = ctypes.c_int
             lib.fd_batch.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, _DP,
                                      ctypes.POINTER(ctypes.c_int64), _DP, ctypes.POINTER(ctypes.c_float),
@@ -849,7 +1184,8 @@ class BatchJob:
         job, lib = self._struct()
         values = np.empty((count, self.width))
         ints = np.zeros((count, 4), dtype=np.int64)
-        scratch = np.empty(self.samples * len(self.dist_std)) if self.dist_mode == DIST_FILTERED else None
+        scratch = (np.empty(lib.fd_lanes() * self.samples * len(self.dist_std))
+                   if self.dist_mode == DIST_FILTERED else None)
         traces = None
         stride = 0
         if trace_stride is not None:
