@@ -393,6 +393,19 @@ def test_fingerprint_covers_how_the_plant_is_stepped(tmp_path):
         mc.sweep(default, runs=2, seed=1, spec=spec, progress=False, resume=path)
 
 
+
+def test_fingerprint_covers_the_batch_kernels_own_code(tmp_path, monkeypatch):
+    """Another kernel revision (its loops, draws or metrics) may round a sum otherwise: never resumed together."""
+    from flatdesign.simulation import fast_kernel
+    spec = mc.SweepSpec(duration=0.5)
+    path = tmp_path / "old.rec"
+    mc.sweep(load_design("default"), runs=2, seed=1, spec=spec, progress=False, records=path)
+    before = mc.design_fingerprint(load_design("default"), spec)
+    monkeypatch.setattr(fast_kernel, "_BATCH_C", fast_kernel._BATCH_C + "/* another revision */\n")
+    assert mc.design_fingerprint(load_design("default"), spec) != before
+    with pytest.raises(ParameterError, match="fingerprint"):
+        mc.sweep(load_design("default"), runs=2, seed=1, spec=spec, progress=False, resume=path)
+
 def test_output_never_replaces_the_design_or_a_merged_part(tmp_path, capsys):
     design = tmp_path / "my_design.toml"
     design.write_text((Path(__file__).resolve().parents[1] / "flatdesign" / "designs" / "default.toml").read_text())

@@ -68,7 +68,7 @@ from flatdesign.validation import check_int, check_substeps
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
     import casadi as ca
 
-__all__ = ["FastKernel", "KernelOutput", "closed_loop_step_function", "kernel_source", "compile_library",
+__all__ = ["FastKernel", "KernelOutput", "kernel_revision", "closed_loop_step_function", "kernel_source", "compile_library",
            "BatchJob", "BatchOutput", "batch_fields", "numpy_random_library", "KERNEL_CFLAGS"]
 
 #: The kernel's flags: the C runtime's :data:`~flatdesign.compile_cache.MATCHING_CFLAGS`
@@ -794,6 +794,24 @@ int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *io
 
 int fd_lanes(void) { return FD_LANES; }
 """
+
+
+def kernel_revision() -> str:
+    """Short hash of the batch kernel's own C (its loops, draws and metrics; not the generated step).
+
+    Part of a sweep's fingerprint: records computed by another revision of the
+    kernel are not resumed or merged with this one's.
+
+    Examples
+    --------
+    >>> len(kernel_revision())
+    12
+    """
+    import hashlib
+
+    from flatdesign.simulation.lane_codegen import lane_prelude
+    text = "\0".join([_LOOP_C, lane_prelude(), _RANDOM_C, _LANE_RANDOM_C, _BATCH_C])
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def batch_fields(config) -> tuple:
