@@ -32,6 +32,14 @@ cache only loads what the calling user alone could have written:
   built it, or a crash came between the two renames) is rebuilt quietly. A
   per-entry lock file serializes concurrent builds of one entry (pytest-xdist
   workers, cluster nodes).
+* **Cached results** (:func:`cached_result`: a plant's symbolic derivation,
+  seconds of SymPy per process otherwise) are pickles, which run code when
+  loaded, so they are held to the same rules as libraries: a regular file of
+  the user nobody else can write, in the checked directory, written
+  atomically; the file carries the SHA-256 of its payload (anything else is
+  recomputed) and the key covers the source of the whole flatdesign package
+  and the versions of Python, SymPy and NumPy, so a result of other code is
+  never reused.
 * **A cache shared by several users** (e.g. one directory on a cluster's
   file server) is a trust decision: every user who can write it can run code
   in every other user's sweeps. flatdesign refuses such a directory. Share a
@@ -63,7 +71,7 @@ from pathlib import Path
 from flatdesign.errors import CompilerError
 
 __all__ = ["CACHE_ENV", "MATCHING_CFLAGS", "cache_dir", "find_compiler", "build_shared",
-           "build_shared_from_source", "verify_entry"]
+           "build_shared_from_source", "verify_entry", "cached_result"]
 
 CACHE_ENV = "FLATDESIGN_CACHE_DIR"
 #: Flags of every library whose arithmetic must match CasADi's virtual machine
@@ -424,3 +432,59 @@ def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
     if existing != data:
         _write_private(path, data)
     return build_shared([path, *libraries], cflags=cflags, cc=cc, name=name)
+
+
+#: Largest cached result read back (a derivation is a few kB).
+MAX_RESULT_BYTES = 16 * 2**20
+
+
+@cache
+def _code_identity() -> bytes:
+    """SHA-256 of the flatdesign package's Python source and the versions it runs on."""
+    import platform
+
+    import numpy
+    import sympy
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256("\0".join([platform.python_version(), sympy.__version__, numpy.__version__]).encode())
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.digest()
+
+
+def cached_result(name: str, key: bytes, compute, expected_type):
+    """``compute()``, computed once per ``key`` for every process: its pickle kept in the cache directory.
+
+    The entry is ``<name>-<hash>.pickle`` under :func:`cache_dir` (see the
+    trust model: it is loaded only if it is a regular file of the user that
+    nobody else can write and its payload matches the SHA-256 it carries),
+    keyed by ``key`` and the package's code (:func:`_code_identity`). A
+    result that cannot be pickled, or a cache that cannot be written, is
+    simply not kept.
+
+    Examples
+    --------
+    >>> cached_result("answer", b"6*7", lambda: 42, int)
+    42
+    """
+    import pickle
+    name = _check_name(name)
+    digest = hashlib.sha256(_code_identity() + b"\0" + key).hexdigest()[:24]
+    path = cache_dir() / f"{name}-{digest}.pickle"
+    data, _ = _read_verified(path, _uid(), limit=MAX_RESULT_BYTES + 33)
+    if data is not None and 32 < len(data) <= MAX_RESULT_BYTES + 32 and hashlib.sha256(data[32:]).digest() == data[:32]:
+        try:  # the user's own private, checksummed entry (trust model)
+            value = pickle.loads(data[32:])  # noqa: S301
+        except Exception:  # noqa: BLE001 - e.g. a class renamed since: computed again, never an error
+            value = None
+        if isinstance(value, expected_type):
+            return value
+    value = compute()
+    try:
+        payload = pickle.dumps(value, protocol=4)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return value
+    if len(payload) <= MAX_RESULT_BYTES:
+        with contextlib.suppress(OSError):
+            _write_private(path, hashlib.sha256(payload).digest() + payload)
+    return value

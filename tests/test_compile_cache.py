@@ -217,3 +217,57 @@ def test_truncated_library_is_rebuilt_in_a_fresh_process(tmp_path):
     assert len(notes) == 1 and "rebuilding" in notes[0] and lib.name in notes[0]
     third = subprocess.run(run, capture_output=True, text=True, env=env, timeout=120)
     assert third.returncode == 0 and third.stdout == "11\n" and third.stderr == ""  # rebuilt once, trusted again
+
+
+# --------------------------------------------------------------------------- cached results (pickles)
+
+def _entry(cache, name):
+    (entry,) = cache.glob(f"{name}-*.pickle")
+    return entry
+
+
+def test_a_cached_result_is_computed_once_and_kept_private(cache):
+    calls = []
+    compute = lambda: calls.append(1) or {"value": 42}  # noqa: E731
+    assert cc.cached_result("answer", b"key", compute, dict) == {"value": 42}
+    assert cc.cached_result("answer", b"key", compute, dict) == {"value": 42}
+    assert len(calls) == 1
+    assert (_entry(cache, "answer").stat().st_mode & 0o777) == 0o600
+    assert cc.cached_result("answer", b"other key", compute, dict) == {"value": 42} and len(calls) == 2
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "writable", "foreign", "wrong type"])
+def test_a_damaged_or_foreign_cached_result_is_recomputed_not_loaded(cache, monkeypatch, damage):
+    import pickle
+    cc.cached_result("answer", b"key", lambda: {"value": 1}, dict)
+    entry = _entry(cache, "answer")
+    data = entry.read_bytes()
+    if damage == "flip":  # the payload no longer matches its SHA-256
+        entry.write_bytes(data[:-3] + bytes([data[-3] ^ 1]) + data[-2:])
+    elif damage == "truncate":
+        entry.write_bytes(data[:40])
+    elif damage == "writable":
+        entry.chmod(0o666)
+    elif damage == "foreign":
+        _as_other_user(monkeypatch)
+        monkeypatch.setenv(cc.CACHE_ENV, "")  # the env directory is now someone else's: use a private fallback
+    else:  # a well-formed entry of another type
+        payload = pickle.dumps(["not", "a", "dict"])
+        import hashlib
+        entry.write_bytes(hashlib.sha256(payload).digest() + payload)
+    assert cc.cached_result("answer", b"key", lambda: {"value": 2}, dict) == {"value": 2}
+
+
+def test_an_unpicklable_result_is_returned_not_kept(cache):
+    value = cc.cached_result("answer", b"key", lambda: (lambda: 3), object)
+    assert value() == 3 and not list(cache.glob("answer-*.pickle"))
+
+
+def test_a_derivation_comes_from_the_cache_in_a_fresh_process(cache, monkeypatch):
+    """The second derivation of a plant (another process: the in-process table is empty) is not recomputed."""
+    from flatdesign.plants import ddwmr
+    from flatdesign.symbolic import derivation
+    first = derivation._derive_cached(ddwmr.MODEL.plant, ddwmr.MODEL.command_names)
+    monkeypatch.setattr(derivation, "derive", lambda *a, **k: pytest.fail("derived again"))
+    again = derivation._derive_cached(ddwmr.MODEL.plant, ddwmr.MODEL.command_names)
+    assert again.feedback == first.feedback and again is not first

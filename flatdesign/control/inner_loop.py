@@ -50,7 +50,7 @@ import numpy as np
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
-from flatdesign.symbolic.proofs import held_input_flow
+from flatdesign.symbolic.proofs import Proof, held_input_flow
 from flatdesign.validation import check_real
 
 __all__ = ["InnerLoop", "inner_loop"]
@@ -248,7 +248,7 @@ class InnerLoop:
         D = self.derivation
         if not D.actuated_flow:
             return None
-        proof = held_input_flow(D)
+        proof = _held_flow_proof(D)
         if not proof.holds:
             where = f" ({proof.counterexample['check']})" if proof.counterexample else ""
             raise PlantDescriptionError(
@@ -366,3 +366,19 @@ class InnerLoop:
         with np.errstate(all="ignore"):
             out = f(jet.T, np.tile(p[:, None], (1, n)))
         return {name: np.array(v).T.reshape(n, -1) for name, v in zip(f.name_out(), out)}
+
+
+def _held_flow_proof(D) -> Proof:
+    """:func:`~flatdesign.symbolic.proofs.held_input_flow` of ``D``, through the package's cache of results.
+
+    The proof is deterministic (its sampling is seeded), so a verdict of the same code on the same
+    derivation is the proof's own; a derivation that does not pickle is proved each time.
+    """
+    import pickle
+
+    from flatdesign.compile_cache import cached_result
+    try:
+        key = pickle.dumps(D, protocol=4)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return held_input_flow(D)
+    return cached_result("proof-held-flow", key, lambda: held_input_flow(D), Proof)

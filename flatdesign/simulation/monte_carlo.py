@@ -412,8 +412,9 @@ def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> 
     how the plant is stepped (:func:`~flatdesign.simulation.simulator.plant_integrator`:
     records made with RK4 substeps are not resumed or merged with exact-flow
     ones) and the batch kernel's own C (:func:`~flatdesign.simulation.fast_kernel.kernel_revision`:
-    records of another kernel may differ in the last bits of a sum), not the plant model's Python objects (whose ``repr`` holds memory
-    addresses, different in each process).
+    records of another kernel may differ in the last bits of a sum), not the
+    plant model's Python objects (whose ``repr`` holds memory addresses,
+    different in each process).
 
     Examples
     --------
@@ -425,7 +426,8 @@ def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> 
     from flatdesign.simulation.simulator import plant_integrator
     parts = [design.model.name, repr(design.plant.values), repr(design.reference), repr(design.controller),
              repr(design.initial.values), repr(design.duration), repr(design.disturbance), repr(design.noise),
-             design.name, design.description, repr(design.sweep), repr(spec), plant_integrator(design.model, substeps), kernel_revision()]
+             design.name, design.description, repr(design.sweep), repr(spec), plant_integrator(design.model, substeps),
+             kernel_revision()]
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
 
 

@@ -323,6 +323,18 @@ def derive_model(model) -> Derivation:
     key = id(model)
     cached = _MODEL_DERIVATIONS.get(key)
     if cached is None or cached[0] is not model:
-        cached = (model, derive(model.plant, model.command_names))
+        cached = (model, _derive_cached(model.plant, model.command_names))
         _MODEL_DERIVATIONS[key] = cached
     return cached[1]
+
+
+def _derive_cached(plant, command_names) -> Derivation:
+    """:func:`derive`, through the package's cache of results: the same plant is derived once per code version."""
+    import pickle
+
+    from flatdesign.compile_cache import cached_result
+    try:
+        key = pickle.dumps((plant, command_names), protocol=4)
+    except (pickle.PicklingError, TypeError, AttributeError):  # a plant that does not pickle: derived each time
+        return derive(plant, command_names)
+    return cached_result("derivation", key, lambda: derive(plant, command_names), Derivation)
