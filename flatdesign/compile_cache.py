@@ -71,7 +71,7 @@ from pathlib import Path
 from flatdesign.errors import CompilerError
 
 __all__ = ["CACHE_ENV", "MATCHING_CFLAGS", "cache_dir", "find_compiler", "build_shared",
-           "build_shared_from_source", "verify_entry", "cached_result"]
+           "build_shared_from_source", "verify_entry", "cached_result", "compiler_is_gcc"]
 
 CACHE_ENV = "FLATDESIGN_CACHE_DIR"
 #: Flags of every library whose arithmetic must match CasADi's virtual machine
@@ -227,6 +227,18 @@ def find_compiler(cc: str | None = None) -> str:
     if path is None:
         raise CompilerError(f"CC: no C compiler {name!r} found on PATH (set CC or install gcc or clang)")
     return path
+
+
+def compiler_is_gcc(cc: str | None = None) -> bool:
+    """Whether the C compiler (:func:`find_compiler`) is GCC, so GCC-only flags may be given to it.
+
+    Examples
+    --------
+    >>> isinstance(compiler_is_gcc(), bool)
+    True
+    """
+    identity = _compiler_identity(find_compiler(cc))
+    return "Free Software Foundation" in identity and "clang" not in identity.lower()
 
 
 @cache

@@ -406,6 +406,8 @@ def test_kernel_and_c_runtime_share_the_matching_flags(design, monkeypatch):
     change no arithmetic (the lanes: test_sweep_lanes_agree_bit_for_bit)."""
     from flatdesign import compile_cache
     from flatdesign.export.c_runtime import CController
+    from flatdesign.simulation.lane_codegen import host_lanes, lane_cflags
+    host_lanes()  # its probe is built once per process, before the spy
     build = compile_cache.build_shared
     flags = []
 
@@ -421,7 +423,6 @@ def test_kernel_and_c_runtime_share_the_matching_flags(design, monkeypatch):
     assert "-ffp-contract=off" in matching
     kernel, plain, runtime = flags
     assert plain == runtime == matching
-    from flatdesign.simulation.lane_codegen import host_lanes, lane_cflags
     assert kernel[:len(matching)] == matching
     assert sorted(kernel[len(matching):]) == sorted(["-fno-math-errno", "-fno-thread-jumps",
                                                       *lane_cflags(host_lanes())])

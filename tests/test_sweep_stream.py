@@ -508,3 +508,15 @@ def test_sweep_lanes_agree_bit_for_bit(monkeypatch, overflow):
                 out = _lane_batch(m, lanes, scalar_step, overflow)[2]
             assert out.values.tobytes() == ref.values.tobytes(), (lanes, scalar_step)
             assert out.ints.tobytes() == ref.ints.tobytes() and out.traces.tobytes() == ref.traces.tobytes()
+
+
+@pytest.mark.skipif(__import__("shutil").which("clang") is None, reason="clang not installed")
+def test_a_kernel_built_by_clang_gives_the_same_records(monkeypatch):
+    """The kernel's flags suit Clang too (it has no -fno-thread-jumps), and its arithmetic is the same."""
+    design = dataclasses.replace(load_design("default"),
+                                 noise=MeasurementNoise(std=(0.001, 0.002, 0.01), seed=3, states=3))
+    spec = mc.SweepSpec(duration=2.0)
+    gcc = mc.batch_job(design, 4, spec).run(0, 9)
+    monkeypatch.setenv("CC", "clang")
+    clang = mc.batch_job(design, 4, spec).run(0, 9)
+    assert clang.values.tobytes() == gcc.values.tobytes() and clang.ints.tobytes() == gcc.ints.tobytes()

@@ -60,7 +60,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source
+from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source, compiler_is_gcc
 from flatdesign.errors import CompilerError, ParameterError
 from flatdesign.simulation.lane_codegen import host_lanes, lane_cflags, lane_prelude, lane_step_source
 from flatdesign.validation import check_int, check_substeps
@@ -76,7 +76,8 @@ __all__ = ["FastKernel", "KernelOutput", "kernel_revision", "closed_loop_step_fu
 #: change no arithmetic. ``-fno-math-errno``: libm need not set ``errno`` (the same values);
 #: ``-fno-thread-jumps``: GCC's jump threading duplicates the step's branches and so keeps
 #: ``sin(a)`` and ``cos(a)`` apart; without it every pair becomes one ``sincos`` call (glibc's
-#: ``sincos`` returns exactly ``sin`` and ``cos``), a fifth of the kernel's time.
+#: ``sincos`` returns exactly ``sin`` and ``cos``), a fifth of the kernel's time. (A GCC flag: other
+#: compilers, such as Clang, get the others only.)
 KERNEL_CFLAGS = MATCHING_CFLAGS + ("-fno-math-errno", "-fno-thread-jumps")
 _FUNC = "fd_closed_loop_step"
 _LOCK = threading.Lock()
@@ -403,12 +404,26 @@ static void fd_vpcg_store(const fd_vpcg *v, int l, fd_pcg64 *g) {
   g->state = ((fd_u128)v->hi[l] << 64) | v->lo[l];
   g->inc = ((fd_u128)v->inc_hi[l] << 64) | v->inc_lo[l];
 }
+/* (a mod 2^32) (b mod 2^32) in every lane: one unsigned 32x32 -> 64 multiply where the compiler would
+   otherwise take a full 64-bit one (GCC does) */
+#if FD_LANES == 8 && defined(__AVX512F__)
+#include <immintrin.h>
+#define FD_MUL32(a, b) ((fd_u)_mm512_mul_epu32((__m512i)(a), (__m512i)(b)))
+#elif FD_LANES == 4 && defined(__AVX2__)
+#include <immintrin.h>
+#define FD_MUL32(a, b) ((fd_u)_mm256_mul_epu32((__m256i)(a), (__m256i)(b)))
+#elif FD_LANES == 2 && defined(__SSE2__)
+#include <emmintrin.h>
+#define FD_MUL32(a, b) ((fd_u)_mm_mul_epu32((__m128i)(a), (__m128i)(b)))
+#else
+#define FD_MUL32(a, b) (((a) & fd_usplat(0xffffffffULL)) * ((b) & fd_usplat(0xffffffffULL)))
+#endif
 /* every lane's next 64-bit output (fd_pcg64_next64: state advanced, then output) */
 FD_INLINE fd_u fd_vpcg_next(fd_vpcg *v) {
   const unsigned long long mult_hi = 2549297995355413924ULL, mult_lo = 4865540595714422341ULL;
   const fd_u m32 = fd_usplat(0xffffffffULL), b0 = fd_usplat(mult_lo & 0xffffffffULL), b1 = fd_usplat(mult_lo >> 32);
   const fd_u a0 = v->lo & m32, a1 = v->lo >> 32;
-  const fd_u p00 = a0 * b0, p01 = a0 * b1, p10 = a1 * b0, p11 = a1 * b1;
+  const fd_u p00 = FD_MUL32(a0, b0), p01 = FD_MUL32(a0, b1), p10 = FD_MUL32(a1, b0), p11 = FD_MUL32(a1, b1);
   const fd_u mid = (p00 >> 32) + (p01 & m32) + (p10 & m32);
   const fd_u lo = (mid << 32) | (p00 & m32);
   fd_u hi = p11 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
@@ -908,7 +923,8 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
     if not numpy_random:
         return build_shared_from_source(source, "fd_kernel", cflags=MATCHING_CFLAGS, cc=compiler)
     lanes = host_lanes() if lanes is None else lanes
-    return build_shared_from_source(source, "fd_kernel", cflags=KERNEL_CFLAGS + lane_cflags(lanes), cc=compiler,
+    flags = KERNEL_CFLAGS if compiler_is_gcc(compiler) else tuple(f for f in KERNEL_CFLAGS if f != "-fno-thread-jumps")
+    return build_shared_from_source(source, "fd_kernel", cflags=flags + lane_cflags(lanes), cc=compiler,
                                     libraries=(numpy_random_library(),))
 
 
