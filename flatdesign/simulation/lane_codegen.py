@@ -211,12 +211,24 @@ FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) {{
 
 
 def lane_step_source(f: ca.Function, name: str) -> str | None:
-    """C of ``void name(const fd_v *const *arg, fd_v *const *res)``: ``f`` for :data:`LANES` runs at once.
+    """C of ``void name(const fd_v *const *arg, fd_v *const *res)``: ``f`` for ``FD_LANES`` runs at once.
 
     ``arg[i][j]`` is nonzero ``j`` of input ``i`` (one run per lane),
     ``res[i][j]`` the same for outputs; every input and output must be
-    given. Needs :func:`lane_prelude` before it. Returns ``None`` when ``f``
-    uses an operation outside :data:`LANE_OPS`.
+    given. Needs :func:`lane_prelude` before it.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        An SX function (its instruction list is translated).
+    name : str
+        The C function's name (a C identifier).
+
+    Returns
+    -------
+    str or None
+        The C source, or ``None`` when ``f`` uses an operation outside
+        :data:`LANE_OPS`.
 
     Examples
     --------
