@@ -15,9 +15,13 @@ Part 1, CPU per run, side by side in one run of this script (CPU seconds: the ma
 
 Part 2, the kernel against its own arithmetic: the floating-point operations and sin/cos calls of one
 sample are counted (the CasADi instructions of the compiled step, plus the batch loop's noise draws and
-metrics), the same numbers of the same operations are generated as straight-line C over 8 independent
-chains (no memory traffic but the random generator's), compiled with the kernel's flags, and timed alone
-over the same number of samples. Ratio = kernel time per sample / that time.
+metrics), the same numbers of the same operations, in the kernel's own form (vector operations on its
+lanes, its fmin/fmax and normal variates, libm's sin/cos lane by lane), are generated as straight-line C
+over 8 independent chains, compiled with the kernel's flags, and timed alone over the same number of
+samples. Ratio = kernel time per run-sample / that time per run-sample.
+
+The candidate is also timed at 10^3 runs (start-up weighs ten times more) and, once, at
+``BENCH_SWEEP_LARGE_RUNS`` (10^5) runs.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ from flatdesign.simulation.design import load_design
 
 DURATION = 200.0
 RUNS = int(os.environ.get("BENCH_SWEEP_RUNS", "10000"))
+#: A larger sweep, once: its start-up (imports, design, kernel from the cache) weighs ten times less.
+LARGE_RUNS = int(os.environ.get("BENCH_SWEEP_LARGE_RUNS", "100000"))
 BASELINE_RUNS = 4
 REPEAT = 2
 
@@ -293,6 +299,7 @@ def main():
         base_stiff.append(cpu)
         sols["follow"] = sol
     c1000, w1000 = cli_cpu_per_run(1000)
+    c_large, w_large = cli_cpu_per_run(LARGE_RUNS)
     # the same closed loop as the sweep's, with its noise and disturbance: what matching its statistics costs
     signals_cpu, sols["signals"] = baseline_cpu_per_run(design, spec, "scaled", with_signals=True, runs=2)
     cand_cpu, scaled, stiff = statistics.median(cand), statistics.median(base_scaled), statistics.median(base_stiff)
@@ -309,6 +316,10 @@ def main():
         "ratio_cpu_vs_scipy_scaled": round(scaled / cand_cpu, 1),
         "ratio_cpu_vs_scipy_follow": round(stiff / cand_cpu, 1),
         "ratio_1000_runs_vs_scipy_scaled": round(scaled / c1000, 1),
+        "cli_large_runs": LARGE_RUNS,
+        "cli_large_runs_cpu_ms_per_run": round(c_large * 1e3, 3),
+        "cli_large_runs_wall_s": round(w_large, 1),
+        "ratio_large_runs_vs_scipy_scaled": round(scaled / c_large, 1),
         "scipy_loop_scaled_with_noise_and_disturbance_cpu_ms_per_run": round(signals_cpu * 1e3, 1),
         "ratio_cpu_vs_scipy_with_noise_and_disturbance": round(signals_cpu / cand_cpu, 1),
         "scipy_scaled_max_error_rel_diff_vs_sweep": float(f"{agreement(design, spec, sols['scaled']):.3g}"),
