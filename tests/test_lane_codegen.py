@@ -117,3 +117,25 @@ def test_lanes_override_is_validated(monkeypatch, value):
 def test_lane_flags_refuse_other_counts():
     with pytest.raises(ParameterError, match="lanes: expected one of 1, 2, 4, 8, got 3"):
         lc.lane_cflags(3)
+
+
+@pytest.mark.parametrize("rule", ["a", "b", "(fd_v)((fd_m)a & (fd_m)b)", "(fd_v)((fd_m)a | (fd_m)b)"],
+                         ids=["first", "second", "plus-zero", "minus-zero"])
+@pytest.mark.parametrize("op", ["OP_FMIN", "OP_FMAX"])
+def test_fmin_fmax_follow_any_c_librarys_choice_between_zeros(monkeypatch, op, rule):
+    """On another C library CasADi may choose the other zero: every choice is followed, all else unchanged."""
+    monkeypatch.setattr(lc, "_zero_rule", lambda name: rule)
+    f = ca.Function("f", [ca.vertcat(_A, _B)], [EXPRESSIONS[op]], ["ab"], ["y"])
+    pairs = np.array(list(itertools.product(HOSTILE, HOSTILE)))
+    lanes = lc.host_lanes()
+    n = -(-len(pairs) // lanes) * lanes
+    pairs = np.concatenate([pairs, np.ones((n - len(pairs), 2))])
+    a, b, y = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]), np.empty(n)
+    dp = ctypes.POINTER(ctypes.c_double)
+    _lane_library(f, lanes).fd_eval(n, a.ctypes.data_as(dp), b.ctypes.data_as(dp), y.ctypes.data_as(dp))
+    zeros = (a == 0) & (b == 0)
+    chosen = {"a": a, "b": b, "(fd_v)((fd_m)a & (fd_m)b)": np.where(np.signbit(a) & np.signbit(b), -0.0, 0.0),
+              "(fd_v)((fd_m)a | (fd_m)b)": np.where(np.signbit(a) | np.signbit(b), -0.0, 0.0)}[rule]
+    want = np.where(zeros, chosen, [float(f([x, z])) for x, z in pairs])
+    bad = np.flatnonzero((_bits(y) != _bits(want)) & ~(np.isnan(y) & np.isnan(want)))
+    assert bad.size == 0, [(a[i], b[i], y[i], want[i]) for i in bad[:5]]

@@ -137,6 +137,26 @@ def _zero_rule(name: str) -> str:
             (True, True): "(fd_v)((fd_m)a | (fd_m)b)"}[signs]
 
 
+def _fmin_fmax(zeros_min: str, zeros_max: str) -> str:
+    """C of ``fd_fmin``/``fd_fmax`` for CasADi's choice between two zeros (:func:`_zero_rule`)."""
+    if zeros_min == zeros_max == "a":
+        # The first operand on a tie (glibc's choice): a unless b is strictly beyond it or a is NaN.
+        return """FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) { return fd_select((b < a) | (a != a), b, a); }
+FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) { return fd_select((a < b) | (a != a), b, a); }
+"""
+    return f"""FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) {{
+  fd_v r = fd_select(a < b, a, b);
+  r = fd_select((a == b) & (a == FD_ZERO), {zeros_min}, r);
+  return fd_select(b != b, a, r);
+}}
+FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) {{
+  fd_v r = fd_select(b < a, a, b);
+  r = fd_select((a == b) & (a == FD_ZERO), {zeros_max}, r);
+  return fd_select(b != b, a, r);
+}}
+"""
+
+
 def _splat(value: float) -> str:
     """``value`` in every lane, exact (a C99 hexadecimal floating constant)."""
     if value != value:
@@ -160,7 +180,7 @@ def lane_prelude() -> str:
     >>> "fd_fmin" in lane_prelude()
     True
     """
-    zeros_min, zeros_max = _zero_rule("fmin"), _zero_rule("fmax")
+    fmin_fmax = _fmin_fmax(_zero_rule("fmin"), _zero_rule("fmax"))
     splats = "\n".join(f"#elif FD_LANES == {n}\n#define FD_SPLAT(x) {{{', '.join(['x'] * n)}}}"
                         for n in (2, 4, 8))
     return rf"""
@@ -195,19 +215,9 @@ FD_INLINE int fd_any(fd_m m) {{
   return acc != 0;
 }}
 /* fmin/fmax as C99 says (a NaN operand is ignored) and, where C leaves it open (two zeros of either sign),
-   as the accurate simulator's CasADi does on this machine: FD_FMIN_ZEROS/FD_FMAX_ZEROS (lane_prelude). No
-   libm call: the compiler may implement one with an instruction that chooses otherwise. */
-FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) {{
-  fd_v r = fd_select(a < b, a, b);
-  r = fd_select((a == b) & (a == FD_ZERO), {zeros_min}, r);
-  return fd_select(b != b, a, r);
-}}
-FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) {{
-  fd_v r = fd_select(b < a, a, b);
-  r = fd_select((a == b) & (a == FD_ZERO), {zeros_max}, r);
-  return fd_select(b != b, a, r);
-}}
-"""
+   as the accurate simulator's CasADi does on this machine (lane_prelude asks it). No libm call: the
+   compiler may implement one with an instruction that chooses otherwise. */
+{fmin_fmax}"""
 
 
 def lane_step_source(f: ca.Function, name: str) -> str | None:
