@@ -5,13 +5,17 @@ plant's article checks if any, the CasADi-vs-SymPy check) under 10 s for each
 plant on the 2-core machine. The baseline is a process that only imports the
 same modules, so the difference is what the derivation and proofs cost.
 CPU seconds (user + system of the child) are reported beside wall time: on a
-busy machine they are the stable figure.
+busy machine they are the stable figure. Every run starts from an empty
+compile cache (``FLATDESIGN_CACHE_DIR``, where a derivation and its proofs are
+kept once computed), so the figures are the derivation's own cost.
 """
 
+import os
 import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 from _harness import report
@@ -23,12 +27,14 @@ TARGET_S = 10.0
 
 
 def timed(cmd):
-    """(wall s, CPU s) of one child process."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    start = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True)
-    wall = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    """(wall s, CPU s) of one child process, with an empty compile cache of its own."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, FLATDESIGN_CACHE_DIR=cache)
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
