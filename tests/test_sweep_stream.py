@@ -520,3 +520,18 @@ def test_a_kernel_built_by_clang_gives_the_same_records(monkeypatch):
     monkeypatch.setenv("CC", "clang")
     clang = mc.batch_job(design, 4, spec).run(0, 9)
     assert clang.values.tobytes() == gcc.values.tobytes() and clang.ints.tobytes() == gcc.ints.tobytes()
+
+
+def test_a_compiler_that_cannot_target_the_machines_vectors_gets_two_lanes(monkeypatch):
+    """Wide vectors on the machine, an older compiler without their -march: the kernel is built with 2 lanes."""
+    from flatdesign.simulation import fast_kernel, lane_codegen
+    if lane_codegen.host_lanes() <= 2:
+        pytest.skip("this machine has no vectors wider than 2 lanes")
+    spec = mc.SweepSpec(duration=1.0)
+    want = mc.batch_job(load_design("default"), 3, spec).run(0, 5)
+    monkeypatch.setitem(lane_codegen.LANE_FLAGS, lane_codegen.host_lanes(), ("-march=no-such-machine",))
+    job = mc.batch_job(load_design("default"), 3, spec)
+    job.source += "/* not the cached library */\n"
+    got = job.run(0, 5)
+    assert fast_kernel.load_kernel(job.source).fd_lanes() == 2
+    assert got.values.tobytes() == want.values.tobytes() and got.ints.tobytes() == want.ints.tobytes()

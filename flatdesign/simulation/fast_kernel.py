@@ -922,9 +922,18 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
     """
     if not numpy_random:
         return build_shared_from_source(source, "fd_kernel", cflags=MATCHING_CFLAGS, cc=compiler)
+    chosen = lanes is not None or bool(os.environ.get("FLATDESIGN_LANES"))
     lanes = host_lanes() if lanes is None else lanes
     flags = KERNEL_CFLAGS if compiler_is_gcc(compiler) else tuple(f for f in KERNEL_CFLAGS if f != "-fno-thread-jumps")
-    return build_shared_from_source(source, "fd_kernel", cflags=flags + lane_cflags(lanes), cc=compiler,
+    try:
+        return build_shared_from_source(source, "fd_kernel", cflags=flags + lane_cflags(lanes), cc=compiler,
+                                        libraries=(numpy_random_library(),))
+    except CompilerError:
+        if chosen or lanes <= 2:
+            raise
+    # The machine has wide vectors but the compiler cannot target them (e.g. GCC < 11 has no x86-64-v4):
+    # two lanes, which every compiler builds, give the same records.
+    return build_shared_from_source(source, "fd_kernel", cflags=flags + lane_cflags(2), cc=compiler,
                                     libraries=(numpy_random_library(),))
 
 
