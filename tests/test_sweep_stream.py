@@ -520,3 +520,29 @@ def test_a_kernel_built_by_clang_gives_the_same_records(monkeypatch):
     monkeypatch.setenv("CC", "clang")
     clang = mc.batch_job(design, 4, spec).run(0, 9)
     assert clang.values.tobytes() == gcc.values.tobytes() and clang.ints.tobytes() == gcc.ints.tobytes()
+
+
+def test_batch_filtered_disturbance_is_the_designs_bit_for_bit():
+    """The filtered disturbance the kernel feeds a run is Disturbance.samples' own, bit for bit.
+
+    The filter's initial state is two products summed per channel; numpy's ``L @ g`` hands that to BLAS,
+    whose kernels fuse multiply-adds on FMA machines (OpenBLAS on AVX2/AVX-512), while the kernel (like
+    CasADi) rounds each product. With ``L @ g`` one run in four or so starts its filter an ulp apart, and
+    the paper design's run 0 (seed 5, 2 s) then ends with another maximum error than the accurate simulator.
+    """
+    import ctypes
+    design = dataclasses.replace(load_design("default"), disturbance=Disturbance(
+        type="gaussian", std=(0.05, 0.03), bandwidth_hz=0.5, channels=2))
+    job = mc.batch_job(design, 5, SHORT)
+    c_job, lib = job._struct()
+    base = mc._base_design(design, SHORT)
+    t, K = base.sample_times(), job.samples
+    for index in range(12):
+        scratch = np.empty(lib.fd_lanes() * K * 2)
+        values, ints = np.empty((1, job.width)), np.zeros((1, 4), dtype=np.int64)
+        assert lib.fd_batch(ctypes.byref(c_job), index, 1, values.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+                            ints.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
+                            scratch.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), None, 0) == 0
+        d = mc.run_design(base, mc.sample_run(base, 5, index, SHORT), SHORT)
+        want = d.disturbance.samples(t, d.controller.sample_time)
+        assert scratch[:K * 2].reshape(K, 2).tobytes() == want.tobytes(), index

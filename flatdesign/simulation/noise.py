@@ -123,7 +123,12 @@ class Disturbance:
             # Each channel starts in a draw of the stationary state (after the white samples, so the
             # white stream is the same with or without filtering).
             L = np.linalg.cholesky(P + 1e-300 * np.eye(len(P)))
-            zi = L @ rng.standard_normal((len(P), n))
+            g = rng.standard_normal((len(P), n))
+            # L @ g, one rounding per product and sum (not BLAS, which fuses multiply-adds on FMA
+            # machines): the machine-independent arithmetic of the sweep kernel's C.
+            zi = np.zeros((len(P), n))
+            for c in range(len(P)):
+                zi = zi + L[:, c:c + 1] * g[c]
             white = signal.lfilter(b, a, white, axis=0, zi=zi)[0] / math.sqrt(variance)
         return white * np.asarray(self.std)
 
