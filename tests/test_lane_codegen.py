@@ -139,3 +139,18 @@ def test_fmin_fmax_follow_any_c_librarys_choice_between_zeros(monkeypatch, op, r
     want = np.where(zeros, chosen, [float(f([x, z])) for x, z in pairs])
     bad = np.flatnonzero((_bits(y) != _bits(want)) & ~(np.isnan(y) & np.isnan(want)))
     assert bad.size == 0, [(a[i], b[i], y[i], want[i]) for i in bad[:5]]
+
+
+def test_lanes_beyond_the_machines_are_refused_not_a_crash(monkeypatch):
+    """8 lanes are AVX-512 code: forced on a machine without it the kernel would die of SIGILL."""
+    monkeypatch.delenv("FLATDESIGN_LANES", raising=False)
+    host = lc.host_lanes()
+    monkeypatch.setattr(lc, "_HOST", [2])  # as on a machine with 128-bit vectors only
+    monkeypatch.setenv("FLATDESIGN_LANES", "8")
+    with pytest.raises(ParameterError, match="FLATDESIGN_LANES: expected at most 2 on this machine .*, got 8"):
+        lc.host_lanes()
+    monkeypatch.setenv("FLATDESIGN_LANES", "1")
+    assert lc.host_lanes() == 1
+    monkeypatch.setattr(lc, "_HOST", [host])
+    monkeypatch.setenv("FLATDESIGN_LANES", str(host))
+    assert lc.host_lanes() == host

@@ -88,7 +88,14 @@ LANE_OPS = frozenset(_VECTOR) | frozenset(_LIBM_UNARY) | frozenset(_LIBM_BINARY)
 def host_lanes() -> int:
     """The lane count for this machine (its widest vector registers; probed once per process).
 
-    ``$FLATDESIGN_LANES`` (1, 2, 4 or 8) overrides it; results do not depend on it.
+    ``$FLATDESIGN_LANES`` (1, 2, 4 or 8, at most the machine's) overrides it; results do not depend on it.
+    More lanes than the machine has are refused: their instructions (AVX2, AVX-512) would kill the
+    process with an illegal instruction.
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        ``$FLATDESIGN_LANES`` is not 1, 2, 4 or 8, or more than this machine runs.
 
     Examples
     --------
@@ -100,11 +107,17 @@ def host_lanes() -> int:
 
     from flatdesign.compile_cache import build_shared_from_source
     from flatdesign.validation import check_choice
+    from flatdesign.errors import ParameterError
     forced = os.environ.get("FLATDESIGN_LANES")
     if forced:
-        return int(check_choice("FLATDESIGN_LANES", forced, [str(n) for n in LANES]))
+        forced = int(check_choice("FLATDESIGN_LANES", forced, [str(n) for n in LANES]))
     if not _HOST:
         _HOST.append(int(ctypes.CDLL(str(build_shared_from_source(_PROBE_C, "fd_lanes"))).fd_host_lanes()))
+    if forced:
+        if forced > _HOST[0]:
+            raise ParameterError(f"FLATDESIGN_LANES: expected at most {_HOST[0]} on this machine (its widest "
+                                 f"vector registers), got {forced}")
+        return forced
     return _HOST[0]
 
 
