@@ -154,3 +154,24 @@ def test_lanes_beyond_the_machines_are_refused_not_a_crash(monkeypatch):
     monkeypatch.setattr(lc, "_HOST", [host])
     monkeypatch.setenv("FLATDESIGN_LANES", str(host))
     assert lc.host_lanes() == host
+
+
+@pytest.mark.parametrize("lane_form", [True, False], ids=["lane-step", "scalar-step"])
+@pytest.mark.parametrize("lanes", lc.LANES)
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_the_kernel_compiles_without_warnings(tmp_path, monkeypatch, cc, lanes, lane_form):
+    """-Wall -Wextra for every lane count, with and without the lane step (CasADi's unused parameters aside)."""
+    import shutil
+    import subprocess
+
+    from flatdesign.simulation.design import load_design
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} not installed")
+    if not lane_form:  # as for a plant with an operation that has no lane form
+        monkeypatch.setattr(fk, "lane_step_source", lambda f, name: None)
+    source = tmp_path / "kernel.c"
+    source.write_text(fk.kernel_source(load_design("default").controller_config()))
+    flags = [f for f in fk.KERNEL_CFLAGS if cc == "gcc" or f != "-fno-thread-jumps"]
+    proc = subprocess.run([cc, *flags, *lc.lane_cflags(lanes), "-Wall", "-Wextra", "-Wno-unused-parameter",
+                           "-c", str(source), "-o", str(tmp_path / "kernel.o")], capture_output=True, text=True)
+    assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr[:2000]

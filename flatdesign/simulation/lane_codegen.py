@@ -154,15 +154,15 @@ def _fmin_fmax(zeros_min: str, zeros_max: str) -> str:
     """C of ``fd_fmin``/``fd_fmax`` for CasADi's choice between two zeros (:func:`_zero_rule`)."""
     if zeros_min == zeros_max == "a":
         # The first operand on a tie (glibc's choice): a unless b is strictly beyond it or a is NaN.
-        return """FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) { return fd_select((b < a) | (a != a), b, a); }
-FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) { return fd_select((a < b) | (a != a), b, a); }
+        return """FD_HELPER fd_v fd_fmin(fd_v a, fd_v b) { return fd_select((b < a) | (a != a), b, a); }
+FD_HELPER fd_v fd_fmax(fd_v a, fd_v b) { return fd_select((a < b) | (a != a), b, a); }
 """
-    return f"""FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) {{
+    return f"""FD_HELPER fd_v fd_fmin(fd_v a, fd_v b) {{
   fd_v r = fd_select(a < b, a, b);
   r = fd_select((a == b) & (a == FD_ZERO), {zeros_min}, r);
   return fd_select(b != b, a, r);
 }}
-FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) {{
+FD_HELPER fd_v fd_fmax(fd_v a, fd_v b) {{
   fd_v r = fd_select(b < a, a, b);
   r = fd_select((a == b) & (a == FD_ZERO), {zeros_max}, r);
   return fd_select(b != b, a, r);
@@ -213,15 +213,17 @@ typedef long long fd_m __attribute__((vector_size(8 * FD_LANES)));  /* lane mask
 #define FD_ONE FD_SPLAT_V(1.0)
 #define FD_TWO FD_SPLAT_V(2.0)
 #define FD_INLINE static inline __attribute__((always_inline))
+/* the helpers below: a step without some operation leaves some unused (Clang warns of those) */
+#define FD_HELPER FD_INLINE __attribute__((unused))
 /* y where m, +0.0 elsewhere (C's c ? y : 0) */
-FD_INLINE fd_v fd_where(fd_m m, fd_v y) {{ return (fd_v)(m & (fd_m)y); }}
-FD_INLINE fd_v fd_true(fd_m m) {{ return fd_where(m, FD_ONE); }}
-FD_INLINE fd_v fd_select(fd_m m, fd_v a, fd_v b) {{ return (fd_v)((m & (fd_m)a) | (~m & (fd_m)b)); }}
-FD_INLINE fd_v fd_fabs(fd_v a) {{
+FD_HELPER fd_v fd_where(fd_m m, fd_v y) {{ return (fd_v)(m & (fd_m)y); }}
+FD_HELPER fd_v fd_true(fd_m m) {{ return fd_where(m, FD_ONE); }}
+FD_HELPER fd_v fd_select(fd_m m, fd_v a, fd_v b) {{ return (fd_v)((m & (fd_m)a) | (~m & (fd_m)b)); }}
+FD_HELPER fd_v fd_fabs(fd_v a) {{
   const fd_m magnitude = (fd_m)FD_ZERO + 0x7fffffffffffffffLL;
   return (fd_v)((fd_m)a & magnitude);
 }}
-FD_INLINE int fd_any(fd_m m) {{
+FD_HELPER int fd_any(fd_m m) {{
   long long acc = 0;
   int l;
   for (l = 0; l < FD_LANES; ++l) acc |= m[l];
