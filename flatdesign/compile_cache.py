@@ -471,8 +471,8 @@ def cached_result(name: str, key: bytes, compute, expected_type):
     trust model: it is loaded only if it is a regular file of the user that
     nobody else can write and its payload matches the SHA-256 it carries),
     keyed by ``key`` and the package's code (:func:`_code_identity`). A
-    result that cannot be pickled, or a cache that cannot be written, is
-    simply not kept.
+    result that cannot be pickled, or a cache that cannot be written or is
+    unusable (:func:`cache_dir` refuses it), is simply not kept.
 
     Examples
     --------
@@ -482,7 +482,10 @@ def cached_result(name: str, key: bytes, compute, expected_type):
     import pickle
     name = _check_name(name)
     digest = hashlib.sha256(_code_identity() + b"\0" + key).hexdigest()[:24]
-    path = cache_dir() / f"{name}-{digest}.pickle"
+    try:
+        path = cache_dir() / f"{name}-{digest}.pickle"
+    except CompilerError:  # no usable cache directory: a result needs none (code does, and says so there)
+        return compute()
     data, _ = _read_verified(path, _uid(), limit=MAX_RESULT_BYTES + 33)
     if data is not None and 32 < len(data) <= MAX_RESULT_BYTES + 32 and hashlib.sha256(data[32:]).digest() == data[:32]:
         try:  # the user's own private, checksummed entry (trust model)

@@ -271,3 +271,19 @@ def test_a_derivation_comes_from_the_cache_in_a_fresh_process(cache, monkeypatch
     monkeypatch.setattr(derivation, "derive", lambda *a, **k: pytest.fail("derived again"))
     again = derivation._derive_cached(ddwmr.MODEL.plant, ddwmr.MODEL.command_names)
     assert again.feedback == first.feedback and again is not first
+
+
+def test_an_unusable_cache_directory_only_leaves_a_result_uncached(tmp_path, monkeypatch, capsys):
+    """A derivation needs no compiler: a $FLATDESIGN_CACHE_DIR it cannot use must not stop `derive`."""
+    from flatdesign.cli import main
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o777)
+    shared.chmod(0o777)  # writable by others: refused for code
+    monkeypatch.setenv(cc.CACHE_ENV, str(shared))
+    with pytest.raises(CompilerError):
+        cc.cache_dir()
+    calls = []
+    assert cc.cached_result("answer", b"key", lambda: calls.append(1) or 42, int) == 42
+    assert cc.cached_result("answer", b"key", lambda: calls.append(1) or 42, int) == 42
+    assert len(calls) == 2 and not list(shared.iterdir())
+    assert main(["derive", "--plant", "ddwmr"]) == 0
