@@ -175,3 +175,24 @@ def test_the_kernel_compiles_without_warnings(tmp_path, monkeypatch, cc, lanes, 
     proc = subprocess.run([cc, *flags, *lc.lane_cflags(lanes), "-Wall", "-Wextra", "-Wno-unused-parameter",
                            "-c", str(source), "-o", str(tmp_path / "kernel.o")], capture_output=True, text=True)
     assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr[:2000]
+
+
+def test_the_kernels_scalar_step_chooses_between_zeros_as_the_lanes_do():
+    """fmin/fmax of +0 and -0: CasADi's C calls the C library's fmin (glibc: the second zero), its virtual
+    machine keeps the first. The kernel's scalar step (fd_run, and the lanes of a step without a lane form)
+    must choose as its lane step and the VM, or a sign (1/fmin(0, -0) = +-inf) depends on the path."""
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("fd_zeros", [x], [ca.vertcat(1 / ca.fmin(x[0], x[1]), 1 / ca.fmax(x[0], x[1]))], ["x"], ["y"])
+    gen = ca.CodeGenerator("fd_zeros.c", {"with_header": False, "casadi_real": "double",
+                                          "casadi_int": "long long int", "static_aux": True})
+    gen.add(f)
+    body = fk.vm_fmin_fmax(gen.dump())
+    lib = ctypes.CDLL(str(build_shared_from_source(body, "zeros", cflags=fk.KERNEL_CFLAGS)))
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.fd_zeros.argtypes = [ctypes.POINTER(dp), ctypes.POINTER(dp), ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    for a, b in ((0.0, -0.0), (-0.0, 0.0), (0.0, 0.0), (-0.0, -0.0), (math.nan, -0.0), (-0.0, math.nan)):
+        xin, y = np.array([a, b]), np.empty(2)
+        args, res = (dp * 1)(xin.ctypes.data_as(dp)), (dp * 1)(y.ctypes.data_as(dp))
+        assert lib.fd_zeros(args, res, None, None, 0) == 0
+        want = np.array(f([a, b])).ravel()
+        assert y.tobytes() == want.tobytes(), (a, b, y, want)

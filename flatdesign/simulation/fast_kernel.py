@@ -68,7 +68,7 @@ from flatdesign.validation import check_int, check_substeps
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
     import casadi as ca
 
-__all__ = ["FastKernel", "KernelOutput", "kernel_revision", "closed_loop_step_function", "kernel_source", "compile_library",
+__all__ = ["FastKernel", "KernelOutput", "kernel_revision", "vm_fmin_fmax", "closed_loop_step_function", "kernel_source", "compile_library",
            "BatchJob", "BatchOutput", "batch_fields", "numpy_random_library", "KERNEL_CFLAGS"]
 
 #: The kernel's flags: the C runtime's :data:`~flatdesign.compile_cache.MATCHING_CFLAGS`
@@ -825,8 +825,21 @@ def kernel_revision() -> str:
     import hashlib
 
     from flatdesign.simulation.lane_codegen import lane_prelude
-    text = "\0".join([_LOOP_C, lane_prelude(), _RANDOM_C, _LANE_RANDOM_C, _BATCH_C])
+    from flatdesign.simulation.lane_codegen import scalar_fmin_fmax
+    text = "\0".join([_LOOP_C, lane_prelude(), *scalar_fmin_fmax(), _RANDOM_C, _LANE_RANDOM_C, _BATCH_C])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def vm_fmin_fmax(body: str) -> str:
+    """CasADi's C ``body`` with its ``fmin``/``fmax`` choosing between two zeros as its virtual machine does.
+
+    CasADi's C returns the C library's ``fmin(x, y)`` (glibc: the second of two
+    zeros, the VM: the first); the kernel's scalar step takes
+    :func:`~flatdesign.simulation.lane_codegen.scalar_fmin_fmax` instead, as its lanes.
+    """
+    from flatdesign.simulation.lane_codegen import scalar_fmin_fmax
+    fmin_body, fmax_body = scalar_fmin_fmax()
+    return body.replace("return fmin(x, y);", fmin_body).replace("return fmax(x, y);", fmax_body)
 
 
 def batch_fields(config) -> tuple:
@@ -870,7 +883,7 @@ def kernel_source(config, substeps: int | None = None) -> str:
     gen = ca.CodeGenerator("fd_kernel.c", {"with_header": False, "casadi_real": "double",
                                            "casadi_int": "long long int", "static_aux": True})
     gen.add(f)
-    body = gen.dump()
+    body = vm_fmin_fmax(gen.dump())  # fmin/fmax of two zeros as CasADi's VM and the lanes
     structure = _structure(config)
     fields, offset = [], 0
     for name, width in batch_fields(config):

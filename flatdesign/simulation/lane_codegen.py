@@ -40,7 +40,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # CasADi loads lazily
     import casadi as ca
 
-__all__ = ["LANES", "LANE_OPS", "lane_prelude", "lane_step_source", "lane_cflags", "host_lanes"]
+__all__ = ["LANES", "LANE_OPS", "lane_prelude", "lane_step_source", "lane_cflags", "host_lanes",
+           "scalar_fmin_fmax"]
 
 #: Lane counts a kernel can be built with, and the extra compiler flags of each: the widest vector
 #: registers that hold that many doubles. Flags change no result (every lane is IEEE arithmetic or a libm
@@ -168,6 +169,29 @@ FD_HELPER fd_v fd_fmax(fd_v a, fd_v b) {{
   return fd_select(b != b, a, r);
 }}
 """
+
+
+#: The scalar form of each :func:`_zero_rule` (operands ``x``, ``y``).
+_SCALAR_ZEROS = {"a": "x", "b": "y", "(fd_v)((fd_m)a & (fd_m)b)": "(signbit(x) && signbit(y) ? -0.0 : 0.0)",
+                 "(fd_v)((fd_m)a | (fd_m)b)": "(signbit(x) || signbit(y) ? -0.0 : 0.0)"}
+
+
+def scalar_fmin_fmax() -> tuple:
+    """Scalar C bodies (``x``, ``y`` -> ``return ...;``) of ``fmin`` and ``fmax`` as the lanes compute them.
+
+    CasADi's C calls the C library's ``fmin``/``fmax``, which on two zeros may
+    choose otherwise than CasADi's virtual machine (glibc keeps the second, the
+    VM the first); the kernel's scalar step uses these instead, so its every
+    path chooses as the VM and the lanes (:func:`lane_prelude`).
+
+    Examples
+    --------
+    >>> "return" in scalar_fmin_fmax()[0]
+    True
+    """
+    zmin, zmax = _SCALAR_ZEROS[_zero_rule("fmin")], _SCALAR_ZEROS[_zero_rule("fmax")]
+    return (f"{{ const casadi_real r = x == y && x == 0 ? {zmin} : (x < y ? x : y); return y != y ? x : r; }}",
+            f"{{ const casadi_real r = x == y && x == 0 ? {zmax} : (y < x ? x : y); return y != y ? x : r; }}")
 
 
 def _splat(value: float) -> str:
