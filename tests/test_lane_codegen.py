@@ -139,3 +139,60 @@ def test_fmin_fmax_follow_any_c_librarys_choice_between_zeros(monkeypatch, op, r
     want = np.where(zeros, chosen, [float(f([x, z])) for x, z in pairs])
     bad = np.flatnonzero((_bits(y) != _bits(want)) & ~(np.isnan(y) & np.isnan(want)))
     assert bad.size == 0, [(a[i], b[i], y[i], want[i]) for i in bad[:5]]
+
+
+def test_lanes_beyond_the_machines_are_refused_not_a_crash(monkeypatch):
+    """8 lanes are AVX-512 code: forced on a machine without it the kernel would die of SIGILL."""
+    monkeypatch.delenv("FLATDESIGN_LANES", raising=False)
+    host = lc.host_lanes()
+    monkeypatch.setattr(lc, "_HOST", [2])  # as on a machine with 128-bit vectors only
+    monkeypatch.setenv("FLATDESIGN_LANES", "8")
+    with pytest.raises(ParameterError, match="FLATDESIGN_LANES: expected at most 2 on this machine .*, got 8"):
+        lc.host_lanes()
+    monkeypatch.setenv("FLATDESIGN_LANES", "1")
+    assert lc.host_lanes() == 1
+    monkeypatch.setattr(lc, "_HOST", [host])
+    monkeypatch.setenv("FLATDESIGN_LANES", str(host))
+    assert lc.host_lanes() == host
+
+
+@pytest.mark.parametrize("lane_form", [True, False], ids=["lane-step", "scalar-step"])
+@pytest.mark.parametrize("lanes", lc.LANES)
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_the_kernel_compiles_without_warnings(tmp_path, monkeypatch, cc, lanes, lane_form):
+    """-Wall -Wextra for every lane count, with and without the lane step (CasADi's unused parameters aside)."""
+    import shutil
+    import subprocess
+
+    from flatdesign.simulation.design import load_design
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} not installed")
+    if not lane_form:  # as for a plant with an operation that has no lane form
+        monkeypatch.setattr(fk, "lane_step_source", lambda f, name: None)
+    source = tmp_path / "kernel.c"
+    source.write_text(fk.kernel_source(load_design("default").controller_config()))
+    flags = [f for f in fk.KERNEL_CFLAGS if cc == "gcc" or f != "-fno-thread-jumps"]
+    proc = subprocess.run([cc, *flags, *lc.lane_cflags(lanes), "-Wall", "-Wextra", "-Wno-unused-parameter",
+                           "-c", str(source), "-o", str(tmp_path / "kernel.o")], capture_output=True, text=True)
+    assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr[:2000]
+
+
+def test_the_kernels_scalar_step_chooses_between_zeros_as_the_lanes_do():
+    """fmin/fmax of +0 and -0: CasADi's C calls the C library's fmin (glibc: the second zero), its virtual
+    machine keeps the first. The kernel's scalar step (fd_run, and the lanes of a step without a lane form)
+    must choose as its lane step and the VM, or a sign (1/fmin(0, -0) = +-inf) depends on the path."""
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("fd_zeros", [x], [ca.vertcat(1 / ca.fmin(x[0], x[1]), 1 / ca.fmax(x[0], x[1]))], ["x"], ["y"])
+    gen = ca.CodeGenerator("fd_zeros.c", {"with_header": False, "casadi_real": "double",
+                                          "casadi_int": "long long int", "static_aux": True})
+    gen.add(f)
+    body = fk.vm_fmin_fmax(gen.dump())
+    lib = ctypes.CDLL(str(build_shared_from_source(body, "zeros", cflags=fk.KERNEL_CFLAGS)))
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.fd_zeros.argtypes = [ctypes.POINTER(dp), ctypes.POINTER(dp), ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    for a, b in ((0.0, -0.0), (-0.0, 0.0), (0.0, 0.0), (-0.0, -0.0), (math.nan, -0.0), (-0.0, math.nan)):
+        xin, y = np.array([a, b]), np.empty(2)
+        args, res = (dp * 1)(xin.ctypes.data_as(dp)), (dp * 1)(y.ctypes.data_as(dp))
+        assert lib.fd_zeros(args, res, None, None, 0) == 0
+        want = np.array(f([a, b])).ravel()
+        assert y.tobytes() == want.tobytes(), (a, b, y, want)

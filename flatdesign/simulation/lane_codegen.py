@@ -40,7 +40,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # CasADi loads lazily
     import casadi as ca
 
-__all__ = ["LANES", "LANE_OPS", "lane_prelude", "lane_step_source", "lane_cflags", "host_lanes"]
+__all__ = ["LANES", "LANE_OPS", "lane_prelude", "lane_step_source", "lane_cflags", "host_lanes",
+           "scalar_fmin_fmax"]
 
 #: Lane counts a kernel can be built with, and the extra compiler flags of each: the widest vector
 #: registers that hold that many doubles. Flags change no result (every lane is IEEE arithmetic or a libm
@@ -88,7 +89,14 @@ LANE_OPS = frozenset(_VECTOR) | frozenset(_LIBM_UNARY) | frozenset(_LIBM_BINARY)
 def host_lanes() -> int:
     """The lane count for this machine (its widest vector registers; probed once per process).
 
-    ``$FLATDESIGN_LANES`` (1, 2, 4 or 8) overrides it; results do not depend on it.
+    ``$FLATDESIGN_LANES`` (1, 2, 4 or 8, at most the machine's) overrides it; results do not depend on it.
+    More lanes than the machine has are refused: their instructions (AVX2, AVX-512) would kill the
+    process with an illegal instruction.
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        ``$FLATDESIGN_LANES`` is not 1, 2, 4 or 8, or more than this machine runs.
 
     Examples
     --------
@@ -99,12 +107,18 @@ def host_lanes() -> int:
     import os
 
     from flatdesign.compile_cache import build_shared_from_source
+    from flatdesign.errors import ParameterError
     from flatdesign.validation import check_choice
     forced = os.environ.get("FLATDESIGN_LANES")
     if forced:
-        return int(check_choice("FLATDESIGN_LANES", forced, [str(n) for n in LANES]))
+        forced = int(check_choice("FLATDESIGN_LANES", forced, [str(n) for n in LANES]))
     if not _HOST:
         _HOST.append(int(ctypes.CDLL(str(build_shared_from_source(_PROBE_C, "fd_lanes"))).fd_host_lanes()))
+    if forced:
+        if forced > _HOST[0]:
+            raise ParameterError(f"FLATDESIGN_LANES: expected at most {_HOST[0]} on this machine (its widest "
+                                 f"vector registers), got {forced}")
+        return forced
     return _HOST[0]
 
 
@@ -141,20 +155,43 @@ def _fmin_fmax(zeros_min: str, zeros_max: str) -> str:
     """C of ``fd_fmin``/``fd_fmax`` for CasADi's choice between two zeros (:func:`_zero_rule`)."""
     if zeros_min == zeros_max == "a":
         # The first operand on a tie (glibc's choice): a unless b is strictly beyond it or a is NaN.
-        return """FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) { return fd_select((b < a) | (a != a), b, a); }
-FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) { return fd_select((a < b) | (a != a), b, a); }
+        return """FD_HELPER fd_v fd_fmin(fd_v a, fd_v b) { return fd_select((b < a) | (a != a), b, a); }
+FD_HELPER fd_v fd_fmax(fd_v a, fd_v b) { return fd_select((a < b) | (a != a), b, a); }
 """
-    return f"""FD_INLINE fd_v fd_fmin(fd_v a, fd_v b) {{
+    return f"""FD_HELPER fd_v fd_fmin(fd_v a, fd_v b) {{
   fd_v r = fd_select(a < b, a, b);
   r = fd_select((a == b) & (a == FD_ZERO), {zeros_min}, r);
   return fd_select(b != b, a, r);
 }}
-FD_INLINE fd_v fd_fmax(fd_v a, fd_v b) {{
+FD_HELPER fd_v fd_fmax(fd_v a, fd_v b) {{
   fd_v r = fd_select(b < a, a, b);
   r = fd_select((a == b) & (a == FD_ZERO), {zeros_max}, r);
   return fd_select(b != b, a, r);
 }}
 """
+
+
+#: The scalar form of each :func:`_zero_rule` (operands ``x``, ``y``).
+_SCALAR_ZEROS = {"a": "x", "b": "y", "(fd_v)((fd_m)a & (fd_m)b)": "(signbit(x) && signbit(y) ? -0.0 : 0.0)",
+                 "(fd_v)((fd_m)a | (fd_m)b)": "(signbit(x) || signbit(y) ? -0.0 : 0.0)"}
+
+
+def scalar_fmin_fmax() -> tuple:
+    """Scalar C bodies (``x``, ``y`` -> ``return ...;``) of ``fmin`` and ``fmax`` as the lanes compute them.
+
+    CasADi's C calls the C library's ``fmin``/``fmax``, which on two zeros may
+    choose otherwise than CasADi's virtual machine (glibc keeps the second, the
+    VM the first); the kernel's scalar step uses these instead, so its every
+    path chooses as the VM and the lanes (:func:`lane_prelude`).
+
+    Examples
+    --------
+    >>> "return" in scalar_fmin_fmax()[0]
+    True
+    """
+    zmin, zmax = _SCALAR_ZEROS[_zero_rule("fmin")], _SCALAR_ZEROS[_zero_rule("fmax")]
+    return (f"{{ const casadi_real r = x == y && x == 0 ? {zmin} : (x < y ? x : y); return y != y ? x : r; }}",
+            f"{{ const casadi_real r = x == y && x == 0 ? {zmax} : (y < x ? x : y); return y != y ? x : r; }}")
 
 
 def _splat(value: float) -> str:
@@ -200,15 +237,17 @@ typedef long long fd_m __attribute__((vector_size(8 * FD_LANES)));  /* lane mask
 #define FD_ONE FD_SPLAT_V(1.0)
 #define FD_TWO FD_SPLAT_V(2.0)
 #define FD_INLINE static inline __attribute__((always_inline))
+/* the helpers below: a step without some operation leaves some unused (Clang warns of those) */
+#define FD_HELPER FD_INLINE __attribute__((unused))
 /* y where m, +0.0 elsewhere (C's c ? y : 0) */
-FD_INLINE fd_v fd_where(fd_m m, fd_v y) {{ return (fd_v)(m & (fd_m)y); }}
-FD_INLINE fd_v fd_true(fd_m m) {{ return fd_where(m, FD_ONE); }}
-FD_INLINE fd_v fd_select(fd_m m, fd_v a, fd_v b) {{ return (fd_v)((m & (fd_m)a) | (~m & (fd_m)b)); }}
-FD_INLINE fd_v fd_fabs(fd_v a) {{
+FD_HELPER fd_v fd_where(fd_m m, fd_v y) {{ return (fd_v)(m & (fd_m)y); }}
+FD_HELPER fd_v fd_true(fd_m m) {{ return fd_where(m, FD_ONE); }}
+FD_HELPER fd_v fd_select(fd_m m, fd_v a, fd_v b) {{ return (fd_v)((m & (fd_m)a) | (~m & (fd_m)b)); }}
+FD_HELPER fd_v fd_fabs(fd_v a) {{
   const fd_m magnitude = (fd_m)FD_ZERO + 0x7fffffffffffffffLL;
   return (fd_v)((fd_m)a & magnitude);
 }}
-FD_INLINE int fd_any(fd_m m) {{
+FD_HELPER int fd_any(fd_m m) {{
   long long acc = 0;
   int l;
   for (l = 0; l < FD_LANES; ++l) acc |= m[l];
