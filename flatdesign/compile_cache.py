@@ -38,8 +38,8 @@ cache only loads what the calling user alone could have written:
   the user nobody else can write, in the checked directory, written
   atomically; the file carries the SHA-256 of its payload (anything else is
   recomputed) and the key covers the source of the whole flatdesign package
-  and the versions of Python, SymPy and NumPy, so a result of other code is
-  never reused.
+  and the versions of Python, SymPy, mpmath and NumPy, so a result of other code is
+  never reused (a plant with classes of the user's own is not cached at all).
 * **A cache shared by several users** (e.g. one directory on a cluster's
   file server) is a trust decision: every user who can write it can run code
   in every other user's sweeps. flatdesign refuses such a directory. Share a
@@ -455,10 +455,12 @@ def _code_identity() -> bytes:
     """SHA-256 of the flatdesign package's Python source and the versions it runs on."""
     import platform
 
+    import mpmath
     import numpy
     import sympy
     root = Path(__file__).resolve().parent
-    digest = hashlib.sha256("\0".join([platform.python_version(), sympy.__version__, numpy.__version__]).encode())
+    versions = [platform.python_version(), sympy.__version__, mpmath.__version__, numpy.__version__]
+    digest = hashlib.sha256("\0".join(versions).encode())
     for path in sorted(root.rglob("*.py")):
         digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.digest()

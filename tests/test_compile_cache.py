@@ -287,3 +287,23 @@ def test_an_unusable_cache_directory_only_leaves_a_result_uncached(tmp_path, mon
     assert cc.cached_result("answer", b"key", lambda: calls.append(1) or 42, int) == 42
     assert len(calls) == 2 and not list(shared.iterdir())
     assert main(["derive", "--plant", "ddwmr"]) == 0
+
+
+def test_a_plant_with_a_class_of_the_users_is_derived_every_time(cache, monkeypatch):
+    """A pickle names a class but not its code: a plant holding a user's SymPy class is never cached."""
+    import sympy as sp
+
+    from flatdesign.plants import ddwmr
+    from flatdesign.symbolic import derivation
+
+    class Gain(sp.Function):  # behaviour of the user's, which the cache key could not see change
+        pass
+
+    plant = ddwmr.MODEL.plant
+    assert derivation._only_known_code(plant)
+    assert not derivation._only_known_code({"k": (plant, 2 * Gain(sp.Symbol("x")))})
+    calls = []
+    monkeypatch.setattr(derivation, "_only_known_code", lambda value: False)
+    monkeypatch.setattr(derivation, "derive", lambda *args: calls.append(1) or "derived")
+    assert [derivation._derive_cached(plant, None) for _ in range(2)] == ["derived", "derived"] and len(calls) == 2
+    assert not list(cache.glob("derivation-*.pickle"))

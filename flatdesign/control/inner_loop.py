@@ -377,6 +377,9 @@ def _held_flow_proof(D) -> Proof:
     import pickle
 
     from flatdesign.compile_cache import cached_result
+    from flatdesign.symbolic.derivation import _only_known_code
+    if not _only_known_code(D):  # a class of the user's: its code is not in the key (see there)
+        return held_input_flow(D)
     try:
         key = pickle.dumps(D, protocol=4)
     except (pickle.PicklingError, TypeError, AttributeError):

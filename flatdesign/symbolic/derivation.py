@@ -333,8 +333,43 @@ def _derive_cached(plant, command_names) -> Derivation:
     import pickle
 
     from flatdesign.compile_cache import cached_result
+    if not _only_known_code(plant):
+        return derive(plant, command_names)
     try:
         key = pickle.dumps((plant, command_names), protocol=4)
     except (pickle.PicklingError, TypeError, AttributeError):  # a plant that does not pickle: derived each time
         return derive(plant, command_names)
     return cached_result("derivation", key, lambda: derive(plant, command_names), Derivation)
+
+
+def _only_known_code(value) -> bool:
+    """Whether ``value`` is built only of SymPy's, flatdesign's and Python's own types.
+
+    A pickle names a class, it does not hold its code: a plant with a class of the user's (a SymPy
+    ``Function`` subclass with its own derivative, say) could be served a derivation made before the
+    class was edited, so such a plant is derived every time.
+    """
+    import dataclasses
+
+    def known(obj) -> bool:
+        module = type(obj).__module__
+        return module is None or module == "builtins" or module.split(".")[0] in ("sympy", "flatdesign", "mpmath")
+
+    stack = [value]
+    while stack:
+        obj = stack.pop()
+        if isinstance(obj, sp.Basic):
+            if not all(known(node) for node in sp.preorder_traversal(obj)):
+                return False
+        elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            if not known(obj):
+                return False
+            stack.extend(getattr(obj, f.name) for f in dataclasses.fields(obj))
+        elif isinstance(obj, (tuple, list, set, frozenset)):
+            stack.extend(obj)
+        elif isinstance(obj, dict):
+            stack.extend(obj.keys())
+            stack.extend(obj.values())
+        elif not known(obj):
+            return False
+    return True
