@@ -43,6 +43,7 @@ from scipy.integrate import solve_ivp
 from flatdesign.simulation import fast_kernel as fk
 from flatdesign.simulation import monte_carlo as mc
 from flatdesign.simulation.design import load_design
+from flatdesign.simulation.lane_codegen import operations
 
 DURATION = 200.0
 RUNS = int(os.environ.get("BENCH_SWEEP_RUNS", "10000"))
@@ -145,10 +146,8 @@ _ARITH_OPS = {"OP_ADD": "add", "OP_SUB": "add", "OP_TWICE": "add", "OP_NEG": "ad
 
 def count_operations(config, design) -> dict:
     """Floating-point operations and libm calls of one kernel sample (step + batch loop)."""
-    import casadi as ca
     f = fk.closed_loop_step_function(config)  # the sweep's own: the plant's exact flow
-    names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
-    counts = collections.Counter(names.get(f.instruction_id(k), "?") for k in range(f.n_instructions()))
+    counts = collections.Counter(operations(f))
     ops = collections.Counter()
     for op, n in counts.items():
         if op in _ARITH_OPS:

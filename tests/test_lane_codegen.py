@@ -40,7 +40,6 @@ EXPRESSIONS = {
     "OP_CONSTPOW": _A ** 3.5, "OP_FMOD": ca.fmod(_A, _B), "OP_HYPOT": ca.hypot(_A, _B),
     "OP_COPYSIGN": ca.copysign(_A, _B),
 }
-_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
 def _runnable_lanes():
@@ -81,7 +80,7 @@ void fd_eval(long n, const double *a, const double *b, double *y) {
 def test_every_lane_operation_is_casadis_bit_for_bit(op, lanes):
     expr = EXPRESSIONS[op]
     f = ca.Function("f", [ca.vertcat(_A, _B)], [expr], ["ab"], ["y"])
-    assert op in {_NAMES[f.instruction_id(k)] for k in range(f.n_instructions())}
+    assert op in lc.operations(f)
     pairs = np.array(list(itertools.product(HOSTILE, HOSTILE)))
     n = -(-len(pairs) // lanes) * lanes
     pairs = np.concatenate([pairs, np.ones((n - len(pairs), 2))])

@@ -49,6 +49,7 @@ import numpy as np
 
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.symbolic.casadi_bridge import make_function
+from flatdesign.symbolic.derivation import cached_symbolic
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
 from flatdesign.symbolic.proofs import Proof, held_input_flow
 from flatdesign.validation import check_real
@@ -372,16 +373,6 @@ def _held_flow_proof(D) -> Proof:
     """:func:`~flatdesign.symbolic.proofs.held_input_flow` of ``D``, through the package's cache of results.
 
     The proof is deterministic (its sampling is seeded), so a verdict of the same code on the same
-    derivation is the proof's own; a derivation that does not pickle is proved each time.
+    derivation is the proof's own.
     """
-    import pickle
-
-    from flatdesign.compile_cache import cached_result
-    from flatdesign.symbolic.derivation import _only_known_code
-    if not _only_known_code(D):  # a class of the user's: its code is not in the key (see there)
-        return held_input_flow(D)
-    try:
-        key = pickle.dumps(D, protocol=4)
-    except (pickle.PicklingError, TypeError, AttributeError):
-        return held_input_flow(D)
-    return cached_result("proof-held-flow", key, lambda: held_input_flow(D), Proof)
+    return cached_symbolic("proof-held-flow", D, lambda: held_input_flow(D), Proof)

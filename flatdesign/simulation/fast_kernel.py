@@ -62,7 +62,14 @@ import numpy as np
 
 from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source, compiler_is_gcc
 from flatdesign.errors import CompilerError, ParameterError
-from flatdesign.simulation.lane_codegen import host_lanes, lane_cflags, lane_prelude, lane_step_source
+from flatdesign.simulation.lane_codegen import (
+    LANES_ENV,
+    host_lanes,
+    lane_cflags,
+    lane_prelude,
+    lane_step_source,
+    scalar_fmin_fmax,
+)
 from flatdesign.validation import check_int, check_substeps
 
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
@@ -166,8 +173,6 @@ def kernel_revision() -> str:
     12
     """
     import hashlib
-
-    from flatdesign.simulation.lane_codegen import lane_prelude, scalar_fmin_fmax
     text = "\0".join([_LOOP_C, lane_prelude(), *scalar_fmin_fmax(), _RANDOM_C, _LANE_RANDOM_C, _BATCH_C])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -179,7 +184,6 @@ def vm_fmin_fmax(body: str) -> str:
     zeros, the VM: the first); the kernel's scalar step takes
     :func:`~flatdesign.simulation.lane_codegen.scalar_fmin_fmax` instead, as its lanes.
     """
-    from flatdesign.simulation.lane_codegen import scalar_fmin_fmax
     fmin_body, fmax_body = scalar_fmin_fmax()
     return body.replace("return fmin(x, y);", fmin_body).replace("return fmax(x, y);", fmax_body)
 
@@ -277,7 +281,7 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
     """
     if not numpy_random:
         return build_shared_from_source(source, "fd_kernel", cflags=MATCHING_CFLAGS, cc=compiler)
-    chosen = lanes is not None or bool(os.environ.get("FLATDESIGN_LANES"))
+    chosen = lanes is not None or bool(os.environ.get(LANES_ENV))
     lanes = host_lanes() if lanes is None else lanes
     flags = KERNEL_CFLAGS if compiler_is_gcc(compiler) else tuple(f for f in KERNEL_CFLAGS if f != "-fno-thread-jumps")
     try:

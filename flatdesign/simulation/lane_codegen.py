@@ -35,12 +35,13 @@ True
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # CasADi loads lazily
     import casadi as ca
 
-__all__ = ["LANES", "LANE_OPS", "lane_prelude", "lane_step_source", "lane_cflags", "host_lanes",
+__all__ = ["LANES", "LANES_ENV", "LANE_OPS", "operations", "lane_prelude", "lane_step_source", "lane_cflags", "host_lanes",
            "scalar_fmin_fmax"]
 
 #: Lane counts a kernel can be built with, and the extra compiler flags of each: the widest vector
@@ -62,6 +63,8 @@ int fd_host_lanes(void) {
 }
 """
 _HOST: list = []
+#: The environment variable that lowers the lane count (:func:`host_lanes`).
+LANES_ENV = "FLATDESIGN_LANES"
 
 # CasADi operation name -> C library function called lane by lane (the same function CasADi's C and its
 # virtual machine call; both use the C library's <math.h>).
@@ -109,14 +112,14 @@ def host_lanes() -> int:
     from flatdesign.compile_cache import build_shared_from_source
     from flatdesign.errors import ParameterError
     from flatdesign.validation import check_choice
-    forced = os.environ.get("FLATDESIGN_LANES")
+    forced = os.environ.get(LANES_ENV)
     if forced:
-        forced = int(check_choice("FLATDESIGN_LANES", forced, [str(n) for n in LANES]))
+        forced = int(check_choice(LANES_ENV, forced, [str(n) for n in LANES]))
     if not _HOST:
         _HOST.append(int(ctypes.CDLL(str(build_shared_from_source(_PROBE_C, "fd_lanes"))).fd_host_lanes()))
     if forced:
         if forced > _HOST[0]:
-            raise ParameterError(f"FLATDESIGN_LANES: expected at most {_HOST[0]} on this machine (its widest "
+            raise ParameterError(f"{LANES_ENV}: expected at most {_HOST[0]} on this machine (its widest "
                                  f"vector registers), got {forced}")
         return forced
     return _HOST[0]
@@ -135,6 +138,7 @@ def lane_cflags(lanes: int) -> tuple:
     return (f"-DFD_LANES={lanes}", *LANE_FLAGS[lanes])
 
 
+@functools.cache  # one CasADi evaluation per process: the answer is the VM's, fixed
 def _zero_rule(name: str) -> str:
     """C for what CasADi's ``fmin``/``fmax`` (``name``) gives for the zeros ``a == b`` here.
 
@@ -259,6 +263,21 @@ FD_HELPER int fd_any(fd_m m) {{
 {fmin_fmax}"""
 
 
+def operations(f: ca.Function) -> list:
+    """The names of ``f``'s CasADi instructions, in order (``"OP_ADD"``, ...; ``"?"`` for an unknown code).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x")
+    >>> operations(ca.Function("g", [x], [ca.sin(x) + 1]))
+    ['OP_INPUT', 'OP_SIN', 'OP_CONST', 'OP_ADD', 'OP_OUTPUT']
+    """
+    import casadi as ca
+    names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+    return [names.get(f.instruction_id(k), "?") for k in range(f.n_instructions())]
+
+
 def lane_step_source(f: ca.Function, name: str) -> str | None:
     """C of ``void name(const fd_v *const *arg, fd_v *const *res)``: ``f`` for ``FD_LANES`` runs at once.
 
@@ -286,10 +305,7 @@ def lane_step_source(f: ca.Function, name: str) -> str | None:
     >>> lane_step_source(ca.Function("g", [x], [ca.erfinv(x)]), "g") is None
     True
     """
-    import casadi as ca
-
-    names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
-    ops = [names.get(f.instruction_id(k), "?") for k in range(f.n_instructions())]
+    ops = operations(f)
     if not set(ops) <= LANE_OPS:
         return None
     # Single assignment: CasADi reuses its work slots; every instruction result gets its own variable here

@@ -330,16 +330,43 @@ def derive_model(model) -> Derivation:
 
 def _derive_cached(plant, command_names) -> Derivation:
     """:func:`derive`, through the package's cache of results: the same plant is derived once per code version."""
+    return cached_symbolic("derivation", (plant, command_names), lambda: derive(plant, command_names), Derivation)
+
+
+def cached_symbolic(name: str, inputs, compute, expected_type):
+    """``compute()`` of symbolic ``inputs`` (a plant, a derivation), kept in the package's cache of results.
+
+    For deterministic symbolic work (a derivation, a proof with seeded
+    sampling): :func:`flatdesign.compile_cache.cached_result` keyed by the
+    pickle of ``inputs``. Inputs holding a class of the user's
+    (:func:`_only_known_code`) or that do not pickle are computed every time.
+
+    Parameters
+    ----------
+    name : str
+        The cache entry's stem (``derivation``, ``proof-held-flow``).
+    inputs : object
+        Everything the result depends on besides the package's code.
+    compute : callable
+        ``() -> result``.
+    expected_type : type
+        A cached value of another type is computed again.
+
+    Returns
+    -------
+    object
+        The result of ``compute()``, or the cached one.
+    """
     import pickle
 
     from flatdesign.compile_cache import cached_result
-    if not _only_known_code(plant):
-        return derive(plant, command_names)
+    if not _only_known_code(inputs):
+        return compute()
     try:
-        key = pickle.dumps((plant, command_names), protocol=4)
-    except (pickle.PicklingError, TypeError, AttributeError):  # a plant that does not pickle: derived each time
-        return derive(plant, command_names)
-    return cached_result("derivation", key, lambda: derive(plant, command_names), Derivation)
+        key = pickle.dumps(inputs, protocol=4)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return compute()
+    return cached_result(name, key, compute, expected_type)
 
 
 def _only_known_code(value) -> bool:

@@ -25,8 +25,8 @@ typedef struct {
 
 /* ---------------------------------------------------------------- FD_LANES runs side by side
    Each lane is one run. The closed-loop step (fd_lane_step, or CasADi's scalar C lane by lane) and the
-   metrics are vector operations that round exactly as the scalar C they replace; the random draws are
-   scalar, each lane from its own generators, in its own order. */
+   metrics are vector operations that round exactly as the scalar C they replace; the random draws come
+   from each lane's own generators, in their own order (fd_vnormal: every lane at once). */
 
 #define FD_BLOCK 64  /* samples of noise and white disturbance drawn at a time */
 
@@ -145,6 +145,7 @@ FD_INLINE void fd_metrics_before(const fd_job *job, fd_metrics *mt, long k, cons
   const double *rk = job->ref + FD_NR * k;
   const double Ts = job->sample_time, tk = (double)k * Ts;
   const fd_m live = mt->live;
+  const fd_v tol = fd_splat(job->tolerance);
   fd_v e[FD_NM + 1], nrm, s2;
   fd_m above;
   int j;
@@ -158,12 +159,10 @@ FD_INLINE void fd_metrics_before(const fd_job *job, fd_metrics *mt, long k, cons
   if (FD_NM == 2) {
     /* tracking_metrics takes np.hypot. The square root of the sum of squares is within 2^-50 of it
        (relative; 2^-47 is allowed for) where neither square under- or overflows: good for the sums
-       (1e-16), not for the maximum, the
-       settling test and the final value, which must be hypot's own. So hypot is called where the cheap
-       value could decide one of those (rarely: the error is near its maximum or the tolerance), or where a
-       square under- or overflows. */
+       (1e-16), not for the maximum, the settling test and the final value, which must be hypot's own. So
+       hypot is called where the cheap value could decide one of those (rarely: the error is near its
+       maximum or the tolerance), or where a square under- or overflows. */
     const fd_v hi = FD_SPLAT_V(0x1.0000000000020p+0), lo = FD_SPLAT_V(0x1.fffffffffffc0p-1);  /* 1 +- 2^-47 */
-    const fd_v tol = fd_splat(job->tolerance);
     const fd_m exact = ~((s2 >= FD_SPLAT_V(0x1p-1000)) & (s2 <= FD_SPLAT_V(0x1p1000))) | (nrm * hi >= mt->maxe)
                        | ((nrm * hi >= tol) & (nrm * lo <= tol)) | ((fd_m)FD_ZERO - (k == job->samples - 1));
     if (fd_any(live & exact)) {
@@ -177,7 +176,7 @@ FD_INLINE void fd_metrics_before(const fd_job *job, fd_metrics *mt, long k, cons
     const fd_v a = fd_fabs(e[j]);
     mt->pc[j] = fd_select(live & (a > mt->pc[j]), a, mt->pc[j]);
   }
-  above = live & (nrm > fd_splat(job->tolerance));
+  above = live & (nrm > tol);
   mt->last_above = fd_select(above, fd_splat((double)k), mt->last_above);
   mt->ss_s = fd_select(above, FD_ZERO, mt->ss_s);
   mt->ss_c = fd_select(above, FD_ZERO, mt->ss_c);
