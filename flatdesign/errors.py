@@ -69,3 +69,7 @@ class SweepInterrupted(FlatdesignError, RuntimeError):
     def __init__(self, message, done=0, total=0, records=None):
         super().__init__(message)
         self.done, self.total, self.records = done, total, records
+
+
+class NotebookStallError(FlatdesignError, RuntimeError):
+    """A notebook cell waited on a kernel that neither computed nor answered (``report.notebook_kernel``)."""

@@ -37,14 +37,14 @@ APP_TIMEOUT_MS = 90_000       # JupyterLab's front end loaded and the notebook's
 RUN_ALL_TIMEOUT_MS = 120_000  # all cells run, the widget and its three figures shown
 UPDATE_TIMEOUT_MS = 60_000    # the callback re-certified and redrew after the slider moved
 
-# The widget box of the explorer: verdict text and the images of its Output area.
+# The widget box of the explorer: verdict text and its figures (Image widgets).
 _STATE = """() => {
   const box = document.querySelector('.jp-OutputArea .widget-vbox');
   if (!box) return null;
   const verdict = box.querySelector('.widget-html-content');
   const kp = Array.from(box.querySelectorAll('.widget-hslider'))
     .find(s => s.querySelector('.widget-label').textContent.startsWith('kp'));
-  const images = Array.from(box.querySelectorAll('.widget-output img'))
+  const images = Array.from(box.querySelectorAll('img.widget-image'))
     .filter(i => i.complete && i.naturalWidth > 0).map(i => i.src);
   return {verdict: verdict ? verdict.innerText : '', kp: kp ? kp.querySelector('.widget-readout').innerText : '',
           images};

@@ -68,7 +68,7 @@ def test_notebook_in_a_kernel_without_the_headless_variable(monkeypatch):
     """Run the notebook in a kernel (nbclient, as the report does), then move a slider there.
 
     No FLATDESIGN_HEADLESS: the display output carries the static view, and the callback
-    redraws the widget's Output to the new gains.
+    redraws the widget's figures (Image widgets) to the new gains.
     """
     monkeypatch.delenv("FLATDESIGN_HEADLESS", raising=False)
     nb = nbformat.read(NOTEBOOK, as_version=4)
@@ -88,7 +88,8 @@ def test_notebook_in_a_kernel_without_the_headless_variable(monkeypatch):
     assert static.count("data:image/png;base64,") == 3
 
     state = nb.metadata["widgets"][WIDGET_STATE]["state"]
-    [outputs] = [m["state"]["outputs"] for m in state.values() if m["model_name"] == "OutputModel"]
-    images = [base64.b64decode(o["data"]["image/png"]) for o in outputs]
-    assert len(images) == 3
+    assert not [m for m in state.values() if m["model_name"] == "OutputModel"]  # nothing nbclient must echo
+    images = [base64.b64decode(b["data"]) for m in state.values() if m["model_name"] == "ImageModel"
+              for b in m.get("buffers", []) if b["path"] == ["value"]]
+    assert len(images) == 3 and all(i.startswith(b"\x89PNG") for i in images)
     assert hashlib.sha256(images[0]).hexdigest() == digest  # the Criterion 2 plot at kp = 0.5

@@ -22,7 +22,6 @@ Outputs in ``reports/`` (kept out of git):
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import shutil
@@ -129,48 +128,16 @@ def notebooks() -> list[Path]:
     return sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 
 
-#: Longest Unix socket path (sun_path is 108 bytes on Linux, 104 on the BSDs), with room for the port suffix.
-_MAX_SOCKET_PATH = 100
-
-
-def _kernel_socket_dir():
-    """A private (0700) temporary directory for the notebook kernel's Unix sockets, or a null context.
-
-    Over localhost TCP any local user can reach the kernel (ipykernel warns about it on every
-    notebook); Unix sockets in a directory only the user can enter cannot be. A temporary directory
-    too deep for a socket path falls back to ``/tmp``; without Unix sockets (Windows) the kernel
-    keeps TCP.
-    """
-    if os.name != "posix":
-        return contextlib.nullcontext(None)
-    base = tempfile.gettempdir()
-    longest = os.path.join(base, "flatdesign-kernel-" + "x" * 8, "kernel-99999")
-    if len(longest.encode()) > _MAX_SOCKET_PATH:
-        base = "/tmp"
-    return tempfile.TemporaryDirectory(prefix="flatdesign-kernel-", dir=base)
-
-
 def render_notebook(path: Path, out_dir: Path) -> Path:
-    """Execute ``path`` headless with an explicit kernel and timeout; write self-contained HTML.
+    """Execute ``path`` headless (:func:`~flatdesign.report.notebook_kernel.execute_notebook`); write self-contained HTML.
 
     The page loads MathJax from ``mathjax/`` beside it (see :func:`copy_mathjax`) and nothing from
     the network. Widget state is dropped before the export: a page has no kernel to drive widgets,
     so each shows its static fallback (text/html) instead.
     """
-    import nbformat
-    from nbclient import NotebookClient
-    from traitlets.config import Config
+    from flatdesign.report.notebook_kernel import execute_notebook
 
-    nb = nbformat.read(path, as_version=4)
-    os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
-    with _kernel_socket_dir() as private:
-        config = Config()
-        if private is not None:
-            config.KernelManager.transport = "ipc"
-            config.KernelManager.ip = os.path.join(private, "kernel")
-        client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=KERNEL, config=config,
-                                resources={"metadata": {"path": str(path.parent)}})
-        client.execute()  # raises CellExecutionError on any cell error
+    nb = execute_notebook(path, CELL_TIMEOUT_S, KERNEL)
     # (nbclient's store_widget_state=False breaks on Output widgets, so the state is removed here.)
     nb.metadata.pop("widgets", None)
     body, _ = html_exporter().from_notebook_node(nb)
@@ -406,7 +373,7 @@ def main(argv=None) -> int:
                         help="do not open the pages in headless Chromium")
     parser.add_argument("--chromium", default=str(CHROMIUM), help=f"Chromium binary (default: {CHROMIUM})")
     args = parser.parse_args(argv)
-    from flatdesign.errors import FlatdesignError
+    from flatdesign.errors import FlatdesignError, NotebookStallError
     from flatdesign.files import prepare_directory
     try:  # bad input is one line and exit 2, before any work
         out_dir = prepare_directory(args.out, "out")
@@ -429,6 +396,9 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             try:
                 pages.append(render_notebook(nb, out_dir))
+            except NotebookStallError as exc:  # one line, not the stack of an idle wait
+                print(f"report: error: {exc}", file=sys.stderr, flush=True)
+                return 1
             except Exception:
                 print(f"report: notebook {nb.name} failed", file=sys.stderr, flush=True)
                 raise

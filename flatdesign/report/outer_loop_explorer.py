@@ -13,7 +13,13 @@ static view: the HTML report, nbconvert, a notebook viewer, a front end whose
 widget manager is gone. Which one applies is the front end's choice, so no
 guess about whether a front end is attached is needed (nbclient, too, opens
 widget comms). Inside a kernel the callback always redraws the widget's own
-Output; the static view shows the gains at display time.
+figures; the static view shows the gains at display time.
+
+The figures are ``Image`` widgets, not an ``Output`` area: nbclient answers
+every output captured by an ``Output`` widget with a message back to the
+kernel while it waits for the cell's reply, and that send can swallow the
+reply's wake-up (see :mod:`flatdesign.report.notebook_kernel`); ``Image``
+widgets are only state, which nbclient stores without answering.
 
 Examples
 --------
@@ -51,7 +57,7 @@ STATIC_CLASS = "flatdesign-explorer-static"
 
 
 def in_kernel() -> bool:
-    """True inside an IPython kernel, where output can go to a widget's Output area."""
+    """True inside an IPython kernel, where a front end may show the widget's figures."""
     try:
         from IPython import get_ipython
     except ImportError:  # pragma: no cover - IPython comes with the notebooks extra
@@ -87,7 +93,8 @@ class OuterLoopExplorer:
             "kd": w.FloatLogSlider(value=kd, base=10, min=-2, max=2, step=0.01, description="kd (1/s)"),
         }
         self.verdict = w.HTML()
-        self.plots = w.Output()
+        self.images = [w.Image(format="png") for _ in FIGURE_TITLES]
+        self.plots = w.HBox(self.images)
         self._box = w.VBox([self.kind, *self.sliders.values(), self.verdict, self.plots])
         self.kind.observe(self._on_change, names="value")
         for slider in self.sliders.values():
@@ -118,12 +125,10 @@ class OuterLoopExplorer:
             f"(min |G(iw)+w²| = {c.criterion2_min:.4g} at w = {c.criterion2_omega:.4g} rad/s)")
         self._pngs = None
         if in_kernel():
-            from IPython.display import Image, clear_output, display
-
-            with self.plots:
-                clear_output(wait=True)
-                for png in self.pngs:
-                    display(Image(data=png, format="png"))
+            pngs = self.pngs
+            for image, png in zip(self.images, pngs + (b"",) * (len(self.images) - len(pngs))):
+                image.value = png
+                image.layout.display = None if png else "none"  # no error response for an unstable loop
         return c
 
     def figures(self):
