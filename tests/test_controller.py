@@ -3,6 +3,7 @@ outliers and windup never leave the controller in a state it cannot recover from
 
 import dataclasses
 
+import casadi as ca
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -22,6 +23,8 @@ from flatdesign.plants import ddwmr
 
 CURVATURE_RTOL = 1e-12
 ANTIWINDUP_RTOL = 1e-12
+#: A command recomputed from its gains: rounding of a few terms of order 1.
+COMMAND_ATOL = 1e-12
 PARAMS = (0.033, 0.16, 6.67)
 REF = [1.5, 0.0, 0.0, 0.15, -0.015, 0.0]
 
@@ -59,6 +62,59 @@ def test_saturated_wheels_are_a_scaled_copy(config):
     assert_allclose(curvature(w_sat), curvature(w_free), rtol=CURVATURE_RTOL)
     assert abs(curvature(w_sat)) > 0.1  # a real turn, not a trivial straight line
 
+
+
+#: The car's parameters (wheelbase, steering_max, speed_max), with different speed and steering limits.
+CAR_PARAMS = (0.26, 0.3, 0.6)
+#: A car reference 0.5 m to the robot's left (it drives along +x at 0.3 m/s): a sharp turn is asked.
+CAR_TURN_REF = [0.0, 0.5, 0.3, 0.0, 0.0, 0.0]
+
+
+@pytest.fixture
+def car_config():
+    from flatdesign.plants import car
+    return ControllerConfig(car.MODEL, CAR_PARAMS, discretize(pd_loop(16.0, 8.0), 0.01))
+
+
+def test_clip_flags_saturation_when_one_actuator_saturates():
+    """The clip rule: each actuator clipped on its own, and the flag set as soon as any one is clipped."""
+    from flatdesign.control.controller import saturate
+    x = ca.SX.sym("x", 2)
+    act, _, saturated = saturate(x, [1.0, 2.0], "clip")
+    f = ca.Function("sat", [x], [act, saturated])
+    for cmd, expected, flag in [([0.5, -1.5], [0.5, -1.5], 0), ([-3.0, 0.5], [-1.0, 0.5], 1),
+                                ([0.5, 2.5], [0.5, 2.0], 1), ([3.0, -3.0], [1.0, -2.0], 1)]:
+        a, s = (np.array(v).ravel() for v in f(cmd))
+        assert a.tolist() == expected and s[0] == flag, cmd
+
+
+def test_car_steering_alone_saturating_sets_the_flag(car_config):
+    """The car's speed actuator is the speed state, bounded by its limit: only the steering saturates
+    in practice, so the flag (which stops the integrator) must come from the steering alone."""
+    ctrl = SampledController(car_config)
+    ctrl.reset(0.3)
+    act, flags = ctrl.step([0.0, 0.0, 0.0], CAR_TURN_REF)
+    assert abs(act[0]) < CAR_PARAMS[2] and abs(act[1]) == CAR_PARAMS[1]
+    assert flags[0]
+    ctrl.reset(0.3)
+    act, flags = ctrl.step([0.0, 0.0, 0.0], [0.0, 0.002, 0.3, 0.0, 0.0, 0.0])  # a gentle turn
+    assert abs(act[1]) < CAR_PARAMS[1] and not flags[0]
+
+
+def test_car_limits_each_act_on_their_own_actuator(car_config):
+    """Speed limit 0.6 m/s, steering limit 0.3 rad: the steering is clipped at 0.3 rad, a speed of
+    0.5 m/s (above the steering's number) passes unclipped, and the speed state is bounded by 0.6 m/s."""
+    _, steering_max, speed_max = CAR_PARAMS
+    assert car_config.inner.actuator_names == ("v_cmd", "delta")
+    assert car_config.limits.tolist() == [speed_max, steering_max]
+    ctrl = SampledController(car_config)
+    ctrl.reset(0.5)
+    act, flags = ctrl.step([0.0, 0.0, 0.0], [0.0, 0.5, 0.5, 0.0, 0.0, 0.0])
+    assert flags[0] and act[0] == 0.5 and act[1] == steering_max
+    ctrl.reset(0.5)
+    act, flags = ctrl.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.5, 0.0, 0.0, 0.0])  # on the reference
+    assert not flags[0] and act.tolist() == [0.5, 0.0]
+    assert car_config.initial_state(5.0)[0] == speed_max and car_config.initial_state(-5.0)[0] == -speed_max
 
 def test_start_from_rest_is_finite_and_flagged(config):
     ctrl = SampledController(config)
@@ -173,6 +229,37 @@ def test_velocity_error_uses_the_prolongation_state():
     a2 = np.array(step(_state(cfg, 0.10, ()), pose, REF, [0, 0])[3]).ravel()
     # kd = 6: the command's y component differs by -6 * (0.10 - 0.15) = +0.3, x by 0 (heading along y)
     assert_allclose(a2 - a1, [0.0, 0.3], atol=1e-12)
+
+
+
+def test_order_three_command_uses_every_derivative_gain():
+    """The dynamic DDWMR's jerk command ``Dd e + k_1 e' + k_2 e''``: each error derivative moved alone (by the
+    position, the speed, the yaw rate and the force state) changes the command by its own gain times its
+    change (y' = v n(theta), y'' = (f / m) n + v omega n^perp, m = 1 kg)."""
+    from flatdesign.control.controller import derivative_gains
+    from flatdesign.simulation.design import load_design
+    cfg = load_design("dynamic").controller_config()
+    assert [s.name for s in cfg.inner.plant_states] == ["p_x", "p_y", "theta", "v", "omega"]
+    assert dict(zip(cfg.model.parameter_keys, cfg.params))["mass"] == 1.0
+    gains = derivative_gains(cfg.outer)
+    assert gains == pytest.approx((-34.15, -7.531), rel=1e-12) and cfg.outer_order == 0
+    step = cfg.step_function
+    ref = np.zeros(cfg.inner.reference_size)
+    ref[[0, 3]] = 1.5, 0.15  # on the robot, moving along +y at its speed
+    base = np.array([1.5, 0.0, np.pi / 2, 0.15, 0.0])  # heading +y: n = (0, 1), n^perp = (-1, 0)
+
+    def command(x, force=0.0):
+        out = [np.array(v).ravel() for v in step(cfg.initial_state(force), x, ref, [0.0, 0.0])]
+        assert out[4][0] == 1
+        return out[3]
+
+    c0 = command(base)
+    moved = {"e": (base + [0.01, 0, 0, 0, 0], 0.0, [-61.49 * 0.01, 0.0]),
+             "e'": (base + [0, 0, 0, -0.05, 0], 0.0, [0.0, gains[0] * -0.05]),
+             "e'' (yaw rate)": (base + [0, 0, 0, 0, 0.1], 0.0, [gains[1] * -0.15 * 0.1, 0.0]),
+             "e'' (force)": (base, 0.05, [0.0, gains[1] * 0.05])}
+    for what, (x, force, expected) in moved.items():
+        assert_allclose(command(x, force) - c0, expected, atol=COMMAND_ATOL, err_msg=what)
 
 
 # --------------------------------------------------------------------------- bad input (Python contract)
@@ -333,6 +420,28 @@ def test_integral_state_is_bounded():
     assert finals[0.5] == pytest.approx(0.5)  # it did reach the limit
     assert finals[None] > 50  # without it: 81 m/s^2 after 30 s, and growing
 
+
+
+def test_integral_limit_is_shared_by_every_integrating_state():
+    """With two integrators (G = -(12 s^3 + 54 s^2 + 108 s + 81) / s^2, error poles at -3) both outer-loop
+    states carry the command: the limit is split between them, so their sum ``|Cd xi|`` stays within it too.
+    The robot is held 0.1 m behind a reference at rest, as above: both states wind up to their bounds."""
+    G = make_outer_loop([-12.0, -54.0, -108.0, -81.0], [1.0, 0.0, 0.0])
+    limit = 0.5
+    cfg = ddwmr.controller_config(*PARAMS, discretize(G, 0.01), integral_limit=limit)
+    n = cfg.outer_order
+    Cd = cfg.outer.Cd.ravel()
+    assert n == 2 and np.all(Cd != 0)
+    ctrl = SampledController(cfg)
+    ctrl.reset(0.15)
+    peak = 0.0
+    for _ in range(1500):
+        _, flags = ctrl.step([1.4, 0.0, 0.0], [1.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+        assert not flags[0]
+        xi = ctrl.state[cfg.state_layout["xi"]]
+        peak = max(peak, abs(Cd @ xi[:n]), abs(Cd @ xi[n:]))
+    assert peak <= limit * (1 + 1e-12)
+    assert peak == pytest.approx(limit)  # it did reach the limit
 
 def test_designs_bound_the_integrator_by_the_command_authority():
     """The default integral limit is derived from the design: the command change the actuators can realize."""
