@@ -121,6 +121,34 @@ def test_composite_is_c1_and_its_acceleration_steps_at_the_joints():
     assert ref.smoothness == 1
 
 
+
+#: Composite paths turning left, right and both ways, from several headings.
+TURNS = {
+    "right": Composite(speed=0.3, heading=0.3, segments=[{"type": "line", "length": 1.0},
+                                                          {"type": "arc", "radius": 0.5, "angle": -HALF_PI},
+                                                          {"type": "line", "length": 0.5}]),
+    "left": Composite(speed=0.3, heading=-1.0, segments=[{"type": "arc", "radius": 0.5, "angle": 2.0},
+                                                          {"type": "line", "length": 0.7}]),
+    "s-bend": Composite(start=(1.0, -2.0), heading=2.5, speed=0.4,
+                        segments=[{"type": "arc", "radius": 0.8, "angle": -2.2}, {"type": "arc", "radius": 0.3,
+                                                                                  "angle": 1.4},
+                                  {"type": "line", "length": 0.4}, {"type": "arc", "radius": 1.2, "angle": -0.9}]),
+    "square right": Composite(speed=0.3, segments=[{"type": "line", "length": 1.0},
+                                                   {"type": "arc", "radius": 0.5, "angle": -HALF_PI}] * 4,
+                              periodic=True),
+}
+
+
+@pytest.mark.parametrize("name", TURNS)
+def test_composite_position_and_velocity_are_continuous_at_every_joint(name):
+    """Position and velocity (all a relative-degree-2 plant's feedforward needs continuous) meet at every
+    joint and at the end, after left and right arcs alike; the velocity keeps the speed."""
+    ref = TURNS[name]
+    for b in _breaks(ref):
+        left, right = ref.jet([b - EPS], 1)[0], ref.jet([b], 1)[0]
+        assert np.max(np.abs(left - right)) <= CONTINUITY_TOL, (name, b)
+        assert np.linalg.norm(right[1]) == pytest.approx(ref.speed, rel=1e-12)
+
 def test_composite_geometry_and_after_the_end():
     ref = Composite(start=(1.0, 2.0), heading=0.0, speed=0.5,
                     segments=[{"type": "line", "length": 1.0}, {"type": "arc", "radius": 1.0, "angle": HALF_PI}])
@@ -166,6 +194,25 @@ def test_waypoints_pass_through_the_points_at_the_nominal_speed():
                                  - np.array(loop.points)[None], axis=2), axis=0)
     assert np.all(near <= 1e-3 * 0.3)  # within one sample's travel of each point
 
+
+
+@pytest.mark.parametrize("points, periodic", [([[0, 0], [2, 1]], False), ([[0, 0], [1, 1], [2, 0], [3, 1]], False),
+                                              ([[0, 0], [1, 1], [2, 0]], True)])
+def test_waypoints_take_their_total_time(points, periodic):
+    """``total_time`` is the whole time from the start to the arrival at rest at the last point (the ramps
+    included), or the period of a loop; the segments are timed by their chord lengths."""
+    ref = Waypoints(points=points, total_time=20.0, periodic=periodic)
+    assert ref.total_duration == pytest.approx(20.0, rel=1e-14)
+    end = ref.jet([20.0], 1)[0]
+    assert np.allclose(end[0], points[0] if periodic else points[-1], atol=1e-12)
+    if periodic:
+        assert np.allclose(ref.jet(np.linspace(0, 20, 41), 2), ref.jet(np.linspace(20, 40, 41), 2), atol=1e-10)
+        return
+    assert np.all(end[1] == 0.0)
+    before = ref.jet([19.5], 1)[0]  # not yet arrived: still moving towards the last point
+    assert np.linalg.norm(before[0] - points[-1]) > 0.0 and np.linalg.norm(before[1]) > 0.0
+    if len(points) == 2:  # a straight move, symmetric in time: half way at half the time
+        assert np.allclose(ref.jet([10.0], 0)[0, 0], np.mean(points, axis=0), atol=1e-12)
 
 @pytest.mark.parametrize("q, factor", [(1, 1.5), (2, 1.875), (3, 2.1875), (4, 2.4609375)])
 def test_rest_to_rest_peak_speed_and_rest(q, factor):
