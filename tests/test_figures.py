@@ -35,6 +35,8 @@ LIMIT_KEYS = {"default": ("wheel_speed_max", "wheel_speed_max"), "dynamic": ("to
 MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "svg": b"<?xml", "pdf": b"%PDF-"}
 #: Relative rounding of a span length (sums of sample times).
 SPAN_RTOL = 1e-9
+#: The path drawn is the error plus the reference: a rounding of the position (m).
+PATH_ATOL = 1e-12
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +73,26 @@ def _vlines(ax):
             out.append(float(x[0]))
     return out
 
+
+
+# --------------------------------------------------------------------------- the path in the plane
+
+@pytest.mark.parametrize("name", [n for n, _ in RUNS])
+def test_path_figure_draws_the_simulated_position_and_the_reference(runs, name):
+    """Fig. 15's plant curve is the plant's own flat output (its state), not the reference moved by the
+    error the wrong way; the dashed curve is the reference. Every run starts off the path, so both differ."""
+    design, res = runs[name]
+    states = list(res.names["state"])
+    position = res.state[:, [states.index(c) for c in res.names["flat_output"][:2]]]
+    data = sf.trajectory_data(res)
+    np.testing.assert_allclose(np.column_stack([data["x"], data["y"]]), position, rtol=0, atol=PATH_ATOL)
+    np.testing.assert_array_equal(np.column_stack([data["x_ref"], data["y_ref"]]), res.ref[:, :2])
+    assert np.linalg.norm(position[0] - res.ref[0, :2]) > 0.1
+    ax = sf.trajectory_plot(data, design=name).axes[0]
+    lines = {ln.get_label(): np.column_stack([ln.get_xdata(), ln.get_ydata()]) for ln in ax.get_lines()}
+    np.testing.assert_allclose(lines["plant"], position, rtol=0, atol=PATH_ATOL)
+    np.testing.assert_allclose(lines["start"], position[:1], rtol=0, atol=PATH_ATOL)
+    np.testing.assert_array_equal(lines["reference"], res.ref[:, :2])
 
 # --------------------------------------------------------------------------- actuators against their limits
 
