@@ -163,3 +163,28 @@ def test_unstable_sampled_dynamics_rejected(tmp_path):
     assert load_design(_with(tmp_path, "sample_time = 0.01", "sample_time = 0.1")).controller.sampled_stability.stable
     with pytest.raises(DesignFileError, match=r"controller\.sample_time: .*unstable.*spectral radius 5\.68"):
         load_design(_with(tmp_path, "sample_time = 0.01", "sample_time = 0.5"))
+
+
+def test_a_designs_guard_floor_is_the_one_used(tmp_path):
+    """``controller.guard_floor`` 0.1 m/s (the plant's is 0.02): the controller guards, the feasibility check
+    and the continuous loop refuse, with the design's floor; at 0.05 m/s only the design's floor is hit."""
+    import numpy as np
+
+    from flatdesign.control.controller import SampledController
+    from flatdesign.simulation.feasibility import feasibility_data
+    from flatdesign.simulation.simulator import simulate_continuous
+    plain = load_design("default")
+    assert plain.model.plant.guard.floor == 0.02
+    d = load_design(_with(tmp_path, "guard_floor = 0.02 ", "guard_floor = 0.1 "))
+    assert d.controller.guard_floor == 0.1 and d.controller_config().guard_floor == 0.1
+    on_path = [1.5, 0.0, math.pi / 2]
+    ref = d.reference_vector([0.0])[0]
+    for design, singular in ((plain, False), (d, True)):
+        ctrl = SampledController(design.controller_config())
+        ctrl.reset(0.05)
+        assert ctrl.step(on_path, ref)[1][1] == singular
+    assert feasibility_data(d, duration=1.0).guard_floor == 0.1
+    slow = dataclasses.replace(d, initial=d.initial.replace(speed=0.05), duration=0.1)
+    with pytest.raises(ParameterError, match=r"expected \|u\| >= 0.1 m/s, got 0.05"):
+        simulate_continuous(slow)
+    assert np.all(np.isfinite(simulate_continuous(dataclasses.replace(slow, controller=plain.controller)).error))

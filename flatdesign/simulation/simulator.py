@@ -559,7 +559,7 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     values = dict(zip(loop.plant_states + loop.prolongation_states, X0))
     if guard is not None and abs(values[guard.quantity]) < floor:
         raise ParameterError(f"initial: the ideal continuous loop divides by {guard.quantity.name}; expected "
-                             f"|{guard.quantity.name}| >= {floor:g} {guard.unit}, got {values[guard.quantity]!r}")
+                             f"|{guard.quantity.name}| >= {floor:g} {guard.unit}, got {float(values[guard.quantity])!r}")
 
     def rhs(ti, X):
         return np.array(f(X, design.reference_vector([ti])[0], dist_fn(ti), params)[0]).reshape(-1)
