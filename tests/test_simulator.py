@@ -130,6 +130,16 @@ def test_lemniscate_tracking(default):
     assert m["settled"] and m["steady_state_mean_error_m"] < 1e-3 and m["actuator_limit_respected"]
 
 
+
+def test_dynamic_design_settles():
+    """The order-3 loop of the dynamic DDWMR (gains on e, e' and e'') catches up from 0.5 m behind within
+    4 s and stays within the settling band, its torques within their limits."""
+    d = short(load_design("dynamic"), 4.0)
+    res = simulate(d)
+    assert res.error_norm[0] == pytest.approx(0.5)
+    m = simulation_metrics(res)
+    assert m["settled"] and m["actuator_limit_respected"]
+
 def test_callable_reference_equals_circle(default):
     circle = Circle(radius=1.5, speed=0.15)
     func = FunctionReference(lambda t: tuple(circle.jet([t], 2)[0]))
