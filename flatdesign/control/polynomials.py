@@ -32,7 +32,7 @@ import sympy
 from sympy import QQ, Poly
 
 __all__ = [
-    "REL_REFINE", "fraction", "fractions_of", "has_real_root", "number_text", "poly_divmod", "poly_gcd",
+    "POLE_RTOL", "REL_REFINE", "fraction", "fractions_of", "has_real_root", "number_text", "poly_divmod", "poly_gcd",
     "polynomial_roots", "polynomial_text", "qq_poly", "rational_float", "rational_sqrt_float",
     "real_roots", "roots_text",
 ]
@@ -40,6 +40,9 @@ __all__ = [
 X = sympy.Symbol("x")
 #: Real roots are refined until their isolating interval is this narrow *relative to the root*.
 REL_REFINE = Fraction(1, 2**40)  # about 9.1e-13
+#: Every root from :func:`polynomial_roots` is proved within this of its value, relatively and
+#: per part (real and imaginary): the floats are within a few units in the last place.
+POLE_RTOL = Fraction(1, 2**50)  # about 8.9e-16
 
 
 def fraction(value) -> Fraction:
@@ -375,7 +378,10 @@ def polynomial_roots(coeffs):
     Rational and quadratic roots are computed in closed form from the exact
     coefficients (a pair on the imaginary axis has real part exactly 0). For
     higher factors, exact real-root isolation fixes how many roots are real
-    and brackets each; the values come from ``numpy.roots`` (complex ones in
+    and brackets each; every value is refined from ``numpy.roots``'s estimate
+    until an exact test places it within :data:`POLE_RTOL` of the root, in its
+    real and its imaginary part separately (a real root by an exact sign change,
+    a complex one by a disc that provably holds it alone; complex roots come in
     exact conjugate pairs). Sorted by real part, then imaginary part.
 
     Examples
@@ -416,35 +422,140 @@ def _factor_roots(f, factor):
         re = rational_float(-b / (2 * a))
         im = rational_sqrt_float(-disc / (4 * a * a))
         return [complex(re, -im), complex(re, im)]
-    # Exact isolating intervals count the real roots; numpy.roots gives the values,
-    # each real one kept inside its exact interval. (Refining the intervals down to
-    # float width is exact but can take seconds on float-derived coefficients.)
-    intervals = [(_ratio(lo), _ratio(hi)) for lo, hi in factor.intervals(sqf=True)]
-    numeric = sorted(_monic_float_roots(f), key=lambda z: abs(z.imag))
-    reals = sorted(z.real for z in numeric[: len(intervals)])
-    out = []
-    for r, (lo, hi) in zip(reals, intervals):
-        out.append(complex(r if lo <= r <= hi else rational_float((lo + hi) / 2), 0.0))
-    pairs = [z for z in numeric[len(intervals):] if z.imag > 0]
+    # Exact isolating intervals count the real roots and bracket each; every value, real or
+    # complex, is refined from numpy's estimate until an exact test puts it within POLE_RTOL.
+    integer = _integer_coefficients(f)
+    guesses = _monic_float_roots(f)
+    reals = []
+    for lo, hi in factor.intervals(sqf=True):
+        lo, hi = _ratio(lo), _ratio(hi)
+        if lo != hi:
+            lo, hi = _refined_real_root(integer, lo, hi, guesses)
+        reals.append(rational_float((lo + hi) / 2))
     on_axis = _imaginary_axis_roots(f)
-    for y in on_axis:  # exact: real part 0 (the numeric pair nearest to iy is replaced)
-        if pairs:
-            pairs.pop(min(range(len(pairs)), key=lambda i: abs(pairs[i] - 1j * y)))
+    pairs = _complex_roots(integer, guesses, on_axis, (d - len(reals)) // 2 - len(on_axis))
+    out = [complex(r, 0.0) for r in reals]
     for z in pairs + [complex(0.0, y) for y in on_axis]:
         out += [complex(z.real, -z.imag), complex(z.real, z.imag)]
     return out
 
 
+def _refined_real_root(integer, lo, hi, guesses):
+    """The isolating interval ``(lo, hi)`` of a simple real root shrunk to relative width ``POLE_RTOL``:
+    around numpy's nearest estimate after exact Newton steps, verified by exact signs; else by bisection."""
+    def distance(g):
+        return 0.0 if lo <= g <= hi else min(abs(g - float(lo)), abs(g - float(hi)))
+    near = sorted((z.real for z in guesses if math.isfinite(z.real)), key=distance)
+    for g in near[:2]:
+        x = _newton(integer, Fraction(g), 0, real=True, rtol=POLE_RTOL / 8)
+        if x is not None and lo < x[0] < hi:
+            a, b = _bracket(integer, lo, hi, [x[0]], POLE_RTOL)
+            if a == b or _narrow(a, b, POLE_RTOL):
+                return a, b
+    return _bisect(integer, lo, hi, POLE_RTOL)
+
+
+def _scaled_horner(integer, a, b, e):
+    """``f`` and ``f'`` at ``z = (a + b i) / 2^e`` (``e >= 0``), exactly, as Gaussian integers:
+    ``f(z) = P / 2^(e n)`` and ``f'(z) = D / 2^(e (n - 1))``; returns ``(P, D)`` as ``(re, im)`` pairs."""
+    pr, pi, dr, di = integer[0], 0, 0, 0
+    for k, c in enumerate(integer[1:], start=1):
+        # D_k = D_(k-1) w + P_(k-1) and P_k = P_(k-1) w + c_k 2^(e k), with w = a + b i
+        dr, di = dr * a - di * b + pr, dr * b + di * a + pi
+        pr, pi = pr * a - pi * b + (c << (e * k)), pr * b + pi * a
+    return (pr, pi), (dr, di)
+
+
+def _newton(integer, re, im, real=False, rtol=POLE_RTOL, max_steps=40):
+    """Exact Newton steps on dyadic points from ``re + i im`` until the disc
+    ``|z - z_k| <= n |f(z_k) / f'(z_k)|`` (which holds a root of ``f``) has a radius within ``rtol``
+    of each part (of the real part alone when ``real``). Returns ``(re, im, radius bound)`` as Fractions, or ``None``."""
+    n = len(integer) - 1
+    re, im = Fraction(re), Fraction(im)
+    for _ in range(max_steps):
+        size = max(abs(re), abs(im))
+        if size == 0:
+            return None
+        small = abs(re) if real else min(abs(re), abs(im))
+        if small == 0:
+            return None
+        bits = 64 + 60 + max(0, _log2(size) - _log2(small))
+        if bits > 4096:
+            return None
+        e = max(0, bits - _log2(size))
+        scale = 1 << e
+        a, b = round(re * scale), round(im * scale)
+        re, im = Fraction(a, scale), Fraction(b, scale)
+        (pr, pi), (dr, di) = _scaled_horner(integer, a, b, e)
+        d2 = dr * dr + di * di
+        if d2 == 0:
+            return None
+        t = rtol * small
+        if pr == 0 and pi == 0:
+            return re, im, Fraction(0)
+        # r^2 = n^2 |P|^2 / (2^(2e) |D|^2), compared exactly with t^2
+        if Fraction(n * n * (pr * pr + pi * pi), d2 << (2 * e)) <= t * t:
+            return re, im, t
+        # z - f/f' = z - P / (2^e D)
+        num_r, num_i = pr * dr + pi * di, pi * dr - pr * di  # P conj(D)
+        re, im = re - Fraction(num_r, d2 << e), im - Fraction(num_i, d2 << e)
+        if real:
+            im = Fraction(0)
+    return None
+
+
+def _polyroots_estimates(integer, precision):
+    """Every root by mpmath's ``polyroots`` at ``precision`` bits (``[]`` if it does not converge)."""
+    import mpmath
+
+    with mpmath.workprec(precision):
+        try:
+            roots = mpmath.polyroots([mpmath.mpf(c) for c in integer], maxsteps=400, extraprec=precision)
+        except mpmath.libmp.NoConvergence:
+            return []
+        return [complex(z) for z in roots]
+
+
+def _complex_roots(integer, guesses, on_axis, count):
+    """The ``count`` roots with ``Im z > 0`` off the imaginary axis, each part within ``POLE_RTOL``.
+
+    Exact Newton steps from numpy's estimates (from mpmath's ``polyroots`` at more precision when
+    those do not all converge); each root is proved by its disc ``|z - z_k| <= n |f/f'|(z_k)``, which
+    holds a root: the discs are disjoint, clear of both axes (the real and the imaginary-axis roots
+    are counted exactly) and as many as the roots left, so each holds exactly one.
+    """
+    if count <= 0:
+        return []
+    for precision in (0, 128, 512, 2048):
+        estimates = list(guesses) if precision == 0 else _polyroots_estimates(integer, precision)
+        for y in on_axis:  # those roots are exact already
+            for target in (1j * y, -1j * y):
+                if estimates:
+                    estimates.pop(min(range(len(estimates)), key=lambda i: abs(estimates[i] - target)))
+        starts = [z for z in sorted(estimates, key=lambda z: -abs(z.imag))[: 2 * count] if z.imag > 0]
+        found = [_newton(integer, Fraction(z.real), Fraction(z.imag)) for z in starts]
+        if len(found) == count and all(found) and _disjoint(found):
+            return [complex(rational_float(re), rational_float(im)) for re, im, _ in found]
+    raise ArithmeticError("complex roots not refined to POLE_RTOL (mpmath's polyroots did not converge)")
+
+
+def _disjoint(discs):
+    for i, (ar, ai, at) in enumerate(discs):
+        for br, bi, bt in discs[i + 1:]:
+            if (ar - br) ** 2 + (ai - bi) ** 2 <= (at + bt) ** 2:
+                return False
+    return True
+
+
 def _imaginary_axis_roots(f):
-    """The ``y > 0`` with ``f(iy) = 0``, from ``gcd(Re f(iy), Im f(iy))`` over QQ (float values)."""
+    """The ``y > 0`` with ``f(iy) = 0``, from ``gcd(Re f(iy), Im f(iy))`` over QQ, each within ``POLE_RTOL``."""
     low = list(reversed(f))  # low[k] multiplies s^k; i^k cycles 1, i, -1, -i
     re = [low[k] * (-1) ** (k // 2) if k % 2 == 0 else 0 for k in range(len(low))]
     im = [low[k] * (-1) ** (k // 2) if k % 2 == 1 else 0 for k in range(len(low))]
     g = qq_poly(list(reversed(re))).gcd(qq_poly(list(reversed(im))))
     if g.degree() <= 0:
         return []
-    values = [z.real for z in _monic_float_roots(fractions_of(g)) if z.real > 0]
-    return sorted(values)[: len(g.intervals(inf=0, sqf=True))]
+    return sorted(rational_float((lo + hi) / 2) for lo, hi, _ in real_roots(g, lower=0, rel=POLE_RTOL) if hi > 0)
 
 
 def number_text(value, digits=6) -> str:
