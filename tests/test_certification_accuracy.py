@@ -3,6 +3,7 @@ closed-loop poles and decay rate, the Criterion-2 minimum down to tiny values, i
 threshold, and the sampled Criterion 2 over the whole band up to Nyquist. References are mpmath at
 80 digits, independent of the exact code under test."""
 
+import math
 from fractions import Fraction
 
 import mpmath
@@ -10,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flatdesign.control.certification import certify
+from flatdesign.control.certification import certify, certify_sampled
 from flatdesign.control.outer_loop import chain_loop, exact_polynomials, make_outer_loop
 from flatdesign.control.polynomials import POLE_RTOL
 
@@ -91,3 +92,24 @@ def test_poles_and_decay_rate_match_an_80_digit_reference(case):
     if any(m > 1 for _, m in cert.pole_multiplicities) or cert.cancellations:
         return  # polyroots converges poorly on repeated roots (they are tested exactly elsewhere)
     assert_poles_match(cert, order, G)
+
+
+# --- sampled Criterion 2 over the whole band --------------------------------------------------------------
+
+
+def test_sampled_criterion2_is_decided_up_to_nyquist():
+    # e' = -2 e + d sampled at Ts = 0.9: e+ = (1 - 2 Ts) e + Ts d, so W_f(z) = Ts / (z - 1 + 2 Ts): gain
+    # 0.5 at w = 0 and below 1 up to past half the Nyquist frequency, 4.5 at Nyquist (z = -1).
+    Ts = 0.9
+    cert = certify_sampled(make_outer_loop([-2], [1], order=1), Ts, order=1)
+    T = Fraction(Ts)
+    inverse_gain_at_nyquist = abs(-1 - 1 + 2 * T) / T  # |1/W_f(-1)|, exactly for the float Ts
+    assert cert.criterion1 and not cert.criterion2
+    assert cert.criterion2_min == pytest.approx(float(inverse_gain_at_nyquist), rel=1e-12)
+    assert cert.criterion2_omega == pytest.approx(math.pi / Ts, rel=1e-12)
+    (low, high), = cert.criterion2_violations
+    # |1/W_f| = |e^(i th) - a| / Ts with a = 1 - 2 Ts is 1 where 1 + a^2 - 2 a cos(th) = Ts^2
+    a = 1 - 2 * Ts
+    theta = math.acos((1 + a * a - Ts * Ts) / (2 * a))
+    assert low == pytest.approx(theta / Ts, rel=1e-9) and high == pytest.approx(math.pi / Ts, rel=1e-12)
+    assert low > math.pi / (2 * Ts)  # the whole violation lies above half the Nyquist frequency
