@@ -3,6 +3,7 @@ closed-loop poles and decay rate, the Criterion-2 minimum down to tiny values, i
 threshold, and the sampled Criterion 2 over the whole band up to Nyquist. References are mpmath at
 80 digits, independent of the exact code under test."""
 
+import json
 import math
 from fractions import Fraction
 
@@ -113,3 +114,114 @@ def test_sampled_criterion2_is_decided_up_to_nyquist():
     theta = math.acos((1 + a * a - Ts * Ts) / (2 * a))
     assert low == pytest.approx(theta / Ts, rel=1e-9) and high == pytest.approx(math.pi / Ts, rel=1e-12)
     assert low > math.pi / (2 * Ts)  # the whole violation lies above half the Nyquist frequency
+
+
+# --- the Criterion-2 minimum, however small, and its distance from 1 -----------------------------------
+
+# The stated accuracy of criterion2_min and criterion2_margin (MIN_RTOL on the squared minimum).
+STATED_RTOL = 1e-9
+
+
+def pd_minimum_reference(kp, kd):
+    """``min_w |w^2 - kp - i kd w|`` for ``kd^2 < 2 kp`` and its distance from 1, at 80 digits.
+
+    ``(x - kp)^2 + kd^2 x`` is least at ``x = kp - kd^2/2``: ``kd^2 kp - kd^4 / 4``.
+    """
+    with mpmath.workdps(REF_DPS):
+        kp, kd = (mpmath.mpf(v.numerator) / v.denominator for v in (kp, kd))
+        h = mpmath.sqrt(kd**2 * kp - kd**4 / 4)
+        return h, h - 1
+
+
+@pytest.mark.parametrize("kp, kd", [
+    ("1", "2e-14"),          # `check --pd 1 0.00000000000002`: 2.28e-13 was reported for 2.0e-14
+    ("1", "1e-30"),
+    ("1/3", "1e-80"),         # the 256-bit roundings place the critical point 1e-77 off: the proof refines it
+    ("5/4", "1"),             # exactly 1 (touches): fails
+])
+def test_small_minimum_to_its_stated_accuracy(kp, kd):
+    kp, kd = Fraction(kp), Fraction(kd)
+    cert = certify(make_outer_loop([-kd, -kp], [1]))
+    h, margin = pd_minimum_reference(kp, kd)
+    assert abs(cert.criterion2_min - h) <= STATED_RTOL * h
+    assert abs(cert.criterion2_margin - margin) <= STATED_RTOL * abs(margin)
+    assert not cert.criterion2
+
+
+@pytest.mark.parametrize("kp, expected", [
+    ("1.25000000000000100", "1 + 5e-16"),     # interior minimum sqrt(1 + 1e-15): passes
+    ("1.24999999999999900", "1 - 5e-16"),     # sqrt(1 - 1e-15): fails
+    # closer than a critical point located to float precision resolves ((1e-16)^2 >> 1e-9 * 2e-40)
+    ("1.25" + "0" * 37 + "2", "1 + 1e-40"),
+    ("1.24" + "9" * 37 + "8", "1 - 1e-40"),
+])
+def test_minimum_next_to_one_interior(kp, expected):
+    kp, kd = Fraction(kp), Fraction(1)
+    cert = certify(make_outer_loop([-kd, -kp], [1]))
+    h, margin = pd_minimum_reference(kp, kd)
+    assert cert.criterion2 is (margin > 0)
+    assert abs(cert.criterion2_margin - margin) <= STATED_RTOL * abs(margin)
+    assert f"minimum {expected} at w = " in cert.criterion2_reason
+
+
+def run_check(*argv):
+    import contextlib
+    import io
+
+    from flatdesign.cli import main
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(["check", *argv])
+    return code, out.getvalue()
+
+
+def test_cli_tiny_minimum_and_a_pass_by_1e_16():
+    code, text = run_check("--pd", "1", "0.00000000000002", "--json")
+    data = json.loads(text)
+    h, _ = pd_minimum_reference(Fraction(1), Fraction("2e-14"))
+    assert code == 1 and abs(data["criterion2_min"] - h) <= STATED_RTOL * h
+    # minimum at w = 0: exactly KP = 1 + 1e-16, a pass that must not read as "minimum 1"
+    code, text = run_check("--pd", "1.0000000000000001", "2")
+    assert code == 0
+    line, = [t for t in text.splitlines() if t.startswith("Criterion 2")]
+    assert "PASS" in line and "minimum 1 + 1e-16 at w = 0 rad/s" in line
+    data = json.loads(run_check("--pd", "1.0000000000000001", "2", "--json")[1])
+    assert data["criterion2"] and data["criterion2_min"] == 1.0
+    assert data["criterion2_margin"] == pytest.approx(1e-16, rel=STATED_RTOL)
+
+
+def test_sampled_minimum_next_to_one_prints_its_margin():
+    # order 1, G = -k at Ts: |1/W_f| = |z - 1 + k Ts| / Ts is least at z = 1: k. The sampled loop runs
+    # the float k = 1 + 5 * 2^-52 (1.11e-15 above 1), which passes by that much.
+    k = 1.0 + 5 * 2.0**-52
+    cert = certify_sampled(make_outer_loop([-k], [1], order=1), 0.1, order=1)
+    assert cert.criterion2 and cert.criterion2_margin == pytest.approx(5 * 2.0**-52, rel=STATED_RTOL)
+    assert "minimum 1 + 1.11e-15 at" in cert.criterion2_reason
+    assert "peak disturbance gain 1 - 1.11e-15" in cert.criterion2_reason
+
+
+def chain_minimum_reference(k0, k1, k2):
+    """``min_x (k0 - k2 x)^2 + x (k1 - x)^2`` over ``x = w^2 >= 0`` (``|C(iw)|^2`` of the order-3 chain),
+    its square root and that minus 1, at 80 digits: the critical points solve a quadratic."""
+    with mpmath.workdps(REF_DPS):
+        k0, k1, k2 = (mpmath.mpf(v.numerator) / v.denominator for v in (k0, k1, k2))
+        R = lambda x: (k0 - k2 * x) ** 2 + x * (k1 - x) ** 2  # noqa: E731
+        points = [mpmath.mpf(0)] + [mpmath.re(x) for x in mpmath.polyroots([3, 2 * k2**2 - 4 * k1, k1**2 - 2 * k0 * k2])
+                                    if abs(mpmath.im(x)) < mpmath.mpf(10) ** -60 and mpmath.re(x) > 0]
+        h = mpmath.sqrt(min(R(x) for x in points))
+        return h, h - 1
+
+
+@pytest.mark.parametrize("k0, expected", [
+    # K0 tuned (at 90 digits) so that the minimum, at the irrational w^2 = 3.26..., is 1 +- 1e-40
+    ("4.14296348246230371998767651286944773529637575", "1 + 1e-40"),
+    ("4.14296348246230371998767651286944773529614915", "1 - 1e-40"),
+])
+def test_minimum_next_to_one_at_an_irrational_critical_point(k0, expected):
+    gains = [Fraction(k0), Fraction(3), Fraction(1)]
+    cert = certify(chain_loop(gains), 3)
+    h, margin = chain_minimum_reference(*gains)
+    assert cert.criterion2 is (margin > 0)
+    assert abs(cert.criterion2_min - h) <= STATED_RTOL * h
+    assert abs(cert.criterion2_margin - margin) <= STATED_RTOL * abs(margin)
+    assert f"minimum {expected} at w = " in cert.criterion2_reason

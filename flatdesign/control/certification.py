@@ -16,8 +16,9 @@ the article's ``|G(iw) + w^2| > 1``, eq. 45; equality fails). Since
 from, see :func:`flatdesign.control.outer_loop.exact_polynomials`, or the
 exact values of its floats) and positivity is decided by Sturm root counting
 over QQ, so no frequency grid can miss a narrow violation. The minimum is
-evaluated exactly at its frequency, a critical point isolated and refined
-relative to the root (1e-12), and its square root is taken without underflow.
+evaluated exactly at its frequency and proved to within 1e-9 relative, both
+itself and its distance from 1 (:mod:`flatdesign.control.ratio_minimum`);
+its square root is taken without underflow.
 
 Both criteria are linear: they say nothing about actuator limits.
 
@@ -33,7 +34,6 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-import sympy
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
@@ -46,18 +46,17 @@ from flatdesign.control.outer_loop import (
     sampled_error_matrix,
 )
 from flatdesign.control.polynomials import (
-    X,
     fraction,
     fractions_of,
-    has_real_root,
     number_text,
     poly_gcd,
     polynomial_roots,
     qq_poly,
+    rational_float,
     rational_sqrt_float,
-    real_roots,
     roots_text,
 )
+from flatdesign.control.ratio_minimum import decide_above_one
 from flatdesign.errors import ParameterTypeError, describe
 from flatdesign.jsonio import json_ready
 
@@ -242,80 +241,48 @@ def criterion2_polynomials(G, order=2):
     return _abs2_on_axis(_char_poly(N, D, order)), _abs2_on_axis(D)
 
 
-def _midpoint(root):
-    lo, hi, _ = root
-    return (lo + hi) / 2
+def _minimum_and_margin(h2):
+    """``(sqrt(h2), sqrt(h2) - 1)`` as floats, the margin without the cancellation of ``h - 1``."""
+    if h2 is None:
+        return math.inf, math.inf
+    h = rational_sqrt_float(h2)
+    return h, rational_float(h2 - 1) / (1.0 + h)
 
 
-# The critical points of R/S are located on R and S rounded to this many significant bits per
-# coefficient (a relative perturbation of 2^-256, far below the 2^-40 refinement): exact
-# coefficients of a sampled loop carry ~4000 bits, and R'S - RS' twice as many, which made its
-# root isolation take seconds. Values at the candidates and every verdict stay exact.
-_CRITICAL_POINT_BITS = 256
+def threshold_text(value, margin, digits=6):
+    """``value`` as text that never reads as the threshold 1 unless it is exactly 1.
 
+    Criterion 2 is strict (``> 1`` passes, equality fails), so a minimum of ``1 + 1e-16`` is written
+    ``1 + 1e-16``, not ``1``: when ``digits`` significant digits would put it at 1 or on the wrong
+    side of it, the text is ``1 + margin`` or ``1 - |margin|`` (3 digits of the margin).
 
-def _rounded(poly, bits=_CRITICAL_POINT_BITS):
-    """``poly`` with every coefficient rounded to ``bits`` significant bits (dyadic rationals)."""
-    out = []
-    for c in fractions_of(poly):
-        if c == 0:
-            out.append(c)
-            continue
-        shift = bits - (c.numerator.bit_length() - c.denominator.bit_length())
-        scaled = c * Fraction(2) ** shift
-        out.append(Fraction(round(scaled)) / Fraction(2) ** shift)
-    return qq_poly(out, poly.gen)
+    Parameters
+    ----------
+    value : float
+        The number (a minimum, or a gain).
+    margin : float
+        ``value - 1``, computed without cancellation; 0 exactly when ``value`` is exactly 1.
+    digits : int
+        Significant digits of ``value`` when those are enough.
 
+    Returns
+    -------
+    str
 
-def _minimum_of_ratio(R, S, lower, upper):
-    """Location of ``min R/S`` over ``[lower, upper]`` (``upper`` may be ``None``).
-
-    ``R/S -> inf`` as ``x -> inf`` when unbounded. Returns ``(x, R/S)`` as
-    exact rationals (``R/S = None`` for ``inf``): ``R/S`` is evaluated exactly
-    at ``x``; ``x`` is an exact zero of ``R`` when there is one (the minimum
-    is then exactly 0), else the best of the interval ends and the critical
-    points, isolated and refined relative to the root (see
-    :data:`_CRITICAL_POINT_BITS`).
+    Examples
+    --------
+    >>> threshold_text(1.0, 1e-16), threshold_text(1.0000001, 1e-07), threshold_text(2.5, 1.5)
+    ('1 + 1e-16', '1 + 1e-07', '2.5')
+    >>> threshold_text(1.0, 0.0), threshold_text(0.99999999, -1e-08)
+    ('1', '1 - 1e-08')
     """
-    zeros = real_roots(R, lower, upper)
-    if zeros:
-        return _midpoint(zeros[0]), Fraction(0)
-    Rr, Sr = _rounded(R), _rounded(S)
-    Q = Rr.diff(X) * Sr - Rr * Sr.diff(X)
-    candidates = [Fraction(lower)] + ([Fraction(upper)] if upper is not None else [])
-    candidates += [_midpoint(r) for r in real_roots(Q, lower, upper)]
-    best_x, best = Fraction(lower), None
-    for x in candidates:
-        s_val = _ratio_at(S, x)
-        if s_val == 0:
-            continue  # R/S is infinite there
-        h = _ratio_at(R, x) / s_val
-        if best is None or h < best:
-            best_x, best = x, h
-    return best_x, best
-
-
-def _ratio_at(P, x):
-    v = P.eval(sympy.Rational(x.numerator, x.denominator))
-    return Fraction(int(v.p), int(v.q))
-
-
-def _violation_bands(F, lower, upper, to_frequency):
-    """Bands (in frequency) where ``F <= 0`` on ``[lower, upper]``, touching points as ``(w, w)``.
-
-    Unbounded above only when ``F -> +inf`` (its leading coefficient is positive).
-    """
-    roots = real_roots(F, lower, upper)
-    edges = [Fraction(lower)] + [_midpoint(r) for r in roots] + ([Fraction(upper)] if upper is not None else [])
-    bands = []
-    for a, b in zip(edges, edges[1:]):
-        if a != b and _ratio_at(F, (a + b) / 2) < 0:
-            bands.append((to_frequency(a), to_frequency(b)))
-    for root in roots:  # touching points: the magnitude equals 1 exactly
-        w = to_frequency(_midpoint(root))
-        if not any(a <= w <= b for a, b in bands):
-            bands.append((w, w))
-    return tuple(sorted(set(bands)))
+    text = number_text(value, digits)
+    if margin == 0 or not math.isfinite(value) or not math.isfinite(margin):
+        return text
+    shown = float(text)
+    if shown != 1 and (shown > 1) == (margin > 0):
+        return text
+    return f"1 {'+' if margin > 0 else '-'} {number_text(abs(margin), 3)}"
 
 
 def _criterion2(N, D, order):
@@ -323,21 +290,19 @@ def _criterion2(N, D, order):
     if any(N):
         _, N, D = _split_common(N, D)
     R, S = _abs2_on_axis(_char_poly(N, D, order)), _abs2_on_axis(D)
-    F = R - S
-    ok = F.eval(0) > 0 and not has_real_root(F, 0)
-    x_min, h2 = _minimum_of_ratio(R, S, 0, None)
-    h_min = math.inf if h2 is None else rational_sqrt_float(h2)
+    ok, x_min, h2, x_bands = decide_above_one(R, S, 0, None)
+    h_min, margin = _minimum_and_margin(h2)
     w_min = rational_sqrt_float(x_min)
-    bands = () if ok else _violation_bands(F, 0, None, rational_sqrt_float)
+    bands = tuple(sorted({(rational_sqrt_float(a), rational_sqrt_float(b)) for a, b in x_bands}))
     expr = criterion2_expression(order)
     if ok:
-        reason = (f"{expr} > 1 for all w >= 0 (exact); minimum {number_text(h_min)} "
+        reason = (f"{expr} > 1 for all w >= 0 (exact); minimum {threshold_text(h_min, margin)} "
                   f"at w = {number_text(w_min)} rad/s")
     else:
         where = ", ".join(f"[{number_text(a)}, {number_text(b)}]" for a, b in bands)
-        reason = (f"{expr} <= 1 for w in {where} rad/s; minimum {number_text(h_min)} "
+        reason = (f"{expr} <= 1 for w in {where} rad/s; minimum {threshold_text(h_min, margin)} "
                   f"at w = {number_text(w_min)} rad/s (equality counts as failure)")
-    return ok, h_min, w_min, bands, reason
+    return ok, h_min, margin, w_min, bands, reason
 
 
 def _flatten(groups):
@@ -380,17 +345,25 @@ class Certificate:
     criterion1, criterion2 : bool
         Whether each criterion holds (decided exactly).
     criterion2_min : float
-        ``min_w |(iw)^r - G(iw)|`` over ``w >= 0`` (1e-6 relative or better).
+        ``min_w |(iw)^r - G(iw)|`` over ``w >= 0``, proved within 1e-9 relative of
+        the exact minimum however small (:data:`~flatdesign.control.ratio_minimum.MIN_RTOL`
+        on its square).
     criterion2_omega : float
         Frequency (rad/s) of that minimum.
     closed_loop_poles : tuple of complex
-        Roots of ``s^r D - N``, sorted by real part, each repeated by its multiplicity.
+        Roots of ``s^r D - N``, sorted by real part, each repeated by its
+        multiplicity; each part proved within
+        :data:`~flatdesign.control.polynomials.POLE_RTOL` (2^-50) of the exact root.
     decay_rate : float
         ``-max Re(closed_loop_poles)``.
     criterion1_reason, criterion2_reason : str
         Why each criterion holds or fails.
     cancellations : tuple of complex
         Exact common roots of the numerator and denominator of ``G``.
+    criterion2_margin : float
+        ``criterion2_min - 1`` without the cancellation of the subtraction, proved within 1e-9
+        relative of its exact value: its sign is the verdict (0 exactly for a minimum of exactly 1,
+        which fails), so a pass by ``1e-16`` reads as one. ``nan`` when not given.
     criterion2_violations : tuple of (float, float)
         Frequency bands (rad/s) where ``|(iw)^r - G(iw)| <= 1``.
     num, den : tuple of float
@@ -423,6 +396,7 @@ class Certificate:
     pole_multiplicities: tuple = ()
     derivative_note: str = ""
     saturation_note: str = SATURATION_NOTE
+    criterion2_margin: float = math.nan
 
     def __post_init__(self):
         for name in ("criterion1", "criterion2"):
@@ -462,6 +436,7 @@ class Certificate:
             "criterion1": self.criterion1,
             "criterion2": self.criterion2,
             "criterion2_min": self.criterion2_min,
+            "criterion2_margin": self.criterion2_margin,
             "criterion2_omega": self.criterion2_omega,
             "closed_loop_poles": [[p.real, p.imag] for p in self.closed_loop_poles],
             "pole_multiplicities": [[p.real, p.imag, m] for p, m in self.pole_multiplicities],
@@ -510,10 +485,10 @@ def certify(G, order=2):
     order = check_order(order)
     N, D = exact_polynomials(G, order)
     c1, groups, decay, common, reason1 = _criterion1(N, D, order)
-    c2, h_min, w_min, bands, reason2 = _criterion2(N, D, order)
+    c2, h_min, margin, w_min, bands, reason2 = _criterion2(N, D, order)
     return Certificate(
         criterion1=bool(c1), criterion2=bool(c2), criterion2_min=h_min, criterion2_omega=w_min,
-        closed_loop_poles=_flatten(groups), decay_rate=decay, criterion1_reason=reason1,
+        criterion2_margin=margin, closed_loop_poles=_flatten(groups), decay_rate=decay, criterion1_reason=reason1,
         criterion2_reason=reason2, cancellations=_flatten(common), criterion2_violations=bands,
         num=tuple(float(v) for v in N), den=tuple(float(v) for v in D), order=order,
         pole_multiplicities=tuple(groups),
@@ -547,7 +522,13 @@ class SampledCertificate:
         gain below 1 on the unit circle: ``|1/W_f(e^{i w Ts})| > 1`` for
         ``w`` in ``[0, pi/Ts]`` (decided exactly; equality fails).
     criterion2_min : float
-        ``min |1/W_f(e^{i w Ts})|`` over that band (``1/`` the peak gain).
+        ``min |1/W_f(e^{i w Ts})|`` over that band (``1/`` the peak gain), proved
+        within 1e-9 relative of the exact minimum however small
+        (:data:`~flatdesign.control.ratio_minimum.MIN_RTOL` on its square).
+    criterion2_margin : float
+        ``criterion2_min - 1`` without the cancellation of the subtraction, proved within 1e-9
+        relative of its exact value: its sign is the verdict (0 exactly for a minimum of exactly 1,
+        which fails), so a pass by ``1e-16`` reads as one. ``nan`` when not given.
     criterion2_omega : float
         Frequency (rad/s) of that minimum.
     criterion2_violations : tuple of (float, float)
@@ -573,6 +554,7 @@ class SampledCertificate:
     criterion2_reason: str
     closed_loop_poles: tuple = ()
     saturation_note: str = SATURATION_NOTE
+    criterion2_margin: float = math.nan
 
     def __post_init__(self):
         for name in ("criterion1", "criterion2"):
@@ -596,6 +578,7 @@ class SampledCertificate:
             "spectral_radius": self.spectral_radius,
             "criterion2": self.criterion2,
             "criterion2_min": self.criterion2_min,
+            "criterion2_margin": self.criterion2_margin,
             "criterion2_omega": self.criterion2_omega,
             "criterion2_violations": [[a, b] for a, b in self.criterion2_violations],
             "criterion1_reason": self.criterion1_reason,
@@ -686,9 +669,8 @@ def certify_sampled(G, Ts, method="zoh", order=2):
     ``P = det(zI - M + B C) - Q``, computed over QQ), ``|Q|^2 - |P|^2`` on
     the unit circle is a polynomial in ``u = 1 - cos(w Ts)`` whose
     positivity on ``[0, 2]`` is decided by exact real-root isolation. The
-    minimum is evaluated exactly at its critical point, which is isolated and
-    refined relative to the root (on 256-bit roundings of ``|Q|^2`` and
-    ``|P|^2``, see :data:`_CRITICAL_POINT_BITS`); the frequency comes from
+    minimum is evaluated exactly at its critical point and proved to 1e-9
+    relative (:func:`~flatdesign.control.ratio_minimum.minimum_of_ratio`); the frequency comes from
     ``u`` by the half-angle formula, without the cancellation of ``1 - cos`` at low frequency.
 
     Parameters
@@ -742,25 +724,25 @@ def certify_sampled(G, Ts, method="zoh", order=2):
             P = fractions_of(qq_poly(P).exquo(qq_poly(g)))
             Q_red = fractions_of(qq_poly(Q).exquo(qq_poly(g)))
     A2, B2 = _abs2_on_circle(Q_red), _abs2_on_circle(P)
-    F = A2 - B2
-    ok2 = F.eval(0) > 0 and not has_real_root(F, 0, 2)
-    u_min, h2 = _minimum_of_ratio(A2, B2, 0, 2)
+    ok2, u_min, h2, u_bands = decide_above_one(A2, B2, 0, 2)
     to_omega = _u_to_omega(Ts)
-    h_min = math.inf if h2 is None else rational_sqrt_float(h2)
+    h_min, margin = _minimum_and_margin(h2)
     w_min = to_omega(u_min)
-    bands = () if ok2 else _violation_bands(F, 0, 2, to_omega)
+    bands = tuple(sorted({(to_omega(a), to_omega(b)) for a, b in u_bands}))
     nyquist = number_text(math.pi / Ts)
     if ok2:
+        gain = 1.0 / h_min if h_min else math.inf
         reason2 = (f"|1/W_f(e^(i w Ts))| > 1 for all w in [0, {nyquist}] rad/s (exact); minimum "
-                   f"{number_text(h_min)} at w = {number_text(w_min)} rad/s (peak disturbance gain "
-                   f"{number_text(1.0 / h_min if h_min else math.inf)})")
+                   f"{threshold_text(h_min, margin)} at w = {number_text(w_min)} rad/s (peak disturbance gain "
+                   f"{threshold_text(gain, -margin / h_min)})")
     else:
         where = ", ".join(f"[{number_text(a)}, {number_text(b)}]" for a, b in bands)
-        reason2 = (f"|1/W_f(e^(i w Ts))| <= 1 for w in {where} rad/s; minimum {number_text(h_min)} at "
+        reason2 = (f"|1/W_f(e^(i w Ts))| <= 1 for w in {where} rad/s; minimum {threshold_text(h_min, margin)} at "
                    f"w = {number_text(w_min)} rad/s (equality counts as failure)")
     return SampledCertificate(
         order=order, sample_time=Ts, method=loop.method, criterion1=bool(stable), spectral_radius=rho,
         criterion2=bool(ok2), criterion2_min=h_min, criterion2_omega=w_min, criterion2_violations=bands,
+        criterion2_margin=margin,
         criterion1_reason=reason1, criterion2_reason=reason2, closed_loop_poles=poles,
     )
 

@@ -42,7 +42,8 @@ X = sympy.Symbol("x")
 REL_REFINE = Fraction(1, 2**40)  # about 9.1e-13
 #: Every root from :func:`polynomial_roots` is proved within this of its value, relatively and
 #: per part (real and imaginary): the floats are within a few units in the last place.
-POLE_RTOL = Fraction(1, 2**50)  # about 8.9e-16
+POLE_BITS = 50
+POLE_RTOL = Fraction(1, 2**POLE_BITS)  # about 8.9e-16
 
 
 def fraction(value) -> Fraction:
@@ -426,8 +427,11 @@ def _factor_roots(f, factor):
     # complex, is refined from numpy's estimate until an exact test puts it within POLE_RTOL.
     integer = _integer_coefficients(f)
     guesses = _monic_float_roots(f)
+    intervals = factor.intervals(sqf=True)
+    if sum(1 for z in guesses if z.imag == 0) != len(intervals):  # numpy is off: improve its estimates
+        guesses = _aberth(integer, guesses) or guesses
     reals = []
-    for lo, hi in factor.intervals(sqf=True):
+    for lo, hi in intervals:
         lo, hi = _ratio(lo), _ratio(hi)
         if lo != hi:
             lo, hi = _refined_real_root(integer, lo, hi, guesses)
@@ -447,7 +451,7 @@ def _refined_real_root(integer, lo, hi, guesses):
         return 0.0 if lo <= g <= hi else min(abs(g - float(lo)), abs(g - float(hi)))
     near = sorted((z.real for z in guesses if math.isfinite(z.real)), key=distance)
     for g in near[:2]:
-        x = _newton(integer, Fraction(g), 0, real=True, rtol=POLE_RTOL / 8)
+        x = _newton(integer, Fraction(g), 0, real=True, rtol_bits=POLE_BITS + 3)
         if x is not None and lo < x[0] < hi:
             a, b = _bracket(integer, lo, hi, [x[0]], POLE_RTOL)
             if a == b or _narrow(a, b, POLE_RTOL):
@@ -466,42 +470,93 @@ def _scaled_horner(integer, a, b, e):
     return (pr, pi), (dr, di)
 
 
-def _newton(integer, re, im, real=False, rtol=POLE_RTOL, max_steps=40):
-    """Exact Newton steps on dyadic points from ``re + i im`` until the disc
-    ``|z - z_k| <= n |f(z_k) / f'(z_k)|`` (which holds a root of ``f``) has a radius within ``rtol``
-    of each part (of the real part alone when ``real``). Returns ``(re, im, radius bound)`` as Fractions, or ``None``."""
+def _round_div(num, den):
+    """``num / den`` rounded to the nearest integer (``den > 0``)."""
+    return (2 * num + den) // (2 * den)
+
+
+def _newton(integer, re, im, real=False, rtol_bits=POLE_BITS, max_steps=40):
+    """Exact Newton steps on dyadic points ``(a + b i) / 2^e`` from ``re + i im`` until the disc
+    ``|z - z_k| <= n |f(z_k) / f'(z_k)|`` (which holds a root of ``f``) has a radius within ``2^-rtol_bits``
+    of each part (of the real part alone when ``real``). Returns ``(re, im, radius bound)`` as
+    Fractions, or ``None`` when the steps do not get there."""
     n = len(integer) - 1
     re, im = Fraction(re), Fraction(im)
+    if max(abs(re), abs(im)) == 0:
+        return None
+    e = max(0, 64 + rtol_bits - _log2(max(abs(re), abs(im))))
+    a, b = round(re * (1 << e)), 0 if real else round(im * (1 << e))
     for _ in range(max_steps):
-        size = max(abs(re), abs(im))
-        if size == 0:
-            return None
-        small = abs(re) if real else min(abs(re), abs(im))
+        small = abs(a) if real else min(abs(a), abs(b))
         if small == 0:
             return None
-        bits = 64 + 60 + max(0, _log2(size) - _log2(small))
-        if bits > 4096:
+        # keep 64 bits below the tolerance on the smaller part (at most 4096 bits in all)
+        shift = 64 + rtol_bits - small.bit_length()
+        if shift > 0:
+            a, b, e = a << shift, b << shift, e + shift
+        elif shift < -64 and e > 0:
+            shift = min(-shift - 32, e)
+            a, b, e = _round_div(a, 1 << shift), _round_div(b, 1 << shift), e - shift
+        if max(abs(a), abs(b)).bit_length() > 4096:
             return None
-        e = max(0, bits - _log2(size))
-        scale = 1 << e
-        a, b = round(re * scale), round(im * scale)
-        re, im = Fraction(a, scale), Fraction(b, scale)
         (pr, pi), (dr, di) = _scaled_horner(integer, a, b, e)
         d2 = dr * dr + di * di
         if d2 == 0:
             return None
-        t = rtol * small
-        if pr == 0 and pi == 0:
-            return re, im, Fraction(0)
-        # r^2 = n^2 |P|^2 / (2^(2e) |D|^2), compared exactly with t^2
-        if Fraction(n * n * (pr * pr + pi * pi), d2 << (2 * e)) <= t * t:
-            return re, im, t
-        # z - f/f' = z - P / (2^e D)
-        num_r, num_i = pr * dr + pi * di, pi * dr - pr * di  # P conj(D)
-        re, im = re - Fraction(num_r, d2 << e), im - Fraction(num_i, d2 << e)
-        if real:
-            im = Fraction(0)
+        small = abs(a) if real else min(abs(a), abs(b))
+        # r <= t with r = n |P| / (2^e |D|) and t = 2^-rtol_bits small / 2^e, in integers
+        if (n * n * (pr * pr + pi * pi)) << (2 * rtol_bits) <= small * small * d2:
+            scale = 1 << e
+            return Fraction(a, scale), Fraction(b, scale), Fraction(small, scale << rtol_bits)
+        # w - P / D is the next point in units of 2^-e
+        a -= _round_div(pr * dr + pi * di, d2)
+        if not real:
+            b -= _round_div(pi * dr - pr * di, d2)
     return None
+
+
+def _step_at(integer, z):
+    """``f(z) / f'(z)`` as a complex float, from an exact evaluation at the float ``z``."""
+    size = max(abs(z.real), abs(z.imag))
+    e = max(0, 60 - math.frexp(size)[1]) if size > 0 else 60
+    a, b = int(math.ldexp(z.real, e)), int(math.ldexp(z.imag, e))
+    (pr, pi), (dr, di) = _scaled_horner(integer, a, b, e)
+    d2 = dr * dr + di * di
+    if d2 == 0:
+        return None
+    try:
+        return complex(math.ldexp((pr * dr + pi * di) / d2, -e), math.ldexp((pi * dr - pr * di) / d2, -e))
+    except OverflowError:
+        return None
+
+
+def _aberth(integer, estimates, max_steps=60):
+    """All roots by Aberth-Ehrlich iterations from ``estimates``, in floats but with ``f/f'`` evaluated
+    exactly, so they converge where ``numpy.roots`` is off on an ill-conditioned polynomial."""
+    z = np.array(estimates, dtype=complex)
+    if len(z) != len(integer) - 1 or not np.all(np.isfinite(z)):
+        return []
+    done = [False] * len(z)
+    for _ in range(max_steps):
+        worst = 0.0
+        for k in range(len(z)):
+            if done[k]:
+                continue
+            w = _step_at(integer, complex(z[k]))
+            if w is None:
+                continue
+            others = z[k] - np.delete(z, k)
+            if np.any(others == 0):
+                z[k] += 1e-8 * (abs(z[k]) + 1e-300) * (1 + 1j)
+                worst = math.inf
+                continue
+            step = w / (1 - w * complex(np.sum(1.0 / others)))
+            z[k] -= step
+            done[k] = abs(step) < 1e-15 * abs(z[k])
+            worst = max(worst, abs(step) / max(abs(z[k]), 1e-300))
+        if worst < 1e-15:
+            break
+    return [complex(v) for v in z]
 
 
 def _polyroots_estimates(integer, precision):
@@ -519,15 +574,21 @@ def _polyroots_estimates(integer, precision):
 def _complex_roots(integer, guesses, on_axis, count):
     """The ``count`` roots with ``Im z > 0`` off the imaginary axis, each part within ``POLE_RTOL``.
 
-    Exact Newton steps from numpy's estimates (from mpmath's ``polyroots`` at more precision when
-    those do not all converge); each root is proved by its disc ``|z - z_k| <= n |f/f'|(z_k)``, which
-    holds a root: the discs are disjoint, clear of both axes (the real and the imaginary-axis roots
-    are counted exactly) and as many as the roots left, so each holds exactly one.
+    Exact Newton steps from numpy's estimates (improved by Aberth-Ehrlich iterations with exact
+    evaluation, then by mpmath's ``polyroots``, when those do not all converge); each root is proved
+    by its disc ``|z - z_k| <= n |f/f'|(z_k)``, which holds a root: the discs are disjoint, clear of
+    both axes (the real and the imaginary-axis roots are counted exactly) and as many as the roots
+    left, so each holds exactly one.
     """
     if count <= 0:
         return []
-    for precision in (0, 128, 512, 2048):
-        estimates = list(guesses) if precision == 0 else _polyroots_estimates(integer, precision)
+    for method in ("numpy", "aberth", 128, 512):
+        if method == "numpy":
+            estimates = list(guesses)
+        elif method == "aberth":
+            estimates = _aberth(integer, guesses)
+        else:
+            estimates = _polyroots_estimates(integer, method)
         for y in on_axis:  # those roots are exact already
             for target in (1j * y, -1j * y):
                 if estimates:
