@@ -8,12 +8,13 @@ import math
 from fractions import Fraction
 
 import mpmath
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flatdesign.control.certification import certify, certify_sampled
-from flatdesign.control.outer_loop import chain_loop, exact_polynomials, make_outer_loop
+from flatdesign.control.outer_loop import MAX_DEGREE, chain_loop, exact_polynomials, make_outer_loop
 from flatdesign.control.polynomials import POLE_RTOL
 
 REF_DPS = 80
@@ -70,6 +71,18 @@ def test_scaled_default_pid_poles(scale, order):
     # splits it into a cluster numpy resolves to ~1e-5 only.
     G = make_outer_loop([-9 * scale, -27 * scale, -27 * scale], [1, 0], order=order)
     assert_poles_match(certify(G, order), order, G)
+
+
+def test_ill_conditioned_degree_24_poles():
+    # Twenty random real poles and zeros: numpy.roots misses four of the ten real closed-loop poles
+    # (it returns complex pairs ~1 away); the exact count and Aberth iterations with exact
+    # evaluation find them all.
+    rng = np.random.default_rng(0)
+    G = make_outer_loop(-3.0 * np.poly(-rng.uniform(0.1, 10.0, MAX_DEGREE)),
+                        np.poly(-rng.uniform(0.1, 10.0, MAX_DEGREE)), order=4)
+    cert = certify(G, 4)
+    assert sum(1 for p in cert.closed_loop_poles if p.imag == 0) == 10
+    assert_poles_match(cert, 4, G)
 
 
 @st.composite

@@ -447,9 +447,9 @@ def _factor_roots(f, factor):
 def _refined_real_root(integer, lo, hi, guesses):
     """The isolating interval ``(lo, hi)`` of a simple real root shrunk to relative width ``POLE_RTOL``:
     around numpy's nearest estimate after exact Newton steps, verified by exact signs; else by bisection."""
-    def distance(g):
-        return 0.0 if lo <= g <= hi else min(abs(g - float(lo)), abs(g - float(hi)))
-    near = sorted((z.real for z in guesses if math.isfinite(z.real)), key=distance)
+    flo, fhi = float(lo), float(hi)
+    near = sorted((z.real for z in guesses if math.isfinite(z.real)),
+                  key=lambda g: max(flo - g, g - fhi, 0.0))
     for g in near[:2]:
         x = _newton(integer, Fraction(g), 0, real=True, rtol_bits=POLE_BITS + 3)
         if x is not None and lo < x[0] < hi:
