@@ -162,28 +162,28 @@ def _bands(F, lower, upper):
     return sorted(set(bands))
 
 
-def _refined_critical_point(R, S, Q, root, rel=REL_REFINE):
-    """The best exact value of ``R/S`` at a root of ``Q`` in ``root = (lo, hi, m)``, refining the interval
-    until ``R/S`` at its ends is within a quarter of the accuracy sought of its value at the middle.
-    Returns ``(x, R/S at x)`` (``None`` for an infinite value)."""
+def _refined_critical_point(R, S, Q, root, rel=REL_REFINE, guide=None):
+    """The exact value of ``R/S`` at a root of ``Q`` in ``root = (lo, hi, m)``, the interval refined until
+    ``R/S`` at its ends is within a quarter of the accuracy sought of its value at the middle (read on
+    ``guide = (R', S')``, cheaper roundings of ``R`` and ``S``, when given: a heuristic only, as the
+    proof follows). Returns ``(x, R/S at x)`` exactly (``None`` for an infinite value)."""
+    GR, GS = guide if guide is not None else (R, S)
     lo, hi, _ = root
-    best = (_midpoint(root), _value(R, S, _midpoint(root)))
     for _ in range(_MAX_ROUNDS):
-        values = [(x, _value(R, S, x)) for x in (lo, (lo + hi) / 2, hi)]
-        finite = [(x, v) for x, v in values if v is not None]
-        if not finite:
-            return best
-        best = min(finite + ([best] if best[1] is not None else []), key=lambda p: p[1])
-        middle = values[1][1]
-        ends = [v for _, v in (values[0], values[2]) if v is not None]
-        if lo == hi or middle is None or not ends or max(ends) - middle <= _gap(middle) / 4:
-            return best
+        mid = (lo + hi) / 2
+        if lo == hi:
+            break
+        middle = _value(GR, GS, mid)
+        ends = [v for v in (_value(GR, GS, lo), _value(GR, GS, hi)) if v is not None]
+        if middle is None or not ends or max(ends) - middle <= _gap(middle) / 4:
+            break
         rel *= _REFINE_STEP
         inner = real_roots(Q, lo, hi, rel)
         if not inner:
-            return best
-        lo, hi, _ = min(inner, key=lambda r: abs(_midpoint(r) - best[0]))
-    return best
+            break
+        lo, hi, _ = min(inner, key=lambda r: abs(_midpoint(r) - mid))
+    mid = (lo + hi) / 2
+    return mid, _value(R, S, mid)
 
 
 def minimum_of_ratio(R, S, lower, upper):
@@ -271,7 +271,7 @@ def _estimate(R, S, lower, upper):
     Qr = Rr.diff(X) * Sr - Rr * Sr.diff(X)
     ends = [Fraction(lower)] + ([Fraction(upper)] if upper is not None else [])
     points = [(x, _value(R, S, x)) for x in ends]
-    points += [_refined_critical_point(R, S, Qr, r) for r in real_roots(Qr, lower, upper)]
+    points += [_refined_critical_point(R, S, Qr, r, guide=(Rr, Sr)) for r in real_roots(Qr, lower, upper)]
     finite = [p for p in points if p[1] is not None]
     if not finite:
         return Fraction(lower), None
