@@ -32,7 +32,7 @@ import sympy
 from sympy import QQ, Poly
 
 __all__ = [
-    "REL_REFINE", "fraction", "fractions_of", "has_real_root", "number_text", "poly_divmod", "poly_gcd",
+    "POLE_RTOL", "REL_REFINE", "fraction", "fractions_of", "has_real_root", "number_text", "poly_divmod", "poly_gcd",
     "polynomial_roots", "polynomial_text", "qq_poly", "rational_float", "rational_sqrt_float",
     "real_roots", "roots_text",
 ]
@@ -40,6 +40,10 @@ __all__ = [
 X = sympy.Symbol("x")
 #: Real roots are refined until their isolating interval is this narrow *relative to the root*.
 REL_REFINE = Fraction(1, 2**40)  # about 9.1e-13
+#: Every root from :func:`polynomial_roots` is proved within this of its value, relatively and
+#: per part (real and imaginary): the floats are within a few units in the last place.
+POLE_BITS = 50
+POLE_RTOL = Fraction(1, 2**POLE_BITS)  # about 8.9e-16
 
 
 def fraction(value) -> Fraction:
@@ -375,7 +379,10 @@ def polynomial_roots(coeffs):
     Rational and quadratic roots are computed in closed form from the exact
     coefficients (a pair on the imaginary axis has real part exactly 0). For
     higher factors, exact real-root isolation fixes how many roots are real
-    and brackets each; the values come from ``numpy.roots`` (complex ones in
+    and brackets each; every value is refined from ``numpy.roots``'s estimate
+    until an exact test places it within :data:`POLE_RTOL` of the root, in its
+    real and its imaginary part separately (a real root by an exact sign change,
+    a complex one by a disc that provably holds it alone; complex roots come in
     exact conjugate pairs). Sorted by real part, then imaginary part.
 
     Examples
@@ -416,35 +423,200 @@ def _factor_roots(f, factor):
         re = rational_float(-b / (2 * a))
         im = rational_sqrt_float(-disc / (4 * a * a))
         return [complex(re, -im), complex(re, im)]
-    # Exact isolating intervals count the real roots; numpy.roots gives the values,
-    # each real one kept inside its exact interval. (Refining the intervals down to
-    # float width is exact but can take seconds on float-derived coefficients.)
-    intervals = [(_ratio(lo), _ratio(hi)) for lo, hi in factor.intervals(sqf=True)]
-    numeric = sorted(_monic_float_roots(f), key=lambda z: abs(z.imag))
-    reals = sorted(z.real for z in numeric[: len(intervals)])
-    out = []
-    for r, (lo, hi) in zip(reals, intervals):
-        out.append(complex(r if lo <= r <= hi else rational_float((lo + hi) / 2), 0.0))
-    pairs = [z for z in numeric[len(intervals):] if z.imag > 0]
+    # Exact isolating intervals count the real roots and bracket each; every value, real or
+    # complex, is refined from numpy's estimate until an exact test puts it within POLE_RTOL.
+    integer = _integer_coefficients(f)
+    guesses = _monic_float_roots(f)
+    intervals = factor.intervals(sqf=True)
+    if sum(1 for z in guesses if z.imag == 0) != len(intervals):  # numpy is off: improve its estimates
+        guesses = _aberth(integer, guesses) or guesses
+    reals = []
+    for lo, hi in intervals:
+        lo, hi = _ratio(lo), _ratio(hi)
+        if lo != hi:
+            lo, hi = _refined_real_root(integer, lo, hi, guesses)
+        reals.append(rational_float((lo + hi) / 2))
     on_axis = _imaginary_axis_roots(f)
-    for y in on_axis:  # exact: real part 0 (the numeric pair nearest to iy is replaced)
-        if pairs:
-            pairs.pop(min(range(len(pairs)), key=lambda i: abs(pairs[i] - 1j * y)))
+    pairs = _complex_roots(integer, guesses, on_axis, (d - len(reals)) // 2 - len(on_axis))
+    out = [complex(r, 0.0) for r in reals]
     for z in pairs + [complex(0.0, y) for y in on_axis]:
         out += [complex(z.real, -z.imag), complex(z.real, z.imag)]
     return out
 
 
+def _refined_real_root(integer, lo, hi, guesses):
+    """The isolating interval ``(lo, hi)`` of a simple real root shrunk to relative width ``POLE_RTOL``:
+    around numpy's nearest estimate after exact Newton steps, verified by exact signs; else by bisection."""
+    flo, fhi = float(lo), float(hi)
+    near = sorted((z.real for z in guesses if math.isfinite(z.real)),
+                  key=lambda g: max(flo - g, g - fhi, 0.0))
+    for g in near[:2]:
+        x = _newton(integer, Fraction(g), 0, real=True, rtol_bits=POLE_BITS + 3)
+        if x is not None and lo < x[0] < hi:
+            a, b = _bracket(integer, lo, hi, [x[0]], POLE_RTOL)
+            if a == b or _narrow(a, b, POLE_RTOL):
+                return a, b
+    return _bisect(integer, lo, hi, POLE_RTOL)
+
+
+def _scaled_horner(integer, a, b, e):
+    """``f`` and ``f'`` at ``z = (a + b i) / 2^e`` (``e >= 0``), exactly, as Gaussian integers:
+    ``f(z) = P / 2^(e n)`` and ``f'(z) = D / 2^(e (n - 1))``; returns ``(P, D)`` as ``(re, im)`` pairs."""
+    pr, pi, dr, di = integer[0], 0, 0, 0
+    for k, c in enumerate(integer[1:], start=1):
+        # D_k = D_(k-1) w + P_(k-1) and P_k = P_(k-1) w + c_k 2^(e k), with w = a + b i
+        dr, di = dr * a - di * b + pr, dr * b + di * a + pi
+        pr, pi = pr * a - pi * b + (c << (e * k)), pr * b + pi * a
+    return (pr, pi), (dr, di)
+
+
+def _round_div(num, den):
+    """``num / den`` rounded to the nearest integer (``den > 0``)."""
+    return (2 * num + den) // (2 * den)
+
+
+def _newton(integer, re, im, real=False, rtol_bits=POLE_BITS, max_steps=40):
+    """Exact Newton steps on dyadic points ``(a + b i) / 2^e`` from ``re + i im`` until the disc
+    ``|z - z_k| <= n |f(z_k) / f'(z_k)|`` (which holds a root of ``f``) has a radius within ``2^-rtol_bits``
+    of each part (of the real part alone when ``real``). Returns ``(re, im, radius bound)`` as
+    Fractions, or ``None`` when the steps do not get there."""
+    n = len(integer) - 1
+    re, im = Fraction(re), Fraction(im)
+    if max(abs(re), abs(im)) == 0:
+        return None
+    e = max(0, 64 + rtol_bits - _log2(max(abs(re), abs(im))))
+    a, b = round(re * (1 << e)), 0 if real else round(im * (1 << e))
+    for _ in range(max_steps):
+        small = abs(a) if real else min(abs(a), abs(b))
+        if small == 0:
+            return None
+        # keep 64 bits below the tolerance on the smaller part (at most 4096 bits in all)
+        shift = 64 + rtol_bits - small.bit_length()
+        if shift > 0:
+            a, b, e = a << shift, b << shift, e + shift
+        elif shift < -64 and e > 0:
+            shift = min(-shift - 32, e)
+            a, b, e = _round_div(a, 1 << shift), _round_div(b, 1 << shift), e - shift
+        if max(abs(a), abs(b)).bit_length() > 4096:
+            return None
+        (pr, pi), (dr, di) = _scaled_horner(integer, a, b, e)
+        d2 = dr * dr + di * di
+        if d2 == 0:
+            return None
+        small = abs(a) if real else min(abs(a), abs(b))
+        # r <= t with r = n |P| / (2^e |D|) and t = 2^-rtol_bits small / 2^e, in integers
+        if (n * n * (pr * pr + pi * pi)) << (2 * rtol_bits) <= small * small * d2:
+            scale = 1 << e
+            return Fraction(a, scale), Fraction(b, scale), Fraction(small, scale << rtol_bits)
+        # w - P / D is the next point in units of 2^-e
+        a -= _round_div(pr * dr + pi * di, d2)
+        if not real:
+            b -= _round_div(pi * dr - pr * di, d2)
+    return None
+
+
+def _step_at(integer, z):
+    """``f(z) / f'(z)`` as a complex float, from an exact evaluation at the float ``z``."""
+    size = max(abs(z.real), abs(z.imag))
+    e = max(0, 60 - math.frexp(size)[1]) if size > 0 else 60
+    a, b = int(math.ldexp(z.real, e)), int(math.ldexp(z.imag, e))
+    (pr, pi), (dr, di) = _scaled_horner(integer, a, b, e)
+    d2 = dr * dr + di * di
+    if d2 == 0:
+        return None
+    try:
+        return complex(math.ldexp((pr * dr + pi * di) / d2, -e), math.ldexp((pi * dr - pr * di) / d2, -e))
+    except OverflowError:
+        return None
+
+
+def _aberth(integer, estimates, max_steps=60):
+    """All roots by Aberth-Ehrlich iterations from ``estimates``, in floats but with ``f/f'`` evaluated
+    exactly, so they converge where ``numpy.roots`` is off on an ill-conditioned polynomial."""
+    z = np.array(estimates, dtype=complex)
+    if len(z) != len(integer) - 1 or not np.all(np.isfinite(z)):
+        return []
+    done = [False] * len(z)
+    for _ in range(max_steps):
+        worst = 0.0
+        for k in range(len(z)):
+            if done[k]:
+                continue
+            w = _step_at(integer, complex(z[k]))
+            if w is None:
+                continue
+            others = z[k] - np.delete(z, k)
+            if np.any(others == 0):
+                z[k] += 1e-8 * (abs(z[k]) + 1e-300) * (1 + 1j)
+                worst = math.inf
+                continue
+            step = w / (1 - w * complex(np.sum(1.0 / others)))
+            z[k] -= step
+            done[k] = abs(step) < 1e-15 * abs(z[k])
+            worst = max(worst, abs(step) / max(abs(z[k]), 1e-300))
+        if worst < 1e-15:
+            break
+    return [complex(v) for v in z]
+
+
+def _polyroots_estimates(integer, precision):
+    """Every root by mpmath's ``polyroots`` at ``precision`` bits (``[]`` if it does not converge)."""
+    import mpmath
+
+    with mpmath.workprec(precision):
+        try:
+            roots = mpmath.polyroots([mpmath.mpf(c) for c in integer], maxsteps=400, extraprec=precision)
+        except mpmath.libmp.NoConvergence:
+            return []
+        return [complex(z) for z in roots]
+
+
+def _complex_roots(integer, guesses, on_axis, count):
+    """The ``count`` roots with ``Im z > 0`` off the imaginary axis, each part within ``POLE_RTOL``.
+
+    Exact Newton steps from numpy's estimates (improved by Aberth-Ehrlich iterations with exact
+    evaluation, then by mpmath's ``polyroots``, when those do not all converge); each root is proved
+    by its disc ``|z - z_k| <= n |f/f'|(z_k)``, which holds a root: the discs are disjoint, clear of
+    both axes (the real and the imaginary-axis roots are counted exactly) and as many as the roots
+    left, so each holds exactly one.
+    """
+    if count <= 0:
+        return []
+    for method in ("numpy", "aberth", 128, 512):
+        if method == "numpy":
+            estimates = list(guesses)
+        elif method == "aberth":
+            estimates = _aberth(integer, guesses)
+        else:
+            estimates = _polyroots_estimates(integer, method)
+        for y in on_axis:  # those roots are exact already
+            for target in (1j * y, -1j * y):
+                if estimates:
+                    estimates.pop(min(range(len(estimates)), key=lambda i: abs(estimates[i] - target)))
+        starts = [z for z in sorted(estimates, key=lambda z: -abs(z.imag))[: 2 * count] if z.imag > 0]
+        found = [_newton(integer, Fraction(z.real), Fraction(z.imag)) for z in starts]
+        if len(found) == count and all(found) and _disjoint(found):
+            return [complex(rational_float(re), rational_float(im)) for re, im, _ in found]
+    raise ArithmeticError("complex roots not refined to POLE_RTOL (mpmath's polyroots did not converge)")
+
+
+def _disjoint(discs):
+    for i, (ar, ai, at) in enumerate(discs):
+        for br, bi, bt in discs[i + 1:]:
+            if (ar - br) ** 2 + (ai - bi) ** 2 <= (at + bt) ** 2:
+                return False
+    return True
+
+
 def _imaginary_axis_roots(f):
-    """The ``y > 0`` with ``f(iy) = 0``, from ``gcd(Re f(iy), Im f(iy))`` over QQ (float values)."""
+    """The ``y > 0`` with ``f(iy) = 0``, from ``gcd(Re f(iy), Im f(iy))`` over QQ, each within ``POLE_RTOL``."""
     low = list(reversed(f))  # low[k] multiplies s^k; i^k cycles 1, i, -1, -i
     re = [low[k] * (-1) ** (k // 2) if k % 2 == 0 else 0 for k in range(len(low))]
     im = [low[k] * (-1) ** (k // 2) if k % 2 == 1 else 0 for k in range(len(low))]
     g = qq_poly(list(reversed(re))).gcd(qq_poly(list(reversed(im))))
     if g.degree() <= 0:
         return []
-    values = [z.real for z in _monic_float_roots(fractions_of(g)) if z.real > 0]
-    return sorted(values)[: len(g.intervals(inf=0, sqf=True))]
+    return sorted(rational_float((lo + hi) / 2) for lo, hi, _ in real_roots(g, lower=0, rel=POLE_RTOL) if hi > 0)
 
 
 def number_text(value, digits=6) -> str:
