@@ -233,3 +233,58 @@ def test_bad_arguments(design):
     with pytest.raises(ParameterError, match="max_iter"):
         min_time.minimum_time(design, max_iter=0)
     assert main(["bound", "--design", "/no/such/file.toml"]) == 2
+
+
+#: The car design's continuous-time minimum catch-up time (s), computed independently of this optimizer
+#: (Reeds-Shepp paths to the moving lemniscate and an optimizer stepping exact circular arcs): 1.5236800 s.
+CAR_TRUE_MIN_S = 1.5236800
+#: Its last digit: T* may not fall below CAR_TRUE_MIN_S by more than this (a lower T* would be a wrong bound).
+CAR_TRUE_MIN_ABS_S = 5e-8
+#: How close T* must come to it from above (relative): piecewise-constant commands reach it on a fine enough grid.
+CAR_BOUND_RTOL = 1e-6
+
+
+def _check_car_bound(res):
+    assert res.converged and res.integrator == "exact flow"
+    assert res.min_time_s >= CAR_TRUE_MIN_S - CAR_TRUE_MIN_ABS_S  # a bound, not below the true minimum
+    assert res.min_time_s <= CAR_TRUE_MIN_S * (1 + CAR_BOUND_RTOL)
+
+
+def test_car_bound_steps_the_exact_flow_and_is_not_below_the_true_minimum():
+    """RK4 substeps put the car's T* at 1.5236779 s, below the true minimum; the exact arcs do not."""
+    _check_car_bound(min_time.minimum_time(load_design("car"), intervals=20))
+
+
+def test_every_start_is_solved_not_just_the_first_converged(monkeypatch):
+    """On 60 intervals the pole-placement starts end in a local minimum (1.5493 s): put them first, and the
+    design's own start, which reaches the true minimum, must still win."""
+    real = min_time._starts
+
+    def reordered(*args):
+        starts = list(real(*args))
+        return starts[1:] + starts[:1]
+
+    monkeypatch.setattr(min_time, "_starts", reordered)
+    res = min_time.minimum_time(load_design("car"), intervals=60)
+    assert res.starts[0][0] != "design's closed loop" and res.starts[0][2]  # a converged start came first
+    assert res.starts[0][1] > res.min_time_s * (1 + CAR_BOUND_RTOL)  # ... at a worse local minimum
+    _check_car_bound(res)
+    assert res.start == "design's closed loop"
+
+
+def test_an_unconverged_start_is_no_bound_in_json_or_text(design, monkeypatch, capsys):
+    t = np.array([0.0, 1.0, 2.0])
+    fake = min_time.MinTimeResult(2.0, t, np.zeros((3, 3)), np.zeros((2, 2)), 0.0, 2, 0.0, "Solve_Succeeded", True,
+                                  "b", (("a", 1.5, False), ("b", 2.0, True)), "exact flow")
+    monkeypatch.setattr(min_time, "minimum_time", lambda *a, **k: fake)
+    monkeypatch.setattr(min_time, "_design_metrics", lambda d: {"settling_time_s": 3.0, "max_error_m": 0.1})
+    summary = min_time.bound_summary(design)
+    assert summary["integrator"] == "exact flow"
+    a, b = summary["starts"]
+    assert a["converged"] is False and "min_time_s" not in a and a["last_estimate_s"] == 1.5
+    assert "no bound" in a["note"]
+    assert b == {"start": "b", "converged": True, "min_time_s": 2.0}
+    assert main(["bound"]) == 0
+    text = capsys.readouterr().out
+    assert "a: not converged (last estimate 1.5000000 s, no bound)" in text and "b: 2.0000000 s" in text
+    assert "exact flow" in text

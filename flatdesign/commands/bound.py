@@ -1,7 +1,8 @@
 """``flatdesign bound``: least time in which the robot can catch the reference, vs the design's settling time.
 
-``T*`` is computed with wheel speeds piecewise constant on ``--intervals``
-intervals: an upper bound on the continuous-time minimum that tends to it as
+``T*`` is computed with actuator commands piecewise constant on ``--intervals``
+intervals, the plant stepped by its exact held-input flow where it has one:
+an upper bound on the continuous-time minimum that tends to it as
 the grid is refined (see :mod:`flatdesign.simulation.min_time`).
 
 Exit status: 0 when the optimizer converged, 1 when it returned an
@@ -38,10 +39,14 @@ def run(args) -> int:
         analytic = summary["analytic"]
         check = (f"analytic minimum {analytic['min_time_s']:.6f} s ({'matched' if analytic['matches'] else 'NOT matched'})"
                  if analytic and analytic["exact"] else summary["analytic_note"])
-        print(f"minimum time T* = {summary['min_time_s']:.4f} s ({summary['design']}, "
-              f"{summary['intervals']} intervals, best start: {summary['start']}, solver: {summary['solver_status']}, "
-              f"converged: {'yes' if summary['converged'] else 'NO'})\n"
+        starts = "; ".join(f"{s['start']}: {s['min_time_s']:.7f} s" if s["converged"] else
+                           f"{s['start']}: not converged (last estimate {s['last_estimate_s']:.7f} s, no bound)"
+                           for s in summary["starts"])
+        print(f"minimum time T* = {summary['min_time_s']:.7f} s ({summary['design']}, "
+              f"{summary['intervals']} intervals, {summary['integrator']}, best start: {summary['start']}, "
+              f"solver: {summary['solver_status']}, converged: {'yes' if summary['converged'] else 'NO'})\n"
               f"                  {check}\n"
+              f"starts          : {starts}\n"
               f"settling time   = {summary['settling_time_s']:.4f} s\n"
               f"settling ratio  = {summary['settling_ratio']:.3f}")
     return 0 if summary["converged"] else 1

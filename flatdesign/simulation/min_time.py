@@ -11,9 +11,11 @@ model's force) equals its reference value, through one final hold interval
 of free length ``h_end`` in ``[0, Ts]`` (the controller's sample time): the
 actuators can jump, so that condition needs an interval of its own.
 
-Direct multiple shooting, RK4 substeps per interval (the simulator's RK4
-integrator, :func:`flatdesign.simulation.simulator.plant_step_function` with a
-variable step), solved by IPOPT through CasADi Opti. Since the reference at
+Direct multiple shooting with the simulator's integrator
+(:func:`flatdesign.simulation.simulator.plant_step_function` with a variable
+step): the plant's exact held-input flow where it has one (a constant command
+held over an interval is then integrated without error), else RK4 substeps;
+solved by IPOPT through CasADi Opti. Since the reference at
 the unknown ``T`` is not a CasADi expression, its jet is replaced by a
 second-order Taylor expansion around the previous estimate ``T0`` and the
 problem is re-solved (warm-started) until ``T`` stops moving or the terminal
@@ -23,12 +25,14 @@ What ``T*`` is, honestly: the least catch-up time over actuator commands
 that are piecewise constant on ``N`` intervals of free length, found by a
 local solver from several starting points. Every such control is admissible
 in continuous time, so ``T*`` is an *upper* bound on the continuous-time
-minimum (up to the RK4 error); refining ``N`` can only lower its global
+minimum (exactly so on an exact flow; up to the RK4 error otherwise); refining ``N`` can only lower its global
 optimum. The starts do not depend on the design's gains: the closed loop of
 the design's own controller, the closed loops of gain-independent pole
 placements, and, where the plant knows one (``hooks["analytic_min_time"]``,
 a differential-drive robot's spin-straight-spin path), the analytic solution, whose time the
-result must then match. The best converged start wins.
+result must then match. Every start is solved and the best converged one
+wins; an unconverged start's last estimate is no bound (its terminal
+conditions do not hold for the true reference) and is reported as such.
 
 If IPOPT finds no solution from any start an
 :class:`~flatdesign.errors.OptimizationError` is raised; a result whose
@@ -53,7 +57,7 @@ import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
-from flatdesign.validation import MAX_SUBSTEPS, check_int
+from flatdesign.validation import check_int, check_substeps
 
 __all__ = ["MinTimeResult", "MinTimeData", "MAX_INTERVALS", "minimum_time", "bound_summary", "min_time_data"]
 
@@ -72,6 +76,7 @@ class MinTimeResult:
     """Optimal catch-up: ``t`` (N+2,), ``states`` (N+2, n_x), ``actuators`` (N+1, n_act) per interval.
 
     The last interval is the free-length hold (``hold_time_s``, in ``[0, Ts]``).
+    ``integrator`` says how the plant was stepped (exact flow or RK4).
     ``converged`` is True only when the last IPOPT solve succeeded and the
     Taylor re-expansion loop finished (``T`` stopped moving, or the terminal
     conditions already hold for the true reference to 1e-10); otherwise
@@ -91,6 +96,7 @@ class MinTimeResult:
     converged: bool
     start: str = ""
     starts: tuple = ()
+    integrator: str = ""
 
     @property
     def poses(self) -> np.ndarray:
@@ -106,16 +112,17 @@ class MinTimeResult:
 class _Problem:
     """Everything the OCP needs from a design, computed once."""
 
-    def __init__(self, design, substeps):
-        from flatdesign.simulation.simulator import plant_step_function
+    def __init__(self, design, substeps=None):
+        from flatdesign.simulation.simulator import plant_integrator, plant_step_function
         self.design = design
         self.loop = loop = design.inner
         self.params = design.plant.vector
         self.limits = loop.limits(self.params)
         self.Ts = design.controller.sample_time
-        rk4 = plant_step_function(design.model, None, substeps)
+        step = plant_step_function(design.model, None, substeps)
+        self.integrator = plant_integrator(design.model, substeps)
         x, a, h = ca.SX.sym("x", len(loop.plant_states)), ca.SX.sym("act", len(loop.actuators)), ca.SX.sym("h")
-        self.shoot = ca.Function("fd_shoot", [x, a, h], [rk4(x, a, ca.DM(self.params), h)],
+        self.shoot = ca.Function("fd_shoot", [x, a, h], [step(x, a, ca.DM(self.params), h)],
                                  ["x", "act", "h"], ["x_next"])
         self.chart = loop.chart_for_direction(design.direction)
         self.feedforward = loop.feedforward_function(self.chart)
@@ -333,7 +340,7 @@ def _solve_from(problem, start, N, max_iter, verbose):
     return MinTimeResult(T0, grid, states, actuators, he_init, it, residual, status, bool(converged)), status
 
 
-def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SETTLING_TOLERANCE_M,
+def minimum_time(design, intervals: int = 60, substeps: int | None = None, tol: float = SETTLING_TOLERANCE_M,
                  max_iter: int = 20, guess=None, verbose: bool = False) -> MinTimeResult:
     """Least time ``T*`` to bring the design's plant onto its moving reference within the actuator limits.
 
@@ -343,8 +350,9 @@ def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SE
         Plant, reference, initial state and sample time (the hold interval bound).
     intervals : int
         Piecewise-constant control intervals (of free length).
-    substeps : int
-        RK4 steps per interval.
+    substeps : int or None
+        RK4 steps per interval; None (the default): the plant's exact
+        held-input flow where it has one, else the simulator's default RK4.
     tol : float
         Error (m) at which the closed-loop starts are cut.
     max_iter : int
@@ -377,7 +385,7 @@ def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SE
     True
     """
     N = check_int("intervals", intervals, 2, MAX_INTERVALS)
-    M = check_int("substeps", substeps, 1, MAX_SUBSTEPS)
+    M = check_substeps(substeps)
     max_iter = check_int("max_iter", max_iter)
     _check_reachable(design)
     problem = _Problem(design, M)
@@ -400,7 +408,7 @@ def minimum_time(design, intervals: int = 60, substeps: int = 4, tol: float = SE
     if best is None:
         raise OptimizationError(f"design: expected a feasible minimum-time problem, got no solution from IPOPT "
                                 f"with {N} intervals ({'; '.join(statuses)})")
-    return dataclasses.replace(best, starts=tuple(tried))
+    return dataclasses.replace(best, starts=tuple(tried), integrator=problem.integrator)
 
 
 def _return_status(opti, default):
@@ -421,6 +429,8 @@ def bound_summary(design, intervals: int = 60, result: MinTimeResult | None = No
                   **kwargs) -> dict:
     """Summary: ``min_time_s``, ``settling_time_s``, ``settling_ratio``, ``converged``, the analytic check.
 
+    ``starts`` lists every start: a converged one with its ``min_time_s``
+    (a bound), an unconverged one with ``last_estimate_s`` instead (no bound).
     ``settling_ratio`` is the design's settling time (``|e| <=``
     :data:`~flatdesign.simulation.metrics.SETTLING_TOLERANCE_M`) over ``T*``,
     the one place it is computed. ``analytic`` holds the plant's analytic
@@ -463,10 +473,19 @@ def bound_summary(design, intervals: int = 60, result: MinTimeResult | None = No
         "solver_status": res.solver_status,
         "converged": res.converged,
         "start": res.start,
-        "starts": [{"start": n, "min_time_s": t, "converged": c} for n, t, c in res.starts],
+        "integrator": res.integrator,
+        "starts": [_start_entry(n, t, c) for n, t, c in res.starts],
         "analytic": analytic,
         "analytic_note": note,
     }
+
+
+def _start_entry(name, T, converged):
+    """One start in the summary: a converged start's ``T`` is a bound, an unconverged one's only its last estimate."""
+    if converged:
+        return {"start": name, "converged": True, "min_time_s": T}
+    return {"start": name, "converged": False, "last_estimate_s": T,
+            "note": "not converged: its terminal conditions do not hold, so this time is no bound"}
 
 
 @dataclass(frozen=True, eq=False)
