@@ -858,3 +858,26 @@ def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, k
     deviation = np.max(np.abs(hit.pose[:, :2] - nominal.pose[:, :2]), axis=1)
     assert deviation[:k0 + 1].max() <= 1e-9 and 1e-4 < deviation.max() < 0.02
     assert deviation[k0 + 1500:].max() <= 1e-9
+
+
+def _waypoints_design_file(tmp_path, count):
+    """The built-in waypoints design on ``count`` waypoints (a zigzag, 0.5 m apart)."""
+    text = builtin_design_text("waypoints")
+    points = ", ".join(f"[{0.5 * k}, {0.3 * (k % 2)}]" for k in range(count))
+    text = re.sub(r"^points = .*$", f"points = [{points}]", text, count=1, flags=re.M)
+    text = re.sub(r"^duration = .*$", "duration = 1000.0", text, count=1, flags=re.M)
+    path = tmp_path / f"w{count}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_reference_too_large_for_c_is_refused_in_one_line_before_anything_is_written(tmp_path, capsys):
+    from flatdesign.export.c_api import MAX_REFERENCE_OPERATIONS, check_reference_size
+    out = tmp_path / "out"
+    assert cli_main(["export-c", "--out", str(out), "--design", str(_waypoints_design_file(tmp_path, 400))]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"design.reference: expected a reference whose C jet takes at most {MAX_REFERENCE_OPERATIONS} operations" \
+        in err
+    assert not out.exists()
+    check_reference_size(load_design(_waypoints_design_file(tmp_path, 150)))  # within the cap: no error

@@ -47,7 +47,8 @@ from flatdesign.export import c_text
 from flatdesign.export.codegen import generate_c_text
 
 __all__ = ["GENERATED_BASENAME", "GENERATED_FUNCTION", "REFERENCE_FUNCTION", "EXAMPLE_PLANT_FUNCTION",
-           "EXAMPLE_SUBSTEPS", "ApiDimensions", "CApiContext", "export_sources", "template_text"]
+           "EXAMPLE_SUBSTEPS", "MAX_REFERENCE_OPERATIONS", "ApiDimensions", "CApiContext", "export_sources",
+           "check_reference_size", "template_text"]
 
 GENERATED_BASENAME = "fd_controller_gen"
 GENERATED_FUNCTION = "fdgen_step"
@@ -59,6 +60,12 @@ EXAMPLE_REFERENCE_FUNCTION = "fdsim_reference"
 #: :func:`flatdesign.simulation.simulator.simulate` (the plant's exact held-input flow when it
 #: declares one, else 4 RK4 substeps), so both integrate alike.
 EXAMPLE_SUBSTEPS = None
+#: Most operations of the reference jet's generated C (each of its two copies). The C is one function
+#: whose size grows with the reference's pieces (about 40 operations, 25 bytes of C each, per spline
+#: point, waypoint or composite segment); measured with gcc -O2 on the project's 2-core machine:
+#: 4214 operations (100 waypoints, 104 kB) compile in 7 s, 8314 (200 waypoints, 202 kB) in 18 s, and
+#: 2000 waypoints (2.2 MB) had not compiled after 5 minutes.
+MAX_REFERENCE_OPERATIONS = 8000
 #: Members of fd_state the generic layout uses itself.
 _RESERVED_MEMBERS = frozenset({"xi", "y_last", "age"})
 _COLUMN_TEXT = re.compile(r"[A-Za-z0-9_\[\]/^*.\- ]*")
@@ -179,10 +186,26 @@ def _reference_function(design, name: str) -> ca.Function:
     except ParameterError as exc:
         raise ExportError(f"design.reference: {exc}") from None
     reference = ca.Function(name, [t], [ca.cse(ca.vec(jet))], ["t"], ["ref"])
+    size = reference.n_instructions()
+    if size > MAX_REFERENCE_OPERATIONS:
+        raise ExportError(f"design.reference: expected a reference whose C jet takes at most "
+                          f"{MAX_REFERENCE_OPERATIONS} operations (about 200 spline points, waypoints or composite "
+                          f"segments; a larger C function takes gcc minutes), got {size}: use fewer points")
     if reference.size1_out(0) != design.inner.reference_size:
         raise ExportError(f"design.reference: its jet has {reference.size1_out(0)} entries, the controller "
                           f"reads {design.inner.reference_size}")
     return reference
+
+
+def check_reference_size(design) -> None:
+    """Refuse, before anything else is computed, a reference whose C jet exceeds :data:`MAX_REFERENCE_OPERATIONS`.
+
+    Raises
+    ------
+    ExportError
+        One line with the reference's operation count and the cap.
+    """
+    _reference_function(design, REFERENCE_FUNCTION)
 
 
 def _generated_functions(design, config):

@@ -58,7 +58,7 @@ import casadi as ca
 from flatdesign import __version__
 from flatdesign.errors import DesignFileError, ExportError, describe
 from flatdesign.export import c_text
-from flatdesign.export.c_api import GENERATED_FUNCTION, ApiDimensions, export_sources
+from flatdesign.export.c_api import GENERATED_FUNCTION, ApiDimensions, check_reference_size, export_sources
 from flatdesign.export.codegen import generate_c_text
 from flatdesign.export.out_dir import JOURNAL, MANIFEST, write_export
 from flatdesign.export.record import design_identity, export_record
@@ -186,7 +186,8 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     ------
     ExportError
         An uncertified design (without ``allow_uncertified``), a reference that
-        cannot be written in C, or an ``out_dir`` that cannot be used: one line
+        cannot be written in C or whose C would be too large
+        (:data:`~flatdesign.export.c_api.MAX_REFERENCE_OPERATIONS`), or an ``out_dir`` that cannot be used: one line
         naming the reason. Nothing is written then.
     flatdesign.errors.ParameterError
         An infeasible reference (without ``allow_infeasible``).
@@ -199,6 +200,7 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
         raise ExportError(f"out_dir (--out): expected a directory path, got {out_dir!r}")
     design, identity = resolve_design(design)
     design_name = design.name if design_name is None else str(design_name)
+    check_reference_size(design)  # before the certificate: a reference too large for C is refused at once
     from flatdesign.simulation.feasibility import require_feasible
     feasibility = require_feasible(design, allow=allow_infeasible)
     record = export_record(design, identity, feasibility)
