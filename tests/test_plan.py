@@ -10,10 +10,12 @@ import dataclasses
 import json
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import flatdesign
 from flatdesign.cli import main
 from flatdesign.errors import FlatdesignError, OptimizationError
 from flatdesign.simulation.design import builtin_design_text, design_from_dict, load_design
@@ -220,3 +222,93 @@ def test_a_span_for_a_path_with_an_end_is_refused_not_ignored(capsys, span):
     assert main(["plan", "--span", span]) == 2  # the default design's circle ends after one lap
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "span: expected no span for a Circle reference" in err, err
+
+
+def _short_move():
+    """rest_to_rest over 1.1 cm: even at a margin of 1 - 1e-6 its plan lasts less than a reference may."""
+    data = tomllib.loads(builtin_design_text("rest_to_rest"))
+    data["reference"]["goal"] = [0.01, 0.005]
+    return design_from_dict(data, "short.toml")
+
+
+@pytest.mark.parametrize("margin", [MARGIN, 0.999999])
+def test_plan_accepts_its_own_output(margin):
+    d = _short_move()
+    first = plan(d, margin=margin, intervals=8)
+    again = plan(dataclasses.replace(d, reference=reference_from_table(first.table)), margin=margin, intervals=8)
+    for res in (first, again):
+        assert res.solver_status == "Solve_Succeeded" and res.peak_fraction <= 1 - margin
+        assert res.peak_fraction >= (1 - margin) * (1 - PEAK_RTOL)
+    # the same path at the same limits: the same least time, up to the output spline's fit
+    assert again.total_time_s == pytest.approx(first.total_time_s, rel=PEAK_RTOL)
+
+
+def test_a_plan_longer_than_a_reference_may_last_is_one_line(capsys):
+    from flatdesign.simulation.references import PERIOD_RANGE
+    assert main(["plan", "--design", "rest_to_rest", "--margin", "0.999999", "--intervals", "8"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"margin: expected a margin whose plan lasts at most {PERIOD_RANGE[0][1]:g} s" in err and "0.999999" in err
+
+
+BUILTIN_DESIGNS = sorted(p.stem for p in (Path(flatdesign.__file__).parent / "designs").glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", BUILTIN_DESIGNS)
+def test_plan_works_on_every_builtin_design(name):
+    d = load_design(name)
+    res = plan(d, margin=MARGIN, intervals=8)
+    assert res.solver_status == "Solve_Succeeded"
+    assert (1 - MARGIN) * (1 - PEAK_RTOL) <= res.peak_fraction <= 1 - MARGIN
+    ref = reference_from_table(res.table)  # design-ready
+    assert ref.times[-1] == res.total_time_s
+    periodic = d.reference.planning_path(None).periodic
+    # the torque-driven robot's circle needs no effort at constant pace: one lap from rest to rest instead
+    assert res.periodic == (periodic and name != "dynamic") and bool(res.note) == (name == "dynamic")
+
+
+def _dense_peak(design, res, points):
+    """The planned feedforward's peak fraction on ``points`` points of the timing, recomputed from its coefficients."""
+    from flatdesign.simulation import planning
+    loop = design.inner
+    ref = design.reference.planning_path(None).reference
+    f = planning._point_function(loop, ref, loop.chart_for_direction(design.direction))
+    timing = planning._Timing(res.intervals, max(5, loop.order + 2))
+    tau = np.linspace(0.0, 1.0, points)[1:-1]
+    jets = planning._time_jets(timing.matrices(tau, loop.order), res.coefficients, res.total_time_s)
+    ratio = planning._ratios(None, f.map(tau.size), jets, design.plant.vector, loop.limits(design.plant.vector))
+    return float(np.nanmax(ratio))
+
+
+#: Points of the independent check: 100 times the planner's own grid.
+DENSE_POINTS = 400_001
+
+
+@pytest.mark.parametrize("name", ["rest_to_rest", "waypoints"])
+def test_the_planned_peak_is_within_the_cap_between_the_check_points(name):
+    d = load_design(name)
+    res = plan(d, margin=MARGIN, intervals=8)
+    dense = _dense_peak(d, res, DENSE_POINTS)
+    assert dense <= 1 - MARGIN
+    assert res.peak_fraction == pytest.approx(dense, rel=1e-9)  # the planner's check finds the true peak
+
+
+def test_a_path_beyond_plan_s_cap_is_refused_before_any_solve(tmp_path, capsys, monkeypatch):
+    import casadi as ca
+
+    from flatdesign.simulation.planning import MAX_WORK
+
+    def no_solve(self):
+        raise AssertionError("plan solved a problem beyond its cap")
+
+    monkeypatch.setattr(ca.Opti, "solve", no_solve)
+    text = builtin_design_text("waypoints")
+    points = ", ".join(f"[{0.5 * k}, {0.3 * (k % 2)}]" for k in range(1000))
+    text = text.replace("points = [[0.0, 0.0], [1.5, 0.5], [2.5, 2.0], [1.0, 3.0], [-0.5, 2.0]]",
+                        f"points = [{points}]").replace("duration = 90.0", "duration = 10000.0")
+    path = tmp_path / "many.toml"
+    path.write_text(text)
+    assert main(["plan", "--design", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "intervals: expected at most " in err and f"within {MAX_WORK} operations" in err and "got 32" in err

@@ -57,6 +57,6 @@ def run(args) -> int:
           f"# peak feedforward {result.peak_fraction:.4g} of the limit ({result.peak_actuator}); as the spline "
           f"below: {result.output_peak_fraction:.4g}, within {result.max_deviation:.3g} of the plan\n"
           f"# IPOPT: {result.solver_status}, {result.iterations} iterations, {result.solve_time_s:.3g} s CPU\n"
-          f"# start at rest at {list(result.start_point)}{heading}")
+          f"# start at rest at {list(result.start_point)}{heading}" + (f"\n# note: {result.note}" if result.note else ""))
     print(reference_toml(result.table), end="")
     return 0

@@ -41,6 +41,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -49,11 +50,11 @@ import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.simulation.piecewise import compose_jets
-from flatdesign.simulation.references import MAX_POINTS, Spline
+from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
 from flatdesign.validation import check_int, check_real
 
 __all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",
-           "MAX_INTERVALS"]
+           "MAX_INTERVALS", "MAX_WORK"]
 
 #: Fraction of each actuator limit left for the feedback by default.
 DEFAULT_MARGIN = 0.2
@@ -63,6 +64,12 @@ DEFAULT_INTERVALS = 32
 MAX_INTERVALS = 400
 #: Collocation points per knot interval.
 COLLOCATION_PER_INTERVAL = 6
+#: Most operations of the collocated feedforward (its operations per point times the collocation points,
+#: ``6 intervals``): IPOPT's memory and time grow with it. Measured on the project's 2-core machine (shared
+#: with other jobs): 400 waypoints at 32 intervals (2.7e6) solve in 17 s CPU and 690 MB, 100 waypoints at
+#: 128 intervals (2.7e6) in 23 s and 800 MB; 700 waypoints at 32 (4.7e6) had not finished after 300 s.
+#: About 430 waypoints or spline points, or 600 composite segments, at the default 32 intervals.
+MAX_WORK = 3_000_000
 #: Output spline degree (``C^4``: enough for every built-in plant).
 OUTPUT_DEGREE = 5
 #: The output spline is refined until it stays this close to the planned path (fraction of the path's extent).
@@ -71,11 +78,21 @@ FIT_RTOL = 1e-4
 MONOTONE_FLOOR = 1e-4
 #: Points of the fine grid on which the planned timing and the output spline are checked.
 CHECK_POINTS = 4001
+#: The final check resamples the fine grid's highest local peaks (this many) at this many points each.
+LOCAL_PEAKS = 16
+LOCAL_POINTS = 33
 #: IPOPT iterations at most per solve (a feasible plan takes well under a hundred).
 MAX_ITER = 500
-#: Re-solves with a tightened collocated bound when the fine grid exceeds ``1 - margin`` by more than PEAK_RTOL.
-REFINEMENTS = 3
+#: Re-solves at most with a tightened collocated bound while the checked peak exceeds ``1 - margin``.
+REFINEMENTS = 6
+#: Each tightening aims this fraction below ``1 - margin``, so that the next check lands within the cap.
+PEAK_SLACK = 1e-7
+#: The checked peak is never above ``1 - margin``, and the optimum uses what it may: it ends within this
+#: fraction below (the tests' tightness tolerance).
 PEAK_RTOL = 1e-3
+#: Output points closer than this (times the coordinates' scale) to the previous one are left out: where the
+#: timing is at rest the planned path barely moves between samples, and a spline's points must differ.
+OUTPUT_SAME_POINT_RTOL = 1e3 * SAME_POINT_RTOL
 
 
 def check_margin(value) -> float:
@@ -97,7 +114,10 @@ class PlanResult:
     planned ``y(t)`` on a fine grid (``<= 1 - margin`` at the collocation
     points); ``output_peak_fraction``: the same for the output spline;
     ``max_deviation``: the largest distance between the two (flat-output
-    units, m). ``t``, ``s``: the timing on the fine grid.
+    units, m). ``t``, ``s``: the timing on the fine grid; ``coefficients``:
+    the timing spline's (``s(tau)``, ``tau = t / T``). ``note``: why the
+    plan differs from what was asked (e.g. a periodic path planned from rest
+    to rest), else empty.
     """
 
     total_time_s: float
@@ -119,6 +139,8 @@ class PlanResult:
     start_direction: tuple
     t: np.ndarray
     s: np.ndarray
+    coefficients: np.ndarray
+    note: str = ""
 
     def summary(self) -> dict:
         """JSON-ready: the reference table, the total time and the checks."""
@@ -128,7 +150,7 @@ class PlanResult:
                 "solver_status": self.solver_status, "solve_time_s": self.solve_time_s,
                 "iterations": self.iterations, "intervals": self.intervals, "periodic": self.periodic,
                 "path_span": [self.path_start, self.path_end], "start_point": list(self.start_point),
-                "start_direction": list(self.start_direction)}
+                "start_direction": list(self.start_direction), "note": self.note}
 
 
 class _Timing:
@@ -204,13 +226,22 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
         The total time ``T`` (s), the ``spline`` reference and its design-file
         table, the peak actuator fraction along it and the solver's status.
 
+    A periodic path whose constant pace needs no actuator effort at any
+    speed (a torque-driven robot on a circle: the model limits no speed) has
+    no fastest periodic timing; it is planned for one lap from rest to rest
+    instead, and ``note`` says so.
+
     Raises
     ------
     flatdesign.errors.OptimizationError
-        If IPOPT finds no timing (the message carries its status).
+        If IPOPT finds no timing (the message carries its status), or the
+        checked peak stays above ``1 - margin`` after :data:`REFINEMENTS`
+        tightenings.
     flatdesign.errors.ParameterError
-        A margin outside (0, 1), ``intervals`` or ``points`` out of range, or
-        an endless path without ``span``.
+        A margin outside (0, 1), ``intervals`` or ``points`` out of range, an
+        endless path without ``span``, a path and ``intervals`` whose
+        collocated feedforward exceeds :data:`MAX_WORK` operations (refused
+        before any solve), or a plan longer than a reference may last.
 
     Examples
     --------
@@ -247,15 +278,25 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     B = timing.matrices(tau, r)
     chart = loop.chart_for_direction(design.direction)
     f_point = _point_function(loop, ref, chart)
+    if f_point.n_instructions() * K > MAX_WORK:  # before any solve: IPOPT's memory and time grow with it
+        raise ParameterError(_too_large(f_point.n_instructions(), L))
     f_map = f_point.map(K)
     cap = (1.0 - margin) * limits
 
     # start: uniform pace between the fixed ends, slowed until feasible
-    if periodic:  # s(tau) = s0 + (s1 - s0) tau exactly
-        c_init = s0 + (s1 - s0) * _greville(timing)
-    else:  # the ends fixed, a uniform pace between them
-        c_init = s0 + (s1 - s0) * np.clip((np.arange(M) - (p - 1)) / (M - 2 * p + 1), 0.0, 1.0)
-    T0, worst = _feasible_start(loop, f_map, B, c_init, params, limits, 1.0 - margin, s1 - s0)
+    note = ""
+    c_init = _start_coefficients(timing, s0, s1, periodic)
+    T0, worst, unbounded = _feasible_start(loop, f_map, B, c_init, params, limits, 1.0 - margin, s1 - s0)
+    if unbounded and periodic:  # no fastest periodic timing: one lap from rest to rest has one
+        path = dataclasses.replace(path, periodic=False)
+        periodic = False
+        note = ("the path is periodic, but its constant pace needs no actuator effort at any speed (the model "
+                "limits no speed), so there is no fastest periodic timing: planned for one lap from rest to rest")
+        c_init = _start_coefficients(timing, s0, s1, periodic)
+        T0, worst, unbounded = _feasible_start(loop, f_map, B, c_init, params, limits, 1.0 - margin, s1 - s0)
+    if unbounded:
+        raise OptimizationError("plan: no fastest timing: the feedforward stays within the limits at every pace "
+                                "tried (the model limits nothing this path reaches)")
 
     opti = ca.Opti()
     c = opti.variable(M)
@@ -285,6 +326,7 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     opti.solver("ipopt", {"expand": True, "print_time": False, "ipopt.print_level": 5 if verbose else 0,
                           "ipopt.sb": "yes", "ipopt.max_iter": MAX_ITER, "ipopt.tol": 1e-9})
     fine = _FineGrid(timing, f_point, r, params, limits)
+    target = 1.0 - margin
     factor, solve_time, iters = 1.0, 0.0, 0
     for _ in range(REFINEMENTS + 1):
         opti.set_value(shrink, factor)
@@ -298,29 +340,76 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
         iters += int(opti.stats().get("iter_count", 0))
         c_opt, T_opt = np.array(sol.value(c)).reshape(-1), float(sol.value(T))
         peak = fine.peak(c_opt, T_opt)[0]
-        if peak <= (1.0 - margin) * (1.0 + PEAK_RTOL):
+        if peak <= target:
             break
-        factor *= (1.0 - margin) / peak
+        factor *= target / peak * (1.0 - PEAK_SLACK)  # the excess between the collocation points, taken off
         opti.set_initial(c, c_opt)
         opti.set_initial(T, T_opt)
+    else:
+        raise OptimizationError(f"plan: the timing still needs {peak:.9g} of a limit between its collocation points, "
+                                f"above {target:g}, after {REFINEMENTS} tightenings; try more --intervals")
+    longest = PERIOD_RANGE[0][1]
+    if T_opt > longest:
+        raise ParameterError(f"margin: expected a margin whose plan lasts at most {longest:g} s (what a reference may "
+                             f"last), got {margin!r}: the fastest timing within {target:g} of the limits takes "
+                             f"{T_opt:.4g} s; take a smaller margin")
     return _result(design, loop, ref, timing, c_opt, T_opt, path, margin, fine, params,
-                   str(opti.stats().get("return_status", "")), solve_time, iters, L, points)
+                   str(opti.stats().get("return_status", "")), solve_time, iters, L, points, note)
+
+
+def _start_coefficients(timing, s0, s1, periodic):
+    """The uniform pace: ``s(tau) = s0 + (s1 - s0) tau`` exactly if periodic, else between the fixed ends."""
+    M, p = timing.size, timing.degree
+    if periodic:
+        return s0 + (s1 - s0) * _greville(timing)
+    return s0 + (s1 - s0) * np.clip((np.arange(M) - (p - 1)) / (M - 2 * p + 1), 0.0, 1.0)
+
+
+def _too_large(per_point, L):
+    """The refusal of a path and ``intervals`` beyond :data:`MAX_WORK` (one line, the cap and the way out)."""
+    K = COLLOCATION_PER_INTERVAL * L
+    most = MAX_WORK // (COLLOCATION_PER_INTERVAL * per_point)
+    got = f"{per_point} operations per point times {K} collocation points = {per_point * K}"
+    cap = (f"the collocated feedforward within {MAX_WORK} operations, what plan solves in about a minute and 1 GB: "
+           f"about 430 waypoints or 600 composite segments at {DEFAULT_INTERVALS} intervals")
+    if most >= 4:
+        return f"intervals: expected at most {most} for this path ({cap}), got {L} ({got})"
+    return f"design.reference: expected a path that plan can solve ({cap}), got {got}; use fewer points or segments"
 
 
 class _FineGrid:
-    """The planned feedforward on :data:`CHECK_POINTS` points of ``[0, 1]`` (ends excluded: at rest, singular)."""
+    """The planned feedforward on :data:`CHECK_POINTS` points of ``[0, 1]`` (ends excluded: at rest, singular).
+
+    The peak is then resampled between the neighbours of each of the
+    :data:`LOCAL_PEAKS` highest local maxima of the grid, at
+    :data:`LOCAL_POINTS` points each: the excess of a smooth peak between
+    samples falls with the square of their spacing.
+    """
 
     def __init__(self, timing, f_point, order, params, limits):
         self.tau = np.linspace(0.0, 1.0, CHECK_POINTS)
         self.B = timing.matrices(self.tau, order)
         self.f = f_point.map(CHECK_POINTS - 2)
+        self.f_local = f_point.map(LOCAL_PEAKS * LOCAL_POINTS)
+        self.timing, self.order = timing, order
         self.params, self.limits = params, limits
 
     def peak(self, c, T):
         """``(largest |act_i| / limit_i, index of its actuator)`` of the timing ``(c, T)``."""
         s_jets = _time_jets(self.B, c, T)[:, 1:-1]
         ratio = _ratios(None, self.f, s_jets, self.params, self.limits)
-        return float(np.nanmax(ratio)), int(np.nanargmax(np.nanmax(ratio, axis=0)))
+        worst = np.nan_to_num(np.nanmax(ratio, axis=1, initial=-np.inf), nan=-np.inf)
+        # interior point i sits at tau[i + 1]; its neighbours bound the interval resampled
+        high = np.r_[True, worst[1:] >= worst[:-1]] & np.r_[worst[:-1] >= worst[1:], True]
+        local = np.flatnonzero(high)
+        local = local[np.argsort(-worst[local])][:LOCAL_PEAKS]
+        local = np.resize(local, LOCAL_PEAKS)
+        tau = np.concatenate([np.linspace(self.tau[i], self.tau[i + 2], LOCAL_POINTS) for i in local])
+        tau = np.clip(tau, self.tau[1], self.tau[-2])  # never the ends themselves
+        near = _ratios(None, self.f_local, _time_jets(self.timing.matrices(tau, self.order), c, T), self.params,
+                       self.limits)
+        both = np.vstack([ratio, near])
+        return float(np.nanmax(both)), int(np.nanargmax(np.nanmax(both, axis=0)))
 
 
 def _failure(opti, margin, worst):
@@ -339,11 +428,14 @@ def _greville(timing):
 
 
 def _feasible_start(loop, f_map, B, c, params, limits, cap, span):
-    """``(T0, worst)``: a duration at which the start timing keeps every ``|act_i| / limit_i <= cap``.
+    """``(T0, worst, unbounded)``: a duration at which the start timing keeps every ``|act_i| / limit_i <= cap``.
 
     ``worst`` is ``None``, or ``(actuator, fraction)`` when even the slowest
     duration tried (``1.5^60`` times the span) needs more: a limit that no
     pace satisfies (e.g. a steering angle set by the curvature alone).
+    ``unbounded``: the start stays within the limits at every faster pace
+    tried too (``1.2^-60`` times the feasible duration): no limit bounds
+    the pace.
     """
     T = span
     for _ in range(60):
@@ -354,13 +446,13 @@ def _feasible_start(loop, f_map, B, c, params, limits, cap, span):
     else:
         ratio = np.where(np.isfinite(ratio), ratio, np.inf)
         i = int(np.argmax(np.max(ratio, axis=0)))
-        return T, (loop.actuator_names[i], float(np.max(ratio[:, i])))
+        return T, (loop.actuator_names[i], float(np.max(ratio[:, i]))), False
     for _ in range(60):  # as tight as the start allows: IPOPT then starts near the optimum's scale
         ratio = _ratios(loop, f_map, _time_jets(B, c, T / 1.2), params, limits)
         if not (np.all(np.isfinite(ratio)) and np.max(ratio) <= cap):
-            break
+            return T, None, False
         T /= 1.2
-    return T, None
+    return T, None, True
 
 
 def _status(opti):
@@ -370,7 +462,7 @@ def _status(opti):
         return "failed"
 
 
-def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status, solve_time, iters, L, points):
+def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status, solve_time, iters, L, points, note):
     from flatdesign.simulation.feasibility import reference_feasibility
     tau = fine.tau
     s_jets = _time_jets(fine.B, c, T)
@@ -391,7 +483,7 @@ def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status,
     direction = g1 / np.linalg.norm(g1) if np.linalg.norm(g1) > 0 else g1
     return PlanResult(T, spline, table, margin, peak, float(check.peak_ratio), peak_actuator, deviation, status,
                       solve_time, iters, L, path.start, path.end, path.periodic, tuple(y_fine[0].tolist()),
-                      tuple(float(x) for x in direction), tau * T, s_jets[0])
+                      tuple(float(x) for x in direction), tau * T, s_jets[0], np.array(c), note)
 
 
 def _output(ref, timing, c, T, n, periodic):
@@ -400,10 +492,23 @@ def _output(ref, timing, c, T, n, periodic):
     y = _y_jet(ref, _time_jets(timing.matrices(tau, 0), c, T), 0)[:, 0, :]
     if periodic:
         y[-1] = y[0]  # the closing point, exactly
+    keep = _distinct(y, OUTPUT_SAME_POINT_RTOL * max(1.0, float(np.max(np.abs(y)))))
+    y, tau = y[keep], tau[keep]
     times = [float(x) for x in tau * T]
     table = {"type": "spline", "points": [[float(v) for v in row] for row in y], "times": times,
              "periodic": bool(periodic), "degree": OUTPUT_DEGREE}
     return table, Spline(points=table["points"], times=times, periodic=periodic, degree=OUTPUT_DEGREE)
+
+
+def _distinct(y, tol):
+    """Indices of the rows of ``y`` kept, first and last included, each more than ``tol`` from the previous one."""
+    keep = [0]
+    for i in range(1, len(y) - 1):
+        if np.linalg.norm(y[i] - y[keep[-1]]) > tol:
+            keep.append(i)
+    while len(keep) > 1 and np.linalg.norm(y[-1] - y[keep[-1]]) <= tol:
+        keep.pop()  # the last point stays; an interior one too close to it goes
+    return keep + [len(y) - 1]
 
 
 def reference_toml(table: dict) -> str:

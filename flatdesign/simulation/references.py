@@ -548,9 +548,12 @@ class Spline(PiecewiseReference):
     def planning_path(self, span=None):
         if self.periodic:
             return PlanningPath(self, self.times[0], self.times[-1], True)
-        # the same points and times with natural ends: regular at the ends (the rest is the new timing's job)
-        natural = interpolating_spline(self.times, self.points, self._pieces().degree, "natural")
-        return PlanningPath(_Path(natural), self.times[0], self.times[-1], False)
+        # the same points with natural ends, at their chord lengths rather than their times: regular even where
+        # the spline rests (plan's own output is at rest at its ends; the rest is the new timing's job)
+        pts = np.asarray(self.points, float)
+        chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+        natural = interpolating_spline(chord, pts, self._pieces().degree, "natural")
+        return PlanningPath(_Path(natural), 0.0, float(chord[-1]), False)
 
 
 def _with_degree(ref, order):
