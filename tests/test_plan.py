@@ -312,3 +312,11 @@ def test_a_path_beyond_plan_s_cap_is_refused_before_any_solve(tmp_path, capsys, 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "intervals: expected at most " in err and f"within {MAX_WORK} operations" in err and "got 32" in err
+
+
+def test_an_output_sampled_finely_where_the_timing_rests_is_still_a_valid_spline():
+    from flatdesign.simulation.references import MAX_POINTS
+    res = plan(_short_move(), margin=MARGIN, intervals=8, points=MAX_POINTS)  # samples 1e-17 m apart at the ends
+    ref = reference_from_table(res.table)
+    assert len(ref.points) < MAX_POINTS and ref.times[-1] == res.total_time_s
+    assert res.max_deviation <= 1e-9  # what was left out is where the plan barely moves

@@ -7,8 +7,10 @@ is (text: TOML with the figures as comments, so ``flatdesign plan > ref.toml``
 works; ``--json``: one object with the same table under ``reference``).
 See :mod:`flatdesign.simulation.planning` for the method.
 
-Exit status: 0 on success; 2 on bad input (a margin outside (0, 1), ...)
-or when IPOPT finds no timing (one line with the solver's status).
+Exit status: 0 on success; 2 on bad input (a margin outside (0, 1), a path
+and ``--intervals`` beyond the size plan solves, refused before any solve
+with the cap, ...) or when IPOPT finds no timing (one line with the solver's
+status).
 """
 
 from __future__ import annotations

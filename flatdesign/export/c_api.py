@@ -200,6 +200,11 @@ def _reference_function(design, name: str) -> ca.Function:
 def check_reference_size(design) -> None:
     """Refuse, before anything else is computed, a reference whose C jet exceeds :data:`MAX_REFERENCE_OPERATIONS`.
 
+    Parameters
+    ----------
+    design : Design
+        The design whose reference would be exported.
+
     Raises
     ------
     ExportError

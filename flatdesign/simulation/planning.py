@@ -216,7 +216,8 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     span : float, optional
         Where an endless path (a line) ends, in s of the reference's own time.
     points : int, optional
-        Points of the output spline (default: refined until within :data:`FIT_RTOL`).
+        Points of the output spline (default: refined until within :data:`FIT_RTOL`); fewer where the
+        timing rests (samples within :data:`OUTPUT_SAME_POINT_RTOL` of the previous one are left out).
     verbose : bool
         Let IPOPT print its iterations.
 
