@@ -23,8 +23,10 @@ leaving ``margin`` for the feedback:
 * minimize ``T``: CasADi Opti with IPOPT, from a feasible start (the
   uniform-pace timing, slowed until it is within the limits).
 
-The optimum is the fastest timing *in this spline family*, checked at the
-collocation points: an upper bound on the least time over all smooth
+The optimum is the fastest timing *in this spline family*, constrained at
+the collocation points and re-solved with a tightened bound until its peak
+on a fine grid, resampled around the grid's highest peaks, is within
+``1 - margin``: an upper bound on the least time over all smooth
 timings, which refining ``intervals`` lowers (the unconstrained optimum is
 bang-bang and not smooth). The result is sampled into a ``spline``
 reference table (the design-ready output), whose own feedforward is then
@@ -67,7 +69,9 @@ COLLOCATION_PER_INTERVAL = 6
 #: Most operations of the collocated feedforward (its operations per point times the collocation points,
 #: ``6 intervals``): IPOPT's memory and time grow with it. Measured on the project's 2-core machine (shared
 #: with other jobs): 400 waypoints at 32 intervals (2.7e6) solve in 17 s CPU and 690 MB, 100 waypoints at
-#: 128 intervals (2.7e6) in 23 s and 800 MB; 700 waypoints at 32 (4.7e6) had not finished after 300 s.
+#: 128 intervals (2.7e6) in 23 s and 800 MB, 2000 waypoints at 7 intervals (2.9e6) in 23 s and 700 MB;
+#: 590 composite segments at 32 (3.0e6) take 36 s and 680 MB to reach IPOPT's iteration limit; 700
+#: waypoints at 32 (4.7e6) had not finished after 300 s.
 #: About 430 waypoints or spline points, or 600 composite segments, at the default 32 intervals.
 MAX_WORK = 3_000_000
 #: Output spline degree (``C^4``: enough for every built-in plant).
@@ -111,8 +115,8 @@ class PlanResult:
     ``total_time_s``: ``T``; ``reference``: the output
     :class:`~flatdesign.simulation.references.Spline`; ``table``: its design
     file table; ``peak_fraction``: the largest ``|act_i| / limit_i`` of the
-    planned ``y(t)`` on a fine grid (``<= 1 - margin`` at the collocation
-    points); ``output_peak_fraction``: the same for the output spline;
+    planned ``y(t)`` on a fine grid, resampled around its peaks (never above
+    ``1 - margin``); ``output_peak_fraction``: the same for the output spline;
     ``max_deviation``: the largest distance between the two (flat-output
     units, m). ``t``, ``s``: the timing on the fine grid; ``coefficients``:
     the timing spline's (``s(tau)``, ``tau = t / T``). ``note``: why the
@@ -205,6 +209,11 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
          points: int | None = None, verbose: bool = False) -> PlanResult:
     """The fastest timing of ``design``'s reference path within its plant's actuator limits, less ``margin``.
 
+    A periodic path whose constant pace needs no actuator effort at any
+    speed (a torque-driven robot on a circle: the model limits no speed) has
+    no fastest periodic timing; it is planned for one lap from rest to rest
+    instead, and ``note`` says so.
+
     Parameters
     ----------
     design : flatdesign.simulation.design.Design
@@ -226,11 +235,6 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     PlanResult
         The total time ``T`` (s), the ``spline`` reference and its design-file
         table, the peak actuator fraction along it and the solver's status.
-
-    A periodic path whose constant pace needs no actuator effort at any
-    speed (a torque-driven robot on a circle: the model limits no speed) has
-    no fastest periodic timing; it is planned for one lap from rest to rest
-    instead, and ``note`` says so.
 
     Raises
     ------
