@@ -7,8 +7,10 @@ is (text: TOML with the figures as comments, so ``flatdesign plan > ref.toml``
 works; ``--json``: one object with the same table under ``reference``).
 See :mod:`flatdesign.simulation.planning` for the method.
 
-Exit status: 0 on success; 2 on bad input (a margin outside (0, 1), ...)
-or when IPOPT finds no timing (one line with the solver's status).
+Exit status: 0 on success; 2 on bad input (a margin outside (0, 1), a path
+and ``--intervals`` beyond the size plan solves, refused before any solve
+with the cap, ...) or when IPOPT finds no timing (one line with the solver's
+status).
 """
 
 from __future__ import annotations
@@ -57,6 +59,6 @@ def run(args) -> int:
           f"# peak feedforward {result.peak_fraction:.4g} of the limit ({result.peak_actuator}); as the spline "
           f"below: {result.output_peak_fraction:.4g}, within {result.max_deviation:.3g} of the plan\n"
           f"# IPOPT: {result.solver_status}, {result.iterations} iterations, {result.solve_time_s:.3g} s CPU\n"
-          f"# start at rest at {list(result.start_point)}{heading}")
+          f"# start at rest at {list(result.start_point)}{heading}" + (f"\n# note: {result.note}" if result.note else ""))
     print(reference_toml(result.table), end="")
     return 0
