@@ -8,17 +8,42 @@ exactly (wheel speeds, wheel torques, speed and steering angle). A reference
 whose feedforward needs more than an actuator's limit cannot be tracked by
 any controller; one that needs most of it leaves little for the feedback.
 
-The check runs on the controller's sample times (what the controller sees):
+The commands check a design's reference over the whole run, between the
+controller's samples too (:func:`feasibility_data`, :func:`between_times`):
 
-* per sample, the feedforward actuator commands and their ratio to the
-  limits; the peak ratio, its time and actuator;
-* the singular samples: where the quantity the linearizing feedback divides
-  by (the plant's :class:`~flatdesign.symbolic.plant.SingularityGuard`,
-  e.g. the speed) is below the guard floor, or the flat maps are not
-  finite (the reference is at rest, or passes through zero speed). There
-  the flat maps are singular, the controller evaluates its feedback at the
-  floor, and the feedforward is not checked against the limits (near zero
-  speed it is a ratio of rounding errors).
+* the grid is the controller's sample times plus, wherever the reference
+  changes faster than that, a finer one: at most ``1 / POINTS_PER_SCALE``
+  of the reference's own time scale ``tau`` (a circle's ``R / v``, a
+  lemniscate's ``period / (4 pi)``, a polynomial piece's length over its
+  degree, an arc's ``R / v``), and every break of a piecewise reference
+  (and the left limit at a composite path's joints, where its jet steps);
+  a periodic reference's feedforward repeats, so one period of fine grid
+  suffices;
+* then the final check: around every grid maximum of an actuator within
+  :data:`PEAK_SLACK` of its largest one, a zoom of :data:`REFINE_LEVELS`
+  levels of :data:`REFINE_POINTS` points locates the peak between the
+  grid points;
+* a reference whose motion (a move's duration, a path's time, a periodic
+  reference's period) spans fewer than :data:`MIN_MOVE_SAMPLES` samples is
+  refused however small its feedforward: the controller cannot see it.
+
+The guarantee: every peak reported is attained by the reference (no
+over-reading). If the feedforward varies on the reference's time scale
+(its second derivative in time at most its peak over ``tau^2``), the
+grid under-reads no peak by more than ``1 / (8 POINTS_PER_SCALE^2)``
+(2e-3 of it) and the zoom brings that to rounding. A reference type this
+module does not know (a :class:`~flatdesign.simulation.references.FunctionReference`)
+is checked on the sample times and zoomed only.
+
+Where the quantity the linearizing feedback divides by (the plant's
+:class:`~flatdesign.symbolic.plant.SingularityGuard`, e.g. the speed) is
+below the guard floor, the controller evaluates its feedback at the floor;
+the check uses the feedforward it computes there (the flat maps with the
+guarded quantity at the floor: what the actuators are asked for at zero
+tracking error), which is also what keeps the rounding of the flat maps near
+zero speed out of the check. Those samples are *singular* (listed in the
+notes); only where the flat maps are not finite (the reference at rest, or
+through zero flat velocity) is nothing checked.
 
 :func:`require_feasible` is what the commands call (``simulate``, ``sweep``,
 ``export-c``): an infeasible reference is a
@@ -44,15 +69,42 @@ import numpy as np
 from flatdesign.errors import ParameterError
 from flatdesign.jsonio import json_ready
 
-__all__ = ["FeasibilityReport", "reference_feasibility", "feasibility_data", "require_feasible", "LIMIT_RTOL",
-           "MAX_SAMPLES"]
+__all__ = ["FeasibilityReport", "reference_feasibility", "feasibility_data", "require_feasible", "between_times",
+           "LIMIT_RTOL", "MAX_SAMPLES", "POINTS_PER_SCALE", "MIN_MOVE_SAMPLES"]
 
 #: A feedforward within this relative excess of its limit is within it (rounding of the flat maps).
 LIMIT_RTOL = 1e-9
-#: Most samples checked; a longer run is checked on an even subsample of its sample times.
+#: Most samples checked; a longer run is checked on an even subsample of its sample times (and the finer grid).
 MAX_SAMPLES = 200_000
 #: Singular intervals listed in notes and summaries.
 MAX_LISTED = 5
+#: Grid points per time scale of the reference, at least (where the sample times are coarser).
+POINTS_PER_SCALE = 8
+#: A reference whose motion spans fewer samples than this is refused (the controller cannot see it).
+MIN_MOVE_SAMPLES = 5
+#: Grid maxima within this fraction of an actuator's largest are zoomed into (the grid's under-reading, bounded).
+PEAK_SLACK = 1.0 / (2.0 * POINTS_PER_SCALE**2)
+#: Most grid maxima zoomed into per actuator.
+MAX_PEAKS = 8
+#: Zoom levels around a grid maximum, and points per level (each level narrows the bracket by REFINE_POINTS / 2).
+REFINE_LEVELS = 4
+REFINE_POINTS = 17
+#: The left limit at a joint where the jet steps is taken this far (relative to ``max(1, t)``) before it.
+JOINT_RTOL = 1e-9
+
+
+def _digits(x, other=1.0, least=3):
+    """``x`` with the fewest significant digits (at least ``least``) that keep its order against ``other``.
+
+    A factor above 1 never reads as 1 (``1.000001``, not ``1``), nor a value above a limit as the limit.
+    """
+    side = (x > other) - (x < other)
+    for d in range(least, 18):
+        text = f"{x:.{d}g}"
+        y = float(text)
+        if (y > other) - (y < other) == side:
+            return text
+    return repr(x)
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,14 +113,19 @@ class FeasibilityReport:
 
     Attributes
     ----------
-    t : (N,) s, the sample times checked
-    actuators : (N, n_act) feedforward actuator commands (NaN where the flat maps are not finite)
+    t : (N,) s, the grid checked (sample times, and finer where the reference is faster)
+    actuators : (N, n_act) feedforward actuator commands (NaN where the flat maps are not finite; at the
+        singular samples, the controller's: with the guarded quantity at the floor)
     limits : (n_act,) the limits, ``|act_i| <= limits_i``
     names, units : the actuators' names and the limits' units
-    singular : (N,) bool, samples where the flat maps are singular (not checked against the limits)
+    singular : (N,) bool, samples where the flat maps are singular (below the guard floor, or not finite)
     guard : name of the guarded quantity (``None``: the plant has no guard)
     guard_floor : its floor
     guard_unit : its unit
+    zoom : ``(t, actuators, singular)`` at the points of the final check around the grid peaks (counted in
+        the peaks; empty: none)
+    move_time : s, the time the reference's motion spans (``None``: unknown, or no end)
+    sample_time : s, the controller's (``None``: the move is not compared with it)
     """
 
     t: np.ndarray
@@ -80,17 +137,27 @@ class FeasibilityReport:
     guard: str | None
     guard_floor: float | None
     guard_unit: str = ""
+    zoom: tuple = ()
+    move_time: float | None = None
+    sample_time: float | None = None
 
     @cached_property
     def ratios(self) -> np.ndarray:
-        """``(N, n_act)``: ``|act_i| / limit_i``, NaN at singular samples."""
-        out = np.abs(self.actuators) / self.limits[None, :]
-        out[self.singular] = np.nan
-        return out
+        """``(N, n_act)``: ``|act_i| / limit_i`` on the grid, NaN where the flat maps are not finite."""
+        return np.abs(self.actuators) / self.limits[None, :]
+
+    @cached_property
+    def _points(self):
+        """Grid and zoom together: ``(t, actuators, ratios, singular)``."""
+        if not self.zoom:
+            return self.t, self.actuators, self.ratios, self.singular
+        t, act, singular = self.zoom
+        act = np.vstack([self.actuators, act])
+        return np.r_[self.t, t], act, np.abs(act) / self.limits[None, :], np.r_[self.singular, singular]
 
     @cached_property
     def _peak(self):
-        r = self.ratios
+        r = self._points[2]
         if not np.any(np.isfinite(r)):
             return math.nan, -1, -1
         flat = int(np.nanargmax(r))
@@ -99,13 +166,13 @@ class FeasibilityReport:
 
     @property
     def peak_ratio(self) -> float:
-        """Largest ``|act_i| / limit_i`` over the regular samples (NaN if none is regular)."""
+        """Largest ``|act_i| / limit_i`` over the points checked (NaN if the flat maps are finite at none)."""
         return self._peak[0]
 
     @property
     def peak_time(self) -> float:
         k = self._peak[1]
-        return float(self.t[k]) if k >= 0 else math.nan
+        return float(self._points[0][k]) if k >= 0 else math.nan
 
     @property
     def peak_actuator(self) -> str | None:
@@ -115,12 +182,23 @@ class FeasibilityReport:
     @property
     def peak_value(self) -> float:
         k, i = self._peak[1:]
-        return float(self.actuators[k, i]) if k >= 0 else math.nan
+        return float(self._points[1][k, i]) if k >= 0 else math.nan
+
+    @property
+    def too_short(self) -> bool:
+        """The reference's motion spans fewer than :data:`MIN_MOVE_SAMPLES` samples."""
+        return (self.move_time is not None and self.sample_time is not None
+                and self.move_time < MIN_MOVE_SAMPLES * self.sample_time)
+
+    @property
+    def within_limits(self) -> bool:
+        """No point checked needs more than a limit (to :data:`LIMIT_RTOL`)."""
+        return not self.peak_ratio > 1.0 + LIMIT_RTOL
 
     @property
     def feasible(self) -> bool:
-        """No regular sample needs more than a limit (to :data:`LIMIT_RTOL`)."""
-        return not self.peak_ratio > 1.0 + LIMIT_RTOL
+        """Within the limits everywhere, and the motion not too short for the controller's samples."""
+        return self.within_limits and not self.too_short
 
     @cached_property
     def singular_intervals(self) -> list:
@@ -130,13 +208,14 @@ class FeasibilityReport:
         return [(float(self.t[a]), float(self.t[b])) for a, b in zip(starts, ends)]
 
     def per_actuator(self) -> list:
-        """Per actuator: ``{"actuator", "peak", "limit", "unit", "fraction", "time_s"}`` over the regular samples."""
+        """Per actuator: ``{"actuator", "peak", "limit", "unit", "fraction", "time_s"}`` over the points checked."""
+        t, act, ratios, _ = self._points
         out = []
         for i, name in enumerate(self.names):
-            r = self.ratios[:, i]
+            r = ratios[:, i]
             if np.any(np.isfinite(r)):
                 k = int(np.nanargmax(r))
-                peak, frac, when = float(abs(self.actuators[k, i])), float(r[k]), float(self.t[k])
+                peak, frac, when = float(abs(act[k, i])), float(r[k]), float(t[k])
             else:
                 peak = frac = when = None
             out.append({"actuator": name, "peak": peak, "limit": float(self.limits[i]), "unit": self.units[i],
@@ -150,6 +229,7 @@ class FeasibilityReport:
                 "peak_time_s": finite(self.peak_time), "peak_actuator": self.peak_actuator,
                 "peak_value": finite(self.peak_value),
                 "actuators": self.per_actuator(), "samples": int(self.t.size),
+                "move_time_s": self.move_time, "too_short": bool(self.too_short),
                 "guard": self.guard, "guard_floor": self.guard_floor, "guard_unit": self.guard_unit,
                 "singular_samples": int(np.count_nonzero(self.singular)),
                 "singular_intervals": [list(iv) for iv in self.singular_intervals[:MAX_LISTED]],
@@ -158,29 +238,41 @@ class FeasibilityReport:
     def _need(self) -> str:
         i = self._peak[2]
         unit = f" {self.units[i]}" if self.units[i] else ""
-        return (f"the feedforward needs |{self.peak_actuator}| = {abs(self.peak_value):.4g}{unit} at "
-                f"t = {self.peak_time:.4g} s, {self.peak_ratio:.3g} times its limit {self.limits[i]:.4g}{unit}")
+        limit = float(self.limits[i])
+        floor = (f" (the controller's, with |{self.guard}| at its floor {self.guard_floor:g} {self.guard_unit})"
+                 if self._points[3][self._peak[1]] else "")
+        return (f"the feedforward{floor} needs |{self.peak_actuator}| = {_digits(abs(self.peak_value), limit, 4)}{unit} at "
+                f"t = {self.peak_time:.4g} s, {_digits(self.peak_ratio)} times its limit {limit:.4g}{unit}")
+
+    def _short(self) -> str:
+        return (f"its motion takes {self.move_time:.4g} s, fewer than {MIN_MOVE_SAMPLES} samples of "
+                f"{self.sample_time:g} s: the controller cannot see it")
+
+    def _problems(self) -> list:
+        return ([self._short()] if self.too_short else []) + ([self._need()] if not self.within_limits else [])
 
     def message(self) -> str:
         """The one-line error for an infeasible reference."""
-        return (f"reference: infeasible for the actuators: {self._need()}; slow the reference down "
+        return (f"reference: infeasible for the actuators: {'; '.join(self._problems())}; slow the reference down "
                 f"('flatdesign plan' finds the fastest timing within the limits) or pass --allow-infeasible")
 
     def text(self) -> str:
         """One line for the text output of the commands."""
+        short = f"; {self._short()}" if self.too_short else ""
         if self.peak_actuator is None:
-            return "feasibility: every sample is singular (the reference is at rest); nothing to check"
+            state = "INFEASIBLE: " if self.too_short else ""
+            return f"feasibility: {state}every sample is singular (the reference is at rest); nothing to check{short}"
         i = self._peak[2]
         unit = f" {self.units[i]}" if self.units[i] else ""
         state = "within the limits" if self.feasible else "INFEASIBLE"
-        return (f"feasibility: {state}: peak feedforward |{self.peak_actuator}| = {abs(self.peak_value):.4g}{unit} "
-                f"at t = {self.peak_time:.4g} s, {self.peak_ratio:.3g} of its limit; "
-                f"{len(self.singular_intervals)} singular interval(s)")
+        return (f"feasibility: {state}: peak feedforward |{self.peak_actuator}| = "
+                f"{_digits(abs(self.peak_value), float(self.limits[i]), 4)}{unit} at t = {self.peak_time:.4g} s, "
+                f"{_digits(self.peak_ratio)} of its limit; {len(self.singular_intervals)} singular interval(s){short}")
 
     def notes(self) -> list:
         """Notes: an allowed infeasibility, the singular intervals."""
-        out = []
-        if not self.feasible:
+        out = [f"reference: {self._short()}: the tracking will fail (--allow-infeasible)"] if self.too_short else []
+        if not self.within_limits:
             out.append(f"reference: {self._need()}: the actuators will saturate (--allow-infeasible)")
         if self.singular_intervals:
             where = ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in self.singular_intervals[:MAX_LISTED])
@@ -190,8 +282,9 @@ class FeasibilityReport:
                     if self.guard is not None
                     else "the flat maps are not finite")
             out.append(f"reference: the flat maps are singular on {len(self.singular_intervals)} interval(s), t in "
-                       f"{where} s{more} ({what}: the reference is at or near rest); the feedforward is not "
-                       f"checked there and the controller evaluates its feedback at the floor")
+                       f"{where} s{more} ({what}: the reference is at or near rest); the controller evaluates its "
+                       f"feedback at the floor there, and the feedforward is checked as it computes it (not at all "
+                       f"where the reference is at rest)")
         return out
 
 
@@ -202,8 +295,47 @@ def _limit_units(model, loop):
     return tuple(by_symbol.get(limits[a], "") for a in loop.actuators)
 
 
+def _actuators(loop, reference, t, params, chart, guard, floor, sign):
+    """Feedforward actuator commands at ``t`` and the singular mask.
+
+    Below the floor, the controller's command at zero tracking error: ``rho`` at the guarded quantity
+    ``sign(q) max(|q|, floor)`` (as :mod:`flatdesign.control.controller` guards it), the plant inputs from
+    the actual prolongation states.
+    """
+    jet = reference.vector(t, loop.order)
+    ff = loop.feedforward(jet, params, chart)
+    act = ff["act"]
+    singular = ~np.all(np.isfinite(act), axis=1)
+    if guard is None or floor is None:
+        return act, singular
+    x, zeta = ff["x"], ff["zeta"]
+    if guard.quantity in loop.plant_states:
+        where, k = x, loop.plant_states.index(guard.quantity)
+    else:
+        where, k = zeta, loop.prolongation_states.index(guard.quantity)
+    q = where[:, k]
+    with np.errstate(invalid="ignore"):
+        low = ~(np.abs(q) >= floor)
+    singular |= low
+    fix = low & np.all(np.isfinite(act), axis=1)
+    if np.any(fix):
+        n = int(np.count_nonzero(fix))
+        xg, zg = x[fix].copy(), zeta[fix].copy()
+        guarded = xg if where is x else zg
+        qk = guarded[:, k]
+        guarded[:, k] = np.where(qk > 0, np.maximum(qk, floor), np.where(qk < 0, np.minimum(qk, -floor), sign * floor))
+        m, r = loop.flat_dimension, loop.order
+        P = np.tile(np.asarray(params, dtype=float)[:, None], (1, n))
+        with np.errstate(all="ignore"):
+            w = loop.feedback.map(n)(xg.T, zg.T, jet[fix, m * r:].T, P)
+            u = loop.plant_input_function.map(n)(zeta[fix].T, w)
+            act = act.copy()
+            act[fix] = np.array(loop.actuator_commands.map(n)(u, P)).T.reshape(n, -1)
+    return act, singular
+
+
 def reference_feasibility(reference, model, params, t, direction: int = 1,
-                          guard_floor: float | None = None) -> FeasibilityReport:
+                          guard_floor: float | None = None, sample_time: float | None = None) -> FeasibilityReport:
     """The feedforward of ``reference`` on plant ``model`` (parameter vector ``params``) at the times ``t``.
 
     Parameters
@@ -213,11 +345,15 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
     params : array_like
         ``FlatPlant.parameters`` (``Design.plant.vector``), limits included.
     t : array_like
-        Sample times (s).
+        Times (s): the controller's samples, or any grid.
     direction : {1, -1}
         The driving direction: selects the chart of the flat maps.
     guard_floor : float, optional
         Floor of the guarded quantity (default: the plant's).
+    sample_time : float, optional
+        The controller's sample time (s). Given, the check covers all of ``[t[0], t[-1]]``
+        (:func:`between_times`, and the zoom around the peaks) and a motion shorter than
+        :data:`MIN_MOVE_SAMPLES` samples is infeasible; otherwise only the times ``t`` are checked.
 
     Returns
     -------
@@ -228,24 +364,184 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
     t = np.asarray(t, dtype=float).reshape(-1)
     params = loop.parameter_vector(params)
     limits = loop.limits(params)
-    ff = loop.feedforward(reference.vector(t, loop.order), params, loop.chart_for_direction(direction))
-    act = ff["act"]
-    singular = ~np.all(np.isfinite(act), axis=1)
+    chart = loop.chart_for_direction(direction)
     guard = loop.plant.guard
     name = floor = None
     unit = ""
     if guard is not None:
-        unit = guard.unit
+        unit, name = guard.unit, guard.quantity.name
         floor = float(guard_floor if guard_floor is not None else guard.floor)
-        name = guard.quantity.name
-        if guard.quantity in loop.plant_states:
-            q = ff["x"][:, loop.plant_states.index(guard.quantity)]
-        else:
-            q = ff["zeta"][:, loop.prolongation_states.index(guard.quantity)]
-        with np.errstate(invalid="ignore"):
-            singular |= ~(np.abs(q) >= floor)
+    move = None
+    if sample_time is not None and t.size:
+        spacing = float(np.max(np.diff(t))) if t.size > 1 else float(sample_time)
+        t = np.union1d(t, between_times(reference, float(t[0]), float(t[-1]), spacing))
+        move = _move_time(reference, float(t[0]), float(t[-1]))
+
+    def evaluate(times):
+        return _actuators(loop, reference, times, params, chart, guard, floor, float(direction))
+
+    act, singular = evaluate(t)
+    zoom = _zoom(t, np.abs(act) / limits[None, :], limits, evaluate) if sample_time is not None else ()
     return FeasibilityReport(t, act, limits, loop.actuator_names, _limit_units(model, loop), singular, name, floor,
-                             unit)
+                             unit, zoom, move, None if sample_time is None else float(sample_time))
+
+
+def _zoom(t, ratios, limits, evaluate):
+    """``(t, actuators, singular)`` around the grid maxima of each actuator: the final check between grid points.
+
+    Each grid maximum within :data:`PEAK_SLACK` of the actuator's largest (at most :data:`MAX_PEAKS`) is
+    bracketed by its neighbours and the bracket narrowed :data:`REFINE_LEVELS` times on
+    :data:`REFINE_POINTS` points; every point evaluated is returned (the peaks are among them), ``()`` if none.
+    """
+    if t.size < 2:
+        return ()
+    centres = []
+    for i in range(ratios.shape[1]):
+        r = np.where(np.isfinite(ratios[:, i]), ratios[:, i], -np.inf)
+        top = float(np.max(r))
+        if not np.isfinite(top) or top <= 0.0:
+            continue
+        left, right = np.r_[-np.inf, r[:-1]], np.r_[r[1:], -np.inf]
+        peaks = np.flatnonzero((r >= left) & (r >= right) & (r >= top * (1.0 - PEAK_SLACK)))
+        peaks = peaks[np.argsort(-r[peaks], kind="stable")][:MAX_PEAKS]
+        centres += [(i, int(k)) for k in peaks]
+    if not centres:
+        return ()
+    lo = np.array([t[max(k - 1, 0)] for _, k in centres])
+    hi = np.array([t[min(k + 1, t.size - 1)] for _, k in centres])
+    which = np.array([i for i, _ in centres])
+    frac = np.linspace(0.0, 1.0, REFINE_POINTS)
+    out = []
+    for _ in range(REFINE_LEVELS):
+        pts = (lo[:, None] + (hi - lo)[:, None] * frac[None, :]).reshape(-1)
+        act, singular = evaluate(pts)
+        out.append((pts, act, singular))
+        r = (np.abs(act) / limits[None, :]).reshape(len(centres), REFINE_POINTS, -1)[np.arange(len(centres)), :, which]
+        best = np.argmax(np.where(np.isfinite(r), r, -np.inf), axis=1)
+        step = (hi - lo) / (REFINE_POINTS - 1)
+        centre = lo + best * step
+        lo, hi = np.maximum(centre - step, lo), np.minimum(centre + step, hi)
+    return tuple(np.concatenate(parts) for parts in zip(*out))
+
+
+# --------------------------------------------------------------------------- the reference's time scales
+
+def _pieces_spans(pieces, lo, hi):
+    """``[(a, b, spacing)]``: a :class:`~flatdesign.simulation.piecewise.Piecewise`'s pieces within ``[lo, hi]``.
+
+    The spacing is the piece's length over its degree and :data:`POINTS_PER_SCALE`; outside the
+    breaks a held piecewise is constant. Periodic: one period from ``lo`` (the feedforward repeats).
+    """
+    b = pieces.breaks
+    spacing = np.diff(b) / (POINTS_PER_SCALE * max(pieces.degree, 1))
+    if pieces.outside != "periodic":
+        return [(max(b[i], lo), min(b[i + 1], hi), spacing[i]) for i in range(b.size - 1)
+                if b[i + 1] > lo and b[i] < hi]
+    P = b[-1] - b[0]
+    hi = min(hi, lo + P)
+    out = []
+    for turn in range(int(math.floor((lo - b[0]) / P)), int(math.floor((hi - b[0]) / P)) + 1):
+        shift = turn * P
+        out += [(max(b[i] + shift, lo), min(b[i + 1] + shift, hi), spacing[i]) for i in range(b.size - 1)
+                if b[i + 1] + shift > lo and b[i] + shift < hi]
+    return out
+
+
+def _waypoint_spans(ref, lo, hi):
+    """The timing's pieces and the path's pieces mapped to time (the timing's ``s' <= 1``: no shorter in time)."""
+    timing, path = ref.__dict__["_timing"], ref._pieces()
+    spans = _pieces_spans(timing, lo, hi)
+    tb = timing.breaks
+    tg = np.unique(np.concatenate([np.linspace(a, b, 257) for a, b in zip(tb[:-1], tb[1:])]))
+    s = timing.jet(tg, 0)[:, 0, 0]
+    pad = float(np.max(np.diff(tg)))
+    edges = np.interp(path.breaks, s, tg)
+    spacing = np.diff(path.breaks) / (POINTS_PER_SCALE * max(path.degree, 1))
+    for i in range(path.breaks.size - 1):
+        a, b = max(edges[i] - pad, lo), min(edges[i + 1] + pad, hi)
+        if b > a:
+            spans.append((a, b, spacing[i]))
+    return spans
+
+
+def _composite_spans(ref, lo, hi):
+    """A composite path's arcs (spacing ``R / v`` over :data:`POINTS_PER_SCALE`) and its joints."""
+    rows = ref.__dict__["_rows"]
+    starts = rows[:, 0]
+    ends = np.r_[starts[1:], ref.total_duration if ref.periodic else np.inf]
+    P = ref.total_duration
+    turns = range(int(math.floor(lo / P)), int(math.floor(min(hi, lo + P) / P)) + 1) if ref.periodic else (0,)
+    hi = min(hi, lo + P) if ref.periodic else hi
+    spans, joints = [], []
+    for turn in turns:
+        shift = turn * P if ref.periodic else 0.0
+        for a, b, kappa in zip(starts + shift, ends + shift, rows[:, 7]):
+            if lo <= a <= hi:
+                joints.append(a)
+            if kappa != 0.0 and b > lo and a < hi:
+                spans.append((max(a, lo), min(b, hi), 1.0 / (abs(kappa) * ref.speed * POINTS_PER_SCALE)))
+    joints = np.array(joints)
+    left = joints - JOINT_RTOL * np.maximum(1.0, np.abs(joints))
+    return spans, np.r_[joints, left[left >= lo]]
+
+
+def _spans(reference, lo, hi):
+    """``([(a, b, spacing)], points)``: where the grid must be at most ``spacing``, and times it must hold."""
+    from flatdesign.simulation import references as refs
+    if isinstance(reference, (refs.Circle, refs.Lemniscate)):
+        if isinstance(reference, refs.Circle):
+            tau, period = reference.radius / reference.speed, 2.0 * math.pi * reference.radius / reference.speed
+        else:
+            tau, period = reference.period / (4.0 * math.pi), reference.period
+        return [(lo, min(hi, lo + period), tau / POINTS_PER_SCALE)], np.zeros(0)
+    if isinstance(reference, refs.Composite):
+        return _composite_spans(reference, lo, hi)
+    if isinstance(reference, refs.Waypoints) and reference.__dict__["_timing"] is not None:
+        spans = _waypoint_spans(reference, lo, hi)
+    elif isinstance(reference, refs.PiecewiseReference):
+        spans = _pieces_spans(reference._pieces(), lo, hi)
+    else:  # a line's jet is constant; a reference of unknown type: the sample times (and the zoom) only
+        return [], np.zeros(0)
+    return spans, np.array([x for a, b, _ in spans for x in (a, b)])
+
+
+def between_times(reference, lo: float, hi: float, spacing: float) -> np.ndarray:
+    """Times in ``[lo, hi]`` that a grid of ``spacing`` (s) needs added to resolve ``reference``'s time scale.
+
+    Where the reference's own time scale over :data:`POINTS_PER_SCALE` is finer than ``spacing``: an
+    even grid that fine; and the breaks of a piecewise reference (and left limits at its joints).
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.references import RestToRest
+    >>> between_times(RestToRest(start=[0, 0], goal=[1, 0], move_time=0.01, start_time=5.0), 0.0, 10.0, 0.01).size
+    73
+    """
+    spans, points = _spans(reference, lo, hi)
+    out = [np.asarray(points, dtype=float)]
+    for a, b, step in spans:
+        if step < spacing and b > a:
+            out.append(np.linspace(a, b, int(math.ceil((b - a) / step)) + 1))
+    t = np.concatenate(out) if out else np.zeros(0)
+    return np.unique(t[(t >= lo) & (t <= hi)])
+
+
+def _move_time(reference, lo, hi):
+    """The time the reference's motion spans, if it starts within ``[lo, hi]`` (``None``: endless, unknown)."""
+    from flatdesign.simulation import references as refs
+    if isinstance(reference, refs.Circle):
+        return 2.0 * math.pi * reference.radius / reference.speed
+    if isinstance(reference, refs.Lemniscate):
+        return reference.period
+    if isinstance(reference, refs.RestToRest):
+        start, span = reference.start_time, reference.move_time
+    elif isinstance(reference, refs.Spline):
+        start, span = reference.times[0], reference.times[-1] - reference.times[0]
+    elif isinstance(reference, (refs.Waypoints, refs.Composite)):
+        start, span = 0.0, reference.total_duration
+    else:
+        return None
+    return float(span) if start <= hi else None
 
 
 def _sample_times(design, duration=None):
@@ -257,12 +553,15 @@ def _sample_times(design, duration=None):
 
 
 def feasibility_data(design, duration: float | None = None) -> FeasibilityReport:
-    """:func:`reference_feasibility` of a design's reference on its sample times (over ``duration`` if given).
+    """:func:`reference_feasibility` of a design's reference over its run (over ``duration`` if given).
 
-    The guard floor is the design's (``controller.guard_floor``) or the plant's.
+    On the sample times, finer where the reference is faster, and zoomed at the peaks (the module's
+    guarantee); a motion shorter than :data:`MIN_MOVE_SAMPLES` samples is infeasible. The guard floor
+    is the design's (``controller.guard_floor``) or the plant's.
     """
     return reference_feasibility(design.reference, design.model, design.plant.vector,
-                                 _sample_times(design, duration), design.direction, design.controller.guard_floor)
+                                 _sample_times(design, duration), design.direction, design.controller.guard_floor,
+                                 design.controller.sample_time)
 
 
 def require_feasible(design, allow: bool = False, duration: float | None = None) -> FeasibilityReport:
