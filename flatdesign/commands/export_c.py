@@ -23,8 +23,8 @@ def add_arguments(parser):
                         help="export a design that fails a criterion, whose sampled loop is unstable or whose "
                              "own scenario does not settle (the header says so)")
     parser.add_argument("--allow-infeasible", action="store_true",
-                        help="export a design whose reference needs more than an actuator's limit (the header "
-                             "says so)")
+                        help="export a design whose reference needs more than an actuator's limit, or whose "
+                             "motion spans fewer than 5 samples (the header says so)")
     parser.add_argument("--force", action="store_true",
                         help="overwrite files of a previous export that were edited since")
 

@@ -16,7 +16,8 @@ def add_arguments(parser):
     parser.add_argument("--save", metavar="FILE", help="write the time series (time, plant state, reference, "
                         "actuator commands, flags) to FILE: CSV or NPZ by its extension")
     parser.add_argument("--allow-infeasible", action="store_true",
-                        help="run a reference whose feedforward needs more than the actuator limits (a note)")
+                        help="run a reference whose feedforward needs more than the actuator limits, or whose "
+                        "motion spans fewer than 5 samples (a note)")
 
 
 def notes(design, metrics, cert) -> list:

@@ -112,7 +112,8 @@ def add_arguments(parser):
     parser.add_argument("--output", default=None, metavar="FILE", help="also write the JSON result to FILE")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--allow-infeasible", action="store_true",
-                        help="sweep a reference whose feedforward needs more than the actuator limits (a note)")
+                        help="sweep a reference whose feedforward needs more than the actuator limits, or whose "
+                        "motion spans fewer than 5 samples (a note)")
     spreads = parser.add_argument_group("spreads (default: the design's [sweep] table, else the built-in ones)")
     for flag, key, metavar, what in _SPREAD_FLAGS:
         nargs = "+" if key in ("noise_std", "disturbance_std") else None

@@ -172,8 +172,9 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
         Export a design that fails a criterion, whose sampled error dynamics are
         unstable or whose own scenario does not settle; the header says so.
     allow_infeasible : bool
-        Export a design whose reference needs more than an actuator's limit
-        (:func:`flatdesign.simulation.feasibility.require_feasible`); the header says so.
+        Export a design whose reference needs more than an actuator's limit, or whose motion
+        spans too few samples (:func:`flatdesign.simulation.feasibility.require_feasible`); the
+        header says so.
     force : bool
         Overwrite files of a previous export that were edited since.
 
