@@ -85,7 +85,7 @@ MIN_MOVE_SAMPLES = 5
 #: Grid maxima within this fraction of an actuator's largest are zoomed into (the grid's under-reading, bounded).
 PEAK_SLACK = 1.0 / (2.0 * POINTS_PER_SCALE**2)
 #: Most grid maxima zoomed into per actuator.
-MAX_PEAKS = 8
+MAX_PEAKS = 4
 #: Zoom levels around a grid maximum, and points per level (each level narrows the bracket by REFINE_POINTS / 2).
 REFINE_LEVELS = 4
 REFINE_POINTS = 17
