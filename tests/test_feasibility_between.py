@@ -2,8 +2,9 @@
 
 * A rest-to-rest move of 0.01 s at 100 Hz falls between two samples: the finer grid sees its 489 m/s
   peak, and a motion shorter than five samples is refused by ``simulate`` and ``export-c`` (exit 2).
-* A circle of 2 mm at 0.015 m/s (below the 0.02 m/s guard floor everywhere) needs more than the
-  wheels give even as the controller computes it at the floor: refused with actuator, time and factor.
+* A circle of 2 mm at 0.015 m/s (below the 0.02 m/s guard floor everywhere) needs 2.79 times what the
+  wheels give: refused with actuator, time and factor; so is a slow car on a curve tighter than it turns,
+  while the rounding of the flat maps at rest is not taken for a need.
 * A peak between two samples is found by the zoom to rounding (against SciPy's bounded Brent search).
 * A factor above 1 never prints as 1, nor a value above its limit as the limit.
 """
@@ -28,7 +29,7 @@ from flatdesign.simulation.feasibility import (
     reference_feasibility,
     require_feasible,
 )
-from flatdesign.simulation.references import Circle, Lemniscate
+from flatdesign.simulation.references import Circle, Composite, Lemniscate
 
 #: The flat maps in floating point against a closed form (relative).
 EXACT_RTOL = 1e-9
@@ -86,6 +87,11 @@ def test_a_move_shorter_than_a_few_samples_is_refused_within_the_limits(tmp_path
         report = feasibility_data(dataclasses.replace(d, reference=ref))
         assert report.within_limits and report.peak_ratio < 0.1
         assert report.feasible is ok and report.too_short is not ok and report.summary()["too_short"] is not ok
+    # a composite path goes on straight after its segments: a short first segment is no short motion
+    line = Composite(speed=0.15, segments=({"type": "line", "length": 1e-3},))
+    assert feasibility_data(dataclasses.replace(d, reference=line)).feasible
+    loop = Composite(speed=0.15, periodic=True, segments=({"type": "arc", "radius": 1e-3, "angle": 2 * math.pi},))
+    assert feasibility_data(dataclasses.replace(d, reference=loop)).too_short  # 0.04 s per lap
     path = _file(tmp_path, "tiny_move.toml", _short_move_text((MIN_MOVE_SAMPLES - 1) * Ts, "[0.0001, 0.0]"))
     assert main(["simulate", "--design", path]) == 2
     err = _one_line(capsys)
@@ -102,22 +108,41 @@ def _tiny_circle(design):
 
 def test_a_slow_tight_circle_below_the_guard_floor_is_refused(tmp_path, capsys):
     d = _tiny_circle(load_design("default"))
-    v, R, floor = d.reference.speed, d.reference.radius, d.controller.guard_floor
-    assert v < floor  # every sample is below the floor: the flat maps are singular all along
+    v, R = d.reference.speed, d.reference.radius
+    assert v < d.controller.guard_floor  # every sample is below the floor: the flat maps are singular all along
     r, b, w_max = d.plant.wheel_radius, d.plant.track_width, d.plant.wheel_speed_max
     report = feasibility_data(d)
     assert np.all(report.singular)
-    # the controller at zero error: omega = (v^2 / R) / floor (rho at the floor), the outer wheel v + b/2 omega
-    outer = (v + 0.5 * b * v * v / (R * floor)) / r
+    outer = v * (1 + b / (2 * R)) / r  # the outer wheel, yaw rate v / R: what following the circle needs
     assert report.peak_actuator == "w_R" and report.peak_ratio == pytest.approx(outer / w_max, rel=EXACT_RTOL)
     assert not report.feasible and not report.too_short
-    with pytest.raises(ParameterError, match=r"\(the controller's, with \|u\| at its floor 0.02 m/s\) needs \|w_R\| = "
-                                             r"14.09 rad/s at t = [0-9.]+ s, 2.11 times its limit 6.67 rad/s"):
+    with pytest.raises(ParameterError, match=r"needs \|w_R\| = 18.64 rad/s at t = [0-9.]+ s \(\|u\| below its guard "
+                                             r"floor 0.02 m/s there\), 2.79 times its limit 6.67 rad/s"):
         require_feasible(d)
     text = builtin_design_text("default").replace("radius = 1.5 ", "radius = 0.002 ").replace(
         "speed = 0.15 ", "speed = 0.015 ").replace("duration = 300.0", "duration = 20.0")
     assert main(["simulate", "--design", _file(tmp_path, "tiny_circle.toml", text)]) == 2
-    assert "2.11 times its limit" in _one_line(capsys)
+    assert "2.79 times its limit" in _one_line(capsys)
+
+
+def test_a_car_on_a_curve_tighter_than_it_turns_is_refused_however_slow():
+    d = load_design("car")
+    slow = dataclasses.replace(d, reference=Circle(radius=0.2, speed=0.03), duration=20.0)
+    assert slow.reference.speed < slow.controller.guard_floor
+    report = feasibility_data(slow)
+    steer = math.atan(d.plant.wheelbase / 0.2)  # the steering angle of the circle, at any speed
+    assert report.peak_actuator == "delta"
+    assert report.peak_ratio == pytest.approx(steer / d.plant.steering_max, rel=EXACT_RTOL) and not report.feasible
+
+
+def test_the_rounding_at_the_start_of_a_move_is_not_a_need():
+    """A sample 1.1e-16 s into a move (0.57 = 57 * 0.01 + 1.1e-16): speed 1e-50 m/s, yaw rate a ratio of roundings."""
+    d = load_design("rest_to_rest")
+    ref = dataclasses.replace(d.reference, start_time=0.57, goal=(1.3, 2.9), move_time=60.0)
+    report = feasibility_data(dataclasses.replace(d, reference=ref, duration=70.0))
+    v = SIGMA_PEAK * math.hypot(1.3, 2.9) / 60.0  # mid-move, straight ahead
+    assert report.peak_time == pytest.approx(30.57)
+    assert report.peak_ratio == pytest.approx(v / d.plant.wheel_radius / d.plant.wheel_speed_max, rel=EXACT_RTOL)
 
 
 def test_the_zoom_finds_the_peak_between_the_samples():
