@@ -15,13 +15,7 @@ import pytest
 from flatdesign.cli import main
 from flatdesign.errors import ParameterError
 from flatdesign.simulation.design import builtin_design_text, load_design
-from flatdesign.simulation.feasibility import (
-    EXACT_FLOOR_FRACTION,
-    LIMIT_RTOL,
-    feasibility_data,
-    reference_feasibility,
-    require_feasible,
-)
+from flatdesign.simulation.feasibility import LIMIT_RTOL, feasibility_data, reference_feasibility, require_feasible
 from flatdesign.simulation.references import Circle, Lemniscate, RestToRest
 
 #: The flat maps in floating point against the closed form (relative).
@@ -113,17 +107,17 @@ def test_just_within_the_limit_passes_and_just_above_fails():
     assert not require_feasible(dataclasses.replace(d, reference=ref), allow=True).feasible
 
 
-def test_rest_is_reported_singular_and_checked_below_the_floor():
+def test_rest_is_reported_singular_and_checked_at_the_floor():
     d = load_design("rest_to_rest")
     report = feasibility_data(d)
     (a0, a1), (b0, b1) = report.singular_intervals
     assert a0 == 0.0 and 5.0 < a1 < 10.0 and 30.0 < b0 < 35.0 and b1 == d.duration
-    # at rest (until 5 s, from 35 s) nothing is checked; on the slow ends of the move, below the guard floor,
-    # the flat maps are, down to EXACT_FLOOR_FRACTION of the floor (nearer zero: at rest to rounding)
-    speed = np.linalg.norm(d.reference.jet(report.t, 1)[:, 1, :], axis=1)
-    checked = speed >= EXACT_FLOOR_FRACTION * report.guard_floor
-    assert np.array_equal(np.isfinite(report.ratios[:, 0]), checked)
-    assert np.all(speed[report.singular & checked] < report.guard_floor) and np.any(report.singular & checked)
+    # at rest (until 5 s, from 35 s) the flat maps are not finite: nothing checked; on the slow ends of the
+    # move, below the guard floor, the controller's feedforward (at the floor) is checked
+    at_rest = (report.t <= 5.0) | (report.t >= 35.0)
+    assert np.all(np.isnan(report.ratios[at_rest]))
+    slow = report.singular & ~at_rest
+    assert np.any(slow) and np.all(np.isfinite(report.ratios[slow]))
     assert report.peak_time == pytest.approx(20.0)  # mid-move: the peak speed of the symmetric polynomial
     # the peak: 2.1875 |goal - start| / move_time at the midpoint, straight ahead (both wheels alike)
     v = 2.1875 * math.hypot(2.0, 1.0) / 30.0

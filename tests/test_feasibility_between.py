@@ -2,9 +2,9 @@
 
 * A rest-to-rest move of 0.01 s at 100 Hz falls between two samples: the finer grid sees its 489 m/s
   peak, and a motion shorter than five samples is refused by ``simulate`` and ``export-c`` (exit 2).
-* A circle of 2 mm at 0.015 m/s (below the 0.02 m/s guard floor everywhere) needs 2.79 times what the
-  wheels give: refused with actuator, time and factor; so is a slow car on a curve tighter than it turns,
-  while the rounding of the flat maps at rest is not taken for a need.
+* A circle of 2 mm at 0.015 m/s (below the 0.02 m/s guard floor everywhere) needs more than the
+  wheels give even as the controller computes it at the floor: refused with actuator, time and factor;
+  the rounding of the flat maps at the start of a move is not taken for a need.
 * A peak between two samples is found by the zoom to rounding (against SciPy's bounded Brent search).
 * A factor above 1 never prints as 1, nor a value above its limit as the limit.
 """
@@ -108,35 +108,27 @@ def _tiny_circle(design):
 
 def test_a_slow_tight_circle_below_the_guard_floor_is_refused(tmp_path, capsys):
     d = _tiny_circle(load_design("default"))
-    v, R = d.reference.speed, d.reference.radius
-    assert v < d.controller.guard_floor  # every sample is below the floor: the flat maps are singular all along
+    v, R, floor = d.reference.speed, d.reference.radius, d.controller.guard_floor
+    assert v < floor  # every sample is below the floor: the flat maps are singular all along
     r, b, w_max = d.plant.wheel_radius, d.plant.track_width, d.plant.wheel_speed_max
     report = feasibility_data(d)
     assert np.all(report.singular)
-    outer = v * (1 + b / (2 * R)) / r  # the outer wheel, yaw rate v / R: what following the circle needs
+    # the controller at zero error: omega = (v^2 / R) / floor (rho at the floor), the outer wheel v + b/2 omega
+    outer = (v + 0.5 * b * v * v / (R * floor)) / r
     assert report.peak_actuator == "w_R" and report.peak_ratio == pytest.approx(outer / w_max, rel=EXACT_RTOL)
     assert not report.feasible and not report.too_short
-    with pytest.raises(ParameterError, match=r"needs \|w_R\| = 18.64 rad/s at t = [0-9.]+ s \(\|u\| below its guard "
-                                             r"floor 0.02 m/s there\), 2.79 times its limit 6.67 rad/s"):
+    with pytest.raises(ParameterError, match=r"\(the controller's, with \|u\| at its floor 0.02 m/s\) needs \|w_R\| = "
+                                             r"14.09 rad/s at t = [0-9.]+ s, 2.11 times its limit 6.67 rad/s"):
         require_feasible(d)
     text = builtin_design_text("default").replace("radius = 1.5 ", "radius = 0.002 ").replace(
         "speed = 0.15 ", "speed = 0.015 ").replace("duration = 300.0", "duration = 20.0")
     assert main(["simulate", "--design", _file(tmp_path, "tiny_circle.toml", text)]) == 2
-    assert "2.79 times its limit" in _one_line(capsys)
-
-
-def test_a_car_on_a_curve_tighter_than_it_turns_is_refused_however_slow():
-    d = load_design("car")
-    slow = dataclasses.replace(d, reference=Circle(radius=0.2, speed=0.03), duration=20.0)
-    assert slow.reference.speed < slow.controller.guard_floor
-    report = feasibility_data(slow)
-    steer = math.atan(d.plant.wheelbase / 0.2)  # the steering angle of the circle, at any speed
-    assert report.peak_actuator == "delta"
-    assert report.peak_ratio == pytest.approx(steer / d.plant.steering_max, rel=EXACT_RTOL) and not report.feasible
+    assert "2.11 times its limit" in _one_line(capsys)
 
 
 def test_the_rounding_at_the_start_of_a_move_is_not_a_need():
-    """A sample 1.1e-16 s into a move (0.57 = 57 * 0.01 + 1.1e-16): speed 1e-50 m/s, yaw rate a ratio of roundings."""
+    """A sample 1.1e-16 s into a move (57 * 0.01 = 0.57 + 1.1e-16): speed 1e-50 m/s, the flat maps' yaw rate a
+    ratio of roundings (1.58 rad/s, 0.57 of the wheel limit); the controller's at the floor is 0."""
     d = load_design("rest_to_rest")
     ref = dataclasses.replace(d.reference, start_time=0.57, goal=(1.3, 2.9), move_time=60.0)
     report = feasibility_data(dataclasses.replace(d, reference=ref, duration=70.0))

@@ -41,14 +41,20 @@ on the sample times and zoomed only.
 
 Where the quantity the linearizing feedback divides by (the plant's
 :class:`~flatdesign.symbolic.plant.SingularityGuard`, e.g. the speed) is
-below the guard floor, the controller evaluates its feedback at the floor.
-The check goes on there with what following the reference exactly needs
-(a slow tight path's wheel speeds, a car's steering angle on a curve
-tighter than it turns), down to :data:`EXACT_FLOOR_FRACTION` of the floor:
-nearer zero the flat maps, which divide by that quantity, are a ratio of
-rounding errors, and the reference is at rest to within them (or passes
-through zero flat velocity); nothing is checked there. The samples below
-the floor are *singular*, listed in the notes.
+below the guard floor, the controller evaluates its feedback at the floor;
+the check goes on there with the feedforward it computes (the flat maps
+with the guarded quantity at the floor: what the actuators are asked for at
+zero tracking error), so a slow tight path is judged too. It is what the
+controller commands, not what following the reference exactly needs, which
+the flat maps give by dividing by the small quantity: that is larger (2.79
+against 2.11 times the wheel limit on a 2 mm circle at 0.015 m/s),
+unbounded where the reference comes to rest on a curve (a car's steering
+angle tends to pi/2 there, over a vanishing distance: no need in practice)
+and a ratio of rounding errors within rounding of rest. A need that does not scale with the pace, such as a car's steering on a
+curve tighter than it turns, is therefore under-read below the floor. Those
+samples are *singular* (listed in the notes); only where the flat maps are
+not finite (the reference at rest, or through zero flat velocity) is
+nothing checked.
 
 :func:`require_feasible` is what the commands call (``simulate``, ``sweep``,
 ``export-c``): an infeasible reference is a
@@ -94,9 +100,6 @@ MAX_PEAKS = 4
 #: Zoom levels around a grid maximum, and points per level (each level narrows the bracket by (REFINE_POINTS - 1) / 2).
 REFINE_LEVELS = 4
 REFINE_POINTS = 17
-#: Below the guard floor the flat maps are checked where ``|q|`` is at least this fraction of the floor; nearer
-#: zero they are a ratio of rounding errors (a sample 1e-16 s into a move can read 1.6 rad/s for a wheel).
-EXACT_FLOOR_FRACTION = 1e-3
 #: The left limit at a joint where the jet steps is taken this far (relative to ``max(1, t)``) before it.
 JOINT_RTOL = 1e-9
 
@@ -122,8 +125,8 @@ class FeasibilityReport:
     Attributes
     ----------
     t : (N,) s, the grid checked (sample times, and finer where the reference is faster)
-    actuators : (N, n_act) feedforward actuator commands (NaN where not checked: the flat maps not finite,
-        or the guarded quantity below :data:`EXACT_FLOOR_FRACTION` times the floor)
+    actuators : (N, n_act) feedforward actuator commands (NaN where the flat maps are not finite; at the
+        singular samples, the controller's: with the guarded quantity at the floor)
     limits : (n_act,) the limits, ``|act_i| <= limits_i``
     names, units : the actuators' names and the limits' units
     singular : (N,) bool, samples where the flat maps are singular (below the guard floor, or not finite)
@@ -247,10 +250,10 @@ class FeasibilityReport:
         i = self._peak[2]
         unit = f" {self.units[i]}" if self.units[i] else ""
         limit = float(self.limits[i])
-        floor = (f" (|{self.guard}| below its guard floor {self.guard_floor:g} {self.guard_unit} there)"
+        floor = (f" (the controller's, with |{self.guard}| at its floor {self.guard_floor:g} {self.guard_unit})"
                  if self._points[3][self._peak[1]] else "")
-        return (f"the feedforward needs |{self.peak_actuator}| = {_digits(abs(self.peak_value), limit, 4)}{unit} at "
-                f"t = {self.peak_time:.4g} s{floor}, {_digits(self.peak_ratio)} times its limit {limit:.4g}{unit}")
+        return (f"the feedforward{floor} needs |{self.peak_actuator}| = {_digits(abs(self.peak_value), limit, 4)}{unit} at "
+                f"t = {self.peak_time:.4g} s, {_digits(self.peak_ratio)} times its limit {limit:.4g}{unit}")
 
     def _short(self) -> str:
         return (f"its motion takes {self.move_time:.4g} s, fewer than {MIN_MOVE_SAMPLES} samples of "
@@ -291,8 +294,8 @@ class FeasibilityReport:
                     else "the flat maps are not finite")
             out.append(f"reference: the flat maps are singular on {len(self.singular_intervals)} interval(s), t in "
                        f"{where} s{more} ({what}: the reference is at or near rest); the controller evaluates its "
-                       f"feedback at the floor there; the feedforward is checked there too, except below "
-                       f"{EXACT_FLOOR_FRACTION:g} times the floor (at rest to rounding)")
+                       f"feedback at the floor there, and the feedforward is checked as it computes it (not at all "
+                       f"where the reference is at rest)")
         return out
 
 
@@ -303,27 +306,42 @@ def _limit_units(model, loop):
     return tuple(by_symbol.get(limits[a], "") for a in loop.actuators)
 
 
-def _actuators(loop, reference, t, params, chart, guard, floor):
-    """Feedforward actuator commands at ``t`` (NaN where not checked) and the singular mask.
+def _actuators(loop, reference, t, params, chart, guard, floor, sign):
+    """Feedforward actuator commands at ``t`` and the singular mask.
 
-    Singular: the guarded quantity ``q`` below the floor, or the flat maps not finite. Below the floor
-    the flat maps are checked down to :data:`EXACT_FLOOR_FRACTION` of it; nearer zero not at all.
+    Below the floor, the controller's command at zero tracking error: ``rho`` at the guarded quantity
+    ``sign(q) max(|q|, floor)`` (as :mod:`flatdesign.control.controller` guards it), the plant inputs from
+    the actual prolongation states.
     """
-    ff = loop.feedforward(reference.vector(t, loop.order), params, chart)
+    jet = reference.vector(t, loop.order)
+    ff = loop.feedforward(jet, params, chart)
     act = ff["act"]
     singular = ~np.all(np.isfinite(act), axis=1)
     if guard is None or floor is None:
         return act, singular
+    x, zeta = ff["x"], ff["zeta"]
     if guard.quantity in loop.plant_states:
-        q = ff["x"][:, loop.plant_states.index(guard.quantity)]
+        where, k = x, loop.plant_states.index(guard.quantity)
     else:
-        q = ff["zeta"][:, loop.prolongation_states.index(guard.quantity)]
+        where, k = zeta, loop.prolongation_states.index(guard.quantity)
+    q = where[:, k]
     with np.errstate(invalid="ignore"):
-        singular |= ~(np.abs(q) >= floor)
-        rounding = ~(np.abs(q) >= EXACT_FLOOR_FRACTION * floor)
-    if np.any(rounding):
-        act = act.copy()
-        act[rounding] = np.nan
+        low = ~(np.abs(q) >= floor)
+    singular |= low
+    fix = low & np.all(np.isfinite(act), axis=1)
+    if np.any(fix):
+        n = int(np.count_nonzero(fix))
+        xg, zg = x[fix].copy(), zeta[fix].copy()
+        guarded = xg if where is x else zg
+        qk = guarded[:, k]
+        guarded[:, k] = np.where(qk > 0, np.maximum(qk, floor), np.where(qk < 0, np.minimum(qk, -floor), sign * floor))
+        m, r = loop.flat_dimension, loop.order
+        P = np.tile(np.asarray(params, dtype=float)[:, None], (1, n))
+        with np.errstate(all="ignore"):
+            w = loop.feedback.map(n)(xg.T, zg.T, jet[fix, m * r:].T, P)
+            u = loop.plant_input_function.map(n)(zeta[fix].T, w)
+            act = act.copy()
+            act[fix] = np.array(loop.actuator_commands.map(n)(u, P)).T.reshape(n, -1)
     return act, singular
 
 
@@ -368,10 +386,10 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
     if sample_time is not None and t.size:
         spacing = float(np.max(np.diff(t))) if t.size > 1 else float(sample_time)
         t = np.union1d(t, between_times(reference, float(t[0]), float(t[-1]), spacing))
-        move = _move_time(reference, float(t[0]), float(t[-1]))
+        move = _move_time(reference, float(t[-1]))
 
     def evaluate(times):
-        return _actuators(loop, reference, times, params, chart, guard, floor)
+        return _actuators(loop, reference, times, params, chart, guard, floor, float(direction))
 
     act, singular = evaluate(t)
     zoom = _zoom(t, np.abs(act) / limits[None, :], limits, evaluate) if sample_time is not None else ()
@@ -519,8 +537,8 @@ def between_times(reference, lo: float, hi: float, spacing: float) -> np.ndarray
     return np.unique(t[(t >= lo) & (t <= hi)])
 
 
-def _move_time(reference, lo, hi):
-    """The time the reference's motion spans (a move, a path to rest, a period) if it starts by ``hi``.
+def _move_time(reference, end):
+    """The time the reference's motion spans (a move, a path to rest, a period) if it starts by ``end``.
 
     ``None``: the motion has no end (a line, a composite path that is not periodic) or the type is unknown.
     """
@@ -537,7 +555,7 @@ def _move_time(reference, lo, hi):
         start, span = 0.0, reference.total_duration
     else:  # a line, a composite path that goes on straight after its segments, a type this module does not know
         return None
-    return float(span) if start <= hi else None
+    return float(span) if start <= end else None
 
 
 def _sample_times(design, duration=None):
