@@ -441,6 +441,35 @@ def test_merge_of_a_records_file_says_what_it_is(tmp_path, capsys):
     assert len(err) == 1 and "records file" not in err[0], err  # any other binary: read_text's own message
 
 
+def test_another_sweeps_rows_under_a_swapped_header_are_refused_in_one_line(tmp_path, capsys):
+    """Seed-8 rows under the header of a seed-7 file are never reported as seed 7's runs."""
+    from flatdesign.simulation import sweep_records
+    seven, eight = tmp_path / "s7.rec", tmp_path / "s8.rec"
+    for path, seed in ((seven, "7"), (eight, "8")):
+        assert main(["sweep", "--runs", "4", "--duration", "1", "--seed", seed, "--records", str(path)]) == 0
+    with open(seven, "rb") as fh:
+        header = fh.read(sweep_records.HEADER_BYTES)
+    with open(eight, "r+b") as fh:
+        fh.write(header)
+    assert read_header(eight)["seed"] == 7
+    capsys.readouterr()
+    assert main(["sweep", "--resume", str(eight), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "4 rows none of which belongs to it" in err[0] and str(eight) in err[0], err
+    assert main(["sweep", "--resume", str(seven), "--json"]) == 0  # its own header's rows: finished, resumed as is
+    assert json.loads(capsys.readouterr().out)["runs"] == 4
+
+
+def test_records_of_an_earlier_format_are_refused_in_one_line(tmp_path, capsys):
+    path = tmp_path / "r.rec"
+    assert main(["sweep", "--runs", "2", "--duration", "1", "--records", str(path)]) == 0
+    _rewrite_header(path, version=1)
+    capsys.readouterr()
+    assert main(["sweep", "--resume", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "format version 2, got 1 (an earlier flatdesign's" in err[0], err
+
+
 @pytest.mark.parametrize("change, field", [({"runs_total": -5}, "header runs_total"), ({"seed": "x"}, "header seed"),
                                            ({"spec": {"heading_offset_rad": 99.0}}, "header spec.heading_offset_rad"),
                                            ({"spec": {"duration": -1.0}}, "header spec.duration")])

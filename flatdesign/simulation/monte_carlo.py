@@ -709,6 +709,7 @@ def _resume_store(path, layout, header, first, slots):
         if (store.first, store.slots) != (first, slots):  # an edited header: its slots are not this sweep's runs
             raise ParameterError(f"{where}: expected slots for runs {first}..{first + slots - 1}, got runs "
                                  f"{store.first}..{store.first + store.slots - 1} in its header (edited?)")
+        store.check_rows_belong()
     except BaseException:
         store.close()
         raise

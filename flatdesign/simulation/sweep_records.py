@@ -19,7 +19,10 @@ runs is written column by column with ``pwrite``, its row checksums
 (:func:`row_checksums`) next and its ``done`` flags last, so a run counts
 as finished only once every number of it is on disk: an interrupted or
 killed sweep leaves a file that ``--resume`` continues, re-running any row
-whose checksum does not match (a torn write).
+whose checksum does not match (a torn write). The checksums are keyed by
+the whole header (:func:`header_key`: fingerprint, seed, runs, slots), so
+another sweep's rows under this header never count as this sweep's runs: a
+file none of whose finished rows belongs to its header is refused.
 
 Examples
 --------
@@ -32,6 +35,7 @@ Examples
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import stat
@@ -40,11 +44,11 @@ import numpy as np
 
 from flatdesign.errors import OutputPathError, ParameterError
 
-__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "percentiles", "read_header",
-           "looks_like_records",
+__all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "header_key", "percentiles",
+           "read_header", "looks_like_records",
            "check_new_records"]
 
-RECORDS_VERSION = 1
+RECORDS_VERSION = 2
 _MAGIC = b"FLATDESIGN-SWEEP-RECORDS\n"
 #: Bytes reserved for the magic line and the JSON header (the spec and the column list fit with room).
 HEADER_BYTES = 65536
@@ -64,17 +68,25 @@ def _words(values) -> np.ndarray:
     return words.reshape(len(arr), -1)
 
 
-def row_checksums(columns: dict) -> np.ndarray:
-    """FNV-1a-style 64-bit hash of each row over ``columns`` (name -> array), in sorted name order.
+def header_key(header: dict) -> int:
+    """A 64-bit key of ``header`` (its canonical JSON's SHA-256), which :func:`row_checksums` hashes first."""
+    text = json.dumps(header, sort_keys=True, separators=(",", ":"), default=str)
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
+
+
+def row_checksums(columns: dict, key: int = 0) -> np.ndarray:
+    """FNV-1a-style 64-bit hash of each row over ``key`` then ``columns`` (name -> array), in sorted name order.
 
     It tells a complete row from a torn one (or an edited one, if nobody
-    recomputed the hash); it is not a signature.
+    recomputed the hash), and, keyed by :func:`header_key`, a row of this
+    header's sweep from another sweep's; it is not a signature.
     """
-    h = None
+    n = len(next(iter(columns.values())))
+    h = np.full(n, _FNV_OFFSET, dtype=np.uint64)
     with np.errstate(over="ignore"):
+        h = (h ^ np.uint64(key)) * _FNV_PRIME
         for name in sorted(columns):
             for word in _words(columns[name]).T:
-                h = np.full(len(word), _FNV_OFFSET, dtype=np.uint64) if h is None else h
                 h = (h ^ word) * _FNV_PRIME
     h = h ^ (h >> np.uint64(29))
     return h | np.uint64(1)  # never 0: an unwritten (zero) row never matches
@@ -101,6 +113,7 @@ class RecordStore:
         self.layout = {k: (np.dtype(v[0]).str, int(v[1])) for k, v in layout.items()}
         self.first, self.slots = int(first), int(slots)
         self.header = dict(header or {})
+        self._key = header_key(self.header)
         self.path, self._fd, self._offsets = path, fd, offsets
         self._mem = None
         if fd is None:
@@ -129,6 +142,7 @@ class RecordStore:
                     slots=int(slots),
                     columns=[[k, np.dtype(dt).str, int(w), offsets[k]] for k, (dt, w) in cols.items()])
         text = _MAGIC + json.dumps(head, allow_nan=False).encode() + b"\n"
+        head = json.loads(text[len(_MAGIC):])  # as open() will read it back, so the rows' key is the same
         if len(text) > HEADER_BYTES:
             raise ParameterError(f"records: expected a header within {HEADER_BYTES} bytes, got {len(text)}")
         try:
@@ -188,7 +202,7 @@ class RecordStore:
         if not 0 <= slot <= self.slots - n:
             raise ParameterError(f"slot: expected a batch within 0..{self.slots - 1}, got {slot}..{slot + n - 1}")
         columns = {k: np.ascontiguousarray(columns[k], dtype=dt) for k, (dt, _) in self.layout.items()}
-        columns.update(check=row_checksums(columns), done=np.ones(n, dtype=np.uint8))
+        columns.update(check=row_checksums(columns, self._key), done=np.ones(n, dtype=np.uint8))
         for name, (dt, w) in self._all_columns().items():  # check, then done, last
             data = columns[name]
             if self._mem is not None:
@@ -230,9 +244,30 @@ class RecordStore:
             done = self._read("done", lo, hi) == 1
             if done.any():
                 rows = {k: self._read(k, lo, hi) for k in self.layout}
-                done &= row_checksums(rows) == self._read("check", lo, hi)
+                done &= row_checksums(rows, self._key) == self._read("check", lo, hi)
             out[lo:hi] = done
         return out
+
+    def check_rows_belong(self) -> None:
+        """Refuse a file whose rows marked done are all another header's (stops at the first row of this one).
+
+        A torn row among this sweep's rows is only run again (see
+        :meth:`done_mask`); rows of which not one has this header's key are
+        another sweep's, and reporting them under this header would be wrong.
+        """
+        flagged = 0
+        for lo in range(0, self.slots, _BLOCK_ROWS):
+            hi = min(self.slots, lo + _BLOCK_ROWS)
+            done = self._read("done", lo, hi) == 1
+            if done.any():
+                rows = {k: self._read(k, lo, hi) for k in self.layout}
+                if (done & (row_checksums(rows, self._key) == self._read("check", lo, hi))).any():
+                    return
+                flagged += int(done.sum())
+        if flagged:
+            raise ParameterError(f"resume: {self.path}: expected finished rows of the sweep its header names, got "
+                                 f"{flagged} rows none of which belongs to it (another sweep's rows, or an edited "
+                                 "header): remove it and run the sweep again")
 
     def done_count(self) -> int:
         return int(self.done_mask().sum())
@@ -315,8 +350,10 @@ def _open_header(path, mode):
         except (ValueError, RecursionError):
             raise ParameterError(f"{where}: expected its JSON header, got a damaged one") from None
         if not isinstance(head, dict) or head.get("version") != RECORDS_VERSION:
-            raise ParameterError(f"{where}: expected records of format version {RECORDS_VERSION}, got "
-                                 f"{head.get('version') if isinstance(head, dict) else 'none'}")
+            got = head.get("version") if isinstance(head, dict) else "none"
+            older = " (an earlier flatdesign's, whose rows are not tied to their header: run the sweep again)" \
+                if _is_int(got) and 0 < got < RECORDS_VERSION else ""
+            raise ParameterError(f"{where}: expected records of format version {RECORDS_VERSION}, got {got}{older}")
     except BaseException:
         os.close(fd)
         raise
