@@ -17,8 +17,13 @@ cache only loads what the calling user alone could have written:
   user and not writable by group or others, and each of its parents must be
   owned by the user or root and not writable by group or others, unless
   sticky like ``/tmp`` (the checks use ``lstat``). An unusable
-  ``$FLATDESIGN_CACHE_DIR`` is an error naming it; an unusable
-  ``~/.cache/flatdesign`` silently moves on to the fallback. A pre-existing
+  ``$FLATDESIGN_CACHE_DIR`` is an error naming it wherever a library is
+  needed; where none is (a cached result, below) it is a one-line note on
+  stderr, once per process, and the result is computed uncached. An unusable
+  ``~/.cache/flatdesign`` silently moves on to the fallback. A
+  ``$FLATDESIGN_CACHE_DIR`` you cannot write is usable read-only: trusted,
+  complete entries are loaded without a write, and building a missing one is
+  an error naming the directory. A pre-existing
   fallback must be a directory of the user with mode 0700; if it is not (a
   squatter), a fresh private temporary directory is used for this process,
   with a one-line note on stderr.
@@ -31,7 +36,9 @@ cache only loads what the calling user alone could have written:
   a one-line note on stderr; an entry without a sidecar (an older flatdesign
   built it, or a crash came between the two renames) is rebuilt quietly. A
   per-entry lock file serializes concurrent builds of one entry (pytest-xdist
-  workers, cluster nodes).
+  workers, cluster nodes); a verified entry is loaded without it. Something
+  other than a file where the cache writes one (a directory where a source,
+  a library or a lock file goes) is an error naming it, never overwritten.
 * **Cached results** (:func:`cached_result`: a plant's symbolic derivation,
   seconds of SymPy per process otherwise) are pickles, which run code when
   loaded, so they are held to the same rules as libraries: a regular file of
@@ -86,6 +93,7 @@ _SIDECAR = ".sha256"
 _NO_SIDECAR = "it has no checksum file"
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 _private_fallbacks: dict = {}  # uid -> per-process directory used when the fallback is squatted
+_noted_unusable: set = set()  # $FLATDESIGN_CACHE_DIR values already reported as unusable for cached results
 
 
 def _uid() -> int:
@@ -96,8 +104,8 @@ def _note(text: str) -> None:
     print(f"flatdesign: note: {text}", file=sys.stderr)
 
 
-def _unsafe_dir(path: Path, uid: int, private_mode: bool = False) -> str | None:
-    """Why ``path`` (absolute, links resolved) cannot hold trusted code, or ``None``."""
+def _unsafe_dir(path: Path, uid: int, private_mode: bool = False, writable: bool = True) -> str | None:
+    """Why ``path`` (absolute, links resolved) cannot hold trusted code, or ``None`` (``writable``: for building too)."""
     try:
         st = os.lstat(path)
     except OSError as exc:
@@ -124,7 +132,9 @@ def _unsafe_dir(path: Path, uid: int, private_mode: bool = False) -> str | None:
             return f"its parent {parent} is owned by uid {pst.st_uid}, neither you nor root"
         if pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX:
             return f"its parent {parent} is writable by group or others and not sticky"
-    if not os.access(path, os.W_OK | os.X_OK):
+    if not os.access(path, os.R_OK | os.X_OK):
+        return "it is not readable"
+    if writable and not os.access(path, os.W_OK):
         return "it is not writable"
     return None
 
@@ -147,13 +157,13 @@ def _make_private(path: Path) -> str | None:
     return None
 
 
-def _checked(path: Path, uid: int) -> tuple:
+def _checked(path: Path, uid: int, writable: bool = True) -> tuple:
     """``(resolved path, None)`` if ``path`` is usable, else ``(path, reason)``; creates it if missing."""
     reason = _make_private(path)
     if reason:
         return path, reason
     real = Path(os.path.realpath(path))
-    return real, _unsafe_dir(real, uid)
+    return real, _unsafe_dir(real, uid, writable=writable)
 
 
 def _fallback(uid: int) -> Path:
@@ -204,7 +214,7 @@ def cache_dir() -> Path:
     uid = _uid()
     env = os.environ.get(CACHE_ENV, "")
     if env:
-        real, reason = _checked(Path(env), uid)
+        real, reason = _checked(Path(env), uid, writable=False)  # read-only: its entries may be loaded
         if reason:
             raise CompilerError(f"{CACHE_ENV}: expected a directory of yours that nobody else can write, "
                                 f"got {env} ({reason})")
@@ -324,16 +334,34 @@ def _entry_lock(directory: Path, entry: str):
     except ImportError:  # pragma: no cover - not POSIX: no cross-process lock
         yield
         return
-    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    lock = directory / f".{entry}.lock"
     try:
-        fd = os.open(directory / f".{entry}.lock", flags, 0o600)
+        fd = os.open(lock, flags, 0o600)
     except OSError as exc:
-        raise CompilerError(f"{CACHE_ENV}: cannot lock {directory / entry} ({exc.strerror})") from None
+        raise CompilerError(f"{CACHE_ENV}: cannot build {entry} in {directory}: expected its lock file {lock} "
+                            f"to be a file it can open, got {_what_is(lock, exc)}") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:
         os.close(fd)  # releases the lock
+
+
+def _what_is(path: Path, exc: OSError) -> str:
+    """What stopped a write to ``path``: something other than a regular file there, or the error's reason."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        st = None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        from flatdesign.files import file_kind
+        return f"{file_kind(st.st_mode)} there (remove it)"
+    return exc.strerror or type(exc).__name__
+
+
+def _cache_write_error(path: Path, exc: OSError) -> CompilerError:
+    return CompilerError(f"{CACHE_ENV}: cannot write {path} in the compile cache: {_what_is(path, exc)}")
 
 
 def _write_private(path: Path, data: bytes, mode: int = 0o600) -> None:
@@ -393,13 +421,21 @@ def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | Non
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     directory = cache_dir()
     target = directory / f"{name}-{digest.hexdigest()[:20]}.so"
+    if verify_entry(target) is None:  # complete and trusted: no lock, no write (a read-only cache works)
+        return target
     with _entry_lock(directory, target.name):
         reason = verify_entry(target)
         if reason is None:
             return target
+        if os.path.isdir(target) and not os.path.islink(target):  # never replaced (a rename cannot)
+            raise _cache_write_error(target, IsADirectoryError())
         if reason not in ("missing", _NO_SIDECAR):
             _note(f"compile cache: rebuilding {target} ({reason})")
-        fd, tmp = tempfile.mkstemp(suffix=".so.tmp", prefix=f".{name}-", dir=directory)
+        try:
+            fd, tmp = tempfile.mkstemp(suffix=".so.tmp", prefix=f".{name}-", dir=directory)
+        except OSError as exc:
+            raise CompilerError(f"{CACHE_ENV}: cannot build {target.name} in {directory} "
+                                f"({exc.strerror or exc})") from None
         os.close(fd)
         cmd = [compiler, *cflags, "-shared", *[f"-I{d}" for d in include_dirs],
                *map(str, sources), "-o", tmp, *ldflags]
@@ -410,12 +446,19 @@ def build_shared(sources, include_dirs=(), cflags=MATCHING_CFLAGS, cc: str | Non
             os.chmod(tmp, 0o700)  # the linker may have applied a group-writable umask
             with open(tmp, "rb") as fh:
                 checksum = hashlib.sha256(fh.read()).hexdigest()
-            os.replace(tmp, target)  # atomic: readers see either no file or a complete one
+            try:
+                os.replace(tmp, target)  # atomic: readers see either no file or a complete one
+            except OSError as exc:
+                raise _cache_write_error(target, exc) from None
         finally:
             if os.path.lexists(tmp):
                 os.unlink(tmp)
         # Written after the library: a crash in between leaves an entry that is rebuilt, never trusted.
-        _write_private(target.with_name(target.name + _SIDECAR), f"{checksum}  {target.name}\n".encode())
+        sidecar = target.with_name(target.name + _SIDECAR)
+        try:
+            _write_private(sidecar, f"{checksum}  {target.name}\n".encode())
+        except OSError as exc:
+            raise _cache_write_error(sidecar, exc) from None
     return target
 
 
@@ -442,7 +485,10 @@ def build_shared_from_source(source: str, name: str, cflags=MATCHING_CFLAGS,
     path = directory / f"{name}-{digest}.c"
     existing, _ = _read_verified(path, _uid(), limit=len(data) + 1)
     if existing != data:
-        _write_private(path, data)
+        try:
+            _write_private(path, data)
+        except OSError as exc:
+            raise _cache_write_error(path, exc) from None
     return build_shared([path, *libraries], cflags=cflags, cc=cc, name=name)
 
 
@@ -473,8 +519,9 @@ def cached_result(name: str, key: bytes, compute, expected_type):
     trust model: it is loaded only if it is a regular file of the user that
     nobody else can write and its payload matches the SHA-256 it carries),
     keyed by ``key`` and the package's code (:func:`_code_identity`). A
-    result that cannot be pickled, or a cache that cannot be written or is
-    unusable (:func:`cache_dir` refuses it), is simply not kept.
+    result that cannot be pickled, or a cache that cannot be written, is
+    simply not kept; an unusable cache directory (:func:`cache_dir` refuses
+    it) is not used either, with a one-line note on stderr once per process.
 
     Examples
     --------
@@ -486,7 +533,11 @@ def cached_result(name: str, key: bytes, compute, expected_type):
     digest = hashlib.sha256(_code_identity() + b"\0" + key).hexdigest()[:24]
     try:
         path = cache_dir() / f"{name}-{digest}.pickle"
-    except CompilerError:  # no usable cache directory: a result needs none (code does, and says so there)
+    except CompilerError as exc:  # no usable cache directory: a result needs none (code does: an error there)
+        env = os.environ.get(CACHE_ENV, "")
+        if env not in _noted_unusable:
+            _noted_unusable.add(env)
+            _note(f"{exc}; cached results are computed without it")
         return compute()
     data, _ = _read_verified(path, _uid(), limit=MAX_RESULT_BYTES + 33)
     if data is not None and 32 < len(data) <= MAX_RESULT_BYTES + 32 and hashlib.sha256(data[32:]).digest() == data[:32]:

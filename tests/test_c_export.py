@@ -142,6 +142,24 @@ def test_every_builtin_design_exports_or_is_refused_for_its_reason(designs, tmp_
         assert reason.split(" (")[0] in header
 
 
+@pytest.mark.skipif(not shutil.which("make"), reason="make not available")
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_the_example_refuses_a_bad_duration_in_one_line(exports, tmp_path, precision):
+    """A NaN, infinite, huge (its sample count would overflow), zero, negative or unparsable duration: exit 2,
+    one line on stderr, nothing on stdout; a short valid one runs its samples."""
+    exe = build_example(exports[("pd", precision)], tmp_path)
+    for argv in (["nan"], ["inf"], ["-inf"], ["1e308"], ["3e9"], ["-5"], ["0"], ["-0"], ["abc"], ["10x"], [""],
+                 ["1", "2"]):
+        run = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=60)
+        err = run.stderr.strip().splitlines()
+        assert run.returncode == 2 and run.stdout == "" and len(err) == 1, (argv, run)
+        assert err[0].startswith("fd_example: ") and "expected" in err[0], (argv, err)
+        if len(argv) == 1:
+            assert "duration_s: expected a finite number of seconds > 0" in err[0] and f"got '{argv[0]}'" in err[0]
+    run = subprocess.run([str(exe), "0.05"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and summary_of(run.stdout)["samples"] == 6, run.stderr  # t = 0, Ts, ..., 0.05 s
+
+
 def test_the_fixtures_cover_both_outer_loop_shapes_and_an_uncertified_design(designs, exports):
     assert designs["pd"].controller_config().outer_order == 0
     assert designs["default"].controller_config().outer_order == 1
@@ -698,6 +716,48 @@ def test_init_clamps_to_the_rim_speed_so_the_controller_recovers(c_pid, speed):
     c_pid._lib.fd_init(c_pid._state, ctypes.c_double(speed))
     u = c_pid.state[0]
     assert abs(u) <= 0.033 * 6.67 and (u == 0.0 if not math.isfinite(speed) else abs(u) == pytest.approx(0.22011))
+    _, code = c_pid.step_plain([1.5, 0.0, math.pi / 2], [1.5, 0, 0, 0.15, -0.015, 0])
+    assert code >= 0
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -1e30, 1e300])
+@pytest.mark.parametrize("name", BUILTIN)
+def test_state_set_refuses_a_state_the_step_never_recovers_from(exports, designs, name, bad):
+    """fd_state_set with NaN, Inf or an entry of 1e30 or more (or a negative age) returns FD_BAD_INPUT and
+    keeps the old state, so the next step is valid; every state fd_state_get gives is taken back unchanged."""
+    design = designs[name]
+    ctrl = CController(exports[(name, "double")])
+    x, ref = _nominal(design)
+    ctrl.reset(design.initial.prolongation())
+    ctrl.step(x, ref)
+    good, saved = ctrl.state_bytes(), ctrl.state
+    ctrl.state = saved  # a saved state restores exactly
+    assert ctrl.state_bytes() == good
+    wrong = [(slot, bad) for slot in range(saved.size)] + [(saved.size - 1, -1.0)]
+    for slot, value in wrong:
+        v = saved.copy()
+        v[slot] = value
+        assert ctrl._lib.fd_state_set(ctrl._state, ctrl._ptr(v)) == FD_BAD_INPUT, slot
+        assert ctrl.state_bytes() == good, slot
+        with pytest.raises(ParameterError, match="fd_state_set refused it, the state is unchanged"):
+            ctrl.state = v
+    assert ctrl._lib.fd_state_set(None, ctrl._ptr(saved)) == FD_BAD_INPUT
+    assert ctrl._lib.fd_state_set(ctrl._state, None) == FD_BAD_INPUT and ctrl.state_bytes() == good
+    _, code = ctrl.step_plain(x, ref)
+    assert code != FD_BAD_INPUT
+
+
+@pytest.mark.parametrize("speed", [3.3e28, -1e29])
+def test_state_set_clamps_a_carried_input_as_init_does(c_pid, speed):
+    """A speed beyond the rim speed (but below 1e30) is clamped, as fd_init does: the controller recovers."""
+    c_pid._lib.fd_init(c_pid._state, ctypes.c_double(speed))
+    by_init = c_pid.state[0]
+    assert by_init == math.copysign(by_init, speed) and abs(by_init) == pytest.approx(0.22011)
+    c_pid.reset(0.0)
+    v = c_pid.state
+    v[0] = speed
+    c_pid.state = v
+    assert c_pid.state[0] == by_init
     _, code = c_pid.step_plain([1.5, 0.0, math.pi / 2], [1.5, 0, 0, 0.15, -0.015, 0])
     assert code >= 0
 

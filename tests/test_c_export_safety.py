@@ -14,6 +14,9 @@ import hashlib
 import json
 import os
 import shutil
+import stat
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -28,6 +31,8 @@ from flatdesign.export.c_runtime import CController
 from flatdesign.export.out_dir import JOURNAL, MANIFEST
 
 pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler (gcc or clang)")
+#: A bound on one export-c in a subprocess (a blocked open would never end; this is not a speed check).
+EXPORT_TIMEOUT_S = 300
 
 
 @pytest.fixture(scope="module")
@@ -314,6 +319,30 @@ def test_a_target_that_is_a_directory_or_a_folder_that_is_a_file(exported, capsy
     assert str(exported / "Makefile") in _one_line_error(capsys)
     (exported / "Makefile").rmdir()
     assert cli_main(["export-c", "--out", str(exported), "--design", "default"]) == 0
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_manifest_that_is_a_fifo_is_refused_at_once_not_waited_on(exported):
+    """Opened for reading, a FIFO blocks until a writer comes: export-c must neither wait nor write."""
+    (exported / MANIFEST).unlink()
+    os.mkfifo(exported / MANIFEST)
+    before = _tree(exported)
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    proc = subprocess.run([sys.executable, "-m", "flatdesign", "export-c", "--out", str(exported), "--design", "default"],
+                          capture_output=True, text=True, timeout=EXPORT_TIMEOUT_S, env=env)
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(err) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"{MANIFEST} is a FIFO (named pipe), not a regular file" in err[0] and str(exported) in err[0], err
+    assert _tree(exported) == before and stat.S_ISFIFO(os.lstat(exported / MANIFEST).st_mode)
+
+
+def test_a_manifest_that_is_a_directory_is_refused_in_one_line(exported, capsys):
+    (exported / MANIFEST).unlink()
+    (exported / MANIFEST).mkdir()
+    before = _tree(exported)
+    assert cli_main(["export-c", "--out", str(exported), "--design", "default"]) == 2
+    assert f"{MANIFEST} is a directory, not a regular file" in _one_line_error(capsys)
+    assert _tree(exported) == before
 
 
 # --------------------------------------------------------------------------- text that reaches C

@@ -2,9 +2,11 @@
 
 import ctypes
 import os
+import shutil
 import subprocess
 import sys
 import uuid
+from pathlib import Path
 
 import pytest
 
@@ -179,13 +181,112 @@ def test_private_fallback_is_created_with_mode_0700(tmp_path, monkeypatch):
     assert used == tmp_path / f"flatdesign-{os.getuid()}" and oct(used.stat().st_mode & 0o777) == "0o700"
 
 
-def test_foreign_entry_in_own_directory_is_rebuilt(cache, capsys):
+def _owned_by_someone_else(monkeypatch, path):
+    """``path`` as another user's file: ``chown`` as root; else its ``fstat`` says so (the same inode only)."""
+    if os.getuid() == 0:
+        os.chown(path, OTHER_UID, -1)
+        return
+    st = os.stat(path)
+    real = os.fstat
+
+    def fstat(fd):
+        got = real(fd)
+        if (got.st_dev, got.st_ino) != (st.st_dev, st.st_ino):
+            return got
+        fields = list(got[:10])
+        fields[4] = OTHER_UID  # st_uid
+        return os.stat_result(fields)
+    monkeypatch.setattr(cc.os, "fstat", fstat)
+
+
+def test_foreign_entry_in_own_directory_is_rebuilt(cache, capsys, monkeypatch):
     src = _source(10)
     lib = cc.build_shared_from_source(src, "t")
-    os.chown(lib, OTHER_UID, -1) if os.getuid() == 0 else pytest.skip("chown needs root")
+    _owned_by_someone_else(monkeypatch, lib)
     assert "owned by uid" in cc.verify_entry(lib)
     assert _call(cc.build_shared_from_source(src, "t"), src) == 10
     assert "rebuilding" in capsys.readouterr().err
+
+
+def _entry_paths(cache, src, name):
+    """The cached source, library and lock file that ``build_shared_from_source(src, name)`` uses."""
+    lib = cc.build_shared_from_source(src, name)
+    source = next(cache.glob(f"{name}-*.c"))
+    return {"source": source, "library": lib, "lock": cache / f".{lib.name}.lock"}
+
+
+@pytest.mark.parametrize("where", ["source", "library", "lock"])
+def test_a_directory_where_the_cache_writes_a_file_is_one_line_not_a_traceback(cache, capsys, where):
+    """Never replaced or followed: one line naming it (the CLI prints it, exit 2), every run; a library is
+    then built once the directory is gone."""
+    src = _source(12)
+    paths = _entry_paths(cache, src, "d")
+    for p in paths.values():
+        if p.name.endswith(".so"):
+            p.with_name(p.name + ".sha256").unlink()  # the library must be built again
+        p.unlink()
+    paths[where].mkdir()
+    (paths[where] / "keep").write_text("the user's")
+    capsys.readouterr()
+    for _ in range(2):
+        with pytest.raises(CompilerError) as info:
+            cc.build_shared_from_source(src, "d")
+        text = str(info.value)
+        assert "\n" not in text and text.startswith(cc.CACHE_ENV) and str(paths[where]) in text, text
+        assert "a directory there (remove it)" in text, text
+    assert (paths[where] / "keep").read_text() == "the user's" and capsys.readouterr().err == ""
+    shutil.rmtree(paths[where])
+    assert _call(cc.build_shared_from_source(src, "d"), src) == 12
+
+
+def _read_only(monkeypatch, directory):
+    """``directory`` made read-only; as root (who writes anyway) its refusals are those a user would meet."""
+    directory.chmod(0o500)
+    monkeypatch.setattr(cc.os, "access", lambda p, mode, _real=os.access: not (mode & os.W_OK) and _real(p, mode))
+    if os.getuid() == 0:
+        real = cc.tempfile.mkstemp
+
+        def mkstemp(*args, dir=None, **kwargs):
+            if dir is not None and Path(dir) == directory:
+                raise PermissionError(13, "Permission denied")
+            return real(*args, dir=dir, **kwargs)
+        monkeypatch.setattr(cc.tempfile, "mkstemp", mkstemp)
+
+
+def _listing(directory):
+    return sorted((p.name, p.stat().st_mtime_ns, p.stat().st_size) for p in directory.iterdir())
+
+
+def test_a_read_only_cache_that_holds_every_library_is_used(cache, monkeypatch, capsys):
+    """Loading a trusted, complete entry needs no write; building a missing one is one line naming the directory."""
+    src = _source(13)
+    lib = cc.build_shared_from_source(src, "r")
+    before = _listing(cache)
+    _read_only(monkeypatch, cache)
+    try:
+        assert cc.cache_dir() == cache
+        assert cc.build_shared_from_source(src, "r") == lib and _call(lib, src) == 13
+        assert _listing(cache) == before and capsys.readouterr().err == ""
+        other = _source(14)
+        with pytest.raises(CompilerError, match=f"^{cc.CACHE_ENV}: cannot write .* in the compile cache: "
+                                                "Permission denied$"):
+            cc.build_shared_from_source(other, "r")  # its source cannot even be kept
+    finally:
+        cache.chmod(0o700)
+
+
+def test_a_read_only_cache_without_the_library_says_it_cannot_build_it(cache, monkeypatch):
+    src = _source(15)
+    lib = cc.build_shared_from_source(src, "q")
+    lib.with_name(lib.name + ".sha256").unlink()
+    lib.unlink()
+    _read_only(monkeypatch, cache)
+    try:
+        with pytest.raises(CompilerError, match=f"^{cc.CACHE_ENV}: cannot build {lib.name} in {cache} "
+                                                r"\(Permission denied\)$"):
+            cc.build_shared_from_source(src, "q")
+    finally:
+        cache.chmod(0o700)
 
 
 def test_unusable_env_directory_is_one_line_exit_2_in_the_cli(tmp_path):
@@ -283,10 +384,16 @@ def test_an_unusable_cache_directory_only_leaves_a_result_uncached(tmp_path, mon
     with pytest.raises(CompilerError):
         cc.cache_dir()
     calls = []
+    monkeypatch.setattr(cc, "_noted_unusable", set())
+    capsys.readouterr()
     assert cc.cached_result("answer", b"key", lambda: calls.append(1) or 42, int) == 42
     assert cc.cached_result("answer", b"key", lambda: calls.append(1) or 42, int) == 42
     assert len(calls) == 2 and not list(shared.iterdir())
     assert main(["derive", "--plant", "ddwmr"]) == 0
+    # reported, once per process: the setting is not silently ignored
+    notes = [line for line in capsys.readouterr().err.splitlines() if cc.CACHE_ENV in line]
+    assert len(notes) == 1 and notes[0].startswith("flatdesign: note: ") and str(shared) in notes[0], notes
+    assert "writable by group or others" in notes[0] and "computed without it" in notes[0], notes
 
 
 def test_a_plant_with_a_class_of_the_users_is_derived_every_time(cache, monkeypatch):

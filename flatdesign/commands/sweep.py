@@ -374,6 +374,9 @@ def _check_paths(args):
     if args.output is not None:  # nor the design file or a part being merged
         files.check_not_an_input("--output", args.output,
                                  [("--design", args.design), *(("--merge", part) for part in args.merge or ())])
+    if args.replay is None:  # the kernel's library: an unusable FLATDESIGN_CACHE_DIR is one line, before the design
+        from flatdesign.compile_cache import cache_dir
+        cache_dir()
 
 
 def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client) -> int:

@@ -41,7 +41,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import __version__
-from flatdesign.control.controller import AGE_NEVER, controller_step_function
+from flatdesign.control.controller import AGE_NEVER, OVERFLOW_LIMIT, controller_step_function
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export import c_text
 from flatdesign.export.codegen import generate_c_text
@@ -338,6 +338,9 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         f"    v[{i}] = fd_start_value(zeta0, {i}, {lit(bounds.get(s, 0.0))}); /* {com(s.name)}"
         + (f", |{com(s.name)}| <= {bounds[s]!r}" if s in bounds else "") + " */\n"
         for i, s in enumerate(loop.prolongation_states)) or "    (void)zeta0;\n"
+    zeta_clamp = "".join(  # fd_state_set: the values are finite here, so only the bound acts
+        f"    w[{i}] = fd_start_value(v, {i}, {lit(bounds[s])}); /* |{com(s.name)}| <= {bounds[s]!r} */\n"
+        for i, s in enumerate(loop.prolongation_states) if s in bounds)
     zeta_helpers = ("/* A start value of a prolongation state: 0 if not finite, within +-bound (bound > 0). */\n"
                     "static fd_real fd_start_value(const fd_real *zeta0, int i, fd_real bound)\n{\n"
                     "    fd_real z = (zeta0 != NULL && isfinite(zeta0[i])) ? zeta0[i] : FD_REAL_C(0.0);\n"
@@ -387,7 +390,8 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         "state_members": state_members, "zeta_param": zeta_param, "reference_text": com(_reference_text(design.reference)),
         "plant_declarations": extra["declarations"], "plant_definitions": extra["definitions"],
         "zeta_helpers": zeta_helpers, "state_to_vector": state_to_vector, "vector_to_state": vector_to_state,
-        "zeta_start": zeta_start, "age_never": lit(AGE_NEVER),
+        "zeta_start": zeta_start, "age_never": lit(AGE_NEVER), "zeta_clamp": zeta_clamp,
+        "overflow_limit": lit(OVERFLOW_LIMIT),
         "zero_disturbance": ", ".join(lit(0.0) for _ in range(m)),
     }
 

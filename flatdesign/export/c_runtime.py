@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from flatdesign import compile_cache
+from flatdesign.control.controller import AGE_NEVER, OVERFLOW_LIMIT
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export.c_export import MANIFEST, copy_runtime_template, export_c
 from flatdesign.export.out_dir import is_incomplete, read_manifest
@@ -125,6 +126,7 @@ class CController:
         lib.fd_step_plant_disturbed.argtypes = [ptr, ptr, ptr, ptr, ptr]
         lib.fd_step_plant.restype = lib.fd_step_plant_disturbed.restype = ctypes.c_int
         lib.fd_state_get.argtypes = lib.fd_state_set.argtypes = [ptr, ptr]
+        lib.fd_state_set.restype = ctypes.c_int
         lib.fd_reference.argtypes = [real, ptr]
         lib.fd_reference.restype = None
         lib.fdrt_step_many.argtypes = [ctypes.c_int] + [ptr] * 7
@@ -184,7 +186,10 @@ class CController:
     @state.setter
     def state(self, value) -> None:
         arr = np.ascontiguousarray(value, dtype=self.dtype).reshape(self.state_size)
-        self._lib.fd_state_set(self._state, self._ptr(arr))
+        if self._lib.fd_state_set(self._state, self._ptr(arr)) != FD_OK:
+            raise ParameterError(f"state: expected entries below {OVERFLOW_LIMIT:g} in magnitude (finite) and an age in "
+                                 f"[0, {AGE_NEVER:g}], got {arr.astype(float).tolist()} (fd_state_set refused it, "
+                                 "the state is unchanged)")
 
     def state_bytes(self) -> bytes:
         """Raw bytes of the C ``fd_state`` (to check that a call left it unchanged)."""

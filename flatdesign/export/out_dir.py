@@ -54,6 +54,7 @@ from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 
 from flatdesign.errors import ExportError, describe
+from flatdesign.files import file_kind
 
 __all__ = ["MANIFEST", "JOURNAL", "OUT", "write_export", "read_manifest", "sha256", "is_incomplete"]
 
@@ -63,7 +64,8 @@ OUT = "out_dir (--out)"
 #: Largest manifest or journal read back (the real ones are a few kB).
 _MAX_MANIFEST_BYTES = 1 << 20
 _DIR_FLAGS = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_NOFOLLOW", 0)
-_READ_FLAGS = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0)
+# O_NONBLOCK: a FIFO (or a device) put where a file is expected is opened without blocking, then refused.
+_READ_FLAGS = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
 _WRITE_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
 
 
@@ -93,9 +95,11 @@ def _read_json(dir_fd: int, name: str):
         if exc.errno == errno.ELOOP:
             raise ValueError(f"{name} is a symbolic link") from None
         raise ValueError(f"cannot read {name}: {_reason(exc)}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):  # checked before fdopen, which refuses a directory with its own error
+        os.close(fd)
+        raise ValueError(f"{name} is {file_kind(mode)}, not a regular file")
     with os.fdopen(fd, "rb") as fh:
-        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
-            raise ValueError(f"{name} is not a regular file")
         data = fh.read(_MAX_MANIFEST_BYTES + 1)
     if len(data) > _MAX_MANIFEST_BYTES:
         raise ValueError(f"{name} is larger than {_MAX_MANIFEST_BYTES} bytes")

@@ -10,7 +10,9 @@
 $scenario_notes *
  * Build: make example (in the export directory), or
  *   cc -std=c99 -O2 -I.. main.c fd_example_plant.c ../flatdesign_controller.c ../fd_controller_gen.c -lm
- * Usage: ./fd_example [duration_s]    (default FD_EXAMPLE_DURATION, the design's)
+ * Usage: ./fd_example [duration_s]    (default FD_EXAMPLE_DURATION, the design's): a finite
+ *   number of seconds > 0, at most FD_EXAMPLE_MAX_SAMPLES - 1 samples; anything else is refused
+ *   with one line on stderr and exit status 2.
  * make pil runs this program on an emulated Cortex-M4F (see ../pil/Makefile).
  *
  * Output protocol "fd-example 1" (parsed by flatdesign.export.pil), on stdout:
@@ -24,8 +26,8 @@ $scenario_notes *
  *   - the last line of a complete run is the summary: "summary" then NAME=VALUE
  *     fields (samples, final_error and max_error, saturated and singular
  *     sample counts).
- * Exit status 0, or 1 on a bad input to the step (no summary then) or a
- * non-finite error.
+ * Exit status 0, 1 on a bad input to the step (no summary then) or a
+ * non-finite error, 2 on a bad duration (no output on stdout then).
  * Compile-time settings: -DFD_EXAMPLE_DURATION=60 (simulated s),
  * -DFD_EXAMPLE_PRINT_EVERY=10 (samples between data lines). */
 #include <math.h>
@@ -47,6 +49,8 @@ $scenario_notes *
 #define FD_REAL_FMT "%.17g"
 #endif
 #define FD_EX_SZ(n) ((n) + 1) /* C99 has no zero-length arrays */
+/* Most samples of one run: the sample counter fits a long of 32 bits (the Cortex-M4's). */
+#define FD_EXAMPLE_MAX_SAMPLES 2147483647L
 
 /* The design's initial plant state$zeta_comment. */
 static const double fd_example_x0[FD_PLANT_STATE_SIZE] = {$x0};
@@ -91,17 +95,48 @@ static void fd_example_disturbance(double t, fd_real d[FD_FLAT_OUTPUTS])
 {
 $disturbance_code}
 
+/* The run's duration: argv[1] or FD_EXAMPLE_DURATION; 0 (after one line on stderr) if it is not a
+ * finite number > 0 whose samples fit FD_EXAMPLE_MAX_SAMPLES (the sample count would overflow). */
+static int fd_example_duration(int argc, char **argv, double *duration)
+{
+    const double most = (double)(FD_EXAMPLE_MAX_SAMPLES - 1) * (double)FD_SAMPLE_TIME;
+    const char *text = "FD_EXAMPLE_DURATION";
+    double d = (double)FD_EXAMPLE_DURATION;
+    int parsed = 1;
+    if (argc > 2) {
+        fprintf(stderr, "fd_example: expected at most one argument (duration_s), got %d\n", argc - 1);
+        return 0;
+    }
+    if (argc == 2) {
+        char *end = argv[1];
+        text = argv[1];
+        d = strtod(argv[1], &end);
+        parsed = end != argv[1] && *end == '\0';
+    }
+    if (!parsed || !(d > 0.0 && d <= most)) { /* NaN compares false: refused too */
+        fprintf(stderr, "fd_example: duration_s: expected a finite number of seconds > 0 and at most %.17g, "
+                "got '%s'\n", most, text);
+        return 0;
+    }
+    *duration = d;
+    return 1;
+}
+
 int main(int argc, char **argv)
 {
     const double ts = (double)FD_SAMPLE_TIME;
-    const double duration = argc > 1 ? atof(argv[1]) : (double)FD_EXAMPLE_DURATION;
-    const long samples = (long)floor(duration / ts + 0.5) + 1; /* t = 0, Ts, ..., duration */
+    double duration = 0.0;
+    long samples;
     double x[FD_PLANT_STATE_SIZE], ref_d[FD_REF_SIZE], err = 0.0, err_max = 0.0;
     fd_state state;
     fd_real xm[FD_PLANT_STATE_SIZE], ref[FD_REF_SIZE], dist[FD_FLAT_OUTPUTS], act[FD_ACTUATORS];
     long k, saturated = 0, singular = 0;
     int i;
 
+    if (!fd_example_duration(argc, argv, &duration)) {
+        return 2;
+    }
+    samples = (long)floor(duration / ts + 0.5) + 1; /* t = 0, Ts, ..., duration */
     printf("# fd-example 1\n# plant $plant_name, %s precision, Ts=%g s, %g s\n",
            FD_REAL_IS_FLOAT ? "float" : "double", ts, duration);
     printf("%s\n", "# columns: k t[s] $columns err[$error_unit]");

@@ -114,9 +114,13 @@ int fd_step_plant_disturbed(fd_state *s, const fd_real x[FD_PLANT_STATE_SIZE], c
 void fd_reference(fd_real t, fd_real ref[FD_REF_SIZE]);
 
 /* The state as one vector [zeta, xi, y_last, age] (FD_STATE_SIZE values), and back
- * (for logging, or to restore a saved state). */
+ * (for logging, or to restore a saved state). fd_state_set returns FD_OK, or FD_BAD_INPUT and
+ * leaves s unchanged if v (or s) is NULL, an entry is NaN, Inf or 1e30 or more in magnitude (the
+ * step refuses such a state, so every later step would be FD_BAD_INPUT), or the age (samples since
+ * the last accepted measurement) is negative or above the value fd_init_state gives it. As in fd_init_state, a state that carries a plant input is clamped to what the
+ * actuators can deliver. Every state fd_state_get gives is accepted unchanged. */
 void fd_state_get(const fd_state *s, fd_real v[FD_STATE_SIZE]);
-void fd_state_set(fd_state *s, const fd_real v[FD_STATE_SIZE]);
+int fd_state_set(fd_state *s, const fd_real v[FD_STATE_SIZE]);
 $plant_declarations
 #ifdef __cplusplus
 } /* extern "C" */

@@ -37,7 +37,17 @@ void fdrt_step_many(int n, const fd_real *v, const fd_real *x, const fd_real *re
     int k;
     fd_state s;
     for (k = 0; k < n; ++k) {
-        fd_state_set(&s, v + (size_t)k * FD_STATE_SIZE);
+        if (fd_state_set(&s, v + (size_t)k * FD_STATE_SIZE) != FD_OK) { /* as the step: kept, act 0 */
+            int i;
+            for (i = 0; i < FD_STATE_SIZE; ++i) {
+                v_next[(size_t)k * FD_STATE_SIZE + (size_t)i] = v[(size_t)k * FD_STATE_SIZE + (size_t)i];
+            }
+            for (i = 0; i < FD_ACTUATORS; ++i) {
+                act[(size_t)k * FD_ACTUATORS + (size_t)i] = FD_REAL_C(0.0);
+            }
+            code[k] = FD_BAD_INPUT;
+            continue;
+        }
         code[k] = fd_step_plant_disturbed(&s, x + (size_t)k * FD_PLANT_STATE_SIZE, ref + (size_t)k * FD_REF_SIZE,
                                           disturbance + (size_t)k * FD_FLAT_OUTPUTS,
                                           act + (size_t)k * FD_ACTUATORS);
