@@ -251,6 +251,13 @@ def _read_only(monkeypatch, directory):
                 raise PermissionError(13, "Permission denied")
             return real(*args, dir=dir, **kwargs)
         monkeypatch.setattr(cc.tempfile, "mkstemp", mkstemp)
+        real_open = cc.os.open
+
+        def open_(path, flags, *args, **kwargs):
+            if flags & os.O_CREAT and Path(path).parent == directory and not os.path.lexists(path):
+                raise PermissionError(13, "Permission denied")
+            return real_open(path, flags, *args, **kwargs)
+        monkeypatch.setattr(cc.os, "open", open_)
 
 
 def _listing(directory):
@@ -261,6 +268,7 @@ def test_a_read_only_cache_that_holds_every_library_is_used(cache, monkeypatch, 
     """Loading a trusted, complete entry needs no write; building a missing one is one line naming the directory."""
     src = _source(13)
     lib = cc.build_shared_from_source(src, "r")
+    (cache / f".{lib.name}.lock").unlink()  # copied in without its lock file: none can be made now
     before = _listing(cache)
     _read_only(monkeypatch, cache)
     try:
