@@ -118,7 +118,8 @@ void fd_reference(fd_real t, fd_real ref[FD_REF_SIZE]);
  * leaves s unchanged if v (or s) is NULL, an entry is NaN, Inf or 1e30 or more in magnitude (the
  * step refuses such a state, so every later step would be FD_BAD_INPUT), or the age (samples since
  * the last accepted measurement) is negative or above the value fd_init_state gives it. As in fd_init_state, a state that carries a plant input is clamped to what the
- * actuators can deliver. Every state fd_state_get gives is accepted unchanged. */
+ * actuators can deliver. A state fd_state_get gave is taken back unchanged (unless the step itself
+ * would refuse it). */
 void fd_state_get(const fd_state *s, fd_real v[FD_STATE_SIZE]);
 int fd_state_set(fd_state *s, const fd_real v[FD_STATE_SIZE]);
 $plant_declarations
