@@ -76,6 +76,7 @@ from functools import cache
 from pathlib import Path
 
 from flatdesign.errors import CompilerError
+from flatdesign.files import file_kind
 
 __all__ = ["CACHE_ENV", "MATCHING_CFLAGS", "cache_dir", "find_compiler", "build_shared",
            "build_shared_from_source", "verify_entry", "cached_result", "compiler_is_gcc"]
@@ -355,7 +356,6 @@ def _what_is(path: Path, exc: OSError) -> str:
     except OSError:
         st = None
     if st is not None and not stat.S_ISREG(st.st_mode):
-        from flatdesign.files import file_kind
         return f"{file_kind(st.st_mode)} there (remove it)"
     return exc.strerror or type(exc).__name__
 
