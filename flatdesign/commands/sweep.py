@@ -16,9 +16,13 @@ Spreads: the design's ``[sweep]`` table sets the random spreads
 ``--disturbance-std`` and ``--duration`` override it; the output records the
 spreads used (``spec``) next to the design fingerprint.
 
-Scale: ``--scheduler tcp://host:8786`` runs the sweep's batches on a Dask
-cluster (an unreachable scheduler is an error after ``--scheduler-timeout``
-seconds); ``--records FILE`` writes the per-run records to FILE as the
+Scale: ``--scheduler tls://host:8786`` runs the sweep's batches on a Dask
+cluster (an unreachable scheduler, or one that stops answering during the
+sweep, is an error after ``--scheduler-timeout`` seconds); ``--tls-ca-file``,
+``--tls-cert`` and ``--tls-key`` give its certificates (PEM files; default
+Dask's configuration, ``distributed.comm.tls.*``); ``--verify K`` replays K
+of its runs here (a worker's record is data from whoever runs the worker,
+see :mod:`flatdesign.simulation.sweep_engine`); ``--records FILE`` writes the per-run records to FILE as the
 sweep goes (memory stays bounded: a million runs fit in well under 1 GiB), so
 Ctrl-C keeps the finished runs (exit status 130) and ``--resume FILE``
 continues them (same design, spreads, seed, ``--runs`` and ``--chunk``;
@@ -28,7 +32,8 @@ a temporary file. A progress bar with an ETA shows on a terminal.
 Flag combinations: ``--merge`` takes design, seed and runs from the chunk
 files, so it rejects ``--design`` (except with ``--verify``), ``--seed``,
 ``--runs``, ``--duration``, ``--workers``, ``--chunk``, ``--replay``, the
-spreads and the scale flags; ``--verify`` needs ``--merge``; ``--replay``
+spreads and the scale flags; ``--verify`` needs ``--merge`` or
+``--scheduler``; the ``--tls-*`` flags need a ``tls://`` scheduler; ``--replay``
 rejects ``--chunk``, ``--workers`` and the scale flags and needs ``K <
 --runs``; ``--records`` and ``--resume`` exclude each other;
 ``--scheduler-timeout`` needs ``--scheduler``, which rejects ``--workers``.
@@ -89,7 +94,10 @@ _SPREAD_FLAGS = (
                                                    "design has none"),
 )
 _SPREADS = tuple(key for _, key, _, _ in _SPREAD_FLAGS)
-_SCALE = ("scheduler", "scheduler_timeout", "records", "resume", "batch")
+_TLS = ("tls_ca_file", "tls_cert", "tls_key")
+_SCALE = ("scheduler", "scheduler_timeout", "records", "resume", "batch") + _TLS
+#: Largest certificate or key file ``--tls-*`` reads (a PEM chain is a few kB).
+TLS_FILE_MAX_BYTES = 1 << 20
 
 
 def add_arguments(parser):
@@ -103,8 +111,8 @@ def add_arguments(parser):
     parser.add_argument("--merge", nargs="+", default=None, metavar="FILE",
                         help="merge chunk result files (design, seed and runs come from the files)")
     parser.add_argument("--verify", type=int, default=None, metavar="K",
-                        help="with --merge: replay K runs (chosen from the seed) in the accurate simulator and "
-                             "refuse parts whose records do not match")
+                        help="with --merge or --scheduler: replay K runs (chosen from the seed) in the accurate "
+                             "simulator and refuse records that do not match")
     parser.add_argument("--replay", type=int, default=None, metavar="K",
                         help="re-run run K (0 <= K < runs) with the accurate simulator and print its draws and "
                              "metrics (as JSON with --json)")
@@ -119,9 +127,15 @@ def add_arguments(parser):
         spreads.add_argument(flag, dest=key, type=float, nargs=nargs, default=None, metavar=metavar, help=what)
     scale = parser.add_argument_group("scale")
     scale.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="run on a Dask cluster: its scheduler's address (e.g. tcp://10.0.0.5:8786)")
+                       help="run on a Dask cluster: its scheduler's address (e.g. tls://10.0.0.5:8786); whoever "
+                            "can attach a worker to it runs code in the sweep")
     scale.add_argument("--scheduler-timeout", type=float, default=None, metavar="S",
-                       help="seconds to wait for the scheduler (default 10)")
+                       help="seconds the scheduler has to answer, when connecting and at every call (default 10)")
+    for flag, what in (("--tls-ca-file", "the CA certificate that signed the scheduler's and workers' certificates"),
+                       ("--tls-cert", "this client's certificate (PEM; may hold the key too)"),
+                       ("--tls-key", "this client's private key (PEM)")):
+        scale.add_argument(flag, default=None, metavar="FILE",
+                           help=f"with a tls:// --scheduler: {what} (default: Dask's configuration)")
     scale.add_argument("--records", default=None, metavar="FILE",
                        help="write the per-run records to FILE as the sweep goes (kept on Ctrl-C)")
     scale.add_argument("--resume", default=None, metavar="FILE",
@@ -307,9 +321,9 @@ def run(args) -> int:
     from flatdesign.simulation import monte_carlo as mc
     if args.merge is not None:
         return _merge(args, mc)
-    if args.verify is not None:
-        raise ParameterError(f"verify: expected --merge FILE... with --verify (it checks merged parts), "
-                             f"got --verify {args.verify} alone")
+    if args.verify is not None and args.scheduler is None:
+        raise ParameterError(f"verify: expected --merge FILE... or --scheduler ADDRESS with --verify (it checks "
+                             f"records made elsewhere), got --verify {args.verify} alone")
     if args.replay is not None:
         _reject(args, ("chunk", "workers") + _SCALE, "replay")
     if args.records is not None and args.resume is not None:
@@ -342,17 +356,42 @@ def run(args) -> int:
         from flatdesign.validation import check_real
         timeout = check_real("scheduler-timeout", args.scheduler_timeout, "s", within=(0.1, 3600.0),
                              reason="between 0.1 s and an hour")
+    verify = None if args.verify is None else check_int("verify", args.verify, 1, runs)
+    security = _security(args)
     _check_paths(args)
     client = None
+    from flatdesign.simulation import sweep_engine
+    timeout = sweep_engine.SCHEDULER_TIMEOUT_S if timeout is None else timeout
     if args.scheduler is not None:  # before the design and the kernel: an unreachable scheduler fails first
-        from flatdesign.simulation import sweep_engine
-        client, _ = sweep_engine.connect(args.scheduler, sweep_engine.SCHEDULER_TIMEOUT_S if timeout is None
-                                         else timeout)
+        client, _ = sweep_engine.connect(args.scheduler, timeout, security)
     try:
-        return _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client)
+        return _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, timeout, verify)
     finally:
         if client is not None:
-            client.close()
+            sweep_engine.close(client, timeout)
+
+
+def _security(args):
+    """``distributed.security.Security`` of the ``--tls-*`` flags (None without them: Dask's configuration)."""
+    given = {key: getattr(args, key) for key in _TLS if getattr(args, key) is not None}
+    if not given:
+        return None
+    if args.scheduler is None or not args.scheduler.startswith("tls://"):
+        flags = " ".join(f"{_flag(k)} {v}" for k, v in given.items())
+        raise ParameterError(f"{_flag(next(iter(given)))[2:]}: expected a tls:// --scheduler with {flags}, got "
+                             f"{'no --scheduler' if args.scheduler is None else '--scheduler ' + args.scheduler[:100]}")
+    if "tls_ca_file" not in given or "tls_cert" not in given:  # Dask's TLS is mutual: the client shows one too
+        raise ParameterError(f"tls-cert: expected --tls-ca-file and --tls-cert (and --tls-key unless the certificate "
+                             f"holds it), got only {' '.join(_flag(k) for k in given)}")
+    from flatdesign import files
+    for key, path in given.items():
+        text = files.read_text(path, _flag(key)[2:], TLS_FILE_MAX_BYTES)
+        if "-----BEGIN " not in text:
+            raise ParameterError(f"{_flag(key)[2:]}: {path}: expected a PEM file (-----BEGIN ...), got none of its "
+                                 "markers")
+    from distributed.security import Security
+    return Security(tls_ca_file=given.get("tls_ca_file"), tls_client_cert=given.get("tls_cert"),
+                    tls_client_key=given.get("tls_key"), require_encryption=True)
 
 
 def _check_paths(args):
@@ -376,7 +415,7 @@ def _check_paths(args):
                                  [("--design", args.design), *(("--merge", part) for part in args.merge or ())])
 
 
-def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client) -> int:
+def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, timeout, verify) -> int:
     from flatdesign.errors import OutputPathError, SweepInterrupted
     from flatdesign.simulation.design import load_design
     design = load_design(design_name)
@@ -402,17 +441,21 @@ def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client) -> 
     try:
         try:
             result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers,
-                              scheduler=client, records=records, resume=args.resume, batch=batch)
+                              scheduler=client, records=records, resume=args.resume, batch=batch,
+                              scheduler_timeout=timeout)
         except OutputPathError as exc:  # the records could not be written (a full disk)
             if temporary is None:
                 raise
             # The temporary records go with the process: no --resume to offer, but where to make room.
             raise OutputPathError(str(exc).split(";")[0] + " (the temporary records file: make room in its "
                                   "directory, set TMPDIR, or give --records FILE)") from None
+        verified = {}
+        if verify:  # the records came from the cluster's workers: replay some here
+            verified = {"verified_runs": result.verify(design, verify), "verify_rtol": mc.VERIFY_RTOL}
         if chunk:
-            _emit(args, result.to_dict(include_records=True), None)
+            _emit(args, {**result.to_dict(include_records=True), **verified}, None)
         else:
-            summary = {**result.summary(), **checks}
+            summary = {**result.summary(), **checks, **verified}
             if args.records is not None or args.resume is not None:
                 summary["records"] = args.records or args.resume
             _emit(args, summary, "\n".join([_text(summary), "  " + feasibility.text()]

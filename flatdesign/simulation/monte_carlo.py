@@ -66,7 +66,7 @@ from flatdesign.validation import check_int, check_real, check_substeps
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
            "run_design", "replay", "sweep", "summarize", "merge_chunks", "parse_chunk", "chunk_indices",
            "design_fingerprint", "RECORD_KEYS", "MAX_RUNS", "SEED_MAX", "RECORD_DRAWS", "CHUNK_RECORD_KEYS",
-           "NULLABLE_METRICS", "VERIFY_RTOL", "VERIFY_ATOL", "verify_indices"]
+           "NULLABLE_METRICS", "FRACTION_METRICS", "VERIFY_RTOL", "VERIFY_ATOL", "verify_indices"]
 
 #: Metrics summarized by median and 95th percentile (the booleans are counted instead).
 STAT_METRICS = SCALAR_METRICS
@@ -529,9 +529,9 @@ _BITS = {"diverged": 1, "settled": 2, "actuator_limit_respected": 4}
 _LISTS = ("initial_state", "max_error_per_channel_m", "peak_actuators")
 
 
-def _dicts(store, physical_keys, limits) -> list:
-    """The store's finished records as the per-run dicts of a chunk file (:data:`CHUNK_RECORD_KEYS`)."""
-    cols = {k: store.column(k) for k in store.layout}
+def _dicts(store, physical_keys, limits, rows=None) -> list:
+    """The store's finished records (or those at positions ``rows`` among them) as chunk-file dicts."""
+    cols = {k: store.column(k) if rows is None else store.column(k)[rows] for k in store.layout}
     n = len(cols["index"])
     as_rows = {k: (v.reshape(n, -1) if k in _LISTS or k == "plant" else v).tolist() for k, v in cols.items()}
     limits = [float(v) for v in limits]
@@ -629,6 +629,43 @@ class SweepResult:
                     "fingerprint": self.fingerprint, "spec": dataclasses.asdict(self.spec),
                     "runs_total": self.runs_total, "chunk": list(self.chunk) if self.chunk else None})
         return out
+
+    def verify(self, design, k: int, progress=None) -> list:
+        """Replay ``k`` of the finished runs in the accurate simulator, as ``sweep --verify K`` does; their indices.
+
+        The runs are drawn from the seed (:func:`verify_indices` over the
+        finished runs), so a check is reproducible; a record whose draws or
+        metrics differ from the replay's (:data:`VERIFY_RTOL`) is refused.
+        It detects false records among the runs it replays, e.g. from a
+        cluster's worker, it does not authenticate the others.
+
+        Raises
+        ------
+        flatdesign.errors.ParameterError
+            ``design`` is not the one swept, or a record that does not match,
+            naming its run and the first key that differs.
+
+        Examples
+        --------
+        >>> from flatdesign.simulation.design import load_design
+        >>> d = load_design("default")
+        >>> sweep(d, runs=4, seed=1, spec=SweepSpec(duration=2.0), progress=False).verify(d, 1)
+        [3]
+        """
+        n = self.store.done_count()
+        k = check_int("verify", k, 1, max(1, n))
+        expected = design_fingerprint(_base_design(design, self.spec), self.spec)
+        if expected != self.fingerprint:
+            raise ParameterError(f"verify: expected the design the sweep ran (fingerprint {self.fingerprint}), got "
+                                 f"one of fingerprint {expected}")
+        rows = verify_indices(self.seed, n, k)
+        if progress is None:
+            progress = sys.stderr.isatty()
+        from tqdm import tqdm
+        records = _dicts(self.store, self.physical_keys, self.actuator_limits, rows)
+        for record in tqdm(records, disable=not progress, desc="verify", unit="run"):
+            _verify_run(design, self.spec, self.seed, json_ready(record), "verify")
+        return sorted(r["index"] for r in records)
 
     def to_dict(self, include_records: bool = True) -> dict:
         """JSON-ready dict (non-finite numbers -> ``None``); chunk files carry the records so they can be merged."""
@@ -748,7 +785,8 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     indices : iterable of int, optional
         Explicit run indices (overrides ``chunk``).
     scheduler : str or distributed.Client, optional
-        Run the batches on a Dask cluster (:mod:`flatdesign.simulation.sweep_engine`).
+        Run the batches on a Dask cluster (:mod:`flatdesign.simulation.sweep_engine`; a client's
+        scheduler gets a connection of the sweep's own, which reads results with msgpack only).
     records : path, optional
         Write the per-run records to this new file as the sweep goes
         (:mod:`flatdesign.simulation.sweep_records`): memory stays bounded,
@@ -759,8 +797,8 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
     batch : int, optional
         Runs per batch (a task on a cluster); default about half a second of work.
     scheduler_timeout : float, optional
-        Seconds to wait for the scheduler (default
-        :data:`~flatdesign.simulation.sweep_engine.SCHEDULER_TIMEOUT_S`).
+        Seconds the scheduler has to answer, when connecting and at every call during the sweep
+        (default :data:`~flatdesign.simulation.sweep_engine.SCHEDULER_TIMEOUT_S`).
 
     Returns
     -------
@@ -846,13 +884,13 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
                     failed = sweep_engine.run_local(job, batches, store_batch, workers, keep_stride)
                 else:
                     timeout = sweep_engine.SCHEDULER_TIMEOUT_S if scheduler_timeout is None else \
-                        check_real("scheduler_timeout", scheduler_timeout, "s", nonnegative=True)
+                        check_real("scheduler_timeout", scheduler_timeout, "s", positive=True)
                     client, owned = sweep_engine.connect(scheduler, timeout)
                     try:
-                        failed = sweep_engine.run_dask(job, batches, store_batch, client, keep_stride)
+                        failed = sweep_engine.run_dask(job, batches, store_batch, client, keep_stride, timeout)
                     finally:
                         if owned:
-                            client.close()
+                            sweep_engine.close(client, timeout)
             except OutputPathError as exc:  # the records file could not be written (a full disk)
                 total_done = store.done_count()
                 raise OutputPathError(f"{exc}; the {total_done} runs finished before are in it: make room and "
@@ -924,7 +962,8 @@ _MAX_RECORD_LIST = 64
 #: never settled has no sample to average. In a diverged run every metric may be null.
 NULLABLE_METRICS = ("steady_state_mean_error_m",)
 _BOOLEAN_KEYS = ("diverged", "settled", "actuator_limit_respected")
-_FRACTIONS = ("saturated_fraction",)
+#: Metrics that are shares of the run, in [0, 1].
+FRACTION_METRICS = ("saturated_fraction",)
 _SPEC_KEYS = tuple(f.name for f in dataclasses.fields(SweepSpec))
 
 
@@ -974,8 +1013,8 @@ def _check_record(rec, pos, total, where) -> int:
             if rec["diverged"] or k in NULLABLE_METRICS:
                 continue
             raise ParameterError(f"{run}: {k}: expected a finite number (null only in a diverged run), got null")
-        if not _is_number(v) or v < 0 or (k in _FRACTIONS and v > 1):
-            kind = "a number in [0, 1]" if k in _FRACTIONS else "a finite number >= 0"
+        if not _is_number(v) or v < 0 or (k in FRACTION_METRICS and v > 1):
+            kind = "a number in [0, 1]" if k in FRACTION_METRICS else "a finite number >= 0"
             raise ParameterError(f"{run}: {k}: expected {kind} or null, got {_got(v)}")
     return index
 
