@@ -236,6 +236,9 @@ def test_a_sweep_over_tls_is_bit_identical_and_plain_clients_are_refused(tmp_pat
     (["--scheduler", "tls://127.0.0.1:1", "--tls-ca-file", "missing.pem", "--tls-cert", "c.pem"], "tls-ca-file:"),
     (["--merge", "p.json", "--tls-cert", "c.pem"], "merge: expected no --tls-cert with --merge"),
     (["--verify", "2"], "verify: expected --merge FILE... or --scheduler ADDRESS with --verify"),
+    (["--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", "0"], "scheduler-timeout: expected"),
+    (["--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", "-1"], "scheduler-timeout: expected"),
+    (["--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", "1e9"], "scheduler-timeout: expected"),
     (["--scheduler", "tcp://127.0.0.1:1", "--verify", "3", "--runs", "2"], "verify: expected an integer"),
 ])
 def test_tls_and_verify_flags_are_checked_before_anything_runs(tmp_path, monkeypatch, capsys, flags, needle):
@@ -282,6 +285,8 @@ def _turn_hostile(mark, tamper_metric=None):
 
     def false_records(job, start, count, stride):
         tag, s, c, values, ints, traces = saved["run"](job, start, count, stride)
+        if tamper_metric == "index":  # the records of other runs than asked for: refused before they are stored
+            return tag, s, c, values, (np.frombuffer(ints, "<i8") + np.tile([1, 0, 0, 0], c)).tobytes(), traces
         v = np.frombuffer(values, "<f8").reshape(count, -1).copy()
         pos = 0
         for name, width in job.fields:
@@ -315,6 +320,27 @@ def test_a_worker_that_sends_a_pickle_runs_no_code_in_the_sweep(cluster, tmp_pat
     assert "scheduler: batch of runs " in err[0] and "expected a result readable as msgpack" in err[0], err
     assert "from tcp://127.0.0.1:" in err[0], err  # the worker that sent it
     assert not mark.exists()
+
+
+def test_a_worker_that_sends_other_runs_records_is_refused_before_they_are_stored(cluster, tmp_path, capsys):
+    lc, client = cluster
+    records = tmp_path / "sweep.rec"
+    client.run(_turn_hostile, "", "index")
+    try:
+        code = main(["sweep", "--runs", "4", "--duration", "1", "--batch", "2", "--scheduler", lc.scheduler_address,
+                     "--records", str(records)])
+    finally:
+        client.run(_restore_worker)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "scheduler: batch of runs " in err[0], err
+    assert "expected run indices " in err[0] and "from tcp://127.0.0.1:" in err[0], err
+    from flatdesign.simulation.sweep_records import RecordStore
+    layout = mc.record_layout(mc.batch_job(load_design("default"), 0, mc.SweepSpec(duration=1.0)))
+    store = RecordStore.open(str(records), layout)
+    try:
+        assert store.done_count() == 0  # nothing of it was stored
+    finally:
+        store.close()
 
 
 def test_verify_replays_runs_of_a_dask_sweep_and_finds_a_false_record(cluster, capsys):
@@ -450,6 +476,21 @@ def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1, err
         assert f"expected the scheduler at {address} to answer within 1 s (--scheduler-timeout)" in err[0], err
+        # It hangs between the handshake and the first batch: the first call to it is bounded too.
+        os.kill(proc.pid, signal.SIGCONT)
+        from flatdesign.simulation import sweep_engine
+        connect = sweep_engine.connect
+
+        def stop_once_connected(*args, **kwargs):
+            client = connect(*args, **kwargs)
+            os.kill(proc.pid, signal.SIGSTOP)
+            return client
+        monkeypatch.setattr(sweep_engine, "connect", stop_once_connected)
+        assert main(["sweep", "--runs", "4", "--duration", "1", "--scheduler", address, "--scheduler-timeout", "1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "answer within 1 s (--scheduler-timeout), got no answer when asked for its workers" \
+            in err[0], err
+        monkeypatch.setattr(sweep_engine, "connect", connect)
         # and a new sweep is refused at its handshake, also within the timeout
         assert main(["sweep", "--runs", "2", "--scheduler", address, "--scheduler-timeout", "1"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
