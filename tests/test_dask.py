@@ -170,6 +170,7 @@ def test_a_cluster_without_workers_is_one_line_after_the_no_worker_timeout(capsy
         code = main(["sweep", "--runs", "2", "--duration", "1", "--scheduler", lc.scheduler_address])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "expected at least one worker on the cluster within 0.5 s" in err[0], err
+    assert err[0].endswith("(give --records FILE to keep the finished runs)"), err  # not the temporary file
 
 
 def test_a_tls_address_without_a_tls_configuration_is_one_line(capsys):
@@ -476,6 +477,7 @@ def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1, err
         assert f"expected the scheduler at {address} to answer within 1 s (--scheduler-timeout)" in err[0], err
+        assert f"runs finished before are in {records}: --resume {records} runs the others" in err[0], err
         # It hangs between the handshake and the first batch: the first call to it is bounded too.
         os.kill(proc.pid, signal.SIGCONT)
         from flatdesign.simulation import sweep_engine

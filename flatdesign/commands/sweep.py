@@ -449,6 +449,11 @@ def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, tim
             # The temporary records go with the process: no --resume to offer, but where to make room.
             raise OutputPathError(str(exc).split(";")[0] + " (the temporary records file: make room in its "
                                   "directory, set TMPDIR, or give --records FILE)") from None
+        except ParameterError as exc:  # a cluster's failure names the records file: not a temporary one
+            if temporary is None or "runs finished before are in" not in str(exc):
+                raise
+            raise ParameterError(str(exc).rsplit("; the ", 1)[0] + " (give --records FILE to keep the finished "
+                                 "runs)") from None
         verified = {}
         if verify:  # the records came from the cluster's workers: replay some here
             verified = {"verified_runs": result.verify(design, verify), "verify_rtol": mc.VERIFY_RTOL}

@@ -888,6 +888,11 @@ def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None
                     client, owned = sweep_engine.connect(scheduler, timeout)
                     try:
                         failed = sweep_engine.run_dask(job, batches, store_batch, client, keep_stride, timeout)
+                    except ParameterError as exc:  # a hung scheduler, a refused result: what is done is kept
+                        if not path:
+                            raise
+                        raise ParameterError(f"{exc}; the {store.done_count()} runs finished before are in {path}: "
+                                             f"--resume {path} runs the others") from None
                     finally:
                         if owned:
                             sweep_engine.close(client, timeout)
