@@ -22,8 +22,9 @@ sweep, is an error after ``--scheduler-timeout`` seconds); ``--tls-ca-file``,
 ``--tls-cert`` and ``--tls-key`` give its certificates (PEM files; default
 Dask's configuration, ``distributed.comm.tls.*``); ``--verify K`` replays K
 of its runs here (a worker's record is data from whoever runs the worker,
-see :mod:`flatdesign.simulation.sweep_engine`); ``--records FILE`` writes the per-run records to FILE as the
-sweep goes (memory stays bounded: a million runs fit in well under 1 GiB), so
+see :mod:`flatdesign.simulation.sweep_engine`); ``--records FILE`` writes
+the per-run records to FILE as the sweep goes (memory stays bounded: a
+million runs fit in well under 1 GiB), so
 Ctrl-C keeps the finished runs (exit status 130) and ``--resume FILE``
 continues them (same design, spreads, seed, ``--runs`` and ``--chunk``;
 ``--runs`` defaults to the file's). Without ``--records`` the records go to
