@@ -330,6 +330,23 @@ def decode_batch(job, batch, payload, trace_stride=None, worker: str = "a worker
     and >= 0 (NaN where a run diverged, and the steady-state mean of a run
     that never settled; ``saturated_fraction`` in [0, 1]).
 
+    Parameters
+    ----------
+    job : flatdesign.simulation.fast_kernel.BatchJob
+        The sweep's job: its fields, nominal values and spreads.
+    batch : Batch
+        The batch the task was asked to run.
+    payload : object
+        What the worker sent (read with msgpack: tuples, bytes, numbers).
+    trace_stride : int, optional
+        The stride the task was given (traces expected), or None.
+    worker : str
+        The worker's address, for the message.
+
+    Returns
+    -------
+    flatdesign.simulation.fast_kernel.BatchOutput
+
     Raises
     ------
     flatdesign.errors.ParameterError
