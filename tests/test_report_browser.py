@@ -32,6 +32,9 @@ def _has_math(nb_path) -> bool:
     return any(c.cell_type == "markdown" and re.search(r"\$[^$]+\$", c.source) for c in nb.cells)
 
 
+# The whole report (derivations, sweeps, C builds, five notebooks, the browser) in one test: on a
+# loaded machine it legitimately outlasts the default limit; a stall fails sooner, in one line.
+@pytest.mark.timeout(900)
 def test_full_report_reads_offline(tmp_path_factory):
     out = tmp_path_factory.mktemp("full-report") / "reports"
     assert report.main(["--out", str(out)]) == 0  # raises SystemExit on any browser-check problem
