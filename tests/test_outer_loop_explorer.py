@@ -93,3 +93,10 @@ def test_notebook_in_a_kernel_without_the_headless_variable(monkeypatch):
               for b in m.get("buffers", []) if b["path"] == ["value"]]
     assert len(images) == 3 and all(i.startswith(b"\x89PNG") for i in images)
     assert hashlib.sha256(images[0]).hexdigest() == digest  # the Criterion 2 plot at kp = 0.5
+
+
+def test_a_minimum_just_above_one_never_reads_as_one():
+    # Criterion 2 is strict: a pass at 1 + 2^-52 must not be shown as "min ... = 1"
+    ex = OuterLoopExplorer(kind="pd", kp=1.0 + 2.0**-52, kd=2.0)
+    assert ex.certificate.criterion2
+    assert "= 1 + 2.22e-16 at w = 0 rad/s" in ex.verdict.value

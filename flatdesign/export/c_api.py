@@ -41,6 +41,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import __version__
+from flatdesign.control.certification import threshold_text
 from flatdesign.control.controller import AGE_NEVER, OVERFLOW_LIMIT, controller_step_function
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export import c_text
@@ -404,7 +405,8 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         "g_text": com(record.outer_loop()["text"]), "g_num": com(_num(cert.num)), "g_den": com(_num(cert.den)),
         "sample_time_s": repr(float(config.sample_time)), "discretization": com(design.controller.discretization),
         "c1_verdict": "holds" if cert.criterion1 else "FAILS", "c1_reason": com(cert.criterion1_reason),
-        "c2_verdict": "holds" if cert.criterion2 else "FAILS", "c2_min": f"{cert.criterion2_min:.6g}",
+        "c2_verdict": "holds" if cert.criterion2 else "FAILS",
+        "c2_min": threshold_text(cert.criterion2_min, cert.criterion2_margin),
         "c2_omega": f"{cert.criterion2_omega:.6g}", "sampled_rho": f"{record.sampled_spectral_radius:.6g}",
         "sampled_verdict": "stable" if record.sampled_stable else "UNSTABLE",
         "duration_s": repr(float(design.duration)), "scenario": com(scenario_text),

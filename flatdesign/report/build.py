@@ -199,9 +199,11 @@ def _designs(out_dir: Path) -> dict:
             "actuator_limit_violations": stats["actuator_limit_violations"], "metrics": stats["metrics"],
             "settling_histogram": {"edges_s": hist.edges.tolist(), "counts": hist.counts.tolist(),
                                    "not_settled": hist.not_settled}}), figures=figures)
+        from flatdesign.control.certification import threshold_text
+
         c, s, m = run.certificate, run.sampled_certificate, run.metrics
         print(f"      {name}: criterion 1 {'holds' if c.criterion1 else 'FAILS'}, criterion 2 "
-              f"{'holds' if c.criterion2 else 'FAILS'} (min {c.criterion2_min:.4g}), sampled "
+              f"{'holds' if c.criterion2 else 'FAILS'} (min {threshold_text(c.criterion2_min, c.criterion2_margin, 4)}), sampled "
               f"{'hold' if s.ok else 'FAIL'}; max |e| {m['max_error_m']:.3f} m, settling "
               f"{m['settling_time_s']:.2f} s; sweep of {stats['runs']} runs: {stats['failed_to_settle']} not "
               f"settled ({sweep.wall_time_s:.1f} s)", flush=True)

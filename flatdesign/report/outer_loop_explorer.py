@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import html
 
-from flatdesign.control.certification import certify
+from flatdesign.control.certification import certify, threshold_text
 from flatdesign.control.outer_loop import pd_loop, pid_loop
 from flatdesign.report.notebook_display import figure_png, png_row_html
 from flatdesign.report.outer_loop_figures import (
@@ -122,7 +122,8 @@ class OuterLoopExplorer:
         self.verdict.value = (
             f"<b>Criterion 1</b> {mark[c.criterion1]}: {html.escape(c.criterion1_reason)}<br>"
             f"<b>Criterion 2</b> {mark[c.criterion2]}: {html.escape(c.criterion2_reason)} "
-            f"(min |G(iw)+w²| = {c.criterion2_min:.4g} at w = {c.criterion2_omega:.4g} rad/s)")
+            f"(min |G(iw)+w²| = {threshold_text(c.criterion2_min, c.criterion2_margin, 4)} "
+            f"at w = {c.criterion2_omega:.4g} rad/s)")
         self._pngs = None
         if in_kernel():
             pngs = self.pngs

@@ -32,6 +32,7 @@ from functools import cached_property
 
 import numpy as np
 
+from flatdesign.control.certification import threshold_text
 from flatdesign.jsonio import json_ready
 
 __all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs",
@@ -231,7 +232,7 @@ def metrics_markdown(runs: dict, article: bool = True) -> str:
         for run in runs.values():
             c = run.certificate
             cells.append(("**holds**" if getattr(c, key) else "**fails**")
-                         + (f" (min {c.criterion2_min:.4g})" if key == "criterion2" else ""))
+                         + (f" (min {threshold_text(c.criterion2_min, c.criterion2_margin, 4)})" if key == "criterion2" else ""))
         rows.append(cells)
     return _table(header, rows)
 
