@@ -60,7 +60,7 @@ import numpy as np
 from flatdesign.errors import OutputPathError, ParameterError, ParameterTypeError, SweepInterrupted, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS, tracking_metrics
-from flatdesign.simulation.sweep_records import percentiles
+from flatdesign.simulation.sweep_records import FRACTION_METRICS, NULLABLE_METRICS, percentiles
 from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_sequence", "sample_run",
@@ -964,12 +964,7 @@ CHUNK_RECORD_KEYS = ("index",) + RECORD_DRAWS + ("diverged",) + METRIC_NAMES
 LIST_METRICS = ("max_error_per_channel_m", "peak_actuators", "actuator_limits")
 #: Longest state or parameter list a record may carry (far above any plant's).
 _MAX_RECORD_LIST = 64
-#: Metrics that may be null in a run that did not diverge: the steady-state mean of a run that
-#: never settled has no sample to average. In a diverged run every metric may be null.
-NULLABLE_METRICS = ("steady_state_mean_error_m",)
 _BOOLEAN_KEYS = ("diverged", "settled", "actuator_limit_respected")
-#: Metrics that are shares of the run, in [0, 1].
-FRACTION_METRICS = ("saturated_fraction",)
 _SPEC_KEYS = tuple(f.name for f in dataclasses.fields(SweepSpec))
 
 

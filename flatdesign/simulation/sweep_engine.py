@@ -365,7 +365,7 @@ def decode_batch(job, batch, payload, trace_stride=None, worker: str = "a worker
     flatdesign.errors.ParameterError: scheduler: batch of runs 5..6 from a worker: expected runs 5..6, got runs 3..4 ...
     """
     from flatdesign.simulation.fast_kernel import BatchOutput
-    from flatdesign.simulation.monte_carlo import FRACTION_METRICS, NULLABLE_METRICS
+    from flatdesign.simulation.sweep_records import FRACTION_METRICS, NULLABLE_METRICS
     n = batch.count
     where = f"scheduler: batch of runs {batch.start}..{batch.start + n - 1} from {str(worker)[:100]}"
 

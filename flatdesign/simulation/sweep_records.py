@@ -44,7 +44,14 @@ import numpy as np
 
 from flatdesign.errors import OutputPathError, ParameterError
 
+#: Metrics that may be null in a run that did not diverge: the steady-state mean of a run that
+#: never settled has no sample to average. In a diverged run every metric may be null.
+NULLABLE_METRICS = ("steady_state_mean_error_m",)
+#: Metrics that are shares of the run, in [0, 1].
+FRACTION_METRICS = ("saturated_fraction",)
+
 __all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "header_key", "percentiles",
+           "NULLABLE_METRICS", "FRACTION_METRICS",
            "read_header", "looks_like_records",
            "check_new_records"]
 
