@@ -37,8 +37,9 @@ def _hard_timeout_s(item) -> float:
     return float(item.config.getini("timeout") or 0)
 
 
-class SoftTimeout(Exception):
-    """Raised in a test that ran past its time limit (kept apart from the code's own errors)."""
+class SoftTimeout(BaseException):
+    """Raised in a test that ran past its time limit; a BaseException, as pytest's own ``Failed``, so no
+    ``except Exception`` in the code under test swallows it."""
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -452,6 +452,11 @@ with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="
 """
 
 
+# A healthy scheduler on this machine answers in milliseconds, a starved one on a loaded machine within a
+# second or two; a stopped one never. Long enough for the first, and the sweep still ends soon after the stop.
+HUNG_TIMEOUT_S = 5
+
+
 def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path, monkeypatch, capsys):
     """SIGSTOP the scheduler's process once the first batch is stored: the sweep's heartbeat gives up."""
     import subprocess
@@ -472,11 +477,11 @@ def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path
         monkeypatch.setattr(mc, "_columns", stop_after_first_batch)
         records = tmp_path / "sweep.rec"
         code = main(["sweep", "--runs", "40", "--duration", "10", "--batch", "2", "--scheduler", address,
-                     "--scheduler-timeout", "1", "--records", str(records)])
+                     "--scheduler-timeout", f"{HUNG_TIMEOUT_S:g}", "--records", str(records)])
         assert stopped == [proc.pid]
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1, err
-        assert f"expected the scheduler at {address} to answer within 1 s (--scheduler-timeout)" in err[0], err
+        assert f"expected the scheduler at {address} to answer within {HUNG_TIMEOUT_S:g} s (--scheduler-timeout)" in err[0], err
         assert f"runs finished before are in {records}: --resume {records} runs the others" in err[0], err
         # It hangs between the handshake and the first batch: the first call to it is bounded too.
         os.kill(proc.pid, signal.SIGCONT)
@@ -488,13 +493,14 @@ def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path
             os.kill(proc.pid, signal.SIGSTOP)
             return client
         monkeypatch.setattr(sweep_engine, "connect", stop_once_connected)
-        assert main(["sweep", "--runs", "4", "--duration", "1", "--scheduler", address, "--scheduler-timeout", "1"]) == 2
+        assert main(["sweep", "--runs", "4", "--duration", "1", "--scheduler", address,
+                     "--scheduler-timeout", f"{HUNG_TIMEOUT_S:g}"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "answer within 1 s (--scheduler-timeout), got no answer when asked for its workers" \
-            in err[0], err
+        assert len(err) == 1, err
+        assert f"answer within {HUNG_TIMEOUT_S:g} s (--scheduler-timeout), got no answer when asked for its workers" in err[0]
         monkeypatch.setattr(sweep_engine, "connect", connect)
         # and a new sweep is refused at its handshake, also within the timeout
-        assert main(["sweep", "--runs", "2", "--scheduler", address, "--scheduler-timeout", "1"]) == 2
+        assert main(["sweep", "--runs", "2", "--scheduler", address, "--scheduler-timeout", f"{HUNG_TIMEOUT_S:g}"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "or a scheduler that hangs" in err[0], err
     finally:

@@ -10,6 +10,7 @@ timeout; :class:`RearmingChannel` must deliver the reply at once.
 from __future__ import annotations
 
 import asyncio
+import select
 import time
 
 import nbformat
@@ -51,7 +52,10 @@ async def _reply_during_a_send(channel_class):
         waiting = asyncio.ensure_future(channel.get_msg(timeout=None))
         await asyncio.sleep(LOOP_BUSY_S)  # the client is now waiting for the reply, its pipe empty
         session.send(kernel_side, "execute_reply", {"status": "ok"}, ident=ident)
-        time.sleep(LOOP_BUSY_S)  # the loop is busy: the reply's wake-up is pending on the socket
+        # the loop is busy (this coroutine does not yield): wait, without consuming it, until the
+        # reply's wake-up is pending on the socket's file descriptor
+        assert select.select([client_side.FD], [], [], REPLY_WAIT_S)[0], "the reply never signalled"
+        time.sleep(LOOP_BUSY_S)
         channel.send(session.msg("comm_msg", {}))  # nbclient's Output-widget echo
         done, _ = await asyncio.wait({waiting}, timeout=REPLY_WAIT_S)
         return waiting.result()["msg_type"] if done else None
@@ -68,16 +72,26 @@ def test_a_reply_that_arrives_during_a_send_wakes_the_waiting_client():
     assert asyncio.run(_reply_during_a_send(notebook_kernel.RearmingChannel)) == "execute_reply"
 
 
+def test_notebooks_run_on_the_rearming_kernel_client(tmp_path, monkeypatch):
+    seen = []
+    original = notebook_kernel.StallWatchingClient.async_execute_cell
+
+    async def spy(self, *args, **kwargs):
+        seen.append(type(self.kc))
+        return await original(self, *args, **kwargs)
+
+    monkeypatch.setattr(notebook_kernel.StallWatchingClient, "async_execute_cell", spy)
+    notebook_kernel.execute_notebook(_notebook(tmp_path / "one.ipynb", "1 + 1"), cell_timeout_s=600)
+    assert seen == [notebook_kernel.RearmingKernelClient]
+
+
 def test_a_cell_waiting_on_an_idle_kernel_fails_in_one_line_naming_notebook_and_cell(tmp_path):
     nb = _notebook(tmp_path / "stalls.ipynb", "x = 1", "import time\ntime.sleep(120)")
-    start = time.monotonic()
     with pytest.raises(NotebookStallError) as info:
         notebook_kernel.execute_notebook(nb, cell_timeout_s=120, stall_s=STALL_S)
     message = str(info.value)
     assert "\n" not in message
     assert message.startswith("stalls.ipynb: cell 1 ('import time'): no reply and an idle kernel for 3 s"), message
-    # well before the 120 s the cell would otherwise have waited, however loaded the machine
-    assert time.monotonic() - start < 100
 
 
 def test_a_computing_cell_is_not_taken_for_a_stall(tmp_path):

@@ -18,6 +18,7 @@ import pytest
 import flatdesign
 from flatdesign.cli import main
 from flatdesign.errors import FlatdesignError, OptimizationError
+from flatdesign.export.c_api import check_reference_size
 from flatdesign.simulation.design import builtin_design_text, design_from_dict, load_design
 from flatdesign.simulation.feasibility import reference_feasibility
 from flatdesign.simulation.planning import PEAK_RTOL, check_margin, plan, reference_toml
@@ -260,8 +261,9 @@ def test_plan_works_on_every_builtin_design(name):
     res = plan(d, margin=MARGIN, intervals=8)
     assert res.solver_status == "Solve_Succeeded"
     assert (1 - MARGIN) * (1 - PEAK_RTOL) <= res.peak_fraction <= 1 - MARGIN
-    ref = reference_from_table(res.table)  # design-ready
+    ref = reference_from_table(res.table)  # design-ready, and exportable
     assert ref.times[-1] == res.total_time_s
+    check_reference_size(dataclasses.replace(d, reference=ref))
     periodic = d.reference.planning_path(None).periodic
     # the torque-driven robot's circle needs no effort at constant pace: one lap from rest to rest instead
     assert res.periodic == (periodic and name != "dynamic") and bool(res.note) == (name == "dynamic")

@@ -172,7 +172,8 @@ class StallWatchingClient(NotebookClient):
         # nbclient runs this beside every cell and cancels the wait for the reply when the kernel
         # dies; a stall ends that wait the same way, so nbclient tidies up its own tasks.
         pid = self._kernel_pid()
-        watch = pid is not None and os.path.isdir(f"/proc/{pid}")
+        # without /proc's lists of children the CPU of a child (gcc) is not seen: no watch then
+        watch = pid is not None and os.path.exists(f"/proc/{pid}/task/{pid}/children")
         samples = [(time.monotonic(), _process_tree_cpu_s(pid))] if watch else []
         while True:
             await asyncio.sleep(WATCH_INTERVAL_S)

@@ -78,6 +78,9 @@ MAX_WORK = 3_000_000
 OUTPUT_DEGREE = 5
 #: The output spline is refined until it stays this close to the planned path (fraction of the path's extent).
 FIT_RTOL = 1e-4
+#: Most points of an output spline refined automatically: export-c takes a C reference of at most
+#: ``export.c_api.MAX_REFERENCE_OPERATIONS`` operations, about 200 spline points, so a plan stays exportable.
+MAX_AUTO_OUTPUT_POINTS = 192
 #: Least coefficient step of the timing spline, as a fraction of the path's span per coefficient (s strictly monotone).
 MONOTONE_FLOOR = 1e-4
 #: Points of the fine grid on which the planned timing and the output spline are checked.
@@ -475,13 +478,13 @@ def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status,
     peak_actuator = loop.actuator_names[which]
     y_fine = _y_jet(ref, s_jets, 0)[:, 0, :]
     extent = max(float(np.max(np.ptp(y_fine, axis=0))), 1e-12)
-    n = points if points is not None else max(2 * L + 1, 16)
+    n = points if points is not None else min(max(2 * L + 1, 16), MAX_AUTO_OUTPUT_POINTS)
     while True:
         table, spline = _output(ref, timing, c, T, n, path.periodic)
         deviation = float(np.max(np.linalg.norm(spline.jet(tau * T, 0)[:, 0, :] - y_fine, axis=1)))
-        if points is not None or deviation <= FIT_RTOL * extent or 2 * n > MAX_POINTS:
+        if points is not None or deviation <= FIT_RTOL * extent or n >= MAX_AUTO_OUTPUT_POINTS:
             break
-        n *= 2
+        n = min(2 * n, MAX_AUTO_OUTPUT_POINTS)
     check = reference_feasibility(spline, design.model, params, tau * T, design.direction,
                                   design.controller.guard_floor)
     g1 = ref.jet([path.start], 1)[0, 1]

@@ -318,7 +318,7 @@ def _field_columns(job, values) -> dict:
     return cols
 
 
-def decode_batch(job, batch, payload, trace_stride=None, worker: str = "a worker"):
+def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
     """The :class:`~flatdesign.simulation.fast_kernel.BatchOutput` in a worker's answer for ``batch``, checked.
 
     A worker's answer is data from whoever runs that worker. It must be
@@ -340,8 +340,9 @@ def decode_batch(job, batch, payload, trace_stride=None, worker: str = "a worker
         What the worker sent (read with msgpack: tuples, bytes, numbers).
     trace_stride : int, optional
         The stride the task was given (traces expected), or None.
-    worker : str
-        The worker's address, for the message.
+    worker : str or callable
+        The worker's address, for the message; a callable is asked only when the result is refused
+        (finding the address costs a call to the scheduler).
 
     Returns
     -------
@@ -367,10 +368,11 @@ def decode_batch(job, batch, payload, trace_stride=None, worker: str = "a worker
     from flatdesign.simulation.fast_kernel import BatchOutput
     from flatdesign.simulation.sweep_records import FRACTION_METRICS, NULLABLE_METRICS
     n = batch.count
-    where = f"scheduler: batch of runs {batch.start}..{batch.start + n - 1} from {str(worker)[:100]}"
 
     def refuse(expected, got):
-        raise ParameterError(f"{where}: expected {expected}, got {got} (refused; see the trust model of "
+        name = worker() if callable(worker) else worker
+        raise ParameterError(f"scheduler: batch of runs {batch.start}..{batch.start + n - 1} from {str(name)[:100]}: "
+                             f"expected {expected}, got {got} (refused; see the trust model of "
                              "flatdesign.simulation.sweep_engine)")
     if not (isinstance(payload, (tuple, list)) and len(payload) == 6 and type(payload[0]) is str
             and payload[0] == RESULT_TAG):
@@ -500,14 +502,15 @@ def run_dask(job, batches, store_batch, client, trace_stride=None, timeout: floa
             raise hung(f"with the result of runs {batch.start}..{batch.start + batch.count - 1}") from None
         except Exception as exc:  # noqa: BLE001 - e.g. a result that is not msgpack: refused, not unpickled
             payload = exc
-        try:
-            held = client.sync(client.scheduler.who_has, keys=[future.key], callback_timeout=timeout)
-            worker = ", ".join(map(str, held.get(future.key, ()))) or "a worker"
-        except Exception:  # noqa: BLE001 - only for the message
-            worker = "a worker"
+        def worker():  # only for a refusal's message: one more call to the scheduler
+            try:
+                held = client.sync(client.scheduler.who_has, keys=[future.key], callback_timeout=timeout)
+                return ", ".join(map(str, held.get(future.key, ()))) or "a worker"
+            except Exception:  # noqa: BLE001 - only for the message
+                return "a worker"
         if isinstance(payload, Exception):
             raise ParameterError(f"scheduler: batch of runs {batch.start}..{batch.start + batch.count - 1} from "
-                                 f"{worker[:100]}: expected a result readable as msgpack, got "
+                                 f"{worker()[:100]}: expected a result readable as msgpack, got "
                                  f"{type(payload).__name__}: {str(payload)[:120]} (refused; see the trust model "
                                  "of flatdesign.simulation.sweep_engine)") from None
         store_batch(batch, decode_batch(job, batch, payload, trace_stride, worker))

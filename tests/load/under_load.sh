@@ -10,7 +10,9 @@ max_slowdown=3
 command -v stress-ng >/dev/null || { echo "under_load: stress-ng is missing (apt-get install stress-ng)"; exit 2; }
 repo=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
 work=$(mktemp -d)
-trap 'kill "${stress:-0}" 2>/dev/null || true; rm -rf "$work"' EXIT
+stress=
+# on failure the logs stay in $work (named at the end); a pass leaves nothing behind
+trap '[ -n "$stress" ] && kill "$stress" 2>/dev/null; [ "${status:-1}" = 0 ] && rm -rf "$work"' EXIT
 git clone -q "$repo" "$work/clone"
 cd "$work/clone"
 
@@ -45,5 +47,5 @@ for round in $(seq 1 "$rounds"); do
         tail -1 "$work/test-$round.log"
     fi
 done
-[ "$status" = 0 ] && echo "under_load: PASS ($rounds rounds)" || { echo "under_load: FAIL"; cp -r "$work"/*.log /tmp/ 2>/dev/null || true; }
+[ "$status" = 0 ] && echo "under_load: PASS ($rounds rounds)" || echo "under_load: FAIL (logs in $work)"
 exit "$status"
