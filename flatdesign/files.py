@@ -123,6 +123,8 @@ def _os_reason(exc: OSError) -> str:
 def read_text(path, what: str, max_bytes: int, error=ParameterError) -> str:
     """Text of the regular file ``path``: at most ``max_bytes`` bytes of UTF-8 (optional BOM dropped).
 
+    The bytes are read by :func:`read_bytes` and decoded by :func:`decode_text`.
+
     Parameters
     ----------
     path : str or path-like
@@ -138,6 +140,19 @@ def read_text(path, what: str, max_bytes: int, error=ParameterError) -> str:
     error
         No such file, not a regular file (FIFO, device, directory, socket),
         larger than ``max_bytes``, not UTF-8, or unreadable.
+    """
+    p = check_path(what, path, error)
+    return decode_text(read_bytes(p, what, max_bytes, error), f"{what}: {p}", error)
+
+
+def read_bytes(path, what: str, max_bytes: int, error=ParameterError) -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes`` (read once, as :func:`read_text` reads them).
+
+    Raises
+    ------
+    error
+        No such file, not a regular file (FIFO, device, directory, socket),
+        larger than ``max_bytes``, or unreadable.
     """
     p = check_path(what, path, error)
     try:
@@ -173,13 +188,23 @@ def read_text(path, what: str, max_bytes: int, error=ParameterError) -> str:
         raise error(f"{what}: {p}: cannot read it ({_os_reason(exc)})") from None
     finally:
         os.close(fd)
-    data = b"".join(blocks)
+    return b"".join(blocks)
+
+
+def decode_text(data: bytes, where: str, error=ParameterError) -> str:
+    """``data`` as UTF-8 text, an optional byte-order mark dropped; ``where`` prefixes the error.
+
+    Examples
+    --------
+    >>> decode_text(b"\\xef\\xbb\\xbfa = 1", "design")
+    'a = 1'
+    """
     if data.startswith(_BOM):
         data = data[len(_BOM):]
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise error(f"{what}: {p}: expected UTF-8 text, got the byte 0x{data[exc.start]:02x} "
+        raise error(f"{where}: expected UTF-8 text, got the byte 0x{data[exc.start]:02x} "
                     f"at offset {exc.start}") from None
 
 

@@ -44,8 +44,11 @@ from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR,
 from flatdesign.export.record import canonical_design_toml, design_identity, export_record
 from flatdesign.plants import ddwmr
 from flatdesign.simulation import references
-from flatdesign.simulation.design import Design, InitialState, OuterLoopSpec, PlantParameters, builtin_design_text, load_design
-from flatdesign.simulation.noise import Disturbance, MeasurementNoise
+from flatdesign.simulation.design import (
+    builtin_design_text,
+    design_from_dict,
+    load_design,
+)
 from flatdesign.simulation.simulator import simulate
 
 pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler (gcc or clang)")
@@ -394,21 +397,9 @@ def test_two_gain_sets_under_one_name_are_told_apart(tmp_path, designs):
 
 @pytest.mark.parametrize("name", ["pd", *BUILTIN])
 def test_canonical_toml_holds_every_field(designs, name):
-    """The canonical TOML rebuilds the very same design: it is a faithful identity."""
+    """The canonical TOML is a design file that loads back to the very same design: a faithful identity."""
     design = designs[name]
-    data = tomllib.loads(canonical_design_toml(design))
-
-    def tuples(value):
-        return tuple(tuples(v) for v in value) if isinstance(value, list) else value
-
-    def fields(table):
-        return {k: tuples(v) for k, v in table.items()}
-    model = design.model
-    reference = references.REFERENCE_TYPES[data["reference"].pop("type")](**fields(data["reference"]))
-    controller = OuterLoopSpec(**fields(data["controller"]))
-    rebuilt = Design(PlantParameters(data["plant"].pop("model"), data["plant"]), reference, controller,
-                     InitialState(model, data["initial"]), data["duration"], Disturbance(**fields(data["disturbance"])),
-                     MeasurementNoise(**fields(data["measurement_noise"])), data["name"], data["description"])
+    rebuilt = design_from_dict(tomllib.loads(canonical_design_toml(design)))
     assert rebuilt == design
     assert canonical_design_toml(rebuilt) == canonical_design_toml(design)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 from flatdesign.errors import ExpressionParseError, ParameterError
+from flatdesign.simulation.controller_types import LOOP_TYPES
 
 # The control modules (SymPy, python-control) are imported where they are used, so that
 # `flatdesign --help` stays fast.
@@ -31,32 +32,25 @@ MAX_NUMBER_LENGTH = 200
 
 
 def add_arguments(parser):
-    """Register the options of ``flatdesign check``."""
+    """Register the options of ``flatdesign check``: one selecting option per loop type of the registry."""
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--pd", nargs=2, metavar=("KP", "KD"), help="PD loop G = -(KP + KD s)")
-    group.add_argument("--pid", nargs=3, metavar=("KP", "KI", "KD"),
-                       help="PID loop G = -(KP + KI/s + KD s)")
-    group.add_argument("--chain", nargs="+", metavar="K",
-                       help="chain loop G = -(K0 + K1 s + ... + K{R-1} s^(R-1)) [- KI/s]: R gains for --order R")
-    group.add_argument("--poles", metavar="LAMBDA",
-                       help="chain loop with every error pole at -LAMBDA: error polynomial (s + LAMBDA)^R, "
-                            "or (s + LAMBDA)^(R+1) with --integral")
-    group.add_argument("--num", nargs="+", metavar="C",
-                       help="numerator coefficients, highest power first (with --den)")
-    group.add_argument("--tf", metavar="EXPR",
-                       help='expression in s, e.g. --tf="-(2 + 2*s)" (use = when EXPR starts with -)')
+    for loop in LOOP_TYPES.values():
+        loop.FLAGS[0].add_to(group)
     group.add_argument("--design", metavar="FILE|NAME",
                        help="a design's own loop, at its plant's order, continuous and sampled at its sample time")
     parser.add_argument("--region", action="store_true",
                         help="with --design: estimate the region of attraction under saturation (simulated grid)")
-    parser.add_argument("--den", nargs="+", metavar="C",
-                        help="denominator coefficients, highest power first (with --num)")
     parser.add_argument("--order", default="2", metavar="R",
                         help=f"relative degree r of the channel, y^(r) = v (1 to {MAX_ORDER}, default 2); "
                              "G may be improper by up to r - 1 degrees")
-    parser.add_argument("--ki", metavar="KI", help="integral gain of --chain")
-    parser.add_argument("--integral", action="store_true", help="add the integral term to --poles")
+    for flag in _secondary_flags():
+        flag.add_to(parser)
     parser.add_argument("--json", action="store_true", help="print the certificate as JSON")
+
+
+def _secondary_flags():
+    """The options that only refine a loop type (``--den``, ``--ki``, ``--integral``), in registry order."""
+    return [flag for loop in LOOP_TYPES.values() for flag in loop.FLAGS[1:]]
 
 
 def parse_number(option, text):
@@ -105,38 +99,13 @@ def parse_order(text):
 
 
 def _build(args, order):
-    from flatdesign.control.outer_loop import chain_loop, make_outer_loop, pole_placement_loop
-    from flatdesign.control.tf_expression import parse_transfer_function
-    if args.den is not None and args.num is None:
-        raise ParameterError("--den is only valid together with --num")
-    if args.ki is not None and args.chain is None:
-        raise ParameterError("--ki is only valid together with --chain")
-    if args.integral and args.poles is None:
-        raise ParameterError("--integral is only valid together with --poles")
-    if args.pd is not None:
-        kp, kd = (parse_number("--pd", v) for v in args.pd)
-        return make_outer_loop([-kd, -kp], [1], order=order)
-    if args.pid is not None:
-        kp, ki, kd = (parse_number("--pid", v) for v in args.pid)
-        return make_outer_loop([-kd, -kp, -ki], [1, 0], order=order)
-    if args.chain is not None:
-        if len(args.chain) != order:
-            raise ParameterError(f"--chain expects R = {order} gains (K0 ... K{order - 1}) for --order {order}, "
-                                 f"got {len(args.chain)}")
-        gains = [parse_number("--chain", v) for v in args.chain]
-        ki = parse_number("--ki", args.ki) if args.ki is not None else 0
-        return chain_loop(gains, ki=ki)
-    if args.poles is not None:
-        lam = parse_number("--poles", args.poles)
-        if not lam > 0:
-            raise ParameterError(f"--poles expects LAMBDA > 0 (poles at -LAMBDA), got {args.poles!r}")
-        return pole_placement_loop(order, lam, integral=args.integral)
-    if args.num is not None:
-        if args.den is None:
-            raise ParameterError("--num needs --den (denominator coefficients)")
-        return make_outer_loop([parse_number("--num", v) for v in args.num],
-                               [parse_number("--den", v) for v in args.den], order=order)
-    return parse_transfer_function(args.tf, order=order)
+    for loop in LOOP_TYPES.values():
+        main = loop.FLAGS[0]
+        for flag in loop.FLAGS[1:]:
+            if getattr(args, flag.dest) not in (None, False) and getattr(args, main.dest) is None:
+                raise ParameterError(f"{flag.name} is only valid together with {main.name}")
+    loop = next(loop for loop in LOOP_TYPES.values() if getattr(args, loop.FLAGS[0].dest) is not None)
+    return loop.from_flags(args, order, parse_number).transfer_function(order)
 
 
 def _print_certificate(cert, order):
@@ -194,9 +163,10 @@ def _run_design(args):
 def run(args):
     """Certify the loop; print the verdict; return 0 (pass) or 1 (fail)."""
     if args.design is not None:
-        if args.order != "2" or any(getattr(args, k) not in (None, False) for k in ("den", "ki", "integral")):
+        extra = [flag.name for flag in _secondary_flags()]
+        if args.order != "2" or any(getattr(args, flag.dest) not in (None, False) for flag in _secondary_flags()):
             raise ParameterError("--design takes the loop, its order and its sampling from the design file; "
-                                 "expected no --order, --den, --ki or --integral with it")
+                                 f"expected no --order, {', '.join(extra[:-1])} or {extra[-1]} with it")
         return _run_design(args)
     if args.region:
         raise ParameterError("--region needs --design (it simulates the design's own scenario)")

@@ -56,7 +56,7 @@ from pathlib import Path
 import casadi as ca
 
 from flatdesign import __version__
-from flatdesign.errors import DesignFileError, ExportError, describe
+from flatdesign.errors import ExportError, describe
 from flatdesign.export import c_text
 from flatdesign.export.c_api import GENERATED_FUNCTION, ApiDimensions, check_reference_size, export_sources
 from flatdesign.export.codegen import generate_c_text
@@ -70,20 +70,16 @@ __all__ = ["MANIFEST", "JOURNAL", "GENERATED_FUNCTION", "export_c", "generate_c"
 def resolve_design(design_or_name):
     """``(Design, DesignIdentity)`` of a :class:`Design`, a built-in design name or a TOML path.
 
-    A file is hashed as it was read: if it changes while it is loaded, the
-    export stops (the hash must describe what was exported).
+    A file is read once (:func:`~flatdesign.simulation.design.read_design`):
+    its hash is of the very bytes that were parsed, so it describes what was
+    exported even if the file changes meanwhile.
     """
-    from flatdesign.simulation.design import Design, load_design  # lazy: the design imports the simulator
+    from flatdesign.simulation.design import Design, read_design  # lazy: the design imports the simulator
     if isinstance(design_or_name, Design):
         return design_or_name, design_identity(design_or_name)
     if isinstance(design_or_name, (str, Path)):
-        if not os.path.lexists(design_or_name):
-            load_design(design_or_name)  # neither a file nor a built-in name: its message, with a hint
-        before = design_identity(design_or_name)
-        design = load_design(design_or_name)
-        if design_identity(design_or_name) != before:
-            raise DesignFileError(f"design: {str(design_or_name)!r} changed while it was read; export again")
-        return design, before
+        loaded = read_design(design_or_name)
+        return loaded.design, design_identity(loaded.source)
     raise ExportError(f"design: expected a Design, a built-in design name or a TOML path, "
                       f"got {describe(design_or_name)}")
 

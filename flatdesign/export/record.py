@@ -31,9 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import math
-import os
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,93 +39,9 @@ import numpy as np
 
 from flatdesign import __version__
 from flatdesign.control.polynomials import polynomial_text
-from flatdesign.errors import DesignFileError, ExportError, describe
 from flatdesign.jsonio import json_ready
 
 __all__ = ["DesignIdentity", "ExportRecord", "canonical_design_toml", "design_identity", "export_record"]
-
-
-# --------------------------------------------------------------------------- canonical TOML
-
-def _toml_string(text: str) -> str:
-    out = ['"']
-    for ch in text:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04X}")
-        else:
-            out.append(ch)
-    out.append('"')
-    return "".join(out)
-
-
-def _toml_value(value, where: str) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        if not math.isfinite(value):
-            raise ExportError(f"{where}: expected a finite number, got {value!r}")
-        return repr(value)
-    if isinstance(value, str):
-        return _toml_string(value)
-    if isinstance(value, (tuple, list, np.ndarray)):
-        return "[" + ", ".join(_toml_value(v, f"{where}[{i}]") for i, v in enumerate(value)) + "]"
-    if dataclasses.is_dataclass(value):
-        items = _fields(value, where)
-        return "{" + ", ".join(f"{k} = {v}" for k, v in items) + "}"
-    raise ExportError(f"{where}: cannot be written as TOML, got {describe(value)}")
-
-
-def _fields(obj, where: str) -> list:
-    """``(key, TOML value)`` of a dataclass's fields, in declaration order (``None`` left out)."""
-    out = []
-    for f in dataclasses.fields(obj):
-        if f.name.startswith("_") or not f.init:
-            continue
-        value = getattr(obj, f.name)
-        if value is None:
-            continue
-        out.append((f.name, _toml_value(value, f"{where}.{f.name}")))
-    return out
-
-
-def canonical_design_toml(design) -> str:
-    """Every field of ``design`` as TOML, in a fixed order: the identity of a design built in Python.
-
-    Two designs give the same text exactly when their fields are equal
-    (floats are written with ``repr``, which round-trips). The tables mirror
-    the design's dataclasses (``[plant]``, ``[reference]``, ``[controller]``,
-    ``[initial]``, ``[disturbance]``, ``[measurement_noise]``), with the plant
-    and reference types named as design files name them.
-
-    Examples
-    --------
-    >>> from flatdesign.simulation.design import load_design
-    >>> print(canonical_design_toml(load_design("default")).splitlines()[0])
-    name = "default"
-    """
-    from flatdesign.simulation.references import REFERENCE_TYPES
-    lines = [f"name = {_toml_value(design.name, 'name')}",
-             f"description = {_toml_value(design.description, 'description')}",
-             f"duration = {_toml_value(design.duration, 'duration')}", "", "[plant]",
-             f"model = {_toml_value(design.model.name, 'plant.model')}"]
-    lines += [f"{k} = {_toml_value(v, 'plant.' + k)}" for k, v in sorted(design.plant.values.items())]
-    kind = next((k for k, cls in REFERENCE_TYPES.items() if type(design.reference) is cls), None)
-    if kind is None:
-        raise ExportError(f"reference: a {type(design.reference).__name__} has no design-file form "
-                          f"(types: {', '.join(REFERENCE_TYPES)})")
-    lines += ["", "[reference]", f"type = {_toml_value(kind, 'reference.type')}"]
-    lines += [f"{k} = {v}" for k, v in _fields(design.reference, "reference")]
-    lines += ["", "[controller]"] + [f"{k} = {v}" for k, v in _fields(design.controller, "controller")]
-    lines += ["", "[initial]"]
-    lines += [f"{k} = {_toml_value(v, 'initial.' + k)}" for k, v in sorted(design.initial.values.items())]
-    for table, obj in (("disturbance", design.disturbance), ("measurement_noise", design.noise)):
-        lines += ["", f"[{table}]"] + [f"{k} = {v}" for k, v in _fields(obj, table)]
-    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------- identity
@@ -159,47 +72,35 @@ def _digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _file_bytes(path: Path) -> bytes:
-    """The bytes of the design file ``path``: a regular file of at most
-    :data:`flatdesign.files.DESIGN_FILE_MAX_BYTES` (a FIFO is never opened, a device never read)."""
-    from flatdesign.files import DESIGN_FILE_MAX_BYTES, file_kind
-    try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode):
-            raise DesignFileError(f"design: {path}: expected a regular file, got {file_kind(st.st_mode)}")
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except FileNotFoundError:
-        raise DesignFileError(f"design: {path}: no such file") from None
-    except OSError as exc:
-        raise DesignFileError(f"design: {path}: cannot read it ({exc.strerror})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise DesignFileError(f"design: {path}: expected a regular file, got {file_kind(st.st_mode)}")
-        data = os.read(fd, DESIGN_FILE_MAX_BYTES + 1)
-    except OSError as exc:
-        raise DesignFileError(f"design: {path}: cannot read it ({exc.strerror})") from None
-    finally:
-        os.close(fd)
-    if len(data) > DESIGN_FILE_MAX_BYTES:
-        raise DesignFileError(f"design: {path}: expected a file of at most {DESIGN_FILE_MAX_BYTES} bytes")
-    return data
+def canonical_design_toml(design) -> str:
+    """The canonical text of ``design``: :func:`flatdesign.simulation.design_file.dump_design`.
+
+    Two designs give the same text exactly when they are equal, and the text
+    loads back to an equal design.
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> print(canonical_design_toml(load_design("default")).splitlines()[0])
+    name = "default"
+    """
+    from flatdesign.simulation.design_file import dump_design
+    return dump_design(design)
 
 
 def design_identity(source, design=None) -> DesignIdentity:
-    """The identity of a design given by name, path, or as a :class:`Design` (``design``: the loaded one).
+    """The identity of a design given by name, path, :class:`~flatdesign.simulation.design_file.DesignSource`,
+    or as a :class:`Design` (``design``: the loaded one).
 
-    For a file path the file is hashed as read; a design object without a
-    file is identified by its canonical TOML.
+    A file is identified by the bytes read (:func:`~flatdesign.simulation.design_file.read_design_source`;
+    pass the source the design was parsed from, so the hash is of exactly those
+    bytes); a design object without a file by its canonical TOML.
     """
-    from flatdesign.simulation.design import BUILTIN_DESIGNS, builtin_design_text
+    from flatdesign.simulation.design_file import DesignSource, read_design_source
     if isinstance(source, (str, Path)):
-        path = Path(source)
-        if str(source) in BUILTIN_DESIGNS and not path.is_file():
-            text = builtin_design_text(str(source))
-            return DesignIdentity(_digest(text.encode("utf-8")),
-                                  f"built-in design file flatdesign/designs/{source}.toml")
-        return DesignIdentity(_digest(_file_bytes(path)), f"design file {path}", str(path))
+        source = read_design_source(source)
+    if isinstance(source, DesignSource):
+        return DesignIdentity(_digest(source.data), source.described_as, source.path)
     if design is None:
         design = source
     return DesignIdentity(_digest(canonical_design_toml(design).encode("utf-8")), "canonical TOML (built in Python)")

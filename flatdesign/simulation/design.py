@@ -19,6 +19,7 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     radius = 1.5
     [controller]
     type = "pid"                         # pd | pid | tf | polynomial | chain | poles
+                                         # (flatdesign.simulation.controller_types.LOOP_TYPES)
     kp = 27.0
     ki = 27.0
     kd = 9.0
@@ -41,7 +42,10 @@ A design without a ``[plant]`` table but with an older table a plant claims
 wheel radius, track width and wheel-speed limit) is that plant, as designs
 were written before plants had names.
 
-:func:`load_design` reads a file path or a built-in name; unknown keys,
+:func:`load_design` reads a file path or a built-in name (the file's bytes
+and text come from :mod:`flatdesign.simulation.design_file`, which also
+writes designs back: :func:`~flatdesign.simulation.design_file.dump_design`;
+:func:`read_design` keeps the bytes it parsed); unknown keys,
 missing gains, wrong types and non-physical values raise
 :class:`~flatdesign.errors.DesignFileError` naming the key. The loader also
 rejects an outer loop whose *sampled* error dynamics are unstable at its
@@ -63,41 +67,28 @@ from __future__ import annotations
 
 import difflib
 import math
-import os
-import stat
 from dataclasses import dataclass
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from flatdesign import plants
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
+from flatdesign.simulation.controller_types import CONTROLLER_TYPES, LOOP_TYPES, SAMPLE_TIME_RANGE, OuterLoopSpec
+from flatdesign.simulation.design_file import BUILTIN_DESIGNS, DesignSource, builtin_design_text, read_design_source
 from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
 from flatdesign.simulation.references import Reference, reference_from_table
 from flatdesign.symbolic.plant import PlantModel
 from flatdesign.validation import check_name, check_real, check_text, check_vector
 
 __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "MeasurementNoise", "Design",
-           "load_design", "design_from_dict", "BUILTIN_DESIGNS", "MAX_RUN_BYTES", "run_bytes", "SweepSpreads",
-           "SWEEP_RANGES", "check_spread"]
+           "load_design", "read_design", "LoadedDesign", "design_from_dict", "builtin_design_text", "BUILTIN_DESIGNS",
+           "CONTROLLER_TYPES", "SAMPLE_TIME_RANGE", "MAX_RUN_BYTES", "run_bytes", "SweepSpreads", "SWEEP_RANGES",
+           "check_spread"]
 
-def _builtin_designs() -> tuple:
-    """Names of ``flatdesign/designs/*.toml``: the article's two first, then the others by name."""
-    names = sorted(p.name[:-5] for p in resources.files("flatdesign").joinpath("designs").iterdir()
-                   if p.name.endswith(".toml"))
-    first = [n for n in ("default", "paper") if n in names]
-    return tuple(first + [n for n in names if n not in first])
-
-
-#: Built-in designs: every ``flatdesign/designs/<name>.toml`` shipped with the package.
-BUILTIN_DESIGNS = _builtin_designs()
-CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
-#: Sample time range: a digital controller between 100 kHz and 0.1 Hz.
-SAMPLE_TIME_RANGE = ((1e-5, 10.0), "a digital controller runs between 100 kHz and 0.1 Hz")
 #: Multiple of the reference's peak flat-output speed used as the plausibility check's speed
 #: bound when the plant declares none (``hooks["flat_speed_bound"]``).
 SPEED_BOUND_FACTOR = 3.0
@@ -154,127 +145,6 @@ class PlantParameters:
     def replace(self, **values) -> PlantParameters:
         """A copy with some values changed."""
         return PlantParameters(self.model, {**self.values, **values})
-
-
-# --------------------------------------------------------------------------- outer loop
-
-@dataclass(frozen=True)
-class OuterLoopSpec:
-    """Outer loop ``G`` (per channel, ``v = y_d^(r) + G[y - y_d]``) and its sampling.
-
-    ``type`` selects the parameters used: ``pd`` -> ``G = -(kp + kd s)``;
-    ``pid`` -> ``G = -(kp + ki/s + kd s)``; ``tf`` -> ``expr`` parsed by
-    :func:`flatdesign.control.tf_expression.parse_transfer_function`;
-    ``polynomial`` -> ``num``/``den`` (highest power first); ``chain`` ->
-    ``gains = [k_0, ..., k_{r-1}]`` and optional ``ki``: ``G = -(k_0 + k_1 s +
-    ... + k_{r-1} s^{r-1}) - ki/s``; ``poles`` -> every error pole at
-    ``-pole`` (``integral = true`` adds an integrator and one more pole).
-    ``order`` is the plant's relative degree ``r`` (set by the design).
-    ``guard_floor`` (legacy name ``u_min``) overrides the plant's singularity
-    guard floor; ``direction`` (+1/-1) is the guard's sign at zero (``None``:
-    the sign of the initial guarded quantity). ``max_measurement_jump`` is the
-    margin of the plausibility check (m), ``speed_bound`` its flat-output
-    speed bound for plants that declare none, ``integral_limit`` the bound on
-    the outer-loop state's share of the command (default: derived, see
-    :meth:`Design.integral_limit`).
-    """
-
-    type: str = "pd"
-    kp: float = 0.0
-    kd: float = 0.0
-    ki: float = 0.0
-    expr: str = ""
-    num: tuple = ()
-    den: tuple = ()
-    gains: tuple = ()
-    pole: float = 1.0
-    integral: bool = False
-    sample_time: float = 0.01
-    discretization: str = "zoh"
-    guard_floor: float | None = None
-    direction: int | None = None
-    max_measurement_jump: float | None = None
-    speed_bound: float | None = None
-    integral_limit: float | None = None
-    order: int = 2
-
-    def __post_init__(self):
-        if self.type not in CONTROLLER_TYPES:
-            raise ParameterError(f"controller.type: expected one of {CONTROLLER_TYPES}, got {self.type!r}")
-        for key in ("kp", "kd", "ki"):
-            object.__setattr__(self, key, check_real(f"controller.{key}", getattr(self, key)))
-        for key in ("num", "den", "gains"):
-            object.__setattr__(self, key, check_vector(f"controller.{key}", getattr(self, key), None))
-        object.__setattr__(self, "pole", check_real("controller.pole", self.pole, "1/s", positive=True,
-                                                    within=(1e-6, 1e6), reason="an error pole between 1e-6 and "
-                                                                               "1e6 rad/s"))
-        if not isinstance(self.integral, bool):
-            raise ParameterTypeError(f"controller.integral: expected true or false, got {describe(self.integral)}")
-        if not isinstance(self.expr, str):
-            raise ParameterTypeError(f"controller.expr: expected a string, got {describe(self.expr)}")
-        object.__setattr__(self, "sample_time", check_real("controller.sample_time", self.sample_time, "s",
-                                                           within=SAMPLE_TIME_RANGE[0], reason=SAMPLE_TIME_RANGE[1]))
-        for key, unit in (("guard_floor", ""), ("max_measurement_jump", "m"), ("speed_bound", "m/s"),
-                          ("integral_limit", "")):
-            if getattr(self, key) is not None:
-                object.__setattr__(self, key, check_real(f"controller.{key}", getattr(self, key), unit,
-                                                         positive=True))
-        if self.discretization not in ("zoh", "tustin"):
-            raise ParameterError(f"controller.discretization: expected 'zoh' or 'tustin', got {self.discretization!r}")
-        if self.direction not in (None, 1, -1) or isinstance(self.direction, bool):
-            raise ParameterError(f"controller.direction: expected 1 or -1, got {self.direction!r}")
-        if isinstance(self.order, bool) or self.order not in range(1, 7):
-            raise ParameterError(f"controller.order: expected the plant's relative degree 1..6, got {self.order!r}")
-        try:
-            _ = self.transfer_function  # build once: a bad G fails here, naming the key
-        except FlatdesignError as exc:
-            raise ParameterError(f"controller: invalid outer loop: {exc}") from None
-
-    @cached_property
-    def transfer_function(self):
-        """``G`` as a :class:`control.TransferFunction`."""
-        from flatdesign.control import outer_loop, tf_expression
-        order = self.order
-        if self.type == "pd":
-            G = outer_loop.pd_loop(self.kp, self.kd)
-        elif self.type == "pid":
-            G = outer_loop.pid_loop(self.kp, self.ki, self.kd)
-        elif self.type == "tf":
-            if not self.expr:
-                raise ParameterError("controller.expr: expected a transfer function in s, got ''")
-            G = tf_expression.parse_transfer_function(self.expr)
-        elif self.type == "chain":
-            if len(self.gains) != order:
-                raise ParameterError(f"controller.gains: expected {order} gains k_0..k_{order - 1} (the plant's "
-                                     f"relative degree is {order}), got {len(self.gains)}")
-            G = outer_loop.chain_loop(list(self.gains), ki=self.ki)
-        elif self.type == "poles":
-            G = outer_loop.pole_placement_loop(order, self.pole, integral=self.integral)
-        else:
-            if not self.num or not self.den:
-                raise ParameterError("controller.num/den: expected two non-empty coefficient lists")
-            G = outer_loop.make_outer_loop(list(self.num), list(self.den), order=order)
-        outer_loop.outer_loop_polynomials(G, order=order)  # improper by at most order - 1
-        return G
-
-    @cached_property
-    def discrete(self):
-        """The :class:`~flatdesign.control.outer_loop.DiscreteOuterLoop` the controller runs."""
-        from flatdesign.control import outer_loop
-        return outer_loop.discretize(self.transfer_function, self.sample_time, self.discretization, order=self.order)
-
-    @cached_property
-    def sampled_stability(self):
-        """``(spectral_radius, stable)`` of the sampled error dynamics at ``sample_time``."""
-        from flatdesign.control import outer_loop
-        return outer_loop.sampled_error_stability(self.transfer_function, self.sample_time, self.discretization,
-                                                  order=self.order)
-
-    @cached_property
-    def certificate(self):
-        """Criteria 1 and 2 for ``G`` at the plant's order (:func:`flatdesign.control.certification.certify`)."""
-        from flatdesign.control import certification
-        return certification.certify(self.transfer_function, order=self.order)
 
 
 # --------------------------------------------------------------------------- initial state
@@ -689,9 +559,6 @@ _TOP = {"name", "description", "duration", "plant", "reference", "controller", "
         "disturbance", "measurement_noise", "sweep"}
 _CONTROLLER_COMMON = {"type", "sample_time", "discretization", "guard_floor", "u_min", "direction",
                       "max_measurement_jump", "speed_bound", "integral_limit"}
-_CONTROLLER_GAINS = {"pd": ("kp", "kd"), "pid": ("kp", "ki", "kd"), "tf": ("expr",), "polynomial": ("num", "den"),
-                     "chain": ("gains",), "poles": ("pole",)}
-_CONTROLLER_OPTIONAL = {"chain": ("ki",), "poles": ("integral",)}
 _DISTURBANCE_KEYS = {"none": set(), "constant": {"value"}, "step": {"value", "time"},
                      "gaussian": {"std", "seed", "bandwidth_hz"}}
 
@@ -751,14 +618,13 @@ def _plant(data) -> PlantParameters:
 def _controller(data, order) -> OuterLoopSpec:
     table = dict(_table(data, "controller"))
     kind = table.get("type", "pd")
-    if kind not in CONTROLLER_TYPES:
-        raise DesignFileError(f"controller.type: expected one of {CONTROLLER_TYPES}, got {describe(kind)}")
-    allowed = set(_CONTROLLER_GAINS[kind]) | set(_CONTROLLER_OPTIONAL.get(kind, ())) | _CONTROLLER_COMMON
-    _check_keys(table, allowed, "controller")
-    for key in _CONTROLLER_GAINS[kind]:
+    if kind not in LOOP_TYPES:
+        raise DesignFileError(f"controller.type: expected one of {tuple(LOOP_TYPES)}, got {describe(kind)}")
+    required, optional = LOOP_TYPES[kind].table_keys()
+    _check_keys(table, set(required) | set(optional) | _CONTROLLER_COMMON, "controller")
+    for key in required:
         if key not in table:  # a missing gain must not silently become 0
-            raise DesignFileError(f"controller.{key}: missing key (type {kind!r} needs "
-                                  f"{', '.join(_CONTROLLER_GAINS[kind])})")
+            raise DesignFileError(f"controller.{key}: missing key (type {kind!r} needs {', '.join(required)})")
     if "u_min" in table:
         if "guard_floor" in table:
             raise DesignFileError("controller.u_min: expected either guard_floor or its older name u_min, got both")
@@ -842,18 +708,42 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         raise DesignFileError(f"design {source}: {exc}") from None
 
 
-def builtin_design_text(name: str) -> str:
-    """TOML text of the built-in design ``name``."""
-    return resources.files("flatdesign").joinpath("designs", f"{name}.toml").read_text(encoding="utf-8")
+@dataclass(frozen=True, eq=False)
+class LoadedDesign:
+    """A design and the file it was loaded from (:class:`~flatdesign.simulation.design_file.DesignSource`)."""
+
+    design: Design
+    source: DesignSource
+
+
+def read_design(name_or_path) -> LoadedDesign:
+    """Load a design as :func:`load_design` does, keeping the bytes it parsed.
+
+    Returns
+    -------
+    LoadedDesign
+        The design and its :class:`~flatdesign.simulation.design_file.DesignSource`
+        (``source.data``: the bytes parsed, the ones to record or hash).
+
+    Examples
+    --------
+    >>> loaded = read_design("default")
+    >>> loaded.design.name, loaded.source.described_as
+    ('default', 'built-in design file flatdesign/designs/default.toml')
+    """
+    from flatdesign import files
+    src = read_design_source(name_or_path)
+    data = files.parse_toml(src.text, f"design {src.source}", DesignFileError)
+    return LoadedDesign(design_from_dict(data, src.source), src)
 
 
 def load_design(name_or_path) -> Design:
     """Load a design from a TOML file path or a built-in name (:data:`BUILTIN_DESIGNS`).
 
-    A file is read by :func:`flatdesign.files.read_text`: a regular file of
-    at most :data:`flatdesign.files.DESIGN_FILE_MAX_BYTES` (1 MiB) of UTF-8,
-    optionally with a byte-order mark; a FIFO, a device or a directory is
-    refused as what it is. Tables and arrays may nest at most
+    A file is read by :func:`~flatdesign.simulation.design_file.read_design_source`:
+    a regular file of at most :data:`flatdesign.files.DESIGN_FILE_MAX_BYTES`
+    (1 MiB) of UTF-8, optionally with a byte-order mark; a FIFO, a device or
+    a directory is refused as what it is. Tables and arrays may nest at most
     :data:`flatdesign.files.MAX_NESTING` deep (:func:`flatdesign.files.parse_toml`).
 
     Parameters
@@ -882,42 +772,6 @@ def load_design(name_or_path) -> Design:
     Traceback (most recent call last):
     flatdesign.errors.DesignFileError: design: ... got 'defualt' (no such file); did you mean 'default'?
     """
-    from flatdesign import files
     if isinstance(name_or_path, Design):
         return name_or_path
-    if not isinstance(name_or_path, (str, Path)):
-        raise DesignFileError(f"design: expected a file path or a built-in name, got {describe(name_or_path)}")
-    name = str(name_or_path)
-    if name == "":
-        raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, got an empty string")
-    if name in BUILTIN_DESIGNS and not _is_regular_file(name):  # a file of that name takes precedence
-        text = builtin_design_text(name)
-        source = f"{name}.toml"
-    elif _missing(name):
-        close = difflib.get_close_matches(name, BUILTIN_DESIGNS, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise DesignFileError(f"design: expected a TOML file path or one of {BUILTIN_DESIGNS}, "
-                              f"got {name!r} (no such file){hint}")
-    else:
-        text = files.read_text(name, "design", files.DESIGN_FILE_MAX_BYTES, DesignFileError)
-        source = name
-    data = files.parse_toml(text, f"design {source}", DesignFileError)
-    return design_from_dict(data, source)
-
-
-def _is_regular_file(path: str) -> bool:
-    try:
-        return stat.S_ISREG(os.stat(path).st_mode)
-    except (OSError, ValueError):
-        return False
-
-
-def _missing(path: str) -> bool:
-    """True if nothing exists at ``path`` (other failures, e.g. a name too long, are read_text's to report)."""
-    try:
-        os.stat(path)
-    except (FileNotFoundError, NotADirectoryError):
-        return True
-    except (OSError, ValueError):
-        return False
-    return False
+    return read_design(name_or_path).design

@@ -51,6 +51,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError
+from flatdesign.simulation.design_file import dump_table
 from flatdesign.simulation.piecewise import compose_jets
 from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
 from flatdesign.validation import check_int, check_real
@@ -517,16 +518,8 @@ def _distinct(y, tol):
 
 
 def reference_toml(table: dict) -> str:
-    """A ``[reference]`` table as TOML text (numbers to full precision, one point per line)."""
-    def num(x):
-        return repr(float(x))
-    lines = ["[reference]", f'type = "{table["type"]}"', "points = ["]
-    lines += [f"    [{', '.join(num(v) for v in row)}]," for row in table["points"]]
-    lines.append("]")
-    times = [num(t) for t in table["times"]]
-    lines.append("times = [")
-    lines += ["    " + ", ".join(times[i:i + 6]) + "," for i in range(0, len(times), 6)]
-    lines.append("]")
-    lines.append(f"periodic = {'true' if table['periodic'] else 'false'}")
-    lines.append(f"degree = {int(table['degree'])}")
-    return "\n".join(lines) + "\n"
+    """A ``[reference]`` table as TOML text (numbers to full precision, one point per line).
+
+    Written by the design files' one writer, :func:`flatdesign.simulation.design_file.dump_table`.
+    """
+    return dump_table("reference", table)
