@@ -60,7 +60,18 @@ class Flag:
 
 
 class LoopType:
-    """Base of the loop types: the registry's common behaviour (subclasses are frozen dataclasses)."""
+    """Base of the loop types of :data:`LOOP_TYPES`: each subclass is a frozen dataclass of its keys.
+
+    A subclass sets ``NAME`` (its ``[controller] type``) and ``FLAGS`` (its
+    :class:`Flag` options of ``flatdesign check``, the selecting one first)
+    and defines :meth:`transfer_function`, :meth:`from_flags` and, if a
+    design file may say something it refuses, :meth:`check_table`.
+
+    Examples
+    --------
+    >>> Poles(pole=2.0).transfer_function(3).num[0][0].tolist()
+    [-6.0, -12.0, -8.0]
+    """
 
     NAME: ClassVar[str] = ""
     FLAGS: ClassVar[tuple] = ()

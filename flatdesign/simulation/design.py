@@ -719,11 +719,22 @@ class LoadedDesign:
 def read_design(name_or_path) -> LoadedDesign:
     """Load a design as :func:`load_design` does, keeping the bytes it parsed.
 
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A built-in name (:data:`BUILTIN_DESIGNS`) or a TOML file's path; a
+        file of a built-in's name takes precedence.
+
     Returns
     -------
     LoadedDesign
         The design and its :class:`~flatdesign.simulation.design_file.DesignSource`
         (``source.data``: the bytes parsed, the ones to record or hash).
+
+    Raises
+    ------
+    flatdesign.errors.DesignFileError
+        As :func:`load_design`.
 
     Examples
     --------

@@ -300,6 +300,23 @@ def dump_design(design) -> str:
     written with ``repr``, which round-trips), so the text also identifies a
     design built in Python (the C export hashes it).
 
+    Parameters
+    ----------
+    design : flatdesign.simulation.design.Design
+        Any valid design (built-in, loaded or built in Python).
+
+    Returns
+    -------
+    str
+        TOML text: the top-level keys, then ``[plant]``, ``[reference]``,
+        ``[controller]``, ``[initial]``, ``[disturbance]``,
+        ``[measurement_noise]`` and, if it sets any spread, ``[sweep]``.
+
+    Raises
+    ------
+    flatdesign.errors.ParameterError
+        A reference type without a design-file form (e.g. a ``FunctionReference``).
+
     Examples
     --------
     >>> from flatdesign.simulation.design import design_from_dict, load_design
