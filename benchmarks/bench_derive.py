@@ -20,7 +20,7 @@ import time
 
 from _harness import report
 
-from flatdesign.plants import BUILTIN_PLANTS
+from flatdesign.registry import BUILTIN_PLANTS
 
 RUNS = 3
 TARGET_S = 10.0
@@ -39,7 +39,7 @@ def timed(cmd):
 
 
 def main():
-    imports = [sys.executable, "-c", "import flatdesign.symbolic.summary, flatdesign.cli, flatdesign.plants"]
+    imports = [sys.executable, "-c", "import flatdesign.report.derivation, flatdesign.cli, flatdesign.registry"]
     samples = {name: [] for name in BUILTIN_PLANTS}
     baseline = []
     for _ in range(RUNS):  # interleaved: plants and baseline share the machine's state

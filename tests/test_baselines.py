@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flatdesign.errors import ParameterError
-from flatdesign.plants.ddwmr_baselines import BASELINES, baseline_comparison_data, make_baseline
+from flatdesign.plants.ddwmr.baselines import BASELINES, baseline_comparison_data, make_baseline
 from flatdesign.report.simulation_figures import baseline_comparison_plot
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.simulator import simulate

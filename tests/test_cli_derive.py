@@ -8,7 +8,7 @@ import sys
 import pytest
 import sympy as sp
 
-from flatdesign import plants
+from flatdesign import registry
 from flatdesign.cli import main
 from flatdesign.plants import car
 
@@ -34,7 +34,7 @@ def test_derive_json_for_each_plant(capsys, name):
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert out["plant"] == name
-    model = plants.get(name)
+    model = registry.get(name)
     assert list(out["parameters"]) == [p.key for p in model.parameters]
     expected = PROOFS + (("held_input_flow",) if model.plant.held_flow is not None else ())
     assert out["verified"] == {**{k: True for k in expected}, "casadi_matches_sympy": True}
@@ -69,11 +69,11 @@ def test_a_wrong_plant_is_refuted_and_exits_1(capsys):
                                                                car.theta: good.charts[1].state[car.theta]})
     wrong = dataclasses.replace(good, name="wrong_car", charts=(wrong_forward, good.charts[1]))
     model = dataclasses.replace(car.MODEL, name="wrong_car", flat_plant=lambda: wrong)
-    plants.register(model)
+    registry.register(model)
     try:
         assert main(["derive", "--plant", "wrong_car"]) == 1
     finally:
-        plants._REGISTERED.pop("wrong_car", None)
+        registry.unregister("wrong_car")
     text = capsys.readouterr().out
     assert "[REFUTED] flat_output_roundtrip" in text
     assert "counterexample (chart forward:" in text

@@ -6,8 +6,9 @@ import sympy as sp
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from flatdesign import plants
+from flatdesign import registry
 from flatdesign.plants import car, ddwmr, ddwmr_dynamic
+from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import jet_symbol
 from flatdesign.symbolic.proofs import is_identically_zero
 
@@ -118,29 +119,29 @@ EXPECTED = {
 }
 
 
-@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+@pytest.mark.parametrize("name", registry.BUILTIN_PLANTS)
 def test_every_plant_linearizes_with_its_guard_on_the_singular_set(name):
-    model = plants.get(name)
-    D = model.derivation()
+    model = registry.get(name)
+    D = derive_model(model)
     degrees, det = EXPECTED[name]
     assert D.relative_degrees == degrees
     assert sum(D.relative_degrees) == len(D.prolonged.state)
     assert is_identically_zero(D.determinant - det)
     assert model.plant.guard.quantity in D.singular_set
-    assert D is model.derivation()  # cached per process
+    assert D is derive_model(model)  # cached per process
 
 
-@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+@pytest.mark.parametrize("name", registry.BUILTIN_PLANTS)
 def test_actuator_inverse_inverts_the_actuator_model(name):
-    D = plants.get(name).derivation()
+    D = derive_model(registry.get(name))
     act = D.plant.actuators
     for u0 in D.plant.inputs:
         assert is_identically_zero(act.plant_inputs[u0].subs(D.actuator_inverse) - u0)
 
 
-@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+@pytest.mark.parametrize("name", registry.BUILTIN_PLANTS)
 def test_chart_maps_carry_the_chart_domain(name):
-    D = plants.get(name).derivation()
+    D = derive_model(registry.get(name))
     for chart, described in zip(D.charts, D.plant.charts):
         assert chart.name == described.name and chart.intervals == described.intervals
         assert chart.domain == described.domain

@@ -12,21 +12,22 @@ import sympy as sp
 from plants import point_mass
 from plants.point_mass import MODEL
 
-from flatdesign import plants
+from flatdesign import registry
 from flatdesign.cli import main
 from flatdesign.symbolic import proofs
+from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.proofs import is_identically_zero
 
 
 @pytest.fixture
 def registered():
-    plants.register(MODEL)
+    registry.register(MODEL)
     yield MODEL
-    plants._REGISTERED.pop(MODEL.name, None)
+    registry.unregister(MODEL.name)
 
 
 def test_point_mass_derives_without_prolongation():
-    D = MODEL.derivation()
+    D = derive_model(MODEL)
     assert D.relative_degrees == (2, 2)
     assert D.prolonged.state == MODEL.plant.state  # no prolongation needed
     assert D.singular_set == () and MODEL.plant.guard is None
@@ -39,12 +40,12 @@ def test_point_mass_derives_without_prolongation():
 
 
 def test_point_mass_proofs_hold():
-    for name, proof in proofs.verify(MODEL.derivation()).items():
+    for name, proof in proofs.verify(derive_model(MODEL)).items():
         assert proof.status == proofs.PROVED, (name, proof.counterexample)
 
 
 def test_point_mass_wrong_chart_is_refuted():
-    D = MODEL.derivation()
+    D = derive_model(MODEL)
     chart = D.charts[0]
     wrong = dataclasses.replace(chart, state={**chart.state, point_mass.v_x: -chart.state[point_mass.v_x]})
     result = proofs.flat_output_roundtrip(dataclasses.replace(D, charts=(wrong,)))
@@ -52,8 +53,8 @@ def test_point_mass_wrong_chart_is_refuted():
 
 
 def test_register_and_derive_from_the_cli(registered, capsys):
-    assert plants.get("point_mass") is registered
-    assert "point_mass" in plants.names()
+    assert registry.get("point_mass") is registered
+    assert "point_mass" in registry.names()
     assert main(["derive", "--plant", "point_mass", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["plant"] == "point_mass" and all(out["verified"].values())
@@ -64,7 +65,7 @@ def test_register_and_derive_from_the_cli(registered, capsys):
 
 def test_a_builtin_name_cannot_be_taken():
     with pytest.raises(ValueError, match="built-in plant"):
-        plants.register(dataclasses.replace(MODEL, name="car"))
+        registry.register(dataclasses.replace(MODEL, name="car"))
 
 
 def test_parameters_and_initial_keys():
@@ -85,10 +86,11 @@ def test_the_readme_skeleton_runs():
     try:
         exec(compile(code, "README.md", "exec"), namespace)  # our own documentation, not user input
         model = namespace["MODEL"]
-        assert plants.get("point_mass") is model
-        assert all(p.holds for p in proofs.verify(model.derivation()).values())
+        assert registry.get("point_mass") is model
+        assert all(p.holds for p in proofs.verify(derive_model(model)).values())
     finally:
-        plants._REGISTERED.pop("point_mass", None)
+        if "point_mass" in registry.names():
+            registry.unregister("point_mass")
 
 
 # --------------------------------------------------------------------------- the same file, through every stage

@@ -227,9 +227,9 @@ BUILTIN_INTERFACE = {
 
 @pytest.mark.parametrize("name", sorted(BUILTIN_INTERFACE))
 def test_builtin_models_are_complete(name):
-    from flatdesign import plants
+    from flatdesign import registry
     keys, initial, saturation, guarded, floor = BUILTIN_INTERFACE[name]
-    model = plants.get(name)
+    model = registry.get(name)
     plant = model.plant
     assert model.name == plant.name == name
     assert model.parameter_keys == keys
@@ -245,8 +245,8 @@ def test_builtin_models_are_complete(name):
 
 
 def test_car_steering_limit_stays_below_a_right_angle():
-    from flatdesign import plants
-    model = plants.get("car")
+    from flatdesign import registry
+    model = registry.get("car")
     assert model.parameter("steering_max").plausible[1] < float(sp.pi / 2)
     assert all(c.intervals[sp.Symbol("delta", real=True)] == (-sp.pi / 2, sp.pi / 2) for c in model.plant.charts)
 

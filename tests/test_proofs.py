@@ -5,12 +5,13 @@ import dataclasses
 import pytest
 import sympy as sp
 
-from flatdesign import plants
+from flatdesign import registry
 from flatdesign.plants import car, ddwmr, ddwmr_dynamic
-from flatdesign.plants import ddwmr_article as article
+from flatdesign.plants.ddwmr import article
+from flatdesign.report.derivation import verified_proofs
 from flatdesign.symbolic import proofs
+from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import jet_symbol
-from flatdesign.symbolic.summary import verified_proofs
 
 PROOFS = ("condition1", "condition2", "flat_output_roundtrip")
 #: A refuting point is far from rounding: its relative gap is many orders above proofs.REFUTE_RTOL.
@@ -19,7 +20,7 @@ CLEAR_GAP = 1e-3
 
 def verified(name):
     """verify() of a built-in plant, once per process and shared with `derive` (the proofs take seconds)."""
-    return verified_proofs(plants.get(name).derivation())
+    return verified_proofs(derive_model(registry.get(name)))
 
 
 def _replace_charts(D, change):
@@ -35,10 +36,10 @@ def _assert_refuted(proof, check_contains):
     assert proof.to_dict()["counterexample"] == example
 
 
-@pytest.mark.parametrize("plant", plants.BUILTIN_PLANTS)
+@pytest.mark.parametrize("plant", registry.BUILTIN_PLANTS)
 def test_proofs_hold_for_every_builtin_plant(plant):
     results = verified(plant)
-    declared = plants.get(plant).plant.held_flow is not None
+    declared = registry.get(plant).plant.held_flow is not None
     assert tuple(results) == PROOFS + (("held_input_flow",) if declared else ())
     for name, result in results.items():
         assert result.holds and result.status == proofs.PROVED, (name, result.counterexample, result.details)
@@ -46,7 +47,7 @@ def test_proofs_hold_for_every_builtin_plant(plant):
         if name not in PROOFS:
             continue
         charts = [v for k, v in result.details.items() if k.startswith("chart_")]
-        assert len(charts) == len(plants.get(plant).plant.charts)
+        assert len(charts) == len(registry.get(plant).plant.charts)
         for value in charts:
             assert value is True or all(value.values())
 
@@ -276,13 +277,13 @@ def _with_flow(module, flow):
 
 @pytest.mark.parametrize("plant", ["ddwmr", "car"])
 def test_held_input_flow_is_proved_for_the_arc_plants(plant):
-    result = proofs.held_input_flow(plants.get(plant).derivation())
+    result = proofs.held_input_flow(derive_model(registry.get(plant)))
     assert result.holds, (result.details, result.counterexample)
     assert all(result.details.values())
 
 
 def test_held_input_flow_without_a_declared_flow_is_not_proved():
-    result = proofs.held_input_flow(plants.get("ddwmr_dynamic").derivation())
+    result = proofs.held_input_flow(derive_model(registry.get("ddwmr_dynamic")))
     assert result.status == proofs.NOT_PROVED and not result.holds and result.details == {"declared": False}
 
 

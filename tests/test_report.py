@@ -146,11 +146,11 @@ def test_index_has_a_section_per_design(skip_notebooks_report):
 
 
 def test_index_has_a_section_per_plant(skip_notebooks_report):
-    from flatdesign import plants
+    from flatdesign import registry
 
     index = (skip_notebooks_report / "index.html").read_text()
     summaries = json.loads((skip_notebooks_report / "derivation.json").read_text())
-    assert list(summaries) == list(plants.BUILTIN_PLANTS)
+    assert list(summaries) == list(registry.BUILTIN_PLANTS)
     for name, summary in summaries.items():
         text = _text(_section(index, f"plant-{name}"))
         degrees = ", ".join(map(str, summary["relative_degrees"]))

@@ -377,8 +377,8 @@ def _random_samples(model, n=60, seed=3):
 
 @pytest.mark.parametrize("plant", ["ddwmr", "car"])
 def test_exact_flow_is_the_limit_of_rk4(plant):
-    from flatdesign import plants
-    model = plants.get(plant)
+    from flatdesign import registry
+    model = registry.get(plant)
     exact, fine, coarse = (plant_step_function(model, 0.01, s) for s in (None, 64, 32))
     assert exact.name() == "fd_plant_step" and plant_integrator(model) == "exact flow"
     for x, act, params in _random_samples(model):
@@ -401,8 +401,8 @@ def test_variable_period_flow_equals_the_fixed_one():
 
 
 def test_plant_without_a_flow_takes_rk4_substeps():
-    from flatdesign import plants
-    model = plants.get("ddwmr_dynamic")
+    from flatdesign import registry
+    model = registry.get("ddwmr_dynamic")
     assert plant_integrator(model) == "RK4, 4 substeps" and plant_integrator(model, 7) == "RK4, 7 substeps"
     x = np.linspace(0.1, 0.5, len(inner_loop(model).plant_states))
     act = np.ones(len(inner_loop(model).actuators))

@@ -8,13 +8,14 @@ import pytest
 import sympy as sp
 
 import flatdesign
-from flatdesign import plants
-from flatdesign.symbolic import summary
+from flatdesign import registry
+from flatdesign.report import derivation as summary
 from flatdesign.symbolic.casadi_bridge import make_function
+from flatdesign.symbolic.derivation import derive_model
 
 PACKAGE = Path(flatdesign.__file__).parent
-GENERIC = [PACKAGE / "symbolic" / name for name in ("summary.py", "proofs.py", "derivation.py", "plant.py",
-                                                    "casadi_bridge.py")] + [PACKAGE / "commands" / "derive.py"]
+GENERIC = [PACKAGE / "symbolic" / name for name in ("proofs.py", "derivation.py", "plant.py", "casadi_bridge.py")] + [
+    PACKAGE / "report" / "derivation.py", PACKAGE / "commands" / "derive.py"]
 
 
 @pytest.mark.parametrize("path", GENERIC, ids=lambda p: p.name)
@@ -27,14 +28,14 @@ def test_generic_modules_import_and_name_no_plant(path):
             names = [a.name for a in node.names]
         else:
             if isinstance(node, ast.Constant) and isinstance(node.value, str):
-                assert node.value not in plants.BUILTIN_PLANTS, f"{path.name} names the plant {node.value!r}"
+                assert node.value not in registry.BUILTIN_PLANTS, f"{path.name} names the plant {node.value!r}"
             continue
         for name in names:
             assert not name.startswith("flatdesign.plants."), f"{path.name} imports {name}"
             assert not name.startswith("flatdesign.control"), f"{path.name} imports {name}"
 
 
-@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+@pytest.mark.parametrize("name", registry.BUILTIN_PLANTS)
 def test_casadi_matches_sympy_for_every_plant(name):
     assert summary.casadi_consistency(name, samples=16)
 
@@ -69,14 +70,14 @@ def test_casadi_check_samples_each_chart_domain(monkeypatch):
 
 
 def test_article_checks_only_through_the_hook(monkeypatch):
-    model = plants.get("ddwmr")
+    model = registry.get("ddwmr")
     monkeypatch.setitem(model.hooks, "article_checks", lambda D: ())
     assert summary.derivation_summary(model)["article_checks"] == []
 
 
-@pytest.mark.parametrize("name", plants.BUILTIN_PLANTS)
+@pytest.mark.parametrize("name", registry.BUILTIN_PLANTS)
 def test_latex_equations_cover_the_pipeline(name):
-    model = plants.get(name)
+    model = registry.get(name)
     labels = [label for label, _ in summary.latex_equations(model)]
     assert labels[0].startswith(f"Plant model ({name})")
     assert any(label.startswith("Actuated model") for label in labels)
@@ -89,7 +90,7 @@ def test_latex_equations_cover_the_pipeline(name):
 
 
 def test_summary_accepts_a_derivation_and_a_name():
-    D = plants.get("ddwmr").derivation()
-    assert summary.resolve(D)[0] is plants.get("ddwmr")
-    assert summary.resolve("car")[1] is plants.get("car").derivation()
-    assert summary.resolve(None)[0].name == plants.BUILTIN_PLANTS[0]
+    D = derive_model(registry.get("ddwmr"))
+    assert summary.resolve(D)[0] is registry.get("ddwmr")
+    assert summary.resolve("car")[1] is derive_model(registry.get("car"))
+    assert summary.resolve(None)[0].name == registry.BUILTIN_PLANTS[0]

@@ -2,7 +2,7 @@
 
 import json
 
-from flatdesign import plants
+from flatdesign import registry
 
 NAME = "derive"
 HELP = ("Derive a plant's linearizing feedback and flat maps, and prove the equivalence conditions "
@@ -10,14 +10,14 @@ HELP = ("Derive a plant's linearizing feedback and flat maps, and prove the equi
 
 
 def add_arguments(parser):
-    parser.add_argument("--plant", default=plants.BUILTIN_PLANTS[0], metavar="NAME",
-                        help=f"the plant, one of {', '.join(plants.names())} (default {plants.BUILTIN_PLANTS[0]})")
+    parser.add_argument("--plant", default=registry.BUILTIN_PLANTS[0], metavar="NAME",
+                        help=f"the plant, one of {', '.join(registry.names())} (default {registry.BUILTIN_PLANTS[0]})")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def run(args) -> int:
-    from flatdesign.symbolic.summary import derivation_summary, derivation_text  # SymPy: not for --help
-    model = plants.get(args.plant)  # an unknown name: one line naming the choices, exit 2
+    from flatdesign.report.derivation import derivation_summary, derivation_text  # SymPy: not for --help
+    model = registry.get(args.plant)  # an unknown name: one line naming the choices, exit 2
     summary = derivation_summary(model)
     print(json.dumps(summary, indent=2) if args.json else derivation_text(summary))
     return 0 if all(summary["verified"].values()) else 1

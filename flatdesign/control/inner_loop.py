@@ -30,8 +30,8 @@ as the plant description orders them:
 
 Examples
 --------
->>> from flatdesign import plants
->>> loop = InnerLoop(plants.get(plants.BUILTIN_PLANTS[0]))  # the article's robot
+>>> from flatdesign import registry
+>>> loop = InnerLoop(registry.get(registry.BUILTIN_PLANTS[0]))  # the article's robot
 >>> loop.order, loop.flat_dimension, loop.actuator_names
 (2, 2, ('w_R', 'w_L'))
 >>> w = loop.feedback([0.0, 0.0, 0.0], [0.5], [0.1, 0.2], [0.033, 0.16, 6.67])
@@ -49,7 +49,7 @@ import numpy as np
 
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.symbolic.casadi_bridge import make_function
-from flatdesign.symbolic.derivation import cached_symbolic
+from flatdesign.symbolic.derivation import cached_symbolic, derive_model
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
 from flatdesign.symbolic.proofs import Proof, held_input_flow
 from flatdesign.validation import check_real
@@ -80,8 +80,8 @@ def inner_loop(model: PlantModel) -> InnerLoop:
 
     Examples
     --------
-    >>> from flatdesign import plants
-    >>> model = plants.get(plants.BUILTIN_PLANTS[0])
+    >>> from flatdesign import registry
+    >>> model = registry.get(registry.BUILTIN_PLANTS[0])
     >>> inner_loop(model) is inner_loop(model), inner_loop(model).state_names
     (True, ('p_x', 'p_y', 'theta'))
     """
@@ -110,7 +110,7 @@ class InnerLoop:
         if not isinstance(model, PlantModel):
             raise PlantDescriptionError(f"model: expected a PlantModel, got {describe(model)}")
         self.model = model
-        self.derivation = D = model.derivation()
+        self.derivation = D = derive_model(model)
         self.plant = plant = D.plant
         degrees = set(D.relative_degrees)
         if len(degrees) != 1:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from flatdesign.symbolic.derivation import Derivation
+from flatdesign.symbolic.derivation import Derivation, derive_model
 from flatdesign.symbolic.plant import (
     Actuators,
     FlatChart,
@@ -110,4 +110,4 @@ MODEL = PlantModel(
 
 def derivation() -> Derivation:
     """The car derivation, computed once per process."""
-    return MODEL.derivation()
+    return derive_model(MODEL)

@@ -146,10 +146,10 @@ def render_notebook(path: Path, out_dir: Path) -> Path:
 
 def _derivation(out_dir: Path) -> dict:
     """Derive and prove every built-in plant; write ``derivation.json`` (plant -> summary) and ``derivation.txt``."""
-    from flatdesign import plants
-    from flatdesign.symbolic.summary import derivation_summary, derivation_text
+    from flatdesign import registry
+    from flatdesign.report.derivation import derivation_summary, derivation_text
 
-    summaries = {name: derivation_summary(name) for name in plants.BUILTIN_PLANTS}
+    summaries = {name: derivation_summary(name) for name in registry.BUILTIN_PLANTS}
     _write_text(out_dir / "derivation.json", json.dumps(summaries, indent=2) + "\n")
     _write_text(out_dir / "derivation.txt", "\n\n".join(derivation_text(s) for s in summaries.values()) + "\n")
     failed = {name: [k for k, v in s["verified"].items() if not v] for name, s in summaries.items()}
@@ -259,10 +259,10 @@ def readme_text(designs: dict, notebook_paths=None, plant_names=None) -> str:
     ``--skip-notebooks``), so the committed ``reports/README.md`` is exactly what ``make report``
     writes; ``tests/test_report.py`` checks that.
     """
-    from flatdesign import plants
+    from flatdesign import registry
 
     notebook_paths = notebooks() if notebook_paths is None else list(notebook_paths)
-    plant_names = plants.BUILTIN_PLANTS if plant_names is None else tuple(plant_names)
+    plant_names = registry.BUILTIN_PLANTS if plant_names is None else tuple(plant_names)
     from flatdesign.report.index_page import figure_description
     from flatdesign.report.tables import SWEEP_RUNS
 

@@ -1,7 +1,7 @@
 """``reports/index.html``: one section per built-in plant and per built-in design, from the report's JSON.
 
 The page is built from the same dictionaries ``make report`` writes to
-``derivation.json`` (per plant: :func:`flatdesign.symbolic.summary.derivation_summary`)
+``derivation.json`` (per plant: :func:`flatdesign.report.derivation.derivation_summary`)
 and ``designs.json`` (per design: verdicts, metrics, sweep summary, figure
 files), so the page and the files never disagree. Every text that comes
 from a design or a plant is HTML-escaped.
@@ -94,9 +94,9 @@ def _overview(designs: dict) -> str:
             f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
             f"<td>{_fmt(m['max_actuator_fraction'], '.3f')}</td></tr>")
     # Numbers a plant's source publication reports (its "reported" hook), beside the designs.
-    from flatdesign import plants
-    for plant in plants.BUILTIN_PLANTS:
-        reported = plants.get(plant).hooks.get("reported")
+    from flatdesign import registry
+    for plant in registry.BUILTIN_PLANTS:
+        reported = registry.get(plant).hooks.get("reported")
         if reported:
             rows.append(f"<tr><td><i>{_e(reported['source'])} (reported)</i></td><td>{_e(plant)}</td>"
                         f"<td></td><td></td><td></td><td>{_e(reported['max_error_m'])}</td>"
@@ -242,7 +242,7 @@ def index_html(plants: dict, designs: dict, pages, generated: str) -> str:
     Parameters
     ----------
     plants : dict
-        Plant name -> :func:`~flatdesign.symbolic.summary.derivation_summary`.
+        Plant name -> :func:`~flatdesign.report.derivation.derivation_summary`.
     designs : dict
         Design name -> the entry of ``designs.json``.
     pages : sequence of Path

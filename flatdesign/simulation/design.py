@@ -72,10 +72,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flatdesign import plants
+from flatdesign import registry as plants
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
 from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
 from flatdesign.simulation.references import Reference, reference_from_table
+from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import PlantModel
 from flatdesign.validation import check_name, check_real, check_text, check_vector
 
@@ -516,7 +517,7 @@ class Design:
         if self.initial.model is not model:
             raise ParameterError(f"initial: expected the initial state of plant {model.name!r}, "
                                  f"got one of {self.initial.model.name!r}")
-        D = model.derivation()
+        D = derive_model(model)
         m, r = len(model.plant.flat_output), D.relative_degrees[0]
         if self.controller.order != r:
             raise ParameterError(f"controller: expected an outer loop of order {r} (plant {model.name!r} has "
@@ -811,7 +812,7 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         _check_keys(data, _TOP | legacy, "")
         plant = _plant(data)
         model = plant.model
-        D = model.derivation()
+        D = derive_model(model)
         order, m = D.relative_degrees[0], len(model.plant.flat_output)
         reference = reference_from_table(_table(data, "reference"))
         controller = _controller(data, order)

@@ -48,9 +48,9 @@ zero tracking error), so a slow tight path is judged too. It is what the
 controller commands, not what following the reference exactly needs, which
 the flat maps give by dividing by the small quantity: that is larger (2.79
 against 2.11 times the wheel limit on a 2 mm circle at 0.015 m/s),
-unbounded where the reference comes to rest on a curve (a car's steering
+unbounded where the reference comes to rest on a curve (a steered plant's steering
 angle tends to pi/2 there, over a vanishing distance: no need in practice)
-and a ratio of rounding errors within rounding of rest. A need that does not scale with the pace, such as a car's steering on a
+and a ratio of rounding errors within rounding of rest. A need that does not scale with the pace, such as a plant's steering on a
 curve tighter than it turns, is therefore under-read below the floor. Those
 samples are *singular* (listed in the notes); only where the flat maps are
 not finite (the reference at rest, or through zero flat velocity) is

@@ -157,8 +157,8 @@ def plant_step_function(model, sample_time: float | None, substeps: int | None =
 
     Examples
     --------
-    >>> from flatdesign import plants
-    >>> f = plant_step_function(plants.get(plants.BUILTIN_PLANTS[0]), 0.01)  # wheel speeds in
+    >>> from flatdesign import registry
+    >>> f = plant_step_function(registry.get(registry.BUILTIN_PLANTS[0]), 0.01)  # wheel speeds in
     >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16, 6.67])).ravel()]
     [0.0033, 0.0, 0.0]
     """

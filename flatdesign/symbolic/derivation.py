@@ -319,7 +319,28 @@ _MODEL_DERIVATIONS: dict = {}
 
 
 def derive_model(model) -> Derivation:
-    """:func:`derive` of a :class:`~flatdesign.symbolic.plant.PlantModel`'s plant, once per model and process."""
+    """:func:`derive` of a :class:`~flatdesign.symbolic.plant.PlantModel`'s plant, once per model and process.
+
+    Every stage takes a model's derivation from here, so the same model is derived once
+    (and, through the package's cache of results, once per code version).
+
+    Parameters
+    ----------
+    model : PlantModel
+        The plant, e.g. one of :func:`flatdesign.registry.get`.
+
+    Returns
+    -------
+    Derivation
+        The same object on every call with the same ``model``.
+
+    Examples
+    --------
+    >>> from flatdesign import registry
+    >>> model = registry.get(registry.BUILTIN_PLANTS[0])
+    >>> derive_model(model) is derive_model(model)
+    True
+    """
     key = id(model)
     cached = _MODEL_DERIVATIONS.get(key)
     if cached is None or cached[0] is not model:

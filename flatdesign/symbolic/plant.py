@@ -17,7 +17,9 @@ plant by prolongation plus static feedback, and nothing numeric:
 :class:`PlantModel` wraps a :class:`FlatPlant` with its numeric interface:
 the TOML names, units and plausible ranges of its parameters and limits, and
 the keys that set its initial state. Each plant of :mod:`flatdesign.plants`
-is one such model in one file.
+is one such model in one module (or package), found by name through
+:mod:`flatdesign.registry`; :func:`flatdesign.symbolic.derivation.derive_model`
+derives it once per process.
 
 Each plant of :mod:`flatdesign.plants` is an instance; any other plant
 that becomes static-feedback linearizable after prolongation plugs in the same
@@ -709,8 +711,3 @@ class PlantModel:
                 return p
         raise PlantDescriptionError(f"plant {self.name}: no parameter {key!r} "
                                     f"(parameters: {', '.join(p.key for p in self.parameters)})")
-
-    def derivation(self):
-        """:func:`flatdesign.symbolic.derivation.derive` of :attr:`plant`, computed once per process."""
-        from flatdesign.symbolic.derivation import derive_model
-        return derive_model(self)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from flatdesign.plants import ddwmr
+from flatdesign.plants.ddwmr import description as ddwmr
 from flatdesign.symbolic.derivation import Derivation
 from flatdesign.symbolic.plant import jet_symbol
 from flatdesign.symbolic.proofs import chart_substitution, is_identically_zero
@@ -58,9 +58,8 @@ def _compare(D: Derivation, name, equation, article_expr, derived_expr, note_fai
     return ArticleCheck(name, equation, tuple(holds), tuple(fails), note)
 
 
-def checks(D: Derivation | None = None) -> tuple[ArticleCheck, ...]:
-    """Compare the article's formulas with the DDWMR derivation, chart by chart."""
-    D = D or ddwmr.derivation()
+def checks(D: Derivation) -> tuple[ArticleCheck, ...]:
+    """Compare the article's formulas with the DDWMR derivation ``D``, chart by chart."""
     th, u = ddwmr.theta, ddwmr.u
     ax, ay = D.command
     vx, vy = u * sp.cos(th), u * sp.sin(th)  # pi(theta, u), article eq. (23)

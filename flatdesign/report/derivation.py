@@ -3,7 +3,7 @@
 Used by ``flatdesign derive`` and by the reports; numbers-free, all strings
 and booleans, so it is stable to print and to diff. Generic over plants: the
 plant is a :class:`~flatdesign.symbolic.plant.PlantModel` (or its name in
-:mod:`flatdesign.plants`); plant-specific extras such as a comparison with a
+:mod:`flatdesign.registry`); plant-specific extras such as a comparison with a
 paper's formulas come only through ``model.hooks["article_checks"]``.
 """
 
@@ -14,10 +14,11 @@ import math
 import numpy as np
 import sympy as sp
 
+from flatdesign import registry
 from flatdesign.errors import FlatdesignError
 from flatdesign.symbolic import proofs
 from flatdesign.symbolic.casadi_bridge import make_function
-from flatdesign.symbolic.derivation import Derivation
+from flatdesign.symbolic.derivation import Derivation, derive_model
 
 #: CasADi and SymPy evaluate the same expression in different orders: they agree to rounding,
 #: amplified by the conditioning of rho near its singular set (e.g. 1/u^2).
@@ -39,17 +40,16 @@ def resolve(plant=None):
     None means the first built-in plant. A :class:`Derivation` is looked up by
     its plant's name (it may belong to no registered model: then ``model`` is None).
     """
-    from flatdesign import plants  # the registry; plants import this package, so import late
     if plant is None:
-        plant = plants.BUILTIN_PLANTS[0]
+        plant = registry.BUILTIN_PLANTS[0]
     if isinstance(plant, Derivation):
         try:
-            model = plants.get(plant.plant.name)
+            model = registry.get(plant.plant.name)
         except FlatdesignError:  # a derivation of an unregistered plant: no model, no hooks
             model = None
         return model, plant
-    model = plants.get(plant)
-    return model, model.derivation()
+    model = registry.get(plant)
+    return model, derive_model(model)
 
 
 def _domain_sample(bounds, rng):
@@ -82,8 +82,8 @@ def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
 
     Examples
     --------
-    >>> from flatdesign import plants
-    >>> casadi_consistency(plants.BUILTIN_PLANTS[0], samples=4)
+    >>> from flatdesign import registry
+    >>> casadi_consistency(registry.BUILTIN_PLANTS[0], samples=4)
     True
     """
     model, D = resolve(plant)
