@@ -14,6 +14,7 @@ from plants.point_mass import MODEL
 
 from flatdesign import registry
 from flatdesign.cli import main
+from flatdesign.errors import PlantDescriptionError, PlantTypeError
 from flatdesign.symbolic import proofs
 from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.proofs import is_identically_zero
@@ -66,6 +67,21 @@ def test_register_and_derive_from_the_cli(registered, capsys):
 def test_a_builtin_name_cannot_be_taken():
     with pytest.raises(ValueError, match="built-in plant"):
         registry.register(dataclasses.replace(MODEL, name="car"))
+
+
+def test_unregister_forgets_only_a_registered_plant():
+    registry.register(MODEL)
+    assert registry.unregister("point_mass") is MODEL
+    assert "point_mass" not in registry.names()
+    with pytest.raises(PlantDescriptionError, match="^plant: expected one of ddwmr, ddwmr_dynamic, car, got"):
+        registry.get("point_mass")
+    with pytest.raises(PlantDescriptionError, match="^name: expected a registered plant .*got 'point_mass'"):
+        registry.unregister("point_mass")
+    with pytest.raises(PlantDescriptionError, match="^name: 'car' is a built-in plant"):
+        registry.unregister("car")
+    with pytest.raises(PlantTypeError, match="^name: expected"):
+        registry.unregister(MODEL)
+    assert registry.get("car").name == "car"
 
 
 def test_parameters_and_initial_keys():
