@@ -9,7 +9,7 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     name = "example"                     # letters, digits, _ . - (it names files and reaches C comments)
     duration = 300.0                     # s
     [plant]
-    model = "..."                        # a plant of flatdesign.plants (flatdesign derive --plant NAME)
+    model = "..."                        # a plant of flatdesign.registry (flatdesign derive --plant NAME)
     wheel_radius = 0.033                 # the plant's parameters and actuator limits, by name
     track_width = 0.160
     wheel_speed_max = 6.67
@@ -25,7 +25,7 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     kd = 9.0
     sample_time = 0.01                   # s
     [initial]
-    pose = [1.7, -0.2, 1.5707963]        # the plant's initial keys (flatdesign.plants.<model>)
+    pose = [1.7, -0.2, 1.5707963]        # the plant's initial keys (flatdesign.registry.get(<model>))
     speed = 0.1
     [disturbance]                        # optional: none | constant | step | gaussian, per flat-output channel
     [measurement_noise]                  # optional: std per plant state component, seed
@@ -73,7 +73,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flatdesign import registry as plants
+from flatdesign import registry
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
 from flatdesign.simulation.controller_types import CONTROLLER_TYPES, LOOP_TYPES, SAMPLE_TIME_RANGE, OuterLoopSpec
 from flatdesign.simulation.design_file import BUILTIN_DESIGNS, DesignSource, builtin_design_text, read_design_source
@@ -108,7 +108,7 @@ class PlantParameters:
     values: dict
 
     def __post_init__(self):
-        model = plants.get(self.model)
+        model = registry.get(self.model)
         object.__setattr__(self, "model", model)
         if not isinstance(self.values, dict):
             raise ParameterTypeError(f"plant: expected a table of parameters, got {describe(self.values)}")
@@ -162,7 +162,7 @@ class InitialState:
     values: dict
 
     def __post_init__(self):
-        model = plants.get(self.model)
+        model = registry.get(self.model)
         object.__setattr__(self, "model", model)
         if not isinstance(self.values, dict):
             raise ParameterTypeError(f"initial: expected a table, got {describe(self.values)}")
@@ -587,19 +587,19 @@ def _check_keys(table, allowed, where):
 def _plant(data) -> PlantParameters:
     if "plant" in data:
         table = dict(_table(data, "plant"))
-        for model in map(plants.get, plants.names()):
+        for model in map(registry.get, registry.names()):
             for name in model.hooks.get("legacy_tables", {}):
                 if name in data:
                     raise DesignFileError(f"{name}: expected either [plant] or the older [{name}] table, got both")
         name = table.pop("model", None)
         if name is None:
-            raise DesignFileError(f"plant.model: missing key (one of {', '.join(plants.names())})")
+            raise DesignFileError(f"plant.model: missing key (one of {', '.join(registry.names())})")
         try:
-            model = plants.get(name)
+            model = registry.get(name)
         except FlatdesignError as exc:
             raise DesignFileError(f"plant.model: {exc}".replace("plant.model: plant: ", "plant.model: ")) from None
         return PlantParameters(model, table)
-    claimed = [(key, model) for model in map(plants.get, plants.names())
+    claimed = [(key, model) for model in map(registry.get, registry.names())
                for key in model.hooks.get("legacy_tables", {}) if key in data]
     if claimed:
         name, model = claimed[0]
@@ -613,7 +613,7 @@ def _plant(data) -> PlantParameters:
             return PlantParameters(model, dict(table))
         except FlatdesignError as exc:  # name the table the file has
             raise DesignFileError(str(exc).replace("plant.", f"{name}.", 1)) from None
-    raise DesignFileError(f"plant: missing table [plant] (with model = one of {', '.join(plants.names())})")
+    raise DesignFileError(f"plant: missing table [plant] (with model = one of {', '.join(registry.names())})")
 
 
 def _controller(data, order) -> OuterLoopSpec:
@@ -674,7 +674,7 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
     if not isinstance(data, dict):
         raise DesignFileError(f"design: expected a TOML table, got {describe(data)}")
     try:
-        legacy = {name for model in map(plants.get, plants.names()) for name in model.hooks.get("legacy_tables", {})}
+        legacy = {name for model in map(registry.get, registry.names()) for name in model.hooks.get("legacy_tables", {})}
         _check_keys(data, _TOP | legacy, "")
         plant = _plant(data)
         model = plant.model
