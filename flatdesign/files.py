@@ -17,7 +17,7 @@ Caps, each documented where a command reads such a file:
   (:func:`parse_toml`; the document's root table counts as one) and JSON
   (:func:`flatdesign.jsonio.loads`); the designs and part files use at most 3.
 
-Writing (:func:`write_text_atomic`) goes to a temporary file in the target's
+Writing (:func:`write_bytes_atomic`, :func:`write_text_atomic`) goes to a temporary file in the target's
 directory, then :func:`os.replace` puts it in place: a reader sees the old
 file or the new one, never half of one. The target must be a regular file or
 not exist yet; a symbolic link is refused rather than written through, so a
@@ -58,7 +58,8 @@ from flatdesign.errors import OutputPathError, ParameterError
 
 __all__ = ["DESIGN_FILE_MAX_BYTES", "PART_FILE_MAX_BYTES", "MAX_NESTING", "file_kind", "check_path",
            "check_not_an_input", "same_file",
-           "read_text", "parse_toml", "nesting_depth", "check_writable", "write_text_atomic", "prepare_directory"]
+           "read_text", "parse_toml", "nesting_depth", "check_writable", "write_bytes_atomic",
+           "write_text_atomic", "prepare_directory"]
 
 DESIGN_FILE_MAX_BYTES = 1 << 20
 PART_FILE_MAX_BYTES = 256 << 20
@@ -313,7 +314,7 @@ def _probe_write(directory: Path, message: str, error) -> None:
 
 
 def check_writable(path, what: str = "output", error=OutputPathError) -> Path:
-    """Fail now if :func:`write_text_atomic` could not write ``path`` (probed with a temporary file).
+    """Fail now if :func:`write_bytes_atomic` could not write ``path`` (probed with a temporary file).
 
     Examples
     --------
@@ -373,21 +374,41 @@ def check_not_an_input(flag: str, path, inputs, error=ParameterError) -> None:
                         f"{in_flag} {os.fspath(in_path)} (writing it would replace it)")
 
 
-def write_text_atomic(path, text: str, what: str = "output", error=OutputPathError) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically: temporary file in the same directory, then rename.
+def write_bytes_atomic(path, data: bytes, what: str = "output", error=OutputPathError) -> Path:
+    """Write ``data`` to ``path`` atomically: temporary file in the same directory, then rename.
 
-    The new file gets the usual permissions (``0o666`` less the umask). The
-    temporary file is removed if anything fails (a full disk, for example).
+    The target must be a regular file or not exist yet, checked before the
+    write and again just before the rename (a symbolic link or directory
+    created meanwhile is not replaced). The new file gets the usual
+    permissions (``0o666`` less the umask). The temporary file is removed if
+    anything fails (a full disk, for example).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write.
+    data : bytes
+        Its new content.
+    what : str
+        The argument named in error messages.
+    error : type
+        The exception raised.
 
     Returns
     -------
     pathlib.Path
         ``path``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.bin"
+    >>> write_bytes_atomic(p, b"\\x00\\x01").read_bytes()
+    b'\\x00\\x01'
     """
     p = check_path(what, path, error)
     _check_target(p, what, error)
     parent = _parent(p, what, error)
-    data = text.encode("utf-8")
     try:
         fd, tmp = tempfile.mkstemp(dir=parent, prefix="." + p.name[:40] + ".", suffix=".tmp")
     except OSError as exc:
@@ -409,6 +430,17 @@ def write_text_atomic(path, text: str, what: str = "output", error=OutputPathErr
         if os.path.lexists(tmp):
             os.unlink(tmp)
     return p
+
+
+def write_text_atomic(path, text: str, what: str = "output", error=OutputPathError) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically, as :func:`write_bytes_atomic` does.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    return write_bytes_atomic(path, text.encode("utf-8"), what, error)
 
 
 def prepare_directory(path, what: str = "out", error=OutputPathError) -> Path:

@@ -233,6 +233,24 @@ def test_bad_format_and_symlink_are_refused(runs, tmp_path):
     assert target.read_bytes() == b"keep"
 
 
+def test_save_writes_through_the_one_atomic_writer(tmp_path, monkeypatch):
+    # a link that appears while the figure is written is refused, as for every atomic write
+    target = tmp_path / "elsewhere.png"
+    target.write_bytes(b"keep")
+    out = tmp_path / "f.png"
+    fsync = os.fsync
+
+    def swap_in_a_link(fd):
+        out.symlink_to(target)
+        fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", swap_in_a_link)
+    with pytest.raises(OutputPathError, match="figure: .*f.png: expected a regular file, got a symbolic link"):
+        fg.save(fg.new_figure()[0], out)
+    assert target.read_bytes() == b"keep"
+    assert sorted(os.listdir(tmp_path)) == ["elsewhere.png", "f.png"]
+
+
 def test_figure_names_skip_what_a_plant_lacks(runs):
     design, _ = runs["default"]
     no_angle = types.SimpleNamespace(inner=types.SimpleNamespace(flat_dimension=2,

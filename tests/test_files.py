@@ -152,6 +152,32 @@ def test_write_never_follows_a_link_or_replaces_a_special_file(tmp_path):
         files.write_text_atomic("", "x")
 
 
+@pytest.mark.parametrize("write, data", [(files.write_bytes_atomic, b"\x00new"), (files.write_text_atomic, "new")])
+def test_a_link_made_during_the_write_is_not_replaced(tmp_path, monkeypatch, write, data):
+    # the target is checked again just before the rename, for bytes and text alike (one writer)
+    target = tmp_path / "victim.txt"
+    target.write_text("keep")
+    out = tmp_path / "out.bin"
+    fsync = os.fsync
+
+    def swap_in_a_link(fd):
+        out.symlink_to(target)
+        fsync(fd)
+
+    monkeypatch.setattr(files.os, "fsync", swap_in_a_link)
+    with pytest.raises(OutputPathError, match="out.bin: expected a regular file, got a symbolic link"):
+        write(out, data, "records")
+    assert out.is_symlink() and target.read_text() == "keep"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["out.bin", "victim.txt"]  # no temporary file left
+
+
+def test_bytes_and_text_writes_give_the_same_file(tmp_path):
+    files.write_bytes_atomic(tmp_path / "b", "é\n".encode())
+    files.write_text_atomic(tmp_path / "t", "é\n")
+    assert (tmp_path / "b").read_bytes() == (tmp_path / "t").read_bytes() == b"\xc3\xa9\n"
+    assert stat.S_IMODE((tmp_path / "b").stat().st_mode) == 0o666 & ~files._umask()
+
+
 def test_check_writable_probes_and_leaves_nothing(tmp_path):
     assert files.check_writable(tmp_path / "new.json") == tmp_path / "new.json"
     assert list(tmp_path.iterdir()) == []

@@ -13,17 +13,15 @@ and is written atomically in PNG, SVG or PDF (:func:`save`).
 from __future__ import annotations
 
 import io
-import os
-import secrets
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from flatdesign.errors import OutputPathError, ParameterError
+from flatdesign.files import write_bytes_atomic
 
-__all__ = ["FIGURE_FORMATS", "DisplayFigure", "new_figure", "set_title", "legend_outside", "save",
-           "write_bytes_atomic"]
+__all__ = ["FIGURE_FORMATS", "DisplayFigure", "new_figure", "set_title", "legend_outside", "save"]
 
 #: File formats a figure may be written in (``flatdesign simulate --format``).
 FIGURE_FORMATS = ("png", "svg", "pdf")
@@ -88,40 +86,6 @@ def legend_outside(ax, side: str = "right", **kwargs):
     return ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, **kwargs)
 
 
-def write_bytes_atomic(path, data: bytes, what: str = "output") -> Path:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same directory, then :func:`os.replace`.
-
-    The target is checked first with :func:`flatdesign.files.check_writable`
-    (a regular file or nothing; a symbolic link is refused, never written
-    through). A reader sees the old file or the new one, never half of one.
-    Failures raise :class:`~flatdesign.errors.OutputPathError` naming ``what``.
-    """
-    from flatdesign.files import check_writable
-
-    p = check_writable(path, what, OutputPathError)
-    # O_EXCL on a fresh random name; mode 0666 less the umask, as for any new file
-    tmp = p.with_name(f".{p.name[:40]}.{os.getpid()}.{secrets.token_hex(6)}.tmp")
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except OSError as exc:
-        raise OutputPathError(f"{what}: {p}: cannot write it ({exc.strerror or exc})") from None
-    try:
-        try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, p)
-    except OSError as exc:
-        raise OutputPathError(f"{what}: {p}: cannot write it ({exc.strerror or exc})") from None
-    finally:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-    return p
-
-
 def save(fig, path, dpi: int = 120):
     """Write ``fig`` to ``path`` if given (format from its suffix: png, svg or pdf), atomically; return ``fig``.
 
@@ -143,5 +107,5 @@ def save(fig, path, dpi: int = 120):
         # fixed metadata: the same figure gives the same bytes (no creation date in SVG/PDF)
         metadata = {"Date": None} if fmt in ("svg", "pdf") else None
         fig.savefig(buf, format=fmt, dpi=dpi, metadata=metadata)
-        write_bytes_atomic(path, buf.getvalue(), "figure")
+        write_bytes_atomic(path, buf.getvalue(), "figure", OutputPathError)
     return fig

@@ -191,12 +191,11 @@ def _npz_bytes(ts: TimeSeries) -> bytes:
 
 def write_time_series(path, ts: TimeSeries) -> Path:
     """Write ``ts`` to ``path`` as CSV or NPZ (by its extension), atomically; return the path."""
-    from flatdesign.files import write_text_atomic
-    from flatdesign.report.figures import write_bytes_atomic
+    from flatdesign.files import write_bytes_atomic, write_text_atomic
 
     if time_series_format(path) == "csv":
         return write_text_atomic(path, _csv_text(ts), "save", OutputPathError)
-    return write_bytes_atomic(path, _npz_bytes(ts), "save")
+    return write_bytes_atomic(path, _npz_bytes(ts), "save", OutputPathError)
 
 
 def _read_csv(path) -> TimeSeries:

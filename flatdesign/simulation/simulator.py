@@ -105,10 +105,6 @@ class SimulationResult:
         """The first prolongation state (e.g. a speed ``u``)."""
         return self.prolongation[:, 0]
 
-    @property
-    def wheel_speed_limit(self) -> float:
-        return float(np.max(self.actuator_limits))
-
 
 _PLANT_STEPS: dict = {}
 

@@ -21,7 +21,7 @@ and C, and :mod:`flatdesign.symbolic.proofs` proves the equivalence conditions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cache, cached_property
+from functools import cached_property
 
 import sympy as sp
 
@@ -307,12 +307,6 @@ def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inver
     actuators = {k: sp.simplify(v.subs(plant_inputs)) for k, v in actuator_inverse.items()}
     return ChartMaps(chart.name, dict(chart.signs), tuple(jet), state, inputs, plant_inputs, actuators,
                      dict(chart.intervals))
-
-
-@cache
-def derive_cached(plant_factory, command_names=None) -> Derivation:
-    """:func:`derive` of ``plant_factory()``, computed once per process."""
-    return derive(plant_factory(), command_names)
 
 
 _MODEL_DERIVATIONS: dict = {}
