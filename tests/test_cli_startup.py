@@ -17,11 +17,33 @@ def test_building_the_parser_imports_no_heavy_library():
     assert out.stdout.strip() == ""
 
 
+def _command_table():
+    """``{name: help}`` from the CLI's own table: the command modules :mod:`flatdesign.cli` discovers."""
+    from flatdesign.cli import _command_modules
+    return {m.NAME: m.HELP for m in _command_modules()}
+
+
+def test_every_command_module_is_in_the_table_and_the_parser():
+    # independent of the discovery: one command per public module of flatdesign/commands
+    import argparse
+    import pathlib
+
+    import flatdesign.commands
+    from flatdesign.cli import build_parser
+    folder = pathlib.Path(flatdesign.commands.__file__).parent
+    modules = sorted(p.stem.replace("_", "-") for p in folder.glob("*.py") if not p.stem.startswith("_"))
+    (action,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert sorted(_command_table()) == modules == sorted(action.choices)
+
+
 def test_help_lists_every_command():
     out = subprocess.run([sys.executable, "-m", "flatdesign", "--help"], capture_output=True, text=True)
     assert out.returncode == 0
-    for name in ("derive", "check", "simulate", "sweep", "bound", "export-c"):
-        assert name in out.stdout
+    listed = " ".join(out.stdout.split())  # argparse wraps long help lines
+    table = _command_table()
+    assert len(table) >= 7
+    for name, text in table.items():
+        assert f" {name} {' '.join(text.split())}" in listed, name
 
 
 def test_light_copies_of_constants_match_their_homes():

@@ -202,8 +202,8 @@ def _split_common(N, D):
     return fractions_of(g), fractions_of(PN.exquo(g)), fractions_of(PD.exquo(g))
 
 
-def _char_poly(N, D, order):
-    """``s^r D - N`` (lists of Fractions, highest first)."""
+def _loop_polynomial(N, D, order):
+    """``s^r D - N``, the continuous loop's characteristic polynomial from ``G = N/D`` (Fractions, highest first)."""
     out = list(D) + [Fraction(0)] * order
     offset = len(out) - len(N)
     for i, v in enumerate(N):
@@ -238,7 +238,7 @@ def criterion2_polynomials(G, order=2):
     N, D = exact_polynomials(G, order)
     if any(N):
         _, N, D = _split_common(N, D)
-    return _abs2_on_axis(_char_poly(N, D, order)), _abs2_on_axis(D)
+    return _abs2_on_axis(_loop_polynomial(N, D, order)), _abs2_on_axis(D)
 
 
 def _minimum_and_margin(h2):
@@ -289,7 +289,7 @@ def _criterion2(N, D, order):
     """Decide criterion 2 exactly; locate its minimum and violation bands."""
     if any(N):
         _, N, D = _split_common(N, D)
-    R, S = _abs2_on_axis(_char_poly(N, D, order)), _abs2_on_axis(D)
+    R, S = _abs2_on_axis(_loop_polynomial(N, D, order)), _abs2_on_axis(D)
     ok, x_min, h2, x_bands = decide_above_one(R, S, 0, None)
     h_min, margin = _minimum_and_margin(h2)
     w_min = rational_sqrt_float(x_min)
@@ -310,7 +310,7 @@ def _flatten(groups):
 
 
 def _criterion1(N, D, order):
-    C = _char_poly(N, D, order)
+    C = _loop_polynomial(N, D, order)
     stable = is_hurwitz(C)
     groups = polynomial_roots(C)
     common_groups = []
@@ -614,7 +614,8 @@ def _sampled_loop_exact(loop):
     return M, B
 
 
-def _charpoly(M):
+def _matrix_charpoly(M):
+    """``det(zI - M)`` of a square matrix of Fractions, exactly over QQ (Fractions, highest first)."""
     size = len(M)
     dm = DomainMatrix([[QQ(v.numerator, v.denominator) for v in row] for row in M], (size, size), QQ)
     return [Fraction(int(c.numerator), int(c.denominator)) for c in dm.charpoly()]
@@ -701,11 +702,11 @@ def certify_sampled(G, Ts, method="zoh", order=2):
     loop = discretize(G, Ts, method, order)
     Ts = loop.Ts
     M, B = _sampled_loop_exact(loop)
-    Q = _charpoly(M)
+    Q = _matrix_charpoly(M)
     closed = [row[:] for row in M]
     for i, b in enumerate(B):
         closed[i][0] -= b  # M - B C with C = e_1^T (the output is e)
-    P = [a - b for a, b in zip(_charpoly(closed), Q)]
+    P = [a - b for a, b in zip(_matrix_charpoly(closed), Q)]
     stable = is_schur(Q)
     eig = np.linalg.eigvals(sampled_error_matrix(G, Ts, method, order))
     rho = float(np.max(np.abs(eig)))
