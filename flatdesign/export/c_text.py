@@ -2,7 +2,7 @@
 
 Every string the export writes into C goes through one of these functions, so
 no design name, description, plant or parameter name can change what the C
-compiler sees outside a comment (issue 10, item 1):
+compiler sees outside a comment:
 
 * :func:`comment` makes any text safe inside a ``/* ... */`` comment: no
   ``*/`` (which would end it), no ``/*`` (``-Wcomment``), no backslash (a

@@ -3,8 +3,7 @@
 :func:`generate_c_text` runs :class:`casadi.CodeGenerator` with
 ``static_aux=True`` (CasADi's scalar helpers such as ``casadi_fmax`` get
 internal linkage, so the compiler may inline them into the step and they stay
-out of the library's symbol table; this option replaced a regular-expression
-rewrite, issue 16 item 4) and then applies what CasADi has no option for,
+out of the library's symbol table) and then applies what CasADi has no option for,
 each checked to keep the C warning-free under ``gcc`` and ``clang`` with
 ``-Wall -Wextra -Werror -pedantic -Wdouble-promotion -Wfloat-conversion``
 (``tests/test_c_export.py`` compiles every export that way):

@@ -1,4 +1,4 @@
-"""Write an export into its directory without ever destroying work (issue 10 item 6, issue 12 item 4).
+"""Write an export into its directory without ever destroying work.
 
 :func:`write_export` is the only code that writes into ``--out``. Its rules:
 

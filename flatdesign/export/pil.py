@@ -73,14 +73,14 @@ __all__ = ["PROTOCOL", "DOUBLE_POSITION_TOL_M", "FLOAT_POSITION_SPACINGS", "PIL_
            "analyse", "run_pil"]
 
 PROTOCOL = "fd-example 1"
-#: QEMU against host, double precision, every ``[m]`` column (issue 12).
+#: QEMU against host, double precision, every ``[m]`` column.
 DOUBLE_POSITION_TOL_M = 1e-9
 #: QEMU against host, float: this many float spacings at the run's largest coordinate.
 FLOAT_POSITION_SPACINGS = 0.5
-#: Simulated time of the PIL run (issue 12: 60 s), the pil/Makefile's PIL_DURATION.
+#: Simulated time of the PIL run (s), the pil/Makefile's PIL_DURATION.
 PIL_DURATION_S = 60
 PIL_TIMEOUT_S = 300.0
-#: Budget of issue 12 for the float build: flash the controller adds, and stack.
+#: The float build's budget: flash the controller adds, and stack.
 FLASH_BUDGET_FLOAT_B = 16 * 1024
 STACK_BUDGET_FLOAT_B = 512
 #: newlib's Payne-Hanek argument reduction, called by sinf/cosf only for
@@ -171,7 +171,7 @@ def find_tools(qemu: bool = True, cc: str | None = None) -> PilTools:
 
 
 def missing_tools(qemu: bool = True) -> str | None:
-    """One-line reason why the PIL cannot run here, or None (used to skip tests).
+    """One-line reason why the PIL cannot run here, or None (the tests skip on it).
 
     Examples
     --------

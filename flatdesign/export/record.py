@@ -1,4 +1,4 @@
-"""What an export records about its design, and whether the design may be exported (issue 12 items 2-3).
+"""What an export records about its design, and whether the design may be exported.
 
 :func:`export_record` gathers, for one :class:`~flatdesign.simulation.design.Design`:
 
