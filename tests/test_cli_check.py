@@ -9,6 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from flatdesign.cli import main
+from flatdesign.limits import MAX_ORDER
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,7 +120,8 @@ def test_text_verdict_reports_cancellation(capsys):
     (["--tf", "s**2"], "second derivative"),
     (["--order", "3", "--tf", "s**3"], "at most order - 1 = 2 degree(s) for order 3"),
     (["--order", "1", "--pd", "1", "1"], "for order 1 G must be proper"),
-    (["--order", "0", "--pd", "1", "1"], "--order expects an integer from 1 to 8, got '0'"),
+    (["--order", "0", "--pd", "1", "1"], f"--order expects an integer from 1 to {MAX_ORDER}, got '0'"),
+    (["--order", str(MAX_ORDER + 1), "--pd", "1", "1"], f"from 1 to {MAX_ORDER}, got '{MAX_ORDER + 1}'"),
     (["--order", "x", "--pd", "1", "1"], "--order expects an integer"),
     (["--order", "\u0663", "--pd", "1", "1"], "--order expects an integer"),
     (["--pd", "\u0663", "1"], "--pd expects numbers (ASCII"),

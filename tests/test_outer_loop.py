@@ -30,6 +30,7 @@ from flatdesign.control.outer_loop import (
     split_improper,
 )
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError
+from flatdesign.limits import MAX_ORDER
 
 COEF_RTOL = 1e-12  # coefficients from a few float operations
 EIG_RTOL = 1e-9  # eigenvalues of small, well-conditioned matrices
@@ -187,7 +188,7 @@ def test_chain_loop_coefficients(gains, ki, num, den):
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda: chain_loop([]), "1 to 8 gains"), (lambda: chain_loop([1.0] * 9), "1 to 8 gains"),
+    (lambda: chain_loop([]), f"1 to {MAX_ORDER} gains"), (lambda: chain_loop([1.0] * (MAX_ORDER + 1)), f"1 to {MAX_ORDER} gains"),
     (lambda: chain_loop(3.0), "sequence"), (lambda: chain_loop([1.0, "x"]), r"gains\[1\]"),
     (lambda: chain_loop([1.0], ki=float("nan")), "ki"),
     (lambda: pole_placement_loop(3, 0.0), r"^lam: expected a positive number, got 0.0$"),

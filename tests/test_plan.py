@@ -188,14 +188,10 @@ def test_ipopt_failure_is_an_optimization_error(monkeypatch):
         plan(load_design("rest_to_rest"))
 
 
-def test_the_command_s_light_constants_match_planning_and_load_no_casadi():
+def test_the_command_s_parser_loads_no_casadi():
     import subprocess
     import sys
 
-    from flatdesign.commands import plan as command
-    from flatdesign.simulation import planning
-    assert (command.DEFAULT_MARGIN, command.DEFAULT_INTERVALS, command.MAX_INTERVALS) == \
-        (planning.DEFAULT_MARGIN, planning.DEFAULT_INTERVALS, planning.MAX_INTERVALS)
     code = ("import argparse, sys\nfrom flatdesign.commands import plan\nplan.add_arguments(argparse.ArgumentParser())\n"
             "print('casadi' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() \

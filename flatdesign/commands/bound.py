@@ -12,19 +12,18 @@ false), 2 on bad input or an infeasible problem (one line on stderr).
 
 from __future__ import annotations
 
+from flatdesign.limits import BOUND_DEFAULT_INTERVALS, BOUND_MAX_INTERVALS
+
 NAME = "bound"
 HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actuators within their limits) to "
         "reach the moving reference, compared with the design's settling time.")
 
 
-#: flatdesign.simulation.min_time.MAX_INTERVALS, without importing CasADi for --help (a test keeps them equal).
-MAX_INTERVALS = 2000
-
-
 def add_arguments(parser):
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
-    parser.add_argument("--intervals", type=int, default=60,
-                        help=f"piecewise-constant control intervals, 2..{MAX_INTERVALS} (default 60)")
+    parser.add_argument("--intervals", type=int, default=BOUND_DEFAULT_INTERVALS,
+                        help=f"piecewise-constant control intervals, 2..{BOUND_MAX_INTERVALS} "
+                             f"(default {BOUND_DEFAULT_INTERVALS})")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 

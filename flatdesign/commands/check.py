@@ -19,10 +19,10 @@ from __future__ import annotations
 import math
 
 from flatdesign.errors import ExpressionParseError, ParameterError
+from flatdesign.limits import MAX_ORDER
 
 # The control modules (SymPy, python-control) are imported where they are used, so that
 # `flatdesign --help` stays fast.
-MAX_ORDER = 8  # flatdesign.control.outer_loop.MAX_ORDER (a test keeps them equal)
 
 NAME = "check"
 HELP = "certify an outer loop G (Criterion 1: stability, Criterion 2: |(iw)^r - G(iw)| > 1)"

@@ -15,11 +15,7 @@ status).
 
 from __future__ import annotations
 
-#: Light copies of flatdesign.simulation.planning's constants: building the parser imports no CasADi
-#: (tests/test_plan.py checks that they match).
-DEFAULT_MARGIN = 0.2
-DEFAULT_INTERVALS = 32
-MAX_INTERVALS = 400
+from flatdesign.limits import PLAN_DEFAULT_INTERVALS, PLAN_DEFAULT_MARGIN, PLAN_MARGIN_RANGE, PLAN_MAX_INTERVALS
 
 NAME = "plan"
 HELP = ("Fastest timing along the design's reference path that keeps the feedforward within the actuator limits "
@@ -28,11 +24,12 @@ HELP = ("Fastest timing along the design's reference path that keeps the feedfor
 
 def add_arguments(parser):
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
-    parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
-                        help=f"fraction of each actuator limit kept for the feedback, in (0, 1) "
-                             f"(default {DEFAULT_MARGIN})")
-    parser.add_argument("--intervals", type=int, default=DEFAULT_INTERVALS,
-                        help=f"knot intervals of the timing spline, 4..{MAX_INTERVALS} (default {DEFAULT_INTERVALS})")
+    parser.add_argument("--margin", type=float, default=PLAN_DEFAULT_MARGIN,
+                        help=f"fraction of each actuator limit kept for the feedback, in "
+                             f"({PLAN_MARGIN_RANGE[0]:g}, {PLAN_MARGIN_RANGE[1]:g}) (default {PLAN_DEFAULT_MARGIN})")
+    parser.add_argument("--intervals", type=int, default=PLAN_DEFAULT_INTERVALS,
+                        help=f"knot intervals of the timing spline, 4..{PLAN_MAX_INTERVALS} "
+                             f"(default {PLAN_DEFAULT_INTERVALS})")
     parser.add_argument("--span", type=float, default=None,
                         help="where an endless path (a line) ends, in s of the reference's own time")
     parser.add_argument("--points", type=int, default=None,

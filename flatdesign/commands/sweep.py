@@ -43,8 +43,8 @@ be the records file), and written atomically; an existing ``--records``
 file and the scheduler are checked before the design is loaded. An empty
 value (``--chunk ""``, ``--output ""``) is an error, not "no value".
 
-Limits: ``--runs`` at most :data:`~flatdesign.simulation.monte_carlo.MAX_RUNS`
-(10**7), ``--workers`` at most :data:`MAX_WORKERS`; a part file is a regular
+Limits (:mod:`flatdesign.limits`): ``--runs`` at most :data:`~flatdesign.limits.MAX_RUNS`
+(10**7), ``--workers`` at most :data:`~flatdesign.limits.MAX_WORKERS`; a part file is a regular
 file of at most :data:`~flatdesign.files.PART_FILE_MAX_BYTES` (256 MiB) of
 strict JSON (:func:`flatdesign.jsonio.loads`: no NaN or Infinity, no key
 twice, nesting at most 32 deep); its ``runs_total`` is at most ``MAX_RUNS``.
@@ -74,17 +74,14 @@ from __future__ import annotations
 import sys
 
 from flatdesign.errors import ParameterError
+from flatdesign.limits import MAX_BATCH_FLAG, MAX_RUNS, MAX_WORKERS, SEED_MAX, SWEEP_DEFAULT_RUNS, SWEEP_DEFAULT_SEED
 from flatdesign.validation import check_int
 
 NAME = "sweep"
 HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and disturbance; "
         "median and 95th percentile of the tracking metrics.")
 
-_DEFAULTS = {"design": "default", "runs": 1000, "seed": 0}
-#: Most threads ``--workers`` may ask for (the pool never needs more threads than cores).
-MAX_WORKERS = 1024
-#: Most runs ``--batch`` may put in one batch.
-MAX_BATCH_FLAG = 4096
+_DEFAULTS = {"design": "default", "runs": SWEEP_DEFAULT_RUNS, "seed": SWEEP_DEFAULT_SEED}
 #: The spread flags: (flag, SweepSpec field, metavar, help).
 _SPREAD_FLAGS = (
     ("--position-offset", "position_offset_m", "M", "radius of the initial position offsets (m)"),
@@ -104,8 +101,9 @@ TLS_FILE_MAX_BYTES = 1 << 20
 def add_arguments(parser):
     # Defaults are None so that a flag given explicitly can be told from one left out.
     parser.add_argument("--design", default=None, help="design file or built-in name (default: default)")
-    parser.add_argument("--runs", type=int, default=None, help="runs in the full sweep (default 1000, at most 10**7)")
-    parser.add_argument("--seed", type=int, default=None, help="master seed (default 0)")
+    parser.add_argument("--runs", type=int, default=None,
+                        help=f"runs in the full sweep (default {SWEEP_DEFAULT_RUNS}, at most {MAX_RUNS:,})")
+    parser.add_argument("--seed", type=int, default=None, help=f"master seed (default {SWEEP_DEFAULT_SEED})")
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: design's)")
     parser.add_argument("--chunk", default=None, metavar="i/n",
                         help="run only slice i of n (1-based); prints/writes per-run records for --merge")
@@ -264,7 +262,7 @@ def _merge(args, mc) -> int:
     from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design
     flags = ("seed", "runs", "duration", "workers", "chunk", "replay") + _SPREADS + _SCALE
     _reject(args, flags if args.verify is not None else ("design",) + flags, "merge")
-    verify = 0 if args.verify is None else check_int("verify", args.verify, 1, mc.MAX_RUNS)
+    verify = 0 if args.verify is None else check_int("verify", args.verify, 1, MAX_RUNS)
     if args.output is not None:
         _check_output(args.output)
         from flatdesign import files  # the merged result must not replace a part or the design
@@ -339,8 +337,8 @@ def run(args) -> int:
         _resume_defaults(args)
     design_name, runs, seed = (_DEFAULTS[k] if getattr(args, k) is None else getattr(args, k)
                                for k in ("design", "runs", "seed"))
-    runs = check_int(_name(args, "runs", "runs"), runs, 1, mc.MAX_RUNS)
-    seed = check_int(_name(args, "seed", "seed"), seed, 0, mc.SEED_MAX)
+    runs = check_int(_name(args, "runs", "runs"), runs, 1, MAX_RUNS)
+    seed = check_int(_name(args, "seed", "seed"), seed, 0, SEED_MAX)
     workers = None if args.workers is None else check_int("workers", args.workers, 1, MAX_WORKERS)
     batch = None if args.batch is None else check_int("batch", args.batch, 1, MAX_BATCH_FLAG)
     chunk = mc.parse_chunk(args.chunk) if args.chunk is not None else None

@@ -33,6 +33,7 @@ import numpy as np
 
 from flatdesign.control.polynomials import fraction, poly_divmod
 from flatdesign.errors import ParameterError, ParameterTypeError, TransferFunctionError, describe
+from flatdesign.limits import MAX_ORDER
 from flatdesign.validation import check_int, check_real, describe_number
 
 __all__ = [
@@ -48,8 +49,6 @@ DISCRETIZATION_METHODS = ("zoh", "tustin")
 #: Largest degree of the numerator or denominator of ``G``. Exact certification
 #: costs grow fast with the degree (degree 800 took 181 s); at 20 it stays well under a second.
 MAX_DEGREE = 20
-#: Largest relative degree ``r`` of a flat-output channel (``y^(r) = v``).
-MAX_ORDER = 8
 #: Largest bit length of the numerator or denominator of an exact rational coefficient.
 MAX_COEFFICIENT_BITS = 4096
 # Normalized coefficients beyond this overflow when squared in Criterion 2's polynomial.

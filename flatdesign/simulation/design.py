@@ -74,6 +74,7 @@ import numpy as np
 
 from flatdesign import plants
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
+from flatdesign.limits import MAX_ORDER, SAMPLE_TIME_RANGE, SWEEP_RANGES
 from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
 from flatdesign.simulation.references import Reference, reference_from_table
 from flatdesign.symbolic.plant import PlantModel
@@ -96,8 +97,6 @@ BUILTIN_DESIGNS = _builtin_designs()
 CONTROLLER_TYPES = ("pd", "pid", "tf", "polynomial", "chain", "poles")
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
-#: Sample time range: a digital controller between 100 kHz and 0.1 Hz.
-SAMPLE_TIME_RANGE = ((1e-5, 10.0), "a digital controller runs between 100 kHz and 0.1 Hz")
 #: Multiple of the reference's peak flat-output speed used as the plausibility check's speed
 #: bound when the plant declares none (``hooks["flat_speed_bound"]``).
 SPEED_BOUND_FACTOR = 3.0
@@ -223,8 +222,8 @@ class OuterLoopSpec:
             raise ParameterError(f"controller.discretization: expected 'zoh' or 'tustin', got {self.discretization!r}")
         if self.direction not in (None, 1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"controller.direction: expected 1 or -1, got {self.direction!r}")
-        if isinstance(self.order, bool) or self.order not in range(1, 7):
-            raise ParameterError(f"controller.order: expected the plant's relative degree 1..6, got {self.order!r}")
+        if isinstance(self.order, bool) or self.order not in range(1, MAX_ORDER + 1):
+            raise ParameterError(f"controller.order: expected the plant's relative degree 1..{MAX_ORDER}, got {self.order!r}")
         try:
             _ = self.transfer_function  # build once: a bad G fails here, naming the key
         except FlatdesignError as exc:
@@ -366,18 +365,6 @@ class InitialState:
 
 
 # --------------------------------------------------------------------------- sweep spreads
-
-#: Plausible ranges of the ``[sweep]`` spreads (and of ``flatdesign sweep``'s flags): (range, unit, why).
-SWEEP_RANGES = {
-    "position_offset_m": ((0.0, 100.0), "m", "an initial offset beyond 100 m is another scenario, not a spread"),
-    "heading_offset_rad": ((0.0, math.pi), "rad", "beyond pi rad an angle offset wraps around; degrees?"),
-    "parameter_mismatch": ((0.0, 0.9), "", "a relative mismatch of 90 % or more leaves no plant to speak of"),
-    "noise_std": ((0.0, 100.0), "state units", "a measurement noise beyond 100 state units (m, rad, m/s) is "
-                                               "not a measurement"),
-    "disturbance_std": ((0.0, 1e3), "command units", "a disturbance beyond 1000 command units is not physical"),
-    "duration": ((1e-5, 1e7), "s", "a run between 10 us and 10^7 s (about 4 months)"),
-}
-
 
 def check_spread(key: str, value, name: str | None = None):
     """One validated spread of a sweep: a number (or, for the standard deviations, numbers) within :data:`SWEEP_RANGES`.

@@ -56,13 +56,13 @@ import casadi as ca
 import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError
+from flatdesign.limits import BOUND_DEFAULT_INTERVALS as DEFAULT_INTERVALS
+from flatdesign.limits import BOUND_MAX_INTERVALS as MAX_INTERVALS
 from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
 from flatdesign.validation import check_int, check_substeps
 
 __all__ = ["MinTimeResult", "MinTimeData", "MAX_INTERVALS", "minimum_time", "bound_summary", "min_time_data"]
 
-#: Upper limit of ``intervals`` (the NLP grows linearly; beyond this IPOPT takes minutes to hours).
-MAX_INTERVALS = 2000
 #: Terminal-condition violation below which the Taylor re-expansion has converged.
 _RESIDUAL_TOL = 1e-10
 #: Error poles (rad/s) of the gain-independent pole-placement starts.
@@ -340,7 +340,7 @@ def _solve_from(problem, start, N, max_iter, verbose):
     return MinTimeResult(T0, grid, states, actuators, he_init, it, residual, status, bool(converged)), status
 
 
-def minimum_time(design, intervals: int = 60, substeps: int | None = None, tol: float = SETTLING_TOLERANCE_M,
+def minimum_time(design, intervals: int = DEFAULT_INTERVALS, substeps: int | None = None, tol: float = SETTLING_TOLERANCE_M,
                  max_iter: int = 20, guess=None, verbose: bool = False) -> MinTimeResult:
     """Least time ``T*`` to bring the design's plant onto its moving reference within the actuator limits.
 
@@ -425,7 +425,7 @@ def _design_metrics(design):
     return simulation_metrics(simulate(design))
 
 
-def bound_summary(design, intervals: int = 60, result: MinTimeResult | None = None, metrics: dict | None = None,
+def bound_summary(design, intervals: int = DEFAULT_INTERVALS, result: MinTimeResult | None = None, metrics: dict | None = None,
                   **kwargs) -> dict:
     """Summary: ``min_time_s``, ``settling_time_s``, ``settling_ratio``, ``converged``, the analytic check.
 
@@ -520,7 +520,7 @@ class MinTimeData:
         return self.optimal_actuators
 
 
-def min_time_data(design, intervals: int = 60, horizon: float | None = None, result=None) -> MinTimeData:
+def min_time_data(design, intervals: int = DEFAULT_INTERVALS, horizon: float | None = None, result=None) -> MinTimeData:
     """Optimal trajectory and the controller's, over ``horizon`` s (default ``1.5 max(T*, settling)``).
 
     Parameters

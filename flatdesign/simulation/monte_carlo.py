@@ -59,6 +59,15 @@ import numpy as np
 
 from flatdesign.errors import OutputPathError, ParameterError, ParameterTypeError, SweepInterrupted, describe
 from flatdesign.jsonio import json_ready
+from flatdesign.limits import (
+    DEFAULT_ANGLE_NOISE_RAD,
+    DEFAULT_POSITION_NOISE_M,
+    MAX_RUNS,
+    SEED_MAX,
+    SWEEP_DEFAULT_RUNS,
+    SWEEP_DEFAULT_SEED,
+    SWEEP_DEFAULTS,
+)
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS, tracking_metrics
 from flatdesign.simulation.sweep_records import FRACTION_METRICS, NULLABLE_METRICS, percentiles
 from flatdesign.validation import check_int, check_real, check_substeps
@@ -72,16 +81,7 @@ __all__ = ["SweepSpec", "RunSample", "SweepResult", "STAT_METRICS", "run_seed_se
 STAT_METRICS = SCALAR_METRICS
 #: Keys every per-run record of a chunk file must have (what :func:`summarize` reads).
 RECORD_KEYS = ("index",) + STAT_METRICS + ("settled", "actuator_limit_respected")
-_SEED_MAX = 2**63 - 1
-#: Default measurement noise of a sweep when the design has none: on the flat-output
-#: components (m) and on the angles (rad); other states are measured exactly.
-DEFAULT_POSITION_NOISE_M = 0.002
-DEFAULT_ANGLE_NOISE_RAD = 0.005
-#: Most runs in one sweep (``--runs``, a part file's ``runs_total``): the million-run sweeps a
-#: cluster runs fit with room to spare; larger counts are refused before anything is allocated.
-MAX_RUNS = 10**7
-#: Largest seed (master or per-run noise/disturbance seed) a sweep accepts.
-SEED_MAX = _SEED_MAX
+_SEED_MAX = SEED_MAX
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ class SweepSpec:
     """What a sweep randomizes, and how much.
 
     Every value is checked by :func:`flatdesign.simulation.design.check_spread`
-    (plausibility ranges :data:`~flatdesign.simulation.design.SWEEP_RANGES`).
+    (plausibility ranges :data:`~flatdesign.limits.SWEEP_RANGES`; defaults :data:`~flatdesign.limits.SWEEP_DEFAULTS`).
 
     Parameters
     ----------
@@ -120,12 +120,12 @@ class SweepSpec:
     0.1
     """
 
-    position_offset_m: float = 0.3
-    heading_offset_rad: float = 0.5
-    parameter_mismatch: float = 0.1
-    noise_std: tuple | None = None
-    disturbance_std: float | tuple = 0.02
-    duration: float | None = None
+    position_offset_m: float = SWEEP_DEFAULTS["position_offset_m"]
+    heading_offset_rad: float = SWEEP_DEFAULTS["heading_offset_rad"]
+    parameter_mismatch: float = SWEEP_DEFAULTS["parameter_mismatch"]
+    noise_std: tuple | None = SWEEP_DEFAULTS["noise_std"]
+    disturbance_std: float | tuple = SWEEP_DEFAULTS["disturbance_std"]
+    duration: float | None = SWEEP_DEFAULTS["duration"]
 
     def __post_init__(self):
         from flatdesign.simulation.design import check_spread
@@ -753,7 +753,7 @@ def _resume_store(path, layout, header, first, slots):
     return store
 
 
-def sweep(design, runs: int = 1000, seed: int = 0, spec: SweepSpec | None = None, chunk=None,
+def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED, spec: SweepSpec | None = None, chunk=None,
           workers: int | None = None, progress=None, substeps: int | None = None, keep_stride: int | None = None,
           indices=None, scheduler=None, records=None, resume=None, batch: int | None = None,
           scheduler_timeout: float | None = None) -> SweepResult:

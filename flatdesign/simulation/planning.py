@@ -51,6 +51,10 @@ import casadi as ca
 import numpy as np
 
 from flatdesign.errors import OptimizationError, ParameterError
+from flatdesign.limits import PLAN_DEFAULT_INTERVALS as DEFAULT_INTERVALS
+from flatdesign.limits import PLAN_DEFAULT_MARGIN as DEFAULT_MARGIN
+from flatdesign.limits import PLAN_MARGIN_RANGE
+from flatdesign.limits import PLAN_MAX_INTERVALS as MAX_INTERVALS
 from flatdesign.simulation.piecewise import compose_jets
 from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
 from flatdesign.validation import check_int, check_real
@@ -58,12 +62,6 @@ from flatdesign.validation import check_int, check_real
 __all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",
            "MAX_INTERVALS", "MAX_WORK"]
 
-#: Fraction of each actuator limit left for the feedback by default.
-DEFAULT_MARGIN = 0.2
-#: Knot intervals of the timing spline by default.
-DEFAULT_INTERVALS = 32
-#: Most knot intervals of the timing spline (the NLP grows linearly with them).
-MAX_INTERVALS = 400
 #: Collocation points per knot interval.
 COLLOCATION_PER_INTERVAL = 6
 #: Most operations of the collocated feedforward (its operations per point times the collocation points,
@@ -100,11 +98,12 @@ OUTPUT_SAME_POINT_RTOL = 1e3 * SAME_POINT_RTOL
 
 
 def check_margin(value) -> float:
-    """The feedback margin: a fraction in the open interval (0, 1)."""
+    """The feedback margin: a fraction in the open interval :data:`~flatdesign.limits.PLAN_MARGIN_RANGE`, (0, 1)."""
     value = check_real("margin", value)
-    if not 0.0 < value < 1.0:  # an open interval, which check_real's closed ``within`` cannot say
-        raise ParameterError(f"margin: expected a fraction in (0, 1) of each actuator limit kept for the feedback, "
-                             f"got {value!r}")
+    lo, hi = PLAN_MARGIN_RANGE
+    if not lo < value < hi:  # an open interval, which check_real's closed ``within`` cannot say
+        raise ParameterError(f"margin: expected a fraction in ({lo:g}, {hi:g}) of each actuator limit kept for the "
+                             f"feedback, got {value!r}")
     return value
 
 

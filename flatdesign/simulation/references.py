@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flatdesign.errors import DesignFileError, ParameterError, ParameterTypeError, describe
+from flatdesign.limits import MAX_REFERENCE_DERIVATIVE
 from flatdesign.simulation.piecewise import Piecewise, compose_jets, interpolating_spline, masks, ramp_timing, smoothstep
 from flatdesign.validation import check_int, check_real, check_vector
 
@@ -102,10 +103,6 @@ def _angle_notes(name, value) -> list:
 
 def _span(value):
     return check_real("span", value, "s", positive=True, within=PERIOD_RANGE[0], reason=PERIOD_RANGE[1])
-
-
-#: Highest derivative order a reference evaluates (relative degree + margin for feedforward derivatives).
-MAX_ORDER = 8
 
 
 class Reference:
@@ -168,7 +165,7 @@ class Reference:
 
 
 def _order(order):
-    return check_int("order", order, minimum=0, maximum=MAX_ORDER)
+    return check_int("order", order, minimum=0, maximum=MAX_REFERENCE_DERIVATIVE)
 
 
 def _sin_shift(arg, k):
