@@ -1,6 +1,6 @@
 """The layout shows the split: generic stages import only downward, and no plant is named in them.
 
-Stages, lowest first (README "Architecture"): the utilities (errors, validation, files, jsonio,
+Stages, lowest first (README "Architecture"): the utilities (errors, validation, files, jsonio, limits,
 compile_cache), symbolic (description, derivation, proofs, CasADi), control, simulation, export,
 report, and the command line. The plants (flatdesign/plants/) describe themselves with the
 symbolic stage; generic code reaches them only through the registry `flatdesign.plants`.
@@ -13,7 +13,7 @@ import re
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "flatdesign"
-UTILITIES = {"errors", "validation", "files", "jsonio", "compile_cache", "__init__", "__version__"}
+UTILITIES = {"errors", "validation", "files", "jsonio", "limits", "compile_cache", "__init__", "__version__"}
 LAYERS = {"symbolic": 1, "control": 2, "simulation": 3, "export": 4, "report": 5, "commands": 6, "cli": 6,
           "__main__": 6}
 PLANT_NAMES = re.compile(r"\b(ddwmr\w*|car|turtlebot\w*)\b", re.IGNORECASE)
