@@ -26,13 +26,13 @@ from functools import cached_property
 from typing import ClassVar
 
 from flatdesign.errors import FlatdesignError, ParameterError, ParameterTypeError, describe
+from flatdesign.limits import MAX_ORDER, SAMPLE_TIME_RANGE
 from flatdesign.validation import check_real, check_vector
 
 __all__ = ["Flag", "LoopType", "PD", "PID", "TF", "Polynomial", "Chain", "Poles", "LOOP_TYPES", "CONTROLLER_TYPES",
            "OuterLoopSpec", "SAMPLE_TIME_RANGE"]
 
 #: Sample time range: a digital controller between 100 kHz and 0.1 Hz.
-SAMPLE_TIME_RANGE = ((1e-5, 10.0), "a digital controller runs between 100 kHz and 0.1 Hz")
 
 
 @dataclass(frozen=True)
@@ -308,8 +308,8 @@ class OuterLoopSpec:
             raise ParameterError(f"controller.discretization: expected 'zoh' or 'tustin', got {self.discretization!r}")
         if self.direction not in (None, 1, -1) or isinstance(self.direction, bool):
             raise ParameterError(f"controller.direction: expected 1 or -1, got {self.direction!r}")
-        if isinstance(self.order, bool) or self.order not in range(1, 7):
-            raise ParameterError(f"controller.order: expected the plant's relative degree 1..6, got {self.order!r}")
+        if isinstance(self.order, bool) or self.order not in range(1, MAX_ORDER + 1):
+            raise ParameterError(f"controller.order: expected the plant's relative degree 1..{MAX_ORDER}, got {self.order!r}")
         try:
             _ = self.transfer_function  # build once: a bad G fails here, naming the key
         except FlatdesignError as exc:

@@ -75,6 +75,7 @@ import numpy as np
 
 from flatdesign import registry
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
+from flatdesign.limits import SWEEP_RANGES
 from flatdesign.simulation.controller_types import CONTROLLER_TYPES, LOOP_TYPES, SAMPLE_TIME_RANGE, OuterLoopSpec
 from flatdesign.simulation.design_file import BUILTIN_DESIGNS, DesignSource, builtin_design_text, read_design_source
 from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
@@ -237,18 +238,6 @@ class InitialState:
 
 
 # --------------------------------------------------------------------------- sweep spreads
-
-#: Plausible ranges of the ``[sweep]`` spreads (and of ``flatdesign sweep``'s flags): (range, unit, why).
-SWEEP_RANGES = {
-    "position_offset_m": ((0.0, 100.0), "m", "an initial offset beyond 100 m is another scenario, not a spread"),
-    "heading_offset_rad": ((0.0, math.pi), "rad", "beyond pi rad an angle offset wraps around; degrees?"),
-    "parameter_mismatch": ((0.0, 0.9), "", "a relative mismatch of 90 % or more leaves no plant to speak of"),
-    "noise_std": ((0.0, 100.0), "state units", "a measurement noise beyond 100 state units (m, rad, m/s) is "
-                                               "not a measurement"),
-    "disturbance_std": ((0.0, 1e3), "command units", "a disturbance beyond 1000 command units is not physical"),
-    "duration": ((1e-5, 1e7), "s", "a run between 10 us and 10^7 s (about 4 months)"),
-}
-
 
 def check_spread(key: str, value, name: str | None = None):
     """One validated spread of a sweep: a number (or, for the standard deviations, numbers) within :data:`SWEEP_RANGES`.
