@@ -3,6 +3,10 @@
 Each sub-command lives in its own module under :mod:`flatdesign.commands` and
 exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``.
 Commands are discovered automatically, so adding one never touches this file.
+A command that sets ``PLANT_FILE = True`` (``derive`` and every command that
+takes ``--design``) gets ``--plant-file PATH``: the plant file is loaded
+(:func:`flatdesign.registry.load_file`) before the command runs, its model
+in ``args.plant_model`` and available by its name to the design.
 
 The contract every command shares:
 
@@ -153,7 +157,11 @@ def build_parser() -> argparse.ArgumentParser:
     for module in _command_modules():
         cmd = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
         module.add_arguments(cmd)
-        cmd.set_defaults(_run=module.run)
+        if getattr(module, "PLANT_FILE", False):
+            cmd.add_argument("--plant-file", metavar="PATH", default=None,
+                             help="a plant file defining MODEL = PlantModel(...); its code runs as you "
+                                  "(README: a plant of your own)")
+        cmd.set_defaults(_run=module.run, plant_model=None)
     return parser
 
 
@@ -305,6 +313,9 @@ def _summary_note(captured: str, caught) -> str | None:
 def _run_command(args) -> tuple:
     """``(exit status, error message or None)``; the message is printed once fd 2 is restored."""
     try:
+        if getattr(args, "plant_file", None) is not None:
+            from flatdesign import registry
+            args.plant_model = registry.load_file(args.plant_file, "--plant-file")
         return int(args._run(args)), None
     except FlatdesignError as exc:
         return EXIT_BAD_INPUT, str(exc)

@@ -19,6 +19,10 @@ class PlantTypeError(FlatdesignError, TypeError):
     """A plant description field has the wrong type."""
 
 
+class PlantFileError(PlantDescriptionError):
+    """A plant file (``--plant-file``, ``[plant] file``) cannot be loaded: missing, untrusted, raising, no ``MODEL``."""
+
+
 class ParameterError(FlatdesignError, ValueError):
     """A numeric parameter is out of range, non-finite or inconsistent."""
 

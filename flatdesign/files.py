@@ -10,6 +10,7 @@ Caps, each documented where a command reads such a file:
 
 * :data:`DESIGN_FILE_MAX_BYTES` (1 MiB) for TOML design files: the built-in
   designs are about 2 kB;
+* :data:`PLANT_FILE_MAX_BYTES` (1 MiB) for plant files (Python source);
 * :data:`PART_FILE_MAX_BYTES` (256 MiB) for the JSON part files of
   ``sweep --chunk``: about 380 000 runs of about 700 bytes each (parsed, about
   1 kB of memory each);
@@ -56,12 +57,14 @@ from pathlib import Path
 
 from flatdesign.errors import OutputPathError, ParameterError
 
-__all__ = ["DESIGN_FILE_MAX_BYTES", "PART_FILE_MAX_BYTES", "MAX_NESTING", "file_kind", "check_path",
+__all__ = ["DESIGN_FILE_MAX_BYTES", "PLANT_FILE_MAX_BYTES", "PART_FILE_MAX_BYTES", "MAX_NESTING", "file_kind", "check_path",
            "check_not_an_input", "same_file",
            "read_text", "parse_toml", "nesting_depth", "check_writable", "write_bytes_atomic",
            "write_text_atomic", "prepare_directory"]
 
 DESIGN_FILE_MAX_BYTES = 1 << 20
+#: Largest plant file (Python source) read: the built-in plants are 5 to 15 kB.
+PLANT_FILE_MAX_BYTES = 1 << 20
 PART_FILE_MAX_BYTES = 256 << 20
 MAX_NESTING = 32
 
@@ -146,14 +149,34 @@ def read_text(path, what: str, max_bytes: int, error=ParameterError) -> str:
     return decode_text(read_bytes(p, what, max_bytes, error), f"{what}: {p}", error)
 
 
-def read_bytes(path, what: str, max_bytes: int, error=ParameterError) -> bytes:
+def untrusted_reason(st, uid: int | None = None) -> str | None:
+    """Why a file or directory of status ``st`` is not safe to run code from, or None.
+
+    Safe: owned by the user (or root) and writable by nobody else; a directory
+    writable by others only with the sticky bit (``/tmp``: no one can replace
+    another's file there).
+    """
+    uid = os.getuid() if uid is None else uid
+    if st.st_uid not in (uid, 0):
+        return f"owned by another user (uid {st.st_uid})"
+    if stat.S_ISDIR(st.st_mode) and st.st_mode & stat.S_ISVTX:
+        return None
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"writable by others (mode {stat.S_IMODE(st.st_mode):04o}; chmod go-w)"
+    return None
+
+
+def read_bytes(path, what: str, max_bytes: int, error=ParameterError, trusted: bool = False) -> bytes:
     """The bytes of the regular file ``path``, at most ``max_bytes`` (read once, as :func:`read_text` reads them).
+
+    ``trusted=True`` is for files whose content runs as code: the file (checked on the
+    descriptor it is read from) and its directory must pass :func:`untrusted_reason`.
 
     Raises
     ------
     error
         No such file, not a regular file (FIFO, device, directory, socket),
-        larger than ``max_bytes``, or unreadable.
+        larger than ``max_bytes``, unreadable, or (``trusted``) open to others.
     """
     p = check_path(what, path, error)
     try:
@@ -173,6 +196,12 @@ def read_bytes(path, what: str, max_bytes: int, error=ParameterError) -> bytes:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise error(f"{what}: {p}: expected a regular file, got {file_kind(st.st_mode)}")
+        if trusted:
+            parent = p.resolve().parent
+            for where, status in ((p, st), (parent, os.stat(parent))):
+                reason = untrusted_reason(status)
+                if reason:
+                    raise error(f"{what}: {where}: refused: its code would run as you, and it is {reason}")
         too_big = error(f"{what}: {p}: expected a file of at most {_size_text(max_bytes)}, got a larger one")
         if st.st_size > max_bytes:
             raise too_big

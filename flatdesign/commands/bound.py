@@ -15,6 +15,7 @@ from __future__ import annotations
 from flatdesign.limits import BOUND_DEFAULT_INTERVALS, BOUND_MAX_INTERVALS
 
 NAME = "bound"
+PLANT_FILE = True
 HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actuators within their limits) to "
         "reach the moving reference, compared with the design's settling time.")
 

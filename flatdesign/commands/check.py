@@ -26,6 +26,7 @@ from flatdesign.simulation.controller_types import LOOP_TYPES
 # `flatdesign --help` stays fast.
 
 NAME = "check"
+PLANT_FILE = True
 HELP = "certify an outer loop G (Criterion 1: stability, Criterion 2: |(iw)^r - G(iw)| > 1)"
 #: Longest number accepted on the command line (a float needs at most about 25 characters).
 MAX_NUMBER_LENGTH = 200

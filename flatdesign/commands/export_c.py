@@ -9,6 +9,7 @@ previous export stops it (exit 2, naming the file) unless ``--force``; see
 """
 
 NAME = "export-c"
+PLANT_FILE = True
 HELP = "Export the design's sampled controller to C (header, sources, Makefile, example, PIL)."
 
 

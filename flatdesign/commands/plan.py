@@ -18,6 +18,7 @@ from __future__ import annotations
 from flatdesign.limits import PLAN_DEFAULT_INTERVALS, PLAN_DEFAULT_MARGIN, PLAN_MARGIN_RANGE, PLAN_MAX_INTERVALS
 
 NAME = "plan"
+PLANT_FILE = True
 HELP = ("Fastest timing along the design's reference path that keeps the feedforward within the actuator limits "
         "less a margin (CasADi Opti + IPOPT); prints a design-ready spline reference table.")
 

@@ -1,6 +1,7 @@
 """``flatdesign simulate``: closed-loop simulation of a design, metrics, notes and figures."""
 
 NAME = "simulate"
+PLANT_FILE = True
 HELP = "Simulate a design (file or built-in name) in closed loop and print its tracking metrics."
 
 #: A nominal run saturated more than this fraction of the time gets a note.

@@ -78,6 +78,7 @@ from flatdesign.limits import MAX_BATCH_FLAG, MAX_RUNS, MAX_WORKERS, SEED_MAX, S
 from flatdesign.validation import check_int
 
 NAME = "sweep"
+PLANT_FILE = True
 HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and disturbance; "
         "median and 95th percentile of the tracking metrics.")
 

@@ -9,7 +9,8 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     name = "example"                     # letters, digits, _ . - (it names files and reaches C comments)
     duration = 300.0                     # s
     [plant]
-    model = "..."                        # a plant of flatdesign.registry (flatdesign derive --plant NAME)
+    model = "..."                        # a plant of flatdesign.registry (flatdesign derive --plant NAME), or
+    # file = "my_plant.py"               # a plant file defining MODEL, relative to this file (its code runs as you)
     wheel_radius = 0.033                 # the plant's parameters and actuator limits, by name
     track_width = 0.160
     wheel_speed_max = 6.67
@@ -573,22 +574,42 @@ def _check_keys(table, allowed, where):
                                   f"(allowed: {', '.join(sorted(allowed))}){hint}")
 
 
-def _plant(data) -> PlantParameters:
+def _plant_file(value, base: Path | None):
+    """The model of ``[plant] file``: a path relative to the design file's directory (or absolute)."""
+    if not isinstance(value, str) or value == "":
+        raise DesignFileError(f"plant.file: expected the path of a Python file defining MODEL (relative to the "
+                              f"design file), got {describe(value)}")
+    path = Path(value)
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    try:
+        return registry.load_file(path, "plant.file")
+    except FlatdesignError as exc:
+        raise DesignFileError(str(exc)) from None
+
+
+def _plant(data, base: Path | None = None) -> PlantParameters:
     if "plant" in data:
         table = dict(_table(data, "plant"))
-        for model in map(registry.get, registry.names()):
+        for model in map(registry.get, registry.BUILTIN_PLANTS):
             for name in model.hooks.get("legacy_tables", {}):
                 if name in data:
                     raise DesignFileError(f"{name}: expected either [plant] or the older [{name}] table, got both")
-        name = table.pop("model", None)
+        name, file = table.pop("model", None), table.pop("file", None)
+        if name is not None and file is not None:
+            raise DesignFileError(f"plant: expected either model (a plant's name) or file (a plant file), "
+                                  f"got both ({describe(name)} and {describe(file)})")
+        if file is not None:
+            return PlantParameters(_plant_file(file, base), table)
         if name is None:
-            raise DesignFileError(f"plant.model: missing key (one of {', '.join(registry.names())})")
+            raise DesignFileError(f"plant.model: missing key (one of {', '.join(registry.names())}; "
+                                  f"{registry.PLANT_FILE_HINT})")
         try:
             model = registry.get(name)
         except FlatdesignError as exc:
             raise DesignFileError(f"plant.model: {exc}".replace("plant.model: plant: ", "plant.model: ")) from None
         return PlantParameters(model, table)
-    claimed = [(key, model) for model in map(registry.get, registry.names())
+    claimed = [(key, model) for model in map(registry.get, registry.BUILTIN_PLANTS)
                for key in model.hooks.get("legacy_tables", {}) if key in data]
     if claimed:
         name, model = claimed[0]
@@ -629,7 +650,7 @@ def _controller(data, order) -> OuterLoopSpec:
     return controller
 
 
-def design_from_dict(data: dict, source: str = "<dict>") -> Design:
+def design_from_dict(data: dict, source: str = "<dict>", base: Path | None = None) -> Design:
     """Build a :class:`Design` from parsed TOML; errors are :class:`DesignFileError`.
 
     Parameters
@@ -639,6 +660,9 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
     source : str
         Where ``data`` came from: its stem is the design's name when ``data``
         has no ``name`` key, and it labels type errors.
+    base : pathlib.Path, optional
+        The directory a relative ``[plant] file`` is resolved against: the
+        design file's (:func:`read_design`); without it, the working directory.
 
     Returns
     -------
@@ -663,9 +687,10 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
     if not isinstance(data, dict):
         raise DesignFileError(f"design: expected a TOML table, got {describe(data)}")
     try:
-        legacy = {name for model in map(registry.get, registry.names()) for name in model.hooks.get("legacy_tables", {})}
+        legacy = {name for model in map(registry.get, registry.BUILTIN_PLANTS)
+                  for name in model.hooks.get("legacy_tables", {})}
         _check_keys(data, _TOP | legacy, "")
-        plant = _plant(data)
+        plant = _plant(data, base)
         model = plant.model
         D = derive_model(model)
         order, m = D.relative_degrees[0], len(model.plant.flat_output)
@@ -735,7 +760,8 @@ def read_design(name_or_path) -> LoadedDesign:
     from flatdesign import files
     src = read_design_source(name_or_path)
     data = files.parse_toml(src.text, f"design {src.source}", DesignFileError)
-    return LoadedDesign(design_from_dict(data, src.source), src)
+    base = None if src.path is None else Path(src.path).resolve().parent
+    return LoadedDesign(design_from_dict(data, src.source, base), src)
 
 
 def load_design(name_or_path) -> Design:

@@ -277,13 +277,17 @@ def design_tables(design) -> dict:
     """The tables of ``design`` as a design file writes them (table name -> key -> value; ``""``: top level).
 
     Every value the design holds is written, so the tables load back to an
-    equal design; keys the loader derives (the loop's order, the channel and
+    equal design (a plant loaded from a plant file as ``file``, its absolute
+    path); keys the loader derives (the loop's order, the channel and
     state counts) are not.
     """
+    from flatdesign import registry
     dist = design.disturbance
+    source = registry.source_of(design.model)  # a plant file's model is written as its file: any process loads it
+    plant = {"file": source.path} if source is not None else {"model": design.model.name}
     return {
         "": {"name": design.name, "description": design.description, "duration": design.duration},
-        "plant": {"model": design.model.name, **design.plant.values},
+        "plant": {**plant, **design.plant.values},
         "reference": _reference_table(design.reference),
         "controller": _controller_table(design.controller),
         "initial": dict(design.initial.values),

@@ -408,7 +408,7 @@ def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
 def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> str:
     """Short hash of everything that determines a run (chunks must agree on it); the same in every process.
 
-    It covers the plant (by name), every value of the design and the spec,
+    It covers the plant (by name, and a plant file by its bytes), every value of the design and the spec,
     how the plant is stepped (:func:`~flatdesign.simulation.simulator.plant_integrator`:
     records made with RK4 substeps are not resumed or merged with exact-flow
     ones) and the batch kernel's own C (:func:`~flatdesign.simulation.fast_kernel.kernel_revision`:
@@ -422,9 +422,12 @@ def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> 
     >>> design_fingerprint(load_design("default"), SweepSpec()) == design_fingerprint(load_design("default"), SweepSpec())
     True
     """
+    from flatdesign import registry
     from flatdesign.simulation.fast_kernel import kernel_revision
     from flatdesign.simulation.simulator import plant_integrator
-    parts = [design.model.name, repr(design.plant.values), repr(design.reference), repr(design.controller),
+    source = registry.source_of(design.model)  # a plant file's bytes: an edited file is another sweep
+    parts = [design.model.name, source.sha256 if source is not None else "", repr(design.plant.values),
+             repr(design.reference), repr(design.controller),
              repr(design.initial.values), repr(design.duration), repr(design.disturbance), repr(design.noise),
              design.name, design.description, repr(design.sweep), repr(spec), plant_integrator(design.model, substeps),
              kernel_revision()]
