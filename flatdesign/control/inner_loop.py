@@ -202,8 +202,14 @@ class InnerLoop:
 
     @cached_property
     def carried_inputs(self) -> dict:
-        """Prolongation state -> the plant input it carries (e.g. a speed state ``u`` carries ``v``)."""
-        return dict(self.derivation.prolonged.carries)
+        """Prolongation state -> the plant input it carries (e.g. a speed state ``u`` carries ``v``).
+
+        Only the states that carry a plant input: in a chain (a speed prolonged twice) the later
+        states carry an input an earlier prolongation created (the acceleration), which no
+        actuator limit bounds; they integrate their rate like any prolongation state.
+        """
+        inputs = set(self.plant_inputs)
+        return {s: u for s, u in self.derivation.prolonged.carries.items() if u in inputs}
 
     @cached_property
     def plant_input_function(self) -> ca.Function:

@@ -523,7 +523,7 @@ def _columns(job, out) -> dict:
             "bits": out.ints[:, 3].astype(np.uint8)}
     pos = 0
     for name, width in job.fields:
-        cols[name] = out.values[:, pos:pos + width] if width > 1 else out.values[:, pos]
+        cols[name] = out.values[:, pos:pos + width] if width != 1 else out.values[:, pos]  # width 0: no parameters
         pos += width
     return cols
 
@@ -536,7 +536,8 @@ def _dicts(store, physical_keys, limits, rows=None) -> list:
     """The store's finished records (or those at positions ``rows`` among them) as chunk-file dicts."""
     cols = {k: store.column(k) if rows is None else store.column(k)[rows] for k in store.layout}
     n = len(cols["index"])
-    as_rows = {k: (v.reshape(n, -1) if k in _LISTS or k == "plant" else v).tolist() for k, v in cols.items()}
+    as_rows = {k: (v.reshape(n, v.size // max(n, 1)) if k in _LISTS or k == "plant" else v).tolist()
+               for k, v in cols.items()}
     limits = [float(v) for v in limits]
     out = []
     for i in range(n):

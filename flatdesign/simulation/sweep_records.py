@@ -72,7 +72,8 @@ def _words(values) -> np.ndarray:
         words = arr.view(np.uint64)
     else:
         words = arr.astype(np.uint64)
-    return words.reshape(len(arr), -1)
+    # an explicit width: a plant without physical parameters has a column of width 0
+    return words.reshape(arr.shape[0], int(np.prod(arr.shape[1:], dtype=np.int64)))
 
 
 def header_key(header: dict) -> int:
@@ -124,7 +125,7 @@ class RecordStore:
         self.path, self._fd, self._offsets = path, fd, offsets
         self._mem = None
         if fd is None:
-            self._mem = {k: np.zeros((self.slots, w) if w > 1 else self.slots, dtype=dt)
+            self._mem = {k: np.zeros((self.slots, w) if w != 1 else self.slots, dtype=dt)
                          for k, (dt, w) in self._all_columns().items()}
 
     def _all_columns(self) -> dict:
@@ -208,7 +209,9 @@ class RecordStore:
         n = len(columns["index"])
         if not 0 <= slot <= self.slots - n:
             raise ParameterError(f"slot: expected a batch within 0..{self.slots - 1}, got {slot}..{slot + n - 1}")
-        columns = {k: np.ascontiguousarray(columns[k], dtype=dt) for k, (dt, _) in self.layout.items()}
+        # each column as (n, w), or (n,) for one value: a zero-width column (no physical parameters) keeps its n rows
+        columns = {k: np.ascontiguousarray(columns[k], dtype=dt).reshape((n, w) if w != 1 else n)
+                   for k, (dt, w) in self.layout.items()}
         columns.update(check=row_checksums(columns, self._key), done=np.ones(n, dtype=np.uint8))
         for name, (dt, w) in self._all_columns().items():  # check, then done, last
             data = columns[name]
@@ -232,7 +235,7 @@ class RecordStore:
         size = np.dtype(dt).itemsize * w
         data = os.pread(self._fd, (hi - lo) * size, self._offsets[name] + lo * size)
         arr = np.frombuffer(data, dtype=dt)
-        return arr.reshape(hi - lo, w) if w > 1 else arr
+        return arr.reshape(hi - lo, w) if w != 1 else arr  # w = 0: a plant without physical parameters
 
     def column(self, name, only_done: bool = True) -> np.ndarray:
         """One column (of the finished runs, in slot order), read in blocks: memory of that column only."""
