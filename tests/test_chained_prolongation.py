@@ -8,7 +8,6 @@ loop) and the ARM build in QEMU (processor in the loop).
 
 import json
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
