@@ -26,6 +26,9 @@ def add_arguments(parser):
     parser.add_argument("--allow-infeasible", action="store_true",
                         help="export a design whose reference needs more than an actuator's limit, or whose "
                              "motion spans fewer than 5 samples (the header says so)")
+    parser.add_argument("--allow-unproved", action="store_true",
+                        help="export a design whose plant's proofs do not all hold, refuted or not proved "
+                             "(the header names each one)")
     parser.add_argument("--force", action="store_true",
                         help="overwrite files of a previous export that were edited since")
 
@@ -35,7 +38,7 @@ def run(args) -> int:
     from flatdesign.export.c_export import export_c
 
     paths = export_c(args.design, args.out, use_float=args.use_float, allow_uncertified=args.allow_uncertified,
-                     allow_infeasible=args.allow_infeasible, force=args.force)
+                     allow_infeasible=args.allow_infeasible, allow_unproved=args.allow_unproved, force=args.force)
     from flatdesign.export.out_dir import read_manifest
     manifest = read_manifest(args.out) or {}
     status = "certified" if manifest.get("certified") else "UNCERTIFIED (--allow-uncertified)"

@@ -319,7 +319,7 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
     refusals = record.refusals()
     banner = ""
     if refusals:
-        banner = (" *\n * UNCERTIFIED: exported with --allow-uncertified although\n"
+        banner = (" *\n * UNCERTIFIED: exported (--allow-uncertified, --allow-unproved) although\n"
                   + "".join(f" *   - {com(text)};\n" for text in refusals)
                   + " * Do not use it as a certified controller.\n")
     for text in record.warnings():
@@ -411,6 +411,9 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         "sampled_verdict": "stable" if record.sampled_stable else "UNSTABLE",
         "duration_s": repr(float(design.duration)), "scenario": com(scenario_text),
         "feasibility": com(feasibility_text),
+        "proof_lines": "".join(f" *   {com(name)}: {com(p.status)}"
+                               + (f" ({com(where['check'])})" if (where := p.counterexample or p.unproved) else "")
+                               + "\n" for name, p in record.proofs.items()) or " *   none run\n",
         "state_lines": state_lines, "ref_lines": ref_lines, "actuator_lines": actuator_lines,
         "zeta_lines": zeta_lines, "angle_names": com(angle_names),
         "n_x": str(n_x), "m": str(m), "ref_size": str(loop.reference_size), "n_act": str(n_act),

@@ -139,18 +139,19 @@ def generate_c(functions, basename: str, directory, use_float: bool = False, pre
 
 
 def _manifest_text(record, design_name: str, use_float: bool, dims: ApiDimensions, files: dict,
-                   allow_uncertified: bool, allow_infeasible: bool) -> str:
+                   allow_uncertified: bool, allow_infeasible: bool, allow_unproved: bool) -> str:
     manifest = {"generator": "flatdesign", "version": __version__, "casadi": ca.__version__,
                 "complete": True, "design_name": str(design_name), "float": use_float,
                 "precision": "float" if use_float else "double", "certified": record.certified,
-                "allow_uncertified": allow_uncertified,
+                "allow_uncertified": allow_uncertified, "allow_unproved": allow_unproved,
                 "allow_infeasible": allow_infeasible, **record.to_dict(), "api": dims.as_dict(),
                 "files": dict(sorted(files.items()))}
     return json.dumps(manifest, indent=2, allow_nan=False) + "\n"
 
 
 def export_c(design, out_dir, use_float: bool = False, design_name: str | None = None, *,
-             allow_uncertified: bool = False, allow_infeasible: bool = False, force: bool = False):
+             allow_uncertified: bool = False, allow_infeasible: bool = False, allow_unproved: bool = False,
+             force: bool = False):
     """Write the C controller of ``design`` into ``out_dir``.
 
     Parameters
@@ -167,6 +168,9 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     allow_uncertified : bool
         Export a design that fails a criterion, whose sampled error dynamics are
         unstable or whose own scenario does not settle; the header says so.
+    allow_unproved : bool
+        Export a design whose plant's proofs (:func:`flatdesign.symbolic.proofs.verify`) do not all
+        hold: refuted or not proved; the header names each one and its identity.
     allow_infeasible : bool
         Export a design whose reference needs more than an actuator's limit, or whose motion
         spans too few samples (:func:`flatdesign.simulation.feasibility.require_feasible`); the
@@ -182,7 +186,8 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     Raises
     ------
     ExportError
-        An uncertified design (without ``allow_uncertified``), a reference that
+        An uncertified design (without ``allow_uncertified``), a plant whose proofs do not all hold
+        (without ``allow_unproved``), a reference that
         cannot be written in C or whose C would be too large
         (:data:`~flatdesign.export.c_api.MAX_REFERENCE_OPERATIONS`), or an ``out_dir`` that cannot be used: one line
         naming the reason. Nothing is written then.
@@ -190,7 +195,7 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
         An infeasible reference (without ``allow_infeasible``).
     """
     for name, value in (("use_float", use_float), ("allow_uncertified", allow_uncertified),
-                        ("allow_infeasible", allow_infeasible), ("force", force)):
+                        ("allow_infeasible", allow_infeasible), ("allow_unproved", allow_unproved), ("force", force)):
         if not isinstance(value, bool):
             raise ExportError(f"{name}: expected True or False, got {describe(value)}")
     if isinstance(out_dir, str) and not out_dir.strip():
@@ -201,16 +206,21 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     from flatdesign.simulation.feasibility import require_feasible
     feasibility = require_feasible(design, allow=allow_infeasible)
     record = export_record(design, identity, feasibility)
-    refusals = record.refusals()
+    refusals = record.loop_refusals()
     if refusals and not allow_uncertified:
         raise ExportError(f"design {design.name!r} is not certified: {'; '.join(refusals)} "
                           "(export it anyway with --allow-uncertified)")
+    unproved = record.proof_refusals()
+    if unproved and not allow_unproved:
+        raise ExportError(f"design {design.name!r}: {'; '.join(unproved)} "
+                          "(export it anyway with --allow-unproved)")
     sources = export_sources(design, record, use_float, design_name)
     dims = ApiDimensions.of(design.controller_config())
     contents = {rel: text.encode("utf-8") for rel, text in sources.items()}
     return write_export(out_dir, contents,
                         lambda files: _manifest_text(record, design_name, use_float, dims, files,
-                                                     allow_uncertified, allow_infeasible), force=force)
+                                                     allow_uncertified, allow_infeasible, allow_unproved),
+                        force=force)
 
 
 def copy_runtime_template(name: str, target) -> Path:

@@ -49,7 +49,7 @@ def _export_dir_of(source, use_float: bool) -> tuple[Path, tempfile.TemporaryDir
     try:
         # A simulation tool, not firmware: any design may be compiled (the header says if uncertified).
         export_c(source, Path(tmp.name) / "export", use_float=use_float, allow_uncertified=True,
-                 allow_infeasible=True)
+                 allow_infeasible=True, allow_unproved=True)
     except BaseException:
         tmp.cleanup()
         raise

@@ -121,13 +121,23 @@ class ExportRecord:
     final_error: float
     direction: int
     feasibility: object = None
+    proofs: dict = dataclasses.field(default_factory=dict)  # name -> Proof of the plant's derivation
 
     @property
     def model(self):
         return self.design.model
 
     def refusals(self) -> list:
-        """Why the design may not be exported without ``--allow-uncertified`` (empty: certified)."""
+        """Everything that stops the export (empty: certified): :meth:`loop_refusals` and :meth:`proof_refusals`."""
+        return self.loop_refusals() + self.proof_refusals()
+
+    def proof_refusals(self) -> list:
+        """The plant's proofs that do not hold, each with its identity (exported only with ``--allow-unproved``)."""
+        from flatdesign.symbolic.proofs import unproved_text
+        return [f"the plant's proof {line}" for line in unproved_text(self.proofs)]
+
+    def loop_refusals(self) -> list:
+        """Why the design may not be exported without ``--allow-uncertified``."""
         cert, out = self.certificate, []
         if not cert.criterion1:
             out.append(f"Criterion 1 fails ({cert.criterion1_reason})")
@@ -191,6 +201,8 @@ class ExportRecord:
                              "settling_time_s": finite(self.metrics["settling_time_s"]),
                              "saturated_fraction": finite(self.metrics["saturated_fraction"])},
                 "note": "both criteria are linear: they say nothing about the actuator limits"},
+            "proofs": {name: {"status": p.status, "statement": p.statement,
+                              "failing_identity": p.counterexample or p.unproved} for name, p in self.proofs.items()},
             "feasibility": None if self.feasibility is None else self.feasibility.summary(),
             "flatdesign": __version__, "casadi": ca.__version__,
         }
@@ -215,5 +227,8 @@ def export_record(design, identity: DesignIdentity, feasibility=None) -> ExportR
     result = simulate(design)
     metrics = simulation_metrics(result)
     identity = dataclasses.replace(identity, canonical_sha256=_digest(canonical_design_toml(design).encode("utf-8")))
+    from flatdesign.symbolic.derivation import derive_model
+    from flatdesign.symbolic.proofs import verified
     return ExportRecord(design, identity, cert, float(rho), bool(stable), metrics,
-                        float(result.error_norm[-1]), int(design.direction), feasibility)
+                        float(result.error_norm[-1]), int(design.direction), feasibility,
+                        verified(derive_model(design.model)))

@@ -122,20 +122,9 @@ def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
     return True
 
 
-_VERIFIED: dict = {}
-
-
 def verified_proofs(D: Derivation) -> dict:
-    """:func:`flatdesign.symbolic.proofs.verify` of ``D``, once per derivation and process.
-
-    Derivations are frozen and each plant's is computed once per process, so
-    the CLI and the report share one run of the proofs.
-    """
-    cached = _VERIFIED.get(id(D))
-    if cached is None or cached[0] is not D:
-        cached = (D, proofs.verify(D))
-        _VERIFIED[id(D)] = cached
-    return cached[1]
+    """:func:`flatdesign.symbolic.proofs.verified` of ``D``: the CLI, the export and the report share one run."""
+    return proofs.verified(D)
 
 
 def _domain_text(chart) -> str:
@@ -288,6 +277,10 @@ def derivation_text(summary: dict) -> str:
             point = ", ".join(f"{k} = {v}" for k, v in {**example.get("point", {}),
                                                           **example.get("domain_point", {})}.items())
             lines.append(f"    counterexample ({example['check']}): at {point}: {example['lhs']} != {example['rhs']}")
+        unproved = proof.get("unproved")
+        if unproved:
+            lines.append(f"    not proved ({unproved['check']}): {unproved.get('lhs', '?')} = {unproved.get('rhs', '?')}; "
+                         f"no strategy reduced it and no sample refuted it (rewrite the chart more simply)")
     if summary["article_checks"]:
         lines.append("article checks (the proof wins where they disagree):")
         for c in summary["article_checks"]:

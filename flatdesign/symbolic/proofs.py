@@ -50,7 +50,7 @@ import numpy as np
 import sympy as sp
 
 from flatdesign.errors import PlantTypeError
-from flatdesign.symbolic.derivation import Derivation
+from flatdesign.symbolic.derivation import Derivation, cached_symbolic
 from flatdesign.symbolic.plant import jet_symbol
 
 PROVED, REFUTED, NOT_PROVED = "proved", "refuted", "not proved"
@@ -76,6 +76,9 @@ class Proof:
     ``status`` is one of :data:`STATUSES`; ``holds`` is True exactly when it
     is ``"proved"``. ``counterexample`` (refuted only) names the check, the
     point of the chart's domain and the two sides' values there.
+    ``unproved`` (not proved only) names the first identity no strategy of
+    :func:`decide` reduced and no sample refuted: its check (chart, identity
+    and component) and both sides.
     """
 
     name: str
@@ -84,6 +87,7 @@ class Proof:
     details: dict = field(default_factory=dict)
     status: str = ""
     counterexample: dict | None = None
+    unproved: dict | None = None
 
     def __post_init__(self):
         if not self.status:
@@ -95,24 +99,28 @@ class Proof:
 
     def to_dict(self):
         return {"name": self.name, "holds": self.holds, "status": self.status, "statement": self.statement,
-                "counterexample": self.counterexample,
+                "counterexample": self.counterexample, "unproved": self.unproved,
                 "details": {k: str(v) for k, v in self.details.items()}}
 
 
 @dataclass(frozen=True)
 class Verdict:
-    """Outcome of one identity: its status and, when refuted, the counterexample."""
+    """Outcome of one identity: its status, the counterexample when refuted, its two sides when not proved."""
 
     status: str
     counterexample: dict | None = None
+    identity: dict | None = None
 
 
-def is_identically_zero(expr) -> bool:
-    """True when SymPy reduces ``expr`` to exactly zero."""
-    if isinstance(expr, str):
-        # Never sympify text: that would execute it.
-        raise PlantTypeError(f"expr: expected a SymPy expression or a number, got the string {expr!r}")
-    expr = sp.sympify(expr)
+def _factor_radicands(expr):
+    """``expr`` with every radicand factored: ``sqrt(t**4 + 2 t**2 + 1)`` becomes ``sqrt((t**2 + 1)**2)``,
+    which SymPy's own rules then take out where the base is known to be positive (``t**2 + 1``)."""
+    return expr.replace(lambda e: e.is_Pow and e.exp.is_Rational and not e.exp.is_Integer,
+                        lambda e: sp.Pow(sp.factor(e.base), e.exp))
+
+
+def _reduces_to_zero(expr) -> bool:
+    """SymPy's chain on one expression: cancel, then simplify, then trigonometric expansion and simplify."""
     if expr == 0:
         return True
     for step in (sp.cancel, sp.simplify, lambda e: sp.simplify(sp.trigsimp(sp.expand_trig(e)))):
@@ -120,6 +128,54 @@ def is_identically_zero(expr) -> bool:
         if expr == 0:
             return True
     return False
+
+
+#: The strategies :func:`decide` tries, cheapest first; the first that reduces the identity to
+#: exactly zero proves it. Each rewriting is an equivalence (no ``force=True``, no branch chosen),
+#: so a zero is a proof. "each side" simplifies the two sides apart before subtracting (SymPy's
+#: heuristics can reach one normal form from each side and miss it from their difference);
+#: "radicands factored" also factors under every root, so ``sqrt(t**4 + 2 t**2 + 1)`` is
+#: ``t**2 + 1``.
+PROOF_STRATEGIES = (
+    ("normal form", lambda lhs, rhs: _reduces_to_zero(lhs - rhs)),
+    ("each side", lambda lhs, rhs: _reduces_to_zero(sp.simplify(lhs) - sp.simplify(rhs))),
+    ("radicands factored", lambda lhs, rhs: _reduces_to_zero(_factor_radicands(sp.simplify(lhs))
+                                                             - _factor_radicands(sp.simplify(rhs)))),
+)
+
+
+def proving_strategy(lhs, rhs) -> str | None:
+    """The name of the first of :data:`PROOF_STRATEGIES` that reduces ``lhs - rhs`` to zero, or None.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> x = sp.Symbol("x", real=True)
+    >>> proving_strategy(sp.sin(x) ** 2 + sp.cos(x) ** 2, 1)
+    'normal form'
+    >>> proving_strategy(x * sp.sqrt(x**4 + 2 * x**2 + 1), x**3 + x)
+    'radicands factored'
+    >>> proving_strategy(sp.sin(x), 1) is None
+    True
+    """
+    for value, what in ((lhs, "lhs"), (rhs, "rhs")):
+        if isinstance(value, str):
+            # Never sympify text: that would execute it.
+            raise PlantTypeError(f"{what}: expected a SymPy expression or a number, got the string {value!r}")
+    lhs, rhs = sp.sympify(lhs), sp.sympify(rhs)
+    if lhs - rhs == 0:
+        return "as written"
+    for name, reduces in PROOF_STRATEGIES:
+        if reduces(lhs, rhs):
+            return name
+    return None
+
+
+def is_identically_zero(expr) -> bool:
+    """True when one of :data:`PROOF_STRATEGIES` reduces ``expr`` to exactly zero."""
+    if isinstance(expr, str):
+        raise PlantTypeError(f"expr: expected a SymPy expression or a number, got the string {expr!r}")
+    return proving_strategy(expr, 0) is not None
 
 
 def _sample_value(sym, rng):
@@ -221,10 +277,21 @@ def decide(lhs, rhs, domain=None) -> Verdict:
     >>> decide(sp.sin(x) ** 2, 1).status
     'refuted'
     """
-    if is_identically_zero(sp.sympify(lhs) - sp.sympify(rhs)):
+    if proving_strategy(lhs, rhs) is not None:
         return Verdict(PROVED)
     example = find_counterexample(lhs, rhs, domain)
-    return Verdict(REFUTED, example) if example is not None else Verdict(NOT_PROVED)
+    if example is not None:
+        return Verdict(REFUTED, example)
+    return Verdict(NOT_PROVED, identity={"lhs": _text(lhs), "rhs": _text(rhs)})
+
+
+#: Characters of an unproved identity's side kept in a report (a side can be pages long).
+IDENTITY_TEXT_CHARS = 400
+
+
+def _text(expr) -> str:
+    text = str(expr)
+    return text if len(text) <= IDENTITY_TEXT_CHARS else text[:IDENTITY_TEXT_CHARS] + " ..."
 
 
 class _Tally:
@@ -233,6 +300,7 @@ class _Tally:
     def __init__(self):
         self.status = PROVED
         self.counterexample = None
+        self.unproved = None
 
     def check(self, label, lhs, rhs, domain=None) -> bool:
         if self.status == REFUTED:
@@ -249,6 +317,8 @@ class _Tally:
             self.counterexample = {"check": label, **(verdict.counterexample or {})}
         elif verdict.status == NOT_PROVED and self.status == PROVED:
             self.status = NOT_PROVED
+        if verdict.status == NOT_PROVED and self.unproved is None:
+            self.unproved = {"check": label, **(verdict.identity or {})}
 
     def all(self, checks) -> bool:
         """Run every ``(label, lhs, rhs, domain)`` check (no short cut at "not proved": a later one may refute)."""
@@ -322,7 +392,7 @@ def _determinant_nonzero(tally, label, det, subs) -> bool:
     if value == 0:
         tally.record(label, Verdict(REFUTED, {"point": {}, "lhs": "0", "rhs": "nonzero", "relative_gap": "1"}))
     else:
-        tally.record(label, Verdict(NOT_PROVED))
+        tally.record(label, Verdict(NOT_PROVED, identity={"lhs": _text(value), "rhs": "nonzero (not decided)"}))
     return False
 
 
@@ -389,7 +459,8 @@ def condition1(D: Derivation) -> Proof:
         f"finite and nonzero there; rho is singular {singular_text}",
         {"jacobian_determinant": jac_det, "det_M": D.determinant, "vanishes_where": zero_set or "nowhere",
          **{f"chart_{k}": v for k, v in per_chart.items()}, "states": x},
-        status=tally.status, counterexample=tally.counterexample)
+        status=tally.status, counterexample=tally.counterexample,
+        unproved=tally.unproved if tally.status == NOT_PROVED else None)
 
 
 def condition2(D: Derivation) -> Proof:
@@ -442,7 +513,8 @@ def condition2(D: Derivation) -> Proof:
         f"highest derivatives {tuple(str(c) for c in D.command)} equal the command identically "
         "(article eq. 5)",
         {f"chart_{k}": v for k, v in per_chart.items()},
-        status=tally.status, counterexample=tally.counterexample)
+        status=tally.status, counterexample=tally.counterexample,
+        unproved=tally.unproved if tally.status == NOT_PROVED else None)
 
 
 def _trajectory_symbols(D: Derivation):
@@ -612,7 +684,8 @@ def flat_output_roundtrip(D: Derivation) -> Proof:
         + ("; from any trajectory of model B (actuator inputs within the chart's intervals) they give "
            "back its actuator inputs, so the actuator inverse is unique on each chart" if D.actuator_inverse else ""),
         {f"chart_{k}": v for k, v in per_chart.items()},
-        status=status, counterexample=tally.counterexample)
+        status=status, counterexample=tally.counterexample,
+        unproved=tally.unproved if status == NOT_PROVED else None)
 
 
 def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
@@ -621,7 +694,8 @@ def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
     label = f"{where}: actuator inputs from the flat output of a model B trajectory"
     if point is None:
         # No way to place model B inside the chart's domain by a solve: say so, claim nothing.
-        tally.record(label, Verdict(NOT_PROVED))
+        tally.record(label, Verdict(NOT_PROVED, identity={"lhs": "no model B point placed in the chart's domain",
+                                                          "rhs": "(the check was not run)"}))
         return False
     act_values, others = point
     plant_inputs = {u0: plant.actuators.plant_inputs[u0].subs(act_values) for u0 in plant.inputs}
@@ -714,7 +788,8 @@ def held_input_flow(D: Derivation) -> Proof:
                                  for x, e, f in zip(plant.state, at, plant.dynamics))
     return Proof("held_input_flow", tally.status == PROVED, statement,
                  {"declared": True, "starts_at_state": start, "solves_dynamics": solves, "zero_inputs": resting},
-                 status=tally.status, counterexample=tally.counterexample)
+                 status=tally.status, counterexample=tally.counterexample,
+                 unproved=tally.unproved if tally.status == NOT_PROVED else None)
 
 
 def verify(D: Derivation) -> dict:
@@ -747,3 +822,23 @@ def verify(D: Derivation) -> dict:
     if D.plant.held_flow is not None:
         proofs += (held_input_flow(D),)
     return {p.name: p for p in proofs}
+
+
+def verified(D: Derivation) -> dict:
+    """:func:`verify` of ``D``, kept in the package's cache of results (the proofs are deterministic).
+
+    What the export gate and ``derive`` read: one run of the proofs per derivation and code.
+    """
+    return cached_symbolic("proofs", D, lambda: verify(D), dict)
+
+
+def unproved_text(results: dict) -> list:
+    """One line per proof of ``results`` (:func:`verify`) that does not hold: its verdict and identity."""
+    out = []
+    for name, proof in results.items():
+        if proof.holds:
+            continue
+        where = proof.counterexample or proof.unproved or {}
+        out.append(f"{name} {proof.status}" + (f" ({where['check']})" if where.get("check") else ""))
+    return out
+

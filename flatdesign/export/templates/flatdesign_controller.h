@@ -20,7 +20,8 @@ $parameter_lines *
  * Sampled error dynamics at Ts: spectral radius $sampled_rho ($sampled_verdict).
  * The design's own scenario ($duration_s s, simulated by flatdesign): $scenario.
  * Feasibility of its reference (the feedforward against the actuator limits): $feasibility.
- * Both criteria are linear: they say nothing about the actuator limits.
+ * The plant's proofs (flatdesign derive: the equivalence conditions and the flat maps):
+$proof_lines * Both criteria are linear: they say nothing about the actuator limits.
  *
  * The control law itself lives in fd_controller_gen.c (CasADi code generation of
  * flatdesign.control.controller.controller_step_function, the function the simulator runs);
