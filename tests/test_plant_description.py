@@ -65,6 +65,19 @@ def test_unprolonged_unicycle_is_rejected_by_the_pipeline():
         derive(unicycle(prolongations=()))
 
 
+def test_a_decoupling_matrix_of_deficient_rank_asks_for_an_input_transformation():
+    """Both outputs move with the same input: the degrees add up, but M has rank 1 everywhere."""
+    p_x, p_y, u1, u2 = sp.symbols("p_x p_y u1 u2", real=True)
+    plant = FlatPlant(name="twins", state=(p_x, p_y), inputs=(u1, u2), dynamics=(u1, u1 + 0 * u2),
+                      flat_output=(p_x, p_y), parameters=(),
+                      charts=(FlatChart("all", signs={}, state={}),))
+    with pytest.raises(PlantDescriptionError, match=r"^decoupling matrix: expected full rank 2, got rank 1 "
+                                                    r"everywhere .*depend on the inputs u1 only through 1 "
+                                                    r"combination\(s\)\): an input transformation \(Actuators\) "
+                                                    r"or another prolongation is needed$"):
+        derive(plant)
+
+
 def test_chart_must_cover_every_state():
     plant = unicycle(charts=(FlatChart("partial", signs={u: 1}, state={u: sp.Symbol("p")}),))
     with pytest.raises(PlantDescriptionError, match="no expression for state theta"):

@@ -229,7 +229,15 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
     b = top.subs({wi: 0 for wi in system.inputs})
     det = sp.simplify(M.det())
     if det == 0:
-        raise PlantDescriptionError("the decoupling matrix is singular everywhere: the output is not flat")
+        # Not "the output is not flat": a flat output often needs an input transformation or another
+        # prolongation first (a car's speed and curvature, a thrust prolonged twice).
+        rank = M.rank(simplify=True)
+        seen = {str(wi) for j, wi in enumerate(system.inputs) if any(e != 0 for e in M[:, j])}
+        raise PlantDescriptionError(
+            f"decoupling matrix: expected full rank {len(system.inputs)}, got rank {rank} everywhere "
+            f"(the highest derivatives {', '.join(f'{c}^({r})' for c, r in zip(plant.flat_output, degrees))} "
+            f"depend on the inputs {', '.join(sorted(seen)) or 'none'} only through {rank} combination(s)): "
+            f"an input transformation (Actuators) or another prolongation is needed")
     singular = _singular_factors(det, system.state)
     if plant.guard is not None and plant.guard.quantity not in singular:
         raise PlantDescriptionError(
