@@ -246,5 +246,15 @@ def test_a_registered_loop_type_reaches_check_and_the_design_file(monkeypatch, c
     assert cli_main(["check", "--order", "1", "--pi", "2", "1"]) == 0  # s - G = (s^2 + 2 s + 1)/s
     assert "Verdict: both criteria hold" in capsys.readouterr().out
     text = dump_design(load_design("default")).replace('type = "pid"', 'type = "pi"').replace("kd = 9.0\n", "")
-    with pytest.raises(DesignFileError, match=r"^controller.sample_time: the sampled error dynamics are unstable"):
-        _load_text(text)  # the type and its keys are accepted; s^2 + kp + ki/s has unstable error dynamics
+    # the type and its keys are accepted; s^2 + kp + ki/s has unstable error dynamics in continuous time,
+    # which is named first: no sample time would fix it
+    with pytest.raises(DesignFileError, match=r"^controller: the continuous error dynamics s\^2 - G are unstable "
+                                              r"\(Criterion 1: .*\); change the gains \(flatdesign check\)$"):
+        _load_text(text)
+
+
+def test_a_sample_time_too_long_for_a_stable_loop_names_the_sample_time():
+    text = dump_design(load_design("default")).replace("sample_time = 0.01", "sample_time = 0.5")
+    with pytest.raises(DesignFileError, match=r"^controller.sample_time: the sampled error dynamics are unstable "
+                                              r"at 0.5 s .*; reduce the sample time or the gains$"):
+        _load_text(text)

@@ -644,6 +644,10 @@ def _controller(data, order) -> OuterLoopSpec:
     controller = OuterLoopSpec(type=kind, order=order, **table)
     rho, stable = controller.sampled_stability
     if not stable:
+        cert = controller.certificate
+        if not cert.criterion1:  # no sample time can fix a loop that is unstable in continuous time
+            raise DesignFileError(f"controller: the continuous error dynamics s^{order} - G are unstable "
+                                  f"(Criterion 1: {cert.criterion1_reason}); change the gains (flatdesign check)")
         raise DesignFileError(f"controller.sample_time: the sampled error dynamics are unstable at "
                               f"{controller.sample_time} s ({controller.discretization}): spectral radius "
                               f"{rho:.6g} >= 1; reduce the sample time or the gains")
