@@ -117,6 +117,7 @@ def test_the_sweep_kernel_bound_and_plan_take_the_chain(folder, run, capsys, tmp
     assert bound["converged"] and 0 < bound["min_time_s"] < simulation_metrics(run)["settling_time_s"]
     assert main(["plan", "--design", design_file]) == 0
     printed = capsys.readouterr().out
+    assert "# start at rest at [1.5, 0] m (heading 1.5708 rad)" in printed  # not [1.5, -2.9e-38]: float noise
     table = printed[printed.index("[reference]"):]   # the design-ready table plan prints
     plan = folder / "planned.toml"
     plan.write_text(DESIGN[:DESIGN.index("[reference]")] + table + "\n" + DESIGN[DESIGN.index("[controller]"):])

@@ -73,6 +73,7 @@ def test_text_output_is_a_design_ready_table(capsys):
     assert main(["plan", "--design", "waypoints"]) == 0
     text = capsys.readouterr().out
     assert text.startswith("# flatdesign plan --design waypoints --margin 0.2: total time")
+    assert text.count("peak feedforward") == 1 and "# start at rest at [0, 0] m (heading " in text  # one peak, units
     table = tomllib.loads(text)["reference"]
     ref = reference_from_table(table)
     assert isinstance(ref, Spline) and not ref.periodic and ref.degree == 5

@@ -53,10 +53,14 @@ def run(args) -> int:
     if len(result.start_direction) == 2:
         import math
         heading = f" (heading {math.atan2(result.start_direction[1], result.start_direction[0]):.6g} rad)"
+    # One peak, the one of the table printed below (what the user takes away); coordinates to the
+    # precision the table carries, so a start on an axis reads 0 and not -2.9e-38.
+    scale = max([1.0, *(abs(float(v)) for v in result.start_point)])
+    start = ", ".join(f"{(0.0 if abs(v) < 1e-12 * scale else float(v)):.6g}" for v in result.start_point)
     print(f"# flatdesign plan --design {design.name} --margin {margin:g}: total time {result.total_time_s:.6g} s\n"
-          f"# peak feedforward {result.peak_fraction:.4g} of the limit ({result.peak_actuator}); as the spline "
-          f"below: {result.output_peak_fraction:.4g}, within {result.max_deviation:.3g} of the plan\n"
+          f"# peak feedforward {result.output_peak_fraction:.4g} of its limit ({result.peak_actuator}), "
+          f"the spline below following the plan to {result.max_deviation:.2g} m\n"
           f"# IPOPT: {result.solver_status}, {result.iterations} iterations, {result.solve_time_s:.3g} s CPU\n"
-          f"# start at rest at {list(result.start_point)}{heading}" + (f"\n# note: {result.note}" if result.note else ""))
+          f"# start at rest at [{start}] m{heading}" + (f"\n# note: {result.note}" if result.note else ""))
     print(reference_toml(result.table), end="")
     return 0
