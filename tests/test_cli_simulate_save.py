@@ -18,14 +18,14 @@ from flatdesign.simulation.simulator import simulate
 #: The columns of each plant's time series (reference derivative-major up to the relative degree).
 COLUMNS = {
     "car": ("t", "p_x", "p_y", "theta", "ref_p_x", "ref_p_y", "ref_p_x_d1", "ref_p_y_d1", "ref_p_x_d2",
-            "ref_p_y_d2", "v_cmd", "delta") + FLAG_NAMES,
+            "ref_p_y_d2", "v_cmd", "delta", "prolongation_u") + FLAG_NAMES,
     "dynamic": ("t", "p_x", "p_y", "theta", "v", "omega", "ref_p_x", "ref_p_y", "ref_p_x_d1", "ref_p_y_d1",
-                "ref_p_x_d2", "ref_p_y_d2", "ref_p_x_d3", "ref_p_y_d3", "tau_R", "tau_L") + FLAG_NAMES,
+                "ref_p_x_d2", "ref_p_y_d2", "ref_p_x_d3", "ref_p_y_d3", "tau_R", "tau_L", "prolongation_f") + FLAG_NAMES,
 }
 UNITS = {
-    "car": ("s", "m", "m", "rad", "m", "m", "m/s", "m/s", "m/s^2", "m/s^2", "m/s", "rad", "1", "1", "1"),
+    "car": ("s", "m", "m", "rad", "m", "m", "m/s", "m/s", "m/s^2", "m/s^2", "m/s", "rad", "m/s", "1", "1", "1"),
     "dynamic": ("s", "m", "m", "rad", "m/s", "rad/s", "m", "m", "m/s", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3",
-                "N m", "N m", "1", "1", "1"),
+                "N m", "N m", "N", "1", "1", "1"),
 }
 
 
@@ -57,6 +57,7 @@ def test_save_round_trips_the_run(tmp_path, capsys, name, ext):
     np.testing.assert_array_equal(ts.group("state"), res.state)
     np.testing.assert_array_equal(ts.group("ref"), res.ref)
     np.testing.assert_array_equal(ts.group("actuators"), res.actuators)
+    np.testing.assert_array_equal(ts.group("prolongation"), res.prolongation)  # the controller's speed or force
     np.testing.assert_array_equal(ts.group("flags"), np.column_stack([res.flags, res.rejected]).astype(float))
     assert ts.column("saturated").sum() == res.flags[:, 0].sum()
     assert sorted(os.listdir(tmp_path)) == [path.name]  # written atomically: no temporary file left
@@ -69,7 +70,7 @@ def test_csv_header_names_columns_and_units(tmp_path):
     path = write_time_series(tmp_path / "run.csv", time_series(simulate(design), design))
     header, first = path.read_text().splitlines()[:2]
     assert header.startswith("t [s],p_x [m],p_y [m],theta [rad],ref_p_x [m],")
-    assert header.endswith(",v_cmd [m/s],delta [rad],saturated [1],singular [1],rejected [1]")
+    assert header.endswith(",v_cmd [m/s],delta [rad],prolongation_u [m/s],saturated [1],singular [1],rejected [1]")
     assert first.split(",")[-3:] in (["1", "0", "0"], ["0", "0", "0"])
 
 

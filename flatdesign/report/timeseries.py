@@ -9,12 +9,14 @@ Columns, for any plant (names from its description, units from
   ``ref_<y>`` then ``ref_<y>_d1`` ... ``ref_<y>_d<r>`` for each flat-output
   component ``y`` (``<y>_d<k>`` is its ``k``-th derivative);
 * the actuator commands, held from ``t`` to the next sample;
+* the prolongation states, ``prolongation_<z>`` for each (the controller's integrated inputs:
+  e.g. a speed, a force, a chain's acceleration), none for a plant without prolongations;
 * the flags ``saturated``, ``singular`` (the controller's) and ``rejected``
   (the sample was refused as bad input), 0 or 1.
 
 CSV: one header row ``name [unit]`` (``[1]`` for the flags), then one row
 per sample, every number with 17 significant digits so that it reads back
-exactly. NPZ: arrays ``t``, ``state``, ``ref``, ``actuators``, ``flags``
+exactly. NPZ: arrays ``t``, ``state``, ``ref``, ``actuators``, ``prolongation``, ``flags``
 (bool) and, for each group, ``<group>_names`` and ``<group>_units``; plus
 ``design`` and ``plant``. No pickles: ``numpy.load(path)`` reads it with its
 default ``allow_pickle=False``. Either file is written atomically (a
@@ -55,7 +57,9 @@ TIME_SERIES_FORMATS = ("csv", "npz")
 FLAG_NAMES = ("saturated", "singular", "rejected")
 #: Largest time-series file :func:`read_time_series` reads (a run's memory is bounded at 1 GiB too).
 TIME_SERIES_MAX_BYTES = 1 << 30
-_GROUPS = ("state", "ref", "actuators", "flags")
+_GROUPS = ("state", "ref", "actuators", "prolongation", "flags")
+#: The CSV's prefix of a prolongation column: what tells it from an actuator when the file is read back.
+PROLONGATION_PREFIX = "prolongation_"
 _HEADER = re.compile(r"(?P<name>[^\[\]]+?) \[(?P<unit>[^\[\]]*)\]")
 
 
@@ -89,7 +93,7 @@ class TimeSeries:
             raise ParameterError(f"column: expected one of {', '.join(self.columns)}, got {name!r}") from None
 
     def group(self, name: str) -> np.ndarray:
-        """The columns of a group (``state``, ``ref``, ``actuators`` or ``flags``), (N, k)."""
+        """The columns of a group (``state``, ``ref``, ``actuators``, ``prolongation`` or ``flags``), (N, k)."""
         if name not in self.groups:
             raise ParameterError(f"group: expected one of {', '.join(_GROUPS)}, got {name!r}")
         return self.values[:, self.groups[name]]
@@ -117,8 +121,8 @@ def time_series(result, design) -> TimeSeries:
     -------
     TimeSeries
         Columns ``t``, the plant state, the reference jet (``ref_<y>``,
-        ``ref_<y>_d<j>``), the actuator commands and the flags
-        :data:`FLAG_NAMES`, each with its SI unit.
+        ``ref_<y>_d<j>``), the actuator commands, the prolongation states
+        (``prolongation_<z>``) and the flags :data:`FLAG_NAMES`, each with its SI unit.
 
     Examples
     --------
@@ -128,9 +132,15 @@ def time_series(result, design) -> TimeSeries:
     >>> design = dataclasses.replace(load_design("default"), duration=1.0)
     >>> ts = time_series(simulate(design), design)
     >>> ts.values.shape, ts.columns[:4], ts.units[:4]
-    ((101, 15), ('t', 'p_x', 'p_y', 'theta'), ('s', 'm', 'm', 'rad'))
+    ((101, 16), ('t', 'p_x', 'p_y', 'theta'), ('s', 'm', 'm', 'rad'))
     """
-    from flatdesign.report.units import actuator_units, derivative_unit, flat_output_units, state_units
+    from flatdesign.report.units import (
+        actuator_units,
+        derivative_unit,
+        flat_output_units,
+        prolongation_units,
+        state_units,
+    )
 
     model = design.model
     names = result.names
@@ -139,11 +149,14 @@ def time_series(result, design) -> TimeSeries:
     r = result.ref.shape[1] // m - 1
     ref_names = [f"ref_{y}" if j == 0 else f"ref_{y}_d{j}" for j in range(r + 1) for y in flat]
     ref_units = [derivative_unit(u, j) for j in range(r + 1) for u in flat_output_units(model)]
-    columns = ("t",) + tuple(names["state"]) + tuple(ref_names) + tuple(names["actuators"]) + FLAG_NAMES
-    units = ("s",) + state_units(model) + tuple(ref_units) + actuator_units(model) + ("1",) * len(FLAG_NAMES)
+    zeta = tuple(PROLONGATION_PREFIX + z for z in names["prolongation"])
+    columns = ("t",) + tuple(names["state"]) + tuple(ref_names) + tuple(names["actuators"]) + zeta + FLAG_NAMES
+    units = ("s",) + state_units(model) + tuple(ref_units) + actuator_units(model) + prolongation_units(model) \
+        + ("1",) * len(FLAG_NAMES)
     flags = np.column_stack([result.flags[:, 0], result.flags[:, 1], result.rejected]).astype(float)
-    values = np.column_stack([result.t, result.state, result.ref, result.actuators, flags]).astype(float)
-    sizes = (result.state.shape[1], result.ref.shape[1], result.actuators.shape[1], len(FLAG_NAMES))
+    prolongation = np.asarray(result.prolongation, dtype=float).reshape(result.t.size, len(zeta))
+    values = np.column_stack([result.t, result.state, result.ref, result.actuators, prolongation, flags]).astype(float)
+    sizes = (result.state.shape[1], result.ref.shape[1], result.actuators.shape[1], len(zeta), len(FLAG_NAMES))
     return TimeSeries(design.name, model.name, columns, units, values, _slices(sizes))
 
 
@@ -211,11 +224,12 @@ def _read_csv(path) -> TimeSeries:
         columns.append(match["name"])
         units.append(match["unit"])
     values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2) if body.strip() else np.zeros((0, len(columns)))
-    # the groups by position: state columns, then the ref_ ones, then the actuators, then the flags
+    # the groups by position: state columns, then the ref_ ones, the actuators, the prolongation_ ones, the flags
     middle = columns[1:len(columns) - len(FLAG_NAMES)]
     refs = [k for k, c in enumerate(middle) if c.startswith("ref_")]
     first, last = (refs[0], refs[-1] + 1) if refs else (len(middle), len(middle))
-    sizes = (first, last - first, len(middle) - last, len(FLAG_NAMES))
+    n_zeta = sum(1 for c in middle[last:] if c.startswith(PROLONGATION_PREFIX))
+    sizes = (first, last - first, len(middle) - last - n_zeta, n_zeta, len(FLAG_NAMES))
     return TimeSeries("", "", tuple(columns), tuple(units), values, _slices(sizes))
 
 
