@@ -94,6 +94,35 @@ def test_path_figure_draws_the_simulated_position_and_the_reference(runs, name):
     np.testing.assert_allclose(lines["start"], position[:1], rtol=0, atol=PATH_ATOL)
     np.testing.assert_array_equal(lines["reference"], res.ref[:, :2])
 
+def test_the_path_figure_marks_the_waypoints_of_the_reference():
+    design = dataclasses.replace(load_design("waypoints"), duration=5.0)
+    res = simulate(design)
+    data = sf.trajectory_data(res, design)
+    points = np.array([p[:2] for p in design.reference.points], dtype=float)
+    assert points.shape[0] >= 3
+    np.testing.assert_array_equal(data["waypoints"], points)
+    lines = {ln.get_label(): ln for ln in sf.trajectory_plot(data, design="waypoints").axes[0].get_lines()}
+    np.testing.assert_array_equal(np.column_stack([lines["waypoints"].get_xdata(),
+                                                   lines["waypoints"].get_ydata()]), points)
+    assert sf.trajectory_data(res)["waypoints"] is None  # without the design, nothing to mark
+
+
+@pytest.mark.parametrize("name", [n for n, _ in RUNS])
+def test_the_angle_figure_draws_every_angle_state(runs, name):
+    design, res = runs[name]
+    data = sf.rates_data(res, design)
+    angles = [s.name for s in design.inner.plant.angles]
+    assert data["names"] == tuple(angles) and data["theta"].shape == (res.t.size, len(angles))
+    k = list(res.names["state"]).index(angles[0])
+    np.testing.assert_allclose(np.cos(data["theta"][:, 0]), np.cos(res.state[:, k]), rtol=0, atol=1e-12)
+    # two angles (a heading and a hitch angle): one line each, in both panels, named in the legend
+    two = {"t": data["t"], "names": ("theta", "psi"), "theta": np.column_stack([data["theta"][:, 0]] * 2),
+           "omega": np.column_stack([data["omega"][:, 0]] * 2)}
+    rate_ax, angle_ax = sf.rates_plot(two, design=name).axes[:2]
+    assert [ln.get_label() for ln in angle_ax.get_lines()] == ["theta", "psi"]
+    assert [ln.get_label() for ln in rate_ax.get_lines()] == ["dtheta/dt", "dpsi/dt"]
+
+
 # --------------------------------------------------------------------------- actuators against their limits
 
 @pytest.mark.parametrize("name", [n for n, _ in RUNS])

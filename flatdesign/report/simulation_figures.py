@@ -3,9 +3,9 @@
 The article's figures, generic over the flat-output channels and angles:
 
 * ``trajectory_data`` / ``trajectory_plot``: reference and path of the first
-  two flat-output components (Fig. 15);
-* ``rates_data`` / ``rates_plot``: the plant's first angle (the heading
-  ``theta(t)``) and its rate (``Omega(t)``) from the actuated dynamics (Fig. 16);
+  two flat-output components, with the reference's waypoints marked (Fig. 15);
+* ``rates_data`` / ``rates_plot``: every angle state of the plant (a heading,
+  a hitch angle, a pitch) and its rate from the actuated dynamics (Fig. 16);
 * ``errors_data`` / ``errors_plot``: the flat-output errors and ``|e|`` (Fig. 17);
 
 and the ones an engineer looks for first:
@@ -56,32 +56,37 @@ __all__ = ["ActuatorData", "ErrorNormData", "trajectory_data", "rates_data", "er
 LOG_FLOOR_M = 1e-16
 
 
-def trajectory_data(result) -> dict:
-    """Reference ``(x_d, y_d)`` and plant ``(x, y)`` paths (m): the first two flat-output components."""
+def trajectory_data(result, design=None) -> dict:
+    """Reference ``(x_d, y_d)`` and plant ``(x, y)`` paths (m): the first two flat-output components.
+
+    With ``design``, ``"waypoints"`` holds the points its reference passes through (a
+    waypoint or spline reference's ``points``, ``(k, 2)``), else None.
+    """
     if result.error.shape[1] < 2:
         raise ParameterError("result: expected at least two flat-output components for a path in the plane, "
                              f"got {result.error.shape[1]}")
     y = result.error + result.ref[:, :result.error.shape[1]]
+    points = tuple(getattr(design.reference, "points", ()) or ()) if design is not None else ()
+    waypoints = np.array([p[:2] for p in points], dtype=float).reshape(-1, 2) if points else None
     return {"x_ref": result.ref[:, 0], "y_ref": result.ref[:, 1], "x": y[:, 0], "y": y[:, 1],
-            "names": tuple(result.names["flat_output"][:2])}
+            "names": tuple(result.names["flat_output"][:2]), "waypoints": waypoints}
 
 
 def rates_data(result, design) -> dict:
-    """The plant's first angle state ``theta(t)`` (rad, unwrapped) and its rate ``Omega(t)`` (rad/s).
+    """Every angle state of the plant (rad, unwrapped), ``"theta"`` (N, k), and its rate ``"omega"`` (rad/s).
 
-    The rate comes from the plant's actuated dynamics at the applied
-    actuators, not from differentiating the samples.
+    ``"names"`` are the angles' names, in the plant's order. The rates come from the plant's
+    actuated dynamics at the applied actuators, not from differentiating the samples.
     """
     loop = design.inner
     angles = [loop.plant_states.index(s) for s in loop.plant.angles]
     if not angles:
         raise ParameterError(f"design: plant {design.model.name!r} has no angle state to plot")
-    k = angles[0]
     n = result.t.size
     f = loop.actuated_dynamics.map(n)
     x_dot = np.array(f(result.state.T, result.actuators.T, np.tile(design.plant.vector[:, None], (1, n))))
-    return {"t": result.t, "omega": x_dot[k], "theta": np.unwrap(result.state[:, k]),
-            "name": loop.plant_states[k].name}
+    return {"t": result.t, "omega": x_dot[angles].T, "theta": np.unwrap(result.state[:, angles], axis=0),
+            "names": tuple(loop.plant_states[k].name for k in angles)}
 
 
 def errors_data(result) -> dict:
@@ -188,6 +193,9 @@ def trajectory_plot(data, path=None, *, design=None):
     # drawn last and dashed so the reference stays visible where the plant tracks it
     ax.plot(data["x_ref"], data["y_ref"], "--", color="C0", linewidth=1.2, label="reference", zorder=3)
     ax.plot(data["x"][0], data["y"][0], "o", color="C1", label="start")
+    if data.get("waypoints") is not None:
+        w = data["waypoints"]
+        ax.plot(w[:, 0], w[:, 1], "s", color="C2", markerfacecolor="none", label="waypoints", zorder=4)
     ax.set_aspect("equal", adjustable="datalim")
     names = data.get("names", ("x", "y"))
     ax.set_xlabel(f"{names[0]} (m)")
@@ -198,15 +206,18 @@ def trajectory_plot(data, path=None, *, design=None):
 
 
 def rates_plot(data, path=None, *, design=None):
-    """Fig. 16: the angle's rate and the angle."""
+    """Fig. 16: every angle and its rate, one line per angle."""
     fig, (a1, a2) = new_figure(2, 1, sharex=True, figsize=(6.4, 5))
-    name = data.get("name", "theta")
-    a1.plot(data["t"], data["omega"])
-    a1.set_ylabel(f"d{name}/dt (rad/s)")
-    a2.plot(data["t"], data["theta"])
-    a2.set_ylabel(f"{name} (rad)")
+    names = data["names"]
+    for i, name in enumerate(names):
+        a1.plot(data["t"], data["omega"][:, i], color=f"C{i}", label=f"d{name}/dt")
+        a2.plot(data["t"], data["theta"][:, i], color=f"C{i}", label=name)
+    a1.set_ylabel("rate (rad/s)" if len(names) > 1 else f"d{names[0]}/dt (rad/s)")
+    a2.set_ylabel("angle (rad)" if len(names) > 1 else f"{names[0]} (rad)")
     a2.set_xlabel("t (s)")
-    set_title(fig, f"{name} and its rate", design)
+    if len(names) > 1:
+        legend_outside(a2)
+    set_title(fig, f"{', '.join(names)} and {'their rates' if len(names) > 1 else 'its rate'}", design)
     return save(fig, path)
 
 
@@ -347,7 +358,7 @@ def write_figures(result, design, directory, fmt: str = "png") -> list:
     """
     out = prepare_output_directory(directory)
     paths = [out / n for n in figure_names(design, fmt)]
-    makers = {"fig15_trajectory": lambda p: trajectory_plot(trajectory_data(result), p, design=design.name),
+    makers = {"fig15_trajectory": lambda p: trajectory_plot(trajectory_data(result, design), p, design=design.name),
               "fig16_rates": lambda p: rates_plot(rates_data(result, design), p, design=design.name),
               "fig17_errors": lambda p: errors_plot(errors_data(result), p, design=design.name),
               "actuators": lambda p: actuator_plot(actuator_data(result, design), p, design=design.name),
