@@ -62,11 +62,11 @@ S = dict(MAX_ORDER=5, MAX_REFERENCE_DERIVATIVE=9, SAMPLE_TIME_RANGE=((2e-5, 9.0)
          BOUND_DEFAULT_INTERVALS=61, BOUND_MAX_INTERVALS=1999, PLAN_MARGIN_RANGE=(0.05, 0.95),
          PLAN_DEFAULT_MARGIN=0.25, PLAN_DEFAULT_INTERVALS=33, PLAN_MAX_INTERVALS=401, SWEEP_DEFAULT_RUNS=1001,
          SWEEP_DEFAULT_SEED=3, MAX_RUNS=999983, SEED_MAX=2**62 + 1, MAX_WORKERS=1023, MAX_BATCH_FLAG=4095,
-         SWEEP_RANGES=dict(L.SWEEP_RANGES, duration=((2e-5, 1e6), "s", "patched")),
-         SWEEP_DEFAULTS=dict(position_offset_m=0.31, heading_offset_rad=0.51, parameter_mismatch=0.11,
-                             noise_std=(0.1,), disturbance_std=0.021, duration=7.0),
+         SWEEP_SPREADS=tuple(dataclasses.replace(row, default=default, **patch) for row, default, patch in zip(
+             L.SWEEP_SPREADS, (0.31, 0.51, 0.11, (0.1,), 0.021, 7.0),
+             ({}, {}, {}, {}, {}, dict(within=(2e-5, 1e6), reason="patched")))),
          DEFAULT_POSITION_NOISE_M=0.0021, DEFAULT_ANGLE_NOISE_RAD=0.0051)
-assert set(S) == set(L.__all__), sorted(set(L.__all__) ^ set(S))
+assert set(S) == set(L.__all__) - {"Spread"}, sorted((set(L.__all__) - {"Spread"}) ^ set(S))
 assert all(S[k] != getattr(L, k) for k in S)
 for k, v in S.items():
     setattr(L, k, v)
@@ -98,12 +98,14 @@ see("sweep command caps", (sweep_command.MAX_RUNS, sweep_command.SEED_MAX, sweep
     (S["MAX_RUNS"], S["SEED_MAX"], S["MAX_WORKERS"], S["MAX_BATCH_FLAG"]))
 
 from flatdesign.control import outer_loop
-from flatdesign.simulation import controller_types, design, min_time, monte_carlo, planning, references
+from flatdesign.simulation import controller_types, design, min_time, planning, references
+from flatdesign.simulation import sweep as sweep_package
+from flatdesign.simulation.sweep import parts, run, sampling, spec
 see("outer_loop.MAX_ORDER", outer_loop.MAX_ORDER, S["MAX_ORDER"])
 see("controller_types.MAX_ORDER", controller_types.MAX_ORDER, S["MAX_ORDER"])
 see("references.MAX_REFERENCE_DERIVATIVE", references.MAX_REFERENCE_DERIVATIVE, S["MAX_REFERENCE_DERIVATIVE"])
 see("controller_types.SAMPLE_TIME_RANGE", controller_types.SAMPLE_TIME_RANGE, S["SAMPLE_TIME_RANGE"])
-see("design.SWEEP_RANGES", design.SWEEP_RANGES, S["SWEEP_RANGES"])
+see("sweep --duration help", opt["sweep", "duration"].help, S["SWEEP_SPREADS"][-1].help)
 see("min_time.MAX_INTERVALS", min_time.MAX_INTERVALS, S["BOUND_MAX_INTERVALS"])
 for f in (min_time.minimum_time, min_time.bound_summary, min_time.min_time_data):
     see(f"{f.__name__} intervals", inspect.signature(f).parameters["intervals"].default, S["BOUND_DEFAULT_INTERVALS"])
@@ -116,12 +118,14 @@ try:
     see("check_margin(0.97)", "accepted", "refused")
 except Exception as exc:
     see("check_margin(0.97)", "(0.05, 0.95)" in str(exc), True)
-see("monte_carlo caps", (monte_carlo.MAX_RUNS, monte_carlo.SEED_MAX, monte_carlo._SEED_MAX),
-    (S["MAX_RUNS"], S["SEED_MAX"], S["SEED_MAX"]))
-see("monte_carlo noise", (monte_carlo.DEFAULT_POSITION_NOISE_M, monte_carlo.DEFAULT_ANGLE_NOISE_RAD),
+see("sweep caps", (run.MAX_RUNS, parts.MAX_RUNS, parts.SEED_MAX, sampling.SEED_MAX),
+    (S["MAX_RUNS"], S["MAX_RUNS"], S["SEED_MAX"], S["SEED_MAX"]))
+see("sweep noise", (sampling.DEFAULT_POSITION_NOISE_M, sampling.DEFAULT_ANGLE_NOISE_RAD),
     (S["DEFAULT_POSITION_NOISE_M"], S["DEFAULT_ANGLE_NOISE_RAD"]))
-see("SweepSpec defaults", {f.name: f.default for f in dataclasses.fields(monte_carlo.SweepSpec)}, S["SWEEP_DEFAULTS"])
-see("sweep defaults", [inspect.signature(monte_carlo.sweep).parameters[k].default for k in ("runs", "seed")],
+see("SweepSpec defaults", {f.name: f.default for f in dataclasses.fields(sweep_package.SweepSpec)},
+    {row.key: row.default for row in S["SWEEP_SPREADS"]})
+see("spec.SPREADS", tuple(spec.SPREADS.values()), S["SWEEP_SPREADS"])
+see("sweep defaults", [inspect.signature(sweep_package.sweep).parameters[k].default for k in ("runs", "seed")],
     [S["SWEEP_DEFAULT_RUNS"], S["SWEEP_DEFAULT_SEED"]])
 def refusal(call):
     try:
@@ -134,6 +138,8 @@ see("controller.order 6", "relative degree 1..5, got 6" in refusal(lambda: desig
     True)
 see("controller.sample_time 9.5", "[2e-05, 9] s" in refusal(lambda: design.OuterLoopSpec(type="pd", sample_time=9.5)),
     True)
+see("design.SweepSpreads duration range", "[2e-05, 1e+06] s (patched)" in refusal(
+    lambda: design.SweepSpreads(duration=1.5e6)), True)
 see("reference jet order 9", references.Circle().jet([0.0], 9).shape, (1, 10, 2))
 print(json.dumps(seen))
 """

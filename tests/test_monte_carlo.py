@@ -12,7 +12,9 @@ import pytest
 from flatdesign.cli import main
 from flatdesign.errors import ParameterError, ParameterTypeError
 from flatdesign.simulation import fast_kernel
-from flatdesign.simulation import monte_carlo as mc
+from flatdesign.limits import MAX_RUNS
+from flatdesign.simulation import sweep as mc
+from flatdesign.simulation.sweep import parts, sampling
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.metrics import simulation_metrics
 
@@ -26,7 +28,7 @@ def design():
 
 def test_kernel_matches_accurate_simulator(design):
     """Same plant step (the exact flow), same noise samples: the paths agree bit for bit."""
-    runner = mc._Runner(design, SPEC, None)
+    runner = sampling._Runner(design, SPEC, None)
     for k in (0, 1, 2):
         sample, res = mc.replay(design, 11, k, SPEC)
         d = mc.run_design(design, sample, SPEC)
@@ -531,7 +533,7 @@ def _sub(key, value):
     pattern = re.compile(rf'"{key}": (?:"[^"]*"|[^,}}\]{{\[]+)')
 
     def edit(text):
-        start = text.index('"records"') if key in mc.CHUNK_RECORD_KEYS else 0
+        start = text.index('"records"') if key in parts.CHUNK_RECORD_KEYS else 0
         return text[:start] + pattern.sub(lambda m: f'"{key}": {value}', text[start:], count=1)
     return edit
 
@@ -580,7 +582,7 @@ def test_huge_runs_total_is_refused_before_allocating(genuine_parts):
     """``runs_total = 10**9`` ended in a MemoryError (a set of every missing run)."""
     with pytest.raises(ParameterError, match="runs_total: expected an integer in 1..10000000"):
         mc.merge_chunks([dict(genuine_parts[0], runs_total=10**9)])
-    big = dict(genuine_parts[0], runs_total=mc.MAX_RUNS)  # the largest allowed: missing runs listed lazily
+    big = dict(genuine_parts[0], runs_total=MAX_RUNS)  # the largest allowed: missing runs listed lazily
     with pytest.raises(ParameterError, match=r"missing 9999999: 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, \.\.\."):
         mc.merge_chunks([big])
     with pytest.raises(ParameterError, match="runs: expected an integer in"):

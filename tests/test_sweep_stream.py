@@ -20,11 +20,13 @@ import pytest
 
 from flatdesign.cli import main
 from flatdesign.errors import DesignFileError, ParameterError
-from flatdesign.simulation import monte_carlo as mc
+from flatdesign.limits import MAX_RUNS, SEED_MAX
+from flatdesign.simulation import sweep as mc
 from flatdesign.simulation.design import design_from_dict, load_design
 from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.simulation.noise import Disturbance, MeasurementNoise
-from flatdesign.simulation.sweep_records import RecordStore, read_header
+from flatdesign.simulation.sweep import sampling
+from flatdesign.simulation.sweep.records import RecordStore, read_header, record_layout
 
 #: The compiled metrics against tracking_metrics on the same trajectory: only the sums may differ,
 #: compensated summation (C) against numpy's pairwise summation, far below this.
@@ -46,7 +48,7 @@ def _fields(job, out, i):
     return values
 
 
-@pytest.mark.parametrize("seed, start", [(0, 0), (7, 3), (2**32 + 5, 2**31 + 11), (mc.SEED_MAX, mc.MAX_RUNS - 3)])
+@pytest.mark.parametrize("seed, start", [(0, 0), (7, 3), (2**32 + 5, 2**31 + 11), (SEED_MAX, MAX_RUNS - 3)])
 def test_batch_draws_are_those_of_sample_run(plant_design, seed, start):
     """Seeds of one and two 32-bit words, run indices up to MAX_RUNS: the same draws, bit for bit."""
     job = mc.batch_job(plant_design, seed, mc.SweepSpec(duration=0.05))
@@ -61,7 +63,7 @@ def test_batch_draws_are_those_of_sample_run(plant_design, seed, start):
 
 def _python_run(design, spec, seed, index):
     """The reference path: the per-run kernel on NumPy's noise, scored by tracking_metrics."""
-    runner = mc._Runner(design, spec, None)  # the batch kernel's default plant step
+    runner = sampling._Runner(design, spec, None)  # the batch kernel's default plant step
     record, _ = runner.run(seed, index)
     return record
 
@@ -209,7 +211,7 @@ def test_progress_bar_shows_an_eta(capsys):
 
 def test_fingerprint_is_the_same_in_every_process():
     """Chunks made by different processes must merge: no memory address or hash order in the fingerprint."""
-    code = ("from flatdesign.simulation import monte_carlo as mc; from flatdesign.simulation.design import "
+    code = ("from flatdesign.simulation import sweep as mc; from flatdesign.simulation.design import "
             "load_design; print(mc.design_fingerprint(load_design('car'), mc.SweepSpec(duration=3.0)))")
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                            env=dict(os.environ, PYTHONHASHSEED="12345")).stdout.strip()
@@ -299,7 +301,7 @@ def _full_disk_after(monkeypatch, batches, ncols):
 
 
 def _record_columns(design, spec):
-    return len(mc.record_layout(mc.batch_job(design, 0, spec))) + 2  # with the checksum and the done flag
+    return len(record_layout(mc.batch_job(design, 0, spec))) + 2  # with the checksum and the done flag
 
 
 def test_a_full_disk_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, capsys, monkeypatch):
@@ -328,7 +330,7 @@ def test_a_full_disk_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, 
 
 
 def _rewrite_header(path, **changes):
-    from flatdesign.simulation import sweep_records
+    from flatdesign.simulation.sweep import records as sweep_records
     with open(path, "r+b") as fh:
         text = fh.read(sweep_records.HEADER_BYTES)
         head = json.loads(text[len(sweep_records._MAGIC):].split(b"\n", 1)[0])
@@ -443,7 +445,7 @@ def test_merge_of_a_records_file_says_what_it_is(tmp_path, capsys):
 
 def test_another_sweeps_rows_under_a_swapped_header_are_refused_in_one_line(tmp_path, capsys):
     """Seed-8 rows under the header of a seed-7 file are never reported as seed 7's runs."""
-    from flatdesign.simulation import sweep_records
+    from flatdesign.simulation.sweep import records as sweep_records
     seven, eight = tmp_path / "s7.rec", tmp_path / "s8.rec"
     for path, seed in ((seven, "7"), (eight, "8")):
         assert main(["sweep", "--runs", "4", "--duration", "1", "--seed", seed, "--records", str(path)]) == 0
@@ -503,7 +505,7 @@ def _scalar_outcome(job, design, out, i):
     """Run i of a batch again in FastKernel (scalar C, NumPy's noise): diverged?, saturated fraction."""
     from flatdesign.simulation.fast_kernel import FastKernel
     spec = mc.SweepSpec(duration=3.0, parameter_mismatch=0.5)
-    base = mc._base_design(design, spec)
+    base = sampling.base_design(design, spec)
     got = _fields(job, out, i)
     d = mc.run_design(base, mc.sample_run(base, 9, int(out.ints[i, 0]), spec), spec)
     t = base.sample_times()
@@ -579,7 +581,7 @@ def test_batch_filtered_disturbance_is_the_designs_bit_for_bit():
         type="gaussian", std=(0.05, 0.03), bandwidth_hz=0.5, channels=2))
     job = mc.batch_job(design, 5, SHORT)
     c_job, lib = job._struct()
-    base = mc._base_design(design, SHORT)
+    base = sampling.base_design(design, SHORT)
     t, K = base.sample_times(), job.samples
     for index in range(12):
         scratch = np.empty(lib.fd_lanes() * K * 2)

@@ -11,9 +11,10 @@ replaying 20 runs); ``flatdesign sweep --replay 17`` (run 17 again,
 accurate simulator; ``--json`` prints it as JSON, like every result).
 
 Spreads: the design's ``[sweep]`` table sets the random spreads
-(:class:`~flatdesign.simulation.design.SweepSpreads`), and ``--position-offset``,
+(:class:`~flatdesign.simulation.sweep.spec.SweepSpreads`), and their flags
+(one per row of :data:`flatdesign.limits.SWEEP_SPREADS`: ``--position-offset``,
 ``--heading-offset``, ``--parameter-mismatch``, ``--noise-std``,
-``--disturbance-std`` and ``--duration`` override it; the output records the
+``--disturbance-std``, ``--duration``) override it; the output records the
 spreads used (``spec``) next to the design fingerprint.
 
 Scale: ``--scheduler tls://host:8786`` runs the sweep's batches on a Dask
@@ -22,7 +23,7 @@ sweep, is an error after ``--scheduler-timeout`` seconds); ``--tls-ca-file``,
 ``--tls-cert`` and ``--tls-key`` give its certificates (PEM files; default
 Dask's configuration, ``distributed.comm.tls.*``); ``--verify K`` replays K
 of its runs here (a worker's record is data from whoever runs the worker,
-see :mod:`flatdesign.simulation.sweep_engine`); ``--records FILE`` writes
+see :mod:`flatdesign.simulation.sweep.engine`); ``--records FILE`` writes
 the per-run records to FILE as the sweep goes (memory stays bounded: a
 million runs fit in well under 1 GiB), so
 Ctrl-C keeps the finished runs (exit status 130) and ``--resume FILE``
@@ -58,9 +59,9 @@ every run exactly once). The fingerprint says which design and spec a part
 runs in the accurate simulator and refuses, naming the part, the run and
 the key, any record whose random draws differ from the seed's (a relabelled
 seed or run index) or whose metrics differ from the replay's by more than
-:data:`~flatdesign.simulation.monte_carlo.VERIFY_RTOL` (1e-9 relative; a
+:data:`~flatdesign.simulation.sweep.parts.VERIFY_RTOL` (1e-9 relative; a
 genuine record agrees to ~1e-12). The ``K`` runs are drawn deterministically
-from the sweep's seed (:func:`~flatdesign.simulation.monte_carlo.verify_indices`),
+from the sweep's seed (:func:`~flatdesign.simulation.sweep.parts.verify_indices`),
 so the check is reproducible, and an edit of runs that are not replayed is
 not detected: ``--verify`` detects inconsistency, it does not authenticate.
 The design to replay is ``--design``, or the built-in design the parts name.
@@ -75,6 +76,7 @@ import sys
 
 from flatdesign.errors import ParameterError
 from flatdesign.limits import MAX_BATCH_FLAG, MAX_RUNS, MAX_WORKERS, SEED_MAX, SWEEP_DEFAULT_RUNS, SWEEP_DEFAULT_SEED
+from flatdesign.simulation.sweep.spec import SPREADS, add_spread_arguments, flag_of, from_flag, to_flag
 from flatdesign.validation import check_int
 
 NAME = "sweep"
@@ -82,16 +84,7 @@ HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and d
         "median and 95th percentile of the tracking metrics.")
 
 _DEFAULTS = {"design": "default", "runs": SWEEP_DEFAULT_RUNS, "seed": SWEEP_DEFAULT_SEED}
-#: The spread flags: (flag, SweepSpec field, metavar, help).
-_SPREAD_FLAGS = (
-    ("--position-offset", "position_offset_m", "M", "radius of the initial position offsets (m)"),
-    ("--heading-offset", "heading_offset_rad", "RAD", "half-width of the initial angle offsets (rad)"),
-    ("--parameter-mismatch", "parameter_mismatch", "F", "relative half-width of the plant parameters (0.1 = 10 %%)"),
-    ("--noise-std", "noise_std", "S", "measurement noise per plant state, used if the design has none"),
-    ("--disturbance-std", "disturbance_std", "S", "command disturbance (one, or one per channel), used if the "
-                                                   "design has none"),
-)
-_SPREADS = tuple(key for _, key, _, _ in _SPREAD_FLAGS)
+_SPREADS = tuple(SPREADS)
 _TLS = ("tls_ca_file", "tls_cert", "tls_key")
 _SCALE = ("scheduler", "scheduler_timeout", "records", "resume", "batch") + _TLS
 #: Largest certificate or key file ``--tls-*`` reads (a PEM chain is a few kB).
@@ -104,7 +97,6 @@ def add_arguments(parser):
     parser.add_argument("--runs", type=int, default=None,
                         help=f"runs in the full sweep (default {SWEEP_DEFAULT_RUNS}, at most {MAX_RUNS:,})")
     parser.add_argument("--seed", type=int, default=None, help=f"master seed (default {SWEEP_DEFAULT_SEED})")
-    parser.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: design's)")
     parser.add_argument("--chunk", default=None, metavar="i/n",
                         help="run only slice i of n (1-based); prints/writes per-run records for --merge")
     parser.add_argument("--merge", nargs="+", default=None, metavar="FILE",
@@ -121,10 +113,8 @@ def add_arguments(parser):
     parser.add_argument("--allow-infeasible", action="store_true",
                         help="sweep a reference whose feedforward needs more than the actuator limits, or whose "
                         "motion spans fewer than 5 samples (a note)")
-    spreads = parser.add_argument_group("spreads (default: the design's [sweep] table, else the built-in ones)")
-    for flag, key, metavar, what in _SPREAD_FLAGS:
-        nargs = "+" if key in ("noise_std", "disturbance_std") else None
-        spreads.add_argument(flag, dest=key, type=float, nargs=nargs, default=None, metavar=metavar, help=what)
+    add_spread_arguments(parser.add_argument_group("spreads (default: the design's [sweep] table, else the "
+                                                   "built-in ones)"))
     scale = parser.add_argument_group("scale")
     scale.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on a Dask cluster: its scheduler's address (e.g. tls://10.0.0.5:8786); whoever "
@@ -145,20 +135,6 @@ def add_arguments(parser):
                             f"{MAX_BATCH_FLAG})")
 
 
-def _load_chunk(path):
-    """Strict JSON of one chunk file; its structure is checked by :func:`flatdesign.simulation.monte_carlo.merge_chunks`."""
-    from flatdesign import files, jsonio
-    from flatdesign.simulation.sweep_records import looks_like_records
-    try:
-        text = files.read_text(path, "merge", files.PART_FILE_MAX_BYTES)
-    except ParameterError:
-        if looks_like_records(path):  # binary after its header: read_text would only say "not UTF-8"
-            raise ParameterError(f"merge: {path}: expected a JSON part file of 'sweep --chunk I/N --output FILE', "
-                                 f"got a records file of 'sweep --records' (continue it with --resume {path})") from None
-        raise
-    return jsonio.loads(text, f"merge: {path}")
-
-
 def _check_output(path):
     """Fail before a long sweep, not after it, if ``--output`` cannot be written."""
     from flatdesign import files
@@ -170,7 +146,7 @@ _WHY = {"merge": "design, seed, runs, spreads and duration come from the chunk f
 
 
 def _flag(name):
-    return "--" + {k: f[2:] for f, k, _, _ in _SPREAD_FLAGS}.get(name, name).replace("_", "-")
+    return flag_of(name) if name in SPREADS else "--" + name.replace("_", "-")
 
 
 def _reject(args, flags, context):
@@ -182,17 +158,11 @@ def _reject(args, flags, context):
                              + " ".join(f"{_flag(g)} {shown(getattr(args, g))}" for g in given))
 
 
-def _spec(mc, design, args):
+def _spec(sw, design, args):
     """The sweep's spreads: the flags over the design's ``[sweep]`` table over the defaults."""
-    from flatdesign.simulation.design import check_spread
-    flags = {}
-    for key in _SPREADS + ("duration",):
-        value = getattr(args, key)
-        if value is not None:
-            if isinstance(value, list):
-                value = value[0] if len(value) == 1 and key == "disturbance_std" else tuple(value)
-            flags[key] = check_spread(key, value, _name(args, key, _flag(key)))
-    return mc.SweepSpec.from_design(design, **flags)
+    flags = {key: sw.check_spread(key, from_flag(key, getattr(args, key)), _name(args, key, _flag(key)))
+             for key in _SPREADS if getattr(args, key) is not None}
+    return sw.SweepSpec.from_design(design, **flags)
 
 
 def _spreads_text(spec):
@@ -200,9 +170,7 @@ def _spreads_text(spec):
         return None
     fmt = (lambda v: "default" if v is None else " ".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple))
            else f"{v:g}")
-    return (f"  spreads: position {fmt(spec.get('position_offset_m'))} m, heading {fmt(spec.get('heading_offset_rad'))} "
-            f"rad, parameters +-{fmt(spec.get('parameter_mismatch'))}, noise {fmt(spec.get('noise_std'))}, "
-            f"disturbance {fmt(spec.get('disturbance_std'))}, duration {fmt(spec.get('duration'))} s")
+    return "  spreads: " + ", ".join(row.summary.format(fmt(spec.get(key))) for key, row in SPREADS.items())
 
 
 def _text(summary):
@@ -258,9 +226,9 @@ def _emit(args, payload, text):
     print(jsonio.dumps(payload, indent=2) if args.json or text is None else text)
 
 
-def _merge(args, mc) -> int:
+def _merge(args, sw) -> int:
     from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design
-    flags = ("seed", "runs", "duration", "workers", "chunk", "replay") + _SPREADS + _SCALE
+    flags = ("seed", "runs", "workers", "chunk", "replay") + _SPREADS + _SCALE
     _reject(args, flags if args.verify is not None else ("design",) + flags, "merge")
     verify = 0 if args.verify is None else check_int("verify", args.verify, 1, MAX_RUNS)
     if args.output is not None:
@@ -268,7 +236,7 @@ def _merge(args, mc) -> int:
         from flatdesign import files  # the merged result must not replace a part or the design
         files.check_not_an_input("--output", args.output,
                                  [("--design", args.design), *(("--merge", part) for part in args.merge)])
-    chunks = [_load_chunk(p) for p in args.merge]
+    chunks = [sw.load_part(p) for p in args.merge]
     design = None
     if verify:
         name = args.design
@@ -279,7 +247,7 @@ def _merge(args, mc) -> int:
                                      f"{str(recorded)[:60]!r}, not a built-in design)")
             name = recorded
         design = load_design(name) if name is not None else None
-    summary = mc.merge_chunks(chunks, names=args.merge, verify=verify, design=design)
+    summary = sw.merge_chunks(chunks, names=args.merge, verify=verify, design=design)
     _emit(args, summary, _text(summary))
     return 0
 
@@ -287,7 +255,7 @@ def _merge(args, mc) -> int:
 def _resume_defaults(args):
     """``--resume FILE`` without ``--runs``/``--seed``/``--design``: the values the file was made with."""
     from flatdesign.simulation.design import BUILTIN_DESIGNS
-    from flatdesign.simulation.sweep_records import read_header
+    from flatdesign.simulation.sweep.records import read_header
     head = read_header(args.resume)
     # What the file supplies is checked under the file's name, not under a flag the user never gave.
     args.from_header = {}
@@ -304,11 +272,10 @@ def _resume_defaults(args):
     if args.chunk is None and isinstance(head.get("chunk"), list):
         args.chunk = "/".join(map(str, head["chunk"]))
     spec = head.get("spec") if isinstance(head.get("spec"), dict) else {}
-    for key in _SPREADS + ("duration",):  # the spreads the file was made with, unless given again
+    for key in _SPREADS:  # the spreads the file was made with, unless given again
         value = spec.get(key)
         if getattr(args, key) is None and value is not None:
-            setattr(args, key, list(value) if isinstance(value, list) else
-                    [value] if key in ("noise_std", "disturbance_std") else value)
+            setattr(args, key, to_flag(key, value))
             args.from_header[key] = f"resume: {args.resume}: header spec.{key}"
 
 
@@ -318,9 +285,9 @@ def _name(args, key, flag_name):
 
 
 def run(args) -> int:
-    from flatdesign.simulation import monte_carlo as mc
+    from flatdesign.simulation import sweep as sw
     if args.merge is not None:
-        return _merge(args, mc)
+        return _merge(args, sw)
     if args.verify is not None and args.scheduler is None:
         raise ParameterError(f"verify: expected --merge FILE... or --scheduler ADDRESS with --verify (it checks "
                              f"records made elsewhere), got --verify {args.verify} alone")
@@ -341,7 +308,7 @@ def run(args) -> int:
     seed = check_int(_name(args, "seed", "seed"), seed, 0, SEED_MAX)
     workers = None if args.workers is None else check_int("workers", args.workers, 1, MAX_WORKERS)
     batch = None if args.batch is None else check_int("batch", args.batch, 1, MAX_BATCH_FLAG)
-    chunk = mc.parse_chunk(args.chunk) if args.chunk is not None else None
+    chunk = sw.parse_chunk(args.chunk) if args.chunk is not None else None
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ParameterError(f"replay: expected a run index in 0..{runs - 1} (the sweep has --runs {runs}), "
                              f"got {args.replay}")
@@ -360,15 +327,15 @@ def run(args) -> int:
     security = _security(args)
     _check_paths(args)
     client = None
-    from flatdesign.simulation import sweep_engine
-    timeout = sweep_engine.SCHEDULER_TIMEOUT_S if timeout is None else timeout
+    from flatdesign.simulation.sweep import engine
+    timeout = engine.SCHEDULER_TIMEOUT_S if timeout is None else timeout
     if args.scheduler is not None:  # before the design and the kernel: an unreachable scheduler fails first
-        client, _ = sweep_engine.connect(args.scheduler, timeout, security)
+        client, _ = engine.connect(args.scheduler, timeout, security)
     try:
-        return _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, timeout, verify)
+        return _sweep(args, sw, design_name, runs, seed, workers, batch, chunk, client, timeout, verify)
     finally:
         if client is not None:
-            sweep_engine.close(client, timeout)
+            engine.close(client, timeout)
 
 
 def _security(args):
@@ -398,7 +365,7 @@ def _check_paths(args):
     """Fail before a long sweep if ``--output`` or ``--records`` cannot be written, or would overwrite records."""
 
     from flatdesign import files
-    from flatdesign.simulation.sweep_records import check_new_records
+    from flatdesign.simulation.sweep.records import check_new_records
     if args.output is not None:
         _check_output(args.output)
     if args.records is not None:
@@ -418,17 +385,17 @@ def _check_paths(args):
         cache_dir()
 
 
-def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, timeout, verify) -> int:
+def _sweep(args, sw, design_name, runs, seed, workers, batch, chunk, client, timeout, verify) -> int:
     from flatdesign.errors import OutputPathError, SweepInterrupted
     from flatdesign.simulation.design import load_design
     design = load_design(design_name)
-    spec = _spec(mc, design, args)
+    spec = _spec(sw, design, args)
     from flatdesign.simulation.feasibility import require_feasible
     feasibility = require_feasible(design, allow=args.allow_infeasible, duration=spec.duration)
     checks = {"feasibility": feasibility.summary(), "notes": design.notes() + feasibility.notes()}
     if args.replay is not None:
         from flatdesign.simulation.metrics import simulation_metrics
-        sample, result = mc.replay(design, seed, args.replay, spec)
+        sample, result = sw.replay(design, seed, args.replay, spec)
         payload = {"design": design.name, "index": sample.index, "seed": seed,
                    "initial_state": list(sample.initial_state), "plant": dict(sample.plant),
                    "noise_seed": sample.noise_seed, "disturbance_seed": sample.disturbance_seed,
@@ -443,7 +410,7 @@ def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, tim
         records = f"{temporary.name}/records"
     try:
         try:
-            result = mc.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers,
+            result = sw.sweep(design, runs=runs, seed=seed, spec=spec, chunk=chunk, workers=workers,
                               scheduler=client, records=records, resume=args.resume, batch=batch,
                               scheduler_timeout=timeout)
         except OutputPathError as exc:  # the records could not be written (a full disk)
@@ -459,7 +426,7 @@ def _sweep(args, mc, design_name, runs, seed, workers, batch, chunk, client, tim
                                  "runs)") from None
         verified = {}
         if verify:  # the records came from the cluster's workers: replay some here
-            verified = {"verified_runs": result.verify(design, verify), "verify_rtol": mc.VERIFY_RTOL}
+            verified = {"verified_runs": result.verify(design, verify), "verify_rtol": sw.VERIFY_RTOL}
         if chunk:
             _emit(args, {**result.to_dict(include_records=True), **verified}, None)
         else:

@@ -29,7 +29,8 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     speed = 0.1
     [disturbance]                        # optional: none | constant | step | gaussian, per flat-output channel
     [measurement_noise]                  # optional: std per plant state component, seed
-    [sweep]                              # optional: the random spreads of `flatdesign sweep` (SweepSpreads)
+    [sweep]                              # optional: the random spreads of `flatdesign sweep` (SweepSpreads,
+                                         # one per row of flatdesign.limits.SWEEP_SPREADS)
     position_offset_m = 0.3              # m: initial position offsets uniform in a disc of this radius
     heading_offset_rad = 0.5             # rad: initial angles uniform within +-this
     parameter_mismatch = 0.1             # plant's physical parameters uniform within +-10 % of the model's
@@ -75,19 +76,18 @@ import numpy as np
 
 from flatdesign import registry
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
-from flatdesign.limits import SWEEP_RANGES
 from flatdesign.simulation.controller_types import CONTROLLER_TYPES, LOOP_TYPES, SAMPLE_TIME_RANGE, OuterLoopSpec
 from flatdesign.simulation.design_file import BUILTIN_DESIGNS, DesignSource, builtin_design_text, read_design_source
 from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
 from flatdesign.simulation.references import Reference, reference_from_table
+from flatdesign.simulation.sweep.spec import SPREADS, SweepSpreads, check_sizes
 from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import PlantModel
 from flatdesign.validation import check_name, check_real, check_text, check_vector
 
 __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "MeasurementNoise", "Design",
            "load_design", "read_design", "LoadedDesign", "design_from_dict", "builtin_design_text", "BUILTIN_DESIGNS",
-           "CONTROLLER_TYPES", "SAMPLE_TIME_RANGE", "MAX_RUN_BYTES", "run_bytes", "SweepSpreads", "SWEEP_RANGES",
-           "check_spread"]
+           "CONTROLLER_TYPES", "SAMPLE_TIME_RANGE", "MAX_RUN_BYTES", "run_bytes", "SweepSpreads"]
 
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
@@ -237,58 +237,6 @@ class InitialState:
         return out
 
 
-# --------------------------------------------------------------------------- sweep spreads
-
-def check_spread(key: str, value, name: str | None = None):
-    """One validated spread of a sweep: a number (or, for the standard deviations, numbers) within :data:`SWEEP_RANGES`.
-
-    Examples
-    --------
-    >>> check_spread("heading_offset_rad", 0.2)
-    0.2
-    >>> check_spread("heading_offset_rad", 30.0)  # doctest: +ELLIPSIS
-    Traceback (most recent call last):
-    ...
-    flatdesign.errors.ParameterError: sweep.heading_offset_rad: expected a number in [0, 3.14159] rad (...), got 30
-    """
-    name = name or f"sweep.{key}"
-    if key not in SWEEP_RANGES:
-        raise DesignFileError(f"{name}: unknown spread (allowed: {', '.join(SWEEP_RANGES)})")
-    within, unit, reason = SWEEP_RANGES[key]
-    if key in ("noise_std", "disturbance_std") and not isinstance(value, (int, float, np.integer, np.floating)):
-        return check_vector(name, value, None, unit, within=within, reason=reason)
-    return check_real(name, value, unit, within=within, reason=reason)
-
-
-@dataclass(frozen=True)
-class SweepSpreads:
-    """The design's ``[sweep]`` table: the random spreads of its Monte Carlo sweeps (``None``: the sweep's default).
-
-    Each value is checked by :func:`check_spread`; ``noise_std`` needs one
-    value per plant state and ``disturbance_std`` one number or one per
-    flat-output channel (checked by :class:`Design`). The sweep
-    (:class:`flatdesign.simulation.monte_carlo.SweepSpec`) takes these
-    over its defaults, and ``flatdesign sweep``'s flags over these.
-    """
-
-    position_offset_m: float | None = None
-    heading_offset_rad: float | None = None
-    parameter_mismatch: float | None = None
-    noise_std: tuple | None = None
-    disturbance_std: float | tuple | None = None
-    duration: float | None = None
-
-    def __post_init__(self):
-        for key in SWEEP_RANGES:
-            value = getattr(self, key)
-            if value is not None:
-                object.__setattr__(self, key, check_spread(key, value))
-
-    def given(self) -> dict:
-        """The spreads the table sets (key -> value)."""
-        return {k: getattr(self, k) for k in SWEEP_RANGES if getattr(self, k) is not None}
-
-
 # --------------------------------------------------------------------------- the design
 
 def run_bytes(model: PlantModel, n_samples: int, reference_size: int) -> int:
@@ -398,13 +346,7 @@ class Design:
         spreads = self.sweep if self.sweep is not None else SweepSpreads()
         if not isinstance(spreads, SweepSpreads):
             raise ParameterTypeError(f"sweep: expected a SweepSpreads, got {describe(spreads)}")
-        n_x = len(model.plant.state)
-        if spreads.noise_std is not None and len(spreads.noise_std) != n_x:
-            raise ParameterError(f"sweep.noise_std: expected {n_x} values (one per plant state "
-                                 f"{', '.join(s.name for s in model.plant.state)}), got {len(spreads.noise_std)}")
-        if isinstance(spreads.disturbance_std, tuple) and len(spreads.disturbance_std) not in (1, m):
-            raise ParameterError(f"sweep.disturbance_std: expected one number or {m} (one per flat-output "
-                                 f"channel), got {len(spreads.disturbance_std)}")
+        check_sizes(spreads.given(), tuple(s.name for s in model.plant.state), m, "sweep.")
         object.__setattr__(self, "sweep", spreads)
         object.__setattr__(self, "name", check_name("name", self.name))
         object.__setattr__(self, "description", check_text("description", self.description))
@@ -682,7 +624,7 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
         _check_keys(noise_t, {"std", "seed"}, "measurement_noise")
         noise = MeasurementNoise(states=len(model.plant.state), **noise_t)
         sweep_t = _table(data, "sweep", required=False)
-        _check_keys(sweep_t, set(SWEEP_RANGES), "sweep")
+        _check_keys(sweep_t, set(SPREADS), "sweep")
         spreads = SweepSpreads(**sweep_t)
         name = data.get("name", Path(source).stem)
         description = data.get("description", "")

@@ -16,7 +16,7 @@ CasADi writes that function as C; two hand-written C loops (``kernel_c/*.c``) ru
   each run's random draws, with numpy's own algorithms (SeedSequence and
   PCG64 re-implemented bit for bit, numpy's distributions linked from its
   ``libnpyrandom.a``), so they are exactly those of
-  :func:`flatdesign.simulation.monte_carlo.sample_run`,
+  :func:`flatdesign.simulation.sweep.sampling.sample_run`,
   :meth:`~flatdesign.simulation.noise.MeasurementNoise.samples` and
   :meth:`~flatdesign.simulation.noise.Disturbance.samples`; the closed loop;
   and the metrics, streamed with the definitions of
@@ -70,6 +70,7 @@ from flatdesign.simulation.lane_codegen import (
     lane_step_source,
     scalar_fmin_fmax,
 )
+from flatdesign.simulation.sweep.spec import job_declaration, job_structure
 from flatdesign.validation import check_int, check_substeps
 
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
@@ -173,7 +174,8 @@ def kernel_revision() -> str:
     12
     """
     import hashlib
-    text = "\0".join([_LOOP_C, lane_prelude(), *scalar_fmin_fmax(), _RANDOM_C, _LANE_RANDOM_C, _BATCH_C])
+    text = "\0".join([_LOOP_C, lane_prelude(), *scalar_fmin_fmax(), _RANDOM_C, _LANE_RANDOM_C, job_declaration(),
+                      _BATCH_C])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -247,7 +249,7 @@ def kernel_source(config, substeps: int | None = None) -> str:
     # fd_batch steps FD_LANES runs side by side (lane_codegen: bit for bit as CasADi's C above).
     lane_step = lane_step_source(f, "fd_lane_step")
     lanes = lane_prelude() + (lane_step + "#define FD_LANE_STEP fd_lane_step\n" if lane_step else "")
-    return body + "\n" + defines + _LOOP_C + lanes + _RANDOM_C + _LANE_RANDOM_C + _BATCH_C
+    return body + "\n" + defines + _LOOP_C + lanes + _RANDOM_C + _LANE_RANDOM_C + job_declaration() + _BATCH_C
 
 
 def numpy_random_library() -> Path:
@@ -444,18 +446,6 @@ class FastKernel:
 _LP = ctypes.POINTER(ctypes.c_long)
 
 
-class _Job(ctypes.Structure):
-    """Mirror of ``fd_job`` in the C source (same order, same types)."""
-
-    _fields_ = [("samples", ctypes.c_long), ("sample_time", ctypes.c_double), ("tolerance", ctypes.c_double),
-                ("seed", ctypes.c_uint64), ("position_offset", ctypes.c_double),
-                ("heading_offset", ctypes.c_double), ("mismatch", ctypes.c_double),
-                ("x0", _DP), ("state0", _DP), ("plant0", _DP), ("flat", _LP), ("angles", _LP), ("physical", _LP),
-                ("noise_on", ctypes.c_int), ("noise_std", _DP), ("dist_mode", ctypes.c_int), ("dist_std", _DP),
-                ("dist_table", _DP), ("fb", ctypes.c_double * 3), ("fa", ctypes.c_double * 3),
-                ("fl", ctypes.c_double * 4), ("fsd", ctypes.c_double), ("limits", _DP), ("ref", _DP)]
-
-
 #: ``dist_mode`` of :class:`BatchJob`: a fixed table (constant, step, none), white or filtered Gaussian.
 DIST_TABLE, DIST_WHITE, DIST_FILTERED = 0, 1, 2
 
@@ -482,8 +472,9 @@ class BatchJob:
     Picklable and small (the reference table is its largest part), so a
     cluster ships it to each worker once; a worker compiles the source once
     (:func:`load_kernel`, through its compile cache) and runs any batch of run
-    indices. Built by :func:`flatdesign.simulation.monte_carlo.batch_job`;
-    the parameters mirror the C struct ``fd_job``.
+    indices. Built by :func:`flatdesign.simulation.sweep.sampling.batch_job`;
+    the parameters fill the C struct ``fd_job``, whose two sides (C and ctypes)
+    :mod:`flatdesign.simulation.sweep.spec` generates.
 
     Parameters
     ----------
@@ -497,7 +488,9 @@ class BatchJob:
         The reference jet at every sample.
     sample_time, tolerance : float
         ``Ts`` and the settling tolerance (m).
-    offsets : (position_offset_m, heading_offset_rad, parameter_mismatch)
+    spreads : dict
+        The spreads the kernel reads, by their field of ``fd_job``
+        (:func:`~flatdesign.simulation.sweep.spec.job_spreads`).
     x0, state0, plant0, limits : arrays
         Nominal plant state, initial controller state, nominal plant
         parameters, actuator limits.
@@ -515,7 +508,7 @@ class BatchJob:
         ``(b, a, L, sqrt(variance))`` of :data:`DIST_FILTERED`.
     """
 
-    def __init__(self, source, fields, seed, ref, sample_time, tolerance, offsets, x0, state0, plant0, limits,
+    def __init__(self, source, fields, seed, ref, sample_time, tolerance, spreads, x0, state0, plant0, limits,
                  structure, noise_std, dist_mode, dist_std, dist_table=None, dist_filter=None):
         self.source = source
         self.fields = tuple(fields)
@@ -523,7 +516,7 @@ class BatchJob:
         self.ref = np.ascontiguousarray(ref, dtype=float)
         self.samples = int(self.ref.shape[0])
         self.sample_time, self.tolerance = float(sample_time), float(tolerance)
-        self.offsets = tuple(float(v) for v in offsets)
+        self.spreads = {str(k): float(v) for k, v in spreads.items()}
         vec = lambda v: np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))  # noqa: E731
         self.x0, self.state0, self.plant0, self.limits = vec(x0), vec(state0), vec(plant0), vec(limits)
         self.structure = {k: np.ascontiguousarray(v, dtype=ctypes.c_long) for k, v in structure.items()}
@@ -548,17 +541,17 @@ class BatchJob:
         if self.numpy_version != np.__version__:
             raise CompilerError(f"numpy: expected version {self.numpy_version} (the sweep's client) on this "
                                 f"worker, got {np.__version__}: the random draws must be numpy's own")
-        job = _Job(samples=self.samples, sample_time=self.sample_time, tolerance=self.tolerance, seed=self.seed,
-                   position_offset=self.offsets[0], heading_offset=self.offsets[1], mismatch=self.offsets[2],
-                   x0=_ptr(self.x0), state0=_ptr(self.state0), plant0=_ptr(self.plant0),
-                   flat=self.structure["flat"].ctypes.data_as(_LP),
-                   angles=self.structure["angles"].ctypes.data_as(_LP),
-                   physical=self.structure["physical"].ctypes.data_as(_LP),
-                   noise_on=int(self.noise_std is not None),
-                   noise_std=_ptr(self.noise_std) if self.noise_std is not None else None,
-                   dist_mode=self.dist_mode, dist_std=_ptr(self.dist_std),
-                   dist_table=_ptr(self.dist_table) if self.dist_table is not None else None,
-                   limits=_ptr(self.limits), ref=_ptr(self.ref))
+        fd_job = job_structure()  # generated from the spreads' table, as the C declaration
+        job = fd_job(samples=self.samples, sample_time=self.sample_time, tolerance=self.tolerance, seed=self.seed,
+                     **self.spreads, x0=_ptr(self.x0), state0=_ptr(self.state0), plant0=_ptr(self.plant0),
+                     flat=self.structure["flat"].ctypes.data_as(_LP),
+                     angles=self.structure["angles"].ctypes.data_as(_LP),
+                     physical=self.structure["physical"].ctypes.data_as(_LP),
+                     noise_on=int(self.noise_std is not None),
+                     noise_std=_ptr(self.noise_std) if self.noise_std is not None else None,
+                     dist_mode=self.dist_mode, dist_std=_ptr(self.dist_std),
+                     dist_table=_ptr(self.dist_table) if self.dist_table is not None else None,
+                     limits=_ptr(self.limits), ref=_ptr(self.ref))
         if self.dist_filter is not None:
             b, a, L, sd = self.dist_filter
             job.fb[:] = [float(v) for v in b]
@@ -575,7 +568,7 @@ class BatchJob:
         Examples
         --------
         >>> from flatdesign.simulation.design import load_design
-        >>> from flatdesign.simulation.monte_carlo import SweepSpec, batch_job
+        >>> from flatdesign.simulation.sweep import SweepSpec, batch_job
         >>> job = batch_job(load_design("default"), 0, SweepSpec(duration=1.0))
         >>> out = job.run(3, 2)
         >>> out.ints[:, 0].tolist(), out.values.shape == (2, job.width)

@@ -1,25 +1,6 @@
 
-/* Keep in step with BatchJob._Job (ctypes) in fast_kernel.py. */
-typedef struct {
-  long samples;                 /* K */
-  double sample_time, tolerance;
-  uint64_t seed;
-  double position_offset, heading_offset, mismatch;
-  const double *x0;             /* FD_NX nominal plant state */
-  const double *state0;         /* FD_NS initial controller state */
-  const double *plant0;         /* FD_NP nominal plant parameters */
-  const long *flat;             /* FD_NM indices of the flat output in x */
-  const long *angles;           /* FD_NANG indices of the angles in x */
-  const long *physical;         /* FD_NPHYS indices of the physical parameters in the plant vector */
-  int noise_on;
-  const double *noise_std;      /* FD_NX */
-  int dist_mode;                /* 0: dist_table (K x FD_NM), 1: white Gaussian, 2: filtered Gaussian */
-  const double *dist_std;       /* FD_NM */
-  const double *dist_table;
-  double fb[3], fa[3], fl[4], fsd;  /* Butterworth b, a; Cholesky factor of its stationary state; sqrt(variance) */
-  const double *limits;         /* FD_NA */
-  const double *ref;            /* K x FD_NR */
-} fd_job;
+/* fd_job, the job of a batch, is declared before this file by flatdesign.simulation.sweep.spec.job_declaration
+   (generated from the spreads' table, as its ctypes side). */
 
 #define FD_SEED_MAX 9223372036854775807ULL
 

@@ -2,14 +2,17 @@
 
 A sweep's records are a table with one row per run and one column per
 number (run index, seeds, the random draws, the metrics of
-:func:`flatdesign.simulation.metrics.tracking_metrics`). :class:`RecordStore`
+:func:`flatdesign.simulation.metrics.tracking_metrics`): :func:`record_layout`
+names the columns, :func:`batch_columns` takes them from the kernel's output
+and :func:`record_dicts` gives them back as the dicts of a part file.
+:class:`RecordStore`
 keeps the columns in memory (a Python caller's sweep) or in a *records
 file* (the CLI's, ``--records`` / ``--resume``), so that a million runs cost
 a few bytes of memory per run and per column read, not a Python object per
-run. Statistics (:func:`summary_of_store`) are exact: the median and 95th
-percentile of each metric are :func:`numpy.percentile` (linear
-interpolation) of the column's finite values, read one column at a time
-from a memory map.
+run. Statistics (:func:`summary_of_columns`, :func:`summarize`) are exact:
+the median and 95th percentile of each metric are :func:`numpy.percentile`
+(linear interpolation) of the column's finite values, read one column at a
+time.
 
 Records file layout (little-endian, version :data:`RECORDS_VERSION`): the
 line ``FLATDESIGN-SWEEP-RECORDS``, a JSON header (sweep identity, spec,
@@ -43,7 +46,12 @@ import stat
 import numpy as np
 
 from flatdesign.errors import OutputPathError, ParameterError
+from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS
 
+#: Metrics summarized by median and 95th percentile (the booleans are counted instead).
+STAT_METRICS = SCALAR_METRICS
+#: Keys every per-run record of a chunk file must have (what :func:`summarize` reads).
+RECORD_KEYS = ("index",) + STAT_METRICS + ("settled", "actuator_limit_respected")
 #: Metrics that may be null in a run that did not diverge: the steady-state mean of a run that
 #: never settled has no sample to average. In a diverged run every metric may be null.
 NULLABLE_METRICS = ("steady_state_mean_error_m",)
@@ -51,9 +59,8 @@ NULLABLE_METRICS = ("steady_state_mean_error_m",)
 FRACTION_METRICS = ("saturated_fraction",)
 
 __all__ = ["RecordStore", "RECORDS_VERSION", "HEADER_BYTES", "row_checksums", "header_key", "percentiles",
-           "NULLABLE_METRICS", "FRACTION_METRICS",
-           "read_header", "looks_like_records",
-           "check_new_records"]
+           "NULLABLE_METRICS", "FRACTION_METRICS", "STAT_METRICS", "RECORD_KEYS", "read_header", "looks_like_records",
+           "check_new_records", "record_layout", "batch_columns", "record_dicts", "summary_of_columns", "summarize"]
 
 RECORDS_VERSION = 2
 _MAGIC = b"FLATDESIGN-SWEEP-RECORDS\n"
@@ -380,3 +387,90 @@ def read_header(path) -> dict:
     fd, _, head = _open_header(path, os.O_RDONLY)
     os.close(fd)
     return head
+
+
+# --------------------------------------------------------------------------- a run's record
+
+def record_layout(job) -> dict:
+    """Columns of a sweep's records (name -> (dtype, width)): identity, seeds, outcome bits, the kernel's numbers."""
+    layout = {"index": ("<i8", 1), "noise_seed": ("<i8", 1), "disturbance_seed": ("<i8", 1), "bits": ("u1", 1)}
+    layout.update({name: ("<f8", width) for name, width in job.fields})
+    return layout
+
+
+def batch_columns(job, out) -> dict:
+    """A :class:`~flatdesign.simulation.fast_kernel.BatchOutput` as record columns."""
+    cols = {"index": out.ints[:, 0], "noise_seed": out.ints[:, 1], "disturbance_seed": out.ints[:, 2],
+            "bits": out.ints[:, 3].astype(np.uint8)}
+    pos = 0
+    for name, width in job.fields:
+        cols[name] = out.values[:, pos:pos + width] if width > 1 else out.values[:, pos]
+        pos += width
+    return cols
+
+
+_BITS = {"diverged": 1, "settled": 2, "actuator_limit_respected": 4}
+_LISTS = ("initial_state", "max_error_per_channel_m", "peak_actuators")
+
+
+def record_dicts(store, physical_keys, limits, rows=None) -> list:
+    """The store's finished records (or those at positions ``rows`` among them) as a part file's dicts."""
+    cols = {k: store.column(k) if rows is None else store.column(k)[rows] for k in store.layout}
+    n = len(cols["index"])
+    as_rows = {k: (v.reshape(n, -1) if k in _LISTS or k == "plant" else v).tolist() for k, v in cols.items()}
+    limits = [float(v) for v in limits]
+    out = []
+    for i in range(n):
+        bits = as_rows["bits"][i]
+        rec = {"index": as_rows["index"][i], "initial_state": as_rows["initial_state"][i],
+               "plant": dict(zip(physical_keys, as_rows["plant"][i])), "noise_seed": as_rows["noise_seed"][i],
+               "disturbance_seed": as_rows["disturbance_seed"][i], "diverged": bool(bits & 1)}
+        for key in METRIC_NAMES:
+            if key in _BITS:
+                rec[key] = bool(bits & _BITS[key])
+            elif key == "actuator_limits":
+                rec[key] = list(limits)
+            else:
+                rec[key] = as_rows[key][i]
+        out.append(rec)
+    return out
+
+
+def summary_of_columns(n, metric_column, bits) -> dict:
+    """The statistics of :func:`summarize`, from columns (``metric_column(name)`` -> values, ``bits``)."""
+    bits = np.asarray(bits, dtype=np.uint8)
+    metrics = {}
+    for m in STAT_METRICS:
+        median, p95 = percentiles(metric_column(m))
+        metrics[m] = {"median": median, "p95": p95}
+    return {"runs": int(n), "metrics": metrics,
+            "failed_to_settle": int(np.count_nonzero((bits & 2) == 0)),
+            "diverged": int(np.count_nonzero(bits & 1)),
+            "actuator_limit_violations": int(np.count_nonzero((bits & 4) == 0))}
+
+
+def summarize(records, allow_empty: bool = False) -> dict:
+    """Median and 95th percentile of each metric in :data:`STAT_METRICS` over ``records``.
+
+    Non-finite values (e.g. the steady-state error of a run that never
+    settled) are left out of a metric's statistics; ``failed_to_settle``
+    counts runs whose last sample is still outside the tolerance. No
+    records is an error unless ``allow_empty`` (an empty chunk): then every
+    statistic is ``None`` and every count 0. The numbers are those of
+    :meth:`~flatdesign.simulation.sweep.run.SweepResult.summary` for the same runs (one definition, on columns).
+
+    Examples
+    --------
+    >>> recs = [dict({m: float(i) for m in STAT_METRICS}, settled=i < 3, diverged=False,
+    ...              actuator_limit_respected=True, index=i) for i in range(5)]
+    >>> s = summarize(recs)
+    >>> s["metrics"]["max_error_m"], s["failed_to_settle"]
+    ({'median': 2.0, 'p95': 3.8}, 2)
+    """
+    records = list(records)
+    if not records and not allow_empty:
+        raise ParameterError("records: expected at least one run, got none")
+    bits = np.array([(1 if r.get("diverged") else 0) | (2 if r["settled"] else 0)
+                     | (4 if r["actuator_limit_respected"] else 0) for r in records], dtype=np.uint8)
+    column = (lambda m: np.array([np.nan if r[m] is None else r[m] for r in records], dtype=float))
+    return summary_of_columns(len(records), column, bits)

@@ -30,7 +30,7 @@ metrics) before it is stored; a record that is well formed but false is
 found by replaying runs (``sweep --verify K``).
 
 Both keep a bounded window of batches in flight, write each finished batch
-to the sweep's :class:`~flatdesign.simulation.sweep_records.RecordStore` at
+to the sweep's :class:`~flatdesign.simulation.sweep.records.RecordStore` at
 once, and on an interrupt (Ctrl-C) let the running batches finish, keep
 them, and raise :class:`~flatdesign.errors.SweepInterrupted`.
 """
@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
+from flatdesign.simulation.sweep.records import FRACTION_METRICS, NULLABLE_METRICS
 
 __all__ = ["Batch", "run_local", "run_dask", "connect", "close", "decode_batch", "SCHEDULER_TIMEOUT_S",
            "DASK_RETRIES", "NO_WORKER_TIMEOUT_S", "RESULT_DESERIALIZERS", "RESULT_TAG", "DRAW_SLACK"]
@@ -356,7 +357,7 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design
-    >>> from flatdesign.simulation.monte_carlo import SweepSpec, batch_job
+    >>> from flatdesign.simulation.sweep import SweepSpec, batch_job
     >>> job = batch_job(load_design("default"), 0, SweepSpec(duration=1.0))
     >>> decode_batch(job, Batch(0, 3, 2), _run_batch(job, 3, 2, None)).ints[:, 0].tolist()
     [3, 4]
@@ -366,14 +367,13 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
     flatdesign.errors.ParameterError: scheduler: batch of runs 5..6 from a worker: expected runs 5..6, got runs 3..4 ...
     """
     from flatdesign.simulation.fast_kernel import BatchOutput
-    from flatdesign.simulation.sweep_records import FRACTION_METRICS, NULLABLE_METRICS
     n = batch.count
 
     def refuse(expected, got):
         name = worker() if callable(worker) else worker
         raise ParameterError(f"scheduler: batch of runs {batch.start}..{batch.start + n - 1} from {str(name)[:100]}: "
                              f"expected {expected}, got {got} (refused; see the trust model of "
-                             "flatdesign.simulation.sweep_engine)")
+                             "flatdesign.simulation.sweep.engine)")
     if not (isinstance(payload, (tuple, list)) and len(payload) == 6 and type(payload[0]) is str
             and payload[0] == RESULT_TAG):
         refuse(f"a batch result ({RESULT_TAG!r} and 5 items)", describe(payload)[:80])
@@ -426,7 +426,7 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
 def _check_draws(job, cols, refuse) -> None:
     """The initial states and plant parameters within the job's spreads around its nominal values."""
     x = cols["initial_state"]
-    position, heading, mismatch = job.offsets
+    position, heading, mismatch = (job.spreads[k] for k in ("position_offset", "heading_offset", "mismatch"))
     flat, angles = job.structure["flat"][:2], job.structure["angles"]
     slack = DRAW_SLACK * (1 + np.abs(job.x0))
     if not np.isfinite(x).all():
@@ -512,7 +512,7 @@ def run_dask(job, batches, store_batch, client, trace_stride=None, timeout: floa
             raise ParameterError(f"scheduler: batch of runs {batch.start}..{batch.start + batch.count - 1} from "
                                  f"{worker()[:100]}: expected a result readable as msgpack, got "
                                  f"{type(payload).__name__}: {str(payload)[:120]} (refused; see the trust model "
-                                 "of flatdesign.simulation.sweep_engine)") from None
+                                 "of flatdesign.simulation.sweep.engine)") from None
         store_batch(batch, decode_batch(job, batch, payload, trace_stride, worker))
     try:
         fill()
