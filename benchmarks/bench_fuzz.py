@@ -363,7 +363,7 @@ def _genuine_part(work: Path) -> dict:
         from flatdesign.jsonio import json_ready
     except ImportError:  # flatdesign before issue 10, to measure the "before" column
         from flatdesign.report.tables import json_ready
-    from flatdesign.simulation import monte_carlo as mc
+    from flatdesign.simulation import sweeps as mc
     from flatdesign.simulation.design import load_design
     res = mc.sweep(load_design(str(work / "short.toml")), runs=3, seed=0, chunk=(1, 1), progress=False)
     return json_ready(res.to_dict())
@@ -380,8 +380,9 @@ def main(argv=None) -> int:
         os.environ.setdefault("FLATDESIGN_HEADLESS", "1")
         # Import everything once so that each forked child starts warm.
         import flatdesign.cli  # noqa: F401
-        import flatdesign.simulation.monte_carlo  # noqa: F401
         import flatdesign.simulation.simulator  # noqa: F401
+        import flatdesign.simulation.sweeps.parts  # noqa: F401
+        import flatdesign.simulation.sweeps.run  # noqa: F401
         part = _genuine_part(work)
         kinds = {"paths": paths_cases(rng, opts.count, work),
                  "numbers": numbers_cases(rng, opts.count, work),

@@ -41,9 +41,10 @@ from _harness import report
 from scipy.integrate import solve_ivp
 
 from flatdesign.simulation import fast_kernel as fk
-from flatdesign.simulation import monte_carlo as mc
+from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.lane_codegen import operations
+from flatdesign.simulation.sweeps import sampling
 
 DURATION = 200.0
 RUNS = int(os.environ.get("BENCH_SWEEP_RUNS", "10000"))
@@ -275,7 +276,7 @@ def main():
     design = load_design("default")
     spec = mc.SweepSpec(duration=DURATION)
     # part 2 first (quiet process)
-    config = mc._base_design(design, spec).controller_config()
+    config = sampling.base_design(design, spec).controller_config()
     job = mc.batch_job(design, 0, spec)
     ops, raw = count_operations(config, design)
     kernel_ns, arith_ns = [], []

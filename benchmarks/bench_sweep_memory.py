@@ -43,7 +43,7 @@ def list_of_dicts_bytes(runs=100_000):
     """Peak RSS growth of ``runs`` records held as dicts (the previous SweepResult.records), in a child."""
     code = f"""
 import resource, json
-from flatdesign.simulation import monte_carlo as mc
+from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import load_design
 res = mc.sweep(load_design("default"), runs=8, seed=0, spec=mc.SweepSpec(duration=1.0), progress=False)
 rec = res.records[0]

@@ -86,7 +86,7 @@ MAX_BATCH_FLAG = 4096
 class Spread:
     """One random spread of a sweep: a row of :data:`SWEEP_SPREADS`.
 
-    Everything about a spread is here; :mod:`flatdesign.simulation.sweep.spec`
+    Everything about a spread is here; :mod:`flatdesign.simulation.sweeps.spec`
     generates from the rows the design file's ``[sweep]`` table
     (``SweepSpreads``), the sweep's ``SweepSpec``, the flags of ``flatdesign
     sweep`` and both sides of the batch kernel's C job struct.

@@ -99,8 +99,8 @@ see("sweep command caps", (sweep_command.MAX_RUNS, sweep_command.SEED_MAX, sweep
 
 from flatdesign.control import outer_loop
 from flatdesign.simulation import controller_types, design, min_time, planning, references
-from flatdesign.simulation import sweep as sweep_package
-from flatdesign.simulation.sweep import parts, run, sampling, spec
+from flatdesign.simulation import sweeps as sweep_package
+from flatdesign.simulation.sweeps import parts, run, sampling, spec
 see("outer_loop.MAX_ORDER", outer_loop.MAX_ORDER, S["MAX_ORDER"])
 see("controller_types.MAX_ORDER", controller_types.MAX_ORDER, S["MAX_ORDER"])
 see("references.MAX_REFERENCE_DERIVATIVE", references.MAX_REFERENCE_DERIVATIVE, S["MAX_REFERENCE_DERIVATIVE"])

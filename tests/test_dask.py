@@ -15,10 +15,10 @@ import time
 import pytest
 
 from flatdesign.cli import main
-from flatdesign.simulation import sweep as mc
-from flatdesign.simulation.sweep import run as sweep_run
-from flatdesign.simulation.sweep.records import record_layout
+from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import load_design
+from flatdesign.simulation.sweeps import run as sweep_run
+from flatdesign.simulation.sweeps.records import record_layout
 
 distributed = pytest.importorskip("distributed")
 
@@ -165,7 +165,7 @@ def test_a_malformed_address_is_one_line_and_builds_no_client(capsys, monkeypatc
 def test_a_cluster_without_workers_is_one_line_after_the_no_worker_timeout(capsys, monkeypatch):
     from dask.distributed import LocalCluster
 
-    from flatdesign.simulation.sweep import engine as sweep_engine
+    from flatdesign.simulation.sweeps import engine as sweep_engine
     monkeypatch.setattr(sweep_engine, "NO_WORKER_TIMEOUT_S", 0.5)
     with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=":0",
                       silence_logs=50) as lc:
@@ -276,7 +276,7 @@ def _turn_hostile(mark, tamper_metric=None):
 
     import distributed.protocol  # noqa: F401 - loads the module the next line patches
 
-    from flatdesign.simulation.sweep import engine as sweep_engine
+    from flatdesign.simulation.sweeps import engine as sweep_engine
     ser = sys.modules["distributed.protocol.serialize"]
     saved = {"serialize": ser.serialize, "run": sweep_engine._run_batch}
     sys.modules[__name__]._saved = saved
@@ -303,7 +303,7 @@ def _turn_hostile(mark, tamper_metric=None):
 def _restore_worker():
     import sys
 
-    from flatdesign.simulation.sweep import engine as sweep_engine
+    from flatdesign.simulation.sweeps import engine as sweep_engine
     saved = sys.modules[__name__]._saved
     sys.modules["distributed.protocol.serialize"].serialize = saved["serialize"]
     sweep_engine._run_batch = saved["run"]
@@ -337,7 +337,7 @@ def test_a_worker_that_sends_other_runs_records_is_refused_before_they_are_store
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "scheduler: batch of runs " in err[0], err
     assert "expected run indices " in err[0] and "from tcp://127.0.0.1:" in err[0], err
-    from flatdesign.simulation.sweep.records import RecordStore
+    from flatdesign.simulation.sweeps.records import RecordStore
     layout = record_layout(mc.batch_job(load_design("default"), 0, mc.SweepSpec(duration=1.0)))
     store = RecordStore.open(str(records), layout)
     try:
@@ -363,7 +363,7 @@ def test_verify_replays_runs_of_a_dask_sweep_and_finds_a_false_record(cluster, c
 
 
 def _job_and_payload(start=3, count=4, stride=None):
-    from flatdesign.simulation.sweep import engine as se
+    from flatdesign.simulation.sweeps import engine as se
     job = mc.batch_job(load_design("default"), 11, mc.SweepSpec(duration=2.0))
     return job, se.Batch(0, start, count), list(se._run_batch(job, start, count, stride))
 
@@ -419,7 +419,7 @@ _BAD_RESULTS = {
 @pytest.mark.parametrize("case", sorted(_BAD_RESULTS))
 def test_a_wrong_worker_result_is_refused_naming_the_batch(case):
     from flatdesign.errors import ParameterError
-    from flatdesign.simulation.sweep import engine as se
+    from flatdesign.simulation.sweeps import engine as se
     job, batch, payload = _job_and_payload()
     make, needle = _BAD_RESULTS[case]
     with pytest.raises(ParameterError) as info:
@@ -432,7 +432,7 @@ def test_a_wrong_worker_result_is_refused_naming_the_batch(case):
 def test_an_honest_result_is_accepted_as_the_kernel_wrote_it():
     import numpy as np
 
-    from flatdesign.simulation.sweep import engine as se
+    from flatdesign.simulation.sweeps import engine as se
     job, batch, payload = _job_and_payload(stride=7)
     out, direct = se.decode_batch(job, batch, payload, 7), job.run(3, 4, 7)
     assert np.array_equal(out.values, direct.values, equal_nan=True) and np.array_equal(out.ints, direct.ints)
@@ -487,7 +487,7 @@ def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path
         assert f"runs finished before are in {records}: --resume {records} runs the others" in err[0], err
         # It hangs between the handshake and the first batch: the first call to it is bounded too.
         os.kill(proc.pid, signal.SIGCONT)
-        from flatdesign.simulation.sweep import engine as sweep_engine
+        from flatdesign.simulation.sweeps import engine as sweep_engine
         connect = sweep_engine.connect
 
         def stop_once_connected(*args, **kwargs):

@@ -50,7 +50,7 @@ def runs():
 
 @pytest.fixture(scope="module")
 def small_sweep():
-    from flatdesign.simulation.sweep import SweepSpec, sweep
+    from flatdesign.simulation.sweeps import SweepSpec, sweep
     design = load_design("default")
     return design, sweep(design, runs=24, seed=3, spec=SweepSpec(duration=12.0), keep_stride=10, progress=False)
 

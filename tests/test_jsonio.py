@@ -48,7 +48,7 @@ def test_dumps_is_standard_json_only():
 
 
 def test_compute_modules_do_not_import_reports():
-    code = ("import sys, flatdesign.simulation.sweep, flatdesign.commands.sweep; "
+    code = ("import sys, flatdesign.simulation.sweeps.run, flatdesign.simulation.sweeps.parts, flatdesign.commands.sweep; "
             "print(sorted(m for m in sys.modules if m.startswith('flatdesign.report')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -11,12 +11,12 @@ import pytest
 
 from flatdesign.cli import main
 from flatdesign.errors import ParameterError, ParameterTypeError
-from flatdesign.simulation import fast_kernel
 from flatdesign.limits import MAX_RUNS
-from flatdesign.simulation import sweep as mc
-from flatdesign.simulation.sweep import parts, sampling
+from flatdesign.simulation import fast_kernel
+from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.metrics import simulation_metrics
+from flatdesign.simulation.sweeps import parts, sampling
 
 SPEC = mc.SweepSpec(duration=20.0)
 

@@ -136,7 +136,7 @@ def test_point_mass_is_certified_at_its_order(puck):
 
 def test_point_mass_simulates_sweeps_and_bounds(puck):
     from flatdesign.simulation import min_time
-    from flatdesign.simulation import sweep as mc
+    from flatdesign.simulation import sweeps as mc
     from flatdesign.simulation.metrics import simulation_metrics
     from flatdesign.simulation.simulator import simulate, simulate_continuous
     result = simulate(puck)

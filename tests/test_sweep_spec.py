@@ -2,7 +2,7 @@
 
 ``flatdesign.limits.SWEEP_SPREADS`` is the only declaration of the spreads; the design file's ``[sweep]``
 table, ``SweepSpec``, the flags of ``flatdesign sweep`` and both sides of the C job struct ``fd_job`` (its
-declaration and its ctypes structure) are generated from it (``flatdesign/simulation/sweep/spec.py``).
+declaration and its ctypes structure) are generated from it (``flatdesign/simulation/sweeps/spec.py``).
 """
 
 import ctypes
@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from flatdesign.simulation import fast_kernel
-from flatdesign.simulation.sweep import spec
+from flatdesign.simulation.sweeps import spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,7 +63,7 @@ HELPERS
 from flatdesign.cli import build_parser, main
 from flatdesign.simulation.design import SweepSpreads, design_from_dict, load_design
 from flatdesign.simulation.design_file import dump_design
-from flatdesign.simulation.sweep import SweepSpec, spec, sweep
+from flatdesign.simulation.sweeps import SweepSpec, spec, sweep
 from flatdesign.jsonio import json_ready
 import tomllib
 seen = {}
@@ -116,7 +116,7 @@ def test_a_sixth_spread_is_one_row():
     # the kernel reads every other field where it was: the same records as without the sixth spread
     from flatdesign.jsonio import json_ready
     from flatdesign.simulation.design import load_design
-    from flatdesign.simulation.sweep import SweepSpec, sweep
+    from flatdesign.simulation.sweeps import SweepSpec, sweep
     ours = sweep(load_design("default"), runs=3, seed=5, spec=SweepSpec(duration=1.0), progress=False).records
     assert seen["records"] == json.loads(json.dumps(json_ready(ours)))
     # the CLI refuses a value outside the row's range in one line naming the flag, exit 2

@@ -21,12 +21,12 @@ import pytest
 from flatdesign.cli import main
 from flatdesign.errors import DesignFileError, ParameterError
 from flatdesign.limits import MAX_RUNS, SEED_MAX
-from flatdesign.simulation import sweep as mc
+from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import design_from_dict, load_design
 from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.simulation.noise import Disturbance, MeasurementNoise
-from flatdesign.simulation.sweep import sampling
-from flatdesign.simulation.sweep.records import RecordStore, read_header, record_layout
+from flatdesign.simulation.sweeps import sampling
+from flatdesign.simulation.sweeps.records import RecordStore, read_header, record_layout
 
 #: The compiled metrics against tracking_metrics on the same trajectory: only the sums may differ,
 #: compensated summation (C) against numpy's pairwise summation, far below this.
@@ -211,7 +211,7 @@ def test_progress_bar_shows_an_eta(capsys):
 
 def test_fingerprint_is_the_same_in_every_process():
     """Chunks made by different processes must merge: no memory address or hash order in the fingerprint."""
-    code = ("from flatdesign.simulation import sweep as mc; from flatdesign.simulation.design import "
+    code = ("from flatdesign.simulation import sweeps as mc; from flatdesign.simulation.design import "
             "load_design; print(mc.design_fingerprint(load_design('car'), mc.SweepSpec(duration=3.0)))")
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                            env=dict(os.environ, PYTHONHASHSEED="12345")).stdout.strip()
@@ -258,7 +258,7 @@ def test_sweep_output_records_the_spreads_next_to_the_fingerprint(tmp_path, caps
     ({"parameter_mismatch": 1.5}, "sweep.parameter_mismatch: expected a number in [0, 0.9]"),
     ({"position_offset_m": -1.0}, "sweep.position_offset_m"),
     ({"noise_std": [0.1, 0.1]}, "sweep.noise_std: expected 3 values"),
-    ({"disturbance_std": [0.1, 0.1, 0.1]}, "sweep.disturbance_std: expected one number or 2"),
+    ({"disturbance_std": [0.1, 0.1, 0.1]}, "sweep.disturbance_std: expected 1 or 2 values (one per flat-output channel), got 3"),
     ({"disturbance_std": "big"}, "sweep.disturbance_std"),
     ({"duration": 0.0}, "sweep.duration"),
     ({"heading_offset": 0.1}, "did you mean 'heading_offset_rad'"),
@@ -330,7 +330,7 @@ def test_a_full_disk_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, 
 
 
 def _rewrite_header(path, **changes):
-    from flatdesign.simulation.sweep import records as sweep_records
+    from flatdesign.simulation.sweeps import records as sweep_records
     with open(path, "r+b") as fh:
         text = fh.read(sweep_records.HEADER_BYTES)
         head = json.loads(text[len(sweep_records._MAGIC):].split(b"\n", 1)[0])
@@ -445,7 +445,7 @@ def test_merge_of_a_records_file_says_what_it_is(tmp_path, capsys):
 
 def test_another_sweeps_rows_under_a_swapped_header_are_refused_in_one_line(tmp_path, capsys):
     """Seed-8 rows under the header of a seed-7 file are never reported as seed 7's runs."""
-    from flatdesign.simulation.sweep import records as sweep_records
+    from flatdesign.simulation.sweeps import records as sweep_records
     seven, eight = tmp_path / "s7.rec", tmp_path / "s8.rec"
     for path, seed in ((seven, "7"), (eight, "8")):
         assert main(["sweep", "--runs", "4", "--duration", "1", "--seed", seed, "--records", str(path)]) == 0

@@ -11,7 +11,7 @@ replaying 20 runs); ``flatdesign sweep --replay 17`` (run 17 again,
 accurate simulator; ``--json`` prints it as JSON, like every result).
 
 Spreads: the design's ``[sweep]`` table sets the random spreads
-(:class:`~flatdesign.simulation.sweep.spec.SweepSpreads`), and their flags
+(:class:`~flatdesign.simulation.sweeps.spec.SweepSpreads`), and their flags
 (one per row of :data:`flatdesign.limits.SWEEP_SPREADS`: ``--position-offset``,
 ``--heading-offset``, ``--parameter-mismatch``, ``--noise-std``,
 ``--disturbance-std``, ``--duration``) override it; the output records the
@@ -23,7 +23,7 @@ sweep, is an error after ``--scheduler-timeout`` seconds); ``--tls-ca-file``,
 ``--tls-cert`` and ``--tls-key`` give its certificates (PEM files; default
 Dask's configuration, ``distributed.comm.tls.*``); ``--verify K`` replays K
 of its runs here (a worker's record is data from whoever runs the worker,
-see :mod:`flatdesign.simulation.sweep.engine`); ``--records FILE`` writes
+see :mod:`flatdesign.simulation.sweeps.engine`); ``--records FILE`` writes
 the per-run records to FILE as the sweep goes (memory stays bounded: a
 million runs fit in well under 1 GiB), so
 Ctrl-C keeps the finished runs (exit status 130) and ``--resume FILE``
@@ -59,9 +59,9 @@ every run exactly once). The fingerprint says which design and spec a part
 runs in the accurate simulator and refuses, naming the part, the run and
 the key, any record whose random draws differ from the seed's (a relabelled
 seed or run index) or whose metrics differ from the replay's by more than
-:data:`~flatdesign.simulation.sweep.parts.VERIFY_RTOL` (1e-9 relative; a
+:data:`~flatdesign.simulation.sweeps.parts.VERIFY_RTOL` (1e-9 relative; a
 genuine record agrees to ~1e-12). The ``K`` runs are drawn deterministically
-from the sweep's seed (:func:`~flatdesign.simulation.sweep.parts.verify_indices`),
+from the sweep's seed (:func:`~flatdesign.simulation.sweeps.parts.verify_indices`),
 so the check is reproducible, and an edit of runs that are not replayed is
 not detected: ``--verify`` detects inconsistency, it does not authenticate.
 The design to replay is ``--design``, or the built-in design the parts name.
@@ -76,7 +76,7 @@ import sys
 
 from flatdesign.errors import ParameterError
 from flatdesign.limits import MAX_BATCH_FLAG, MAX_RUNS, MAX_WORKERS, SEED_MAX, SWEEP_DEFAULT_RUNS, SWEEP_DEFAULT_SEED
-from flatdesign.simulation.sweep.spec import SPREADS, add_spread_arguments, flag_of, from_flag, to_flag
+from flatdesign.simulation.sweeps.spec import SPREADS, add_spread_arguments, flag_of, from_flag, to_flag
 from flatdesign.validation import check_int
 
 NAME = "sweep"
@@ -255,7 +255,7 @@ def _merge(args, sw) -> int:
 def _resume_defaults(args):
     """``--resume FILE`` without ``--runs``/``--seed``/``--design``: the values the file was made with."""
     from flatdesign.simulation.design import BUILTIN_DESIGNS
-    from flatdesign.simulation.sweep.records import read_header
+    from flatdesign.simulation.sweeps.records import read_header
     head = read_header(args.resume)
     # What the file supplies is checked under the file's name, not under a flag the user never gave.
     args.from_header = {}
@@ -285,7 +285,7 @@ def _name(args, key, flag_name):
 
 
 def run(args) -> int:
-    from flatdesign.simulation import sweep as sw
+    from flatdesign.simulation import sweeps as sw
     if args.merge is not None:
         return _merge(args, sw)
     if args.verify is not None and args.scheduler is None:
@@ -327,7 +327,7 @@ def run(args) -> int:
     security = _security(args)
     _check_paths(args)
     client = None
-    from flatdesign.simulation.sweep import engine
+    from flatdesign.simulation.sweeps import engine
     timeout = engine.SCHEDULER_TIMEOUT_S if timeout is None else timeout
     if args.scheduler is not None:  # before the design and the kernel: an unreachable scheduler fails first
         client, _ = engine.connect(args.scheduler, timeout, security)
@@ -365,7 +365,7 @@ def _check_paths(args):
     """Fail before a long sweep if ``--output`` or ``--records`` cannot be written, or would overwrite records."""
 
     from flatdesign import files
-    from flatdesign.simulation.sweep.records import check_new_records
+    from flatdesign.simulation.sweeps.records import check_new_records
     if args.output is not None:
         _check_output(args.output)
     if args.records is not None:

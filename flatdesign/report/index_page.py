@@ -202,7 +202,7 @@ def _sweep_text(sweep: dict) -> str:
     med = sweep["metrics"]
     return (f"<p>{sweep['runs']} runs of {_fmt(sweep['duration_s'], 'g')} s (seed {sweep['seed']}; initial offsets, "
             f"plant-parameter mismatch, measurement noise and disturbance drawn per run: "
-            f"<code>flatdesign.simulation.sweep</code>): <b>{sweep['failed_to_settle']}</b> not settled, "
+            f"<code>flatdesign.simulation.sweeps</code>): <b>{sweep['failed_to_settle']}</b> not settled, "
             f"<b>{sweep['diverged']}</b> diverged, <b>{sweep['actuator_limit_violations']}</b> actuator-limit "
             f"violations. Settling time median {_fmt(med['settling_time_s']['median'], '.3g')} s, 95th percentile "
             f"{_fmt(med['settling_time_s']['p95'], '.3g')} s; max |e| median "

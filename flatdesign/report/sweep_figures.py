@@ -11,7 +11,7 @@ duration is not a settling time).
 Examples
 --------
 >>> from flatdesign.simulation.design import load_design
->>> from flatdesign.simulation.sweep import SweepSpec, sweep
+>>> from flatdesign.simulation.sweeps import SweepSpec, sweep
 >>> res = sweep(load_design("default"), runs=8, seed=0, spec=SweepSpec(duration=20.0), progress=False)
 >>> data = settling_histogram_data(res, bins=4)
 >>> int(data.counts.sum()) + data.not_settled == data.runs == 8
@@ -58,7 +58,7 @@ class SettlingHistogramData:
 
 
 def settling_histogram_data(result, bins: int = DEFAULT_BINS) -> SettlingHistogramData:
-    """Histogram of the settling times of a sweep's runs (a :class:`~flatdesign.simulation.sweep.SweepResult`).
+    """Histogram of the settling times of a sweep's runs (a :class:`~flatdesign.simulation.sweeps.SweepResult`).
 
     Parameters
     ----------

@@ -147,13 +147,13 @@ def sweep_duration(design, settling_time_s: float) -> float:
 
 
 def design_sweep(run: DesignRun, runs: int = SWEEP_RUNS, seed: int = 0, duration: float | None = None):
-    """The Monte Carlo sweep of ``run``'s design (:func:`flatdesign.simulation.sweep.sweep`, default spec).
+    """The Monte Carlo sweep of ``run``'s design (:func:`flatdesign.simulation.sweeps.sweep`, default spec).
 
     ``duration`` defaults to :func:`sweep_duration` of the nominal run;
     ``|e|`` is kept at about :data:`SWEEP_TRACE_POINTS` samples per run.
-    Returns the :class:`~flatdesign.simulation.sweep.SweepResult`.
+    Returns the :class:`~flatdesign.simulation.sweeps.SweepResult`.
     """
-    from flatdesign.simulation.sweep import SweepSpec, sweep
+    from flatdesign.simulation.sweeps import SweepSpec, sweep
 
     if duration is None:
         duration = sweep_duration(run.design, run.metrics["settling_time_s"])
@@ -312,7 +312,7 @@ _MC_ROWS = (("max \\|e\\|", "m", "max_error_m", "{:.3f}"),
 
 
 def monte_carlo_markdown(summary: dict) -> str:
-    """Table of a :meth:`flatdesign.simulation.sweep.SweepResult.summary`: median and 95th percentile."""
+    """Table of a :meth:`flatdesign.simulation.sweeps.SweepResult.summary`: median and 95th percentile."""
     rows = [[label, unit, _num(summary["metrics"][k]["median"], fmt), _num(summary["metrics"][k]["p95"], fmt)]
             for label, unit, k, fmt in _MC_ROWS]
     head = (f"{summary['runs']} runs (seed {summary['seed']}), {summary['wall_time_s']:.2f} s wall: "

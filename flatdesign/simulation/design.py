@@ -80,7 +80,7 @@ from flatdesign.simulation.controller_types import CONTROLLER_TYPES, LOOP_TYPES,
 from flatdesign.simulation.design_file import BUILTIN_DESIGNS, DesignSource, builtin_design_text, read_design_source
 from flatdesign.simulation.noise import DISTURBANCE_TYPES, Disturbance, MeasurementNoise
 from flatdesign.simulation.references import Reference, reference_from_table
-from flatdesign.simulation.sweep.spec import SPREADS, SweepSpreads, check_sizes
+from flatdesign.simulation.sweeps.spec import SPREADS, SweepSpreads, check_sizes
 from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import PlantModel
 from flatdesign.validation import check_name, check_real, check_text, check_vector

@@ -16,7 +16,7 @@ CasADi writes that function as C; two hand-written C loops (``kernel_c/*.c``) ru
   each run's random draws, with numpy's own algorithms (SeedSequence and
   PCG64 re-implemented bit for bit, numpy's distributions linked from its
   ``libnpyrandom.a``), so they are exactly those of
-  :func:`flatdesign.simulation.sweep.sampling.sample_run`,
+  :func:`flatdesign.simulation.sweeps.sampling.sample_run`,
   :meth:`~flatdesign.simulation.noise.MeasurementNoise.samples` and
   :meth:`~flatdesign.simulation.noise.Disturbance.samples`; the closed loop;
   and the metrics, streamed with the definitions of
@@ -70,7 +70,7 @@ from flatdesign.simulation.lane_codegen import (
     lane_step_source,
     scalar_fmin_fmax,
 )
-from flatdesign.simulation.sweep.spec import job_declaration, job_structure
+from flatdesign.simulation.sweeps.spec import job_declaration, job_structure
 from flatdesign.validation import check_int, check_substeps
 
 if TYPE_CHECKING:  # CasADi loads lazily, when a kernel is built
@@ -472,9 +472,9 @@ class BatchJob:
     Picklable and small (the reference table is its largest part), so a
     cluster ships it to each worker once; a worker compiles the source once
     (:func:`load_kernel`, through its compile cache) and runs any batch of run
-    indices. Built by :func:`flatdesign.simulation.sweep.sampling.batch_job`;
+    indices. Built by :func:`flatdesign.simulation.sweeps.sampling.batch_job`;
     the parameters fill the C struct ``fd_job``, whose two sides (C and ctypes)
-    :mod:`flatdesign.simulation.sweep.spec` generates.
+    :mod:`flatdesign.simulation.sweeps.spec` generates.
 
     Parameters
     ----------
@@ -490,7 +490,7 @@ class BatchJob:
         ``Ts`` and the settling tolerance (m).
     spreads : dict
         The spreads the kernel reads, by their field of ``fd_job``
-        (:func:`~flatdesign.simulation.sweep.spec.job_spreads`).
+        (:func:`~flatdesign.simulation.sweeps.spec.job_spreads`).
     x0, state0, plant0, limits : arrays
         Nominal plant state, initial controller state, nominal plant
         parameters, actuator limits.
@@ -568,7 +568,7 @@ class BatchJob:
         Examples
         --------
         >>> from flatdesign.simulation.design import load_design
-        >>> from flatdesign.simulation.sweep import SweepSpec, batch_job
+        >>> from flatdesign.simulation.sweeps import SweepSpec, batch_job
         >>> job = batch_job(load_design("default"), 0, SweepSpec(duration=1.0))
         >>> out = job.run(3, 2)
         >>> out.ints[:, 0].tolist(), out.values.shape == (2, job.width)

@@ -147,11 +147,11 @@ def error_envelope_data(design, runs: int = 200, seed: int = 0, spec=None, strid
         Runs of a new sweep.
     seed : int
         Master seed of a new sweep.
-    spec : flatdesign.simulation.sweep.SweepSpec, optional
+    spec : flatdesign.simulation.sweeps.SweepSpec, optional
         Spreads of a new sweep (default: the design's).
     stride : int
         A new sweep keeps ``|e|`` and the path every ``stride`` samples.
-    result : flatdesign.simulation.sweep.SweepResult, optional
+    result : flatdesign.simulation.sweeps.SweepResult, optional
         A finished sweep run with ``keep_stride``; then ``runs``, ``seed``,
         ``spec`` and ``stride`` are not used.
 
@@ -170,12 +170,12 @@ def error_envelope_data(design, runs: int = 200, seed: int = 0, spec=None, strid
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design
-    >>> from flatdesign.simulation.sweep import SweepSpec
+    >>> from flatdesign.simulation.sweeps import SweepSpec
     >>> env = error_envelope_data(load_design("default"), runs=4, spec=SweepSpec(duration=10.0))
     >>> env.paths.shape[0], env.median.shape == env.t.shape
     (4, True)
     """
-    from flatdesign.simulation.sweep import sweep
+    from flatdesign.simulation.sweeps import sweep
     if result is None:
         result = sweep(design, runs=runs, seed=seed, spec=spec, keep_stride=stride, progress=False)
     if not result.traces:

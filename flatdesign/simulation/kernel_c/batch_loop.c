@@ -1,5 +1,5 @@
 
-/* fd_job, the job of a batch, is declared before this file by flatdesign.simulation.sweep.spec.job_declaration
+/* fd_job, the job of a batch, is declared before this file by flatdesign.simulation.sweeps.spec.job_declaration
    (generated from the spreads' table, as its ctypes side). */
 
 #define FD_SEED_MAX 9223372036854775807ULL

@@ -30,7 +30,7 @@ metrics) before it is stored; a record that is well formed but false is
 found by replaying runs (``sweep --verify K``).
 
 Both keep a bounded window of batches in flight, write each finished batch
-to the sweep's :class:`~flatdesign.simulation.sweep.records.RecordStore` at
+to the sweep's :class:`~flatdesign.simulation.sweeps.records.RecordStore` at
 once, and on an interrupt (Ctrl-C) let the running batches finish, keep
 them, and raise :class:`~flatdesign.errors.SweepInterrupted`.
 """
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
-from flatdesign.simulation.sweep.records import FRACTION_METRICS, NULLABLE_METRICS
+from flatdesign.simulation.sweeps.records import FRACTION_METRICS, NULLABLE_METRICS
 
 __all__ = ["Batch", "run_local", "run_dask", "connect", "close", "decode_batch", "SCHEDULER_TIMEOUT_S",
            "DASK_RETRIES", "NO_WORKER_TIMEOUT_S", "RESULT_DESERIALIZERS", "RESULT_TAG", "DRAW_SLACK"]
@@ -357,7 +357,7 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design
-    >>> from flatdesign.simulation.sweep import SweepSpec, batch_job
+    >>> from flatdesign.simulation.sweeps import SweepSpec, batch_job
     >>> job = batch_job(load_design("default"), 0, SweepSpec(duration=1.0))
     >>> decode_batch(job, Batch(0, 3, 2), _run_batch(job, 3, 2, None)).ints[:, 0].tolist()
     [3, 4]
@@ -373,7 +373,7 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
         name = worker() if callable(worker) else worker
         raise ParameterError(f"scheduler: batch of runs {batch.start}..{batch.start + n - 1} from {str(name)[:100]}: "
                              f"expected {expected}, got {got} (refused; see the trust model of "
-                             "flatdesign.simulation.sweep.engine)")
+                             "flatdesign.simulation.sweeps.engine)")
     if not (isinstance(payload, (tuple, list)) and len(payload) == 6 and type(payload[0]) is str
             and payload[0] == RESULT_TAG):
         refuse(f"a batch result ({RESULT_TAG!r} and 5 items)", describe(payload)[:80])
@@ -512,7 +512,7 @@ def run_dask(job, batches, store_batch, client, trace_stride=None, timeout: floa
             raise ParameterError(f"scheduler: batch of runs {batch.start}..{batch.start + batch.count - 1} from "
                                  f"{worker()[:100]}: expected a result readable as msgpack, got "
                                  f"{type(payload).__name__}: {str(payload)[:120]} (refused; see the trust model "
-                                 "of flatdesign.simulation.sweep.engine)") from None
+                                 "of flatdesign.simulation.sweeps.engine)") from None
         store_batch(batch, decode_batch(job, batch, payload, trace_stride, worker))
     try:
         fill()

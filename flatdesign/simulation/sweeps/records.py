@@ -457,7 +457,7 @@ def summarize(records, allow_empty: bool = False) -> dict:
     counts runs whose last sample is still outside the tolerance. No
     records is an error unless ``allow_empty`` (an empty chunk): then every
     statistic is ``None`` and every count 0. The numbers are those of
-    :meth:`~flatdesign.simulation.sweep.run.SweepResult.summary` for the same runs (one definition, on columns).
+    :meth:`~flatdesign.simulation.sweeps.run.SweepResult.summary` for the same runs (one definition, on columns).
 
     Examples
     --------

@@ -1,7 +1,7 @@
 """The part files of a chunked sweep: their schema, their merge and their verification (the trust boundary).
 
 A part file is what ``flatdesign sweep --chunk i/n --output FILE`` writes:
-a :meth:`~flatdesign.simulation.sweep.run.SweepResult.to_dict` with its
+a :meth:`~flatdesign.simulation.sweeps.run.SweepResult.to_dict` with its
 per-run records. :func:`load_part` reads one (a regular file of at most
 :data:`~flatdesign.files.PART_FILE_MAX_BYTES` of strict JSON),
 :func:`merge_chunks` checks every part against the schema (strict types:
@@ -32,15 +32,15 @@ from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.limits import MAX_RUNS, SEED_MAX
 from flatdesign.simulation.metrics import METRIC_NAMES
-from flatdesign.simulation.sweep.records import (
+from flatdesign.simulation.sweeps.records import (
     FRACTION_METRICS,
     NULLABLE_METRICS,
     STAT_METRICS,
     looks_like_records,
     summarize,
 )
-from flatdesign.simulation.sweep.sampling import base_design, design_fingerprint, replay, sample_run
-from flatdesign.simulation.sweep.spec import SPREADS, SweepSpec
+from flatdesign.simulation.sweeps.sampling import base_design, design_fingerprint, replay, sample_run
+from flatdesign.simulation.sweeps.spec import SPREADS, SweepSpec
 from flatdesign.validation import check_int
 
 __all__ = ["load_part", "merge_chunks", "verify_indices", "verify_record", "RECORD_DRAWS", "CHUNK_RECORD_KEYS",
@@ -286,7 +286,7 @@ def verify_record(design, spec, seed, record, where):
 
 
 def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None) -> dict:
-    """Merge chunk results (:class:`~flatdesign.simulation.sweep.run.SweepResult` or their ``to_dict()``) into one summary.
+    """Merge chunk results (:class:`~flatdesign.simulation.sweeps.run.SweepResult` or their ``to_dict()``) into one summary.
 
     Chunks must share design fingerprint, seed and ``runs_total`` and cover
     every run index exactly once (a chunk may be empty); the statistics then
@@ -338,7 +338,7 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
     Examples
     --------
     >>> from flatdesign.simulation.design import load_design
-    >>> from flatdesign.simulation.sweep import sweep
+    >>> from flatdesign.simulation.sweeps import sweep
     >>> d, spec = load_design("default"), SweepSpec(duration=5.0)
     >>> parts = [sweep(d, runs=3, seed=0, spec=spec, chunk=(i, 2), progress=False) for i in (1, 2)]
     >>> merge_chunks(parts)["runs"]

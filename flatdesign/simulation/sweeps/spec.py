@@ -282,7 +282,7 @@ def job_declaration() -> str:
     >>> print(job_declaration().splitlines()[2])
       long samples;  /* K */
     """
-    lines = ["/* The job of a batch: generated from flatdesign.simulation.sweep.spec.job_fields, as its ctypes side. */",
+    lines = ["/* The job of a batch: generated from flatdesign.simulation.sweeps.spec.job_fields, as its ctypes side. */",
              "typedef struct {"]
     for name, ctype, length, comment in job_fields():
         space = "" if ctype.endswith("*") else " "

@@ -13,7 +13,7 @@ chunking):
   ``+-parameter_mismatch`` (10 %) of the controller's value;
 * seeds for the measurement noise and the command disturbance (Fig. 12).
   Their models are the design's own when it has them (only the seed
-  changes), else Gaussian with the :class:`~flatdesign.simulation.sweep.spec.SweepSpec`'s
+  changes), else Gaussian with the :class:`~flatdesign.simulation.sweeps.spec.SweepSpec`'s
   standard deviations.
 
 Run ``k`` is therefore a :class:`~flatdesign.simulation.design.Design` of its
@@ -46,7 +46,7 @@ import numpy as np
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.limits import DEFAULT_ANGLE_NOISE_RAD, DEFAULT_POSITION_NOISE_M, SEED_MAX
 from flatdesign.simulation.metrics import tracking_metrics
-from flatdesign.simulation.sweep.spec import SPREADS, SweepSpec, check_sizes, job_spreads
+from flatdesign.simulation.sweeps.spec import SPREADS, SweepSpec, check_sizes, job_spreads
 from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["RunSample", "run_seed_sequence", "sample_run", "base_design", "run_design", "batch_job", "replay",
@@ -147,7 +147,7 @@ def base_design(design, spec):
 
 
 def _check_spread_sizes(design, spec):
-    """The spec's spreads of several values fit the plant (:func:`~flatdesign.simulation.sweep.spec.check_sizes`)."""
+    """The spec's spreads of several values fit the plant (:func:`~flatdesign.simulation.sweeps.spec.check_sizes`)."""
     plant = design.model.plant
     check_sizes({key: getattr(spec, key) for key in SPREADS}, tuple(s.name for s in plant.state),
                 len(plant.flat_output), hint=lambda row: f" ({row.flag} or [sweep] {row.key})")

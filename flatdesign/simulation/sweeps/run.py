@@ -4,14 +4,14 @@
 (:func:`parse_chunk`, :func:`chunk_indices`), explicit indices, or the
 missing ones of a records file to ``resume``), cuts them into batches of
 consecutive runs, executes each batch as one call of the compiled kernel
-(:func:`~flatdesign.simulation.sweep.sampling.batch_job`) on a thread pool
-or a Dask cluster (:mod:`flatdesign.simulation.sweep.engine`), and collects
+(:func:`~flatdesign.simulation.sweeps.sampling.batch_job`) on a thread pool
+or a Dask cluster (:mod:`flatdesign.simulation.sweeps.engine`), and collects
 the batches' records column by column into memory or a records file
-(:mod:`flatdesign.simulation.sweep.records`), which an interrupted sweep
+(:mod:`flatdesign.simulation.sweeps.records`), which an interrupted sweep
 keeps and ``resume`` continues. The records are bit-identical whichever way
 the sweep runs. Statistics are computed from the records only
 (:meth:`SweepResult.summary`), so chunks run anywhere and merged
-(:func:`~flatdesign.simulation.sweep.parts.merge_chunks`) give the same
+(:func:`~flatdesign.simulation.sweeps.parts.merge_chunks`) give the same
 numbers as one full sweep.
 
 Examples
@@ -38,17 +38,17 @@ import numpy as np
 from flatdesign.errors import OutputPathError, ParameterError, ParameterTypeError, SweepInterrupted, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.limits import MAX_RUNS, SEED_MAX, SWEEP_DEFAULT_RUNS, SWEEP_DEFAULT_SEED
-from flatdesign.simulation.sweep import engine
-from flatdesign.simulation.sweep.parts import verify_indices, verify_record
-from flatdesign.simulation.sweep.records import (
+from flatdesign.simulation.sweeps import engine
+from flatdesign.simulation.sweeps.parts import verify_indices, verify_record
+from flatdesign.simulation.sweeps.records import (
     RecordStore,
     batch_columns,
     record_dicts,
     record_layout,
     summary_of_columns,
 )
-from flatdesign.simulation.sweep.sampling import base_design, batch_job, design_fingerprint
-from flatdesign.simulation.sweep.spec import SweepSpec
+from flatdesign.simulation.sweeps.sampling import base_design, batch_job, design_fingerprint
+from flatdesign.simulation.sweeps.spec import SweepSpec
 from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["SweepResult", "sweep", "parse_chunk", "chunk_indices", "BATCH_SAMPLES", "MAX_BATCH"]
@@ -99,7 +99,7 @@ class SweepResult:
     """Per-run records of a sweep (or chunk) and how they were produced.
 
     ``store`` holds the records column by column
-    (:class:`~flatdesign.simulation.sweep.records.RecordStore`, in memory or
+    (:class:`~flatdesign.simulation.sweeps.records.RecordStore`, in memory or
     a records file); :attr:`records` gives them as dicts. ``traces``
     (optional) holds, per run, ``|e|`` and the first two flat outputs every
     ``keep_stride`` samples, on times ``trace_t``.
@@ -124,15 +124,15 @@ class SweepResult:
         return record_dicts(self.store, self.physical_keys, self.actuator_limits)
 
     def summary(self) -> dict:
-        """Statistics of these records (:func:`~flatdesign.simulation.sweep.records.summarize`), the sweep's identity and spreads.
+        """Statistics of these records (:func:`~flatdesign.simulation.sweeps.records.summarize`), identity and spreads.
 
         A chunk may hold no run (more chunks than runs): its statistics are then empty.
 
         Returns
         -------
         dict
-            :func:`~flatdesign.simulation.sweep.records.summarize`'s ``runs``, ``metrics`` (``{metric: {"median", "p95"}}``
-            over :data:`~flatdesign.simulation.sweep.records.STAT_METRICS`), ``failed_to_settle``, ``diverged`` and
+            :func:`~flatdesign.simulation.sweeps.records.summarize`'s ``runs``, ``metrics`` (``{metric: {"median", "p95"}}``
+            over :data:`~flatdesign.simulation.sweeps.records.STAT_METRICS`), ``failed_to_settle``, ``diverged`` and
             ``actuator_limit_violations``, plus ``wall_time_s``, ``seed``,
             ``design``, ``fingerprint``, ``spec`` (the spreads), ``runs_total``
             and ``chunk``.
@@ -162,9 +162,9 @@ class SweepResult:
     def verify(self, design, k: int, progress=None) -> list:
         """Replay ``k`` of the finished runs in the accurate simulator, as ``sweep --verify K`` does; their indices.
 
-        The runs are drawn from the seed (:func:`~flatdesign.simulation.sweep.parts.verify_indices` over the
+        The runs are drawn from the seed (:func:`~flatdesign.simulation.sweeps.parts.verify_indices` over the
         finished runs), so a check is reproducible; a record whose draws or
-        metrics differ from the replay's (:data:`~flatdesign.simulation.sweep.parts.VERIFY_RTOL`) is refused.
+        metrics differ from the replay's (:data:`~flatdesign.simulation.sweeps.parts.VERIFY_RTOL`) is refused.
         It detects false records among the runs it replays, e.g. from a
         cluster's worker, it does not authenticate the others.
 
@@ -260,7 +260,7 @@ def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED
           scheduler_timeout: float | None = None) -> SweepResult:
     """Run the Monte Carlo sweep (or chunk ``(i, n)`` of it) on all cores, or on a Dask cluster.
 
-    Every run executes in the compiled kernel (:func:`~flatdesign.simulation.sweep.sampling.batch_job`), in batches
+    Every run executes in the compiled kernel (:func:`~flatdesign.simulation.sweeps.sampling.batch_job`), in batches
     of consecutive runs, so the records are bit-identical whichever way the
     sweep runs: in one call, on a cluster, chunked and merged, or resumed.
 
@@ -270,7 +270,7 @@ def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED
     runs : int
         Runs in the full sweep (``N``).
     seed : int
-        Master seed; run ``k`` is reproducible alone (:func:`~flatdesign.simulation.sweep.sampling.replay`).
+        Master seed; run ``k`` is reproducible alone (:func:`~flatdesign.simulation.sweeps.sampling.replay`).
     spec : SweepSpec, optional
     chunk : tuple (i, n), optional
         Run only slice ``i`` of ``n`` (:func:`chunk_indices`), same seeds as the full sweep.
@@ -287,11 +287,11 @@ def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED
     indices : iterable of int, optional
         Explicit run indices (overrides ``chunk``).
     scheduler : str or distributed.Client, optional
-        Run the batches on a Dask cluster (:mod:`flatdesign.simulation.sweep.engine`; a client's
+        Run the batches on a Dask cluster (:mod:`flatdesign.simulation.sweeps.engine`; a client's
         scheduler gets a connection of the sweep's own, which reads results with msgpack only).
     records : path, optional
         Write the per-run records to this new file as the sweep goes
-        (:mod:`flatdesign.simulation.sweep.records`): memory stays bounded,
+        (:mod:`flatdesign.simulation.sweeps.records`): memory stays bounded,
         and an interrupted sweep keeps its finished runs.
     resume : path, optional
         Continue the records file of an interrupted sweep with the same
