@@ -89,6 +89,7 @@ seen["declared"] = "  double speed_offset;" in spec.job_declaration()
 seen["job spreads"] = spec.job_spreads(SweepSpec.from_design(back))
 names = [f[0] for f in spec.job_fields()]
 seen["layouts"] = [LAYOUT(spec.job_declaration(), names), CTYPES(spec.job_structure(), names)]
+seen["kernel revision"] = fast_kernel.kernel_revision()  # in every sweep's fingerprint
 result = sweep(back, runs=3, seed=5, spec=SweepSpec.from_design(back, duration=1.0), progress=False)
 seen["records"] = json_ready(result.records)  # NaN as null
 seen["cli exit"] = main(["sweep", "--runs", "2", "--duration", "1", "--speed-offset", "9"])
@@ -113,6 +114,8 @@ def test_a_sixth_spread_is_one_row():
     c_side, ctypes_side = seen["layouts"]
     assert c_side == ctypes_side
     assert c_side[0] == ctypes.sizeof(spec.job_structure()) + 8  # one double more than without the row
+    # another struct is another kernel: its records are never resumed or merged with these
+    assert seen["kernel revision"] != fast_kernel.kernel_revision()
     # the kernel reads every other field where it was: the same records as without the sixth spread
     from flatdesign.jsonio import json_ready
     from flatdesign.simulation.design import load_design
@@ -123,3 +126,37 @@ def test_a_sixth_spread_is_one_row():
     assert seen["cli exit"] == 2
     err = out.stderr.strip().splitlines()
     assert len(err) == 1 and "--speed-offset: expected a number in [0, 5] m/s (a test's spread), got 9" in err[0], err
+
+
+#: The sweep's modules, lowest first: each imports only those before it (the package's docstring, in this order).
+_ORDER = ("spec", "sampling", "records", "engine", "parts", "run")
+
+
+def test_the_sweeps_modules_import_only_downward_and_spec_alone_stays_light():
+    import ast
+    folder = ROOT / "flatdesign/simulation/sweeps"
+    assert sorted(p.stem for p in folder.glob("*.py") if p.stem != "__init__") == sorted(_ORDER)
+    prefix = "flatdesign.simulation.sweeps"
+    for rank, name in enumerate(_ORDER):
+        tree = ast.parse((folder / f"{name}.py").read_text())
+        for node in ast.walk(tree):  # a function's own imports count too
+            if isinstance(node, ast.ImportFrom) and node.module:  # a module's own name, or the module it is in
+                targets = [f"{node.module}.{a.name}" if a.name in _ORDER else node.module for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            for target in targets:
+                if target.startswith(prefix + "."):
+                    assert _ORDER.index(target.split(".")[3]) < rank, f"sweeps/{name}.py:{node.lineno} imports {target}"
+                assert target != prefix, f"sweeps/{name}.py:{node.lineno} imports the package's facade"
+                if name == "spec":  # below the design's loader and the kernel, which import it
+                    assert not target.startswith("flatdesign.simulation"), f"sweeps/spec.py imports {target}"
+    # the facade loads a module when one of its names is first used: the spreads alone load no orchestrator
+    code = ("import sys; import flatdesign.simulation.sweeps.spec, flatdesign.simulation.design; "
+            "print(sorted(m.rsplit('.', 1)[1] for m in sys.modules if m.startswith('flatdesign.simulation.sweeps.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert out.stdout.split() == ["['spec']"], out.stdout
+    from flatdesign.simulation import sweeps
+    assert {name: getattr(sweeps, name).__module__.rsplit(".", 1)[1] for name in ("sweep", "SweepSpec", "merge_chunks")} \
+        == {"sweep": "run", "SweepSpec": "spec", "merge_chunks": "parts"}
