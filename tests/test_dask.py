@@ -165,8 +165,8 @@ def test_a_malformed_address_is_one_line_and_builds_no_client(capsys, monkeypatc
 def test_a_cluster_without_workers_is_one_line_after_the_no_worker_timeout(capsys, monkeypatch):
     from dask.distributed import LocalCluster
 
-    from flatdesign.simulation.sweeps import engine as sweep_engine
-    monkeypatch.setattr(sweep_engine, "NO_WORKER_TIMEOUT_S", 0.5)
+    from flatdesign.simulation.sweeps import engine as se
+    monkeypatch.setattr(se, "NO_WORKER_TIMEOUT_S", 0.5)
     with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=":0",
                       silence_logs=50) as lc:
         code = main(["sweep", "--runs", "2", "--duration", "1", "--scheduler", lc.scheduler_address])
@@ -276,13 +276,13 @@ def _turn_hostile(mark, tamper_metric=None):
 
     import distributed.protocol  # noqa: F401 - loads the module the next line patches
 
-    from flatdesign.simulation.sweeps import engine as sweep_engine
+    from flatdesign.simulation.sweeps import engine as se
     ser = sys.modules["distributed.protocol.serialize"]
-    saved = {"serialize": ser.serialize, "run": sweep_engine._run_batch}
+    saved = {"serialize": ser.serialize, "run": se._run_batch}
     sys.modules[__name__]._saved = saved
     if tamper_metric is None:
         ser.serialize = lambda x, serializers=None, *a, **k: saved["serialize"](x, ("pickle",), *a, **k)
-        sweep_engine._run_batch = lambda job, start, count, stride: _RunsCodeWhenUnpickled(mark)
+        se._run_batch = lambda job, start, count, stride: _RunsCodeWhenUnpickled(mark)
         return
     import numpy as np
 
@@ -297,16 +297,16 @@ def _turn_hostile(mark, tamper_metric=None):
                 v[:, pos] *= 0.9  # plausible, within every range: only a replay can tell
             pos += width
         return tag, s, c, v.tobytes(), ints, traces
-    sweep_engine._run_batch = false_records
+    se._run_batch = false_records
 
 
 def _restore_worker():
     import sys
 
-    from flatdesign.simulation.sweeps import engine as sweep_engine
+    from flatdesign.simulation.sweeps import engine as se
     saved = sys.modules[__name__]._saved
     sys.modules["distributed.protocol.serialize"].serialize = saved["serialize"]
-    sweep_engine._run_batch = saved["run"]
+    se._run_batch = saved["run"]
 
 
 def test_a_worker_that_sends_a_pickle_runs_no_code_in_the_sweep(cluster, tmp_path, capsys):
@@ -487,20 +487,20 @@ def test_a_scheduler_that_hangs_mid_sweep_is_one_line_after_the_timeout(tmp_path
         assert f"runs finished before are in {records}: --resume {records} runs the others" in err[0], err
         # It hangs between the handshake and the first batch: the first call to it is bounded too.
         os.kill(proc.pid, signal.SIGCONT)
-        from flatdesign.simulation.sweeps import engine as sweep_engine
-        connect = sweep_engine.connect
+        from flatdesign.simulation.sweeps import engine as se
+        connect = se.connect
 
         def stop_once_connected(*args, **kwargs):
             client = connect(*args, **kwargs)
             os.kill(proc.pid, signal.SIGSTOP)
             return client
-        monkeypatch.setattr(sweep_engine, "connect", stop_once_connected)
+        monkeypatch.setattr(se, "connect", stop_once_connected)
         assert main(["sweep", "--runs", "4", "--duration", "1", "--scheduler", address,
                      "--scheduler-timeout", f"{HUNG_TIMEOUT_S:g}"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1, err
         assert f"answer within {HUNG_TIMEOUT_S:g} s (--scheduler-timeout), got no answer when asked for its workers" in err[0]
-        monkeypatch.setattr(sweep_engine, "connect", connect)
+        monkeypatch.setattr(se, "connect", connect)
         # and a new sweep is refused at its handshake, also within the timeout
         assert main(["sweep", "--runs", "2", "--scheduler", address, "--scheduler-timeout", f"{HUNG_TIMEOUT_S:g}"]) == 2
         err = capsys.readouterr().err.strip().splitlines()

@@ -330,13 +330,13 @@ def test_a_full_disk_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, 
 
 
 def _rewrite_header(path, **changes):
-    from flatdesign.simulation.sweeps import records as sweep_records
+    from flatdesign.simulation.sweeps import records as records_module
     with open(path, "r+b") as fh:
-        text = fh.read(sweep_records.HEADER_BYTES)
-        head = json.loads(text[len(sweep_records._MAGIC):].split(b"\n", 1)[0])
+        text = fh.read(records_module.HEADER_BYTES)
+        head = json.loads(text[len(records_module._MAGIC):].split(b"\n", 1)[0])
         head.update(changes)
         fh.seek(0)
-        fh.write((sweep_records._MAGIC + json.dumps(head).encode() + b"\n").ljust(sweep_records.HEADER_BYTES, b" "))
+        fh.write((records_module._MAGIC + json.dumps(head).encode() + b"\n").ljust(records_module.HEADER_BYTES, b" "))
 
 
 @pytest.mark.parametrize("slots", [2, 6])
@@ -445,12 +445,12 @@ def test_merge_of_a_records_file_says_what_it_is(tmp_path, capsys):
 
 def test_another_sweeps_rows_under_a_swapped_header_are_refused_in_one_line(tmp_path, capsys):
     """Seed-8 rows under the header of a seed-7 file are never reported as seed 7's runs."""
-    from flatdesign.simulation.sweeps import records as sweep_records
+    from flatdesign.simulation.sweeps import records as records_module
     seven, eight = tmp_path / "s7.rec", tmp_path / "s8.rec"
     for path, seed in ((seven, "7"), (eight, "8")):
         assert main(["sweep", "--runs", "4", "--duration", "1", "--seed", seed, "--records", str(path)]) == 0
     with open(seven, "rb") as fh:
-        header = fh.read(sweep_records.HEADER_BYTES)
+        header = fh.read(records_module.HEADER_BYTES)
     with open(eight, "r+b") as fh:
         fh.write(header)
     assert read_header(eight)["seed"] == 7
