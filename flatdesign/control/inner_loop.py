@@ -48,6 +48,7 @@ import casadi as ca
 import numpy as np
 
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
+from flatdesign.memo import Memo
 from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.derivation import cached_symbolic, derive_model
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
@@ -56,11 +57,11 @@ from flatdesign.validation import check_real
 
 __all__ = ["InnerLoop", "inner_loop"]
 
-_CACHE: dict = {}
+_INNER_LOOPS = Memo("inner loop")
 
 
 def inner_loop(model: PlantModel) -> InnerLoop:
-    """The :class:`InnerLoop` of ``model``, built once per model and process.
+    """The :class:`InnerLoop` of ``model``, built once per live model.
 
     Parameters
     ----------
@@ -85,11 +86,7 @@ def inner_loop(model: PlantModel) -> InnerLoop:
     >>> inner_loop(model) is inner_loop(model), inner_loop(model).state_names
     (True, ('p_x', 'p_y', 'theta'))
     """
-    cached = _CACHE.get(id(model))
-    if cached is None or cached.model is not model:
-        cached = InnerLoop(model)
-        _CACHE[id(model)] = cached
-    return cached
+    return _INNER_LOOPS.get(model, lambda: InnerLoop(model))
 
 
 class InnerLoop:

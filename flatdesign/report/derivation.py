@@ -16,6 +16,7 @@ import sympy as sp
 
 from flatdesign import registry
 from flatdesign.errors import FlatdesignError
+from flatdesign.memo import Memo
 from flatdesign.symbolic import proofs
 from flatdesign.symbolic.casadi_bridge import make_function
 from flatdesign.symbolic.derivation import Derivation, derive_model
@@ -122,20 +123,16 @@ def casadi_consistency(plant=None, samples: int = 64, seed: int = 0) -> bool:
     return True
 
 
-_VERIFIED: dict = {}
+_VERIFIED = Memo("proofs")
 
 
 def verified_proofs(D: Derivation) -> dict:
-    """:func:`flatdesign.symbolic.proofs.verify` of ``D``, once per derivation and process.
+    """:func:`flatdesign.symbolic.proofs.verify` of ``D``, once per live derivation.
 
     Derivations are frozen and each plant's is computed once per process, so
     the CLI and the report share one run of the proofs.
     """
-    cached = _VERIFIED.get(id(D))
-    if cached is None or cached[0] is not D:
-        cached = (D, proofs.verify(D))
-        _VERIFIED[id(D)] = cached
-    return cached[1]
+    return _VERIFIED.get(D, lambda: proofs.verify(D))
 
 
 def _domain_text(chart) -> str:

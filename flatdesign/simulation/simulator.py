@@ -46,6 +46,7 @@ import numpy as np
 from flatdesign.control.controller import SampledController, outer_loop_command, step_function_outputs
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
+from flatdesign.memo import Memo
 from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function",
@@ -106,7 +107,7 @@ class SimulationResult:
         return self.prolongation[:, 0]
 
 
-_PLANT_STEPS: dict = {}
+_PLANT_STEPS = Memo("plant step")
 
 
 #: RK4 steps per sample for a plant without a closed-form held-input flow.
@@ -137,7 +138,7 @@ def plant_step_function(model, sample_time: float | None, substeps: int | None =
     as an input instead (for a free final time, e.g.
     :mod:`flatdesign.simulation.min_time`): ``fd_plant_step_variable(x, act,
     params, period) -> x_next``, ``period`` being the whole held interval.
-    Built once per (model, sample time, substeps).
+    Built once per live model, sample time and substeps.
 
     Parameters
     ----------
@@ -158,14 +159,15 @@ def plant_step_function(model, sample_time: float | None, substeps: int | None =
     >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16, 6.67])).ravel()]
     [0.0033, 0.0, 0.0]
     """
-    variable = sample_time is None
-    if not variable:
+    if sample_time is not None:
         sample_time = check_real("sample_time", sample_time, "s", positive=True)
     substeps = check_substeps(substeps)
-    key = (id(model), sample_time, substeps)
-    cached = _PLANT_STEPS.get(key)
-    if cached is not None and cached[0] is model:
-        return cached[1]
+    return _PLANT_STEPS.get(model, lambda: _plant_step(model, sample_time, substeps), extra=(sample_time, substeps))
+
+
+def _plant_step(model, sample_time, substeps) -> ca.Function:
+    """:func:`plant_step_function` built anew (its arguments checked)."""
+    variable = sample_time is None
     loop = inner_loop(model)
     x = ca.SX.sym("x", len(loop.plant_states))
     act = ca.SX.sym("act", len(loop.actuators))
@@ -186,12 +188,9 @@ def plant_step_function(model, sample_time: float | None, substeps: int | None =
             k4 = f(z + h * k3, act, params)
             z = z + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
     if variable:
-        out = ca.Function("fd_plant_step_variable", [x, act, params, period], [z],
-                          ["x", "act", "params", "period"], ["x_next"])
-    else:
-        out = ca.Function("fd_plant_step", [x, act, params], [z], ["x", "act", "params"], ["x_next"])
-    _PLANT_STEPS[key] = (model, out)
-    return out
+        return ca.Function("fd_plant_step_variable", [x, act, params, period], [z],
+                           ["x", "act", "params", "period"], ["x_next"])
+    return ca.Function("fd_plant_step", [x, act, params], [z], ["x", "act", "params"], ["x_next"])
 
 
 class CasadiStepController:

@@ -26,6 +26,7 @@ from functools import cached_property
 import sympy as sp
 
 from flatdesign.errors import PlantDescriptionError
+from flatdesign.memo import Memo, pickled_state
 from flatdesign.symbolic.plant import FlatPlant, jet_symbol
 
 
@@ -84,6 +85,10 @@ class Derivation:
     # The plant's held-input flow in actuator inputs (the plant inputs when there is no actuator
     # model), not simplified: simplify would rewrite sinc into a quotient that cancels badly. () without one.
     actuated_flow: tuple = ()
+
+    def __getstate__(self):
+        # A pickle of a derivation (also the cache key of its held-flow proof) leaves out what a Memo holds.
+        return pickled_state(self)
 
     @property
     def parameters(self):
@@ -309,11 +314,11 @@ def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inver
                      dict(chart.intervals))
 
 
-_MODEL_DERIVATIONS: dict = {}
+_MODEL_DERIVATIONS = Memo("derivation")
 
 
 def derive_model(model) -> Derivation:
-    """:func:`derive` of a :class:`~flatdesign.symbolic.plant.PlantModel`'s plant, once per model and process.
+    """:func:`derive` of a :class:`~flatdesign.symbolic.plant.PlantModel`'s plant, once per live model.
 
     Every stage takes a model's derivation from here, so the same model is derived once
     (and, through the package's cache of results, once per code version).
@@ -335,12 +340,7 @@ def derive_model(model) -> Derivation:
     >>> derive_model(model) is derive_model(model)
     True
     """
-    key = id(model)
-    cached = _MODEL_DERIVATIONS.get(key)
-    if cached is None or cached[0] is not model:
-        cached = (model, _derive_cached(model.plant, model.command_names))
-        _MODEL_DERIVATIONS[key] = cached
-    return cached[1]
+    return _MODEL_DERIVATIONS.get(model, lambda: _derive_cached(model.plant, model.command_names))
 
 
 def _derive_cached(plant, command_names) -> Derivation:
