@@ -1,7 +1,7 @@
 """The layout shows the split: stages import only downward, no module imports itself back, no plant is named.
 
 Stages, lowest first (README "Architecture"): the utilities (errors, validation, files, jsonio, limits, memo,
-compile_cache), symbolic (description, derivation, proofs, CasADi), the plant registry, control,
+facade, compile_cache), symbolic (description, derivation, proofs, CasADi), the plant registry, control,
 simulation, export, report, and the command line. The plants (flatdesign/plants/) are leaves above
 them all: they describe themselves with the stages below, and nothing imports them but the
 registry, by dotted path. Every import counts, a function's own included.
@@ -16,7 +16,8 @@ import pytest
 from flatdesign import registry
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "flatdesign"
-UTILITIES = {"errors", "validation", "files", "jsonio", "limits", "memo", "compile_cache", "__init__", "__version__"}
+UTILITIES = {"errors", "validation", "files", "jsonio", "limits", "memo", "facade", "compile_cache", "__init__",
+             "__version__"}
 LAYERS = {"symbolic": 1, "registry": 2, "control": 3, "simulation": 4, "export": 5, "report": 6, "commands": 7,
           "cli": 7, "__main__": 7}
 PLANTS_LAYER = 8  # leaves: above every stage, imported by none
