@@ -1,3 +1,5 @@
+"""``python -m flatdesign``: the command line, :func:`flatdesign.cli.main`; its exit status is the command's."""
+
 import sys
 
 from flatdesign.cli import main

@@ -1,4 +1,9 @@
-"""``flatdesign derive``: the symbolic derivation of a plant and its proofs."""
+"""``flatdesign derive``: the symbolic derivation of a plant and its proofs.
+
+Prints :func:`flatdesign.report.derivation.derivation_summary` of the plant
+(``--json``: as one JSON object). Exit 0 when every proof is proved and the
+plant's CasADi functions agree with SymPy, 1 otherwise, 2 for an unknown plant.
+"""
 
 import json
 

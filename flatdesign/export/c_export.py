@@ -1,4 +1,4 @@
-"""Export a design's sampled controller to dependency-free C99, for any plant (issues 5, 10, 12).
+"""Export a design's sampled controller to dependency-free C99, for any plant.
 
 The control law is never written by hand: CasADi's code generator runs on
 :func:`flatdesign.control.controller.controller_step_function` with the design's

@@ -122,7 +122,7 @@ def run_builtin_designs(names=None, duration: float | None = None) -> dict:
     return {n: run_design(n, n, duration) for n in (names or BUILTIN_DESIGNS)}
 
 
-#: Runs of the report's sweep per design (issue: "a sweep of at least 200 runs").
+#: Runs of the report's sweep per design: the report shows a sweep of at least 200 runs.
 SWEEP_RUNS = 200
 #: The report's sweep runs ``SWEEP_SETTLING_FACTOR`` times the nominal settling time, at least
 #: ``SWEEP_MIN_DURATION_S`` and at most the design's duration: long enough for the perturbed runs

@@ -255,7 +255,7 @@ class OuterLoopSpec:
     ... + k_{r-1} s^{r-1}) - ki/s``; ``poles`` -> every error pole at
     ``-pole`` (``integral = true`` adds an integrator and one more pole).
     ``order`` is the plant's relative degree ``r`` (set by the design).
-    ``guard_floor`` (legacy name ``u_min``) overrides the plant's singularity
+    ``guard_floor`` (also read as ``u_min``) overrides the plant's singularity
     guard floor; ``direction`` (+1/-1) is the guard's sign at zero (``None``:
     the sign of the initial guarded quantity). ``max_measurement_jump`` is the
     margin of the plausibility check (m), ``speed_bound`` its flat-output

@@ -37,10 +37,9 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     disturbance_std = 0.02               # command disturbance per channel (used if the design has none)
     duration = 200.0                     # s per run (default: the design's duration)
 
-A design without a ``[plant]`` table but with an older table a plant claims
+A design without a ``[plant]`` table but with a table a plant claims
 (``hooks["legacy_tables"]``: the article's robot claims ``[robot]``, with its
-wheel radius, track width and wheel-speed limit) is that plant, as designs
-were written before plants had names.
+wheel radius, track width and wheel-speed limit) is that plant.
 
 :func:`load_design` reads a file path or a built-in name (the file's bytes
 and text come from :mod:`flatdesign.simulation.design_file`, which also
