@@ -20,10 +20,12 @@ This module imports only :mod:`importlib`.
 
 Examples
 --------
->>> getattr_, dir_, all_ = lazy_names("flatdesign", {"describe": "flatdesign.errors:describe"})
->>> all_, "describe" in dir_()
-(['describe'], True)
->>> getattr_("describe") is __import__("flatdesign.errors").errors.describe
+>>> import flatdesign.simulation as simulation
+>>> "load_design" in simulation.__all__ and "load_design" in dir(simulation)
+True
+>>> from flatdesign.simulation import load_design
+>>> from flatdesign.simulation.design import load_design as the_same
+>>> load_design is the_same
 True
 """
 
