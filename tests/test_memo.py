@@ -148,6 +148,38 @@ def test_threads_asking_at_once_compute_once():
     assert all(r is results[0] for r in results)
 
 
+def test_two_threads_attaching_a_keys_first_entry_at_once_share_one():
+    """Both threads find no entry, then attach one: the second must take the first's, not replace it."""
+    barrier = threading.Barrier(2, timeout=10)
+
+    class RacingDict(dict):
+        """A key's ``__dict__`` whose first two look-ups of the entry both happen before either attaches one."""
+
+        first_lookups = 0
+
+        def get(self, name, default=None):
+            found = super().get(name, default)
+            if name == memo.ENTRY and RacingDict.first_lookups < 2:
+                RacingDict.first_lookups += 1
+                barrier.wait()  # each thread has read "no entry" before either goes on
+            return found
+
+    key, calls, results = Key(), [], []
+    key.__dict__ = RacingDict()
+    memo_ = Memo("raced")
+
+    def ask():
+        results.append(memo_.get(key, lambda: calls.append(1) or object()))
+
+    threads = [threading.Thread(target=ask) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert RacingDict.first_lookups == 2
+    assert len(calls) == 1 and results[0] is results[1]
+
+
 def test_threads_deriving_one_new_model_get_one_derivation(monkeypatch):
     calls = _counting(monkeypatch, symbolic_derivation, "_derive_cached")
     model, barrier, results = _fresh_model(), threading.Barrier(THREADS), []
