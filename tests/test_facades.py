@@ -81,9 +81,14 @@ def test_importing_a_face_imports_no_heavy_library_until_a_name_is_used(facade):
     assert after, f"{facade}.{name} loaded no heavy library: the check above would see nothing either"
 
 
-def test_a_submodule_is_still_imported_by_from_import():
-    from flatdesign.simulation import design
-    assert design is importlib.import_module("flatdesign.simulation.design")
+@pytest.mark.parametrize("facade", FACADES)
+def test_a_submodule_is_still_imported_by_from_import(facade):
+    """In a fresh process, where the submodule is not imported yet: the face answers AttributeError, then the import runs."""
+    folder = pathlib.Path(importlib.import_module(facade).__file__).parent
+    submodule = sorted(info.name for info in pkgutil.iter_modules([str(folder)]))[0]
+    code = f"from {facade} import {submodule}\nprint({submodule}.__name__)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == f"{facade}.{submodule}"
 
 
 def test_a_malformed_table_entry_is_refused():
