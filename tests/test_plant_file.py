@@ -126,7 +126,7 @@ def test_a_design_with_a_plant_file_round_trips_through_the_writer(folder):
 
 def test_an_edited_plant_file_is_another_sweep(folder):
     """The file's bytes are part of the fingerprint: records of the old file are not resumed by the new one."""
-    from flatdesign.simulation import monte_carlo as mc
+    from flatdesign.simulation import sweeps as mc
     from flatdesign.simulation.design import load_design
     spec = mc.SweepSpec(duration=2.0)
     before = mc.design_fingerprint(load_design(str(folder / "puck.toml")), spec)
@@ -231,7 +231,7 @@ def test_dask_workers_run_a_plant_file_they_never_saw(folder):
     pytest.importorskip("distributed")
     from dask.distributed import LocalCluster
 
-    from flatdesign.simulation import monte_carlo as mc
+    from flatdesign.simulation import sweeps as mc
     from flatdesign.simulation.design import load_design
     design = load_design(str(folder / "puck.toml"))
     spec = mc.SweepSpec(duration=3.0)

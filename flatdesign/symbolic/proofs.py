@@ -50,6 +50,7 @@ import numpy as np
 import sympy as sp
 
 from flatdesign.errors import PlantTypeError
+from flatdesign.memo import Memo
 from flatdesign.symbolic.derivation import Derivation, cached_symbolic
 from flatdesign.symbolic.plant import jet_symbol
 
@@ -827,9 +828,13 @@ def verify(D: Derivation) -> dict:
 def verified(D: Derivation) -> dict:
     """:func:`verify` of ``D``, kept in the package's cache of results (the proofs are deterministic).
 
-    What the export gate and ``derive`` read: one run of the proofs per derivation and code.
+    What the export gate, ``derive`` and the report read: one run of the proofs per live
+    derivation in a process (:mod:`flatdesign.memo`), and per derivation and code on disk.
     """
-    return cached_symbolic("proofs", D, lambda: verify(D), dict)
+    return _VERIFIED.get(D, lambda: cached_symbolic("proofs", D, lambda: verify(D), dict))
+
+
+_VERIFIED = Memo("proofs")
 
 
 def unproved_text(results: dict) -> list:
