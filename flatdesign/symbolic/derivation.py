@@ -235,7 +235,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
     det = sp.simplify(M.det())
     if det == 0:
         # Not "the output is not flat": a flat output often needs an input transformation or another
-        # prolongation first (a car's speed and curvature, a thrust prolonged twice).
+        # prolongation first (a speed and a curvature, a thrust prolonged twice).
         rank = M.rank(simplify=True)
         seen = {str(wi) for j, wi in enumerate(system.inputs) if any(e != 0 for e in M[:, j])}
         raise PlantDescriptionError(
