@@ -80,6 +80,7 @@ from flatdesign.simulation.sweeps.spec import SPREADS, add_spread_arguments, fla
 from flatdesign.validation import check_int
 
 NAME = "sweep"
+PLANT_FILE = True
 HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and disturbance; "
         "median and 95th percentile of the tracking metrics.")
 
