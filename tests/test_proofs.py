@@ -9,7 +9,7 @@ from flatdesign import registry
 from flatdesign.plants import car, ddwmr, ddwmr_dynamic
 from flatdesign.plants.ddwmr import article
 from flatdesign.report.derivation import verified_proofs
-from flatdesign.symbolic import proofs
+from flatdesign.symbolic import identities, proofs
 from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import jet_symbol
 
@@ -156,7 +156,7 @@ def test_a_true_identity_sympy_cannot_reduce_is_not_proved():
 
 def test_a_simplifier_that_gives_up_leaves_everything_not_proved(monkeypatch):
     """Every identity of the car's Condition 2 is true: a simplifier that gives up must not make one "refuted"."""
-    monkeypatch.setattr(proofs, "proving_strategy",
+    monkeypatch.setattr(identities, "proving_strategy",
                         lambda lhs, rhs: "as written" if sp.sympify(lhs) - sp.sympify(rhs) == 0 else None)
     result = proofs.condition2(car.derivation())
     assert result.status == proofs.NOT_PROVED and not result.holds and result.counterexample is None
