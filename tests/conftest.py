@@ -19,6 +19,21 @@ def dynamic_derivation():
     from flatdesign.plants import ddwmr_dynamic
     return ddwmr_dynamic.derivation()
 
+
+@pytest.fixture
+def replace_extras(monkeypatch):
+    """``replace_extras(model, **fields)``: the model's ``PlantExtras`` with those fields replaced, for one test.
+
+    ``PlantModel`` and ``PlantExtras`` are frozen: the new extras (validated like any) go into the
+    model's instance dictionary, and monkeypatch puts the old ones back after the test.
+    """
+    import dataclasses
+
+    def replace(model, **fields):
+        monkeypatch.setitem(vars(model), "extras", dataclasses.replace(model.extras, **fields))
+    return replace
+
+
 # Notebooks executed by nbmake inherit this: the interactive notebook falls back to static plots.
 os.environ.setdefault("FLATDESIGN_HEADLESS", "1")
 

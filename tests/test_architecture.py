@@ -1,5 +1,8 @@
 """The layout shows the split: stages import only downward, no module imports itself back, no plant is named.
 
+Generic modules also speak no plant's vocabulary: the DDWMR's words (``wheel``, ``pose``) are its own,
+the stages say states, actuators and prolongation states.
+
 Stages, lowest first (README "Architecture"): the utilities (errors, validation, files, jsonio, limits,
 compile_cache), symbolic (description, derivation, proofs, CasADi), the plant registry, control,
 simulation, export, report, and the command line. The plants (flatdesign/plants/) are leaves above
@@ -8,8 +11,10 @@ registry, by dotted path. Every import counts, a function's own included.
 """
 
 import ast
+import io
 import pathlib
 import re
+import tokenize
 
 import pytest
 
@@ -22,6 +27,11 @@ LAYERS = {"symbolic": 1, "registry": 2, "control": 3, "simulation": 4, "export":
 PLANTS_LAYER = 8  # leaves: above every stage, imported by none
 #: The built-in plants' names, as words: ``car`` and ``ddwmr``, also ``ddwmr_dynamic`` or ``ddwmr_article``.
 PLANT_NAMES = re.compile(r"\b(?:" + "|".join(map(re.escape, registry.BUILTIN_PLANTS)) + r")(?:_\w+)?\b", re.IGNORECASE)
+
+#: The DDWMR's words, as whole words in any case (``grep -iw``): never in a generic module's text.
+PLANT_VOCABULARY = re.compile(r"\b(?:wheels?|poses?)\b", re.IGNORECASE)
+#: ... nor as a part of an identifier (``python_wheels``, ``pose0``), split at ``_`` and digits.
+VOCABULARY_PARTS = {"wheel", "wheels", "pose", "poses"}
 
 
 def _module_name(path: pathlib.Path) -> str:
@@ -129,6 +139,32 @@ def test_no_plant_is_named_in_a_generic_module(path, module):
     hits = [f"{i}: {line.strip()}" for i, line in enumerate(path.read_text().splitlines(), 1)
             if PLANT_NAMES.search(line) and module != "flatdesign.registry"]
     assert not hits, f"{module} names a plant:\n" + "\n".join(hits[:10])
+
+
+def _vocabulary(text: str) -> list:
+    """``line: text`` of every DDWMR word in ``text``: in prose, comments and strings, or in an identifier."""
+    hits = [f"{i}: {line.strip()}" for i, line in enumerate(text.splitlines(), 1) if PLANT_VOCABULARY.search(line)]
+    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
+        if tok.type == tokenize.NAME and VOCABULARY_PARTS & set(re.split(r"[_\d]+", tok.string.lower())):
+            hits.append(f"{tok.start[0]}: identifier {tok.string}")
+    return hits
+
+
+@pytest.mark.parametrize("path, module", list(_generic_modules()), ids=lambda v: str(v)[-40:])
+def test_no_plant_vocabulary_in_a_generic_module(path, module):
+    hits = _vocabulary(path.read_text())
+    assert not hits, f"{module} speaks the DDWMR's words (say state, actuator, prolongation):\n" + "\n".join(hits[:10])
+
+
+@pytest.mark.parametrize("text", ['"""Older name of states (poses of a robot)."""', "# the Wheel speeds",
+                                  "x = result.pose", "python_wheels = 1", "s.pose0", "def wheel_speed(): pass"])
+def test_the_vocabulary_check_sees_each_form(text):
+    assert _vocabulary(text + "\n")
+
+
+def test_the_vocabulary_check_leaves_other_words_alone():
+    assert not _vocabulary('"""The purpose: compose, transpose, a wheelbase, wheel_radius in a string."""\n'
+                           'states = actuators = {"wheel_radius": 1}\n')
 
 
 def test_each_plant_is_found_by_its_name_and_the_plants_hold_only_plants():

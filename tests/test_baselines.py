@@ -23,7 +23,7 @@ def test_baseline_tracks_near_reference(default, name):
     d = dataclasses.replace(default, duration=30.0)
     res = simulate(d, make_baseline(name, d))
     assert res.error_norm[-1] < 1e-3
-    assert np.max(np.abs(res.wheels)) <= d.robot.wheel_speed_max * (1 + 1e-12)
+    assert np.max(np.abs(res.actuators)) <= d.robot.wheel_speed_max * (1 + 1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -91,6 +91,6 @@ def test_baselines_follow_the_step_interface_and_bad_input_rule(default, name):
     dist[100, 1] = 1e308  # only the feedforward baseline reads the disturbance
     fast = simulate(d, ctrl, disturbance=dist)
     slow = simulate(d, ctrl, disturbance=dist, fast=False)
-    assert np.array_equal(fast.wheels, slow.wheels) and np.array_equal(fast.pose, slow.pose)
+    assert np.array_equal(fast.actuators, slow.actuators) and np.array_equal(fast.state, slow.state)
     if name == "feedforward":
-        assert np.array_equal(fast.wheels[100], [0.0, 0.0])
+        assert np.array_equal(fast.actuators[100], [0.0, 0.0])

@@ -206,7 +206,7 @@ def test_sanitizer_replay_of_huge_finite_inputs(name, python_runs, sanitized_rep
     design = SCENARIOS[name]
     py = python_runs[name]
     dist = design.disturbance.samples(py.t, design.controller.sample_time)
-    clean = np.column_stack([py.pose, py.ref, dist])
+    clean = np.column_stack([py.state, py.ref, dist])
     wild_at = [1000, 2000, 2500]
     rows = np.insert(clean, wild_at, clean[wild_at], axis=0)  # extra rows, shifted by the earlier inserts
     wild = np.array(wild_at) + np.arange(len(wild_at))

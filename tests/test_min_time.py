@@ -37,7 +37,7 @@ def test_straight_line_catch_up_has_the_analytic_time(design, gap, v_ref):
     assert res.solver_status == "Solve_Succeeded"
     assert res.min_time_s == pytest.approx(gap / (v_max - v_ref), rel=1e-6)
     assert res.terminal_residual < 1e-8
-    assert np.all(np.abs(res.wheels) <= design.plant.wheel_speed_max * (1 + 1e-8))
+    assert np.all(np.abs(res.actuators) <= design.plant.wheel_speed_max * (1 + 1e-8))
 
 
 def test_default_design_bound_matches_the_analytic_minimum(design):
@@ -61,10 +61,10 @@ def test_bound_does_not_depend_on_the_gains():
     assert paper["min_time_s"] == pytest.approx(3.9657, abs=ANALYTIC_TOL_S)
 
 
-def test_every_start_is_gain_independent_but_the_first(design, monkeypatch):
+def test_every_start_is_gain_independent_but_the_first(design, replace_extras):
     """Without the analytic path, the pole-placement starts (independent of the gains) still reach T*."""
     from flatdesign.plants import ddwmr
-    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")
+    replace_extras(ddwmr.MODEL, analytic_min_time=None)
     res = min_time.minimum_time(load_design("paper"), intervals=40)
     names = [name for name, _, _ in res.starts]
     assert names[0] == "design's closed loop" and any("pole placement" in n for n in names)
@@ -74,8 +74,8 @@ def test_every_start_is_gain_independent_but_the_first(design, monkeypatch):
 def test_min_time_data_and_plot(design):
     data = min_time.min_time_data(design, intervals=20)
     summary = data.summary
-    assert data.optimal_poses.shape == (22, 3) and data.optimal_wheels.shape == (21, 2)
-    assert np.allclose(data.optimal_poses[0], design.initial.pose)
+    assert data.optimal_states.shape == (22, 3) and data.optimal_actuators.shape == (21, 2)
+    assert np.allclose(data.optimal_states[0], design.initial.pose)
     from flatdesign.report.min_time_figures import min_time_plot
     min_time_plot(data)
     # one settling definition (metrics.tracking_metrics) and one ratio (bound_summary's)
@@ -92,14 +92,14 @@ def test_bound_reaches_the_issue_goal(design):
     assert summary["settling_ratio"] <= 1.5
 
 
-def test_no_start_beats_the_proved_lower_bound(design, monkeypatch):
+def test_no_start_beats_the_proved_lower_bound(design, replace_extras):
     """Every converged start is feasible, so none may end below the effort bound of the DDWMR;
     with the analytic path as a start, every grid reaches that global minimum (N -> 2N nests)."""
     from flatdesign.plants import ddwmr
     lower = ddwmr.analytic_min_time(design)["lower_bound_s"]
     on_grid = [min_time.minimum_time(design, intervals=n).min_time_s for n in (10, 20)]
     assert on_grid[1] <= on_grid[0] + 1e-9 and on_grid[0] == pytest.approx(lower, abs=1e-8)
-    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")
+    replace_extras(ddwmr.MODEL, analytic_min_time=None)
     res = min_time.minimum_time(design, intervals=10)
     for name, T, converged in res.starts:
         if converged:
@@ -117,9 +117,9 @@ def test_shooting_reuses_the_simulator_rk4(design):
     assert np.array_equal(np.array(shoot(*args, 0.01)), np.array(fixed(*args, design.plant.vector)))  # bit for bit
 
 
-def test_unfinished_taylor_loop_is_flagged(design, monkeypatch, capsys):
+def test_unfinished_taylor_loop_is_flagged(design, monkeypatch, capsys, replace_extras):
     from flatdesign.plants import ddwmr
-    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")  # its start sits at T* already
+    replace_extras(ddwmr.MODEL, analytic_min_time=None)  # its start sits at T* already
     res = min_time.minimum_time(design, intervals=20, max_iter=1)  # curved reference: one expansion is not exact
     assert res.converged is False and res.iterations == 1 and res.terminal_residual > 1e-8
     real = min_time.minimum_time
@@ -154,9 +154,9 @@ def test_ipopt_failure_is_one_line(monkeypatch, capsys):
         min_time.minimum_time(load_design("default"), intervals=20)
 
 
-def test_a_failing_start_is_flagged_and_another_wins(design, monkeypatch):
+def test_a_failing_start_is_flagged_and_another_wins(design, monkeypatch, replace_extras):
     from flatdesign.plants import ddwmr
-    monkeypatch.delitem(ddwmr.MODEL.hooks, "analytic_min_time")
+    replace_extras(ddwmr.MODEL, analytic_min_time=None)
     _failing_solve(monkeypatch, (2,))  # the first start's second expansion fails
     res = min_time.minimum_time(design, intervals=20)
     assert res.starts[0][2] is False  # flagged

@@ -34,8 +34,8 @@ def test_kernel_matches_accurate_simulator(design):
                                 d.initial.prolongation(), d.noise.samples(runner.t.size),
                                 d.disturbance.samples(runner.t, 0.01))
         assert sample.plant != {k: design.plant.values[k] for k in sample.plant}  # a mismatched plant
-        assert np.array_equal(out.poses[:-1], res.pose)
-        assert np.array_equal(out.wheels, res.wheels)
+        assert np.array_equal(out.states[:-1], res.state)
+        assert np.array_equal(out.actuators, res.actuators)
         assert np.array_equal(out.flags > 0.5, res.flags)
 
 
@@ -73,7 +73,7 @@ def test_seeds_deterministic_and_independent_of_sweep_size(design):
     assert np.array_equal(a, b)
     x, y, th = design.initial.pose
     samples = [mc.sample_run(design, 0, k) for k in range(200)]
-    offsets = np.array([[s.pose0[0] - x, s.pose0[1] - y, s.pose0[2] - th] for s in samples])
+    offsets = np.array([[s.initial_state[0] - x, s.initial_state[1] - y, s.initial_state[2] - th] for s in samples])
     factors = np.array([[s.plant["wheel_radius"] / 0.033, s.plant["track_width"] / 0.16] for s in samples]) - 1
     assert np.all(np.hypot(offsets[:, 0], offsets[:, 1]) <= 0.3) and np.all(np.abs(offsets[:, 2]) <= 0.5)
     assert np.all(np.abs(factors) <= 0.1) and set(samples[0].plant) == {"wheel_radius", "track_width"}
@@ -248,9 +248,9 @@ def test_kernel_applies_the_bad_input_rule_like_the_simulator(design):
     out = kernel.run(d.reference_vector(t), d.initial.plant_state(), d.plant.vector, d.initial.prolongation(),
                      noise, dist)
     assert out.failed_at is None
-    assert np.array_equal(out.wheels[200], [0.0, 0.0]) and not out.flags[200].any()
-    assert np.max(np.abs(out.poses[:-1] - res.pose)) <= 1e-9
-    assert np.max(np.abs(out.wheels - res.wheels)) <= 1e-9
+    assert np.array_equal(out.actuators[200], [0.0, 0.0]) and not out.flags[200].any()
+    assert np.max(np.abs(out.states[:-1] - res.state)) <= 1e-9
+    assert np.max(np.abs(out.actuators - res.actuators)) <= 1e-9
     assert np.array_equal(out.flags > 0.5, res.flags)
 
 

@@ -59,7 +59,7 @@ def test_object_path_equals_fast_path(default):
     d = short(default, 5.0)
     fast = simulate(d)
     slow = simulate(d, controller=SampledController(d.controller_config()), fast=False)
-    assert_allclose(slow.pose, fast.pose, atol=PATH_EQUAL_TOL)
+    assert_allclose(slow.state, fast.state, atol=PATH_EQUAL_TOL)
     assert_allclose(slow.u, fast.u, atol=PATH_EQUAL_TOL)
 
 
@@ -108,7 +108,7 @@ def test_continuous_step_disturbance_forced_response(default):
 def test_from_rest_no_nan_and_converges(default, pose, speed):
     d = short(default, 60.0, initial=default.initial.replace(pose=pose, speed=speed))
     res = simulate(d)
-    assert np.all(np.isfinite(res.pose)) and np.all(np.isfinite(res.wheels))
+    assert np.all(np.isfinite(res.state)) and np.all(np.isfinite(res.actuators))
     m = simulation_metrics(res)
     assert m["settled"] and m["actuator_limit_respected"]
 
@@ -145,7 +145,7 @@ def test_callable_reference_equals_circle(default):
     func = FunctionReference(lambda t: tuple(circle.jet([t], 2)[0]))
     a = simulate(short(default, 3.0))
     b = simulate(short(default, 3.0, reference=func))
-    assert_allclose(a.pose, b.pose, atol=PATH_EQUAL_TOL)
+    assert_allclose(a.state, b.state, atol=PATH_EQUAL_TOL)
 
 
 @pytest.mark.parametrize("limit", [3.0, 6.67])
@@ -153,7 +153,7 @@ def test_saturation_never_exceeded(default, limit):
     d = short(default, 30.0, plant=default.plant.replace(wheel_speed_max=limit),
               initial=default.initial.replace(speed=min(0.1, 0.9 * 0.033 * limit)))  # within the rim speed
     res = simulate(d)
-    assert np.max(np.abs(res.wheels)) <= limit * (1 + 1e-12)
+    assert np.max(np.abs(res.actuators)) <= limit * (1 + 1e-12)
     assert res.flags[:, 0].any()
 
 
@@ -163,17 +163,17 @@ def test_disturbance_and_noise_reach_controller(default, what):
               else {"noise": MeasurementNoise(std=(0.002, 0.002, 0.005), seed=4)})
     d = short(default, 30.0, **change)
     clean, perturbed = simulate(short(default, 30.0)), simulate(d)
-    assert np.max(np.abs(perturbed.pose - clean.pose)) > 1e-4
-    assert np.all(np.isfinite(perturbed.pose))
+    assert np.max(np.abs(perturbed.state - clean.state)) > 1e-4
+    assert np.all(np.isfinite(perturbed.state))
     # the noise is on the measurement only: the true pose is integrated from the plant, never noisy itself
-    steps = np.abs(np.diff(perturbed.pose[:, :2], axis=0)).max()
+    steps = np.abs(np.diff(perturbed.state[:, :2], axis=0)).max()
     assert steps <= 0.033 * 6.67 * 0.01 * (1 + 1e-9)
 
 
 def test_model_mismatch_changes_path(default):
     d = short(default, 10.0)
     a, b = simulate(d), simulate(d, plant_params=[0.035, 0.16])
-    assert np.max(np.abs(a.pose - b.pose)) > 1e-3
+    assert np.max(np.abs(a.state - b.state)) > 1e-3
 
 
 # --------------------------------------------------------------------------- sampled loop vs sampled-data prediction
@@ -278,13 +278,13 @@ def test_fast_path_rejects_an_overflowing_sample_like_the_python_loop(default):
     fast = simulate(d, disturbance=dist)
     slow = simulate(d, disturbance=dist, fast=False)
     nominal = simulate(d)
-    assert np.array_equal(fast.wheels[k0], [0.0, 0.0]) and not fast.flags[k0].any()
-    assert np.array_equal(fast.pose[k0 + 1], fast.pose[k0]) and fast.u[k0 + 1] == fast.u[k0]
-    assert np.max(np.abs(fast.pose - slow.pose)) <= PATH_EQUAL_TOL
-    assert np.max(np.abs(fast.wheels - slow.wheels)) <= PATH_EQUAL_TOL
+    assert np.array_equal(fast.actuators[k0], [0.0, 0.0]) and not fast.flags[k0].any()
+    assert np.array_equal(fast.state[k0 + 1], fast.state[k0]) and fast.u[k0 + 1] == fast.u[k0]
+    assert np.max(np.abs(fast.state - slow.state)) <= PATH_EQUAL_TOL
+    assert np.max(np.abs(fast.actuators - slow.actuators)) <= PATH_EQUAL_TOL
     assert np.array_equal(fast.flags, slow.flags)
-    assert np.array_equal(fast.pose[:k0 + 1], nominal.pose[:k0 + 1])
-    assert np.all(np.isfinite(fast.pose)) and np.max(np.abs(fast.error[-100:])) < 1e-2
+    assert np.array_equal(fast.state[:k0 + 1], nominal.state[:k0 + 1])
+    assert np.all(np.isfinite(fast.state)) and np.max(np.abs(fast.error[-100:])) < 1e-2
 
 
 def _first_outputs(step, n_out):
@@ -315,8 +315,8 @@ def test_simulate_accepts_a_name_or_a_path(default, tmp_path):
     path.write_text((resources.files("flatdesign") / "designs" / "default.toml").read_text().replace(
         "duration = 300.0", "duration = 2.0"))
     by_path, by_design = simulate(str(path)), simulate(short(default, 2.0))
-    assert np.array_equal(by_path.pose, by_design.pose)
-    assert simulate("paper").pose.shape == (30001, 3)
+    assert np.array_equal(by_path.state, by_design.state)
+    assert simulate("paper").state.shape == (30001, 3)
 
 
 def test_initial_speed_beyond_the_rim_speed_is_rejected(default):
@@ -344,13 +344,13 @@ def test_one_outlier_is_forgotten_within_twice_the_settling_time(default, jump):
     noise[k0, 0] = jump
     hit = simulate(d, noise=noise)
     assert hit.rejected[k0] and hit.rejected.sum() == 1
-    assert np.array_equal(hit.wheels[k0], [0.0, 0.0])
+    assert np.array_equal(hit.actuators[k0], [0.0, 0.0])
     late = np.flatnonzero(hit.error_norm > SETTLING_TOLERANCE_M)
     late = late[late > k0]
     back = (late[-1] + 1 - k0) * d.controller.sample_time if late.size else 0.0
     assert back <= 2 * settling
     # and it is the same loop afterwards: the deviation from the nominal run dies out
-    assert np.max(np.abs(hit.pose[-100:, :2] - nominal.pose[-100:, :2])) < 1e-4
+    assert np.max(np.abs(hit.state[-100:, :2] - nominal.state[-100:, :2])) < 1e-4
 
 
 # --------------------------------------------------------------------------- the exact held-input flow

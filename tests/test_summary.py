@@ -1,4 +1,4 @@
-"""The derivation summary is generic: any plant, its own hooks, CasADi checked against SymPy on its domain."""
+"""The derivation summary is generic: any plant, its own extras, CasADi checked against SymPy on its domain."""
 
 import ast
 from pathlib import Path
@@ -69,9 +69,9 @@ def test_casadi_check_samples_each_chart_domain(monkeypatch):
     assert (u[:10] >= summary.DOMAIN_MIN).all() and (u[10:] <= -summary.DOMAIN_MIN).all()
 
 
-def test_article_checks_only_through_the_hook(monkeypatch):
+def test_article_checks_only_through_the_extras(replace_extras):
     model = registry.get("ddwmr")
-    monkeypatch.setitem(model.hooks, "article_checks", lambda D: ())
+    replace_extras(model, article_checks=lambda D: ())
     assert summary.derivation_summary(model)["article_checks"] == []
 
 

@@ -78,7 +78,7 @@ from flatdesign.limits import MAX_BATCH_FLAG, MAX_RUNS, MAX_WORKERS, SEED_MAX, S
 from flatdesign.validation import check_int
 
 NAME = "sweep"
-HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and disturbance; "
+HELP = ("Monte Carlo sweep: random initial state, plant parameter mismatch, noise and disturbance; "
         "median and 95th percentile of the tracking metrics.")
 
 _DEFAULTS = {"design": "default", "runs": SWEEP_DEFAULT_RUNS, "seed": SWEEP_DEFAULT_SEED}

@@ -19,11 +19,11 @@ the same on each of its ``m`` flat-output channels):
    (a prolongation state, or a ``w`` entry) and the actuator commands from
    the inverse actuator model. All from the derivation.
 4. **Saturation** within the actuator limits, by the plant's rule:
-   ``"scale"`` multiplies every actuator by one factor ``k < 1`` (for the
-   two driven wheels it keeps the curvature), ``"clip"`` clips each on its own.
+   ``"scale"`` multiplies every actuator by one factor ``k < 1`` (for a
+   differential drive it keeps the curvature), ``"clip"`` clips each on its own.
 5. **Anti-windup**: a prolongation state that carries a plant input follows
    the input actually applied, ``zeta+ = u_applied + Ts zeta'``, bounded by
-   what the actuators can deliver (a wheel's rim speed ``r w_max``); the
+   what the actuators can deliver (e.g. a rim speed ``r w_max``); the
    outer-loop state is frozen while saturated (conditional integration) and
    its contribution ``|Cd xi|`` is bounded by :attr:`ControllerConfig.integral_limit`.
 6. **Bad input**: the step is *valid* only if every input and the

@@ -18,8 +18,8 @@ sizes are macros and its vectors follow :mod:`flatdesign.control.inner_loop`'s c
 then ``xi[FD_FLAT_OUTPUTS][FD_OUTER_ORDER]`` (only when the outer loop has states),
 ``y_last`` and ``age``.
 
-A plant may add C of its own through the hook ``"c_api"`` of its
-:class:`~flatdesign.symbolic.plant.PlantModel`: a callable taking a :class:`CApiContext`
+A plant may add C of its own through the ``c_api`` field of its
+:class:`~flatdesign.symbolic.extras.PlantExtras`: a callable taking a :class:`CApiContext`
 and returning ``{"declarations": header text, "definitions": source text}``: a
 plant keeps an API of its own that way, on top of the generic one (see
 :mod:`flatdesign.plants` for those that have one). No plant name appears in this module.
@@ -89,7 +89,7 @@ def _column_name(name: str, fallback: str) -> str:
 
 @dataclass(frozen=True, eq=False)
 class CApiContext:
-    """What a plant's ``"c_api"`` hook may use to write its own C (see the module docstring).
+    """What a plant's ``PlantExtras.c_api`` may use to write its own C (see the module docstring).
 
     Attributes
     ----------
@@ -379,12 +379,12 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
     state_to_vector = "".join(f"    v[{i}] = s->{name};\n" for i, name in enumerate(plant.members))
     vector_to_state = "".join(f"    s->{name} = v[{i}];\n" for i, name in enumerate(plant.members))
 
-    hook = plant.model.hooks.get("c_api")
+    c_api = plant.model.extras.c_api
     extra = {"declarations": "", "definitions": ""}
-    if hook is not None:
-        out = hook(CApiContext(design, config, use_float))
+    if c_api is not None:
+        out = c_api(CApiContext(design, config, use_float))
         if not isinstance(out, dict) or set(out) - set(extra):
-            raise ExportError(f"plant {plant.model.name}: its c_api hook must return a dict with "
+            raise ExportError(f"plant {plant.model.name}: its PlantExtras.c_api must return a dict with "
                               "'declarations' and 'definitions'")
         extra.update(out)
 

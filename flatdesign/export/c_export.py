@@ -8,7 +8,7 @@ NaN/Inf checks and the return codes (:mod:`flatdesign.export.c_api`). The export
 directory holds::
 
     flatdesign_controller.h   public API: generic (fd_init_state, fd_step_plant, ...),
-                              plus the plant's own, if it has one (PlantModel hook c_api)
+                              plus the plant's own, if it has one (PlantExtras.c_api)
     flatdesign_controller.c   wrapper: state, input checks, return codes
     fd_controller_gen.c/.h    CasADi-generated step and reference (internal)
     Makefile                  builds libflatdesign_controller.a

@@ -8,7 +8,7 @@
 * :func:`sil_comparison` -- simulate one design twice on the same plant, once
   with the Python/CasADi controller and once with the compiled C controller
   (:class:`flatdesign.export.c_runtime.CController`) in its place, and compare
-  the trajectories, wheel speeds and their differences (:class:`SilData`).
+  the plant states, the actuator commands and their differences (:class:`SilData`).
 
 The figure is :func:`flatdesign.report.sil_figures.sil_plot`.
 
@@ -100,24 +100,29 @@ def build_export(export_dir, cflags=STRICT_CFLAGS, cc: str | None = None, exampl
 
 @dataclass(frozen=True, eq=False)
 class SilData:
-    """Python and C runs of one design on the same plant, row ``k`` = time ``t[k]``."""
+    """Python and C runs of one design on the same plant, row ``k`` = time ``t[k]``.
+
+    ``actuator_units`` (one per actuator, ``""`` where unknown) label the figure;
+    :func:`flatdesign.report.sil_figures.sil_data` fills them in.
+    """
 
     t: np.ndarray
-    reference: np.ndarray          # (N, 2)
-    python_pose: np.ndarray        # (N, 3)
-    c_pose: np.ndarray             # (N, 3)
-    python_wheels: np.ndarray      # (N, 2)
-    c_wheels: np.ndarray           # (N, 2)
-    position_difference_m: np.ndarray   # (N,) |p_C - p_Py|
-    wheel_difference_rad_s: np.ndarray  # (N,) max over wheels |w_C - w_Py|
+    reference: np.ndarray          # (N, 2) the flat-output reference
+    python_states: np.ndarray      # (N, n_x) plant states under the Python controller
+    c_states: np.ndarray           # (N, n_x) under the C controller
+    python_actuators: np.ndarray   # (N, n_act) actuator commands of the Python controller
+    c_actuators: np.ndarray        # (N, n_act) of the C controller
+    position_difference_m: np.ndarray  # (N,) |p_C - p_Py| over the first two states
+    actuator_difference: np.ndarray    # (N,) max over the actuators |act_C - act_Py|, in their unit
+    actuator_units: tuple = ()
 
     @property
     def max_position_difference_m(self) -> float:
         return float(self.position_difference_m.max())
 
     @property
-    def max_wheel_difference_rad_s(self) -> float:
-        return float(self.wheel_difference_rad_s.max())
+    def max_actuator_difference(self) -> float:
+        return float(self.actuator_difference.max())
 
 
 def sil_comparison(design, c_controller=None, python_result=None) -> SilData:
@@ -142,6 +147,6 @@ def sil_comparison(design, c_controller=None, python_result=None) -> SilData:
     py = python_result if python_result is not None else simulate(design)
     ctrl = c_controller if c_controller is not None else CController(design)
     c = simulate(design, ctrl)
-    return SilData(py.t, py.ref[:, :2], py.pose, c.pose, py.wheels, c.wheels,
-                   np.hypot(*(c.pose[:, :2] - py.pose[:, :2]).T),
-                   np.abs(c.wheels - py.wheels).max(axis=1))
+    return SilData(py.t, py.ref[:, :2], py.state, c.state, py.actuators, c.actuators,
+                   np.hypot(*(c.state[:, :2] - py.state[:, :2]).T),
+                   np.abs(c.actuators - py.actuators).max(axis=1))

@@ -34,6 +34,7 @@ from flatdesign.symbolic.plant import (
     FlatPlant,
     HeldInputFlow,
     InitialValue,
+    PlantExtras,
     PlantModel,
     PlantParameter,
     Prolongation,
@@ -104,7 +105,7 @@ MODEL = PlantModel(
     ),
     command_names=COMMAND_NAMES,
     # |p'| = |u| <= speed_max: the plausibility check's speed bound.
-    hooks={"flat_speed_bound": lambda values: values["speed_max"]},
+    extras=PlantExtras(flat_speed_bound=lambda values: values["speed_max"]),
 )
 
 

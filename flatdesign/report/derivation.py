@@ -4,7 +4,8 @@ Used by ``flatdesign derive`` and by the reports; numbers-free, all strings
 and booleans, so it is stable to print and to diff. Generic over plants: the
 plant is a :class:`~flatdesign.symbolic.plant.PlantModel` (or its name in
 :mod:`flatdesign.registry`); plant-specific extras such as a comparison with a
-paper's formulas come only through ``model.hooks["article_checks"]``.
+paper's formulas come only through ``model.extras.article_checks``
+(:class:`~flatdesign.symbolic.extras.PlantExtras`).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def resolve(plant=None):
     if isinstance(plant, Derivation):
         try:
             model = registry.get(plant.plant.name)
-        except FlatdesignError:  # a derivation of an unregistered plant: no model, no hooks
+        except FlatdesignError:  # a derivation of an unregistered plant: no model, no extras
             model = None
         return model, plant
     model = registry.get(plant)
@@ -191,8 +192,8 @@ def derivation_summary(plant=None) -> dict:
     """
     model, D = resolve(plant)
     results = verified_proofs(D)
-    hook = model.hooks.get("article_checks") if model is not None else None
-    checks = hook(D) if hook is not None else ()
+    article_checks = model.extras.article_checks if model is not None else None
+    checks = article_checks(D) if article_checks is not None else ()
     plant_desc, system = D.plant, D.prolonged
     summary = {
         "plant": plant_desc.name,

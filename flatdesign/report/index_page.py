@@ -93,10 +93,10 @@ def _overview(designs: dict) -> str:
             f"{'' if m['settled'] else ' (not settled)'}</td>"
             f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
             f"<td>{_fmt(m['max_actuator_fraction'], '.3f')}</td></tr>")
-    # Numbers a plant's source publication reports (its "reported" hook), beside the designs.
+    # Numbers a plant's source publication reports (its PlantExtras.reported), beside the designs.
     from flatdesign import registry
     for plant in registry.BUILTIN_PLANTS:
-        reported = registry.get(plant).hooks.get("reported")
+        reported = registry.get(plant).extras.reported
         if reported:
             rows.append(f"<tr><td><i>{_e(reported['source'])} (reported)</i></td><td>{_e(plant)}</td>"
                         f"<td></td><td></td><td></td><td>{_e(reported['max_error_m'])}</td>"

@@ -10,9 +10,8 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     duration = 300.0                     # s
     [plant]
     model = "..."                        # a plant of flatdesign.registry (flatdesign derive --plant NAME)
-    wheel_radius = 0.033                 # the plant's parameters and actuator limits, by name
-    track_width = 0.160
-    wheel_speed_max = 6.67
+    mass = 0.5                           # the plant's parameters and actuator limits, by TOML key
+    force_max = 0.5
     [reference]
     type = "circle"                      # circle | lemniscate | line | waypoints | spline | composite |
                                          # rest_to_rest (flatdesign.simulation.references)
@@ -24,9 +23,9 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     ki = 27.0
     kd = 9.0
     sample_time = 0.01                   # s
-    [initial]
-    pose = [1.7, -0.2, 1.5707963]        # the plant's initial keys (flatdesign.registry.get(<model>))
-    speed = 0.1
+    [initial]                            # the plant's initial keys (flatdesign.registry.get(<model>).initial)
+    position = [1.3, -0.2]               # e.g. some states, by their key
+    velocity = [0.0, 0.3]
     [disturbance]                        # optional: none | constant | step | gaussian, per flat-output channel
     [measurement_noise]                  # optional: std per plant state component, seed
     [sweep]                              # optional: the random spreads of `flatdesign sweep` (SweepSpreads)
@@ -38,9 +37,8 @@ shown, commented, in the built-in designs (``flatdesign/designs/*.toml``)::
     duration = 200.0                     # s per run (default: the design's duration)
 
 A design without a ``[plant]`` table but with an older table a plant claims
-(``hooks["legacy_tables"]``: the article's robot claims ``[robot]``, with its
-wheel radius, track width and wheel-speed limit) is that plant, as designs
-were written before plants had names.
+(``PlantExtras.legacy_tables``: the article's robot claims ``[robot]``, with its
+three parameters) is that plant, as designs were written before plants had names.
 
 :func:`load_design` reads a file path or a built-in name (the file's bytes
 and text come from :mod:`flatdesign.simulation.design_file`, which also
@@ -92,7 +90,7 @@ __all__ = ["PlantParameters", "OuterLoopSpec", "InitialState", "Disturbance", "M
 #: Memory one simulated run may need (its recorded signals); the docs promise runs under 1 GiB.
 MAX_RUN_BYTES = 2**30
 #: Multiple of the reference's peak flat-output speed used as the plausibility check's speed
-#: bound when the plant declares none (``hooks["flat_speed_bound"]``).
+#: bound when the plant declares none (``PlantExtras.flat_speed_bound``).
 SPEED_BOUND_FACTOR = 3.0
 
 
@@ -102,7 +100,7 @@ SPEED_BOUND_FACTOR = 3.0
 class PlantParameters:
     """The plant model and the values of its parameters (TOML key -> value), each within its plausible range.
 
-    Attribute access by key: ``design.plant.wheel_radius``.
+    Attribute access by TOML key: ``design.plant.<key>``.
     """
 
     model: PlantModel
@@ -153,10 +151,10 @@ class PlantParameters:
 
 @dataclass(frozen=True)
 class InitialState:
-    """The initial values of the prolonged system: the plant's ``[initial]`` keys (``pose``, ``speed``, ...).
+    """The initial values of the prolonged system: the plant's ``[initial]`` keys (``position``, ``speed``, ...).
 
-    Attribute access by key (``design.initial.pose``; a single value comes
-    back as a number). States no key sets start at 0.
+    Attribute access by key (``design.initial.speed``; a single value comes
+    back as a number, several as a tuple). States no key sets start at 0.
     """
 
     model: PlantModel
@@ -476,9 +474,9 @@ class Design:
     @cached_property
     def flat_speed_bound(self) -> float:
         """Speed bound of the plausibility check: the plant's, the design's, or a multiple of the reference's."""
-        hook = self.model.hooks.get("flat_speed_bound")
-        if hook is not None:
-            return float(hook(self.plant.values))
+        bound = self.model.extras.flat_speed_bound
+        if bound is not None:
+            return float(bound(self.plant.values))
         if self.controller.speed_bound is not None:
             return self.controller.speed_bound
         jet = self.reference.jet(self.sample_times()[:: max(1, self.n_samples // 2000)], 1)
@@ -577,7 +575,7 @@ def _plant(data) -> PlantParameters:
     if "plant" in data:
         table = dict(_table(data, "plant"))
         for model in map(registry.get, registry.names()):
-            for name in model.hooks.get("legacy_tables", {}):
+            for name in model.extras.legacy_tables or {}:
                 if name in data:
                     raise DesignFileError(f"{name}: expected either [plant] or the older [{name}] table, got both")
         name = table.pop("model", None)
@@ -589,11 +587,11 @@ def _plant(data) -> PlantParameters:
             raise DesignFileError(f"plant.model: {exc}".replace("plant.model: plant: ", "plant.model: ")) from None
         return PlantParameters(model, table)
     claimed = [(key, model) for model in map(registry.get, registry.names())
-               for key in model.hooks.get("legacy_tables", {}) if key in data]
+               for key in model.extras.legacy_tables or {} if key in data]
     if claimed:
         name, model = claimed[0]
         table = _table(data, name)
-        legacy = model.hooks["legacy_tables"][name]
+        legacy = model.extras.legacy_tables[name]
         _check_keys(table, set(legacy), name)
         for key in legacy:
             if key not in table:
@@ -663,7 +661,7 @@ def design_from_dict(data: dict, source: str = "<dict>") -> Design:
     if not isinstance(data, dict):
         raise DesignFileError(f"design: expected a TOML table, got {describe(data)}")
     try:
-        legacy = {name for model in map(registry.get, registry.names()) for name in model.hooks.get("legacy_tables", {})}
+        legacy = {name for model in map(registry.get, registry.names()) for name in model.extras.legacy_tables or {}}
         _check_keys(data, _TOP | legacy, "")
         plant = _plant(data)
         model = plant.model

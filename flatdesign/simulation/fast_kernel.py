@@ -336,16 +336,6 @@ class KernelOutput:
     final_state: np.ndarray
     failed_at: int | None
 
-    @property
-    def poses(self) -> np.ndarray:
-        """Older name of :attr:`states` (poses of a wheeled robot)."""
-        return self.states
-
-    @property
-    def wheels(self) -> np.ndarray:
-        """Older name of :attr:`actuators` (wheel speeds)."""
-        return self.actuators
-
 
 def _rows(name, value, width, K, optional=False):
     if value is None and optional:

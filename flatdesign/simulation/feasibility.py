@@ -4,7 +4,7 @@ Along a reference ``y_d(t)`` the flat maps give every plant quantity from
 ``y_d, y_d', ..., y_d^(r)`` alone
 (:meth:`flatdesign.control.inner_loop.InnerLoop.feedforward`): in
 particular the actuator commands that make the plant follow the reference
-exactly (wheel speeds, wheel torques, speed and steering angle). A reference
+exactly (motor speeds or torques, a speed and a steering angle). A reference
 whose feedforward needs more than an actuator's limit cannot be tracked by
 any controller; one that needs most of it leaves little for the feedback.
 
@@ -47,7 +47,7 @@ with the guarded quantity at the floor: what the actuators are asked for at
 zero tracking error), so a slow tight path is judged too. It is what the
 controller commands, not what following the reference exactly needs, which
 the flat maps give by dividing by the small quantity: that is larger (2.79
-against 2.11 times the wheel limit on a 2 mm circle at 0.015 m/s),
+against 2.11 times the actuator limit of the kinematic differential drive on a 2 mm circle at 0.015 m/s),
 unbounded where the reference comes to rest on a curve (a steering angle
 tends to pi/2 there, over a vanishing distance: no need in practice) and a
 ratio of rounding errors within rounding of rest. A need that does not scale

@@ -28,7 +28,7 @@ in continuous time, so ``T*`` is an *upper* bound on the continuous-time
 minimum (exactly so on an exact flow; up to the RK4 error otherwise); refining ``N`` can only lower its global
 optimum. The starts do not depend on the design's gains: the closed loop of
 the design's own controller, the closed loops of gain-independent pole
-placements, and, where the plant knows one (``hooks["analytic_min_time"]``,
+placements, and, where the plant knows one (``PlantExtras.analytic_min_time``,
 a differential-drive robot's spin-straight-spin path), the analytic solution, whose time the
 result must then match. Every start is solved and the best converged one
 wins; an unconverged start's last estimate is no bound (its terminal
@@ -97,16 +97,6 @@ class MinTimeResult:
     start: str = ""
     starts: tuple = ()
     integrator: str = ""
-
-    @property
-    def poses(self) -> np.ndarray:
-        """The article's name for :attr:`states` (a pose)."""
-        return self.states
-
-    @property
-    def wheels(self) -> np.ndarray:
-        """The article's name for :attr:`actuators` (wheel speeds)."""
-        return self.actuators
 
 
 class _Problem:
@@ -389,8 +379,8 @@ def minimum_time(design, intervals: int = DEFAULT_INTERVALS, substeps: int | Non
     max_iter = check_int("max_iter", max_iter)
     _check_reachable(design)
     problem = _Problem(design, M)
-    hook = design.model.hooks.get("analytic_min_time")
-    analytic = hook(design) if hook is not None and guess is None else None
+    known = design.model.extras.analytic_min_time
+    analytic = known(design) if known is not None and guess is None else None
     lower = analytic["lower_bound_s"] if analytic is not None else None
     best, tried, statuses = None, [], []
     for name, start in _starts(design, problem, N, tol, guess, analytic):
@@ -449,10 +439,10 @@ def bound_summary(design, intervals: int = DEFAULT_INTERVALS, result: MinTimeRes
     res = result if result is not None else minimum_time(design, intervals=intervals, **kwargs)
     metrics = metrics if metrics is not None else _design_metrics(design)
     settling = float(metrics["settling_time_s"])
-    hook = design.model.hooks.get("analytic_min_time")
+    known = design.model.extras.analytic_min_time
     analytic, note = None, f"plant {design.model.name!r} knows no analytic minimum time"
-    if hook is not None:
-        found = hook(design)
+    if known is not None:
+        found = known(design)
         if found is None:
             note = "no analytic minimum time applies to this scenario"
         else:
@@ -510,14 +500,6 @@ class MinTimeData:
     actuator_names: tuple
     summary: dict
     settling_tolerance_m: float = SETTLING_TOLERANCE_M
-
-    @property
-    def optimal_poses(self):
-        return self.optimal_states
-
-    @property
-    def optimal_wheels(self):
-        return self.optimal_actuators
 
 
 def min_time_data(design, intervals: int = DEFAULT_INTERVALS, horizon: float | None = None, result=None) -> MinTimeData:

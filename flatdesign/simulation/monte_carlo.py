@@ -9,7 +9,7 @@ chunking):
   ``position_offset_m`` (0.3 m) on the first two flat-output components, and
   a heading offset uniform in ``+-heading_offset_rad`` (0.5 rad) on every
   angle of the plant state, from the design's initial state;
-* each physical plant parameter (e.g. a wheel radius and a track width) uniform within
+* each physical plant parameter (e.g. a radius and a length) uniform within
   ``+-parameter_mismatch`` (10 %) of the controller's value;
 * seeds for the measurement noise and the command disturbance (Fig. 12).
   Their models are the design's own when it has them (only the seed
@@ -177,11 +177,6 @@ class RunSample:
                                            for k, v in self.plant.items()})
         for key in ("noise_seed", "disturbance_seed"):
             object.__setattr__(self, key, check_int(f"sample.{key}", getattr(self, key), 0, _SEED_MAX))
-
-    @property
-    def pose0(self) -> tuple:
-        """Older name of :attr:`initial_state` (a robot's initial pose)."""
-        return self.initial_state
 
     def __hash__(self):
         return hash((self.index, self.initial_state, tuple(sorted(self.plant.items())), self.noise_seed,

@@ -817,7 +817,7 @@ class Composite(Reference):
     are continuous at the joints, the acceleration steps there (from 0 on a
     line to ``speed^2 / R`` on an arc). Hence the feedforward at a joint:
     for a plant of relative degree 2 (a kinematic robot) the actuator
-    commands step (finite: wheel speeds, steering angle jump); for relative
+    commands step (finite: motor speeds, steering angle jump); for relative
     degree 3 (a robot driven by torques) the jerk ``y_d'''`` would be an impulse that
     the jet leaves out (it reports the one-sided values), so each joint
     starts a transient of the tracking error. After the last segment the

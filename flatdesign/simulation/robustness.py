@@ -6,8 +6,7 @@ The figures are in :mod:`flatdesign.report.robustness_figures`; these are the
 :func:`flatdesign.simulation.metrics.tracking_metrics`.
 
 * :func:`sensitivity_data` -- steady-state mean error and settling time on a
-  grid of mismatches of the plant's first two physical parameters (for the
-  wheel radius ``r`` and the track width ``d`` of a wheeled robot; nominal initial state, no noise).
+  grid of mismatches of the plant's first two physical parameters (nominal initial state, no noise).
 * :func:`error_envelope_data` -- over a Monte Carlo sweep: median, 95th
   percentile and maximum of ``|e(t)|`` over runs, and the paths of the runs.
 
@@ -50,16 +49,6 @@ class SensitivityData:
     max_error_m: np.ndarray
     settled: np.ndarray
     duration_s: float
-
-    @property
-    def r_factor(self):
-        """The name for :attr:`factor_a` when it is a wheel radius."""
-        return self.factor_a
-
-    @property
-    def d_factor(self):
-        """The name for :attr:`factor_b` when it is a track width."""
-        return self.factor_b
 
 
 def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float | None = None,

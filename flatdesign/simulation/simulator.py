@@ -59,7 +59,7 @@ class SimulationResult:
     Attributes
     ----------
     t : (N,) s
-    state : (N, n_x) true plant state at ``t[k]`` (e.g. a pose ``x, y, theta``)
+    state : (N, n_x) true plant state at ``t[k]`` (e.g. a position and a heading ``x, y, theta``)
     ref : (N, (r + 1) m) reference jet ``y_d, ..., y_d^(r)`` (derivative-major)
     actuators : (N, n_act) actuator commands applied on ``[t[k], t[k+1])``
     flags : (N, 2) bool ``[saturated, singular]`` reported by the controller
@@ -86,15 +86,6 @@ class SimulationResult:
     @property
     def error_norm(self) -> np.ndarray:
         return np.linalg.norm(self.error, axis=1)
-
-    # The names the article's robot gives the same signals.
-    @property
-    def pose(self) -> np.ndarray:
-        return self.state
-
-    @property
-    def wheels(self) -> np.ndarray:
-        return self.actuators
 
     @property
     def accel(self) -> np.ndarray:
@@ -154,7 +145,7 @@ def plant_step_function(model, sample_time: float | None, substeps: int | None =
     Examples
     --------
     >>> from flatdesign import registry
-    >>> f = plant_step_function(registry.get(registry.BUILTIN_PLANTS[0]), 0.01)  # wheel speeds in
+    >>> f = plant_step_function(registry.get(registry.BUILTIN_PLANTS[0]), 0.01)  # its actuators in
     >>> [round(float(v), 6) + 0.0 for v in np.array(f([0, 0, 0], [10.0, 10.0], [0.033, 0.16, 6.67])).ravel()]
     [0.0033, 0.0, 0.0]
     """
@@ -311,7 +302,7 @@ def _names(loop):
 
 
 def simulate(design, controller=None, plant_params=None, *, substeps: int | None = None,
-             disturbance=None, noise=None, initial_state=None, initial_pose=None, fast: bool = True
+             disturbance=None, noise=None, initial_state=None, fast: bool = True
              ) -> SimulationResult:
     """Simulate ``design`` with a sampled controller on the plant driven by its actuators.
 
@@ -335,9 +326,8 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
         Overrides the design's disturbance samples.
     noise : (N, n_x) array, optional
         Overrides the design's measurement-noise samples.
-    initial_state, initial_pose : (n_x,) array, optional
-        Overrides the design's initial plant state (``initial_pose``: the same, older name;
-        ``initial_state`` wins when both are given).
+    initial_state : (n_x,) array, optional
+        Overrides the design's initial plant state.
     fast : bool
         Run controllers whose step is a CasADi function as one ``mapaccum``;
         ``False`` forces the per-sample Python loop (same numbers).
@@ -354,7 +344,7 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
     >>> import dataclasses
     >>> from flatdesign.simulation.design import load_design
     >>> design = dataclasses.replace(load_design("default"), duration=2.0)
-    >>> result = simulate(design, plant_params={"wheel_radius": 0.0297})   # the plant's wheels 10 % smaller
+    >>> result = simulate(design, plant_params={"wheel_radius": 0.0297})   # mismatch: 10 % below the design's value
     >>> result.t.shape, result.error.shape, bool(result.error_norm[-1] < result.error_norm[0])
     ((201,), (201, 2), True)
     """
@@ -365,8 +355,8 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
     Ts = design.controller.sample_time
     params = _plant_params(design, plant_params)
     ref, dist, meas = _inputs(design, t, disturbance, noise)
-    given = initial_state if initial_state is not None else initial_pose
-    x0 = design.initial.plant_state() if given is None else _array("initial_state", given, (len(loop.plant_states),))
+    x0 = design.initial.plant_state() if initial_state is None \
+        else _array("initial_state", initial_state, (len(loop.plant_states),))
     zeta0 = design.initial.prolongation()
     limits = loop.limits(design.plant.vector)
     if controller is None:

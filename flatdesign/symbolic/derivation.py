@@ -9,7 +9,7 @@ Given a :class:`~flatdesign.symbolic.plant.FlatPlant`, :func:`derive`
    zero dynamics;
 3. solves ``y^(r) = M(x) w + b(x) = a`` for the inputs, giving the linearizing
    feedback ``rho(x, a) = M(x)^-1 (a - b(x))``, so that ``y^(r) = a`` exactly;
-4. composes ``rho`` with the inverse of the actuator model (e.g. wheel speeds);
+4. composes ``rho`` with the inverse of the actuator model (e.g. motor speeds);
 5. on every chart (branch of the domain) expresses state, inputs and actuator
    inputs through the flat output and its derivatives (the flat maps);
 6. differentiates all of it symbolically (Jacobians).
@@ -101,9 +101,9 @@ class Derivation:
         rho_vec = sp.Matrix([self.feedback[w] for w in system.inputs])
         jac = {"feedback_wrt_state": rho_vec.jacobian(x), "feedback_wrt_command": rho_vec.jacobian(a)}
         if self.actuator_feedback:
-            wheels = sp.Matrix([self.actuator_feedback[k] for k in plant.actuators.inputs])
-            jac["actuators_wrt_state"] = wheels.jacobian(x).applyfunc(_simplify)
-            jac["actuators_wrt_command"] = wheels.jacobian(a).applyfunc(_simplify)
+            act = sp.Matrix([self.actuator_feedback[k] for k in plant.actuators.inputs])
+            jac["actuators_wrt_state"] = act.jacobian(x).applyfunc(_simplify)
+            jac["actuators_wrt_command"] = act.jacobian(a).applyfunc(_simplify)
         for chart in self.charts:
             jet = sp.Matrix(chart.jet)
             jac[f"{chart.name}_state_wrt_jet"] = sp.Matrix([chart.state[s] for s in system.state]).jacobian(jet)

@@ -7,7 +7,7 @@ plant by prolongation plus static feedback, and nothing numeric:
 * the flat output ``y = h(x)``,
 * the Class I prolongations (an input becomes a state, its derivative a new input),
 * optionally the actuator model (the inputs as functions of actuator inputs,
-  e.g. the unicycle speeds as functions of the wheel speeds),
+  e.g. a unicycle's speed and turn rate as functions of two motor speeds),
 * the charts that invert the flat coordinates, one per branch of the domain
   (e.g. forward and reverse driving), which the pipeline *proves* correct;
 * the actuator limits and how the controller saturates (what the control
@@ -15,8 +15,9 @@ plant by prolongation plus static feedback, and nothing numeric:
   feedback divides by, and the floor the controller keeps it above).
 
 :class:`PlantModel` wraps a :class:`FlatPlant` with its numeric interface:
-the TOML names, units and plausible ranges of its parameters and limits, and
-the keys that set its initial state. Each plant of :mod:`flatdesign.plants`
+the TOML names, units and plausible ranges of its parameters and limits, the
+keys that set its initial state, and what it adds to the generic stages, its
+typed :class:`~flatdesign.symbolic.extras.PlantExtras`. Each plant of :mod:`flatdesign.plants`
 is one such model in one module (or package), found by name through
 :mod:`flatdesign.registry`; :func:`flatdesign.symbolic.derivation.derive_model`
 derives it once per process.
@@ -30,12 +31,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import sympy as sp
 
 from flatdesign.errors import PlantDescriptionError, PlantTypeError, describe
+from flatdesign.symbolic.extras import PlantExtras
 
 
 def _unordered(value, what: str, kind: str) -> None:
@@ -347,11 +349,11 @@ class FlatPlant:
         must currently be a state symbol, so that the flat output has a name
         in the jet; that is the case for every mechanical plant we target.
     parameters : sequence of sympy.Symbol
-        Physical parameters (e.g. wheel radius), assumed positive.
+        Physical parameters (e.g. a radius or a mass), assumed positive.
     prolongations : sequence of Prolongation
         Applied in order; a later one may prolong the input created by an earlier one.
     actuators : Actuators or None
-        The plant inputs as functions of the actuator inputs (e.g. wheel
+        The plant inputs as functions of the actuator inputs (e.g. motor
         speeds); None when the inputs are the actuators.
     charts : sequence of FlatChart
         Branches of the inverse flat coordinate map, proved by the pipeline.
@@ -366,7 +368,7 @@ class FlatPlant:
     saturation : {"scale", "clip"}
         How the controller keeps the actuators within their limits:
         ``"scale"`` multiplies the whole actuator vector by one factor (for
-        two driven wheels it keeps the curvature), ``"clip"`` clips each actuator on
+        a differential drive it keeps the curvature), ``"clip"`` clips each actuator on
         its own.
     guard : SingularityGuard or None
         The quantity the linearizing feedback divides by (a factor of
@@ -557,7 +559,7 @@ class PlantParameter:
     Parameters
     ----------
     key : str
-        TOML key in the design's ``[plant]`` table, e.g. ``"wheel_radius"``.
+        TOML key in the design's ``[plant]`` table, e.g. ``"mass"``.
     symbol : sympy.Symbol
         The parameter in :attr:`FlatPlant.parameters`.
     unit : str
@@ -600,7 +602,7 @@ class InitialValue:
     Parameters
     ----------
     key : str
-        TOML key, e.g. ``"pose"`` or ``"speed"``.
+        TOML key, e.g. ``"position"`` or ``"speed"``.
     symbols : sequence of sympy.Symbol
         States of the prolonged system (plant states or prolongation states), in order.
     unit : str
@@ -638,16 +640,11 @@ class PlantModel:
         The keys of the ``[initial]`` table.
     command_names : sequence of str, optional
         Names of the commanded highest flat-output derivatives (``a_x, a_y``).
-    hooks : mapping, optional
-        Optional plant-specific extras the generic stages look for by name:
-        ``"article_checks"`` (``derivation -> tuple of checks``, for
-        ``derive``), ``"analytic_min_time"`` (``design -> dict``, for
-        ``bound``), ``"legacy_tables"`` (``{table: (keys...)}`` of older
-        design files), ``"c_api"`` (the plant's own C API in an export, see
-        :mod:`flatdesign.export.c_api`), ``"reported"`` (``{"source",
-        "max_error_m", "settling_time_s", "steady_state_mean_error_m"}`` as
-        text: what the plant's source publication reports, a row of the
-        report's overview).
+    extras : PlantExtras, optional
+        The plant's typed extensions of the generic stages (its checks against
+        a publication, its own C API, its speed bound, its analytic minimum
+        time, older design-file tables): :class:`~flatdesign.symbolic.extras.PlantExtras`;
+        default none.
     """
 
     name: str
@@ -656,7 +653,7 @@ class PlantModel:
     parameters: tuple
     initial: tuple
     command_names: tuple | None = None
-    hooks: Mapping = None
+    extras: PlantExtras = field(default_factory=PlantExtras)
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -675,7 +672,14 @@ class PlantModel:
                 raise PlantTypeError(f"PlantModel {self.name}.initial: expected InitialValue items, got {describe(item)}")
         object.__setattr__(self, "parameters", params)
         object.__setattr__(self, "initial", initial)
-        object.__setattr__(self, "hooks", dict(self.hooks or {}))
+        if not isinstance(self.extras, PlantExtras):
+            raise PlantTypeError(f"PlantModel {self.name}.extras: expected a PlantExtras, got {describe(self.extras)}")
+        keys = {p.key for p in params}
+        for table, claimed in (self.extras.legacy_tables or {}).items():
+            stray = [key for key in claimed if key not in keys]
+            if stray:
+                raise PlantDescriptionError(f"PlantModel {self.name}.extras.legacy_tables[{table!r}]: expected keys of "
+                                            f"its parameters ({', '.join(sorted(keys))}), got {', '.join(stray)}")
         if self.command_names is not None:
             object.__setattr__(self, "command_names", tuple(self.command_names))
 

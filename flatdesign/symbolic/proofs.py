@@ -595,9 +595,9 @@ def flat_output_roundtrip(D: Derivation) -> Proof:
         checks = {"right_inverse": right, "left_inverse": left, "model_a_state": state_ok,
                   "prolonged_inputs": inputs_ok, "model_a_inputs": plant_inputs_ok}
         if D.actuator_inverse:
-            wheel_values = {k: chart.actuators[k].subs(traj) for k in plant.actuators.inputs}
+            actuator_values = {k: chart.actuators[k].subs(traj) for k in plant.actuators.inputs}
             checks["model_b"] = tally.all(
-                (f"{where}: model B driven by the rebuilt actuator inputs, {s}'", f_b.subs(wheel_values).subs(plant_subs),
+                (f"{where}: model B driven by the rebuilt actuator inputs, {s}'", f_b.subs(actuator_values).subs(plant_subs),
                  f_a.subs(plant_subs), plant_subs)
                 for s, f_b, f_a in zip(plant.state, D.actuated_dynamics, plant.dynamics))
             checks["actuator_roundtrip"] = _actuator_roundtrip(D, chart, values, jet_values, tally, where)

@@ -5,7 +5,9 @@ State ``(p_x, p_y, v_x, v_y)``, inputs the forces ``(F_x, F_y)``:
 degrees are (2, 2) without any prolongation, ``det M = 1 / m^2`` vanishes
 nowhere (no guard), there is no actuator model (the forces are the
 actuators, each limited to ``F_max`` and clipped on its own) and one chart
-covers everything. It exercises what the built-in plants do not.
+covers everything. It exercises what the built-in plants do not. It declares no
+``PlantExtras``: every stage serves it generically (``tests/test_plant_extras.py`` gives
+it a speed bound and an older design-file table of its own).
 """
 
 import sympy as sp

@@ -280,9 +280,9 @@ def baseline_comparison_data(design, offsets=(0.25, 1.0), bearings=(0.0, math.pi
                 for heading in headings:
                     pose0 = (ref0[0] + offset * math.cos(bearing), ref0[1] + offset * math.sin(bearing),
                              theta0 + heading)
-                    res = simulate(base, controllers[method], initial_pose=pose0)
+                    res = simulate(base, controllers[method], initial_state=pose0)
                     m = simulation_metrics(res)
-                    finite = bool(np.all(np.isfinite(res.pose)))
+                    finite = bool(np.all(np.isfinite(res.state)))
                     rows.append({"method": method, "offset_m": float(offset), "bearing_rad": float(bearing),
                                  "heading_error_rad": float(heading), "finite": finite,
                                  "final_error_m": float(res.error_norm[-1]) if finite else float("nan"), **m})

@@ -12,7 +12,7 @@ import numpy as np
 
 from flatdesign.plants.ddwmr.description import COMMAND_NAMES, d, p_x, p_y, plant, r, theta, u, w_max
 from flatdesign.symbolic.derivation import Derivation, derive_model
-from flatdesign.symbolic.plant import InitialValue, PlantModel, PlantParameter
+from flatdesign.symbolic.plant import InitialValue, PlantExtras, PlantModel, PlantParameter
 
 
 def _angle_between(a, b):
@@ -149,7 +149,7 @@ int fd_step(fd_state *s, const fd_real pose[3], const fd_real ref[6], fd_real wh
 
 
 def c_api(ctx) -> dict:
-    """The DDWMR's C API on top of the generic one (the ``"c_api"`` hook of :mod:`flatdesign.export.c_api`).
+    """The DDWMR's C API on top of the generic one (its ``PlantExtras.c_api``, see :mod:`flatdesign.export.c_api`).
 
     Keeps what exports have always offered: ``fd_init(s, initial_speed)``,
     ``fd_step(s, pose, ref, wheel)``, ``fd_step_disturbed`` and the macros
@@ -185,17 +185,18 @@ MODEL = PlantModel(
         InitialValue("speed", (u,), "m/s"),
     ),
     command_names=COMMAND_NAMES,
-    hooks={"article_checks": _article_checks,
-           # What the article reports for its own run (Figs. 15-17), shown beside the designs.
-           "reported": {"source": "article", "max_error_m": "0.28", "settling_time_s": "~120",
-                        "steady_state_mean_error_m": "< 0.01"},
-           "analytic_min_time": analytic_min_time,
-           # The DDWMR's C API (fd_init, fd_step, FD_WHEEL_RADIUS, ...) on top of the generic export.
-           "c_api": c_api,
-           # |p'| = |u| <= r w_max: the plausibility check's speed bound.
-           "flat_speed_bound": lambda values: values["wheel_radius"] * values["wheel_speed_max"],
-           # Designs written before plants had names: [robot] holds the DDWMR's parameters.
-           "legacy_tables": {"robot": ("wheel_radius", "track_width", "wheel_speed_max")}},
+    extras=PlantExtras(
+        article_checks=_article_checks,
+        # What the article reports for its own run (Figs. 15-17), shown beside the designs.
+        reported={"source": "article", "max_error_m": "0.28", "settling_time_s": "~120",
+                  "steady_state_mean_error_m": "< 0.01"},
+        analytic_min_time=analytic_min_time,
+        # The DDWMR's C API (fd_init, fd_step, FD_WHEEL_RADIUS, ...) on top of the generic export.
+        c_api=c_api,
+        # |p'| = |u| <= r w_max: the plausibility check's speed bound.
+        flat_speed_bound=lambda values: values["wheel_radius"] * values["wheel_speed_max"],
+        # Designs written before plants had names: [robot] holds the DDWMR's parameters.
+        legacy_tables={"robot": ("wheel_radius", "track_width", "wheel_speed_max")}),
 )
 
 
