@@ -789,7 +789,7 @@ def _normal_inputs(design, n=60):
     run = simulate(dataclasses.replace(design, duration=(n + 500) * design.controller.sample_time))
     dist = design.disturbance.samples(run.t, design.controller.sample_time)
     k = slice(500, 500 + n)
-    return run.state[k], run.ref[k], dist[k], run.u[500]
+    return run.state[k], run.ref[k], dist[k], run.prolongation[500, 0]
 
 
 def _controller(runtime, cfg, c_lib):
@@ -904,7 +904,7 @@ def test_closed_loop_recovers_from_one_huge_sample(designs, c_pd, c_pid, name, k
     assert [k for k, v in enumerate(wrapper.valid) if not v] == [k0]
     assert np.array_equal(hit.actuators[k0], [0.0, 0.0]) and not hit.flags[k0].any()
     assert np.array_equal(hit.state[k0 + 1], hit.state[k0])  # stopped wheels: it stands still
-    assert hit.u[k0 + 1] == hit.u[k0]                      # state unchanged
+    assert hit.prolongation[k0 + 1, 0] == hit.prolongation[k0, 0]  # state unchanged
     assert np.all(np.isfinite(hit.actuators)) and np.all(np.isfinite(hit.state))
     deviation = np.max(np.abs(hit.state[:, :2] - nominal.state[:, :2]), axis=1)
     assert deviation[:k0 + 1].max() <= 1e-9 and 1e-4 < deviation.max() < 0.02

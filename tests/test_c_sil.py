@@ -127,7 +127,7 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
     if name == "from_rest":
         assert py.flags[0, 1]  # starts inside the zero-speed guard
     if name.startswith("reverse"):
-        assert np.all(py.u[1:] < 0)
+        assert np.all(py.prolongation[1:, 0] < 0)
     if name == "builtin_default":
         assert py.t[-1] == pytest.approx(300.0) and np.max(np.abs(py.error[-1000:])) < 1e-3
     if name.startswith("builtin_"):

@@ -50,11 +50,39 @@ def test_a_malformed_field_is_refused_naming_it(field, value, error, match):
         PlantExtras(**{field: value})
 
 
-def test_a_wrong_name_fails_at_construction():
-    with pytest.raises(TypeError, match="unexpected keyword argument 'flat_sped_bound'"):
+FIELDS = "article_checks, reported, c_api, flat_speed_bound, analytic_min_time, legacy_tables"
+
+
+def test_a_wrong_name_fails_at_construction_naming_it():
+    with pytest.raises(PlantTypeError, match=rf"^PlantExtras: expected fields among \({FIELDS}\), "
+                                             r"got 'flat_sped_bound' \(did you mean 'flat_speed_bound'\?\)$"):
         PlantExtras(flat_sped_bound=lambda values: 1.0)
-    with pytest.raises(TypeError, match="unexpected keyword argument 'hooks'"):  # the string-keyed dict is gone
-        dataclasses.replace(POINT_MASS, hooks={"flat_speed_bound": lambda values: 1.0})
+    with pytest.raises(PlantTypeError, match=r"^PlantExtras: expected fields among .*, got 'speed_bound' "
+                                             r"\(did you mean 'flat_speed_bound'\?\)$"):
+        dataclasses.replace(registry.get("car").extras, speed_bound=lambda values: 1.0)
+    with pytest.raises(PlantTypeError, match=r"^PlantExtras: expected fields by name \(field=value\), "
+                                             r"by position none, got 1 by position$"):
+        PlantExtras(lambda values: 1.0)
+    with pytest.raises(PlantTypeError, match=r"^PlantModel: expected fields among \(name, description, flat_plant, "
+                                             r"parameters, initial, command_names, extras\), got 'hooks'$"):
+        dataclasses.replace(POINT_MASS, hooks={"flat_speed_bound": lambda values: 1.0})  # the string-keyed dict is gone
+
+
+def test_the_guarded_constructors_keep_their_signatures_and_their_other_errors():
+    import inspect
+    assert list(inspect.signature(PlantExtras).parameters) == FIELDS.split(", ")
+    assert all(p.kind is p.KEYWORD_ONLY for p in inspect.signature(PlantExtras).parameters.values())
+    assert list(inspect.signature(PlantModel).parameters)[:2] == ["name", "description"]
+    fields = {f.name: getattr(POINT_MASS, f.name) for f in dataclasses.fields(PlantModel)}
+    with pytest.raises(PlantTypeError, match=r"^PlantModel: expected the fields \(name, description, flat_plant, "
+                                             r"parameters, initial\), got none for parameters, initial$"):
+        PlantModel(POINT_MASS.name, POINT_MASS.description, flat_plant=POINT_MASS.flat_plant)
+    with pytest.raises(PlantTypeError, match=r"^PlantModel: expected each field once, got 'name' by position and by name$"):
+        PlantModel(POINT_MASS.name, **fields)
+    with pytest.raises(PlantTypeError, match=r"^PlantModel: expected fields by name \(field=value\), by position at "
+                                             r"most 7 \(name, .*, extras\), got 8 by position$"):
+        PlantModel(*fields.values(), None)
+    assert PlantModel(*fields.values()).extras is POINT_MASS.extras
 
 
 def test_a_model_takes_only_plant_extras_and_claims_only_its_parameters():

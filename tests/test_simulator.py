@@ -60,7 +60,7 @@ def test_object_path_equals_fast_path(default):
     fast = simulate(d)
     slow = simulate(d, controller=SampledController(d.controller_config()), fast=False)
     assert_allclose(slow.state, fast.state, atol=PATH_EQUAL_TOL)
-    assert_allclose(slow.u, fast.u, atol=PATH_EQUAL_TOL)
+    assert_allclose(slow.prolongation[:, 0], fast.prolongation[:, 0], atol=PATH_EQUAL_TOL)
 
 
 def _linear_prediction(design, t):
@@ -120,7 +120,7 @@ def test_reverse_driving_converges(default):
     res = simulate(d)
     m = simulation_metrics(res)
     assert m["settled"] and m["actuator_limit_respected"]
-    assert np.all(res.u[-100:] < 0)
+    assert np.all(res.prolongation[-100:, 0] < 0)
 
 
 def test_lemniscate_tracking(default):
@@ -216,7 +216,7 @@ def test_sampled_error_is_sampled_data_prediction(default, ctl):
         res = simulate(d)
         assert not res.flags.any(), "test must stay unsaturated and away from u = 0"
         dev = np.max(np.abs(res.error - _sampled_prediction(d, res.t.size)))
-        bound = 0.5 * Ts * np.sum(np.abs(np.diff(res.u)))
+        bound = 0.5 * Ts * np.sum(np.abs(np.diff(res.prolongation[:, 0])))
         assert dev <= bound, (Ts, dev, bound)
         deviations[Ts] = dev
     # ... and the deviation is the first-order sampling effect: it halves with the sample time.
@@ -279,7 +279,7 @@ def test_fast_path_rejects_an_overflowing_sample_like_the_python_loop(default):
     slow = simulate(d, disturbance=dist, fast=False)
     nominal = simulate(d)
     assert np.array_equal(fast.actuators[k0], [0.0, 0.0]) and not fast.flags[k0].any()
-    assert np.array_equal(fast.state[k0 + 1], fast.state[k0]) and fast.u[k0 + 1] == fast.u[k0]
+    assert np.array_equal(fast.state[k0 + 1], fast.state[k0]) and fast.prolongation[k0 + 1, 0] == fast.prolongation[k0, 0]
     assert np.max(np.abs(fast.state - slow.state)) <= PATH_EQUAL_TOL
     assert np.max(np.abs(fast.actuators - slow.actuators)) <= PATH_EQUAL_TOL
     assert np.array_equal(fast.flags, slow.flags)

@@ -87,15 +87,6 @@ class SimulationResult:
     def error_norm(self) -> np.ndarray:
         return np.linalg.norm(self.error, axis=1)
 
-    @property
-    def accel(self) -> np.ndarray:
-        return self.command
-
-    @property
-    def u(self) -> np.ndarray:
-        """The first prolongation state (e.g. a speed ``u``)."""
-        return self.prolongation[:, 0]
-
 
 _PLANT_STEPS: dict = {}
 

@@ -3,7 +3,7 @@
 A :class:`~flatdesign.symbolic.plant.PlantModel` carries one :class:`PlantExtras`
 (``PlantModel(..., extras=PlantExtras(...))``). Every field is optional: a stage
 that reads one does its generic work where it is ``None``. A misspelt field
-fails at construction (the dataclass has no such keyword), and every value is
+fails at construction (:func:`named_fields_only`), and every value is
 checked in ``__post_init__``: a wrong one raises
 :class:`~flatdesign.errors.PlantTypeError` or
 :class:`~flatdesign.errors.PlantDescriptionError` naming the field, what was
@@ -21,18 +21,21 @@ flatdesign.errors.PlantTypeError: PlantExtras.flat_speed_bound: expected a calla
 >>> PlantExtras(flat_sped_bound=len)  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-TypeError: ...unexpected keyword argument 'flat_sped_bound'
+flatdesign.errors.PlantTypeError: PlantExtras: expected fields among (...), got 'flat_sped_bound' (did you mean ...?)
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
 from flatdesign.errors import PlantDescriptionError, PlantTypeError, describe
 
-__all__ = ["PlantExtras", "REPORTED_KEYS"]
+__all__ = ["PlantExtras", "REPORTED_KEYS", "named_fields_only"]
 
 #: The keys of :attr:`PlantExtras.reported`, each a text.
 REPORTED_KEYS = ("source", "max_error_m", "settling_time_s", "steady_state_mean_error_m")
@@ -44,6 +47,50 @@ _SIGNATURES = {
     "flat_speed_bound": "(values: dict of str to float) -> float",
     "analytic_min_time": "(Design) -> dict or None",
 }
+
+
+def named_fields_only(cls):
+    """Class decorator: a dataclass whose constructor names a wrong argument with a flatdesign error.
+
+    The generated ``__init__`` raises a bare ``TypeError`` for an unknown
+    keyword, too many positional arguments or a missing required field; the
+    wrapped one raises :class:`~flatdesign.errors.PlantTypeError` instead
+    (still a ``TypeError``), in the form ``Class: expected ..., got ...``, with
+    the closest field name for a misspelt one. Its signature
+    (:func:`inspect.signature`) stays the generated one's, and
+    :func:`dataclasses.replace` goes through it too.
+    """
+    generated = cls.__init__
+    fields = [f for f in dataclasses.fields(cls) if f.init]
+    names = tuple(f.name for f in fields)
+    positional = tuple(f.name for f in fields if not f.kw_only)
+    required = tuple(f.name for f in fields
+                     if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+    where = cls.__name__
+
+    @functools.wraps(generated)
+    def __init__(self, *args, **kwargs):
+        for key in kwargs:
+            if key not in names:
+                close = difflib.get_close_matches(key, names, 1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise PlantTypeError(f"{where}: expected fields among ({', '.join(names)}), got {key!r}{hint}")
+        if len(args) > len(positional):
+            allowed = f"at most {len(positional)} ({', '.join(positional)})" if positional else "none"
+            raise PlantTypeError(f"{where}: expected fields by name (field=value), by position {allowed}, "
+                                 f"got {len(args)} by position")
+        given = set(positional[:len(args)])
+        twice = [key for key in kwargs if key in given]
+        if twice:
+            raise PlantTypeError(f"{where}: expected each field once, got {twice[0]!r} by position and by name")
+        missing = [key for key in required if key not in given and key not in kwargs]
+        if missing:
+            raise PlantTypeError(f"{where}: expected the fields ({', '.join(required)}), got none for "
+                                 f"{', '.join(missing)}")
+        generated(self, *args, **kwargs)
+
+    cls.__init__ = __init__
+    return cls
 
 
 def _frozen_reported(value) -> Mapping:
@@ -83,7 +130,8 @@ def _frozen_tables(value) -> Mapping:
     return MappingProxyType(out)
 
 
-@dataclass(frozen=True, eq=False)
+@named_fields_only
+@dataclass(frozen=True, eq=False, kw_only=True)
 class PlantExtras:
     """Optional plant-specific extensions of the generic stages, each a named, typed field.
 
@@ -128,13 +176,13 @@ class PlantExtras:
     Raises
     ------
     flatdesign.errors.PlantTypeError
-        A field of the wrong type (a callable field that is not callable, a
-        table that is not a mapping, a text that is not a ``str``).
+        A field name that does not exist (the message gives the closest one),
+        a field given by position (every field is keyword-only), or a field of
+        the wrong type (a callable field that is not callable, a table that is
+        not a mapping, a text that is not a ``str``).
     flatdesign.errors.PlantDescriptionError
         A table of the wrong shape (missing or unknown keys, an empty or
         repeated list of parameter keys).
-    TypeError
-        A field name that does not exist (at construction, as for any dataclass).
     """
 
     article_checks: Callable | None = None

@@ -37,7 +37,7 @@ from functools import cached_property
 import sympy as sp
 
 from flatdesign.errors import PlantDescriptionError, PlantTypeError, describe
-from flatdesign.symbolic.extras import PlantExtras
+from flatdesign.symbolic.extras import PlantExtras, named_fields_only
 
 
 def _unordered(value, what: str, kind: str) -> None:
@@ -622,6 +622,7 @@ class InitialValue:
         object.__setattr__(self, "symbols", _symbols(self.symbols, f"InitialValue {self.key}.symbols"))
 
 
+@named_fields_only
 @dataclass(frozen=True, eq=False)
 class PlantModel:
     """A plant as the whole pipeline uses it: its :class:`FlatPlant` plus the numeric interface.
