@@ -166,3 +166,14 @@ def test_replace_extras_validates_and_restores(replace_extras):
         replace_extras(model, c_api="fd_step")
     assert model.extras is before
     assert isinstance(model, PlantModel)
+
+
+def test_the_overview_shows_what_a_plant_reports_and_nothing_without_it(replace_extras):
+    from flatdesign.report.index_page import _overview
+    row = ("<tr><td><i>article (reported)</i></td><td>ddwmr</td><td></td><td></td><td></td><td>0.28</td>"
+           "<td>~120</td><td>&lt; 0.01</td><td></td></tr>")
+    assert _overview({}).count("(reported)") == 1 and row in _overview({})
+    replace_extras(registry.get("ddwmr"), reported={**REPORTED, "source": "blog", "max_error_m": "0.5"})
+    assert "<i>blog (reported)</i></td><td>ddwmr</td><td></td><td></td><td></td><td>0.5</td>" in _overview({})
+    replace_extras(registry.get("ddwmr"), reported=None)
+    assert "(reported)" not in _overview({})
