@@ -177,3 +177,18 @@ def test_the_overview_shows_what_a_plant_reports_and_nothing_without_it(replace_
     assert "<i>blog (reported)</i></td><td>ddwmr</td><td></td><td></td><td></td><td>0.5</td>" in _overview({})
     replace_extras(registry.get("ddwmr"), reported=None)
     assert "(reported)" not in _overview({})
+
+
+def test_the_bound_starts_from_the_plants_analytic_minimum_and_checks_against_it(replace_extras):
+    """``minimum_time`` and ``bound_summary`` each ask the plant's ``analytic_min_time``, with the design."""
+    from flatdesign.simulation import min_time
+    from flatdesign.simulation.design import load_design
+    model, design = registry.get("ddwmr"), load_design("default")
+    asked = []
+    known = model.extras.analytic_min_time
+    replace_extras(model, analytic_min_time=lambda d: asked.append(d) or known(d))
+    res = min_time.minimum_time(design, intervals=10)
+    assert asked == [design] and [name for name, _, _ in res.starts][0] == "analytic path"
+    summary = min_time.bound_summary(design, result=res, metrics={"settling_time_s": 10.0, "max_error_m": 1.0})
+    assert asked == [design, design] and summary["analytic"]["matches"] is True
+    assert summary["analytic"]["min_time_s"] == pytest.approx(res.min_time_s, abs=1e-4)
