@@ -64,8 +64,11 @@ def test_a_wrong_name_fails_at_construction_naming_it():
                                              r"by position none, got 1 by position$"):
         PlantExtras(lambda values: 1.0)
     with pytest.raises(PlantTypeError, match=r"^PlantModel: expected fields among \(name, description, flat_plant, "
-                                             r"parameters, initial, command_names, extras\), got 'hooks'$"):
-        dataclasses.replace(POINT_MASS, hooks={"flat_speed_bound": lambda values: 1.0})  # the string-keyed dict is gone
+                                             r"parameters, initial, command_names, extras\), got 'extra' "
+                                             r"\(did you mean 'extras'\?\)$"):
+        dataclasses.replace(POINT_MASS, extra=PlantExtras())
+    with pytest.raises(PlantTypeError, match=r"^PlantModel: expected fields among .*, got 'speed_bound'$"):
+        dataclasses.replace(POINT_MASS, speed_bound=lambda values: 1.0)  # an extras field is no model field
 
 
 def test_the_guarded_constructors_keep_their_signatures_and_their_other_errors():
