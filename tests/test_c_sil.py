@@ -127,7 +127,7 @@ def test_c_controller_reproduces_python_trajectory(name, python_runs):
     if name == "from_rest":
         assert py.flags[0, 1]  # starts inside the zero-speed guard
     if name.startswith("reverse"):
-        assert np.all(py.u[1:] < 0)
+        assert np.all(py.prolongation[1:, 0] < 0)
     if name == "builtin_default":
         assert py.t[-1] == pytest.approx(300.0) and np.max(np.abs(py.error[-1000:])) < 1e-3
     if name.startswith("builtin_"):
@@ -206,7 +206,7 @@ def test_sanitizer_replay_of_huge_finite_inputs(name, python_runs, sanitized_rep
     design = SCENARIOS[name]
     py = python_runs[name]
     dist = design.disturbance.samples(py.t, design.controller.sample_time)
-    clean = np.column_stack([py.pose, py.ref, dist])
+    clean = np.column_stack([py.state, py.ref, dist])
     wild_at = [1000, 2000, 2500]
     rows = np.insert(clean, wild_at, clean[wild_at], axis=0)  # extra rows, shifted by the earlier inserts
     wild = np.array(wild_at) + np.arange(len(wild_at))

@@ -81,7 +81,7 @@ from flatdesign.validation import check_int
 
 NAME = "sweep"
 PLANT_FILE = True
-HELP = ("Monte Carlo sweep: random initial pose, plant r/d mismatch, noise and disturbance; "
+HELP = ("Monte Carlo sweep: random initial state, plant parameter mismatch, noise and disturbance; "
         "median and 95th percentile of the tracking metrics.")
 
 _DEFAULTS = {"design": "default", "runs": SWEEP_DEFAULT_RUNS, "seed": SWEEP_DEFAULT_SEED}
