@@ -137,7 +137,7 @@ SWEEP_SPREADS = (
            0.3, "one", "--position-offset", "M", "radius of the initial position offsets (m)", "position {} m",
            job_field="position_offset"),
     Spread("heading_offset_rad", "rad", (0.0, math.pi), "beyond pi rad an angle offset wraps around; degrees?",
-           0.5, "one", "--heading-offset", "RAD", "half-width of the initial angle offsets (rad)", "heading {} rad",
+           0.5, "one", "--heading-offset", "RAD", "half-width of the initial angle offsets (rad)", "angles {} rad",
            job_field="heading_offset"),
     Spread("parameter_mismatch", "", (0.0, 0.9), "a relative mismatch of 90 % or more leaves no plant to speak of",
            0.1, "one", "--parameter-mismatch", "F", "relative half-width of the plant parameters (0.1 = 10 %)",

@@ -240,3 +240,11 @@ def test_dask_workers_run_a_plant_file_they_never_saw(folder):
                       silence_logs=50) as lc:
         remote = mc.sweep(design, runs=6, seed=2, spec=spec, scheduler=lc.scheduler_address, batch=3, progress=False)
     assert json.dumps(remote.records) == json.dumps(local.records)
+
+
+def test_the_sweep_summary_names_what_each_spread_acts_on_in_the_plants_words(folder, capsys):
+    assert main(["sweep", "--design", str(folder / "puck.toml"), "--runs", "4", "--workers", "1"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  spreads: "))
+    assert line.startswith("  spreads: position 0.3 m on p_x, p_y, angles 0.5 rad on no angle state, "
+                           "parameters +-0.1 on mass, drag, ")
+    assert "duration the design's 12 s" in line and "heading" not in line

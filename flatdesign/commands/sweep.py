@@ -166,15 +166,31 @@ def _spec(sw, design, args):
     return sw.SweepSpec.from_design(design, **flags)
 
 
-def _spreads_text(spec):
+def _spread_targets(design) -> dict:
+    """What each spread acts on, in the plant's own names: the flat outputs it offsets, its angles, its parameters."""
+    model = design.model
+    physical = [p.key for p in model.parameters if p.kind != "limit"]
+    angles = [s.name for s in model.plant.angles]
+    return {"duration": f"the design's {design.duration:g}",
+            "position_offset_m": ", ".join(s.name for s in model.plant.flat_output[:2]),
+            "heading_offset_rad": ", ".join(angles) or "no angle state",
+            "parameter_mismatch": ", ".join(physical) or "no physical parameter"}
+
+
+def _spreads_text(spec, targets=None):
     if not isinstance(spec, dict):
         return None
     fmt = (lambda v: "default" if v is None else " ".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple))
            else f"{v:g}")
-    return "  spreads: " + ", ".join(row.summary.format(fmt(spec.get(key))) for key, row in SPREADS.items())
+    targets = dict(targets or {})
+    unset = {"duration": targets.pop("duration", "default")}  # a spread left to the design: say what it is
+    return "  spreads: " + ", ".join(row.summary.format(unset.get(key, "default") if spec.get(key) is None
+                                                        else fmt(spec.get(key)))
+                                     + (f" on {targets[key]}" if key in targets else "")
+                                     for key, row in SPREADS.items())
 
 
-def _text(summary):
+def _text(summary, targets=None):
     lines = [f"sweep of {summary.get('design')}: {summary['runs']} runs, seed {summary.get('seed')}, "
              f"wall time {summary.get('wall_time_s') or 0.0:.2f} s",
              f"  failed to settle: {summary['failed_to_settle']}   diverged: {summary['diverged']}   "
@@ -183,7 +199,7 @@ def _text(summary):
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")
         lines.append(f"  {name:<28}{fmt(st['median']):>14}{fmt(st['p95']):>14}")
-    spreads = _spreads_text(summary.get("spec"))
+    spreads = _spreads_text(summary.get("spec"), targets)
     if spreads:
         lines.append(spreads + f" (fingerprint {summary.get('fingerprint')})")
     if summary.get("verified_runs"):
@@ -434,7 +450,7 @@ def _sweep(args, sw, design_name, runs, seed, workers, batch, chunk, client, tim
             summary = {**result.summary(), **checks, **verified}
             if args.records is not None or args.resume is not None:
                 summary["records"] = args.records or args.resume
-            _emit(args, summary, "\n".join([_text(summary), "  " + feasibility.text()]
+            _emit(args, summary, "\n".join([_text(summary, _spread_targets(design)), "  " + feasibility.text()]
                                            + [f"  note: {n}" for n in checks["notes"]]))
         result.store.close()
     except SweepInterrupted as exc:
