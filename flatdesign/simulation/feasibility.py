@@ -439,7 +439,7 @@ def _zoom(t, ratios, limits, evaluate):
 # --------------------------------------------------------------------------- the reference's time scales
 
 def _pieces_spans(pieces, lo, hi):
-    """``[(a, b, spacing)]``: a :class:`~flatdesign.simulation.piecewise.Piecewise`'s pieces within ``[lo, hi]``.
+    """``[(a, b, spacing)]``: a :class:`~flatdesign.simulation.references.piecewise.Piecewise`'s pieces within ``[lo, hi]``.
 
     The spacing is the piece's length over its degree and :data:`POINTS_PER_SCALE`; outside the
     breaks a held piecewise is constant. Periodic: one period from ``lo`` (the feedforward repeats).

@@ -56,7 +56,7 @@ from flatdesign.limits import PLAN_DEFAULT_MARGIN as DEFAULT_MARGIN
 from flatdesign.limits import PLAN_MARGIN_RANGE
 from flatdesign.limits import PLAN_MAX_INTERVALS as MAX_INTERVALS
 from flatdesign.simulation.design_file import dump_table
-from flatdesign.simulation.piecewise import compose_jets
+from flatdesign.simulation.references.piecewise import compose_jets
 from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
 from flatdesign.validation import check_int, check_real
 

@@ -1,14 +1,13 @@
-"""Piecewise polynomials for the reference types: evaluation in NumPy and CasADi, splines, time scalings.
+"""Piecewise polynomials for the reference types: one Horner expression per piece, splines, time scalings.
 
-:class:`Piecewise` is one definition with two evaluators: :meth:`Piecewise.jet`
-(NumPy, vectorized) and :meth:`Piecewise.casadi` (a CasADi expression, the
-source of the C export's reference generator). Both select the same piece's
-coefficients (the CasADi path by 0/1 masks, :func:`masks`, so without
-rounding) and run the same Horner scheme, so they agree to rounding, at the
-breaks too. :func:`interpolating_spline` builds one from data (SciPy's
-B-spline interpolation, then converted); :func:`ramp_timing` is a time
-scaling from rest to a cruise and back; :func:`compose_jets` is Faa di
-Bruno's formula for ``gamma(s(t))`` on jets, in NumPy or CasADi.
+:class:`Piecewise` writes its jet once, :func:`horner_jet` on the numbers of the piece that holds
+the time (its start and coefficients), as a named CasADi function; its NumPy evaluation and its
+CasADi expression both run that function (:class:`~flatdesign.simulation.references.evaluation.Pieces`),
+so they agree to the bit, at the breaks too (both take the piece that starts there).
+:func:`interpolating_spline` builds one from data (SciPy's B-spline interpolation, then
+converted); :func:`ramp_timing` is a time scaling from rest to a cruise and back;
+:func:`compose_jets` is Faa di Bruno's formula for ``gamma(s(t))`` on jets, in NumPy or CasADi.
+:class:`PiecewiseReference` is the base of the types made of them.
 
 Examples
 --------
@@ -21,15 +20,42 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 
 from flatdesign.errors import ParameterError
+from flatdesign.simulation.references.base import Reference
+from flatdesign.simulation.references.evaluation import Pieces, periodic_clock
 
-__all__ = ["Piecewise", "masks", "interpolating_spline", "smoothstep", "compose_jets", "ramp_timing"]
+__all__ = ["Piecewise", "PiecewiseReference", "PiecewisePath", "horner_jet", "interpolating_spline", "smoothstep",
+           "compose_jets", "ramp_timing"]
 
 
 def _factorials(k):
     return [float(math.factorial(j)) for j in range(k + 1)]
+
+
+def horner_jet(tau, c, order, scale):
+    """``[y^(j)(tau) for j = 0..order]`` of ``y = sum_p c[p] tau^p`` (``c[p]`` a list over the components), by Horner.
+
+    ``scale[j][q] = (q + j)! / q!``, the coefficient of ``tau^q`` in the ``j``-th derivative;
+    each derivative a CasADi column.
+    """
+    degree, dim = len(c) - 1, len(c[0])
+    out = []
+    for j in range(order + 1):
+        if j > degree:
+            out.append(ca.DM.zeros(dim, 1))
+            continue
+        comp = []
+        for dd in range(dim):
+            dcoef = [c[q + j][dd] * scale[j][q] for q in range(degree + 1 - j)]
+            acc = dcoef[-1]
+            for q in range(len(dcoef) - 2, -1, -1):
+                acc = acc * tau + dcoef[q]
+            comp.append(acc)
+        out.append(ca.vertcat(*comp))
+    return out
 
 
 class Piecewise:
@@ -37,104 +63,78 @@ class Piecewise:
 
     ``outside``: ``"hold"`` (before ``b_0`` and from ``b_n`` on, the end value
     with zero derivatives), ``"extend"`` (the end polynomials go on) or
-    ``"periodic"`` (period ``b_n - b_0``). :meth:`jet` (NumPy) and
-    :meth:`casadi` evaluate the same selected coefficients by the same Horner
-    scheme, so they agree to rounding, at the breaks too (both take the
-    piece that starts there).
+    ``"periodic"`` (period ``b_n - b_0``). ``name`` names its CasADi functions.
+    :meth:`jet` (NumPy) and :meth:`source` (its CasADi form) run one expression.
     """
 
-    def __init__(self, breaks, coefs, outside):
+    def __init__(self, breaks, coefs, outside, name="piecewise"):
         self.breaks = np.asarray(breaks, dtype=float)
         self.coefs = np.asarray(coefs, dtype=float)  # (n, k + 1, dim), ascending powers
         self.outside = outside
+        self.name = name
         self.pieces, k1, self.dim = self.coefs.shape
         self.degree = k1 - 1
         # derivative j: coefficient q is c[q + j] (q + j)! / q!
         fact = _factorials(self.degree)
         self._scale = [np.array([fact[q + j] / fact[q] for q in range(k1 - j)]) for j in range(k1)]
+        # each piece's numbers: its start, then its coefficients power-major
+        self._rows = np.hstack([self.breaks[:-1, None], self.coefs.reshape(self.pieces, -1)])
+        self._sources = {}
         self.start_value = self.coefs[0, 0].copy()
-        self.end_value = self._horner_np(self.coefs[-1:, :, :], np.array([self.breaks[-1] - self.breaks[-2]]), 0)[0]
+        self.end_value = self._build(0, hold=False).numpy(self.breaks[-1:])[0]
 
-    def _local_np(self, t):
-        b = self.breaks
-        if self.outside == "periodic":
-            u = t - b[0]
-            P = b[-1] - b[0]
-            t = b[0] + (u - P * np.floor(u / P))
-        idx = np.clip(np.searchsorted(b, t, side="right") - 1, 0, self.pieces - 1)
-        return t, idx, t - b[idx]
+    def _build(self, order, hold):
+        b, dim = self.breaks, self.dim
 
-    def _horner_np(self, c, tau, j):
-        """``j``-th derivative from coefficients ``c (N, k + 1, dim)`` at local times ``tau (N,)``."""
-        if j > self.degree:
-            return np.zeros((tau.size, self.dim))
-        d = c[:, j:, :] * self._scale[j][None, :, None]
-        out = d[:, -1, :].copy()
-        for q in range(d.shape[1] - 2, -1, -1):
-            out = out * tau[:, None] + d[:, q, :]
-        return out
+        def jet(t, row):
+            c = [[row[1 + p * dim + d] for d in range(dim)] for p in range(self.degree + 1)]
+            out = horner_jet(t - row[0], c, order, self._scale)
+            if hold:
+                before, after = t < b[0], t >= b[-1]
+                out = ([ca.if_else(before, ca.DM(self.start_value), ca.if_else(after, ca.DM(self.end_value), out[0]))]
+                       + [ca.if_else(ca.logic_or(before, after), ca.DM.zeros(dim, 1), o) for o in out[1:]])
+            return ca.vertcat(*out)
+        clock = periodic_clock(b[0], b[-1] - b[0]) if self.outside == "periodic" else None
+        return Pieces(self.name, b[:-1], self._rows, jet, clock)
+
+    def source(self, order):
+        """The jet up to ``order`` as one source: ``numpy(t) -> (N, (order + 1) dim)`` and ``casadi(t)``."""
+        if order not in self._sources:
+            self._sources[order] = self._build(order, hold=self.outside == "hold")
+        return self._sources[order]
 
     def jet(self, t, order):
-        t = np.asarray(t, dtype=float)
-        tt, idx, tau = self._local_np(t)
-        c = self.coefs[idx]
-        out = np.empty((t.size, order + 1, self.dim))
-        for j in range(order + 1):
-            out[:, j, :] = self._horner_np(c, tau, j)
-        if self.outside == "hold":
-            before, after = t < self.breaks[0], t >= self.breaks[-1]
-            out[before, 0, :], out[after, 0, :] = self.start_value, self.end_value
-            out[before | after, 1:, :] = 0.0
-        return out
-
-    def casadi(self, t, order):
-        """The jet at a CasADi scalar ``t`` as a list of ``order + 1`` column vectors (``dim``)."""
-        import casadi as ca
-        b = self.breaks
-        tt = t
-        if self.outside == "periodic":
-            u = t - b[0]
-            P = b[-1] - b[0]
-            tt = b[0] + (u - P * ca.floor(u / P))
-        which = masks(tt, b[:-1])
-        base = sum(m * b[i] for i, m in enumerate(which))
-        tau = tt - base
-        c = [[sum(m * self.coefs[i, p, d] for i, m in enumerate(which)) for d in range(self.dim)]
-             for p in range(self.degree + 1)]
-        out = []
-        for j in range(order + 1):
-            if j > self.degree:
-                out.append(ca.DM.zeros(self.dim, 1))
-                continue
-            comp = []
-            for dd in range(self.dim):
-                dcoef = [c[q + j][dd] * self._scale[j][q] for q in range(self.degree + 1 - j)]
-                acc = dcoef[-1]
-                for q in range(len(dcoef) - 2, -1, -1):
-                    acc = acc * tau + dcoef[q]
-                comp.append(acc)
-            out.append(ca.vertcat(*comp))
-        if self.outside == "hold":
-            before, after = t < b[0], t >= b[-1]
-            out = ([ca.if_else(before, ca.DM(self.start_value), ca.if_else(after, ca.DM(self.end_value), out[0]))]
-                   + [ca.if_else(ca.logic_or(before, after), ca.DM.zeros(self.dim, 1), o) for o in out[1:]])
-        return out
+        """``y^(j)(t_i)``, ``j = 0..order``: ``(N, order + 1, dim)``."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        return self.source(order).numpy(t).reshape(t.size, order + 1, self.dim)
 
 
-def masks(t, starts):
-    """CasADi 0/1 indicators of the piece ``i`` with ``starts[i] <= t < starts[i+1]`` (first/last piece beyond).
+class PiecewiseReference(Reference):
+    """Shared evaluation of the piecewise types: their ``_piecewise`` is a :class:`Piecewise`."""
 
-    Exactly one is 1, so ``sum(mask_i * number_i)`` selects one piece's number
-    without rounding: the same number NumPy's ``searchsorted`` picks.
-    """
-    n = len(starts)
-    if n == 1:
-        return [1]
-    steps = [t >= starts[i] for i in range(1, n)]
-    return [1 - steps[0]] + [steps[i - 1] - steps[i] for i in range(1, n - 1)] + [steps[-1]]
+    def _pieces(self) -> Piecewise:
+        return self.__dict__["_piecewise"]
+
+    @property
+    def dimension(self):
+        return self._pieces().dim
+
+    def jet_source(self, order):
+        return self._pieces().source(order)
 
 
-def interpolating_spline(times, points, degree, ends) -> Piecewise:
+class PiecewisePath(PiecewiseReference):
+    """A :class:`Piecewise` as a reference (the geometric paths that planning retimes)."""
+
+    def __init__(self, pieces):
+        self.__dict__["_piecewise"] = pieces
+
+    @property
+    def smoothness(self):
+        return self._pieces().degree - 1
+
+
+def interpolating_spline(times, points, degree, ends, name="spline") -> Piecewise:
     """Interpolating spline of odd ``degree`` through ``points`` at ``times``, as a :class:`Piecewise`.
 
     ``ends``: ``"rest"`` (derivatives ``1 .. degree - 1`` zero at both ends;
@@ -168,7 +168,7 @@ def interpolating_spline(times, points, degree, ends) -> Piecewise:
     coefs = np.stack([spl(breaks[:-1], nu=p) / fact[p] for p in range(k + 1)], axis=1)
     if not np.all(np.isfinite(coefs)):
         raise ParameterError(f"reference.points: the spline of degree {k} through these points is not finite")
-    return Piecewise(breaks, coefs, {"rest": "hold", "periodic": "periodic", "natural": "extend"}[ends])
+    return Piecewise(breaks, coefs, {"rest": "hold", "periodic": "periodic", "natural": "extend"}[ends], name)
 
 
 def smoothstep(q):
@@ -196,7 +196,7 @@ def compose_jets(gamma, s):
     return [y[j] * math.factorial(j) for j in range(n + 1)]
 
 
-def ramp_timing(length, first, last, q) -> Piecewise:
+def ramp_timing(length, first, last, q, name="timing") -> Piecewise:
     """``s(t)``: from rest up to ``s' = 1`` over ``first`` s, cruise, down to rest over ``last`` s; ``s(end) = length``.
 
     The ramps are the integral of a smoothstep of ``q`` zero end derivatives
@@ -221,4 +221,4 @@ def ramp_timing(length, first, last, q) -> Piecewise:
         coefs.append(line)
     breaks.append(breaks[-1] + last)
     coefs.append(down)
-    return Piecewise(breaks, np.array(coefs)[:, :, None], "hold")
+    return Piecewise(breaks, np.array(coefs)[:, :, None], "hold", name)
