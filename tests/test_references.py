@@ -1,16 +1,22 @@
-"""Reference types of design files: exact jets, CasADi agreement (at joints too), continuity, bad input, end to end.
+"""Reference types of design files: exact jets, one source for NumPy and CasADi, continuity, bad input, end to end.
 
-Every type is checked on the properties its docstring promises: the jet's
-derivatives are the derivatives (central differences agree), ``casadi_jet``
-is the same function (to rounding, at segment boundaries and beyond the
-ends), the continuity order is what ``smoothness`` says (and no more for a
-composite path), rest ends are at rest, periodic ones repeat. Then each
-type runs in closed loop on each built-in plant.
+Each type writes its jet once (``jet_source``); the NumPy evaluation is the
+CasADi function's own instruction list run by NumPy. That bridge is checked
+operation by operation on hostile values against CasADi's virtual machine,
+and every type's jet both ways (at segment boundaries and beyond the ends,
+for many times at once and one at a time). Every type is checked on the
+properties its docstring promises: the jet's derivatives are the
+derivatives (central differences agree), the continuity order is what
+``smoothness`` says (and no more for a composite path), rest ends are at
+rest, periodic ones repeat. Then each type runs in closed loop on each
+built-in plant.
 """
 
 import dataclasses
+import itertools
 import json
 import math
+import pickle
 import tomllib
 
 import casadi as ca
@@ -20,6 +26,7 @@ import pytest
 from flatdesign.cli import main
 from flatdesign.errors import DesignFileError, ParameterError
 from flatdesign.simulation.design import BUILTIN_DESIGNS, builtin_design_text, design_from_dict, load_design
+from flatdesign.simulation.lane_codegen import operations
 from flatdesign.simulation.references import (
     REFERENCE_TYPES,
     Circle,
@@ -29,11 +36,13 @@ from flatdesign.simulation.references import (
     RestToRest,
     Spline,
     Waypoints,
+    evaluation,
     reference_from_table,
 )
+from flatdesign.simulation.references.evaluation import NUMPY_OPS, NumpyFunction
 
-#: casadi_jet and jet evaluate the same numbers by the same operations: agreement to a few ulps of the jet's scale.
-AGREEMENT_RTOL = 1e-13
+#: jet and casadi_jet evaluate one expression by the same operations: agreement to rounding of the jet's scale.
+AGREEMENT_RTOL = 1e-12
 #: Central differences with step H agree with the exact next derivative to this (O(H^2) plus rounding / H).
 H = 1e-5
 FD_TOL = 1e-7
@@ -58,6 +67,11 @@ CASES = {
     "rest_to_rest": RestToRest(start=[0, 0], goal=[2, 1], move_time=10, start_time=1),
 }
 SMOOTH = {k: v for k, v in CASES.items() if not isinstance(v, Composite)}
+#: One or more cases of every type of design files.
+EVERY_TYPE = {"circle": Circle(radius=1.2, center=(0.5, -1.0), speed=0.3, phase=0.4),
+              "circle cw": Circle(radius=0.8, speed=0.2, direction="cw"),
+              "lemniscate": Lemniscate(size=2.0, period=40.0, center=(1.0, 1.0), phase=-0.3),
+              "line": Line(start=(1.0, -2.0), heading=2.0, speed=0.4), **CASES}
 
 
 def _breaks(ref):
@@ -79,15 +93,75 @@ def _casadi_function(ref, order):
     return ca.Function("ref", [t], [ref.casadi_jet(t, order)])
 
 
-@pytest.mark.parametrize("name", CASES)
-def test_casadi_jet_agrees_with_jet_everywhere_and_at_the_joints(name):
-    ref = CASES[name]
-    t = np.r_[np.linspace(-1.0, 45.0, 601), _breaks(ref)]
-    exact = ref.jet(t, ORDER).reshape(t.size, -1)
-    f = _casadi_function(ref, ORDER)
-    symbolic = np.array(f.map(t.size)(t)).T
-    scale = np.max(np.abs(exact), axis=0) + 1.0
-    assert np.all(np.abs(symbolic - exact) <= AGREEMENT_RTOL * scale)
+#: Values where an operation's rounding, sign or NaN rule shows.
+HOSTILE = (0.0, -0.0, 1.0, -1.0, 0.5, -0.5, -2.5, 3.0, 2.0, math.pi, 1e-310, -1e-310, 5e-324, 1e30, 1e308, -1e308,
+           math.inf, -math.inf, math.nan, 0.7853981633974483, 1e22, 123456.789, -99999.7)
+_A, _B = ca.SX.sym("a"), ca.SX.sym("b")
+#: One expression per operation the bridge runs; the test checks CasADi made it that operation.
+OPERATIONS = {
+    "OP_ADD": _A + _B, "OP_SUB": _A - _B, "OP_MUL": _A * _B, "OP_DIV": _A / _B, "OP_NEG": -_A,
+    "OP_TWICE": 2 * _A, "OP_SQ": _A * _A, "OP_INV": 1 / _A, "OP_LT": _A < _B, "OP_LE": _A <= _B,
+    "OP_EQ": _A == _B, "OP_NE": _A != _B, "OP_NOT": ca.logic_not(_A), "OP_AND": ca.logic_and(_A, _B),
+    "OP_OR": ca.logic_or(_A, _B), "OP_IF_ELSE_ZERO": ca.if_else(_A, _B, 0), "OP_FABS": ca.fabs(_A),
+    "OP_SIN": ca.sin(_A), "OP_COS": ca.cos(_A), "OP_SQRT": ca.sqrt(_A), "OP_FLOOR": ca.floor(_A),
+    "OP_CEIL": ca.ceil(_A), "OP_POW": _A ** _B, "OP_CONSTPOW": _A ** 3.5,
+}
+
+
+def _bits(values):
+    return np.asarray(values, dtype=float).view(np.int64)
+
+
+def test_the_bridge_runs_exactly_the_operations_checked_here():
+    assert set(OPERATIONS) | {"OP_INPUT", "OP_OUTPUT", "OP_CONST"} == NUMPY_OPS
+
+
+@pytest.mark.parametrize("op", sorted(OPERATIONS))
+def test_every_bridge_operation_is_casadis_bit_for_bit(op):
+    f = ca.Function("f", [_A, _B], [OPERATIONS[op]], ["a", "b"], ["y"])
+    assert op in operations(f)
+    pairs = np.array(list(itertools.product(HOSTILE, HOSTILE)))
+    want = np.array([float(f(a, b)) for a, b in pairs])
+    bridge = NumpyFunction(f)
+    assert len(pairs) > evaluation.FEW_POINTS
+    many = bridge(pairs[:, :1], pairs[:, 1:])[0][:, 0]  # NumPy, every point at once
+    one = np.array([bridge(p[None, :1], p[None, 1:])[0][0, 0] for p in pairs])  # Python floats, point by point
+    for got in (many, one):
+        bad = np.flatnonzero((_bits(got) != _bits(want)) & ~(np.isnan(got) & np.isnan(want)))
+        assert bad.size == 0, [(pairs[i].tolist(), got[i], want[i]) for i in bad[:5]]
+
+
+def test_an_operation_without_a_numpy_form_is_refused_by_name():
+    with pytest.raises(ParameterError, match="OP_EXP"):
+        NumpyFunction(ca.Function("f", [_A], [ca.exp(_A)], ["a"], ["y"]))
+
+
+def test_every_type_of_design_files_is_checked_both_ways():
+    assert {type(ref) for ref in EVERY_TYPE.values()} == set(REFERENCE_TYPES.values())
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_jet_and_casadi_jet_are_one_expression_everywhere_and_at_the_joints(name):
+    ref = EVERY_TYPE[name]
+    t = np.r_[np.linspace(-1.0, 45.0, 601), _breaks(ref) if name in CASES else [0.0]]
+    for order in (0, 2, ORDER):
+        f = _casadi_function(ref, order)
+        symbolic = np.array(f.map(t.size)(t)).T
+        assert f.size1_out(0) == (order + 1) * ref.dimension
+        many = ref.jet(t, order).reshape(t.size, -1)
+        one = np.array([ref.vector([ti], order)[0] for ti in t[::7]])
+        scale = np.max(np.abs(symbolic), axis=0) + 1.0
+        assert np.all(np.abs(many - symbolic) <= AGREEMENT_RTOL * scale), (name, order)
+        assert np.all(np.abs(one - symbolic[::7]) <= AGREEMENT_RTOL * scale), (name, order)
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_a_reference_pickles_with_its_built_jet(name):
+    ref = EVERY_TYPE[name]
+    t = np.linspace(0.0, 30.0, 11)
+    before = ref.jet(t, 3)  # builds and keeps the jet's functions
+    copy = pickle.loads(pickle.dumps(ref))
+    assert copy == ref and np.array_equal(copy.jet(t, 3), before)
 
 
 @pytest.mark.parametrize("name", CASES)

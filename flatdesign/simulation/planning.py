@@ -56,8 +56,8 @@ from flatdesign.limits import PLAN_DEFAULT_MARGIN as DEFAULT_MARGIN
 from flatdesign.limits import PLAN_MARGIN_RANGE
 from flatdesign.limits import PLAN_MAX_INTERVALS as MAX_INTERVALS
 from flatdesign.simulation.design_file import dump_table
-from flatdesign.simulation.references.piecewise import compose_jets
 from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
+from flatdesign.simulation.references.piecewise import compose_jets
 from flatdesign.validation import check_int, check_real
 
 __all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",

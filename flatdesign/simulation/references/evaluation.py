@@ -8,9 +8,11 @@ A reference type writes its jet once, as a CasADi SX expression, wrapped in a na
   planner's collocation;
 * :meth:`ClosedForm.numpy`: the jet at an array of times, by :class:`NumpyFunction`, which runs
   the function's own instruction list with one NumPy operation per instruction over all the times
-  at once (in chunks of :data:`CHUNK`). Each operation is the IEEE operation or C library function
-  that CasADi's virtual machine and its generated C perform, so the values are CasADi's, bit for
-  bit, with no compiler in the loop.
+  at once (in chunks of :data:`CHUNK`; a few times on Python floats). Each operation is the IEEE
+  operation or C library function that CasADi's virtual machine and its generated C perform, in
+  the same order, so the values are CasADi's to rounding (the same bits, but where NumPy's ``sin``
+  or ``pow`` and the C library's differ in the last place), with no compiler in the loop.
+  ``tests/test_references.py`` checks every operation on hostile values, and every type's jet.
 
 Three shapes of source cover the reference types: :class:`ClosedForm`, ``name(t) -> jet``;
 :class:`Pieces`, one function ``name(t, piece) -> jet`` of the time and the numbers of the piece
@@ -25,11 +27,14 @@ Examples
 >>> src = ClosedForm("ramp_jet", lambda t: ca.vertcat(2.0 * t + 1.0, 2.0), 2)
 >>> src.numpy(np.array([0.0, 1.5])).tolist()
 [[1.0, 2.0], [4.0, 2.0]]
->>> print(src.casadi(ca.SX.sym("t")))
-[((2*t)+1), 2]
+>>> src.casadi(ca.DM(1.5)).full().ravel().tolist()
+[4.0, 2.0]
 """
 
 from __future__ import annotations
+
+import math
+import operator
 
 import casadi as ca
 import numpy as np
@@ -48,7 +53,7 @@ def _flag(test):
 
 
 #: CasADi operations with their NumPy form: the same IEEE operation or C library function.
-_UNARY = {"OP_ASSIGN": np.positive, "OP_NEG": np.negative, "OP_SQ": np.square, "OP_TWICE": lambda x: x + x,
+_UNARY = {"OP_NEG": np.negative, "OP_SQ": np.square, "OP_TWICE": lambda x: x + x,
           "OP_INV": np.reciprocal, "OP_FABS": np.fabs, "OP_SQRT": np.sqrt, "OP_SIN": np.sin, "OP_COS": np.cos,
           "OP_FLOOR": np.floor, "OP_CEIL": np.ceil, "OP_NOT": _flag(lambda x: x == 0)}
 _BINARY = {"OP_ADD": np.add, "OP_SUB": np.subtract, "OP_MUL": np.multiply, "OP_DIV": np.divide,
@@ -60,6 +65,27 @@ _BINARY = {"OP_ADD": np.add, "OP_SUB": np.subtract, "OP_MUL": np.multiply, "OP_D
 #: Every operation :class:`NumpyFunction` runs.
 NUMPY_OPS = frozenset(_UNARY) | frozenset(_BINARY) | {"OP_INPUT", "OP_OUTPUT", "OP_CONST"}
 
+
+def _truth(test):
+    return lambda *x: 1.0 if test(*x) else 0.0
+
+
+#: The same operations on Python floats, for a few points (a NumPy call costs microseconds, a float
+#: operation tens of nanoseconds). Where C would give inf or NaN, Python raises instead: such a
+#: call runs the NumPy forms.
+_UNARY_FLOAT = {"OP_NEG": operator.neg, "OP_SQ": lambda x: x * x, "OP_TWICE": lambda x: x + x,
+                "OP_INV": lambda x: 1.0 / x, "OP_FABS": math.fabs, "OP_SQRT": math.sqrt, "OP_SIN": math.sin,
+                "OP_COS": math.cos, "OP_FLOOR": lambda x: math.copysign(math.floor(x), x),  # floor(-0.0) = -0.0
+                "OP_CEIL": lambda x: math.copysign(math.ceil(x), x), "OP_NOT": _truth(lambda x: x == 0)}
+_BINARY_FLOAT = {"OP_ADD": operator.add, "OP_SUB": operator.sub, "OP_MUL": operator.mul, "OP_DIV": operator.truediv,
+                 "OP_CONSTPOW": math.pow, "OP_POW": math.pow,
+                 "OP_LT": _truth(operator.lt), "OP_LE": _truth(operator.le), "OP_EQ": _truth(operator.eq),
+                 "OP_NE": _truth(operator.ne), "OP_AND": _truth(lambda x, y: x != 0 and y != 0),
+                 "OP_OR": _truth(lambda x, y: x != 0 or y != 0),
+                 "OP_IF_ELSE_ZERO": lambda c, y: 0.0 if c == 0 else y}
+#: Most points evaluated by the float forms (one point at a time); more go to NumPy, all at once.
+FEW_POINTS = 4
+
 _INPUT, _OUTPUT, _CONST, _ONE, _TWO = range(5)
 
 
@@ -69,7 +95,9 @@ class NumpyFunction:
     ``NumpyFunction(f)(*args)``: ``args[i]`` is ``(N, n_i)`` (input ``i`` at each of ``N``
     points; a 1-D array is ``(N, 1)``), the result a list of ``(N, m_j)`` arrays, the outputs.
     Inputs and outputs are dense column vectors. An operation outside :data:`NUMPY_OPS` is
-    refused when the function is wrapped.
+    refused when the function is wrapped. Up to :data:`FEW_POINTS` points run the same
+    instructions on Python floats instead (the ``math`` module's functions: the C library's),
+    one point at a time.
     """
 
     def __init__(self, function: ca.Function):
@@ -81,23 +109,31 @@ class NumpyFunction:
         for j in range(function.n_out()):
             if not (function.sparsity_out(j).is_dense() and function.size2_out(j) == 1):
                 raise ParameterError(f"{function.name()}: output {function.name_out(j)} is not a dense column")
-        program = []
+        program, floats = [], []
         for k, op in enumerate(operations(function)):
             out, ins = function.instruction_output(k), function.instruction_input(k)
             if op == "OP_INPUT":
-                program.append((_INPUT, None, out[0], ins[0], ins[1]))
+                step = (_INPUT, None, out[0], ins[0], ins[1])
             elif op == "OP_OUTPUT":
-                program.append((_OUTPUT, None, ins[0], out[0], out[1]))
+                step = (_OUTPUT, None, ins[0], out[0], out[1])
             elif op == "OP_CONST":
-                program.append((_CONST, function.instruction_constant(k), out[0], 0, 0))
+                step = (_CONST, function.instruction_constant(k), out[0], 0, 0)
             elif op in _UNARY:
-                program.append((_ONE, _UNARY[op], out[0], ins[0], 0))
+                step = (_ONE, _UNARY[op], out[0], ins[0], 0)
+                floats.append((_ONE, _UNARY_FLOAT[op]) + step[2:])
             elif op in _BINARY:
-                program.append((_TWO, _BINARY[op], out[0], ins[0], ins[1]))
+                step = (_TWO, _BINARY[op], out[0], ins[0], ins[1])
+                floats.append((_TWO, _BINARY_FLOAT[op]) + step[2:])
             else:
                 raise ParameterError(f"{function.name()}: the CasADi operation {op} has no NumPy form here")
-        self._program = program
+            program.append(step)
+            if step[0] not in (_ONE, _TWO):
+                floats.append(step)
+        self._program, self._floats = program, floats
         self._work = function.sz_w()
+
+    def __reduce__(self):  # the program is rebuilt from the function where it is unpickled
+        return (NumpyFunction, (self.function,))
 
     def __call__(self, *args) -> list:
         cols = [np.asarray(a, dtype=float) for a in args]
@@ -108,6 +144,8 @@ class NumpyFunction:
                 raise ParameterError(f"{self.function.name()}: input {self.function.name_in(i)} expects "
                                      f"{self.function.nnz_in(i)} numbers per point, got {c.shape[0]}")
         outs = [np.zeros((size, n)) for size in self._sizes]
+        if n <= FEW_POINTS and self._run_floats(cols, n, outs):
+            return [out.T for out in outs]
         w = [None] * self._work
         with np.errstate(all="ignore"):  # as in C: an overflow on a branch not taken is no error
             for lo in range(0, n, CHUNK):
@@ -124,6 +162,27 @@ class NumpyFunction:
                     else:
                         outs[a][b, lo:hi] = w[o]
         return [out.T for out in outs]
+
+    def _run_floats(self, cols, n, outs) -> bool:
+        """The program on Python floats, point by point, into ``outs``; ``False`` where Python raises."""
+        w = [0.0] * self._work
+        for p in range(n):
+            point = [c[:, p].tolist() for c in cols]
+            try:
+                for kind, fn, o, a, b in self._floats:
+                    if kind == _TWO:
+                        w[o] = fn(w[a], w[b])
+                    elif kind == _ONE:
+                        w[o] = fn(w[a])
+                    elif kind == _INPUT:
+                        w[o] = point[a][b]
+                    elif kind == _CONST:
+                        w[o] = fn
+                    else:
+                        outs[a][b, p] = w[o]
+            except (ArithmeticError, ValueError):
+                return False
+        return True
 
 
 def _named(name, inputs, names, output):

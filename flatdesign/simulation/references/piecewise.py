@@ -18,6 +18,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -80,8 +81,16 @@ class Piecewise:
         # each piece's numbers: its start, then its coefficients power-major
         self._rows = np.hstack([self.breaks[:-1, None], self.coefs.reshape(self.pieces, -1)])
         self._sources = {}
+        #: The value before the first break (the first piece's constant term).
         self.start_value = self.coefs[0, 0].copy()
-        self.end_value = self._build(0, hold=False).numpy(self.breaks[-1:])[0]
+
+    @functools.cached_property
+    def end_value(self) -> np.ndarray:
+        """The value at the last break: the last piece's polynomial there, by the one expression."""
+        return self._build(0, hold=False).numpy(self.breaks[-1:])[0]
+
+    def __getstate__(self):  # the built sources are a cache: rebuilt where the piecewise is unpickled
+        return dict(self.__dict__, _sources={})
 
     def _build(self, order, hold):
         b, dim = self.breaks, self.dim

@@ -8,8 +8,8 @@ Each jet is one expression (:meth:`~flatdesign.simulation.references.base.Refere
 Examples
 --------
 >>> loop = Waypoints(points=[[0, 0], [1, 0], [1, 1]], speed=0.25, periodic=True)
->>> loop.total_duration, (np.round(loop.jet([loop.total_duration], 0)[0, 0], 12) + 0.0).tolist()
-(4.0 + 1.4142135623730951 / 0.25 + 4.0 - 4.0, [0.0, 0.0])
+>>> round(loop.total_duration, 9), (np.round(loop.jet([loop.total_duration], 0)[0, 0], 12) + 0.0).tolist()
+(13.656854249, [0.0, 0.0])
 """
 
 from __future__ import annotations
