@@ -43,6 +43,8 @@ from flatdesign.simulation.references.evaluation import NUMPY_OPS, NumpyFunction
 
 #: jet and casadi_jet evaluate one expression by the same operations: agreement to rounding of the jet's scale.
 AGREEMENT_RTOL = 1e-12
+#: CasADi's derivative of the jet's expression and the jet's own next derivative: the same to rounding.
+AD_RTOL = 1e-9
 #: Central differences with step H agree with the exact next derivative to this (O(H^2) plus rounding / H).
 H = 1e-5
 FD_TOL = 1e-7
@@ -76,6 +78,8 @@ EVERY_TYPE = {"circle": Circle(radius=1.2, center=(0.5, -1.0), speed=0.3, phase=
 
 def _breaks(ref):
     """Times where the piecewise definition changes (joints, knots, ends of a move, periodic wraps)."""
+    if isinstance(ref, (Circle, Lemniscate, Line)):
+        return [0.0]
     if isinstance(ref, Composite):
         return [row[0] for row in ref.__dict__["_rows"]] + [ref.total_duration, 2 * ref.total_duration]
     pieces = ref.__dict__["_piecewise"]
@@ -143,7 +147,7 @@ def test_every_type_of_design_files_is_checked_both_ways():
 @pytest.mark.parametrize("name", EVERY_TYPE)
 def test_jet_and_casadi_jet_are_one_expression_everywhere_and_at_the_joints(name):
     ref = EVERY_TYPE[name]
-    t = np.r_[np.linspace(-1.0, 45.0, 601), _breaks(ref) if name in CASES else [0.0]]
+    t = np.r_[np.linspace(-1.0, 45.0, 601), _breaks(ref)]
     for order in (0, 2, ORDER):
         f = _casadi_function(ref, order)
         symbolic = np.array(f.map(t.size)(t)).T
@@ -164,15 +168,31 @@ def test_a_reference_pickles_with_its_built_jet(name):
     assert copy == ref and np.array_equal(copy.jet(t, 3), before)
 
 
-@pytest.mark.parametrize("name", CASES)
-def test_jet_derivatives_are_exact(name):
-    ref = CASES[name]
+def _away_from_joints(ref):
     joints = np.array(_breaks(ref))
     t = np.linspace(0.2, 40.0, 500)
-    t = t[np.min(np.abs(t[:, None] - joints[None, :]), axis=1) > 10 * H]  # a derivative may step at a joint
+    return t[np.min(np.abs(t[:, None] - joints[None, :]), axis=1) > 10 * H]  # a derivative may step at a joint
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_jet_derivatives_are_exact(name):
+    ref = EVERY_TYPE[name]
+    t = _away_from_joints(ref)
     up, down, mid = ref.jet(t + H, ORDER), ref.jet(t - H, ORDER), ref.jet(t, ORDER)
     fd = (up[:, :-1] - down[:, :-1]) / (2 * H)
     assert np.max(np.abs(fd - mid[:, 1:])) <= FD_TOL * max(1.0, np.max(np.abs(mid)))
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_casadi_jet_derivatives_are_its_automatic_derivatives(name):
+    # the CasADi side on its own: d/dt of each derivative, by CasADi's AD, is the next one
+    ref = EVERY_TYPE[name]
+    t, m = ca.SX.sym("t"), ref.dimension
+    jet = ref.casadi_jet(t, ORDER)
+    f = ca.Function("ad", [t], [ca.jacobian(jet[:-m], t), jet[m:]])
+    times = _away_from_joints(ref)
+    ad, closed = (np.array(x) for x in f.map(times.size)(times))
+    assert np.max(np.abs(ad - closed)) <= AD_RTOL * max(1.0, np.max(np.abs(closed)))
 
 
 @pytest.mark.parametrize("name", SMOOTH)
