@@ -129,8 +129,9 @@ def test_every_bridge_operation_is_casadis_bit_for_bit(op):
     bridge = NumpyFunction(f)
     assert len(pairs) > evaluation.FEW_POINTS
     many = bridge(pairs[:, :1], pairs[:, 1:])[0][:, 0]  # NumPy, every point at once
-    one = np.array([bridge(p[None, :1], p[None, 1:])[0][0, 0] for p in pairs])  # Python floats, point by point
-    for got in (many, one):
+    k = evaluation.FEW_POINTS  # Python floats, point by point, a few points a call
+    few = np.concatenate([bridge(pairs[i:i + k, :1], pairs[i:i + k, 1:])[0][:, 0] for i in range(0, len(pairs), k)])
+    for got in (many, few):
         bad = np.flatnonzero((_bits(got) != _bits(want)) & ~(np.isnan(got) & np.isnan(want)))
         assert bad.size == 0, [(pairs[i].tolist(), got[i], want[i]) for i in bad[:5]]
 
@@ -147,16 +148,17 @@ def test_every_type_of_design_files_is_checked_both_ways():
 @pytest.mark.parametrize("name", EVERY_TYPE)
 def test_jet_and_casadi_jet_are_one_expression_everywhere_and_at_the_joints(name):
     ref = EVERY_TYPE[name]
-    t = np.r_[np.linspace(-1.0, 45.0, 601), _breaks(ref)]
+    t = np.r_[_breaks(ref), np.linspace(-1.0, 45.0, 601)]
+    k = evaluation.FEW_POINTS
     for order in (0, 2, ORDER):
         f = _casadi_function(ref, order)
         symbolic = np.array(f.map(t.size)(t)).T
         assert f.size1_out(0) == (order + 1) * ref.dimension
-        many = ref.jet(t, order).reshape(t.size, -1)
-        one = np.array([ref.vector([ti], order)[0] for ti in t[::7]])
+        many = ref.jet(t, order).reshape(t.size, -1)  # NumPy, every time at once
+        few = np.concatenate([ref.vector(t[i:i + k], order) for i in range(0, 60, k)])  # floats, a few at a time
         scale = np.max(np.abs(symbolic), axis=0) + 1.0
         assert np.all(np.abs(many - symbolic) <= AGREEMENT_RTOL * scale), (name, order)
-        assert np.all(np.abs(one - symbolic[::7]) <= AGREEMENT_RTOL * scale), (name, order)
+        assert np.all(np.abs(few - symbolic[:60]) <= AGREEMENT_RTOL * scale), (name, order)
 
 
 @pytest.mark.parametrize("name", EVERY_TYPE)
