@@ -132,9 +132,6 @@ class NumpyFunction:
         self._program, self._floats = program, floats
         self._work = function.sz_w()
 
-    def __reduce__(self):  # the program is rebuilt from the function where it is unpickled
-        return (NumpyFunction, (self.function,))
-
     def __call__(self, *args) -> list:
         cols = [np.asarray(a, dtype=float) for a in args]
         n = cols[0].shape[0] if cols else 0
