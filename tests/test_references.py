@@ -22,6 +22,9 @@ import tomllib
 import casadi as ca
 import numpy as np
 import pytest
+from test_lane_codegen import _A as A
+from test_lane_codegen import _B as B
+from test_lane_codegen import EXPRESSIONS, HOSTILE
 
 from flatdesign.cli import main
 from flatdesign.errors import DesignFileError, ParameterError
@@ -97,32 +100,19 @@ def _casadi_function(ref, order):
     return ca.Function("ref", [t], [ref.casadi_jet(t, order)])
 
 
-#: Values where an operation's rounding, sign or NaN rule shows.
-HOSTILE = (0.0, -0.0, 1.0, -1.0, 0.5, -0.5, -2.5, 3.0, 2.0, math.pi, 1e-310, -1e-310, 5e-324, 1e30, 1e308, -1e308,
-           math.inf, -math.inf, math.nan, 0.7853981633974483, 1e22, 123456.789, -99999.7)
-_A, _B = ca.SX.sym("a"), ca.SX.sym("b")
-#: One expression per operation the bridge runs; the test checks CasADi made it that operation.
-OPERATIONS = {
-    "OP_ADD": _A + _B, "OP_SUB": _A - _B, "OP_MUL": _A * _B, "OP_DIV": _A / _B, "OP_NEG": -_A,
-    "OP_TWICE": 2 * _A, "OP_SQ": _A * _A, "OP_INV": 1 / _A, "OP_LT": _A < _B, "OP_LE": _A <= _B,
-    "OP_EQ": _A == _B, "OP_NE": _A != _B, "OP_NOT": ca.logic_not(_A), "OP_AND": ca.logic_and(_A, _B),
-    "OP_OR": ca.logic_or(_A, _B), "OP_IF_ELSE_ZERO": ca.if_else(_A, _B, 0), "OP_FABS": ca.fabs(_A),
-    "OP_SIN": ca.sin(_A), "OP_COS": ca.cos(_A), "OP_SQRT": ca.sqrt(_A), "OP_FLOOR": ca.floor(_A),
-    "OP_CEIL": ca.ceil(_A), "OP_POW": _A ** _B, "OP_CONSTPOW": _A ** 3.5,
-}
+#: The operations the bridge runs, each as an expression that CasADi makes that operation (the lane tests' table).
+OPERATIONS = {op: EXPRESSIONS[op] for op in NUMPY_OPS - {"OP_INPUT", "OP_OUTPUT", "OP_CONST"}}
 
 
 def _bits(values):
     return np.asarray(values, dtype=float).view(np.int64)
 
 
-def test_the_bridge_runs_exactly_the_operations_checked_here():
-    assert set(OPERATIONS) | {"OP_INPUT", "OP_OUTPUT", "OP_CONST"} == NUMPY_OPS
 
 
 @pytest.mark.parametrize("op", sorted(OPERATIONS))
 def test_every_bridge_operation_is_casadis_bit_for_bit(op):
-    f = ca.Function("f", [_A, _B], [OPERATIONS[op]], ["a", "b"], ["y"])
+    f = ca.Function("f", [A, B], [OPERATIONS[op]], ["a", "b"], ["y"])
     assert op in operations(f)
     pairs = np.array(list(itertools.product(HOSTILE, HOSTILE)))
     want = np.array([float(f(a, b)) for a, b in pairs])
@@ -138,7 +128,7 @@ def test_every_bridge_operation_is_casadis_bit_for_bit(op):
 
 def test_an_operation_without_a_numpy_form_is_refused_by_name():
     with pytest.raises(ParameterError, match="OP_EXP"):
-        NumpyFunction(ca.Function("f", [_A], [ca.exp(_A)], ["a"], ["y"]))
+        NumpyFunction(ca.Function("f", [A], [ca.exp(A)], ["a"], ["y"]))
 
 
 def test_every_type_of_design_files_is_checked_both_ways():

@@ -146,40 +146,33 @@ class NumpyFunction:
         w = [None] * self._work
         with np.errstate(all="ignore"):  # as in C: an overflow on a branch not taken is no error
             for lo in range(0, n, CHUNK):
-                hi = min(n, lo + CHUNK)
-                for kind, fn, o, a, b in self._program:
-                    if kind == _TWO:
-                        w[o] = fn(w[a], w[b])
-                    elif kind == _ONE:
-                        w[o] = fn(w[a])
-                    elif kind == _INPUT:
-                        w[o] = cols[a][b, lo:hi]
-                    elif kind == _CONST:
-                        w[o] = fn
-                    else:
-                        outs[a][b, lo:hi] = w[o]
+                _execute(self._program, w, cols, outs, slice(lo, min(n, lo + CHUNK)))
         return [out.T for out in outs]
 
     def _run_floats(self, cols, n, outs) -> bool:
         """The program on Python floats, point by point, into ``outs``; ``False`` where Python raises."""
-        w = [0.0] * self._work
-        for p in range(n):
-            point = [c[:, p].tolist() for c in cols]
-            try:
-                for kind, fn, o, a, b in self._floats:
-                    if kind == _TWO:
-                        w[o] = fn(w[a], w[b])
-                    elif kind == _ONE:
-                        w[o] = fn(w[a])
-                    elif kind == _INPUT:
-                        w[o] = point[a][b]
-                    elif kind == _CONST:
-                        w[o] = fn
-                    else:
-                        outs[a][b, p] = w[o]
-            except (ArithmeticError, ValueError):
-                return False
+        w, floats = [0.0] * self._work, [c.tolist() for c in cols]
+        try:
+            for p in range(n):
+                _execute(self._floats, w, floats, outs, p)
+        except (ArithmeticError, ValueError):
+            return False
         return True
+
+
+def _execute(program, w, inputs, outputs, where):
+    """Run ``program`` on the work list ``w`` at the points ``where`` (an index or a slice) of each input row."""
+    for kind, fn, o, a, b in program:
+        if kind == _TWO:
+            w[o] = fn(w[a], w[b])
+        elif kind == _ONE:
+            w[o] = fn(w[a])
+        elif kind == _INPUT:
+            w[o] = inputs[a][b][where]
+        elif kind == _CONST:
+            w[o] = fn
+        else:
+            outputs[a][b][where] = w[o]
 
 
 def _named(name, inputs, names, output):
