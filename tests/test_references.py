@@ -1,25 +1,35 @@
-"""Reference types of design files: exact jets, CasADi agreement (at joints too), continuity, bad input, end to end.
+"""Reference types of design files: exact jets, one source for NumPy and CasADi, continuity, bad input, end to end.
 
-Every type is checked on the properties its docstring promises: the jet's
-derivatives are the derivatives (central differences agree), ``casadi_jet``
-is the same function (to rounding, at segment boundaries and beyond the
-ends), the continuity order is what ``smoothness`` says (and no more for a
-composite path), rest ends are at rest, periodic ones repeat. Then each
-type runs in closed loop on each built-in plant.
+Each type writes its jet once (``jet_source``); the NumPy evaluation is the
+CasADi function's own instruction list run by NumPy. That bridge is checked
+operation by operation on hostile values against CasADi's virtual machine,
+and every type's jet both ways (at segment boundaries and beyond the ends,
+for many times at once and one at a time). Every type is checked on the
+properties its docstring promises: the jet's derivatives are the
+derivatives (central differences agree), the continuity order is what
+``smoothness`` says (and no more for a composite path), rest ends are at
+rest, periodic ones repeat. Then each type runs in closed loop on each
+built-in plant.
 """
 
 import dataclasses
+import itertools
 import json
 import math
+import pickle
 import tomllib
 
 import casadi as ca
 import numpy as np
 import pytest
+from test_lane_codegen import _A as A
+from test_lane_codegen import _B as B
+from test_lane_codegen import EXPRESSIONS, HOSTILE
 
 from flatdesign.cli import main
 from flatdesign.errors import DesignFileError, ParameterError
 from flatdesign.simulation.design import BUILTIN_DESIGNS, builtin_design_text, design_from_dict, load_design
+from flatdesign.simulation.lane_codegen import operations
 from flatdesign.simulation.references import (
     REFERENCE_TYPES,
     Circle,
@@ -29,11 +39,15 @@ from flatdesign.simulation.references import (
     RestToRest,
     Spline,
     Waypoints,
+    evaluation,
     reference_from_table,
 )
+from flatdesign.simulation.references.evaluation import NUMPY_OPS, NumpyFunction
 
-#: casadi_jet and jet evaluate the same numbers by the same operations: agreement to a few ulps of the jet's scale.
-AGREEMENT_RTOL = 1e-13
+#: jet and casadi_jet evaluate one expression by the same operations: agreement to rounding of the jet's scale.
+AGREEMENT_RTOL = 1e-12
+#: CasADi's derivative of the jet's expression and the jet's own next derivative: the same to rounding.
+AD_RTOL = 1e-9
 #: Central differences with step H agree with the exact next derivative to this (O(H^2) plus rounding / H).
 H = 1e-5
 FD_TOL = 1e-7
@@ -58,10 +72,17 @@ CASES = {
     "rest_to_rest": RestToRest(start=[0, 0], goal=[2, 1], move_time=10, start_time=1),
 }
 SMOOTH = {k: v for k, v in CASES.items() if not isinstance(v, Composite)}
+#: One or more cases of every type of design files.
+EVERY_TYPE = {"circle": Circle(radius=1.2, center=(0.5, -1.0), speed=0.3, phase=0.4),
+              "circle cw": Circle(radius=0.8, speed=0.2, direction="cw"),
+              "lemniscate": Lemniscate(size=2.0, period=40.0, center=(1.0, 1.0), phase=-0.3),
+              "line": Line(start=(1.0, -2.0), heading=2.0, speed=0.4), **CASES}
 
 
 def _breaks(ref):
     """Times where the piecewise definition changes (joints, knots, ends of a move, periodic wraps)."""
+    if isinstance(ref, (Circle, Lemniscate, Line)):
+        return [0.0]
     if isinstance(ref, Composite):
         return [row[0] for row in ref.__dict__["_rows"]] + [ref.total_duration, 2 * ref.total_duration]
     pieces = ref.__dict__["_piecewise"]
@@ -79,26 +100,91 @@ def _casadi_function(ref, order):
     return ca.Function("ref", [t], [ref.casadi_jet(t, order)])
 
 
-@pytest.mark.parametrize("name", CASES)
-def test_casadi_jet_agrees_with_jet_everywhere_and_at_the_joints(name):
-    ref = CASES[name]
-    t = np.r_[np.linspace(-1.0, 45.0, 601), _breaks(ref)]
-    exact = ref.jet(t, ORDER).reshape(t.size, -1)
-    f = _casadi_function(ref, ORDER)
-    symbolic = np.array(f.map(t.size)(t)).T
-    scale = np.max(np.abs(exact), axis=0) + 1.0
-    assert np.all(np.abs(symbolic - exact) <= AGREEMENT_RTOL * scale)
+#: The operations the bridge runs, each as an expression that CasADi makes that operation (the lane tests' table).
+OPERATIONS = {op: EXPRESSIONS[op] for op in NUMPY_OPS - {"OP_INPUT", "OP_OUTPUT", "OP_CONST"}}
 
 
-@pytest.mark.parametrize("name", CASES)
-def test_jet_derivatives_are_exact(name):
-    ref = CASES[name]
+def _bits(values):
+    return np.asarray(values, dtype=float).view(np.int64)
+
+
+
+
+@pytest.mark.parametrize("op", sorted(OPERATIONS))
+def test_every_bridge_operation_is_casadis_bit_for_bit(op):
+    f = ca.Function("f", [A, B], [OPERATIONS[op]], ["a", "b"], ["y"])
+    assert op in operations(f)
+    pairs = np.array(list(itertools.product(HOSTILE, HOSTILE)))
+    want = np.array([float(f(a, b)) for a, b in pairs])
+    bridge = NumpyFunction(f)
+    assert len(pairs) > evaluation.FEW_POINTS
+    many = bridge(pairs[:, :1], pairs[:, 1:])[0][:, 0]  # NumPy, every point at once
+    k = evaluation.FEW_POINTS  # Python floats, point by point, a few points a call
+    few = np.concatenate([bridge(pairs[i:i + k, :1], pairs[i:i + k, 1:])[0][:, 0] for i in range(0, len(pairs), k)])
+    for got in (many, few):
+        bad = np.flatnonzero((_bits(got) != _bits(want)) & ~(np.isnan(got) & np.isnan(want)))
+        assert bad.size == 0, [(pairs[i].tolist(), got[i], want[i]) for i in bad[:5]]
+
+
+def test_an_operation_without_a_numpy_form_is_refused_by_name():
+    with pytest.raises(ParameterError, match="OP_EXP"):
+        NumpyFunction(ca.Function("f", [A], [ca.exp(A)], ["a"], ["y"]))
+
+
+def test_every_type_of_design_files_is_checked_both_ways():
+    assert {type(ref) for ref in EVERY_TYPE.values()} == set(REFERENCE_TYPES.values())
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_jet_and_casadi_jet_are_one_expression_everywhere_and_at_the_joints(name):
+    ref = EVERY_TYPE[name]
+    t = np.r_[_breaks(ref), np.linspace(-1.0, 45.0, 601)]
+    k = evaluation.FEW_POINTS
+    for order in (0, 2, ORDER):
+        f = _casadi_function(ref, order)
+        symbolic = np.array(f.map(t.size)(t)).T
+        assert f.size1_out(0) == (order + 1) * ref.dimension
+        many = ref.jet(t, order).reshape(t.size, -1)  # NumPy, every time at once
+        few = np.concatenate([ref.vector(t[i:i + k], order) for i in range(0, 60, k)])  # floats, a few at a time
+        scale = np.max(np.abs(symbolic), axis=0) + 1.0
+        assert np.all(np.abs(many - symbolic) <= AGREEMENT_RTOL * scale), (name, order)
+        assert np.all(np.abs(few - symbolic[:60]) <= AGREEMENT_RTOL * scale), (name, order)
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_a_reference_pickles_with_its_built_jet(name):
+    ref = EVERY_TYPE[name]
+    t = np.linspace(0.0, 30.0, 11)
+    before = ref.jet(t, 3)  # builds and keeps the jet's functions
+    copy = pickle.loads(pickle.dumps(ref))
+    assert copy == ref and np.array_equal(copy.jet(t, 3), before)
+
+
+def _away_from_joints(ref):
     joints = np.array(_breaks(ref))
     t = np.linspace(0.2, 40.0, 500)
-    t = t[np.min(np.abs(t[:, None] - joints[None, :]), axis=1) > 10 * H]  # a derivative may step at a joint
+    return t[np.min(np.abs(t[:, None] - joints[None, :]), axis=1) > 10 * H]  # a derivative may step at a joint
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_jet_derivatives_are_exact(name):
+    ref = EVERY_TYPE[name]
+    t = _away_from_joints(ref)
     up, down, mid = ref.jet(t + H, ORDER), ref.jet(t - H, ORDER), ref.jet(t, ORDER)
     fd = (up[:, :-1] - down[:, :-1]) / (2 * H)
     assert np.max(np.abs(fd - mid[:, 1:])) <= FD_TOL * max(1.0, np.max(np.abs(mid)))
+
+
+@pytest.mark.parametrize("name", EVERY_TYPE)
+def test_casadi_jet_derivatives_are_its_automatic_derivatives(name):
+    # the CasADi side on its own: d/dt of each derivative, by CasADi's AD, is the next one
+    ref = EVERY_TYPE[name]
+    t, m = ca.SX.sym("t"), ref.dimension
+    jet = ref.casadi_jet(t, ORDER)
+    f = ca.Function("ad", [t], [ca.jacobian(jet[:-m], t), jet[m:]])
+    times = _away_from_joints(ref)
+    ad, closed = (np.array(x) for x in f.map(times.size)(times))
+    assert np.max(np.abs(ad - closed)) <= AD_RTOL * max(1.0, np.max(np.abs(closed)))
 
 
 @pytest.mark.parametrize("name", SMOOTH)

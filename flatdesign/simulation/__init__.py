@@ -16,7 +16,7 @@ _NAMES = {
     "read_design": "flatdesign.simulation.design:read_design",
     "design_from_dict": "flatdesign.simulation.design:design_from_dict",
     "dump_design": "flatdesign.simulation.design_file:dump_design",
-    # references (references.py)
+    # references (references/)
     "reference_from_table": "flatdesign.simulation.references:reference_from_table",
     "FunctionReference": "flatdesign.simulation.references:FunctionReference",
     # one run (simulator.py, metrics.py, feasibility.py)
