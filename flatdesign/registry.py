@@ -69,14 +69,22 @@ class PlantSource:
     sha256: str
 
 
-def names() -> tuple:
-    """Names of every plant available: the built-in ones, then the registered ones.
+def names(installed: bool = True) -> tuple:
+    """Names of every plant available: the built-in ones, the registered ones, then the installed ones.
+
+    Parameters
+    ----------
+    installed : bool
+        Include the plants of installed packages (entry-point group
+        :data:`ENTRY_POINT_GROUP`). The design loader leaves them out where it
+        asks every plant about a table: that would import every such package.
 
     Returns
     -------
     tuple of str
         :data:`BUILTIN_PLANTS` first, then the names passed to :func:`register`
-        in this process, in registration order.
+        (or loaded from a plant file) in this process, in registration order,
+        then the installed ones.
 
     Examples
     --------
@@ -84,6 +92,8 @@ def names() -> tuple:
     ('ddwmr', 'ddwmr_dynamic', 'car')
     """
     extra = tuple(n for n in _REGISTERED if n not in BUILTIN_MODULES)
+    if not installed:
+        return BUILTIN_PLANTS + extra
     return BUILTIN_PLANTS + extra + tuple(n for n in _entry_points() if n not in BUILTIN_MODULES and n not in extra)
 
 
