@@ -78,6 +78,8 @@ def test_each_memo_keeps_its_own_result_per_extra_arguments():
 def test_a_collected_model_frees_its_entries(monkeypatch):
     """The derivation, the inner loop (which refers back to its model), the plant step and the proofs go with the model."""
     monkeypatch.setattr(report_derivation.proofs, "verify", lambda D: {"stand-in": Key()})
+    # and past the disk cache, which would otherwise keep the stand-in for this derivation
+    monkeypatch.setattr(report_derivation.proofs, "cached_symbolic", lambda name, inputs, compute, kind: compute())
     model = _fresh_model()
     D = symbolic_derivation.derive_model(model)
     loop = inner_loop_module.inner_loop(model)

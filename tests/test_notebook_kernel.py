@@ -112,3 +112,16 @@ def test_a_quiet_cell_of_a_child_process_is_not_taken_for_a_stall(tmp_path):
 
 def _spin(seconds: float) -> str:
     return f"import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end:\n    pass"
+
+
+def test_the_trees_cpu_keeps_a_child_that_ended():
+    """A child's CPU stays in the tree once it ends (its parent's cutime): the time never moves backwards,
+    which made a cell whose child had just finished look idle (seen as 'its CPU time moved -3.95 s')."""
+    import os
+    import subprocess
+    import sys
+    spin = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.5:\n    pass"
+    before = notebook_kernel._process_tree_cpu_s(os.getpid())
+    subprocess.run([sys.executable, "-c", spin], check=True)
+    after = notebook_kernel._process_tree_cpu_s(os.getpid())
+    assert after - before >= 0.45  # the child's half second, now in this process's cutime

@@ -103,7 +103,12 @@ class RearmingKernelClient(AsyncKernelClient):
 
 
 def _process_tree_cpu_s(pid: int) -> float:
-    """User plus system CPU seconds of ``pid`` and every live process below it (Linux ``/proc``)."""
+    """User plus system CPU seconds of ``pid`` and every process below it (Linux ``/proc``).
+
+    A live process counts its own time; one that ended and was waited for counts in its
+    parent's ``cutime``/``cstime``. Without those, the tree's CPU would drop when a child
+    ends (a finished ``gcc`` would make a busy cell look idle, the time moving backwards).
+    """
     tick = os.sysconf("SC_CLK_TCK")
     total, todo, seen = 0.0, [pid], set()
     while todo:
@@ -114,7 +119,8 @@ def _process_tree_cpu_s(pid: int) -> float:
         try:
             with open(f"/proc/{p}/stat") as f:
                 fields = f.read().rsplit(")", 1)[1].split()
-            total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            # utime, stime, cutime, cstime (fields 14 to 17 of proc(5), counted after the state)
+            total += sum(int(v) for v in fields[11:15]) / tick
             for task in os.listdir(f"/proc/{p}/task"):
                 with open(f"/proc/{p}/task/{task}/children") as f:
                     todo.extend(int(c) for c in f.read().split())

@@ -643,7 +643,14 @@ def verified(D: Derivation) -> dict:
     What the export gate, ``derive`` and the report read: one run of the proofs per live
     derivation in a process (:mod:`flatdesign.memo`), and per derivation and code on disk.
     """
-    return _VERIFIED.get(D, lambda: cached_symbolic("proofs", D, lambda: verify(D), dict))
+    return _VERIFIED.get(D, lambda: _proofs_of(D))
+
+
+def _proofs_of(D: Derivation) -> dict:
+    result = cached_symbolic("proofs", D, lambda: verify(D), dict)
+    if not all(isinstance(p, Proof) for p in result.values()):  # a cached value of another shape is no verdict
+        return verify(D)
+    return result
 
 
 _VERIFIED = Memo("proofs")
