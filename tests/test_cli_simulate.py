@@ -15,6 +15,16 @@ def test_json_default_meets_targets(capsys):
     assert out["criterion1"] and out["criterion2"]
 
 
+def test_each_actuator_figure_carries_its_unit(capsys):
+    """The car's actuators are a speed and a steering angle: each peak and limit says which it is."""
+    assert main(["simulate", "--design", "car"]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines() if ln.strip()}
+    assert lines["peak_actuators"].endswith(" m/s, 0.6 rad") and " m/s, " in lines["peak_actuators"]
+    assert lines["actuator_limits"].split(None, 1)[1] == "0.6 m/s, 0.6 rad"
+    assert main(["simulate", "--design", "car", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["actuator_units"] == ["m/s", "rad"]
+
+
 def test_text_paper_states_criterion2(capsys):
     assert main(["simulate", "--design", "paper"]) == 0
     assert "does NOT meet Criterion 2" in capsys.readouterr().out

@@ -20,6 +20,7 @@ from flatdesign.cli import main
 from flatdesign.errors import FlatdesignError, OptimizationError
 from flatdesign.export.c_api import check_reference_size
 from flatdesign.simulation.design import builtin_design_text, design_from_dict, load_design
+from flatdesign.simulation.design_file import dump_design
 from flatdesign.simulation.feasibility import reference_feasibility
 from flatdesign.simulation.planning import PEAK_RTOL, check_margin, plan, reference_toml
 from flatdesign.simulation.references import Spline, reference_from_table
@@ -82,6 +83,22 @@ def test_text_output_is_a_design_ready_table(capsys):
     assert report.peak_ratio <= (1 - MARGIN) * (1 + PEAK_RTOL)
     assert ref.times[-1] < load_design("waypoints").reference.total_duration  # retimed faster
     assert reference_toml(table) in text
+
+
+def test_a_plan_slower_than_the_designs_own_timing_says_so(tmp_path, capsys):
+    """The circle at 0.2 m/s needs more than 80 % of the wheel-speed limit: the plan is slower, and says it."""
+    fast = tmp_path / "fast.toml"
+    fast.write_text(dump_design(load_design("default")).replace("speed = 0.15", "speed = 0.2", 1))
+    assert main(["plan", "--design", str(fast)]) == 0
+    text = capsys.readouterr().out
+    own = 2 * math.pi * 1.5 / 0.2
+    assert f"(the design's own: {own:.6g} s)" in text
+    assert f"# note: not faster than the design's own timing of this path ({own:.6g} s)" in text
+    assert main(["plan", "--design", str(fast), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["faster_than_design"] is False and out["total_time_s"] > out["design_time_s"] == pytest.approx(own)
+    assert main(["plan", "--design", "default", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["faster_than_design"] is True
 
 
 @pytest.mark.parametrize("margin", ["0", "1", "-0.1", "1.5", "1e-400"])

@@ -45,7 +45,11 @@ def run(args) -> int:
     margin = check_margin(args.margin)  # before loading anything
     design = load_design(args.design)
     result = plan(design, margin=margin, intervals=args.intervals, span=args.span, points=args.points)
-    summary = {"design": design.name, "plant": design.model.name, **result.summary()}
+    # the design's own timing of the planned stretch of its path (the span is in the reference's time)
+    own = float(result.path_end - result.path_start)
+    faster = result.total_time_s < own
+    summary = {"design": design.name, "plant": design.model.name, **result.summary(), "design_time_s": own,
+               "faster_than_design": faster}
     if args.json:
         print(dumps(json_ready(summary), indent=2))
         return 0
@@ -57,10 +61,13 @@ def run(args) -> int:
     # precision the table carries, so a start on an axis reads 0 and not -2.9e-38.
     scale = max([1.0, *(abs(float(v)) for v in result.start_point)])
     start = ", ".join(f"{(0.0 if abs(v) < 1e-12 * scale else float(v)):.6g}" for v in result.start_point)
-    print(f"# flatdesign plan --design {design.name} --margin {margin:g}: total time {result.total_time_s:.6g} s\n"
+    print(f"# flatdesign plan --design {design.name} --margin {margin:g}: total time {result.total_time_s:.6g} s "
+          f"(the design's own: {own:.6g} s)\n"
           f"# peak feedforward {result.output_peak_fraction:.4g} of its limit ({result.peak_actuator}), "
           f"the spline below following the plan to {result.max_deviation:.2g} m\n"
           f"# IPOPT: {result.solver_status}, {result.iterations} iterations, {result.solve_time_s:.3g} s CPU\n"
-          f"# start at rest at [{start}] m{heading}" + (f"\n# note: {result.note}" if result.note else ""))
+          f"# start at rest at [{start}] m{heading}" + (f"\n# note: {result.note}" if result.note else "")
+          + ("" if faster else f"\n# note: not faster than the design's own timing of this path ({own:.6g} s): "
+                               f"the design's pace needs more than the limits less the margin allow"))
     print(reference_toml(result.table), end="")
     return 0

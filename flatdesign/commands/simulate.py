@@ -67,8 +67,10 @@ def run(args) -> int:
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate
+    from flatdesign.report.units import actuator_units
+    units = list(actuator_units(design.model))
     out = {"design": design.name, "plant": design.model.name, **{k: json_ready(v) for k, v in metrics.items()},
-           "actuator_names": list(result.names["actuators"]),
+           "actuator_names": list(result.names["actuators"]), "actuator_units": units,
            "criterion1": cert.criterion1, "criterion2": cert.criterion2,
            "criterion2_min": json_ready(cert.criterion2_min),
            "sampled_spectral_radius": json_ready(design.controller.sampled_stability.spectral_radius),
@@ -84,11 +86,17 @@ def run(args) -> int:
         print(dumps({**out, "feasibility": feasibility.summary(), "notes": lines}))
     else:
         width = max(len(k) for k in out)
+        # each actuator's figures with its own unit (a wheel speed in rad/s, a steering angle in rad)
+        with_units = {"peak_actuators", "actuator_limits"}
         for key, value in out.items():
+            if key == "actuator_units":
+                continue
             if isinstance(value, float):
                 value = f"{value:.6g}"
             elif isinstance(value, list):
-                value = ", ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in value)
+                value = ", ".join((f"{v:.6g}" if isinstance(v, float) else str(v))
+                                  + (f" {units[i]}" if key in with_units and i < len(units) and units[i] else "")
+                                  for i, v in enumerate(value))
             print(f"{key:<{width}}  {value}")
         print(feasibility.text())
         for note in lines:
