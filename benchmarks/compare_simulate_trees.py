@@ -1,6 +1,6 @@
 """bench_simulate's timings for two source trees side by side, in CPU seconds: has a change slowed the simulator?
 
-``python benchmarks/bench_simulate_trees.py BASELINE_TREE [CANDIDATE_TREE] [--rounds N]`` runs, for each
+``python benchmarks/compare_simulate_trees.py BASELINE_TREE [CANDIDATE_TREE] [--rounds N]`` runs, for each
 tree in turn (interleaved, ``N`` rounds, a fresh child process each), the calls that
 ``bench_simulate.py`` times: ``simulate`` of the ``default`` design for 20 s and for its 300 s (warm:
 the median of several calls), the first ``simulate`` of a process (cold: it builds the CasADi
