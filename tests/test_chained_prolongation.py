@@ -6,21 +6,25 @@ would run it: derive, check, simulate, the sweep kernel, bound, plan, the C expo
 loop) and the ARM build in QEMU (processor in the loop).
 """
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import sympy as sp
 
 from flatdesign import registry
 from flatdesign.cli import main
+from flatdesign.errors import PlantDescriptionError
 from flatdesign.export import pil
 from flatdesign.export.c_export import export_c
 from flatdesign.export.c_runtime import CController
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.simulation.simulator import simulate
+from flatdesign.symbolic.plant import Prolongation
 
 PLANT = Path(__file__).resolve().parent / "plants" / "jerk_unicycle.py"
 SIL_TOLERANCE = 1e-9   # m, as tests/test_c_sil.py
@@ -137,3 +141,19 @@ def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
     result = pil.analyse(out, pil.run_qemu(out, tools), pil.run_host(out), tools)
     assert result.comparison.within_tolerance and result.comparison.tolerance_m == pil.DOUBLE_POSITION_TOL_M
     assert result.pil.summary["samples"] == 1001
+
+
+@pytest.mark.parametrize("links, message", [
+    # the second link prolongs a symbol no earlier link created and the plant does not take
+    (lambda pu: (Prolongation(pu.v, pu.s, pu.a), Prolongation(sp.Symbol("q", real=True), pu.a_s, pu.j),
+                 Prolongation(pu.omega, pu.w, pu.alpha)),
+     r"^FlatPlant.prolongations\[1\]: q is not an input at that stage \(inputs are \[a, omega\]\)$"),
+    # a chain out of order: the rate a is prolonged before the link that creates it
+    (lambda pu: (Prolongation(pu.a, pu.a_s, pu.j), Prolongation(pu.v, pu.s, pu.a),
+                 Prolongation(pu.omega, pu.w, pu.alpha)),
+     r"^FlatPlant.prolongations\[0\]: a is not an input at that stage \(inputs are \[v, omega\]\)$"),
+])
+def test_a_chain_that_does_not_start_at_a_plant_input_is_refused_when_described(links, message):
+    from plants import jerk_unicycle as pu
+    with pytest.raises(PlantDescriptionError, match=message):
+        dataclasses.replace(pu.plant(), prolongations=links(pu))
