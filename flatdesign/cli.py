@@ -44,11 +44,8 @@ import argparse
 import contextlib
 import importlib
 import os
-import pkgutil
 import re
 import sys
-import tempfile
-import traceback
 import warnings
 
 from flatdesign import __version__
@@ -144,10 +141,11 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def _command_modules():
-    for info in sorted(pkgutil.iter_modules(_commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        yield importlib.import_module(f"{_commands.__name__}.{info.name}")
+    # a listing of the folder, not pkgutil: --help pays for every module it imports
+    names = sorted(entry[:-3] for folder in _commands.__path__ for entry in os.listdir(folder)
+                   if entry.endswith(".py") and not entry.startswith("_"))
+    for name in names:
+        yield importlib.import_module(f"{_commands.__name__}.{name}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -241,6 +239,8 @@ class _CapturedStderr:
         except OSError:  # no fd 2 at all: nothing to capture
             return self
         try:
+            import tempfile  # only when a command runs, not for --help
+
             self._file = tempfile.TemporaryFile()
         except OSError:  # no usable temporary directory: run uncaptured rather than not at all
             os.close(self._saved)
@@ -287,6 +287,8 @@ def _numerical_failure(exc: BaseException) -> bool:
 
 
 def _innermost_frame(exc: BaseException) -> str:
+    import traceback  # only on a failure
+
     package = os.path.dirname(os.path.abspath(__file__))
     name = ""
     for frame in traceback.extract_tb(exc.__traceback__):
