@@ -66,6 +66,8 @@ import atexit
 import contextlib
 import hashlib
 import os
+import pickle
+import platform
 import re
 import shutil
 import stat
@@ -499,7 +501,6 @@ MAX_RESULT_BYTES = 16 * 2**20
 @cache
 def _code_identity() -> bytes:
     """SHA-256 of the flatdesign package's Python source and the versions it runs on."""
-    import platform
 
     import mpmath
     import numpy
@@ -528,7 +529,6 @@ def cached_result(name: str, key: bytes, compute, expected_type):
     >>> cached_result("answer", b"6*7", lambda: 42, int)
     42
     """
-    import pickle
     name = _check_name(name)
     digest = hashlib.sha256(_code_identity() + b"\0" + key).hexdigest()[:24]
     try:

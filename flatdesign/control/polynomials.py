@@ -27,6 +27,7 @@ import math
 import numbers
 from fractions import Fraction
 
+import mpmath
 import numpy as np
 import sympy
 from sympy import QQ, Poly
@@ -561,7 +562,6 @@ def _aberth(integer, estimates, max_steps=60):
 
 def _polyroots_estimates(integer, precision):
     """Every root by mpmath's ``polyroots`` at ``precision`` bits (``[]`` if it does not converge)."""
-    import mpmath
 
     with mpmath.workprec(precision):
         try:

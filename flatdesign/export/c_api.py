@@ -46,6 +46,8 @@ from flatdesign.control.controller import AGE_NEVER, OVERFLOW_LIMIT, controller_
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export import c_text
 from flatdesign.export.codegen import generate_c_text
+from flatdesign.simulation.references import REFERENCE_TYPES
+from flatdesign.simulation.simulator import plant_integrator, plant_step_function
 
 __all__ = ["GENERATED_BASENAME", "GENERATED_FUNCTION", "REFERENCE_FUNCTION", "EXAMPLE_PLANT_FUNCTION",
            "EXAMPLE_SUBSTEPS", "MAX_REFERENCE_OPERATIONS", "ApiDimensions", "CApiContext", "export_sources",
@@ -174,7 +176,6 @@ def _num(values) -> str:
 
 
 def _reference_text(reference) -> str:
-    from flatdesign.simulation.references import REFERENCE_TYPES
     kind = next((k for k, cls in REFERENCE_TYPES.items() if type(reference) is cls), type(reference).__name__)
     return f"type {kind}, {reference!r}"
 
@@ -228,7 +229,6 @@ def _generated_functions(design, config):
 
 def _example_plant_function(design):
     """``fdsim_plant_step(x, act) -> x_next``: the simulator's plant step with the design's plant parameters."""
-    from flatdesign.simulation.simulator import plant_step_function
     plant_step = plant_step_function(design.model, design.controller.sample_time, EXAMPLE_SUBSTEPS)
     loop = design.inner
     x = ca.SX.sym("x", len(loop.plant_states))
@@ -296,7 +296,6 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
     ExportError
         If the reference has no CasADi form, or a name of the plant cannot become C.
     """
-    from flatdesign.simulation.simulator import plant_integrator
     config = design.controller_config()
     plant = _Plant(design, config)
     loop = plant.loop

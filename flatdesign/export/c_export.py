@@ -50,6 +50,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import tempfile
 from importlib import resources
 from pathlib import Path
 
@@ -62,6 +63,8 @@ from flatdesign.export.c_api import GENERATED_FUNCTION, ApiDimensions, check_ref
 from flatdesign.export.codegen import generate_c_text
 from flatdesign.export.out_dir import JOURNAL, MANIFEST, write_export
 from flatdesign.export.record import design_identity, export_record
+from flatdesign.simulation.design import Design, read_design
+from flatdesign.simulation.feasibility import require_feasible
 
 __all__ = ["MANIFEST", "JOURNAL", "GENERATED_FUNCTION", "export_c", "generate_c", "resolve_design",
            "copy_runtime_template"]
@@ -74,7 +77,6 @@ def resolve_design(design_or_name):
     its hash is of the very bytes that were parsed, so it describes what was
     exported even if the file changes meanwhile.
     """
-    from flatdesign.simulation.design import Design, read_design  # lazy: the design imports the simulator
     if isinstance(design_or_name, Design):
         return design_or_name, design_identity(design_or_name)
     if isinstance(design_or_name, (str, Path)):
@@ -118,7 +120,6 @@ def generate_c(functions, basename: str, directory, use_float: bool = False, pre
     >>> "fdex_sq" in h.read_text()
     True
     """
-    import tempfile
     c_text_, h_text = generate_c_text(functions, c_text.identifier(basename, "basename"), use_float, prefix)
     directory = Path(directory)
     paths = []
@@ -203,7 +204,6 @@ def export_c(design, out_dir, use_float: bool = False, design_name: str | None =
     design, identity = resolve_design(design)
     design_name = design.name if design_name is None else str(design_name)
     check_reference_size(design)  # before the certificate: a reference too large for C is refused at once
-    from flatdesign.simulation.feasibility import require_feasible
     feasibility = require_feasible(design, allow=allow_infeasible)
     record = export_record(design, identity, feasibility)
     refusals = record.loop_refusals()

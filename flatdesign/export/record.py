@@ -38,8 +38,14 @@ import casadi as ca
 import numpy as np
 
 from flatdesign import __version__
+from flatdesign.control.controller import derivative_gains
 from flatdesign.control.polynomials import polynomial_text
 from flatdesign.jsonio import json_ready
+from flatdesign.simulation.design_file import DesignSource, dump_design, read_design_source
+from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, simulation_metrics
+from flatdesign.simulation.simulator import simulate
+from flatdesign.symbolic.derivation import derive_model
+from flatdesign.symbolic.proofs import unproved_text, verified
 
 __all__ = ["DesignIdentity", "ExportRecord", "canonical_design_toml", "design_identity", "export_record"]
 
@@ -84,7 +90,6 @@ def canonical_design_toml(design) -> str:
     >>> print(canonical_design_toml(load_design("default")).splitlines()[0])
     name = "default"
     """
-    from flatdesign.simulation.design_file import dump_design
     return dump_design(design)
 
 
@@ -96,7 +101,6 @@ def design_identity(source, design=None) -> DesignIdentity:
     pass the source the design was parsed from, so the hash is of exactly those
     bytes); a design object without a file by its canonical TOML.
     """
-    from flatdesign.simulation.design_file import DesignSource, read_design_source
     if isinstance(source, (str, Path)):
         source = read_design_source(source)
     if isinstance(source, DesignSource):
@@ -133,7 +137,6 @@ class ExportRecord:
 
     def proof_refusals(self) -> list:
         """The plant's proofs that do not hold, each with its identity (exported only with ``--allow-unproved``)."""
-        from flatdesign.symbolic.proofs import unproved_text
         return [f"the plant's proof {line}" for line in unproved_text(self.proofs)]
 
     def loop_refusals(self) -> list:
@@ -165,7 +168,6 @@ class ExportRecord:
 
     def outer_loop(self) -> dict:
         """``G`` and the sampled realization of its proper part, as numbers."""
-        from flatdesign.control.controller import derivative_gains
         ctl = self.design.controller
         outer = ctl.discrete
         return {"num": list(self.certificate.num), "den": list(self.certificate.den),
@@ -209,7 +211,6 @@ class ExportRecord:
 
 
 def _tol() -> float:
-    from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
     return SETTLING_TOLERANCE_M
 
 
@@ -219,16 +220,12 @@ def export_record(design, identity: DesignIdentity, feasibility=None) -> ExportR
     ``feasibility`` is the design's :class:`~flatdesign.simulation.feasibility.FeasibilityReport`
     (recorded as it is; :func:`flatdesign.export.c_export.export_c` computes it).
     """
-    from flatdesign.simulation.metrics import simulation_metrics
-    from flatdesign.simulation.simulator import simulate
     ctl = design.controller
     cert = ctl.certificate
     rho, stable = ctl.sampled_stability
     result = simulate(design)
     metrics = simulation_metrics(result)
     identity = dataclasses.replace(identity, canonical_sha256=_digest(canonical_design_toml(design).encode("utf-8")))
-    from flatdesign.symbolic.derivation import derive_model
-    from flatdesign.symbolic.proofs import verified
     return ExportRecord(design, identity, cert, float(rho), bool(stable), metrics,
                         float(result.error_norm[-1]), int(design.direction), feasibility,
                         verified(derive_model(design.model)))

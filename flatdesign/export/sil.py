@@ -30,7 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flatdesign.compile_cache import find_compiler
 from flatdesign.errors import ExportError
+from flatdesign.export.c_runtime import CController
+from flatdesign.simulation.simulator import simulate
 
 __all__ = ["STRICT_CFLAGS", "build_export", "SilData", "sil_comparison"]
 
@@ -70,7 +73,6 @@ def build_export(export_dir, cflags=STRICT_CFLAGS, cc: str | None = None, exampl
     flatdesign.errors.ExportError
         If a command fails or prints a warning (``-Werror``).
     """
-    from flatdesign.compile_cache import find_compiler
 
     export_dir = Path(export_dir).resolve()  # commands run with cwd=export_dir
     compiler = find_compiler(cc)
@@ -141,8 +143,6 @@ def sil_comparison(design, c_controller=None, python_result=None) -> SilData:
     -------
     SilData
     """
-    from flatdesign.export.c_runtime import CController
-    from flatdesign.simulation.simulator import simulate
 
     py = python_result if python_result is not None else simulate(design)
     ctrl = c_controller if c_controller is not None else CController(design)

@@ -30,6 +30,26 @@ import tempfile
 import time
 from pathlib import Path
 
+from flatdesign import registry
+from flatdesign.control.certification import threshold_text
+from flatdesign.errors import FlatdesignError, NotebookStallError
+from flatdesign.export.c_export import export_c
+from flatdesign.export.sil import build_export
+from flatdesign.files import prepare_directory
+from flatdesign.jsonio import json_ready
+from flatdesign.report import browser_check
+from flatdesign.report.browser_check import CHROMIUM
+from flatdesign.report.derivation import derivation_summary, derivation_text
+from flatdesign.report.index_page import FIGURES, figure_description, index_html
+from flatdesign.report.notebook_kernel import execute_notebook
+from flatdesign.report.outer_loop_figures import criterion2_data, criterion2_plot
+from flatdesign.report.robustness_figures import error_envelope_plot
+from flatdesign.report.simulation_figures import write_figures
+from flatdesign.report.sweep_figures import settling_histogram_data, settling_histogram_plot
+from flatdesign.report.tables import SWEEP_RUNS, design_sweep, run_builtin_designs
+from flatdesign.simulation.design import load_design
+from flatdesign.simulation.robustness import error_envelope_data
+
 NOTEBOOK_DIR = Path(__file__).resolve().parents[2] / "notebooks"
 KERNEL = "python3"
 CELL_TIMEOUT_S = 600
@@ -135,7 +155,6 @@ def render_notebook(path: Path, out_dir: Path) -> Path:
     the network. Widget state is dropped before the export: a page has no kernel to drive widgets,
     so each shows its static fallback (text/html) instead.
     """
-    from flatdesign.report.notebook_kernel import execute_notebook
 
     nb = execute_notebook(path, CELL_TIMEOUT_S, KERNEL)
     # (nbclient's store_widget_state=False breaks on Output widgets, so the state is removed here.)
@@ -146,8 +165,6 @@ def render_notebook(path: Path, out_dir: Path) -> Path:
 
 def _derivation(out_dir: Path) -> dict:
     """Derive and prove every built-in plant; write ``derivation.json`` (plant -> summary) and ``derivation.txt``."""
-    from flatdesign import registry
-    from flatdesign.report.derivation import derivation_summary, derivation_text
 
     summaries = {name: derivation_summary(name) for name in registry.BUILTIN_PLANTS}
     _write_text(out_dir / "derivation.json", json.dumps(summaries, indent=2) + "\n")
@@ -164,12 +181,6 @@ def _derivation(out_dir: Path) -> dict:
 
 def _design_figures(run, fig_dir: Path, sweep) -> list:
     """Every figure of one design's section into ``fig_dir``; their file names in the index's order."""
-    from flatdesign.report.index_page import FIGURES
-    from flatdesign.report.outer_loop_figures import criterion2_data, criterion2_plot
-    from flatdesign.report.robustness_figures import error_envelope_plot
-    from flatdesign.report.simulation_figures import write_figures
-    from flatdesign.report.sweep_figures import settling_histogram_data, settling_histogram_plot
-    from flatdesign.simulation.robustness import error_envelope_data
 
     name, c = run.name, run.design.controller
     written = [p.name for p in write_figures(run.result, run.design, fig_dir)]
@@ -183,9 +194,6 @@ def _design_figures(run, fig_dir: Path, sweep) -> list:
 
 def _designs(out_dir: Path) -> dict:
     """Certify, simulate and sweep each built-in design; write ``designs.json`` and its figures."""
-    from flatdesign.jsonio import json_ready
-    from flatdesign.report.sweep_figures import settling_histogram_data
-    from flatdesign.report.tables import design_sweep, run_builtin_designs
 
     designs = {}
     for name, run in run_builtin_designs().items():
@@ -199,7 +207,6 @@ def _designs(out_dir: Path) -> dict:
             "actuator_limit_violations": stats["actuator_limit_violations"], "metrics": stats["metrics"],
             "settling_histogram": {"edges_s": hist.edges.tolist(), "counts": hist.counts.tolist(),
                                    "not_settled": hist.not_settled}}), figures=figures)
-        from flatdesign.control.certification import threshold_text
 
         c, s, m = run.certificate, run.sampled_certificate, run.metrics
         print(f"      {name}: criterion 1 {'holds' if c.criterion1 else 'FAILS'}, criterion 2 "
@@ -213,9 +220,6 @@ def _designs(out_dir: Path) -> dict:
 
 def _export_c(out_dir: Path) -> Path:
     """Export the ``default`` design's controller to ``c_export/`` and build it with strict flags."""
-    from flatdesign.export.c_export import export_c
-    from flatdesign.export.sil import build_export
-    from flatdesign.simulation.design import load_design
 
     target = out_dir / "c_export"
     design = load_design("default")
@@ -228,7 +232,6 @@ def _export_c(out_dir: Path) -> Path:
 
 def _index(out_dir: Path, plants: dict, designs: dict, pages: list[Path]) -> Path:
     """Write ``index.html`` (:func:`flatdesign.report.index_page.index_html`)."""
-    from flatdesign.report.index_page import index_html
 
     return _write_text(out_dir / "index.html", index_html(plants, designs, pages, time.strftime("%Y-%m-%d %H:%M:%S")))
 
@@ -259,12 +262,9 @@ def readme_text(designs: dict, notebook_paths=None, plant_names=None) -> str:
     ``--skip-notebooks``), so the committed ``reports/README.md`` is exactly what ``make report``
     writes; ``tests/test_report.py`` checks that.
     """
-    from flatdesign import registry
 
     notebook_paths = notebooks() if notebook_paths is None else list(notebook_paths)
     plant_names = registry.BUILTIN_PLANTS if plant_names is None else tuple(plant_names)
-    from flatdesign.report.index_page import figure_description
-    from flatdesign.report.tables import SWEEP_RUNS
 
     rows = [("`index.html`", "start page: an overview of the designs; a section per built-in plant (actuators "
              "and limits, relative degrees, the verdict of every proof and numeric check); a section per "
@@ -338,7 +338,6 @@ leaves out step 6.
 
 def _browser_check(out_dir: Path, executable) -> list | None:
     """Step 6: every page in headless Chromium, offline; ``None`` (one line printed) if unavailable."""
-    from flatdesign.report import browser_check
 
     reason = browser_check.unavailable_reason(executable)
     if reason is not None:
@@ -366,7 +365,6 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def main(argv=None) -> int:
-    from flatdesign.report.browser_check import CHROMIUM
 
     parser = _OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="reports", help="output directory (default: reports)")
@@ -375,8 +373,6 @@ def main(argv=None) -> int:
                         help="do not open the pages in headless Chromium")
     parser.add_argument("--chromium", default=str(CHROMIUM), help=f"Chromium binary (default: {CHROMIUM})")
     args = parser.parse_args(argv)
-    from flatdesign.errors import FlatdesignError, NotebookStallError
-    from flatdesign.files import prepare_directory
     try:  # bad input is one line and exit 2, before any work
         out_dir = prepare_directory(args.out, "out")
     except FlatdesignError as exc:

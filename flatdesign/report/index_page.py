@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import html
 
+from flatdesign import registry
+
 __all__ = ["FIGURES", "FIGURE_GROUPS", "index_html", "figure_description", "design_anchor", "plant_anchor"]
 
 #: The figures of a design section, in display order: file -> (group, description).
@@ -94,7 +96,6 @@ def _overview(designs: dict) -> str:
             f"<td>{_fmt(m['steady_state_mean_error_m'], '.2e')}</td>"
             f"<td>{_fmt(m['max_actuator_fraction'], '.3f')}</td></tr>")
     # Numbers a plant's source publication reports (its PlantExtras.reported), beside the designs.
-    from flatdesign import registry
     for plant in registry.BUILTIN_PLANTS:
         reported = registry.get(plant).extras.reported
         if reported:

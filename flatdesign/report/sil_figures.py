@@ -23,20 +23,20 @@ import dataclasses
 import numpy as np
 
 from flatdesign.export.sil import SilData, sil_comparison
+from flatdesign.report.figures import new_figure
+from flatdesign.report.units import actuator_units
 
 __all__ = ["SilData", "sil_data", "sil_plot"]
 
 
 def sil_data(design, c_controller=None, python_result=None) -> SilData:
     """The numbers of :func:`sil_plot`: :func:`flatdesign.export.sil.sil_comparison` of ``design``, with units."""
-    from flatdesign.report.units import actuator_units
     data = sil_comparison(design, c_controller, python_result)
     return dataclasses.replace(data, actuator_units=actuator_units(design.model))
 
 
 def sil_plot(data: SilData, t_max: float | None = None):
     """Three panels: both trajectories, ``|p_C - p_Py|`` and ``max |act_C - act_Py|`` over time."""
-    from flatdesign.report.figures import new_figure
     fig, axes = new_figure(1, 3, figsize=(14, 4.2))
     units = set(data.actuator_units)
     unit = units.pop() if len(units) == 1 else ""  # one unit for all actuators, or none shown

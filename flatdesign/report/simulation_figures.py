@@ -45,6 +45,7 @@ import numpy as np
 from flatdesign.errors import OutputPathError, ParameterError
 from flatdesign.files import prepare_directory
 from flatdesign.report.figures import FIGURE_FORMATS, legend_outside, new_figure, save, set_title
+from flatdesign.report.units import actuator_units
 from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, tracking_metrics
 
 __all__ = ["ActuatorData", "ErrorNormData", "trajectory_data", "rates_data", "errors_data", "actuator_data",
@@ -145,7 +146,6 @@ def saturated_spans(t, saturated, sample_time) -> np.ndarray:
 
 def actuator_data(result, design, normalized: bool = False) -> ActuatorData:
     """Each actuator's command and its limit (the plant's, at the design's parameters); see :class:`ActuatorData`."""
-    from flatdesign.report.units import actuator_units
 
     limits = np.asarray(result.actuator_limits, dtype=float)
     commands = np.asarray(result.actuators, dtype=float)

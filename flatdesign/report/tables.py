@@ -26,14 +26,20 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
-from flatdesign.control.certification import threshold_text
+from flatdesign.control.certification import certify_sampled, threshold_text
+from flatdesign.control.polynomials import polynomial_text, roots_text
 from flatdesign.jsonio import json_ready
+from flatdesign.simulation.design import BUILTIN_DESIGNS, load_design
+from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, simulation_metrics
+from flatdesign.simulation.simulator import simulate
+from flatdesign.simulation.sweeps import SweepSpec, sweep
 
 __all__ = ["ARTICLE_REPORTED", "DesignRun", "loop_description", "run_design", "run_builtin_designs",
            "SWEEP_RUNS", "SWEEP_MIN_DURATION_S", "SWEEP_SETTLING_FACTOR", "SWEEP_TRACE_POINTS", "sweep_duration",
@@ -63,7 +69,6 @@ class DesignRun:
     @cached_property
     def sampled_certificate(self):
         """Both criteria for the loop as it runs, sampled (:func:`flatdesign.control.certification.certify_sampled`)."""
-        from flatdesign.control.certification import certify_sampled
         c = self.design.controller
         return certify_sampled(c.transfer_function, c.sample_time, c.discretization, order=c.order)
 
@@ -102,11 +107,7 @@ def run_design(design, name: str | None = None, duration: float | None = None) -
     >>> run.name, run.certificate.ok, float(run.result.t[-1])
     ('default', True, 2.0)
     """
-    import dataclasses
 
-    from flatdesign.simulation.design import load_design
-    from flatdesign.simulation.metrics import simulation_metrics
-    from flatdesign.simulation.simulator import simulate
 
     design = load_design(design)
     if duration is not None:
@@ -118,7 +119,6 @@ def run_design(design, name: str | None = None, duration: float | None = None) -
 
 def run_builtin_designs(names=None, duration: float | None = None) -> dict:
     """``{name: DesignRun}`` for the built-in designs (default: all of them, ``default`` first)."""
-    from flatdesign.simulation.design import BUILTIN_DESIGNS
     return {n: run_design(n, n, duration) for n in (names or BUILTIN_DESIGNS)}
 
 
@@ -153,7 +153,6 @@ def design_sweep(run: DesignRun, runs: int = SWEEP_RUNS, seed: int = 0, duration
     ``|e|`` is kept at about :data:`SWEEP_TRACE_POINTS` samples per run.
     Returns the :class:`~flatdesign.simulation.sweeps.SweepResult`.
     """
-    from flatdesign.simulation.sweeps import SweepSpec, sweep
 
     if duration is None:
         duration = sweep_duration(run.design, run.metrics["settling_time_s"])
@@ -177,7 +176,6 @@ def loop_description(design) -> str:
     >>> loop_description(dataclasses.replace(d, controller=dataclasses.replace(d.controller, kp=4.0, kd=4.0)))
     'pd: G(s) = (-4 s - 4) / (1); error poles -2 (multiplicity 2)'
     """
-    from flatdesign.control.polynomials import polynomial_text, roots_text
     c = design.controller.certificate
     return (f"{design.controller.type}: G(s) = ({polynomial_text(c.num, 4)}) / ({polynomial_text(c.den, 4)}); "
             f"error poles {roots_text(c.pole_multiplicities, 4)}")
@@ -328,7 +326,6 @@ def min_time_markdown(data) -> str:
     :func:`flatdesign.simulation.min_time.bound_summary` dict; the ratio is the
     summary's own ``settling_ratio`` (computed in one place).
     """
-    from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
     summary = data if isinstance(data, dict) else data.summary
     rows = [
         [f"time-optimal catch-up T* ({summary['intervals']} piecewise-constant intervals, actuator limits respected)",

@@ -46,7 +46,16 @@ from pathlib import Path
 
 import numpy as np
 
+from flatdesign import files
 from flatdesign.errors import OutputPathError, ParameterError
+from flatdesign.files import write_bytes_atomic, write_text_atomic
+from flatdesign.report.units import (
+    actuator_units,
+    derivative_unit,
+    flat_output_units,
+    prolongation_units,
+    state_units,
+)
 
 __all__ = ["TIME_SERIES_FORMATS", "FLAG_NAMES", "TimeSeries", "time_series", "time_series_format",
            "write_time_series", "read_time_series", "TIME_SERIES_MAX_BYTES"]
@@ -134,13 +143,6 @@ def time_series(result, design) -> TimeSeries:
     >>> ts.values.shape, ts.columns[:4], ts.units[:4]
     ((101, 16), ('t', 'p_x', 'p_y', 'theta'), ('s', 'm', 'm', 'rad'))
     """
-    from flatdesign.report.units import (
-        actuator_units,
-        derivative_unit,
-        flat_output_units,
-        prolongation_units,
-        state_units,
-    )
 
     model = design.model
     names = result.names
@@ -204,7 +206,6 @@ def _npz_bytes(ts: TimeSeries) -> bytes:
 
 def write_time_series(path, ts: TimeSeries) -> Path:
     """Write ``ts`` to ``path`` as CSV or NPZ (by its extension), atomically; return the path."""
-    from flatdesign.files import write_bytes_atomic, write_text_atomic
 
     if time_series_format(path) == "csv":
         return write_text_atomic(path, _csv_text(ts), "save", OutputPathError)
@@ -212,7 +213,6 @@ def write_time_series(path, ts: TimeSeries) -> Path:
 
 
 def _read_csv(path) -> TimeSeries:
-    from flatdesign import files
 
     text = files.read_text(path, "time series", TIME_SERIES_MAX_BYTES)
     head, _, body = text.partition("\n")

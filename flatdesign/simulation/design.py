@@ -73,7 +73,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flatdesign import registry
+from flatdesign import files, registry
+from flatdesign.control.controller import DEFAULT_JUMP_MARGIN, ControllerConfig, command_authority
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import DesignFileError, FlatdesignError, ParameterError, ParameterTypeError, describe
 from flatdesign.simulation.controller_types import CONTROLLER_TYPES, LOOP_TYPES, SAMPLE_TIME_RANGE, OuterLoopSpec
 from flatdesign.simulation.design_file import BUILTIN_DESIGNS, DesignSource, builtin_design_text, read_design_source
@@ -380,7 +382,6 @@ class Design:
 
     @property
     def inner(self):
-        from flatdesign.control.inner_loop import inner_loop
         return inner_loop(self.model)
 
     @property
@@ -428,7 +429,6 @@ class Design:
     @cached_property
     def jump_margin(self) -> float:
         """Margin of the plausibility check: ``controller.max_measurement_jump`` or the controller's default."""
-        from flatdesign.control.controller import DEFAULT_JUMP_MARGIN
         return self.controller.max_measurement_jump or DEFAULT_JUMP_MARGIN
 
     @cached_property
@@ -442,13 +442,11 @@ class Design:
         """
         if self.controller.integral_limit is not None:
             return self.controller.integral_limit
-        from flatdesign.control.controller import command_authority
         t = np.linspace(0.0, self.duration, 16)
         limit = command_authority(self._controller_config(None), self.reference_vector(t))
         return limit if math.isfinite(limit) and limit > 0 else None
 
     def _controller_config(self, integral_limit):
-        from flatdesign.control.controller import ControllerConfig
         return ControllerConfig(self.model, tuple(self.plant.vector), self.controller.discrete,
                                 guard_floor=self.controller.guard_floor, direction=self.direction,
                                 flat_speed_bound=self.flat_speed_bound, jump_margin=self.jump_margin,
@@ -701,7 +699,6 @@ def read_design(name_or_path) -> LoadedDesign:
     >>> loaded.design.name, loaded.source.described_as
     ('default', 'built-in design file flatdesign/designs/default.toml')
     """
-    from flatdesign import files
     src = read_design_source(name_or_path)
     data = files.parse_toml(src.text, f"design {src.source}", DesignFileError)
     base = None if src.path is None else Path(src.path).resolve().parent

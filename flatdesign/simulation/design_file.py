@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flatdesign import files, registry
 from flatdesign.errors import DesignFileError, ParameterError, describe
 from flatdesign.simulation.controller_types import LOOP_TYPES
 from flatdesign.simulation.references import REFERENCE_TYPES, Composite
@@ -115,7 +116,6 @@ def read_design_source(name_or_path) -> DesignSource:
     >>> src.source, src.path, src.data == src.text.encode()
     ('default.toml', None, True)
     """
-    from flatdesign import files
     if not isinstance(name_or_path, (str, Path)):
         raise DesignFileError(f"design: expected a file path or a built-in name, got {describe(name_or_path)}")
     name = str(name_or_path)
@@ -281,7 +281,6 @@ def design_tables(design) -> dict:
     path); keys the loader derives (the loop's order, the channel and
     state counts) are not.
     """
-    from flatdesign import registry
     dist = design.disturbance
     source = registry.source_of(design.model)  # a plant file's model is written as its file: any process loads it
     plant = {"file": source.path} if source is not None else {"model": design.model.name}

@@ -52,15 +52,17 @@ Examples
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
 import threading
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source, compiler_is_gcc
+from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source, cache_dir, compiler_is_gcc
 from flatdesign.errors import CompilerError, ParameterError
 from flatdesign.simulation.lane_codegen import (
     LANES_ENV,
@@ -146,7 +148,6 @@ def closed_loop_step_function(config, substeps: int | None = None) -> ca.Functio
 
 def _kernel_c(name: str) -> str:
     """One of the kernel's hand-written C parts (``kernel_c/``, shipped with the package)."""
-    from importlib import resources
     return (resources.files("flatdesign.simulation") / "kernel_c" / name).read_text(encoding="utf-8")
 
 
@@ -173,7 +174,6 @@ def kernel_revision() -> str:
     >>> len(kernel_revision())
     12
     """
-    import hashlib
     text = "\0".join([_LOOP_C, lane_prelude(), *scalar_fmin_fmax(), _RANDOM_C, _LANE_RANDOM_C, job_declaration(),
                       _BATCH_C])
     return hashlib.sha256(text.encode()).hexdigest()[:12]
@@ -300,9 +300,7 @@ def compile_library(source: str, compiler: str | None = None, numpy_random: bool
 
 def load_kernel(source: str) -> ctypes.CDLL:
     """The kernel library of ``source``: compiled once (cache), loaded once per process, thread-safe."""
-    import hashlib
 
-    from flatdesign.compile_cache import cache_dir
     # Keyed by the cache and the compiler too: a process that switches either builds (or finds) its own.
     key = (hashlib.sha256(source.encode()).hexdigest(), str(cache_dir()), os.environ.get("CC", ""), host_lanes())
     with _LOCK:

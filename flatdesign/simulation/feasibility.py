@@ -78,8 +78,10 @@ from functools import cached_property
 
 import numpy as np
 
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError
 from flatdesign.jsonio import json_ready
+from flatdesign.simulation import references as refs
 
 __all__ = ["FeasibilityReport", "reference_feasibility", "feasibility_data", "require_feasible", "between_times",
            "LIMIT_RTOL", "MAX_SAMPLES", "POINTS_PER_SCALE", "MIN_MOVE_SAMPLES"]
@@ -371,7 +373,6 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
     -------
     FeasibilityReport
     """
-    from flatdesign.control.inner_loop import inner_loop
     loop = inner_loop(model)
     t = np.asarray(t, dtype=float).reshape(-1)
     params = loop.parameter_vector(params)
@@ -499,7 +500,6 @@ def _composite_spans(ref, lo, hi):
 
 def _spans(reference, lo, hi):
     """``([(a, b, spacing)], points)``: where the grid must be at most ``spacing``, and times it must hold."""
-    from flatdesign.simulation import references as refs
     if isinstance(reference, (refs.Circle, refs.Lemniscate)):
         if isinstance(reference, refs.Circle):
             tau, period = reference.radius / reference.speed, 2.0 * math.pi * reference.radius / reference.speed
@@ -543,7 +543,6 @@ def _move_time(reference, end):
 
     ``None``: the motion has no end (a line, a composite path that is not periodic) or the type is unknown.
     """
-    from flatdesign.simulation import references as refs
     if isinstance(reference, refs.Circle):
         return 2.0 * math.pi * reference.radius / reference.speed
     if isinstance(reference, refs.Lemniscate):

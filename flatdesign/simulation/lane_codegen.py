@@ -35,8 +35,15 @@ True
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import math
+import os
 from typing import TYPE_CHECKING
+
+from flatdesign.compile_cache import build_shared_from_source
+from flatdesign.errors import ParameterError
+from flatdesign.validation import check_choice
 
 if TYPE_CHECKING:  # CasADi loads lazily
     import casadi as ca
@@ -106,12 +113,7 @@ def host_lanes() -> int:
     >>> host_lanes() in LANES
     True
     """
-    import ctypes
-    import os
 
-    from flatdesign.compile_cache import build_shared_from_source
-    from flatdesign.errors import ParameterError
-    from flatdesign.validation import check_choice
     forced = os.environ.get(LANES_ENV)
     if forced:
         forced = int(check_choice(LANES_ENV, forced, [str(n) for n in LANES]))
@@ -133,7 +135,6 @@ def lane_cflags(lanes: int) -> tuple:
     >>> lane_cflags(8)
     ('-DFD_LANES=8', '-march=x86-64-v4')
     """
-    from flatdesign.validation import check_choice
     lanes = check_choice("lanes", lanes, LANES)
     return (f"-DFD_LANES={lanes}", *LANE_FLAGS[lanes])
 
@@ -145,7 +146,6 @@ def _zero_rule(name: str) -> str:
     C99 leaves the sign open; CasADi's virtual machine (the accurate
     simulator) answers with its C library's choice, found by asking it.
     """
-    import math
 
     import casadi as ca
     a, b = ca.SX.sym("a"), ca.SX.sym("b")

@@ -58,7 +58,9 @@ import numpy as np
 from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.limits import BOUND_DEFAULT_INTERVALS as DEFAULT_INTERVALS
 from flatdesign.limits import BOUND_MAX_INTERVALS as MAX_INTERVALS
-from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
+from flatdesign.simulation.fast_kernel import FastKernel
+from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, simulation_metrics
+from flatdesign.simulation.simulator import plant_integrator, plant_step_function, simulate
 from flatdesign.validation import check_int, check_substeps
 
 __all__ = ["MinTimeResult", "MinTimeData", "MAX_INTERVALS", "minimum_time", "bound_summary", "min_time_data"]
@@ -103,7 +105,6 @@ class _Problem:
     """Everything the OCP needs from a design, computed once."""
 
     def __init__(self, design, substeps=None):
-        from flatdesign.simulation.simulator import plant_integrator, plant_step_function
         self.design = design
         self.loop = loop = design.inner
         self.params = design.plant.vector
@@ -178,7 +179,6 @@ def _check_reachable(design):
 
 def _closed_loop_run(design, controller_spec=None):
     """Nominal closed loop from the fast kernel: ``(t, states, actuators)`` of the design or a variant."""
-    from flatdesign.simulation.fast_kernel import FastKernel
     if controller_spec is not None:
         design = dataclasses.replace(design, controller=controller_spec)
     t = design.sample_times()
@@ -410,8 +410,6 @@ def _return_status(opti, default):
 
 def _design_metrics(design):
     """Tracking metrics of the design's own controller (accurate simulator + :mod:`flatdesign.simulation.metrics`)."""
-    from flatdesign.simulation.metrics import simulation_metrics
-    from flatdesign.simulation.simulator import simulate
     return simulation_metrics(simulate(design))
 
 

@@ -56,6 +56,7 @@ from flatdesign.limits import PLAN_DEFAULT_MARGIN as DEFAULT_MARGIN
 from flatdesign.limits import PLAN_MARGIN_RANGE
 from flatdesign.limits import PLAN_MAX_INTERVALS as MAX_INTERVALS
 from flatdesign.simulation.design_file import dump_table
+from flatdesign.simulation.feasibility import reference_feasibility
 from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
 from flatdesign.simulation.references.piecewise import compose_jets
 from flatdesign.validation import check_int, check_real
@@ -471,7 +472,6 @@ def _status(opti):
 
 
 def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status, solve_time, iters, L, points, note):
-    from flatdesign.simulation.feasibility import reference_feasibility
     tau = fine.tau
     s_jets = _time_jets(fine.B, c, T)
     peak, which = fine.peak(c, T)

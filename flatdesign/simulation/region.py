@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatdesign.simulation.fast_kernel import FastKernel
 from flatdesign.simulation.metrics import tracking_metrics
 from flatdesign.validation import check_int, check_real
 
@@ -84,7 +85,6 @@ def region_of_attraction(design, position_max: float = 1.0, heading_max: float =
     -------
     RegionEstimate
     """
-    from flatdesign.simulation.fast_kernel import FastKernel
     position_max = check_real("position_max", position_max, "m", positive=True, within=(1e-6, 1e4),
                               reason="an offset between 1 um and 10 km")
     heading_max = check_real("heading_max", heading_max, "rad", nonnegative=True, within=(0.0, math.pi),

@@ -26,7 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatdesign.errors import ParameterError
+from flatdesign.simulation.fast_kernel import FastKernel
 from flatdesign.simulation.metrics import tracking_metrics
+from flatdesign.simulation.sweeps import sweep
 from flatdesign.validation import check_int, check_real
 
 __all__ = ["SensitivityData", "EnvelopeData", "sensitivity_data", "error_envelope_data"]
@@ -74,7 +76,6 @@ def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float
     -------
     SensitivityData
     """
-    from flatdesign.simulation.fast_kernel import FastKernel
     n = check_int("n", n)
     mismatch = check_real("mismatch", mismatch, within=(0.0, 0.99), reason="a fraction below 1")
     keys = tuple(parameters) if parameters is not None else design.plant.physical_keys[:2]
@@ -164,7 +165,6 @@ def error_envelope_data(design, runs: int = 200, seed: int = 0, spec=None, strid
     >>> env.paths.shape[0], env.median.shape == env.t.shape
     (4, True)
     """
-    from flatdesign.simulation.sweeps import sweep
     if result is None:
         result = sweep(design, runs=runs, seed=seed, spec=spec, keep_stride=stride, progress=False)
     if not result.traces:

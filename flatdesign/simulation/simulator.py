@@ -47,6 +47,7 @@ from flatdesign.control.controller import SampledController, outer_loop_command,
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.memo import Memo
+from flatdesign.simulation.design import load_design
 from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function",
@@ -338,7 +339,6 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
     >>> result.t.shape, result.error.shape, bool(result.error_norm[-1] < result.error_norm[0])
     ((201,), (201, 2), True)
     """
-    from flatdesign.simulation.design import load_design
     design = load_design(design)
     loop = design.inner
     t = design.sample_times()

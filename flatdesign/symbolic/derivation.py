@@ -20,11 +20,14 @@ and C, and :mod:`flatdesign.symbolic.proofs` proves the equivalence conditions.
 
 from __future__ import annotations
 
+import dataclasses
+import pickle
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import sympy as sp
 
+from flatdesign.compile_cache import cached_result
 from flatdesign.errors import PlantDescriptionError
 from flatdesign.memo import Memo, pickled_state
 from flatdesign.symbolic.plant import FlatPlant, jet_symbol
@@ -380,9 +383,7 @@ def cached_symbolic(name: str, inputs, compute, expected_type):
     object
         The result of ``compute()``, or the cached one.
     """
-    import pickle
 
-    from flatdesign.compile_cache import cached_result
     if not _only_known_code(inputs):
         return compute()
     try:
@@ -399,7 +400,6 @@ def _only_known_code(value) -> bool:
     ``Function`` subclass with its own derivative, say) could be served a derivation made before the
     class was edited, so such a plant is derived every time.
     """
-    import dataclasses
 
     def known(obj) -> bool:
         module = type(obj).__module__

@@ -78,6 +78,7 @@ from flatdesign.control.controller import (
 )
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, describe
+from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.simulation.simulator import CasadiStepController, simulate
 
 __all__ = ["BASELINES", "METHODS", "make_baseline", "baseline_comparison_data"]
@@ -266,7 +267,6 @@ def baseline_comparison_data(design, offsets=(0.25, 1.0), bearings=(0.0, math.pi
     >>> rows[0]["method"], rows[0]["final_error_m"] < 0.2
     ('kanayama', True)
     """
-    from flatdesign.simulation.metrics import simulation_metrics
     ref0 = design.reference_vector([0.0])[0]
     v0, _ = _nominal(design)
     theta0, _, _ = _feedforward_at(design, ref0)

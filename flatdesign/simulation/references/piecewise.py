@@ -23,6 +23,7 @@ import math
 
 import casadi as ca
 import numpy as np
+from numpy.polynomial import Polynomial as Poly
 
 from flatdesign.errors import ParameterError
 from flatdesign.simulation.references.base import Reference
@@ -182,7 +183,6 @@ def interpolating_spline(times, points, degree, ends, name="spline") -> Piecewis
 
 def smoothstep(q):
     """``sigma(x)`` of degree ``2 q + 1``: ``0 -> 1`` on ``[0, 1]`` with derivatives ``1..q`` zero at both ends."""
-    from numpy.polynomial import Polynomial as Poly
     one_minus = Poly([1.0, -1.0])
     sigma = sum(math.comb(q + j, j) * one_minus**j for j in range(q + 1)) * Poly([0.0, 1.0]) ** (q + 1)
     return sigma

@@ -37,6 +37,8 @@ them, and raise :class:`~flatdesign.errors.SweepInterrupted`.
 
 from __future__ import annotations
 
+import gc
+import logging
 import signal
 import sys
 import threading
@@ -48,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
+from flatdesign.simulation.fast_kernel import BatchOutput
 from flatdesign.simulation.sweeps.records import FRACTION_METRICS, NULLABLE_METRICS
 
 __all__ = ["Batch", "run_local", "run_dask", "connect", "close", "decode_batch", "SCHEDULER_TIMEOUT_S",
@@ -273,7 +276,6 @@ def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S, security=None):
 
 def close(client, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
     """Close ``client`` within about ``2 * timeout`` seconds, quietly: a scheduler that hangs is reported once."""
-    import logging
     quiet = logging.getLogger("distributed")
     level = quiet.level
     quiet.setLevel(logging.CRITICAL + 1)  # its "failed to close" noise after the error that explains it
@@ -287,7 +289,6 @@ def close(client, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
 
 def _collect_quietly() -> None:
     """Collect a half-built ``Client`` now, without the traceback its ``__del__`` prints when it cannot close."""
-    import gc
     hook = sys.unraisablehook
     sys.unraisablehook = lambda unraisable: None
     try:
@@ -366,7 +367,6 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
     ...
     flatdesign.errors.ParameterError: scheduler: batch of runs 5..6 from a worker: expected runs 5..6, got runs 3..4 ...
     """
-    from flatdesign.simulation.fast_kernel import BatchOutput
     n = batch.count
 
     def refuse(expected, got):

@@ -31,7 +31,7 @@ from flatdesign import files, jsonio
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.limits import MAX_RUNS, SEED_MAX
-from flatdesign.simulation.metrics import METRIC_NAMES
+from flatdesign.simulation.metrics import METRIC_NAMES, simulation_metrics
 from flatdesign.simulation.sweeps.records import (
     FRACTION_METRICS,
     NULLABLE_METRICS,
@@ -251,7 +251,6 @@ def _close(a, b) -> bool:
 
 def verify_record(design, spec, seed, record, where):
     """Replay ``record``'s run in the accurate simulator; raise naming the run and the first key that differs."""
-    from flatdesign.simulation.metrics import simulation_metrics
     index = record["index"]
     run = f"{where}: run {index}"
     sample = sample_run(base_design(design, spec), seed, index, spec)

@@ -43,9 +43,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatdesign import registry
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.limits import DEFAULT_ANGLE_NOISE_RAD, DEFAULT_POSITION_NOISE_M, SEED_MAX
-from flatdesign.simulation.metrics import tracking_metrics
+from flatdesign.simulation.fast_kernel import (
+    DIST_FILTERED,
+    DIST_TABLE,
+    DIST_WHITE,
+    BatchJob,
+    FastKernel,
+    _structure,
+    batch_fields,
+    kernel_revision,
+    kernel_source,
+)
+from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M, tracking_metrics
+from flatdesign.simulation.noise import Disturbance, MeasurementNoise, butterworth_stationary
 from flatdesign.simulation.sweeps.spec import SPREADS, SweepSpec, check_sizes, job_spreads
 from flatdesign.validation import check_int, check_real, check_substeps
 
@@ -172,7 +185,6 @@ def run_design(design, sample: RunSample, spec: SweepSpec | None = None):
     >>> run_design(d, sample_run(d, 0, 0)).noise.std
     (0.002, 0.002, 0.005)
     """
-    from flatdesign.simulation.noise import Disturbance, MeasurementNoise
     spec = SweepSpec.from_design(design) if spec is None else spec
     design = base_design(design, spec)
     _check_spread_sizes(design, spec)
@@ -203,17 +215,6 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int | 
     >>> job.samples, job.dist_mode == 1
     (201, True)
     """
-    from flatdesign.simulation.fast_kernel import (
-        DIST_FILTERED,
-        DIST_TABLE,
-        DIST_WHITE,
-        BatchJob,
-        _structure,
-        batch_fields,
-        kernel_source,
-    )
-    from flatdesign.simulation.metrics import SETTLING_TOLERANCE_M
-    from flatdesign.simulation.noise import Disturbance, butterworth_stationary
     spec = SweepSpec.from_design(design) if spec is None else spec
     if not isinstance(spec, SweepSpec):
         raise ParameterTypeError(f"spec: expected a SweepSpec, got {describe(spec)}")
@@ -316,8 +317,6 @@ def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> 
     >>> design_fingerprint(load_design("default"), SweepSpec()) == design_fingerprint(load_design("default"), SweepSpec())
     True
     """
-    from flatdesign import registry
-    from flatdesign.simulation.fast_kernel import kernel_revision
     from flatdesign.simulation.simulator import plant_integrator
     source = registry.source_of(design.model)  # a plant file's bytes: an edited file is another sweep
     parts = [design.model.name, source.sha256 if source is not None else "", repr(design.plant.values),
@@ -333,7 +332,6 @@ class _Runner:
     disturbance and metrics: the reference the batch kernel is tested against."""
 
     def __init__(self, design, spec, substeps):
-        from flatdesign.simulation.fast_kernel import FastKernel
         self.design = base_design(design, spec)
         self.spec = spec
         self.t = self.design.sample_times()
