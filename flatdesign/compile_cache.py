@@ -333,7 +333,7 @@ def verify_entry(library) -> str | None:
 def _entry_lock(directory: Path, entry: str):
     """Exclusive lock of one cache entry across threads and processes (``flock`` on a lock file)."""
     try:
-        import fcntl
+        import fcntl  # POSIX only
     except ImportError:  # pragma: no cover - not POSIX: no cross-process lock
         yield
         return
@@ -502,7 +502,7 @@ MAX_RESULT_BYTES = 16 * 2**20
 def _code_identity() -> bytes:
     """SHA-256 of the flatdesign package's Python source and the versions it runs on."""
 
-    import mpmath
+    import mpmath  # a utility stays light: their versions only for a cache key
     import numpy
     import sympy
     root = Path(__file__).resolve().parent

@@ -104,7 +104,7 @@ def _entry_points() -> dict:
 
 
 def _from_entry_point(name, ep):
-    from flatdesign.symbolic.plant import PlantModel
+    from flatdesign.symbolic.plant import PlantModel  # SymPy: the registry stays light for --help
     try:
         target = ep.load()
     except Exception as exc:  # noqa: BLE001 - the installed package's code: its failure, named in one line
@@ -196,7 +196,7 @@ def register(model):
     Traceback (most recent call last):
     flatdesign.errors.PlantDescriptionError: model.name: 'car' is a built-in plant; choose another name
     """
-    from flatdesign.symbolic.plant import PlantModel
+    from flatdesign.symbolic.plant import PlantModel  # SymPy: the registry stays light for --help
     if not isinstance(model, PlantModel):
         raise PlantTypeError(f"model: expected a PlantModel, got {describe(model)}")
     if model.name in BUILTIN_MODULES:
@@ -234,7 +234,7 @@ def load_file(path, what: str = "plant file"):
         ``MODEL``, a ``MODEL`` that is not a ``PlantModel``, a built-in plant's
         name, or a name another plant file already took.
     """
-    from flatdesign import files
+    from flatdesign import files  # the registry stays light for --help (tempfile, tomllib)
     p = files.check_path(what, path, PlantFileError)
     data = files.read_bytes(p, what, files.PLANT_FILE_MAX_BYTES, PlantFileError, trusted=True)
     return load_source(data, str(p.resolve()), what)
@@ -242,8 +242,8 @@ def load_file(path, what: str = "plant file"):
 
 def load_source(data: bytes, path: str, what: str = "plant file"):
     """:func:`load_file` of bytes already read (a plant file sent to a sweep's worker); ``path`` labels it."""
-    from flatdesign import files
-    from flatdesign.symbolic.plant import PlantModel
+    from flatdesign import files  # the registry stays light for --help (tempfile, tomllib)
+    from flatdesign.symbolic.plant import PlantModel  # SymPy: the registry stays light for --help
     if not isinstance(data, bytes):
         raise PlantTypeError(f"{what}: expected the bytes of a plant file, got {describe(data)}")
     digest = hashlib.sha256(data).hexdigest()

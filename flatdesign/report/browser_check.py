@@ -117,7 +117,7 @@ class PageCheck:
 def unavailable_reason(executable=CHROMIUM) -> str | None:
     """``None`` if the check can run, else one line saying what is missing."""
     try:
-        import playwright.sync_api  # noqa: F401
+        import playwright.sync_api  # noqa: F401 - optional: playwright
     except ImportError:
         return "the playwright package is not installed"
     if not (Path(executable).is_file() and os.access(executable, os.X_OK)):
@@ -186,7 +186,7 @@ def check_pages(pages, screenshot_dir=None, executable=CHROMIUM) -> list[PageChe
     list of PageCheck
         One per page, in order.
     """
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import sync_playwright  # optional: playwright
 
     pages = [Path(p) for p in pages]
     missing = [str(p) for p in pages if not p.is_file()]

@@ -104,7 +104,7 @@ def _write_text(path: Path, text: str) -> Path:
 def mathjax_source() -> Path:
     """The MathJax 2 tree shipped by ``jupyter-server-mathjax`` (a dependency of the notebooks extra)."""
     try:
-        from jupyter_server_mathjax.app import STATIC_ASSETS_PATH
+        from jupyter_server_mathjax.app import STATIC_ASSETS_PATH  # optional: the notebooks extra
     except ImportError as exc:
         raise SystemExit("report: jupyter-server-mathjax is not installed (pip install -e '.[notebooks]'): "
                          "the pages need its MathJax to show equations offline") from exc
@@ -133,8 +133,8 @@ def copy_mathjax(out_dir: Path) -> Path:
 
 def html_exporter():
     """nbconvert's lab-template exporter, pointed at the local MathJax and free of CDN scripts."""
-    from jinja2 import DictLoader
-    from nbconvert import HTMLExporter
+    from jinja2 import DictLoader  # optional: the notebooks extra (nbconvert's jinja2)
+    from nbconvert import HTMLExporter  # optional: the notebooks extra
 
     exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX_URL,
                             extra_loaders=[DictLoader({OFFLINE_TEMPLATE: OFFLINE_TEMPLATE_SOURCE})])
@@ -238,7 +238,7 @@ def _index(out_dir: Path, plants: dict, designs: dict, pages: list[Path]) -> Pat
 
 def _notebook_title(path: Path) -> str:
     """The first Markdown heading of a notebook, without its number (``01 — Derivation: ...`` -> ``Derivation: ...``)."""
-    import nbformat
+    import nbformat  # optional: the notebooks extra
 
     for cell in nbformat.read(path, as_version=4).cells:
         if cell.cell_type == "markdown":

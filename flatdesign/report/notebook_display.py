@@ -61,7 +61,7 @@ def side_by_side_html(figs, titles=None, dpi: int = 100) -> str:
 
 def side_by_side(figs, titles=None, dpi: int = 100):
     """Display :func:`side_by_side_html` in the notebook."""
-    from IPython.display import HTML, display
+    from IPython.display import HTML, display  # optional: IPython, the notebooks extra
     display(HTML(side_by_side_html(figs, titles, dpi)))
 
 
@@ -79,7 +79,7 @@ def show(*figs, dpi: int = 100):
     dpi : int
         Resolution of the PNGs.
     """
-    from IPython.display import Image, display
+    from IPython.display import Image, display  # optional: IPython, the notebooks extra
     for fig in figs:
         display(Image(data=figure_png(fig, dpi), format="png"))
         _close(fig)

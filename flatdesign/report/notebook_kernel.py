@@ -220,7 +220,7 @@ def execute_notebook(path: Path, cell_timeout_s: float, kernel_name: str = "pyth
     NotebookStallError
         A cell waited ``stall_s`` on an idle kernel.
     """
-    import nbformat
+    import nbformat  # optional: the notebooks extra
 
     nb = nbformat.read(path, as_version=4)
     os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"

@@ -59,7 +59,7 @@ STATIC_CLASS = "flatdesign-explorer-static"
 def in_kernel() -> bool:
     """True inside an IPython kernel, where a front end may show the widget's figures."""
     try:
-        from IPython import get_ipython
+        from IPython import get_ipython  # optional: IPython, the notebooks extra
     except ImportError:  # pragma: no cover - IPython comes with the notebooks extra
         return False
     shell = get_ipython()
@@ -84,7 +84,7 @@ class OuterLoopExplorer:
     """
 
     def __init__(self, kind="pd", kp=4.0, ki=1.0, kd=3.0):
-        import ipywidgets as w
+        import ipywidgets as w  # optional: ipywidgets, the notebooks extra
 
         self.kind = w.ToggleButtons(options=["pd", "pid"], value=kind, description="loop")
         self.sliders = {

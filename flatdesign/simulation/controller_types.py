@@ -110,7 +110,7 @@ class PD(LoopType):
         return cls(*(number("--pd", v) for v in args.pd))
 
     def transfer_function(self, order):
-        from flatdesign.control.outer_loop import make_outer_loop
+        from flatdesign.control.outer_loop import make_outer_loop  # light for --help: python-control
         return make_outer_loop([-self.kd, -self.kp], [1], order=order)
 
 
@@ -129,7 +129,7 @@ class PID(LoopType):
         return cls(*(number("--pid", v) for v in args.pid))
 
     def transfer_function(self, order):
-        from flatdesign.control.outer_loop import make_outer_loop
+        from flatdesign.control.outer_loop import make_outer_loop  # light for --help: python-control
         return make_outer_loop([-self.kd, -self.kp, -self.ki], [1, 0], order=order)
 
 
@@ -151,7 +151,7 @@ class TF(LoopType):
         return cls(args.tf)
 
     def transfer_function(self, order):
-        from flatdesign.control.tf_expression import parse_transfer_function
+        from flatdesign.control.tf_expression import parse_transfer_function  # light for --help: SymPy
         return parse_transfer_function(self.expr, order=order)
 
 
@@ -176,7 +176,7 @@ class Polynomial(LoopType):
         return cls(tuple(number("--num", v) for v in args.num), tuple(number("--den", v) for v in args.den))
 
     def transfer_function(self, order):
-        from flatdesign.control.outer_loop import make_outer_loop
+        from flatdesign.control.outer_loop import make_outer_loop  # light for --help: python-control
         return make_outer_loop(list(self.num), list(self.den), order=order)
 
 
@@ -205,7 +205,7 @@ class Chain(LoopType):
         return cls(gains, number("--ki", args.ki) if args.ki is not None else 0)
 
     def transfer_function(self, order):
-        from flatdesign.control.outer_loop import chain_loop
+        from flatdesign.control.outer_loop import chain_loop  # light for --help: python-control
         return chain_loop(list(self.gains), ki=self.ki)
 
 
@@ -229,7 +229,7 @@ class Poles(LoopType):
         return cls(lam, args.integral)
 
     def transfer_function(self, order):
-        from flatdesign.control.outer_loop import pole_placement_loop
+        from flatdesign.control.outer_loop import pole_placement_loop  # light for --help: python-control
         return pole_placement_loop(order, self.pole, integral=self.integral)
 
 
@@ -324,7 +324,7 @@ class OuterLoopSpec:
     @cached_property
     def transfer_function(self):
         """``G`` as a :class:`control.TransferFunction`."""
-        from flatdesign.control import outer_loop
+        from flatdesign.control import outer_loop  # light for --help: python-control
         loop = self.loop
         loop.check_table(self.order)
         G = loop.transfer_function(self.order)
@@ -334,18 +334,18 @@ class OuterLoopSpec:
     @cached_property
     def discrete(self):
         """The :class:`~flatdesign.control.outer_loop.DiscreteOuterLoop` the controller runs."""
-        from flatdesign.control import outer_loop
+        from flatdesign.control import outer_loop  # light for --help: python-control
         return outer_loop.discretize(self.transfer_function, self.sample_time, self.discretization, order=self.order)
 
     @cached_property
     def sampled_stability(self):
         """``(spectral_radius, stable)`` of the sampled error dynamics at ``sample_time``."""
-        from flatdesign.control import outer_loop
+        from flatdesign.control import outer_loop  # light for --help: python-control
         return outer_loop.sampled_error_stability(self.transfer_function, self.sample_time, self.discretization,
                                                   order=self.order)
 
     @cached_property
     def certificate(self):
         """Criteria 1 and 2 for ``G`` at the plant's order (:func:`flatdesign.control.certification.certify`)."""
-        from flatdesign.control import certification
+        from flatdesign.control import certification  # light for --help: python-control
         return certification.certify(self.transfer_function, order=self.order)

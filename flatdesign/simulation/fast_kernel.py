@@ -120,9 +120,9 @@ def closed_loop_step_function(config, substeps: int | None = None) -> ca.Functio
     >>> f.name_out()
     ['state_next', 'x_next', 'actuators', 'flags']
     """
-    import casadi as ca
+    import casadi as ca  # CasADi: only to build a kernel; a cached one runs without it
 
-    from flatdesign.simulation.simulator import plant_step_function
+    from flatdesign.simulation.simulator import plant_step_function  # SymPy and CasADi: only to build a kernel
     substeps = check_substeps(substeps)
     loop = config.inner
     step = config.step_function
@@ -225,7 +225,7 @@ def kernel_source(config, substeps: int | None = None) -> str:
     >>> "fd_run" in kernel_source(load_design("default").controller_config())
     True
     """
-    import casadi as ca
+    import casadi as ca  # CasADi: only to build a kernel; a cached one runs without it
     f = closed_loop_step_function(config, substeps)
     # static_aux: CasADi's scalar helpers (fabs, fmin, ...) get internal linkage, so they inline.
     gen = ca.CodeGenerator("fd_kernel.c", {"with_header": False, "casadi_real": "double",

@@ -147,7 +147,7 @@ def _zero_rule(name: str) -> str:
     simulator) answers with its C library's choice, found by asking it.
     """
 
-    import casadi as ca
+    import casadi as ca  # CasADi: only to generate; the kernel runs without it
     a, b = ca.SX.sym("a"), ca.SX.sym("b")
     f = ca.Function("zeros", [a, b], [getattr(ca, name)(a, b)])
     signs = (math.copysign(1.0, float(f(0.0, -0.0))) < 0, math.copysign(1.0, float(f(-0.0, 0.0))) < 0)
@@ -273,7 +273,7 @@ def operations(f: ca.Function) -> list:
     >>> operations(ca.Function("g", [x], [ca.sin(x) + 1]))
     ['OP_INPUT', 'OP_SIN', 'OP_CONST', 'OP_ADD', 'OP_OUTPUT']
     """
-    import casadi as ca
+    import casadi as ca  # CasADi: only to generate; the kernel runs without it
     names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
     return [names.get(f.instruction_id(k), "?") for k in range(f.n_instructions())]
 

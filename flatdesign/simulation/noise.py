@@ -52,7 +52,7 @@ def butterworth_stationary(bandwidth_hz: float, sample_time: float):
     H2 norm squared, from the discrete Lyapunov equation; no truncated
     impulse response).
     """
-    from scipy import linalg, signal
+    from scipy import linalg, signal  # SciPy (seconds): only a coloured disturbance
     b, a = signal.butter(2, bandwidth_hz, fs=1.0 / sample_time)
     b, a = b / a[0], a / a[0]
     n = len(a) - 1
@@ -118,7 +118,7 @@ class Disturbance:
         rng = np.random.default_rng(self.seed)
         white = rng.standard_normal((t.size, n))
         if self.bandwidth_hz is not None and self.bandwidth_hz < 0.5 / sample_time:
-            from scipy import signal
+            from scipy import signal  # SciPy (seconds): only a coloured disturbance
             b, a, P, variance = butterworth_stationary(self.bandwidth_hz, sample_time)
             # Each channel starts in a draw of the stationary state (after the white samples, so the
             # white stream is the same with or without filtering).

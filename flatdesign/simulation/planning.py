@@ -165,7 +165,7 @@ class _Timing:
     """The timing spline ``s(tau)`` on ``[0, 1]``: basis matrices of its derivatives at given points."""
 
     def __init__(self, intervals, degree):
-        from scipy.interpolate import BSpline
+        from scipy.interpolate import BSpline  # SciPy: only once a plan is solved, not to check its inputs
         self.degree = p = degree
         self.size = intervals + p
         inner = np.linspace(0.0, 1.0, intervals + 1)

@@ -459,9 +459,9 @@ class _ContinuousOuterLoop:
 
 
 def _continuous_rhs(design):
-    import control
+    import control  # python-control (seconds): only an improper outer loop
 
-    from flatdesign.control.outer_loop import split_improper
+    from flatdesign.control.outer_loop import split_improper  # imports python-control, as above
     loop = design.inner
     m, r = loop.flat_dimension, loop.order
     G_p, gains = split_improper(design.controller.transfer_function, order=r)
@@ -518,7 +518,7 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     >>> simulate_continuous(d).error.shape
     (101, 2)
     """
-    from scipy.integrate import solve_ivp
+    from scipy.integrate import solve_ivp  # SciPy: only the adaptive reference integration
     loop = design.inner
     m = loop.flat_dimension
     f, n = _continuous_rhs(design)

@@ -217,7 +217,7 @@ def controller_config(wheel_radius, track_width, wheel_speed_max, outer, u_min=N
     >>> controller_config(0.033, 0.16, 6.67, discretize(pd_loop(9.0, 6.0), 0.01)).state_size
     4
     """
-    from flatdesign.control.controller import ControllerConfig
+    from flatdesign.control.controller import ControllerConfig  # CasADi: only the simulation's extras; ``derive`` needs none
     kwargs.setdefault("flat_speed_bound", wheel_radius * wheel_speed_max)
     return ControllerConfig(MODEL, (wheel_radius, track_width, wheel_speed_max), outer, guard_floor=u_min,
                             direction=direction, **kwargs)
@@ -232,7 +232,7 @@ def flat_map(p_dot, p_ddot, r, d, direction=1) -> dict:
     (:meth:`flatdesign.control.inner_loop.InnerLoop.feedforward`) reports such
     points as not finite instead, so that feasibility checks can flag them.
     """
-    from flatdesign.control.inner_loop import inner_loop
+    from flatdesign.control.inner_loop import inner_loop  # CasADi: only the simulation's extras; ``derive`` needs none
     loop = inner_loop(MODEL)
     p_dot, p_ddot = np.atleast_2d(np.asarray(p_dot, float)), np.atleast_2d(np.asarray(p_ddot, float))
     jet = np.hstack([np.zeros_like(p_dot), p_dot, p_ddot])

@@ -154,7 +154,7 @@ def interpolating_spline(times, points, degree, ends, name="spline") -> Piecewis
     (degree + 1) / 2`` zero at the ends: straight, unhurried ends; a regular
     path for planning, extended by its end polynomials).
     """
-    from scipy.interpolate import make_interp_spline
+    from scipy.interpolate import make_interp_spline  # SciPy: only when a spline is fitted
     x, y, k = np.asarray(times, float), np.asarray(points, float), int(degree)
     zeros = np.zeros(y.shape[1])
     try:

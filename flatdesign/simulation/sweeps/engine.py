@@ -159,7 +159,7 @@ def _probe(address: str, timeout: float, security=None) -> None:
     malformed address fails at once, before any ``Client`` exists (a failed
     one prints its own traceback when collected).
     """
-    import asyncio
+    import asyncio  # optional: dask/distributed, and asyncio only with them
 
     from distributed.comm import connect as comm_connect
     from distributed.comm import parse_address, registry
@@ -248,7 +248,7 @@ def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S, security=None):
         address at once.
     """
     try:
-        from dask.distributed import Client
+        from dask.distributed import Client  # optional: dask/distributed
     except ImportError:  # pragma: no cover - dask[distributed] is a dependency
         raise ParameterError("scheduler: expected dask.distributed to be installed (pip install "
                              "'dask[distributed]'), got an import error") from None
@@ -457,7 +457,7 @@ def run_dask(job, batches, store_batch, client, trace_stride=None, timeout: floa
     ``store_batch`` sees it. Ctrl-C: the pending tasks are cancelled, the
     finished ones are stored, then :class:`SweepInterrupted`.
     """
-    from dask.distributed import wait as dask_wait
+    from dask.distributed import wait as dask_wait  # optional: dask/distributed
     address = str(getattr(client.scheduler, "address", "ADDRESS"))[:100]
     no_worker = ParameterError(f"scheduler: expected at least one worker on the cluster within "
                                f"{NO_WORKER_TIMEOUT_S:g} s, got none (start some: dask worker {address})")

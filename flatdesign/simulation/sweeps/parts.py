@@ -395,7 +395,7 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
 
 
 def _verify_merge(dicts, names, records, owner, k, design, total, seed, progress) -> list:
-    from flatdesign.simulation.design import Design
+    from flatdesign.simulation.design import Design  # SymPy and CasADi: only to rebuild a design
     if not isinstance(design, Design):
         raise ParameterTypeError(f"design: expected the Design the parts were made from (needed by verify), "
                                  f"got {describe(design)}")
@@ -414,7 +414,7 @@ def _verify_merge(dicts, names, records, owner, k, design, total, seed, progress
     indices = verify_indices(seed, total, k)
     if progress is None:
         progress = sys.stderr.isatty()
-    from tqdm import tqdm
+    from tqdm import tqdm  # optional: tqdm
     for index in tqdm(indices, disable=not progress, desc="verify", unit="run"):
         verify_record(design, spec, seed, by_index[index], f"merge: {owner[index]}")
     return indices

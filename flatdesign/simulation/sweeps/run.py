@@ -190,7 +190,7 @@ class SweepResult:
         rows = verify_indices(self.seed, n, k)
         if progress is None:
             progress = sys.stderr.isatty()
-        from tqdm import tqdm
+        from tqdm import tqdm  # optional: tqdm
         records = record_dicts(self.store, self.physical_keys, self.actuator_limits, rows)
         for record in tqdm(records, disable=not progress, desc="verify", unit="run"):
             verify_record(design, self.spec, self.seed, json_ready(record), "verify")
@@ -367,7 +367,7 @@ def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED
             batches = _batches(index_of[missing], slot_of[missing], batch_size)
             if progress is None:
                 progress = sys.stderr.isatty()
-            from tqdm import tqdm
+            from tqdm import tqdm  # optional: tqdm
             bar = tqdm(total=n_slots, initial=int(done.sum()), disable=not progress, desc="sweep", unit="run",
                        smoothing=0.05, dynamic_ncols=True)
 

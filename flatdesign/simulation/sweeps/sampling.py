@@ -294,7 +294,7 @@ def replay(design, seed: int, index: int, spec: SweepSpec | None = None):
     >>> res.state.shape
     (101, 3)
     """
-    from flatdesign.simulation.simulator import simulate
+    from flatdesign.simulation.simulator import simulate  # SymPy and CasADi: only a replay; the C kernel needs neither
     spec = SweepSpec.from_design(design) if spec is None else spec
     sample = sample_run(design, seed, index, spec)
     return sample, simulate(run_design(design, sample, spec), plant_params=sample.plant)
@@ -317,7 +317,7 @@ def design_fingerprint(design, spec: SweepSpec, substeps: int | None = None) -> 
     >>> design_fingerprint(load_design("default"), SweepSpec()) == design_fingerprint(load_design("default"), SweepSpec())
     True
     """
-    from flatdesign.simulation.simulator import plant_integrator
+    from flatdesign.simulation.simulator import plant_integrator  # SymPy and CasADi: only the fingerprint
     source = registry.source_of(design.model)  # a plant file's bytes: an edited file is another sweep
     parts = [design.model.name, source.sha256 if source is not None else "", repr(design.plant.values),
              repr(design.reference), repr(design.controller),

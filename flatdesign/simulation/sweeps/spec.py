@@ -310,7 +310,7 @@ def job_structure() -> type:
     >>> job_structure()(mismatch=0.1).mismatch
     0.1
     """
-    import ctypes
+    import ctypes  # light for --help: only the C job struct
     types = {"long": ctypes.c_long, "int": ctypes.c_int, "double": ctypes.c_double, "uint64_t": ctypes.c_uint64,
              "const double *": ctypes.POINTER(ctypes.c_double), "const long *": ctypes.POINTER(ctypes.c_long)}
     fields = [(name, types[ctype] * length if length else types[ctype]) for name, ctype, length, _ in job_fields()]
