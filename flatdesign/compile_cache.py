@@ -66,6 +66,8 @@ import atexit
 import contextlib
 import hashlib
 import os
+import pickle
+import platform
 import re
 import shutil
 import stat
@@ -331,7 +333,7 @@ def verify_entry(library) -> str | None:
 def _entry_lock(directory: Path, entry: str):
     """Exclusive lock of one cache entry across threads and processes (``flock`` on a lock file)."""
     try:
-        import fcntl
+        import fcntl  # POSIX only
     except ImportError:  # pragma: no cover - not POSIX: no cross-process lock
         yield
         return
@@ -499,9 +501,8 @@ MAX_RESULT_BYTES = 16 * 2**20
 @cache
 def _code_identity() -> bytes:
     """SHA-256 of the flatdesign package's Python source and the versions it runs on."""
-    import platform
 
-    import mpmath
+    import mpmath  # a utility stays light: their versions only for a cache key
     import numpy
     import sympy
     root = Path(__file__).resolve().parent
@@ -528,7 +529,6 @@ def cached_result(name: str, key: bytes, compute, expected_type):
     >>> cached_result("answer", b"6*7", lambda: 42, int)
     42
     """
-    import pickle
     name = _check_name(name)
     digest = hashlib.sha256(_code_identity() + b"\0" + key).hexdigest()[:24]
     try:

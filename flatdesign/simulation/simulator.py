@@ -47,6 +47,7 @@ from flatdesign.control.controller import SampledController, outer_loop_command,
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.memo import Memo
+from flatdesign.simulation.design import load_design
 from flatdesign.validation import check_int, check_real, check_substeps
 
 __all__ = ["SimulationResult", "CasadiStepController", "simulate", "simulate_continuous", "plant_step_function",
@@ -338,7 +339,6 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
     >>> result.t.shape, result.error.shape, bool(result.error_norm[-1] < result.error_norm[0])
     ((201,), (201, 2), True)
     """
-    from flatdesign.simulation.design import load_design
     design = load_design(design)
     loop = design.inner
     t = design.sample_times()
@@ -459,9 +459,9 @@ class _ContinuousOuterLoop:
 
 
 def _continuous_rhs(design):
-    import control
+    import control  # python-control (seconds): only an improper outer loop
 
-    from flatdesign.control.outer_loop import split_improper
+    from flatdesign.control.outer_loop import split_improper  # imports python-control, as above
     loop = design.inner
     m, r = loop.flat_dimension, loop.order
     G_p, gains = split_improper(design.controller.transfer_function, order=r)
@@ -518,7 +518,7 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     >>> simulate_continuous(d).error.shape
     (101, 2)
     """
-    from scipy.integrate import solve_ivp
+    from scipy.integrate import solve_ivp  # SciPy: only the adaptive reference integration
     loop = design.inner
     m = loop.flat_dimension
     f, n = _continuous_rhs(design)

@@ -37,6 +37,8 @@ them, and raise :class:`~flatdesign.errors.SweepInterrupted`.
 
 from __future__ import annotations
 
+import gc
+import logging
 import signal
 import sys
 import threading
@@ -48,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatdesign.errors import ParameterError, ParameterTypeError, SweepInterrupted, describe
+from flatdesign.simulation.fast_kernel import BatchOutput
 from flatdesign.simulation.sweeps.records import FRACTION_METRICS, NULLABLE_METRICS
 
 __all__ = ["Batch", "run_local", "run_dask", "connect", "close", "decode_batch", "SCHEDULER_TIMEOUT_S",
@@ -156,7 +159,7 @@ def _probe(address: str, timeout: float, security=None) -> None:
     malformed address fails at once, before any ``Client`` exists (a failed
     one prints its own traceback when collected).
     """
-    import asyncio
+    import asyncio  # optional: dask/distributed, and asyncio only with them
 
     from distributed.comm import connect as comm_connect
     from distributed.comm import parse_address, registry
@@ -245,7 +248,7 @@ def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S, security=None):
         address at once.
     """
     try:
-        from dask.distributed import Client
+        from dask.distributed import Client  # optional: dask/distributed
     except ImportError:  # pragma: no cover - dask[distributed] is a dependency
         raise ParameterError("scheduler: expected dask.distributed to be installed (pip install "
                              "'dask[distributed]'), got an import error") from None
@@ -273,7 +276,6 @@ def connect(scheduler, timeout: float = SCHEDULER_TIMEOUT_S, security=None):
 
 def close(client, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
     """Close ``client`` within about ``2 * timeout`` seconds, quietly: a scheduler that hangs is reported once."""
-    import logging
     quiet = logging.getLogger("distributed")
     level = quiet.level
     quiet.setLevel(logging.CRITICAL + 1)  # its "failed to close" noise after the error that explains it
@@ -287,7 +289,6 @@ def close(client, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
 
 def _collect_quietly() -> None:
     """Collect a half-built ``Client`` now, without the traceback its ``__del__`` prints when it cannot close."""
-    import gc
     hook = sys.unraisablehook
     sys.unraisablehook = lambda unraisable: None
     try:
@@ -366,7 +367,6 @@ def decode_batch(job, batch, payload, trace_stride=None, worker="a worker"):
     ...
     flatdesign.errors.ParameterError: scheduler: batch of runs 5..6 from a worker: expected runs 5..6, got runs 3..4 ...
     """
-    from flatdesign.simulation.fast_kernel import BatchOutput
     n = batch.count
 
     def refuse(expected, got):
@@ -457,7 +457,7 @@ def run_dask(job, batches, store_batch, client, trace_stride=None, timeout: floa
     ``store_batch`` sees it. Ctrl-C: the pending tasks are cancelled, the
     finished ones are stored, then :class:`SweepInterrupted`.
     """
-    from dask.distributed import wait as dask_wait
+    from dask.distributed import wait as dask_wait  # optional: dask/distributed
     address = str(getattr(client.scheduler, "address", "ADDRESS"))[:100]
     no_worker = ParameterError(f"scheduler: expected at least one worker on the cluster within "
                                f"{NO_WORKER_TIMEOUT_S:g} s, got none (start some: dask worker {address})")

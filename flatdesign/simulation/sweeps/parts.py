@@ -31,7 +31,7 @@ from flatdesign import files, jsonio
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.limits import MAX_RUNS, SEED_MAX
-from flatdesign.simulation.metrics import METRIC_NAMES
+from flatdesign.simulation.metrics import METRIC_NAMES, simulation_metrics
 from flatdesign.simulation.sweeps.records import (
     FRACTION_METRICS,
     NULLABLE_METRICS,
@@ -251,7 +251,6 @@ def _close(a, b) -> bool:
 
 def verify_record(design, spec, seed, record, where):
     """Replay ``record``'s run in the accurate simulator; raise naming the run and the first key that differs."""
-    from flatdesign.simulation.metrics import simulation_metrics
     index = record["index"]
     run = f"{where}: run {index}"
     sample = sample_run(base_design(design, spec), seed, index, spec)
@@ -396,7 +395,7 @@ def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None
 
 
 def _verify_merge(dicts, names, records, owner, k, design, total, seed, progress) -> list:
-    from flatdesign.simulation.design import Design
+    from flatdesign.simulation.design import Design  # SymPy and CasADi: only to rebuild a design
     if not isinstance(design, Design):
         raise ParameterTypeError(f"design: expected the Design the parts were made from (needed by verify), "
                                  f"got {describe(design)}")
@@ -415,7 +414,7 @@ def _verify_merge(dicts, names, records, owner, k, design, total, seed, progress
     indices = verify_indices(seed, total, k)
     if progress is None:
         progress = sys.stderr.isatty()
-    from tqdm import tqdm
+    from tqdm import tqdm  # optional: tqdm
     for index in tqdm(indices, disable=not progress, desc="verify", unit="run"):
         verify_record(design, spec, seed, by_index[index], f"merge: {owner[index]}")
     return indices
