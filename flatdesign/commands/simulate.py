@@ -86,7 +86,7 @@ def run(args) -> int:
         print(dumps({**out, "feasibility": feasibility.summary(), "notes": lines}))
     else:
         width = max(len(k) for k in out)
-        # each actuator's figures with its own unit (a wheel speed in rad/s, a steering angle in rad)
+        # each actuator's figures with its own unit (a motor speed in rad/s, a steering angle in rad)
         with_units = {"peak_actuators", "actuator_limits"}
         for key, value in out.items():
             if key == "actuator_units":
