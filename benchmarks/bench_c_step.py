@@ -353,6 +353,12 @@ def _points(design, rng) -> tuple:
     ref = run.ref[k]
     v = np.zeros((N_POINTS, cfg.state_size))
     v[:, 0] = run.prolongation[k, 0] * (1 + rng.normal(0, 0.02, N_POINTS))
+    # a state the controller can hold: fd_state_set clamps a carried input to what the actuators
+    # deliver (as fd_init_state does), so the points do too, and both steps start from the same state
+    bounds = design.controller_bounds()
+    for i, s in enumerate(loop.prolongation_states):
+        if s in bounds:
+            v[:, i] = np.clip(v[:, i], -bounds[s], bounds[s])
     guard = loop.plant.guard
     if guard is not None and guard.quantity in loop.prolongation_states:
         v[1::16, 0] = 0.0                              # inside the singularity guard
