@@ -392,7 +392,7 @@ def _constants(design) -> dict:
               "HAND_K1": gains[0], "HAND_K2": gains[1] if len(gains) > 1 else 0.0,
               "HAND_FLOOR": cfg.guard_floor, "HAND_DIR": float(cfg.direction), "HAND_BIG": OVERFLOW_LIMIT,
               "HAND_TS": cfg.sample_time, "HAND_SPEED": cfg.flat_speed_bound, "HAND_MARGIN": cfg.jump_margin,
-              "HAND_AGE_NEVER": AGE_NEVER, "HAND_LIM": float(cfg.limits[0]),
+              "HAND_AGE_NEVER": AGE_NEVER, "HAND_LIM": float(cfg.ranges.high[0]),
               "HAND_ZMAX": float(next(iter(cfg.carried_bounds.values()))),
               "HAND_AD": float(np.asarray(outer.Ad).reshape(-1)[0]) if n else 0.0,
               "HAND_BD": float(np.asarray(outer.Bd).reshape(-1)[0]) if n else 0.0, "HAND_CD": c_d,

@@ -250,7 +250,7 @@ def test_header_dimensions_and_constants_match_the_design(exports, designs, name
         for key, value in zip(design.model.parameter_keys, cfg.params):
             assert _real(macros[f"FD_PARAM_{key.upper()}"]) == pytest.approx(value, rel=1e-7)
         limits = [_real(v) for v in macros["FD_ACTUATOR_LIMITS"].strip("{} ").split(",")]
-        assert limits == pytest.approx(list(cfg.limits), rel=1e-7)
+        assert limits == pytest.approx(list(cfg.ranges.high), rel=1e-7)
         assert (macros["FD_OK"], macros["FD_SATURATED"], macros["FD_SINGULAR"], macros["FD_BAD_INPUT"]) \
             == ("0", "1", "2", "(-1)")
         assert f"typedef {precision} fd_real;" in header
@@ -859,7 +859,7 @@ def test_huge_finite_input_python_and_c_agree(designs, c_pid):
         w_py, f_py = py.step(p, r, dist[k])
         w_c, f_c = c.step(p, r, dist[k])
         assert py.last_valid == c.last_valid == (k != 10)
-        assert np.max(np.abs(w_py - w_c)) <= 1e-12 * max(cfg.limits)
+        assert np.max(np.abs(w_py - w_c)) <= 1e-12 * max(cfg.ranges.high)
         assert np.array_equal(f_py, f_c)
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
+from plants import user_folder
 
-from flatdesign import registry
 from flatdesign.cli import main
 from flatdesign.errors import PlantDescriptionError
 from flatdesign.export import pil
@@ -55,12 +55,7 @@ acceleration = 0.05
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
     """The user's folder: the plant file beside the design file that names it."""
-    robots = tmp_path_factory.mktemp("robots")
-    shutil.copyfile(PLANT, robots / PLANT.name)
-    (robots / "jerk.toml").write_text(DESIGN)
-    yield robots
-    if "jerk_unicycle" in registry.names():
-        registry.unregister("jerk_unicycle")
+    yield from user_folder(tmp_path_factory, "jerk_unicycle.py", "jerk.toml", DESIGN)
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +116,7 @@ def test_the_sweep_kernel_bound_and_plan_take_the_chain(folder, run, capsys, tmp
     assert bound["converged"] and 0 < bound["min_time_s"] < simulation_metrics(run)["settling_time_s"]
     assert main(["plan", "--design", design_file]) == 0
     printed = capsys.readouterr().out
-    assert "# start at rest at [1.5, 0] m (heading 1.5708 rad)" in printed  # not [1.5, -2.9e-38]: float noise
+    assert "# start at rest at [1.5, 0] m (direction of travel 1.5708 rad)" in printed  # not [1.5, -2.9e-38]: float noise
     table = printed[printed.index("[reference]"):]   # the design-ready table plan prints
     plan = folder / "planned.toml"
     plan.write_text(DESIGN[:DESIGN.index("[reference]")] + table + "\n" + DESIGN[DESIGN.index("[controller]"):])

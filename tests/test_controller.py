@@ -106,7 +106,7 @@ def test_car_limits_each_act_on_their_own_actuator(car_config):
     0.5 m/s (above the steering's number) passes unclipped, and the speed state is bounded by 0.6 m/s."""
     _, steering_max, speed_max = CAR_PARAMS
     assert car_config.inner.actuator_names == ("v_cmd", "delta")
-    assert car_config.limits.tolist() == [speed_max, steering_max]
+    assert car_config.ranges.high == (speed_max, steering_max)
     ctrl = SampledController(car_config)
     ctrl.reset(0.5)
     act, flags = ctrl.step([0.0, 0.0, 0.0], [0.0, 0.5, 0.5, 0.0, 0.0, 0.0])

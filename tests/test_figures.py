@@ -130,7 +130,8 @@ def test_actuator_limit_lines_are_the_plants_limits(runs, name):
     design, res = runs[name]
     data = sf.actuator_data(res, design)
     want = np.array([design.plant.values[k] for k in LIMIT_KEYS[name]])
-    np.testing.assert_array_equal(data.limits, want)
+    np.testing.assert_array_equal(data.high, want)
+    np.testing.assert_array_equal(data.low, -want)
     assert data.units == ACTUATOR_UNITS[name] and data.names == design.inner.actuator_names
     np.testing.assert_array_equal(data.commands, res.actuators)
     np.testing.assert_array_equal(data.peak_fraction, np.abs(res.actuators).max(axis=0) / want)

@@ -555,7 +555,7 @@ def _sub(key, value):
     (_sub("saturated_fraction", "2.0"), "saturated_fraction: expected a number in [0, 1]"),
     (_sub("wheel_radius", "-0.03"), "plant: expected an object of positive finite parameters"),
     (lambda text: text.replace('"actuator_limits": [6.67', '"actuator_limits": [0.0', 1),
-     "actuator_limits: expected a list of finite numbers"),
+     "actuator_limits: expected a list of limits"),
     (_sub("index", '1, "bonus": 1'), "got also bonus"),
     (_sub("index", '1, "index": 2'), "'index' twice"),
     (_sub("fingerprint", '"xyz"'), "fingerprint: expected a string of 16"),

@@ -74,7 +74,7 @@ def test_text_output_is_a_design_ready_table(capsys):
     assert main(["plan", "--design", "waypoints"]) == 0
     text = capsys.readouterr().out
     assert text.startswith("# flatdesign plan --design waypoints --margin 0.2: total time")
-    assert text.count("peak feedforward") == 1 and "# start at rest at [0, 0] m (heading " in text  # one peak, units
+    assert text.count("peak feedforward") == 1 and "# start at rest at [0, 0] m (direction of travel " in text  # one peak, units
     table = tomllib.loads(text)["reference"]
     ref = reference_from_table(table)
     assert isinstance(ref, Spline) and not ref.periodic and ref.degree == 5
@@ -292,7 +292,7 @@ def _dense_peak(design, res, points):
     timing = planning._Timing(res.intervals, max(5, loop.order + 2))
     tau = np.linspace(0.0, 1.0, points)[1:-1]
     jets = planning._time_jets(timing.matrices(tau, loop.order), res.coefficients, res.total_time_s)
-    ratio = planning._ratios(None, f.map(tau.size), jets, design.plant.vector, loop.limits(design.plant.vector))
+    ratio = planning._ratios(None, f.map(tau.size), jets, design.plant.vector, loop.ranges(design.plant.vector))
     return float(np.nanmax(ratio))
 
 

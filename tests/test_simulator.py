@@ -366,7 +366,7 @@ def _random_samples(model, n=60, seed=3):
     for k in range(n):
         x = rng.uniform(-2, 2, len(loop.plant_states))
         params = rng.uniform(values[:, 0], values[:, 1])
-        limits = np.array(loop.limits(params))
+        limits = np.array(loop.ranges(params).high)
         act = rng.uniform(-1, 1, len(loop.actuators)) * limits
         if k % 4 == 0:
             act[:] = act[0]  # equal actuators: zero turn rate for two wheels (sinc at 0)

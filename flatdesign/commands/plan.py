@@ -53,10 +53,10 @@ def run(args) -> int:
     if args.json:
         print(dumps(json_ready(summary), indent=2))
         return 0
-    heading = ""
+    travel = ""  # the path's direction at its start, not a plant's heading (a VTOL or a point mass has none)
     if len(result.start_direction) == 2:
         import math
-        heading = f" (heading {math.atan2(result.start_direction[1], result.start_direction[0]):.6g} rad)"
+        travel = f" (direction of travel {math.atan2(result.start_direction[1], result.start_direction[0]):.6g} rad)"
     # One peak, the one of the table printed below (what the user takes away); coordinates to the
     # precision the table carries, so a start on an axis reads 0 and not -2.9e-38.
     scale = max([1.0, *(abs(float(v)) for v in result.start_point)])
@@ -66,7 +66,7 @@ def run(args) -> int:
           f"# peak feedforward {result.output_peak_fraction:.4g} of its limit ({result.peak_actuator}), "
           f"the spline below following the plan to {result.max_deviation:.2g} m\n"
           f"# IPOPT: {result.solver_status}, {result.iterations} iterations, {result.solve_time_s:.3g} s CPU\n"
-          f"# start at rest at [{start}] m{heading}" + (f"\n# note: {result.note}" if result.note else "")
+          f"# start at rest at [{start}] m{travel}" + (f"\n# note: {result.note}" if result.note else "")
           + ("" if faster else f"\n# note: not faster than the design's own timing of this path ({own:.6g} s): "
                                f"the design's pace needs more than the limits less the margin allow"))
     print(reference_toml(result.table), end="")

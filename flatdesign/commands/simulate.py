@@ -94,7 +94,8 @@ def run(args) -> int:
             if isinstance(value, float):
                 value = f"{value:.6g}"
             elif isinstance(value, list):
-                value = ", ".join((f"{v:.6g}" if isinstance(v, float) else str(v))
+                value = ", ".join((f"{v:.6g}" if isinstance(v, float)
+                                   else f"[{v[0]:.6g}, {v[1]:.6g}]" if isinstance(v, list) else str(v))
                                   + (f" {units[i]}" if key in with_units and i < len(units) and units[i] else "")
                                   for i, v in enumerate(value))
             print(f"{key:<{width}}  {value}")

@@ -61,6 +61,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.symbolic.plant import PlantModel
@@ -161,7 +162,7 @@ class ControllerConfig:
         object.__setattr__(self, "jump_margin", check_real("jump_margin", self.jump_margin, positive=True))
         if self.integral_limit is not None:
             object.__setattr__(self, "integral_limit", check_real("integral_limit", self.integral_limit, positive=True))
-        inner.limits(np.array(self.params))  # the plant must declare its limits
+        inner.ranges(np.array(self.params))  # the plant must declare its limits
 
     # ------------------------------------------------------------------ sizes and layout
 
@@ -196,14 +197,19 @@ class ControllerConfig:
                 "age": slice(nz + m * n + m, nz + m * n + m + 1)}
 
     @cached_property
-    def limits(self) -> np.ndarray:
-        """Actuator limits (``|act_i| <= limits_i``)."""
-        return self.inner.limits(np.array(self.params))
+    def ranges(self) -> ActuatorRanges:
+        """The actuators' ranges (``low_i <= act_i <= high_i``)."""
+        return self.inner.ranges(np.array(self.params))
 
     @cached_property
     def carried_bounds(self) -> dict:
-        """Prolongation state -> bound of the plant input it carries (the anti-windup clamp)."""
+        """Prolongation state -> the largest magnitude of the plant input it carries."""
         return self.inner.carried_input_bounds(np.array(self.params))
+
+    @cached_property
+    def carried_ranges(self) -> dict:
+        """Prolongation state -> ``(low, high)`` of the plant input it carries (the anti-windup clamp)."""
+        return self.inner.carried_input_ranges(np.array(self.params))
 
     @cached_property
     def step_function(self) -> ca.Function:
@@ -234,9 +240,9 @@ class ControllerConfig:
         """Clamp the states that carry a plant input to what the actuators can deliver."""
         out = np.array(zeta, dtype=float)
         for i, s in enumerate(self.inner.prolongation_states):
-            bound = self.carried_bounds.get(s)
-            if bound is not None:
-                out[i] = min(max(out[i], -bound), bound)
+            carried = self.carried_ranges.get(s)
+            if carried is not None:
+                out[i] = min(max(out[i], carried[0]), carried[1])
         return out
 
 
@@ -269,16 +275,52 @@ def outer_loop_command(outer, xi, e_jet, top, dist, m: int, order: int):
     return ca.vertcat(*command), xi_next
 
 
-def saturate(commands, limits, rule: str = "scale"):
-    """Bring actuator ``commands`` within ``|act_i| <= limits_i``; returns ``(actuators, scale, saturated)`` (SX).
+def saturate(commands, ranges, rule: str = "scale"):
+    """Bring actuator ``commands`` within their ``ranges``; returns ``(actuators, scale, saturated)`` (SX).
 
-    ``"scale"``: one factor ``scale <= 1`` for all (``scale = 1`` within the
-    limits), so the direction of the actuator vector is kept; ``"clip"``:
-    each clipped on its own (``scale`` is then 1). A final clamp makes the
-    limit exact, since ``scale * command`` can round one ulp above it.
+    ``ranges`` is an :class:`~flatdesign.control.actuator_ranges.ActuatorRanges`
+    (or, for ``|act_i| <= limits_i``, the limits). ``"scale"``: one factor
+    ``scale <= 1`` for all (``scale = 1`` within the ranges), so the
+    direction of the actuator vector is kept; ``"clip"``: each clipped on
+    its own (``scale`` is then 1). A final clamp makes the range exact,
+    since ``scale * command`` can round one ulp beyond it.
     """
+    if not isinstance(ranges, ActuatorRanges):
+        ranges = ActuatorRanges.symmetric(ranges)
     cmds = ca.vertsplit(ca.vec(commands))
-    lims = [float(v) for v in np.asarray(limits, dtype=float).reshape(-1)]
+    if len(cmds) != ranges.size:
+        raise ParameterError(f"commands: expected {ranges.size} actuator commands, got {len(cmds)}")
+    if ranges.is_symmetric():
+        return _saturate_symmetric(cmds, list(ranges.high), rule)
+    lows, highs = list(ranges.low), list(ranges.high)
+    if rule == "scale" and not all(lo <= 0.0 <= hi for lo, hi in zip(lows, highs)):
+        raise ParameterError(f"ranges: the rule 'scale' brings the commands towards zero; expected ranges that "
+                             f"hold zero, got {ranges.as_json()}")
+    if rule == "scale":
+        # Per actuator the factor that brings it within its bound on its side; no division by zero or by a
+        # denominator that could be zero: a zero bound gives the factor 0 for a command beyond it.
+        scale = ca.SX(1.0)
+        for c, lo, hi in zip(cmds, lows, highs):
+            up = hi / ca.fmax(c, hi) if hi > 0.0 else ca.if_else(c > 0.0, 0.0, 1.0)
+            down = lo / ca.fmin(c, lo) if lo < 0.0 else ca.if_else(c < 0.0, 0.0, 1.0)
+            scale = ca.fmin(scale, ca.fmin(up, down))
+        saturated = scale < 1.0
+        applied = [ca.fmin(ca.fmax(scale * c, lo), hi) for c, lo, hi in zip(cmds, lows, highs)]
+    elif rule == "clip":
+        scale = ca.SX(1.0)
+        applied = [ca.fmin(ca.fmax(c, lo), hi) for c, lo, hi in zip(cmds, lows, highs)]
+        saturated = None
+        for c, lo, hi in zip(cmds, lows, highs):
+            beyond = ca.logic_or(c > hi, c < lo)
+            saturated = beyond if saturated is None else ca.logic_or(saturated, beyond)
+        saturated = ca.if_else(saturated, 1.0, 0.0)
+    else:
+        raise ParameterError(f"rule: expected 'scale' or 'clip', got {describe(rule)}")
+    return ca.vertcat(*applied), scale, saturated
+
+
+def _saturate_symmetric(cmds, lims, rule):
+    """:func:`saturate` for ``|act_i| <= lims_i``: the expressions (and so the exported C) of symmetric limits."""
     if rule == "scale":
         if all(v == lims[0] for v in lims):
             # Equal limits: w_max / max(peak, w_max), no division per actuator.
@@ -438,7 +480,7 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
     act_cmd = loop.actuator_commands(u, params)
 
     # 4. Saturation.
-    act, _, saturated = saturate(act_cmd, config.limits, loop.plant.saturation)
+    act, _, saturated = saturate(act_cmd, config.ranges, loop.plant.saturation)
 
     # 5. Anti-windup: a carried input follows the applied one, within what the actuators deliver.
     u_applied = loop.actuator_map(act, params)
@@ -450,8 +492,8 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
         if carried is None:
             parts.append(zeta[i] + Ts * zeta_dot[i])
         else:
-            bound = config.carried_bounds[s]
-            parts.append(ca.fmin(ca.fmax(u_applied[index[carried]] + Ts * zeta_dot[i], -bound), bound))
+            low, high = config.carried_ranges[s]
+            parts.append(ca.fmin(ca.fmax(u_applied[index[carried]] + Ts * zeta_dot[i], low), high))
     zeta_next = ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
     # 6. Validity: finite, moderate inputs and intermediates, and a plausible measurement.
@@ -528,8 +570,10 @@ def command_authority(config: ControllerConfig, ref_jet, directions: int = 8, it
     X, Z = np.repeat(x, len(dirs), axis=0), np.repeat(zeta, len(dirs), axis=0)
     V0, Dv = np.repeat(top, len(dirs), axis=0), np.tile(dirs, (x.shape[0], 1))
     params = np.tile(np.array(config.params)[:, None], (1, n))
-    bounds = np.array([config.carried_bounds.get(s, np.inf) for s in loop.prolongation_states])[:, None]
-    limits = config.limits[:, None]
+    carried = [config.carried_ranges.get(s, (-np.inf, np.inf)) for s in loop.prolongation_states]
+    carried_low = np.array([c[0] for c in carried])[:, None]
+    carried_high = np.array([c[1] for c in carried])[:, None]
+    ranges = config.ranges
     feedback, inputs, commands, rates = (f.map(n) for f in (loop.feedback, loop.plant_input_function,
                                                              loop.actuator_commands, loop.prolongation_rates))
     Ts = config.sample_time
@@ -539,9 +583,11 @@ def command_authority(config: ControllerConfig, ref_jet, directions: int = 8, it
             w = feedback(X.T, Z.T, (V0 + alpha[:, None] * Dv).T, params)
             act = np.array(commands(inputs(Z.T, w), params))
             zeta_next = Z.T + Ts * np.array(rates(X.T, Z.T, w))
-        ok = np.all(np.abs(act) <= limits, axis=0)
-        if len(bounds):
-            ok &= np.all(np.abs(zeta_next) <= bounds * (1 + 1e-12), axis=0)
+        ok = np.all(ranges.within(act.T), axis=1)
+        if len(carried):
+            # the relative slack covers the rounding of the actuator map at a corner of the box
+            slack = 1e-12 * np.maximum(np.abs(carried_low), np.abs(carried_high))
+            ok &= np.all((zeta_next >= carried_low - slack) & (zeta_next <= carried_high + slack), axis=0)
         return ok
 
     lo, hi = np.zeros(n), np.full(n, 1e6)
@@ -618,6 +664,6 @@ class SampledController:
             # Only the plausibility counter moves; not copying the rest keeps it exact (-0.0 too).
             age = self.config.state_layout["age"]
             self.state[age] = state_next[age]
-            return np.zeros(len(self.config.limits)), np.zeros(2, dtype=bool)
+            return np.zeros(self.config.ranges.size), np.zeros(2, dtype=bool)
         self.state = state_next
         return np.array(act).reshape(-1), np.array(flags).reshape(-1)[:2].astype(bool)

@@ -47,6 +47,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.memo import Memo
 from flatdesign.symbolic.casadi_bridge import make_function
@@ -264,14 +265,15 @@ class InnerLoop:
 
     @cached_property
     def limit_function(self) -> ca.Function:
-        """``params -> limits``: ``|act_i| <= limits_i``."""
-        limits = self.plant.actuator_limits
-        if not limits:
+        """``params -> (low, high)``: ``low_i <= act_i <= high_i``."""
+        ranges = self.plant.actuator_ranges
+        if not ranges:
             raise PlantDescriptionError(
                 f"plant {self.model.name}: the description has no actuator limits (FlatPlant.actuator_limits); "
                 "the controller, the simulator and the bound need one limit per actuator input")
         return make_function("fd_actuator_limits", self._inputs("params"),
-                             [("limits", [limits[a] for a in self.actuators])])
+                             [("low", [ranges[a][0] for a in self.actuators]),
+                              ("high", [ranges[a][1] for a in self.actuators])])
 
     def feedforward_function(self, chart: str) -> ca.Function:
         """Flat maps on ``chart``: ``(y_jet, params) -> (x, zeta, w, u, act)`` from ``y, ..., y^(r)``.
@@ -339,23 +341,29 @@ class InnerLoop:
                                  f"({', '.join(self.model.parameter_keys)}), got shape {arr.shape}")
         return arr
 
-    def limits(self, params) -> np.ndarray:
-        """Actuator limits ``(n_act,)`` for a parameter vector."""
-        return np.array(self.limit_function(self.parameter_vector(params))).reshape(-1)
+    def ranges(self, params) -> ActuatorRanges:
+        """The actuators' ranges ``low_i <= act_i <= high_i`` for a parameter vector."""
+        low, high = self.limit_function(self.parameter_vector(params))
+        return ActuatorRanges(tuple(np.array(low).reshape(-1)), tuple(np.array(high).reshape(-1)))
 
-    def carried_input_bounds(self, params) -> dict:
-        """Prolongation state -> the largest ``|u_j|`` of the plant input it carries within the actuator limits.
+    def carried_input_ranges(self, params) -> dict:
+        """Prolongation state -> ``(low, high)`` of the plant input it carries within the actuator ranges.
 
-        The maximum of ``|actuator_map_j|`` over the corners of the box of
-        actuator limits: exact for the linear actuator models of the built-in
-        plants (and for any map monotone in each actuator).
+        The least and the largest ``actuator_map_j`` over the corners of the
+        box of actuator ranges: exact for the linear actuator models of the
+        built-in plants (and for any map monotone in each actuator).
         """
         p = self.parameter_vector(params)
-        lim = self.limits(p)
+        ranges = self.ranges(p)
         index = {u: j for j, u in enumerate(self.plant_inputs)}
-        corners = np.array(list(itertools.product(*[(-x, x) for x in lim])))
-        values = np.abs(np.array(self.actuator_map.map(len(corners))(corners.T, np.tile(p[:, None], len(corners)))))
-        return {s: float(values[index[u]].max()) for s, u in self.carried_inputs.items()}
+        corners = np.array(list(itertools.product(*zip(ranges.low, ranges.high))))
+        values = np.array(self.actuator_map.map(len(corners))(corners.T, np.tile(p[:, None], len(corners))))
+        return {s: (float(values[index[u]].min()), float(values[index[u]].max()))
+                for s, u in self.carried_inputs.items()}
+
+    def carried_input_bounds(self, params) -> dict:
+        """Prolongation state -> the largest ``|u_j|`` of the plant input it carries (of :meth:`carried_input_ranges`)."""
+        return {s: max(-lo, hi) for s, (lo, hi) in self.carried_input_ranges(params).items()}
 
     def feedforward(self, y_jet, params, chart) -> dict:
         """Vectorized flat maps: ``y_jet (N, (r+1) m)`` -> ``{"x", "zeta", "w", "u", "act"}``, each ``(N, k)``."""

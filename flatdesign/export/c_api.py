@@ -11,8 +11,9 @@ sizes are macros and its vectors follow :mod:`flatdesign.control.inner_loop`'s c
 * ``FD_PLANT_STATE_SIZE``, ``FD_FLAT_OUTPUTS``, ``FD_ORDER``, ``FD_REF_SIZE``
   (``ref[j * FD_FLAT_OUTPUTS + i]`` is ``y_i^(j)``), ``FD_ACTUATORS``,
   ``FD_PROLONGATION_STATES``, ``FD_OUTER_ORDER``, ``FD_STATE_SIZE``, ``FD_SAMPLE_TIME``,
-  ``FD_DIRECTION``, ``FD_GUARD_FLOOR``, one ``FD_PARAM_<KEY>`` per plant parameter and
-  ``FD_ACTUATOR_LIMITS`` (an initializer list).
+  ``FD_DIRECTION``, ``FD_GUARD_FLOOR``, one ``FD_PARAM_<KEY>`` per plant parameter,
+  ``FD_ACTUATOR_LOW`` and ``FD_ACTUATOR_HIGH`` (initializer lists of each actuator's range) and,
+  where every limit is symmetric, ``FD_ACTUATOR_LIMITS`` (``|act[i]| <= FD_ACTUATOR_LIMITS[i]``).
 
 ``fd_state`` has one member per prolongation state, named after it (e.g. ``u``),
 then ``xi[FD_FLAT_OUTPUTS][FD_OUTER_ORDER]`` (only when the outer loop has states),
@@ -144,9 +145,7 @@ class _Plant:
                 units[s] = parts[i] if len(parts) == len(item.symbols) else str(item.unit)
         self.state_units = [units.get(s, "") for s in loop.plant_states]
         self.zeta_units = [units.get(s, "") for s in loop.prolongation_states]
-        by_symbol = {p.symbol: p for p in self.model.parameters}
-        limits = loop.plant.actuator_limits
-        self.actuator_units = [by_symbol[limits[a]].unit if limits.get(a) in by_symbol else "" for a in loop.actuators]
+        self.actuator_units = list(self.model.actuator_units(loop.actuators))
         self.flat_index = [loop.plant_states.index(c) for c in loop.flat_output]
         flat_units = {self.state_units[i] for i in self.flat_index}
         self.error_unit = flat_units.pop() if len(flat_units) == 1 else ""
@@ -337,9 +336,13 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
             raise ExportError(f"plant parameters: two parameters give the macro {macro}")
         seen.add(macro)
         parameter_macros += f"#define {macro} {lit(value)} /* {com(params[key].unit)} */\n"
-    limits = config.limits
-    limit_macros = ("#define FD_ACTUATOR_LIMITS {" + ", ".join(lit(v) for v in limits) + "} /* |act[i]| <= "
-                    "FD_ACTUATOR_LIMITS[i], an initializer list */\n")
+    ranges = config.ranges
+    limit_macros = ("#define FD_ACTUATOR_LIMITS {" + ", ".join(lit(v) for v in ranges.high) + "} /* |act[i]| <= "
+                    "FD_ACTUATOR_LIMITS[i], an initializer list */\n" if ranges.is_symmetric() else "")
+    limit_macros += ("#define FD_ACTUATOR_LOW {" + ", ".join(lit(v) for v in ranges.low) + "} /* FD_ACTUATOR_LOW[i] "
+                     "<= act[i], an initializer list */\n"
+                     "#define FD_ACTUATOR_HIGH {" + ", ".join(lit(v) for v in ranges.high) + "} /* act[i] <= "
+                     "FD_ACTUATOR_HIGH[i], an initializer list */\n")
     guard = loop.plant.guard
     guard_macros = ""
     if guard is not None and config.guard_floor is not None:
@@ -349,8 +352,10 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
                                                                                  plant.state_units)))
     ref_lines = _lines(f"ref[{j * m + i}] = {c.name}" + ("'" * j if j <= 3 else f"^({j})")
                        for j in range(r + 1) for i, c in enumerate(loop.flat_output))
-    actuator_lines = _lines(f"act[{i}] {a.name} ({u}), limit {float(lim)!r}" for i, (a, u, lim) in
-                            enumerate(zip(loop.actuators, plant.actuator_units, limits)))
+    actuator_lines = _lines(
+        f"act[{i}] {a.name} ({u}), " + (f"limit {ranges.high[i]!r}" if ranges.is_symmetric(i)
+                                        else f"range [{ranges.low[i]!r}, {ranges.high[i]!r}]")
+        for i, (a, u) in enumerate(zip(loop.actuators, plant.actuator_units)))
     zeta_lines = _lines([f"zeta[{i}] {s.name} ({u}), member s->{name}" for i, (s, u, name) in
                          enumerate(zip(loop.prolongation_states, plant.zeta_units, plant.members))] or ["none"])
     angle_names = ", ".join(s.name for s in loop.plant.angles) or "none in this plant"
@@ -360,20 +365,25 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
     if n_o:
         state_members += ("    fd_real xi[FD_FLAT_OUTPUTS][FD_OUTER_ORDER]; /* outer-loop state per channel: "
                           + ", ".join(f"xi[{i}] {com(c.name)}" for i, c in enumerate(loop.flat_output)) + " */\n")
-    bounds = config.carried_bounds
+    carried = config.carried_ranges
+
+    def within(s):  # the comment stating a carried state's range
+        low, high = carried[s]
+        return f"|{com(s.name)}| <= {high!r}" if low == -high else f"{low!r} <= {com(s.name)} <= {high!r}"
+
     zeta_param = ("const fd_real zeta0[FD_PROLONGATION_STATES]" if n_z else "const fd_real *zeta0")
     zeta_start = "".join(
-        f"    v[{i}] = fd_start_value(zeta0, {i}, {lit(bounds.get(s, 0.0))}); /* {com(s.name)}"
-        + (f", |{com(s.name)}| <= {bounds[s]!r}" if s in bounds else "") + " */\n"
-        for i, s in enumerate(loop.prolongation_states)) or "    (void)zeta0;\n"
-    zeta_clamp = "".join(  # fd_state_set: the values are finite here, so only the bound acts
-        f"    w[{i}] = fd_start_value(v, {i}, {lit(bounds[s])}); /* |{com(s.name)}| <= {bounds[s]!r} */\n"
-        for i, s in enumerate(loop.prolongation_states) if s in bounds)
-    zeta_helpers = ("/* A start value of a prolongation state: 0 if not finite, within +-bound (bound > 0). */\n"
-                    "static fd_real fd_start_value(const fd_real *zeta0, int i, fd_real bound)\n{\n"
+        f"    v[{i}] = fd_start_value(zeta0, {i}, {lit(carried.get(s, (0.0, 0.0))[0])}, "
+        f"{lit(carried.get(s, (0.0, 0.0))[1])}); /* {com(s.name)}" + (f", {within(s)}" if s in carried else "")
+        + " */\n" for i, s in enumerate(loop.prolongation_states)) or "    (void)zeta0;\n"
+    zeta_clamp = "".join(  # fd_state_set: the values are finite here, so only the range acts
+        f"    w[{i}] = fd_start_value(v, {i}, {lit(carried[s][0])}, {lit(carried[s][1])}); /* {within(s)} */\n"
+        for i, s in enumerate(loop.prolongation_states) if s in carried)
+    zeta_helpers = ("/* A start value of a prolongation state: 0 if not finite, within [low, high] (if low < high). */\n"
+                    "static fd_real fd_start_value(const fd_real *zeta0, int i, fd_real low, fd_real high)\n{\n"
                     "    fd_real z = (zeta0 != NULL && isfinite(zeta0[i])) ? zeta0[i] : FD_REAL_C(0.0);\n"
-                    "    if (bound > FD_REAL_C(0.0)) {\n        if (z > bound) {\n            z = bound;\n"
-                    "        } else if (z < -bound) {\n            z = -bound;\n        }\n    }\n    return z;\n}\n\n"
+                    "    if (low < high) {\n        if (z > high) {\n            z = high;\n"
+                    "        } else if (z < low) {\n            z = low;\n        }\n    }\n    return z;\n}\n\n"
                     if n_z else "")
     state_to_vector = "".join(f"    v[{i}] = s->{name};\n" for i, name in enumerate(plant.members))
     vector_to_state = "".join(f"    s->{name} = v[{i}];\n" for i, name in enumerate(plant.members))

@@ -204,7 +204,9 @@ def derivation_summary(plant=None) -> dict:
         "held_input_flow": ({f"{_s(x)}({_s(plant_desc.held_flow.step)})": _s(e)
                              for x, e in zip(plant_desc.state, plant_desc.held_flow.state)}
                             if plant_desc.held_flow is not None else None),
-        "actuator_limits": {_s(k): _s(v) for k, v in plant_desc.actuator_limits.items()},
+        # a limit L (|a| <= L) as its expression, a range as [low, high]
+        "actuator_limits": {_s(k): [_s(v[0]), _s(v[1])] if isinstance(v, tuple) else _s(v)
+                            for k, v in plant_desc.actuator_limits.items()},
         "saturation": plant_desc.saturation,
         "relative_degrees": list(D.relative_degrees),
         "decoupling_matrix": _s(D.decoupling_matrix.tolist()),
@@ -254,7 +256,8 @@ def derivation_text(summary: dict) -> str:
         lines.append("held-input flow (the simulator's exact step, inputs held):")
         lines += [f"  {k} = {v}" for k, v in summary["held_input_flow"].items()]
     if summary["actuator_limits"]:
-        limits = ", ".join(f"|{k}| <= {v}" for k, v in summary["actuator_limits"].items())
+        limits = ", ".join(f"{v[0]} <= {k} <= {v[1]}" if isinstance(v, list) else f"|{k}| <= {v}"
+                           for k, v in summary["actuator_limits"].items())
         lines.append(f"actuator limits: {limits} (saturation: {summary['saturation']})")
     singular = ("singular where " + ", ".join(summary["singular_where"])) if summary["singular_where"] \
         else "singular nowhere"

@@ -122,8 +122,13 @@ def _plant_section(name: str, summary: dict) -> str:
     limits = []
     for act in summary["actuator_inputs"]:
         limit = summary["actuator_limits"].get(act)
-        key, unit = by_symbol.get(limit, ("", ""))
-        limits.append(f"|{act}| &le; {_e(limit)}" + (f" (<code>{_e(key)}</code>, {_e(unit)})" if key else ""))
+        if isinstance(limit, list):  # a range [low, high]
+            key, unit = by_symbol.get(limit[1], ("", ""))
+            text = f"{_e(limit[0])} &le; {act} &le; {_e(limit[1])}"
+        else:
+            key, unit = by_symbol.get(limit, ("", ""))
+            text = f"|{act}| &le; {_e(limit)}"
+        limits.append(text + (f" (<code>{_e(key)}</code>, {_e(unit)})" if key else ""))
     physical = ", ".join(f"<code>{_e(k)}</code> ({_e(p['unit'])})" for k, p in params.items()
                          if p["kind"] == "physical")
     rows = [
@@ -191,11 +196,18 @@ _METRICS = (("max |e|", "m", "max_error_m", ".4f"), ("settling time (|e| <= 0.01
             ("saturated samples", "fraction", "saturated_fraction", ".4f"), ("IAE", "m s", "iae_m_s", ".4f"))
 
 
+def _limit_text(limit) -> str:
+    """A metrics entry of ``actuator_limits``: ``L``, or ``[low, high]`` for a range."""
+    if isinstance(limit, list):
+        return f"[{limit[0]:.4g}, {limit[1]:.4g}]"
+    return format(limit, ".4g")
+
+
 def _metrics_table(m: dict) -> str:
     rows = "".join(f"<tr><td>{_e(label)}</td><td>{_fmt(m.get(key), spec)}</td><td>{_e(unit)}</td></tr>"
                    for label, unit, key, spec in _METRICS)
     rows += (f"<tr><td>peak actuators</td><td>{_e(', '.join(format(v, '.4g') for v in m['peak_actuators']))}"
-             f"</td><td>limits {_e(', '.join(format(v, '.4g') for v in m['actuator_limits']))}</td></tr>")
+             f"</td><td>limits {_e(', '.join(_limit_text(v) for v in m['actuator_limits']))}</td></tr>")
     return f"<table><tr><th>metric</th><th>value</th><th>unit</th></tr>{rows}</table>"
 
 

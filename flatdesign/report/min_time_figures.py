@@ -41,16 +41,17 @@ def min_time_plot(data: MinTimeData, path=None, *, design=None):
     ax.set_ylabel("|y - y_d| (m)")
     legend_outside(ax, side="below", ncols=1)
     ax = axes[2]
+    # each actuator's place in its range: -1 on the lower bound, +1 on the upper
+    optimal = data.actuator_ranges.signed_fraction(data.optimal_actuators)
+    closed = data.actuator_ranges.signed_fraction(data.closed_loop_actuators)
     for i, name in enumerate(data.actuator_names):
-        lim = data.actuator_limits[i]
-        ax.step(data.optimal_t[:-1], data.optimal_actuators[:, i] / lim, where="post", label=f"{name} optimal")
-        ax.plot(data.closed_loop_t, data.closed_loop_actuators[:, i] / lim, lw=0.8, alpha=0.6,
-                label=f"{name} controller")
+        ax.step(data.optimal_t[:-1], optimal[:, i], where="post", label=f"{name} optimal")
+        ax.plot(data.closed_loop_t, closed[:, i], lw=0.8, alpha=0.6, label=f"{name} controller")
     for sign in (1, -1):
         ax.axhline(sign, color="k", lw=0.5)
     ax.set_xlim(0, data.closed_loop_t[-1])
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("actuator / its limit")
+    ax.set_ylabel("actuator in its range (±1: a bound)")
     legend_outside(ax, side="below", ncols=2, fontsize=7)
     return save(set_title(fig, f"minimum-time catch-up (T* = {data.min_time_s:.3g} s) against the controller",
                           design), path)

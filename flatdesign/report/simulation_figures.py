@@ -98,19 +98,22 @@ def errors_data(result) -> dict:
 
 @dataclass(frozen=True, eq=False)
 class ActuatorData:
-    """Actuator commands against their limits.
+    """Actuator commands against their ranges.
 
     ``commands`` (N, n_act) are held on ``[t[k], t[k] + sample_time)``; with
-    ``normalized`` they are divided by ``limits`` (then the limit lines are
-    at +-1 and ``units`` are ``""``). ``saturated`` marks the samples the
-    controller reported saturation at; ``spans`` (n, 2) are those samples
-    merged into intervals of time. ``peak_fraction`` is ``max |command| /
-    limit`` per actuator.
+    ``normalized`` each is its place in its range, -1 on the lower bound and
+    +1 on the upper (``command / limit`` for a symmetric limit; then the
+    limit lines are at +-1 and ``units`` are ``""``). ``low`` and ``high`` are each actuator's
+    range. ``saturated`` marks the samples the controller reported
+    saturation at; ``spans`` (n, 2) are those samples merged into intervals
+    of time. ``peak_fraction`` is the largest fraction of its range each
+    actuator used (``max |command| / limit`` for a symmetric limit).
     """
 
     t: np.ndarray
     commands: np.ndarray
-    limits: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
     names: tuple
     units: tuple
     saturated: np.ndarray
@@ -120,9 +123,11 @@ class ActuatorData:
     peak_fraction: np.ndarray
 
     @property
-    def limit_lines(self) -> np.ndarray:
-        """Where the limit lines are drawn, per actuator: ``limits``, or ones when normalized."""
-        return np.ones_like(self.limits) if self.normalized else self.limits
+    def limit_lines(self) -> tuple:
+        """Where the limit lines are drawn, per actuator: ``(low, high)``, or ``(-1, 1)`` when normalized."""
+        if self.normalized:
+            return -np.ones_like(self.high), np.ones_like(self.high)
+        return self.low, self.high
 
 
 def saturated_spans(t, saturated, sample_time) -> np.ndarray:
@@ -147,15 +152,15 @@ def saturated_spans(t, saturated, sample_time) -> np.ndarray:
 def actuator_data(result, design, normalized: bool = False) -> ActuatorData:
     """Each actuator's command and its limit (the plant's, at the design's parameters); see :class:`ActuatorData`."""
 
-    limits = np.asarray(result.actuator_limits, dtype=float)
+    ranges = result.actuator_ranges
     commands = np.asarray(result.actuators, dtype=float)
     Ts = float(design.controller.sample_time)
     saturated = np.asarray(result.flags[:, 0], dtype=bool)
-    units = ("",) * limits.size if normalized else actuator_units(design.model)
-    return ActuatorData(result.t, commands / limits if normalized else commands, limits,
-                        tuple(result.names["actuators"]), units, saturated,
-                        saturated_spans(result.t, saturated, Ts), Ts, bool(normalized),
-                        np.max(np.abs(commands), axis=0) / limits)
+    units = ("",) * ranges.size if normalized else actuator_units(design.model)
+    fraction = ranges.fraction(commands)
+    return ActuatorData(result.t, ranges.signed_fraction(commands) if normalized else commands, ranges.low_array,
+                        ranges.high_array, tuple(result.names["actuators"]), units, saturated,
+                        saturated_spans(result.t, saturated, Ts), Ts, bool(normalized), np.max(fraction, axis=0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,20 +241,28 @@ def errors_plot(data, path=None, *, design=None):
 
 def actuator_plot(data: ActuatorData, path=None, *, design=None):
     """One panel per actuator: its command (held over each sample), +-limit lines, saturated spans shaded."""
-    n = data.limits.size
+    n = data.high.size
     fig, axes = new_figure(n, 1, sharex=True, figsize=(7.2, 1.2 + 1.8 * n), squeeze=False)
+    lows, highs = data.limit_lines
     for i, ax in enumerate(axes[:, 0]):
         unit = data.units[i]
-        lim = data.limit_lines[i]
+        low, high = float(lows[i]), float(highs[i])
         ax.plot(data.t, data.commands[:, i], drawstyle="steps-post", color="C0", linewidth=1, label="command")
-        for sign in (1, -1):
-            ax.axhline(sign * lim, color="C3", linestyle="--", linewidth=1,
-                       label=f"limit ±{lim:.4g}{' ' + unit if unit else ''}" if sign > 0 else None)
+        text = f"±{high:.4g}" if low == -high else f"[{low:.4g}, {high:.4g}]"
+        for k, bound in enumerate((high, low)):
+            ax.axhline(bound, color="C3", linestyle="--", linewidth=1,
+                       label=f"limit {text}{' ' + unit if unit else ''}" if k == 0 else None)
         if len(data.spans):  # one artist for all spans, however many
             ax.broken_barh([(a, b - a) for a, b in data.spans], (0, 1), transform=ax.get_xaxis_transform(),
                            color="C1", alpha=0.25, linewidth=0, label="saturated")
-        top = max(1.15 * lim, 1.05 * float(np.max(np.abs(data.commands[:, i]), initial=0.0)))
-        ax.set_ylim(-top, top)
+        values = data.commands[:, i][np.isfinite(data.commands[:, i])]
+        if low == -high:  # centred on zero, as the limit is
+            top = max(1.15 * high, 1.05 * float(np.max(np.abs(values), initial=0.0)))
+            ax.set_ylim(-top, top)
+        else:  # the range and every command in view, with a margin of 15 % of the range's half-width
+            margin = 0.15 * 0.5 * (high - low)
+            ax.set_ylim(min(low - margin, float(np.min(values, initial=low))),
+                        max(high + margin, float(np.max(values, initial=high))))
         what = f"{data.names[i]} / limit" if data.normalized else f"{data.names[i]}{f' ({unit})' if unit else ''}"
         ax.set_ylabel(what)
         legend_outside(ax)

@@ -183,7 +183,8 @@ def loop_description(design) -> str:
 
 def _num(value, fmt="{:.3g}"):
     if isinstance(value, (list, tuple)):
-        return ", ".join(_num(v, fmt) for v in value)
+        # an entry that is itself a list is a range [low, high] (ActuatorRanges.as_json)
+        return ", ".join(f"[{_num(v, fmt)}]" if isinstance(v, (list, tuple)) else _num(v, fmt) for v in value)
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
     if isinstance(value, (bool, np.bool_)):

@@ -49,9 +49,7 @@ def prolongation_units(model) -> tuple:
 
 def actuator_units(model) -> tuple:
     """Units of the actuator inputs: each that of the parameter bounding it, if its limit is one parameter."""
-    by_symbol = {p.symbol: p.unit for p in model.parameters}
-    limits = model.plant.actuator_limits
-    return tuple(by_symbol.get(limits.get(a), "") for a in model.plant.actuator_inputs)
+    return model.actuator_units()
 
 
 def flat_output_units(model) -> tuple:

@@ -466,8 +466,8 @@ class Design:
         Examples
         --------
         >>> config = load_design("default").controller_config()
-        >>> config.sample_time, config.limits.tolist()
-        (0.01, [6.67, 6.67])
+        >>> config.sample_time, config.ranges.high
+        (0.01, (6.67, 6.67))
         """
         return self._controller_config(self.integral_limit)
 

@@ -63,6 +63,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from flatdesign.compile_cache import MATCHING_CFLAGS, build_shared_from_source, cache_dir, compiler_is_gcc
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import CompilerError, ParameterError
 from flatdesign.simulation.lane_codegen import (
     LANES_ENV,
@@ -479,9 +480,11 @@ class BatchJob:
     spreads : dict
         The spreads the kernel reads, by their field of ``fd_job``
         (:func:`~flatdesign.simulation.sweeps.spec.job_spreads`).
-    x0, state0, plant0, limits : arrays
+    x0, state0, plant0 : arrays
         Nominal plant state, initial controller state, nominal plant
-        parameters, actuator limits.
+        parameters.
+    limits : ActuatorRanges
+        The actuators' ranges.
     structure : dict
         ``flat``, ``angles``, ``physical`` index lists (:func:`_structure`).
     noise_std : array or None
@@ -506,7 +509,8 @@ class BatchJob:
         self.sample_time, self.tolerance = float(sample_time), float(tolerance)
         self.spreads = {str(k): float(v) for k, v in spreads.items()}
         vec = lambda v: np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))  # noqa: E731
-        self.x0, self.state0, self.plant0, self.limits = vec(x0), vec(state0), vec(plant0), vec(limits)
+        self.x0, self.state0, self.plant0 = vec(x0), vec(state0), vec(plant0)
+        self.limit_low, self.limit_high = vec(limits.low), vec(limits.high)
         self.structure = {k: np.ascontiguousarray(v, dtype=ctypes.c_long) for k, v in structure.items()}
         self.noise_std = None if noise_std is None else vec(noise_std)
         self.dist_mode = int(dist_mode)
@@ -517,6 +521,11 @@ class BatchJob:
         self.numpy_version = np.__version__
         self.width = sum(w for _, w in self.fields)
         self._c = None
+
+    @property
+    def ranges(self) -> ActuatorRanges:
+        """The actuators' ranges the kernel measures its runs against."""
+        return ActuatorRanges(tuple(self.limit_low), tuple(self.limit_high))
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -539,7 +548,7 @@ class BatchJob:
                      noise_std=_ptr(self.noise_std) if self.noise_std is not None else None,
                      dist_mode=self.dist_mode, dist_std=_ptr(self.dist_std),
                      dist_table=_ptr(self.dist_table) if self.dist_table is not None else None,
-                     limits=_ptr(self.limits), ref=_ptr(self.ref))
+                     limit_low=_ptr(self.limit_low), limit_high=_ptr(self.limit_high), ref=_ptr(self.ref))
         if self.dist_filter is not None:
             b, a, L, sd = self.dist_filter
             job.fb[:] = [float(v) for v in b]

@@ -78,6 +78,7 @@ from functools import cached_property
 
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError
 from flatdesign.jsonio import json_ready
@@ -130,7 +131,7 @@ class FeasibilityReport:
     t : (N,) s, the grid checked (sample times, and finer where the reference is faster)
     actuators : (N, n_act) feedforward actuator commands (NaN where the flat maps are not finite; at the
         singular samples, the controller's: with the guarded quantity at the floor)
-    limits : (n_act,) the limits, ``|act_i| <= limits_i``
+    ranges : ActuatorRanges, the actuators' ranges
     names, units : the actuators' names and the limits' units
     singular : (N,) bool, samples where the flat maps are singular (below the guard floor, or not finite)
     guard : name of the guarded quantity (``None``: the plant has no guard)
@@ -144,7 +145,7 @@ class FeasibilityReport:
 
     t: np.ndarray
     actuators: np.ndarray
-    limits: np.ndarray
+    ranges: ActuatorRanges
     names: tuple
     units: tuple
     singular: np.ndarray
@@ -157,8 +158,9 @@ class FeasibilityReport:
 
     @cached_property
     def ratios(self) -> np.ndarray:
-        """``(N, n_act)``: ``|act_i| / limit_i`` on the grid, NaN where the flat maps are not finite."""
-        return np.abs(self.actuators) / self.limits[None, :]
+        """``(N, n_act)``: the fraction of its range each actuator needs on the grid (``|act_i| / limit_i`` for
+        a symmetric limit), NaN where the flat maps are not finite."""
+        return self.ranges.fraction(self.actuators)
 
     @cached_property
     def _points(self):
@@ -167,7 +169,7 @@ class FeasibilityReport:
             return self.t, self.actuators, self.ratios, self.singular
         t, act, singular = self.zoom
         act = np.vstack([self.actuators, act])
-        return np.r_[self.t, t], act, np.abs(act) / self.limits[None, :], np.r_[self.singular, singular]
+        return np.r_[self.t, t], act, self.ranges.fraction(act), np.r_[self.singular, singular]
 
     @cached_property
     def _peak(self):
@@ -232,8 +234,11 @@ class FeasibilityReport:
                 peak, frac, when = float(abs(act[k, i])), float(r[k]), float(t[k])
             else:
                 peak = frac = when = None
-            out.append({"actuator": name, "peak": peak, "limit": float(self.limits[i]), "unit": self.units[i],
-                        "fraction": frac, "time_s": when})
+            entry = {"actuator": name, "peak": peak, "limit": self.ranges.as_json()[i], "unit": self.units[i],
+                     "fraction": json_ready(frac), "time_s": when}
+            if not self.ranges.is_symmetric(i):
+                entry["value"] = None if peak is None else float(act[k, i])  # the peak's sign says which bound
+            out.append(entry)
         return out
 
     def summary(self) -> dict:
@@ -249,14 +254,26 @@ class FeasibilityReport:
                 "singular_intervals": [list(iv) for iv in self.singular_intervals[:MAX_LISTED]],
                 "singular_interval_count": len(self.singular_intervals)}
 
+    def _bound(self, i: int) -> float:
+        """The bound of actuator ``i`` nearest the peak value (on its side of the range's middle)."""
+        return self.ranges.high[i] if self.peak_value >= self.ranges.centre[i] else self.ranges.low[i]
+
     def _need(self) -> str:
         i = self._peak[2]
         unit = f" {self.units[i]}" if self.units[i] else ""
-        limit = float(self.limits[i])
         floor = (f" (the controller's, with |{self.guard}| at its floor {self.guard_floor:g} {self.guard_unit})"
                  if self._points[3][self._peak[1]] else "")
-        return (f"the feedforward{floor} needs |{self.peak_actuator}| = {_digits(abs(self.peak_value), limit, 4)}{unit} at "
-                f"t = {self.peak_time:.4g} s, {_digits(self.peak_ratio)} times its limit {limit:.4g}{unit}")
+        if self.ranges.is_symmetric(i):
+            limit = self.ranges.high[i]
+            return (f"the feedforward{floor} needs |{self.peak_actuator}| = "
+                    f"{_digits(abs(self.peak_value), limit, 4)}{unit} at t = {self.peak_time:.4g} s, "
+                    f"{_digits(self.peak_ratio)} times its limit {limit:.4g}{unit}")
+        bound = self._bound(i)
+        side = "above its upper" if bound == self.ranges.high[i] else "below its lower"
+        return (f"the feedforward{floor} needs {self.peak_actuator} = {_digits(self.peak_value, bound, 4)}{unit} at "
+                f"t = {self.peak_time:.4g} s, {side} limit {bound:.4g}{unit} by "
+                f"{abs(self.peak_value - bound):.3g}{unit} (range {self.ranges.text(i, self.units[i])}, "
+                f"{_digits(self.peak_ratio)} times its half-width from the middle)")
 
     def _short(self) -> str:
         return (f"its motion takes {self.move_time:.4g} s, fewer than {MIN_MOVE_SAMPLES} samples of "
@@ -279,9 +296,15 @@ class FeasibilityReport:
         i = self._peak[2]
         unit = f" {self.units[i]}" if self.units[i] else ""
         state = "within the limits" if self.feasible else "INFEASIBLE"
-        return (f"feasibility: {state}: peak feedforward |{self.peak_actuator}| = "
-                f"{_digits(abs(self.peak_value), float(self.limits[i]), 4)}{unit} at t = {self.peak_time:.4g} s, "
-                f"{_digits(self.peak_ratio)} of its limit; {len(self.singular_intervals)} singular interval(s){short}")
+        if self.ranges.is_symmetric(i):
+            peak = f"|{self.peak_actuator}| = {_digits(abs(self.peak_value), self.ranges.high[i], 4)}{unit}"
+            of = f"{_digits(self.peak_ratio)} of its limit"
+        else:
+            peak = f"{self.peak_actuator} = {_digits(self.peak_value, self._bound(i), 4)}{unit}"
+            of = (f"{_digits(self.peak_ratio)} of the way from the middle of its range "
+                  f"{self.ranges.text(i, self.units[i])} to a bound")
+        return (f"feasibility: {state}: peak feedforward {peak} at t = {self.peak_time:.4g} s, "
+                f"{of}; {len(self.singular_intervals)} singular interval(s){short}")
 
     def notes(self) -> list:
         """Notes: an allowed infeasibility, the singular intervals."""
@@ -303,10 +326,8 @@ class FeasibilityReport:
 
 
 def _limit_units(model, loop):
-    """The unit of each actuator limit: that of the parameter the limit is (empty if it is an expression)."""
-    by_symbol = {p.symbol: p.unit for p in model.parameters}
-    limits = loop.plant.actuator_limits
-    return tuple(by_symbol.get(limits[a], "") for a in loop.actuators)
+    """The unit of each actuator limit (:meth:`flatdesign.symbolic.plant.PlantModel.actuator_units`)."""
+    return model.actuator_units(loop.actuators)
 
 
 def _actuators(loop, reference, t, params, chart, guard, floor, sign):
@@ -376,7 +397,7 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
     loop = inner_loop(model)
     t = np.asarray(t, dtype=float).reshape(-1)
     params = loop.parameter_vector(params)
-    limits = loop.limits(params)
+    limits = loop.ranges(params)
     chart = loop.chart_for_direction(direction)
     guard = loop.plant.guard
     name = floor = None
@@ -394,7 +415,7 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
         return _actuators(loop, reference, times, params, chart, guard, floor, float(direction))
 
     act, singular = evaluate(t)
-    zoom = _zoom(t, np.abs(act) / limits[None, :], limits, evaluate) if sample_time is not None else ()
+    zoom = _zoom(t, limits.fraction(act), limits, evaluate) if sample_time is not None else ()
     return FeasibilityReport(t, act, limits, loop.actuator_names, _limit_units(model, loop), singular, name, floor,
                              unit, zoom, move, None if sample_time is None else float(sample_time))
 
@@ -429,7 +450,7 @@ def _zoom(t, ratios, limits, evaluate):
         pts = (lo[:, None] + (hi - lo)[:, None] * frac[None, :]).reshape(-1)
         act, singular = evaluate(pts)
         out.append((pts, act, singular))
-        r = (np.abs(act) / limits[None, :]).reshape(len(centres), REFINE_POINTS, -1)[np.arange(len(centres)), :, which]
+        r = limits.fraction(act).reshape(len(centres), REFINE_POINTS, -1)[np.arange(len(centres)), :, which]
         best = np.argmax(np.where(np.isfinite(r), r, -np.inf), axis=1)
         step = (hi - lo) / (REFINE_POINTS - 1)
         centre = lo + best * step

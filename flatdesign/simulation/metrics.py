@@ -17,10 +17,13 @@ output's unit: m for the planar robots):
     Mean of ``|e(t_k)|`` over the samples strictly after the settling time
     (all samples if never above ``tol``); NaN if there are none.
 ``peak_actuators``, ``actuator_limits``, ``max_actuator_fraction``
-    ``max_k |act_i|`` per actuator, the limits, and ``max_k max_i
-    |act_i| / limit_i``; ``actuator_limit_respected`` is ``|act_i| <=
-    limit_i`` at every sample, exactly (the controller clamps after scaling,
-    so rounding never exceeds a limit).
+    ``max_k |act_i|`` per actuator, the limits (per actuator ``L`` for
+    ``|act_i| <= L``, ``[low, high]`` for an asymmetric range), and the
+    largest fraction of its range an actuator used (``max_k max_i |act_i| /
+    L_i`` for symmetric limits; see
+    :mod:`flatdesign.control.actuator_ranges`); ``actuator_limit_respected``
+    is ``low_i <= act_i <= high_i`` at every sample, exactly (the controller
+    clamps after scaling, so rounding never exceeds a limit).
 ``saturated_fraction``
     Fraction of samples at which the controller reported saturation.
 ``iae_m_s``
@@ -42,6 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import ParameterError
 
 __all__ = ["METRIC_NAMES", "SCALAR_METRICS", "SETTLING_TOLERANCE_M", "tracking_metrics", "simulation_metrics"]
@@ -65,7 +69,8 @@ def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=N
     error : (N, m) flat-output error ``y - y_d``
     actuators : (N, n_act), optional, actuator commands held on ``[t_k, t_{k+1})``
     saturated : (N,) bool, optional
-    actuator_limits : (n_act,), optional
+    actuator_limits : (n_act,) or ActuatorRanges, optional
+        ``|act_i| <= actuator_limits[i]``, or the actuators' ranges.
     tol : float, settling tolerance
 
     Returns
@@ -103,13 +108,14 @@ def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=N
         out["peak_actuators"] = None
         out["actuator_energy"] = float("nan")
     if actuator_limits is not None:
-        lim = np.asarray(actuator_limits, dtype=float).reshape(-1)
-        out["actuator_limits"] = [float(v) for v in lim]
+        ranges = (actuator_limits if isinstance(actuator_limits, ActuatorRanges)
+                  else ActuatorRanges.symmetric(actuator_limits))
+        out["actuator_limits"] = ranges.as_json()
         if peaks is not None:
-            if lim.shape != peaks.shape:
-                raise ParameterError(f"actuator_limits: expected {peaks.size} limits, got {lim.size}")
-            out["max_actuator_fraction"] = float(np.max(peaks / lim))
-            out["actuator_limit_respected"] = bool(np.all(peaks <= lim))
+            if ranges.size != peaks.size:
+                raise ParameterError(f"actuator_limits: expected {peaks.size} limits, got {ranges.size}")
+            out["max_actuator_fraction"] = float(np.max(ranges.fraction(a)))
+            out["actuator_limit_respected"] = bool(np.all(ranges.within(a)))
         else:
             out["max_actuator_fraction"] = float("nan")
             out["actuator_limit_respected"] = True
@@ -154,4 +160,4 @@ def simulation_metrics(result, tol=SETTLING_TOLERANCE_M) -> dict:
     True
     """
     return tracking_metrics(result.t, result.error, result.actuators, result.flags[:, 0],
-                            result.actuator_limits, tol)
+                            result.actuator_ranges, tol)

@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.limits import BOUND_DEFAULT_INTERVALS as DEFAULT_INTERVALS
 from flatdesign.limits import BOUND_MAX_INTERVALS as MAX_INTERVALS
@@ -108,7 +109,7 @@ class _Problem:
         self.design = design
         self.loop = loop = design.inner
         self.params = design.plant.vector
-        self.limits = loop.limits(self.params)
+        self.ranges = loop.ranges(self.params)
         self.Ts = design.controller.sample_time
         step = plant_step_function(design.model, None, substeps)
         self.integrator = plant_integrator(design.model, substeps)
@@ -161,20 +162,24 @@ class _Problem:
 def _check_reachable(design):
     """Each carried plant input must be reachable at the reference somewhere on the horizon."""
     loop = design.inner
-    bounds = loop.carried_input_bounds(design.plant.vector)
+    ranges = loop.carried_input_ranges(design.plant.vector)
     chart = loop.chart_for_direction(design.direction)
     t = design.sample_times()[:: max(1, design.n_samples // 4000)]
     ff = loop.feedforward(design.reference_vector(t), design.plant.vector, chart)
     for i, s in enumerate(loop.prolongation_states):
-        if s not in bounds:
+        if s not in ranges:
             continue
-        need = np.abs(ff["zeta"][:, i])
+        low, high = ranges[s]
+        need = ff["zeta"][:, i]
         need = need[np.isfinite(need)]
-        slowest = float(need.min()) if need.size else math.inf
-        if not slowest <= bounds[s]:
+        # how far the reference's value is outside the range at its nearest sample (0: reachable there)
+        gap = np.maximum(need - high, low - need)
+        if not (gap.size and float(gap.min()) <= 0.0):
+            within = f"|{s.name}| <= {high:.6g}" if low == -high else f"{low:.6g} <= {s.name} <= {high:.6g}"
+            nearest = f"{float(need[np.argmin(gap)]):.6g}" if gap.size else "no finite value"
             raise ParameterError(
-                f"reference: expected |{s.name}| <= {bounds[s]:.6g} (what the actuators deliver) somewhere on the "
-                f"horizon, got {slowest:.6g} or more: no controller can catch this reference")
+                f"reference: expected {within} (what the actuators deliver) somewhere on the "
+                f"horizon, got {nearest} at the nearest: no controller can catch this reference")
 
 
 def _closed_loop_run(design, controller_spec=None):
@@ -269,7 +274,7 @@ def _solve_from(problem, start, N, max_iter, verbose):
     n_x, n_a = len(loop.plant_states), len(loop.actuators)
     X_init, A_init, h_init, Ae_init, he_init = start
     T0 = float(np.sum(h_init) + he_init)
-    lim = ca.DM(problem.limits)
+    low, high = ca.DM(problem.ranges.low), ca.DM(problem.ranges.high)
     status, it, converged = "not run", 0, False
     solved = False
     for it in range(1, max_iter + 1):  # noqa: B007 (the count of rounds is reported)
@@ -289,14 +294,14 @@ def _solve_from(problem, start, N, max_iter, verbose):
         opti.subject_to(eqs == 0)
         if ineqs is not None:
             opti.subject_to(ineqs >= 0)
-        opti.subject_to(opti.bounded(-ca.repmat(lim, 1, N), A, ca.repmat(lim, 1, N)))
-        opti.subject_to(opti.bounded(-lim, Ae, lim))
+        opti.subject_to(opti.bounded(ca.repmat(low, 1, N), A, ca.repmat(high, 1, N)))
+        opti.subject_to(opti.bounded(low, Ae, high))
         opti.subject_to(opti.bounded(0.0, h, 10.0 * max(T0, problem.Ts)))
         opti.subject_to(opti.bounded(0.0, h_end, problem.Ts))
         opti.set_initial(X, X_init)
-        opti.set_initial(A, np.clip(A_init, -problem.limits[:, None], problem.limits[:, None]))
+        opti.set_initial(A, problem.ranges.clip(np.asarray(A_init).T).T)
         opti.set_initial(h, np.maximum(h_init, 1e-6))
-        opti.set_initial(Ae, np.clip(Ae_init, -problem.limits, problem.limits))
+        opti.set_initial(Ae, problem.ranges.clip(Ae_init))
         opti.set_initial(h_end, he_init)
         opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.max_iter": 3000, "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11}
@@ -494,7 +499,7 @@ class MinTimeData:
     closed_loop_actuators: np.ndarray
     reference: np.ndarray  # (K, m) on closed_loop_t
     flat_indices: tuple
-    actuator_limits: np.ndarray
+    actuator_ranges: ActuatorRanges
     actuator_names: tuple
     summary: dict
     settling_tolerance_m: float = SETTLING_TOLERANCE_M
@@ -538,5 +543,5 @@ def min_time_data(design, intervals: int = DEFAULT_INTERVALS, horizon: float | N
     keep = t <= horizon
     flat = tuple(loop.plant_states.index(c) for c in loop.flat_output)
     return MinTimeData(res.min_time_s, settling, res.t, res.states, res.actuators, t[keep], states[keep],
-                       actuators[keep], ref[keep], flat, loop.limits(design.plant.vector), loop.actuator_names,
+                       actuators[keep], ref[keep], flat, loop.ranges(design.plant.vector), loop.actuator_names,
                        summary)

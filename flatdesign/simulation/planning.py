@@ -204,9 +204,10 @@ def _y_jet(path_ref, s_jets, order):
     return np.stack(y, axis=1)
 
 
-def _ratios(loop, f_map, s_jets, params, scale):
+def _ratios(loop, f_map, s_jets, params, ranges):
+    """The fraction of its range each actuator's feedforward needs, ``(K, n_act)``."""
     act = np.array(f_map(s_jets, np.tile(params[:, None], (1, s_jets.shape[1])))).T
-    return np.abs(act) / scale[None, :]
+    return ranges.fraction(act)
 
 
 def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERVALS, span: float | None = None,
@@ -267,7 +268,7 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
         points = check_int("points", points, 3, MAX_POINTS)
     loop = design.inner
     params = design.plant.vector
-    limits = loop.limits(params)
+    limits = loop.ranges(params)
     if span is not None:
         try:
             design.reference.planning_path(None)
@@ -290,7 +291,7 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     if f_point.n_instructions() * K > MAX_WORK:  # before any solve: IPOPT's memory and time grow with it
         raise ParameterError(_too_large(f_point.n_instructions(), L))
     f_map = f_point.map(K)
-    cap = (1.0 - margin) * limits
+    cap = limits.shrunk(1.0 - margin)
 
     # start: uniform pace between the fixed ends, slowed until feasible
     note = ""
@@ -327,8 +328,8 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     opti.subject_to(opti.bounded(1e-6 * T0, T, 1e3 * T0))
     act = f_map(_time_jets([ca.DM(b) for b in B], c, T), ca.repmat(ca.DM(params), 1, K))
     shrink = opti.parameter()  # tightens the collocated bound when the fine grid finds an excess between points
-    bound = ca.repmat(ca.DM(cap), 1, K) * shrink
-    opti.subject_to(opti.bounded(-bound, act, bound))
+    opti.subject_to(opti.bounded(ca.repmat(ca.DM(cap.low), 1, K) * shrink, act,
+                                 ca.repmat(ca.DM(cap.high), 1, K) * shrink))
     opti.set_initial(c, c_init)
     opti.set_initial(T, T0)
     # expand: the NLP in SX, several times faster to evaluate than the MX graph

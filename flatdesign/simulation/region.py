@@ -100,7 +100,7 @@ def region_of_attraction(design, position_max: float = 1.0, heading_max: float =
     kernel = FastKernel(design.controller_config(), substeps)
     flat = [loop.plant_states.index(c) for c in loop.flat_output]
     angles = [i for i, s in enumerate(loop.plant_states) if s in set(plant.angles)]
-    limits = loop.limits(design.plant.vector)
+    limits = loop.ranges(design.plant.vector)
     x0, zeta0 = design.initial.plant_state(), design.initial.prolongation()
     runs, passed, failure = 0, 0.0, None
     for j in range(1, levels + 1):

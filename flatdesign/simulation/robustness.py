@@ -89,7 +89,7 @@ def sensitivity_data(design, mismatch: float = 0.1, n: int = 11, duration: float
     loop = design.inner
     flat = [loop.plant_states.index(c) for c in loop.flat_output]
     kernel = FastKernel(design.controller_config(), substeps)
-    limits = loop.limits(design.plant.vector)
+    limits = loop.ranges(design.plant.vector)
     factors = np.linspace(-mismatch, mismatch, n) if n > 1 else np.zeros(1)
     shape = (factors.size, factors.size)
     sse, settle, emax = np.empty(shape), np.empty(shape), np.empty(shape)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.control.controller import SampledController, outer_loop_command, step_function_outputs
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
@@ -68,7 +69,7 @@ class SimulationResult:
     command : (N, m) commanded ``v = y^(r)`` (NaN when the controller does not expose it)
     prolongation : (N, n_zeta) controller prolongation states before the step (NaN when not exposed)
     error : (N, m) flat-output error ``y - y_d``
-    actuator_limits : (n_act,) the limits
+    actuator_ranges : ActuatorRanges, the actuators' ranges (``actuator_limits``: the magnitude each stays within)
     rejected : (N,) bool, samples the controller rejected as bad input
     names : dict of the state, actuator and flat-output names
     """
@@ -81,13 +82,18 @@ class SimulationResult:
     command: np.ndarray
     prolongation: np.ndarray
     error: np.ndarray
-    actuator_limits: np.ndarray
+    actuator_ranges: ActuatorRanges
     rejected: np.ndarray
     names: dict
 
     @property
     def error_norm(self) -> np.ndarray:
         return np.linalg.norm(self.error, axis=1)
+
+    @property
+    def actuator_limits(self) -> np.ndarray:
+        """``max(-low_i, high_i)``: ``|act_i|`` never exceeds it (the limit itself where the range is symmetric)."""
+        return np.maximum(-self.actuator_ranges.low_array, self.actuator_ranges.high_array)
 
 
 _PLANT_STEPS = Memo("plant step")
@@ -348,7 +354,7 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
     x0 = design.initial.plant_state() if initial_state is None \
         else _array("initial_state", initial_state, (len(loop.plant_states),))
     zeta0 = design.initial.prolongation()
-    limits = loop.limits(design.plant.vector)
+    limits = loop.ranges(design.plant.vector)
     if controller is None:
         controller = SampledController(design.controller_config())
     parts = _fast_parts(controller) if fast else None
@@ -548,10 +554,10 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     dist = np.array([dist_fn(ti) for ti in t], dtype=float).reshape(t.size, m)
     _, A, C = f.map(t.size)(X.T, ref.T, dist.T, np.tile(params[:, None], (1, t.size)))
     act, command = np.array(A).T, np.array(C).T
-    limits = loop.limits(params)
+    limits = loop.ranges(params)
     q_index = (loop.plant_states + loop.prolongation_states).index(guard.quantity) if guard else None
     singular = np.abs(X[:, q_index]) < floor if guard else np.zeros(t.size, dtype=bool)
-    flags = np.column_stack([np.any(np.abs(act) > limits, axis=1), singular])
+    flags = np.column_stack([np.any((act > limits.high_array) | (act < limits.low_array), axis=1), singular])
     state = X[:, 0:n_x]
     error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
     return SimulationResult(t, state, ref, act, flags, command, X[:, n_x:n_x + n_z], error, limits,

@@ -359,12 +359,20 @@ class FlatPlant:
         Branches of the inverse flat coordinate map, proved by the pipeline.
     angles : sequence of sympy.Symbol
         States living on the circle: compared through cos and sin in proofs.
-    actuator_limits : mapping symbol -> expression, optional
-        ``|actuator| <= limit`` for each actuator input (the inputs of
-        ``actuators``, or the plant inputs when there is no actuator model);
-        a limit is a positive expression in ``parameters`` (e.g. the symbol
-        ``w_max``). The controller, the simulator and the minimum-time bound
-        need them; the derivation and the proofs do not.
+    actuator_limits : mapping symbol -> expression or (low, high), optional
+        The range of each actuator input (the inputs of ``actuators``, or
+        the plant inputs when there is no actuator model). A single
+        expression ``limit`` means ``|actuator| <= limit`` (a positive
+        expression in ``parameters``, e.g. the symbol ``w_max``); a pair
+        ``(low, high)`` means ``low <= actuator <= high``, for example a
+        rotor thrust ``(0, T_max)`` or a speed that reverses slower than it
+        goes forward, ``(-v_rev, v_max)``. Each bound is a number or an expression
+        in ``parameters``, with ``low < high`` provably; with the ``"scale"``
+        rule the range must also hold zero (``low <= 0 <= high``), since that
+        rule brings the commands towards zero.
+        The controller, the simulator and the minimum-time bound need them;
+        the derivation and the proofs do not. :attr:`actuator_ranges` gives
+        every limit as its pair.
     saturation : {"scale", "clip"}
         How the controller keeps the actuators within their limits:
         ``"scale"`` multiplies the whole actuator vector by one factor (for
@@ -489,25 +497,17 @@ class FlatPlant:
         if not isinstance(limits, Mapping):
             raise PlantTypeError(f"FlatPlant.actuator_limits: expected a mapping actuator -> limit, "
                                  f"got {describe(limits)}")
-        checked = {}
-        for key, expr in limits.items():
+        checked, ranges = {}, {}
+        for key, value in limits.items():
             if key not in actuator_inputs:
                 raise PlantDescriptionError(f"FlatPlant.actuator_limits: {key} is not an actuator input "
                                             f"(actuator inputs are {actuator_inputs})")
-            (expr,) = _expressions((expr,), f"FlatPlant.actuator_limits[{key}]")
-            stray = expr.free_symbols - set(params)
-            if stray:
-                raise PlantDescriptionError(f"FlatPlant.actuator_limits[{key}] = {expr} uses "
-                                            f"{sorted(map(str, stray))}, which are not parameters")
-            if expr.is_positive is not True:
-                # Parameters are positive symbols, so a valid limit is provably positive.
-                raise PlantDescriptionError(f"FlatPlant.actuator_limits[{key}]: expected a positive expression "
-                                            f"of the parameters, got {expr}")
-            checked[key] = expr
+            checked[key], ranges[key] = _actuator_range(key, value, params, self.saturation)
         if checked and set(checked) != set(actuator_inputs):
             raise PlantDescriptionError(f"FlatPlant.actuator_limits: expected a limit for every actuator input "
                                         f"{actuator_inputs}, got {tuple(checked)}")
         object.__setattr__(self, "actuator_limits", checked)
+        object.__setattr__(self, "_ranges", ranges)
         if self.saturation not in SATURATION_RULES:
             raise PlantDescriptionError(f"FlatPlant.saturation: expected one of {SATURATION_RULES}, "
                                         f"got {describe(self.saturation)}")
@@ -545,6 +545,48 @@ class FlatPlant:
     def actuator_inputs(self) -> tuple:
         """The actuator inputs: those of ``actuators``, or the plant inputs when there is no actuator model."""
         return self.actuators.inputs if self.actuators is not None else self.inputs
+
+    @property
+    def actuator_ranges(self) -> dict:
+        """Actuator input -> ``(low, high)`` (SymPy), ``low <= actuator <= high``; ``limit`` is ``(-limit, limit)``."""
+        return dict(self._ranges)
+
+    @property
+    def symmetric_limits(self) -> bool:
+        """True when every actuator limit is a ``|actuator| <= limit`` (the C API's ``FD_ACTUATOR_LIMITS``)."""
+        return all(not isinstance(v, tuple) for v in self.actuator_limits.values())
+
+
+def _actuator_range(key, value, params, saturation) -> tuple:
+    """One entry of ``FlatPlant.actuator_limits``: ``(as stored, (low, high))``, or a one-line refusal."""
+    where = f"FlatPlant.actuator_limits[{key}]"
+    if isinstance(value, (tuple, list)):
+        if len(value) != 2:
+            raise PlantDescriptionError(f"{where}: expected a limit or a pair (low, high), got {len(value)} values")
+        low, high = _expressions(tuple(value), where)
+        bounds = (low, high)
+    else:
+        (limit,) = _expressions((value,), where)
+        low, high, bounds = -limit, limit, None
+    for bound in (low, high):
+        stray = bound.free_symbols - set(params)
+        if stray:
+            raise PlantDescriptionError(f"{where} = {value} uses {sorted(map(str, stray))}, which are not parameters")
+        if bound.is_finite is not True:
+            raise PlantDescriptionError(f"{where}: expected finite bounds, got {bound}")
+    if bounds is None:
+        if high.is_positive is not True:
+            # Parameters are positive symbols, so a valid limit is provably positive.
+            raise PlantDescriptionError(f"{where}: expected a positive expression of the parameters, got {high}")
+        return high, (low, high)
+    if (high - low).is_positive is not True:
+        raise PlantDescriptionError(f"{where}: expected (low, high) with low < high for every positive "
+                                    f"parameter, got ({low}, {high})")
+    # The scale rule multiplies every command by one factor in [0, 1]: it can only reach a range holding zero.
+    if saturation == "scale" and not (low.is_nonpositive is True and high.is_nonnegative is True):
+        raise PlantDescriptionError(f"{where}: the saturation rule 'scale' brings the commands towards zero, so "
+                                    f"it needs low <= 0 <= high, got ({low}, {high}); use saturation='clip'")
+    return (low, high), (low, high)
 
 
 # --------------------------------------------------------------------------- numeric interface
@@ -708,6 +750,21 @@ class PlantModel:
         """TOML keys of the parameters, in the order of :attr:`FlatPlant.parameters`."""
         order = {p.symbol: p for p in self.parameters}
         return tuple(order[s].key for s in self.plant.parameters)
+
+    def actuator_units(self, actuators=None) -> tuple:
+        """The unit of each actuator input (of ``actuators``, default :attr:`FlatPlant.actuator_inputs`).
+
+        That of the parameter bounding it: its limit, or the upper (else the
+        negated lower) bound of its range, when that is one parameter; empty
+        otherwise.
+        """
+        by_symbol = {p.symbol: p.unit for p in self.parameters}
+        ranges = self.plant.actuator_ranges
+        out = []
+        for a in (self.plant.actuator_inputs if actuators is None else actuators):
+            low, high = ranges.get(a, (None, None))
+            out.append(by_symbol.get(high, "") or by_symbol.get(None if low is None else -low, ""))
+        return tuple(out)
 
     def parameter(self, key: str) -> PlantParameter:
         """The :class:`PlantParameter` with TOML key ``key``."""

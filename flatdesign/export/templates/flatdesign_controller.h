@@ -33,7 +33,7 @@ $proof_lines * Both criteria are linear: they say nothing about the actuator lim
  *   x     measured plant state, FD_PLANT_STATE_SIZE values:
 $state_lines *   ref   reference jet, FD_REF_SIZE = (FD_ORDER + 1) * FD_FLAT_OUTPUTS values, derivative-major:
  *         ref[j * FD_FLAT_OUTPUTS + i] = the j-th time derivative of flat output i, j = 0 .. FD_ORDER:
-$ref_lines *   act   actuator commands, FD_ACTUATORS values, each within its limit |act[i]| <= limit:
+$ref_lines *   act   actuator commands, FD_ACTUATORS values, each within its range FD_ACTUATOR_LOW[i] <= act[i] <= FD_ACTUATOR_HIGH[i]:
 $actuator_lines *   zeta  prolongation states (the plant inputs the controller integrates), FD_PROLONGATION_STATES:
 $zeta_lines *   disturbance  added to the command v = y^(FD_ORDER), FD_FLAT_OUTPUTS values (simulation and tests).
  * Angles ($angle_names) enter the step only through sine and cosine, which it reduces to [-pi, pi)

@@ -132,7 +132,7 @@ def _saturate(v, omega, design):
     loop = _loop(design)
     params = ca.DM(design.plant.vector)
     cmd = loop.actuator_commands(ca.vertcat(v, omega), params)
-    return (*saturate(cmd, loop.limits(design.plant.vector), "scale"), cmd)
+    return (*saturate(cmd, loop.ranges(design.plant.vector), "scale"), cmd)
 
 
 def _step(name, state, pose, ref, dist, state_next, wheels, flags, accel, checked):

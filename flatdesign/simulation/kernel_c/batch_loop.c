@@ -22,6 +22,7 @@ typedef struct {
 /* The streamed metrics of FD_LANES runs (tracking_metrics' definitions), one run per lane. */
 typedef struct {
   fd_v maxe, prev, nrm, pc[FD_NM + 1], peak[FD_NA + 1];
+  fd_v hi[FD_NA + 1], lo[FD_NA + 1];          /* largest and least command (-inf, +inf before the first) */
   fd_v ss_s, ss_c, iae_s, iae_c, en_s, en_c;   /* Neumaier sums: steady-state error, IAE, energy */
   fd_v last_above, ss_count, nsat;             /* counts as doubles (exact below 2^53) */
   fd_m live, diverged;
@@ -180,6 +181,8 @@ FD_INLINE void fd_metrics_after(const fd_job *job, fd_metrics *mt, long k, const
   for (i = 0; i < FD_NA; ++i) {
     const fd_v a = fd_fabs(ACT[i]);
     mt->peak[i] = fd_select(live & (a > mt->peak[i]), a, mt->peak[i]);
+    mt->hi[i] = fd_select(live & (ACT[i] > mt->hi[i]), ACT[i], mt->hi[i]);
+    mt->lo[i] = fd_select(live & (ACT[i] < mt->lo[i]), ACT[i], mt->lo[i]);
   }
   if (k < K - 1) {
     fd_v a2 = ACT[0] * ACT[0];
@@ -190,6 +193,15 @@ FD_INLINE void fd_metrics_after(const fd_job *job, fd_metrics *mt, long k, const
   for (i = 0; i < FD_NX; ++i) finite &= (XN[i] - XN[i]) == FD_ZERO;  /* false for inf and NaN */
   mt->diverged |= live & ~finite;
   mt->live &= finite;
+}
+
+/* The largest fraction of its range [low, high] an actuator used, from its largest and least command:
+   max |a - c| / h with c = (low + high) / 2, h = (high - low) / 2 (ActuatorRanges.fraction). For |a| <= L
+   (c = 0, h = L exactly) it is max(hi, -lo) / L, the peak over the limit, to the bit. */
+static double fd_range_fraction(double hi, double lo, double low, double high) {
+  const double c = 0.5 * (low + high), h = 0.5 * (high - low);
+  const double up = (hi - c) / h, down = (c - lo) / h;
+  return up > down ? up : down;
 }
 
 /* Lane l's metrics into its output row o and bits io. */
@@ -212,10 +224,13 @@ static void fd_lane_finish(const fd_job *job, const fd_lane *ln, const fd_metric
     o[FD_O_ACTUATOR_ENERGY] = nan;
     respected = 0;
   } else {
-    double frac = mt->peak[0][l] / job->limits[0];
-    for (i = 1; i < FD_NA; ++i)
-      if (mt->peak[i][l] / job->limits[i] > frac) frac = mt->peak[i][l] / job->limits[i];
-    for (i = 0; i < FD_NA; ++i) if (!(mt->peak[i][l] <= job->limits[i])) respected = 0;
+    double frac = fd_range_fraction(mt->hi[0][l], mt->lo[0][l], job->limit_low[0], job->limit_high[0]);
+    for (i = 1; i < FD_NA; ++i) {
+      const double f = fd_range_fraction(mt->hi[i][l], mt->lo[i][l], job->limit_low[i], job->limit_high[i]);
+      if (f > frac) frac = f;
+    }
+    for (i = 0; i < FD_NA; ++i)
+      if (!(mt->hi[i][l] <= job->limit_high[i] && mt->lo[i][l] >= job->limit_low[i])) respected = 0;
     o[FD_O_MAX_ERROR_M] = mt->maxe[l];
     for (j = 0; j < FD_NM; ++j) o[FD_O_MAX_ERROR_PER_CHANNEL_M + j] = mt->pc[j][l];
     o[FD_O_SETTLING_TIME_S] = mt->last_above[l] >= 0 ? mt->last_above[l] * Ts : 0.0;
@@ -276,6 +291,10 @@ int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *io
     memset(XN, 0, sizeof XN); memset(STN, 0, sizeof STN); memset(ACT, 0, sizeof ACT); memset(FL, 0, sizeof FL);
     memset(NZ, 0, sizeof NZ); memset(DV, 0, sizeof DV); memset(&gn, 0, sizeof gn); memset(&gd, 0, sizeof gd);
     mt.last_above = fd_splat(-1.0);
+    for (i = 0; i < FD_NA; ++i) {
+      mt.hi[i] = fd_splat(-INFINITY);
+      mt.lo[i] = fd_splat(INFINITY);
+    }
     for (l = 0; l < FD_LANES; ++l) {
       double x[FD_NX], plant[FD_NP], scrap[FD_NOUT];
       const long r = first + l;

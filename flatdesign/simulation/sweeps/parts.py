@@ -102,6 +102,13 @@ _BOOLEAN_KEYS = ("diverged", "settled", "actuator_limit_respected")
 _SPEC_KEYS = tuple(SPREADS)
 
 
+def _is_limit(x) -> bool:
+    """An entry of ``actuator_limits``: a limit ``L > 0`` or a range ``[low, high]`` (ActuatorRanges.as_json)."""
+    if isinstance(x, list):
+        return (len(x) == 2 and all(_is_number(b) for b in x) and x[0] <= 0.0 <= x[1] and x[0] < x[1])
+    return _is_number(x) and x > 0
+
+
 def _check_record(rec, pos, total, where) -> int:
     if not isinstance(rec, dict):
         raise ParameterError(f"{where}: records[{pos}]: expected a run record (an object), got {_json_kind(rec)}")
@@ -136,11 +143,14 @@ def _check_record(rec, pos, total, where) -> int:
         raise ParameterError(f"{run}: plant: expected an object of positive finite parameters, got {_got(plant)}")
     for k in LIST_METRICS:
         v = rec[k]
+        if k == "actuator_limits":
+            if not (isinstance(v, list) and 0 < len(v) <= _MAX_RECORD_LIST and all(_is_limit(x) for x in v)):
+                raise ParameterError(f"{run}: {k}: expected a list of limits (each a finite number > 0, or a "
+                                     f"range [low, high] with low <= 0 <= high, low < high), got {_got(v)}")
+            continue
         ok = isinstance(v, list) and 0 < len(v) <= _MAX_RECORD_LIST and all(
             (x is None and rec["diverged"]) or (_is_number(x) and x >= 0) for x in v)
-        if k == "actuator_limits":
-            ok = ok and all(_is_number(x) and x > 0 for x in v)
-        if not ok and not (v is None and rec["diverged"] and k != "actuator_limits"):
+        if not ok and not (v is None and rec["diverged"]):
             raise ParameterError(f"{run}: {k}: expected a list of finite numbers >= 0, got {_got(v)}")
     for k in STAT_METRICS:
         v = rec[k]

@@ -422,7 +422,8 @@ def record_dicts(store, physical_keys, limits, rows=None) -> list:
     n = len(cols["index"])
     as_rows = {k: (v.reshape(n, v.size // max(n, 1)) if k in _LISTS or k == "plant" else v).tolist()
                for k, v in cols.items()}
-    limits = [float(v) for v in limits]
+    # per actuator its limit, or [low, high] for an asymmetric range (ActuatorRanges.as_json)
+    limits = [[float(x) for x in v] if isinstance(v, (list, tuple)) else float(v) for v in limits]
     out = []
     for i in range(n):
         bits = as_rows["bits"][i]
@@ -433,7 +434,7 @@ def record_dicts(store, physical_keys, limits, rows=None) -> list:
             if key in _BITS:
                 rec[key] = bool(bits & _BITS[key])
             elif key == "actuator_limits":
-                rec[key] = list(limits)
+                rec[key] = [list(v) if isinstance(v, list) else v for v in limits]
             else:
                 rec[key] = as_rows[key][i]
         out.append(rec)

@@ -422,7 +422,7 @@ def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED
         raise
     wall = time.perf_counter() - start
     trace_t = base.sample_times()[::keep_stride] if keep_stride else None
-    limits = tuple(job.limits.tolist()) if job is not None else ()
+    limits = tuple(job.ranges.as_json()) if job is not None else ()
     return SweepResult(design.name, fingerprint, seed, runs, chunk, store, wall, spec,
                        tuple(base.plant.physical_keys), limits, trace_t, traces)
 

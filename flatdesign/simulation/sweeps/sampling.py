@@ -245,7 +245,7 @@ def batch_job(design, seed: int, spec: SweepSpec | None = None, substeps: int | 
     return BatchJob(kernel_source(config, substeps), batch_fields(config), seed, base.reference_vector(t), Ts,
                     SETTLING_TOLERANCE_M, job_spreads(spec),
                     base.initial.plant_state(), config.initial_state(base.initial.prolongation()),
-                    base.plant.vector, base.inner.limits(base.plant.vector), _structure(config), noise_std, mode,
+                    base.plant.vector, base.inner.ranges(base.plant.vector), _structure(config), noise_std, mode,
                     std, table, filt)
 
 
@@ -338,7 +338,7 @@ class _Runner:
         self.ref = self.design.reference_vector(self.t)
         self.kernel = FastKernel(self.design.controller_config(), substeps)
         self.flat = [self.design.model.plant.state.index(c) for c in self.design.model.plant.flat_output]
-        self.limits = self.design.inner.limits(self.design.plant.vector)
+        self.limits = self.design.inner.ranges(self.design.plant.vector)
 
     def run(self, seed, index, keep_stride=None):
         sample = sample_run(self.design, seed, index, self.spec)

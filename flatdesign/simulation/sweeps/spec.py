@@ -256,7 +256,8 @@ _JOB_AFTER = (
     ("fa", "double", 3, "Butterworth a"),
     ("fl", "double", 4, "Cholesky factor of its stationary state"),
     ("fsd", "double", None, "sqrt(variance)"),
-    ("limits", "const double *", None, "FD_NA"),
+    ("limit_low", "const double *", None, "FD_NA, each actuator's lower bound"),
+    ("limit_high", "const double *", None, "FD_NA, each actuator's upper bound"),
     ("ref", "const double *", None, "K x FD_NR"),
 )
 
