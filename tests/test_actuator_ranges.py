@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
-from plants import user_folder
+from plants import hover_design, user_folder
 
 from flatdesign.cli import main
 from flatdesign.control.actuator_ranges import ActuatorRanges
@@ -34,28 +34,7 @@ from flatdesign.simulation.sweeps import parts, sampling
 PLANT = Path(__file__).resolve().parent / "plants" / "hover_mass.py"
 SIL_TOLERANCE = 1e-9  # m, as tests/test_c_sil.py
 LIFT_MAX = 8.0        # N
-DESIGN = f'''name = "hover"
-description = "a push-only rotor: the lift stays within [0, {LIFT_MAX}] N"
-duration = 12.0
-[plant]
-file = "hover_mass.py"
-mass = 0.5
-drag = 0.1
-gravity = 9.81
-side_force_max = 1.0
-lift_max = {LIFT_MAX}
-[reference]
-type = "circle"
-radius = 1.0
-speed = 0.5
-[controller]
-type = "poles"
-pole = 2.0
-integral = true
-sample_time = 0.01
-[initial]
-position = [1.0, 4.0]
-'''
+DESIGN = hover_design(f"a push-only rotor: the lift stays within [0, {LIFT_MAX}] N", lift_max=LIFT_MAX)
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from flatdesign.errors import ParameterError
-from flatdesign.simulation.metrics import METRIC_NAMES, tracking_metrics
+from flatdesign.simulation.metrics import LIMIT_METRICS, METRIC_NAMES, tracking_metrics
 
 TOL = 1e-12
 
@@ -15,7 +15,7 @@ def test_known_case():
     e = np.array([[0.3, -0.4], [0.0, 0.02], [0.0, 0.005], [0.003, 0.004], [0.0, 0.0]])
     w = np.array([[1.0, -2.0], [3.0, 0.0], [0.0, 0.0], [1.0, 1.0], [9.0, 9.0]])
     m = tracking_metrics(t, e, w, [True, False, False, True, False], actuator_limits=[3.0, 3.0])
-    assert set(m) == set(METRIC_NAMES)
+    assert set(m) == set(METRIC_NAMES + LIMIT_METRICS)
     assert_allclose(m["max_error_m"], 0.5, atol=TOL)
     assert_allclose(m["max_error_per_channel_m"], [0.3, 0.4], atol=TOL)
     assert m["settling_time_s"] == 1.0 and m["settled"]

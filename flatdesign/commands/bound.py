@@ -16,7 +16,8 @@ from flatdesign.limits import BOUND_DEFAULT_INTERVALS, BOUND_MAX_INTERVALS
 
 NAME = "bound"
 PLANT_FILE = True
-HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actuators within their limits) to "
+HELP = ("Minimum-time benchmark (CasADi Opti + IPOPT on the actuated plant, actuators and monitored limits within "
+        "their ranges) to "
         "reach the moving reference, compared with the design's settling time.")
 
 

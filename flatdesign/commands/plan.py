@@ -19,14 +19,14 @@ from flatdesign.limits import PLAN_DEFAULT_INTERVALS, PLAN_DEFAULT_MARGIN, PLAN_
 
 NAME = "plan"
 PLANT_FILE = True
-HELP = ("Fastest timing along the design's reference path that keeps the feedforward within the actuator limits "
-        "less a margin (CasADi Opti + IPOPT); prints a design-ready spline reference table.")
+HELP = ("Fastest timing along the design's reference path that keeps the feedforward within the actuator and "
+        "monitored limits less a margin (CasADi Opti + IPOPT); prints a design-ready spline reference table.")
 
 
 def add_arguments(parser):
     parser.add_argument("--design", default="default", help="design file or built-in name (default: default)")
     parser.add_argument("--margin", type=float, default=PLAN_DEFAULT_MARGIN,
-                        help=f"fraction of each actuator limit kept for the feedback, in "
+                        help=f"fraction of each actuator and monitored limit kept for the feedback, in "
                              f"({PLAN_MARGIN_RANGE[0]:g}, {PLAN_MARGIN_RANGE[1]:g}) (default {PLAN_DEFAULT_MARGIN})")
     parser.add_argument("--intervals", type=int, default=PLAN_DEFAULT_INTERVALS,
                         help=f"knot intervals of the timing spline, 4..{PLAN_MAX_INTERVALS} "

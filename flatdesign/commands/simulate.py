@@ -34,8 +34,25 @@ def notes(design, metrics, cert) -> list:
     if metrics["saturated_fraction"] > SATURATION_NOTE_FRACTION:
         out.append(f"the actuators are saturated {100 * metrics['saturated_fraction']:.1f} % of the time: "
                    "the loop is mostly outside its linear design")
+    for limit, unit in zip(metrics["monitored_limits"], design.model.monitored_units()):
+        if not limit["respected"]:
+            out.append(f"the monitored limit {limit['name']} leaves its range {_range_text(limit['range'], unit)} "
+                       f"at t = {limit['first_violation_s']:.6g} s (it reaches {limit['min']:.4g} to "
+                       f"{limit['max']:.4g}); it is checked, not saturated: change the reference or the loop")
     out.extend(design.notes())
     return out
+
+
+def _range_text(bounds, unit) -> str:
+    return f"[{bounds[0]:.4g}, {bounds[1]:.4g}]" + (f" {unit}" if unit else "")
+
+
+def _monitored_lines(limits, units) -> list:
+    """One text line per monitored limit: its range, its least and largest value, and the verdict."""
+    return [f"{m['name']} within {_range_text(m['range'], unit)}: {m['min']:.6g} to {m['max']:.6g}"
+            + (f" {unit}" if unit else "") + ("" if m["respected"] else
+                                              f", OUTSIDE from t = {m['first_violation_s']:.6g} s")
+            for m, unit in zip(limits, units)]
 
 
 def run(args) -> int:
@@ -69,6 +86,9 @@ def run(args) -> int:
     cert = design.controller.certificate
     from flatdesign.report.units import actuator_units
     units = list(actuator_units(design.model))
+    monitored_units = design.model.monitored_units()
+    for limit, unit in zip(metrics["monitored_limits"], monitored_units):
+        limit["unit"] = unit
     out = {"design": design.name, "plant": design.model.name, **{k: json_ready(v) for k, v in metrics.items()},
            "actuator_names": list(result.names["actuators"]), "actuator_units": units,
            "criterion1": cert.criterion1, "criterion2": cert.criterion2,
@@ -89,7 +109,11 @@ def run(args) -> int:
         # each actuator's figures with its own unit (a motor speed in rad/s, a steering angle in rad)
         with_units = {"peak_actuators", "actuator_limits"}
         for key, value in out.items():
-            if key == "actuator_units":
+            if key in ("actuator_units", "actuator_limit_respected"):  # the alias only in --json
+                continue
+            if key == "monitored_limits":
+                for i, line in enumerate(_monitored_lines(value, monitored_units) or ["none"]):
+                    print(f"{key if i == 0 else '':<{width}}  {line}")
                 continue
             if isinstance(value, float):
                 value = f"{value:.6g}"

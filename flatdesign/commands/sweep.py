@@ -190,11 +190,20 @@ def _spreads_text(spec, targets=None):
                                      for key, row in SPREADS.items())
 
 
+def _violations_text(summary) -> str:
+    """The runs outside a limit; with monitored limits, how many left each (they are checked, not saturated)."""
+    monitored = summary.get("monitored_limit_violations") or {}
+    if not monitored:
+        return f"actuator-limit violations: {summary['actuator_limit_violations']}"
+    each = ", ".join(f"{name} {count}" for name, count in monitored.items())
+    return f"limit violations: {summary['limit_violations']} (runs that left a monitored limit: {each})"
+
+
 def _text(summary, targets=None):
     lines = [f"sweep of {summary.get('design')}: {summary['runs']} runs, seed {summary.get('seed')}, "
              f"wall time {summary.get('wall_time_s') or 0.0:.2f} s",
              f"  failed to settle: {summary['failed_to_settle']}   diverged: {summary['diverged']}   "
-             f"actuator-limit violations: {summary['actuator_limit_violations']}",
+             + _violations_text(summary),
              f"  {'metric':<28}{'median':>14}{'p95':>14}"]
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")

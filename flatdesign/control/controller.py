@@ -523,6 +523,35 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
                        list(STEP_INPUTS), list(STEP_OUTPUTS))
 
 
+def limit_check_function(config: ControllerConfig) -> ca.Function:
+    """``fd_limit_check(state, plant_state, actuators) -> exceeded``: which monitored limits are crossed.
+
+    ``exceeded[j]`` is 1 where monitored limit ``j`` (``FlatPlant.limits``) is outside its range,
+    NaN included, at the measured ``plant_state`` (angles as measured), the prolongation states of
+    the controller ``state`` before the step and the applied ``actuators``; 0 within it. It is the
+    C step's ``FD_LIMIT_EXCEEDED`` bit and the sweep kernel's count; it never changes a command.
+
+    Examples
+    --------
+    >>> from flatdesign.simulation.design import load_design
+    >>> limit_check_function(load_design("default").controller_config()).size1_out(0)   # no monitored limit
+    0
+    """
+    loop = config.inner
+    state = ca.SX.sym("state", config.state_size)
+    x = ca.SX.sym("plant_state", len(loop.plant_states))
+    act = ca.SX.sym("actuators", len(loop.actuators))
+    ranges = loop.monitored_ranges(config.params)
+    if ranges is None:
+        exceeded = ca.SX(0, 1)
+    else:
+        value = loop.monitored_function(x, state[config.state_layout["zeta"]], act, ca.DM(list(config.params)))
+        inside = (value >= ca.DM(ranges.low)) * (value <= ca.DM(ranges.high))
+        exceeded = 1 - inside
+    return ca.Function("fd_limit_check", [state, x, act], [exceeded], ["state", "plant_state", "actuators"],
+                       ["exceeded"])
+
+
 def _bounded_contribution(xi, outer, limit):
     """Clamp each outer-loop state so that ``|Cd xi| <= limit`` (a box on ``xi``, exact in C with fmin/fmax)."""
     C = np.asarray(outer.Cd, dtype=float).reshape(-1)

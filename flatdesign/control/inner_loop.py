@@ -275,6 +275,50 @@ class InnerLoop:
                              [("low", [ranges[a][0] for a in self.actuators]),
                               ("high", [ranges[a][1] for a in self.actuators])])
 
+    @property
+    def monitored_names(self) -> tuple:
+        """Names of the monitored limits (``FlatPlant.limits``), in their order; empty without any."""
+        return tuple(m.name for m in self.plant.monitored_limits)
+
+    @cached_property
+    def monitored_function(self) -> ca.Function:
+        """``(x, zeta, act, params) -> value``: each monitored quantity, the plant inputs through the actuator map.
+
+        ``value`` has one entry per :attr:`monitored_names` (none for a plant without monitored limits).
+        """
+        act = self.plant.actuators
+        inputs = act.plant_inputs if act is not None else {}
+        exprs = [m.expression.subs(inputs, simultaneous=True) for m in self.plant.monitored_limits]
+        return make_function("fd_monitored_values", self._inputs("x", "zeta", "act", "params"), [("value", exprs)])
+
+    @cached_property
+    def monitored_limit_function(self) -> ca.Function:
+        """``params -> (low, high)`` of the monitored limits."""
+        limits = self.plant.monitored_limits
+        return make_function("fd_monitored_limits", self._inputs("params"),
+                             [("low", [m.low for m in limits]), ("high", [m.high for m in limits])])
+
+    def monitored_ranges(self, params) -> ActuatorRanges | None:
+        """The monitored limits' ranges for a parameter vector (an :class:`ActuatorRanges` of them), or None."""
+        if not self.plant.monitored_limits:
+            return None
+        low, high = self.monitored_limit_function(self.parameter_vector(params))
+        return ActuatorRanges(tuple(np.array(low).reshape(-1)), tuple(np.array(high).reshape(-1)))
+
+    def monitored_values(self, x, zeta, act, params) -> np.ndarray:
+        """Each monitored quantity at ``N`` samples: ``x (N, n_x)``, ``zeta (N, n_zeta)``, ``act (N, n_act)`` -> ``(N, k)``."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        n = x.shape[0]
+        zeta = np.asarray(zeta, dtype=float).reshape(n, -1)
+        act = np.asarray(act, dtype=float).reshape(n, -1)
+        p = self.parameter_vector(params)
+        if not self.plant.monitored_limits:
+            return np.zeros((n, 0))
+        f = self.monitored_function.map(n)
+        with np.errstate(all="ignore"):
+            out = f(x.T, zeta.T, act.T, np.tile(p[:, None], (1, n)))
+        return np.array(out).reshape(-1, n).T
+
     def feedforward_function(self, chart: str) -> ca.Function:
         """Flat maps on ``chart``: ``(y_jet, params) -> (x, zeta, w, u, act)`` from ``y, ..., y^(r)``.
 

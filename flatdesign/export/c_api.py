@@ -43,7 +43,7 @@ import numpy as np
 
 from flatdesign import __version__
 from flatdesign.control.certification import threshold_text
-from flatdesign.control.controller import AGE_NEVER, OVERFLOW_LIMIT, controller_step_function
+from flatdesign.control.controller import AGE_NEVER, OVERFLOW_LIMIT, controller_step_function, limit_check_function
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export import c_text
 from flatdesign.export.codegen import generate_c_text
@@ -57,6 +57,7 @@ __all__ = ["GENERATED_BASENAME", "GENERATED_FUNCTION", "REFERENCE_FUNCTION", "EX
 GENERATED_BASENAME = "fd_controller_gen"
 GENERATED_FUNCTION = "fdgen_step"
 REFERENCE_FUNCTION = "fdgen_reference"
+LIMIT_FUNCTION = "fdgen_limits"
 EXAMPLE_PLANT_BASENAME = "fd_example_plant"
 EXAMPLE_PLANT_FUNCTION = "fdsim_plant_step"
 EXAMPLE_REFERENCE_FUNCTION = "fdsim_reference"
@@ -214,6 +215,39 @@ def check_reference_size(design) -> None:
     _reference_function(design, REFERENCE_FUNCTION)
 
 
+#: The wrapper's check of the monitored limits (only for a plant that has some): the measured state,
+#: the controller state before the step and the applied actuators; it sets a bit, never an output.
+_LIMIT_CHECK = """    {
+        const fd_real *limit_arg[fdgen_limits_SZ_ARG + 1];
+        fd_real *limit_res[fdgen_limits_SZ_RES + 1];
+        casadi_int limit_iw[fdgen_limits_SZ_IW + 1];
+        fd_real limit_w[fdgen_limits_SZ_W + 1], exceeded[1];
+        for (i = 0; i < fdgen_limits_SZ_ARG + 1; ++i) {
+            limit_arg[i] = NULL;
+        }
+        for (i = 0; i < fdgen_limits_SZ_RES + 1; ++i) {
+            limit_res[i] = NULL;
+        }
+        limit_arg[0] = v;
+        limit_arg[1] = x;
+        limit_arg[2] = act_out;
+        limit_res[0] = exceeded;
+        if (fdgen_limits(limit_arg, limit_res, limit_iw, limit_w, 0) != 0 || !(exceeded[0] < FD_REAL_C(0.5))) {
+            code |= FD_LIMIT_EXCEEDED;
+        }
+    }
+"""
+
+
+def _limit_check_function(config):
+    """``fdgen_limits``: which monitored limits are crossed (:func:`~flatdesign.control.controller.limit_check_function`)."""
+    check = limit_check_function(config)
+    sx_in = check.sx_in()
+    # one output: 1 if any is crossed (the step's FD_LIMIT_EXCEEDED bit)
+    exceeded = ca.mmax(check(*sx_in))
+    return ca.Function(LIMIT_FUNCTION, sx_in, [exceeded], check.name_in(), ["exceeded"])
+
+
 def _generated_functions(design, config):
     """``(fdgen_step, fdgen_reference)``: the controller step and the reference jet, CasADi functions."""
     # The wrapper applies the bad-input rule itself (valid < 0.5: FD_BAD_INPUT, nothing
@@ -307,7 +341,9 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         raise ExportError("controller state layout: expected [zeta, xi, y_last, age]")  # the wrapper's layout
 
     step, reference = _generated_functions(design, config)
-    gen_c, gen_h = generate_c_text([step, reference], GENERATED_BASENAME, use_float, prefix="fdgen_")
+    monitored = loop.plant.monitored_limits
+    functions = [step, reference] + ([_limit_check_function(config)] if monitored else [])
+    gen_c, gen_h = generate_c_text(functions, GENERATED_BASENAME, use_float, prefix="fdgen_")
     # The example's plant is the simulated world: always double, whatever fd_real is.
     sim_c, sim_h = generate_c_text([_example_plant_function(design),
                                     _reference_function(design, EXAMPLE_REFERENCE_FUNCTION)],
@@ -343,6 +379,19 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
                      "<= act[i], an initializer list */\n"
                      "#define FD_ACTUATOR_HIGH {" + ", ".join(lit(v) for v in ranges.high) + "} /* act[i] <= "
                      "FD_ACTUATOR_HIGH[i], an initializer list */\n")
+    limit_macros += (f"#define FD_MONITORED_LIMITS {len(monitored)} /* monitored limits (see above): reported by "
+                     f"FD_LIMIT_EXCEEDED, never acted on */\n")
+    if monitored:
+        low, high = loop.monitored_ranges(config.params).low, loop.monitored_ranges(config.params).high
+        limit_macros += ("#define FD_MONITORED_LOW {" + ", ".join(lit(v) for v in low) + "} /* an initializer "
+                         "list */\n#define FD_MONITORED_HIGH {" + ", ".join(lit(v) for v in high) + "} /* an "
+                         "initializer list */\n")
+    monitored_units = plant.model.monitored_units()
+    monitored_ranges = loop.monitored_ranges(config.params)
+    monitored_lines = _lines([f"{j}: {com(m.name)} within [{monitored_ranges.low[j]!r}, {monitored_ranges.high[j]!r}]"
+                              + (f" {com(u)}" if u else "") for j, (m, u) in enumerate(zip(monitored, monitored_units))]
+                             or ["none"])
+    limit_check = _LIMIT_CHECK if monitored else ""
     guard = loop.plant.guard
     guard_macros = ""
     if guard is not None and config.guard_floor is not None:
@@ -435,6 +484,7 @@ def export_sources(design, record, use_float: bool, design_name: str) -> dict:
         "zeta_start": zeta_start, "age_never": lit(AGE_NEVER), "zeta_clamp": zeta_clamp,
         "overflow_limit": lit(OVERFLOW_LIMIT),
         "zero_disturbance": ", ".join(lit(0.0) for _ in range(m)),
+        "monitored_lines": monitored_lines, "limit_check": limit_check,
     }
 
     # The example: the design's own scenario.

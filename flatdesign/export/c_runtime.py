@@ -39,7 +39,7 @@ from flatdesign.export.out_dir import is_incomplete, read_manifest
 
 __all__ = ["CController", "FD_OK", "FD_SATURATED", "FD_SINGULAR", "FD_BAD_INPUT"]
 
-FD_OK, FD_SATURATED, FD_SINGULAR, FD_BAD_INPUT = 0, 1, 2, -1
+FD_OK, FD_SATURATED, FD_SINGULAR, FD_LIMIT_EXCEEDED, FD_BAD_INPUT = 0, 1, 2, 4, -1
 
 
 def _export_dir_of(source, use_float: bool) -> tuple[Path, tempfile.TemporaryDirectory | None]:

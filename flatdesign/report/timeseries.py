@@ -66,9 +66,11 @@ TIME_SERIES_FORMATS = ("csv", "npz")
 FLAG_NAMES = ("saturated", "singular", "rejected")
 #: Largest time-series file :func:`read_time_series` reads (a run's memory is bounded at 1 GiB too).
 TIME_SERIES_MAX_BYTES = 1 << 30
-_GROUPS = ("state", "ref", "actuators", "prolongation", "flags")
+_GROUPS = ("state", "ref", "actuators", "prolongation", "monitored", "flags")
 #: The CSV's prefix of a prolongation column: what tells it from an actuator when the file is read back.
 PROLONGATION_PREFIX = "prolongation_"
+#: The CSV's prefix of a monitored limit's column (``limit_<expression>``).
+MONITORED_PREFIX = "limit_"
 _HEADER = re.compile(r"(?P<name>[^\[\]]+?) \[(?P<unit>[^\[\]]*)\]")
 
 
@@ -76,8 +78,8 @@ _HEADER = re.compile(r"(?P<name>[^\[\]]+?) \[(?P<unit>[^\[\]]*)\]")
 class TimeSeries:
     """A run's signals as named columns with units; ``values`` (N, columns), flags as 0.0 / 1.0.
 
-    ``groups`` maps ``state``, ``ref``, ``actuators`` and ``flags`` to their
-    column slices (``t`` is column 0).
+    ``groups`` maps ``state``, ``ref``, ``actuators``, ``prolongation``,
+    ``monitored`` and ``flags`` to their column slices (``t`` is column 0).
     """
 
     design: str
@@ -102,7 +104,7 @@ class TimeSeries:
             raise ParameterError(f"column: expected one of {', '.join(self.columns)}, got {name!r}") from None
 
     def group(self, name: str) -> np.ndarray:
-        """The columns of a group (``state``, ``ref``, ``actuators``, ``prolongation`` or ``flags``), (N, k)."""
+        """The columns of a group (``state``, ``ref``, ``actuators``, ``prolongation``, ``monitored``, ``flags``), (N, k)."""
         if name not in self.groups:
             raise ParameterError(f"group: expected one of {', '.join(_GROUPS)}, got {name!r}")
         return self.values[:, self.groups[name]]
@@ -131,7 +133,8 @@ def time_series(result, design) -> TimeSeries:
     TimeSeries
         Columns ``t``, the plant state, the reference jet (``ref_<y>``,
         ``ref_<y>_d<j>``), the actuator commands, the prolongation states
-        (``prolongation_<z>``) and the flags :data:`FLAG_NAMES`, each with its SI unit.
+        (``prolongation_<z>``), the monitored limits' quantities (``limit_<expression>``) and the
+        flags :data:`FLAG_NAMES`, each with its SI unit.
 
     Examples
     --------
@@ -152,13 +155,19 @@ def time_series(result, design) -> TimeSeries:
     ref_names = [f"ref_{y}" if j == 0 else f"ref_{y}_d{j}" for j in range(r + 1) for y in flat]
     ref_units = [derivative_unit(u, j) for j in range(r + 1) for u in flat_output_units(model)]
     zeta = tuple(PROLONGATION_PREFIX + z for z in names["prolongation"])
-    columns = ("t",) + tuple(names["state"]) + tuple(ref_names) + tuple(names["actuators"]) + zeta + FLAG_NAMES
+    limits = tuple(MONITORED_PREFIX + name for name in names.get("monitored", ()))
+    columns = ("t",) + tuple(names["state"]) + tuple(ref_names) + tuple(names["actuators"]) + zeta + limits \
+        + FLAG_NAMES
     units = ("s",) + state_units(model) + tuple(ref_units) + actuator_units(model) + prolongation_units(model) \
-        + ("1",) * len(FLAG_NAMES)
+        + model.monitored_units() + ("1",) * len(FLAG_NAMES)
     flags = np.column_stack([result.flags[:, 0], result.flags[:, 1], result.rejected]).astype(float)
     prolongation = np.asarray(result.prolongation, dtype=float).reshape(result.t.size, len(zeta))
-    values = np.column_stack([result.t, result.state, result.ref, result.actuators, prolongation, flags]).astype(float)
-    sizes = (result.state.shape[1], result.ref.shape[1], result.actuators.shape[1], len(zeta), len(FLAG_NAMES))
+    monitored = (np.zeros((result.t.size, 0)) if result.monitored is None
+                 else np.asarray(result.monitored, dtype=float).reshape(result.t.size, len(limits)))
+    values = np.column_stack([result.t, result.state, result.ref, result.actuators, prolongation, monitored,
+                              flags]).astype(float)
+    sizes = (result.state.shape[1], result.ref.shape[1], result.actuators.shape[1], len(zeta), len(limits),
+             len(FLAG_NAMES))
     return TimeSeries(design.name, model.name, columns, units, values, _slices(sizes))
 
 
@@ -224,20 +233,25 @@ def _read_csv(path) -> TimeSeries:
         columns.append(match["name"])
         units.append(match["unit"])
     values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2) if body.strip() else np.zeros((0, len(columns)))
-    # the groups by position: state columns, then the ref_ ones, the actuators, the prolongation_ ones, the flags
+    # the groups by position: state columns, then the ref_ ones, the actuators, the prolongation_ ones,
+    # the limit_ ones, the flags
     middle = columns[1:len(columns) - len(FLAG_NAMES)]
     refs = [k for k, c in enumerate(middle) if c.startswith("ref_")]
     first, last = (refs[0], refs[-1] + 1) if refs else (len(middle), len(middle))
     n_zeta = sum(1 for c in middle[last:] if c.startswith(PROLONGATION_PREFIX))
-    sizes = (first, last - first, len(middle) - last - n_zeta, n_zeta, len(FLAG_NAMES))
+    n_limits = sum(1 for c in middle[last:] if c.startswith(MONITORED_PREFIX))
+    sizes = (first, last - first, len(middle) - last - n_zeta - n_limits, n_zeta, n_limits, len(FLAG_NAMES))
     return TimeSeries("", "", tuple(columns), tuple(units), values, _slices(sizes))
 
 
 def _read_npz(path) -> TimeSeries:
     with np.load(path) as f:
-        parts = [f[name].astype(float).reshape(f["t"].size, -1) for name in _GROUPS]
-        columns = ("t",) + tuple(c for name in _GROUPS for c in f[f"{name}_names"].tolist())
-        units = ("s",) + tuple(u for name in _GROUPS for u in f[f"{name}_units"].tolist())
+        # a file written before monitored limits existed has no such group: it had none
+        groups = [name for name in _GROUPS if name in f]
+        parts = [f[name].astype(float).reshape(f["t"].size, -1) if name in f else np.zeros((f["t"].size, 0))
+                 for name in _GROUPS]
+        columns = ("t",) + tuple(c for name in groups for c in f[f"{name}_names"].tolist())
+        units = ("s",) + tuple(u for name in groups for u in f[f"{name}_units"].tolist())
         values = np.column_stack([f["t"]] + parts)
         return TimeSeries(str(f["design"]), str(f["plant"]), columns, units, values,
                           _slices(p.shape[1] for p in parts))

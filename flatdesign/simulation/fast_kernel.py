@@ -100,7 +100,11 @@ def closed_loop_step_function(config, substeps: int | None = None) -> ca.Functio
     """One sample of the closed loop as a CasADi function.
 
     ``fd_closed_loop_step(state, x, ref, noise, disturbance, plant) ->
-    (state_next, x_next, actuators, flags)`` where ``x`` is the true plant
+    (state_next, x_next, actuators, flags)`` where ``flags`` is ``[saturated,
+    singular]`` followed by each monitored quantity (``FlatPlant.limits``) at
+    the true state, the controller's prolongation states before the step and
+    the actuators, with the plant's parameters, as the simulator evaluates
+    them (:attr:`~flatdesign.simulation.simulator.SimulationResult.monitored`); ``x`` is the true plant
     state at ``t_k``, ``noise`` (``n_x``) is added to it before the controller
     sees it, ``disturbance`` (``m``) is the command disturbance of Fig. 12 and
     ``plant`` the plant's true parameters (``FlatPlant.parameters``).
@@ -139,9 +143,10 @@ def closed_loop_step_function(config, substeps: int | None = None) -> ca.Functio
     # actuators/flags: the plant coasts one sample with stopped actuators, as with the C controller.
     state_next, act, flags, _, _ = step(state, x + noise, ref, dist)
     x_next = plant_step(x, act, plant)
+    monitored = loop.monitored_function(x, state[config.state_layout["zeta"]], act, plant)
     # Common-subexpression elimination only shares identical nodes: same
     # operations, same rounding, fewer sin/cos calls in the generated C.
-    outs = ca.cse([state_next, x_next, act, flags[0:2]])
+    outs = ca.cse([state_next, x_next, act, ca.vertcat(flags[0:2], monitored)])
     return ca.Function(_FUNC, [state, x, ref, noise, dist, plant], outs,
                        ["state", "x", "ref", "noise", "disturbance", "plant"],
                        ["state_next", "x_next", "actuators", "flags"])
@@ -202,10 +207,15 @@ def batch_fields(config) -> tuple:
     """
     loop = config.inner
     physical = [p for p in config.model.parameters if p.kind == "physical"]
+    n_mon = len(loop.monitored_names)
+    # the monitored limits' least and largest value and first time outside, only for a plant with some
+    monitored = ((("monitored_min", n_mon), ("monitored_max", n_mon), ("monitored_first_violation_s", n_mon))
+                 if n_mon else ())
     return (("initial_state", len(loop.plant_states)), ("plant", len(physical)), ("max_error_m", 1),
             ("max_error_per_channel_m", loop.flat_dimension), ("settling_time_s", 1),
             ("steady_state_mean_error_m", 1), ("peak_actuators", len(loop.actuators)),
-            ("max_actuator_fraction", 1), ("saturated_fraction", 1), ("iae_m_s", 1), ("actuator_energy", 1))
+            ("max_actuator_fraction", 1), ("saturated_fraction", 1), ("iae_m_s", 1), ("actuator_energy", 1)
+            ) + monitored
 
 
 def _structure(config) -> dict:
@@ -246,11 +256,24 @@ def kernel_source(config, substeps: int | None = None) -> str:
                f"#define FD_NM {m}\n#define FD_NR {config.inner.reference_size}\n"
                f"#define FD_NP {len(config.inner.parameters)}\n#define FD_NPC {min(m, 2)}\n"
                f"#define FD_NANG {len(structure['angles'])}\n#define FD_NPHYS {len(structure['physical'])}\n"
-               f"#define FD_NU (2 + FD_NANG + FD_NPHYS)\n" + "".join(fields) + f"#define FD_NOUT {offset}\n")
+               f"#define FD_NU (2 + FD_NANG + FD_NPHYS)\n" + "".join(fields) + f"#define FD_NOUT {offset}\n"
+               + _monitored_defines(config))
     # fd_batch steps FD_LANES runs side by side (lane_codegen: bit for bit as CasADi's C above).
     lane_step = lane_step_source(f, "fd_lane_step")
     lanes = lane_prelude() + (lane_step + "#define FD_LANE_STEP fd_lane_step\n" if lane_step else "")
     return body + "\n" + defines + _LOOP_C + lanes + _RANDOM_C + _LANE_RANDOM_C + job_declaration() + _BATCH_C
+
+
+def _monitored_defines(config) -> str:
+    """``FD_NMON``, ``FD_NFL`` and the monitored limits' ranges (design constants, as the step's own)."""
+    loop = config.inner
+    ranges = loop.monitored_ranges(config.params)
+    n = 0 if ranges is None else ranges.size
+    out = f"#define FD_NMON {n}\n#define FD_NFL (2 + FD_NMON)\n"
+    if ranges is not None:
+        out += ("static const double fd_mon_low[FD_NMON] = {" + ", ".join(repr(v) for v in ranges.low) + "};\n"
+                "static const double fd_mon_high[FD_NMON] = {" + ", ".join(repr(v) for v in ranges.high) + "};\n")
+    return out
 
 
 def numpy_random_library() -> Path:
@@ -328,7 +351,8 @@ class KernelOutput:
     """One kernel run: ``states`` (K+1, n_x) at ``t_k``, ``actuators`` (K, n_act) and ``flags`` (K, 2).
 
     ``failed_at`` is the sample index where the plant state became non-finite
-    (rows after it are NaN), or ``None``.
+    (rows after it are NaN), or ``None``. ``monitored`` (K, k): the monitored
+    quantities at each sample (:func:`closed_loop_step_function`), or None.
     """
 
     states: np.ndarray
@@ -336,6 +360,7 @@ class KernelOutput:
     flags: np.ndarray
     final_state: np.ndarray
     failed_at: int | None
+    monitored: np.ndarray | None = None
 
 
 def _rows(name, value, width, K, optional=False):
@@ -423,11 +448,16 @@ class FastKernel:
         states = np.full((K + 1, n_x), np.nan)
         states[0] = np.asarray(x0, dtype=float).reshape(n_x)
         act = np.full((K, n_a), np.nan) if record_inputs else None
-        flags = np.zeros((K, 2)) if record_inputs else None
+        n_mon = len(loop.monitored_names)
+        flags = np.full((K, 2 + n_mon), np.nan) if record_inputs else None
+        if flags is not None:
+            flags[:, :2] = 0.0
         code = self._run(K, _ptr(ref), _ptr(noise), _ptr(disturbance), _ptr(plant), _ptr(state),
                          _ptr(states), _ptr(act), _ptr(flags))
         failed_at = int(code) - 1 if code else None
-        return KernelOutput(states, act, flags, state, failed_at)
+        if flags is None:
+            return KernelOutput(states, act, flags, state, failed_at)
+        return KernelOutput(states, act, flags[:, :2], state, failed_at, flags[:, 2:])
 
 
 # --------------------------------------------------------------------------- batches of sweep runs

@@ -141,6 +141,10 @@ class FeasibilityReport:
         the peaks; empty: none)
     move_time : s, the time the reference's motion spans (``None``: unknown, or no end)
     sample_time : s, the controller's (``None``: the move is not compared with it)
+    monitored : ``(t, values)``, the feedforward of each monitored limit (``FlatPlant.limits``) at every
+        point checked (grid and zoom); ``values`` is ``(n, k)``, NaN where the flat maps are not finite
+    monitored_ranges : ActuatorRanges or None, their ranges (None: the plant has no monitored limit)
+    monitored_names, monitored_units : their names and units
     """
 
     t: np.ndarray
@@ -155,6 +159,54 @@ class FeasibilityReport:
     zoom: tuple = ()
     move_time: float | None = None
     sample_time: float | None = None
+    monitored: tuple = ()
+    monitored_ranges: ActuatorRanges | None = None
+    monitored_names: tuple = ()
+    monitored_units: tuple = ()
+
+    @cached_property
+    def _monitored_peak(self):
+        """``(fraction, time, index, value)`` of the monitored limit that comes nearest its range, or None."""
+        if self.monitored_ranges is None or not self.monitored:
+            return None
+        t, values = self.monitored
+        with np.errstate(invalid="ignore"):
+            r = self.monitored_ranges.fraction(values)
+        if not np.any(np.isfinite(r)):
+            return None
+        k, j = divmod(int(np.nanargmax(r)), r.shape[1])
+        return float(r[k, j]), float(t[k]), j, float(values[k, j])
+
+    @property
+    def monitored_peak_ratio(self) -> float:
+        """The largest fraction of its range a monitored limit takes (:meth:`ActuatorRanges.fraction`); -inf without."""
+        peak = self._monitored_peak
+        return -math.inf if peak is None else peak[0]
+
+    def monitored_per_limit(self) -> list:
+        """Per monitored limit: ``{"name", "range", "unit", "min", "max", "fraction", "time_s"}`` (the peak's time)."""
+        if self.monitored_ranges is None or not self.monitored:
+            return []
+        t, values = self.monitored
+        with np.errstate(invalid="ignore"):
+            r = self.monitored_ranges.fraction(values)
+        out = []
+        for j, name in enumerate(self.monitored_names):
+            finite = np.isfinite(r[:, j])
+            k = int(np.nanargmax(r[:, j])) if np.any(finite) else None
+            out.append({"name": name, "range": [self.monitored_ranges.low[j], self.monitored_ranges.high[j]],
+                        "unit": self.monitored_units[j],
+                        "min": float(np.nanmin(values[:, j])) if k is not None else None,
+                        "max": float(np.nanmax(values[:, j])) if k is not None else None,
+                        "fraction": None if k is None else float(r[k, j]),
+                        "time_s": None if k is None else float(t[k])})
+        return out
+
+    @property
+    def within_monitored_limits(self) -> bool:
+        """No point checked takes a monitored limit outside its range (to :data:`LIMIT_RTOL` of its half-width)."""
+        peak = self._monitored_peak
+        return peak is None or not peak[0] > 1.0 + LIMIT_RTOL
 
     @cached_property
     def ratios(self) -> np.ndarray:
@@ -208,8 +260,8 @@ class FeasibilityReport:
 
     @property
     def within_limits(self) -> bool:
-        """No point checked needs more than a limit (to :data:`LIMIT_RTOL`)."""
-        return not self.peak_ratio > 1.0 + LIMIT_RTOL
+        """No point checked needs more than an actuator limit (to :data:`LIMIT_RTOL`), or leaves a monitored one."""
+        return not self.peak_ratio > 1.0 + LIMIT_RTOL and self.within_monitored_limits
 
     @property
     def feasible(self) -> bool:
@@ -252,13 +304,24 @@ class FeasibilityReport:
                 "guard": self.guard, "guard_floor": self.guard_floor, "guard_unit": self.guard_unit,
                 "singular_samples": int(np.count_nonzero(self.singular)),
                 "singular_intervals": [list(iv) for iv in self.singular_intervals[:MAX_LISTED]],
-                "singular_interval_count": len(self.singular_intervals)}
+                "singular_interval_count": len(self.singular_intervals),
+                "monitored_limits": self.monitored_per_limit()}
 
     def _bound(self, i: int) -> float:
         """The bound of actuator ``i`` nearest the peak value (on its side of the range's middle)."""
         return self.ranges.high[i] if self.peak_value >= self.ranges.centre[i] else self.ranges.low[i]
 
-    def _need(self) -> str:
+    def _monitored_need(self) -> str:
+        frac, when, j, value = self._monitored_peak
+        ranges, unit = self.monitored_ranges, self.monitored_units[j]
+        sep = f" {unit}" if unit else ""
+        high = value >= ranges.centre[j]
+        bound = ranges.high[j] if high else ranges.low[j]
+        return (f"the feedforward takes the monitored limit {self.monitored_names[j]} to {_digits(value, bound, 4)}{sep} "
+                f"at t = {when:.4g} s, {'above its upper' if high else 'below its lower'} bound {bound:.4g}{sep} "
+                f"(range {ranges.text(j, unit)})")
+
+    def _actuator_need(self) -> str:
         i = self._peak[2]
         unit = f" {self.units[i]}" if self.units[i] else ""
         floor = (f" (the controller's, with |{self.guard}| at its floor {self.guard_floor:g} {self.guard_unit})"
@@ -279,12 +342,18 @@ class FeasibilityReport:
         return (f"its motion takes {self.move_time:.4g} s, fewer than {MIN_MOVE_SAMPLES} samples of "
                 f"{self.sample_time:g} s: the controller cannot see it")
 
+    def _need(self) -> str:
+        """What the reference needs beyond the limits: the actuator's excess, the monitored limit's, or both."""
+        parts = [] if not self.peak_ratio > 1.0 + LIMIT_RTOL else [self._actuator_need()]
+        return "; ".join(parts + ([] if self.within_monitored_limits else [self._monitored_need()]))
+
     def _problems(self) -> list:
         return ([self._short()] if self.too_short else []) + ([self._need()] if not self.within_limits else [])
 
     def message(self) -> str:
         """The one-line error for an infeasible reference."""
-        return (f"reference: infeasible for the actuators: {'; '.join(self._problems())}; slow the reference down "
+        what = "the actuators" if self.within_monitored_limits else "the plant's limits"
+        return (f"reference: infeasible for {what}: {'; '.join(self._problems())}; slow the reference down "
                 f"('flatdesign plan' finds the fastest timing within the limits) or pass --allow-infeasible")
 
     def text(self) -> str:
@@ -303,14 +372,22 @@ class FeasibilityReport:
             peak = f"{self.peak_actuator} = {_digits(self.peak_value, self._bound(i), 4)}{unit}"
             of = (f"{_digits(self.peak_ratio)} of the way from the middle of its range "
                   f"{self.ranges.text(i, self.units[i])} to a bound")
+        monitored = ""
+        if self._monitored_peak is not None:
+            frac, when, j, _ = self._monitored_peak
+            monitored = (f"; nearest monitored limit {self.monitored_names[j]} at {_digits(frac)} of the way from the "
+                         f"middle of its range {self.monitored_ranges.text(j, self.monitored_units[j])} to a bound "
+                         f"(t = {when:.4g} s)")
         return (f"feasibility: {state}: peak feedforward {peak} at t = {self.peak_time:.4g} s, "
-                f"{of}; {len(self.singular_intervals)} singular interval(s){short}")
+                f"{of}{monitored}; {len(self.singular_intervals)} singular interval(s){short}")
 
     def notes(self) -> list:
         """Notes: an allowed infeasibility, the singular intervals."""
         out = [f"reference: {self._short()}: the tracking will fail (--allow-infeasible)"] if self.too_short else []
         if not self.within_limits:
-            out.append(f"reference: {self._need()}: the actuators will saturate (--allow-infeasible)")
+            out.append(f"reference: {self._need()}: "
+                       + ("the actuators will saturate" if self.peak_ratio > 1.0 + LIMIT_RTOL
+                          else "the plant will leave it") + " (--allow-infeasible)")
         if self.singular_intervals:
             where = ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in self.singular_intervals[:MAX_LISTED])
             extra = len(self.singular_intervals) - MAX_LISTED
@@ -342,7 +419,7 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign):
     act = ff["act"]
     singular = ~np.all(np.isfinite(act), axis=1)
     if guard is None or floor is None:
-        return act, singular
+        return act, singular, _monitored(loop, ff, act, params)
     x, zeta = ff["x"], ff["zeta"]
     if guard.quantity in loop.plant_states:
         where, k = x, loop.plant_states.index(guard.quantity)
@@ -366,7 +443,12 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign):
             u = loop.plant_input_function.map(n)(zeta[fix].T, w)
             act = act.copy()
             act[fix] = np.array(loop.actuator_commands.map(n)(u, P)).T.reshape(n, -1)
-    return act, singular
+    return act, singular, _monitored(loop, ff, act, params)
+
+
+def _monitored(loop, ff, act, params):
+    """The monitored quantities along the feedforward (``(n, 0)`` for a plant without monitored limits)."""
+    return loop.monitored_values(ff["x"], ff["zeta"], act, params)
 
 
 def reference_feasibility(reference, model, params, t, direction: int = 1,
@@ -414,14 +496,18 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
     def evaluate(times):
         return _actuators(loop, reference, times, params, chart, guard, floor, float(direction))
 
-    act, singular = evaluate(t)
+    act, singular, monitored = evaluate(t)
     zoom = _zoom(t, limits.fraction(act), limits, evaluate) if sample_time is not None else ()
+    points = (t, monitored)
+    if zoom:
+        points = (np.r_[t, zoom[0]], np.vstack([monitored, zoom[3]]))
     return FeasibilityReport(t, act, limits, loop.actuator_names, _limit_units(model, loop), singular, name, floor,
-                             unit, zoom, move, None if sample_time is None else float(sample_time))
+                             unit, zoom[:3], move, None if sample_time is None else float(sample_time),
+                             points, loop.monitored_ranges(params), loop.monitored_names, model.monitored_units())
 
 
 def _zoom(t, ratios, limits, evaluate):
-    """``(t, actuators, singular)`` around the grid maxima of each actuator: the final check between grid points.
+    """``(t, actuators, singular, monitored)`` around the grid maxima of each actuator: the final check between grid points.
 
     Each grid maximum within :data:`PEAK_SLACK` of the actuator's largest (at most :data:`MAX_PEAKS`) is
     bracketed by its neighbours and the bracket narrowed :data:`REFINE_LEVELS` times on
@@ -448,8 +534,8 @@ def _zoom(t, ratios, limits, evaluate):
     out = []
     for _ in range(REFINE_LEVELS):
         pts = (lo[:, None] + (hi - lo)[:, None] * frac[None, :]).reshape(-1)
-        act, singular = evaluate(pts)
-        out.append((pts, act, singular))
+        act, singular, monitored = evaluate(pts)
+        out.append((pts, act, singular, monitored))
         r = limits.fraction(act).reshape(len(centres), REFINE_POINTS, -1)[np.arange(len(centres)), :, which]
         best = np.argmax(np.where(np.isfinite(r), r, -np.inf), axis=1)
         step = (hi - lo) / (REFINE_POINTS - 1)

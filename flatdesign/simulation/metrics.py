@@ -21,9 +21,22 @@ output's unit: m for the planar robots):
     ``|act_i| <= L``, ``[low, high]`` for an asymmetric range), and the
     largest fraction of its range an actuator used (``max_k max_i |act_i| /
     L_i`` for symmetric limits; see
-    :mod:`flatdesign.control.actuator_ranges`); ``actuator_limit_respected``
-    is ``low_i <= act_i <= high_i`` at every sample, exactly (the controller
-    clamps after scaling, so rounding never exceeds a limit).
+    :mod:`flatdesign.control.actuator_ranges`).
+``monitored_limits``
+    Per monitored limit (``FlatPlant.limits``: a state or any expression
+    that is checked, not saturated) a dict: its ``name``, ``range``
+    ``[low, high]``, the least and largest value (``min``, ``max``; NaN
+    samples are skipped, NaN if every one is), the largest ``fraction`` of
+    its range used (as for the actuators: from ``min`` and ``max``),
+    ``respected`` (within at every sample; NaN is not within) and
+    ``first_violation_s``, the first sample time outside the range (None
+    when respected). An empty list for a plant without monitored limits.
+``limits_respected``
+    Every actuator within ``low_i <= act_i <= high_i`` at every sample,
+    exactly (the controller clamps after scaling, so rounding never exceeds
+    a limit), and every monitored limit respected. ``actuator_limit_respected``
+    is the same value under its name before monitored limits existed, kept
+    for one release.
 ``saturated_fraction``
     Fraction of samples at which the controller reported saturation.
 ``iae_m_s``
@@ -48,19 +61,22 @@ import numpy as np
 from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import ParameterError
 
-__all__ = ["METRIC_NAMES", "SCALAR_METRICS", "SETTLING_TOLERANCE_M", "tracking_metrics", "simulation_metrics"]
+__all__ = ["LIMIT_METRICS", "METRIC_NAMES", "SCALAR_METRICS", "SETTLING_TOLERANCE_M", "tracking_metrics",
+           "simulation_metrics", "monitored_limit_metrics"]
 
 SETTLING_TOLERANCE_M = 0.01
 METRIC_NAMES = ("max_error_m", "max_error_per_channel_m", "settling_time_s", "settled", "steady_state_mean_error_m",
                 "peak_actuators", "actuator_limits", "max_actuator_fraction", "actuator_limit_respected",
                 "saturated_fraction", "iae_m_s", "actuator_energy")
+#: The metrics of the monitored limits, beside :data:`METRIC_NAMES` (``actuator_limit_respected`` is their alias).
+LIMIT_METRICS = ("limits_respected", "monitored_limits")
 #: The metrics that are one number per run (what sweep statistics summarize).
 SCALAR_METRICS = ("max_error_m", "settling_time_s", "steady_state_mean_error_m", "max_actuator_fraction",
                   "saturated_fraction", "iae_m_s", "actuator_energy")
 
 
 def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=None,
-                     tol=SETTLING_TOLERANCE_M) -> dict:
+                     tol=SETTLING_TOLERANCE_M, monitored=None, monitored_limits=None) -> dict:
     """Metrics (see the module docstring) from sampled arrays.
 
     Parameters
@@ -72,10 +88,12 @@ def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=N
     actuator_limits : (n_act,) or ActuatorRanges, optional
         ``|act_i| <= actuator_limits[i]``, or the actuators' ranges.
     tol : float, settling tolerance
+    monitored : (N, k), optional, the monitored quantities at each sample
+    monitored_limits : ActuatorRanges, optional, their ranges (with names: ``(ranges, names)``)
 
     Returns
     -------
-    dict with the keys :data:`METRIC_NAMES` (floats, bools and lists of floats)
+    dict with the keys :data:`METRIC_NAMES` and :data:`LIMIT_METRICS` (floats, bools, lists and dicts)
     """
     t = np.asarray(t, dtype=float)
     e = np.asarray(error, dtype=float)
@@ -130,7 +148,48 @@ def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=N
         out["saturated_fraction"] = float(s.mean())
     else:
         out["saturated_fraction"] = float("nan")
-    return {k: out[k] for k in METRIC_NAMES}
+    out["monitored_limits"] = monitored_limit_metrics(t, monitored, monitored_limits)
+    out["limits_respected"] = out["actuator_limit_respected"] = bool(
+        out["actuator_limit_respected"] and all(m["respected"] for m in out["monitored_limits"]))
+    return {k: out[k] for k in METRIC_NAMES + LIMIT_METRICS}
+
+
+def monitored_limit_metrics(t, values, limits) -> list:
+    """The ``monitored_limits`` metric (module docstring) of sampled ``values (N, k)``.
+
+    ``limits`` is ``(ranges, names)``: an :class:`ActuatorRanges` of the ``k`` ranges and their names;
+    None (or ``values`` None) when there are no monitored limits.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> out = monitored_limit_metrics([0.0, 0.1, 0.2], np.array([[0.2], [0.7], [0.4]]),
+    ...                               (ActuatorRanges((-0.5,), (0.5,)), ("theta",)))
+    >>> out[0]["max"], out[0]["respected"], out[0]["first_violation_s"]
+    (0.7, False, 0.1)
+    """
+    if limits is None or values is None:
+        return []
+    ranges, names = limits
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if v.ndim != 2 or v.shape != (t.size, ranges.size) or len(names) != ranges.size:
+        raise ParameterError(f"monitored: expected shape ({t.size}, {ranges.size}) with {ranges.size} names, "
+                             f"got {v.shape} and {len(names)} names")
+    inside = ranges.within(v)
+    # NaN skipped, as the sweep kernel's running extremes (np.fmin/np.fmax); NaN when every one is
+    low, high = np.fmin.reduce(v, axis=0), np.fmax.reduce(v, axis=0)
+    # the largest |q - c| / h is at the least or the largest q: the actuators' rule (fd_range_fraction)
+    c, h = ranges.centre, ranges.half_width
+    fraction = np.maximum((high - c) / h, (c - low) / h)
+    out = []
+    for j, name in enumerate(names):
+        outside = np.flatnonzero(~inside[:, j])
+        out.append({"name": name, "range": [ranges.low[j], ranges.high[j]],
+                    "min": float(low[j]), "max": float(high[j]), "fraction": float(fraction[j]),
+                    "respected": not outside.size,
+                    "first_violation_s": float(t[outside[0]]) if outside.size else None})
+    return out
 
 
 def simulation_metrics(result, tol=SETTLING_TOLERANCE_M) -> dict:
@@ -147,8 +206,8 @@ def simulation_metrics(result, tol=SETTLING_TOLERANCE_M) -> dict:
     Returns
     -------
     dict
-        The keys :data:`METRIC_NAMES`, defined in the module docstring
-        (floats, bools and lists of floats).
+        The keys :data:`METRIC_NAMES` and :data:`LIMIT_METRICS`, defined in
+        the module docstring.
 
     Examples
     --------
@@ -159,5 +218,7 @@ def simulation_metrics(result, tol=SETTLING_TOLERANCE_M) -> dict:
     >>> m["actuator_limit_respected"]
     True
     """
+    ranges = getattr(result, "monitored_ranges", None)
     return tracking_metrics(result.t, result.error, result.actuators, result.flags[:, 0],
-                            result.actuator_ranges, tol)
+                            result.actuator_ranges, tol, result.monitored if ranges is not None else None,
+                            None if ranges is None else (ranges, result.names["monitored"]))

@@ -9,7 +9,10 @@ reference's jet at ``T`` (angles compared through sine and cosine), and each
 plant input that a prolongation carries (a kinematic robot's speed, a dynamic
 model's force) equals its reference value, through one final hold interval
 of free length ``h_end`` in ``[0, Ts]`` (the controller's sample time): the
-actuators can jump, so that condition needs an interval of its own.
+actuators can jump, so that condition needs an interval of its own. A
+plant's monitored limits (``FlatPlant.limits``) are constraints too, at every
+node (the state there with the actuators held from it); a quantity can cross
+its bound between nodes by what the held interval lets it move.
 
 Direct multiple shooting with the simulator's integrator
 (:func:`flatdesign.simulation.simulator.plant_step_function` with a variable
@@ -124,6 +127,33 @@ class _Problem:
                         if (u := loop.carried_inputs.get(s)) is not None]
         self.order = loop.order
         self.m = loop.flat_dimension
+        self.monitored = self._monitored_function(loop)
+
+    def _monitored_function(self, loop):
+        """``(x, act) -> (value, low, high)`` of the monitored limits, or None without any.
+
+        The OCP has the plant's state and actuators only: a carried prolongation state is the plant
+        input it carries (the actuators' own, through the actuator map); a monitored limit on
+        another prolongation state (a chain's) cannot be stated here and is refused.
+        """
+        ranges = loop.monitored_ranges(self.params)
+        if ranges is None:
+            return None
+        carried = set(loop.carried_inputs)
+        for m in loop.plant.monitored_limits:
+            stray = [s.name for s in m.expression.free_symbols & set(loop.prolongation_states) if s not in carried]
+            if stray:
+                raise ParameterError(f"bound: the monitored limit {m.name} depends on {', '.join(sorted(stray))}, a "
+                                     f"prolongation state the minimum-time problem does not have (it steers the "
+                                     f"actuators of the plant directly)")
+        x, a = ca.SX.sym("x", len(loop.plant_states)), ca.SX.sym("act", len(loop.actuators))
+        p = ca.DM(self.params)
+        u = loop.actuator_map(a, p)
+        index = {s: j for j, s in enumerate(loop.plant_inputs)}
+        zeta = ca.vertcat(*[u[index[loop.carried_inputs[s]]] if s in carried else ca.SX(0)
+                            for s in loop.prolongation_states]) if loop.prolongation_states else ca.SX(0, 1)
+        value = loop.monitored_function(x, zeta, a, p)
+        return ca.Function("fd_bound_monitored", [x, a], [value], ["x", "act"], ["value"]), ranges
 
     def reference_jet(self, T0, T):
         """Second-order Taylor expansion of ``y_d, ..., y_d^(r)`` at ``T`` around ``T0`` (CasADi in ``T``)."""
@@ -296,6 +326,12 @@ def _solve_from(problem, start, N, max_iter, verbose):
             opti.subject_to(ineqs >= 0)
         opti.subject_to(opti.bounded(ca.repmat(low, 1, N), A, ca.repmat(high, 1, N)))
         opti.subject_to(opti.bounded(low, Ae, high))
+        if problem.monitored is not None:
+            # each monitored limit at every node: its state with the actuators held from it
+            f, ranges = problem.monitored
+            for k in range(N):
+                opti.subject_to(opti.bounded(ca.DM(ranges.low), f(X[:, k], A[:, k]), ca.DM(ranges.high)))
+            opti.subject_to(opti.bounded(ca.DM(ranges.low), f(X[:, N], Ae), ca.DM(ranges.high)))
         opti.subject_to(opti.bounded(0.0, h, 10.0 * max(T0, problem.Ts)))
         opti.subject_to(opti.bounded(0.0, h_end, problem.Ts))
         opti.set_initial(X, X_init)

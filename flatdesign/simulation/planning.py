@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import OptimizationError, ParameterError
 from flatdesign.limits import PLAN_DEFAULT_INTERVALS as DEFAULT_INTERVALS
 from flatdesign.limits import PLAN_DEFAULT_MARGIN as DEFAULT_MARGIN
@@ -179,16 +180,28 @@ class _Timing:
                 for j in range(order + 1)]
 
 
+def _limited_ranges(loop, params) -> ActuatorRanges:
+    """The ranges the plan keeps: every actuator's, then every monitored limit's (``FlatPlant.limits``)."""
+    act, monitored = loop.ranges(params), loop.monitored_ranges(params)
+    if monitored is None:
+        return act
+    return ActuatorRanges(act.low + monitored.low, act.high + monitored.high)
+
+
 def _point_function(loop, path_ref, chart):
-    """SX function ``(s_jet (r + 1), params) -> act``: the feedforward of ``gamma(s(t))`` from ``s, s', ..., s^(r)``."""
+    """SX function ``(s_jet (r + 1), params) -> act``: the feedforward of ``gamma(s(t))`` from ``s, s', ..., s^(r)``.
+
+    ``act`` holds the actuators, then the monitored quantities (the order of :func:`_limited_ranges`).
+    """
     r, m = loop.order, loop.flat_dimension
     sj = ca.SX.sym("s_jet", r + 1)
     params = ca.SX.sym("params", len(loop.parameters))
     g = path_ref.casadi_jet(sj[0], r)
     gamma = [g[j * m:(j + 1) * m] for j in range(r + 1)]
     y = compose_jets(gamma, [sj[j] for j in range(r + 1)])
-    _, _, _, _, act = loop.feedforward_function(chart)(ca.vertcat(*y), params)
-    return ca.Function("fd_plan_feedforward", [sj, params], [act], ["s_jet", "params"], ["act"])
+    x, zeta, _, _, act = loop.feedforward_function(chart)(ca.vertcat(*y), params)
+    limited = ca.vertcat(act, loop.monitored_function(x, zeta, act, params))
+    return ca.Function("fd_plan_feedforward", [sj, params], [limited], ["s_jet", "params"], ["act"])
 
 
 def _time_jets(B, c, T):
@@ -268,7 +281,7 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
         points = check_int("points", points, 3, MAX_POINTS)
     loop = design.inner
     params = design.plant.vector
-    limits = loop.ranges(params)
+    limits = _limited_ranges(loop, params)
     if span is not None:
         try:
             design.reference.planning_path(None)
@@ -456,7 +469,7 @@ def _feasible_start(loop, f_map, B, c, params, limits, cap, span):
     else:
         ratio = np.where(np.isfinite(ratio), ratio, np.inf)
         i = int(np.argmax(np.max(ratio, axis=0)))
-        return T, (loop.actuator_names[i], float(np.max(ratio[:, i]))), False
+        return T, ((loop.actuator_names + loop.monitored_names)[i], float(np.max(ratio[:, i]))), False
     for _ in range(60):  # as tight as the start allows: IPOPT then starts near the optimum's scale
         ratio = _ratios(loop, f_map, _time_jets(B, c, T / 1.2), params, limits)
         if not (np.all(np.isfinite(ratio)) and np.max(ratio) <= cap):
@@ -476,7 +489,7 @@ def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status,
     tau = fine.tau
     s_jets = _time_jets(fine.B, c, T)
     peak, which = fine.peak(c, T)
-    peak_actuator = loop.actuator_names[which]
+    peak_actuator = (loop.actuator_names + loop.monitored_names)[which]
     y_fine = _y_jet(ref, s_jets, 0)[:, 0, :]
     extent = max(float(np.max(np.ptp(y_fine, axis=0))), 1e-12)
     n = points if points is not None else min(max(2 * L + 1, 16), MAX_AUTO_OUTPUT_POINTS)
@@ -490,7 +503,8 @@ def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status,
                                   design.controller.guard_floor)
     g1 = ref.jet([path.start], 1)[0, 1]
     direction = g1 / np.linalg.norm(g1) if np.linalg.norm(g1) > 0 else g1
-    return PlanResult(T, spline, table, margin, peak, float(check.peak_ratio), peak_actuator, deviation, status,
+    output_peak = max(float(check.peak_ratio), check.monitored_peak_ratio)
+    return PlanResult(T, spline, table, margin, peak, output_peak, peak_actuator, deviation, status,
                       solve_time, iters, L, path.start, path.end, path.periodic, tuple(y_fine[0].tolist()),
                       tuple(float(x) for x in direction), tau * T, s_jets[0], np.array(c), note)
 

@@ -71,7 +71,10 @@ class SimulationResult:
     error : (N, m) flat-output error ``y - y_d``
     actuator_ranges : ActuatorRanges, the actuators' ranges (``actuator_limits``: the magnitude each stays within)
     rejected : (N,) bool, samples the controller rejected as bad input
-    names : dict of the state, actuator and flat-output names
+    names : dict of the state, actuator, flat-output, prolongation and monitored-limit names
+    monitored : (N, k) each monitored quantity (``FlatPlant.limits``) at the true state, the
+        prolongation states and the applied actuators of sample ``k`` (``k = 0`` columns without any)
+    monitored_ranges : ActuatorRanges or None, their ranges (None without monitored limits)
     """
 
     t: np.ndarray
@@ -85,6 +88,8 @@ class SimulationResult:
     actuator_ranges: ActuatorRanges
     rejected: np.ndarray
     names: dict
+    monitored: np.ndarray | None = None
+    monitored_ranges: ActuatorRanges | None = None
 
     @property
     def error_norm(self) -> np.ndarray:
@@ -295,7 +300,14 @@ def _inputs(design, t, disturbance, noise):
 
 def _names(loop):
     return {"state": loop.state_names, "actuators": loop.actuator_names, "flat_output": loop.flat_output_names,
-            "prolongation": loop.prolongation_names}
+            "prolongation": loop.prolongation_names, "monitored": loop.monitored_names}
+
+
+def _monitored(loop, state, prolongation, act, plant_params, design_params) -> dict:
+    """The ``monitored`` and ``monitored_ranges`` of a result: the values with the plant's parameters,
+    the ranges with the design's (the limits the user stated)."""
+    return {"monitored": loop.monitored_values(state, prolongation, act, plant_params),
+            "monitored_ranges": loop.monitored_ranges(design_params)}
 
 
 def simulate(design, controller=None, plant_params=None, *, substeps: int | None = None,
@@ -382,7 +394,8 @@ def simulate(design, controller=None, plant_params=None, *, substeps: int | None
         state, act, flags, command, prolongation, rejected = _simulate_loop(
             design, controller, t, ref, dist, meas, x0, zeta0, params, substeps)
     error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
-    return SimulationResult(t, state, ref, act, flags, command, prolongation, error, limits, rejected, _names(loop))
+    return SimulationResult(t, state, ref, act, flags, command, prolongation, error, limits, rejected, _names(loop),
+                            **_monitored(loop, state, prolongation, act, params, design.plant.vector))
 
 
 #: Samples per CasADi ``mapaccum`` call. The horizon runs block by block, the state carried
@@ -561,4 +574,5 @@ def simulate_continuous(design, t_eval=None, disturbance=None, *, rtol: float = 
     state = X[:, 0:n_x]
     error = state[:, [loop.plant_states.index(c) for c in loop.flat_output]] - ref[:, :m]
     return SimulationResult(t, state, ref, act, flags, command, X[:, n_x:n_x + n_z], error, limits,
-                            np.zeros(t.size, dtype=bool), _names(loop))
+                            np.zeros(t.size, dtype=bool), _names(loop),
+                            **_monitored(loop, state, X[:, n_x:n_x + n_z], act, params, params))

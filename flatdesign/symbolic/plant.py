@@ -386,6 +386,14 @@ class FlatPlant:
         sample, when there is a closed form (kinematic plants: an arc). The
         simulator, the sweep kernel and the exported example step the plant
         with it; without it they take RK4 substeps.
+    limits : mapping expression -> limit or (low, high), optional
+        *Monitored* limits: any expression of the states (prolongation
+        states included), plant inputs, actuator inputs and parameters that
+        must stay within its range, for example a pitch ``theta: (-0.5,
+        0.5)``, a hitch angle or a speed. They are not saturated (nothing
+        can act on a state directly); every stage checks and reports them
+        (:attr:`monitored_limits`). The bounds are written as for
+        ``actuator_limits``.
     """
 
     name: str
@@ -402,6 +410,7 @@ class FlatPlant:
     saturation: str = "scale"
     guard: SingularityGuard | None = None
     held_flow: HeldInputFlow | None = None
+    limits: Mapping = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -519,6 +528,32 @@ class FlatPlant:
                                             f"the prolonged system {tuple(current_states)}")
         if self.held_flow is not None:
             self._check_held_flow(state, inputs, params)
+        self._check_monitored_limits(current_states, inputs, actuator_inputs, params)
+
+    def _check_monitored_limits(self, states, inputs, actuator_inputs, params):
+        limits = {} if self.limits is None else self.limits
+        if not isinstance(limits, Mapping):
+            raise PlantTypeError(f"FlatPlant.limits: expected a mapping expression -> limit or (low, high), "
+                                 f"got {describe(limits)}")
+        allowed = {*states, *inputs, *actuator_inputs, *params}
+        monitored = []
+        for key, value in limits.items():
+            (expr,) = _expressions((key,), "FlatPlant.limits")
+            stray = expr.free_symbols - allowed
+            if stray:
+                raise PlantDescriptionError(
+                    f"FlatPlant.limits[{expr}] uses {sorted(map(str, stray))}, which are neither states, inputs, "
+                    f"actuator inputs nor parameters")
+            if not expr.free_symbols - set(params):
+                raise PlantDescriptionError(f"FlatPlant.limits[{expr}]: expected an expression of the states, "
+                                            f"inputs or actuator inputs, got one of the parameters only")
+            _, (low, high) = _bounds(f"FlatPlant.limits[{expr}]", value, params)
+            monitored.append(MonitoredLimit(str(expr), expr, low, high))
+        names = [m.name for m in monitored]
+        if len(set(names)) != len(names):
+            raise PlantDescriptionError(f"FlatPlant.limits: expected each expression once, got {names}")
+        object.__setattr__(self, "limits", {m.expression: value for m, value in zip(monitored, limits.values())})
+        object.__setattr__(self, "_monitored", tuple(monitored))
 
     def _check_held_flow(self, state, inputs, params):
         flow = self.held_flow
@@ -552,29 +587,55 @@ class FlatPlant:
         return dict(self._ranges)
 
     @property
+    def monitored_limits(self) -> tuple:
+        """The :class:`MonitoredLimit` of each entry of ``limits``, in their order."""
+        return self._monitored
+
+    @property
     def symmetric_limits(self) -> bool:
         """True when every actuator limit is a ``|actuator| <= limit`` (the C API's ``FD_ACTUATOR_LIMITS``)."""
         return all(not isinstance(v, tuple) for v in self.actuator_limits.values())
 
 
+@dataclass(frozen=True)
+class MonitoredLimit:
+    """A monitored limit ``low <= expression <= high`` (``FlatPlant.limits``); ``name`` is the expression's text."""
+
+    name: str
+    expression: sp.Expr
+    low: sp.Expr
+    high: sp.Expr
+
+
 def _actuator_range(key, value, params, saturation) -> tuple:
     """One entry of ``FlatPlant.actuator_limits``: ``(as stored, (low, high))``, or a one-line refusal."""
     where = f"FlatPlant.actuator_limits[{key}]"
+    stored, (low, high) = _bounds(where, value, params)
+    # The scale rule multiplies every command by one factor in [0, 1]: it can only reach a range holding zero.
+    if isinstance(stored, tuple) and saturation == "scale" and not (
+            low.is_nonpositive is True and high.is_nonnegative is True):
+        raise PlantDescriptionError(f"{where}: the saturation rule 'scale' brings the commands towards zero, so "
+                                    f"it needs low <= 0 <= high, got ({low}, {high}); use saturation='clip'")
+    return stored, (low, high)
+
+
+def _bounds(where, value, params) -> tuple:
+    """A limit ``L`` (``|q| <= L``) or a pair ``(low, high)``: ``(as stored, (low, high))``, or a one-line refusal."""
     if isinstance(value, (tuple, list)):
         if len(value) != 2:
             raise PlantDescriptionError(f"{where}: expected a limit or a pair (low, high), got {len(value)} values")
         low, high = _expressions(tuple(value), where)
-        bounds = (low, high)
+        stored = (low, high)
     else:
         (limit,) = _expressions((value,), where)
-        low, high, bounds = -limit, limit, None
+        low, high, stored = -limit, limit, None
     for bound in (low, high):
         stray = bound.free_symbols - set(params)
         if stray:
             raise PlantDescriptionError(f"{where} = {value} uses {sorted(map(str, stray))}, which are not parameters")
         if bound.is_finite is not True:
             raise PlantDescriptionError(f"{where}: expected finite bounds, got {bound}")
-    if bounds is None:
+    if stored is None:
         if high.is_positive is not True:
             # Parameters are positive symbols, so a valid limit is provably positive.
             raise PlantDescriptionError(f"{where}: expected a positive expression of the parameters, got {high}")
@@ -582,11 +643,7 @@ def _actuator_range(key, value, params, saturation) -> tuple:
     if (high - low).is_positive is not True:
         raise PlantDescriptionError(f"{where}: expected (low, high) with low < high for every positive "
                                     f"parameter, got ({low}, {high})")
-    # The scale rule multiplies every command by one factor in [0, 1]: it can only reach a range holding zero.
-    if saturation == "scale" and not (low.is_nonpositive is True and high.is_nonnegative is True):
-        raise PlantDescriptionError(f"{where}: the saturation rule 'scale' brings the commands towards zero, so "
-                                    f"it needs low <= 0 <= high, got ({low}, {high}); use saturation='clip'")
-    return (low, high), (low, high)
+    return stored, (low, high)
 
 
 # --------------------------------------------------------------------------- numeric interface
@@ -758,13 +815,17 @@ class PlantModel:
         negated lower) bound of its range, when that is one parameter; empty
         otherwise.
         """
-        by_symbol = {p.symbol: p.unit for p in self.parameters}
         ranges = self.plant.actuator_ranges
-        out = []
-        for a in (self.plant.actuator_inputs if actuators is None else actuators):
-            low, high = ranges.get(a, (None, None))
-            out.append(by_symbol.get(high, "") or by_symbol.get(None if low is None else -low, ""))
-        return tuple(out)
+        return tuple(self._unit_of_range(*ranges.get(a, (None, None)))
+                     for a in (self.plant.actuator_inputs if actuators is None else actuators))
+
+    def monitored_units(self) -> tuple:
+        """The unit of each monitored limit (``FlatPlant.limits``), by the rule of :meth:`actuator_units`."""
+        return tuple(self._unit_of_range(m.low, m.high) for m in self.plant.monitored_limits)
+
+    def _unit_of_range(self, low, high) -> str:
+        by_symbol = {p.symbol: p.unit for p in self.parameters}
+        return by_symbol.get(high, "") or by_symbol.get(None if low is None else -low, "")
 
     def parameter(self, key: str) -> PlantParameter:
         """The :class:`PlantParameter` with TOML key ``key``."""

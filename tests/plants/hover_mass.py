@@ -6,7 +6,10 @@ degrees (2, 2), no prolongation, one chart). The lift is a rotor's thrust:
 ``0 <= F_y <= F_lift`` (it cannot pull the mass down), the side force is
 ``|F_x| <= F_side``; each is clipped on its own. It is the test plant of
 asymmetric actuator ranges: hovering needs ``F_y = m g``, a descent faster
-than free fall needs a lift below zero.
+than free fall needs a lift below zero. Its vertical speed is a *monitored* limit,
+``-v_down <= v_y <= v_up`` (checked and reported, not saturated), as is the total
+force ``|F_x^2 + F_y^2| <= F_frame^2`` the frame can carry, an expression of actuators
+(a single bound, as for an actuator limit).
 """
 
 import sympy as sp
@@ -15,7 +18,8 @@ from flatdesign.symbolic.plant import FlatChart, FlatPlant, InitialValue, PlantM
 
 p_x, p_y, v_x, v_y = sp.symbols("p_x p_y v_x v_y", real=True)
 F_x, F_y = sp.symbols("F_x F_y", real=True)
-m, c, g, F_side, F_lift = sp.symbols("m c g F_side F_lift", positive=True)
+m, c, g, F_side, F_lift, v_up, v_down, F_frame = sp.symbols("m c g F_side F_lift v_up v_down F_frame",
+                                                          positive=True)
 
 
 def plant() -> FlatPlant:
@@ -25,10 +29,11 @@ def plant() -> FlatPlant:
         inputs=(F_x, F_y),
         dynamics=(v_x, v_y, (F_x - c * v_x) / m, (F_y - c * v_y) / m - g),
         flat_output=(p_x, p_y),
-        parameters=(m, c, g, F_side, F_lift),
+        parameters=(m, c, g, F_side, F_lift, v_up, v_down, F_frame),
         charts=(FlatChart("everywhere", signs={}, state={v_x: jet_symbol(p_x, 1), v_y: jet_symbol(p_y, 1)}),),
         actuator_limits={F_x: F_side, F_y: (0, F_lift)},
         saturation="clip",
+        limits={v_y: (-v_down, v_up), F_x**2 + F_y**2: F_frame**2},
     )
 
 
@@ -43,6 +48,10 @@ MODEL = PlantModel(
         PlantParameter("side_force_max", F_side, "N", (1e-3, 1e4), "the side thruster, both ways", kind="limit"),
         PlantParameter("lift_max", F_lift, "N", (1e-3, 1e4), "the rotor's largest thrust (it cannot pull)",
                        kind="limit"),
+        PlantParameter("climb_max", v_up, "m/s", (1e-3, 100.0), "the fastest climb (monitored)", kind="limit"),
+        PlantParameter("descent_max", v_down, "m/s", (1e-3, 100.0), "the fastest descent (monitored)", kind="limit"),
+        PlantParameter("frame_force_max", F_frame, "N", (1e-3, 1e4), "the largest force the frame carries "
+                       "(monitored)", kind="limit"),
     ),
     initial=(
         InitialValue("position", (p_x, p_y), "m, m", required=True),

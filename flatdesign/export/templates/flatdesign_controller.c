@@ -170,7 +170,7 @@ int fd_step_plant_disturbed(fd_state *s, const fd_real x[FD_PLANT_STATE_SIZE], c
     if (flags[1] > FD_REAL_C(0.5)) {
         code |= FD_SINGULAR;
     }
-    return code;
+$limit_check    return code;
 }
 
 int fd_step_plant(fd_state *s, const fd_real x[FD_PLANT_STATE_SIZE], const fd_real ref[FD_REF_SIZE],

@@ -35,7 +35,9 @@ $state_lines *   ref   reference jet, FD_REF_SIZE = (FD_ORDER + 1) * FD_FLAT_OUT
  *         ref[j * FD_FLAT_OUTPUTS + i] = the j-th time derivative of flat output i, j = 0 .. FD_ORDER:
 $ref_lines *   act   actuator commands, FD_ACTUATORS values, each within its range FD_ACTUATOR_LOW[i] <= act[i] <= FD_ACTUATOR_HIGH[i]:
 $actuator_lines *   zeta  prolongation states (the plant inputs the controller integrates), FD_PROLONGATION_STATES:
-$zeta_lines *   disturbance  added to the command v = y^(FD_ORDER), FD_FLAT_OUTPUTS values (simulation and tests).
+$zeta_lines *   monitored limits (checked, never acted on: FD_LIMIT_EXCEEDED), FD_MONITORED_LIMITS, at x
+ *         as measured, zeta before the step and the act the step returns:
+$monitored_lines *   disturbance  added to the command v = y^(FD_ORDER), FD_FLAT_OUTPUTS values (simulation and tests).
  * Angles ($angle_names) enter the step only through sine and cosine, which it reduces to [-pi, pi)
  * itself, so any finite angle works. In single precision (export-c --float, FD_REAL_IS_FLOAT == 1)
  * still keep angles wrapped: a float angle accumulated without wrapping has lost resolution before
@@ -62,11 +64,12 @@ extern "C" {
 #define FD_SAMPLE_TIME      $sample_time /* s */
 $guard_macros#define FD_DIRECTION        $direction /* +1 forward, -1 reverse: the guard's sign at zero */
 $parameter_macros$limit_macros
-/* Return codes of the step functions. FD_SATURATED and FD_SINGULAR are bits of a mask:
- * both active gives FD_SATURATED | FD_SINGULAR == 3. */
+/* Return codes of the step functions. FD_SATURATED, FD_SINGULAR and FD_LIMIT_EXCEEDED are bits
+ * of a mask: FD_SATURATED and FD_SINGULAR both active gives FD_SATURATED | FD_SINGULAR == 3. */
 #define FD_OK 0
 #define FD_SATURATED 1      /* the actuator commands were brought within their limits */
 #define FD_SINGULAR 2       /* the singularity guard was active */
+#define FD_LIMIT_EXCEEDED 4 /* a monitored limit is crossed at this sample (never set without one) */
 #define FD_BAD_INPUT (-1)   /* NaN or Inf (or NULL) in an input, a command that overflows
                              * (|v| >= 1e30, e.g. a reference derivative of 1e308), or a flat-output
                              * jump the plant cannot make in one sample */
@@ -92,7 +95,8 @@ $state_members    fd_real y_last[FD_FLAT_OUTPUTS]; /* last accepted measured fla
 void fd_init_state(fd_state *s, $zeta_param);
 
 /* One sample. x is the measured plant state, ref the reference jet at this sample; act receives
- * the actuator commands. Returns FD_OK, a mask of FD_SATURATED | FD_SINGULAR, or FD_BAD_INPUT; on
+ * the actuator commands. Returns FD_OK, a mask of FD_SATURATED | FD_SINGULAR | FD_LIMIT_EXCEEDED, or
+ * FD_BAD_INPUT; on
  * FD_BAD_INPUT act is set to 0 and the state is left unchanged, so the next valid sample continues
  * as if the bad one had never been given. FD_BAD_INPUT means NaN or Inf in an input, or a finite
  * input so large that a command overflows (an intermediate reaches 1e30), or a measured flat

@@ -23,6 +23,8 @@ typedef struct {
 typedef struct {
   fd_v maxe, prev, nrm, pc[FD_NM + 1], peak[FD_NA + 1];
   fd_v hi[FD_NA + 1], lo[FD_NA + 1];          /* largest and least command (-inf, +inf before the first) */
+  fd_v mhi[FD_NMON + 1], mlo[FD_NMON + 1];    /* each monitored quantity's largest and least (NaN skipped) */
+  fd_v mfirst[FD_NMON + 1];                   /* its first sample outside its range, -1 while within */
   fd_v ss_s, ss_c, iae_s, iae_c, en_s, en_c;   /* Neumaier sums: steady-state error, IAE, energy */
   fd_v last_above, ss_count, nsat;             /* counts as doubles (exact below 2^53) */
   fd_m live, diverged;
@@ -190,6 +192,18 @@ FD_INLINE void fd_metrics_after(const fd_job *job, fd_metrics *mt, long k, const
     fd_vadd(live, &mt->en_s, &mt->en_c, a2 * fd_splat((double)(k + 1) * Ts - tk));
   }
   mt->nsat = fd_select(live & (FL[0] > FD_SPLAT_V(0.5)), mt->nsat + FD_ONE, mt->nsat);
+#if FD_NMON > 0
+  {
+    int j;
+    for (j = 0; j < FD_NMON; ++j) {
+      const fd_v q = FL[2 + j];
+      const fd_m inside = (q >= fd_splat(fd_mon_low[j])) & (q <= fd_splat(fd_mon_high[j]));  /* NaN: outside */
+      mt->mhi[j] = fd_select(live & (q > mt->mhi[j]), q, mt->mhi[j]);
+      mt->mlo[j] = fd_select(live & (q < mt->mlo[j]), q, mt->mlo[j]);
+      mt->mfirst[j] = fd_select(live & ~inside & (mt->mfirst[j] < FD_ZERO), fd_splat((double)k), mt->mfirst[j]);
+    }
+  }
+#endif
   for (i = 0; i < FD_NX; ++i) finite &= (XN[i] - XN[i]) == FD_ZERO;  /* false for inf and NaN */
   mt->diverged |= live & ~finite;
   mt->live &= finite;
@@ -222,6 +236,10 @@ static void fd_lane_finish(const fd_job *job, const fd_lane *ln, const fd_metric
     o[FD_O_MAX_ACTUATOR_FRACTION] = nan;
     o[FD_O_IAE_M_S] = nan;
     o[FD_O_ACTUATOR_ENERGY] = nan;
+#if FD_NMON > 0
+    for (j = 0; j < FD_NMON; ++j)
+      o[FD_O_MONITORED_MIN + j] = o[FD_O_MONITORED_MAX + j] = o[FD_O_MONITORED_FIRST_VIOLATION_S + j] = nan;
+#endif
     respected = 0;
   } else {
     double frac = fd_range_fraction(mt->hi[0][l], mt->lo[0][l], job->limit_low[0], job->limit_high[0]);
@@ -239,6 +257,15 @@ static void fd_lane_finish(const fd_job *job, const fd_lane *ln, const fd_metric
     o[FD_O_MAX_ACTUATOR_FRACTION] = frac;
     o[FD_O_IAE_M_S] = K > 1 ? mt->iae_s[l] + mt->iae_c[l] : 0.0;
     o[FD_O_ACTUATOR_ENERGY] = mt->en_s[l] + mt->en_c[l];
+#if FD_NMON > 0
+    for (j = 0; j < FD_NMON; ++j) {
+      const int seen = mt->mlo[j][l] <= mt->mhi[j][l];  /* some value was not NaN */
+      o[FD_O_MONITORED_MIN + j] = seen ? mt->mlo[j][l] : NAN;
+      o[FD_O_MONITORED_MAX + j] = seen ? mt->mhi[j][l] : NAN;
+      o[FD_O_MONITORED_FIRST_VIOLATION_S + j] = mt->mfirst[j][l] >= 0 ? mt->mfirst[j][l] * Ts : NAN;
+      if (mt->mfirst[j][l] >= 0) respected = 0;  /* bit 4: every limit, actuators and monitored */
+    }
+#endif
   }
   o[FD_O_SATURATED_FRACTION] = mt->nsat[l] / (double)K;
   io[0] = ln->index;
@@ -250,12 +277,12 @@ static void fd_lane_finish(const fd_job *job, const fd_lane *ln, const fd_metric
 #ifndef FD_LANE_STEP
 /* No lane form of the step (an operation outside lane_codegen.LANE_OPS): CasADi's scalar C, lane by lane. */
 static int fd_lanes_of_scalar(const fd_v *const *arg, fd_v *const *res) {
-  static const int nin[6] = {FD_NS, FD_NX, FD_NR, FD_NX, FD_NM, FD_NP}, nout[4] = {FD_NS, FD_NX, FD_NA, 2};
+  static const int nin[6] = {FD_NS, FD_NX, FD_NR, FD_NX, FD_NM, FD_NP}, nout[4] = {FD_NS, FD_NX, FD_NA, FD_NFL};
   const casadi_real *sarg[FD_SZ_ARG + 1];
   casadi_real *sres[FD_SZ_RES + 1];
   casadi_int iw[FD_SZ_IW + 1];
   casadi_real w[FD_SZ_W + 1];
-  double in[6][FD_NR + FD_NS + FD_NX + FD_NM + FD_NP + 1], out[4][FD_NS + FD_NX + FD_NA + 3];
+  double in[6][FD_NR + FD_NS + FD_NX + FD_NM + FD_NP + 1], out[4][FD_NS + FD_NX + FD_NA + FD_NFL + 1];
   int l, i, j;
   for (l = 0; l < FD_LANES; ++l) {
     for (i = 0; i < 6; ++i) { for (j = 0; j < nin[i]; ++j) in[i][j] = arg[i][j][l]; sarg[i] = in[i]; }
@@ -269,7 +296,7 @@ static int fd_lanes_of_scalar(const fd_v *const *arg, fd_v *const *res) {
 
 /* Runs start .. start + count - 1, FD_LANES at a time. Returns 0, or 1 + the position of a run whose step
    function failed. out: count x FD_NOUT, iout: count x 4 (index, noise seed, disturbance seed, bits:
-   1 diverged, 2 settled, 4 limit respected), scratch: FD_LANES x K x FD_NM (the filtered disturbances),
+   1 diverged, 2 settled, 4 every actuator and monitored limit respected), scratch: FD_LANES x K x FD_NM (the filtered disturbances),
    trace: count x ceil(K/stride) x (1 + FD_NPC) floats or NULL. */
 int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *iout, double *scratch,
              float *trace, long stride) {
@@ -280,7 +307,7 @@ int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *io
     fd_lane lanes[FD_LANES];
     fd_metrics mt;
     fd_v X[FD_NX], XN[FD_NX], ST[FD_NS], STN[FD_NS], REF[FD_NR], NZ[FD_NX], DV[FD_NM + 1], PL[FD_NP];
-    fd_v ACT[FD_NA + 1], FL[2], NOISE[FD_BLOCK * FD_NX], WHITE[FD_BLOCK * FD_NM];
+    fd_v ACT[FD_NA + 1], FL[FD_NFL], NOISE[FD_BLOCK * FD_NX], WHITE[FD_BLOCK * FD_NM];
     fd_vpcg gn, gd;  /* every lane's noise and disturbance generators */
     const fd_v *arg[6] = {ST, X, REF, NZ, DV, PL};
     fd_v *const res[4] = {STN, XN, ACT, FL};
@@ -294,6 +321,11 @@ int fd_batch(const fd_job *job, long start, long count, double *out, int64_t *io
     for (i = 0; i < FD_NA; ++i) {
       mt.hi[i] = fd_splat(-INFINITY);
       mt.lo[i] = fd_splat(INFINITY);
+    }
+    for (i = 0; i < FD_NMON; ++i) {
+      mt.mhi[i] = fd_splat(-INFINITY);
+      mt.mlo[i] = fd_splat(INFINITY);
+      mt.mfirst[i] = fd_splat(-1.0);
     }
     for (l = 0; l < FD_LANES; ++l) {
       double x[FD_NX], plant[FD_NP], scrap[FD_NOUT];

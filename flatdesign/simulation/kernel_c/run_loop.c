@@ -4,7 +4,8 @@
 
 /* Runs K samples. ref: K x NR, noise: K x NX or NULL, dist: K x NM or NULL,
    plant: NP, state: NS (in: initial, out: final), states: (K+1) x NX with
-   row 0 set by the caller, act: K x NA or NULL, flags: K x 2 or NULL.
+   row 0 set by the caller, act: K x NA or NULL, flags: K x FD_NFL or NULL (saturated, singular, then
+   each monitored quantity).
    Returns 0, or k+1 when the plant state became non-finite at sample k (the
    run stops there; later rows are left untouched). */
 int fd_run(long K, const double* ref, const double* noise, const double* dist,
@@ -13,7 +14,7 @@ int fd_run(long K, const double* ref, const double* noise, const double* dist,
   casadi_real* res[FD_SZ_RES + 1];
   casadi_int iw[FD_SZ_IW + 1];
   casadi_real w[FD_SZ_W + 1];
-  double state_next[FD_NS + 1], atmp[FD_NA + 1], ftmp[2];
+  double state_next[FD_NS + 1], atmp[FD_NA + 1], ftmp[FD_NFL];
   static const double zeros[FD_NX + FD_NM] = {0.0};
   long k;
   int i;
@@ -22,7 +23,7 @@ int fd_run(long K, const double* ref, const double* noise, const double* dist,
     arg[0] = state; arg[1] = states + FD_NX * k; arg[2] = ref + FD_NR * k;
     arg[3] = noise ? noise + FD_NX * k : zeros; arg[4] = dist ? dist + FD_NM * k : zeros; arg[5] = plant;
     res[0] = state_next; res[1] = x1;
-    res[2] = act ? act + FD_NA * k : atmp; res[3] = flags ? flags + 2 * k : ftmp;
+    res[2] = act ? act + FD_NA * k : atmp; res[3] = flags ? flags + FD_NFL * k : ftmp;
     if (FD_FUNC(arg, res, iw, w, 0)) return (int)(k + 1);
     memcpy(state, state_next, sizeof(double) * FD_NS);
     for (i = 0; i < FD_NX; ++i) if (!isfinite(x1[i])) return (int)(k + 1);

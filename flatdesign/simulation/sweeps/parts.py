@@ -31,7 +31,7 @@ from flatdesign import files, jsonio
 from flatdesign.errors import ParameterError, ParameterTypeError, describe
 from flatdesign.jsonio import json_ready
 from flatdesign.limits import MAX_RUNS, SEED_MAX
-from flatdesign.simulation.metrics import METRIC_NAMES, simulation_metrics
+from flatdesign.simulation.metrics import LIMIT_METRICS, METRIC_NAMES, simulation_metrics
 from flatdesign.simulation.sweeps.records import (
     FRACTION_METRICS,
     NULLABLE_METRICS,
@@ -93,12 +93,14 @@ def _got(value) -> str:
 #: The random draws a run record carries (see :class:`RunSample`), checked by ``--verify``.
 RECORD_DRAWS = ("initial_state", "plant", "noise_seed", "disturbance_seed")
 #: Every key of a per-run record in a chunk file, no other (see ``_Runner.run``).
-CHUNK_RECORD_KEYS = ("index",) + RECORD_DRAWS + ("diverged",) + METRIC_NAMES
+CHUNK_RECORD_KEYS = ("index",) + RECORD_DRAWS + ("diverged",) + METRIC_NAMES + LIMIT_METRICS
+#: The keys of each entry of a record's ``monitored_limits``.
+MONITORED_KEYS = ("name", "range", "min", "max", "fraction", "respected", "first_violation_s")
 #: Metrics that are lists (one number per channel or per actuator).
 LIST_METRICS = ("max_error_per_channel_m", "peak_actuators", "actuator_limits")
 #: Longest state or parameter list a record may carry (far above any plant's).
 _MAX_RECORD_LIST = 64
-_BOOLEAN_KEYS = ("diverged", "settled", "actuator_limit_respected")
+_BOOLEAN_KEYS = ("diverged", "settled", "actuator_limit_respected", "limits_respected")
 _SPEC_KEYS = tuple(SPREADS)
 
 
@@ -152,6 +154,7 @@ def _check_record(rec, pos, total, where) -> int:
             (x is None and rec["diverged"]) or (_is_number(x) and x >= 0) for x in v)
         if not ok and not (v is None and rec["diverged"]):
             raise ParameterError(f"{run}: {k}: expected a list of finite numbers >= 0, got {_got(v)}")
+    _check_monitored(rec["monitored_limits"], rec["diverged"], run)
     for k in STAT_METRICS:
         v = rec[k]
         if v is None:
@@ -162,6 +165,33 @@ def _check_record(rec, pos, total, where) -> int:
             kind = "a number in [0, 1]" if k in FRACTION_METRICS else "a finite number >= 0"
             raise ParameterError(f"{run}: {k}: expected {kind} or null, got {_got(v)}")
     return index
+
+
+def _check_monitored(limits, diverged, run) -> None:
+    """A record's ``monitored_limits``: a list of objects with :data:`MONITORED_KEYS`, numbers where numbers go."""
+    if not (isinstance(limits, list) and len(limits) <= _MAX_RECORD_LIST):
+        raise ParameterError(f"{run}: monitored_limits: expected a list (one object per monitored limit), "
+                             f"got {_got(limits)}")
+    for j, m in enumerate(limits):
+        where = f"{run}: monitored_limits[{j}]"
+        if not (isinstance(m, dict) and set(m) == set(MONITORED_KEYS)):
+            raise ParameterError(f"{where}: expected an object with the keys {', '.join(MONITORED_KEYS)}, "
+                                 f"got {_got(m)}")
+        bounds = m["range"]
+        if not (isinstance(m["name"], str) and isinstance(bounds, list) and len(bounds) == 2
+                and all(_is_number(b) for b in bounds) and bounds[0] < bounds[1]):
+            raise ParameterError(f"{where}: expected a name and a range [low, high] with low < high, "
+                                 f"got {_got(m['name'])} and {_got(bounds)}")
+        if not isinstance(m["respected"], bool):
+            raise ParameterError(f"{where}: respected: expected a boolean, got {_json_kind(m['respected'])}")
+        for k in ("min", "max", "fraction", "first_violation_s"):
+            v = m[k]
+            # null: a diverged run's, a quantity that was never a number, or no violation
+            if not (v is None or (_is_number(v) and (k != "fraction" or v >= 0))):
+                raise ParameterError(f"{where}: {k}: expected a finite number or null, got {_got(v)}")
+        if m["respected"] == (m["first_violation_s"] is not None):
+            raise ParameterError(f"{where}: expected first_violation_s null exactly where respected, got "
+                                 f"respected {m['respected']} and {_got(m['first_violation_s'])}")
 
 
 def _check_chunk(chunk, name) -> list:
@@ -272,11 +302,14 @@ def verify_record(design, spec, seed, record, where):
                                  f"{_got(record[key])} in the record: its seed or run index was relabelled")
     _, result = replay(design, seed, index, spec)
     replayed = dict(simulation_metrics(result), diverged=not bool(np.all(np.isfinite(result.state))))
-    for key in ("diverged",) + METRIC_NAMES:
+    _verify_monitored(replayed["monitored_limits"], record["monitored_limits"], run)
+    for key in ("diverged", "limits_respected") + METRIC_NAMES:
         want, got = replayed[key], record[key]
         if key in LIST_METRICS:
-            same = isinstance(got, list) and len(got) == len(want) and all(
-                g is not None and _close(float(w), float(g)) for w, g in zip(want, got))
+            # an asymmetric actuator range is a pair [low, high] inside the list
+            w_flat, g_flat = _flat(want), _flat(got) if isinstance(got, list) else None
+            same = g_flat is not None and len(g_flat) == len(w_flat) and all(
+                _is_number(g) and _close(float(w), float(g)) for w, g in zip(w_flat, g_flat))
             if not same:
                 raise ParameterError(f"{run}: {key}: expected {json_ready(want)!r} (replayed in the accurate "
                                      f"simulator), got {_got(got)} in the record (tolerance {VERIFY_RTOL:g} relative)")
@@ -292,6 +325,39 @@ def verify_record(design, spec, seed, record, where):
             raise ParameterError(f"{run}: {key}: expected {json_ready(shown)!r} (replayed in the accurate "
                                  f"simulator), got {_got(got) if got is not None else 'null'} in the record "
                                  f"(tolerance {VERIFY_RTOL:g} relative)")
+
+
+def _flat(values) -> list | None:
+    """A list metric's numbers in order, a range ``[low, high]`` as its two bounds; None if it is not that."""
+    out = []
+    for v in values:
+        if isinstance(v, (list, tuple)):
+            if len(v) != 2:
+                return None
+            out.extend(v)
+        else:
+            out.append(v)
+    return out
+
+
+def _verify_monitored(want, got, run) -> None:
+    """The replayed run's monitored limits against the record's: the same names, verdicts and (close) numbers."""
+    if [m["name"] for m in want] != [m["name"] for m in got]:
+        raise ParameterError(f"{run}: monitored_limits: expected {[m['name'] for m in want]!r} (the design's "
+                             f"monitored limits), got {[m['name'] for m in got]!r} in the record")
+    for w, g in zip(want, got):
+        for key in ("respected", "min", "max", "first_violation_s"):
+            a, b = w[key], g[key]
+            if isinstance(a, bool):
+                same = a == b
+            elif a is None or not math.isfinite(a):
+                same = b is None
+            else:
+                same = b is not None and _close(float(a), float(b))
+            if not same:
+                raise ParameterError(f"{run}: monitored_limits[{w['name']}].{key}: expected {json_ready(a)!r} "
+                                     f"(replayed in the accurate simulator), got {_got(b)} in the record "
+                                     f"(tolerance {VERIFY_RTOL:g} relative)")
 
 
 def merge_chunks(chunks, names=None, verify: int = 0, design=None, progress=None) -> dict:

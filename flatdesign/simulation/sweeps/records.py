@@ -416,8 +416,11 @@ _BITS = {"diverged": 1, "settled": 2, "actuator_limit_respected": 4}
 _LISTS = ("initial_state", "max_error_per_channel_m", "peak_actuators")
 
 
-def record_dicts(store, physical_keys, limits, rows=None) -> list:
-    """The store's finished records (or those at positions ``rows`` among them) as a part file's dicts."""
+def record_dicts(store, physical_keys, limits, rows=None, monitored=()) -> list:
+    """The store's finished records (or those at positions ``rows`` among them) as a part file's dicts.
+
+    ``monitored``: ``(name, low, high)`` of each monitored limit (the kernel's ``monitored_*`` columns).
+    """
     cols = {k: store.column(k) if rows is None else store.column(k)[rows] for k in store.layout}
     n = len(cols["index"])
     as_rows = {k: (v.reshape(n, v.size // max(n, 1)) if k in _LISTS or k == "plant" else v).tolist()
@@ -437,21 +440,50 @@ def record_dicts(store, physical_keys, limits, rows=None) -> list:
                 rec[key] = [list(v) if isinstance(v, list) else v for v in limits]
             else:
                 rec[key] = as_rows[key][i]
+        rec["limits_respected"] = rec["actuator_limit_respected"]  # the kernel's bit 4 covers every limit
+        rec["monitored_limits"] = _monitored_records(cols, n, i, monitored, rec["diverged"])
         out.append(rec)
     return out
 
 
-def summary_of_columns(n, metric_column, bits) -> dict:
-    """The statistics of :func:`summarize`, from columns (``metric_column(name)`` -> values, ``bits``)."""
+def _monitored_records(cols, n, i, monitored, diverged) -> list:
+    """Run ``i``'s ``monitored_limits`` metric (:func:`~flatdesign.simulation.metrics.monitored_limit_metrics`)."""
+    if not monitored:
+        return []
+    lows, highs, firsts = (np.asarray(cols[k]).reshape(n, -1)[i] for k in
+                           ("monitored_min", "monitored_max", "monitored_first_violation_s"))
+    out = []
+    for j, (name, low, high) in enumerate(monitored):
+        c, h = 0.5 * (low + high), 0.5 * (high - low)  # as ActuatorRanges.centre and half_width
+        least, most, first = float(lows[j]), float(highs[j]), float(firsts[j])
+        out.append({"name": name, "range": [low, high], "min": least, "max": most,
+                    "fraction": float(max((most - c) / h, (c - least) / h)),
+                    "respected": not diverged and np.isnan(first),
+                    "first_violation_s": None if np.isnan(first) else first})
+    return out
+
+
+def summary_of_columns(n, metric_column, bits, monitored_names=(), monitored_violated=None) -> dict:
+    """The statistics of :func:`summarize`, from columns (``metric_column(name)`` -> values, ``bits``).
+
+    ``monitored_violated`` (n, k) bool: which runs left each monitored limit (named ``monitored_names``).
+    ``limit_violations`` counts the runs outside any limit, actuator or monitored
+    (``actuator_limit_violations`` is that count under its name before monitored limits, kept for one
+    release); ``monitored_limit_violations`` gives per monitored limit the runs that left it.
+    """
     bits = np.asarray(bits, dtype=np.uint8)
     metrics = {}
     for m in STAT_METRICS:
         median, p95 = percentiles(metric_column(m))
         metrics[m] = {"median": median, "p95": p95}
+    violated = np.zeros((int(n), len(monitored_names)), bool) if monitored_violated is None else monitored_violated
+    outside = int(np.count_nonzero((bits & 4) == 0))
     return {"runs": int(n), "metrics": metrics,
             "failed_to_settle": int(np.count_nonzero((bits & 2) == 0)),
             "diverged": int(np.count_nonzero(bits & 1)),
-            "actuator_limit_violations": int(np.count_nonzero((bits & 4) == 0))}
+            "limit_violations": outside, "actuator_limit_violations": outside,
+            "monitored_limit_violations": {name: int(np.count_nonzero(violated[:, j]))
+                                           for j, name in enumerate(monitored_names)}}
 
 
 def summarize(records, allow_empty: bool = False) -> dict:
@@ -478,4 +510,7 @@ def summarize(records, allow_empty: bool = False) -> dict:
     bits = np.array([(1 if r.get("diverged") else 0) | (2 if r["settled"] else 0)
                      | (4 if r["actuator_limit_respected"] else 0) for r in records], dtype=np.uint8)
     column = (lambda m: np.array([np.nan if r[m] is None else r[m] for r in records], dtype=float))
-    return summary_of_columns(len(records), column, bits)
+    names = [m["name"] for m in records[0].get("monitored_limits", [])] if records else []
+    violated = np.array([[not m["respected"] for m in r.get("monitored_limits", [])] for r in records],
+                        dtype=bool).reshape(len(records), len(names))
+    return summary_of_columns(len(records), column, bits, names, violated)

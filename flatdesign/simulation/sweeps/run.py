@@ -117,11 +117,12 @@ class SweepResult:
     actuator_limits: tuple = ()
     trace_t: np.ndarray | None = None
     traces: list | None = None
+    monitored_limits: tuple = ()
 
     @cached_property
     def records(self) -> list:
         """The per-run records as dicts, in run order (a chunk file's ``records``)."""
-        return record_dicts(self.store, self.physical_keys, self.actuator_limits)
+        return record_dicts(self.store, self.physical_keys, self.actuator_limits, monitored=self.monitored_limits)
 
     def summary(self) -> dict:
         """Statistics of these records (:func:`~flatdesign.simulation.sweeps.records.summarize`), identity and spreads.
@@ -153,7 +154,13 @@ class SweepResult:
         n = self.store.done_count()
         if not n and self.chunk is None:
             raise ParameterError("records: expected at least one run, got none")
-        out = summary_of_columns(n, self.store.column, self.store.column("bits"))
+        names = tuple(name for name, _, _ in self.monitored_limits)
+        violated = None
+        if names:
+            first = np.asarray(self.store.column("monitored_first_violation_s")).reshape(n, len(names))
+            diverged = (np.asarray(self.store.column("bits")) & 1).astype(bool)[:, None]
+            violated = ~np.isnan(first) | diverged
+        out = summary_of_columns(n, self.store.column, self.store.column("bits"), names, violated)
         out.update({"wall_time_s": self.wall_time_s, "seed": self.seed, "design": self.design_name,
                     "fingerprint": self.fingerprint, "spec": dataclasses.asdict(self.spec),
                     "runs_total": self.runs_total, "chunk": list(self.chunk) if self.chunk else None})
@@ -191,7 +198,7 @@ class SweepResult:
         if progress is None:
             progress = sys.stderr.isatty()
         from tqdm import tqdm  # optional: tqdm
-        records = record_dicts(self.store, self.physical_keys, self.actuator_limits, rows)
+        records = record_dicts(self.store, self.physical_keys, self.actuator_limits, rows, self.monitored_limits)
         for record in tqdm(records, disable=not progress, desc="verify", unit="run"):
             verify_record(design, self.spec, self.seed, json_ready(record), "verify")
         return sorted(r["index"] for r in records)
@@ -423,7 +430,9 @@ def sweep(design, runs: int = SWEEP_DEFAULT_RUNS, seed: int = SWEEP_DEFAULT_SEED
     wall = time.perf_counter() - start
     trace_t = base.sample_times()[::keep_stride] if keep_stride else None
     limits = tuple(job.ranges.as_json()) if job is not None else ()
+    ranges = base.inner.monitored_ranges(base.plant.vector)
+    monitored = () if ranges is None else tuple(zip(base.inner.monitored_names, ranges.low, ranges.high))
     return SweepResult(design.name, fingerprint, seed, runs, chunk, store, wall, spec,
-                       tuple(base.plant.physical_keys), limits, trace_t, traces)
+                       tuple(base.plant.physical_keys), limits, trace_t, traces, monitored)
 
 

@@ -339,6 +339,8 @@ class _Runner:
         self.kernel = FastKernel(self.design.controller_config(), substeps)
         self.flat = [self.design.model.plant.state.index(c) for c in self.design.model.plant.flat_output]
         self.limits = self.design.inner.ranges(self.design.plant.vector)
+        ranges = self.design.inner.monitored_ranges(self.design.plant.vector)
+        self.monitored = None if ranges is None else (ranges, self.design.inner.monitored_names)
 
     def run(self, seed, index, keep_stride=None):
         sample = sample_run(self.design, seed, index, self.spec)
@@ -350,7 +352,8 @@ class _Runner:
         plant = d.plant.replace(**sample.plant).vector
         out = self.kernel.run(self.ref, sample.initial_state, plant, d.initial.prolongation(), noise, dist)
         error = out.states[:n][:, self.flat] - self.ref[:, :len(self.flat)]
-        metrics = tracking_metrics(self.t, error, out.actuators, out.flags[:, 0] > 0.5, self.limits)
+        metrics = tracking_metrics(self.t, error, out.actuators, out.flags[:, 0] > 0.5, self.limits,
+                                   monitored=out.monitored, monitored_limits=self.monitored)
         record = {"index": sample.index, "initial_state": list(sample.initial_state), "plant": dict(sample.plant),
                   "noise_seed": sample.noise_seed, "disturbance_seed": sample.disturbance_seed,
                   "diverged": out.failed_at is not None}
