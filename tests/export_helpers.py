@@ -116,3 +116,14 @@ def step_points(design, run, rng, n):
         -1, 1.5, (n // 5, 1))
     dist = rng.normal(0, 0.1, (n, loop.flat_dimension))
     return v, x, ref, dist
+
+
+def pil_against_host(design, out_dir: Path, duration_s: float):
+    """Export ``design`` to ``out_dir``, run it ``duration_s`` on the emulated Cortex-M4F and on this host,
+    and return :func:`flatdesign.export.pil.analyse`'s comparison of the two."""
+    from flatdesign.export import pil
+    from flatdesign.export.c_export import export_c
+    export_c(design, out_dir)
+    tools = pil.find_tools()
+    pil.build(out_dir, tools, duration_s=duration_s, print_every=10)
+    return pil.analyse(out_dir, pil.run_qemu(out_dir, tools), pil.run_host(out_dir), tools)

@@ -16,7 +16,8 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
-from plants import hover_design, user_folder
+from export_helpers import pil_against_host
+from plants import cli_json, hover_design, user_folder
 
 from flatdesign.cli import main
 from flatdesign.control.actuator_ranges import ActuatorRanges
@@ -50,11 +51,6 @@ def design(folder):
 @pytest.fixture(scope="module")
 def run(design):
     return simulate(design)
-
-
-def _cli_json(capsys, *argv, code=0):
-    assert main([*argv, "--json"]) == code
-    return json.loads(capsys.readouterr().out)
 
 
 # ---------------------------------------------------------------- the numbers of a range
@@ -234,7 +230,7 @@ def test_the_sweep_kernel_scores_the_range_as_tracking_metrics(design):
 
 
 def test_the_sweep_records_carry_the_range_and_the_part_file_check_takes_it(folder, design, capsys):
-    out = _cli_json(capsys, "sweep", "--design", str(folder / "hover.toml"), "--runs", "6", "--workers", "1",
+    out = cli_json(capsys, "sweep", "--design", str(folder / "hover.toml"), "--runs", "6", "--workers", "1",
                     "--duration", "6")
     assert out["runs"] == 6 and out["diverged"] == 0 and out["actuator_limit_violations"] == 0
     res = mc.sweep(design, runs=3, seed=2, spec=mc.SweepSpec(duration=6.0), progress=False)
@@ -247,13 +243,13 @@ def test_the_sweep_records_carry_the_range_and_the_part_file_check_takes_it(fold
 
 
 def test_bound_and_plan_keep_the_lift_within_its_range(folder, design, capsys):
-    bound = _cli_json(capsys, "bound", "--design", str(folder / "hover.toml"), "--intervals", "16")
+    bound = cli_json(capsys, "bound", "--design", str(folder / "hover.toml"), "--intervals", "16")
     assert bound["converged"]
     from flatdesign.simulation.min_time import minimum_time
     res = minimum_time(design, intervals=16)
     assert res.actuators[:, 1].min() >= -1e-9 and res.actuators[:, 1].max() <= LIFT_MAX * (1 + 1e-9)
     assert res.actuators[:, 1].min() <= 1e-6  # the fastest catch-up falls freely at first
-    plan = _cli_json(capsys, "plan", "--design", str(folder / "hover.toml"))
+    plan = cli_json(capsys, "plan", "--design", str(folder / "hover.toml"))
     assert plan["peak_fraction"] <= 0.8 * (1 + 1e-6)
 
 
@@ -282,11 +278,7 @@ PIL_REASON = pil.missing_tools()
 
 @pytest.mark.skipif(PIL_REASON is not None, reason=f"PIL tools missing: {PIL_REASON}")
 def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
-    out = tmp_path / "c"
-    export_c(design, out)
-    tools = pil.find_tools()
-    pil.build(out, tools, duration_s=6, print_every=10)
-    result = pil.analyse(out, pil.run_qemu(out, tools), pil.run_host(out), tools)
+    result = pil_against_host(design, tmp_path / "c", duration_s=6)
     assert result.comparison.within_tolerance and result.pil.summary["samples"] == 601
 
 

@@ -86,8 +86,9 @@ def test_flat_maps_match_sympy(vx, vy, ax, ay, r, d, chart):
 @settings(max_examples=100, deadline=None)
 @given(v=accels, om=accels, r=lengths, d=lengths)
 def test_wheel_map_roundtrip(v, om, r, d):
-    wheels = LOOP.actuator_commands([v, om], [r, d, 6.67])
-    back = np.array(LOOP.actuator_map(wheels, [r, d, 6.67])).ravel()
+    pose = [0.0, 0.0, 0.0]  # the differential drive's model does not read the state
+    wheels = LOOP.actuator_commands(pose, [v, om], [r, d, 6.67])
+    back = np.array(LOOP.actuator_map(pose, wheels, [r, d, 6.67])).ravel()
     assert_allclose(back, [v, om], rtol=RTOL, atol=1e-12)
 
 

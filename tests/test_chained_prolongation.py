@@ -7,19 +7,18 @@ loop) and the ARM build in QEMU (processor in the loop).
 """
 
 import dataclasses
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
-from plants import user_folder
+from export_helpers import pil_against_host
+from plants import cli_json, user_folder
 
 from flatdesign.cli import main
 from flatdesign.errors import PlantDescriptionError
 from flatdesign.export import pil
-from flatdesign.export.c_export import export_c
 from flatdesign.export.c_runtime import CController
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.metrics import simulation_metrics
@@ -68,13 +67,8 @@ def run(design):
     return simulate(design)
 
 
-def _cli_json(capsys, *argv):
-    assert main([*argv, "--json"]) == 0
-    return json.loads(capsys.readouterr().out)
-
-
 def test_the_chain_derives_and_proves(folder, capsys):
-    out = _cli_json(capsys, "derive", "--plant-file", str(folder / PLANT.name))
+    out = cli_json(capsys, "derive", "--plant-file", str(folder / PLANT.name))
     assert out["plant"] == "jerk_unicycle" and all(out["verified"].values())
     assert out["relative_degrees"] == [3, 3]
 
@@ -88,7 +82,7 @@ def test_only_the_states_that_carry_a_plant_input_are_bounded_by_the_actuators(d
 
 
 def test_the_chain_is_certified_and_settles_within_its_limits(folder, run, capsys):
-    out = _cli_json(capsys, "check", "--design", str(folder / "jerk.toml"))
+    out = cli_json(capsys, "check", "--design", str(folder / "jerk.toml"))
     assert out["certified"] and out["continuous"]["criterion1"] and out["continuous"]["criterion2"]
     m = simulation_metrics(run)
     assert m["settled"] and m["actuator_limit_respected"]
@@ -110,9 +104,9 @@ def test_the_exported_c_reproduces_the_simulator(design, run):
 
 def test_the_sweep_kernel_bound_and_plan_take_the_chain(folder, run, capsys, tmp_path):
     design_file = str(folder / "jerk.toml")
-    sweep = _cli_json(capsys, "sweep", "--design", design_file, "--runs", "8", "--workers", "1")
+    sweep = cli_json(capsys, "sweep", "--design", design_file, "--runs", "8", "--workers", "1")
     assert sweep["runs"] == 8 and sweep["failed_to_settle"] == 0 and sweep["diverged"] == 0
-    bound = _cli_json(capsys, "bound", "--design", design_file, "--intervals", "20")
+    bound = cli_json(capsys, "bound", "--design", design_file, "--intervals", "20")
     assert bound["converged"] and 0 < bound["min_time_s"] < simulation_metrics(run)["settling_time_s"]
     assert main(["plan", "--design", design_file]) == 0
     printed = capsys.readouterr().out
@@ -129,11 +123,7 @@ PIL_REASON = pil.missing_tools()
 
 @pytest.mark.skipif(PIL_REASON is not None, reason=f"PIL tools missing: {PIL_REASON}")
 def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
-    out = tmp_path / "c"
-    export_c(design, out)
-    tools = pil.find_tools()
-    pil.build(out, tools, duration_s=10, print_every=10)
-    result = pil.analyse(out, pil.run_qemu(out, tools), pil.run_host(out), tools)
+    result = pil_against_host(design, tmp_path / "c", duration_s=10)
     assert result.comparison.within_tolerance and result.comparison.tolerance_m == pil.DOUBLE_POSITION_TOL_M
     assert result.pil.summary["samples"] == 1001
 

@@ -182,7 +182,7 @@ def _expected_speed_update(cfg, state, pose, accel):
     u = float(state[0])
     assert abs(u) >= cfg.guard_floor  # no zero-speed guard in this test: rho is evaluated at u itself
     a_t, omega = np.array(loop.feedback(pose, [u], accel, cfg.params)).ravel()
-    cmd = np.array(loop.actuator_commands([u, omega], cfg.params)).ravel()
+    cmd = np.array(loop.actuator_commands(pose, [u, omega], cfg.params)).ravel()
     scale = min(1.0, 6.67 / np.max(np.abs(cmd)))
     v_max = 0.033 * 6.67
     applied = 0.033 * (scale * cmd).sum() / 2  # the speed of the applied wheels

@@ -14,7 +14,7 @@ import shutil
 import numpy as np
 import pytest
 import sympy as sp
-from plants import FOLDER, hover_design, user_folder
+from plants import FOLDER, cli_json, hover_design, user_folder
 
 from flatdesign.cli import main
 from flatdesign.control.actuator_ranges import ActuatorRanges
@@ -67,11 +67,6 @@ def run(design):
 @pytest.fixture(scope="module")
 def tight_run(tight):
     return simulate(tight)
-
-
-def _cli_json(capsys, *argv, code=0):
-    assert main([*argv, "--json"]) == code
-    return json.loads(capsys.readouterr().out)
 
 
 def _hover():
@@ -176,7 +171,7 @@ def test_simulate_prints_each_monitored_limit_and_a_note(folder, tight_run, caps
 
 def test_simulate_json_and_save_carry_the_monitored_limits(folder, tight_run, tmp_path, capsys):
     saved = tmp_path / "run.csv"
-    out = _cli_json(capsys, "simulate", "--design", str(folder / "tight.toml"), "--save", str(saved))
+    out = cli_json(capsys, "simulate", "--design", str(folder / "tight.toml"), "--save", str(saved))
     assert out["limits_respected"] is False and out["actuator_limit_respected"] is False
     assert [m["name"] for m in out["monitored_limits"]] == ["v_y", "F_x**2 + F_y**2"]
     assert out["monitored_limits"][0]["unit"] == "m/s"
@@ -202,7 +197,7 @@ def test_a_reference_that_leaves_a_monitored_limit_is_refused(folder, capsys):
 
 
 def test_the_feasibility_summary_gives_each_monitored_feedforward(folder, capsys):
-    out = _cli_json(capsys, "simulate", "--design", str(folder / "hover.toml"))
+    out = cli_json(capsys, "simulate", "--design", str(folder / "hover.toml"))
     v_y, force = out["feasibility"]["monitored_limits"]
     assert v_y["min"] == pytest.approx(-0.5, abs=1e-6) and v_y["max"] == pytest.approx(0.5, abs=1e-6)
     assert force["max"] < FRAME**2 and out["feasibility"]["feasible"]
@@ -228,11 +223,11 @@ def test_a_plant_without_monitored_limits_keeps_its_kernel_fields():
 
 
 def test_the_sweep_counts_the_runs_that_leave_each_limit(folder, capsys):
-    out = _cli_json(capsys, "sweep", "--design", str(folder / "tight.toml"), "--runs", "6", "--workers", "1",
+    out = cli_json(capsys, "sweep", "--design", str(folder / "tight.toml"), "--runs", "6", "--workers", "1",
                     "--duration", "6")
     assert out["monitored_limit_violations"] == {"v_y": 6, "F_x**2 + F_y**2": 0}
     assert out["limit_violations"] == out["actuator_limit_violations"] == 6
-    within = _cli_json(capsys, "sweep", "--design", str(folder / "hover.toml"), "--runs", "6", "--workers", "1",
+    within = cli_json(capsys, "sweep", "--design", str(folder / "hover.toml"), "--runs", "6", "--workers", "1",
                        "--duration", "6")
     assert within["monitored_limit_violations"] == {"v_y": 0, "F_x**2 + F_y**2": 0}
     assert within["limit_violations"] == 0
@@ -270,7 +265,7 @@ def test_bound_keeps_the_descent_within_its_limit(folder, design):
 
 def test_plan_keeps_each_monitored_limit_within_its_margin(folder, capsys):
     path = _design(folder, 0.6, "descent06")
-    plan = _cli_json(capsys, "plan", "--design", str(path))
+    plan = cli_json(capsys, "plan", "--design", str(path))
     assert plan["peak_actuator"] == "v_y" and plan["peak_fraction"] <= 0.8 * (1 + 1e-6)
     from flatdesign.simulation.planning import plan as plan_of
     result = plan_of(load_design(path))

@@ -50,6 +50,26 @@ def test_a_right_chart_that_needs_its_radicand_factored_is_proved(roundtrip):
     assert proofs.proving_strategy(lhs, D1**3 + D1) == "radicands factored"
 
 
+def test_an_injective_function_is_stripped_from_both_sides():
+    x = sp.Symbol("x", real=True)
+    # atan(a) = atan(b) exactly where a = b: -atan((1 - x^2) / (x - 1)) = atan(x + 1)
+    assert proofs.proving_strategy(-sp.atan((1 - x**2) / (x - 1)), sp.atan(x + 1)) == "injective function stripped"
+    assert proofs.proving_strategy(sp.asinh(x * (x + 1)), sp.asinh(x**2 + x)) in ("as written", "normal form",
+                                                                                 "injective function stripped")
+    # not a proof of a false identity: the arguments differ
+    assert proofs.proving_strategy(sp.atan(x + 1), sp.atan(x)) is None
+    assert proofs.decide(sp.atan(x + 1), sp.atan(x)).status == proofs.REFUTED
+
+
+def test_a_root_of_sines_and_cosines_is_proved_trigonometry_first():
+    """A trailer's flat map: (v^2 sin^2 + v^2 cos^2)^(3/2) is v^3 once the trigonometry is simplified first."""
+    v, t = sp.Symbol("v", positive=True), sp.Symbol("t", real=True)
+    lhs = v**3 / (v**2 * sp.sin(t) ** 2 + v**2 * sp.cos(t) ** 2) ** sp.Rational(3, 2)
+    assert proofs.proving_strategy(lhs, 1) is not None
+    from flatdesign.symbolic.identities import _trigonometry_first
+    assert _trigonometry_first(lhs, 1) and not _trigonometry_first(lhs, 2)
+
+
 def test_an_unproved_identity_is_named_with_its_chart_check_and_component(roundtrip):
     proof = roundtrip["half_angle"]
     assert proof.status == proofs.NOT_PROVED and proof.counterexample is None

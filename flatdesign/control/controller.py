@@ -477,14 +477,17 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
     # 3. Inner loop; the plant inputs use the actual (unguarded) prolongation states.
     w = loop.feedback(x_g, zeta_g, command, params)
     u = loop.plant_input_function(zeta, w)
-    act_cmd = loop.actuator_commands(u, params)
+    act_cmd = loop.actuator_commands(x, u, params)
 
     # 4. Saturation.
     act, _, saturated = saturate(act_cmd, config.ranges, loop.plant.saturation)
 
     # 5. Anti-windup: a carried input follows the applied one, within what the actuators deliver.
-    u_applied = loop.actuator_map(act, params)
+    u_applied = loop.actuator_map(x, act, params)
     zeta_dot = loop.prolongation_rates(x, zeta, w)
+    # a state-dependent actuator model delivers what it can at the measured state
+    carried_ranges = (loop.carried_range_expressions(x, params) if loop.state_dependent_actuators
+                      else config.carried_ranges)
     index = {s: j for j, s in enumerate(loop.plant_inputs)}
     parts = []
     for i, s in enumerate(loop.prolongation_states):
@@ -492,7 +495,7 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
         if carried is None:
             parts.append(zeta[i] + Ts * zeta_dot[i])
         else:
-            low, high = config.carried_ranges[s]
+            low, high = carried_ranges[s]
             parts.append(ca.fmin(ca.fmax(u_applied[index[carried]] + Ts * zeta_dot[i], low), high))
     zeta_next = ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
@@ -610,7 +613,7 @@ def command_authority(config: ControllerConfig, ref_jet, directions: int = 8, it
     def feasible(alpha):
         with np.errstate(all="ignore"):
             w = feedback(X.T, Z.T, (V0 + alpha[:, None] * Dv).T, params)
-            act = np.array(commands(inputs(Z.T, w), params))
+            act = np.array(commands(X.T, inputs(Z.T, w), params))
             zeta_next = Z.T + Ts * np.array(rates(X.T, Z.T, w))
         ok = np.all(ranges.within(act.T), axis=1)
         if len(carried):

@@ -218,17 +218,27 @@ class InnerLoop:
 
     @cached_property
     def actuator_commands(self) -> ca.Function:
-        """``(u, params) -> act``: the inverse of the actuator model (identity without one)."""
+        """``(x, u, params) -> act``: the inverse of the actuator model at the plant state (identity without one).
+
+        A state-dependent actuator model (a tractor's speed ``v = v1 / cos(psi)`` behind a towed axle) is
+        evaluated at ``x``; for the others ``x`` is not read.
+        """
         D = self.derivation
         exprs = ([D.actuator_inverse[a] for a in self.actuators] if D.actuator_inverse else list(self.plant_inputs))
-        return make_function("fd_actuator_commands", self._inputs("u", "params"), [("act", exprs)])
+        return make_function("fd_actuator_commands", self._inputs("x", "u", "params"), [("act", exprs)])
 
     @cached_property
     def actuator_map(self) -> ca.Function:
-        """``(act, params) -> u``: the actuator model (identity without one)."""
+        """``(x, act, params) -> u``: the actuator model at the plant state (identity without one)."""
         act = self.plant.actuators
         exprs = [act.plant_inputs[u] for u in self.plant_inputs] if act is not None else list(self.actuators)
-        return make_function("fd_actuator_map", self._inputs("act", "params"), [("u", exprs)])
+        return make_function("fd_actuator_map", self._inputs("x", "act", "params"), [("u", exprs)])
+
+    @cached_property
+    def state_dependent_actuators(self) -> bool:
+        """Whether the actuator model depends on the plant state (then so do the carried inputs' ranges)."""
+        act = self.plant.actuators
+        return act is not None and any(e.free_symbols & set(self.plant_states) for e in act.plant_inputs.values())
 
     @cached_property
     def actuated_dynamics(self) -> ca.Function:
@@ -390,20 +400,44 @@ class InnerLoop:
         low, high = self.limit_function(self.parameter_vector(params))
         return ActuatorRanges(tuple(np.array(low).reshape(-1)), tuple(np.array(high).reshape(-1)))
 
-    def carried_input_ranges(self, params) -> dict:
+    def carried_input_ranges(self, params, x=None) -> dict:
         """Prolongation state -> ``(low, high)`` of the plant input it carries within the actuator ranges.
 
         The least and the largest ``actuator_map_j`` over the corners of the
         box of actuator ranges: exact for the linear actuator models of the
-        built-in plants (and for any map monotone in each actuator).
+        built-in plants (and for any map monotone in each actuator). A
+        state-dependent actuator model is evaluated at the plant state ``x``
+        (default zero: for a trailer's ``v1 = v cos(psi)`` the widest range);
+        the controller step clamps with :meth:`carried_range_expressions` at
+        the measured state instead.
         """
         p = self.parameter_vector(params)
+        x = np.zeros(len(self.plant_states)) if x is None else np.asarray(x, dtype=float).reshape(-1)
         ranges = self.ranges(p)
         index = {u: j for j, u in enumerate(self.plant_inputs)}
         corners = np.array(list(itertools.product(*zip(ranges.low, ranges.high))))
-        values = np.array(self.actuator_map.map(len(corners))(corners.T, np.tile(p[:, None], len(corners))))
+        n = len(corners)
+        values = np.array(self.actuator_map.map(n)(np.tile(x[:, None], n), corners.T, np.tile(p[:, None], n)))
         return {s: (float(values[index[u]].min()), float(values[index[u]].max()))
                 for s, u in self.carried_inputs.items()}
+
+    def carried_range_expressions(self, x, params) -> dict:
+        """:meth:`carried_input_ranges` at a symbolic plant state ``x`` (CasADi): ``s -> (low, high)``.
+
+        The least and largest of ``actuator_map_j`` over the corners of the actuator box, at ``x``.
+        """
+        ranges = self.ranges(np.array(params, dtype=float).reshape(-1))
+        index = {u: j for j, u in enumerate(self.plant_inputs)}
+        values = [self.actuator_map(x, ca.DM(list(corner)), params)
+                  for corner in itertools.product(*zip(ranges.low, ranges.high))]
+        out = {}
+        for s, u in self.carried_inputs.items():
+            column = [v[index[u]] for v in values]
+            low, high = column[0], column[0]
+            for c in column[1:]:
+                low, high = ca.fmin(low, c), ca.fmax(high, c)
+            out[s] = (low, high)
+        return out
 
     def carried_input_bounds(self, params) -> dict:
         """Prolongation state -> the largest ``|u_j|`` of the plant input it carries (of :meth:`carried_input_ranges`)."""

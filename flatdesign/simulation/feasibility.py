@@ -442,7 +442,7 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign):
             w = loop.feedback.map(n)(xg.T, zg.T, jet[fix, m * r:].T, P)
             u = loop.plant_input_function.map(n)(zeta[fix].T, w)
             act = act.copy()
-            act[fix] = np.array(loop.actuator_commands.map(n)(u, P)).T.reshape(n, -1)
+            act[fix] = np.array(loop.actuator_commands.map(n)(x[fix].T, u, P)).T.reshape(n, -1)
     return act, singular, _monitored(loop, ff, act, params)
 
 

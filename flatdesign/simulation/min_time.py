@@ -148,7 +148,7 @@ class _Problem:
                                      f"actuators of the plant directly)")
         x, a = ca.SX.sym("x", len(loop.plant_states)), ca.SX.sym("act", len(loop.actuators))
         p = ca.DM(self.params)
-        u = loop.actuator_map(a, p)
+        u = loop.actuator_map(x, a, p)
         index = {s: j for j, s in enumerate(loop.plant_inputs)}
         zeta = ca.vertcat(*[u[index[loop.carried_inputs[s]]] if s in carried else ca.SX(0)
                             for s in loop.prolongation_states]) if loop.prolongation_states else ca.SX(0, 1)
@@ -173,7 +173,7 @@ class _Problem:
                 ineqs.append(ca.cos(x_end[i] - X[i]))
             else:
                 eqs.append(x_end[i] - X[i])
-        u_end = self.loop.actuator_map(act_end, ca.DM(self.params))
+        u_end = self.loop.actuator_map(x_end, act_end, ca.DM(self.params))
         for i, j in self.carried:
             eqs.append(u_end[j] - Z[i])
         return ca.vertcat(*eqs), ca.vertcat(*ineqs) if ineqs else None

@@ -499,7 +499,7 @@ def _continuous_rhs(design):
     e_jet = loop.flat_coordinates(x, zeta, params) - ref[0:m * r]
     command, xi_dot = outer_loop_command(outer, xi, e_jet, ref[m * r:], dist, m, r)
     w = loop.feedback(x, zeta, command, params)
-    act = loop.actuator_commands(loop.plant_input_function(zeta, w), params)
+    act = loop.actuator_commands(x, loop.plant_input_function(zeta, w), params)
     x_dot = loop.actuated_dynamics(x, act, params)
     X_dot = ca.vertcat(x_dot, loop.prolongation_rates(x, zeta, w), *xi_dot)
     return ca.Function("fd_continuous_loop", [X, ref, dist, params], [X_dot, act, command],

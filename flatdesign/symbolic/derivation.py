@@ -166,6 +166,18 @@ def _simplify(expr):
     return sp.simplify(sp.trigsimp(expr))
 
 
+def _actuator_flat_map(inverse, plant_inputs, states):
+    """An actuator input as a function of the flat output's jet, from the actuator inverse.
+
+    A state-dependent actuator model (a trailer's ``v1 = v cos(psi)``) takes the chart's states too, so
+    that no state is left. ``simplify`` of that took minutes for a towed trailer's steering and gave a larger
+    expression, so it is only brought over one denominator; the proofs decide the identities either way.
+    """
+    if not inverse.free_symbols & set(states):
+        return sp.simplify(inverse.subs(plant_inputs))
+    return sp.together(inverse.subs({**plant_inputs, **states}, simultaneous=True))
+
+
 def derive(plant: FlatPlant, command_names=None) -> Derivation:
     """Run the whole pipeline on ``plant``.
 
@@ -270,6 +282,13 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
             raise PlantDescriptionError(
                 f"Actuators: expected one solution for the actuator inputs, got {len(solutions)}")
         actuator_inverse = {k: sp.simplify(v) for k, v in solutions[0].items()}
+        allowed = set(plant.inputs) | set(plant.state) | set(plant.parameters)
+        for k, v in actuator_inverse.items():
+            stray = v.free_symbols - allowed
+            if stray:  # e.g. an underdetermined model: an actuator left free
+                raise PlantDescriptionError(
+                    f"Actuators: expected each actuator input as a function of the plant inputs and states, got "
+                    f"{k} = {v}, which depends on {sorted(map(str, stray))}")
         plant_input_values = _plant_inputs_in_prolonged_terms(plant, system, feedback)
         actuator_feedback = {k: _simplify(v.subs(plant_input_values)) for k, v in actuator_inverse.items()}
 
@@ -320,7 +339,8 @@ def _chart_maps(plant, system, chart, degrees, feedback, command, actuator_inver
     inputs = {w: sp.simplify(expr.subs(state).subs(command_values)) for w, expr in feedback.items()}
     originals = _plant_inputs_in_prolonged_terms(plant, system, feedback)
     plant_inputs = {u: sp.simplify(sp.sympify(v).subs(state).subs(command_values)) for u, v in originals.items()}
-    actuators = {k: sp.simplify(v.subs(plant_inputs)) for k, v in actuator_inverse.items()}
+    states = {s: e for s, e in state.items() if s != e}
+    actuators = {k: _actuator_flat_map(v, plant_inputs, states) for k, v in actuator_inverse.items()}
     return ChartMaps(chart.name, dict(chart.signs), tuple(jet), state, inputs, plant_inputs, actuators,
                      dict(chart.intervals))
 

@@ -65,17 +65,52 @@ def _reduces_to_zero(expr) -> bool:
     return False
 
 
+#: Functions with a left inverse wherever they are defined (``tan(atan(z)) = z``, ``sinh(asinh(z)) = z``,
+#: complex ``z`` too), so ``f(a) = f(b)`` holds exactly where ``a = b`` does. Both are odd: ``-f(a) = f(-a)``.
+_INJECTIVE = (sp.atan, sp.asinh)
+
+
+def _injective_arguments(lhs, rhs):
+    """``(a, b)`` when ``lhs = f(a)`` and ``rhs = f(b)`` for one of :data:`_INJECTIVE` (signs taken inside), else None."""
+
+    def outer(e):
+        sign = 1
+        if e.is_Mul and len(e.args) == 2 and e.args[0] == -1:
+            sign, e = -1, e.args[1]
+        return (e.func, sign * e.args[0]) if isinstance(e, _INJECTIVE) else None
+
+    a, b = outer(lhs), outer(rhs)
+    return (a[1], b[1]) if a is not None and b is not None and a[0] == b[0] else None
+
+
+def _same_arguments(lhs, rhs) -> bool:
+    """``f(a) = f(b)`` of one injective ``f`` (a steering angle ``atan(...)`` on both sides): ``a = b`` decides it."""
+    args = _injective_arguments(lhs, rhs)
+    # the arguments' own cheapest route first: a flat map's sin^2 + cos^2 under a root
+    return args is not None and (_trigonometry_first(*args) or any(reduces(*args) for _, reduces in PROOF_STRATEGIES[1:]))
+
+
+def _trigonometry_first(lhs, rhs) -> bool:
+    """``trigsimp``, then the radicands factored, then ``cancel``: ``(v^2 sin^2 + v^2 cos^2)^(3/2)`` is ``v^3``."""
+    return sp.cancel(_factor_radicands(sp.trigsimp(lhs - rhs))) == 0
+
+
 #: The strategies :func:`decide` tries, cheapest first; the first that reduces the identity to
 #: exactly zero proves it. Each rewriting is an equivalence (no ``force=True``, no branch chosen),
 #: so a zero is a proof. "each side" simplifies the two sides apart before subtracting (SymPy's
 #: heuristics can reach one normal form from each side and miss it from their difference);
 #: "radicands factored" also factors under every root, so ``sqrt(t**4 + 2 t**2 + 1)`` is
-#: ``t**2 + 1``.
+#: ``t**2 + 1``; "injective function stripped" decides ``atan(a) = atan(b)`` by ``a = b`` (a steering
+#: angle from a trailer's flat output); "trigonometry first" simplifies the trigonometry before the
+#: roots, so that ``(v^2 sin^2 + v^2 cos^2)^(3/2)`` becomes ``v^3``.
 PROOF_STRATEGIES = (
+    # first: where it applies its arguments are far smaller than the two sides (a steering angle's atan)
+    ("injective function stripped", lambda lhs, rhs: _same_arguments(lhs, rhs)),
     ("normal form", lambda lhs, rhs: _reduces_to_zero(lhs - rhs)),
     ("each side", lambda lhs, rhs: _reduces_to_zero(sp.simplify(lhs) - sp.simplify(rhs))),
     ("radicands factored", lambda lhs, rhs: _reduces_to_zero(_factor_radicands(sp.simplify(lhs))
                                                              - _factor_radicands(sp.simplify(rhs)))),
+    ("trigonometry first", _trigonometry_first),
 )
 
 
@@ -90,6 +125,8 @@ def proving_strategy(lhs, rhs) -> str | None:
     'normal form'
     >>> proving_strategy(x * sp.sqrt(x**4 + 2 * x**2 + 1), x**3 + x)
     'radicands factored'
+    >>> proving_strategy(-sp.atan((1 - x**2) / (x - 1)), sp.atan(x + 1))
+    'injective function stripped'
     >>> proving_strategy(sp.sin(x), 1) is None
     True
     """

@@ -484,6 +484,19 @@ class FlatPlant:
                 raise PlantDescriptionError(
                     f"FlatPlant.actuators.plant_inputs: expected one expression for each input {inputs}, "
                     f"got keys {tuple(self.actuators.plant_inputs)}")
+            # the plant state may enter (a trailer's v1 = v cos(psi)); the prolongation states may not: the
+            # actuators drive the plant itself
+            allowed = {*self.actuators.inputs, *state, *params}
+            for key, expr in self.actuators.plant_inputs.items():
+                stray = expr.free_symbols - allowed
+                if stray:
+                    raise PlantDescriptionError(
+                        f"FlatPlant.actuators.plant_inputs[{key}] = {expr} uses {sorted(map(str, stray))}, which "
+                        f"are neither actuator inputs, plant states nor parameters")
+                if not expr.free_symbols & set(self.actuators.inputs):
+                    raise PlantDescriptionError(
+                        f"FlatPlant.actuators.plant_inputs[{key}] = {expr}: expected an expression of the actuator "
+                        f"inputs {self.actuators.inputs}")
         for k, chart in enumerate(self.charts):
             if not isinstance(chart, FlatChart):
                 raise PlantTypeError(f"FlatPlant.charts[{k}]: expected a FlatChart, got {describe(chart)}")
@@ -820,8 +833,13 @@ class PlantModel:
                      for a in (self.plant.actuator_inputs if actuators is None else actuators))
 
     def monitored_units(self) -> tuple:
-        """The unit of each monitored limit (``FlatPlant.limits``), by the rule of :meth:`actuator_units`."""
-        return tuple(self._unit_of_range(m.low, m.high) for m in self.plant.monitored_limits)
+        """The unit of each monitored limit (``FlatPlant.limits``), by the rule of :meth:`actuator_units`.
+
+        A limit on an angle state with numbers for bounds (a hitch angle within ``+-pi/2``) is in rad.
+        """
+        angles = set(self.plant.angles)
+        return tuple(self._unit_of_range(m.low, m.high) or ("rad" if m.expression in angles else "")
+                     for m in self.plant.monitored_limits)
 
     def _unit_of_range(self, low, high) -> str:
         by_symbol = {p.symbol: p.unit for p in self.parameters}

@@ -405,6 +405,8 @@ def _model_b_point(D: Derivation, chart, values):
                 break
         else:
             return None
+    # a state-dependent actuator model (v1 = v cos(psi)) reads the state at the same point of the chart
+    act_values = {k: sp.sympify(v).subs(others) for k, v in act_values.items()}
     return act_values, others
 
 
@@ -511,7 +513,7 @@ def _actuator_roundtrip(D, chart, values, jet_values, tally, where) -> bool:
                                                           "rhs": "(the check was not run)"}))
         return False
     act_values, others = point
-    plant_inputs = {u0: plant.actuators.plant_inputs[u0].subs(act_values) for u0 in plant.inputs}
+    plant_inputs = {u0: plant.actuators.plant_inputs[u0].subs(act_values).subs(others) for u0 in plant.inputs}
     traj = {k: v.subs({**others, **plant_inputs}) for k, v in jet_values.items()}
     domain = {**{a: v for a, v in act_values.items() if v != a}, **others}
     return tally.all((f"{label}, {a}", chart.actuators[a].subs(traj), act_values[a], domain)

@@ -1,9 +1,11 @@
 """Plants defined by the tests only: each one file with a ``MODEL``, as a user would write it."""
 
+import json
 import shutil
 from pathlib import Path
 
 from flatdesign import registry
+from flatdesign.cli import main
 
 FOLDER = Path(__file__).resolve().parent
 
@@ -52,3 +54,9 @@ sample_time = 0.01
 [initial]
 position = [1.0, 4.0]
 '''
+
+
+def cli_json(capsys, *argv, code=0):
+    """Run the CLI with ``--json``, check its exit status, and return what it printed."""
+    assert main([*argv, "--json"]) == code
+    return json.loads(capsys.readouterr().out)

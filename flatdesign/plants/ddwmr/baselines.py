@@ -131,7 +131,7 @@ def _saturate(v, omega, design):
     """``(wheels, scale, saturated, wheels_cmd)``."""
     loop = _loop(design)
     params = ca.DM(design.plant.vector)
-    cmd = loop.actuator_commands(ca.vertcat(v, omega), params)
+    cmd = loop.actuator_commands(ca.DM.zeros(len(loop.plant_states)), ca.vertcat(v, omega), params)  # state-free
     return (*saturate(cmd, loop.ranges(design.plant.vector), "scale"), cmd)
 
 
