@@ -336,3 +336,43 @@ def test_an_output_sampled_finely_where_the_timing_rests_is_still_a_valid_spline
     ref = reference_from_table(res.table)
     assert len(ref.points) < MAX_POINTS and ref.times[-1] == res.total_time_s
     assert res.max_deviation <= 1e-9  # what was left out is where the plan barely moves
+
+
+SNAP_DESIGN = '''name = "snap"
+description = "a snap-driven mass along waypoints"
+duration = 20.0
+[plant]
+file = "snap_mass.py"
+snap_max = 20.0
+[reference]
+type = "waypoints"
+points = [[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]]
+total_time = 8.0
+[controller]
+type = "poles"
+pole = 2.0
+sample_time = 0.01
+[initial]
+position = [0.0, 0.0]
+'''
+
+
+@pytest.fixture(scope="module")
+def snap_folder(tmp_path_factory):
+    from plants import user_folder
+    yield from user_folder(tmp_path_factory, "snap_mass.py", "snap.toml", SNAP_DESIGN)
+
+
+def test_the_printed_spline_has_the_degree_a_relative_degree_4_plant_needs(snap_folder, capsys):
+    """r = 4 needs C^5 of the reference: degree 7, above the default 5; simulate takes the table as printed."""
+    assert main(["plan", "--design", str(snap_folder / "snap.toml")]) == 0
+    printed = capsys.readouterr().out
+    table = tomllib.loads(printed)["reference"]
+    assert table["degree"] == 7
+    design = SNAP_DESIGN[:SNAP_DESIGN.index("[reference]")] + "\n".join(
+        line for line in printed.splitlines() if not line.startswith("#")) + "\n" + \
+        SNAP_DESIGN[SNAP_DESIGN.index("[controller]"):]
+    (snap_folder / "planned.toml").write_text(design)
+    assert main(["simulate", "--design", str(snap_folder / "planned.toml"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["settled"] and out["limits_respected"]

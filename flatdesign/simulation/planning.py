@@ -60,6 +60,7 @@ from flatdesign.simulation.design_file import dump_table
 from flatdesign.simulation.feasibility import reference_feasibility
 from flatdesign.simulation.references import MAX_POINTS, PERIOD_RANGE, SAME_POINT_RTOL, Spline
 from flatdesign.simulation.references.piecewise import compose_jets
+from flatdesign.simulation.references.splines import degree_for
 from flatdesign.validation import check_int, check_real
 
 __all__ = ["PlanResult", "plan", "check_margin", "reference_toml", "DEFAULT_MARGIN", "DEFAULT_INTERVALS",
@@ -75,8 +76,6 @@ COLLOCATION_PER_INTERVAL = 6
 #: waypoints at 32 (4.7e6) had not finished after 300 s.
 #: About 430 waypoints or spline points, or 600 composite segments, at the default 32 intervals.
 MAX_WORK = 3_000_000
-#: Output spline degree (``C^4``: enough for every built-in plant).
-OUTPUT_DEGREE = 5
 #: The output spline is refined until it stays this close to the planned path (fraction of the path's extent).
 FIT_RTOL = 1e-4
 #: Most points of an output spline refined automatically: export-c takes a C reference of at most
@@ -494,7 +493,7 @@ def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status,
     extent = max(float(np.max(np.ptp(y_fine, axis=0))), 1e-12)
     n = points if points is not None else min(max(2 * L + 1, 16), MAX_AUTO_OUTPUT_POINTS)
     while True:
-        table, spline = _output(ref, timing, c, T, n, path.periodic)
+        table, spline = _output(ref, timing, c, T, n, path.periodic, degree_for(loop.order + 1))
         deviation = float(np.max(np.linalg.norm(spline.jet(tau * T, 0)[:, 0, :] - y_fine, axis=1)))
         if points is not None or deviation <= FIT_RTOL * extent or n >= MAX_AUTO_OUTPUT_POINTS:
             break
@@ -509,8 +508,12 @@ def _result(design, loop, ref, timing, c, T, path, margin, fine, params, status,
                       tuple(float(x) for x in direction), tau * T, s_jets[0], np.array(c), note)
 
 
-def _output(ref, timing, c, T, n, periodic):
-    """The planned ``y`` sampled at ``n`` times (closing point included if periodic) as a ``spline`` table."""
+def _output(ref, timing, c, T, n, periodic, degree):
+    """The planned ``y`` sampled at ``n`` times (closing point included if periodic) as a ``spline`` table.
+
+    ``degree``: the least the plant needs (:func:`~flatdesign.simulation.references.splines.degree_for`), so
+    that ``simulate`` takes the table as printed.
+    """
     tau = np.linspace(0.0, 1.0, n)
     y = _y_jet(ref, _time_jets(timing.matrices(tau, 0), c, T), 0)[:, 0, :]
     if periodic:
@@ -519,8 +522,8 @@ def _output(ref, timing, c, T, n, periodic):
     y, tau = y[keep], tau[keep]
     times = [float(x) for x in tau * T]
     table = {"type": "spline", "points": [[float(v) for v in row] for row in y], "times": times,
-             "periodic": bool(periodic), "degree": OUTPUT_DEGREE}
-    return table, Spline(points=table["points"], times=times, periodic=periodic, degree=OUTPUT_DEGREE)
+             "periodic": bool(periodic), "degree": degree}
+    return table, Spline(points=table["points"], times=times, periodic=periodic, degree=degree)
 
 
 def _distinct(y, tol):

@@ -39,7 +39,7 @@ from flatdesign.simulation.references.piecewise import (
 )
 from flatdesign.validation import check_real, check_vector
 
-__all__ = ["Spline", "Waypoints", "SPLINE_DEGREES", "DEFAULT_DEGREE"]
+__all__ = ["Spline", "Waypoints", "SPLINE_DEGREES", "DEFAULT_DEGREE", "degree_for"]
 
 #: Spline degrees offered: odd, so that the knots sit at the data (or are averaged from them) symmetrically.
 SPLINE_DEGREES = (3, 5, 7, 9)
@@ -55,8 +55,14 @@ def _degree(name, value):
     return int(value)
 
 
-def _degree_for(order):
-    """The least odd degree >= max(DEFAULT_DEGREE, order + 1): ``C^(degree - 1)`` covers ``order``."""
+def degree_for(order):
+    """The least odd degree >= max(DEFAULT_DEGREE, order + 1): ``C^(degree - 1)`` covers ``order``.
+
+    A plant of relative degree ``r`` needs ``order = r + 1``: 5 up to ``r = 3``, 7 for ``r = 4``.
+
+    >>> degree_for(3), degree_for(5)
+    (5, 7)
+    """
     k = max(DEFAULT_DEGREE, order + 1)
     return k + 1 - k % 2
 
@@ -140,7 +146,7 @@ class Spline(PiecewiseReference):
 
 
 def _with_degree(ref, order):
-    need = _degree_for(order)
+    need = degree_for(order)
     if ref.degree is None:
         return replace(ref, degree=need)
     if ref.degree - 1 < order:
