@@ -312,13 +312,26 @@ def _summary_note(captured: str, caught) -> str | None:
     return f"suppressed {' and '.join(parts)}; set {DEBUG_ENV}=1 to see them"
 
 
+def _derivation_progress():
+    """On a terminal, the stages of a derivation that takes long (:mod:`flatdesign.symbolic.progress`)."""
+    try:
+        terminal = sys.stderr.isatty()
+    except (AttributeError, OSError, ValueError):
+        terminal = False
+    if not terminal:
+        return contextlib.nullcontext()
+    from flatdesign.symbolic.progress import TerminalProgress, reporting  # no SymPy: a small module
+    return reporting(TerminalProgress(sys.stderr))
+
+
 def _run_command(args) -> tuple:
     """``(exit status, error message or None)``; the message is printed once fd 2 is restored."""
     try:
         if getattr(args, "plant_file", None) is not None:
             from flatdesign import registry
             args.plant_model = registry.load_file(args.plant_file, "--plant-file")
-        return int(args._run(args)), None
+        with _derivation_progress():
+            return int(args._run(args)), None
     except FlatdesignError as exc:
         return EXIT_BAD_INPUT, str(exc)
     except RecursionError:

@@ -197,3 +197,41 @@ def test_car_flat_maps_rebuild_a_simulated_car(direction):
     assert_allclose(v_cmd, speed(ts), rtol=MAP_RTOL)
     assert_allclose(delta, steer(ts), atol=MAP_RTOL)
     assert_allclose(np.cos(theta), np.cos(sol.y[2]), atol=MAP_RTOL)
+
+
+def test_a_derivation_reports_its_stages_to_a_listener_only():
+    """What a terminal sees of a long derivation (flatdesign.symbolic.progress): every stage, in order."""
+    from plants import point_mass
+
+    from flatdesign.symbolic.derivation import derive
+    from flatdesign.symbolic.progress import reporting
+    from flatdesign.symbolic.proofs import verify
+    seen = []
+    with reporting(seen.append):
+        D = derive(point_mass.plant())
+        verify(D)
+    assert seen == ["plant point_mass: prolongations and relative degrees",
+                    "plant point_mass: decoupling matrix and the linearizing feedback rho",
+                    "plant point_mass: flat maps of 1 chart(s)",
+                    "plant point_mass: proof condition1", "plant point_mass: proof condition2",
+                    "plant point_mass: proof flat_output_roundtrip",
+                    "plant point_mass: proof flat_output_roundtrip, chart everywhere"]
+
+
+def test_the_cli_shows_the_stages_of_a_long_derivation_on_a_terminal_only(monkeypatch, capsys):
+    import io
+
+    from flatdesign import cli
+    from flatdesign.symbolic import progress
+    terminal = io.StringIO()
+    terminal.isatty = lambda: True
+    monkeypatch.setattr(progress, "QUIET_S", 0.0)
+    monkeypatch.setattr(progress.TerminalProgress.__init__, "__defaults__", (0.0, progress.time.monotonic))
+    monkeypatch.setattr(cli.sys, "stderr", terminal)
+    with cli._derivation_progress():
+        progress.stage("plant x: proof condition1")
+    assert terminal.getvalue().startswith("derive: plant x: proof condition1 (")
+    monkeypatch.setattr(cli.sys, "stderr", io.StringIO())  # a file or a pipe: nothing
+    with cli._derivation_progress():
+        progress.stage("plant x: proof condition1")
+    assert cli.sys.stderr.getvalue() == ""

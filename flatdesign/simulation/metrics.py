@@ -89,7 +89,7 @@ def tracking_metrics(t, error, actuators=None, saturated=None, actuator_limits=N
         ``|act_i| <= actuator_limits[i]``, or the actuators' ranges.
     tol : float, settling tolerance
     monitored : (N, k), optional, the monitored quantities at each sample
-    monitored_limits : ActuatorRanges, optional, their ranges (with names: ``(ranges, names)``)
+    monitored_limits : tuple, optional, ``(ranges, names)``: an ActuatorRanges of their ranges and their names
 
     Returns
     -------

@@ -31,6 +31,7 @@ from flatdesign.compile_cache import cached_result
 from flatdesign.errors import PlantDescriptionError
 from flatdesign.memo import Memo, pickled_state
 from flatdesign.symbolic.plant import FlatPlant, jet_symbol
+from flatdesign.symbolic.progress import stage
 
 
 @dataclass(frozen=True)
@@ -222,6 +223,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
     >>> D.relative_degrees, D.feedback
     ((2,), {F: a*m})
     """
+    stage(f"plant {plant.name}: prolongations and relative degrees")
     system = prolong(plant)
     chains, tops = [], []
     for component in plant.flat_output:
@@ -243,6 +245,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
 
     top = sp.Matrix(tops)
     w = sp.Matrix(system.inputs)
+    stage(f"plant {plant.name}: decoupling matrix and the linearizing feedback rho")
     M = top.jacobian(w)
     if any(sp.simplify(sp.diff(e, wi)) != 0 for e in M for wi in system.inputs):
         raise PlantDescriptionError("the flat output's highest derivatives are not affine in the inputs")
@@ -274,6 +277,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
 
     actuator_inverse, actuator_feedback, actuated = {}, {}, ()
     if plant.actuators is not None:
+        stage(f"plant {plant.name}: actuator inverse")
         act = plant.actuators
         actuated = tuple(sp.simplify(f.subs(act.plant_inputs)) for f in plant.dynamics)
         equations = [sp.Eq(u, act.plant_inputs[u]) for u in plant.inputs]
@@ -292,6 +296,7 @@ def derive(plant: FlatPlant, command_names=None) -> Derivation:
         plant_input_values = _plant_inputs_in_prolonged_terms(plant, system, feedback)
         actuator_feedback = {k: _simplify(v.subs(plant_input_values)) for k, v in actuator_inverse.items()}
 
+    stage(f"plant {plant.name}: flat maps of {len(plant.charts)} chart(s)")
     charts = tuple(_chart_maps(plant, system, chart, degrees, feedback, command, actuator_inverse)
                    for chart in plant.charts)
 

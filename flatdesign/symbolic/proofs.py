@@ -71,6 +71,7 @@ from flatdesign.symbolic.identities import (  # noqa: F401 - the deciding of one
     proving_strategy,
 )
 from flatdesign.symbolic.plant import jet_symbol
+from flatdesign.symbolic.progress import stage
 
 
 @dataclass(frozen=True)
@@ -451,6 +452,7 @@ def flat_output_roundtrip(D: Derivation) -> Proof:
     tally, per_chart = _Tally(), {}
     for chart in D.charts:
         where = f"chart {chart.name}"
+        stage(f"plant {plant.name}: proof flat_output_roundtrip, {where}")
         subs = chart_substitution(chart)
         # the chart's domain on a prolonged state is the domain of the plant quantity it carries
         plant_subs = {}
@@ -633,9 +635,10 @@ def verify(D: Derivation) -> dict:
     >>> {name: proof.status for name, proof in verify(D).items()}
     {'condition1': 'proved', 'condition2': 'proved', 'flat_output_roundtrip': 'proved'}
     """
-    proofs = (condition1(D), condition2(D), flat_output_roundtrip(D))
-    if D.plant.held_flow is not None:
-        proofs += (held_input_flow(D),)
+    proofs = []
+    for prove in (condition1, condition2, flat_output_roundtrip) + ((held_input_flow,) if D.plant.held_flow else ()):
+        stage(f"plant {D.plant.name}: proof {prove.__name__}")
+        proofs.append(prove(D))
     return {p.name: p for p in proofs}
 
 
