@@ -375,8 +375,10 @@ class FeasibilityReport:
         monitored = ""
         if self._monitored_peak is not None:
             frac, when, j, _ = self._monitored_peak
-            monitored = (f"; nearest monitored limit {self.monitored_names[j]} at {_digits(frac)} of the way from the "
-                         f"middle of its range {self.monitored_ranges.text(j, self.monitored_units[j])} to a bound "
+            bounds = self.monitored_ranges.text(j, self.monitored_units[j])
+            share = (f"of its limit {bounds}" if self.monitored_ranges.is_symmetric(j)
+                     else f"of the way from the middle of its range {bounds} to a bound")
+            monitored = (f"; nearest monitored limit {self.monitored_names[j]} at {_digits(frac)} {share} "
                          f"(t = {when:.4g} s)")
         return (f"feasibility: {state}: peak feedforward {peak} at t = {self.peak_time:.4g} s, "
                 f"{of}{monitored}; {len(self.singular_intervals)} singular interval(s){short}")
