@@ -117,3 +117,10 @@ PIL_REASON = missing_tools()
 def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
     result = pil_against_host(design, tmp_path / "c", duration_s=4)
     assert result.comparison.within_tolerance and result.pil.summary["samples"] == 401
+
+
+def test_plan_gives_the_vtol_a_degree_7_spline_within_its_limits(folder, capsys):
+    """Relative degree 4: the printed spline is of degree 7, its feedforward within 0.8 of every limit."""
+    plan = cli_json(capsys, "plan", "--design", str(folder / "vtol.toml"))
+    assert plan["reference"]["degree"] == 7 and plan["solver_status"] == "Solve_Succeeded"
+    assert plan["peak_fraction"] <= 0.8 and plan["faster_than_design"]

@@ -350,6 +350,7 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     fine = _FineGrid(timing, f_point, r, params, limits)
     target = 1.0 - margin
     factor, solve_time, iters = 1.0, 0.0, 0
+    tried = []  # (collocated bound factor, the peak it gave between the points)
     for _ in range(REFINEMENTS + 1):
         opti.set_value(shrink, factor)
         start = time.process_time()
@@ -364,7 +365,8 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
         peak = fine.peak(c_opt, T_opt)[0]
         if peak <= target:
             break
-        factor *= target / peak * (1.0 - PEAK_SLACK)  # the excess between the collocation points, taken off
+        tried.append((factor, peak))
+        factor = _tightened(tried, target)
         opti.set_initial(c, c_opt)
         opti.set_initial(T, T_opt)
     else:
@@ -377,6 +379,25 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
                              f"{T_opt:.4g} s; take a smaller margin")
     return _result(design, loop, ref, timing, c_opt, T_opt, path, margin, fine, params,
                    str(opti.stats().get("return_status", "")), solve_time, iters, L, points, note)
+
+
+def _tightened(tried, target):
+    """The next factor on the collocated bound, from the ``(factor, peak)`` pairs tried so far.
+
+    The first step takes the excess between the collocation points off proportionally; a
+    tightened bound lowers the peak between the points by only part of what it takes off the
+    points, so from the second step on the peak's response to the factor is read from the last
+    two tries (a secant), and the step is never smaller than the proportional one.
+    """
+    factor, peak = tried[-1]
+    aim = target * (1.0 - PEAK_SLACK)
+    step = factor * target / peak * (1.0 - PEAK_SLACK)  # the excess between the collocation points, taken off
+    if len(tried) >= 2:
+        (f0, p0), (f1, p1) = tried[-2:]
+        slope = (p1 - p0) / (f1 - f0) if f1 != f0 else 0.0
+        if slope > 0.0:
+            step = min(step, f1 + (aim - p1) / slope)
+    return step
 
 
 def _start_coefficients(timing, s0, s1, periodic):
