@@ -124,3 +124,15 @@ def test_plan_gives_the_vtol_a_degree_7_spline_within_its_limits(folder, capsys)
     plan = cli_json(capsys, "plan", "--design", str(folder / "vtol.toml"))
     assert plan["reference"]["degree"] == 7 and plan["solver_status"] == "Solve_Succeeded"
     assert plan["peak_fraction"] <= 0.8 and plan["faster_than_design"]
+
+
+def test_the_vtol_flies_waypoints_from_rest_to_rest_within_every_limit(folder):
+    """Unlike a wheeled robot, the VTOL's singularity is at zero thrust, not at rest: waypoints start and end there."""
+    waypoints = DESIGN.replace('type = "circle"\nradius = 1.0\nspeed = 0.5',
+                               'type = "waypoints"\npoints = [[0.0, 0.0], [1.0, 1.0], [2.0, 0.0], [3.0, 1.0]]\n'
+                               'speed = 0.5').replace("position = [1.2, 0.0]", "position = [0.0, 0.0]")
+    (folder / "waypoints.toml").write_text(waypoints)
+    run = simulate(load_design(folder / "waypoints.toml"))
+    m = simulation_metrics(run)
+    assert m["settled"] and m["limits_respected"] and m["max_error_m"] < 0.01
+    np.testing.assert_allclose(run.state[-1, :2], [3.0, 1.0], atol=0.01)

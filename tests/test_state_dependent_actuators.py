@@ -195,3 +195,15 @@ PIL_REASON = pil.missing_tools()
 def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
     result = pil_against_host(design, tmp_path / "c", duration_s=4)
     assert result.comparison.within_tolerance and result.pil.summary["samples"] == 401
+
+
+def test_the_trailer_follows_a_figure_eight_within_every_limit(folder):
+    """A 3 m lemniscate in 60 s: the steering the flat maps ask for is 0.46 of 0.6 rad, the hitch swings both ways."""
+    eight = DESIGN.replace('type = "circle"\nradius = 2.0\nspeed = 0.5', 'type = "lemniscate"\nsize = 3.0\nperiod = 60.0')
+    eight = eight.replace("duration = 15.0", "duration = 60.0").replace("pose = [2.2, 0.0, 1.5708]",
+                                                                         "pose = [0.2, -0.2, 0.785]")
+    (folder / "eight.toml").write_text(eight)
+    m = simulation_metrics(simulate(load_design(folder / "eight.toml")))
+    assert m["settled"] and m["limits_respected"]
+    hitch = m["monitored_limits"][0]
+    assert hitch["min"] < -0.5 and hitch["max"] > 0.5  # it turns both ways round the eight
