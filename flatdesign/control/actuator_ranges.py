@@ -98,6 +98,18 @@ class ActuatorRanges:
             raise ParameterError(f"act: expected a last axis of {self.size} actuators, got shape {a.shape}")
         return np.abs(a - self.centre) / self.half_width
 
+    def fraction_of_extremes(self, least, most) -> np.ndarray:
+        """The largest :meth:`fraction` of samples whose least and largest values per quantity are given.
+
+        ``|q - c| / h`` is largest at the least or the largest ``q``: the sweep kernel's running
+        extremes give the same number as the samples themselves, to the bit.
+
+        >>> ActuatorRanges((0.0,), (10.0,)).fraction_of_extremes([1.0], [6.0]).tolist()
+        [0.8]
+        """
+        c, h = self.centre, self.half_width
+        return np.maximum((np.asarray(most, dtype=float) - c) / h, (c - np.asarray(least, dtype=float)) / h)
+
     def signed_fraction(self, act) -> np.ndarray:
         """``(act - c) / h``: -1 on the lower bound, +1 on the upper (``act / L`` for a symmetric limit)."""
         return (np.asarray(act, dtype=float) - self.centre) / self.half_width

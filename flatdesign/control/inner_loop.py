@@ -310,10 +310,7 @@ class InnerLoop:
 
     def monitored_ranges(self, params) -> ActuatorRanges | None:
         """The monitored limits' ranges for a parameter vector (an :class:`ActuatorRanges` of them), or None."""
-        if not self.plant.monitored_limits:
-            return None
-        low, high = self.monitored_limit_function(self.parameter_vector(params))
-        return ActuatorRanges(tuple(np.array(low).reshape(-1)), tuple(np.array(high).reshape(-1)))
+        return self._ranges_of(self.monitored_limit_function, params) if self.plant.monitored_limits else None
 
     def monitored_values(self, x, zeta, act, params) -> np.ndarray:
         """Each monitored quantity at ``N`` samples: ``x (N, n_x)``, ``zeta (N, n_zeta)``, ``act (N, n_act)`` -> ``(N, k)``."""
@@ -397,7 +394,11 @@ class InnerLoop:
 
     def ranges(self, params) -> ActuatorRanges:
         """The actuators' ranges ``low_i <= act_i <= high_i`` for a parameter vector."""
-        low, high = self.limit_function(self.parameter_vector(params))
+        return self._ranges_of(self.limit_function, params)
+
+    def _ranges_of(self, function, params) -> ActuatorRanges:
+        """``function``'s ``(low, high)`` at a parameter vector, as ranges (the actuators' or the monitored ones)."""
+        low, high = function(self.parameter_vector(params))
         return ActuatorRanges(tuple(np.array(low).reshape(-1)), tuple(np.array(high).reshape(-1)))
 
     def carried_input_ranges(self, params, x=None) -> dict:

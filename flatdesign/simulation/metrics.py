@@ -179,9 +179,7 @@ def monitored_limit_metrics(t, values, limits) -> list:
     inside = ranges.within(v)
     # NaN skipped, as the sweep kernel's running extremes (np.fmin/np.fmax); NaN when every one is
     low, high = np.fmin.reduce(v, axis=0), np.fmax.reduce(v, axis=0)
-    # the largest |q - c| / h is at the least or the largest q: the actuators' rule (fd_range_fraction)
-    c, h = ranges.centre, ranges.half_width
-    fraction = np.maximum((high - c) / h, (c - low) / h)
+    fraction = ranges.fraction_of_extremes(low, high)  # the kernel's rule (fd_range_fraction)
     out = []
     for j, name in enumerate(names):
         outside = np.flatnonzero(~inside[:, j])

@@ -45,6 +45,7 @@ import stat
 
 import numpy as np
 
+from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import OutputPathError, ParameterError
 from flatdesign.simulation.metrics import METRIC_NAMES, SCALAR_METRICS
 
@@ -427,6 +428,7 @@ def record_dicts(store, physical_keys, limits, rows=None, monitored=()) -> list:
                for k, v in cols.items()}
     # per actuator its limit, or [low, high] for an asymmetric range (ActuatorRanges.as_json)
     limits = [[float(x) for x in v] if isinstance(v, (list, tuple)) else float(v) for v in limits]
+    extremes = _monitored_columns(cols, n, monitored)
     out = []
     for i in range(n):
         bits = as_rows["bits"][i]
@@ -441,26 +443,30 @@ def record_dicts(store, physical_keys, limits, rows=None, monitored=()) -> list:
             else:
                 rec[key] = as_rows[key][i]
         rec["limits_respected"] = rec["actuator_limit_respected"]  # the kernel's bit 4 covers every limit
-        rec["monitored_limits"] = _monitored_records(cols, n, i, monitored, rec["diverged"])
+        rec["monitored_limits"] = _monitored_records(extremes, i, monitored, rec["diverged"])
         out.append(rec)
     return out
 
 
-def _monitored_records(cols, n, i, monitored, diverged) -> list:
-    """Run ``i``'s ``monitored_limits`` metric (:func:`~flatdesign.simulation.metrics.monitored_limit_metrics`)."""
+def _monitored_columns(cols, n, monitored):
+    """``(least, largest, fraction, first violation)``, each ``(n, k)``, of the kernel's monitored columns; or None."""
     if not monitored:
+        return None
+    least, most, first = (np.asarray(cols[k]).reshape(n, -1) for k in
+                          ("monitored_min", "monitored_max", "monitored_first_violation_s"))
+    ranges = ActuatorRanges(tuple(low for _, low, _ in monitored), tuple(high for _, _, high in monitored))
+    return least, most, ranges.fraction_of_extremes(least, most), first
+
+
+def _monitored_records(extremes, i, monitored, diverged) -> list:
+    """Run ``i``'s ``monitored_limits`` metric (:func:`~flatdesign.simulation.metrics.monitored_limit_metrics`)."""
+    if extremes is None:
         return []
-    lows, highs, firsts = (np.asarray(cols[k]).reshape(n, -1)[i] for k in
-                           ("monitored_min", "monitored_max", "monitored_first_violation_s"))
-    out = []
-    for j, (name, low, high) in enumerate(monitored):
-        c, h = 0.5 * (low + high), 0.5 * (high - low)  # as ActuatorRanges.centre and half_width
-        least, most, first = float(lows[j]), float(highs[j]), float(firsts[j])
-        out.append({"name": name, "range": [low, high], "min": least, "max": most,
-                    "fraction": float(max((most - c) / h, (c - least) / h)),
-                    "respected": not diverged and np.isnan(first),
-                    "first_violation_s": None if np.isnan(first) else first})
-    return out
+    least, most, fraction, first = (column[i] for column in extremes)
+    return [{"name": name, "range": [low, high], "min": float(least[j]), "max": float(most[j]),
+             "fraction": float(fraction[j]), "respected": not diverged and bool(np.isnan(first[j])),
+             "first_violation_s": None if np.isnan(first[j]) else float(first[j])}
+            for j, (name, low, high) in enumerate(monitored)]
 
 
 def summary_of_columns(n, metric_column, bits, monitored_names=(), monitored_violated=None) -> dict:
