@@ -532,7 +532,8 @@ def limit_check_function(config: ControllerConfig) -> ca.Function:
     ``exceeded[j]`` is 1 where monitored limit ``j`` (``FlatPlant.limits``) is outside its range,
     NaN included, at the measured ``plant_state`` (angles as measured), the prolongation states of
     the controller ``state`` before the step and the applied ``actuators``; 0 within it. It is the
-    C step's ``FD_LIMIT_EXCEEDED`` bit and the sweep kernel's count; it never changes a command.
+    C step's ``FD_LIMIT_EXCEEDED`` bit (the sweep kernel evaluates the same ``monitored_function``
+    at the true state instead); it never changes a command.
 
     Examples
     --------
