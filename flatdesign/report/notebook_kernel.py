@@ -165,7 +165,8 @@ class StallWatchingClient(NotebookClient):
         while len(samples) > 1 and now - samples[1][0] >= self.stall_s:
             samples.pop(0)  # keep the oldest sample at least stall_s old
         start, cpu0 = samples[0]
-        idle = now - start >= self.stall_s and cpu - cpu0 < IDLE_CPU_FRACTION * (now - start)
+        # a drop is a process of the tree that ended before its parent waited for it: activity, not idleness
+        idle = now - start >= self.stall_s and 0.0 <= cpu - cpu0 < IDLE_CPU_FRACTION * (now - start)
         if not idle or now - self._last_message_at() < self.stall_s:
             return None
         index, cell = self._running_cell
