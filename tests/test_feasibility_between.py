@@ -3,8 +3,13 @@
 * A rest-to-rest move of 0.01 s at 100 Hz falls between two samples: the finer grid sees its 489 m/s
   peak, and a motion shorter than five samples is refused by ``simulate`` and ``export-c`` (exit 2).
 * A circle of 2 mm at 0.015 m/s (below the 0.02 m/s guard floor everywhere) needs more than the
-  wheels give even as the controller computes it at the floor: refused with actuator, time and factor;
-  the rounding of the flat maps at the start of a move is not taken for a need.
+  wheels give: refused with actuator, time and factor, the flat maps' need (larger than the
+  controller's at the floor). The car's steering on a circle tighter than it turns does not shrink
+  with the pace: below the floor it is read as the flat maps give it (1.53 times the limit), not as
+  the controller computes it at the floor (0.73). Where the reference comes to rest only the
+  controller's is read (the flat maps' grows without bound there): the rounding of the flat maps at
+  the start of a move is not taken for a need, nor the car's steering as it stops on a curve, also
+  where the stop falls between two samples.
 * A peak between two samples is found by the zoom to rounding (against SciPy's bounded Brent search).
 * A factor above 1 never prints as 1, nor a value above its limit as the limit.
 """
@@ -29,7 +34,7 @@ from flatdesign.simulation.feasibility import (
     reference_feasibility,
     require_feasible,
 )
-from flatdesign.simulation.references import Circle, Composite, Lemniscate
+from flatdesign.simulation.references import Circle, Composite, FunctionReference, Lemniscate
 
 #: The flat maps in floating point against a closed form (relative).
 EXACT_RTOL = 1e-9
@@ -113,17 +118,69 @@ def test_a_slow_tight_circle_below_the_guard_floor_is_refused(tmp_path, capsys):
     r, b, w_max = d.plant.wheel_radius, d.plant.track_width, d.plant.wheel_speed_max
     report = feasibility_data(d)
     assert np.all(report.singular)
-    # the controller at zero error: omega = (v^2 / R) / floor (rho at the floor), the outer wheel v + b/2 omega
-    outer = (v + 0.5 * b * v * v / (R * floor)) / r
-    assert report.peak_actuator == "w_R" and report.peak_ratio == pytest.approx(outer / w_max, rel=EXACT_RTOL)
+    # following the circle: omega = v / R, the outer wheel v + b/2 omega; the controller at zero error
+    # commands less (rho at the floor: omega = (v^2 / R) / floor)
+    exact, commanded = (v + 0.5 * b * v / R) / r, (v + 0.5 * b * v * v / (R * floor)) / r
+    assert commanded < exact
+    assert report.peak_actuator == "w_R" and report.peak_ratio == pytest.approx(exact / w_max, rel=EXACT_RTOL)
     assert not report.feasible and not report.too_short
-    with pytest.raises(ParameterError, match=r"\(the controller's, with \|u\| at its floor 0.02 m/s\) needs \|w_R\| = "
-                                             r"14.09 rad/s at t = [0-9.]+ s, 2.11 times its limit 6.67 rad/s"):
+    with pytest.raises(ParameterError, match=r"\(the flat maps', with \|u\| below its floor 0.02 m/s\) needs \|w_R\| = "
+                                             r"18.64 rad/s at t = [0-9.]+ s, 2.79 times its limit 6.67 rad/s"):
         require_feasible(d)
     text = builtin_design_text("default").replace("radius = 1.5 ", "radius = 0.002 ").replace(
         "speed = 0.15 ", "speed = 0.015 ").replace("duration = 300.0", "duration = 20.0")
     assert main(["simulate", "--design", _file(tmp_path, "tiny_circle.toml", text)]) == 2
-    assert "2.11 times its limit" in _one_line(capsys)
+    assert "2.79 times its limit" in _one_line(capsys)
+
+
+def test_the_cars_steering_on_a_slow_tight_circle_is_read_as_the_flat_maps_give_it(capsys):
+    d = load_design("car")
+    R, v = 0.2, 0.03  # tighter than the car turns (wheelbase 0.26 m, 0.6 rad: R >= 0.38 m), below the floor
+    floor = d.controller.guard_floor if d.controller.guard_floor is not None else d.model.plant.guard.floor
+    assert v < floor
+    slow = dataclasses.replace(d, reference=Circle(radius=R, speed=v), duration=20.0)
+    report = feasibility_data(slow)
+    steering = math.atan(d.plant.wheelbase / R)  # whatever the pace
+    assert np.all(report.singular) and report.peak_actuator == "delta"
+    assert report.peak_ratio == pytest.approx(steering / d.plant.steering_max, rel=EXACT_RTOL)
+    assert report.peak_ratio > 1.5 and not report.feasible
+    # what the controller commands at the floor reads under the limit: the flat maps' need is the larger
+    i = report.names.index("delta")
+    assert np.all(report.controllers[:, i] == False)  # noqa: E712 (element-wise)
+    with pytest.raises(ParameterError, match=r"the feedforward \(the flat maps', with \|u\| below its floor "
+                                             r"0.05 m/s\) needs \|delta\| = 0.9151 rad at t = [0-9.]+ s, 1.53 times"):
+        require_feasible(slow)
+
+
+#: The cusp's second component, ``b tau^4``: the car turns it within its steering above the guard floor.
+CUSP_B = 0.05
+
+
+def _cusp(t0):
+    """``y = (tau^3, b tau^4)``, ``tau = t - t0``: at rest at ``t0`` on a path whose curvature grows as ``1 / tau^2``."""
+    def jet(t):
+        tau = t - t0
+        return (tau**3, CUSP_B * tau**4), (3 * tau**2, 4 * CUSP_B * tau**3), (6 * tau, 12 * CUSP_B * tau**2)
+    return FunctionReference(jet)
+
+
+@pytest.mark.parametrize(("t0", "duration"), [(0.0, 0.35), (0.355, 0.7)],
+                         ids=["from rest", "through rest between two samples"])
+def test_the_cars_steering_as_it_comes_to_rest_on_a_curve_is_not_a_need(t0, duration):
+    """Near rest on a curve the steering the path needs tends to pi/2 (over a vanishing distance); the samples
+    below the floor there are read as the controller commands them, and the move is feasible."""
+    d = load_design("car")
+    design = dataclasses.replace(d, reference=_cusp(t0), duration=duration)
+    report = feasibility_data(design)
+    low = report.singular & np.all(np.isfinite(report.actuators), axis=1)
+    assert np.any(low) and np.all(report.controllers[low].any(axis=1))
+    i = report.names.index("delta")
+    k = int(np.argmin(np.abs(report.t - t0 - 0.01)))  # 10 ms from rest: the path's steering is near pi/2
+    tau = report.t[k] - t0
+    curvature = 12 * CUSP_B * tau**4 / (9 * tau**4 + 16 * CUSP_B**2 * tau**6) ** 1.5
+    assert math.atan(d.plant.wheelbase * curvature) > 2 * d.plant.steering_max
+    assert abs(report.actuators[k, i]) < d.plant.steering_max
+    assert report.feasible
 
 
 def test_the_rounding_at_the_start_of_a_move_is_not_a_need():

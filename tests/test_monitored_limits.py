@@ -222,7 +222,7 @@ def test_a_plant_without_monitored_limits_keeps_its_kernel_fields():
     assert not any(name.startswith("monitored") for name in fields)
 
 
-def test_the_sweep_counts_the_runs_that_leave_each_limit(folder, capsys):
+def test_the_sweep_counts_the_runs_that_leave_each_limit(folder, tight, capsys):  # tight writes tight.toml
     out = cli_json(capsys, "sweep", "--design", str(folder / "tight.toml"), "--runs", "6", "--workers", "1",
                     "--duration", "6")
     assert out["monitored_limit_violations"] == {"v_y": 6, "F_x**2 + F_y**2": 0}

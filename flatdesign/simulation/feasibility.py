@@ -41,21 +41,23 @@ on the sample times and zoomed only.
 
 Where the quantity the linearizing feedback divides by (the plant's
 :class:`~flatdesign.symbolic.plant.SingularityGuard`, e.g. the speed) is
-below the guard floor, the controller evaluates its feedback at the floor;
-the check goes on there with the feedforward it computes (the flat maps
-with the guarded quantity at the floor: what the actuators are asked for at
-zero tracking error), so a slow tight path is judged too. It is what the
-controller commands, not what following the reference exactly needs, which
-the flat maps give by dividing by the small quantity: that is larger (2.79
-against 2.11 times the actuator limit of the kinematic differential drive on a 2 mm circle at 0.015 m/s),
-unbounded where the reference comes to rest on a curve (a steering angle
-tends to pi/2 there, over a vanishing distance: no need in practice) and a
-ratio of rounding errors within rounding of rest. A need that does not scale
-with the pace, such as a steering angle on a curve tighter than the plant
-turns, is therefore under-read below the floor. Those
-samples are *singular* (listed in the notes); only where the flat maps are
-not finite (the reference at rest, or through zero flat velocity) is
-nothing checked.
+below the guard floor, the controller evaluates its feedback at the floor.
+The check then takes, per actuator, the larger of two needs, each attained:
+what the controller commands at zero tracking error (the flat maps with the
+guarded quantity at the floor) and what following the reference exactly
+needs (the flat maps themselves, which divide by the small quantity). So a
+slow tight path is judged by what it needs: a steering angle on a curve
+tighter than the car turns does not shrink with the pace, and the
+controller's value at the floor under-reads it (0.73 against the exact 1.53
+times the steering limit on a 0.2 m circle at 0.03 m/s). Only where the
+reference *comes to rest* (a run of samples below the floor in which the
+guarded quantity falls to :data:`REST_FRACTION` of its largest in the run,
+changes sign, or the flat maps are not finite) is the controller's value alone checked: the
+exact need grows without bound there (a steering angle tends to pi/2 on a
+curve ending at rest) over a vanishing distance, and within rounding of rest
+it is a ratio of rounding errors. Every sample below the floor is *singular*
+(listed in the notes); only where the flat maps are not finite (the
+reference at rest, or through zero flat velocity) is nothing checked.
 
 :func:`require_feasible` is what the commands call (``simulate``, ``sweep``,
 ``export-c``): an infeasible reference is a
@@ -85,7 +87,7 @@ from flatdesign.jsonio import json_ready
 from flatdesign.simulation import references as refs
 
 __all__ = ["FeasibilityReport", "reference_feasibility", "feasibility_data", "require_feasible", "between_times",
-           "LIMIT_RTOL", "MAX_SAMPLES", "POINTS_PER_SCALE", "MIN_MOVE_SAMPLES"]
+           "LIMIT_RTOL", "MAX_SAMPLES", "POINTS_PER_SCALE", "MIN_MOVE_SAMPLES", "REST_FRACTION"]
 
 #: A feedforward within this relative excess of its limit is within it (rounding of the flat maps).
 LIMIT_RTOL = 1e-9
@@ -104,6 +106,10 @@ MAX_PEAKS = 4
 #: Zoom levels around a grid maximum, and points per level (each level narrows the bracket by (REFINE_POINTS - 1) / 2).
 REFINE_LEVELS = 4
 REFINE_POINTS = 17
+#: A run of samples below the guard floor in which the guarded quantity falls to this fraction of its largest in
+#: the run comes to rest (a slow path keeps its pace): there only the controller's command is checked, not the
+#: flat maps' need (unbounded near rest on a curve).
+REST_FRACTION = 0.1
 #: The left limit at a joint where the jet steps is taken this far (relative to ``max(1, t)``) before it.
 JOINT_RTOL = 1e-9
 
@@ -130,21 +136,23 @@ class FeasibilityReport:
     ----------
     t : (N,) s, the grid checked (sample times, and finer where the reference is faster)
     actuators : (N, n_act) feedforward actuator commands (NaN where the flat maps are not finite; at the
-        singular samples, the controller's: with the guarded quantity at the floor)
+        singular samples, the larger of the controller's, with the guarded quantity at the floor, and the
+        flat maps' where the reference does not come to rest there)
     ranges : ActuatorRanges, the actuators' ranges
     names, units : the actuators' names and the limits' units
     singular : (N,) bool, samples where the flat maps are singular (below the guard floor, or not finite)
     guard : name of the guarded quantity (``None``: the plant has no guard)
     guard_floor : its floor
     guard_unit : its unit
-    zoom : ``(t, actuators, singular)`` at the points of the final check around the grid peaks (counted in
-        the peaks; empty: none)
+    zoom : ``(t, actuators, singular, controllers)`` at the points of the final check around the grid peaks
+        (counted in the peaks; empty: none)
     move_time : s, the time the reference's motion spans (``None``: unknown, or no end)
     sample_time : s, the controller's (``None``: the move is not compared with it)
     monitored : ``(t, values)``, the feedforward of each monitored limit (``FlatPlant.limits``) at every
         point checked (grid and zoom); ``values`` is ``(n, k)``, NaN where the flat maps are not finite
     monitored_ranges : ActuatorRanges or None, their ranges (None: the plant has no monitored limit)
     monitored_names, monitored_units : their names and units
+    controllers : (N, n_act) bool, the values that are the controller's at the guard floor (not the flat maps')
     """
 
     t: np.ndarray
@@ -163,6 +171,16 @@ class FeasibilityReport:
     monitored_ranges: ActuatorRanges | None = None
     monitored_names: tuple = ()
     monitored_units: tuple = ()
+    controllers: np.ndarray | None = None
+
+    @cached_property
+    def _from_controller(self) -> np.ndarray:
+        """``(N_points, n_act)`` bool over grid and zoom: the value checked is the controller's at the floor."""
+        grid = (np.zeros(self.actuators.shape, dtype=bool) if self.controllers is None
+                else np.asarray(self.controllers, dtype=bool))
+        if not self.zoom:
+            return grid
+        return np.vstack([grid, np.asarray(self.zoom[3], dtype=bool)])
 
     @cached_property
     def _monitored_peak(self):
@@ -219,7 +237,7 @@ class FeasibilityReport:
         """Grid and zoom together: ``(t, actuators, ratios, singular)``."""
         if not self.zoom:
             return self.t, self.actuators, self.ratios, self.singular
-        t, act, singular = self.zoom
+        t, act, singular = self.zoom[:3]
         act = np.vstack([self.actuators, act])
         return np.r_[self.t, t], act, self.ranges.fraction(act), np.r_[self.singular, singular]
 
@@ -322,10 +340,13 @@ class FeasibilityReport:
                 f"(range {ranges.text(j, unit)})")
 
     def _actuator_need(self) -> str:
-        i = self._peak[2]
+        k, i = self._peak[1:]
         unit = f" {self.units[i]}" if self.units[i] else ""
-        floor = (f" (the controller's, with |{self.guard}| at its floor {self.guard_floor:g} {self.guard_unit})"
-                 if self._points[3][self._peak[1]] else "")
+        floor = ""
+        if self._points[3][k]:
+            floor = (f" (the controller's, with |{self.guard}| at its floor {self.guard_floor:g} {self.guard_unit})"
+                     if self._from_controller[k, i] else
+                     f" (the flat maps', with |{self.guard}| below its floor {self.guard_floor:g} {self.guard_unit})")
         if self.ranges.is_symmetric(i):
             limit = self.ranges.high[i]
             return (f"the feedforward{floor} needs |{self.peak_actuator}| = "
@@ -398,9 +419,10 @@ class FeasibilityReport:
                     if self.guard is not None
                     else "the flat maps are not finite")
             out.append(f"reference: the flat maps are singular on {len(self.singular_intervals)} interval(s), t in "
-                       f"{where} s{more} ({what}: the reference is at or near rest); the controller evaluates its "
-                       f"feedback at the floor there, and the feedforward is checked as it computes it (not at all "
-                       f"where the reference is at rest)")
+                       f"{where} s{more} ({what}: the reference is slow or at rest); the controller evaluates its "
+                       f"feedback at the floor there, and the feedforward is checked both as it computes it and as "
+                       f"the flat maps give it, only as it computes it where the reference comes to rest, and not "
+                       f"at all at rest")
         return out
 
 
@@ -409,19 +431,23 @@ def _limit_units(model, loop):
     return model.actuator_units(loop.actuators)
 
 
-def _actuators(loop, reference, t, params, chart, guard, floor, sign):
-    """Feedforward actuator commands at ``t`` and the singular mask.
+def _actuators(loop, reference, t, params, chart, guard, floor, sign, limits, resting=None):
+    """Feedforward actuator commands at ``t``: ``(act, singular, monitored, controllers, resting)``.
 
-    Below the floor, the controller's command at zero tracking error: ``rho`` at the guarded quantity
-    ``sign(q) max(|q|, floor)`` (as :mod:`flatdesign.control.controller` guards it), the plant inputs from
-    the actual prolongation states.
+    Below the floor, per actuator the larger of the flat maps' need and the controller's command at zero
+    tracking error (``rho`` at the guarded quantity ``sign(q) max(|q|, floor)``, as
+    :mod:`flatdesign.control.controller` guards it, the plant inputs from the actual prolongation states);
+    only the controller's where the reference comes to rest (``resting``, per sample; ``None``: found from
+    ``t`` as a grid, :func:`_resting_runs`). ``controllers`` marks the values that are the controller's.
     """
+    t = np.asarray(t, dtype=float)
     jet = reference.vector(t, loop.order)
     ff = loop.feedforward(jet, params, chart)
     act = ff["act"]
+    controllers = np.zeros(act.shape, dtype=bool)
     singular = ~np.all(np.isfinite(act), axis=1)
     if guard is None or floor is None:
-        return act, singular, _monitored(loop, ff, act, params)
+        return act, singular, _monitored(loop, ff, act, params), controllers, np.zeros(t.shape, dtype=bool)
     x, zeta = ff["x"], ff["zeta"]
     if guard.quantity in loop.plant_states:
         where, k = x, loop.plant_states.index(guard.quantity)
@@ -430,7 +456,9 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign):
     q = where[:, k]
     with np.errstate(invalid="ignore"):
         low = ~(np.abs(q) >= floor)
-    singular |= low
+    if resting is None:
+        resting = _resting_runs(q, low, singular, floor)
+    singular = singular | low
     fix = low & np.all(np.isfinite(act), axis=1)
     if np.any(fix):
         n = int(np.count_nonzero(fix))
@@ -443,9 +471,40 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign):
         with np.errstate(all="ignore"):
             w = loop.feedback.map(n)(xg.T, zg.T, jet[fix, m * r:].T, P)
             u = loop.plant_input_function.map(n)(zeta[fix].T, w)
-            act = act.copy()
-            act[fix] = np.array(loop.actuator_commands.map(n)(x[fix].T, u, P)).T.reshape(n, -1)
-    return act, singular, _monitored(loop, ff, act, params)
+            commanded = np.array(loop.actuator_commands.map(n)(x[fix].T, u, P)).T.reshape(n, -1)
+            exact = act[fix]
+            # where the reference comes to rest only the controller's; elsewhere whichever needs more
+            take = np.asarray(resting, dtype=bool)[fix][:, None] | ~(limits.fraction(exact) >= limits.fraction(commanded))
+        act = act.copy()
+        act[fix] = np.where(take, commanded, exact)
+        controllers[fix] = take
+    return act, singular, _monitored(loop, ff, act, params), controllers, np.asarray(resting, dtype=bool)
+
+
+def _nearest(grid, times):
+    """Index of the grid point (sorted) nearest each of ``times``."""
+    j = np.clip(np.searchsorted(grid, times), 1, max(grid.size - 1, 1))
+    if grid.size < 2:
+        return np.zeros(np.shape(times), dtype=int)
+    return np.where(np.abs(times - grid[j - 1]) <= np.abs(grid[j] - times), j - 1, j)
+
+
+def _resting_runs(q, low, not_finite, floor):
+    """Per sample of a time-ordered grid: in a run of samples below the floor where the reference comes to rest.
+
+    A run comes to rest where the guarded quantity ``q`` falls to :data:`REST_FRACTION` of its largest in the
+    run, changes sign (the reference passes through rest between two samples), or the flat maps are not
+    finite in it; a slow path keeps its pace and does not.
+    """
+    out = np.zeros(q.shape, dtype=bool)
+    edges = np.diff(np.r_[0, low.astype(np.int8), 0])
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        run = q[a:b]
+        finite = run[np.isfinite(run)]
+        out[a:b] = (bool(np.any(not_finite[a:b])) or finite.size < run.size
+                    or (finite.size > 0 and float(np.min(np.abs(finite))) <= REST_FRACTION * float(np.max(np.abs(finite))))
+                    or (finite.size > 0 and float(np.min(finite)) < 0.0 < float(np.max(finite))))
+    return out
 
 
 def _monitored(loop, ff, act, params):
@@ -495,21 +554,26 @@ def reference_feasibility(reference, model, params, t, direction: int = 1,
         t = np.union1d(t, between_times(reference, float(t[0]), float(t[-1]), spacing))
         move = _move_time(reference, float(t[-1]))
 
-    def evaluate(times):
-        return _actuators(loop, reference, times, params, chart, guard, floor, float(direction))
+    act, singular, monitored, controllers, resting = _actuators(loop, reference, t, params, chart, guard, floor,
+                                                                float(direction), limits)
 
-    act, singular, monitored = evaluate(t)
+    def evaluate(times):
+        # a zoom point belongs to the run (resting or not) of its nearest grid point
+        near = resting[_nearest(t, times)]
+        return _actuators(loop, reference, times, params, chart, guard, floor, float(direction), limits, near)[:4]
+
     zoom = _zoom(t, limits.fraction(act), limits, evaluate) if sample_time is not None else ()
     points = (t, monitored)
     if zoom:
         points = (np.r_[t, zoom[0]], np.vstack([monitored, zoom[3]]))
     return FeasibilityReport(t, act, limits, loop.actuator_names, _limit_units(model, loop), singular, name, floor,
-                             unit, zoom[:3], move, None if sample_time is None else float(sample_time),
-                             points, loop.monitored_ranges(params), loop.monitored_names, model.monitored_units())
+                             unit, zoom[:3] + zoom[4:], move, None if sample_time is None else float(sample_time),
+                             points, loop.monitored_ranges(params), loop.monitored_names, model.monitored_units(),
+                             controllers)
 
 
 def _zoom(t, ratios, limits, evaluate):
-    """``(t, actuators, singular, monitored)`` around the grid maxima of each actuator: the final check between grid points.
+    """``(t, actuators, singular, monitored, controllers)`` around each actuator's grid maxima (the final check).
 
     Each grid maximum within :data:`PEAK_SLACK` of the actuator's largest (at most :data:`MAX_PEAKS`) is
     bracketed by its neighbours and the bracket narrowed :data:`REFINE_LEVELS` times on
@@ -536,8 +600,8 @@ def _zoom(t, ratios, limits, evaluate):
     out = []
     for _ in range(REFINE_LEVELS):
         pts = (lo[:, None] + (hi - lo)[:, None] * frac[None, :]).reshape(-1)
-        act, singular, monitored = evaluate(pts)
-        out.append((pts, act, singular, monitored))
+        act, singular, monitored, controllers = evaluate(pts)
+        out.append((pts, act, singular, monitored, controllers))
         r = limits.fraction(act).reshape(len(centres), REFINE_POINTS, -1)[np.arange(len(centres)), :, which]
         best = np.argmax(np.where(np.isfinite(r), r, -np.inf), axis=1)
         step = (hi - lo) / (REFINE_POINTS - 1)
