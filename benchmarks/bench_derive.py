@@ -1,11 +1,11 @@
-"""How long ``flatdesign derive`` takes for each built-in plant and the user plants of the tests, against starting
-Python with its imports.
+"""How long ``flatdesign derive`` takes for each built-in plant, against starting Python with its imports.
 
 Target: the whole command (derivation, three proofs on every chart, the
 plant's article checks if any, the CasADi-vs-SymPy check) under 10 s for each
-built-in plant on the 2-core machine, under 60 s for a user's plant of the
-flatness literature (:data:`USER_PLANTS`: a car towing a trailer, its speed
-prolonged twice and its actuators reading the hitch angle). The baseline is a process that only imports the
+built-in plant on the 2-core machine, under 60 s for the two plants of the
+flatness literature with chained prolongations (:data:`OWN_TARGETS`: a car towing
+a trailer, its speed prolonged twice and its actuators reading the hitch angle, and
+the planar VTOL, its thrust prolonged twice). The baseline is a process that only imports the
 same modules, so the difference is what the derivation and proofs cost.
 CPU seconds (user + system of the child) are reported beside wall time: on a
 busy machine they are the stable figure. Every run starts from an empty
@@ -27,9 +27,8 @@ from flatdesign.registry import BUILTIN_PLANTS
 
 RUNS = 3
 TARGET_S = 10.0
-#: Plant files of the tests run as a user would (``derive --plant-file``), with their target (CPU s).
-USER_PLANTS = {"car_trailer": 60.0}
-PLANTS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "tests", "plants")
+#: Plants with a target of their own (CPU s): the two of the literature built in with their chains (issue 24).
+OWN_TARGETS = {"car_trailer": 60.0, "planar_vtol": 60.0}
 
 
 def timed(cmd):
@@ -47,8 +46,7 @@ def timed(cmd):
 def main():
     imports = [sys.executable, "-c", "import flatdesign.report.derivation, flatdesign.cli, flatdesign.registry"]
     commands = {name: ["--plant", name] for name in BUILTIN_PLANTS}
-    commands.update({name: ["--plant-file", os.path.join(PLANTS_DIR, f"{name}.py")] for name in USER_PLANTS})
-    targets = {name: USER_PLANTS.get(name, TARGET_S) for name in commands}
+    targets = {name: OWN_TARGETS.get(name, TARGET_S) for name in commands}
     samples = {name: [] for name in commands}
     baseline = []
     for _ in range(RUNS):  # interleaved: plants and baseline share the machine's state
@@ -66,7 +64,7 @@ def main():
         figures[f"{name}_derivation_cpu_s"] = round(cpu - base_cpu, 3)
         figures[f"{name}_meets_target"] = cpu < targets[name]
     figures["target_s"] = TARGET_S
-    figures["user_plant_targets_s"] = USER_PLANTS
+    figures["own_targets_s"] = OWN_TARGETS
     report("derive", figures)
 
 

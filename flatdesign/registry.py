@@ -46,14 +46,15 @@ from flatdesign.errors import PlantDescriptionError, PlantFileError, PlantTypeEr
 #: Built-in plants by name, each the module (or package) ``flatdesign.plants.<name>`` holding ``MODEL``.
 BUILTIN_MODULES = {"ddwmr": "flatdesign.plants.ddwmr",
                    "ddwmr_dynamic": "flatdesign.plants.ddwmr_dynamic",
-                   "car": "flatdesign.plants.car"}
+                   "car": "flatdesign.plants.car",
+                   "car_trailer": "flatdesign.plants.car_trailer",
+                   "planar_vtol": "flatdesign.plants.planar_vtol"}
 #: Names of the built-in plants, the default (the article's robot) first.
 BUILTIN_PLANTS = tuple(BUILTIN_MODULES)
 #: Entry-point group under which installed packages offer plants.
 ENTRY_POINT_GROUP = "flatdesign.plants"
 #: How to name a plant of your own, for the messages that refuse an unknown one.
-PLANT_FILE_HINT = ('a plant of your own: [plant] file = "my_plant.py" in the design file, or --plant-file '
-                   'my_plant.py (a Python file defining MODEL = PlantModel(...))')
+PLANT_FILE_HINT = 'your own plant: [plant] file = "my_plant.py" or --plant-file my_plant.py (a file defining MODEL)'
 _REGISTERED: dict = {}
 _SOURCES: dict = {}  # plant name -> PlantSource of the file it was loaded from
 _LOADED: dict = {}  # SHA-256 of a plant file's bytes -> its MODEL: a file's code runs once per process

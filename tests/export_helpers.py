@@ -99,13 +99,16 @@ def step_points(design, run, rng, n):
     ref = run.ref[k] * (1 + rng.normal(0, 0.2, (n, run.ref.shape[1])))
     ref[: n // 10] *= 10.0 ** rng.uniform(0, 2, (n // 10, 1))  # large references and derivatives
     v = np.zeros((n, cfg.state_size))
-    bounds = np.array([cfg.carried_bounds.get(s, 10.0) for s in loop.prolongation_states])
-    v[:, layout["zeta"]] = rng.uniform(-1, 1, (n, bounds.size)) * bounds
+    # a carried state within its range (a push-only thrust's [0, T_max]): fd_state_set clamps it there
+    low, high = (np.array([cfg.carried_ranges.get(s, (-10.0, 10.0))[j] for s in loop.prolongation_states])
+                 for j in (0, 1))
+    v[:, layout["zeta"]] = rng.uniform(low, high, (n, low.size))
     guard = loop.plant.guard
     if guard is not None and guard.quantity in loop.prolongation_states:
         i = loop.prolongation_states.index(guard.quantity)
         v[: n // 10, i] = rng.uniform(-1.5, 1.5, n // 10) * cfg.guard_floor
         v[n // 10: n // 10 + 3, i] = [0.0, cfg.guard_floor, -cfg.guard_floor]
+        v[:, i] = np.clip(v[:, i], low[i], high[i])
     width = layout["xi"].stop - layout["xi"].start
     v[:, layout["xi"]] = rng.normal(0, 0.5, (n, width))
     v[:, layout["age"]] = AGE_NEVER

@@ -36,11 +36,11 @@ from export_helpers import (
 
 from flatdesign import __version__, compile_cache
 from flatdesign.cli import main as cli_main
-from flatdesign.control.controller import AGE_NEVER, SampledController
+from flatdesign.control.controller import AGE_NEVER, SampledController, limit_check_function
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import ExportError, ParameterError
 from flatdesign.export.c_export import export_c, generate_c
-from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_SATURATED, FD_SINGULAR, CController
+from flatdesign.export.c_runtime import FD_BAD_INPUT, FD_LIMIT_EXCEEDED, FD_SATURATED, FD_SINGULAR, CController
 from flatdesign.export.record import canonical_design_toml, design_identity, export_record
 from flatdesign.plants import ddwmr
 from flatdesign.simulation import references
@@ -249,8 +249,14 @@ def test_header_dimensions_and_constants_match_the_design(exports, designs, name
         assert _real(macros["FD_SAMPLE_TIME"]) == pytest.approx(cfg.sample_time, rel=1e-7)
         for key, value in zip(design.model.parameter_keys, cfg.params):
             assert _real(macros[f"FD_PARAM_{key.upper()}"]) == pytest.approx(value, rel=1e-7)
-        limits = [_real(v) for v in macros["FD_ACTUATOR_LIMITS"].strip("{} ").split(",")]
-        assert limits == pytest.approx(list(cfg.ranges.high), rel=1e-7)
+        def initializer(key, macros=macros):
+            return [_real(v) for v in macros[key].strip("{} ").split(",")]
+        assert initializer("FD_ACTUATOR_LOW") == pytest.approx(list(cfg.ranges.low), rel=1e-7)
+        assert initializer("FD_ACTUATOR_HIGH") == pytest.approx(list(cfg.ranges.high), rel=1e-7)
+        if cfg.ranges.is_symmetric():
+            assert initializer("FD_ACTUATOR_LIMITS") == pytest.approx(list(cfg.ranges.high), rel=1e-7)
+        else:  # a push-only thrust: no |act| <= limit form to offer
+            assert "FD_ACTUATOR_LIMITS" not in macros
         assert (macros["FD_OK"], macros["FD_SATURATED"], macros["FD_SINGULAR"], macros["FD_BAD_INPUT"]) \
             == ("0", "1", "2", "(-1)")
         assert f"typedef {precision} fd_real;" in header
@@ -615,7 +621,12 @@ def test_compiled_step_matches_casadi(exports, designs, runs, name):
     valid = py_valid[:, 0] > 0.5
     assert relative_agreement(v_next, py_v) <= STEP_RTOL
     assert relative_agreement(act[valid], py_act[valid]) <= STEP_RTOL
-    expected = np.where(valid, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR, FD_BAD_INPUT)
+    crossed = np.zeros(n)
+    if cfg.inner.monitored_names:  # the step's FD_LIMIT_EXCEEDED bit, at the state it measured
+        check = limit_check_function(cfg)
+        crossed = np.max(np.array(check.map(n)(v.T, x.T, py_act.T)), axis=0).ravel() > 0.5
+    expected = np.where(valid, py_flags[:, 0] * FD_SATURATED + py_flags[:, 1] * FD_SINGULAR
+                        + crossed * FD_LIMIT_EXCEEDED, FD_BAD_INPUT)
     assert np.array_equal(codes, expected)
     assert np.all(act[~valid] == 0.0)
     # the sample covers every branch: guard (with or without saturation: a car inside the guard

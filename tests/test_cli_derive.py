@@ -83,7 +83,7 @@ def test_a_wrong_plant_is_refuted_and_exits_1(capsys):
 @pytest.mark.parametrize("argv, hint", [
     (["derive", "--plant", "kar"], "did you mean 'car'?"),
     (["derive", "--plant", "ddwmr_dynamc", "--json"], "did you mean 'ddwmr_dynamic'?"),
-    (["derive", "--plant", "x" * 500], "expected one of ddwmr, ddwmr_dynamic, car"),
+    (["derive", "--plant", "x" * 500], f"expected one of {', '.join(registry.BUILTIN_PLANTS)}, got"),
 ])
 def test_unknown_plant_is_one_line_exit_2(capsys, argv, hint):
     assert main(argv) == 2
@@ -98,8 +98,8 @@ def test_unknown_plant_subprocess_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "flatdesign", "derive", "--plant", "kar"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr.strip() == ("flatdesign derive: error: plant: expected one of ddwmr, ddwmr_dynamic, car, "
-                                   "got 'kar' (did you mean 'car'?)")
+    assert proc.stderr.strip() == (f"flatdesign derive: error: plant: expected one of "
+                                   f"{', '.join(registry.BUILTIN_PLANTS)}, got 'kar' (did you mean 'car'?)")
 
 
 def test_unknown_option_exits_2_without_traceback():

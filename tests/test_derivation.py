@@ -7,7 +7,7 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from flatdesign import registry
-from flatdesign.plants import car, ddwmr, ddwmr_dynamic
+from flatdesign.plants import car, car_trailer, ddwmr, ddwmr_dynamic, planar_vtol
 from flatdesign.symbolic.derivation import derive_model
 from flatdesign.symbolic.plant import jet_symbol
 from flatdesign.symbolic.proofs import is_identically_zero
@@ -116,6 +116,8 @@ EXPECTED = {
     "ddwmr": ((2, 2), ddwmr.u),
     "ddwmr_dynamic": ((3, 3), ddwmr_dynamic.v / (ddwmr_dynamic.m * ddwmr_dynamic.J)),
     "car": ((2, 2), car.u**2),
+    "car_trailer": ((3, 3), car_trailer.s**2 / (car_trailer.d * sp.cos(car_trailer.psi) ** 2)),
+    "planar_vtol": ((4, 4), planar_vtol.f / (planar_vtol.J * planar_vtol.m**2)),
 }
 
 
@@ -135,6 +137,9 @@ def test_every_plant_linearizes_with_its_guard_on_the_singular_set(name):
 def test_actuator_inverse_inverts_the_actuator_model(name):
     D = derive_model(registry.get(name))
     act = D.plant.actuators
+    if act is None:  # the plant inputs are the actuators
+        assert D.actuator_inverse == {}
+        return
     for u0 in D.plant.inputs:
         assert is_identically_zero(act.plant_inputs[u0].subs(D.actuator_inverse) - u0)
 

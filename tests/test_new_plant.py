@@ -73,7 +73,7 @@ def test_unregister_forgets_only_a_registered_plant():
     registry.register(MODEL)
     assert registry.unregister("point_mass") is MODEL
     assert "point_mass" not in registry.names()
-    with pytest.raises(PlantDescriptionError, match="^plant: expected one of ddwmr, ddwmr_dynamic, car, got"):
+    with pytest.raises(PlantDescriptionError, match=f"^plant: expected one of {', '.join(registry.BUILTIN_PLANTS)}, got"):
         registry.get("point_mass")
     with pytest.raises(PlantDescriptionError, match="^name: expected a registered plant .*got 'point_mass'"):
         registry.unregister("point_mass")

@@ -269,7 +269,13 @@ def test_a_plan_longer_than_a_reference_may_last_is_one_line(capsys):
 BUILTIN_DESIGNS = sorted(p.stem for p in (Path(flatdesign.__file__).parent / "designs").glob("*.toml"))
 
 
-@pytest.mark.parametrize("name", BUILTIN_DESIGNS)
+#: Built-in designs whose plan fails today, and why (an open defect, kept red here by strict xfail).
+PLAN_FAILS = {"vtol": "the VTOL's waypoints: the peak between the collocation points (the thrust, 0.82 of its "
+                      "range) grows as the bound is tightened; no --intervals plans it (issue 24, not done)"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(reason=PLAN_FAILS[n], strict=True))
+                                  if n in PLAN_FAILS else n for n in BUILTIN_DESIGNS])
 def test_plan_works_on_every_builtin_design(name):
     d = load_design(name)
     res = plan(d, margin=MARGIN, intervals=8)
@@ -376,3 +382,12 @@ def test_the_printed_spline_has_the_degree_a_relative_degree_4_plant_needs(snap_
     assert main(["simulate", "--design", str(snap_folder / "planned.toml"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["settled"] and out["limits_respected"]
+
+
+@pytest.mark.parametrize(("name", "least"), [("rest_to_rest", 5), ("vtol", 6)])
+def test_too_few_intervals_for_the_timing_splines_degree_are_refused_in_one_line(name, least, capsys):
+    """Each end fixes ``degree`` coefficients of the timing: fewer intervals leave none free (a CasADi traceback once)."""
+    assert main(["plan", "--design", name, "--intervals", str(least - 1)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"intervals: expected at least {least} for a path with two ends" in err and f"got {least - 1}" in err

@@ -1,21 +1,21 @@
 """A planar VTOL through every stage: a thrust prolonged twice, a push-only range, a monitored pitch.
 
-``tests/plants/planar_vtol.py``: relative degree 4 on both channels (the thrust prolonged
+The built-in ``planar_vtol`` (``flatdesign/plants/planar_vtol.py``): relative degree 4 on both channels (the thrust prolonged
 twice), the rotors' thrust within ``[0, T_max]`` (an asymmetric range on a carried input), the
 torque within ``+-tau_max`` and the pitch monitored within ``+-theta_max``. Started 0.2 m off a
-vertical circle, the vehicle must settle within every limit, and every stage must agree.
+vertical circle (this module's design), the vehicle must settle within every limit, and every
+stage must agree. The built-in design ``vtol`` flies waypoints from hover to hover; its C, SIL and
+PIL are checked with every built-in's (``test_c_export``, ``test_c_sil``, ``test_pil``).
 """
 
 import shutil
 
 import numpy as np
 import pytest
-from export_helpers import pil_against_host
-from plants import cli_json, user_folder
+from plants import cli_json
 
 from flatdesign.export.c_export import export_c
 from flatdesign.export.c_runtime import CController
-from flatdesign.export.pil import missing_tools
 from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import load_design
 from flatdesign.simulation.metrics import simulation_metrics
@@ -28,7 +28,7 @@ DESIGN = '''name = "vtol"
 description = "a planar VTOL onto a vertical 1 m circle"
 duration = 15.0
 [plant]
-file = "planar_vtol.py"
+model = "planar_vtol"
 mass = 1.0
 inertia = 0.01
 gravity = 9.81
@@ -54,7 +54,9 @@ SUM_RTOL = 1e-12  # the kernel's compensated sums against numpy's pairwise ones,
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
-    yield from user_folder(tmp_path_factory, "planar_vtol.py", "vtol.toml", DESIGN)
+    robots = tmp_path_factory.mktemp("robots")
+    (robots / "vtol.toml").write_text(DESIGN)
+    return robots
 
 
 @pytest.fixture(scope="module")
@@ -110,15 +112,6 @@ def test_the_exported_c_flies_the_vtol_as_the_simulator(design, run, tmp_path):
     assert "#define FD_ACTUATOR_LOW {0.0, -0.5}" in header and "#define FD_MONITORED_LIMITS 1" in header
 
 
-PIL_REASON = missing_tools()
-
-
-@pytest.mark.skipif(PIL_REASON is not None, reason=f"PIL tools missing: {PIL_REASON}")
-def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
-    result = pil_against_host(design, tmp_path / "c", duration_s=4)
-    assert result.comparison.within_tolerance and result.pil.summary["samples"] == 401
-
-
 def test_plan_gives_the_vtol_a_degree_7_spline_within_its_limits(folder, capsys):
     """Relative degree 4: the printed spline is of degree 7, its feedforward within 0.8 of every limit."""
     plan = cli_json(capsys, "plan", "--design", str(folder / "vtol.toml"))
@@ -126,13 +119,23 @@ def test_plan_gives_the_vtol_a_degree_7_spline_within_its_limits(folder, capsys)
     assert plan["peak_fraction"] <= 0.8 and plan["faster_than_design"]
 
 
-def test_the_vtol_flies_waypoints_from_rest_to_rest_within_every_limit(folder):
+def test_the_builtin_vtol_flies_its_waypoints_from_hover_to_hover_within_every_limit():
     """Unlike a wheeled robot, the VTOL's singularity is at zero thrust, not at rest: waypoints start and end there."""
-    waypoints = DESIGN.replace('type = "circle"\nradius = 1.0\nspeed = 0.5',
-                               'type = "waypoints"\npoints = [[0.0, 0.0], [1.0, 1.0], [2.0, 0.0], [3.0, 1.0]]\n'
-                               'speed = 0.5').replace("position = [1.2, 0.0]", "position = [0.0, 0.0]")
-    (folder / "waypoints.toml").write_text(waypoints)
-    run = simulate(load_design(folder / "waypoints.toml"))
+    d = load_design("vtol")
+    assert d.model.name == "planar_vtol"
+    run = simulate(d)
     m = simulation_metrics(run)
-    assert m["settled"] and m["limits_respected"] and m["max_error_m"] < 0.01
-    np.testing.assert_allclose(run.state[-1, :2], [3.0, 1.0], atol=0.01)
+    assert m["settled"] and m["limits_respected"] and m["settling_time_s"] > 0.0  # it starts 0.28 m off
+    np.testing.assert_allclose(run.state[-1, :2], d.reference.points[-1], atol=0.01)
+    assert abs(run.actuators[-1, 0] - d.plant.mass * d.plant.gravity) < 0.01  # hovering again
+
+
+def test_the_vtol_flies_a_figure_eight_within_every_limit(tmp_path):
+    text = DESIGN.replace('type = "circle"\nradius = 1.0\nspeed = 0.5', 'type = "lemniscate"\nsize = 2.0\nperiod = 20.0')
+    assert 'type = "lemniscate"' in text
+    (tmp_path / "eight.toml").write_text(text.replace("duration = 15.0", "duration = 20.0").replace(
+        "position = [1.2, 0.0]", "position = [0.1, -0.1]"))
+    m = simulation_metrics(simulate(load_design(tmp_path / "eight.toml")))
+    assert m["settled"] and m["limits_respected"]  # from hover, while the eight already moves at 0.9 m/s
+    pitch = m["monitored_limits"][0]
+    assert pitch["min"] < 0.0 < pitch["max"]  # it leans both ways round the eight

@@ -116,7 +116,7 @@ def test_builtin_plants_declare_what_they_extend():
                        if getattr(registry.get(name).extras, f.name) is not None} for name in registry.BUILTIN_PLANTS}
     assert declared == {"ddwmr": {"article_checks", "reported", "c_api", "flat_speed_bound", "analytic_min_time",
                                   "legacy_tables"},
-                        "ddwmr_dynamic": set(), "car": {"flat_speed_bound"}}
+                        "ddwmr_dynamic": set(), "car": {"flat_speed_bound"}, "car_trailer": set(), "planar_vtol": set()}
 
 
 PUCK = {"name": "puck", "duration": 5.0,

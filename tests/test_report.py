@@ -160,7 +160,8 @@ def test_index_has_a_section_per_plant(skip_notebooks_report):
             assert f"{key}: proved symbolically" in text, (name, key)
         assert "casadi_matches_sympy: checked numerically" in text, name
         for act, limit in summary["actuator_limits"].items():
-            assert f"|{act}| ≤ {limit}" in text, (name, act)
+            want = f"{limit[0]} ≤ {act} ≤ {limit[1]}" if isinstance(limit, list) else f"|{act}| ≤ {limit}"
+            assert want in text, (name, act)  # a push-only thrust's range as a range
     assert "relative degrees (per flat-output channel) 3, 3" in _text(_section(index, "plant-ddwmr_dynamic"))
 
 

@@ -1,11 +1,15 @@
 """State-dependent actuator maps through every stage: a car towing a trailer, driven by the car.
 
-``tests/plants/car_trailer.py``: the plant inputs are the trailer's speed and the hitch rate, the
+The built-in ``car_trailer`` (``flatdesign/plants/car_trailer.py``): the plant inputs are the
+trailer's speed and the hitch rate, the
 actuators the car's speed and steering angle, ``v1 = v cos(psi)``, ``w = v tan(phi) / L - v sin(psi) /
 d``, with the hitch angle ``psi`` a state; the trailer's speed is prolonged twice (relative degree
 3). Every stage must evaluate the actuator model at the state: the flat maps with the chart's
 ``psi`` put in, the controller step and the C at the measured state, the simulator and the kernel at
-the true one. One derivation serves the module (about a minute of CPU, then the cache).
+the true one. One derivation serves the module (about a minute of CPU, then the cache). The
+built-in design ``trailer`` runs a figure eight; this module's own design, a 2 m circle, checks the
+closed forms. The C, SIL and PIL of the built-in design are in the modules that check every
+built-in's (``test_c_export``, ``test_c_sil``, ``test_pil``).
 """
 
 import dataclasses
@@ -14,17 +18,16 @@ import shutil
 import numpy as np
 import pytest
 import sympy as sp
-from export_helpers import pil_against_host
-from plants import cli_json, user_folder
+from plants import cli_json
 
+from flatdesign import registry
 from flatdesign.cli import main
 from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import PlantDescriptionError
-from flatdesign.export import pil
-from flatdesign.export.c_export import export_c
 from flatdesign.export.c_runtime import CController
+from flatdesign.plants import car_trailer as ct
 from flatdesign.simulation import sweeps as mc
-from flatdesign.simulation.design import load_design
+from flatdesign.simulation.design import builtin_design_text, load_design
 from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.simulation.min_time import minimum_time
 from flatdesign.simulation.simulator import simulate
@@ -36,7 +39,7 @@ DESIGN = '''name = "trailer"
 description = "a car towing a trailer onto a 2 m circle"
 duration = 15.0
 [plant]
-file = "car_trailer.py"
+model = "car_trailer"
 wheelbase = 0.3
 hitch_length = 0.5
 steering_max = 0.6
@@ -59,7 +62,9 @@ SUM_RTOL = 1e-12  # the kernel's compensated sums against numpy's pairwise ones,
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
-    yield from user_folder(tmp_path_factory, "car_trailer.py", "trailer.toml", DESIGN)
+    robots = tmp_path_factory.mktemp("robots")
+    (robots / "trailer.toml").write_text(DESIGN)
+    return robots
 
 
 @pytest.fixture(scope="module")
@@ -99,14 +104,12 @@ def test_the_flat_maps_give_the_car_its_steady_steering_on_a_circle(design):
 
 
 def test_an_actuator_map_that_reads_a_prolongation_state_is_refused_when_described():
-    from plants import car_trailer as ct
     with pytest.raises(PlantDescriptionError, match=r"^FlatPlant.actuators.plant_inputs\[v1\] = s\*v uses \['s'\]"):
         dataclasses.replace(ct.plant(), actuators=dataclasses.replace(
             ct.plant().actuators, plant_inputs={ct.v1: ct.v * ct.s, ct.w: ct.v * sp.tan(ct.phi) / ct.L}))
 
 
 def test_an_actuator_map_without_its_actuators_is_refused_when_described():
-    from plants import car_trailer as ct
     with pytest.raises(PlantDescriptionError, match=r"plant_inputs\[v1\] = cos\(psi\): expected an expression of"):
         dataclasses.replace(ct.plant(), actuators=dataclasses.replace(
             ct.plant().actuators, plant_inputs={ct.v1: sp.cos(ct.psi), ct.w: ct.v * sp.tan(ct.phi) / ct.L}))
@@ -180,30 +183,56 @@ def test_bound_and_plan_solve_for_the_trailer(folder, capsys):
 
 @pytest.mark.skipif(not shutil.which("cc"), reason="no C compiler")
 def test_the_exported_c_steers_the_trailer_as_the_simulator(design, run, tmp_path):
+    """At the measured hitch angle (the step reads the state): the circle's run as the simulator's, bit for bit."""
     c = simulate(design, controller=CController(design))
     assert np.max(np.abs(c.state - run.state)) <= SIL_TOLERANCE
     assert np.array_equal(c.flags, run.flags)
-    export_c(design, tmp_path / "c")
-    header = (tmp_path / "c" / "flatdesign_controller.h").read_text()
-    assert "#define FD_MONITORED_LIMITS 1" in header and "0: psi within [" in header
 
 
-PIL_REASON = pil.missing_tools()
+# ---------------------------------------------------------------- the built-in design, and a user's file
 
-
-@pytest.mark.skipif(PIL_REASON is not None, reason=f"PIL tools missing: {PIL_REASON}")
-def test_the_arm_build_in_qemu_matches_the_host(design, tmp_path):
-    result = pil_against_host(design, tmp_path / "c", duration_s=4)
-    assert result.comparison.within_tolerance and result.pil.summary["samples"] == 401
-
-
-def test_the_trailer_follows_a_figure_eight_within_every_limit(folder):
-    """A 3 m lemniscate in 60 s: the steering the flat maps ask for is 0.46 of 0.6 rad, the hitch swings both ways."""
-    eight = DESIGN.replace('type = "circle"\nradius = 2.0\nspeed = 0.5', 'type = "lemniscate"\nsize = 3.0\nperiod = 60.0')
-    eight = eight.replace("duration = 15.0", "duration = 60.0").replace("pose = [2.2, 0.0, 1.5708]",
-                                                                         "pose = [0.2, -0.2, 0.785]")
-    (folder / "eight.toml").write_text(eight)
-    m = simulation_metrics(simulate(load_design(folder / "eight.toml")))
+def test_the_builtin_trailer_follows_its_figure_eight_within_every_limit():
+    """A 3 m lemniscate in 60 s: the steering the flat maps ask for is 0.77 of 0.6 rad, the hitch swings both ways."""
+    d = load_design("trailer")
+    assert d.model.name == "car_trailer"
+    m = simulation_metrics(simulate(d))
     assert m["settled"] and m["limits_respected"]
     hitch = m["monitored_limits"][0]
     assert hitch["min"] < -0.5 and hitch["max"] > 0.5  # it turns both ways round the eight
+
+
+def test_the_trailer_tours_waypoints_within_every_limit(tmp_path):
+    """A loop of waypoints (periodic: the trailer never stops, where its flat maps are singular)."""
+    text = builtin_design_text("trailer").replace(
+        'type = "lemniscate"         # x = a sin(phase), y = a sin(phase) cos(phase), phase = 2 pi t / period\n'
+        'size = 3.0                  # m: a\nperiod = 60.0               # s',
+        'type = "waypoints"\npoints = [[0.0, 0.0], [3.0, 0.0], [4.0, 2.5], [1.0, 3.5], [-1.0, 2.0]]\n'
+        'speed = 0.3\nperiodic = true')
+    assert 'type = "waypoints"' in text
+    (tmp_path / "tour.toml").write_text(text.replace("pose = [0.2, -0.2, 0.785]", "pose = [0.2, -0.2, 0.0]"))
+    d = load_design(tmp_path / "tour.toml")
+    run = simulate(d)
+    m = simulation_metrics(run)
+    assert m["settled"] and m["limits_respected"] and m["max_error_m"] < 0.3
+    for point in d.reference.points:  # it passes each waypoint
+        assert np.min(np.hypot(*(run.state[:, :2] - point).T)) < 0.02
+
+
+def test_a_users_trailer_file_beside_the_design_needs_no_launcher(tmp_path, capsys):
+    """``[plant] file = "my_trailer.py"`` in a user's folder: simulate, check and derive through the CLI."""
+    (tmp_path / "my_trailer.py").write_text(
+        "import dataclasses\n"
+        "from flatdesign.plants import car_trailer\n\n"
+        "# the built-in trailer under the user's own name (its derivation is the same, so cached)\n"
+        "MODEL = dataclasses.replace(car_trailer.MODEL, name='my_trailer')\n")
+    (tmp_path / "trailer.toml").write_text(DESIGN.replace('model = "car_trailer"', 'file = "my_trailer.py"'))
+    try:
+        out = cli_json(capsys, "simulate", "--design", str(tmp_path / "trailer.toml"))
+        assert out["plant"] == "my_trailer" and out["settled"] and out["limits_respected"]
+        assert main(["check", "--design", str(tmp_path / "trailer.toml")]) == 0
+        capsys.readouterr()
+        assert main(["derive", "--plant-file", str(tmp_path / "my_trailer.py")]) == 0
+        assert "my_trailer" in capsys.readouterr().out
+    finally:
+        if "my_trailer" in registry.names():
+            registry.unregister("my_trailer")

@@ -80,10 +80,11 @@ def test_latex_equations_cover_the_pipeline(name):
     model = registry.get(name)
     labels = [label for label, _ in summary.latex_equations(model)]
     assert labels[0].startswith(f"Plant model ({name})")
-    assert any(label.startswith("Actuated model") for label in labels)
+    actuated = model.plant.actuators is not None  # else the plant inputs are the actuators
+    assert any(label.startswith("Actuated model") for label in labels) is actuated
     assert any(label.startswith("Prolonged system") for label in labels)
     assert any(label.startswith("Decoupling matrix") for label in labels)
-    assert "Actuator inverse" in labels
+    assert ("Actuator inverse" in labels) is actuated
     assert sum(label.startswith("Flat maps") for label in labels) == len(model.plant.charts)
     for _, tex in summary.latex_equations(model):
         assert tex.count("{") == tex.count("}")

@@ -185,7 +185,7 @@ def derivation_summary(plant=None) -> dict:
     checks = article_checks(D) if article_checks is not None else ()
     plant_desc, system = D.plant, D.prolonged
     summary = {
-        "plant": plant_desc.name,
+        "plant": model.name if model is not None else plant_desc.name,  # the name the user gave it
         "description": model.description if model is not None else "",
         "parameters": {p.key: {"symbol": _s(p.symbol), "unit": p.unit, "kind": p.kind}
                        for p in (model.parameters if model is not None else ())},

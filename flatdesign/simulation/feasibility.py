@@ -47,7 +47,7 @@ what the controller commands at zero tracking error (the flat maps with the
 guarded quantity at the floor) and what following the reference exactly
 needs (the flat maps themselves, which divide by the small quantity). So a
 slow tight path is judged by what it needs: a steering angle on a curve
-tighter than the car turns does not shrink with the pace, and the
+tighter than the plant turns does not shrink with the pace, and the
 controller's value at the floor under-reads it (0.73 against the exact 1.53
 times the steering limit on a 0.2 m circle at 0.03 m/s). Only where the
 reference *comes to rest* (a run of samples below the floor in which the

@@ -293,6 +293,9 @@ def plan(design, margin: float = DEFAULT_MARGIN, intervals: int = DEFAULT_INTERV
     ref, s0, s1, periodic = path.reference, path.start, path.end, path.periodic
     r = loop.order
     p = max(5, r + 2)
+    if not periodic and L < p:  # p coefficients are fixed at each end: fewer intervals leave no step free
+        raise ParameterError(f"intervals: expected at least {p} for a path with two ends on a plant of relative "
+                             f"degree {r} (its timing spline has degree {p}), got {L}")
     timing = _Timing(L, p)
     M = timing.size
     K = COLLOCATION_PER_INTERVAL * L

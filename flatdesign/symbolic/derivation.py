@@ -111,8 +111,12 @@ class Derivation:
         jac = {"feedback_wrt_state": rho_vec.jacobian(x), "feedback_wrt_command": rho_vec.jacobian(a)}
         if self.actuator_feedback:
             act = sp.Matrix([self.actuator_feedback[k] for k in plant.actuators.inputs])
-            jac["actuators_wrt_state"] = act.jacobian(x).applyfunc(_simplify)
-            jac["actuators_wrt_command"] = act.jacobian(a).applyfunc(_simplify)
+            # an actuator model that reads the state (a trailer's v1 = v cos(psi)): trigsimp and simplify took
+            # about 50 CPU-s for the towed trailer's, for a few per cent fewer operations; one denominator instead
+            reads_state = any(e.free_symbols & set(plant.state) for e in plant.actuators.plant_inputs.values())
+            tidy = sp.together if reads_state else _simplify
+            jac["actuators_wrt_state"] = act.jacobian(x).applyfunc(tidy)
+            jac["actuators_wrt_command"] = act.jacobian(a).applyfunc(tidy)
         for chart in self.charts:
             jet = sp.Matrix(chart.jet)
             jac[f"{chart.name}_state_wrt_jet"] = sp.Matrix([chart.state[s] for s in system.state]).jacobian(jet)

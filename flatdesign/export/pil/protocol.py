@@ -21,9 +21,12 @@ column whose unit is ``m``, at every printed sample):
   single-precision operations in the same order (``-ffp-contract=off`` on both sides;
   x86-64 evaluates float in float); only libm differs: newlib's ``sinf``/``cosf`` differ
   from glibc's by one unit in the last place on about one argument in ten. Such a
-  difference is a rounding of the float computation like any other, so the closed loop
-  carries it no further than it carries the float build's own roundings away from the
-  double build: the bound asks QEMU to stay as close to the host as float is to double.
+  difference is a rounding of the float computation like any other, so QEMU's float build is
+  held to the same distance from the double build as the host's float build; the two float
+  builds then differ by at most twice that distance (:data:`FLOAT_BUILDS_FACTOR`, the
+  triangle inequality). Once the bound was that distance alone, which the planar VTOL's
+  relative-degree-4 loop with an integrator exceeded (1.01e-5 m against 8.1e-6 m): two float
+  builds need not sit on the same side of the double one.
   A loop that saturates or integrates amplifies roundings (the ``default`` design's PID
   loop saturates for its first 4.4 s): there the float-vs-double difference is about two
   float spacings, not half of one. Without the double run the bound is the half spacing
@@ -48,7 +51,7 @@ import numpy as np
 
 from flatdesign.errors import ExportError, ParameterError, ParameterTypeError, describe
 
-__all__ = ["PROTOCOL", "DOUBLE_POSITION_TOL_M", "FLOAT_POSITION_SPACINGS", "ExampleOutput", "Comparison",
+__all__ = ["PROTOCOL", "DOUBLE_POSITION_TOL_M", "FLOAT_POSITION_SPACINGS", "FLOAT_BUILDS_FACTOR", "ExampleOutput", "Comparison",
            "parse_output", "position_tolerance", "compare"]
 
 PROTOCOL = "fd-example 1"
@@ -56,6 +59,8 @@ PROTOCOL = "fd-example 1"
 DOUBLE_POSITION_TOL_M = 1e-9
 #: QEMU against host, float: this many float spacings at the run's largest coordinate.
 FLOAT_POSITION_SPACINGS = 0.5
+#: Two float builds, each within the float build's distance from the double build, differ by at most this times it.
+FLOAT_BUILDS_FACTOR = 2.0
 
 
 _COLUMN = re.compile(r"^([A-Za-z_]\w*)(?:\[([^\]\s]*)\])?$")
@@ -156,7 +161,7 @@ def position_tolerance(host: ExampleOutput, use_float: bool, double_host: Exampl
     """The bound on ``|pil - host|`` in the ``[m]`` columns (see the module docstring).
 
     ``double_host`` is the host run of the double-precision export of the same design
-    (float only): the bound is then at least its largest difference from ``host``.
+    (float only): the bound is then at least :data:`FLOAT_BUILDS_FACTOR` times its largest difference from ``host``.
 
     Examples
     --------
@@ -167,7 +172,7 @@ def position_tolerance(host: ExampleOutput, use_float: bool, double_host: Exampl
     5.96e-08
     >>> dbl = parse_output("# fd-example 1\\n# columns: k x[m]\\n0 1.2000002\\nsummary samples=1\\n")
     >>> print(f"{position_tolerance(out, use_float=True, double_host=dbl):.3g}")
-    2e-07
+    4e-07
     """
     if not use_float:
         return DOUBLE_POSITION_TOL_M
@@ -177,7 +182,7 @@ def position_tolerance(host: ExampleOutput, use_float: bool, double_host: Exampl
     scale = float(np.max(np.abs(host.data[:, cols])))
     bound = FLOAT_POSITION_SPACINGS * float(np.spacing(np.float32(scale)))
     if double_host is not None:
-        bound = max(bound, compare(host, double_host, math.inf).max_length_difference_m)
+        bound = max(bound, FLOAT_BUILDS_FACTOR * compare(host, double_host, math.inf).max_length_difference_m)
     return bound
 
 
