@@ -82,7 +82,7 @@ def test_minimum_does_not_underflow(capsys):
 def test_text_prints_multiplicities_and_sensible_numbers(capsys):
     assert main(["check", "--order", "3", "--poles", "2"]) == 0
     out = capsys.readouterr().out
-    assert "closed-loop poles: -2 (multiplicity 3)" in out
+    assert "closed-loop poles: -2 (multiplicity 3) (rad/s)" in out
     assert "G(s) = (-6 s^2 - 12 s - 8) / (1), order 3" in out
     assert "Criterion 2 (|(iw)^3 - G(iw)| > 1): PASS" in out and "minimum 8 at w = 0 rad/s" in out
     assert "Note: both criteria are linear" in out and "improper by up to 2 degree" in out

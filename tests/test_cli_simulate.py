@@ -21,6 +21,8 @@ def test_each_actuator_figure_carries_its_unit(capsys):
     lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines() if ln.strip()}
     assert lines["peak_actuators"].endswith(" m/s, 0.6 rad") and " m/s, " in lines["peak_actuators"]
     assert lines["actuator_limits"].split(None, 1)[1] == "0.6 m/s, 0.6 rad"
+    # the integral of each actuator's square: a speed's and a steering angle's, summed
+    assert lines["actuator_energy"].endswith(" (m/s)^2 s + rad^2 s")
     assert main(["simulate", "--design", "car", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["actuator_units"] == ["m/s", "rad"]
 

@@ -115,7 +115,7 @@ def _print_certificate(cert, order):
     print(f"G(s) = ({polynomial_text(cert.num)}) / ({polynomial_text(cert.den)}), order {order}")
     print(f"Criterion 1 (stable error dynamics): {'PASS' if cert.criterion1 else 'FAIL'} - "
           f"{cert.criterion1_reason}")
-    print(f"  closed-loop poles: {cert.poles_text}")
+    print(f"  closed-loop poles: {cert.poles_text} (rad/s)")
     print(f"Criterion 2 ({criterion2_expression(order)} > 1): {'PASS' if cert.criterion2 else 'FAIL'} - "
           f"{cert.criterion2_reason}")
 

@@ -115,7 +115,9 @@ def run(args) -> int:
                 for i, line in enumerate(_monitored_lines(value, monitored_units) or ["none"]):
                     print(f"{key if i == 0 else '':<{width}}  {line}")
                 continue
-            if isinstance(value, float):
+            if key == "actuator_energy" and isinstance(value, float):  # sum over the actuators of their integral of act^2
+                value = f"{value:.6g} {_energy_unit(units)}".rstrip()
+            elif isinstance(value, float):
                 value = f"{value:.6g}"
             elif isinstance(value, list):
                 value = ", ".join((f"{v:.6g}" if isinstance(v, float)
@@ -127,3 +129,11 @@ def run(args) -> int:
         for note in lines:
             print(f"note: {note}")
     return 0
+
+
+def _energy_unit(units) -> str:
+    """The unit of ``actuator_energy``, the sum of each actuator's integral of its square over time."""
+    def squared(u):
+        return f"({u})^2 s" if "/" in u or " " in u else f"{u}^2 s"
+    terms = list(dict.fromkeys(squared(u) for u in units if u))
+    return " + ".join(terms)
