@@ -15,7 +15,9 @@ import pytest
 
 from flatdesign import registry
 from flatdesign.cli import main
+from flatdesign.control.inner_loop import inner_loop
 from flatdesign.errors import DesignFileError, PlantFileError
+from flatdesign.simulation.design import load_design
 
 POINT_MASS = Path(__file__).resolve().parent / "plants" / "point_mass.py"
 NAME = "user_puck"
@@ -244,7 +246,13 @@ def test_dask_workers_run_a_plant_file_they_never_saw(folder):
 
 def test_the_sweep_summary_names_what_each_spread_acts_on_in_the_plants_words(folder, capsys):
     assert main(["sweep", "--design", str(folder / "puck.toml"), "--runs", "4", "--workers", "1"]) == 0
-    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  spreads: "))
+    out = capsys.readouterr().out.splitlines()
+    line = next(ln for ln in out if ln.startswith("  spreads: "))
     assert line.startswith("  spreads: position 0.3 m on p_x, p_y, angles 0.5 rad on no angle state, "
                            "parameters +-0.1 on mass, drag, ")
     assert "duration the design's 12 s" in line and "heading" not in line
+    # the disturbance acts on the commands, the flat output's highest derivative, in its unit
+    degree = inner_loop(load_design(folder / "puck.toml").model).order
+    assert "disturbance 0.02 on the commands " in line and f"(m/s^{degree})" in line
+    energy = next(ln for ln in out if ln.strip().startswith("actuator_energy"))
+    assert energy.endswith("^2 s") and "N" in energy  # the puck's thrusts, in N

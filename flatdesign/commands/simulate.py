@@ -84,7 +84,7 @@ def run(args) -> int:
     result = simulate(design)
     metrics = simulation_metrics(result)
     cert = design.controller.certificate
-    from flatdesign.report.units import actuator_units
+    from flatdesign.report.units import actuator_units, energy_unit
     units = list(actuator_units(design.model))
     monitored_units = design.model.monitored_units()
     for limit, unit in zip(metrics["monitored_limits"], monitored_units):
@@ -116,7 +116,7 @@ def run(args) -> int:
                     print(f"{key if i == 0 else '':<{width}}  {line}")
                 continue
             if key == "actuator_energy" and isinstance(value, float):  # sum over the actuators of their integral of act^2
-                value = f"{value:.6g} {_energy_unit(units)}".rstrip()
+                value = f"{value:.6g} {energy_unit(units)}".rstrip()
             elif isinstance(value, float):
                 value = f"{value:.6g}"
             elif isinstance(value, list):
@@ -130,10 +130,3 @@ def run(args) -> int:
             print(f"note: {note}")
     return 0
 
-
-def _energy_unit(units) -> str:
-    """The unit of ``actuator_energy``, the sum of each actuator's integral of its square over time."""
-    def squared(u):
-        return f"({u})^2 s" if "/" in u or " " in u else f"{u}^2 s"
-    terms = list(dict.fromkeys(squared(u) for u in units if u))
-    return " + ".join(terms)

@@ -166,15 +166,26 @@ def _spec(sw, design, args):
     return sw.SweepSpec.from_design(design, **flags)
 
 
+#: The key of :func:`_spread_targets` that carries the unit of ``actuator_energy`` (no spread's).
+ENERGY_UNIT = "actuator_energy_unit"
+
+
 def _spread_targets(design) -> dict:
     """What each spread acts on, in the plant's own names: the flat outputs it offsets, its angles, its parameters."""
+    from flatdesign.control.inner_loop import inner_loop
+    from flatdesign.report.units import derivative_unit, energy_unit, flat_output_units
     model = design.model
     physical = [p.key for p in model.parameters if p.kind != "limit"]
     angles = [s.name for s in model.plant.angles]
+    loop = inner_loop(model)
+    commands = ", ".join(f"{c} ({derivative_unit(u, loop.order)})" if u else c
+                         for c, u in zip(map(str, loop.derivation.command), flat_output_units(model)))
     return {"duration": f"the design's {design.duration:g}",
             "position_offset_m": ", ".join(s.name for s in model.plant.flat_output[:2]),
             "heading_offset_rad": ", ".join(angles) or "no angle state",
-            "parameter_mismatch": ", ".join(physical) or "no physical parameter"}
+            "parameter_mismatch": ", ".join(physical) or "no physical parameter",
+            "disturbance_std": f"the commands {commands}",
+            ENERGY_UNIT: energy_unit(model.actuator_units())}
 
 
 def _spreads_text(spec, targets=None):
@@ -183,6 +194,7 @@ def _spreads_text(spec, targets=None):
     fmt = (lambda v: "default" if v is None else " ".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple))
            else f"{v:g}")
     targets = dict(targets or {})
+    targets.pop(ENERGY_UNIT, None)
     unset = {"duration": targets.pop("duration", "default")}  # a spread left to the design: say what it is
     return "  spreads: " + ", ".join(row.summary.format(unset.get(key, "default") if spec.get(key) is None
                                                         else fmt(spec.get(key)))
@@ -207,7 +219,8 @@ def _text(summary, targets=None):
              f"  {'metric':<28}{'median':>14}{'p95':>14}"]
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")
-        lines.append(f"  {name:<28}{fmt(st['median']):>14}{fmt(st['p95']):>14}")
+        unit = (targets or {}).get(ENERGY_UNIT) if name == "actuator_energy" else None
+        lines.append(f"  {name:<28}{fmt(st['median']):>14}{fmt(st['p95']):>14}" + (f"  {unit}" if unit else ""))
     spreads = _spreads_text(summary.get("spec"), targets)
     if spreads:
         lines.append(spreads + f" (fingerprint {summary.get('fingerprint')})")

@@ -18,11 +18,14 @@ Examples
 ('N m', 'N m')
 >>> derivative_unit("m", 2), derivative_unit("rad", 1), derivative_unit("", 1)
 ('m/s^2', 'rad/s', '1/s')
+>>> energy_unit(("m/s", "rad"))
+'(m/s)^2 s + rad^2 s'
 """
 
 from __future__ import annotations
 
-__all__ = ["state_units", "prolongation_units", "actuator_units", "flat_output_units", "derivative_unit"]
+__all__ = ["state_units", "prolongation_units", "actuator_units", "flat_output_units", "derivative_unit",
+           "energy_unit"]
 
 
 def _units_by_symbol(model) -> dict:
@@ -64,3 +67,10 @@ def derivative_unit(unit: str, order: int) -> str:
         return unit
     per = "s" if order == 1 else f"s^{order}"
     return f"{unit or '1'}/{per}"
+
+
+def energy_unit(units) -> str:
+    """The unit of ``actuator_energy``: the sum over the actuators of each one's integral of its square in time."""
+    def squared(u):
+        return f"({u})^2 s" if "/" in u or " " in u else f"{u}^2 s"
+    return " + ".join(dict.fromkeys(squared(u) for u in units if u))
