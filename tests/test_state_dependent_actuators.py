@@ -28,6 +28,7 @@ from flatdesign.export.c_runtime import CController
 from flatdesign.plants import car_trailer as ct
 from flatdesign.simulation import sweeps as mc
 from flatdesign.simulation.design import builtin_design_text, load_design
+from flatdesign.simulation.feasibility import feasibility_data
 from flatdesign.simulation.metrics import simulation_metrics
 from flatdesign.simulation.min_time import minimum_time
 from flatdesign.simulation.simulator import simulate
@@ -216,6 +217,28 @@ def test_the_trailer_tours_waypoints_within_every_limit(tmp_path):
     assert m["settled"] and m["limits_respected"] and m["max_error_m"] < 0.3
     for point in d.reference.points:  # it passes each waypoint
         assert np.min(np.hypot(*(run.state[:, :2] - point).T)) < 0.02
+
+
+def test_the_trailer_drives_waypoints_from_rest_to_rest_within_every_limit(tmp_path):
+    """At rest the steering divides by the trailer's speed (phi = atan(L w cos(psi) / v1 + ...)): below the guard
+    floor it is commanded at the floor's speed, the one the feedback was evaluated at, so the car sets off
+    steering what the path needs instead of pi/2, and the move is feasible, settles, and stops at the last point."""
+    loop = inner_loop(load_design("trailer").model)
+    assert loop.guarded_actuators == (False, True)  # the steering divides by v1, the speed does not
+    text = builtin_design_text("trailer").replace(
+        'type = "lemniscate"         # x = a sin(phase), y = a sin(phase) cos(phase), phase = 2 pi t / period\n'
+        'size = 3.0                  # m: a\nperiod = 60.0               # s',
+        'type = "waypoints"\npoints = [[0.0, 0.0], [3.0, 0.0], [4.0, 2.5], [1.0, 3.5]]\nspeed = 0.3')
+    text = text.replace("pose = [0.2, -0.2, 0.785]", "pose = [0.0, 0.0, 0.0]").replace(
+        "speed = 0.3                 # m/s: the trailer's", "speed = 0.0                 # m/s: the trailer's")
+    (tmp_path / "rest.toml").write_text(text.replace("duration = 60.0", "duration = 45.0"))
+    d = load_design(tmp_path / "rest.toml")
+    report = feasibility_data(d)
+    assert report.feasible and report.singular_intervals  # at rest at both ends
+    run = simulate(d)
+    m = simulation_metrics(run)
+    assert m["settled"] and m["limits_respected"]
+    np.testing.assert_allclose(run.state[-1, :2], d.reference.points[-1], atol=0.01)
 
 
 def test_a_users_trailer_file_beside_the_design_needs_no_launcher(tmp_path, capsys):

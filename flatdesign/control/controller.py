@@ -474,10 +474,10 @@ def controller_step_function(config: ControllerConfig, select_invalid: bool = Tr
             zeta_g = ca.vertcat(*[_guarded(q, floor, sign) if j == k else zeta[j] for j in range(n_z)])
         singular = ca.fabs(q) < floor
 
-    # 3. Inner loop; the plant inputs use the actual (unguarded) prolongation states.
+    # 3. Inner loop; the plant inputs use the actual (unguarded) prolongation states, except in an actuator
+    #    that divides by a carried input (InnerLoop.guarded_actuators): it reads them at the floor.
     w = loop.feedback(x_g, zeta_g, command, params)
-    u = loop.plant_input_function(zeta, w)
-    act_cmd = loop.actuator_commands(x, u, params)
+    act_cmd = loop.guarded_actuator_commands(x, zeta, zeta_g, w, params)
 
     # 4. Saturation.
     act, _, saturated = saturate(act_cmd, config.ranges, loop.plant.saturation)

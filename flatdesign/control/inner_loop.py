@@ -51,7 +51,7 @@ from flatdesign.control.actuator_ranges import ActuatorRanges
 from flatdesign.errors import ParameterError, PlantDescriptionError, describe
 from flatdesign.memo import Memo
 from flatdesign.symbolic.casadi_bridge import make_function
-from flatdesign.symbolic.derivation import cached_symbolic, derive_model
+from flatdesign.symbolic.derivation import cached_symbolic, derive_model, divides_by
 from flatdesign.symbolic.plant import PlantModel, jet_symbol
 from flatdesign.symbolic.proofs import Proof, held_input_flow
 from flatdesign.validation import check_real
@@ -226,6 +226,40 @@ class InnerLoop:
         D = self.derivation
         exprs = ([D.actuator_inverse[a] for a in self.actuators] if D.actuator_inverse else list(self.plant_inputs))
         return make_function("fd_actuator_commands", self._inputs("x", "u", "params"), [("act", exprs)])
+
+    @cached_property
+    def guarded_actuators(self) -> tuple:
+        """Per actuator: whether its inverse divides by a carried input (a towed trailer's steering by its speed).
+
+        Below the guard floor such an actuator is commanded with the carried inputs at the floor, the speed the
+        linearizing feedback was evaluated at (:attr:`guarded_actuator_commands`): the steering that turns the hitch
+        rate ``w`` at that speed, not ``w`` over a vanishing speed.
+        """
+        D = self.derivation
+        carried = set(self.carried_inputs.values())
+        if not D.actuator_inverse or not carried:
+            return tuple(False for _ in self.actuators)
+        return tuple(divides_by(D.actuator_inverse[a], carried) for a in self.actuators)
+
+    @cached_property
+    def guarded_actuator_commands(self) -> ca.Function:
+        """``(x, zeta, zeta_guarded, w, params) -> act``: the actuator commands of the inner loop.
+
+        The plant inputs come from the actual prolongation states, except for an actuator that divides by a
+        carried input (:attr:`guarded_actuators`), which reads them from ``zeta_guarded`` (the guarded quantity
+        at the floor); above the floor the two are the same.
+        """
+        x, zeta, zeta_g = (ca.SX.sym(n, k) for n, k in (("x", len(self.plant_states)),
+                                                          ("zeta", len(self.prolongation_states)),
+                                                          ("zeta_guarded", len(self.prolongation_states))))
+        w = ca.SX.sym("w", len(self.derivation.prolonged.inputs))
+        params = ca.SX.sym("params", len(self.parameters))
+        act = self.actuator_commands(x, self.plant_input_function(zeta, w), params)
+        if any(self.guarded_actuators):
+            at_floor = self.actuator_commands(x, self.plant_input_function(zeta_g, w), params)
+            act = ca.vertcat(*[at_floor[i] if g else act[i] for i, g in enumerate(self.guarded_actuators)])
+        return ca.Function("fd_guarded_actuator_commands", [x, zeta, zeta_g, w, params], [act],
+                           ["x", "zeta", "zeta_guarded", "w", "params"], ["act"])
 
     @cached_property
     def actuator_map(self) -> ca.Function:

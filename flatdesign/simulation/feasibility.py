@@ -470,8 +470,8 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign, limits, re
         P = np.tile(np.asarray(params, dtype=float)[:, None], (1, n))
         with np.errstate(all="ignore"):
             w = loop.feedback.map(n)(xg.T, zg.T, jet[fix, m * r:].T, P)
-            u = loop.plant_input_function.map(n)(zeta[fix].T, w)
-            commanded = np.array(loop.actuator_commands.map(n)(x[fix].T, u, P)).T.reshape(n, -1)
+            commanded = np.array(loop.guarded_actuator_commands.map(n)(x[fix].T, zeta[fix].T, zg.T, w, P)
+                                 ).T.reshape(n, -1)
             exact = act[fix]
             # where the reference comes to rest only the controller's; elsewhere whichever needs more
             take = np.asarray(resting, dtype=bool)[fix][:, None] | ~(limits.fraction(exact) >= limits.fraction(commanded))

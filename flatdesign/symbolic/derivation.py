@@ -171,6 +171,20 @@ def _simplify(expr):
     return sp.simplify(sp.trigsimp(expr))
 
 
+def divides_by(expr, symbols) -> bool:
+    """Whether ``expr`` divides by an expression of ``symbols`` anywhere (a negative power of one).
+
+    Examples
+    --------
+    >>> v, w, psi = sp.symbols("v w psi")
+    >>> divides_by(sp.atan(w * sp.cos(psi) / v), {v}), divides_by(v / sp.cos(psi), {v})
+    (True, False)
+    """
+    wanted = set(symbols)
+    return any(isinstance(a, sp.Pow) and a.exp.is_negative and a.base.free_symbols & wanted
+               for a in sp.preorder_traversal(sp.sympify(expr)))
+
+
 def _actuator_flat_map(inverse, plant_inputs, states):
     """An actuator input as a function of the flat output's jet, from the actuator inverse.
 
