@@ -166,14 +166,10 @@ def _spec(sw, design, args):
     return sw.SweepSpec.from_design(design, **flags)
 
 
-#: The key of :func:`_spread_targets` that carries the unit of ``actuator_energy`` (no spread's).
-ENERGY_UNIT = "actuator_energy_unit"
-
-
 def _spread_targets(design) -> dict:
     """What each spread acts on, in the plant's own names: the flat outputs it offsets, its angles, its parameters."""
     from flatdesign.control.inner_loop import inner_loop
-    from flatdesign.report.units import derivative_unit, energy_unit, flat_output_units
+    from flatdesign.report.units import derivative_unit, flat_output_units
     model = design.model
     physical = [p.key for p in model.parameters if p.kind != "limit"]
     angles = [s.name for s in model.plant.angles]
@@ -184,8 +180,7 @@ def _spread_targets(design) -> dict:
             "position_offset_m": ", ".join(s.name for s in model.plant.flat_output[:2]),
             "heading_offset_rad": ", ".join(angles) or "no angle state",
             "parameter_mismatch": ", ".join(physical) or "no physical parameter",
-            "disturbance_std": f"the commands {commands}",
-            ENERGY_UNIT: energy_unit(model.actuator_units())}
+            "disturbance_std": f"the commands {commands}"}
 
 
 def _spreads_text(spec, targets=None):
@@ -194,7 +189,6 @@ def _spreads_text(spec, targets=None):
     fmt = (lambda v: "default" if v is None else " ".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple))
            else f"{v:g}")
     targets = dict(targets or {})
-    targets.pop(ENERGY_UNIT, None)
     unset = {"duration": targets.pop("duration", "default")}  # a spread left to the design: say what it is
     return "  spreads: " + ", ".join(row.summary.format(unset.get(key, "default") if spec.get(key) is None
                                                         else fmt(spec.get(key)))
@@ -211,7 +205,7 @@ def _violations_text(summary) -> str:
     return f"limit violations: {summary['limit_violations']} (runs that left a monitored limit: {each})"
 
 
-def _text(summary, targets=None):
+def _text(summary, targets=None, energy_unit=None):
     lines = [f"sweep of {summary.get('design')}: {summary['runs']} runs, seed {summary.get('seed')}, "
              f"wall time {summary.get('wall_time_s') or 0.0:.2f} s",
              f"  failed to settle: {summary['failed_to_settle']}   diverged: {summary['diverged']}   "
@@ -219,7 +213,7 @@ def _text(summary, targets=None):
              f"  {'metric':<28}{'median':>14}{'p95':>14}"]
     for name, st in summary["metrics"].items():
         fmt = (lambda v: "-" if v is None else f"{v:.6g}")
-        unit = (targets or {}).get(ENERGY_UNIT) if name == "actuator_energy" else None
+        unit = energy_unit if name == "actuator_energy" else None
         lines.append(f"  {name:<28}{fmt(st['median']):>14}{fmt(st['p95']):>14}" + (f"  {unit}" if unit else ""))
     spreads = _spreads_text(summary.get("spec"), targets)
     if spreads:
@@ -472,7 +466,9 @@ def _sweep(args, sw, design_name, runs, seed, workers, batch, chunk, client, tim
             summary = {**result.summary(), **checks, **verified}
             if args.records is not None or args.resume is not None:
                 summary["records"] = args.records or args.resume
-            _emit(args, summary, "\n".join([_text(summary, _spread_targets(design)), "  " + feasibility.text()]
+            from flatdesign.report.units import energy_unit
+            energy = energy_unit(design.model.actuator_units())
+            _emit(args, summary, "\n".join([_text(summary, _spread_targets(design), energy), "  " + feasibility.text()]
                                            + [f"  note: {n}" for n in checks["notes"]]))
         result.store.close()
     except SweepInterrupted as exc:

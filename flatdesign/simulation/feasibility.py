@@ -457,7 +457,7 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign, limits, re
     with np.errstate(invalid="ignore"):
         low = ~(np.abs(q) >= floor)
     if resting is None:
-        resting = _resting_runs(q, low, singular, floor)
+        resting = _resting_runs(q, low, singular)
     singular = singular | low
     fix = low & np.all(np.isfinite(act), axis=1)
     if np.any(fix):
@@ -483,27 +483,28 @@ def _actuators(loop, reference, t, params, chart, guard, floor, sign, limits, re
 
 def _nearest(grid, times):
     """Index of the grid point (sorted) nearest each of ``times``."""
-    j = np.clip(np.searchsorted(grid, times), 1, max(grid.size - 1, 1))
     if grid.size < 2:
         return np.zeros(np.shape(times), dtype=int)
+    j = np.clip(np.searchsorted(grid, times), 1, grid.size - 1)
     return np.where(np.abs(times - grid[j - 1]) <= np.abs(grid[j] - times), j - 1, j)
 
 
-def _resting_runs(q, low, not_finite, floor):
+def _resting_runs(q, low, not_finite):
     """Per sample of a time-ordered grid: in a run of samples below the floor where the reference comes to rest.
 
-    A run comes to rest where the guarded quantity ``q`` falls to :data:`REST_FRACTION` of its largest in the
-    run, changes sign (the reference passes through rest between two samples), or the flat maps are not
-    finite in it; a slow path keeps its pace and does not.
+    A run comes to rest where the flat maps or the guarded quantity ``q`` are not finite in it, ``q`` falls to
+    :data:`REST_FRACTION` of its largest in the run, or changes sign (the reference passes through rest
+    between two samples); a slow path keeps its pace and does not.
     """
     out = np.zeros(q.shape, dtype=bool)
     edges = np.diff(np.r_[0, low.astype(np.int8), 0])
     for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
         run = q[a:b]
-        finite = run[np.isfinite(run)]
-        out[a:b] = (bool(np.any(not_finite[a:b])) or finite.size < run.size
-                    or (finite.size > 0 and float(np.min(np.abs(finite))) <= REST_FRACTION * float(np.max(np.abs(finite))))
-                    or (finite.size > 0 and float(np.min(finite)) < 0.0 < float(np.max(finite))))
+        if np.any(not_finite[a:b]) or not np.all(np.isfinite(run)):
+            out[a:b] = True
+            continue
+        size = np.abs(run)
+        out[a:b] = size.min() <= REST_FRACTION * size.max() or run.min() < 0.0 < run.max()
     return out
 
 
